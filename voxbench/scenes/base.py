@@ -1,0 +1,230 @@
+"""Scene containers shared by the simulator and the scene generators.
+
+A :class:`Scene` is static geometry (one triangle mesh in the world frame, with a
+semantic class and an instance id per triangle) plus moving :class:`Actor` s, each a
+mesh in its own body frame that follows a :class:`Trajectory`. The simulator never
+rebuilds a mesh: actors are traced by transforming rays into their body frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation, Slerp
+
+# Semantic classes: the id is the index. Every generator uses these and only these.
+SEMANTIC_CLASSES: tuple[str, ...] = (
+    "unlabeled",  # 0
+    "ground",  # 1: terrain, grass-free soil
+    "road",  # 2
+    "sidewalk",  # 3: sidewalks and curbs
+    "building",  # 4: walls, facades, balconies
+    "roof",  # 5
+    "trunk",  # 6: tree trunks and branches
+    "foliage",  # 7: leaves of trees
+    "bush",  # 8
+    "hedge",  # 9
+    "lawn",  # 10
+    "rock",  # 11
+    "pole",  # 12
+    "sign",  # 13
+    "fence",  # 14
+    "car",  # 15
+    "pedestrian",  # 16
+    "object",  # 17: an isolated object (procedural or ModelNet40)
+)
+SEMANTIC_ID: dict[str, int] = {name: i for i, name in enumerate(SEMANTIC_CLASSES)}
+# Porous, leafy classes: the returns on which perspective shift biases D2D.
+FOLIAGE_CLASS_IDS: frozenset[int] = frozenset(SEMANTIC_ID[c] for c in ("foliage", "bush", "hedge"))
+
+
+def semantic_id(name: str) -> int:
+    """Id of a semantic class by name; raises ``KeyError`` naming the unknown class."""
+    try:
+        return SEMANTIC_ID[name]
+    except KeyError:
+        raise KeyError(f"unknown semantic class {name!r}; known: {', '.join(SEMANTIC_CLASSES)}") from None
+
+
+def make_pose(rotation: np.ndarray | None = None, translation=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """A 4x4 float64 homogeneous transform from a (3, 3) rotation and a (3,) translation."""
+    pose = np.eye(4)
+    if rotation is not None:
+        pose[:3, :3] = rotation
+    pose[:3, 3] = translation
+    return pose
+
+
+@dataclass
+class Trajectory:
+    """A rigid-body trajectory sampled at increasing times, interpolated in between.
+
+    times: (K,) float64 seconds, strictly increasing, K >= 1.
+    poses: (K, 4, 4) float64, ``T_world_body`` at each time.
+    Positions are interpolated linearly, orientations by slerp; outside the sampled
+    span the first or last pose is held.
+    """
+
+    times: np.ndarray
+    poses: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.times = np.asarray(self.times, dtype=np.float64).reshape(-1)
+        self.poses = np.asarray(self.poses, dtype=np.float64).reshape(-1, 4, 4)
+        if len(self.times) != len(self.poses) or len(self.times) == 0:
+            raise ValueError(f"Trajectory needs as many poses as times, got {len(self.poses)} and {len(self.times)}")
+        if np.any(np.diff(self.times) <= 0):
+            raise ValueError("Trajectory times must be strictly increasing")
+        self._slerp = Slerp(self.times, Rotation.from_matrix(self.poses[:, :3, :3])) if len(self.times) > 1 else None
+
+    @classmethod
+    def static(cls, pose: np.ndarray) -> "Trajectory":
+        """A trajectory that stays at ``pose`` forever."""
+        return cls(np.array([0.0]), np.asarray(pose, dtype=np.float64)[None])
+
+    def pose_at(self, t) -> np.ndarray:
+        """Poses at times ``t``: (M,) seconds -> (M, 4, 4) float64 ``T_world_body``."""
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        out = np.tile(np.eye(4), (len(t), 1, 1))
+        if self._slerp is None:
+            out[:] = self.poses[0]
+            return out
+        tc = np.clip(t, self.times[0], self.times[-1])
+        out[:, :3, :3] = self._slerp(tc).as_matrix()
+        for k in range(3):
+            out[:, k, 3] = np.interp(tc, self.times, self.poses[:, k, 3])
+        return out
+
+    def velocity_at(self, t) -> np.ndarray:
+        """World-frame linear velocity (M, 3) m/s at times ``t`` (central differences)."""
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        h = 1e-3
+        return (self.pose_at(t + h)[:, :3, 3] - self.pose_at(t - h)[:, :3, 3]) / (2 * h)
+
+    @property
+    def duration(self) -> float:
+        """Span of the sampled times, seconds."""
+        return float(self.times[-1] - self.times[0])
+
+
+@dataclass
+class Actor:
+    """A moving object: a mesh in its body frame following a trajectory.
+
+    mesh: trimesh.Trimesh in the actor's body frame.
+    trajectory: ``T_world_body`` over time.
+    instance_id: unique among the scene's instances (static and moving).
+    semantic_id: index into :data:`SEMANTIC_CLASSES`.
+    """
+
+    mesh: trimesh.Trimesh
+    trajectory: Trajectory
+    instance_id: int
+    semantic_id: int
+    name: str = ""
+
+
+@dataclass
+class Scene:
+    """Static geometry with per-triangle labels, plus moving actors.
+
+    mesh: trimesh.Trimesh, world frame, F triangles.
+    triangle_semantic: (F,) int16, semantic class id per triangle.
+    triangle_instance: (F,) int32, instance id per triangle (0 = none, e.g. terrain).
+    actors: moving objects, traced separately from the static mesh.
+    path: (P, 2) float64 world xy polyline a vehicle can drive along (roads), or None.
+    info: free-form description of how the scene was made (generator, seed, parameters).
+    """
+
+    mesh: trimesh.Trimesh
+    triangle_semantic: np.ndarray
+    triangle_instance: np.ndarray
+    actors: list[Actor] = field(default_factory=list)
+    path: np.ndarray | None = None
+    name: str = "scene"
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = len(self.mesh.faces)
+        self.triangle_semantic = np.asarray(self.triangle_semantic, dtype=np.int16)
+        self.triangle_instance = np.asarray(self.triangle_instance, dtype=np.int32)
+        if self.triangle_semantic.shape != (n,) or self.triangle_instance.shape != (n,):
+            raise ValueError(
+                f"Scene {self.name!r}: labels must have one entry per triangle ({n}), got "
+                f"semantic {self.triangle_semantic.shape} and instance {self.triangle_instance.shape}"
+            )
+
+    @property
+    def semantic_classes_present(self) -> set[str]:
+        """Names of the semantic classes present among static triangles and actors."""
+        ids = set(np.unique(self.triangle_semantic).tolist()) | {a.semantic_id for a in self.actors}
+        return {SEMANTIC_CLASSES[i] for i in ids}
+
+
+class SceneBuilder:
+    """Accumulates labelled meshes and builds one :class:`Scene` (one concatenation at the end).
+
+    >>> b = SceneBuilder("demo")
+    >>> b.add(trimesh.creation.box((1, 1, 1)), "building")
+    >>> scene = b.build()
+    """
+
+    def __init__(self, name: str = "scene"):
+        self.name = name
+        self._meshes: list[trimesh.Trimesh] = []
+        self._semantic: list[np.ndarray] = []
+        self._instance: list[np.ndarray] = []
+        self._actors: list[Actor] = []
+        self._next_instance = 1
+
+    def new_instance(self) -> int:
+        """Reserve a fresh instance id (for an object made of several added parts)."""
+        iid = self._next_instance
+        self._next_instance += 1
+        return iid
+
+    def add(self, mesh: trimesh.Trimesh, semantic: str | int, instance: int | None = None) -> int:
+        """Add a static mesh (world frame) with one semantic class; returns its instance id.
+
+        ``instance=None`` gives the part a fresh instance id; pass 0 for unlabelled stuff
+        like terrain, or an id from :meth:`new_instance` to group parts into one object.
+        """
+        sid = semantic if isinstance(semantic, int) else semantic_id(semantic)
+        if instance is None:
+            instance = self.new_instance()
+        n = len(mesh.faces)
+        if n == 0:
+            return instance
+        self._meshes.append(mesh)
+        self._semantic.append(np.full(n, sid, dtype=np.int16))
+        self._instance.append(np.full(n, instance, dtype=np.int32))
+        return instance
+
+    def add_actor(self, mesh: trimesh.Trimesh, trajectory: Trajectory, semantic: str | int, name: str = "") -> int:
+        """Add a moving actor (mesh in its body frame); returns its instance id."""
+        sid = semantic if isinstance(semantic, int) else semantic_id(semantic)
+        iid = self.new_instance()
+        self._actors.append(Actor(mesh=mesh, trajectory=trajectory, instance_id=iid, semantic_id=sid, name=name))
+        return iid
+
+    def build(self, path: np.ndarray | None = None, info: dict | None = None) -> Scene:
+        """Concatenate everything added into one Scene."""
+        if not self._meshes:
+            raise ValueError(f"SceneBuilder {self.name!r}: no static mesh was added")
+        vertices, faces, offset = [], [], 0
+        for m in self._meshes:
+            vertices.append(np.asarray(m.vertices, dtype=np.float64))
+            faces.append(np.asarray(m.faces, dtype=np.int64) + offset)
+            offset += len(m.vertices)
+        mesh = trimesh.Trimesh(np.concatenate(vertices), np.concatenate(faces), process=False)
+        return Scene(
+            mesh=mesh,
+            triangle_semantic=np.concatenate(self._semantic),
+            triangle_instance=np.concatenate(self._instance),
+            actors=list(self._actors),
+            path=None if path is None else np.asarray(path, dtype=np.float64),
+            name=self.name,
+            info=dict(info or {}),
+        )
