@@ -1,0 +1,171 @@
+"""The ``voxbench`` command: generate datasets, inspect them, render scans, train, evaluate, rank."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from voxbench.generate import generate
+
+    summary = generate(args.recipe, args.output, workers=args.workers, resume=not args.no_resume,
+                       overwrite=args.overwrite, progress=not args.quiet)
+    print(summary.format())
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from voxbench.data import open_dataset
+
+    with open_dataset(args.dataset, verify=args.verify) as ds:
+        meta = dict(ds.metadata)
+        print(f"{meta['dataset_id']}  ({ds.path})")
+        print(f"  family {meta.get('family')}, voxbench {meta.get('voxbench_version')}, seed {meta.get('seed')}, "
+              f"{meta.get('points_per_voxel')} points per voxel, bias threshold {meta.get('bias_threshold_m')} m")
+        if meta.get("sensor"):
+            print(f"  sensor {meta['sensor']}")
+        names = meta.get("class_names") or []
+        for split in ds.splits:
+            df = ds[split].to_dataframe()
+            share = df["bias_label"].mean() if len(df) else 0.0
+            print(f"  {split:<6} {len(df):>8} tasks, {100 * share:5.1f}% biased")
+            if len(df) and "class_id" in df:
+                top = df["class_id"].value_counts().head(8)
+                parts = [f"{names[i] if i < len(names) else i}: {c}" for i, c in top.items()]
+                print("         classes " + ", ".join(parts))
+        if meta.get("dropped"):
+            print(f"  dropped {meta['dropped']}")
+        status = "verified" if args.verify else "not checked (use --verify)"
+        print(f"  content hash {ds.content_hash} [{status}]")
+    return 0
+
+
+def _cmd_ls(args: argparse.Namespace) -> int:
+    from voxbench.data import dataset_dir, list_datasets
+
+    rows = list_datasets()
+    if not rows:
+        print(f"no datasets in {dataset_dir()}")
+    for row in rows:
+        print(json.dumps(row) if args.json else "  ".join(str(v) for v in row.values()))
+    return 0
+
+
+def _cmd_render_scan(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from voxbench.scenes import city, forest, residential
+    from voxbench.scenes.trajectories import drive_along
+    from voxbench.sim.lidar import simulate_scan
+    from voxbench.sim.sensors import LidarModel
+    from voxbench.viz import render_scan
+
+    make = {"forest": forest.make_forest, "city": city.make_city, "residential": residential.make_residential}
+    sensor = LidarModel.preset(args.sensor)
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in args.scene:
+        scene = make[name](args.seed)
+        trajectory = drive_along(scene.path, args.speed, 3.0, mount_height_m=sensor.mount_height_m,
+                                 rng=np.random.default_rng(args.seed))
+        scan = simulate_scan(scene, sensor, trajectory, 1.0, np.random.default_rng(args.seed))
+        path = out / f"scan-{name}.png"
+        render_scan(scan, path, title=f"{name} (seed {args.seed}), {args.sensor}, {args.speed} m/s: "
+                                      f"{len(scan.points)} returns, {len(scene.mesh.faces)} triangles")
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from voxbench.training import train
+
+    card = train(args.baseline, args.data, seed=args.seed, epochs=args.epochs, out=args.out)
+    print(json.dumps(card, indent=2, default=str))
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from voxbench.leaderboard import evaluate_submission
+
+    record = evaluate_submission(args.estimator, args.data, split=args.split, out=args.out)
+    print(json.dumps(record["metrics"], indent=2, default=str))
+    return 0
+
+
+def _cmd_leaderboard(args: argparse.Namespace) -> int:
+    from voxbench.leaderboard import run_leaderboard
+
+    path = run_leaderboard(quick=args.quick, out=args.out, workers=args.workers)
+    print(f"wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``voxbench`` command."""
+    p = argparse.ArgumentParser(prog="voxbench", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    g = sub.add_parser("generate", help="generate a dataset from a recipe (generators/*.toml)")
+    g.add_argument("recipe", help="recipe file, e.g. generators/forest-mini.toml")
+    g.add_argument("-o", "--output", help="output .h5 (default: $VOXBENCH_DATA_DIR/<dataset id>.h5)")
+    g.add_argument("--workers", type=int, default=1, help="worker processes (the dataset is the same for any number)")
+    g.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    g.add_argument("--no-resume", action="store_true", help="ignore the shards of an interrupted run")
+    g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(func=_cmd_generate)
+
+    i = sub.add_parser("info", help="show a dataset's metadata, counts, class balance and hash status")
+    i.add_argument("dataset", help="a .h5 file or a dataset id (voxbench/<name>-v<N>)")
+    i.add_argument("--verify", action="store_true", help="recompute the content hash")
+    i.set_defaults(func=_cmd_info)
+
+    ls = sub.add_parser("ls", help="list the datasets in $VOXBENCH_DATA_DIR")
+    ls.add_argument("--json", action="store_true")
+    ls.set_defaults(func=_cmd_ls)
+
+    r = sub.add_parser("render-scan", help="simulate a scan of a scene and write a PNG (top-down and range image)")
+    r.add_argument("--scene", nargs="+", default=["forest", "city", "residential"], choices=["forest", "city", "residential"])
+    r.add_argument("--sensor", default="hdl64e")
+    r.add_argument("--speed", type=float, default=10.0, help="vehicle speed, m/s")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("-o", "--output", default="out", help="output folder")
+    r.set_defaults(func=_cmd_render_scan)
+
+    t = sub.add_parser("train", help="train a learned baseline, e.g. baselines/pointnet")
+    t.add_argument("baseline", help="baseline folder")
+    t.add_argument("--data", required=True, help="training dataset (.h5 or id)")
+    t.add_argument("--epochs", type=int, default=None)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", default=None, help="where to write the checkpoint and card (default: the baseline folder)")
+    t.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser("evaluate", help="score an estimator on a dataset and write a submission record")
+    e.add_argument("--estimator", required=True, help="baseline folder, module:attr, or entry-point name")
+    e.add_argument("--data", required=True, help="dataset (.h5 or id)")
+    e.add_argument("--split", default="test")
+    e.add_argument("--out", default=None, help="submission folder (default: leaderboard/submissions/<name>)")
+    e.set_defaults(func=_cmd_evaluate)
+
+    lb = sub.add_parser("leaderboard", help="generate datasets, train/load baselines, evaluate all, write leaderboard/")
+    lb.add_argument("--quick", action="store_true", help="the -mini recipes (minutes on 2 cores)")
+    lb.add_argument("--out", default="leaderboard")
+    lb.add_argument("--workers", type=int, default=1)
+    lb.set_defaults(func=_cmd_leaderboard)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``voxbench`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (FileNotFoundError, FileExistsError, ValueError, KeyError) as exc:
+        print(f"voxbench {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,309 @@
+"""Dataset recipes: the TOML files in ``generators/``, parsed and validated before any work.
+
+A recipe is data, not code: it names a task family, the scene or object source, the
+sensor, the motion and perturbation distributions, the voxel grid and the split sizes.
+Every field has a default, a unit in its name and a valid range; a misspelt or
+out-of-range field fails at load time with a message that names it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+FAMILIES = ("modelnet-uniform", "modelnet-lidar", "scene")
+SCENE_GENERATORS = ("forest", "city", "residential")
+_NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]*$")
+
+
+class RecipeError(ValueError):
+    """A recipe that cannot be used; the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class DatasetSection:
+    """[dataset]: identity and global settings."""
+
+    name: str = ""
+    version: int = 0
+    family: str = "modelnet-uniform"
+    seed: int = 0
+    points_per_voxel: int = 100
+    bias_threshold_m: float = 0.05
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class SplitsSection:
+    """[splits]: units per split (an object task, or one scan pair) and units per shard."""
+
+    train: int = 0
+    val: int = 0
+    test: int = 0
+    shard_size: int = 64
+
+
+@dataclass(frozen=True)
+class ObjectsSection:
+    """[objects]: where objects come from and how they are scaled and posed.
+
+    scale = scale_min + scale_range * r, r ~ U(0, 1) per axis (the paper: [0.3+2r, 0.3+2r, 1+5r]).
+    """
+
+    source: str = "procedural"  # "procedural" or a path to a ModelNet40 root folder
+    classes: tuple = ()  # empty: all classes of the source
+    modelnet_split: str = "train"
+    scale_min: tuple = (0.3, 0.3, 1.0)
+    scale_range: tuple = (2.0, 2.0, 5.0)
+    random_yaw: bool = True
+    random_tilt_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class MotionSection:
+    """[motion]: the object's displacement between the two scans (object families).
+
+    Uniform family: translation ~ N(0, diag(translation_sigma_m^2)).
+    LIDAR family: velocity ~ N(0, diag(velocity_sigma_mps^2)) held for dt_s
+    (the paper's generator: [10, 10, 0.3] m/s over 0.1 s).
+    """
+
+    translation_sigma_m: tuple = (0.3, 0.3, 0.3)
+    velocity_sigma_mps: tuple = (10.0, 10.0, 0.3)
+    dt_s: float = 0.1
+    sensor_moves: bool = False
+    sensor_velocity_sigma_mps: tuple = (0.0, 0.0, 0.0)
+    min_distance_m: float = 3.5
+    max_distance_m: float = 12.0
+    surface_noise_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class SceneSection:
+    """[scene]: the synthetic environment and the drive through it (scene family)."""
+
+    generator: str = "forest"
+    params: dict = field(default_factory=dict)
+    speed_mps: tuple = (11.0, 22.0)  # (min, max) of a smooth random profile; equal values: constant
+    frames_per_sequence: int = 20  # scan pairs per sequence
+    frame_stride: int = 1  # scans between keyframe and new scan
+    scan_rate_hz: float = 10.0
+    start_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class SensorSection:
+    """[sensor]: a preset of :mod:`voxbench.sim.sensors` and overrides of its fields."""
+
+    preset: str = "paper-matlab"
+    overrides: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PerturbationSection:
+    """[perturbation]: the initial-estimate error the estimators must find (scene family)."""
+
+    translation_sigma_m: tuple = (0.2, 0.2, 0.05)
+    rotation_sigma_deg: tuple = (0.2, 0.2, 1.0)  # roll, pitch, yaw
+
+
+@dataclass(frozen=True)
+class GridSection:
+    """[grid]: how the keyframe is cut into voxels (scene family)."""
+
+    kind: str = "spherical"
+    edge_m: float = 2.0  # cartesian
+    fid: int = 50  # spherical: azimuth bins; fid // 3 elevation bins
+    elevation_min_deg: float = -25.0
+    elevation_max_deg: float = 3.0
+    min_range_m: float = 3.0
+    gap_m: float = 0.5
+    pad_m: float = 0.5
+    min_points: int = 50  # a voxel needs this many points in each scan
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A validated recipe. ``text`` is the TOML exactly as read (it goes into the metadata)."""
+
+    dataset: DatasetSection
+    splits: SplitsSection
+    objects: ObjectsSection
+    motion: MotionSection
+    scene: SceneSection
+    sensor: SensorSection
+    perturbation: PerturbationSection
+    grid: GridSection
+    text: str = ""
+    path: str = ""
+
+    @property
+    def dataset_id(self) -> str:
+        """``voxbench/<name>-v<version>``."""
+        return f"voxbench/{self.dataset.name}-v{self.dataset.version}"
+
+    @property
+    def split_sizes(self) -> dict[str, int]:
+        """Units per split, only the non-empty splits, in a fixed order."""
+        sizes = {"train": self.splits.train, "val": self.splits.val, "test": self.splits.test}
+        return {k: v for k, v in sizes.items() if v > 0}
+
+    def as_dict(self) -> dict[str, Any]:
+        """Every field with its resolved value (defaults included), JSON-serialisable."""
+        out = {}
+        for f in dataclasses.fields(self):
+            if f.name in ("text", "path"):
+                continue
+            out[f.name] = dataclasses.asdict(getattr(self, f.name))
+        return out
+
+
+_SECTIONS = {
+    "dataset": DatasetSection,
+    "splits": SplitsSection,
+    "objects": ObjectsSection,
+    "motion": MotionSection,
+    "scene": SceneSection,
+    "sensor": SensorSection,
+    "perturbation": PerturbationSection,
+    "grid": GridSection,
+}
+
+
+def _fail(where: str, msg: str) -> None:
+    raise RecipeError(f"{where}: {msg}")
+
+
+def _coerce(where: str, key: str, default: Any, value: Any) -> Any:
+    """Check ``value`` against the type of the field's default and convert it."""
+    name = f"{where}.{key}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            _fail(name, f"expected true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail(name, f"expected an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(name, f"expected a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            _fail(name, f"expected a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            _fail(name, f"expected a list, got {value!r}")
+        if default and len(value) != len(default):
+            _fail(name, f"expected {len(default)} values, got {len(value)}")
+        if default and isinstance(default[0], (int, float)):
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                _fail(name, f"expected numbers, got {value!r}")
+            return tuple(float(v) for v in value)
+        return tuple(value)
+    if isinstance(default, dict):
+        if not isinstance(value, dict):
+            _fail(name, f"expected a table, got {value!r}")
+        return dict(value)
+    return value
+
+
+def _build_section(where: str, cls, table: dict) -> Any:
+    defaults = cls()
+    names = [f.name for f in dataclasses.fields(cls)]
+    kwargs = {}
+    for key, value in table.items():
+        if key not in names:
+            hint = difflib.get_close_matches(key, names, n=1)
+            _fail(f"{where}.{key}", "unknown field" + (f" (did you mean {hint[0]!r}?)" if hint else f"; known: {', '.join(names)}"))
+        kwargs[key] = _coerce(where, key, getattr(defaults, key), value)
+    return cls(**kwargs)
+
+
+def _check_ranges(r: Recipe, where: str) -> None:
+    def need(cond: bool, fld: str, msg: str) -> None:
+        if not cond:
+            _fail(f"{where}: {fld}", msg)
+
+    d = r.dataset
+    need(bool(_NAME_RE.match(d.name)), "dataset.name", f"must be lower-case letters, digits, '-' or '_', got {d.name!r}")
+    need(d.version >= 0, "dataset.version", f"must be >= 0, got {d.version}")
+    need(d.family in FAMILIES, "dataset.family", f"must be one of {FAMILIES}, got {d.family!r}")
+    need(d.seed >= 0, "dataset.seed", f"must be >= 0, got {d.seed}")
+    need(4 <= d.points_per_voxel <= 4096, "dataset.points_per_voxel", f"must be in [4, 4096], got {d.points_per_voxel}")
+    need(0 < d.bias_threshold_m < 10, "dataset.bias_threshold_m", f"must be in (0, 10) m, got {d.bias_threshold_m}")
+    s = r.splits
+    for name in ("train", "val", "test"):
+        need(getattr(s, name) >= 0, f"splits.{name}", f"must be >= 0, got {getattr(s, name)}")
+    need(s.train + s.val + s.test > 0, "splits", "all splits are empty")
+    need(s.shard_size >= 1, "splits.shard_size", f"must be >= 1, got {s.shard_size}")
+    o = r.objects
+    need(all(v > 0 for v in o.scale_min), "objects.scale_min", f"must be positive, got {o.scale_min}")
+    need(all(v >= 0 for v in o.scale_range), "objects.scale_range", f"must be >= 0, got {o.scale_range}")
+    need(o.modelnet_split in ("train", "test"), "objects.modelnet_split", f"must be 'train' or 'test', got {o.modelnet_split!r}")
+    m = r.motion
+    need(all(v >= 0 for v in m.translation_sigma_m), "motion.translation_sigma_m", "must be >= 0")
+    need(all(v >= 0 for v in m.velocity_sigma_mps), "motion.velocity_sigma_mps", "must be >= 0")
+    need(0 < m.dt_s <= 10, "motion.dt_s", f"must be in (0, 10] s, got {m.dt_s}")
+    need(0 < m.min_distance_m < m.max_distance_m, "motion.min_distance_m", "must be positive and below motion.max_distance_m")
+    sc = r.scene
+    need(sc.generator in SCENE_GENERATORS, "scene.generator", f"must be one of {SCENE_GENERATORS}, got {sc.generator!r}")
+    need(len(sc.speed_mps) == 2 and 0 <= sc.speed_mps[0] <= sc.speed_mps[1] <= 60, "scene.speed_mps", f"must be [min, max] with 0 <= min <= max <= 60 m/s, got {sc.speed_mps}")
+    need(sc.frames_per_sequence >= 1, "scene.frames_per_sequence", f"must be >= 1, got {sc.frames_per_sequence}")
+    need(sc.frame_stride >= 1, "scene.frame_stride", f"must be >= 1, got {sc.frame_stride}")
+    need(0 < sc.scan_rate_hz <= 100, "scene.scan_rate_hz", f"must be in (0, 100] Hz, got {sc.scan_rate_hz}")
+    p = r.perturbation
+    need(all(v >= 0 for v in p.translation_sigma_m), "perturbation.translation_sigma_m", "must be >= 0")
+    need(all(0 <= v <= 10 for v in p.rotation_sigma_deg), "perturbation.rotation_sigma_deg", "must be in [0, 10] degrees")
+    g = r.grid
+    need(g.kind in ("spherical", "cartesian"), "grid.kind", f"must be 'spherical' or 'cartesian', got {g.kind!r}")
+    need(g.edge_m > 0, "grid.edge_m", f"must be > 0, got {g.edge_m}")
+    need(3 <= g.fid <= 3600, "grid.fid", f"must be in [3, 3600], got {g.fid}")
+    need(-90 <= g.elevation_min_deg < g.elevation_max_deg <= 90, "grid.elevation_min_deg", "must satisfy -90 <= min < max <= 90")
+    need(g.min_range_m >= 0, "grid.min_range_m", f"must be >= 0, got {g.min_range_m}")
+    need(g.min_points >= 3, "grid.min_points", f"must be >= 3, got {g.min_points}")
+
+
+def parse_recipe(text: str, *, path: str = "<recipe>") -> Recipe:
+    """Parse and validate recipe TOML text; raises :class:`RecipeError` naming the field."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise RecipeError(f"{path}: not valid TOML: {exc}") from None
+    unknown = sorted(set(raw) - set(_SECTIONS))
+    if unknown:
+        hint = difflib.get_close_matches(unknown[0], list(_SECTIONS), n=1)
+        _fail(f"{path}: [{unknown[0]}]", "unknown section" + (f" (did you mean [{hint[0]}]?)" if hint else ""))
+    sections = {}
+    for key, cls in _SECTIONS.items():
+        table = raw.get(key, {})
+        if not isinstance(table, dict):
+            _fail(f"{path}: {key}", "must be a table")
+        sections[key] = _build_section(f"{path}: {key}", cls, table)
+    recipe = Recipe(**sections, text=text, path=str(path))
+    _check_ranges(recipe, path)
+    if recipe.dataset.family != "modelnet-uniform":
+        from voxbench.sim.sensors import LidarModel
+
+        try:
+            LidarModel.preset(recipe.sensor.preset, **recipe.sensor.overrides)
+        except (KeyError, ValueError, TypeError) as exc:
+            _fail(f"{path}: sensor", str(exc))
+    return recipe
+
+
+def load_recipe(path_or_text: str | Path) -> Recipe:
+    """Load a recipe from a ``.toml`` file (or from TOML text containing a newline)."""
+    if isinstance(path_or_text, str) and "\n" in path_or_text:
+        return parse_recipe(path_or_text)
+    path = Path(path_or_text)
+    if not path.is_file():
+        raise RecipeError(f"{path}: recipe file not found")
+    return parse_recipe(path.read_text(), path=str(path))
