@@ -14,6 +14,7 @@ per voxel -> truth, D2D estimates, bias label, causes.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -102,6 +103,21 @@ def dominant_label(labels: np.ndarray, voxel_of: np.ndarray, n_voxels: int, n_la
 def surface_keys(triangle: np.ndarray, actor: np.ndarray) -> np.ndarray:
     """An int64 key per return naming the surface hit: the triangle, of the static mesh or of an actor."""
     return (actor.astype(np.int64) + 1) << 40 | triangle.astype(np.int64)
+
+
+def voxel_subset(vox, keep: np.ndarray):
+    """The voxels ``keep`` of a Voxelization (bounds, centres, cells; ``voxel_of`` left as is)."""
+    return dataclasses.replace(vox, bounds_lo=vox.bounds_lo[keep], bounds_hi=vox.bounds_hi[keep],
+                               centers=vox.centers[keep], cell=vox.cell[keep])
+
+
+def ground_quad(z_m: float, half_size_m: float):
+    """A flat square of ground (two triangles) at height ``z_m``, centred under the sensor."""
+    import trimesh
+
+    h = half_size_m
+    v = np.array([[-h, -h, z_m], [h, -h, z_m], [h, h, z_m], [-h, h, z_m]])
+    return trimesh.Trimesh(v, np.array([[0, 1, 2], [0, 2, 3]]), process=False)
 
 
 def fill_labels(tasks: dict, threshold_m: float) -> None:
@@ -200,7 +216,7 @@ def sample_surface(mesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, 
 def _object_task(recipe: Recipe, ref: np.ndarray, new: np.ndarray, overlap: float, t_true: np.ndarray,
                  class_id: int, rng: np.random.Generator, extra: dict) -> dict:
     """One object task from the full keyframe and new clouds (object frame == voxel)."""
-    from voxbench.voxels import CartesianGrid, compact_mask, eigen_axes, voxel_statistics
+    from voxbench.voxels import CartesianGrid, Voxelization, compact_mask, eigen_axes, voxel_statistics
 
     n = recipe.dataset.points_per_voxel
     both = np.concatenate([ref, new])
@@ -210,8 +226,9 @@ def _object_task(recipe: Recipe, ref: np.ndarray, new: np.ndarray, overlap: floa
     s_ref = voxel_statistics(ref, zeros_ref, 1)
     s_new = voxel_statistics(new, zeros_new, 1)
     eigvals, U = eigen_axes(s_ref.cov)
-    vox = CartesianGrid(edge_m=float(np.max(hi - lo))).box_voxelization(lo[None], hi[None])
-    L = compact_mask(vox, s_ref.mean, eigvals, U)
+    box = Voxelization(voxel_of=zeros_ref, bounds_lo=lo[None], bounds_hi=hi[None], centers=((lo + hi) / 2)[None],
+                       kind="cartesian", grid=CartesianGrid(edge_m=float(np.max(hi - lo))), cell=np.zeros(1, np.int64))
+    L = compact_mask(box, s_ref.mean, eigvals, U)
     i_ref = sample_per_voxel(zeros_ref, np.array([0]), n, rng)[0]
     i_new = sample_per_voxel(zeros_new, np.array([0]), n, rng)[0]
     origin = s_ref.mean[0]
@@ -294,8 +311,9 @@ def build_lidar_object_unit(recipe: Recipe, split: str, index: int, attempts: in
         obj_traj = Trajectory(times, [make_pose(translation=base + velocity * t) for t in times])
         sen_traj = Trajectory(times, [make_pose(translation=sensor_velocity * t) for t in times])
         builder = SceneBuilder("object")
+        builder.add(ground_quad(-sensor.mount_height_m, 2 * m.max_distance_m + 10), "ground", instance=0)
         builder.add_actor(mesh, obj_traj, "object", name="object")
-        scene = builder.build_actors_only()
+        scene = builder.build()
         key = surface_keys
         scans = [simulate_scan(scene, sensor, sen_traj, t, rng) for t in (0.0, m.dt_s)]
         on_obj = [s.actor >= 0 for s in scans]
@@ -421,7 +439,7 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
         return unit
     eigvals, U = eigen_axes(s_ref.cov[keep])
     mean_ref, mean_new = s_ref.mean[keep], s_new.mean[keep]
-    L = compact_mask(vox.subset(keep), mean_ref, eigvals, U)
+    L = compact_mask(voxel_subset(vox, keep), mean_ref, eigvals, U)
     # sample N points per voxel in each scan, in the voxel-local frame
     i_ref = sample_per_voxel(vox.voxel_of, keep, n, rng)
     i_new = sample_per_voxel(vox_new, keep, n, rng)
