@@ -216,7 +216,7 @@ def sample_surface(mesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, 
 def _object_task(recipe: Recipe, ref: np.ndarray, new: np.ndarray, overlap: float, t_true: np.ndarray,
                  class_id: int, rng: np.random.Generator, extra: dict) -> dict:
     """One object task from the full keyframe and new clouds (object frame == voxel)."""
-    from voxbench.voxels import CartesianGrid, Voxelization, compact_mask, eigen_axes, voxel_statistics
+    from voxbench.voxels import eigen_axes, voxel_statistics
 
     n = recipe.dataset.points_per_voxel
     both = np.concatenate([ref, new])
@@ -226,9 +226,9 @@ def _object_task(recipe: Recipe, ref: np.ndarray, new: np.ndarray, overlap: floa
     s_ref = voxel_statistics(ref, zeros_ref, 1)
     s_new = voxel_statistics(new, zeros_new, 1)
     eigvals, U = eigen_axes(s_ref.cov)
-    box = Voxelization(voxel_of=zeros_ref, bounds_lo=lo[None], bounds_hi=hi[None], centers=((lo + hi) / 2)[None],
-                       kind="cartesian", grid=CartesianGrid(edge_m=float(np.max(hi - lo))), cell=np.zeros(1, np.int64))
-    L = compact_mask(box, s_ref.mean, eigvals, U)
+    # The whole object lies inside its voxel, so no axis is cut short by the grid: the ICET
+    # rule's test (mean +/- 3 sigma outside the voxel) is about truncation and does not apply.
+    L = np.ones((1, 3), dtype=bool)
     i_ref = sample_per_voxel(zeros_ref, np.array([0]), n, rng)[0]
     i_new = sample_per_voxel(zeros_new, np.array([0]), n, rng)[0]
     origin = s_ref.mean[0]
@@ -400,6 +400,28 @@ def random_perturbation(sigma_t_m, sigma_rot_deg, rng: np.random.Generator) -> n
     return make_pose(rot, np.asarray(sigma_t_m) * rng.standard_normal(3))
 
 
+def perturbed_placement(T_keyframe_new: np.ndarray, T_perturbation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the new scan is placed, and the correction that undoes the perturbation.
+
+    T_keyframe_new: (4, 4) true pose of the new sensor in the keyframe frame.
+    T_perturbation: (4, 4) initial-estimate error, applied in the new sensor's frame.
+    Returns ``T_init = T_keyframe_new @ T_perturbation`` (the pose the new scan is placed by)
+    and ``T_correction`` with ``T_correction @ T_init = T_keyframe_new``: applied to the
+    placed points (keyframe frame), it aligns them with the keyframe.
+    """
+    T_init = T_keyframe_new @ T_perturbation
+    return T_init, T_keyframe_new @ np.linalg.inv(T_init)
+
+
+def translation_at(T_correction: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Displacement (B, 3) that ``T_correction`` gives each of ``points`` (B, 3): R p + t - p.
+
+    At a voxel's new-scan mean this is ``t_true``: adding it to the new points moves
+    their mean exactly where the rigid correction moves it.
+    """
+    return points @ T_correction[:3, :3].T + T_correction[:3, 3] - points
+
+
 def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     """One scan pair of a sequence, cut into keyframe voxels (see the module docstring)."""
     from voxbench.voxels import compact_mask, eigen_axes, voxel_statistics
@@ -413,8 +435,7 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     # place the new scan in the keyframe frame by the true pose composed with a perturbation
     T_key_new = np.linalg.inv(key.pose) @ new.pose
     T_pert = random_perturbation(recipe.perturbation.translation_sigma_m, recipe.perturbation.rotation_sigma_deg, rng)
-    T_init = T_key_new @ T_pert
-    T_corr = T_key_new @ np.linalg.inv(T_pert) @ np.linalg.inv(T_key_new)
+    T_init, T_corr = perturbed_placement(T_key_new, T_pert)
     x_ref = key.points
     x_new = new.points @ T_init[:3, :3].T + T_init[:3, 3]
     # voxelise the keyframe, put the new scan in the same voxels
@@ -446,7 +467,7 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     p_ref = x_ref[i_ref] - mean_ref[:, None, :]
     p_new = x_new[i_new] - mean_ref[:, None, :]
     # truth: the correction's displacement at the new points' mean
-    t_true = mean_new @ T_corr[:3, :3].T + T_corr[:3, 3] - mean_new
+    t_true = translation_at(T_corr, mean_new)
     # causes
     remap = np.full(n_vox, -1, dtype=np.int64)
     remap[keep] = np.arange(len(keep))

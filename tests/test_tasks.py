@@ -1,0 +1,95 @@
+"""Task building: sampling, truth under a known perturbation, bias labels on constructed objects."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from voxbench.recipes import parse_recipe
+from voxbench.scenes.base import make_pose
+from voxbench.tasks import (
+    _object_task,
+    fill_labels,
+    perturbed_placement,
+    sample_per_voxel,
+    translation_at,
+)
+from pathlib import Path
+
+GENERATORS = Path(__file__).resolve().parents[1] / "generators"
+
+
+def test_sample_per_voxel_draws_without_replacement_when_enough_and_keeps_all_when_not():
+    rng = np.random.default_rng(0)
+    voxel_of = np.array([0] * 10 + [1] * 3 + [-1] * 4 + [2] * 5)
+    idx = sample_per_voxel(voxel_of, np.array([0, 1, 2]), 5, rng)
+    assert idx.shape == (3, 5)
+    assert np.all(voxel_of[idx[0]] == 0) and len(set(idx[0])) == 5  # 10 points: no repeats
+    assert set(idx[1]) == {10, 11, 12}  # 3 points: all kept, the rest drawn again
+    assert sorted(idx[2]) == [17, 18, 19, 20, 21]  # exactly 5: each once
+
+
+def test_sample_per_voxel_rejects_an_empty_voxel():
+    with pytest.raises(ValueError, match="no points"):
+        sample_per_voxel(np.array([0, 0]), np.array([0, 1]), 2, np.random.default_rng(0))
+
+
+def test_correction_undoes_the_perturbation_and_t_true_aligns_the_means():
+    T_kn = make_pose(Rotation.from_euler("z", 10, degrees=True).as_matrix(), [1.5, 0.2, 0.0])
+    T_p = make_pose(Rotation.from_euler("xyz", [0.3, -0.2, 1.0], degrees=True).as_matrix(), [0.1, -0.2, 0.03])
+    T_init, T_corr = perturbed_placement(T_kn, T_p)
+    rng = np.random.default_rng(1)
+    p = rng.normal(size=(50, 3)) * 5  # points in the new sensor frame
+    truth = p @ T_kn[:3, :3].T + T_kn[:3, 3]
+    placed = p @ T_init[:3, :3].T + T_init[:3, 3]
+    np.testing.assert_allclose(placed @ T_corr[:3, :3].T + T_corr[:3, 3], truth, atol=1e-12)
+    # t_true at the mean: adding it to the placed points moves their mean onto the true mean
+    m = placed.mean(axis=0, keepdims=True)
+    np.testing.assert_allclose(m + translation_at(T_corr, m), truth.mean(axis=0, keepdims=True), atol=1e-12)
+    # a pure translation perturbation gives t_true = -(its translation rotated into the keyframe)
+    _, T_corr2 = perturbed_placement(T_kn, make_pose(translation=[0.2, 0, 0]))
+    np.testing.assert_allclose(translation_at(T_corr2, m)[0], -T_kn[:3, :3] @ [0.2, 0, 0], atol=1e-12)
+
+
+def _sphere(n, rng, radius=1.0):
+    v = rng.normal(size=(n, 3))
+    return radius * v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+@pytest.fixture
+def recipe():
+    return parse_recipe((GENERATORS / "modelnet40-uniform-mini.toml").read_text())
+
+
+def _labelled(recipe, ref, new, t_true):
+    task = _object_task(recipe, ref, new, 1.0, t_true, 0, np.random.default_rng(0), {"incidence_rad": 0.0, "frame": 0})
+    values = {k: np.asarray(v)[None] for k, v in task.items()}
+    fill_labels(values, recipe.dataset.bias_threshold_m)
+    return values
+
+
+def test_half_shadowed_object_is_labelled_biased_and_fully_visible_one_is_not(recipe):
+    rng = np.random.default_rng(2)
+    d = np.array([0.3, -0.1, 0.05])
+    ref = _sphere(20000, rng)
+    full = _sphere(20000, rng) + d
+    half = _sphere(40000, rng)
+    half = half[half[:, 0] > 0][:20000] + d  # the new scan sees only the x > 0 hemisphere
+    visible = _labelled(recipe, ref, full, -d)
+    shadowed = _labelled(recipe, ref, half, -d)
+    assert not visible["bias_label"][0]
+    assert shadowed["bias_label"][0]
+    # the hemisphere's centroid sits r/2 = 0.5 m along +x: the D2D error is -0.5 m in x
+    np.testing.assert_allclose(shadowed["err_full"][0], [-0.5, 0, 0], atol=0.02)
+    np.testing.assert_allclose(visible["d2d_full"][0], -d, atol=0.02)
+
+
+def test_object_task_points_are_in_the_voxel_local_frame(recipe):
+    rng = np.random.default_rng(3)
+    ref = _sphere(5000, rng) + [4.0, 1.0, 0.0]
+    new = _sphere(5000, rng) + [4.2, 1.0, 0.0]
+    v = _labelled(recipe, ref, new, np.array([-0.2, 0, 0]))
+    np.testing.assert_allclose(v["mean_ref"][0], ref.mean(axis=0))
+    assert v["points_ref"].shape == (1, 100, 3)
+    np.testing.assert_allclose(v["points_ref"][0].mean(axis=0), 0, atol=0.25)
+    np.testing.assert_allclose(v["d2d_sampled"][0], v["points_ref"][0].mean(0) - v["points_new"][0].mean(0))
+    assert v["L"].all()  # a compact blob inside its box: every axis observable
