@@ -335,3 +335,15 @@ def test_spherical_compact_rule_uses_range_azimuth_and_elevation_bounds():
     for half, expect in zip(hl, ([True, True, True], [False, False, False])):
         L = compact_mask(vox, mean, ((half / 3) ** 2)[None], U)
         np.testing.assert_array_equal(L[0], expect)
+
+
+def test_subset_renumbers_voxels_and_assign_fills_only_kept_ones():
+    grid = CartesianGrid(1.0, min_points=1)
+    pts = np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5], [2.5, 0.5, 0.5], [9.0, 9.0, 9.0]])
+    vox = grid.fit(pts)
+    sub = vox.subset([2, 0])
+    np.testing.assert_array_equal(sub.voxel_of, [1, -1, 0, -1])
+    np.testing.assert_array_equal(sub.assign(pts), [1, -1, 0, -1])
+    sph_vox = GRID.fit(sph([5.0, 5.1, 5.2, 7.0, 7.1, 7.2], np.deg2rad([15.0] * 3 + [75.0] * 3), 0.05))
+    sph_sub = sph_vox.subset([1])
+    np.testing.assert_array_equal(sph_sub.assign(sph([5.1, 7.1], np.deg2rad([15.0, 75.0]), 0.05)), [-1, 0])

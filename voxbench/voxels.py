@@ -134,6 +134,29 @@ class Voxelization:
         hi = self.bounds_hi[v]
         return ok & np.all((coords >= lo) & (coords <= hi), axis=1)
 
+    def subset(self, keep) -> "Voxelization":
+        """The voxels ``keep`` ((K,) int indices, ascending or not) as a new Voxelization.
+
+        Voxel ``keep[i]`` becomes voxel ``i``; ``voxel_of`` is renumbered (points of dropped
+        voxels get -1), and ``assign`` then fills only the kept voxels.
+        """
+        keep = np.asarray(keep, dtype=np.int64).reshape(-1)
+        if keep.size and (keep.min() < 0 or keep.max() >= self.n_voxels):
+            raise ValueError(f"keep: indices must be in [0, {self.n_voxels}), got {keep.min()}..{keep.max()}")
+        if np.unique(keep).size != keep.size:
+            raise ValueError("keep: indices must be distinct")
+        remap = np.full(self.n_voxels + 1, -1, dtype=np.int64)
+        remap[keep] = np.arange(keep.size, dtype=np.int64)
+        return Voxelization(
+            voxel_of=remap[self.voxel_of],  # -1 indexes the trailing -1
+            bounds_lo=self.bounds_lo[keep],
+            bounds_hi=self.bounds_hi[keep],
+            centers=self.centers[keep],
+            kind=self.kind,
+            grid=self.grid,
+            cell=self.cell[keep],
+        )
+
     def contains_points(self, points, voxel) -> np.ndarray:
         """Whether cartesian points (Q, 3), keyframe frame, lie inside voxels ``voxel`` (Q,): (Q,) bool."""
         return self.contains_grid_coords(self.to_grid_coords(points), voxel)
@@ -230,10 +253,11 @@ class CartesianGrid:
         out = np.full(points.shape[0], -1, dtype=np.int64)
         if vox.n_voxels == 0:
             return out
-        pos = np.searchsorted(vox.cell, keys)
-        pos_c = np.minimum(pos, vox.n_voxels - 1)
-        hit = ok & (vox.cell[pos_c] == keys)
-        out[hit] = pos_c[hit]
+        order = np.argsort(vox.cell, kind="stable")  # cells are sorted after fit, maybe not after subset
+        cells = vox.cell[order]
+        pos = np.minimum(np.searchsorted(cells, keys), vox.n_voxels - 1)
+        hit = ok & (cells[pos] == keys)
+        out[hit] = order[pos[hit]]
         return out
 
 
