@@ -14,7 +14,6 @@ per voxel -> truth, D2D estimates, bias label, causes.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -103,12 +102,6 @@ def dominant_label(labels: np.ndarray, voxel_of: np.ndarray, n_voxels: int, n_la
 def surface_keys(triangle: np.ndarray, actor: np.ndarray) -> np.ndarray:
     """An int64 key per return naming the surface hit: the triangle, of the static mesh or of an actor."""
     return (actor.astype(np.int64) + 1) << 40 | triangle.astype(np.int64)
-
-
-def voxel_subset(vox, keep: np.ndarray):
-    """The voxels ``keep`` of a Voxelization (bounds, centres, cells; ``voxel_of`` left as is)."""
-    return dataclasses.replace(vox, bounds_lo=vox.bounds_lo[keep], bounds_hi=vox.bounds_hi[keep],
-                               centers=vox.centers[keep], cell=vox.cell[keep])
 
 
 def ground_quad(z_m: float, half_size_m: float):
@@ -460,7 +453,7 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
         return unit
     eigvals, U = eigen_axes(s_ref.cov[keep])
     mean_ref, mean_new = s_ref.mean[keep], s_new.mean[keep]
-    L = compact_mask(voxel_subset(vox, keep), mean_ref, eigvals, U)
+    L = compact_mask(vox.subset(keep), mean_ref, eigvals, U)
     # sample N points per voxel in each scan, in the voxel-local frame
     i_ref = sample_per_voxel(vox.voxel_of, keep, n, rng)
     i_new = sample_per_voxel(vox_new, keep, n, rng)
