@@ -47,6 +47,8 @@ from typing import Any, Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from voxbench.d2d import monitor_statistic  # |L U^T (x_dnn - d2d_full)|, the one definition
+
 DEFAULT_MAX_ITERATIONS = 30
 DEFAULT_TOL_M = 1e-7
 DEFAULT_CONDITION_THRESHOLD = 1e-5
@@ -382,21 +384,12 @@ def place_new_scan(batch, T: np.ndarray):
     return out
 
 
-def monitor_statistic(translation: np.ndarray, d2d_full: np.ndarray, U: np.ndarray, L: np.ndarray) -> np.ndarray:
-    """The paper's monitor statistic ``|L U^T (x_DNN - x_D2D)|`` per voxel.
-
-    translation: (V, 3) a learned per-voxel estimate, keyframe frame, m; d2d_full: (V, 3);
-    U: (V, 3, 3); L: (V, 3) bool. Returns (V,) float64, m.
-    """
-    diff = np.asarray(translation, dtype=np.float64) - np.asarray(d2d_full, dtype=np.float64)
-    return np.linalg.norm(np.einsum("vji,vj->vi", U, diff) * L, axis=1)
-
-
 def monitor_filter(estimator, threshold_m: float) -> VoxelFilter:
     """A voxel filter that rejects voxels where a translation estimator disagrees with D2D (the DNN filter).
 
     estimator: an object with ``predict(batch)`` returning a Prediction (``.translation``
     (V, 3)), or a callable ``batch -> (V, 3)`` array; threshold_m: the alert limit T, m.
+    The statistic is :func:`voxbench.d2d.monitor_statistic`.
     The filter moves ``voxels.batch``'s new scan to the preliminary solution
     (:func:`place_new_scan`, as the paper feeds the DNN after a preliminary D2D convergence),
     predicts, and keeps voxels whose :func:`monitor_statistic` is ``<= threshold_m``.

@@ -1,0 +1,556 @@
+"""Scores estimators: per-voxel translation error, bias-detection ROC, and scan-registration (trajectory) error.
+
+An :class:`Evaluator` is built for one task (``"translation"``, ``"detection"`` or
+``"registration"``), states its ``expected_input_format`` and returns a dict of named
+scalar metrics from :meth:`Evaluator.eval`, as OGB's evaluators do. The functions it
+calls are public too, for tables and plots:
+
+- translation: :func:`translation_error_table` (one row per voxel), :func:`translation_metrics`,
+  :func:`group_metrics` (a tidy table by class, range band and cause);
+- detection: :func:`roc_table`, :func:`tpr_at_fpr`, :func:`false_alarm_tradeoff`, :func:`detection_metrics`
+  (ROC, AUC and AP from scikit-learn);
+- registration: :func:`pose_errors`, :func:`nees`, :func:`frame_error_table`, :func:`trajectory_metrics`,
+  :func:`sequence_metrics`.
+
+Conventions (DESIGN.md): errors are ``prediction - t_true`` in the keyframe frame, metres;
+the compact error is ``L U^T e`` (eigen frame of the keyframe voxel, masked axes 0);
+a higher bias score means "more likely biased". A pose error compares an estimated
+correction ``T_est`` with the true ``T_true`` (both 4x4, keyframe frame):
+``e_t = t_est - t_true`` (x forward) and ``e_r = Log(R_est R_true^T)`` (rotation vector,
+rad), the same parameters ``(tx, ty, tz, rx, ry, rz)`` in which
+:func:`voxbench.registration.solve_scan` predicts its covariance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+import pandas as pd
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+from sklearn.metrics import average_precision_score, roc_auc_score, roc_curve
+
+from voxbench.d2d import compact
+
+DEFAULT_FPR_TARGETS: tuple[float, ...] = (0.01, 0.05)
+DEFAULT_FALSE_ALARM_RATE = 0.05
+DEFAULT_SIGMA_BOUND = 2.0
+DEFAULT_RANGE_BINS_M: tuple[float, ...] = (0.0, 10.0, 20.0, 40.0, np.inf)
+
+
+# --------------------------------------------------------------------------------------
+# input checks
+# --------------------------------------------------------------------------------------
+
+
+def _array(value, name: str, shape: tuple, dtype=np.float64) -> np.ndarray:
+    """``value`` as an array of ``dtype`` whose shape matches ``shape`` (None = any size)."""
+    if value is None:
+        raise ValueError(f"evaluation: input {name!r} is missing")
+    a = np.asarray(value)
+    if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape)):
+        want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"evaluation: input {name!r} has shape {a.shape}, expected {want}")
+    if dtype is bool:
+        if a.dtype != bool:
+            if not np.isin(a, (0, 1)).all():
+                raise ValueError(f"evaluation: input {name!r} must be boolean (or 0/1), got dtype {a.dtype}")
+            a = a.astype(bool)
+        return a
+    a = a.astype(dtype, copy=False)
+    if not np.isfinite(a).all():
+        bad = int(np.count_nonzero(~np.isfinite(a).reshape(len(a), -1).all(axis=1)))
+        raise ValueError(f"evaluation: input {name!r} has non-finite values in {bad} of {len(a)} items")
+    return a
+
+
+def _same_length(**arrays: np.ndarray) -> int:
+    lengths = {k: len(v) for k, v in arrays.items()}
+    if len(set(lengths.values())) > 1:
+        raise ValueError(f"evaluation: inputs have different lengths {lengths}")
+    n = next(iter(lengths.values()))
+    if n == 0:
+        raise ValueError(f"evaluation: inputs {sorted(lengths)} are empty")
+    return n
+
+
+# --------------------------------------------------------------------------------------
+# per-voxel translation error
+# --------------------------------------------------------------------------------------
+
+
+def translation_error_table(translation, t_true, U, L) -> pd.DataFrame:
+    """One row per voxel with its full and compact translation errors.
+
+    translation: (B, 3) predicted translation, keyframe frame, m; t_true: (B, 3) truth, m;
+    U: (B, 3, 3); L: (B, 3) bool. Columns: ``err_x_m, err_y_m, err_z_m`` (full error
+    ``translation - t_true``), ``err_full_m`` (its norm), ``err_compact_0_m .. _2_m``
+    (``L U^T e``, eigen frame, ascending eigenvalue) and ``err_compact_m`` (its norm).
+    """
+    pred = _array(translation, "translation", (None, 3))
+    truth = _array(t_true, "t_true", (None, 3))
+    U = _array(U, "U", (None, 3, 3))
+    L = _array(L, "L", (None, 3), bool)
+    _same_length(translation=pred, t_true=truth, U=U, L=L)
+    e = pred - truth
+    c = compact(e, U, L)
+    return pd.DataFrame(
+        {
+            "err_x_m": e[:, 0], "err_y_m": e[:, 1], "err_z_m": e[:, 2],
+            "err_full_m": np.linalg.norm(e, axis=1),
+            "err_compact_0_m": c[:, 0], "err_compact_1_m": c[:, 1], "err_compact_2_m": c[:, 2],
+            "err_compact_m": np.linalg.norm(c, axis=1),
+        }
+    )
+
+
+def _summarise_errors(errors: pd.DataFrame) -> dict[str, float]:
+    """RMS (norm and x, y, z), median and p95 of the full and compact error norms."""
+    out = {
+        "n": int(len(errors)),
+        "rms_full_m": float(np.sqrt(np.mean(errors["err_full_m"].to_numpy() ** 2))),
+        "rms_full_x_m": float(np.sqrt(np.mean(errors["err_x_m"].to_numpy() ** 2))),
+        "rms_full_y_m": float(np.sqrt(np.mean(errors["err_y_m"].to_numpy() ** 2))),
+        "rms_full_z_m": float(np.sqrt(np.mean(errors["err_z_m"].to_numpy() ** 2))),
+        "median_full_m": float(np.median(errors["err_full_m"])),
+        "p95_full_m": float(np.percentile(errors["err_full_m"], 95)),
+        "rms_compact_m": float(np.sqrt(np.mean(errors["err_compact_m"].to_numpy() ** 2))),
+        "median_compact_m": float(np.median(errors["err_compact_m"])),
+        "p95_compact_m": float(np.percentile(errors["err_compact_m"], 95)),
+    }
+    return out
+
+
+def translation_metrics(translation, t_true, U, L) -> dict[str, float]:
+    """Per-voxel translation error metrics (the paper's Table I, in metres).
+
+    translation, t_true: (B, 3) float64, keyframe frame, m; U: (B, 3, 3); L: (B, 3) bool.
+    Returns ``n``, ``rms_full_m`` = sqrt(mean |e|^2), ``rms_full_{x,y,z}_m``, ``median_full_m``,
+    ``p95_full_m`` of ``|e|`` with ``e = translation - t_true``, and ``rms_compact_m``,
+    ``median_compact_m``, ``p95_compact_m`` of ``|L U^T e|``.
+    """
+    return _summarise_errors(translation_error_table(translation, t_true, U, L))
+
+
+@dataclass(frozen=True)
+class GroupBins:
+    """How :func:`group_metrics` cuts per-task metadata into groups (all thresholds in one place).
+
+    range_bins_m: edges of the range bands of ``range_m`` (m, left-closed);
+    moving_share_gt: a voxel is "moving" when ``moving_share`` exceeds it;
+    overlap_lt: "low overlap" when ``overlap`` is below it;
+    foliage_share_gt: "foliage" when ``foliage_share`` exceeds it.
+    """
+
+    range_bins_m: tuple[float, ...] = DEFAULT_RANGE_BINS_M
+    moving_share_gt: float = 0.0
+    overlap_lt: float = 0.8
+    foliage_share_gt: float = 0.5
+
+
+def _group_keys(meta: pd.DataFrame, bins: GroupBins) -> dict[str, pd.Series]:
+    """grouping name -> per-task level (strings), for the columns ``meta`` has."""
+    keys: dict[str, pd.Series] = {"all": pd.Series("all", index=meta.index)}
+    if "class_id" in meta:
+        keys["class_id"] = meta["class_id"].astype(int).astype(str)
+    if "range_m" in meta:
+        band = pd.cut(meta["range_m"].astype(float), bins=list(bins.range_bins_m), right=False)
+        keys["range_band_m"] = band.astype(str)
+    if "moving_share" in meta:
+        keys[f"moving_share>{bins.moving_share_gt:g}"] = (meta["moving_share"] > bins.moving_share_gt).astype(str)
+    if "overlap" in meta:
+        keys[f"overlap<{bins.overlap_lt:g}"] = (meta["overlap"] < bins.overlap_lt).astype(str)
+    if "foliage_share" in meta:
+        keys[f"foliage_share>{bins.foliage_share_gt:g}"] = (meta["foliage_share"] > bins.foliage_share_gt).astype(str)
+    return keys
+
+
+def group_metrics(
+    meta: pd.DataFrame,
+    translation=None,
+    t_true=None,
+    U=None,
+    L=None,
+    *,
+    bias_score=None,
+    bias_label=None,
+    bins: GroupBins = GroupBins(),
+) -> pd.DataFrame:
+    """Metrics broken down by groups of voxels: a tidy table, one row per (grouping, level).
+
+    meta: per-task metadata, B rows in task order (e.g. ``VoxelSplit.to_dataframe()``); used
+    columns, where present: ``class_id``, ``range_m`` (cut into ``bins.range_bins_m``),
+    ``moving_share`` (> ``bins.moving_share_gt``), ``overlap`` (< ``bins.overlap_lt``),
+    ``foliage_share`` (> ``bins.foliage_share_gt``). A grouping ``"all"`` (level ``"all"``)
+    is always there.
+    translation, t_true: (B, 3) m, U: (B, 3, 3), L: (B, 3) bool: give all four for the
+    translation metrics of :func:`translation_metrics` per group.
+    bias_score: (B,) float, bias_label: (B,) bool: give both for ``n_biased``, ``auc`` and
+    ``ap`` per group (NaN where a group holds only one class).
+    Returns columns ``grouping, level, n`` then the metric columns.
+    """
+    if not isinstance(meta, pd.DataFrame):
+        raise ValueError(f"group_metrics: meta must be a pandas DataFrame, got {type(meta).__name__}")
+    parts = []
+    translation_given = [x is not None for x in (translation, t_true, U, L)]
+    if any(translation_given):
+        if not all(translation_given):
+            raise ValueError("group_metrics: give all of translation, t_true, U and L, or none")
+        parts.append(translation_error_table(translation, t_true, U, L))
+    if (bias_score is None) != (bias_label is None):
+        raise ValueError("group_metrics: give both bias_score and bias_label, or neither")
+    if bias_score is not None:
+        score = _array(bias_score, "bias_score", (None,))
+        label = _array(bias_label, "bias_label", (None,), bool)
+        _same_length(bias_score=score, bias_label=label)
+        parts.append(pd.DataFrame({"bias_score": score, "bias_label": label}))
+    if not parts:
+        raise ValueError("group_metrics: no predictions given (translation ... or bias_score ...)")
+    table = pd.concat(parts, axis=1)
+    if len(table) != len(meta):
+        raise ValueError(f"group_metrics: meta has {len(meta)} rows, predictions have {len(table)}")
+    table.index = meta.index
+    rows = []
+    for grouping, key in _group_keys(meta, bins).items():
+        for level, sub in table.groupby(key, sort=True, observed=True):
+            row = {"grouping": grouping, "level": str(level), "n": int(len(sub))}
+            if "err_full_m" in sub:
+                row.update({k: v for k, v in _summarise_errors(sub).items() if k != "n"})
+            if "bias_score" in sub:
+                labels = sub["bias_label"].to_numpy()
+                row["n_biased"] = int(labels.sum())
+                both = 0 < labels.sum() < len(labels)
+                row["auc"] = float(roc_auc_score(labels, sub["bias_score"])) if both else np.nan
+                row["ap"] = float(average_precision_score(labels, sub["bias_score"])) if both else np.nan
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------------------
+# bias detection
+# --------------------------------------------------------------------------------------
+
+
+def _detection_inputs(bias_score, bias_label) -> tuple[np.ndarray, np.ndarray]:
+    score = _array(bias_score, "bias_score", (None,))
+    label = _array(bias_label, "bias_label", (None,), bool)
+    _same_length(bias_score=score, bias_label=label)
+    n_pos = int(label.sum())
+    n_neg = int(len(label) - n_pos)
+    if n_pos == 0 or n_neg == 0:
+        raise ValueError(
+            f"evaluation: detection metrics need both classes in bias_label, got {n_pos} biased (True) "
+            f"and {n_neg} unbiased (False) voxels"
+        )
+    return score, label
+
+
+def roc_table(bias_score, bias_label) -> pd.DataFrame:
+    """The ROC curve of a bias score (scikit-learn's ``roc_curve``, every threshold kept).
+
+    bias_score: (B,) float, higher = more likely biased; bias_label: (B,) bool, True = biased.
+    A voxel is flagged when ``score >= threshold``. Returns columns ``threshold`` (descending,
+    first ``inf``), ``fpr`` (share of unbiased voxels flagged: false alarms), ``tpr`` (share of
+    biased voxels flagged), ``missed`` = 1 - tpr.
+    """
+    score, label = _detection_inputs(bias_score, bias_label)
+    fpr, tpr, thr = roc_curve(label, score, drop_intermediate=False)
+    return pd.DataFrame({"threshold": thr, "fpr": fpr, "tpr": tpr, "missed": 1.0 - tpr})
+
+
+def tpr_at_fpr(fpr: np.ndarray, tpr: np.ndarray, target_fpr: float) -> float:
+    """True-positive rate at a false-positive rate, linearly interpolated along the ROC curve.
+
+    fpr, tpr: (K,) the ROC points in scikit-learn's order (fpr non-decreasing, from (0, 0)
+    to (1, 1)). Where the curve is vertical at ``target_fpr`` the highest TPR is taken.
+    """
+    fpr = np.asarray(fpr, dtype=np.float64)
+    tpr = np.asarray(tpr, dtype=np.float64)
+    if not 0.0 <= target_fpr <= 1.0:
+        raise ValueError(f"tpr_at_fpr: target_fpr must lie in [0, 1], got {target_fpr}")
+    # collapse vertical segments to their top point, so np.interp sees increasing x
+    last_of_run = np.r_[fpr[1:] != fpr[:-1], True]
+    return float(np.interp(target_fpr, fpr[last_of_run], tpr[last_of_run]))
+
+
+def false_alarm_tradeoff(bias_score, bias_label, false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE) -> dict[str, float]:
+    """The alert limit that keeps false alarms at or below a rate, and the missed detections there (Fig. 2).
+
+    The threshold is the lowest score threshold (flag when ``score >= threshold``) whose
+    share of flagged unbiased voxels is ``<= false_alarm_rate``. Returns ``threshold``,
+    ``false_alarm_rate`` (achieved, <= the target) and ``missed_detection_rate`` (share of
+    biased voxels not flagged).
+    """
+    if not 0.0 <= false_alarm_rate <= 1.0:
+        raise ValueError(f"false_alarm_tradeoff: false_alarm_rate must lie in [0, 1], got {false_alarm_rate}")
+    score, label = _detection_inputs(bias_score, bias_label)
+    fpr, tpr, thr = roc_curve(label, score, drop_intermediate=False)
+    i = int(np.searchsorted(fpr, false_alarm_rate, side="right") - 1)
+    return {"threshold": float(thr[i]), "false_alarm_rate": float(fpr[i]), "missed_detection_rate": float(1.0 - tpr[i])}
+
+
+def detection_metrics(
+    bias_score,
+    bias_label,
+    *,
+    fpr_targets: tuple[float, ...] = DEFAULT_FPR_TARGETS,
+    false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
+) -> dict[str, float]:
+    """Bias-detection metrics of a score against labels.
+
+    bias_score: (B,) float, higher = more likely biased; bias_label: (B,) bool.
+    Returns ``n``, ``n_biased``, ``auc`` (ROC AUC), ``ap`` (average precision), ``tpr_at_fpr_<a>``
+    for each ``a`` of ``fpr_targets`` (interpolated), and at ``false_alarm_rate``:
+    ``threshold_at_fa_<a>``, ``false_alarm_rate_at_fa_<a>``, ``missed_detection_at_fa_<a>``.
+    Raises ``ValueError`` (saying how many of each) when only one class is present.
+    """
+    score, label = _detection_inputs(bias_score, bias_label)
+    fpr, tpr, _ = roc_curve(label, score, drop_intermediate=False)
+    out: dict[str, float] = {
+        "n": int(len(label)),
+        "n_biased": int(label.sum()),
+        "auc": float(roc_auc_score(label, score)),
+        "ap": float(average_precision_score(label, score)),
+    }
+    for a in fpr_targets:
+        out[f"tpr_at_fpr_{a:g}"] = tpr_at_fpr(fpr, tpr, a)
+    trade = false_alarm_tradeoff(score, label, false_alarm_rate)
+    tag = f"{false_alarm_rate:g}"
+    out[f"threshold_at_fa_{tag}"] = trade["threshold"]
+    out[f"false_alarm_rate_at_fa_{tag}"] = trade["false_alarm_rate"]
+    out[f"missed_detection_at_fa_{tag}"] = trade["missed_detection_rate"]
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# registration (trajectory / sequence) error
+# --------------------------------------------------------------------------------------
+
+
+def pose_errors(T_est, T_true) -> np.ndarray:
+    """6-DoF errors of estimated corrections.
+
+    T_est, T_true: (F, 4, 4) float64 rigid transforms (keyframe frame). Returns (F, 6)
+    float64 ``(e_tx, e_ty, e_tz, e_rx, e_ry, e_rz)``: ``t_est - t_true`` in m (x forward)
+    and the rotation vector of ``R_est R_true^T`` in rad.
+    """
+    T_est = _array(T_est, "T_est", (None, 4, 4))
+    T_true = _array(T_true, "T_true", (None, 4, 4))
+    _same_length(T_est=T_est, T_true=T_true)
+    e_t = T_est[:, :3, 3] - T_true[:, :3, 3]
+    dR = T_est[:, :3, :3] @ np.transpose(T_true[:, :3, :3], (0, 2, 1))
+    e_r = Rotation.from_matrix(dR).as_rotvec()
+    return np.concatenate([e_t, e_r], axis=1)
+
+
+def nees(errors, covariance, *, rtol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised estimation error squared ``e^T P^-1 e`` per frame, and its degrees of freedom.
+
+    errors: (F, d) float64; covariance: (F, d, d) float64, symmetric positive semi-definite.
+    A covariance of rank r < d (a solver that dropped directions predicts no variance along
+    them) is inverted on its range only (pseudo-inverse), and that frame has r degrees of
+    freedom: eigenvalues below ``rtol`` times the largest count as zero.
+    Returns ``(nees (F,), dof (F,) int)``; for a well-specified estimator mean(nees) ~ mean(dof).
+    """
+    e = np.asarray(errors, dtype=np.float64)
+    if e.ndim != 2:
+        raise ValueError(f"nees: errors has shape {e.shape}, expected (F, d)")
+    P = _array(covariance, "covariance", (len(e), e.shape[1], e.shape[1]))
+    w, V = np.linalg.eigh(0.5 * (P + np.transpose(P, (0, 2, 1))))
+    if (w < -1e-9 * np.abs(w).max(axis=1, keepdims=True)).any():
+        raise ValueError("nees: covariance is not positive semi-definite in some frames")
+    keep = w > rtol * w.max(axis=1, keepdims=True)
+    proj = np.einsum("fji,fj->fi", V, e)  # error in the covariance's eigen frame
+    inv_w = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
+    return np.sum(proj**2 * inv_w, axis=1), keep.sum(axis=1)
+
+
+def frame_error_table(T_est, T_true, covariance=None, *, sigma_bound: float = DEFAULT_SIGMA_BOUND) -> pd.DataFrame:
+    """One row per frame (scan pair) with its pose errors and, given a covariance, its consistency.
+
+    T_est, T_true: (F, 4, 4) estimated and true corrections (each frame is one keyframe /
+    new-scan pair, so its error is that pair's relative pose error); covariance: (F, 6, 6)
+    predicted covariance of ``(tx, ty, tz, rx, ry, rz)`` (m, rad) or None.
+    Columns: ``err_x_m`` (= the forward error), ``err_y_m``, ``err_z_m``, ``err_rx_rad``..``err_rz_rad``,
+    ``translation_err_m`` (norm), ``rotation_err_rad`` (angle); with a covariance also
+    ``sigma_x_m`` (predicted forward standard deviation), ``within_bound_x`` (``|e_x| <=
+    sigma_bound * sigma_x``), ``nees``/``nees_dof`` (6-DoF), ``nees_translation``/``nees_translation_dof``
+    (3-DoF translation block) and ``within_bound`` (6-DoF NEES below the chi-square quantile with
+    the probability of a 1-D ``sigma_bound`` interval, 95.45 % for 2 sigma).
+    """
+    e = pose_errors(T_est, T_true)
+    table = pd.DataFrame(
+        {
+            "err_x_m": e[:, 0], "err_y_m": e[:, 1], "err_z_m": e[:, 2],
+            "err_rx_rad": e[:, 3], "err_ry_rad": e[:, 4], "err_rz_rad": e[:, 5],
+            "translation_err_m": np.linalg.norm(e[:, :3], axis=1),
+            "rotation_err_rad": np.linalg.norm(e[:, 3:], axis=1),
+        }
+    )
+    if covariance is not None:
+        P = _array(covariance, "covariance", (len(e), 6, 6))
+        n6, d6 = nees(e, P)
+        n3, d3 = nees(e[:, :3], P[:, :3, :3])
+        sigma_x = np.sqrt(np.clip(P[:, 0, 0], 0.0, None))
+        prob = chi2.cdf(sigma_bound**2, df=1)  # P(|N(0,1)| <= sigma_bound)
+        table["sigma_x_m"] = sigma_x
+        table["within_bound_x"] = np.abs(e[:, 0]) <= sigma_bound * sigma_x
+        table["nees"] = n6
+        table["nees_dof"] = d6
+        table["nees_translation"] = n3
+        table["nees_translation_dof"] = d3
+        table["within_bound"] = n6 <= chi2.ppf(prob, df=np.maximum(d6, 1))
+    return table
+
+
+def _summarise_frames(table: pd.DataFrame) -> dict[str, float]:
+    out = {
+        "n_frames": int(len(table)),
+        "rms_forward_m": float(np.sqrt(np.mean(table["err_x_m"] ** 2))),
+        "mean_abs_forward_m": float(np.mean(np.abs(table["err_x_m"]))),
+        "rms_translation_m": float(np.sqrt(np.mean(table["translation_err_m"] ** 2))),
+        "median_translation_m": float(np.median(table["translation_err_m"])),
+        "rms_rotation_rad": float(np.sqrt(np.mean(table["rotation_err_rad"] ** 2))),
+        "median_rotation_rad": float(np.median(table["rotation_err_rad"])),
+    }
+    if "nees" in table:
+        out.update(
+            {
+                "mean_nees": float(table["nees"].mean()),
+                "mean_nees_dof": float(table["nees_dof"].mean()),
+                "mean_nees_translation": float(table["nees_translation"].mean()),
+                "mean_nees_translation_dof": float(table["nees_translation_dof"].mean()),
+                "share_within_bound_x": float(table["within_bound_x"].mean()),
+                "share_within_bound": float(table["within_bound"].mean()),
+            }
+        )
+    return out
+
+
+def trajectory_metrics(T_est, T_true, covariance=None, *, sigma_bound: float = DEFAULT_SIGMA_BOUND) -> dict[str, float]:
+    """Scan-registration metrics over frames (the paper's Table II is ``rms_forward_m``).
+
+    T_est, T_true: (F, 4, 4); covariance: (F, 6, 6) or None (see :func:`frame_error_table`).
+    Returns ``n_frames``, ``rms_forward_m``, ``mean_abs_forward_m``, ``rms_translation_m``,
+    ``median_translation_m``, ``rms_rotation_rad``, ``median_rotation_rad``; with a covariance
+    also ``mean_nees`` (~ ``mean_nees_dof`` = 6 when consistent), ``mean_nees_translation``
+    (~ 3), ``share_within_bound_x`` and ``share_within_bound`` (~ 0.9545 for 2 sigma).
+    """
+    return _summarise_frames(frame_error_table(T_est, T_true, covariance, sigma_bound=sigma_bound))
+
+
+def sequence_metrics(
+    T_est, T_true, sequence, covariance=None, *, sigma_bound: float = DEFAULT_SIGMA_BOUND
+) -> pd.DataFrame:
+    """:func:`trajectory_metrics` per sequence and over all frames: one row per sequence, then ``"all"``.
+
+    sequence: (F,) int, the frames table's ``sequence`` field. Columns ``sequence`` then the metrics.
+    """
+    table = frame_error_table(T_est, T_true, covariance, sigma_bound=sigma_bound)
+    seq = np.asarray(sequence)
+    if seq.shape != (len(table),):
+        raise ValueError(f"sequence_metrics: sequence has shape {seq.shape}, expected ({len(table)},)")
+    rows = [{"sequence": str(s), **_summarise_frames(sub)} for s, sub in table.groupby(seq, sort=True)]
+    rows.append({"sequence": "all", **_summarise_frames(table)})
+    return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------------------
+# the Evaluator
+# --------------------------------------------------------------------------------------
+
+_EXPECTED_INPUT = {
+    "translation": (
+        "dict with 'translation': (B, 3) float predicted per-voxel translation, keyframe frame, m; "
+        "'t_true': (B, 3) float; 'U': (B, 3, 3) float; 'L': (B, 3) bool"
+    ),
+    "detection": "dict with 'bias_score': (B,) float, higher = more likely biased; 'bias_label': (B,) bool, both classes present",
+    "registration": (
+        "dict with 'T_est': (F, 4, 4) float estimated corrections; 'T_true': (F, 4, 4) float true corrections "
+        "(frames field T_correction); optional 'covariance': (F, 6, 6) float predicted covariance of "
+        "(tx, ty, tz, rx, ry, rz), m and rad"
+    ),
+}
+
+
+class Evaluator:
+    """Scores one task from a dict of arrays and returns a dict of named scalar metrics.
+
+    task: ``"translation"`` (:func:`translation_metrics`), ``"detection"``
+    (:func:`detection_metrics`) or ``"registration"`` (:func:`trajectory_metrics`).
+    See :attr:`expected_input_format` for the keys each expects::
+
+        ev = Evaluator("detection")
+        ev.eval({"bias_score": score, "bias_label": label})["auc"]
+    """
+
+    TASKS = tuple(_EXPECTED_INPUT)
+
+    def __init__(
+        self,
+        task: str,
+        *,
+        fpr_targets: tuple[float, ...] = DEFAULT_FPR_TARGETS,
+        false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
+        sigma_bound: float = DEFAULT_SIGMA_BOUND,
+    ):
+        if task not in _EXPECTED_INPUT:
+            raise ValueError(f"Evaluator: unknown task {task!r}, expected one of {self.TASKS}")
+        self.task = task
+        self.fpr_targets = tuple(fpr_targets)
+        self.false_alarm_rate = float(false_alarm_rate)
+        self.sigma_bound = float(sigma_bound)
+
+    def __repr__(self) -> str:
+        return f"Evaluator({self.task!r})"
+
+    @property
+    def expected_input_format(self) -> str:
+        """What :meth:`eval` takes, in words."""
+        return f"==== Expected input format of Evaluator({self.task!r})\n{_EXPECTED_INPUT[self.task]}"
+
+    def eval(self, input_dict: Mapping[str, object]) -> dict[str, float]:
+        """The task's metrics from ``input_dict`` (see :attr:`expected_input_format`)."""
+        if not isinstance(input_dict, Mapping):
+            raise ValueError(f"Evaluator({self.task!r}).eval: input must be a dict, got {type(input_dict).__name__}")
+        d = input_dict
+        missing = [k for k in self._required() if k not in d]
+        if missing:
+            raise ValueError(f"Evaluator({self.task!r}).eval: missing keys {missing}; {self.expected_input_format}")
+        if self.task == "translation":
+            return translation_metrics(d["translation"], d["t_true"], d["U"], d["L"])
+        if self.task == "detection":
+            return detection_metrics(
+                d["bias_score"], d["bias_label"], fpr_targets=self.fpr_targets, false_alarm_rate=self.false_alarm_rate
+            )
+        return trajectory_metrics(d["T_est"], d["T_true"], d.get("covariance"), sigma_bound=self.sigma_bound)
+
+    def _required(self) -> tuple[str, ...]:
+        return {
+            "translation": ("translation", "t_true", "U", "L"),
+            "detection": ("bias_score", "bias_label"),
+            "registration": ("T_est", "T_true"),
+        }[self.task]
+
+
+def evaluate_prediction(prediction, truth: Mapping[str, np.ndarray], **evaluator_options) -> dict[str, float]:
+    """Translation and detection metrics of one estimator's :class:`~voxbench.estimators.Prediction`.
+
+    prediction: has ``translation`` (B, 3) or None and ``bias_score`` (B,) or None;
+    truth: arrays of the split with ``t_true``, ``U``, ``L`` and ``bias_label``
+    (e.g. ``split.arrays(["t_true", "U", "L", "bias_label"])``). Runs the translation
+    metrics when a translation is predicted and the detection metrics when a score is;
+    the names do not clash (see :func:`translation_metrics`, :func:`detection_metrics`).
+    """
+    out: dict[str, float] = {}
+    translation = getattr(prediction, "translation", None)
+    score = getattr(prediction, "bias_score", None)
+    if translation is None and score is None:
+        raise ValueError("evaluate_prediction: the prediction has neither translation nor bias_score")
+    if translation is not None:
+        out.update(Evaluator("translation", **evaluator_options).eval({"translation": translation, **truth}))
+    if score is not None:
+        out.update(Evaluator("detection", **evaluator_options).eval({"bias_score": score, "bias_label": truth.get("bias_label")}))
+    return out
