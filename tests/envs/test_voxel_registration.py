@@ -177,3 +177,18 @@ def test_live_recipe_bound_covers_the_objects(recipe_path):
     env = VoxelRegistrationEnv(recipe=recipe_path)
     # scale_min + scale_range = 6 m (z), sigma 0.3 m: 2 * 6 + 6 * 0.3 + 0.1 = 13.9 m (x 1.01, to 0.1 m)
     assert env.point_bound_m == pytest.approx(14.1)
+
+
+def test_read_ahead_serves_the_right_rows_across_blocks(object_dataset, monkeypatch):
+    import voxbench.envs.voxel_registration as module
+
+    monkeypatch.setattr(module, "READ_AHEAD", 5)  # 12 tasks: blocks of 5, 5, 2
+    tasks = _split(object_dataset)
+    env = VoxelRegistrationEnv(dataset=object_dataset)
+    obs, info = env.reset(seed=2)
+    for _ in range(14):
+        i = info["task_index"]
+        np.testing.assert_array_equal(obs["points_ref"], tasks["points_ref"][i])
+        _, _, _, _, after = env.step(np.zeros(3, np.float32))
+        np.testing.assert_array_equal(after["t_true"], tasks["t_true"][i])
+        obs, info = env.reset()

@@ -57,7 +57,7 @@ def voxel_far_range_m(bounds_lo: np.ndarray, bounds_hi: np.ndarray, kind: str) -
 
 def round_up(value_m: float, step_m: float = 0.1, margin: float = 1.01) -> float:
     """The smallest multiple of ``step_m`` at or above ``margin * value_m`` (at least one step)."""
-    return max(step_m, math.ceil(margin * float(value_m) / step_m) * step_m)
+    return max(step_m, round(math.ceil(margin * float(value_m) / step_m) * step_m, 9))
 
 
 class DatasetTasks:

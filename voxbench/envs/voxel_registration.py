@@ -42,6 +42,8 @@ from gymnasium import spaces
 from voxbench.data.schema import CAUSE_FIELDS
 from voxbench.envs._source import DatasetTasks, RecipeTasks, round_up
 
+#: Tasks of the order read from a dataset in one call.
+READ_AHEAD = 256
 _INFO_VECTORS = ("estimate", "t_true", "d2d_full", "d2d_sampled", "error_compact")
 _INFO_FLOAT_CAUSES = tuple(c for c in CAUSE_FIELDS if c != "class_id")
 
@@ -98,6 +100,7 @@ class VoxelRegistrationEnv(gym.Env):
         self._order: np.ndarray | None = None  # dataset: task indices; recipe: unit indices
         self._pos = 0
         self._unit_tasks: list = []  # recipe: (unit, row) pairs still to serve from the current unit
+        self._block: tuple[dict, dict] = ({}, {})  # dataset: (row -> slot, field -> (K, ...)) read ahead
         self._task: dict | None = None
         self._task_id = (-1, -1)
         self._estimate: np.ndarray | None = None
@@ -126,7 +129,17 @@ class VoxelRegistrationEnv(gym.Env):
 
     def _load(self, row: int, unit: int) -> dict:
         if isinstance(self.source, DatasetTasks):
-            rows = self.source.read([row])
+            slots, block = self._block
+            if row not in slots:
+                # read the next READ_AHEAD tasks of the order in one call: the reader then
+                # decompresses each chunk once, not once per task
+                ahead = [row]
+                if self._order is not None and self._pos > 0 and int(self._order[self._pos - 1]) == row:
+                    ahead = self._order[self._pos - 1:self._pos - 1 + READ_AHEAD]
+                block = self.source.read(ahead)
+                slots = {int(r): k for k, r in enumerate(ahead)}
+                self._block = (slots, block)
+            rows = {k: v[slots[row]:slots[row] + 1] for k, v in block.items()}
         else:
             tasks = self.source.unit(unit)
             rows = {k: v[row:row + 1] for k, v in tasks.items()}
