@@ -1,0 +1,134 @@
+"""The paper's consistency filter: PointNet per-voxel estimates checked against the voxel's D2D estimate.
+
+bias score (the monitor statistic, paper section 2): ``|L U^T (x_PointNet - d2d_full)|``, m,
+where the network sees the N sampled points of both scans and the D2D side is the voxel's
+full-distribution estimate; a voxel is rejected when it exceeds the alert limit T
+(default 0.05 m; :func:`pick_threshold` sets it for a target false-alarm rate on a
+validation split). translation: the PointNet estimate. :meth:`HybridFilter.as_voxel_filter`
+gives the same test as a :func:`voxbench.registration.solve_scan` voxel filter.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from voxbench import d2d, registration
+from voxbench.estimators import Prediction, TaskBatch, load, predict_split
+import voxbench.training as vtrain
+
+FOLDER = Path(__file__).resolve().parent
+STATE_FILE = "hybrid.json"
+
+
+def pick_threshold(scores, labels, target_fpr: float = 0.05) -> float:
+    """The smallest alert limit T whose false-alarm rate on the unbiased voxels is at most ``target_fpr``.
+
+    scores: (B,) float monitor statistic, m; labels: (B,) bool, True = biased. A voxel is
+    rejected when its score is strictly above T, so T is the ``floor(target_fpr * n_unbiased)``-th
+    largest unbiased score (0-based): e.g. unbiased scores 0, 1, ..., 99 and 5 % give T = 94,
+    rejecting 95..99. Raises ValueError when there are no unbiased voxels.
+    """
+    scores = np.asarray(scores, dtype=np.float64)
+    labels = np.asarray(labels, dtype=bool)
+    if scores.shape != labels.shape or scores.ndim != 1:
+        raise ValueError(f"pick_threshold: scores {scores.shape} and labels {labels.shape} must be the same (B,) shape")
+    if not 0 <= target_fpr < 1:
+        raise ValueError(f"pick_threshold: target_fpr must be in [0, 1), got {target_fpr!r}")
+    neg = np.sort(scores[~labels])[::-1]
+    if len(neg) == 0:
+        raise ValueError("pick_threshold: no unbiased voxels (labels all True); the false-alarm rate is undefined")
+    return float(neg[int(np.floor(target_fpr * len(neg)))])
+
+
+class HybridFilter:
+    """translation (B, 3): the PointNet estimate, m; bias_score (B,): the monitor statistic, m (> threshold_m: reject)."""
+
+    context = "voxel"
+
+    def __init__(self, pointnet, threshold_m: float = d2d.DEFAULT_BIAS_THRESHOLD_M, target_fpr: float = 0.05, name: str = "hybrid_filter"):
+        self.pointnet = pointnet
+        self.threshold_m = float(threshold_m)
+        self.target_fpr = float(target_fpr)
+        self.name = name
+        self.card: dict = {}
+
+    @property
+    def trained(self) -> bool:
+        return bool(getattr(self.pointnet, "trained", False))
+
+    def predict(self, batch: TaskBatch) -> Prediction:
+        x = self.pointnet.predict(batch).translation
+        return Prediction(translation=x, bias_score=d2d.monitor_statistic(x, batch.d2d_full, batch.U, batch.L))
+
+    def reject(self, prediction: Prediction) -> np.ndarray:
+        """(B,) bool: voxels the filter drops (monitor statistic above the threshold)."""
+        return prediction.bias_score > self.threshold_m
+
+    def as_voxel_filter(self, threshold_m: float | None = None):
+        """A :func:`voxbench.registration.solve_scan` voxel filter: ``(voxels, preliminary) -> keep (V,) bool``.
+
+        Moves the new scan to the preliminary solution, runs the network, and keeps voxels whose
+        monitor statistic is at most ``threshold_m`` (default: this filter's threshold)."""
+        return registration.monitor_filter(self.pointnet, self.threshold_m if threshold_m is None else float(threshold_m))
+
+    def fit(self, train, *, seed: int = 0, val=None, train_network: bool | None = None, progress: bool = True, **fit_options) -> dict:
+        """Train the network when it has no weights (or ``train_network=True``), then pick the threshold.
+
+        The threshold is picked on ``val`` (default: a held-out share of ``train`` the network
+        did not see, ``val_fraction`` of the network's training settings) for ``target_fpr``
+        false alarms (:func:`pick_threshold` with the split's ``bias_label``). Returns the card.
+        """
+        if val is None:
+            frac = fit_options.pop("val_fraction", None) or self.pointnet.training_settings.val_fraction or 0.1
+            tr, va = vtrain.split_validation(len(train), frac, np.random.default_rng(seed))
+            train, val = vtrain.Subset(train, tr), vtrain.Subset(train, va)
+        network_card = None
+        if train_network or (train_network is None and not self.trained):
+            network_card = self.pointnet.fit(train, seed=seed, val=val, progress=progress, **fit_options)
+        scores = predict_split(self, val).bias_score
+        labels = np.asarray(val.arrays(["bias_label"])["bias_label"], dtype=bool)
+        self.threshold_m = pick_threshold(scores, labels, self.target_fpr)
+        reject = scores > self.threshold_m
+        self.card = {
+            "estimator": self.name, "seed": int(seed), "threshold_m": self.threshold_m, "target_fpr": self.target_fpr,
+            "val_tasks": int(len(labels)), "val_biased_share": float(labels.mean()),
+            "val_false_alarm_rate": float(reject[~labels].mean()) if (~labels).any() else None,
+            "val_detection_rate": float(reject[labels].mean()) if labels.any() else None,
+            "network": network_card if network_card is not None else getattr(self.pointnet, "card", {}),
+            **vtrain.dataset_info(train),
+        }
+        self._network_trained_here = network_card is not None
+        return self.card
+
+    def save(self, folder=None, *, card: dict | None = None) -> list[Path]:
+        """Write ``hybrid.json`` (threshold and card) in ``folder`` (default: this baseline's folder), and the
+        network's weights beside it when :meth:`fit` trained them."""
+        folder = Path(folder) if folder is not None else FOLDER
+        folder.mkdir(parents=True, exist_ok=True)
+        written = []
+        if getattr(self, "_network_trained_here", False):
+            written += self.pointnet.save(folder)
+        self.card = {**self.card, **(card or {}), "threshold_m": self.threshold_m, "target_fpr": self.target_fpr}
+        written.append(vtrain.write_card(self.card, folder / STATE_FILE))
+        return written
+
+
+def make_estimator(pointnet: str = "../pointnet", variant: str = "small", threshold_m: float = d2d.DEFAULT_BIAS_THRESHOLD_M,
+                   target_fpr: float = 0.05, state: str = STATE_FILE, weights: str = "weights-{variant}.pt") -> HybridFilter:
+    """The filter of ``config.toml``: the PointNet baseline folder ``pointnet`` (relative to this folder)
+    with ``variant``; network weights from this folder's ``weights`` file when present (trained with the
+    filter), else the PointNet folder's own; the threshold from ``state`` when present, else ``threshold_m``."""
+    folder = Path(pointnet) if Path(pointnet).is_absolute() else (FOLDER / pointnet).resolve()
+    net = load(folder, variant=variant)
+    own = FOLDER / weights.format(variant=variant)
+    if own.is_file():
+        net.load_weights(own)
+    est = HybridFilter(net, threshold_m=threshold_m, target_fpr=target_fpr)
+    path = FOLDER / state
+    if path.is_file():
+        est.card = json.loads(path.read_text())
+        est.threshold_m = float(est.card["threshold_m"])
+    return est

@@ -1,0 +1,305 @@
+"""PointNet per-voxel translation estimator: the paper's Iterative PCR-Net variant (section 3), in torch.
+
+Both scans' N points (voxel-local frame, m) go through one shared per-point MLP
+(Linear + BatchNorm + ReLU per layer), are max-pooled per scan, the two feature vectors
+are concatenated and an MLP head regresses ``output_scale_m * tanh(.)`` (3,), the
+translation that, added to the new points, aligns them with the keyframe. Refinement:
+the estimate is applied to the new scan and the network predicts again
+(``iterations`` passes, estimates summed). Training minimises the MAE of the compact
+projection ``L U^T (t_pred - t_true)`` (:func:`voxbench.training.compact_l1_loss`).
+
+Inference (:class:`FusedPCRNet`): BatchNorm folded into the Linear layers, the keyframe
+scan encoded once for all passes, voxels processed in cache-sized chunks under
+``torch.inference_mode``; predictions are deterministic and equal the module's own
+``eval()`` output to float32 rounding.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from voxbench.estimators import Prediction, TaskBatch
+import voxbench.training as vtrain
+
+FOLDER = Path(__file__).resolve().parent
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Architecture. point_layers: widths of the shared per-point MLP; head_layers: widths of
+    the head's hidden layers; output_scale_m: s in ``s * tanh(.)``, m; iterations: passes."""
+
+    point_layers: tuple[int, ...] = (64, 64, 64)
+    head_layers: tuple[int, ...] = (512, 256, 64)
+    output_scale_m: float = 5.0
+    iterations: int = 2
+
+    def __post_init__(self):
+        for name in ("point_layers", "head_layers"):
+            v = tuple(int(x) for x in getattr(self, name))
+            if not v or min(v) < 1:
+                raise ValueError(f"NetworkConfig.{name}: need at least one positive width, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, v)
+        if not self.output_scale_m > 0:
+            raise ValueError(f"NetworkConfig.output_scale_m: must be > 0 m, got {self.output_scale_m!r}")
+        if self.iterations < 1:
+            raise ValueError(f"NetworkConfig.iterations: must be >= 1, got {self.iterations!r}")
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    """batch_size: tasks per forward call; chunk_voxels: voxels per fused encoder pass (cache
+    blocking); threads: torch CPU threads while predicting (0: leave torch's setting); device:
+    ``"auto"`` (CUDA when present), ``"cpu"`` or ``"cuda"``."""
+
+    batch_size: int = 1024
+    chunk_voxels: int = 64
+    threads: int = 0
+    device: str = "auto"
+
+
+class PCRNet(nn.Module):
+    """The network. ``forward(points_ref (B, N, 3), points_new (B, N, 3)) -> (B, 3)``, float32, m."""
+
+    def __init__(self, config: NetworkConfig):
+        super().__init__()
+        self.config = config
+        self.point_linear = nn.ModuleList()
+        self.point_norm = nn.ModuleList()
+        width = 3
+        for w in config.point_layers:
+            self.point_linear.append(nn.Linear(width, w))
+            self.point_norm.append(nn.BatchNorm1d(w))
+            width = w
+        self.head = nn.ModuleList()
+        width *= 2
+        for w in config.head_layers:
+            self.head.append(nn.Linear(width, w))
+            width = w
+        self.out = nn.Linear(width, 3)
+
+    def encode(self, points: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3) -> (B, C) max-pooled per-point features."""
+        B, N, _ = points.shape
+        x = points.reshape(B * N, 3)
+        for lin, bn in zip(self.point_linear, self.point_norm):
+            x = torch.relu(bn(lin(x)))
+        return x.view(B, N, -1).amax(dim=1)
+
+    def regress(self, f_ref: torch.Tensor, f_new: torch.Tensor) -> torch.Tensor:
+        """Head: (B, C) + (B, C) -> (B, 3) translation, m."""
+        x = torch.cat([f_ref, f_new], dim=1)
+        for lin in self.head:
+            x = torch.relu(lin(x))
+        return self.config.output_scale_m * torch.tanh(self.out(x))
+
+    def forward(self, points_ref: torch.Tensor, points_new: torch.Tensor) -> torch.Tensor:
+        f_ref = self.encode(points_ref)
+        total = self.regress(f_ref, self.encode(points_new))
+        for _ in range(self.config.iterations - 1):
+            moved = points_new + total.detach()[:, None, :]  # apply the estimate to the new scan
+            total = total + self.regress(f_ref, self.encode(moved))
+        return total
+
+
+class FusedPCRNet:
+    """Inference form of a :class:`PCRNet` (eval-mode semantics): BatchNorm folded into each
+    Linear, the keyframe encoded once, chunks of ``chunk_voxels`` voxels per encoder pass."""
+
+    def __init__(self, net: PCRNet, chunk_voxels: int = 64):
+        net = net.eval()
+        self.config = net.config
+        self.chunk_voxels = int(chunk_voxels)
+        self.point = []
+        with torch.no_grad():
+            for lin, bn in zip(net.point_linear, net.point_norm):
+                s = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+                w = (lin.weight * s[:, None]).t().contiguous()  # (in, out)
+                b = ((lin.bias - bn.running_mean) * s + bn.bias).contiguous()
+                self.point.append((w.float(), b.float()))
+            self.head = [(lin.weight.t().contiguous(), lin.bias.detach().clone()) for lin in net.head]
+            self.out = (net.out.weight.t().contiguous(), net.out.bias.detach().clone())
+
+    def to(self, device) -> "FusedPCRNet":
+        self.point = [(w.to(device), b.to(device)) for w, b in self.point]
+        self.head = [(w.to(device), b.to(device)) for w, b in self.head]
+        self.out = (self.out[0].to(device), self.out[1].to(device))
+        return self
+
+    def encode(self, points: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3) float32 -> (B, C)."""
+        B, N, _ = points.shape
+        feats = []
+        for s in range(0, B, self.chunk_voxels):
+            x = points[s:s + self.chunk_voxels].reshape(-1, 3)
+            for w, b in self.point:
+                x = torch.addmm(b, x, w).relu_()
+            feats.append(x.view(-1, N, x.shape[1]).amax(dim=1))
+        return torch.cat(feats) if len(feats) > 1 else feats[0]
+
+    def regress(self, f_ref: torch.Tensor, f_new: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([f_ref, f_new], dim=1)
+        for w, b in self.head:
+            x = torch.addmm(b, x, w).relu_()
+        return torch.tanh(torch.addmm(self.out[1], x, self.out[0])).mul_(self.config.output_scale_m)
+
+    def __call__(self, points_ref: torch.Tensor, points_new: torch.Tensor) -> torch.Tensor:
+        f_ref = self.encode(points_ref)
+        total = self.regress(f_ref, self.encode(points_new))
+        for _ in range(self.config.iterations - 1):
+            total = total + self.regress(f_ref, self.encode(points_new + total[:, None, :]))
+        return total
+
+
+@contextlib.contextmanager
+def _threads(n: int):
+    if n <= 0 or n == torch.get_num_threads():
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def build_network(config: NetworkConfig, seed: int) -> PCRNet:
+    """A freshly initialised network; the initial weights depend only on ``seed`` (global RNG untouched)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return PCRNet(config)
+
+
+class PointNetEstimator:
+    """The paper's per-voxel PointNet (translation only, no bias score).
+
+    name: ``"pointnet-<variant>"``. ``fit(train, *, seed, ...)`` trains (see
+    :meth:`fit`); ``save(folder)`` writes ``weights-<variant>.pt`` (state_dict) and
+    ``card-<variant>.json``; :func:`make_estimator` loads them when present.
+    """
+
+    context = "voxel"
+
+    def __init__(self, network: NetworkConfig, *, variant: str = "small", training_settings: vtrain.TrainSettings | None = None,
+                 inference: InferenceConfig | None = None, seed: int = 0, name: str | None = None):
+        self.variant = variant
+        self.name = name or f"pointnet-{variant}"
+        self.network_config = network
+        self.training_settings = training_settings or vtrain.TrainSettings()
+        self.inference = inference or InferenceConfig()
+        self.net = build_network(network, seed)
+        self.trained = False
+        self.card: dict = {}
+        self.weights_path: Path | None = None
+        self._fused: FusedPCRNet | None = None
+        self._warned = False
+
+    # ---- weights -------------------------------------------------------------------
+    def load_weights(self, path) -> None:
+        """Load a state_dict saved by :meth:`save` (``torch.load(weights_only=True)``); its card too when beside it."""
+        path = Path(path)
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+            self.net.load_state_dict(state)
+        except Exception as e:
+            raise ValueError(f"{self.name}: cannot load weights {path}: {type(e).__name__}: {e}") from e
+        self.net.eval()
+        card = path.with_name(path.name.replace("weights-", "card-")).with_suffix(".json")
+        self.card = json.loads(card.read_text()) if card.is_file() else {}
+        self.trained, self.weights_path, self._fused = True, path, None
+
+    def save(self, folder=None, *, card: dict | None = None) -> list[Path]:
+        """Write ``weights-<variant>.pt`` and ``card-<variant>.json`` in ``folder`` (default: this baseline's folder)."""
+        folder = Path(folder) if folder is not None else FOLDER
+        folder.mkdir(parents=True, exist_ok=True)
+        weights = folder / f"weights-{self.variant}.pt"
+        torch.save(self.net.state_dict(), weights)
+        card = {**self.card, **(card or {}), "estimator": self.name, "variant": self.variant,
+                "network": asdict(self.network_config), "weights": weights.name}
+        self.card = card
+        return [weights, vtrain.write_card(card, folder / f"card-{self.variant}.json")]
+
+    # ---- training ------------------------------------------------------------------
+    def fit(self, train, *, seed: int = 0, epochs: int | None = None, batch_size: int | None = None, val=None,
+            val_fraction: float | None = None, patience: int | None = None, max_seconds: float | None = None,
+            learning_rates=None, progress: bool = True) -> dict:
+        """Train from scratch (weights initialised from ``seed``) on ``train`` (a ``VoxelSplit``).
+
+        val: validation split (default: ``val_fraction`` of ``train`` held out); early stopping
+        after ``patience`` epochs without a better validation compact MAE; ``max_seconds``
+        caps the wall time. Other arguments override the config's ``[training]`` table.
+        Keeps the best-validation weights; returns the training card.
+        """
+        settings = self.training_settings.replace(epochs=epochs, batch_size=batch_size, val_fraction=val_fraction,
+                                                  patience=patience, max_seconds=max_seconds,
+                                                  learning_rates=None if learning_rates is None else tuple(learning_rates))
+        self.net = build_network(self.network_config, seed)
+        result = vtrain.fit_translation_network(self.net, train, seed=seed, settings=settings, val_split=val,
+                                                  progress=progress, desc=self.name)
+        self.net.load_state_dict(result.state_dict)
+        self.net.eval()
+        self.trained, self._fused = True, None
+        self.card = {**result.card, "estimator": self.name, "variant": self.variant, "network": asdict(self.network_config)}
+        return self.card
+
+    # ---- inference -----------------------------------------------------------------
+    def _device(self) -> str:
+        return vtrain.pick_device(self.inference.device)
+
+    def fused(self) -> FusedPCRNet:
+        """The inference form of the current weights (rebuilt after fit/load)."""
+        if self._fused is None:
+            self._fused = FusedPCRNet(self.net, self.inference.chunk_voxels).to(self._device())
+        return self._fused
+
+    def translate(self, points_ref: np.ndarray, points_new: np.ndarray) -> np.ndarray:
+        """Translation estimates for (B, N, 3) float32 point sets (voxel-local frame, m) -> (B, 3) float64, m."""
+        if not self.trained and not self._warned:
+            warnings.warn(f"{self.name}: predicting with untrained (randomly initialised) weights; "
+                          f"train it first: voxbench train {FOLDER} --data FILE", stacklevel=3)
+            self._warned = True
+        fused, device = self.fused(), self._device()
+        ref = torch.from_numpy(np.ascontiguousarray(points_ref, dtype=np.float32))
+        new = torch.from_numpy(np.ascontiguousarray(points_new, dtype=np.float32))
+        out = np.empty((len(ref), 3), dtype=np.float64)
+        step = self.inference.batch_size
+        with torch.inference_mode(), _threads(self.inference.threads):
+            for s in range(0, len(ref), step):
+                t = fused(ref[s:s + step].to(device), new[s:s + step].to(device))
+                out[s:s + step] = t.cpu().numpy()
+        return out
+
+    def predict(self, batch: TaskBatch) -> Prediction:
+        """translation (B, 3) float64: the network's estimate of ``t_true``, keyframe frame, m."""
+        return Prediction(translation=self.translate(batch.points_ref, batch.points_new))
+
+
+def make_estimator(variant: str = "small", variants: dict | None = None, training: dict | None = None,
+                   inference: dict | None = None, seed: int = 0, weights: str | None = "weights-{variant}.pt",
+                   **network_overrides) -> PointNetEstimator:
+    """Build the estimator from ``config.toml``: ``variant`` picks a ``[variants.<name>]`` table
+    (network widths); ``[training]`` and ``[inference]`` tables set :class:`voxbench.training.TrainSettings`
+    and :class:`InferenceConfig`; ``weights`` (relative to this folder, ``{variant}`` substituted)
+    is loaded when the file exists; keyword overrides change single network settings."""
+    variants = variants or {}
+    if variant not in variants and variants:
+        raise ValueError(f"pointnet: unknown variant {variant!r}; config.toml defines {sorted(variants)}")
+    net_cfg = NetworkConfig(**{**variants.get(variant, {}), **network_overrides})
+    train_cfg = vtrain.TrainSettings(**(training or {}))
+    est = PointNetEstimator(net_cfg, variant=variant, training_settings=train_cfg,
+                            inference=InferenceConfig(**(inference or {})), seed=seed)
+    if weights:
+        path = Path(weights.format(variant=variant))
+        path = path if path.is_absolute() else FOLDER / path
+        if path.is_file():
+            est.load_weights(path)
+    return est

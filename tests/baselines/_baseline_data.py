@@ -1,0 +1,58 @@
+"""Small synthetic voxbench datasets for the estimator and baseline tests, written with the real DatasetWriter."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from voxbench.data import DatasetWriter, open_dataset
+from voxbench.data.schema import FRAME_FIELDS
+from voxbench.estimators import synthetic_tasks
+
+
+def frames_table(tasks: dict) -> dict:
+    """One frames row per frame of ``tasks`` (frame ids 0..F-1): T_correction = the frame's t_true, identity rotation."""
+    frame = tasks["frame"]
+    n = int(frame.max()) + 1
+    rows = {f.name: np.zeros((n, *f.shape), dtype=f.dtype) for f in FRAME_FIELDS}
+    for name in ("T_correction", "T_world_keyframe", "T_world_new", "T_perturbation"):
+        rows[name][:] = np.eye(4)
+    first = np.unique(frame, return_index=True)[1]
+    rows["T_correction"][:, :3, 3] = tasks["t_true"][first]
+    rows["n_voxels"][:] = np.bincount(frame, minlength=n)
+    return rows
+
+
+def write_dataset(path: Path, splits: dict[str, dict], name: str = "estimator-test") -> Path:
+    """Write ``{split: tasks}`` (synthetic tasks, frame ids 0..F-1 per split) as one shard each; return the path."""
+    n_points = next(iter(splits.values()))["points_ref"].shape[1]
+    meta = {
+        "dataset_id": f"voxbench/{name}-v1", "recipe": f'name = "{name}"\n', "seed": 0, "family": "objects",
+        "sensor": "synthetic", "grid": {"kind": "cartesian", "edge_m": 2.0}, "points_per_voxel": n_points,
+        "bias_threshold_m": 0.05,
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        writer = DatasetWriter(path, meta, resume=False, compression=None)
+        for split, tasks in splits.items():
+            writer.write_shard(split, 0, tasks, frames_table(tasks))
+        writer.finalize()
+    return Path(path)
+
+
+def shadowed_dataset(path: Path, *, n_train: int, n_val: int, n_test: int, seed: int = 0, n_points: int = 32,
+                     t_sigma_m: float = 0.25, voxels_per_frame: int = 1):
+    """A dataset of shadowed object tasks (the new scan sees half of each object); returns the open VoxelDataset."""
+    rng = np.random.default_rng(seed)
+    make = lambda n: synthetic_tasks(n // voxels_per_frame, voxels_per_frame, rng, n_points=n_points,  # noqa: E731
+                                     shadowed=True, t_sigma_m=t_sigma_m)
+    write_dataset(path, {"train": make(n_train), "val": make(n_val), "test": make(n_test)})
+    return open_dataset(path)
+
+
+def compact_rms(translation: np.ndarray, arrays: dict) -> float:
+    """RMS over tasks of |L U^T (translation - t_true)|, m."""
+    e = np.einsum("bji,bj->bi", arrays["U"], translation - arrays["t_true"]) * arrays["L"]
+    return float(np.sqrt((e**2).sum(axis=1).mean()))

@@ -1,0 +1,640 @@
+"""The estimator contract: the Estimator protocol, the loader of baselines and plug-ins, and check_estimator.
+
+An estimator sees a :class:`TaskBatch` (the schema's visible fields, never the truth)
+and returns a :class:`Prediction`: a per-voxel translation ``(B, 3)`` (keyframe frame,
+m), a bias score ``(B,)`` (higher = more likely biased), or both::
+
+    est = load("baselines/pointnet")                 # a baseline folder
+    est = load("mypkg.estimators:MyEstimator")       # module:attr (instance, class or factory)
+    est = load("my-estimator")                       # entry point in group "voxbench.estimators"
+    check_estimator(est)                             # the contract a plug-in must pass
+    pred = predict_split(est, ds["test"])            # whole split, 1024 tasks per call
+
+An estimator has ``context = "voxel"`` (the default: each task is predicted on its own)
+or ``context = "scan"`` (a task's prediction may use the other voxels of its frame, e.g.
+the 2-sigma filter; such estimators are always given whole frames).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.metadata
+import importlib.util
+import json
+import os
+import re
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from voxbench.data.batch import Prediction, TaskBatch
+from voxbench.data.schema import CAUSE_FIELDS, TRUTH_FIELDS, VISIBLE_FIELDS, empty_tasks
+
+__all__ = [
+    "TaskBatch",
+    "Prediction",
+    "Estimator",
+    "ENTRY_POINT_GROUP",
+    "CONTEXTS",
+    "EstimatorLoadError",
+    "CheckFailed",
+    "load",
+    "estimator_context",
+    "frame_chunks",
+    "predict_batches",
+    "predict_split",
+    "synthetic_tasks",
+    "check_estimator",
+]
+
+#: importlib.metadata entry-point group third-party estimators register under.
+ENTRY_POINT_GROUP = "voxbench.estimators"
+#: What a prediction of one task may depend on: the task alone, or every voxel of its frame.
+CONTEXTS = ("voxel", "scan")
+#: Tasks per predict call when a whole split is predicted.
+DEFAULT_BATCH_SIZE = 1024
+#: The file a baseline folder must hold, and the config files read from it (first found wins).
+ESTIMATOR_FILE = "estimator.py"
+CONFIG_FILES = ("config.toml", "config.json")
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """A per-voxel estimator. ``fit(train: VoxelSplit, *, seed: int, ...)`` is optional.
+
+    name: a short identifier used in tables and error messages.
+    predict(batch): a :class:`Prediction` with ``translation`` (B, 3) float64 (the estimated
+    ``t_true``: added to the new scan's points it aligns them with the keyframe, keyframe
+    frame, m) and/or ``bias_score`` (B,) float64 (higher = more likely biased), row i for
+    task i of the batch. It must not read truth (the batch has none), must be deterministic,
+    and must not depend on which other tasks share the batch (for ``context = "scan"``
+    estimators: on which other *frames* do).
+    """
+
+    name: str
+
+    def predict(self, batch: TaskBatch) -> Prediction: ...
+
+
+class EstimatorLoadError(ImportError):
+    """An estimator spec could not be loaded; the message names the spec and what failed."""
+
+
+class CheckFailed(AssertionError):
+    """An estimator broke the contract; the message names the estimator and what it did wrong."""
+
+
+# --------------------------------------------------------------------------------------
+# loading
+# --------------------------------------------------------------------------------------
+
+
+def load(spec: str | os.PathLike, **config: Any) -> Estimator:
+    """Load an estimator from a baseline folder, a ``module:attr`` string or an entry-point name.
+
+    spec:
+      - a folder holding ``estimator.py`` (e.g. ``"baselines/pointnet"``; relative paths are
+        tried from the working directory, then from the voxbench checkout). The module is
+        imported under a unique name (``voxbench_baseline_<folder>_<hash of its path>``) so
+        that folders do not clash. It exposes ``make_estimator(**config) -> Estimator`` (called
+        with the folder's ``config.toml`` / ``config.json`` top-level keys, updated by
+        ``config``) or an ``ESTIMATOR`` object.
+      - ``"package.module:attr"`` (``attr`` may be dotted): an Estimator instance, a class
+        (instantiated with ``config``) or a factory (called with ``config``).
+      - a name registered in the entry-point group ``voxbench.estimators`` (same resolution
+        as ``module:attr``).
+    config: keyword settings for the factory (override the folder's config file).
+
+    Raises :class:`EstimatorLoadError` naming the spec and what failed.
+    """
+    if isinstance(spec, os.PathLike):
+        return _load_folder(Path(spec), str(spec), config)
+    if not isinstance(spec, str) or not spec:
+        raise EstimatorLoadError(f"estimator spec {spec!r}: expected a folder path, 'module:attr' or an entry-point name")
+    if ":" in spec and not Path(spec).exists():
+        return _load_attr(spec, config)
+    if "/" in spec or os.sep in spec or spec.startswith(".") or Path(spec).is_dir():
+        return _load_folder(Path(spec), spec, config)
+    return _load_entry_point(spec, config)
+
+
+def _checkout_root() -> Path:
+    """The folder above the voxbench package (the repository, for an editable install)."""
+    return Path(__file__).resolve().parent.parent
+
+
+def _find_folder(path: Path) -> Path | None:
+    candidates = [path]
+    if not path.is_absolute():
+        candidates.append(_checkout_root() / path)
+    for c in candidates:
+        if c.is_dir():
+            return c.resolve()
+    return None
+
+
+def _read_config(folder: Path, spec: str) -> dict:
+    for name in CONFIG_FILES:
+        path = folder / name
+        if not path.is_file():
+            continue
+        try:
+            if name.endswith(".toml"):
+                with open(path, "rb") as fh:
+                    return tomllib.load(fh)
+            return json.loads(path.read_text())
+        except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+            raise EstimatorLoadError(f"estimator spec {spec!r}: cannot parse {path}: {e}") from e
+    return {}
+
+
+def _module_name(folder: Path) -> str:
+    slug = re.sub(r"\W", "_", folder.name) or "estimator"
+    digest = hashlib.sha1(str(folder).encode()).hexdigest()[:10]
+    return f"voxbench_baseline_{slug}_{digest}"
+
+
+def _import_folder(folder: Path, spec: str):
+    """The module of ``folder/estimator.py``, imported once under a unique name."""
+    name = _module_name(folder)
+    if name in sys.modules:
+        return sys.modules[name]
+    file = folder / ESTIMATOR_FILE
+    if not file.is_file():
+        raise EstimatorLoadError(f"estimator spec {spec!r}: folder {folder} has no {ESTIMATOR_FILE}")
+    module_spec = importlib.util.spec_from_file_location(name, file)
+    module = importlib.util.module_from_spec(module_spec)
+    sys.modules[name] = module
+    try:
+        module_spec.loader.exec_module(module)
+    except Exception as e:
+        del sys.modules[name]
+        raise EstimatorLoadError(f"estimator spec {spec!r}: importing {file} failed: {type(e).__name__}: {e}") from e
+    return module
+
+
+def _load_folder(path: Path, spec: str, config: dict) -> Estimator:
+    folder = _find_folder(path)
+    if folder is None:
+        raise EstimatorLoadError(f"estimator spec {spec!r}: no such folder (tried {path} and {_checkout_root() / path})")
+    module = _import_folder(folder, spec)
+    settings = {**_read_config(folder, spec), **config}
+    if hasattr(module, "make_estimator"):
+        try:
+            est = module.make_estimator(**settings)
+        except Exception as e:
+            raise EstimatorLoadError(
+                f"estimator spec {spec!r}: make_estimator({', '.join(sorted(settings))}) failed: {type(e).__name__}: {e}"
+            ) from e
+    elif hasattr(module, "ESTIMATOR"):
+        if config:
+            raise EstimatorLoadError(f"estimator spec {spec!r}: exposes ESTIMATOR, which takes no settings (got {sorted(config)})")
+        est = module.ESTIMATOR
+    else:
+        raise EstimatorLoadError(f"estimator spec {spec!r}: {folder / ESTIMATOR_FILE} defines neither make_estimator nor ESTIMATOR")
+    return _as_estimator(est, spec)
+
+
+def _resolve_object(obj: Any, spec: str, config: dict) -> Estimator:
+    """An Estimator from an instance, a class or a factory."""
+    if _is_estimator(obj):
+        if config:
+            raise EstimatorLoadError(f"estimator spec {spec!r}: is an instance, it takes no settings (got {sorted(config)})")
+        return _as_estimator(obj, spec)
+    if callable(obj):
+        try:
+            est = obj(**config)
+        except Exception as e:
+            raise EstimatorLoadError(f"estimator spec {spec!r}: calling {obj!r} failed: {type(e).__name__}: {e}") from e
+        return _as_estimator(est, spec)
+    raise EstimatorLoadError(f"estimator spec {spec!r}: {obj!r} is neither an estimator (name + predict) nor a class or factory")
+
+
+def _load_attr(spec: str, config: dict) -> Estimator:
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise EstimatorLoadError(f"estimator spec {spec!r}: expected 'module:attr'")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as e:
+        raise EstimatorLoadError(f"estimator spec {spec!r}: cannot import module {module_name!r}: {type(e).__name__}: {e}") from e
+    obj: Any = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise EstimatorLoadError(f"estimator spec {spec!r}: module {module_name!r} has no attribute {attr!r}")
+        obj = getattr(obj, part)
+    return _resolve_object(obj, spec, config)
+
+
+def _entry_points() -> dict:
+    return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def _load_entry_point(spec: str, config: dict) -> Estimator:
+    eps = _entry_points()
+    if spec not in eps:
+        known = ", ".join(sorted(eps)) or "none installed"
+        raise EstimatorLoadError(
+            f"estimator spec {spec!r}: not a folder, not 'module:attr', and not an entry point "
+            f"in group {ENTRY_POINT_GROUP!r} (registered: {known})"
+        )
+    try:
+        obj = eps[spec].load()
+    except Exception as e:
+        raise EstimatorLoadError(
+            f"estimator spec {spec!r}: loading entry point {eps[spec].value!r} failed: {type(e).__name__}: {e}"
+        ) from e
+    return _resolve_object(obj, spec, config)
+
+
+def _is_estimator(obj: Any) -> bool:
+    return not isinstance(obj, type) and hasattr(obj, "predict") and hasattr(obj, "name")
+
+
+def _as_estimator(est: Any, spec: str) -> Estimator:
+    if not _is_estimator(est):
+        raise EstimatorLoadError(f"estimator spec {spec!r}: produced {est!r}, which lacks a 'name' or a 'predict' method")
+    return est
+
+
+# --------------------------------------------------------------------------------------
+# prediction over many tasks
+# --------------------------------------------------------------------------------------
+
+
+def estimator_context(est: Any) -> str:
+    """``est.context`` (``"voxel"`` when absent); raises ValueError on another value."""
+    context = getattr(est, "context", "voxel")
+    if context not in CONTEXTS:
+        raise ValueError(f"estimator {getattr(est, 'name', est)!r}: context {context!r} is not one of {CONTEXTS}")
+    return context
+
+
+def frame_chunks(frame: np.ndarray, batch_size: int) -> list[np.ndarray]:
+    """Task indices grouped into chunks of whole frames, each of at most ``batch_size`` tasks
+    (a larger frame is a chunk of its own).
+
+    frame: (B,) int frame id of each task (any order). Returns a list of ascending int64
+    index arrays that together cover ``range(B)`` once.
+    """
+    frame = np.asarray(frame)
+    order = np.argsort(frame, kind="stable")
+    _, starts, sizes = np.unique(frame[order], return_index=True, return_counts=True)
+    chunks, begin, total = [], 0, 0
+    for i, size in enumerate(sizes):
+        if total and total + size > batch_size:
+            chunks.append(np.sort(order[starts[begin]:starts[i]]))
+            begin, total = i, 0
+        total += size
+    if len(sizes):
+        chunks.append(np.sort(order[starts[begin]:]))
+    return chunks
+
+
+def _concat(preds: list[Prediction], n: int, order: np.ndarray | None = None) -> Prediction:
+    out = {}
+    for field in ("translation", "bias_score"):
+        parts = [getattr(p, field) for p in preds]
+        if all(p is None for p in parts):
+            out[field] = None
+            continue
+        if any(p is None for p in parts):
+            raise ValueError(f"predictions disagree on whether {field} is given")
+        joined = np.concatenate(parts)
+        if order is not None:
+            full = np.empty_like(joined)
+            full[order] = joined
+            joined = full
+        out[field] = joined
+    pred = Prediction(**out)
+    return pred.check_length(n)
+
+
+def predict_batches(est: Estimator, batch: TaskBatch, batch_size: int = DEFAULT_BATCH_SIZE) -> Prediction:
+    """``est.predict`` over ``batch`` in calls of at most ``batch_size`` tasks (whole frames
+    for ``context = "scan"`` estimators). Returns one Prediction, rows in the batch's order."""
+    n = len(batch)
+    if estimator_context(est) == "scan":
+        chunks = frame_chunks(batch.frame, batch_size)
+    else:
+        chunks = [np.arange(s, min(s + batch_size, n)) for s in range(0, n, batch_size)]
+    preds = [_checked_call(est, batch.take(c)) for c in chunks]
+    return _concat(preds, n, np.concatenate(chunks) if chunks else np.zeros(0, np.int64))
+
+
+def predict_split(est: Estimator, split, *, index=None, batch_size: int = DEFAULT_BATCH_SIZE, progress: bool = False) -> Prediction:
+    """Predict every task of a split (``VoxelSplit``: ``len()``, ``.arrays(fields, index)``, ``.batch(index)``).
+
+    index: optional ascending int array of task indices (default: all). Tasks are read
+    ``batch_size`` at a time (whole frames for ``context = "scan"`` estimators). Returns a
+    Prediction with one row per task of ``index``, in its order.
+    """
+    from tqdm.auto import tqdm
+
+    index = np.arange(len(split)) if index is None else np.asarray(index, dtype=np.int64)
+    n = len(index)
+    if estimator_context(est) == "scan":
+        frame = np.asarray(split.arrays(["frame"], index)["frame"])
+        chunks = frame_chunks(frame, batch_size)
+    else:
+        chunks = [np.arange(s, min(s + batch_size, n)) for s in range(0, n, batch_size)]
+    preds = []
+    for c in tqdm(chunks, desc=f"predict {getattr(est, 'name', '?')}", disable=not progress, unit="batch"):
+        preds.append(_checked_call(est, split.batch(index[c])))
+    return _concat(preds, n, np.concatenate(chunks) if chunks else np.zeros(0, np.int64))
+
+
+def _checked_call(est: Estimator, batch: TaskBatch) -> Prediction:
+    pred = est.predict(batch)
+    if not isinstance(pred, Prediction):
+        raise TypeError(f"estimator {getattr(est, 'name', est)!r}: predict returned {type(pred).__name__}, not a Prediction")
+    return pred.check_length(len(batch), who=f"estimator {getattr(est, 'name', est)!r}")
+
+
+# --------------------------------------------------------------------------------------
+# synthetic tasks (for check_estimator and tests)
+# --------------------------------------------------------------------------------------
+
+
+def _surface_samples(shape_kind: np.ndarray, half: np.ndarray, m: int, rng: np.random.Generator) -> np.ndarray:
+    """(B, m, 3) points on the surface of boxes (kind 0) or ellipsoids (kind 1) with half-extents ``half`` (B, 3), body frame."""
+    B = len(half)
+    # ellipsoid: scaled unit-sphere directions
+    d = rng.standard_normal((B, m, 3))
+    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    ellipsoid = d * half[:, None, :]
+    # box: a face drawn by area, a uniform point on it
+    a = half[:, [1, 0, 0]] * half[:, [2, 2, 1]]  # (B, 3) face areas / 4 of the faces normal to x, y, z
+    p = np.repeat(a, 2, axis=1) / (2 * a.sum(axis=1, keepdims=True))  # (B, 6)
+    face = (rng.random((B, m, 1)) > np.cumsum(p, axis=1)[:, None, :]).sum(axis=2)  # (B, m) in 0..5
+    face = np.minimum(face, 5)
+    box = (2 * rng.random((B, m, 3)) - 1) * half[:, None, :]
+    axis, sign = face // 2, np.where(face % 2 == 0, 1.0, -1.0)
+    np.put_along_axis(box, axis[..., None], (sign * np.take_along_axis(half, axis, axis=1))[..., None], axis=2)
+    return np.where((shape_kind == 0)[:, None, None], box, ellipsoid)
+
+
+def _visible_subset(cand: np.ndarray, visible: np.ndarray, n: int, rng: np.random.Generator):
+    """Pick n of each row's visible candidates (all if fewer, repeated to fill); return (B, n, 3), counts (B,)."""
+    key = rng.random(visible.shape) + (~visible) * 2.0
+    order = np.argsort(key, axis=1)
+    count = np.maximum(visible.sum(axis=1), 1)
+    pick = order[np.arange(len(cand))[:, None], np.arange(n)[None, :] % count[:, None]]
+    return np.take_along_axis(cand, pick[..., None], axis=1), count
+
+
+def _masked_stats(cand: np.ndarray, visible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (B, 3) and sample covariance (B, 3, 3) of each row's visible candidates."""
+    w = visible.astype(np.float64)
+    count = np.maximum(w.sum(axis=1), 2.0)
+    mean = (cand * w[..., None]).sum(axis=1) / count[:, None]
+    d = (cand - mean[:, None, :]) * w[..., None]
+    cov = np.einsum("bmi,bmj->bij", d, d) / (count - 1)[:, None, None]
+    return mean, cov
+
+
+def synthetic_tasks(
+    n_frames: int,
+    voxels_per_frame: int,
+    rng: np.random.Generator,
+    *,
+    n_points: int = 32,
+    shadowed: bool = False,
+    rotate: bool = True,
+    t_sigma_m: float = 0.1,
+    candidates_per_point: int = 6,
+    voxel_half_edge_m: float = 1.0,
+    bias_threshold_m: float = 0.05,
+) -> dict[str, np.ndarray]:
+    """Small object-like tasks with a known translation, every field of ``schema.TASK_FIELDS``.
+
+    Each task is one voxel (a cube of half-edge ``voxel_half_edge_m``) holding one random box
+    or ellipsoid (half-extents 0.15-0.6 m, randomly rotated when ``rotate``), scanned twice
+    with independent surface samples. The new scan is displaced by ``-t_true`` (one
+    ``t_true ~ N(0, t_sigma_m)`` per frame: frames are rigid), so ``t_true`` added to the new
+    points aligns them. ``shadowed``: the new scan sees only the half of the surface on one
+    side of a random plane through the object's centre (a half-space cut), which biases the
+    mean (D2D) estimate while the visible geometry still determines ``t_true``.
+
+    The voxel's "all points" are ``candidates_per_point * n_points`` surface samples per
+    scan (before the cut); ``n_points`` of them are sampled for the estimator. U, eigvals
+    from the keyframe covariance, L by the ICET rule against the voxel cube, truth and
+    bias labels as in the schema. Returns field name -> (B, ...) array, B = n_frames * voxels_per_frame.
+    """
+    from voxbench.voxels import eigen_axes
+
+    B = n_frames * voxels_per_frame
+    m = candidates_per_point * n_points
+    tasks = empty_tasks(B, n_points)
+    frame = np.repeat(np.arange(n_frames), voxels_per_frame)
+    kind = rng.integers(0, 2, B)
+    half = rng.uniform(0.15, 0.6, (B, 3))
+    R = Rotation.random(B, random_state=rng).as_matrix() if rotate else np.broadcast_to(np.eye(3), (B, 3, 3))
+    center = rng.uniform(-20.0, 20.0, (B, 3)) * np.array([1.0, 1.0, 0.1])
+    t_true = rng.normal(0.0, t_sigma_m, (n_frames, 3))[frame]
+
+    def scan(visible_mask_fn):
+        body = _surface_samples(kind, half, m, rng)
+        visible = visible_mask_fn(body)
+        world = center[:, None, :] + np.einsum("bij,bmj->bmi", R, body)
+        return world, visible
+
+    ref_w, ref_vis = scan(lambda body: np.ones(body.shape[:2], dtype=bool))
+    if shadowed:
+        cut = rng.standard_normal((B, 3))
+        cut /= np.linalg.norm(cut, axis=1, keepdims=True)
+        new_w, new_vis = scan(lambda body: np.einsum("bmi,bi->bm", body, cut) >= 0.0)
+    else:
+        new_w, new_vis = scan(lambda body: np.ones(body.shape[:2], dtype=bool))
+    new_w = new_w - t_true[:, None, :]
+
+    mean_ref, cov_ref = _masked_stats(ref_w, ref_vis)
+    mean_new, cov_new = _masked_stats(new_w, new_vis)
+    pts_ref, count_ref = _visible_subset(ref_w, ref_vis, n_points, rng)
+    pts_new, count_new = _visible_subset(new_w, new_vis, n_points, rng)
+    eigvals, U = eigen_axes(cov_ref)
+    # ICET rule: axis k is ambiguous when both ends mean +- 3 sigma u_k leave the voxel cube
+    lo, hi = center - voxel_half_edge_m, center + voxel_half_edge_m
+    arm = np.swapaxes(U, 1, 2) * (3.0 * np.sqrt(np.clip(eigvals, 0, None)))[:, :, None]  # (B, k, 3)
+    ends = np.stack([mean_ref[:, None] + arm, mean_ref[:, None] - arm], axis=2)  # (B, k, 2, 3)
+    inside = ((ends >= lo[:, None, None]) & (ends <= hi[:, None, None])).all(axis=3)
+    L = inside.any(axis=2)
+
+    d2d_full = mean_ref - mean_new
+    d2d_sampled = pts_ref.mean(axis=1) - pts_new.mean(axis=1)
+
+    def compact(v):
+        return np.einsum("bji,bj->bi", U, v) * L
+
+    tasks.update(
+        points_ref=(pts_ref - mean_ref[:, None]).astype(np.float32),
+        points_new=(pts_new - mean_ref[:, None]).astype(np.float32),
+        U=U, eigvals=eigvals, L=L, mean_ref=mean_ref, mean_new=mean_new, cov_ref=cov_ref, cov_new=cov_new,
+        bounds_lo=lo, bounds_hi=hi, center=center, d2d_full=d2d_full, d2d_sampled=d2d_sampled,
+        count_ref=count_ref.astype(np.int32), count_new=count_new.astype(np.int32),
+        frame=frame.astype(np.int32), voxel=(np.arange(B) % voxels_per_frame).astype(np.int32),
+        t_true=t_true, err_full=d2d_full - t_true, err_sampled=d2d_sampled - t_true,
+        err_full_compact=compact(d2d_full - t_true), err_sampled_compact=compact(d2d_sampled - t_true),
+        bias_label=np.linalg.norm(compact(d2d_full - t_true), axis=1) > bias_threshold_m,
+        overlap=np.full(B, 0.5 if shadowed else 1.0, dtype=np.float32),
+        range_m=np.linalg.norm(mean_ref, axis=1).astype(np.float32),
+        class_id=kind.astype(np.int16),
+    )
+    return tasks
+
+
+def check_tasks(seed: int = 0) -> dict[str, np.ndarray]:
+    """The tasks :func:`check_estimator` uses by default: 6 frames of 8 voxels, 32 points each, half shadowed."""
+    rng = np.random.default_rng(seed)
+    a = synthetic_tasks(3, 8, rng, n_points=32, shadowed=False)
+    b = synthetic_tasks(3, 8, rng, n_points=32, shadowed=True)
+    b["frame"] = b["frame"] + 3
+    return {k: np.concatenate([a[k], b[k]]) for k in a}
+
+
+# --------------------------------------------------------------------------------------
+# check_estimator
+# --------------------------------------------------------------------------------------
+
+
+def _fail(name: str, what: str) -> CheckFailed:
+    return CheckFailed(f"estimator {name!r}: {what}")
+
+
+def _validate(name: str, pred: Any, n: int, what: str) -> Prediction:
+    """The prediction's fields checked against a batch of n tasks; CheckFailed naming the estimator."""
+    if pred is None:
+        raise _fail(name, f"predict returned None {what}, expected a Prediction")
+    translation = getattr(pred, "translation", None)
+    score = getattr(pred, "bias_score", None)
+    if translation is None and score is None:
+        raise _fail(name, f"predict returned {type(pred).__name__} with neither translation nor bias_score {what}")
+    for field, value, tail in (("translation", translation, (3,)), ("bias_score", score, ())):
+        if value is None:
+            continue
+        a = np.asarray(value)
+        if a.shape != (n, *tail):
+            raise _fail(name, f"{field} has shape {a.shape}, expected {(n, *tail)} {what}".rstrip())
+        if not np.issubdtype(a.dtype, np.floating):
+            raise _fail(name, f"{field} has dtype {a.dtype}, expected a float dtype {what}".rstrip())
+        bad = np.isnan(a) if field == "bias_score" else ~np.isfinite(a)
+        if bad.any():
+            row = int(np.flatnonzero(bad.reshape(n, -1).any(axis=1))[0])
+            raise _fail(name, f"{field} is not {'a number' if field == 'bias_score' else 'finite'} at task {row} {what}".rstrip())
+    if not isinstance(pred, Prediction):
+        raise _fail(name, f"predict returned {type(pred).__name__}, not a voxbench Prediction {what}".rstrip())
+    return pred
+
+
+def _predict(est: Any, name: str, batch: TaskBatch, what: str) -> Prediction:
+    where = f" {what}" if what else ""
+    try:
+        pred = est.predict(batch)
+    except CheckFailed:
+        raise
+    except AttributeError as e:
+        hidden = [f for f in (*TRUTH_FIELDS, *CAUSE_FIELDS) if f"'{f}'" in str(e)]
+        if hidden:
+            raise _fail(name, f"predict reads {hidden[0]!r}, which estimators may not see ({e})") from e
+        raise _fail(name, f"predict raised AttributeError{where}: {e}") from e
+    except Exception as e:
+        raise _fail(name, f"predict raised {type(e).__name__}{where}: {e}") from e
+    return _validate(name, pred, len(batch), what)
+
+
+def _compare(name: str, a: Prediction, b: Prediction, what: str, *, exact: bool, rtol: float, atol: float) -> None:
+    for field in ("translation", "bias_score"):
+        x, y = getattr(a, field), getattr(b, field)
+        if (x is None) != (y is None):
+            raise _fail(name, f"{field} is given in one call and not in another ({what})")
+        if x is None:
+            continue
+        same = np.array_equal(x, y) if exact else np.allclose(x, y, rtol=rtol, atol=atol)
+        if not same:
+            diff = np.abs(np.asarray(x, dtype=np.float64) - np.asarray(y, dtype=np.float64))
+            diff = np.where(np.isnan(diff), np.inf, diff)
+            row = int(np.unravel_index(np.argmax(diff), diff.shape)[0])
+            raise _fail(name, f"{field} differs {what}: largest difference {diff.max():.3g} at task {row}")
+
+
+def check_estimator(
+    est: Any,
+    *,
+    tasks: dict[str, np.ndarray] | None = None,
+    seed: int = 0,
+    rtol: float = 1e-5,
+    atol: float = 1e-6,
+) -> None:
+    """Check that ``est`` keeps the estimator contract; raise :class:`CheckFailed` naming it if not.
+
+    Checks, on a small batch of synthetic tasks (:func:`check_tasks`, or ``tasks``: a dict of
+    schema fields, truth included, for estimators such as the oracle that must be built
+    from the same tasks): ``name`` is a non-empty string and ``context`` valid; ``predict``
+    returns a :class:`Prediction` whose ``translation`` is (B, 3) float and finite and/or
+    whose ``bias_score`` is (B,) float without NaN; the batch passed holds no truth (reading
+    a truth field fails the check); predictions are identical across two calls and the
+    batch is left unchanged; and they do not depend on the batch: predicting the halves
+    (and the reversed order) agrees with predicting the whole within ``rtol``/``atol``
+    (across whole frames for ``context = "scan"`` estimators; voxel estimators also get a
+    batch of one task). Fit the estimator first if it needs fitting.
+    """
+    name = getattr(est, "name", None)
+    if not isinstance(name, str) or not name:
+        raise CheckFailed(f"estimator {type(est).__name__}: 'name' must be a non-empty string, got {name!r}")
+    if not callable(getattr(est, "predict", None)):
+        raise _fail(name, "has no predict method")
+    try:
+        context = estimator_context(est)
+    except ValueError as e:
+        raise _fail(name, str(e).split(": ", 1)[-1]) from e
+
+    arrays = check_tasks(seed) if tasks is None else tasks
+    batch = TaskBatch.from_arrays({k: np.array(arrays[k]) for k in VISIBLE_FIELDS})
+    for hidden in (*TRUTH_FIELDS, *CAUSE_FIELDS):
+        if hasattr(batch, hidden):
+            raise _fail(name, f"the check batch exposes the hidden field {hidden!r} (TaskBatch is broken)")
+    before = {k: v.copy() for k, v in batch.as_dict().items()}
+    n = len(batch)
+
+    first = _predict(est, name, batch, "")
+    for k, v in batch.as_dict().items():
+        if not np.array_equal(v, before[k]):
+            raise _fail(name, f"predict modified the batch's {k!r} field")
+    second = _predict(est, name, TaskBatch.from_arrays({k: v.copy() for k, v in before.items()}), "on the second call")
+    _compare(name, first, second, "between two calls on the same batch (not deterministic)", exact=True, rtol=0, atol=0)
+
+    if context == "scan":
+        frames = np.unique(batch.frame)
+        if len(frames) < 2:
+            raise _fail(name, "the check needs tasks from at least two frames for a scan-context estimator")
+        first_half = np.isin(batch.frame, frames[: len(frames) // 2])
+        parts = [np.flatnonzero(first_half), np.flatnonzero(~first_half)]
+        unit = "frames"
+        # reversed frame order, each frame's voxels kept in order
+        reverse = np.concatenate([np.flatnonzero(batch.frame == f) for f in frames[::-1]])
+    else:
+        parts = [np.arange(n // 2), np.arange(n // 2, n)]
+        unit = "tasks"
+        reverse = np.arange(n)[::-1]
+    halves = [_predict(est, name, batch.take(p), f"on a batch of {len(p)} {unit}") for p in parts]
+    _compare(name, first, _concat(halves, n, np.concatenate(parts)),
+             f"when the batch is predicted in two halves of whole {unit} (depends on the batch)", exact=False, rtol=rtol, atol=atol)
+    rev = _predict(est, name, batch.take(reverse), "on the batch in reversed order")
+    _compare(name, first, _concat([rev], n, reverse),
+             "when the batch order is reversed (depends on the batch)", exact=False, rtol=rtol, atol=atol)
+    if context == "voxel":
+        one = _predict(est, name, batch.take(np.array([n - 1])), "on a batch of 1 task")
+        _compare(name, _rows(first, slice(n - 1, n)), one, "on a batch of 1 task (depends on the batch)",
+                 exact=False, rtol=rtol, atol=atol)
+
+
+def _rows(pred: Prediction, index) -> Prediction:
+    return Prediction(
+        translation=None if pred.translation is None else pred.translation[index],
+        bias_score=None if pred.bias_score is None else pred.bias_score[index],
+    )

@@ -1,0 +1,421 @@
+"""Training of the learned baselines: the compact L1 loss, the step schedule, the fit loop and ``voxbench train``.
+
+The loss is the paper's (section 4.2): the mean absolute error of the compact projection
+``L U^T (t_pred - t_true)`` (eigen frame of the keyframe voxel, ambiguous axes masked
+out), so that a network is never trained on the axes the voxel cannot constrain.
+
+    card = train("baselines/pointnet", "train-set.h5", seed=0, epochs=100)   # voxbench train ...
+
+:func:`fit_translation_network` is the loop shared by translation networks: any
+``torch.nn.Module`` mapping ``(points_ref (B, N, 3), points_new (B, N, 3))`` float32
+tensors (voxel-local frame, m) to ``(B, 3)`` translations (keyframe frame, m).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import math
+import os
+import platform
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "TRAINING_FIELDS",
+    "TrainSettings",
+    "TrainResult",
+    "compact_l1_loss",
+    "step_learning_rate",
+    "training_arrays",
+    "split_validation",
+    "pick_device",
+    "deterministic_torch",
+    "fit_translation_network",
+    "dataset_info",
+    "write_card",
+    "train",
+    "Subset",
+]
+
+#: The fields a translation network is trained on (visible points + the truth and the compact frame).
+TRAINING_FIELDS = ("points_ref", "points_new", "U", "L", "t_true", "d2d_full")
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """Settings of :func:`fit_translation_network` (defaults are the paper-like schedule).
+
+    epochs: maximum epochs; the learning rate steps through ``learning_rates`` over equal
+    parts of them (Adam; default 5e-4, 1e-4, 5e-5, 1e-5 over quarters). batch_size: tasks per
+    step. val_fraction: share of the train split held out for validation when no validation
+    split is given. patience: epochs without a better validation error before stopping
+    (0: never stop early). max_seconds: wall-time budget, s (None: none). threads: torch CPU
+    threads during training (0: torch's default). device: ``"auto"`` (CUDA when present),
+    ``"cpu"`` or ``"cuda"``. weight_decay: Adam's L2 term. val_batch_size: tasks per
+    validation forward pass.
+    """
+
+    epochs: int = 100
+    batch_size: int = 256
+    learning_rates: tuple[float, ...] = (5e-4, 1e-4, 5e-5, 1e-5)
+    val_fraction: float = 0.1
+    patience: int = 10
+    max_seconds: float | None = None
+    threads: int = 0
+    device: str = "auto"
+    weight_decay: float = 0.0
+    val_batch_size: int = 1024
+
+    def __post_init__(self):
+        if self.epochs < 1:
+            raise ValueError(f"TrainSettings.epochs: must be >= 1, got {self.epochs}")
+        if self.batch_size < 1:
+            raise ValueError(f"TrainSettings.batch_size: must be >= 1, got {self.batch_size}")
+        if not self.learning_rates or any(not (lr > 0) for lr in self.learning_rates):
+            raise ValueError(f"TrainSettings.learning_rates: must be positive numbers, got {self.learning_rates}")
+        if not 0 <= self.val_fraction < 1:
+            raise ValueError(f"TrainSettings.val_fraction: must be in [0, 1), got {self.val_fraction}")
+        if self.patience < 0:
+            raise ValueError(f"TrainSettings.patience: must be >= 0, got {self.patience}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"TrainSettings.device: must be 'auto', 'cpu' or 'cuda', got {self.device!r}")
+        object.__setattr__(self, "learning_rates", tuple(float(x) for x in self.learning_rates))
+
+    def replace(self, **changes) -> "TrainSettings":
+        """A copy with ``changes`` (None values are ignored)."""
+        kw = asdict(self)
+        kw.update({k: v for k, v in changes.items() if v is not None})
+        return TrainSettings(**kw)
+
+
+@dataclass
+class TrainResult:
+    """The best model state (by validation error, CPU tensors) and the training card (JSON-ready)."""
+
+    state_dict: dict
+    card: dict = field(default_factory=dict)
+
+
+def compact_l1_loss(pred, t_true, U, L):
+    """Mean absolute compact error ``|L U^T (pred - t_true)|`` over the compact components.
+
+    pred, t_true: (B, 3) tensors, keyframe frame, m; U: (B, 3, 3) eigenvector columns;
+    L: (B, 3) bool compact mask. Returns a scalar tensor, m (0 when no axis is compact).
+    """
+    import torch
+
+    err = torch.einsum("bji,bj->bi", U.to(pred.dtype), pred - t_true.to(pred.dtype))
+    mask = L.to(pred.dtype)
+    return (err.abs() * mask).sum() / mask.sum().clamp_min(1.0)
+
+
+def step_learning_rate(epoch: int, epochs: int, learning_rates) -> float:
+    """The step schedule: ``learning_rates[k]`` for the k-th of ``len(learning_rates)`` equal parts of ``epochs``."""
+    k = min(len(learning_rates) - 1, (epoch * len(learning_rates)) // max(epochs, 1))
+    return float(learning_rates[k])
+
+
+def training_arrays(split, index=None, fields=TRAINING_FIELDS) -> dict[str, np.ndarray]:
+    """The arrays a translation network trains on, read from a split (``split.arrays(fields, index)``).
+
+    Returns points_ref, points_new (T, N, 3) float32; U (T, 3, 3), t_true, d2d_full (T, 3)
+    float64; L (T, 3) bool. Raises ValueError naming the split when a field is missing.
+    """
+    try:
+        arrays = split.arrays(list(fields), index)
+    except (KeyError, ValueError) as e:
+        raise ValueError(f"training_arrays: cannot read {list(fields)} from split {split!r}: {e}") from e
+    missing = [f for f in fields if f not in arrays]
+    if missing:
+        raise ValueError(f"training_arrays: split {split!r} has no fields {missing}")
+    return {k: np.asarray(arrays[k]) for k in fields}
+
+
+def split_validation(n: int, val_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Random (train, val) index arrays (ascending) holding out ``round(val_fraction * n)`` of ``n`` tasks (at least 1 when the fraction is > 0)."""
+    n_val = 0 if val_fraction <= 0 else min(n - 1, max(1, int(round(val_fraction * n))))
+    perm = rng.permutation(n)
+    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+
+
+def pick_device(device: str = "auto") -> str:
+    """``"cuda"`` when asked for or ``"auto"`` with CUDA present, else ``"cpu"``."""
+    import torch
+
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' was asked for, but torch sees no CUDA device")
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return device
+
+
+@contextlib.contextmanager
+def deterministic_torch(seed: int, threads: int = 0):
+    """Within the block: torch's global RNG seeded with ``seed`` (restored after), deterministic
+    algorithms on, and ``threads`` CPU threads when > 0 (restored after)."""
+    import torch
+
+    was_det = torch.are_deterministic_algorithms_enabled()
+    was_threads = torch.get_num_threads()
+    devices = list(range(torch.cuda.device_count())) if torch.cuda.is_available() else []
+    cublas = os.environ.get("CUBLAS_WORKSPACE_CONFIG")
+    if devices and cublas is None:
+        os.environ["CUBLAS_WORKSPACE_CONFIG"] = ":4096:8"  # deterministic cuBLAS
+    with torch.random.fork_rng(devices=devices):
+        torch.manual_seed(seed)
+        torch.use_deterministic_algorithms(True)
+        if threads > 0:
+            torch.set_num_threads(threads)
+        try:
+            yield
+        finally:
+            torch.use_deterministic_algorithms(was_det)
+            torch.set_num_threads(was_threads)
+            if devices and cublas is None:
+                os.environ.pop("CUBLAS_WORKSPACE_CONFIG", None)
+
+
+def _to_tensors(arrays: dict, device: str) -> dict:
+    import torch
+
+    out = {}
+    for k, v in arrays.items():
+        t = torch.from_numpy(np.ascontiguousarray(v))
+        if t.dtype == torch.float64:
+            t = t.float()
+        out[k] = t.to(device)
+    return out
+
+
+def _evaluate(model, data: dict, batch_size: int) -> dict[str, float]:
+    """Compact MAE and RMS of the model on ``data`` (tensors), and the D2D's for reference."""
+    import torch
+
+    model.eval()
+    abs_sum, sq_sum, d2d_abs, kept = 0.0, 0.0, 0.0, 0.0
+    n = len(data["t_true"])
+    with torch.inference_mode():
+        for s in range(0, n, batch_size):
+            sl = slice(s, s + batch_size)
+            pred = model(data["points_ref"][sl], data["points_new"][sl])
+            U, L, t = data["U"][sl], data["L"][sl].float(), data["t_true"][sl]
+            err = torch.einsum("bji,bj->bi", U, pred - t) * L
+            d2d = torch.einsum("bji,bj->bi", U, data["d2d_full"][sl] - t) * L
+            abs_sum += float(err.abs().sum())
+            sq_sum += float((err**2).sum())
+            d2d_abs += float(d2d.abs().sum())
+            kept += float(L.sum())
+    kept = max(kept, 1.0)
+    return {
+        "mae_compact_m": abs_sum / kept,
+        "rms_compact_m": math.sqrt(sq_sum / max(n, 1)),
+        "d2d_full_mae_compact_m": d2d_abs / kept,
+    }
+
+
+def fit_translation_network(
+    model,
+    train_split,
+    *,
+    seed: int,
+    settings: TrainSettings = TrainSettings(),
+    val_split=None,
+    progress: bool = True,
+    desc: str = "train",
+) -> TrainResult:
+    """Train ``model`` on ``train_split`` with the compact L1 loss; return the best state and a card.
+
+    model: ``torch.nn.Module``, ``model(points_ref (B, N, 3), points_new (B, N, 3)) -> (B, 3)``
+    (float32 tensors, voxel-local frame, m), already initialised (seed it before). train_split,
+    val_split: splits with ``.arrays(fields, index)`` (``VoxelSplit``); without ``val_split``,
+    ``settings.val_fraction`` of the train split is held out (drawn with ``seed``). The model
+    is left holding the best validation state, on the CPU, in eval mode.
+
+    Card keys: seed, epochs_max, epochs_run, best_epoch, stopped (``"epochs"``,
+    ``"patience"`` or ``"max_seconds"``), wall_time_s, seconds_per_epoch, train_tasks,
+    val_tasks, val_mae_compact_m, val_rms_compact_m, val_d2d_full_mae_compact_m, device,
+    settings, history (per epoch: lr, train_loss_m, val_mae_compact_m, seconds).
+    """
+    import torch
+    from tqdm.auto import tqdm
+
+    t_start = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    if val_split is None:
+        arrays = training_arrays(train_split)
+        n_total = len(arrays["t_true"])
+        if n_total < 2:
+            raise ValueError(f"fit_translation_network: split {train_split!r} has {n_total} tasks, need at least 2")
+        tr_idx, va_idx = split_validation(n_total, settings.val_fraction, rng)
+        train_arrays = {k: v[tr_idx] for k, v in arrays.items()}
+        val_arrays = {k: v[va_idx] for k, v in arrays.items()}
+    else:
+        train_arrays = training_arrays(train_split)
+        val_arrays = training_arrays(val_split)
+    n_train, n_val = len(train_arrays["t_true"]), len(val_arrays["t_true"])
+    if n_train == 0:
+        raise ValueError(f"fit_translation_network: split {train_split!r} has no training tasks")
+
+    device = pick_device(settings.device)
+    history: list[dict] = []
+    best = {"score": math.inf, "epoch": -1, "state": copy.deepcopy(model.state_dict()), "metrics": {}}
+    stopped = "epochs"
+    with deterministic_torch(seed, settings.threads):
+        model.to(device)
+        train_t = _to_tensors(train_arrays, device)
+        val_t = _to_tensors(val_arrays, device)
+        opt = torch.optim.Adam(model.parameters(), lr=settings.learning_rates[0], weight_decay=settings.weight_decay)
+        bar = tqdm(range(settings.epochs), desc=desc, disable=not progress, unit="epoch")
+        for epoch in bar:
+            t_epoch = time.perf_counter()
+            lr = step_learning_rate(epoch, settings.epochs, settings.learning_rates)
+            for group in opt.param_groups:
+                group["lr"] = lr
+            model.train()
+            order = torch.from_numpy(rng.permutation(n_train)).to(device)
+            loss_sum, steps = 0.0, 0
+            for s in range(0, n_train, settings.batch_size):
+                idx = order[s:s + settings.batch_size]
+                pred = model(train_t["points_ref"][idx], train_t["points_new"][idx])
+                loss = compact_l1_loss(pred, train_t["t_true"][idx], train_t["U"][idx], train_t["L"][idx])
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                loss_sum += float(loss.detach())
+                steps += 1
+            metrics = _evaluate(model, val_t if n_val else train_t, settings.val_batch_size)
+            row = {"epoch": epoch, "lr": lr, "train_loss_m": loss_sum / max(steps, 1),
+                   "val_mae_compact_m": metrics["mae_compact_m"], "seconds": time.perf_counter() - t_epoch}
+            history.append(row)
+            bar.set_postfix(loss=f"{row['train_loss_m']:.4f}", val=f"{row['val_mae_compact_m']:.4f}")
+            if metrics["mae_compact_m"] < best["score"]:
+                best = {"score": metrics["mae_compact_m"], "epoch": epoch,
+                        "state": {k: v.detach().to("cpu").clone() for k, v in model.state_dict().items()},
+                        "metrics": metrics}
+            if settings.patience and epoch - best["epoch"] >= settings.patience:
+                stopped = "patience"
+                break
+            if settings.max_seconds is not None and time.perf_counter() - t_start >= settings.max_seconds:
+                stopped = "max_seconds"
+                break
+        bar.close()
+        model.to("cpu")
+        model.load_state_dict(best["state"])
+        model.eval()
+    wall = time.perf_counter() - t_start
+    card = {
+        "seed": int(seed),
+        "epochs_max": settings.epochs,
+        "epochs_run": len(history),
+        "best_epoch": best["epoch"],
+        "stopped": stopped,
+        "wall_time_s": round(wall, 3),
+        "seconds_per_epoch": round(float(np.mean([h["seconds"] for h in history])), 4) if history else None,
+        "train_tasks": n_train,
+        "val_tasks": n_val,
+        "val_mae_compact_m": best["metrics"].get("mae_compact_m"),
+        "val_rms_compact_m": best["metrics"].get("rms_compact_m"),
+        "val_d2d_full_mae_compact_m": best["metrics"].get("d2d_full_mae_compact_m"),
+        "device": device,
+        "torch": torch.__version__,
+        "host": platform.node(),
+        "settings": asdict(settings),
+        "history": history,
+        **dataset_info(train_split),
+    }
+    return TrainResult(state_dict=best["state"], card=card)
+
+
+def dataset_info(split) -> dict:
+    """``{"dataset_id", "content_hash"}`` of the dataset a split belongs to, where the split knows it (else {})."""
+    for holder in (split, getattr(split, "dataset", None)):
+        if holder is None:
+            continue
+        meta = getattr(holder, "metadata", None)
+        if isinstance(meta, dict) and ("dataset_id" in meta or "content_hash" in meta):
+            return {"dataset_id": meta.get("dataset_id"),
+                    "content_hash": getattr(holder, "content_hash", None) or meta.get("content_hash")}
+    return {}
+
+
+def write_card(card: dict, path: Path) -> Path:
+    """Write a training card as indented JSON (numpy scalars converted); returns the path."""
+    def default(o):
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, (Path, tuple)):
+            return str(o) if isinstance(o, Path) else list(o)
+        raise TypeError(f"write_card: {type(o).__name__} is not JSON serialisable")
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(card, indent=2, default=default) + "\n")
+    return path
+
+
+def train(estimator_dir, data_path, *, seed: int = 0, epochs: int | None = None, out=None, progress: bool = True, **fit_options: Any) -> dict:
+    """``voxbench train ESTIMATOR_DIR --data FILE``: fit a baseline on a dataset and save what it learned.
+
+    estimator_dir: a baseline folder or any spec :func:`voxbench.estimators.load` takes.
+    data_path: dataset file or id (:func:`voxbench.data.open_dataset`); its ``train`` split
+    is fitted and its ``val`` split, when present, validates. epochs: None = the baseline's
+    configured maximum. out: folder for the checkpoint and card (default: the estimator's
+    own folder). fit_options go to the estimator's ``fit``.
+    Returns the training card (dataset id and content hash, seed, epochs, wall time,
+    validation error, and the paths written under ``"files"``).
+    """
+    from voxbench.data import open_dataset
+    from voxbench.estimators import load
+
+    est = load(estimator_dir)
+    if not callable(getattr(est, "fit", None)):
+        raise ValueError(f"train: estimator {est.name!r} from {str(estimator_dir)!r} has no fit method; nothing to train")
+    ds = open_dataset(data_path)
+    if "train" not in ds.splits:
+        raise ValueError(f"train: dataset {str(data_path)!r} has no 'train' split (splits: {list(ds.splits)})")
+    val = ds["val"] if "val" in ds.splits else None
+    card = est.fit(ds["train"], seed=seed, epochs=epochs, val=val, progress=progress, **fit_options) or {}
+    card = dict(card)
+    card.update(dataset_id=ds.metadata.get("dataset_id"), content_hash=ds.content_hash, data=str(data_path))
+    save = getattr(est, "save", None)
+    if callable(save):
+        card["files"] = [str(p) for p in save(out, card=card)]
+    return card
+
+
+class Subset:
+    """The tasks ``index`` of a split, as a split: ``len()``, ``arrays(fields, index)``, ``batch(index)``,
+    ``truth(index)`` (indices relative to the subset). Used to hold out a validation part of a train split.
+
+    split: a ``VoxelSplit`` (or another Subset); index: (n,) int task indices of ``split``.
+    """
+
+    def __init__(self, split, index):
+        self.split = split
+        self.index = np.asarray(index, dtype=np.int64)
+        self.dataset = getattr(split, "dataset", None)
+        self.name = f"{getattr(split, 'name', 'split')}[{len(self.index)} tasks]"
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _rows(self, index):
+        return self.index if index is None else self.index[np.asarray(index) if not isinstance(index, slice) else index]
+
+    def arrays(self, fields=None, index=None) -> dict:
+        return self.split.arrays(fields, self._rows(index))
+
+    def batch(self, index=None):
+        return self.split.batch(self._rows(index))
+
+    def truth(self, index=None) -> dict:
+        return self.split.truth(self._rows(index))
+
+    def __repr__(self) -> str:
+        return f"Subset({self.split!r}, {len(self.index)} tasks)"
