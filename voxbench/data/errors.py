@@ -1,0 +1,15 @@
+"""Errors raised when a voxbench dataset file is damaged, malformed or of another format."""
+
+from __future__ import annotations
+
+
+class DatasetError(Exception):
+    """Base class of the dataset errors; the message names the file and the problem."""
+
+
+class DatasetCorruptError(DatasetError):
+    """The file cannot be read (truncated, not HDF5, a damaged chunk) or its content hash differs."""
+
+
+class DatasetFormatError(DatasetError):
+    """The file reads but is not a voxbench dataset of this format (missing field, wrong format_version)."""

@@ -1,0 +1,89 @@
+"""Where datasets live: ``$VOXBENCH_DATA_DIR`` (default ``~/.voxbench/datasets``), ids to paths, listing.
+
+A dataset id ``voxbench/forest-mini-v0`` maps to ``<dataset_dir()>/voxbench/forest-mini-v0.h5``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import NamedTuple
+
+from voxbench.data.metadata import DATASET_ID_RE, validate_dataset_id
+
+DATA_DIR_ENV = "VOXBENCH_DATA_DIR"
+SUFFIX = ".h5"
+
+
+def dataset_dir() -> Path:
+    """The dataset root: ``$VOXBENCH_DATA_DIR`` if set and non-empty, else ``~/.voxbench/datasets``."""
+    env = os.environ.get(DATA_DIR_ENV, "")
+    return Path(env).expanduser() if env else Path.home() / ".voxbench" / "datasets"
+
+
+def dataset_path(dataset_id: str) -> Path:
+    """The file of a dataset id under :func:`dataset_dir` (it need not exist); ``ValueError`` on a bad id."""
+    validate_dataset_id(dataset_id)
+    return dataset_dir() / (dataset_id + SUFFIX)
+
+
+def is_dataset_id(text) -> bool:
+    """True when ``text`` is a string of the form ``voxbench/<name>-v<N>``."""
+    return isinstance(text, str) and DATASET_ID_RE.match(text) is not None
+
+
+def resolve(path_or_id, *, must_exist: bool = True) -> Path:
+    """The file of a dataset given as a path or as a dataset id.
+
+    An existing file is taken as it is; otherwise a string of the form ``voxbench/<name>-v<N>``
+    maps to :func:`dataset_path`; anything else is a path. With ``must_exist`` a missing file
+    raises ``FileNotFoundError`` naming what was asked and where it was looked for.
+    """
+    p = Path(path_or_id).expanduser()
+    if p.is_file():
+        return p
+    if is_dataset_id(str(path_or_id)):
+        p = dataset_path(str(path_or_id))
+        if must_exist and not p.is_file():
+            raise FileNotFoundError(
+                f"dataset {path_or_id!r} not found: no file {p} (dataset dir from ${DATA_DIR_ENV} "
+                f"or ~/.voxbench/datasets)")
+        return p
+    if must_exist:
+        raise FileNotFoundError(f"dataset file {p} not found (and {str(path_or_id)!r} is not a dataset id)")
+    return p
+
+
+class DatasetInfo(NamedTuple):
+    """One row of :func:`list_datasets`; ``error`` says why a file could not be read (else None)."""
+
+    dataset_id: str | None
+    path: Path
+    counts: dict | None
+    content_hash: str | None
+    error: str | None = None
+
+
+def list_datasets(root=None) -> list[DatasetInfo]:
+    """The finished datasets (``*.h5``) under ``root`` (default :func:`dataset_dir`), sorted by path.
+
+    Reads only each file's metadata record. A file that cannot be read is listed with
+    ``error`` set and the other fields None; unfinished ``.h5.tmp`` files are not listed.
+    """
+    import h5py
+
+    root = Path(root).expanduser() if root is not None else dataset_dir()
+    rows = []
+    if not root.is_dir():
+        return rows
+    for p in sorted(root.rglob("*" + SUFFIX)):
+        if not p.is_file():
+            continue
+        try:
+            with h5py.File(p, "r") as f:
+                meta = json.loads(f.attrs["metadata"])
+            rows.append(DatasetInfo(meta.get("dataset_id"), p, meta.get("counts"), meta.get("content_hash")))
+        except Exception as err:  # noqa: BLE001 - listing must survive any unreadable file
+            rows.append(DatasetInfo(None, p, None, None, f"{type(err).__name__}: {err}"))
+    return rows

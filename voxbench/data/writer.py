@@ -1,0 +1,461 @@
+"""Writing a voxbench dataset shard by shard, resumably, into one HDF5 file renamed into place at the end.
+
+The generator calls :meth:`DatasetWriter.write_shard` once per unit of work (e.g. one scan
+pair or a block of objects), in any order; each shard is staged in ``<path>.tmp`` in its own
+group and marked done only after its data is flushed to disk. An interrupted run reopens the
+staging file and asks :meth:`DatasetWriter.done_shards` what to skip. :meth:`finalize`
+consolidates the shards in shard order into ``<path>.finalizing``, computes the content hash,
+writes the metadata and renames the file to ``<path>`` atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import warnings
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+import voxbench
+from voxbench.data import hdf5
+from voxbench.data.errors import DatasetCorruptError
+from voxbench.data.hashing import ContentHasher, shard_digest
+from voxbench.data.metadata import (
+    content_metadata, to_json, validate_dataset_id, validate_metadata,
+)
+from voxbench.data.registry import is_dataset_id, resolve
+from voxbench.data.schema import FORMAT_VERSION, FRAME_FIELDS, TASK_FIELDS, validate_arrays
+
+log = logging.getLogger(__name__)
+
+_STAGING_COMPRESSION = ("lzf", None)  # fast; the final file is compressed as asked
+_COPY_BLOCK_BYTES = 16 << 20
+
+
+@dataclass(frozen=True)
+class _Shard:
+    """A finished shard as recorded in the staging file."""
+
+    n_tasks: int
+    n_frames: int  # -1: the shard has no frames table
+    digest: str
+    dropped: dict
+
+
+def _check_compression(compression, compression_opts):
+    if compression == "gzip":
+        level = 4 if compression_opts is None else compression_opts
+        if not isinstance(level, int) or not 0 <= level <= 9:
+            raise ValueError(f"gzip compression_opts must be a level 0..9, got {compression_opts!r}")
+        return "gzip", level
+    if compression in ("lzf", None):
+        if compression_opts is not None:
+            raise ValueError(f"compression {compression!r} takes no compression_opts, got {compression_opts!r}")
+        return compression, None
+    raise ValueError(f"compression must be 'gzip', 'lzf' or None, got {compression!r}")
+
+
+def _prevalidate(arrays, fields, where: str) -> dict[str, np.ndarray]:
+    """numpy arrays with at least the field's rank, so schema.validate_arrays can index their shapes."""
+    if not isinstance(arrays, dict):
+        raise TypeError(f"{where}: expected a dict of arrays, got {type(arrays).__name__}")
+    out = {}
+    for f in fields:
+        if f.name not in arrays:
+            continue
+        a = np.asarray(arrays[f.name])
+        if a.ndim != 1 + len(f.shape):
+            raise ValueError(f"{where}: field {f.name!r} has shape {a.shape}, expected {1 + len(f.shape)} dimensions "
+                             f"(items, {', '.join(map(str, f.shape))})")
+        out[f.name] = a
+    out.update({k: v for k, v in arrays.items() if k not in out})
+    validate_arrays(out, fields, where=where)
+    return out
+
+
+class DatasetWriter:
+    """Writes one dataset file from shards that may arrive in any order, resuming after a crash.
+
+    path: the final file (``.h5``) or a dataset id ``voxbench/<name>-v<N>`` (placed by
+        :func:`voxbench.data.registry.dataset_path`; must equal ``metadata["dataset_id"]``).
+    metadata: the generator's record (see :mod:`voxbench.data.metadata`; ``dataset_id``, ``recipe``,
+        ``seed``, ``family``, ``sensor``, ``grid``, ``points_per_voxel``, ``bias_threshold_m``, ...).
+    resume: reopen ``<path>.tmp`` left by an interrupted run and keep its finished shards
+        (its content metadata must equal ``metadata``); False discards it.
+    overwrite: allow :meth:`finalize` to replace an existing ``<path>``; without it an existing
+        final file raises ``FileExistsError`` here, before any work is done.
+    compression: ``"gzip"`` (``compression_opts`` = level, default 4), ``"lzf"`` or None, for the final file.
+    chunk_tasks: rows per chunk along the task axis in the final file.
+    """
+
+    def __init__(self, path, metadata: dict, *, resume: bool = True, overwrite: bool = False,
+                 compression="gzip", compression_opts=None, chunk_tasks: int = hdf5.CHUNK_TASKS):
+        meta = validate_metadata(metadata, where="DatasetWriter metadata")
+        if is_dataset_id(str(path)) and not Path(path).is_file():
+            if str(path) != meta["dataset_id"]:
+                raise ValueError(f"DatasetWriter: path {path!r} is a dataset id other than metadata dataset_id "
+                                 f"{meta['dataset_id']!r}")
+            path = resolve(path, must_exist=False)
+        validate_dataset_id(meta["dataset_id"])
+        self.path = Path(path)
+        self.tmp_path = self.path.with_name(self.path.name + ".tmp")
+        self._final_tmp = self.path.with_name(self.path.name + ".finalizing")
+        self.overwrite = bool(overwrite)
+        self.compression, self.compression_opts = _check_compression(compression, compression_opts)
+        if not isinstance(chunk_tasks, int) or chunk_tasks < 1:
+            raise ValueError(f"chunk_tasks must be a positive int, got {chunk_tasks!r}")
+        self.chunk_tasks = chunk_tasks
+        if self.path.exists() and not self.overwrite:
+            raise FileExistsError(f"dataset file {self.path} exists; pass overwrite=True to replace it")
+        meta.setdefault("dropped", {})
+        for key in ("counts", "content_hash", "created"):
+            meta.pop(key, None)
+        meta["format_version"] = FORMAT_VERSION
+        meta["voxbench_version"] = voxbench.__version__
+        self.metadata = meta
+        self._done: dict[str, dict[int, _Shard]] = {}
+        self._file: h5py.File | None = None
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.tmp_path.exists() and resume:
+            self._resume()
+        else:
+            if self.tmp_path.exists():
+                log.info("%s: discarding the staging file of an earlier run (resume=False)", self.tmp_path)
+            self._start_afresh()
+
+    # --- staging file ------------------------------------------------------------------------
+    def _start_afresh(self) -> None:
+        self.tmp_path.unlink(missing_ok=True)
+        self._file = hdf5.open_h5(self.tmp_path, "w")
+        self._file.attrs[hdf5.STAGING_ATTR] = hdf5.STAGING_VERSION
+        self._file.attrs[hdf5.METADATA_ATTR] = to_json(self.metadata)
+        self._file.create_group(hdf5.SHARDS_GROUP)
+        hdf5.fsync_file(self._file)
+        self._done = {}
+
+    def _resume(self) -> None:
+        """Reopen the staging file; keep the shards whose data checks out, salvage or restart otherwise."""
+        try:
+            f = hdf5.open_h5(self.tmp_path, "r+")
+        except Exception as err:  # noqa: BLE001 - an unreadable file from a killed run
+            warnings.warn(f"{self.tmp_path}: staging file from an interrupted run is unreadable ({err}); "
+                          "starting afresh: every shard will be written again", RuntimeWarning, stacklevel=3)
+            self._start_afresh()
+            return
+        try:
+            if f.attrs.get(hdf5.STAGING_ATTR) != hdf5.STAGING_VERSION:
+                raise ValueError("not a voxbench staging file of this version")
+            old_meta = json.loads(f.attrs[hdf5.METADATA_ATTR])
+            names = [(split, name) for split in f[hdf5.SHARDS_GROUP] for name in f[hdf5.SHARDS_GROUP][split]]
+        except Exception as err:  # noqa: BLE001
+            f.close()
+            warnings.warn(f"{self.tmp_path}: staging file from an interrupted run is damaged ({err}); "
+                          "starting afresh: every shard will be written again", RuntimeWarning, stacklevel=3)
+            self._start_afresh()
+            return
+        old, new = content_metadata(old_meta), content_metadata(self.metadata)
+        if old != new:
+            f.close()
+            diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+            raise ValueError(f"{self.tmp_path}: staging file was written with other metadata (keys {diff} differ); "
+                             "pass resume=False to discard it")
+        good: dict[str, dict[int, _Shard]] = {}
+        partial, corrupt = [], []
+        for split, name in names:
+            try:
+                rec = self._check_staged(f[hdf5.SHARDS_GROUP][split][name])
+            except Exception as err:  # noqa: BLE001
+                corrupt.append(f"{split}/{name} ({err})")
+                continue
+            if rec is None:
+                partial.append(f"{split}/{name}")
+            else:
+                good.setdefault(split, {})[int(name)] = rec
+        self._file = f
+        self._done = good
+        if partial or corrupt:
+            if corrupt:
+                warnings.warn(f"{self.tmp_path}: dropping staged shards that fail their checks: {', '.join(corrupt)}; "
+                              "they will be written again", RuntimeWarning, stacklevel=3)
+            if partial:
+                log.info("%s: dropping unfinished shards of an interrupted run: %s", self.tmp_path, ", ".join(partial))
+            self._salvage()
+        n = sum(len(v) for v in self._done.values())
+        log.info("%s: resuming with %d finished shards", self.tmp_path, n)
+
+    def _check_staged(self, g: h5py.Group) -> _Shard | None:
+        """The record of a staged shard group; None if unfinished; raises if marked done but wrong."""
+        if not bool(g.attrs.get("done", False)):
+            return None
+        int(g.name.rsplit("/", 1)[-1])
+        n_tasks, n_frames = int(g.attrs["n_tasks"]), int(g.attrs["n_frames"])
+        tasks = {f.name: g["tasks"][f.name][()] for f in TASK_FIELDS}
+        frames = {f.name: g["frames"][f.name][()] for f in FRAME_FIELDS} if n_frames >= 0 else None
+        if validate_arrays(tasks, TASK_FIELDS) != n_tasks:
+            raise ValueError("task count differs from its record")
+        if frames is not None and validate_arrays(frames, FRAME_FIELDS, where="frames") != n_frames:
+            raise ValueError("frame count differs from its record")
+        if tasks["points_ref"].shape[1] != self.metadata["points_per_voxel"]:
+            raise ValueError("points per voxel differ from the metadata")
+        digest = str(g.attrs["digest"])
+        if shard_digest(tasks, frames) != digest:
+            raise ValueError("data differ from the digest recorded when the shard was written")
+        return _Shard(n_tasks, n_frames, digest, json.loads(g.attrs["dropped"]))
+
+    def _salvage(self) -> None:
+        """Copy the checked shards into a fresh staging file (a killed run may leave a file unsafe to extend)."""
+        old = self._file
+        fresh = self.tmp_path.with_name(self.tmp_path.name + ".salvage")
+        fresh.unlink(missing_ok=True)
+        with hdf5.open_h5(fresh, "w") as out:
+            out.attrs[hdf5.STAGING_ATTR] = hdf5.STAGING_VERSION
+            out.attrs[hdf5.METADATA_ATTR] = to_json(self.metadata)
+            root = out.create_group(hdf5.SHARDS_GROUP)
+            for split, shards in self._done.items():
+                dst = root.create_group(split)
+                for idx in shards:
+                    name = f"{idx:08d}"
+                    old.copy(old[hdf5.SHARDS_GROUP][split][name], dst, name=name)
+            hdf5.fsync_file(out)
+        old.close()
+        os.replace(fresh, self.tmp_path)
+        self._file = hdf5.open_h5(self.tmp_path, "r+")
+
+    # --- writing -----------------------------------------------------------------------------
+    def done_shards(self, split: str) -> set[int]:
+        """Indices of the shards of ``split`` already written (and checked): the ones to skip."""
+        return set(self._done.get(split, {}))
+
+    @property
+    def splits(self) -> tuple[str, ...]:
+        """Splits with at least one finished shard, sorted."""
+        return tuple(sorted(self._done))
+
+    def _require_open(self) -> h5py.File:
+        if self._file is None:
+            raise RuntimeError(f"DatasetWriter for {self.path} is closed")
+        return self._file
+
+    def write_shard(self, split: str, shard_index: int, tasks: dict, frames: dict | None = None, *,
+                    dropped: dict | None = None) -> None:
+        """Stage one shard: ``tasks`` per TASK_FIELDS, ``frames`` per FRAME_FIELDS (or None for object families).
+
+        tasks: {field: (n, *shape) array of the schema dtype}; ``frame`` is shard-local: an index
+            into this shard's ``frames`` rows (or, without frames, the task's own index in the shard).
+            :meth:`finalize` offsets it so that it indexes the split's frames table (or tasks).
+        frames: {field: (m, *shape) array} or None; every shard of a split has frames or none has.
+        dropped: {reason: count} of candidates this shard dropped; summed into metadata ``dropped``.
+        Everything is checked before anything is written: a bad field raises ``ValueError`` naming it
+        and leaves the shards already written intact. Rewriting a finished shard raises.
+        """
+        f = self._require_open()
+        split = hdf5.validate_split_name(split)
+        if isinstance(shard_index, bool) or not isinstance(shard_index, (int, np.integer)) or shard_index < 0:
+            raise ValueError(f"shard_index must be a non-negative int, got {shard_index!r}")
+        shard_index = int(shard_index)
+        where = f"{split} shard {shard_index}"
+        if shard_index in self._done.get(split, {}):
+            raise ValueError(f"{where} is already written in {self.tmp_path}; skip the indices in done_shards()")
+        tasks = _prevalidate(tasks, TASK_FIELDS, f"{where} tasks")
+        n_tasks = len(tasks["points_ref"])
+        n_points = tasks["points_ref"].shape[1]
+        if n_points != self.metadata["points_per_voxel"]:
+            raise ValueError(f"{where} tasks: field 'points_ref' has {n_points} points per voxel, "
+                             f"metadata points_per_voxel is {self.metadata['points_per_voxel']}")
+        n_frames = -1
+        if frames is not None:
+            frames = _prevalidate(frames, FRAME_FIELDS, f"{where} frames")
+            n_frames = len(frames["T_correction"])
+        others = self._done.get(split, {})
+        if others:
+            had_frames = next(iter(others.values())).n_frames >= 0
+            if had_frames != (frames is not None):
+                raise ValueError(f"{where}: frames is {'None' if frames is None else 'given'} but the split's other "
+                                 f"shards {'have' if had_frames else 'have no'} frames")
+        limit = n_frames if frames is not None else n_tasks
+        fr = tasks["frame"]
+        if n_tasks and (fr.min() < 0 or fr.max() >= limit):
+            what = f"its {n_frames} frames" if frames is not None else f"its {n_tasks} tasks (no frames given)"
+            raise ValueError(f"{where} tasks: field 'frame' holds values {fr.min()}..{fr.max()}, "
+                             f"it must index {what} (shard-local)")
+        dropped = dict(dropped or {})
+        for reason, count in dropped.items():
+            if not isinstance(reason, str) or isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
+                raise ValueError(f"{where}: dropped must map reason names to non-negative counts, got {reason!r}: {count!r}")
+        dropped = {k: int(v) for k, v in dropped.items()}
+        digest = shard_digest(tasks, frames)
+
+        root = f[hdf5.SHARDS_GROUP].require_group(split)
+        name = f"{shard_index:08d}"
+        if name in root:  # an unfinished leftover of a failed write in this session
+            del root[name]
+        g = root.create_group(name)
+        try:
+            for group, fields, arrays in (("tasks", TASK_FIELDS, tasks), ("frames", FRAME_FIELDS, frames)):
+                if arrays is None:
+                    continue
+                sub = g.create_group(group)
+                for fld in fields:
+                    a = arrays[fld.name]
+                    hdf5.create_array(sub, fld.name, a.shape, a.dtype, compression=_STAGING_COMPRESSION[0],
+                                      compression_opts=_STAGING_COMPRESSION[1], chunk_tasks=self.chunk_tasks, data=a)
+            hdf5.fsync_file(f)  # the data is on disk before the shard is marked done
+            g.attrs["n_tasks"] = n_tasks
+            g.attrs["n_frames"] = n_frames
+            g.attrs["digest"] = digest
+            g.attrs["dropped"] = json.dumps(dropped, sort_keys=True)
+            g.attrs["done"] = True
+            hdf5.fsync_file(f)
+        except BaseException:
+            try:
+                del root[name]
+            except Exception:  # noqa: BLE001 - the write error is the one to report
+                pass
+            raise
+        self._done.setdefault(split, {})[shard_index] = _Shard(n_tasks, n_frames, digest, dropped)
+
+    # --- finishing ---------------------------------------------------------------------------
+    def _layout(self, expected_shards, allow_gaps: bool) -> dict[str, list[int]]:
+        if not self._done:
+            raise ValueError(f"{self.path}: no shards written, nothing to finalize")
+        if expected_shards is not None:
+            missing_splits = sorted(set(expected_shards) - set(self._done))
+            extra_splits = sorted(set(self._done) - set(expected_shards))
+            if missing_splits or extra_splits:
+                raise ValueError(f"{self.path}: splits {missing_splits} have no shards, splits {extra_splits} were not expected")
+        order = {}
+        for split, shards in self._done.items():
+            idx = sorted(shards)
+            want = range(expected_shards[split]) if expected_shards is not None else (None if allow_gaps else range(idx[-1] + 1))
+            if want is not None and idx != list(want):
+                missing = sorted(set(want) - set(idx))
+                extra = sorted(set(idx) - set(want))
+                raise ValueError(f"{self.path}: split {split!r} is incomplete: shards {missing[:20]} missing"
+                                 + (f", shards {extra[:20]} unexpected" if extra else "")
+                                 + "; write them (or pass allow_gaps=True)")
+            order[split] = idx
+        return order
+
+    def finalize(self, *, overwrite: bool | None = None, expected_shards: dict[str, int] | None = None,
+                 allow_gaps: bool = False) -> str:
+        """Consolidate the shards in shard order into ``path``, atomically; return the content hash.
+
+        expected_shards: {split: number of shards}; each split must then hold exactly shards
+            0..n-1. Without it, shards 0..max must all be present unless ``allow_gaps``.
+        overwrite: replace an existing final file (default: the writer's ``overwrite``).
+        Task ``frame`` indices are offset by the frames (or tasks) of the shards before them.
+        The file appears under ``path`` only complete (written as ``<path>.finalizing``, fsynced,
+        then ``os.replace``); the staging file is removed afterwards.
+        """
+        src = self._require_open()
+        overwrite = self.overwrite if overwrite is None else overwrite
+        if self.path.exists() and not overwrite:
+            raise FileExistsError(f"dataset file {self.path} exists; pass overwrite=True to replace it")
+        order = self._layout(expected_shards, allow_gaps)
+        meta = dict(self.metadata)
+        dropped = dict(self.metadata.get("dropped", {}))
+        for split in order:
+            for idx in order[split]:
+                for reason, count in self._done[split][idx].dropped.items():
+                    dropped[reason] = dropped.get(reason, 0) + count
+        meta["dropped"] = dict(sorted(dropped.items()))
+        meta["counts"] = {split: sum(self._done[split][i].n_tasks for i in order[split]) for split in sorted(order)}
+        hasher = ContentHasher(meta)
+        self._final_tmp.unlink(missing_ok=True)
+        try:
+            with hdf5.open_h5(self._final_tmp, "w") as out:
+                digests = self._consolidate(src, out, order, hasher)
+                bad = [f"{s}/{i}" for (s, i), h in digests.items() if h.hexdigest() != self._done[s][i].digest]
+                if bad:
+                    self._drop_shards(bad)
+                    raise DatasetCorruptError(
+                        f"{self.tmp_path}: staged shards {bad} no longer match the data written; they were dropped "
+                        "from the staging file: write them again and finalize")
+                meta["content_hash"] = hasher.hexdigest()
+                meta["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+                out.attrs[hdf5.METADATA_ATTR] = to_json(meta)
+                hdf5.fsync_file(out)
+            os.replace(self._final_tmp, self.path)
+            hdf5.fsync_path(self.path.parent)
+        except BaseException:
+            self._final_tmp.unlink(missing_ok=True)
+            raise
+        self.close()
+        self.tmp_path.unlink(missing_ok=True)
+        self.metadata = meta
+        return meta["content_hash"]
+
+    def _consolidate(self, src: h5py.File, out: h5py.File, order: dict[str, list[int]], hasher: ContentHasher) -> dict:
+        """Write each split's fields, shard after shard, into ``out``; feed the hashes; return per-shard digests."""
+        shards_root = src[hdf5.SHARDS_GROUP]
+        digests = {(s, i): ContentHasher() for s in order for i in order[s]}
+        for split in sorted(order):
+            recs = [self._done[split][i] for i in order[split]]
+            has_frames = recs[0].n_frames >= 0
+            task_off = np.concatenate([[0], np.cumsum([r.n_tasks for r in recs])]).astype(np.int64)
+            frame_off = np.concatenate([[0], np.cumsum([max(r.n_frames, 0) for r in recs])]).astype(np.int64)
+            frame_base = frame_off if has_frames else task_off
+            if frame_base[-1] > np.iinfo(np.int32).max:
+                raise ValueError(f"{self.path}: split {split!r} has more rows than an int32 'frame' index can address")
+            g = out.create_group(split)
+            g.attrs["shards"] = np.asarray(order[split], dtype=np.int64)
+            g.attrs["shard_task_offsets"] = task_off
+            g.attrs["shard_frame_offsets"] = frame_off if has_frames else np.full(len(recs) + 1, -1, np.int64)
+            groups = (("tasks", TASK_FIELDS, task_off),) + ((("frames", FRAME_FIELDS, frame_off),) if has_frames else ())
+            for group, fields, offsets in groups:
+                sub = g.create_group(group)
+                n_points = self.metadata["points_per_voxel"]
+                for fld in fields:
+                    shape = (int(offsets[-1]), *fld.concrete_shape(n_points))
+                    dset = hdf5.create_array(sub, fld.name, shape, fld.dtype, compression=self.compression,
+                                             compression_opts=self.compression_opts, chunk_tasks=self.chunk_tasks)
+                    hasher.begin_array(split, group, fld.name, fld.dtype, shape)
+                    buf, buf_lo, buf_rows = [], 0, 0
+                    flush_rows = max(dset.chunks[0] if dset.chunks else 1,
+                                     _COPY_BLOCK_BYTES // max(1, dset.dtype.itemsize * int(np.prod(shape[1:], dtype=np.int64))))
+                    for k, idx in enumerate(order[split]):
+                        a = shards_root[split][f"{idx:08d}"][group][fld.name][()]
+                        h = digests[(split, idx)]
+                        h.begin_array("shard", group, fld.name, a.dtype, a.shape)
+                        h.update(a)
+                        if group == "tasks" and fld.name == "frame":
+                            a = (a.astype(np.int64) + frame_base[k]).astype(np.int32)
+                        hasher.update(a)
+                        buf.append(a)
+                        buf_rows += len(a)
+                        if buf_rows >= flush_rows:
+                            dset[buf_lo:buf_lo + buf_rows] = np.concatenate(buf)
+                            buf_lo, buf, buf_rows = buf_lo + buf_rows, [], 0
+                    if buf_rows:
+                        dset[buf_lo:buf_lo + buf_rows] = np.concatenate(buf)
+        return digests
+
+    def _drop_shards(self, names: list[str]) -> None:
+        for item in names:
+            split, idx = item.split("/")
+            del self._file[hdf5.SHARDS_GROUP][split][f"{int(idx):08d}"]
+            del self._done[split][int(idx)]
+        hdf5.fsync_file(self._file)
+
+    def close(self) -> None:
+        """Close the staging file without finalizing (it stays for a later resume)."""
+        if self._file is not None:
+            try:
+                self._file.close()
+            finally:
+                self._file = None
+
+    def __enter__(self) -> "DatasetWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        n = {s: len(v) for s, v in self._done.items()}
+        return f"DatasetWriter({str(self.path)!r}, done shards {n})"
