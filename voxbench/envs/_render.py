@@ -66,10 +66,11 @@ def render_scan(center, d2d_full, kept, rejected, t_estimate=None, t_true=None, 
     """A scan pair seen from above (keyframe frame) -> (320, 320, 3) uint8.
 
     center: (V, 3) voxel centres, m; d2d_full: (V, 3) D2D estimates, m, drawn as arrows;
-    kept / rejected: (V,) bool (green / red). t_estimate, t_true: (3,) m or None, the
+    kept / rejected: (V,) bool (green / red). Arrows are drawn 20 times their length. t_estimate, t_true: (3,) m or None, the
     scan-level translation (estimate and truth), drawn as arrows from the sensor origin.
     """
     fig = _figure()
+    fig.subplots_adjust(left=0.16, bottom=0.13, right=0.96, top=0.92)
     ax = fig.add_subplot()
     c, d = np.asarray(center, float), np.asarray(d2d_full, float)
     for sel, color, name in ((np.asarray(kept, bool), "tab:green", "kept"), (np.asarray(rejected, bool), "tab:red", "rejected")):

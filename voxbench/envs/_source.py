@@ -18,12 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from voxbench.data.schema import FRAME_FIELDS, TASK_FIELDS
+from voxbench.data.schema import TASK_FIELDS
 
 #: Rows read per call when a whole column is scanned at start-up.
 CHUNK_ROWS = 1 << 16
 ALL_TASK_FIELDS = tuple(f.name for f in TASK_FIELDS)
-ALL_FRAME_FIELDS = tuple(f.name for f in FRAME_FIELDS)
 
 _BOUNDS_CACHE: dict = {}
 
@@ -132,24 +131,19 @@ class DatasetTasks:
 
         Returns ``{"extent_m": ..., "range_m": ...}`` from ``bounds_lo`` / ``bounds_hi`` only.
         """
-        path = None
-        try:
-            from voxbench.data import resolve
+        from voxbench.data import resolve
 
-            path = Path(resolve(self.dataset))
-            stat = path.stat()
-            key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size, self.split)
-        except (ImportError, OSError, ValueError, KeyError):
-            key = None
-        if key is not None and key in _BOUNDS_CACHE:
+        path = Path(resolve(self.dataset))
+        stat = path.stat()
+        key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size, self.split)
+        if key in _BOUNDS_CACHE:
             return dict(_BOUNDS_CACHE[key])
         cols = self.column(["bounds_lo", "bounds_hi"])
         out = {
             "extent_m": float(np.max(voxel_extent_m(cols["bounds_lo"], cols["bounds_hi"], self.grid_kind))),
             "range_m": float(np.max(voxel_far_range_m(cols["bounds_lo"], cols["bounds_hi"], self.grid_kind))),
         }
-        if key is not None:
-            _BOUNDS_CACHE[key] = dict(out)
+        _BOUNDS_CACHE[key] = dict(out)
         return out
 
 

@@ -174,6 +174,11 @@ class ScanRegistrationEnv(gym.Env):
             f = int(self._frames_left.pop(0))
             vox, n_trunc = self._frame_voxels(f)
             self._shown = (f, vox, n_trunc)
+            obs = self._observation()
+            bad = [k for k, space in self.observation_space.spaces.items() if not space.contains(obs[k])]
+            if bad:
+                raise ValueError(f"ScanRegistration-v0: frame {f} of split {self.split!r} has {bad} outside the "
+                                 f"observation bounds (extent {self.extent_bound_m} m, range {self.range_bound_m} m)")
         else:
             self._shown = None
 
