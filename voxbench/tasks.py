@@ -28,6 +28,7 @@ from voxbench.scenes.base import FOLIAGE_CLASS_IDS, SEMANTIC_ID, make_pose
 SPLIT_KEYS = {"train": 0, "val": 1, "test": 2}
 # Stream ids inside a unit's SeedSequence, so that adding a draw in one place never
 # shifts the random numbers of another.
+UNIFORM_FULL_FACTOR = 100  # modelnet-uniform: points of the "full" clouds per sampled point
 _SCENE_STREAM, _TRAJECTORY_STREAM, _SCAN_STREAM, _UNIT_STREAM = 0, 1, 2, 3
 
 
@@ -240,14 +241,15 @@ def _object_task(recipe: Recipe, ref: np.ndarray, new: np.ndarray, overlap: floa
 def build_uniform_unit(recipe: Recipe, split: str, index: int) -> Unit:
     """``modelnet-uniform``: two independent uniform surface samples, the new one displaced.
 
-    The "full" distributions are dense samples (20 N points); the N points an estimator
-    sees are drawn from them. D2D is unbiased here up to sampling noise.
+    The "full" distributions are dense samples (``UNIFORM_FULL_FACTOR`` N points, so that
+    their means sit within about a centimetre of the surface centroid); the N points an
+    estimator sees are drawn from them. D2D is unbiased here up to sampling noise.
     """
     rng = unit_rng(recipe, split, index)
     n = recipe.dataset.points_per_voxel
     mesh, class_id = draw_object(recipe, rng)
-    ref, _ = sample_surface(mesh, 20 * n, rng)
-    new, _ = sample_surface(mesh, 20 * n, rng)
+    ref, _ = sample_surface(mesh, UNIFORM_FULL_FACTOR * n, rng)
+    new, _ = sample_surface(mesh, UNIFORM_FULL_FACTOR * n, rng)
     displacement = rng.standard_normal(3) * np.asarray(recipe.motion.translation_sigma_m)
     new = new + displacement
     noise = recipe.motion.surface_noise_m
@@ -335,8 +337,10 @@ def build_lidar_object_unit(recipe: Recipe, split: str, index: int, attempts: in
 # --------------------------------------------------------------------------------------
 
 
-@lru_cache(maxsize=2)
-def _scene_and_trajectory(recipe_text: str, split: str, sequence: int, recipe: Recipe):
+_SCENE_CACHE: dict = {}
+
+
+def _build_scene_and_trajectory(recipe: Recipe, split: str, sequence: int):
     from voxbench.scenes import city, forest, residential
     from voxbench.scenes.trajectories import drive_along
 
@@ -353,7 +357,12 @@ def _scene_and_trajectory(recipe_text: str, split: str, sequence: int, recipe: R
 
 def scene_and_trajectory(recipe: Recipe, split: str, sequence: int):
     """The scene and sensor trajectory of one sequence (built once per process and cached)."""
-    return _scene_and_trajectory(recipe.text, split, sequence, recipe)
+    key = (recipe.text, split, sequence)
+    if key not in _SCENE_CACHE:
+        if len(_SCENE_CACHE) >= 2:  # a worker moves through sequences in order: keep the latest
+            _SCENE_CACHE.pop(next(iter(_SCENE_CACHE)))
+        _SCENE_CACHE[key] = _build_scene_and_trajectory(recipe, split, sequence)
+    return _SCENE_CACHE[key]
 
 
 _SCAN_CACHE: dict = {}
