@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
 from voxbench.data import dataset_dir, dataset_path, list_datasets, resolve
 
-from ._helpers import make_metadata, standard_shards, write_dataset
+from ._helpers import standard_shards, write_dataset
 
 
 def test_dataset_dir_from_env_or_home(monkeypatch, tmp_path):
@@ -42,10 +43,12 @@ def test_list_datasets_reports_id_path_counts_hash_and_unreadable_files(monkeypa
     monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path))
     h = write_dataset("voxbench/unit-test-v0", standard_shards())
     (tmp_path / "voxbench" / "junk.h5").write_text("not hdf5")
+    (tmp_path / "voxbench" / "half.h5.tmp").write_text("a staging file")
     rows = list_datasets()
-    assert [r.path.name for r in rows] == ["junk.h5", "unit-test-v0.h5"]
+    assert [Path(r["path"]).name for r in rows] == ["junk.h5", "unit-test-v0.h5"]
     junk, good = rows
-    assert junk.dataset_id is None and junk.error
-    assert good == ("voxbench/unit-test-v0", tmp_path / "voxbench" / "unit-test-v0.h5", {"train": 22, "val": 7}, h, None)
+    assert junk["dataset_id"] is None and junk["counts"] is None and "junk.h5" in junk["path"] and junk["error"]
+    assert good == {"dataset_id": "voxbench/unit-test-v0", "path": str(tmp_path / "voxbench" / "unit-test-v0.h5"),
+                    "counts": {"train": 22, "val": 7}, "content_hash": h}
+    assert json.loads(json.dumps(rows)) == rows
     assert list_datasets(tmp_path / "empty") == []
-    assert isinstance(good.path, Path) and make_metadata()["dataset_id"] == good.dataset_id

@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 import pytest
 
-from voxbench.data import DatasetWriter, content_hash, open_dataset
+from voxbench.data import DatasetCorruptError, DatasetWriter, content_hash, open_dataset
 from voxbench.data.schema import FRAME_FIELDS, TASK_FIELDS
 
 from ._helpers import (
@@ -285,6 +285,14 @@ def test_writer_accepts_a_dataset_id_as_path(tmp_path, monkeypatch):
         DatasetWriter("voxbench/other-v1", make_metadata())
 
 
+def test_families_without_a_sensor_or_class_names_are_accepted(tmp_path):
+    meta = make_metadata(family="modelnet-uniform", sensor=None, class_names=None, description="objects")
+    h = write_dataset(tmp_path / "o.h5", {"test": make_shards(4, [(3, 0)], with_frames=False)}, metadata=meta)
+    with open_dataset(tmp_path / "o.h5") as ds:
+        assert ds.metadata["sensor"] is None and ds.metadata["description"] == "objects" and ds.content_hash == h
+        assert "class_name" not in ds["test"].to_dataframe()
+
+
 def test_writer_rejects_bad_metadata_by_key(tmp_path):
     with pytest.raises(ValueError, match="forest-mini"):
         DatasetWriter(tmp_path / "d.h5", make_metadata(dataset_id="forest-mini"))
@@ -310,3 +318,45 @@ def test_finalize_after_a_crash_during_finalize_replaces_the_leftover(tmp_path):
     path.with_name("d.h5.finalizing").write_bytes(b"half a file from a killed finalize")
     assert w.finalize() == reference
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5", "ref.h5"]
+
+
+def test_staging_file_held_by_a_live_writer_is_not_taken_over(tmp_path):
+    shards = make_shards(1, TRAIN_SIZES)
+    w = DatasetWriter(tmp_path / "d.h5", make_metadata())
+    w.write_shard("train", 0, *shards[0])
+    code = ("import sys; sys.path.insert(0, sys.argv[2]); from _helpers import make_metadata\n"
+            "from voxbench.data import DatasetWriter\n"
+            "try:\n    DatasetWriter(sys.argv[1], make_metadata())\n"
+            "except BlockingIOError as e:\n    print('refused:', e)\n")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "d.h5"), str(CHILD.parent)],
+                         capture_output=True, text=True, timeout=60, env=CHILD_ENV)
+    assert "refused:" in out.stdout and "d.h5.tmp is open in another process" in out.stdout, out.stderr
+    w.write_shard("train", 1, *shards[1])  # the live writer's file is untouched
+    assert w.done_shards("train") == {0, 1}
+    w.close()
+
+
+def test_staged_data_changed_before_finalize_is_caught_and_dropped(tmp_path):
+    shards = make_shards(1, TRAIN_SIZES)
+    reference = write_dataset(tmp_path / "ref.h5", {"train": shards})
+    w = DatasetWriter(tmp_path / "d.h5", make_metadata())
+    for i in range(4):
+        w.write_shard("train", i, *shards[i])
+    w._file["_shards/train/00000002/tasks/t_true"][0, 0] += 1.0  # e.g. a disk error after the shard was checked
+    with pytest.raises(DatasetCorruptError, match=r"d\.h5\.tmp: staged shards \['train/2'\]"):
+        w.finalize()
+    assert not (tmp_path / "d.h5").exists() and w.done_shards("train") == {0, 1, 3}
+    w.write_shard("train", 2, *shards[2])
+    assert w.finalize() == reference
+
+
+def test_empty_shards_and_an_empty_split_round_trip(tmp_path):
+    shards = {"train": make_shards(7, [(3, 1), (0, 1), (2, 2)]), "val": make_shards(8, [(0, 1), (0, 2)])}
+    h = write_dataset(tmp_path / "e.h5", shards)
+    with open_dataset(tmp_path / "e.h5", verify=True) as ds:
+        assert ds.metadata["counts"] == {"train": 5, "val": 0} and ds.content_hash == h
+        assert ds["train"].n_frames == 4
+        np.testing.assert_array_equal(ds["train"].arrays("frame")["frame"][3:], shards["train"][2][0]["frame"] + 2)
+        val = ds["val"].arrays()
+        assert len(ds["val"]) == 0 and val["points_ref"].shape == (0, N_POINTS, 3) and ds["val"].n_frames == 3
+        assert len(ds["val"].batch()) == 0 and len(ds["val"].to_dataframe()) == 0

@@ -65,8 +65,9 @@ class ContentHasher:
         a = np.ascontiguousarray(rows, dtype=self._dtype)
         if a.nbytes > self._pending:
             raise ValueError(f"content hash: {self._what} got more bytes than its shape holds")
-        self._h.update(memoryview(a).cast("B"))
-        self._pending -= a.nbytes
+        if a.nbytes:
+            self._h.update(memoryview(a.reshape(-1)).cast("B"))
+            self._pending -= a.nbytes
 
     def _check_complete(self) -> None:
         if self._pending:

@@ -34,7 +34,7 @@ SHARDS_GROUP = "_shards"
 LIBVER = "v108"  # superblock v2: large (dense) attributes, readable by HDF5 >= 1.8, no SWMR flags
 CHUNK_TASKS = 1024
 MAX_CHUNK_BYTES = 4 << 20
-CHUNK_CACHE_BYTES = 64 << 20
+CHUNK_CACHE_BYTES = 16 << 20  # per open dataset: about a dozen 1 MiB chunks
 SPLIT_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 

@@ -5,7 +5,7 @@ Modelled on Minari's: one JSON record per dataset (stored in the HDF5 root attri
 Keys (see docs/interfaces.md):
 
 - given by the generator: ``dataset_id``, ``recipe`` (full TOML text), ``seed``, ``family``,
-  ``sensor``, ``grid``, ``points_per_voxel``, ``bias_threshold_m`` (m), optionally
+  ``sensor`` (None for families without a lidar), ``grid``, ``points_per_voxel``, ``bias_threshold_m`` (m), optionally
   ``dropped`` {reason: n}, ``class_names`` (list indexed by ``class_id``, or {id: name}) and
   ``provenance`` (free-form: host, timings, git commit; not part of the content hash);
 - filled by :class:`voxbench.data.DatasetWriter`: ``format_version``, ``voxbench_version``,
@@ -140,7 +140,7 @@ def validate_metadata(metadata: dict, *, where: str = "metadata", complete: bool
         "recipe": lambda v: isinstance(v, str),
         "seed": lambda v: _is_int(v) and v >= 0,
         "family": lambda v: isinstance(v, str) and v != "",
-        "sensor": lambda v: isinstance(v, (str, dict)),
+        "sensor": lambda v: v is None or isinstance(v, (str, dict)),
         "grid": lambda v: isinstance(v, (str, dict)),
         "points_per_voxel": lambda v: _is_int(v) and v >= 1,
         "bias_threshold_m": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0,
@@ -149,15 +149,15 @@ def validate_metadata(metadata: dict, *, where: str = "metadata", complete: bool
         "content_hash": lambda v: isinstance(v, str) and re.fullmatch(r"[0-9a-f]{64}", v) is not None,
         "created": lambda v: isinstance(v, str),
         "voxbench_version": lambda v: isinstance(v, str),
-        "class_names": lambda v: (isinstance(v, list) and all(isinstance(s, str) for s in v))
+        "class_names": lambda v: v is None or (isinstance(v, list) and all(isinstance(s, str) for s in v))
         or (isinstance(v, dict) and all(isinstance(s, str) for s in v.values())),
     }
     expected = {
         "recipe": "a string (the recipe's TOML text)", "seed": "a non-negative integer", "family": "a non-empty string",
-        "sensor": "a string or a dict", "grid": "a string or a dict", "points_per_voxel": "a positive integer",
+        "sensor": "a string, a dict or None (no lidar)", "grid": "a string or a dict", "points_per_voxel": "a positive integer",
         "bias_threshold_m": "a positive number of metres", "dropped": "a dict {reason: count}",
         "counts": "a dict {split: n_tasks}", "content_hash": "64 hex digits", "created": "a string",
-        "voxbench_version": "a string", "class_names": "a list of names or a dict {id: name}",
+        "voxbench_version": "a string", "class_names": "a list of names, a dict {id: name} or None",
     }
     for key, ok in checks.items():
         if key in meta and not ok(meta[key]):

@@ -197,6 +197,7 @@ class VoxelSplit:
         self.dataset = dataset
         self.name = name
         self.path = dataset.path
+        self._dsets: dict[tuple[str, str], h5py.Dataset] = {}  # kept open: HDF5's chunk cache lives per open dataset
 
     def __len__(self) -> int:
         return int(self.dataset.metadata["counts"][self.name])
@@ -221,7 +222,9 @@ class VoxelSplit:
         return np.asarray(self.dataset.h5[self.name].attrs["shards"])
 
     def _read(self, group: str, name: str, index) -> np.ndarray:
-        dset = self.dataset.h5[self.name][group][name]
+        dset = self._dsets.get((group, name))
+        if dset is None or not dset.id.valid:
+            dset = self._dsets[(group, name)] = self.dataset.h5[self.name][group][name]
         try:
             return hdf5.read_rows(dset, index)
         except (OSError, RuntimeError) as err:

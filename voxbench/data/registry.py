@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import NamedTuple
 
 from voxbench.data.metadata import DATASET_ID_RE, validate_dataset_id
 
@@ -55,21 +54,13 @@ def resolve(path_or_id, *, must_exist: bool = True) -> Path:
     return p
 
 
-class DatasetInfo(NamedTuple):
-    """One row of :func:`list_datasets`; ``error`` says why a file could not be read (else None)."""
-
-    dataset_id: str | None
-    path: Path
-    counts: dict | None
-    content_hash: str | None
-    error: str | None = None
-
-
-def list_datasets(root=None) -> list[DatasetInfo]:
+def list_datasets(root=None) -> list[dict]:
     """The finished datasets (``*.h5``) under ``root`` (default :func:`dataset_dir`), sorted by path.
 
-    Reads only each file's metadata record. A file that cannot be read is listed with
-    ``error`` set and the other fields None; unfinished ``.h5.tmp`` files are not listed.
+    One JSON-serialisable dict per file: ``{"dataset_id", "path" (str), "counts" {split: n_tasks},
+    "content_hash"}`` read from its metadata record only (no arrays); a file that cannot be read
+    has ``dataset_id``, ``counts`` and ``content_hash`` None and an ``"error"`` key saying why.
+    Unfinished ``.h5.tmp`` staging files are not listed.
     """
     import h5py
 
@@ -80,10 +71,12 @@ def list_datasets(root=None) -> list[DatasetInfo]:
     for p in sorted(root.rglob("*" + SUFFIX)):
         if not p.is_file():
             continue
+        row = {"dataset_id": None, "path": str(p), "counts": None, "content_hash": None}
         try:
             with h5py.File(p, "r") as f:
                 meta = json.loads(f.attrs["metadata"])
-            rows.append(DatasetInfo(meta.get("dataset_id"), p, meta.get("counts"), meta.get("content_hash")))
+            row.update(dataset_id=meta.get("dataset_id"), counts=meta.get("counts"), content_hash=meta.get("content_hash"))
         except Exception as err:  # noqa: BLE001 - listing must survive any unreadable file
-            rows.append(DatasetInfo(None, p, None, None, f"{type(err).__name__}: {err}"))
+            row["error"] = f"{type(err).__name__}: {err}"
+        rows.append(row)
     return rows

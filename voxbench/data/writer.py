@@ -142,6 +142,9 @@ class DatasetWriter:
         """Reopen the staging file; keep the shards whose data checks out, salvage or restart otherwise."""
         try:
             f = hdf5.open_h5(self.tmp_path, "r+")
+        except BlockingIOError as err:  # HDF5's file lock: a live writer, not a damaged file
+            raise BlockingIOError(err.errno, f"{self.tmp_path} is open in another process (another writer "
+                                  f"of this dataset still running?): {err.strerror}") from None
         except Exception as err:  # noqa: BLE001 - an unreadable file from a killed run
             warnings.warn(f"{self.tmp_path}: staging file from an interrupted run is unreadable ({err}); "
                           "starting afresh: every shard will be written again", RuntimeWarning, stacklevel=3)
