@@ -179,7 +179,8 @@ def score_dataset(name: str, path: Path, *, quick: bool, progress: bool = True) 
                                         bias_score=preds["hybrid_filter"].bias_score, bias_label=truth["bias_label"])
         res.arrays = {"truth": truth, "preds": preds, "hybrid": hybrid}
         if "sigma2" in preds:
-            res.registration = register_scene(test, hybrid, truth)
+            res.arrays["test_batch"] = test.batch(np.arange(len(test)))
+            res.registration = register_scene(test, res.arrays["test_batch"], hybrid, truth)
     return res
 
 
@@ -194,11 +195,10 @@ def oracle_filter(labels: np.ndarray, frame: np.ndarray, voxel: np.ndarray):
     return keep
 
 
-def register_scene(test, hybrid, truth: dict) -> dict:
+def register_scene(test, batch, hybrid, truth: dict) -> dict:
     """Table II for one scene split: scan-level D2D with no rejection, 2-sigma, 2-sigma + DNN, oracle."""
     from voxbench.registration import combine_filters, register_frames, sigma2_filter
 
-    batch = test.batch(np.arange(len(test)))
     frames = test.frames()
     voxel = np.asarray(batch.voxel)
     filters = {
@@ -313,3 +313,236 @@ def table_ii(results: list[DatasetResults]) -> pd.DataFrame:
 
 def _md(df: pd.DataFrame, index: bool = False) -> str:
     return df.to_markdown(index=index, floatfmt=".2f") if len(df) else "(none)"
+
+
+# --------------------------------------------------------------------------------------
+# submissions: predictions in, metrics recomputed
+# --------------------------------------------------------------------------------------
+
+
+def _parameter_count(est) -> int | None:
+    for obj in (est, getattr(est, "model", None), getattr(est, "pointnet", None), getattr(getattr(est, "pointnet", None), "model", None)):
+        if obj is not None and hasattr(obj, "parameters") and callable(obj.parameters):
+            try:
+                return int(sum(p.numel() for p in obj.parameters()))
+            except TypeError:
+                continue
+    return None
+
+
+def evaluate_submission(spec: str, data: str | Path, *, split: str = "test", out: str | Path | None = None) -> dict:
+    """Predict ``split`` of a dataset with an estimator and write a submission folder.
+
+    Writes ``predictions.npz`` (translation (B, 3) and/or bias_score (B,)) and ``record.json``
+    (voxbench version, dataset id and content hash, estimator spec, parameter count, the
+    command, and the metrics as computed now). Returns the record.
+    """
+    est = load(spec)
+    name = getattr(est, "name", None) or Path(str(spec)).name
+    with open_dataset(data) as ds:
+        if split not in ds.splits:
+            raise ValueError(f"{ds.path}: no split {split!r}; splits: {ds.splits}")
+        pred = predict_split(est, ds[split], progress=True)
+        metrics = _score_predictions(pred, ds[split])
+        dataset_id, content_hash, dataset_name = ds.metadata["dataset_id"], ds.content_hash, ds.metadata["dataset_id"].split("/")[1].rsplit("-v", 1)[0]
+    folder = Path(out) if out is not None else ROOT / "leaderboard" / "submissions" / f"{name}-{dataset_name}"
+    folder.mkdir(parents=True, exist_ok=True)
+    arrays = {k: v for k, v in (("translation", pred.translation), ("bias_score", pred.bias_score)) if v is not None}
+    np.savez_compressed(folder / "predictions.npz", **arrays)
+    record = {
+        "name": name, "estimator": str(spec), "voxbench_version": voxbench.__version__,
+        "dataset_id": dataset_id, "dataset": dataset_name, "content_hash": content_hash, "split": split,
+        "seed": getattr(est, "seed", None), "parameters": _parameter_count(est),
+        "command": " ".join(shlex.quote(a) for a in ["voxbench", *sys.argv[1:]]) if sys.argv and "voxbench" in sys.argv[0] else None,
+        "metrics": metrics,
+    }
+    (folder / "record.json").write_text(json.dumps(record, indent=2, default=float) + "\n")
+    print(f"wrote {folder}")
+    return record
+
+
+def _score_predictions(pred: Prediction, split) -> dict:
+    truth = _truth(split)
+    out = {}
+    if pred.translation is not None:
+        out.update(ev.Evaluator("translation").eval({"translation": pred.translation, **truth}))
+    if pred.bias_score is not None:
+        try:
+            out.update(ev.Evaluator("detection").eval({"bias_score": pred.bias_score, "bias_label": truth["bias_label"]}))
+        except ValueError:
+            pass
+    return out
+
+
+def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
+    """Re-score one submission from its predictions; raises :class:`SubmissionError` saying why not."""
+    record_path = folder / "record.json"
+    if not record_path.is_file():
+        raise SubmissionError(f"{folder.name}: no record.json")
+    try:
+        record = json.loads(record_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise SubmissionError(f"{folder.name}: record.json is not valid JSON ({exc})") from None
+    for key in ("name", "dataset_id", "content_hash", "split"):
+        if key not in record:
+            raise SubmissionError(f"{folder.name}: record.json has no {key!r}")
+    name = record["dataset_id"].split("/")[-1].rsplit("-v", 1)[0]
+    if name not in datasets:
+        raise SubmissionError(f"{folder.name}: dataset {record['dataset_id']} is not in this leaderboard run ({sorted(datasets)})")
+    with open_dataset(datasets[name]) as ds:
+        if ds.content_hash != record["content_hash"]:
+            raise SubmissionError(f"{folder.name}: made on content hash {record['content_hash'][:12]}, "
+                                  f"but {record['dataset_id']} here is {ds.content_hash[:12]}")
+        split = ds[record["split"]]
+        try:
+            arrays = dict(np.load(folder / "predictions.npz"))
+        except (OSError, ValueError) as exc:
+            raise SubmissionError(f"{folder.name}: predictions.npz unreadable ({exc})") from None
+        try:
+            pred = Prediction(translation=arrays.get("translation"), bias_score=arrays.get("bias_score"))
+        except (ValueError, TypeError) as exc:
+            raise SubmissionError(f"{folder.name}: {exc}") from None
+        n = len(split)
+        for key, value in arrays.items():
+            if len(value) != n:
+                raise SubmissionError(f"{folder.name}: {key} has {len(value)} rows, the {record['split']} split has {n}")
+            if not np.all(np.isfinite(value)):
+                raise SubmissionError(f"{folder.name}: {key} has non-finite values")
+        metrics = _score_predictions(pred, split)
+    return {**record, "dataset": name, "metrics": metrics, "reported": record.get("metrics")}
+
+
+def rescore_submissions(root: Path, datasets: dict[str, Path]) -> tuple[list[dict], list[str]]:
+    """Every submission folder under ``root``: (accepted records with recomputed metrics, rejection reasons)."""
+    accepted, rejected = [], []
+    if not root.is_dir():
+        return accepted, rejected
+    for folder in sorted(p for p in root.iterdir() if p.is_dir()):
+        try:
+            accepted.append(rescore_submission(folder, datasets))
+        except SubmissionError as exc:
+            rejected.append(str(exc))
+    return accepted, rejected
+
+
+# --------------------------------------------------------------------------------------
+# the run
+# --------------------------------------------------------------------------------------
+
+
+def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", workers: int = 1,
+                    datasets: tuple[str, ...] = SUITE, progress: bool = True) -> Path:
+    """Generate or reuse the suite's datasets, score every baseline, write ``out/README.md``.
+
+    quick: the ``-mini`` recipes (minutes on 2 cores). Returns the README's path.
+    """
+    start = time.perf_counter()
+    out = Path(out)
+    (out / "plots").mkdir(parents=True, exist_ok=True)
+    suffix = "-mini" if quick else ""
+    paths = {}
+    for base in datasets:
+        paths[base + suffix] = ensure_dataset(GENERATORS / f"{base}{suffix}.toml", workers=workers, progress=progress)
+    results = []
+    for name, path in paths.items():
+        if progress:
+            print(f"scoring {name} ...", flush=True)
+        results.append(score_dataset(name, path, quick=quick, progress=progress))
+    submissions, rejected = rescore_submissions(out / "submissions", paths)
+    results_frame(results, submissions).to_csv(out / "results.csv", index=False)
+    plots = {
+        "ROC curves of the bias detectors": roc_curves_path(results, out),
+        "Monitor statistic against the true D2D error (paper Fig. 5)": _plot(out, "monitor-vs-error.png", "monitor_vs_error", results),
+        "Per-voxel compact error histograms": _plot(out, "error-histograms.png", "error_histograms", results),
+    }
+    for r in results:
+        if r.registration:
+            plots[f"{r.name}: voxels flagged by 2-sigma and by the DNN (paper Fig. 7)"] = _plot(out, f"flagged-{r.name}.png", "flagged_voxels", r)
+    readme = write_readme(out, results, submissions, rejected, plots, quick=quick, seconds=time.perf_counter() - start)
+    return readme
+
+
+def roc_curves_path(results, out: Path) -> Path:
+    return _plot(out, "roc.png", "roc_curves", results)
+
+
+def _plot(out: Path, filename: str, function: str, arg) -> Path:
+    from voxbench import plots
+
+    path = out / "plots" / filename
+    getattr(plots, function)(arg, path)
+    return path
+
+
+def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quick: bool, seconds: float) -> Path:
+    """Write the leaderboard's README.md from the results (nothing typed by hand)."""
+    command = "voxbench leaderboard" + (" --quick" if quick else "")
+    lines = [
+        "# voxbench leaderboard",
+        "",
+        f"Generated by `{command}` (voxbench {voxbench.__version__}) in {seconds / 60:.1f} min. "
+        "Every number below is computed from predictions on the test splits; rebuild with the same command.",
+        "",
+        "## Datasets",
+        "",
+        _md(pd.DataFrame([{"dataset": r.dataset_id, "test tasks": r.n_test, "biased": f"{100 * r.biased_share:.1f}%",
+                           "content hash": r.content_hash[:16]} for r in results])),
+        "",
+        "## Table I analog: per-voxel RMS translation error (cm)",
+        "",
+        "Full error `|x - t_true|`; `mean_d2d` is the D2D estimate from all of the voxel's points (what a D2D solver uses: "
+        "its error is bias), `mean_d2d_sampled` from the N points the learned estimators see; `prior` predicts the "
+        "training set's mean translation: an estimator that does not beat it has learned the motion prior, not geometry.",
+        "",
+        _md(table_i(results, submissions, "rms_full_m"), index=True),
+        "",
+        "Compact error `|L U^T (x - t_true)|` (ambiguous axes masked):",
+        "",
+        _md(table_i(results, submissions, "rms_compact_m"), index=True),
+        "",
+        f"Paper (Table I, cm, DNN / D2D): uniform {PAPER_TABLE_I['modelnet40-uniform']}, "
+        f"shadowed {PAPER_TABLE_I['modelnet40-lidar']}, KITTI {PAPER_TABLE_I['kitti']}.",
+        "",
+        "## Bias detection",
+        "",
+        "A voxel is biased when `|L U^T (d2d_full - t_true)| > 5 cm`. `hybrid_filter` scores the monitor statistic "
+        "`|L U^T (x_PointNet - d2d_full)|`; `sigma2` the normalised residual after a preliminary scan solve.",
+        "",
+        _md(roc_rows(results)),
+        "",
+        "### By cause (hybrid filter AUC, PointNet compact RMS)",
+        "",
+        _md(cause_rows(results)),
+        "",
+        "## Table II analog: scan registration with voxel rejection",
+        "",
+        "ICET-style D2D solve of each test scan pair; RMS forward (x) translation error against the true correction. "
+        "`oracle` drops exactly the biased voxels (an upper bound, not ranked). NEES should be near 6 and the 2-sigma "
+        "share near 0.95 when the predicted covariance is honest.",
+        "",
+        _md(table_ii(results)),
+        "",
+        f"Paper (Table II, cm: none / 2-sigma / 2-sigma + DNN): " + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE_II.items()) + ".",
+        "",
+        "## Provenance of the learned baselines",
+        "",
+    ]
+    for r in results:
+        for est, text in r.provenance.items():
+            lines.append(f"- {r.name} / {est}: {text}")
+    lines += ["", "## Submissions", ""]
+    if submissions:
+        lines.append(_md(pd.DataFrame([{"name": s["name"], "dataset": s["dataset_id"],
+                                        "RMS compact (cm)": _cm(s["metrics"]["rms_compact_m"]) if "rms_compact_m" in s["metrics"] else None,
+                                        "AUC": round(s["metrics"]["auc"], 3) if "auc" in s["metrics"] else None,
+                                        "parameters": s.get("parameters")} for s in submissions])))
+    else:
+        lines.append("None yet: `voxbench evaluate --estimator SPEC --data FILE` writes one to `leaderboard/submissions/`.")
+    for reason in rejected:
+        lines.append(f"- rejected: {reason}")
+    lines += ["", "## Plots", ""]
+    for title, path in plots.items():
+        lines += [f"### {title}", "", f"![{title}](plots/{path.name})", ""]
+    readme = out / "README.md"
+    readme.write_text("\n".join(lines) + "\n")
+    return readme
