@@ -1,0 +1,126 @@
+"""Tests of voxbench.sim.raycast: exact first hits, misses, threads, actors, caching."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from voxbench.scenes.base import SEMANTIC_ID, SceneBuilder, Trajectory, make_pose
+from voxbench.sim.raycast import RayCaster, SceneRaycaster
+
+
+def box_at(extents, centre):
+    m = trimesh.creation.box(extents)
+    m.apply_translation(centre)
+    return m
+
+
+def test_ray_at_a_plane_returns_the_exact_range_and_normal():
+    plane = box_at((0.1, 100, 100), (10.05, 0, 0))  # its near face is the plane x = 10
+    caster = RayCaster(plane)
+    angles = np.deg2rad([0.0, 20.0, -35.0, 60.0])
+    d = np.stack([np.cos(angles), np.sin(angles), np.zeros(4)], axis=1)
+    hits = caster.cast(np.zeros((4, 3)), d)
+    np.testing.assert_allclose(hits.distance, 10.0 / np.cos(angles), rtol=1e-6)
+    np.testing.assert_allclose(hits.normal, [[-1, 0, 0]] * 4, atol=1e-6)
+    assert hits.hit.all() and hits.distance.dtype == np.float64 and hits.triangle.dtype == np.int64
+    assert hits.barycentric.shape == (4, 2)
+
+
+def test_unnormalised_directions_give_metric_distances_and_max_distance_cuts():
+    caster = RayCaster(box_at((2, 2, 2), (0, 0, 0)))
+    hits = caster.cast([[-5.0, 0, 0], [0, 0, 9]], [[3.0, 0, 0], [0, 0, -0.5]])
+    np.testing.assert_allclose(hits.distance, [4.0, 8.0], rtol=1e-6)
+    np.testing.assert_allclose(hits.normal, [[-1, 0, 0], [0, 0, 1]], atol=1e-6)
+    short = caster.cast([[-5.0, 0, 0]], [[1.0, 0, 0]], max_distance=3.5)
+    assert np.isinf(short.distance[0]) and short.triangle[0] == -1
+
+
+def test_misses_are_inf_with_triangle_minus_one():
+    caster = RayCaster(box_at((1, 1, 1), (5, 0, 0)))
+    hits = caster.cast([[0.0, 0, 0], [0, 0, 0]], [[-1.0, 0, 0], [1, 0, 0]])
+    assert np.isinf(hits.distance[0]) and hits.triangle[0] == -1 and not hits.hit[0]
+    np.testing.assert_array_equal(hits.normal[0], 0.0)
+    assert hits.distance[1] == pytest.approx(4.5, rel=1e-6)
+
+
+def test_threads_split_the_rays_without_changing_the_hits():
+    rng = np.random.default_rng(0)
+    caster = RayCaster(trimesh.creation.icosphere(subdivisions=3, radius=2.0))
+    o = rng.uniform(-5, 5, (40000, 3))
+    d = rng.normal(size=(40000, 3))
+    one, two = caster.cast(o, d, threads=1), caster.cast(o, d, threads=2)
+    np.testing.assert_array_equal(one.distance, two.distance)
+    np.testing.assert_array_equal(one.triangle, two.triangle)
+    assert 0 < one.hit.mean() < 1
+
+
+def test_bad_rays_raise_clear_errors():
+    caster = RayCaster(box_at((1, 1, 1), (0, 0, 0)))
+    with pytest.raises(ValueError, match=r"\(M, 3\)"):
+        caster.cast(np.zeros((3, 2)), np.ones((3, 2)))
+    with pytest.raises(ValueError, match="non-zero"):
+        caster.cast(np.zeros((1, 3)), np.zeros((1, 3)))
+    with pytest.raises(ValueError, match="threads"):
+        caster.cast(np.zeros((1, 3)), np.ones((1, 3)), threads=0)
+
+
+def test_cos_incidence_from_embree_normals_matches_the_geometry():
+    caster = RayCaster(box_at((0.1, 100, 100), (10.05, 0, 0)))
+    ang = np.deg2rad([0.0, 30.0, 70.0])
+    d = np.stack([np.cos(ang), np.sin(ang), np.zeros(3)], axis=1).astype(np.float32)
+    res = caster.run(np.zeros((3, 3), np.float32), d)
+    np.testing.assert_allclose(caster.cos_incidence(res["Ng"], d, res["primID"]), np.cos(ang), atol=1e-6)
+
+
+def moving_box_scene():
+    """A wall at x = 20 and a 2 m cube (car) crossing y = -5 .. 5 at x = 10 between t = 0 and 1 s."""
+    b = SceneBuilder("crossing")
+    b.add(box_at((1, 100, 100), (20.5, 0, 0)), "building")
+    traj = Trajectory([0.0, 1.0], [make_pose(translation=(10, -5, 0)), make_pose(translation=(10, 5, 0))])
+    b.add_actor(trimesh.creation.box((2, 2, 2)), traj, "car", name="car")
+    return b.build()
+
+
+def test_actors_are_hit_where_their_trajectory_puts_them_at_each_rays_time():
+    scene = moving_box_scene()
+    caster = SceneRaycaster(scene)
+    o = np.zeros((3, 3))
+    d = np.tile([1.0, 0.0, 0.0], (3, 1))
+    hits = caster.cast(o, d, times=[0.0, 0.5, 1.0])  # the cube is in front of the sensor at 0.5 s only
+    np.testing.assert_allclose(hits.distance, [20.0, 9.0, 20.0], rtol=1e-6)
+    np.testing.assert_array_equal(hits.actor, [-1, 0, -1])
+    assert hits.semantic[1] == SEMANTIC_ID["car"] and hits.instance[1] == scene.actors[0].instance_id
+    assert hits.semantic[0] == SEMANTIC_ID["building"] and hits.instance[0] == scene.triangle_instance[0]
+    np.testing.assert_allclose(hits.normal[1], [-1, 0, 0], atol=1e-6)
+    # at 0.25 s the cube is centred at y = -2.5: a ray at it hits its face x = 9
+    t = np.array([0.25])
+    hit = caster.cast([[0.0, 0, 0]], [[9.0, -2.5, 0.0]], times=t)
+    assert hit.actor[0] == 0 and hit.distance[0] == pytest.approx(np.hypot(9.0, 2.5), rel=1e-6)
+
+
+def test_trace_columns_culls_actors_without_losing_hits():
+    scene = moving_box_scene()
+    caster = SceneRaycaster(scene)
+    n, r = 360, 5
+    az = -np.deg2rad(np.arange(n))  # clockwise
+    el = np.deg2rad(np.linspace(4, -4, r))
+    d = np.stack([np.cos(el) * np.cos(az)[:, None], np.cos(el) * np.sin(az)[:, None],
+                  np.broadcast_to(np.sin(el), (n, r))], axis=-1).astype(np.float32)
+    times = np.linspace(0.0, 1.0, n)
+    poses = np.tile(make_pose(translation=(0, 0, 0.2)), (n, 1, 1))
+    tr = caster.trace_columns(d, poses, times, az, 1e-6, 100.0)
+    brute = caster.cast(np.repeat(poses[:, :3, 3], r, axis=0), d.reshape(-1, 3), np.repeat(times, r), max_distance=100.0)
+    hit = brute.triangle >= 0
+    np.testing.assert_array_equal(tr.triangle >= 0, hit)
+    np.testing.assert_allclose(tr.distance[hit], brute.distance[hit], rtol=1e-5)
+    np.testing.assert_array_equal(np.where(hit, tr.actor if tr.actor is not None else -1, -1), np.where(hit, brute.actor, -1))
+    assert (brute.actor == 0).sum() > 0
+
+
+def test_for_scene_builds_once_and_caches_on_the_scene():
+    scene = moving_box_scene()
+    a = SceneRaycaster.for_scene(scene)
+    assert SceneRaycaster.for_scene(scene) is a
+    assert len(a.actor_casters) == 1 and a.static.n_triangles == len(scene.mesh.faces)
+    other = moving_box_scene()
+    assert SceneRaycaster.for_scene(other) is not a

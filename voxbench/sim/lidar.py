@@ -1,0 +1,363 @@
+"""Simulation of one spinning-LIDAR sweep through a scene, with motion distortion, noise and dropout.
+
+:func:`simulate_scan` fires every column of a :class:`~voxbench.sim.sensors.LidarModel` at
+its own time along a trajectory, with moving actors where they are at that time, and
+returns a :class:`Scan`: the points as the sensor reports them (sweep-distorted) and the
+same returns deskewed into the sensor frame at the sweep's start.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from scipy.spatial.transform import Rotation
+
+from voxbench.scenes.base import Scene, Trajectory
+from voxbench.sim.raycast import SceneRaycaster, parallel_map, resolve_threads
+from voxbench.sim.sensors import LidarModel
+
+_COS_85_DEG = math.cos(math.radians(85.0))
+
+
+@dataclass
+class Scan:
+    """One LIDAR sweep: P returns out of the sensor's L x C beams.
+
+    points: (P, 3) float32, metres, each return as the sensor reports it: range times the
+        beam direction in the sensor frame at that return's firing time, collected with no
+        motion compensation into the scan frame (nominally the sensor frame at ``t0``), so
+        the sweep is distorted by the sensor's motion.
+    points_deskewed: (P, 3) float32, metres, the same measurements with perfect motion
+        compensation: the returns' true geometry expressed in the sensor frame at ``t0``
+        (range noise and bias are kept; ``range_true_m`` gives the noise-free range).
+    range_m: (P,) float32, reported range, metres (true range + laser bias + noise).
+    range_true_m: (P,) float32, distance to the surface along the beam, metres.
+    ring: (P,) int16, laser index (row of the range image, index into ``sensor.elevations_rad``).
+    column: (P,) int32, firing column (column of the range image).
+    azimuth_rad: (P,) float32, beam azimuth in the sensor frame, radians in (-pi, pi].
+    time_s: (P,) float64, firing time, seconds.
+    triangle: (P,) int64, hit triangle: in ``scene.mesh``, or in the actor's mesh where ``actor >= 0``.
+    instance: (P,) int32, instance id of what was hit.
+    semantic: (P,) int16, semantic class id (index into ``SEMANTIC_CLASSES``).
+    actor: (P,) int32, index into ``scene.actors``; -1 for static geometry.
+    incidence_rad: (P,) float32, angle between the beam and the surface normal, radians in [0, pi/2].
+    no_return: (L, C) bool, True where a beam gave no return (miss, out of range, dropout).
+    pose: (4, 4) float64, ``T_world_sensor`` at ``t0``.
+    t0: start of the sweep, seconds; it lasts ``sensor.sweep_time_s``.
+    sensor: the LidarModel that made the scan.
+    """
+
+    points: np.ndarray
+    points_deskewed: np.ndarray
+    range_m: np.ndarray
+    range_true_m: np.ndarray
+    ring: np.ndarray
+    column: np.ndarray
+    azimuth_rad: np.ndarray
+    time_s: np.ndarray
+    triangle: np.ndarray
+    instance: np.ndarray
+    semantic: np.ndarray
+    actor: np.ndarray
+    incidence_rad: np.ndarray
+    no_return: np.ndarray
+    pose: np.ndarray
+    t0: float
+    sensor: LidarModel
+
+    def __len__(self) -> int:
+        return len(self.range_m)
+
+
+_FIELDS = ("points", "points_deskewed", "range_m", "range_true_m", "ring", "column", "azimuth_rad", "time_s",
+           "triangle", "instance", "semantic", "actor", "incidence_rad")
+_DTYPES = {"points": np.float32, "points_deskewed": np.float32, "range_m": np.float32, "range_true_m": np.float32,
+           "ring": np.int16, "column": np.int32, "azimuth_rad": np.float32, "time_s": np.float64,
+           "triangle": np.int64, "instance": np.int32, "semantic": np.int16, "actor": np.int32,
+           "incidence_rad": np.float32}
+# Beams per block of columns: a block is the unit of work of a thread and of random draws
+# (each block has its own generator), so a scan does not depend on the number of threads.
+BLOCK_BEAMS = 16384
+
+
+def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: float,
+                  rng: np.random.Generator, *, threads: int | None = None) -> Scan:
+    """Simulate one sweep of ``sensor`` moving along ``trajectory`` through ``scene``, starting at ``t0``.
+
+    scene: static mesh and actors (its ray caster is built once and cached on it).
+    sensor: the LIDAR model (beam table, timing, noise, bias, dropout, sub-rays).
+    trajectory: ``T_world_sensor`` over time; column c fires at
+        ``t0 + c / (columns_per_turn * rotation_hz)`` from the pose there.
+    t0: sweep start time, seconds. rng: the only source of randomness (noise, dropout).
+    threads: worker threads (None = os.cpu_count()); the result does not depend on it.
+    Returns a :class:`Scan`.
+    """
+    if not isinstance(sensor, LidarModel):
+        raise TypeError(f"simulate_scan: sensor must be a LidarModel, got {type(sensor).__name__}")
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"simulate_scan: rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    n_threads = resolve_threads(threads)
+    caster = SceneRaycaster.for_scene(scene)
+    n_lasers, n_cols, k = sensor.n_lasers, sensor.columns_per_turn, sensor.subrays
+    tables = _beam_tables(sensor)
+    times = sensor.column_times_s(float(t0))
+    poses = column_poses(trajectory, times)  # (C, 4, 4) T_world_sensor of each column
+    pose0 = poses[0].copy()
+    # column frame -> t0 frame: p_t0 = R0^T R_c p + b_c (row vectors: v_w @ R0 for world directions)
+    rot0_32 = pose0[:3, :3].astype(np.float32)
+    offset0 = ((poses[:, :3, 3] - pose0[:3, 3]) @ pose0[:3, :3]).astype(np.float32)  # (C, 3) b_c
+    bias = sensor.range_bias_m.astype(np.float32)
+    has_bias = bool(np.any(bias != 0))
+    sig0, sig_r, sig_inc = sensor.range_noise_m, sensor.range_noise_per_m, sensor.range_noise_incidence_m
+    drop0, drop_r, drop_inc = sensor.dropout_prob, sensor.dropout_range_coef / sensor.max_range_m, \
+        sensor.dropout_incidence_coef
+    static_normals = caster.static.face_normals
+    tri_sem, tri_inst = caster.triangle_semantic, caster.triangle_instance
+
+    block_cols = max(1, BLOCK_BEAMS // (n_lasers * k))
+    starts = list(range(0, n_cols, block_cols))
+    seeds = rng.integers(0, np.iinfo(np.int64).max, size=len(starts))
+    no_return = np.ones((n_cols, n_lasers), dtype=bool)
+    dropout = drop0 > 0 or drop_r > 0 or drop_inc > 0
+
+    def dropout_keep(brng, r_true, cos):
+        """(n,) bool: the beams that survive dropout (probability grows with range and incidence)."""
+        p = r_true * np.float32(drop_r)
+        p += np.float32(drop0 + drop_inc)
+        p -= np.float32(drop_inc) * cos
+        return brng.random(len(p), dtype=np.float32) >= p
+
+    def trace(b: int) -> dict:
+        """Cast block b and keep the beams that return: true range, incidence, triangle, actor."""
+        c0 = starts[b]
+        c1 = min(c0 + block_cols, n_cols)
+        brng = np.random.Generator(np.random.PCG64(int(seeds[b])))
+        tr = caster.trace_columns(tables["rays"][c0:c1], poses[c0:c1], times[c0:c1], tables["col_az"][c0:c1],
+                                  tables["halfwidth"], sensor.max_range_m)
+        if k == 1:
+            valid = tr.triangle >= 0
+            if sensor.min_range_m > 0:
+                valid &= tr.distance >= np.float32(sensor.min_range_m)
+            if dropout:
+                valid &= dropout_keep(brng, tr.distance, tr.cos_incidence)
+            np.logical_not(valid, out=no_return[c0:c1].reshape(-1))
+            beam = ray = np.flatnonzero(valid)
+            r_true = tr.distance.take(beam, mode="clip")
+        else:
+            beam, ray, r_true = _combine_subrays(tr, (c1 - c0) * n_lasers, k, sensor)
+            if dropout:
+                keep = np.flatnonzero(dropout_keep(brng, r_true, tr.cos_incidence.take(ray, mode="clip")))
+                beam, ray, r_true = beam.take(keep), ray.take(keep), r_true.take(keep)
+            no_return[c0:c1].reshape(-1)[beam] = False
+        beam += c0 * n_lasers  # global beam index, column-major
+        return {
+            "beam": beam,
+            "r_true": r_true,
+            "tri": tr.triangle.take(ray, mode="clip"),
+            "cos": tr.cos_incidence.take(ray, mode="clip"),
+            "actor": None if tr.actor is None else tr.actor.take(ray, mode="clip"),
+            "dirs": tr.directions.take(ray, axis=0, mode="clip") if k == 1 else None,
+            "rng": brng,
+        }
+
+    blocks = parallel_map(trace, range(len(starts)), n_threads)
+    counts = [len(blk["beam"]) for blk in blocks]
+    ends = np.cumsum(counts)
+    total = int(ends[-1]) if len(ends) else 0
+    out = {f: np.empty((total, 3) if f.startswith("points") else total, dtype=_DTYPES[f]) for f in _FIELDS}
+
+    def fill(b: int) -> None:
+        """Write block b's returns into the scan arrays: measured range, points, labels."""
+        blk = blocks[b]
+        s = slice(int(ends[b]) - counts[b], int(ends[b]))
+        beam, r_true, cos, tri = blk["beam"], blk["r_true"], blk["cos"], blk["tri"]
+        o = {f: a[s] for f, a in out.items()}
+        ring = tables["ring"].take(beam, out=o["ring"], mode="clip")
+        col = tables["column"].take(beam, out=o["column"], mode="clip")
+        tables["azimuth"].take(beam, out=o["azimuth_rad"], mode="clip")
+        times.take(col, out=o["time_s"], mode="clip")
+        np.copyto(o["range_true_m"], r_true)
+        # reported range: true range + laser bias + noise growing with range and incidence
+        r_meas = o["range_m"]
+        np.copyto(r_meas, r_true)
+        if has_bias:
+            r_meas += bias.take(ring, mode="clip")
+        if sig0 > 0 or sig_r > 0 or sig_inc > 0:
+            sigma = r_true * np.float32(sig_r)
+            sigma += np.float32(sig0)
+            if sig_inc > 0:
+                c = np.maximum(cos, np.float32(_COS_85_DEG))
+                tan = c * c
+                np.subtract(np.float32(1.0), tan, out=tan)
+                np.sqrt(tan, out=tan)
+                tan /= c
+                tan *= np.float32(sig_inc)
+                sigma += tan
+            sigma *= _standard_normal(blk["rng"], len(sigma))
+            r_meas += sigma
+            np.maximum(r_meas, np.float32(0.0), out=r_meas)
+        # points along the beam axis: sensor frame at firing time (distorted) and at t0 (deskewed)
+        pts, des = o["points"], o["points_deskewed"]
+        for i in range(3):
+            np.multiply(tables["axis_soa"][i].take(beam, mode="clip"), r_meas, out=pts[:, i])
+        if k == 1:
+            np.matmul(blk["dirs"], rot0_32, out=des)
+            des *= r_meas[:, None]
+        else:
+            np.copyto(des, np.matmul(pts[:, None, :], _rotations_to_t0(poses, rot0_32, col)).reshape(-1, 3))
+        des += offset0.take(col, axis=0, mode="clip")
+        np.copyto(o["triangle"], tri)
+        np.arccos(cos, out=o["incidence_rad"])
+        actor = blk["actor"]
+        if actor is None:
+            tri_inst.take(tri, out=o["instance"], mode="clip")
+            tri_sem.take(tri, out=o["semantic"], mode="clip")
+            o["actor"].fill(-1)
+        else:
+            instance, semantic = _labels(tri, actor, tri_inst, tri_sem, caster.actors)
+            o["instance"][:], o["semantic"][:], o["actor"][:] = instance, semantic, actor
+
+    parallel_map(fill, range(len(blocks)), n_threads)
+    return Scan(**out, no_return=np.ascontiguousarray(no_return.T), pose=pose0, t0=float(t0), sensor=sensor)
+
+
+def column_poses(trajectory: Trajectory, times: np.ndarray) -> np.ndarray:
+    """``trajectory.pose_at(times)`` for the many closely spaced firing times of a sweep, faster.
+
+    times: (M,) float64 seconds -> (M, 4, 4) float64 ``T_world_sensor``. For a plain
+    :class:`Trajectory` this evaluates the same interpolation as ``pose_at`` (positions by
+    ``np.interp``, orientations by slerp ``R_i exp(alpha log(R_i^T R_i+1))`` between the
+    samples, the ends held) without scipy's per-call overhead on thousands of rotations;
+    it agrees with ``pose_at`` to rounding (tests pin this). Any other trajectory type is
+    asked through its own ``pose_at``.
+    """
+    t = np.atleast_1d(np.asarray(times, dtype=np.float64))
+    if type(trajectory) is not Trajectory or len(trajectory.times) < 2 or len(t) == 0:
+        return trajectory.pose_at(t)
+    tt, samples = trajectory.times, trajectory.poses
+    tc = np.clip(t, tt[0], tt[-1])
+    ind = np.searchsorted(tt, tc) - 1  # the interval [tt[i], tt[i+1]] holding each time
+    ind[tc == tt[0]] = 0
+    lo, hi = int(ind.min()), int(ind.max())
+    rots = Rotation.from_matrix(samples[lo:hi + 2, :3, :3])  # only the intervals the sweep spans
+    start = rots[:-1]
+    rotvec = (start.inv() * rots[1:]).as_rotvec()
+    j = ind - lo
+    alpha = (tc - tt[ind]) / (tt[ind + 1] - tt[ind])
+    out = np.zeros((len(t), 4, 4))
+    out[:, 3, 3] = 1.0
+    np.matmul(start.as_matrix()[j], _rodrigues(rotvec[j] * alpha[:, None]), out=out[:, :3, :3])
+    for k in range(3):
+        out[:, k, 3] = np.interp(tc, tt, samples[:, k, 3])
+    return out
+
+
+def _rodrigues(v: np.ndarray) -> np.ndarray:
+    """Rotation matrices (M, 3, 3) of rotation vectors v (M, 3), radians."""
+    theta2 = np.einsum("ij,ij->i", v, v)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-4
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)  # sin(t) / t
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))  # (1 - cos t) / t^2
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    r = np.empty((len(v), 3, 3))
+    diag = 1.0 - b * theta2
+    r[:, 0, 0] = diag + b * x * x
+    r[:, 1, 1] = diag + b * y * y
+    r[:, 2, 2] = diag + b * z * z
+    r[:, 0, 1] = b * x * y - a * z
+    r[:, 1, 0] = b * x * y + a * z
+    r[:, 0, 2] = b * x * z + a * y
+    r[:, 2, 0] = b * x * z - a * y
+    r[:, 1, 2] = b * y * z - a * x
+    r[:, 2, 1] = b * y * z + a * x
+    return r
+
+
+def _beam_tables(sensor: LidarModel) -> dict:
+    """Per-beam lookup tables of a sensor (cached on it), beams column-major (index c * L + l)."""
+    cache = sensor._cache
+    if "sim_tables" not in cache:
+        n_lasers, n_cols = sensor.n_lasers, sensor.columns_per_turn
+        halfwidth = (float(np.abs(sensor.azimuth_offsets_rad).max()) + 1e-6
+                     + 0.5 * sensor.beam_divergence_rad / math.cos(float(np.abs(sensor.elevations_rad).max())))
+        cache["sim_tables"] = {
+            "rays": sensor.subray_directions(),  # (C, L*k, 3) float32
+            "axis_soa": np.ascontiguousarray(sensor.beam_directions().reshape(-1, 3).T),  # (3, C*L) float32
+            "azimuth": sensor.beam_azimuths_rad().reshape(-1),  # (C*L,) float32
+            "ring": np.tile(np.arange(n_lasers, dtype=np.int16), n_cols),
+            "column": np.repeat(np.arange(n_cols, dtype=np.int32), n_lasers),
+            "col_az": sensor.column_azimuths_rad(),
+            "halfwidth": halfwidth,
+        }
+    return cache["sim_tables"]
+
+
+def _standard_normal(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n,) float32 standard normal samples by the Box-Muller transform (3x faster than
+    Generator.standard_normal in float32; |z| < 5.8 from float32 uniforms)."""
+    h = (n + 1) // 2
+    u = rng.random(2 * h, dtype=np.float32)
+    rad = np.subtract(np.float32(1.0), u[:h])  # in (0, 1]
+    np.log(rad, out=rad)
+    rad *= np.float32(-2.0)
+    np.sqrt(rad, out=rad)
+    theta = u[h:]
+    theta *= np.float32(2.0 * math.pi)
+    z = np.empty(2 * h, np.float32)
+    np.cos(theta, out=z[:h])
+    np.sin(theta, out=z[h:])
+    z[:h] *= rad
+    z[h:] *= rad
+    return z[:n]
+
+
+def _combine_subrays(tr, n_beams: int, k: int, sensor: LidarModel):
+    """Merge each beam's k sub-ray hits into one echo (see sensors.py for the rule).
+
+    Returns beam (B,) int64 beams with a return, ray (B,) int64 the representative sub-ray
+    (first of the echo's sub-rays, the axis when it is among them), r_true (B,) float32 the
+    echo's range (mean of its sub-ray ranges: a mixed point when they hit different surfaces).
+    """
+    ok = (tr.triangle >= 0) & (tr.distance >= sensor.min_range_m)
+    d = np.where(ok, tr.distance, np.float32(np.inf)).reshape(n_beams, k)
+    w = np.float32(sensor.mixed_return_window_m)
+    finite = np.isfinite(d)
+    if sensor.return_mode == "first":
+        ref = d.min(axis=1)
+    elif sensor.return_mode == "last":
+        ref = np.where(finite, d, -np.inf).max(axis=1)
+    else:  # strongest: the echo with most sub-rays, the nearer one on a tie
+        with np.errstate(invalid="ignore"):
+            support = (np.abs(d[:, :, None] - d[:, None, :]) <= w).sum(axis=2)
+        score = np.where(finite, support - d / (2.0 * sensor.max_range_m + 1.0), -np.inf)
+        ref = np.take_along_axis(d, score.argmax(axis=1)[:, None], axis=1)[:, 0]
+    with np.errstate(invalid="ignore"):
+        group = np.abs(d - ref[:, None]) <= w
+    count = group.sum(axis=1)
+    beam = np.flatnonzero(count > 0)
+    total = np.where(group, d, 0.0).sum(axis=1, dtype=np.float64)
+    r_true = (total[beam] / count[beam]).astype(np.float32)
+    ray = beam * k + group[beam].argmax(axis=1)
+    return beam, ray, r_true
+
+
+def _rotations_to_t0(poses: np.ndarray, rot0_32: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """(P, 3, 3) float32 M with ``v_t0 = v_c @ M`` for row vectors in column ``col``'s frame: ``R_c^T R0``."""
+    rot = np.transpose(poses[:, :3, :3], (0, 2, 1)).astype(np.float32) @ rot0_32
+    return rot.take(col, axis=0)
+
+
+def _labels(tri, actor, tri_inst, tri_sem, actors):
+    """Instance (int32) and semantic (int16) labels of returns from the static mesh or actors."""
+    instance = tri_inst.take(tri, mode="clip")
+    semantic = tri_sem.take(tri, mode="clip")
+    for ai, a in enumerate(actors):
+        on = actor == ai
+        instance[on] = a.instance_id
+        semantic[on] = a.semantic_id
+    return instance, semantic

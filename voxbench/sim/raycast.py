@@ -1,0 +1,360 @@
+"""First-hit ray casting with Embree (embreex): one BVH per mesh, built once, cast in threaded chunks.
+
+:class:`RayCaster` wraps one triangle mesh. :class:`SceneRaycaster` traces a
+:class:`~voxbench.scenes.base.Scene`: the static mesh in the world frame, and each moving
+actor by transforming the rays into the actor's body frame at each ray's time, so no mesh
+is ever rebuilt. Embree releases the GIL, so chunks of rays run in parallel threads.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+import trimesh
+from embreex import rtcore_scene as rtcs
+from embreex.mesh_construction import TriangleMesh
+
+from voxbench.scenes.base import Scene
+
+# Rays per Embree call when a cast is split over threads (large enough to amortise the
+# Python overhead, small enough for the working set to stay in cache).
+CHUNK_RAYS = 16384
+_EMBREE_MISS_T = 1e37
+
+_pools: dict[int, ThreadPoolExecutor] = {}
+_pools_lock = threading.Lock()
+
+
+def resolve_threads(threads: int | None) -> int:
+    """Number of worker threads: ``None`` means ``os.cpu_count()``; must be >= 1."""
+    if threads is None:
+        return os.cpu_count() or 1
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
+    return int(threads)
+
+
+def parallel_map(fn: Callable, items: Sequence, threads: int | None) -> list:
+    """``[fn(x) for x in items]``, run on a shared pool of ``threads`` workers when > 1."""
+    n = resolve_threads(threads)
+    if n == 1 or len(items) <= 1:
+        return [fn(x) for x in items]
+    with _pools_lock:
+        pool = _pools.get(n)
+        if pool is None:
+            pool = _pools[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="voxbench-ray")
+    return list(pool.map(fn, items))
+
+
+def _chunks(m: int, threads: int) -> list[slice]:
+    """Split ``m`` rays into slices of about CHUNK_RAYS, at least one per thread."""
+    if m == 0:
+        return [slice(0, 0)]
+    n = max(threads, math.ceil(m / CHUNK_RAYS)) if threads > 1 else 1
+    edges = np.linspace(0, m, n + 1).astype(np.int64)
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def _as_rays(origins, directions, name: str = "rays") -> tuple[np.ndarray, np.ndarray]:
+    o = np.asarray(origins, dtype=np.float64)
+    d = np.asarray(directions, dtype=np.float64)
+    if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
+        raise ValueError(f"{name}: origins and directions must both be (M, 3), got {o.shape} and {d.shape}")
+    norm = np.linalg.norm(d, axis=1)
+    if np.any(~np.isfinite(norm)) or np.any(norm == 0):
+        raise ValueError(f"{name}: every direction must be finite and non-zero")
+    return o, d / norm[:, None]
+
+
+@dataclass
+class Hits:
+    """First hits of M rays.
+
+    distance: (M,) float64, metres along the ray to the hit; ``inf`` on a miss.
+    triangle: (M,) int64, index of the hit triangle in its mesh; -1 on a miss.
+    barycentric: (M, 2) float64, Embree's (u, v) of the hit in its triangle; 0 on a miss.
+    normal: (M, 3) float64, unit geometric normal of the hit triangle (trimesh's winding:
+        outward for a consistently wound mesh), world frame; 0 on a miss.
+    """
+
+    distance: np.ndarray
+    triangle: np.ndarray
+    barycentric: np.ndarray
+    normal: np.ndarray
+
+    @property
+    def hit(self) -> np.ndarray:
+        """(M,) bool, True where the ray hit something."""
+        return self.triangle >= 0
+
+    def __len__(self) -> int:
+        return len(self.distance)
+
+
+@dataclass
+class SceneHits(Hits):
+    """First hits of M rays in a scene (static mesh and actors); :class:`Hits` plus labels.
+
+    instance: (M,) int32, instance id of what was hit (-1 on a miss).
+    semantic: (M,) int16, semantic class id (index into SEMANTIC_CLASSES; -1 on a miss).
+    actor: (M,) int32, index into ``scene.actors`` of the actor hit; -1 for static or miss.
+    ``triangle`` indexes the static mesh, or the actor's own mesh where ``actor >= 0``.
+    """
+
+    instance: np.ndarray = None
+    semantic: np.ndarray = None
+    actor: np.ndarray = None
+
+
+class RayCaster:
+    """An Embree BVH over one triangle mesh, built once at construction.
+
+    mesh: trimesh.Trimesh with F triangles (any frame; hits are in that frame).
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh):
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+            raise ValueError(f"RayCaster: the mesh needs at least one triangle, got faces of shape {faces.shape}")
+        self.n_triangles = len(faces)
+        tri = vertices[faces]  # (F, 3, 3) float64
+        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        length = np.linalg.norm(normals, axis=1, keepdims=True)
+        # unit normals per triangle, float32 (degenerate triangles get 0)
+        self.face_normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0).astype(np.float32)
+        # 1 / |Embree's unnormalised Ng| per triangle, float32 (0 for degenerate triangles)
+        self._inv_ng = np.divide(1.0, length[:, 0], out=np.zeros(len(faces)), where=length[:, 0] > 0).astype(np.float32)
+        self._scene = rtcs.EmbreeScene()
+        TriangleMesh(scene=self._scene, vertices=np.ascontiguousarray(tri, dtype=np.float32))
+        # Embree builds the BVH at the first query: do it now, once.
+        self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
+
+    def run(self, origins: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None) -> dict:
+        """One raw Embree call on the calling thread (no checks, no copies).
+
+        origins, directions: (M, 3) float32 C-contiguous; directions unit for metric tfar.
+        tfar: (M,) float32 C-contiguous maximum distances, overwritten with the hit distance;
+            None for unbounded rays.
+        Returns Embree's dict: 'tfar' (M,) float32, 'primID' (M,) int32 (-1 miss), 'u', 'v'
+        (M,) float32, 'Ng' (M, 3) float32 unnormalised normal, 'geomID' (M,) int32.
+        """
+        return self._scene.run(origins, directions, dists=tfar, output=1)
+
+    def cos_incidence(self, ng: np.ndarray, directions: np.ndarray, triangle: np.ndarray) -> np.ndarray:
+        """|cos| of the angle between rays and the normals of the triangles they hit.
+
+        ng: (M, 3) float32 Embree's unnormalised normals; directions: (M, 3) float32 unit, same
+        frame; triangle: (M,) int32 hit triangles (-1 miss). Returns (M,) float32 in [0, 1]
+        (meaningless on a miss).
+        """
+        cos = ng[:, 0] * directions[:, 0]
+        cos += ng[:, 1] * directions[:, 1]
+        cos += ng[:, 2] * directions[:, 2]
+        np.abs(cos, out=cos)
+        cos *= self._inv_ng.take(triangle, mode="clip")
+        np.minimum(cos, np.float32(1.0), out=cos)
+        return cos
+
+    def cast(self, origins, directions, threads: int | None = None, max_distance: float | None = None) -> Hits:
+        """First hits of rays ``origins + s * directions``, ``0 <= s <= max_distance``.
+
+        origins: (M, 3) float, mesh frame, metres. directions: (M, 3) float, any non-zero
+        length (normalised here). threads: worker threads (None = os.cpu_count()).
+        Returns :class:`Hits` with Euclidean distances in metres.
+        """
+        o, d = _as_rays(origins, directions, "RayCaster.cast")
+        o32 = np.ascontiguousarray(o, dtype=np.float32)
+        d32 = np.ascontiguousarray(d, dtype=np.float32)
+        m = len(o32)
+        limit = np.float32(_EMBREE_MISS_T if max_distance is None else max_distance)
+        n = resolve_threads(threads)
+
+        def work(s: slice) -> dict:
+            return self.run(o32[s], d32[s], np.full(s.stop - s.start, limit, np.float32))
+
+        parts = parallel_map(work, _chunks(m, n), n)
+        tfar = np.concatenate([p["tfar"] for p in parts]) if m else np.zeros(0, np.float32)
+        prim = np.concatenate([p["primID"] for p in parts]).astype(np.int64) if m else np.zeros(0, np.int64)
+        u = np.concatenate([p["u"] for p in parts]) if m else np.zeros(0, np.float32)
+        v = np.concatenate([p["v"] for p in parts]) if m else np.zeros(0, np.float32)
+        hit = prim >= 0
+        distance = np.where(hit, tfar.astype(np.float64), np.inf)
+        normal = np.zeros((m, 3))
+        normal[hit] = self.face_normals[prim[hit]]
+        bary = np.where(hit[:, None], np.stack([u, v], axis=1).astype(np.float64), 0.0)
+        return Hits(distance=distance, triangle=np.where(hit, prim, -1), barycentric=bary, normal=normal)
+
+
+@dataclass
+class ColumnTrace:
+    """Raw first hits of a block of firing columns (the result of :meth:`SceneRaycaster.trace_columns`).
+
+    Rays are ordered column-major: ray ``i * R + j`` is ray ``j`` of column ``i``.
+    distance: (n*R,) float32, metres (the range limit on a miss).
+    triangle: (n*R,) int32, triangle index in the static mesh or in the actor's mesh; -1 miss.
+    actor: (n*R,) int32 actor index (-1 static or miss), or None when no actor was hit.
+    directions: (n*R, 3) float32, unit ray directions, world frame.
+    cos_incidence: (n*R,) float32, |cos| of the angle between ray and surface normal (meaningless on a miss).
+    """
+
+    distance: np.ndarray
+    triangle: np.ndarray
+    actor: np.ndarray | None
+    directions: np.ndarray
+    cos_incidence: np.ndarray
+
+
+class SceneRaycaster:
+    """Traces a Scene: the static mesh in the world frame plus each actor in its body frame.
+
+    Build it once per scene with :meth:`for_scene` (cached on the scene object).
+    """
+
+    def __init__(self, scene: Scene):
+        self.static = RayCaster(scene.mesh)
+        self.triangle_semantic = np.asarray(scene.triangle_semantic, dtype=np.int16)
+        self.triangle_instance = np.asarray(scene.triangle_instance, dtype=np.int32)
+        self.actors = list(scene.actors)
+        self.actor_casters = [RayCaster(a.mesh) for a in self.actors]
+        # radius of a sphere about each body origin enclosing the actor's mesh
+        self.actor_radius = np.array(
+            [float(np.linalg.norm(np.asarray(a.mesh.vertices), axis=1).max()) for a in self.actors]
+        )
+        self._mesh = scene.mesh
+        self._n_actors = len(scene.actors)
+
+    @classmethod
+    def for_scene(cls, scene: Scene) -> "SceneRaycaster":
+        """The scene's caster, built on first use and cached on the scene (never rebuilt)."""
+        cached = scene.__dict__.get("_voxbench_raycaster")
+        if cached is not None and cached._mesh is scene.mesh and cached._n_actors == len(scene.actors):
+            return cached
+        caster = cls(scene)
+        scene.__dict__["_voxbench_raycaster"] = caster
+        return caster
+
+    # ---- general rays ----------------------------------------------------------------
+
+    def cast(self, origins, directions, times=0.0, threads: int | None = None,
+             max_distance: float | None = None) -> SceneHits:
+        """First hits of rays fired at ``times`` into the scene, actors at their pose then.
+
+        origins: (M, 3) float, world frame, metres. directions: (M, 3) float, non-zero.
+        times: (M,) float seconds, or one time for all rays. threads: None = os.cpu_count().
+        Returns :class:`SceneHits`, normals in the world frame.
+        """
+        o, d = _as_rays(origins, directions, "SceneRaycaster.cast")
+        m = len(o)
+        t = np.broadcast_to(np.asarray(times, dtype=np.float64), (m,))
+        hits = self.static.cast(o, d, threads=threads, max_distance=max_distance)
+        actor = np.full(m, -1, np.int32)
+        bary = hits.barycentric
+        if self.actors and m:
+            utimes, group = np.unique(t, return_inverse=True)
+            group = group.reshape(-1)
+            for ai, a in enumerate(self.actors):
+                pos = _positions_at(a.trajectory, utimes)[group]  # (M, 3) body origin, world
+                w = pos - o
+                along = np.einsum("ij,ij->i", w, d)
+                closest2 = np.einsum("ij,ij->i", w, w) - np.maximum(along, 0.0) ** 2
+                rad = self.actor_radius[ai]
+                cand = np.flatnonzero((closest2 <= rad * rad) & (along >= -rad) & (along - rad <= hits.distance))
+                if len(cand) == 0:
+                    continue
+                pose = a.trajectory.pose_at(utimes)[group[cand]]  # (K, 4, 4) T_world_body
+                rot_t = np.transpose(pose[:, :3, :3], (0, 2, 1))
+                ob = np.einsum("kij,kj->ki", rot_t, o[cand] - pose[:, :3, 3])
+                db = np.einsum("kij,kj->ki", rot_t, d[cand])
+                limit = hits.distance[cand]
+                limit = np.where(np.isfinite(limit), limit, max_distance or _EMBREE_MISS_T)
+                sub = self.actor_casters[ai].cast(ob, db, threads=threads, max_distance=None)
+                closer = sub.hit & (sub.distance < limit)
+                sel = cand[closer]
+                hits.distance[sel] = sub.distance[closer]
+                hits.triangle[sel] = sub.triangle[closer]
+                bary[sel] = sub.barycentric[closer]
+                hits.normal[sel] = np.einsum("kij,kj->ki", pose[closer, :3, :3], sub.normal[closer])
+                actor[sel] = ai
+        hit = hits.triangle >= 0
+        static_hit = hit & (actor < 0)
+        instance = np.full(m, -1, np.int32)
+        semantic = np.full(m, -1, np.int16)
+        instance[static_hit] = self.triangle_instance[hits.triangle[static_hit]]
+        semantic[static_hit] = self.triangle_semantic[hits.triangle[static_hit]]
+        for ai, a in enumerate(self.actors):
+            on = actor == ai
+            instance[on] = a.instance_id
+            semantic[on] = a.semantic_id
+        return SceneHits(distance=hits.distance, triangle=hits.triangle, barycentric=bary, normal=hits.normal,
+                         instance=instance, semantic=semantic, actor=actor)
+
+    # ---- firing columns of a spinning sensor (the scan simulator's hot path) ---------
+
+    def trace_columns(self, sensor_dirs: np.ndarray, poses: np.ndarray, times: np.ndarray,
+                      column_azimuths: np.ndarray, azimuth_halfwidth: float, max_range: float) -> ColumnTrace:
+        """Trace n firing columns of R rays each, on the calling thread.
+
+        sensor_dirs: (n, R, 3) float32 unit ray directions, sensor frame, per column.
+        poses: (n, 4, 4) float64 ``T_world_sensor`` at each column's firing time.
+        times: (n,) float64 firing times, seconds (actors are placed at these times).
+        column_azimuths: (n,) azimuth of each column, sensor frame, radians; every ray of
+            column i has its azimuth within ``azimuth_halfwidth`` of it (for actor culling).
+        max_range: rays stop at this distance, metres.
+        """
+        n, r = sensor_dirs.shape[:2]
+        rot32 = np.ascontiguousarray(np.transpose(poses[:, :3, :3], (0, 2, 1)), dtype=np.float32)
+        dirs = np.matmul(sensor_dirs, rot32).reshape(n * r, 3)  # world frame, C-contiguous
+        origins = np.repeat(poses[:, :3, 3].astype(np.float32), r, axis=0)
+        res = self.static.run(origins, dirs, np.full(n * r, max_range, np.float32))
+        distance, triangle = res["tfar"], res["primID"]
+        cos = self.static.cos_incidence(res["Ng"], dirs, triangle)
+        actor = None
+        for ai, a in enumerate(self.actors):
+            cols = self._actor_columns(ai, poses, times, column_azimuths, azimuth_halfwidth, max_range)
+            if len(cols) == 0:
+                continue
+            body = a.trajectory.pose_at(times[cols])  # (K, 4, 4) T_world_body
+            sensor_in_body = np.linalg.solve(body, poses[cols])  # T_body_sensor
+            rot_b = np.ascontiguousarray(np.transpose(sensor_in_body[:, :3, :3], (0, 2, 1)), dtype=np.float32)
+            db = np.matmul(sensor_dirs[cols], rot_b).reshape(-1, 3)
+            ob = np.repeat(sensor_in_body[:, :3, 3].astype(np.float32), r, axis=0)
+            rays = (cols[:, None] * r + np.arange(r)).reshape(-1)
+            sub = self.actor_casters[ai].run(ob, db, distance[rays])  # only nearer hits count
+            on = np.flatnonzero(sub["primID"] >= 0)
+            if len(on) == 0:
+                continue
+            sel = rays[on]
+            distance[sel] = sub["tfar"][on]
+            triangle[sel] = sub["primID"][on]
+            cos[sel] = self.actor_casters[ai].cos_incidence(sub["Ng"][on], db[on], sub["primID"][on])
+            if actor is None:
+                actor = np.full(n * r, -1, np.int32)
+            actor[sel] = ai
+        return ColumnTrace(distance=distance, triangle=triangle, actor=actor, directions=dirs, cos_incidence=cos)
+
+    def _actor_columns(self, ai: int, poses, times, column_azimuths, halfwidth: float, max_range: float) -> np.ndarray:
+        """Columns whose rays can reach actor ``ai``'s bounding sphere: (K,) int64."""
+        rad = self.actor_radius[ai]
+        centre = _positions_at(self.actors[ai].trajectory, times) - poses[:, :3, 3]
+        q = np.einsum("nji,nj->ni", poses[:, :3, :3], centre)  # sensor frame
+        horiz = np.hypot(q[:, 0], q[:, 1])
+        reach = np.linalg.norm(q, axis=1) - rad <= max_range
+        with np.errstate(divide="ignore", invalid="ignore"):
+            half = np.arcsin(np.clip(rad / horiz, 0.0, 1.0)) + halfwidth
+        off = np.abs(np.pi - np.mod(np.pi - (np.arctan2(q[:, 1], q[:, 0]) - column_azimuths), 2 * np.pi))
+        return np.flatnonzero(reach & ((horiz <= rad) | (off <= half)))
+
+
+def _positions_at(trajectory, t: np.ndarray) -> np.ndarray:
+    """World positions of a trajectory's body origin at times t: (M,) -> (M, 3) float64."""
+    tr = trajectory.poses[:, :3, 3]
+    if len(trajectory.times) == 1:
+        return np.broadcast_to(tr[0], (len(t), 3)).copy()
+    return np.stack([np.interp(t, trajectory.times, tr[:, k]) for k in range(3)], axis=1)
