@@ -1,0 +1,87 @@
+"""Generation: the same recipe and seed give the same content hash for any number of
+workers, an interrupted run resumes to the same hash, and the CLI reports what it made."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from voxbench.data import DatasetWriter, open_dataset
+from voxbench.generate import build_shard, dataset_metadata, generate, shard_plan
+from voxbench.recipes import parse_recipe
+
+GENERATORS = Path(__file__).resolve().parents[1] / "generators"
+
+
+def small_uniform(train=24, val=0, test=8, shard=8, seed=1):
+    text = (GENERATORS / "modelnet40-uniform-mini.toml").read_text()
+    text = text.replace("train = 200", f"train = {train}").replace("val = 50", f"val = {val}")
+    text = text.replace("test = 100", f"test = {test}").replace("shard_size = 50", f"shard_size = {shard}")
+    text = text.replace("seed = 1", f"seed = {seed}")
+    return parse_recipe(text, path="small-uniform.toml")
+
+
+def test_shard_plan_covers_every_unit_once():
+    recipe = small_uniform(train=20, test=7, shard=8)
+    plan = shard_plan(recipe)
+    assert [(s, i, len(u)) for s, i, u in plan] == [("train", 0, 8), ("train", 1, 8), ("train", 2, 4), ("test", 0, 7)]
+
+
+def test_same_hash_with_one_and_two_workers(tmp_path):
+    recipe = small_uniform()
+    one = generate(recipe, tmp_path / "one.h5", workers=1, progress=False)
+    two = generate(recipe, tmp_path / "two.h5", workers=2, progress=False)
+    assert one.content_hash == two.content_hash
+    assert one.tasks == {"test": 8, "train": 24}
+    other = generate(small_uniform(seed=7), tmp_path / "other.h5", progress=False)
+    assert other.content_hash != one.content_hash
+
+
+def test_interrupted_generation_resumes_to_the_same_hash(tmp_path):
+    recipe = small_uniform()
+    reference = generate(recipe, tmp_path / "ref.h5", progress=False).content_hash
+    # an interrupted run: two of the four shards were written, then the process died
+    out = tmp_path / "resumed.h5"
+    writer = DatasetWriter(out, dataset_metadata(recipe))
+    for split, shard, units in shard_plan(recipe)[:2]:
+        unit = build_shard(recipe, split, units)
+        writer.write_shard(split, shard, unit.tasks, unit.frames, dropped=unit.dropped)
+    del writer
+    assert not out.exists()  # never a half file under the final name
+    summary = generate(recipe, out, progress=False)
+    assert summary.shards_resumed == 2 and summary.shards_built == 2
+    assert summary.content_hash == reference
+
+
+def test_uniform_tasks_are_consistent(tmp_path):
+    summary = generate(small_uniform(), tmp_path / "u.h5", progress=False)
+    with open_dataset(summary.path, verify=True) as ds:
+        a = ds["train"].arrays()
+        np.testing.assert_allclose(a["d2d_full"], a["mean_ref"] - a["mean_new"])
+        np.testing.assert_allclose(a["err_full"], a["d2d_full"] - a["t_true"])
+        np.testing.assert_allclose(a["points_ref"].mean(axis=1) - a["points_new"].mean(axis=1), a["d2d_sampled"], atol=1e-5)
+        # uniform sampling: the full-cloud D2D error is small next to the object's size
+        assert np.sqrt(np.mean(np.sum(a["err_full"] ** 2, axis=1))) < 0.05
+        assert a["L"].all()
+        assert ds.metadata["dataset_id"] == "voxbench/modelnet40-uniform-mini-v0"
+        assert ds.metadata["recipe"].startswith("# Experiment I")
+
+
+def test_cli_generate_and_info(tmp_path):
+    text = small_uniform(train=8, test=4, shard=4).text
+    recipe = tmp_path / "tiny.toml"
+    recipe.write_text(text)
+    env = {**os.environ, "VOXBENCH_DATA_DIR": str(tmp_path / "data")}
+    run = subprocess.run([sys.executable, "-m", "voxbench.cli", "generate", str(recipe), "-q"], capture_output=True, text=True, env=env)
+    assert run.returncode == 0, run.stderr
+    assert "train" in run.stdout and "content hash" in run.stdout
+    info = subprocess.run([sys.executable, "-m", "voxbench.cli", "info", "voxbench/modelnet40-uniform-mini-v0", "--verify"],
+                          capture_output=True, text=True, env=env)
+    assert info.returncode == 0, info.stderr
+    assert "verified" in info.stdout and "8 tasks" in info.stdout
+    bad = subprocess.run([sys.executable, "-m", "voxbench.cli", "generate", str(recipe).replace("tiny", "missing")],
+                         capture_output=True, text=True, env=env)
+    assert bad.returncode == 2 and "recipe file not found" in bad.stderr
