@@ -44,6 +44,7 @@ __all__ = [
     "EstimatorLoadError",
     "CheckFailed",
     "load",
+    "baseline_module",
     "estimator_context",
     "frame_chunks",
     "predict_batches",
@@ -176,6 +177,16 @@ def _import_folder(folder: Path, spec: str):
         del sys.modules[name]
         raise EstimatorLoadError(f"estimator spec {spec!r}: importing {file} failed: {type(e).__name__}: {e}") from e
     return module
+
+
+def baseline_module(folder: str | os.PathLike):
+    """The imported ``estimator.py`` module of a baseline folder (the one :func:`load` uses), to reach
+    its classes and helpers, e.g. ``baseline_module("baselines/oracle").Oracle.from_split(split)``."""
+    spec = str(folder)
+    path = _find_folder(Path(folder))
+    if path is None:
+        raise EstimatorLoadError(f"estimator spec {spec!r}: no such folder (tried {folder} and {_checkout_root() / folder})")
+    return _import_folder(path, spec)
 
 
 def _load_folder(path: Path, spec: str, config: dict) -> Estimator:

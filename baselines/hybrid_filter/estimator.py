@@ -118,16 +118,19 @@ class HybridFilter:
 
 def make_estimator(pointnet: str = "../pointnet", variant: str = "small", threshold_m: float = d2d.DEFAULT_BIAS_THRESHOLD_M,
                    target_fpr: float = 0.05, state: str = STATE_FILE, weights: str = "weights-{variant}.pt") -> HybridFilter:
-    """The filter of ``config.toml``: the PointNet baseline folder ``pointnet`` (relative to this folder)
-    with ``variant``; network weights from this folder's ``weights`` file when present (trained with the
-    filter), else the PointNet folder's own; the threshold from ``state`` when present, else ``threshold_m``."""
-    folder = Path(pointnet) if Path(pointnet).is_absolute() else (FOLDER / pointnet).resolve()
-    net = load(folder, variant=variant)
-    own = FOLDER / weights.format(variant=variant)
+    """The filter of ``config.toml``: the PointNet baseline folder ``pointnet`` with ``variant``; network
+    weights from the ``weights`` file when present (trained with the filter), else the PointNet folder's
+    own; the threshold from ``state`` when present, else ``threshold_m``. Relative paths are relative to
+    this folder."""
+    def here(p: str) -> Path:
+        return Path(p) if Path(p).is_absolute() else (FOLDER / p).resolve()
+
+    net = load(here(pointnet), variant=variant)
+    own = here(weights.format(variant=variant))
     if own.is_file():
         net.load_weights(own)
     est = HybridFilter(net, threshold_m=threshold_m, target_fpr=target_fpr)
-    path = FOLDER / state
+    path = here(state)
     if path.is_file():
         est.card = json.loads(path.read_text())
         est.threshold_m = float(est.card["threshold_m"])

@@ -1,14 +1,15 @@
 """PointNet per-voxel translation estimator: the paper's Iterative PCR-Net variant (section 3), in torch.
 
 Both scans' N points (voxel-local frame, m) go through one shared per-point MLP
-(Linear + BatchNorm + ReLU per layer), are max-pooled per scan, the two feature vectors
+(Linear + ReLU per layer; optional BatchNorm, off by default as in PCR-Net's PointNet,
+which trained as well here at half the cost), are max-pooled per scan, the two feature vectors
 are concatenated and an MLP head regresses ``output_scale_m * tanh(.)`` (3,), the
 translation that, added to the new points, aligns them with the keyframe. Refinement:
 the estimate is applied to the new scan and the network predicts again
 (``iterations`` passes, estimates summed). Training minimises the MAE of the compact
 projection ``L U^T (t_pred - t_true)`` (:func:`voxbench.training.compact_l1_loss`).
 
-Inference (:class:`FusedPCRNet`): BatchNorm folded into the Linear layers, the keyframe
+Inference (:class:`FusedPCRNet`): any BatchNorm folded into the Linear layers, the keyframe
 scan encoded once for all passes, voxels processed in cache-sized chunks under
 ``torch.inference_mode``; predictions are deterministic and equal the module's own
 ``eval()`` output to float32 rounding.
@@ -35,12 +36,14 @@ FOLDER = Path(__file__).resolve().parent
 @dataclass(frozen=True)
 class NetworkConfig:
     """Architecture. point_layers: widths of the shared per-point MLP; head_layers: widths of
-    the head's hidden layers; output_scale_m: s in ``s * tanh(.)``, m; iterations: passes."""
+    the head's hidden layers; output_scale_m: s in ``s * tanh(.)``, m; iterations: passes;
+    batch_norm: BatchNorm after each per-point Linear (folded away at inference)."""
 
     point_layers: tuple[int, ...] = (64, 64, 64)
     head_layers: tuple[int, ...] = (512, 256, 64)
     output_scale_m: float = 5.0
     iterations: int = 2
+    batch_norm: bool = False
 
     def __post_init__(self):
         for name in ("point_layers", "head_layers"):
@@ -77,7 +80,7 @@ class PCRNet(nn.Module):
         width = 3
         for w in config.point_layers:
             self.point_linear.append(nn.Linear(width, w))
-            self.point_norm.append(nn.BatchNorm1d(w))
+            self.point_norm.append(nn.BatchNorm1d(w) if config.batch_norm else nn.Identity())
             width = w
         self.head = nn.ModuleList()
         width *= 2
@@ -92,7 +95,7 @@ class PCRNet(nn.Module):
         x = points.reshape(B * N, 3)
         for lin, bn in zip(self.point_linear, self.point_norm):
             x = torch.relu(bn(lin(x)))
-        return x.view(B, N, -1).amax(dim=1)
+        return x.view(B, N, -1).max(dim=1).values  # max (not amax): its backward is a cheap scatter
 
     def regress(self, f_ref: torch.Tensor, f_new: torch.Tensor) -> torch.Tensor:
         """Head: (B, C) + (B, C) -> (B, 3) translation, m."""
@@ -121,9 +124,12 @@ class FusedPCRNet:
         self.point = []
         with torch.no_grad():
             for lin, bn in zip(net.point_linear, net.point_norm):
-                s = bn.weight / torch.sqrt(bn.running_var + bn.eps)
-                w = (lin.weight * s[:, None]).t().contiguous()  # (in, out)
-                b = ((lin.bias - bn.running_mean) * s + bn.bias).contiguous()
+                if isinstance(bn, nn.BatchNorm1d):  # fold: bn(W x + b) = (s W) x + (b - mu) s + beta
+                    s = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+                    w = (lin.weight * s[:, None]).t().contiguous()  # (in, out)
+                    b = ((lin.bias - bn.running_mean) * s + bn.bias).contiguous()
+                else:
+                    w, b = lin.weight.t().contiguous(), lin.bias.detach().clone()
                 self.point.append((w.float(), b.float()))
             self.head = [(lin.weight.t().contiguous(), lin.bias.detach().clone()) for lin in net.head]
             self.out = (net.out.weight.t().contiguous(), net.out.bias.detach().clone())

@@ -43,11 +43,19 @@ def write_dataset(path: Path, splits: dict[str, dict], name: str = "estimator-te
 
 
 def shadowed_dataset(path: Path, *, n_train: int, n_val: int, n_test: int, seed: int = 0, n_points: int = 32,
-                     t_sigma_m: float = 0.25, voxels_per_frame: int = 1):
-    """A dataset of shadowed object tasks (the new scan sees half of each object); returns the open VoxelDataset."""
+                     t_sigma_m: float = 0.25, shadowed_share: float = 1.0):
+    """A dataset of object tasks, ``shadowed_share`` of them shadowed (the new scan sees half of each
+    object), the rest fully seen (shadowed ones last); returns the open VoxelDataset."""
     rng = np.random.default_rng(seed)
-    make = lambda n: synthetic_tasks(n // voxels_per_frame, voxels_per_frame, rng, n_points=n_points,  # noqa: E731
-                                     shadowed=True, t_sigma_m=t_sigma_m)
+
+    def make(n):
+        k = int(round(n * shadowed_share))
+        parts = [synthetic_tasks(m, 1, rng, n_points=n_points, shadowed=sh, t_sigma_m=t_sigma_m)
+                 for m, sh in ((n - k, False), (k, True)) if m]
+        out = {f: np.concatenate([p[f] for p in parts]) for f in parts[0]}
+        out["frame"] = np.arange(n, dtype=np.int32)
+        return out
+
     write_dataset(path, {"train": make(n_train), "val": make(n_val), "test": make(n_test)})
     return open_dataset(path)
 
