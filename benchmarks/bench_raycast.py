@@ -4,8 +4,8 @@ Run: ``python benchmarks/bench_raycast.py [--repeats N] [--synthetic]``.
 
 Scene: ``voxbench.scenes.forest.make_forest(seed=0)`` (about 200k triangles) when that module
 exists, else (or with ``--synthetic``) a stand-in of about 200k triangles (icosphere "trees"
-over a ground plane). Sensor: a full ``hdl64e`` sweep (64 x 2048 = 131k rays) while driving at
-10 m/s. Every variant is timed in the same run, interleaved, best of ``--repeats``, so the ratios
+over a ground plane). Sensor: a full ``hdl64e`` sweep (64 x 2048 = 131k rays) while driving along the scene's road
+(``trajectories.drive_scene``; a straight line at 10 m/s in the synthetic scene). Every variant is timed in the same run, interleaved, best of ``--repeats``, so the ratios
 hold on a shared machine even when the absolute rates do not. Prints the scene build time per
 100k triangles and the ratios the targets are stated in:
 simulate_scan (1 thread) / raw embreex (1 thread) >= 0.8, and with 2 threads >= 1.6.
@@ -67,6 +67,21 @@ def sensor_start_pose(scene, mount_height_m: float) -> np.ndarray:
     return make_pose(np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]), (a[0], a[1], ground_z + mount_height_m))
 
 
+def drive(scene, sensor):
+    """The trajectory to scan from: ``trajectories.drive_scene`` along the road (curves, slopes and
+    the scene's speed) when the scene has one, else 10 m/s in a straight line. Returns (trajectory, t0, label)."""
+    if "path_z" in scene.info:
+        from voxbench.scenes.trajectories import drive_scene
+
+        traj = drive_scene(scene, 2.0, rng=np.random.default_rng(0), mount_height_m=sensor.mount_height_m)
+        speed = float(np.linalg.norm(traj.velocity_at([1.0])[0]))
+        return traj, 1.0, f"drive_scene along the road at {speed:.1f} m/s"
+    start = sensor_start_pose(scene, sensor.mount_height_m)
+    end = start.copy()
+    end[:3, 3] += start[:3, 0] * 10.0
+    return Trajectory(np.array([0.0, 1.0]), np.stack([start, end])), 0.0, "straight line at 10 m/s"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=9)
@@ -80,14 +95,10 @@ def main() -> None:
     build_s = time.perf_counter() - t
     scene.__dict__["_voxbench_raycaster"] = caster  # what SceneRaycaster.for_scene would cache
     sensor = LidarModel.preset("hdl64e")
-    start = sensor_start_pose(scene, sensor.mount_height_m)
-    speed = 10.0
-    end = start.copy()
-    end[:3, 3] += start[:3, 0] * speed * 1.0
-    traj = Trajectory(np.array([0.0, 1.0]), np.stack([start, end]))
+    traj, t0, how = drive(scene, sensor)
 
     # the same rays simulate_scan casts: one origin per column, directions rotated per column
-    poses = traj.pose_at(sensor.column_times_s(0.0))
+    poses = traj.pose_at(sensor.column_times_s(t0))
     rot32 = np.ascontiguousarray(np.transpose(poses[:, :3, :3], (0, 2, 1)), dtype=np.float32)
     dirs = np.matmul(sensor.subray_directions(), rot32).reshape(-1, 3)
     origins = np.repeat(poses[:, :3, 3].astype(np.float32), sensor.n_lasers * sensor.subrays, axis=0)
@@ -109,8 +120,8 @@ def main() -> None:
         "raw embreex, 1 thread": lambda: raw(1),
         "raw embreex, 2 threads": lambda: raw(2),
         "raw embreex tfar=max_range, 1 thread": lambda: raw(1, sensor.max_range_m),
-        "simulate_scan, 1 thread": lambda: simulate_scan(scene, sensor, traj, 0.0, np.random.default_rng(0), threads=1),
-        "simulate_scan, 2 threads": lambda: simulate_scan(scene, sensor, traj, 0.0, np.random.default_rng(0), threads=2),
+        "simulate_scan, 1 thread": lambda: simulate_scan(scene, sensor, traj, t0, np.random.default_rng(0), threads=1),
+        "simulate_scan, 2 threads": lambda: simulate_scan(scene, sensor, traj, t0, np.random.default_rng(0), threads=2),
     }
     for f in variants.values():  # warm up: caches, thread pools
         f()
@@ -123,7 +134,7 @@ def main() -> None:
     scan = variants["simulate_scan, 1 thread"]()
     hit_fraction = len(scan) / m
 
-    print(f"scene: {label}, {n_tri} triangles, {len(scene.actors)} actors")
+    print(f"scene: {label}, {n_tri} triangles, {len(scene.actors)} actors; sensor path: {how}")
     print(f"scene build (static BVH + actors): {build_s * 1e3:.0f} ms = {build_s * 1e3 * 1e5 / n_tri:.0f} ms per 100k triangles")
     print(f"rays: {m} (hdl64e, {sensor.n_lasers} x {sensor.columns_per_turn}), returns: {hit_fraction:.1%}, "
           f"best of {args.repeats}")

@@ -61,7 +61,7 @@ def test_scan_fields_have_their_shapes_dtypes_and_beam_tables():
     scan = simulate_scan(wall_scene(), s, STILL, 5.0, np.random.default_rng(0))
     p = len(scan)
     dtypes = {"points": np.float32, "points_deskewed": np.float32, "range_m": np.float32, "ring": np.int16,
-              "column": np.int32, "azimuth_rad": np.float32, "time_s": np.float64, "triangle": np.int64,
+              "column": np.int32, "azimuth_rad": np.float32, "time_s": np.float64, "triangle": np.int32,
               "instance": np.int32, "semantic": np.int16, "actor": np.int32, "incidence_rad": np.float32}
     for name, dt in dtypes.items():
         a = getattr(scan, name)

@@ -124,3 +124,17 @@ def test_for_scene_builds_once_and_caches_on_the_scene():
     assert len(a.actor_casters) == 1 and a.static.n_triangles == len(scene.mesh.faces)
     other = moving_box_scene()
     assert SceneRaycaster.for_scene(other) is not a
+
+
+def test_scenes_with_a_cached_caster_still_pickle_and_rebuild_it():
+    import pickle
+
+    scene = moving_box_scene()
+    a = SceneRaycaster.for_scene(scene)
+    again = pickle.loads(pickle.dumps(scene))
+    b = SceneRaycaster.for_scene(again)
+    assert b is not a and SceneRaycaster.for_scene(again) is b
+    hits = b.cast([[0.0, 0, 0]], [[1.0, 0, 0]], times=[0.5])
+    assert hits.actor[0] == 0 and hits.distance[0] == pytest.approx(9.0, rel=1e-6)
+    caster = pickle.loads(pickle.dumps(a.static))
+    assert caster.cast([[0.0, 0, 0]], [[1.0, 0, 0]]).distance[0] == pytest.approx(20.0, rel=1e-6)

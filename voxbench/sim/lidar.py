@@ -16,10 +16,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from voxbench.scenes.base import Scene, Trajectory
-from voxbench.sim.raycast import SceneRaycaster, parallel_map, resolve_threads
+from voxbench.sim.raycast import SceneRaycaster, matmul_small, parallel_map, resolve_threads
 from voxbench.sim.sensors import LidarModel
 
-_COS_85_DEG = math.cos(math.radians(85.0))
+_MAX_NOISE_INCIDENCE = math.radians(85.0)  # tan(incidence) in the noise model is capped here
 
 
 @dataclass
@@ -39,7 +39,7 @@ class Scan:
     column: (P,) int32, firing column (column of the range image).
     azimuth_rad: (P,) float32, beam azimuth in the sensor frame, radians in (-pi, pi].
     time_s: (P,) float64, firing time, seconds.
-    triangle: (P,) int64, hit triangle: in ``scene.mesh``, or in the actor's mesh where ``actor >= 0``.
+    triangle: (P,) int32, hit triangle: in ``scene.mesh``, or in the actor's mesh where ``actor >= 0``.
     instance: (P,) int32, instance id of what was hit.
     semantic: (P,) int16, semantic class id (index into ``SEMANTIC_CLASSES``).
     actor: (P,) int32, index into ``scene.actors``; -1 for static geometry.
@@ -76,7 +76,7 @@ _FIELDS = ("points", "points_deskewed", "range_m", "range_true_m", "ring", "colu
            "triangle", "instance", "semantic", "actor", "incidence_rad")
 _DTYPES = {"points": np.float32, "points_deskewed": np.float32, "range_m": np.float32, "range_true_m": np.float32,
            "ring": np.int16, "column": np.int32, "azimuth_rad": np.float32, "time_s": np.float64,
-           "triangle": np.int64, "instance": np.int32, "semantic": np.int16, "actor": np.int32,
+           "triangle": np.int32, "instance": np.int32, "semantic": np.int16, "actor": np.int32,
            "incidence_rad": np.float32}
 # Beams per block of columns: a block is the unit of work of a thread and of random draws
 # (each block has its own generator), so a scan does not depend on the number of threads.
@@ -108,9 +108,10 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
     pose0 = poses[0].copy()
     # column frame -> t0 frame: p_t0 = R0^T R_c p + b_c (row vectors: v_w @ R0 for world directions)
     rot0_32 = pose0[:3, :3].astype(np.float32)
-    offset0 = ((poses[:, :3, 3] - pose0[:3, 3]) @ pose0[:3, :3]).astype(np.float32)  # (C, 3) b_c
+    offset0 = matmul_small(poses[:, :3, 3] - pose0[:3, 3], pose0[:3, :3]).astype(np.float32)  # (C, 3) b_c
     bias = sensor.range_bias_m.astype(np.float32)
     has_bias = bool(np.any(bias != 0))
+    noisy = sensor.range_noise_m > 0 or sensor.range_noise_per_m > 0 or sensor.range_noise_incidence_m > 0
     sig0, sig_r, sig_inc = sensor.range_noise_m, sensor.range_noise_per_m, sensor.range_noise_incidence_m
     drop0, drop_r, drop_inc = sensor.dropout_prob, sensor.dropout_range_coef / sensor.max_range_m, \
         sensor.dropout_incidence_coef
@@ -180,37 +181,36 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
         tables["azimuth"].take(beam, out=o["azimuth_rad"], mode="clip")
         times.take(col, out=o["time_s"], mode="clip")
         np.copyto(o["range_true_m"], r_true)
-        # reported range: true range + laser bias + noise growing with range and incidence
+        incidence = np.arccos(cos, out=o["incidence_rad"])
+        # reported range: true range + noise growing with range and incidence + laser bias
         r_meas = o["range_m"]
-        np.copyto(r_meas, r_true)
-        if has_bias:
-            r_meas += bias.take(ring, mode="clip")
-        if sig0 > 0 or sig_r > 0 or sig_inc > 0:
+        if noisy:
             sigma = r_true * np.float32(sig_r)
             sigma += np.float32(sig0)
             if sig_inc > 0:
-                c = np.maximum(cos, np.float32(_COS_85_DEG))
-                tan = c * c
-                np.subtract(np.float32(1.0), tan, out=tan)
-                np.sqrt(tan, out=tan)
-                tan /= c
+                tan = np.minimum(incidence, np.float32(_MAX_NOISE_INCIDENCE))
+                np.tan(tan, out=tan)
                 tan *= np.float32(sig_inc)
                 sigma += tan
-            sigma *= _standard_normal(blk["rng"], len(sigma))
-            r_meas += sigma
+            np.multiply(sigma, _standard_normal(blk["rng"], len(sigma)), out=r_meas)
+            r_meas += r_true
+        else:
+            np.copyto(r_meas, r_true)
+        if has_bias:
+            r_meas += bias.take(ring, mode="clip")
+        if noisy or has_bias:
             np.maximum(r_meas, np.float32(0.0), out=r_meas)
         # points along the beam axis: sensor frame at firing time (distorted) and at t0 (deskewed)
         pts, des = o["points"], o["points_deskewed"]
         for i in range(3):
             np.multiply(tables["axis_soa"][i].take(beam, mode="clip"), r_meas, out=pts[:, i])
         if k == 1:
-            np.matmul(blk["dirs"], rot0_32, out=des)
+            matmul_small(blk["dirs"], rot0_32, out=des)
             des *= r_meas[:, None]
         else:
-            np.copyto(des, np.matmul(pts[:, None, :], _rotations_to_t0(poses, rot0_32, col)).reshape(-1, 3))
+            np.copyto(des, matmul_small(pts[:, None, :], _rotations_to_t0(poses, rot0_32, col)).reshape(-1, 3))
         des += offset0.take(col, axis=0, mode="clip")
         np.copyto(o["triangle"], tri)
-        np.arccos(cos, out=o["incidence_rad"])
         actor = blk["actor"]
         if actor is None:
             tri_inst.take(tri, out=o["instance"], mode="clip")
@@ -249,7 +249,7 @@ def column_poses(trajectory: Trajectory, times: np.ndarray) -> np.ndarray:
     alpha = (tc - tt[ind]) / (tt[ind + 1] - tt[ind])
     out = np.zeros((len(t), 4, 4))
     out[:, 3, 3] = 1.0
-    np.matmul(start.as_matrix()[j], _rodrigues(rotvec[j] * alpha[:, None]), out=out[:, :3, :3])
+    matmul_small(start.as_matrix()[j], _rodrigues(rotvec[j] * alpha[:, None]), out=out[:, :3, :3])
     for k in range(3):
         out[:, k, 3] = np.interp(tc, tt, samples[:, k, 3])
     return out
@@ -348,7 +348,7 @@ def _combine_subrays(tr, n_beams: int, k: int, sensor: LidarModel):
 
 def _rotations_to_t0(poses: np.ndarray, rot0_32: np.ndarray, col: np.ndarray) -> np.ndarray:
     """(P, 3, 3) float32 M with ``v_t0 = v_c @ M`` for row vectors in column ``col``'s frame: ``R_c^T R0``."""
-    rot = np.transpose(poses[:, :3, :3], (0, 2, 1)).astype(np.float32) @ rot0_32
+    rot = matmul_small(np.transpose(poses[:, :3, :3], (0, 2, 1)).astype(np.float32), rot0_32)
     return rot.take(col, axis=0)
 
 

@@ -52,6 +52,28 @@ def parallel_map(fn: Callable, items: Sequence, threads: int | None) -> list:
     return list(pool.map(fn, items))
 
 
+def matmul_small(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``np.matmul(a, b)`` for stacks of tiny matrices (3x3 rotations), without BLAS.
+
+    numpy hands contiguous operands to BLAS, and OpenBLAS then wakes worker threads that
+    spin on the cores this module's own threads use, for no gain on 3x3 products. A
+    non-contiguous ``b`` makes numpy use its own loop, which is as fast for these sizes.
+    """
+    strided = np.empty(b.shape[:-1] + (2 * b.shape[-1],), dtype=b.dtype)[..., ::2]
+    strided[...] = b
+    return np.matmul(a, strided, out=out)
+
+
+def rigid_inverse(poses: np.ndarray) -> np.ndarray:
+    """Inverses (K, 4, 4) of rigid transforms (K, 4, 4): ``[R^T, -R^T t]``."""
+    inv = np.zeros_like(poses)
+    rt = np.transpose(poses[:, :3, :3], (0, 2, 1))
+    inv[:, :3, :3] = rt
+    inv[:, :3, 3] = -np.einsum("kij,kj->ki", rt, poses[:, :3, 3])
+    inv[:, 3, 3] = 1.0
+    return inv
+
+
 def _chunks(m: int, threads: int) -> list[slice]:
     """Split ``m`` rays into slices of about CHUNK_RAYS, at least one per thread."""
     if m == 0:
@@ -131,10 +153,15 @@ class RayCaster:
         self.face_normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0).astype(np.float32)
         # 1 / |Embree's unnormalised Ng| per triangle, float32 (0 for degenerate triangles)
         self._inv_ng = np.divide(1.0, length[:, 0], out=np.zeros(len(faces)), where=length[:, 0] > 0).astype(np.float32)
+        self.mesh = mesh
         self._scene = rtcs.EmbreeScene()
         TriangleMesh(scene=self._scene, vertices=np.ascontiguousarray(tri, dtype=np.float32))
         # Embree builds the BVH at the first query: do it now, once.
         self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
+
+    def __reduce__(self):
+        # an Embree scene cannot be pickled: rebuild the BVH from the mesh on unpickling
+        return (RayCaster, (self.mesh,))
 
     def run(self, origins: np.ndarray, directions: np.ndarray, tfar: np.ndarray | None = None) -> dict:
         """One raw Embree call on the calling thread (no checks, no copies).
@@ -230,9 +257,18 @@ class SceneRaycaster:
         self._mesh = scene.mesh
         self._n_actors = len(scene.actors)
 
+    def __reduce__(self):
+        # pickling a scene (say, to a worker process) drops its cached caster instead of
+        # shipping BVHs; for_scene builds a new one there on first use
+        return (_no_caster, ())
+
     @classmethod
     def for_scene(cls, scene: Scene) -> "SceneRaycaster":
-        """The scene's caster, built on first use and cached on the scene (never rebuilt)."""
+        """The scene's caster, built on first use and cached on the scene (never rebuilt).
+
+        The cache is the scene attribute ``_voxbench_raycaster``; it is dropped when the scene
+        is pickled or deep-copied. A scene's mesh must not be edited once it has been cast into.
+        """
         cached = scene.__dict__.get("_voxbench_raycaster")
         if cached is not None and cached._mesh is scene.mesh and cached._n_actors == len(scene.actors):
             return cached
@@ -309,8 +345,8 @@ class SceneRaycaster:
         max_range: rays stop at this distance, metres.
         """
         n, r = sensor_dirs.shape[:2]
-        rot32 = np.ascontiguousarray(np.transpose(poses[:, :3, :3], (0, 2, 1)), dtype=np.float32)
-        dirs = np.matmul(sensor_dirs, rot32).reshape(n * r, 3)  # world frame, C-contiguous
+        rot_t = np.transpose(poses[:, :3, :3], (0, 2, 1)).astype(np.float32)
+        dirs = matmul_small(sensor_dirs, rot_t).reshape(n * r, 3)  # world frame, C-contiguous
         origins = np.repeat(poses[:, :3, 3].astype(np.float32), r, axis=0)
         res = self.static.run(origins, dirs, np.full(n * r, max_range, np.float32))
         distance, triangle = res["tfar"], res["primID"]
@@ -321,9 +357,9 @@ class SceneRaycaster:
             if len(cols) == 0:
                 continue
             body = a.trajectory.pose_at(times[cols])  # (K, 4, 4) T_world_body
-            sensor_in_body = np.linalg.solve(body, poses[cols])  # T_body_sensor
-            rot_b = np.ascontiguousarray(np.transpose(sensor_in_body[:, :3, :3], (0, 2, 1)), dtype=np.float32)
-            db = np.matmul(sensor_dirs[cols], rot_b).reshape(-1, 3)
+            sensor_in_body = matmul_small(rigid_inverse(body), poses[cols])  # T_body_sensor
+            rot_b = np.transpose(sensor_in_body[:, :3, :3], (0, 2, 1)).astype(np.float32)
+            db = matmul_small(sensor_dirs[cols], rot_b).reshape(-1, 3)
             ob = np.repeat(sensor_in_body[:, :3, 3].astype(np.float32), r, axis=0)
             rays = (cols[:, None] * r + np.arange(r)).reshape(-1)
             sub = self.actor_casters[ai].run(ob, db, distance[rays])  # only nearer hits count
@@ -350,6 +386,10 @@ class SceneRaycaster:
             half = np.arcsin(np.clip(rad / horiz, 0.0, 1.0)) + halfwidth
         off = np.abs(np.pi - np.mod(np.pi - (np.arctan2(q[:, 1], q[:, 0]) - column_azimuths), 2 * np.pi))
         return np.flatnonzero(reach & ((horiz <= rad) | (off <= half)))
+
+
+def _no_caster() -> None:
+    return None
 
 
 def _positions_at(trajectory, t: np.ndarray) -> np.ndarray:
