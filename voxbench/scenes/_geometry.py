@@ -42,6 +42,8 @@ __all__ = [
     "displace",
     "revolve",
     "rotation_axis_angle",
+    "corridor_mask",
+    "drop_faces_in_corridor",
 ]
 
 
@@ -310,7 +312,7 @@ def spheres(
 
 _LEAF_TEMPLATES = {
     # unit leaf in its own x-y plane, centred near the origin
-    "triangle": (np.array([[0.0, 0.58, 0.0], [-0.5, -0.29, 0.0], [0.5, -0.29, 0.0]]), np.array([[0, 1, 2]])),
+    "triangle": (np.array([[0.0, 3**-0.5, 0.0], [-0.5, -0.5 * 3**-0.5, 0.0], [0.5, -0.5 * 3**-0.5, 0.0]]), np.array([[0, 1, 2]])),  # side 1
     "needle": (np.array([[0.0, 0.5, 0.0], [-0.06, -0.5, 0.0], [0.06, -0.5, 0.0]]), np.array([[0, 1, 2]])),
     "quad": (
         np.array([[0.0, 0.6, 0.0], [-0.35, 0.0, 0.0], [0.0, -0.6, 0.0], [0.35, 0.0, 0.0]]),
@@ -461,6 +463,37 @@ def displace(m: trimesh.Trimesh, rng: np.random.Generator, sigma_m: float) -> tr
         return m
     v = np.asarray(m.vertices) + rng.normal(0.0, sigma_m, (len(m.vertices), 3))
     return mesh(v, np.asarray(m.faces))
+
+
+def corridor_mask(points: np.ndarray, path: np.ndarray, path_z: np.ndarray, half_width_m: float, height_m: float) -> np.ndarray:
+    """(N,) bool: which ``points (N, 3)`` lie in the clearance box of a road: within ``half_width_m``
+    of the polyline ``path (P, 2)`` (horizontal distance) and below ``path_z + height_m`` there
+    (``path_z (P,)`` the road height at each vertex, interpolated along the nearest segment).
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    ab2 = np.maximum((ab**2).sum(axis=1), 1e-18)
+    out = np.zeros(len(points), dtype=bool)
+    for lo in range(0, len(points), 2048):
+        q = points[lo : lo + 2048, :2]
+        u = np.clip(((q[:, None, :] - a[None]) * ab[None]).sum(-1) / ab2, 0.0, 1.0)
+        d2 = (((a[None] + u[..., None] * ab[None]) - q[:, None, :]) ** 2).sum(-1)
+        k = np.argmin(d2, axis=1)
+        r = np.arange(len(q))
+        zr = path_z[k] + u[r, k] * (path_z[k + 1] - path_z[k])
+        out[lo : lo + 2048] = (d2[r, k] < half_width_m**2) & (points[lo : lo + 2048, 2] < zr + height_m)
+    return out
+
+
+def drop_faces_in_corridor(m: trimesh.Trimesh, path: np.ndarray, path_z: np.ndarray, half_width_m: float, height_m: float) -> trimesh.Trimesh:
+    """``m`` without the faces having a vertex inside a road's clearance box (see :func:`corridor_mask`):
+    trims branches and leaves that would hang into the space a vehicle drives through."""
+    f = np.asarray(m.faces)
+    if len(f) == 0:
+        return m
+    inside = corridor_mask(np.asarray(m.vertices), path, path_z, half_width_m, height_m)
+    return mesh(np.asarray(m.vertices), f[~inside[f].any(axis=1)])
 
 
 Field = Callable[[np.ndarray, np.ndarray], np.ndarray]

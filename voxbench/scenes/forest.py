@@ -287,16 +287,17 @@ def make_forest(
     conifer_fraction: float = 0.4,
     tree_height_m=(9.0, 20.0),
     crown_base_frac=(0.1, 0.35),
-    leaves_per_tree: int = 850,
+    leaves_per_tree: int = 800,
     leaf_size_m: float = 0.3,
     sapling_spacing_m: float = 12.0,
     sapling_height_m=(2.0, 6.0),
     bush_spacing_m: float = 8.0,
-    edge_bush_spacing_m: float = 6.0,
-    bush_radius_m=(0.4, 1.4),
+    edge_bush_spacing_m: float = 4.0,
+    bush_radius_m=(0.5, 1.6),
     rock_spacing_m: float = 16.0,
     rock_size_m=(0.25, 1.1),
     n_logs: int = 4,
+    clearance_height_m: float = 5.0,
 ) -> Scene:
     """A stretch of two-lane road through a dense forest.
 
@@ -311,6 +312,8 @@ def make_forest(
     of the tree's height (conifers use a third of it: their branches reach lower);
     leaves_per_tree, leaf_size_m: crown leaf triangles and their size;
     sapling_spacing_m, sapling_height_m: young understory trees (crowns within the sensor's view);
+    clearance_height_m: branches and leaves are trimmed out of the box over the road and its shoulders
+    up to this height (a vehicle can drive the road);
     bush_spacing_m, bush_radius_m; edge_bush_spacing_m: extra bushes along both road edges (the forest edge);
     rock_spacing_m, rock_size_m; n_logs: fallen trunks.
     Defaults give about 200k triangles. Semantic classes: ground, road, trunk, foliage, bush, rock.
@@ -339,6 +342,16 @@ def make_forest(
     road_z = terrain.road_z(px) + 0.03
     b.add(g.ribbon(path, road_z, half_road, half_road, across=5), "road", 0)
 
+    def trim(m, base, reach_m):
+        """Cut what hangs into the road's clearance box (only for plants that can reach it)."""
+        if abs(float(terrain.lateral(base[0], base[1]))) - reach_m - 1.0 > flat:
+            return m
+        near = np.flatnonzero(np.abs(path[:, 0] - base[0]) < reach_m + 10.0)  # the stretch of road it can reach
+        if len(near) < 2:
+            return m
+        sl = slice(near[0], near[-1] + 1)
+        return g.drop_faces_in_corridor(m, path[sl], road_z[sl], flat, clearance_height_m)
+
     # trees on a jittered grid, off the road corridor
     pos = g.jittered_grid(rng, (0.0, -width_m / 2), (length_m, width_m / 2), tree_spacing_m, 0.45)
     d = np.abs(terrain.lateral(pos[:, 0], pos[:, 1]))
@@ -363,8 +376,8 @@ def make_forest(
                 trunk_radius_m=h * rng.uniform(0.013, 0.022), n_branches=int(rng.integers(7, 12)), n_leaves=n_leaves, leaf_size_m=leaf_size_m,
             )
         iid = b.new_instance()
-        b.add(trunk, "trunk", iid)
-        b.add(foliage, "foliage", iid)
+        b.add(trim(trunk, base, h * 0.4), "trunk", iid)
+        b.add(trim(foliage, base, h * 0.4), "foliage", iid)
         leaves_total += n_leaves
 
     # saplings: young trees of the understory, between the big ones
@@ -383,8 +396,8 @@ def make_forest(
                                             trunk_radius_m=0.03 + 0.01 * h, n_branches=int(rng.integers(4, 7)), n_leaves=n_leaves,
                                             leaf_size_m=leaf_size_m * 0.8, cluster_spread_m=0.3)
         iid = b.new_instance()
-        b.add(trunk, "trunk", iid)
-        b.add(foliage, "foliage", iid)
+        b.add(trim(trunk, base, h * 0.5), "trunk", iid)
+        b.add(trim(foliage, base, h * 0.5), "foliage", iid)
         leaves_total += n_leaves
 
     # bushes: undergrowth, also near the road edge
@@ -398,8 +411,9 @@ def make_forest(
         bpos = np.r_[bpos, np.c_[ex, ey]]
     bz = terrain.height(bpos[:, 0], bpos[:, 1])
     for k in range(len(bpos)):
-        m, _ = bush(rng, (bpos[k, 0], bpos[k, 1], bz[k]), radius_m=rng.uniform(*bush_radius_m))
-        b.add(m, "bush")
+        r = rng.uniform(*bush_radius_m)
+        m, _ = bush(rng, (bpos[k, 0], bpos[k, 1], bz[k]), radius_m=r)
+        b.add(trim(m, (bpos[k, 0], bpos[k, 1]), r * 1.2), "bush")
 
     # rocks
     rpos = g.jittered_grid(rng, (0.0, -width_m / 2), (length_m, width_m / 2), rock_spacing_m, 0.5)

@@ -1,0 +1,419 @@
+"""Residential scenes: a gently curving street lined with houses, lawns, hedges, fences, many trees and parked cars.
+
+:func:`make_residential` builds both sides of a street: each lot is a lawn with a house (gable or
+hip roof, one or two storeys, window frames and shutters in relief, a porch, a chimney, often an
+attached garage), a driveway with a car, foundation bushes and garden beds, a front hedge or
+picket fence, board fences around the back yard, and yard trees; street trees stand on the verge
+between the curb and the sidewalk. A few cars drive in the opposite lane and people walk on the
+sidewalks (actors). World frame: x along the street (0 .. ``length_m``), z up.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from . import _geometry as g
+from .base import Scene, SceneBuilder
+from .city import place
+from .forest import Terrain, bush, conifer_tree, deciduous_tree
+from .objects import make_car, make_person
+from .trajectories import drive_along
+
+__all__ = ["make_residential", "house", "hedge", "picket_fence", "board_fence"]
+
+
+def _lohi(lo, hi) -> trimesh.Trimesh:
+    lo, hi = np.asarray(lo, float).reshape(-1, 3), np.asarray(hi, float).reshape(-1, 3)
+    return g.boxes((lo + hi) / 2, hi - lo)
+
+
+def _pitched_roof(w: float, d: float, z: float, pitch: float, overhang: float, hip: bool, ridge_along_x: bool) -> trimesh.Trimesh:
+    """A solid gable or hip roof over the footprint [-w/2, w/2] x [0, d] with eaves at height z."""
+    if not ridge_along_x:  # build it on the swapped footprint, then map (x, y) -> (y - w/2, x + d/2)
+        v = np.asarray(_pitched_roof(d, w, z, pitch, overhang, hip, True).vertices)
+        return g.convex(np.c_[v[:, 1] - w / 2, v[:, 0] + d / 2, v[:, 2]])
+    o = overhang
+    half = d / 2 + o
+    rise = (d / 2) * np.tan(pitch)
+    end = o if hip else 0.15  # gable ends overhang only a little
+    x0, x1 = -w / 2 - end, w / 2 + end
+    eave = [[x0, d / 2 - half, z], [x1, d / 2 - half, z], [x0, d / 2 + half, z], [x1, d / 2 + half, z]]
+    under = [[p[0], p[1], z - 0.2] for p in eave]
+    rx = max(w / 2 - d / 2, 0.3) if hip else x1  # hips slope in by half the span
+    ridge = [[-rx, d / 2, z + rise], [rx, d / 2, z + rise]]
+    return g.convex(np.array(eave + under + ridge))
+
+
+def house(
+    rng: np.random.Generator,
+    *,
+    width_m: float | None = None,
+    depth_m: float | None = None,
+    storeys: int | None = None,
+    garage: bool | None = None,
+) -> tuple[trimesh.Trimesh, trimesh.Trimesh]:
+    """A detached house in its local frame: returns (walls and details, roof) meshes.
+
+    Local frame: main footprint x in [-width/2, width/2], y in [0, depth], front wall in the plane
+    y = 0 facing -y, ground at z = 0 (a plinth reaches 0.6 m below for sloping lots). A garage,
+    when present, is attached at +x.
+    """
+    w = rng.uniform(9.0, 15.0) if width_m is None else width_m
+    d = rng.uniform(8.0, 12.0) if depth_m is None else depth_m
+    n = int(rng.integers(1, 3)) if storeys is None else storeys
+    sh = rng.uniform(2.7, 3.0)
+    wall_h = 0.4 + n * sh
+    walls = [_lohi([-w / 2, 0, -0.6], [w / 2, d, wall_h]), _lohi([-w / 2 - 0.08, -0.08, -0.6], [w / 2 + 0.08, d + 0.08, 0.4])]
+    # windows: protruding frames with sills, optional shutters, on the front and the sides
+    ww, wh = rng.uniform(0.9, 1.5), rng.uniform(1.1, 1.6)
+    n_front = max(2, int(w // 2.8))
+    xs = np.linspace(-w / 2 + 1.3, w / 2 - 1.3, n_front)
+    zs = 0.4 + 0.9 + sh * np.arange(n)
+    X, Z = np.meshgrid(xs, zs)
+    X, Z = X.ravel(), Z.ravel()
+    door_x = xs[int(rng.integers(len(xs)))] if n_front > 2 else 0.0
+    keep = ~((np.abs(X - door_x) < 0.1) & (Z < 0.4 + sh))  # the door takes one ground-floor bay
+    X, Z = X[keep], Z[keep]
+    k = len(X)
+    walls.append(_lohi(np.c_[X - ww / 2, np.full(k, -0.1), Z], np.c_[X + ww / 2, np.zeros(k), Z + wh]))  # frames
+    walls.append(_lohi(np.c_[X - ww / 2 - 0.1, np.full(k, -0.18), Z - 0.08], np.c_[X + ww / 2 + 0.1, np.zeros(k), Z]))  # sills
+    if rng.random() < 0.4:  # shutters
+        for s in (-1, 1):
+            xc = X + s * (ww / 2 + 0.3)
+            walls.append(_lohi(np.c_[xc - 0.25, np.full(k, -0.06), Z], np.c_[xc + 0.25, np.zeros(k), Z + wh]))
+    ys = np.linspace(2.0, d - 2.0, max(1, int(d // 4)))
+    Y, Zs = np.meshgrid(ys, zs)
+    Y, Zs = Y.ravel(), Zs.ravel()
+    k = len(Y)
+    for s in (-1, 1):
+        xw = s * w / 2
+        walls.append(_lohi(np.c_[np.full(k, min(xw, xw + s * 0.1)), Y - ww / 2, Zs], np.c_[np.full(k, max(xw, xw + s * 0.1)), Y + ww / 2, Zs + wh]))
+    # door and porch
+    walls.append(_lohi([door_x - 0.55, -0.08, 0.4], [door_x + 0.55, 0.0, 0.4 + 2.15]))
+    roofs = []
+    if rng.random() < 0.6:
+        pw, pd = rng.uniform(2.2, 4.0), rng.uniform(1.5, 2.4)
+        walls.append(_lohi([door_x - pw / 2, -pd, -0.3], [door_x + pw / 2, 0, 0.35]))  # porch deck
+        posts_x = np.array([door_x - pw / 2 + 0.15, door_x + pw / 2 - 0.15])
+        walls.append(g.frustums(np.c_[posts_x, np.full(2, -pd + 0.15), np.full(2, 0.35)], np.c_[posts_x, np.full(2, -pd + 0.15), np.full(2, 0.4 + 2.5)], 0.08, 0.08, sections=6))
+        roofs.append(g.oriented_boxes(np.array([[door_x, -pd / 2, 0.4 + 2.6]]), np.array([[pw + 0.4, pd + 0.6, 0.12]]), g.rotation_axis_angle((1, 0, 0), -0.25)[None]))
+    # roof
+    pitch = rng.uniform(np.deg2rad(22), np.deg2rad(40))
+    hip = rng.random() < 0.4
+    along_x = rng.random() < 0.75
+    roof = _pitched_roof(w, d, wall_h, pitch, rng.uniform(0.35, 0.6), hip, along_x)
+    top, rest = g.split_by_normal(roof, 0.15)
+    down = rest.face_normals[:, 2] < -0.5
+    roofs += [top, g.mesh(rest.vertices, rest.faces[down])]  # slopes and soffits
+    walls.append(g.mesh(rest.vertices, rest.faces[~down]))  # gable ends
+    if rng.random() < 0.5:  # chimney through the roof
+        cx = rng.uniform(-w / 2 + 1, w / 2 - 1)
+        cy = rng.uniform(1.5, d - 1.5)
+        top_z = wall_h + (min(w, d) / 2) * np.tan(pitch) + 1.0
+        walls.append(_lohi([cx - 0.35, cy - 0.35, wall_h - 0.5], [cx + 0.35, cy + 0.35, top_z]))
+    has_garage = (rng.random() < 0.6) if garage is None else garage
+    if has_garage:
+        gw, gd = rng.uniform(5.5, 7.0), rng.uniform(6.0, 7.5)
+        gx0 = w / 2
+        walls.append(_lohi([gx0, 0.3, -0.6], [gx0 + gw, 0.3 + gd, 2.8]))
+        walls.append(_lohi([gx0 + 0.4, 0.22, 0.0], [gx0 + gw - 0.4, 0.3, 2.3]))  # garage door panel
+        groof = _pitched_roof(gw, gd, 2.8, rng.uniform(0.3, 0.5), 0.3, False, True)
+        groof = g.mesh(np.asarray(groof.vertices) + [gx0 + gw / 2, 0.3, 0], groof.faces)
+        top, rest = g.split_by_normal(groof, 0.15)
+        roofs.append(top)
+        walls.append(rest)
+    return g.concatenate(walls), g.concatenate(roofs)
+
+
+def hedge(rng: np.random.Generator, length_m: float, *, height_m: float = 1.4, thickness_m: float = 0.8, leaf_size_m: float = 0.15, leaves_per_m2: float = 28.0) -> trimesh.Trimesh:
+    """A clipped hedge along local x from 0 to ``length_m`` (centred on y = 0): a dense core with a fuzzy leaf skin."""
+    L, H, T = float(length_m), float(height_m), float(thickness_m)
+    core = _lohi([0.15, -T / 2 + 0.18, 0.0], [L - 0.15, T / 2 - 0.18, H - 0.18])
+    # leaves on the two long faces and the top, 0-0.2 m proud of the core
+    area = 2 * L * H + L * T
+    n = int(leaves_per_m2 * area)
+    face = rng.choice(3, size=n, p=[L * H / area, L * H / area, L * T / area])
+    u = rng.uniform(0, 1, n)
+    v = rng.uniform(0, 1, n)
+    depth = rng.uniform(-0.05, 0.2, n)
+    x = u * L
+    y = np.where(face == 0, -T / 2 + 0.18 - depth, np.where(face == 1, T / 2 - 0.18 + depth, (v - 0.5) * T))
+    z = np.where(face == 2, H - 0.18 + depth, v * H)
+    leaves = g.triangle_soup(rng, np.c_[x, y, z], leaf_size_m * rng.uniform(0.6, 1.4, n))
+    return g.concatenate([core, leaves])
+
+
+def picket_fence(rng: np.random.Generator, length_m: float, *, height_m: float = 1.0, spacing_m: float = 0.14) -> trimesh.Trimesh:
+    """A picket fence along local x from 0 to ``length_m``: posts every 2.4 m, two rails and pickets."""
+    L = float(length_m)
+    posts = np.arange(0.0, L + 1e-6, 2.4)
+    pk = np.arange(spacing_m / 2, L, spacing_m)
+    parts = [
+        g.boxes(np.c_[posts, np.zeros(len(posts)), np.full(len(posts), (height_m + 0.1) / 2)], np.tile([0.09, 0.09, height_m + 0.1], (len(posts), 1))),
+        g.boxes(np.array([[L / 2, 0.06, 0.3], [L / 2, 0.06, height_m - 0.25]]), np.tile([L, 0.03, 0.08], (2, 1))),
+        g.boxes(np.c_[pk, np.full(len(pk), 0.09), np.full(len(pk), height_m / 2)], np.tile([0.07, 0.02, height_m], (len(pk), 1))),
+    ]
+    return g.concatenate(parts)
+
+
+def board_fence(rng: np.random.Generator, length_m: float, *, height_m: float = 1.8) -> trimesh.Trimesh:
+    """A solid board fence along local x from 0 to ``length_m``: panels between posts every 2.4 m, gaps at the bottom."""
+    L = float(length_m)
+    posts = np.arange(0.0, L + 1e-6, 2.4)
+    n = len(posts) - 1
+    parts = [g.boxes(np.c_[posts, np.zeros(len(posts)), np.full(len(posts), height_m / 2)], np.tile([0.1, 0.1, height_m], (len(posts), 1)))]
+    if n > 0:
+        mid = (posts[:-1] + posts[1:]) / 2
+        parts.append(g.boxes(np.c_[mid, np.full(n, 0.07), np.full(n, (height_m + 0.08) / 2)], np.tile([2.3, 0.03, height_m - 0.08], (n, 1))))
+    return g.concatenate(parts)
+
+
+def _lot_pose(path: np.ndarray, tangent: np.ndarray, normal: np.ndarray, i: int, side: int, offset: float) -> tuple[float, float, float]:
+    """(x, y, yaw) of a lot frame whose local y points away from the road on ``side`` (+1 left, -1 right)."""
+    p = path[i] + side * offset * normal[i]
+    yaw = np.arctan2(tangent[i, 1], tangent[i, 0]) + (0.0 if side > 0 else np.pi)
+    return float(p[0]), float(p[1]), float(yaw)
+
+
+def make_residential(
+    seed: int,
+    *,
+    length_m: float = 200.0,
+    lot_depth_m: float = 36.0,
+    lot_width_m=(20.0, 30.0),
+    road_width_m: float = 10.0,
+    verge_m: float = 2.0,
+    sidewalk_width_m: float = 1.6,
+    road_curve_m: float = 6.0,
+    terrain_relief_m: float = 0.4,
+    ground_resolution_m: float = 1.0,
+    lawn_noise_m: float = 0.03,
+    house_setback_m=(8.0, 13.0),
+    trees_per_lot=(1, 4),
+    ornamental_tree_prob: float = 0.6,
+    street_tree_spacing_m: float = 16.0,
+    conifer_fraction: float = 0.25,
+    hedge_prob: float = 0.45,
+    fence_prob: float = 0.7,
+    driveway_car_prob: float = 0.6,
+    street_parking_prob: float = 0.12,
+    n_moving_cars: int = 3,
+    n_pedestrians: int = 5,
+    actor_duration_s: float = 60.0,
+    clearance_height_m: float = 4.5,
+) -> Scene:
+    """A residential street.
+
+    seed: everything is drawn from ``numpy.random.default_rng(seed)``.
+    length_m: street length along x; lot_depth_m, lot_width_m (min, max): the lots on both sides;
+    road_width_m (two 3.2 m lanes plus parking strips), verge_m (lawn strip with street trees),
+    sidewalk_width_m; road_curve_m: lateral amplitude of the street's curves; terrain_relief_m,
+    ground_resolution_m, lawn_noise_m: the lawn surface; house_setback_m: (min, max) from the
+    sidewalk; trees_per_lot: (min, max) yard trees; ornamental_tree_prob: a small front-yard tree; street_tree_spacing_m; conifer_fraction;
+    hedge_prob: front hedge (else maybe a picket fence); fence_prob: board fences around the back
+    yard; driveway_car_prob, street_parking_prob: parked cars; n_moving_cars (opposite lane),
+    n_pedestrians (sidewalks), actor_duration_s; clearance_height_m: tree parts are trimmed out of the
+    box over the road up to this height. Classes: lawn, road, sidewalk, building, roof,
+    hedge, fence, trunk, foliage, bush, ground, car, pedestrian. ``Scene.path``: street centre line.
+    """
+    params = {k: v for k, v in locals().items() if k != "seed"}
+    rng = np.random.default_rng(seed)
+    b = SceneBuilder("residential")
+    half = road_width_m / 2
+    sw_in, sw_out = half + verge_m, half + verge_m + sidewalk_width_m
+    front = sw_out + 0.3  # lot lines start just behind the sidewalk
+    width = 2 * (front + lot_depth_m)
+    terrain = Terrain(rng, length_m, terrain_relief_m, road_curve_m, front, ramp_m=8.0, ditch_m=0.0, bump_m=0.05)
+
+    # lawn everywhere (terrain), the street, sidewalks and curbs
+    xs = np.arange(0.0, length_m + 1e-9, ground_resolution_m)
+    ys = np.arange(-width / 2 - 10.0, width / 2 + 10.0 + 1e-9, ground_resolution_m)
+    gx, gy = np.meshgrid(xs, ys)
+    lawn = g.displace(g.height_field(xs, ys, terrain.height(gx, gy)), rng, lawn_noise_m)
+    b.add(lawn, "lawn", 0)
+    px = np.arange(0.0, length_m + 1e-9, 1.0)
+    path = np.c_[px, terrain.road_y(px)]
+    road_z = terrain.road_z(px)
+    tangent, normal = g.polyline_frame(path)
+    b.add(g.ribbon(path, road_z + 0.03, half, half, across=5), "road", 0)
+    for s in (-1, 1):
+        off = s * (sw_in + sw_out) / 2
+        b.add(g.ribbon(path + off * normal, road_z + 0.08, sidewalk_width_m / 2, sidewalk_width_m / 2), "sidewalk", 0)
+        # curb stones along the road edge: one box per path segment
+        p0, p1 = path[:-1] + s * half * normal[:-1], path[1:] + s * half * normal[1:]
+        mid = (p0 + p1) / 2
+        seg = np.linalg.norm(p1 - p0, axis=1)
+        yaw = np.arctan2(p1[:, 1] - p0[:, 1], p1[:, 0] - p0[:, 0])
+        zc = (road_z[:-1] + road_z[1:]) / 2
+        b.add(g.boxes(np.c_[mid, zc + 0.06], np.c_[seg + 0.02, np.full(len(seg), 0.15), np.full(len(seg), 0.16)], yaw), "sidewalk", 0)
+
+    def trim(m, x_m):
+        """Cut branches and leaves out of the street's clearance box (the road, up to ``clearance_height_m``)."""
+        near = np.flatnonzero(np.abs(px - x_m) < 20.0)
+        if len(near) < 2:
+            return m
+        sl = slice(near[0], near[-1] + 1)
+        return g.drop_faces_in_corridor(m, path[sl], road_z[sl], half, clearance_height_m)
+
+    n_lots = n_houses = n_trees = n_hedges = n_fences = n_cars = 0
+    for s in (-1, 1):
+        xl = rng.uniform(0.0, 6.0)
+        while xl < length_m - 10.0:
+            lw = rng.uniform(*lot_width_m)
+            xm = min(xl + lw / 2, length_m - 1.0)
+            i = int(round(xm))
+            x, y, yaw = _lot_pose(path, tangent, normal, i, s, front)
+            z0 = float(terrain.height(np.array(x), np.array(y)))
+            lot = (x, y, yaw)
+
+            def put(m, label, iid=None, lx=0.0, ly=0.0, lyaw=0.0, dz=0.0):
+                """Add ``m`` given in lot coordinates (x along the street, y into the lot)."""
+                c, sn = np.cos(yaw), np.sin(yaw)
+                wx, wy = x + c * lx - sn * ly, y + sn * lx + c * ly
+                zz = float(terrain.height(np.array(wx), np.array(wy))) + dz
+                placed = place(m, wx, wy, zz, yaw + lyaw)
+                if label in ("trunk", "foliage") and abs(float(terrain.lateral(wx, wy))) < half + 8.0:  # it can reach the street
+                    placed = trim(placed, wx)
+                return b.add(placed, label, iid)
+
+            n_lots += 1
+            # the house, facing the street
+            setback = rng.uniform(*house_setback_m)
+            walls, roof = house(rng, width_m=min(rng.uniform(9.0, 15.0), lw - 9.0))
+            hw = walls.bounds[1, 0] - walls.bounds[0, 0]
+            hx = rng.uniform(-lw / 2 + 1.5 - walls.bounds[0, 0], lw / 2 - 1.5 - walls.bounds[1, 0]) if lw - hw > 3.0 else -(walls.bounds[0, 0] + walls.bounds[1, 0]) / 2
+            iid = b.new_instance()
+            put(walls, "building", iid, hx, setback)
+            put(roof, "roof", iid, hx, setback)
+            n_houses += 1
+            # driveway to the garage side (+x of the house), with a car on it
+            has_garage = walls.bounds[1, 0] > -walls.bounds[0, 0] + 3.0
+            dx = hx + walls.bounds[1, 0] - (3.2 if has_garage else -1.8)  # to the garage, else beside the house
+            dx = float(np.clip(dx, -lw / 2 + 2.0, lw / 2 - 2.0))
+            drive_len = setback + (front - half)
+            put(_lohi([-1.6, 0.0, -0.3], [1.6, drive_len, 0.1]), "road", 0, dx, -(front - half))
+            if rng.random() < driveway_car_prob:
+                put(make_car(rng), "car", None, dx, setback * rng.uniform(0.3, 0.55), np.pi / 2 * (1 if rng.random() < 0.5 else -1), 0.1)
+                n_cars += 1
+            # garden bed and foundation bushes along the house front
+            x0h, x1h = hx + walls.bounds[0, 0], hx + min(walls.bounds[1, 0], hw / 2)
+            put(_lohi([x0h, setback - 1.6, -0.2], [x1h, setback - 0.1, 0.06]), "ground", 0)
+            nb = int(rng.integers(2, 6))
+            for bx in rng.uniform(x0h + 0.5, x1h - 0.5, nb):
+                m, _ = bush(rng, (0.0, 0.0, 0.0), radius_m=rng.uniform(0.4, 0.9))
+                put(m, "bush", None, bx, setback - 0.9, 0.0, 0.02)
+            # front hedge (with a gap for the driveway) or a picket fence
+            r = rng.random()
+            if r < hedge_prob:
+                hh = rng.uniform(0.8, 1.9)
+                for a0, a1 in ((-lw / 2 + 0.3, dx - 2.0), (dx + 2.0, lw / 2 - 0.3)):
+                    if a1 - a0 > 1.5:
+                        put(hedge(rng, a1 - a0, height_m=hh, thickness_m=rng.uniform(0.6, 1.0)), "hedge", None, a0, 0.6)
+                        n_hedges += 1
+            elif r < hedge_prob + 0.25:
+                for a0, a1 in ((-lw / 2 + 0.3, dx - 2.0), (dx + 2.0, lw / 2 - 0.3)):
+                    if a1 - a0 > 1.0:
+                        put(picket_fence(rng, a1 - a0, height_m=rng.uniform(0.8, 1.2)), "fence", None, a0, 0.4)
+                        n_fences += 1
+            # board fences around the back yard
+            if rng.random() < fence_prob:
+                fh = rng.uniform(1.4, 2.0)
+                yb = setback + 6.0
+                put(board_fence(rng, lot_depth_m - yb, height_m=fh), "fence", None, lw / 2 - 0.1, yb, np.pi / 2)
+                put(board_fence(rng, lw, height_m=fh), "fence", None, -lw / 2, lot_depth_m - 0.2)
+                n_fences += 2
+            # an ornamental tree in the front yard: low crown, within the sensor's view from the street
+            if rng.random() < ornamental_tree_prob:
+                h = rng.uniform(3.0, 6.5)
+                trunk, foliage = deciduous_tree(rng, (0, 0, 0), height_m=h, crown_radius_m=h * rng.uniform(0.3, 0.42), crown_base_frac=rng.uniform(0.2, 0.35),
+                                                trunk_radius_m=0.05 + 0.012 * h, n_branches=int(rng.integers(5, 8)), n_leaves=int(rng.uniform(400, 700)),
+                                                leaf_size_m=0.22, cluster_spread_m=0.35)
+                iid = b.new_instance()
+                tx, ty = rng.uniform(-lw / 2 + 2, lw / 2 - 2), rng.uniform(2.5, max(2.6, setback - 3.0))
+                put(trunk, "trunk", iid, tx, ty)
+                put(foliage, "foliage", iid, tx, ty)
+                n_trees += 1
+            # yard trees: back yard mostly, sometimes one in front
+            nt = int(rng.integers(trees_per_lot[0], trees_per_lot[1] + 1))
+            for k in range(nt):
+                front_yard = k == 0 and rng.random() < 0.4
+                tx = rng.uniform(-lw / 2 + 2, lw / 2 - 2)
+                y0, y1 = (2.0, setback - 3.0) if front_yard else (setback + walls.bounds[1, 1] + 2.5, lot_depth_m - 2.0)
+                if y1 <= y0:  # no room in that yard
+                    continue
+                ty = rng.uniform(y0, y1)
+                h = rng.uniform(8.0, 20.0)
+                if rng.random() < conifer_fraction:
+                    trunk, foliage = conifer_tree(rng, (0, 0, 0), height_m=h, crown_radius_m=h * rng.uniform(0.16, 0.24), crown_base_frac=rng.uniform(0.03, 0.15),
+                                                  trunk_radius_m=h * 0.016, n_leaves=int(rng.uniform(800, 1100)), leaf_size_m=0.26)
+                else:
+                    trunk, foliage = deciduous_tree(rng, (0, 0, 0), height_m=h, crown_radius_m=h * rng.uniform(0.25, 0.35), crown_base_frac=rng.uniform(0.2, 0.4),
+                                                    trunk_radius_m=h * 0.018, n_branches=int(rng.integers(7, 12)), n_leaves=int(rng.uniform(900, 1300)), leaf_size_m=0.3)
+                iid = b.new_instance()
+                put(trunk, "trunk", iid, tx, ty)
+                put(foliage, "foliage", iid, tx, ty)
+                n_trees += 1
+            xl += lw
+
+    # street trees on both verges and cars parked at the kerb
+    for s in (-1, 1):
+        for xq in np.arange(rng.uniform(2, street_tree_spacing_m), length_m - 1, street_tree_spacing_m):
+            i = int(round(xq))
+            p = path[i] + s * (half + verge_m / 2) * normal[i]
+            h = rng.uniform(9.0, 16.0)
+            trunk, foliage = deciduous_tree(rng, (p[0], p[1], road_z[i]), height_m=h, crown_radius_m=h * rng.uniform(0.25, 0.33), crown_base_frac=rng.uniform(0.2, 0.35),
+                                            trunk_radius_m=h * 0.017, n_branches=int(rng.integers(7, 11)), n_leaves=int(rng.uniform(900, 1200)), leaf_size_m=0.3)
+            iid = b.new_instance()
+            b.add(trim(trunk, p[0]), "trunk", iid)
+            b.add(trim(foliage, p[0]), "foliage", iid)
+            n_trees += 1
+        for xq in np.arange(4.0, length_m - 4.0, 7.0):
+            if rng.random() >= street_parking_prob:
+                continue
+            i = int(round(xq))
+            p = path[i] + s * (half - 1.1) * normal[i]
+            yaw = np.arctan2(tangent[i, 1], tangent[i, 0]) + (0.0 if s < 0 else np.pi)
+            b.add(place(make_car(rng), p[0], p[1], road_z[i] + 0.03, yaw), "car")
+            n_cars += 1
+
+    # actors: cars in the opposite lane (+y of the centre line, towards -x), walkers on the sidewalks
+    ext = 12.0 * actor_duration_s + 60.0  # the street runs on straight beyond the scene for the actors
+    ext_path = np.r_[[path[0] - ext * tangent[0]], path, [path[-1] + ext * tangent[-1]]]
+    total = g.polyline_arclength(ext_path)[-1]
+    lane = 1.6
+    for k in range(n_moving_cars):
+        v = rng.uniform(7.0, 12.0)
+        start = rng.uniform(ext - 30.0, min(ext + length_m, total - v * actor_duration_s - 1.0))
+        traj = drive_along(ext_path[::-1], v, actor_duration_s, mount_height_m=0.03, start_s=start, lateral_offset_m=-lane, rate_hz=5.0, smoothing_m=2.0,
+                           ground_height_fn=lambda xy: np.interp(xy[:, 0], px, road_z), follow_slope=False)
+        b.add_actor(make_car(rng), traj, "car", name=f"car{k}")
+    for k in range(n_pedestrians):
+        s = -1 if rng.random() < 0.5 else 1
+        v = rng.uniform(0.9, 1.5)
+        forward = rng.random() < 0.5
+        line = ext_path if forward else ext_path[::-1]
+        off = (sw_in + sw_out) / 2 * s * (1 if forward else -1)  # reversing the line swaps left and right
+        start = rng.uniform(ext, ext + length_m - v * actor_duration_s * 0.5)
+        traj = drive_along(line, v, actor_duration_s, mount_height_m=0.08, start_s=start, lateral_offset_m=off, rate_hz=2.0, smoothing_m=2.0,
+                           ground_height_fn=lambda xy: np.interp(xy[:, 0], px, road_z), follow_slope=False)
+        b.add_actor(make_person(rng), traj, "pedestrian", name=f"pedestrian{k}")
+
+    info = {
+        "generator": "residential",
+        "seed": int(seed),
+        "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in params.items()},
+        "path_z": (road_z + 0.03).tolist(),
+        "ego_lateral_offset_m": -lane,
+        "speed_mps": 8.0,
+        "start_s": 0.2 * length_m,
+        "n_lots": n_lots,
+        "n_houses": n_houses,
+        "n_trees": n_trees,
+        "n_hedges": n_hedges,
+        "n_fences": n_fences,
+        "n_parked_cars": n_cars,
+        "n_moving_cars": n_moving_cars,
+        "n_pedestrians": n_pedestrians,
+    }
+    return b.build(path=path, info=info)
