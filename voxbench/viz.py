@@ -94,9 +94,9 @@ def render_scan(scan, path, *, title: str | None = None, topdown_extent_m: float
     """Write a PNG picture of one scan to ``path``; returns the path.
 
     scan: a :class:`voxbench.sim.lidar.Scan` (uses ``points (P, 3)`` sensor frame, ``semantic``,
-    ``ring``, ``column``, ``range_m``, ``no_return``, ``sensor``). Panels: top-down x-y scatter
-    (sensor at the origin, x forward up the page... drawn as x to the right), side elevation x-z,
-    and range images (ring x azimuth) by semantic class and by range, with a legend.
+    ``ring``, ``column``, ``range_m``, ``sensor``). Panels: top-down x-y scatter (sensor at the
+    origin, x forward to the right, y left up the page), side elevation x-z, and range images
+    (ring x azimuth, front in the middle) by semantic class and by range, with a legend.
     topdown_extent_m: half-width of the top-down window (None: the points' extent, at most 80 m).
     max_points: points drawn in the scatter plots (a deterministic subsample beyond that).
     """
