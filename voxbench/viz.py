@@ -163,26 +163,24 @@ def render_scan(scan, path, *, title: str | None = None, topdown_extent_m: float
 
 
 def render_scene_topdown(scene: Scene, path, *, title: str | None = None, max_triangles: int = 400_000, time_s: float = 0.0) -> Path:
-    """Write a PNG of ``scene`` seen from above: triangle centroids coloured by semantic class (higher drawn on top),
-    the road path, and the actors at ``time_s`` (markers with their heading). Returns the path.
+    """Write a PNG of ``scene`` seen from above: its triangles filled by semantic class (higher ones drawn over
+    lower ones), the road path, and the actors at ``time_s`` (arrows along their heading). Returns the path.
     """
+    from matplotlib.collections import PolyCollection
+
     path = Path(path)
     tri = np.asarray(scene.mesh.vertices)[np.asarray(scene.mesh.faces)]
-    cen = tri.mean(axis=1)
     sem = np.asarray(scene.triangle_semantic)
-    n = len(cen)
+    n = len(tri)
     idx = np.arange(n) if n <= max_triangles else np.linspace(0, n - 1, max_triangles).astype(np.int64)
-    c, s = cen[idx], sem[idx]
-    order = np.argsort(c[:, 2])
-    lo, hi = cen[:, :2].min(axis=0), cen[:, :2].max(axis=0)
+    t, s = tri[idx], sem[idx]
+    order = np.argsort(t[:, :, 2].max(axis=1), kind="stable")
+    lo, hi = tri[:, :, :2].reshape(-1, 2).min(axis=0), tri[:, :, :2].reshape(-1, 2).max(axis=0)
     span = hi - lo
     w = 14.0
     fig, ax = plt.subplots(figsize=(w, max(4.0, w * span[1] / max(span[0], 1e-9)) + 1), dpi=110)
-    # marker size by triangle size so big ground triangles and small leaves both show
-    area = 0.5 * np.linalg.norm(np.cross(tri[idx, 1] - tri[idx, 0], tri[idx, 2] - tri[idx, 0]), axis=1)
-    pts_per_m = fig.get_figwidth() * 72 / max(span[0], 1e-9)
-    size = np.clip(area * pts_per_m**2 * 1.2, 0.3, 60)
-    ax.scatter(c[order, 0], c[order, 1], c=semantic_colors(s[order]), s=size[order], linewidths=0, marker="s", rasterized=True)
+    pc = PolyCollection(t[order, :, :2], facecolors=semantic_colors(s[order]), edgecolors="none", rasterized=True)
+    ax.add_collection(pc)
     if scene.path is not None:
         ax.plot(scene.path[:, 0], scene.path[:, 1], "w--", lw=0.8)
     ids = set(np.unique(sem).tolist())

@@ -342,6 +342,10 @@ def make_forest(
     road_z = terrain.road_z(px) + 0.03
     b.add(g.ribbon(path, road_z, half_road, half_road, across=5), "road", 0)
 
+    def on_terrain(p):
+        """Keep the points (K, 2) standing on the terrain mesh (the jittered grids spill over its edges)."""
+        return p[(p[:, 0] >= 0.5) & (p[:, 0] <= length_m - 0.5) & (np.abs(p[:, 1]) <= width_m / 2 - 0.5)]
+
     def trim(m, base, reach_m):
         """Cut what hangs into the road's clearance box (only for plants that can reach it)."""
         if abs(float(terrain.lateral(base[0], base[1]))) - reach_m - 1.0 > flat:
@@ -353,7 +357,7 @@ def make_forest(
         return g.drop_faces_in_corridor(m, path[sl], road_z[sl], flat, clearance_height_m)
 
     # trees on a jittered grid, off the road corridor
-    pos = g.jittered_grid(rng, (0.0, -width_m / 2), (length_m, width_m / 2), tree_spacing_m, 0.45)
+    pos = on_terrain(g.jittered_grid(rng, (0.0, -width_m / 2), (length_m, width_m / 2), tree_spacing_m, 0.45))
     d = np.abs(terrain.lateral(pos[:, 0], pos[:, 1]))
     pos = pos[d > flat + tree_clearance_m]
     n_trees = len(pos)
@@ -381,7 +385,7 @@ def make_forest(
         leaves_total += n_leaves
 
     # saplings: young trees of the understory, between the big ones
-    spos = g.jittered_grid(rng, (0.0, -width_m / 2), (length_m, width_m / 2), sapling_spacing_m, 0.5)
+    spos = on_terrain(g.jittered_grid(rng, (0.0, -width_m / 2), (length_m, width_m / 2), sapling_spacing_m, 0.5))
     spos = spos[np.abs(terrain.lateral(spos[:, 0], spos[:, 1])) > flat + 1.5]
     sz = terrain.height(spos[:, 0], spos[:, 1])
     for k in range(len(spos)):
@@ -401,7 +405,7 @@ def make_forest(
         leaves_total += n_leaves
 
     # bushes: undergrowth, also near the road edge
-    bpos = g.jittered_grid(rng, (0.0, -width_m / 2), (length_m, width_m / 2), bush_spacing_m, 0.5)
+    bpos = on_terrain(g.jittered_grid(rng, (0.0, -width_m / 2), (length_m, width_m / 2), bush_spacing_m, 0.5))
     bpos = bpos[np.abs(terrain.lateral(bpos[:, 0], bpos[:, 1])) > flat + 0.8]
     if edge_bush_spacing_m > 0:  # the forest edge: a band of undergrowth 1-9 m past each shoulder
         ex = np.arange(rng.uniform(0, edge_bush_spacing_m), length_m, edge_bush_spacing_m)
@@ -416,7 +420,7 @@ def make_forest(
         b.add(trim(m, (bpos[k, 0], bpos[k, 1]), r * 1.2), "bush")
 
     # rocks
-    rpos = g.jittered_grid(rng, (0.0, -width_m / 2), (length_m, width_m / 2), rock_spacing_m, 0.5)
+    rpos = on_terrain(g.jittered_grid(rng, (0.0, -width_m / 2), (length_m, width_m / 2), rock_spacing_m, 0.5))
     rpos = rpos[np.abs(terrain.lateral(rpos[:, 0], rpos[:, 1])) > flat + 0.5]
     if len(rpos):
         rz = terrain.height(rpos[:, 0], rpos[:, 1])
