@@ -131,26 +131,33 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
         p -= np.float32(drop_inc) * cos
         return brng.random(len(p), dtype=np.float32) >= p
 
-    def trace(b: int) -> dict:
-        """Cast block b and keep the beams that return: true range, incidence, triangle, actor."""
+    def cast(b: int):
+        """Cast block b's rays (the Embree work, kept apart so that the BVH stays in cache)."""
+        c0 = starts[b]
+        c1 = min(c0 + block_cols, n_cols)
+        return caster.trace_columns(tables["rays"][c0:c1], poses[c0:c1], times[c0:c1], tables["col_az"][c0:c1],
+                                    tables["halfwidth"], sensor.max_range_m)
+
+    def select(b: int) -> dict:
+        """Keep block b's beams that return: true range, incidence, triangle, actor."""
+        tr = traces[b]
         c0 = starts[b]
         c1 = min(c0 + block_cols, n_cols)
         brng = np.random.Generator(np.random.PCG64(int(seeds[b])))
-        tr = caster.trace_columns(tables["rays"][c0:c1], poses[c0:c1], times[c0:c1], tables["col_az"][c0:c1],
-                                  tables["halfwidth"], sensor.max_range_m)
+        cos_ray = tr.cos_incidence()
         if k == 1:
             valid = tr.triangle >= 0
             if sensor.min_range_m > 0:
                 valid &= tr.distance >= np.float32(sensor.min_range_m)
             if dropout:
-                valid &= dropout_keep(brng, tr.distance, tr.cos_incidence)
+                valid &= dropout_keep(brng, tr.distance, cos_ray)
             np.logical_not(valid, out=no_return[c0:c1].reshape(-1))
             beam = ray = np.flatnonzero(valid)
             r_true = tr.distance.take(beam, mode="clip")
         else:
             beam, ray, r_true = _combine_subrays(tr, (c1 - c0) * n_lasers, k, sensor)
             if dropout:
-                keep = np.flatnonzero(dropout_keep(brng, r_true, tr.cos_incidence.take(ray, mode="clip")))
+                keep = np.flatnonzero(dropout_keep(brng, r_true, cos_ray.take(ray, mode="clip")))
                 beam, ray, r_true = beam.take(keep), ray.take(keep), r_true.take(keep)
             no_return[c0:c1].reshape(-1)[beam] = False
         beam += c0 * n_lasers  # global beam index, column-major
@@ -158,13 +165,15 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
             "beam": beam,
             "r_true": r_true,
             "tri": tr.triangle.take(ray, mode="clip"),
-            "cos": tr.cos_incidence.take(ray, mode="clip"),
+            "cos": cos_ray.take(ray, mode="clip"),
             "actor": None if tr.actor is None else tr.actor.take(ray, mode="clip"),
             "dirs": tr.directions.take(ray, axis=0, mode="clip") if k == 1 else None,
             "rng": brng,
         }
 
-    blocks = parallel_map(trace, range(len(starts)), n_threads)
+    traces = parallel_map(cast, range(len(starts)), n_threads)
+    blocks = parallel_map(select, range(len(starts)), n_threads)
+    del traces
     counts = [len(blk["beam"]) for blk in blocks]
     ends = np.cumsum(counts)
     total = int(ends[-1]) if len(ends) else 0

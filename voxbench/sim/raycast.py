@@ -228,14 +228,25 @@ class ColumnTrace:
     triangle: (n*R,) int32, triangle index in the static mesh or in the actor's mesh; -1 miss.
     actor: (n*R,) int32 actor index (-1 static or miss), or None when no actor was hit.
     directions: (n*R, 3) float32, unit ray directions, world frame.
-    cos_incidence: (n*R,) float32, |cos| of the angle between ray and surface normal (meaningless on a miss).
+    Call :meth:`cos_incidence` for the incidence (kept apart from the casting so that the
+    Embree calls of a scan run back to back, with the BVH in cache).
     """
 
     distance: np.ndarray
     triangle: np.ndarray
     actor: np.ndarray | None
     directions: np.ndarray
-    cos_incidence: np.ndarray
+    _ng: np.ndarray  # (n*R, 3) float32 Embree's unnormalised static normals, world frame
+    _static: "RayCaster"
+    _actor_rays: list  # per actor that was hit: (rays (H,) int64, cos (H,) float32)
+
+    def cos_incidence(self) -> np.ndarray:
+        """(n*R,) float32 |cos| of the angle between each ray and the normal it hit, in [0, 1]
+        (meaningless on a miss)."""
+        cos = self._static.cos_incidence(self._ng, self.directions, self.triangle)
+        for rays, c in self._actor_rays:  # in actor order: a later (nearer) hit overwrites
+            cos[rays] = c
+        return cos
 
 
 class SceneRaycaster:
@@ -333,8 +344,19 @@ class SceneRaycaster:
 
     # ---- firing columns of a spinning sensor (the scan simulator's hot path) ---------
 
+    @staticmethod
+    def column_rays(sensor_dirs: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World rays of n firing columns: sensor_dirs (n, R, 3) float32 sensor frame, poses (n, 4, 4)
+        ``T_world_sensor`` -> origins (n*R, 3) float32, directions (n*R, 3) float32 (C-contiguous)."""
+        n, r = sensor_dirs.shape[:2]
+        rot_t = np.transpose(poses[:, :3, :3], (0, 2, 1)).astype(np.float32)
+        dirs = matmul_small(sensor_dirs, rot_t).reshape(n * r, 3)
+        origins = np.repeat(poses[:, :3, 3].astype(np.float32), r, axis=0)
+        return origins, dirs
+
     def trace_columns(self, sensor_dirs: np.ndarray, poses: np.ndarray, times: np.ndarray,
-                      column_azimuths: np.ndarray, azimuth_halfwidth: float, max_range: float) -> ColumnTrace:
+                      column_azimuths: np.ndarray, azimuth_halfwidth: float, max_range: float,
+                      rays: tuple[np.ndarray, np.ndarray] | None = None) -> ColumnTrace:
         """Trace n firing columns of R rays each, on the calling thread.
 
         sensor_dirs: (n, R, 3) float32 unit ray directions, sensor frame, per column.
@@ -343,15 +365,14 @@ class SceneRaycaster:
         column_azimuths: (n,) azimuth of each column, sensor frame, radians; every ray of
             column i has its azimuth within ``azimuth_halfwidth`` of it (for actor culling).
         max_range: rays stop at this distance, metres.
+        rays: the world rays of these columns if already made by :meth:`column_rays`.
         """
         n, r = sensor_dirs.shape[:2]
-        rot_t = np.transpose(poses[:, :3, :3], (0, 2, 1)).astype(np.float32)
-        dirs = matmul_small(sensor_dirs, rot_t).reshape(n * r, 3)  # world frame, C-contiguous
-        origins = np.repeat(poses[:, :3, 3].astype(np.float32), r, axis=0)
+        origins, dirs = self.column_rays(sensor_dirs, poses) if rays is None else rays
         res = self.static.run(origins, dirs, np.full(n * r, max_range, np.float32))
         distance, triangle = res["tfar"], res["primID"]
-        cos = self.static.cos_incidence(res["Ng"], dirs, triangle)
         actor = None
+        actor_rays = []
         for ai, a in enumerate(self.actors):
             cols = self._actor_columns(ai, poses, times, column_azimuths, azimuth_halfwidth, max_range)
             if len(cols) == 0:
@@ -369,11 +390,12 @@ class SceneRaycaster:
             sel = rays[on]
             distance[sel] = sub["tfar"][on]
             triangle[sel] = sub["primID"][on]
-            cos[sel] = self.actor_casters[ai].cos_incidence(sub["Ng"][on], db[on], sub["primID"][on])
+            actor_rays.append((sel, self.actor_casters[ai].cos_incidence(sub["Ng"][on], db[on], sub["primID"][on])))
             if actor is None:
                 actor = np.full(n * r, -1, np.int32)
             actor[sel] = ai
-        return ColumnTrace(distance=distance, triangle=triangle, actor=actor, directions=dirs, cos_incidence=cos)
+        return ColumnTrace(distance=distance, triangle=triangle, actor=actor, directions=dirs, _ng=res["Ng"],
+                           _static=self.static, _actor_rays=actor_rays)
 
     def _actor_columns(self, ai: int, poses, times, column_azimuths, halfwidth: float, max_range: float) -> np.ndarray:
         """Columns whose rays can reach actor ``ai``'s bounding sphere: (K,) int64."""
