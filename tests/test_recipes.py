@@ -48,6 +48,7 @@ def test_unknown_section_is_named():
     ('kind = "spherical"', 'kind = "hexagonal"', "grid.kind"),
     ("points_per_voxel = 100", 'points_per_voxel = "many"', "dataset.points_per_voxel"),
     ('preset = "hdl64e"', 'preset = "hdl65e"', "sensor"),
+    ("length_m = 80.0", "lenght_m = 80.0", "scene.params.lenght_m"),
 ])
 def test_out_of_range_or_mistyped_field_is_named(old, new, field):
     with pytest.raises(RecipeError, match=field.replace(".", r"\.")):

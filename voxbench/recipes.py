@@ -271,6 +271,26 @@ def _check_ranges(r: Recipe, where: str) -> None:
     need(g.min_points >= 3, "grid.min_points", f"must be >= 3, got {g.min_points}")
 
 
+def scene_generator(name: str):
+    """The function that builds a scene family: ``make_forest``, ``make_city`` or ``make_residential``."""
+    import importlib
+
+    return getattr(importlib.import_module(f"voxbench.scenes.{name}"), f"make_{name}")
+
+
+def _check_scene_params(recipe: Recipe, path: str) -> None:
+    import inspect
+
+    signature = inspect.signature(scene_generator(recipe.scene.generator))
+    known = [n for n, p in signature.parameters.items() if n != "seed" and p.kind is p.KEYWORD_ONLY or
+             (n != "seed" and p.kind is p.POSITIONAL_OR_KEYWORD)]
+    for key in recipe.scene.params:
+        if key not in known:
+            hint = difflib.get_close_matches(key, known, n=1)
+            _fail(f"{path}: scene.params.{key}", f"make_{recipe.scene.generator} has no such parameter"
+                  + (f" (did you mean {hint[0]!r}?)" if hint else f"; known: {', '.join(known)}"))
+
+
 def parse_recipe(text: str, *, path: str = "<recipe>") -> Recipe:
     """Parse and validate recipe TOML text; raises :class:`RecipeError` naming the field."""
     try:
@@ -289,6 +309,8 @@ def parse_recipe(text: str, *, path: str = "<recipe>") -> Recipe:
         sections[key] = _build_section(f"{path}: {key}", cls, table)
     recipe = Recipe(**sections, text=text, path=str(path))
     _check_ranges(recipe, path)
+    if recipe.dataset.family == "scene":
+        _check_scene_params(recipe, path)
     if recipe.dataset.family != "modelnet-uniform":
         from voxbench.sim.sensors import LidarModel
 

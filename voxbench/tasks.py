@@ -341,11 +341,11 @@ _SCENE_CACHE: dict = {}
 
 
 def _build_scene_and_trajectory(recipe: Recipe, split: str, sequence: int):
-    from voxbench.scenes import city, forest, residential
+    from voxbench.recipes import scene_generator
     from voxbench.scenes.trajectories import drive_along
 
     sc = recipe.scene
-    make = {"forest": forest.make_forest, "city": city.make_city, "residential": residential.make_residential}[sc.generator]
+    make = scene_generator(sc.generator)
     scene_seed = int(unit_rng(recipe, split, sequence, _SCENE_STREAM).integers(2**31))
     scene = make(scene_seed, **sc.params)
     duration = sc.start_s + (sc.frames_per_sequence + sc.frame_stride + 1) / sc.scan_rate_hz + 1.0
