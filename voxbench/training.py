@@ -58,7 +58,9 @@ class TrainSettings:
     (0: never stop early). max_seconds: wall-time budget, s (None: none). threads: torch CPU
     threads during training (0: torch's default). device: ``"auto"`` (CUDA when present),
     ``"cpu"`` or ``"cuda"``. weight_decay: Adam's L2 term. val_batch_size: tasks per
-    validation forward pass.
+    validation forward pass. precision: ``"float32"``, or ``"bfloat16"`` for mixed precision
+    (forward under ``torch.autocast``, float32 weights, loss and validation; about 2.7x faster
+    for the ``paper`` network on CPUs with AMX; opt-in).
     """
 
     epochs: int = 100
@@ -71,6 +73,7 @@ class TrainSettings:
     device: str = "auto"
     weight_decay: float = 0.0
     val_batch_size: int = 1024
+    precision: str = "float32"
 
     def __post_init__(self):
         if self.epochs < 1:
@@ -85,6 +88,8 @@ class TrainSettings:
             raise ValueError(f"TrainSettings.patience: must be >= 0, got {self.patience}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"TrainSettings.device: must be 'auto', 'cpu' or 'cuda', got {self.device!r}")
+        if self.precision not in ("float32", "bfloat16"):
+            raise ValueError(f"TrainSettings.precision: must be 'float32' or 'bfloat16', got {self.precision!r}")
         object.__setattr__(self, "learning_rates", tuple(float(x) for x in self.learning_rates))
 
     def replace(self, **changes) -> "TrainSettings":
@@ -263,6 +268,7 @@ def fit_translation_network(
         raise ValueError(f"fit_translation_network: split {train_split!r} has no training tasks")
 
     device = pick_device(settings.device)
+    mixed = settings.precision == "bfloat16"
     history: list[dict] = []
     best = {"score": math.inf, "epoch": -1, "state": copy.deepcopy(model.state_dict()), "metrics": {}}
     stopped = "epochs"
@@ -282,8 +288,9 @@ def fit_translation_network(
             loss_sum, steps = 0.0, 0
             for s in range(0, n_train, settings.batch_size):
                 idx = order[s:s + settings.batch_size]
-                pred = model(train_t["points_ref"][idx], train_t["points_new"][idx])
-                loss = compact_l1_loss(pred, train_t["t_true"][idx], train_t["U"][idx], train_t["L"][idx])
+                with torch.autocast(device, dtype=torch.bfloat16, enabled=mixed):
+                    pred = model(train_t["points_ref"][idx], train_t["points_new"][idx])
+                loss = compact_l1_loss(pred.float(), train_t["t_true"][idx], train_t["U"][idx], train_t["L"][idx])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

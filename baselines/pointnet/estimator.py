@@ -61,12 +61,24 @@ class NetworkConfig:
 class InferenceConfig:
     """batch_size: tasks per forward call; chunk_voxels: voxels per fused encoder pass (cache
     blocking); threads: torch CPU threads while predicting (0: leave torch's setting); device:
-    ``"auto"`` (CUDA when present), ``"cpu"`` or ``"cuda"``."""
+    ``"auto"`` (CUDA when present), ``"cpu"`` or ``"cuda"``; precision: ``"float32"`` or
+    ``"bfloat16"`` (weights and activations; on CPUs with AMX about 4x faster for ``paper``, with
+    errors of a few mm: opt-in)."""
 
     batch_size: int = 1024
-    chunk_voxels: int = 64
+    chunk_voxels: int = 32
     threads: int = 0
     device: str = "auto"
+    precision: str = "float32"
+
+    def __post_init__(self):
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"InferenceConfig.precision: must be one of {sorted(PRECISIONS)}, got {self.precision!r}")
+        if self.batch_size < 1 or self.chunk_voxels < 1:
+            raise ValueError(f"InferenceConfig: batch_size and chunk_voxels must be >= 1, got {self.batch_size}, {self.chunk_voxels}")
+
+
+PRECISIONS = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 
 
 class PCRNet(nn.Module):
@@ -94,7 +106,7 @@ class PCRNet(nn.Module):
         B, N, _ = points.shape
         x = points.reshape(B * N, 3)
         for lin, bn in zip(self.point_linear, self.point_norm):
-            x = torch.relu(bn(lin(x)))
+            x = torch.relu_(bn(lin(x)))  # in place: Linear and BatchNorm backward do not need their output
         return x.view(B, N, -1).max(dim=1).values  # max (not amax): its backward is a cheap scatter
 
     def regress(self, f_ref: torch.Tensor, f_new: torch.Tensor) -> torch.Tensor:
@@ -117,10 +129,11 @@ class FusedPCRNet:
     """Inference form of a :class:`PCRNet` (eval-mode semantics): BatchNorm folded into each
     Linear, the keyframe encoded once, chunks of ``chunk_voxels`` voxels per encoder pass."""
 
-    def __init__(self, net: PCRNet, chunk_voxels: int = 64):
+    def __init__(self, net: PCRNet, chunk_voxels: int = 32, dtype: torch.dtype = torch.float32):
         net = net.eval()
         self.config = net.config
         self.chunk_voxels = int(chunk_voxels)
+        self.dtype = dtype
         self.point = []
         with torch.no_grad():
             for lin, bn in zip(net.point_linear, net.point_norm):
@@ -130,9 +143,9 @@ class FusedPCRNet:
                     b = ((lin.bias - bn.running_mean) * s + bn.bias).contiguous()
                 else:
                     w, b = lin.weight.t().contiguous(), lin.bias.detach().clone()
-                self.point.append((w.float(), b.float()))
-            self.head = [(lin.weight.t().contiguous(), lin.bias.detach().clone()) for lin in net.head]
-            self.out = (net.out.weight.t().contiguous(), net.out.bias.detach().clone())
+                self.point.append((w.to(dtype), b.to(dtype)))
+            self.head = [(lin.weight.t().contiguous().to(dtype), lin.bias.detach().to(dtype)) for lin in net.head]
+            self.out = (net.out.weight.t().contiguous().to(dtype), net.out.bias.detach().to(dtype))
 
     def to(self, device) -> "FusedPCRNet":
         self.point = [(w.to(device), b.to(device)) for w, b in self.point]
@@ -158,6 +171,8 @@ class FusedPCRNet:
         return torch.tanh(torch.addmm(self.out[1], x, self.out[0])).mul_(self.config.output_scale_m)
 
     def __call__(self, points_ref: torch.Tensor, points_new: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3) + (B, N, 3) -> (B, 3) translation (in ``dtype``), m."""
+        points_ref, points_new = points_ref.to(self.dtype), points_new.to(self.dtype)
         f_ref = self.encode(points_ref)
         total = self.regress(f_ref, self.encode(points_new))
         for _ in range(self.config.iterations - 1):
@@ -237,7 +252,7 @@ class PointNetEstimator:
     # ---- training ------------------------------------------------------------------
     def fit(self, train, *, seed: int = 0, epochs: int | None = None, batch_size: int | None = None, val=None,
             val_fraction: float | None = None, patience: int | None = None, max_seconds: float | None = None,
-            learning_rates=None, progress: bool = True) -> dict:
+            learning_rates=None, precision: str | None = None, progress: bool = True) -> dict:
         """Train from scratch (weights initialised from ``seed``) on ``train`` (a ``VoxelSplit``).
 
         val: validation split (default: ``val_fraction`` of ``train`` held out); early stopping
@@ -246,7 +261,7 @@ class PointNetEstimator:
         Keeps the best-validation weights; returns the training card.
         """
         settings = self.training_settings.replace(epochs=epochs, batch_size=batch_size, val_fraction=val_fraction,
-                                                  patience=patience, max_seconds=max_seconds,
+                                                  patience=patience, max_seconds=max_seconds, precision=precision,
                                                   learning_rates=None if learning_rates is None else tuple(learning_rates))
         self.net = build_network(self.network_config, seed)
         result = vtrain.fit_translation_network(self.net, train, seed=seed, settings=settings, val_split=val,
@@ -264,7 +279,8 @@ class PointNetEstimator:
     def fused(self) -> FusedPCRNet:
         """The inference form of the current weights (rebuilt after fit/load)."""
         if self._fused is None:
-            self._fused = FusedPCRNet(self.net, self.inference.chunk_voxels).to(self._device())
+            dtype = PRECISIONS[self.inference.precision]
+            self._fused = FusedPCRNet(self.net, self.inference.chunk_voxels, dtype).to(self._device())
         return self._fused
 
     def translate(self, points_ref: np.ndarray, points_new: np.ndarray) -> np.ndarray:
@@ -281,7 +297,7 @@ class PointNetEstimator:
         with torch.inference_mode(), _threads(self.inference.threads):
             for s in range(0, len(ref), step):
                 t = fused(ref[s:s + step].to(device), new[s:s + step].to(device))
-                out[s:s + step] = t.cpu().numpy()
+                out[s:s + step] = t.float().cpu().numpy()
         return out
 
     def predict(self, batch: TaskBatch) -> Prediction:

@@ -137,3 +137,14 @@ def test_cuda_inference_matches_cpu():
     gpu = load("baselines/pointnet", inference={"device": "cuda"})
     batch = TaskBatch.from_arrays(check_tasks(0))
     np.testing.assert_allclose(gpu.predict(batch).translation, cpu.predict(batch).translation, atol=1e-4)
+
+
+def test_bfloat16_inference_is_close_to_float32_and_keeps_the_contract():
+    f32 = load("baselines/pointnet", variant="paper")
+    b16 = load("baselines/pointnet", variant="paper", inference={"precision": "bfloat16"})
+    batch = TaskBatch.from_arrays(check_tasks(0))
+    diff = np.abs(b16.predict(batch).translation - f32.predict(batch).translation).max()
+    assert diff < 0.02  # m; a few mm typically
+    check_estimator(b16)
+    with pytest.raises(Exception, match="InferenceConfig.precision"):
+        load("baselines/pointnet", inference={"precision": "float8"})

@@ -95,3 +95,16 @@ def test_train_fits_the_prior_and_writes_its_state(tmp_path):
     card = training.train("baselines/prior", tmp_path / "d.h5", seed=0, out=tmp_path / "prior")
     assert card["content_hash"] == ds.content_hash and card["files"] == [str(tmp_path / "prior" / "prior.json")]
     np.testing.assert_allclose(card["mean_translation_m"], ds["train"].arrays(["t_true"])["t_true"].mean(0))
+
+
+def test_bfloat16_mixed_precision_training_learns(tmp_path):
+    pn = baseline_module("baselines/pointnet")
+    ds = shadowed_dataset(tmp_path / "d.h5", n_train=300, n_val=100, n_test=5, seed=8)
+    net = pn.build_network(pn.NetworkConfig(), seed=0)
+    val = training._to_tensors(training.training_arrays(ds["val"]), "cpu")
+    before = training._evaluate(net, val, 1024)["mae_compact_m"]
+    settings = training.TrainSettings(epochs=3, batch_size=50, learning_rates=(3e-3,), patience=0, precision="bfloat16")
+    card = training.fit_translation_network(net, ds["train"], seed=0, settings=settings, val_split=ds["val"], progress=False).card
+    assert card["settings"]["precision"] == "bfloat16"
+    assert card["val_mae_compact_m"] < 0.8 * before
+    assert all(p.dtype == torch.float32 for p in net.parameters())  # float32 master weights
