@@ -111,6 +111,9 @@ def test_a_moving_actor_appears_where_its_trajectory_puts_it_at_each_columns_tim
     at_t0 = world - traj.pose_at([0.0])[0, :3, 3]
     assert np.abs(np.abs(at_t0).max(axis=1) - 1.0).max() > 0.5  # ...and not where it was at t0
     assert speed * s.sweep_time_s == pytest.approx(4.0)
+    split = simulate_scan(scene, s, STILL, 0.0, np.random.default_rng(0), threads=2)  # cast in chunks
+    for f in ("points", "actor", "triangle", "incidence_rad"):
+        np.testing.assert_array_equal(getattr(split, f), getattr(scan, f), err_msg=f)
 
 
 def test_same_seed_gives_identical_scans_whatever_the_threads():

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from voxbench.scenes.base import Scene, Trajectory
-from voxbench.sim.raycast import SceneRaycaster, matmul_small, parallel_map, resolve_threads
+from voxbench.sim.raycast import ColumnTrace, SceneRaycaster, matmul_small, parallel_map, resolve_threads
 from voxbench.sim.sensors import LidarModel
 
 _MAX_NOISE_INCIDENCE = math.radians(85.0)  # tan(incidence) in the noise model is capped here
@@ -78,9 +78,12 @@ _DTYPES = {"points": np.float32, "points_deskewed": np.float32, "range_m": np.fl
            "ring": np.int16, "column": np.int32, "azimuth_rad": np.float32, "time_s": np.float64,
            "triangle": np.int32, "instance": np.int32, "semantic": np.int16, "actor": np.int32,
            "incidence_rad": np.float32}
-# Beams per block of columns: a block is the unit of work of a thread and of random draws
-# (each block has its own generator), so a scan does not depend on the number of threads.
-BLOCK_BEAMS = 16384
+# Beams per block of columns: a block is the unit of post-processing work of a thread and of
+# random draws (each block has its own generator), so a scan does not depend on the number of
+# threads. Large blocks keep numpy's calls long, so that threads do not queue on the GIL.
+BLOCK_BEAMS = 65536
+# With several threads each block is cast in this many chunks, to balance the Embree work.
+CAST_SPLIT = 4
 
 
 def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: float,
@@ -118,8 +121,14 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
     static_normals = caster.static.face_normals
     tri_sem, tri_inst = caster.triangle_semantic, caster.triangle_instance
 
+    # blocks of columns: the unit of post-processing and of random draws (fixed, so that a scan
+    # does not depend on the threads); each is cast in `split` chunks so threads share Embree evenly
     block_cols = max(1, BLOCK_BEAMS // (n_lasers * k))
     starts = list(range(0, n_cols, block_cols))
+    split = 1 if n_threads == 1 else CAST_SPLIT
+    chunks = [(c0 + i * block_cols // split, c0 + (i + 1) * block_cols // split)
+              for c0 in starts for i in range(split)]
+    chunks = [(a, min(b, n_cols)) for a, b in chunks if a < min(b, n_cols)]
     seeds = rng.integers(0, np.iinfo(np.int64).max, size=len(starts))
     no_return = np.ones((n_cols, n_lasers), dtype=bool)
     dropout = drop0 > 0 or drop_r > 0 or drop_inc > 0
@@ -131,18 +140,17 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
         p -= np.float32(drop_inc) * cos
         return brng.random(len(p), dtype=np.float32) >= p
 
-    def cast(b: int):
-        """Cast block b's rays (the Embree work, kept apart so that the BVH stays in cache)."""
-        c0 = starts[b]
-        c1 = min(c0 + block_cols, n_cols)
+    def cast(chunk: tuple[int, int]):
+        """Cast the rays of columns c0..c1 (the Embree work, kept apart so that the BVH stays in cache)."""
+        c0, c1 = chunk
         return caster.trace_columns(tables["rays"][c0:c1], poses[c0:c1], times[c0:c1], tables["col_az"][c0:c1],
                                     tables["halfwidth"], sensor.max_range_m)
 
     def select(b: int) -> dict:
         """Keep block b's beams that return: true range, incidence, triangle, actor."""
-        tr = traces[b]
         c0 = starts[b]
         c1 = min(c0 + block_cols, n_cols)
+        tr = ColumnTrace.concatenate([t for (a, _), t in zip(chunks, traces) if c0 <= a < c1])
         brng = np.random.Generator(np.random.PCG64(int(seeds[b])))
         cos_ray = tr.cos_incidence()
         if k == 1:
@@ -171,7 +179,7 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
             "rng": brng,
         }
 
-    traces = parallel_map(cast, range(len(starts)), n_threads)
+    traces = parallel_map(cast, chunks, n_threads)
     blocks = parallel_map(select, range(len(starts)), n_threads)
     del traces
     counts = [len(blk["beam"]) for blk in blocks]

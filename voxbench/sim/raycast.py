@@ -240,6 +240,26 @@ class ColumnTrace:
     _static: "RayCaster"
     _actor_rays: list  # per actor that was hit: (rays (H,) int64, cos (H,) float32)
 
+    @classmethod
+    def concatenate(cls, parts: list["ColumnTrace"]) -> "ColumnTrace":
+        """The trace of consecutive blocks of columns, in order."""
+        if len(parts) == 1:
+            return parts[0]
+        offsets = np.cumsum([0] + [len(p.distance) for p in parts])
+        actor = None
+        if any(p.actor is not None for p in parts):
+            actor = np.concatenate([np.full(len(p.distance), -1, np.int32) if p.actor is None else p.actor
+                                    for p in parts])
+        return cls(
+            distance=np.concatenate([p.distance for p in parts]),
+            triangle=np.concatenate([p.triangle for p in parts]),
+            actor=actor,
+            directions=np.concatenate([p.directions for p in parts]),
+            _ng=np.concatenate([p._ng for p in parts]),
+            _static=parts[0]._static,
+            _actor_rays=[(rays + off, c) for p, off in zip(parts, offsets) for rays, c in p._actor_rays],
+        )
+
     def cos_incidence(self) -> np.ndarray:
         """(n*R,) float32 |cos| of the angle between each ray and the normal it hit, in [0, 1]
         (meaningless on a miss)."""
