@@ -261,38 +261,28 @@ def column_poses(trajectory: Trajectory, times: np.ndarray) -> np.ndarray:
     lo, hi = int(ind.min()), int(ind.max())
     rots = Rotation.from_matrix(samples[lo:hi + 2, :3, :3])  # only the intervals the sweep spans
     start = rots[:-1]
-    rotvec = (start.inv() * rots[1:]).as_rotvec()
+    rotvec = (start.inv() * rots[1:]).as_rotvec()  # (I, 3) rotation over each interval
+    # exp(alpha w) = I + sin(alpha theta) K + (1 - cos(alpha theta)) K^2, K the skew matrix of the
+    # unit axis w / theta: R = B + sin(.) B K + (1 - cos(.)) B K^2 with B, B K, B K^2 per interval
+    theta = np.linalg.norm(rotvec, axis=1)
+    axis = rotvec / np.where(theta > 0, theta, 1.0)[:, None]
+    skew = np.zeros((len(axis), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
+    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = axis[:, 2], -axis[:, 1], axis[:, 0]
+    base = start.as_matrix()
+    base_k = matmul_small(base, skew)
+    base_kk = matmul_small(base_k, skew)
     j = ind - lo
-    alpha = (tc - tt[ind]) / (tt[ind + 1] - tt[ind])
+    angle = theta[j] * (tc - tt[ind]) / (tt[ind + 1] - tt[ind])
     out = np.zeros((len(t), 4, 4))
     out[:, 3, 3] = 1.0
-    matmul_small(start.as_matrix()[j], _rodrigues(rotvec[j] * alpha[:, None]), out=out[:, :3, :3])
+    rot = base_k[j] * np.sin(angle)[:, None, None]
+    rot += base_kk[j] * (1.0 - np.cos(angle))[:, None, None]
+    rot += base[j]
+    out[:, :3, :3] = rot
     for k in range(3):
         out[:, k, 3] = np.interp(tc, tt, samples[:, k, 3])
     return out
-
-
-def _rodrigues(v: np.ndarray) -> np.ndarray:
-    """Rotation matrices (M, 3, 3) of rotation vectors v (M, 3), radians."""
-    theta2 = np.einsum("ij,ij->i", v, v)
-    theta = np.sqrt(theta2)
-    small = theta < 1e-4
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)  # sin(t) / t
-    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))  # (1 - cos t) / t^2
-    x, y, z = v[:, 0], v[:, 1], v[:, 2]
-    r = np.empty((len(v), 3, 3))
-    diag = 1.0 - b * theta2
-    r[:, 0, 0] = diag + b * x * x
-    r[:, 1, 1] = diag + b * y * y
-    r[:, 2, 2] = diag + b * z * z
-    r[:, 0, 1] = b * x * y - a * z
-    r[:, 1, 0] = b * x * y + a * z
-    r[:, 0, 2] = b * x * z + a * y
-    r[:, 2, 0] = b * x * z - a * y
-    r[:, 1, 2] = b * y * z - a * x
-    r[:, 2, 1] = b * y * z + a * x
-    return r
 
 
 def _beam_tables(sensor: LidarModel) -> dict:
