@@ -293,6 +293,8 @@ class PointNetEstimator:
         ref = torch.from_numpy(np.ascontiguousarray(points_ref, dtype=np.float32))
         new = torch.from_numpy(np.ascontiguousarray(points_new, dtype=np.float32))
         out = np.empty((len(ref), 3), dtype=np.float64)
+        if len(ref) == 0:
+            return out
         step = self.inference.batch_size
         with torch.inference_mode(), _threads(self.inference.threads):
             for s in range(0, len(ref), step):
