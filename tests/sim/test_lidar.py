@@ -116,6 +116,28 @@ def test_a_moving_actor_appears_where_its_trajectory_puts_it_at_each_columns_tim
         np.testing.assert_array_equal(getattr(split, f), getattr(scan, f), err_msg=f)
 
 
+def test_scans_cut_in_many_blocks_equal_one_block(monkeypatch):
+    from voxbench.sim import lidar
+
+    b = SceneBuilder("room")
+    b.add(box_at((1, 100, 100), (10.5, 0, 0)), "building")
+    b.add(box_at((1, 100, 100), (-12.5, 0, 0)), "fence")
+    b.add(box_at((100, 1, 100), (0, 8.5, 0)), "hedge")
+    s = sensor(elev_deg=np.linspace(10, -10, 8), columns=720)
+    one = simulate_scan(b.build(), s, STILL, 0.0, np.random.default_rng(0), threads=1)
+    monkeypatch.setattr(lidar, "BLOCK_BEAMS", 64)  # 90 blocks of 8 columns
+    for threads in (1, 2):
+        many = simulate_scan(b.build(), s, STILL, 0.0, np.random.default_rng(0), threads=threads)
+        for f in ("points", "points_deskewed", "range_m", "ring", "column", "time_s", "triangle", "instance",
+                  "semantic", "actor", "incidence_rad", "no_return"):
+            np.testing.assert_array_equal(getattr(many, f), getattr(one, f), err_msg=f)
+    # and every block's labels are those of the wall its points lie on
+    x, y = one.points[:, 0], one.points[:, 1]
+    np.testing.assert_array_equal(one.semantic[np.abs(x - 10) < 1e-3], SEMANTIC_ID["building"])
+    np.testing.assert_array_equal(one.semantic[np.abs(x + 12) < 1e-3], SEMANTIC_ID["fence"])
+    np.testing.assert_array_equal(one.semantic[np.abs(y - 8) < 1e-3], SEMANTIC_ID["hedge"])
+
+
 def test_same_seed_gives_identical_scans_whatever_the_threads():
     s = sensor(range_noise_m=0.02, dropout_prob=0.2, start_azimuth_rad=0.0)
     scene = wall_scene()

@@ -179,8 +179,18 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
             "rng": brng,
         }
 
-    def fill(blk: dict, s: slice) -> None:
-        """Write a block's returns into the scan arrays at ``s``: measured range, points, labels."""
+    traces = parallel_map(cast, chunks, n_threads)
+    blocks = parallel_map(select, range(len(starts)), n_threads)
+    del traces
+    counts = [len(blk["beam"]) for blk in blocks]
+    ends = np.cumsum(counts)
+    total = int(ends[-1]) if len(ends) else 0
+    out = {f: np.empty((total, 3) if f.startswith("points") else total, dtype=_DTYPES[f]) for f in _FIELDS}
+
+    def fill(b: int) -> None:
+        """Write block b's returns into the scan arrays: measured range, points, labels."""
+        blk = blocks[b]
+        s = slice(int(ends[b]) - counts[b], int(ends[b]))
         beam, r_true, cos, tri = blk["beam"], blk["r_true"], blk["cos"], blk["tri"]
         o = {f: a[s] for f, a in out.items()}
         ring = tables["ring"].take(beam, out=o["ring"], mode="clip")
@@ -227,27 +237,7 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
             instance, semantic = _labels(tri, actor, tri_inst, tri_sem, caster.actors)
             o["instance"][:], o["semantic"][:], o["actor"][:] = instance, semantic, actor
 
-    def alloc(n: int) -> dict:
-        return {f: np.empty((n, 3) if f.startswith("points") else n, dtype=_DTYPES[f]) for f in _FIELDS}
-
-    traces = parallel_map(cast, chunks, n_threads)
-    if n_threads == 1:
-        # one pass per block (its data still in cache), into arrays sized for every beam
-        # returning, then trimmed (the pages past the returns are never touched)
-        out, total = alloc(n_cols * n_lasers), 0
-        for b in range(len(starts)):
-            blk = select(b)
-            fill(blk, slice(total, total + len(blk["beam"])))
-            total += len(blk["beam"])
-        out = {f: a[:total] for f, a in out.items()}
-    else:
-        # select every block, then write each at its offset, both in parallel
-        blocks = parallel_map(select, range(len(starts)), n_threads)
-        ends = np.cumsum([len(blk["beam"]) for blk in blocks])
-        out = alloc(int(ends[-1]) if len(ends) else 0)
-        parallel_map(lambda b: fill(blocks[b], slice(int(ends[b]) - len(blocks[b]["beam"]), int(ends[b]))),
-                     range(len(blocks)), n_threads)
-    del traces
+    parallel_map(fill, range(len(blocks)), n_threads)
     return Scan(**out, no_return=np.ascontiguousarray(no_return.T), pose=pose0, t0=float(t0), sensor=sensor)
 
 
