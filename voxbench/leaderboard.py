@@ -74,7 +74,7 @@ def base_name(dataset_name: str) -> str:
 
 def pointnet_weights(dataset_name: str, variant: str = "small") -> Path:
     """Where the committed PointNet checkpoint for a dataset (and its mini variant) lives."""
-    return BASELINES / "pointnet" / "weights" / f"{base_name(dataset_name)}-{variant}.pt"
+    return BASELINES / "pointnet" / "weights" / base_name(dataset_name) / f"weights-{variant}.pt"
 
 
 def trained_pointnet(ds, dataset_name: str, *, quick: bool, seed: int = 0, progress: bool = True):
