@@ -118,7 +118,6 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
     sig0, sig_r, sig_inc = sensor.range_noise_m, sensor.range_noise_per_m, sensor.range_noise_incidence_m
     drop0, drop_r, drop_inc = sensor.dropout_prob, sensor.dropout_range_coef / sensor.max_range_m, \
         sensor.dropout_incidence_coef
-    static_normals = caster.static.face_normals
     tri_sem, tri_inst = caster.triangle_semantic, caster.triangle_instance
 
     # blocks of columns: the unit of post-processing and of random draws (fixed, so that a scan
@@ -193,6 +192,8 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
         s = slice(int(ends[b]) - counts[b], int(ends[b]))
         beam, r_true, cos, tri = blk["beam"], blk["r_true"], blk["cos"], blk["tri"]
         o = {f: a[s] for f, a in out.items()}
+        # takes use mode="clip": in the default mode numpy buffers take(out=...); every index
+        # here is in range by construction (tests cut scans in many blocks to pin that)
         ring = tables["ring"].take(beam, out=o["ring"], mode="clip")
         col = tables["column"].take(beam, out=o["column"], mode="clip")
         tables["azimuth"].take(beam, out=o["azimuth_rad"], mode="clip")
