@@ -153,7 +153,9 @@ class GroupBins:
 def _group_keys(meta: pd.DataFrame, bins: GroupBins) -> dict[str, pd.Series]:
     """grouping name -> per-task level (strings), for the columns ``meta`` has."""
     keys: dict[str, pd.Series] = {"all": pd.Series("all", index=meta.index)}
-    if "class_id" in meta:
+    if "class_name" in meta:  # the reader's DataFrame names the classes
+        keys["class"] = meta["class_name"].astype(str)
+    elif "class_id" in meta:
         keys["class_id"] = meta["class_id"].astype(int).astype(str)
     if "range_m" in meta:
         band = pd.cut(meta["range_m"].astype(float), bins=list(bins.range_bins_m), right=False)

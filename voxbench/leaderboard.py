@@ -172,9 +172,6 @@ def score_dataset(name: str, path: Path, *, quick: bool, progress: bool = True) 
                 except ValueError as exc:  # one class only (e.g. a tiny unbiased split)
                     res.detection[est_name] = {"note": str(exc)}
         meta = test.to_dataframe()
-        class_names = ds.metadata.get("class_names") or []
-        if class_names and "class_id" in meta:
-            meta["class_id"] = [class_names[i] if 0 <= i < len(class_names) else str(i) for i in meta["class_id"]]
         res.by_cause = ev.group_metrics(meta, preds["pointnet"].translation, truth["t_true"], truth["U"], truth["L"],
                                         bias_score=preds["hybrid_filter"].bias_score, bias_label=truth["bias_label"])
         res.arrays = {"truth": truth, "preds": preds, "hybrid": hybrid}
@@ -272,13 +269,16 @@ def roc_rows(results: list[DatasetResults]) -> pd.DataFrame:
             rows.append({"dataset": r.name, "detector": det, "biased share": round(r.biased_share, 3),
                          "AUC": round(m["auc"], 3), "AP": round(m["ap"], 3),
                          "TPR@1%FPR": round(m["tpr_at_fpr_0.01"], 3), "TPR@5%FPR": round(m["tpr_at_fpr_0.05"], 3),
-                         "threshold@5%FA (cm)": _cm(m["threshold_at_fa_0.05"]),
+                         "threshold@5%FA": round(m["threshold_at_fa_0.05"], 3),
                          "missed@5%FA": round(m["missed_detection_at_fa_0.05"], 3)})
     return pd.DataFrame(rows)
 
 
-def cause_rows(results: list[DatasetResults]) -> pd.DataFrame:
-    """The hybrid filter's AUC and the PointNet's compact RMS per cause group."""
+CAUSE_GROUPINGS = ("all", "range_band_m", "moving_share>0", "overlap<0.8", "foliage_share>0.5")
+
+
+def cause_rows(results: list[DatasetResults], groupings=CAUSE_GROUPINGS) -> pd.DataFrame:
+    """The hybrid filter's AUC and the PointNet's compact RMS per cause group (classes: see by_group.csv)."""
     frames = []
     for r in results:
         if r.by_cause is None or not len(r.by_cause):
@@ -289,6 +289,7 @@ def cause_rows(results: list[DatasetResults]) -> pd.DataFrame:
     if not frames:
         return pd.DataFrame()
     df = pd.concat(frames, ignore_index=True)
+    df = df[df["grouping"].isin(groupings)].copy()
     df["biased_share"] = df["n_biased"] / df["n"]
     keep = [c for c in ("dataset", "grouping", "level", "n", "biased_share", "auc", "rms_compact_m") if c in df]
     df = df[keep]
@@ -312,7 +313,9 @@ def table_ii(results: list[DatasetResults]) -> pd.DataFrame:
 
 
 def _md(df: pd.DataFrame, index: bool = False) -> str:
-    return df.to_markdown(index=index, floatfmt=".2f") if len(df) else "(none)"
+    if not len(df):
+        return "(none)"
+    return df.to_markdown(index=index, floatfmt=".2f").replace(" nan ", "  -  ")
 
 
 # --------------------------------------------------------------------------------------
@@ -450,6 +453,9 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
         results.append(score_dataset(name, path, quick=quick, progress=progress))
     submissions, rejected = rescore_submissions(out / "submissions", paths)
     results_frame(results, submissions).to_csv(out / "results.csv", index=False)
+    groups = [r.by_cause.assign(dataset=r.name) for r in results if r.by_cause is not None]
+    if groups:
+        pd.concat(groups, ignore_index=True).to_csv(out / "by_group.csv", index=False)
     plots = {
         "ROC curves of the bias detectors": roc_curves_path(results, out),
         "Monitor statistic against the true D2D error (paper Fig. 5)": _plot(out, "monitor-vs-error.png", "monitor_vs_error", results),
@@ -510,7 +516,10 @@ def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quic
         "",
         _md(roc_rows(results)),
         "",
-        "### By cause (hybrid filter AUC, PointNet compact RMS)",
+        "`threshold@5%FA` is in the detector's own unit (m for the monitor statistic, a z-score for 2-sigma); "
+        "`missed@5%FA` is the share of biased voxels kept at that threshold (the paper's Fig. 2 trade-off).",
+        "",
+        "### By cause (hybrid filter AUC, PointNet compact RMS; per class in `by_group.csv`)",
         "",
         _md(cause_rows(results)),
         "",
