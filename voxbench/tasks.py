@@ -285,7 +285,7 @@ def build_lidar_object_unit(recipe: Recipe, split: str, index: int, attempts: in
     cover different parts of the object: the D2D mean estimate is biased.
     """
     from voxbench.scenes.base import SceneBuilder, Trajectory
-    from voxbench.sim.lidar import simulate_scan
+    from voxbench.sim.lidar import columns_facing, simulate_scan
 
     rng = unit_rng(recipe, split, index)
     m, n = recipe.motion, recipe.dataset.points_per_voxel
@@ -310,7 +310,11 @@ def build_lidar_object_unit(recipe: Recipe, split: str, index: int, attempts: in
         builder.add_actor(mesh, obj_traj, "object", name="object")
         scene = builder.build()
         key = surface_keys
-        scans = [simulate_scan(scene, sensor, sen_traj, t, rng) for t in (0.0, m.dt_s)]
+        # fire only the columns that can see the object (at either scan, wherever it moves)
+        reach = np.linalg.norm(np.asarray(mesh.vertices)[:, :2], axis=1).max() + np.linalg.norm(
+            (velocity - sensor_velocity)[:2]) * (m.dt_s + 2 * sweep)
+        window = columns_facing(sensor, azimuth, float(np.arcsin(reach / distance))) if reach < 0.95 * distance else None
+        scans = [simulate_scan(scene, sensor, sen_traj, t, rng, columns=window) for t in (0.0, m.dt_s)]
         on_obj = [s.actor >= 0 for s in scans]
         if min(int(o.sum()) for o in on_obj) < recipe.grid.min_points:
             dropped["too_few_points"] = dropped.get("too_few_points", 0) + 1

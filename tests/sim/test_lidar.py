@@ -244,3 +244,30 @@ def test_wrong_argument_types_are_named():
         simulate_scan(wall_scene(), "hdl64e", STILL, 0.0, np.random.default_rng(0))
     with pytest.raises(TypeError, match="rng"):
         simulate_scan(wall_scene(), sensor(), STILL, 0.0, 0)
+
+
+def test_a_column_window_fires_only_those_columns_and_sees_the_same_geometry():
+    import trimesh as _trimesh
+
+    from voxbench.scenes.base import SceneBuilder as _Builder, Trajectory as _Trajectory
+    from voxbench.sim.lidar import columns_facing as _facing, simulate_scan as _simulate
+    from voxbench.sim.sensors import LidarModel as _Lidar
+
+    sensor = _Lidar.preset("vlp16").replace(range_noise_m=0.0, range_noise_per_m=0.0, range_noise_incidence_m=0.0,
+                                            dropout_prob=0.0, dropout_range_coef=0.0, dropout_incidence_coef=0.0)
+    box = _trimesh.creation.box((1.0, 1.0, 2.0))
+    box.apply_translation((0.0, 6.0, 0.0))  # to the left: azimuth +pi/2
+    builder = _Builder("box")
+    builder.add(box, "object")
+    scene = builder.build()
+    still = _Trajectory.static(np.eye(4))
+    full = _simulate(scene, sensor, still, 0.0, np.random.default_rng(0))
+    window = _facing(sensor, np.pi / 2, np.arcsin(0.75 / 6.0))
+    assert window is not None and window[1] - window[0] < sensor.columns_per_turn // 8
+    part = _simulate(scene, sensor, still, 0.0, np.random.default_rng(0), columns=window)
+    assert np.all((part.column >= window[0]) & (part.column < window[1]))
+    assert part.no_return[:, : window[0]].all() and part.no_return[:, window[1]:].all()
+    # every return of the full sweep lies in the window, and the window finds the same ones
+    assert len(part) == len(full)
+    np.testing.assert_allclose(np.sort(part.points, axis=0), np.sort(full.points, axis=0), atol=1e-6)
+    assert _facing(sensor, np.pi, 0.1) is None  # across the seam behind the sensor: fire everything

@@ -87,7 +87,8 @@ CAST_SPLIT = 4
 
 
 def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: float,
-                  rng: np.random.Generator, *, threads: int | None = None) -> Scan:
+                  rng: np.random.Generator, *, threads: int | None = None,
+                  columns: tuple[int, int] | None = None) -> Scan:
     """Simulate one sweep of ``sensor`` moving along ``trajectory`` through ``scene``, starting at ``t0``.
 
     scene: static mesh and actors (its ray caster is built once and cached on it).
@@ -96,6 +97,9 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
         ``t0 + c / (columns_per_turn * rotation_hz)`` from the pose there.
     t0: sweep start time, seconds. rng: the only source of randomness (noise, dropout).
     threads: worker threads (None = os.cpu_count()); the result does not depend on it.
+    columns: ``(start, stop)``, fire only columns ``start <= c < stop`` (the others give no
+        return); for a scan of an isolated object, only the columns that can see it
+        (:func:`columns_facing`). Default: the whole sweep.
     Returns a :class:`Scan`.
     """
     if not isinstance(sensor, LidarModel):
@@ -123,11 +127,14 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
     # blocks of columns: the unit of post-processing and of random draws (fixed, so that a scan
     # does not depend on the threads); each is cast in `split` chunks so threads share Embree evenly
     block_cols = max(1, BLOCK_BEAMS // (n_lasers * k))
-    starts = list(range(0, n_cols, block_cols))
+    col_lo, col_hi = (0, n_cols) if columns is None else (int(columns[0]), int(columns[1]))
+    if not 0 <= col_lo < col_hi <= n_cols:
+        raise ValueError(f"simulate_scan: columns must satisfy 0 <= start < stop <= {n_cols}, got {columns}")
+    starts = list(range(col_lo, col_hi, block_cols))
     split = 1 if n_threads == 1 else CAST_SPLIT
     chunks = [(c0 + i * block_cols // split, c0 + (i + 1) * block_cols // split)
               for c0 in starts for i in range(split)]
-    chunks = [(a, min(b, n_cols)) for a, b in chunks if a < min(b, n_cols)]
+    chunks = [(a, min(b, col_hi)) for a, b in chunks if a < min(b, col_hi)]
     seeds = rng.integers(0, np.iinfo(np.int64).max, size=len(starts))
     no_return = np.ones((n_cols, n_lasers), dtype=bool)
     dropout = drop0 > 0 or drop_r > 0 or drop_inc > 0
@@ -148,7 +155,7 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
     def select(b: int) -> dict:
         """Keep block b's beams that return: true range, incidence, triangle, actor."""
         c0 = starts[b]
-        c1 = min(c0 + block_cols, n_cols)
+        c1 = min(c0 + block_cols, col_hi)
         tr = ColumnTrace.concatenate([t for (a, _), t in zip(chunks, traces) if c0 <= a < c1])
         brng = np.random.Generator(np.random.PCG64(int(seeds[b])))
         cos_ray = tr.cos_incidence()
@@ -240,6 +247,18 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
 
     parallel_map(fill, range(len(blocks)), n_threads)
     return Scan(**out, no_return=np.ascontiguousarray(no_return.T), pose=pose0, t0=float(t0), sensor=sensor)
+
+
+def columns_facing(sensor: LidarModel, azimuth_rad: float, half_width_rad: float) -> tuple[int, int] | None:
+    """The contiguous range of firing columns whose beams pass within ``half_width_rad`` of
+    ``azimuth_rad`` (sensor frame), for :func:`simulate_scan`'s ``columns``; None when the
+    window crosses the sweep's seam (then fire the whole sweep)."""
+    col_az = sensor.column_azimuths_rad()
+    margin = half_width_rad + float(np.abs(sensor.azimuth_offsets_rad).max()) + 2 * np.pi / sensor.columns_per_turn
+    near = np.flatnonzero(np.abs(np.angle(np.exp(1j * (col_az - azimuth_rad)))) <= margin)
+    if len(near) == 0 or near[-1] - near[0] + 1 != len(near):
+        return None
+    return int(near[0]), int(near[-1]) + 1
 
 
 def column_poses(trajectory: Trajectory, times: np.ndarray) -> np.ndarray:
