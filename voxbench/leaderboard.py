@@ -434,10 +434,11 @@ def rescore_submissions(root: Path, datasets: dict[str, Path]) -> tuple[list[dic
 
 
 def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", workers: int = 1,
-                    datasets: tuple[str, ...] = SUITE, progress: bool = True) -> Path:
+                    datasets: tuple[str, ...] = SUITE, recipe_dir: str | Path = GENERATORS, progress: bool = True) -> Path:
     """Generate or reuse the suite's datasets, score every baseline, write ``out/README.md``.
 
-    quick: the ``-mini`` recipes (minutes on 2 cores). Returns the README's path.
+    quick: the ``-mini`` recipes (minutes on 2 cores). recipe_dir: where the recipes are
+    (``<name>.toml``, ``<name>-mini.toml``). Returns the README's path.
     """
     start = time.perf_counter()
     out = Path(out)
@@ -445,7 +446,7 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
     suffix = "-mini" if quick else ""
     paths = {}
     for base in datasets:
-        paths[base + suffix] = ensure_dataset(GENERATORS / f"{base}{suffix}.toml", workers=workers, progress=progress)
+        paths[base + suffix] = ensure_dataset(Path(recipe_dir) / f"{base}{suffix}.toml", workers=workers, progress=progress)
     results = []
     for name, path in paths.items():
         if progress:

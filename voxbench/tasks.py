@@ -352,7 +352,7 @@ def _build_scene_and_trajectory(recipe: Recipe, split: str, sequence: int):
     make = scene_generator(sc.generator)
     scene_seed = int(unit_rng(recipe, split, sequence, _SCENE_STREAM).integers(2**31))
     scene = make(scene_seed, **sc.params)
-    duration = sc.start_s + (sc.frames_per_sequence + sc.frame_stride + 1) / sc.scan_rate_hz + 1.0
+    duration = sc.start_s + (sc.frames_per_sequence + sc.frame_stride + 1) / sc.scan_rate_hz  # + one sweep
     speed = sc.speed_mps[0] if sc.speed_mps[0] == sc.speed_mps[1] else tuple(sc.speed_mps)
     trajectory = drive_along(scene.path, speed, duration, mount_height_m=recipe_sensor(recipe).mount_height_m,
                              rng=unit_rng(recipe, split, sequence, _TRAJECTORY_STREAM))
