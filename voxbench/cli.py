@@ -58,7 +58,7 @@ def _cmd_render_scan(args: argparse.Namespace) -> int:
     import numpy as np
 
     from voxbench.scenes import city, forest, residential
-    from voxbench.scenes.trajectories import drive_along
+    from voxbench.scenes.trajectories import drive_scene
     from voxbench.sim.lidar import simulate_scan
     from voxbench.sim.sensors import LidarModel
     from voxbench.viz import render_scan
@@ -69,7 +69,7 @@ def _cmd_render_scan(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for name in args.scene:
         scene = make[name](args.seed)
-        trajectory = drive_along(scene.path, args.speed, 3.0, mount_height_m=sensor.mount_height_m,
+        trajectory = drive_scene(scene, 3.0, speed_profile_mps=args.speed, mount_height_m=sensor.mount_height_m,
                                  rng=np.random.default_rng(args.seed))
         scan = simulate_scan(scene, sensor, trajectory, 1.0, np.random.default_rng(args.seed))
         path = out / f"scan-{name}.png"
@@ -82,7 +82,8 @@ def _cmd_render_scan(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from voxbench.training import train
 
-    card = train(args.baseline, args.data, seed=args.seed, epochs=args.epochs, out=args.out)
+    options = {"max_seconds": args.max_seconds} if args.max_seconds else {}
+    card = train(args.baseline, args.data, seed=args.seed, epochs=args.epochs, out=args.out, **options)
     print(json.dumps(card, indent=2, default=str))
     return 0
 
@@ -139,6 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--data", required=True, help="training dataset (.h5 or id)")
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--max-seconds", type=float, default=None, help="stop training after this wall time (the best epoch is kept)")
     t.add_argument("--out", default=None, help="where to write the checkpoint and card (default: the baseline folder)")
     t.set_defaults(func=_cmd_train)
 

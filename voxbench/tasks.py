@@ -346,7 +346,7 @@ _SCENE_CACHE: dict = {}
 
 def _build_scene_and_trajectory(recipe: Recipe, split: str, sequence: int):
     from voxbench.recipes import scene_generator
-    from voxbench.scenes.trajectories import drive_along
+    from voxbench.scenes.trajectories import drive_scene
 
     sc = recipe.scene
     make = scene_generator(sc.generator)
@@ -354,7 +354,8 @@ def _build_scene_and_trajectory(recipe: Recipe, split: str, sequence: int):
     scene = make(scene_seed, **sc.params)
     duration = sc.start_s + (sc.frames_per_sequence + sc.frame_stride + 1) / sc.scan_rate_hz  # + one sweep
     speed = sc.speed_mps[0] if sc.speed_mps[0] == sc.speed_mps[1] else tuple(sc.speed_mps)
-    trajectory = drive_along(scene.path, speed, duration, mount_height_m=recipe_sensor(recipe).mount_height_m,
+    # along the road, in the ego lane, at the road's height (the scene's info says where those are)
+    trajectory = drive_scene(scene, duration, speed_profile_mps=speed, mount_height_m=recipe_sensor(recipe).mount_height_m,
                              rng=unit_rng(recipe, split, sequence, _TRAJECTORY_STREAM))
     return scene, trajectory
 
