@@ -85,3 +85,27 @@ def test_cli_generate_and_info(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "voxbench.cli", "generate", str(recipe).replace("tiny", "missing")],
                          capture_output=True, text=True, env=env)
     assert bad.returncode == 2 and "recipe file not found" in bad.stderr
+
+
+def test_scene_dataset_is_the_same_with_one_and_two_workers(tmp_path):
+    import re
+
+    text = (GENERATORS / "forest-mini.toml").read_text()
+    for key, value in (("train", 4), ("val", 0), ("test", 0), ("shard_size", 1), ("frames_per_sequence", 2)):
+        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+    text = text.replace("params = { length_m = 80.0 }", "params = { length_m = 60.0, width_m = 30.0 }")
+    recipe = parse_recipe(text, path="tiny-forest.toml")
+    one = generate(recipe, tmp_path / "one.h5", workers=1, progress=False)
+    two = generate(recipe, tmp_path / "two.h5", workers=2, progress=False)
+    assert one.content_hash == two.content_hash
+    with open_dataset(one.path) as ds:
+        frames = ds["train"].frames()
+        tasks = ds["train"].arrays(["frame", "t_true", "mean_new", "bias_label"])
+    assert list(frames["sequence"]) == [0, 0, 1, 1]  # two sequences of two scan pairs
+    assert set(np.unique(tasks["frame"])) == {0, 1, 2, 3}
+    # t_true is the true correction's displacement at each voxel's new-scan mean
+    for f in range(4):
+        T = frames["T_correction"][f]
+        sel = tasks["frame"] == f
+        m = tasks["mean_new"][sel]
+        np.testing.assert_allclose(tasks["t_true"][sel], m @ T[:3, :3].T + T[:3, 3] - m, atol=1e-9)
