@@ -43,6 +43,16 @@ def roc_curves(results, path: Path) -> Path:
     return path
 
 
+MAX_SCATTER_POINTS = 20_000
+
+
+def _subsample(n: int, seed: int = 0) -> np.ndarray:
+    """At most MAX_SCATTER_POINTS indices of n, the same every run (for readable, fast scatters)."""
+    if n <= MAX_SCATTER_POINTS:
+        return np.arange(n)
+    return np.sort(np.random.default_rng(seed).choice(n, MAX_SCATTER_POINTS, replace=False))
+
+
 def monitor_vs_error(results, path: Path, threshold_m: float = 0.05) -> Path:
     """The monitor statistic |L U^T (x_DNN - d2d_full)| against the true compact D2D error (Fig. 5)."""
     fig, axes = _grid(len(results))
@@ -50,6 +60,8 @@ def monitor_vs_error(results, path: Path, threshold_m: float = 0.05) -> Path:
         truth, score = r.arrays["truth"], r.arrays["preds"]["hybrid_filter"].bias_score
         err = np.linalg.norm(truth["err_full_compact"], axis=1)
         biased = truth["bias_label"]
+        keep = _subsample(len(err))
+        err, score, biased = err[keep], score[keep], biased[keep]
         ax.scatter(100 * err[~biased], 100 * score[~biased], s=3, alpha=0.4, label="unbiased", color="tab:blue")
         ax.scatter(100 * err[biased], 100 * score[biased], s=3, alpha=0.4, label="biased", color="tab:red")
         hi = max(1.0, float(np.percentile(100 * np.concatenate([err, score]), 99.5)))
