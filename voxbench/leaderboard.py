@@ -86,7 +86,11 @@ def trained_pointnet(ds, dataset_name: str, *, quick: bool, seed: int = 0, progr
     net = load(BASELINES / "pointnet")
     if weights.is_file():
         net.load_weights(weights)
-        return net, f"checkpoint `{weights.relative_to(ROOT)}`"
+        c = net.card
+        detail = (f": trained on {c.get('dataset_id')} ({str(c.get('content_hash', ''))[:12]}), "
+                  f"{c.get('epochs_run')} epochs (best {c.get('best_epoch')}), {c.get('wall_time_s', 0) / 60:.1f} min, "
+                  f"val compact RMS {100 * c.get('val_rms_compact_m', float('nan')):.2f} cm") if c else ""
+        return net, f"checkpoint `{weights.relative_to(ROOT)}`{detail}"
     epochs = 8 if quick else None
     start = time.perf_counter()
     val = ds["val"] if "val" in ds.splits else None
