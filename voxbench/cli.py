@@ -99,7 +99,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from voxbench.leaderboard import run_leaderboard
 
-    path = run_leaderboard(quick=args.quick, out=args.out, workers=args.workers)
+    from voxbench.leaderboard import default_out
+
+    path = run_leaderboard(quick=args.quick, out=args.out or default_out(args.quick), workers=args.workers)
     print(f"wrote {path}")
     return 0
 
@@ -153,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     lb = sub.add_parser("leaderboard", help="generate datasets, train/load baselines, evaluate all, write leaderboard/")
     lb.add_argument("--quick", action="store_true", help="the -mini recipes (minutes on 2 cores)")
-    lb.add_argument("--out", default="leaderboard")
+    lb.add_argument("--out", default=None, help="output folder (default: leaderboard/, or leaderboard/quick/ with --quick)")
     lb.add_argument("--workers", type=int, default=1)
     lb.set_defaults(func=_cmd_leaderboard)
     return p

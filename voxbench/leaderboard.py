@@ -437,6 +437,11 @@ def rescore_submissions(root: Path, datasets: dict[str, Path]) -> tuple[list[dic
 # --------------------------------------------------------------------------------------
 
 
+def default_out(quick: bool) -> Path:
+    """Where results go: ``leaderboard/`` (committed) or, for ``--quick``, ``leaderboard/quick/`` (not committed)."""
+    return ROOT / "leaderboard" / "quick" if quick else ROOT / "leaderboard"
+
+
 def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", workers: int = 1,
                     datasets: tuple[str, ...] = SUITE, recipe_dir: str | Path = GENERATORS, progress: bool = True) -> Path:
     """Generate or reuse the suite's datasets, score every baseline, write ``out/README.md``.
