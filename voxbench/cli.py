@@ -82,7 +82,7 @@ def _cmd_render_scan(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from voxbench.training import train
 
-    options = {"max_seconds": args.max_seconds} if args.max_seconds else {}
+    options = {k: v for k, v in (("max_seconds", args.max_seconds), ("patience", args.patience)) if v is not None}
     card = train(args.baseline, args.data, seed=args.seed, epochs=args.epochs, out=args.out, **options)
     print(json.dumps(card, indent=2, default=str))
     return 0
@@ -143,6 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--max-seconds", type=float, default=None, help="stop training after this wall time (the best epoch is kept)")
+    t.add_argument("--patience", type=int, default=None, help="early stopping: epochs without a better validation error")
     t.add_argument("--out", default=None, help="where to write the checkpoint and card (default: the baseline folder)")
     t.set_defaults(func=_cmd_train)
 
