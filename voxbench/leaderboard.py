@@ -91,11 +91,13 @@ def trained_pointnet(ds, dataset_name: str, *, quick: bool, seed: int = 0, progr
                   f"{c.get('epochs_run')} epochs (best {c.get('best_epoch')}), {c.get('wall_time_s', 0) / 60:.1f} min, "
                   f"val compact RMS {100 * c.get('val_rms_compact_m', float('nan')):.2f} cm") if c else ""
         return net, f"checkpoint `{weights.relative_to(ROOT)}`{detail}"
-    epochs = 8 if quick else None
+    # no checkpoint: a short training here (8 epochs for --quick, else at most 10 minutes)
+    options = {"epochs": 8} if quick else {"max_seconds": 600.0}
     start = time.perf_counter()
     val = ds["val"] if "val" in ds.splits else None
-    net.fit(ds["train"], seed=seed, val=val, epochs=epochs, progress=progress)
-    return net, f"trained here for {net.card.get('epochs', epochs)} epochs in {time.perf_counter() - start:.0f} s (no checkpoint)"
+    net.fit(ds["train"], seed=seed, val=val, progress=progress, **options)
+    return net, (f"trained here for {net.card.get('epochs_run')} epochs in {time.perf_counter() - start:.0f} s "
+                 f"(no checkpoint in `{weights.relative_to(ROOT)}`)")
 
 
 def hybrid_from(pointnet, ds, *, seed: int = 0):
