@@ -73,7 +73,9 @@ def sample_per_voxel(voxel_of: np.ndarray, voxels: np.ndarray, n: int, rng: np.r
     pos[voxels] = np.arange(len(voxels))
     slot = np.where(voxel_of >= 0, pos[np.maximum(voxel_of, 0)], -1)
     member = np.flatnonzero(slot >= 0)
-    order = member[np.lexsort((rng.random(len(member)), slot[member]))]  # random order inside each voxel
+    # random order inside each voxel: sort by slot + U[0, 1) (one float sort; the same order
+    # as a lexsort by (slot, random), at a fraction of its cost)
+    order = member[np.argsort(slot[member] + rng.random(len(member)))]
     counts = np.bincount(slot[member], minlength=len(voxels))
     if np.any(counts == 0):
         raise ValueError("sample_per_voxel: a requested voxel has no points")

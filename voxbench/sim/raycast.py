@@ -31,9 +31,18 @@ _pools: dict[int, ThreadPoolExecutor] = {}
 _pools_lock = threading.Lock()
 
 
+THREADS_ENV = "VOXBENCH_RAY_THREADS"
+
+
 def resolve_threads(threads: int | None) -> int:
-    """Number of worker threads: ``None`` means ``os.cpu_count()``; must be >= 1."""
+    """Number of worker threads: ``None`` means ``$VOXBENCH_RAY_THREADS`` or else ``os.cpu_count()``
+    (worker processes of ``voxbench generate`` set it to 1: the processes already fill the cores)."""
     if threads is None:
+        env = os.environ.get(THREADS_ENV)
+        if env:
+            if not env.isdigit() or int(env) < 1:
+                raise ValueError(f"${THREADS_ENV} must be a positive integer, got {env!r}")
+            return int(env)
         return os.cpu_count() or 1
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
         raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
