@@ -138,3 +138,16 @@ def test_scenes_with_a_cached_caster_still_pickle_and_rebuild_it():
     assert hits.actor[0] == 0 and hits.distance[0] == pytest.approx(9.0, rel=1e-6)
     caster = pickle.loads(pickle.dumps(a.static))
     assert caster.cast([[0.0, 0, 0]], [[1.0, 0, 0]]).distance[0] == pytest.approx(20.0, rel=1e-6)
+
+
+def test_thread_count_comes_from_the_environment_when_not_given(monkeypatch):
+    import pytest as _pytest
+
+    from voxbench.sim.raycast import resolve_threads
+
+    monkeypatch.setenv("VOXBENCH_RAY_THREADS", "1")
+    assert resolve_threads(None) == 1
+    assert resolve_threads(3) == 3  # an explicit count wins
+    monkeypatch.setenv("VOXBENCH_RAY_THREADS", "two")
+    with _pytest.raises(ValueError, match="VOXBENCH_RAY_THREADS"):
+        resolve_threads(None)
