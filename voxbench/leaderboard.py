@@ -101,15 +101,11 @@ def trained_pointnet(ds, dataset_name: str, *, quick: bool, seed: int = 0, progr
 
 
 def hybrid_from(pointnet, ds, *, seed: int = 0):
-    """The hybrid DNN filter around a trained PointNet, its threshold picked on the val split."""
-    module = _baseline_module("hybrid_filter")
-    est = module.HybridFilter(pointnet)
-    split = ds["val"] if "val" in ds.splits else ds["train"]
-    scores = predict_split(est, split).bias_score
-    labels = np.asarray(split.arrays(["bias_label"])["bias_label"], dtype=bool)
-    if labels.all() or not labels.any():
-        return est  # one class only: keep the default threshold
-    est.threshold_m = module.pick_threshold(scores, labels, est.target_fpr)
+    """The hybrid DNN filter around a trained PointNet, its threshold picked on the val split
+    for the filter's target false-alarm rate (the network is not retrained)."""
+    est = _baseline_module("hybrid_filter").HybridFilter(pointnet)
+    val = ds["val"] if "val" in ds.splits else None
+    est.fit(ds["train"], seed=seed, val=val, train_network=False, progress=False)
     return est
 
 
