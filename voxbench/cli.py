@@ -164,11 +164,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``voxbench`` console script."""
+    import os
+
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except (FileNotFoundError, FileExistsError, ValueError, KeyError) as exc:
-        print(f"voxbench {args.command}: error: {exc}", file=sys.stderr)
+        if os.environ.get("VOXBENCH_DEBUG"):
+            raise
+        print(f"voxbench {args.command}: error: {exc} (VOXBENCH_DEBUG=1 for the traceback)", file=sys.stderr)
         return 2
 
 
