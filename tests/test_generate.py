@@ -109,3 +109,20 @@ def test_scene_dataset_is_the_same_with_one_and_two_workers(tmp_path):
         sel = tasks["frame"] == f
         m = tasks["mean_new"][sel]
         np.testing.assert_allclose(tasks["t_true"][sel], m @ T[:3, :3].T + T[:3, 3] - m, atol=1e-9)
+
+
+def test_lidar_object_dataset_is_the_same_with_one_and_two_workers(tmp_path):
+    import re
+
+    text = (GENERATORS / "modelnet40-lidar-mini.toml").read_text()
+    for key, value in (("train", 8), ("val", 0), ("test", 4), ("shard_size", 4)):
+        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+    recipe = parse_recipe(text, path="tiny-lidar.toml")
+    one = generate(recipe, tmp_path / "one.h5", workers=1, progress=False)
+    two = generate(recipe, tmp_path / "two.h5", workers=2, progress=False)
+    assert one.content_hash == two.content_hash
+    with open_dataset(one.path) as ds:
+        a = ds["train"].arrays(["moving_share", "overlap", "count_ref", "bias_label"])
+    assert np.all(a["moving_share"] == 1.0)  # the object is the moving actor
+    assert np.all((a["overlap"] >= 0) & (a["overlap"] <= 1))
+    assert np.all(a["count_ref"] >= recipe.grid.min_points)
