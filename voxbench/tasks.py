@@ -311,7 +311,6 @@ def build_lidar_object_unit(recipe: Recipe, split: str, index: int, attempts: in
         builder.add(ground_quad(-sensor.mount_height_m, 2 * m.max_distance_m + 10), "ground", instance=0)
         builder.add_actor(mesh, obj_traj, "object", name="object")
         scene = builder.build()
-        key = surface_keys
         # fire only the columns that can see the object (at either scan, wherever it moves)
         reach = np.linalg.norm(np.asarray(mesh.vertices)[:, :2], axis=1).max() + np.linalg.norm(
             (velocity - sensor_velocity)[:2]) * (m.dt_s + 2 * sweep)
@@ -324,11 +323,11 @@ def build_lidar_object_unit(recipe: Recipe, split: str, index: int, attempts: in
         # keyframe frame: sensor at t = 0; the new scan placed there by the known sensor motion
         ref = scans[0].points_deskewed[on_obj[0]]
         new = scans[1].points_deskewed[on_obj[1]] + sensor_velocity * m.dt_s
-        k_ref = key(scans[0].triangle[on_obj[0]], scans[0].actor[on_obj[0]])
-        k_new = key(scans[1].triangle[on_obj[1]], scans[1].actor[on_obj[1]])
+        k_ref = surface_keys(scans[0].triangle[on_obj[0]], scans[0].actor[on_obj[0]])
+        k_new = surface_keys(scans[1].triangle[on_obj[1]], scans[1].actor[on_obj[1]])
         overlap = float(np.isin(k_ref, k_new).mean())
-        # object displaced by velocity * dt_s (its pose at the new scan's columns: the sweep is
-        # deskewed, so use the mean displacement at the firing times of the returns)
+        # The object moves during each sweep too, but a column that sees it fires dt_s later in
+        # the second sweep than in the first: corresponding returns are velocity * dt_s apart.
         t_true = -velocity * m.dt_s
         extra = {"incidence_rad": float(scans[0].incidence_rad[on_obj[0]].mean()), "frame": 0}
         task = _object_task(recipe, ref, new, overlap, t_true, class_id, rng, extra)
