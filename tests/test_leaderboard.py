@@ -121,3 +121,19 @@ def test_table_i_puts_the_oracle_apart():
     table = table_i([r], [], "rms_full_m")
     assert table.loc["mean_d2d", "d"] == 12.34
     assert list(table.index)[-1] == "oracle (not ranked)"
+
+
+def test_oracle_filter_keeps_exactly_the_unbiased_voxels_of_a_frame():
+    from types import SimpleNamespace
+
+    from voxbench.leaderboard import oracle_filter
+
+    labels = np.array([True, False, False, True, False])
+    frame = np.array([0, 0, 1, 1, 1])
+    voxel = np.array([0, 1, 0, 1, 2])
+    keep = oracle_filter(labels, frame, voxel)
+    frame1 = SimpleNamespace(batch=SimpleNamespace(frame=np.array([1, 1, 1]), voxel=np.array([2, 0, 1])))
+    assert keep(frame1, None).tolist() == [True, True, False]
+    stranger = SimpleNamespace(batch=SimpleNamespace(frame=np.array([2]), voxel=np.array([0])))
+    with pytest.raises(ValueError, match="not in the split"):
+        keep(stranger, None)

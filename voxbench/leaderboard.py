@@ -184,12 +184,22 @@ def score_dataset(name: str, path: Path, *, quick: bool, progress: bool = True) 
 
 
 def oracle_filter(labels: np.ndarray, frame: np.ndarray, voxel: np.ndarray):
-    """A voxel filter that keeps exactly the voxels whose bias label is False (an upper bound)."""
-    lookup = {(int(f), int(v)): bool(b) for f, v, b in zip(frame, voxel, labels)}
+    """A voxel filter that keeps exactly the voxels whose bias label is False (an upper bound).
+
+    labels, frame, voxel: (B,) per task of the split; the filter looks each voxel of a frame up
+    by its (frame, voxel) key (a sorted search, no Python loop over voxels).
+    """
+    keys = np.asarray(frame, np.int64) << 32 | np.asarray(voxel, np.int64)
+    order = np.argsort(keys, kind="stable")
+    sorted_keys, sorted_labels = keys[order], np.asarray(labels, bool)[order]
 
     def keep(voxels, solution) -> np.ndarray:
         b = voxels.batch
-        return np.array([not lookup[(int(f), int(v))] for f, v in zip(b.frame, b.voxel)], dtype=bool)
+        query = np.asarray(b.frame, np.int64) << 32 | np.asarray(b.voxel, np.int64)
+        at = np.minimum(np.searchsorted(sorted_keys, query), len(sorted_keys) - 1)
+        if np.any(sorted_keys[at] != query):
+            raise ValueError("oracle_filter: a voxel of the frame is not in the split it was built from")
+        return ~sorted_labels[at]
 
     return keep
 
