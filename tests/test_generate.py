@@ -85,6 +85,10 @@ def test_cli_generate_and_info(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "voxbench.cli", "generate", str(recipe).replace("tiny", "missing")],
                          capture_output=True, text=True, env=env)
     assert bad.returncode == 2 and "recipe file not found" in bad.stderr
+    broken = tmp_path / "broken.h5"
+    broken.write_text("not hdf5")
+    corrupt = subprocess.run([sys.executable, "-m", "voxbench.cli", "info", str(broken)], capture_output=True, text=True, env=env)
+    assert corrupt.returncode == 2 and "broken.h5: cannot open" in corrupt.stderr and "Traceback" not in corrupt.stderr
 
 
 def test_scene_dataset_is_the_same_with_one_and_two_workers(tmp_path):

@@ -166,10 +166,13 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``voxbench`` console script."""
     import os
 
+    from voxbench.data.errors import DatasetError
+    from voxbench.estimators import CheckFailed, EstimatorLoadError
+
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (FileNotFoundError, FileExistsError, ValueError, KeyError) as exc:
+    except (FileNotFoundError, FileExistsError, ValueError, KeyError, DatasetError, EstimatorLoadError, CheckFailed) as exc:
         if os.environ.get("VOXBENCH_DEBUG"):
             raise
         print(f"voxbench {args.command}: error: {exc} (VOXBENCH_DEBUG=1 for the traceback)", file=sys.stderr)
