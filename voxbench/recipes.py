@@ -14,7 +14,7 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 FAMILIES = ("modelnet-uniform", "modelnet-lidar", "scene")
 SCENE_GENERATORS = ("forest", "city", "residential")
@@ -53,15 +53,25 @@ class ObjectsSection:
     """[objects]: where objects come from and how they are scaled and posed.
 
     scale = scale_min + scale_range * r, r ~ U(0, 1) per axis (the paper: [0.3+2r, 0.3+2r, 1+5r]).
+    With a ModelNet40 folder as the source, voxbench's train and val splits take disjoint sets of
+    ModelNet's ``train/`` meshes (a share ``modelnet_val_fraction`` of each class held out for val)
+    and its test split takes ModelNet's ``test/`` meshes.
     """
 
     source: str = "procedural"  # "procedural" or a path to a ModelNet40 root folder
     classes: tuple = ()  # empty: all classes of the source
-    modelnet_split: str = "train"
+    modelnet_val_fraction: float = 0.1  # share of each class's ModelNet train/ meshes held out for val, (0, 0.5]
     scale_min: tuple = (0.3, 0.3, 1.0)
     scale_range: tuple = (2.0, 2.0, 5.0)
     random_yaw: bool = True
     random_tilt_deg: float = 0.0
+
+    # Fields that were removed: a recipe that still sets one is told what replaced it.
+    replaced_fields: ClassVar[dict] = {
+        "modelnet_split": "was removed: voxbench's train and val splits now come from ModelNet40's train/ "
+                          "meshes (disjoint; set the share held out for val with modelnet_val_fraction, "
+                          "default 0.1) and its test split from test/; delete this line",
+    }
 
 
 @dataclass(frozen=True)
@@ -220,6 +230,8 @@ def _build_section(where: str, cls, table: dict) -> Any:
     names = [f.name for f in dataclasses.fields(cls)]
     kwargs = {}
     for key, value in table.items():
+        if key in getattr(cls, "replaced_fields", {}):
+            _fail(f"{where}.{key}", cls.replaced_fields[key])
         if key not in names:
             hint = difflib.get_close_matches(key, names, n=1)
             _fail(f"{where}.{key}", "unknown field" + (f" (did you mean {hint[0]!r}?)" if hint else f"; known: {', '.join(names)}"))
@@ -247,7 +259,7 @@ def _check_ranges(r: Recipe, where: str) -> None:
     o = r.objects
     need(all(v > 0 for v in o.scale_min), "objects.scale_min", f"must be positive, got {o.scale_min}")
     need(all(v >= 0 for v in o.scale_range), "objects.scale_range", f"must be >= 0, got {o.scale_range}")
-    need(o.modelnet_split in ("train", "test"), "objects.modelnet_split", f"must be 'train' or 'test', got {o.modelnet_split!r}")
+    need(0 < o.modelnet_val_fraction <= 0.5, "objects.modelnet_val_fraction", f"must be in (0, 0.5], got {o.modelnet_val_fraction}")
     m = r.motion
     need(all(v >= 0 for v in m.translation_sigma_m), "motion.translation_sigma_m", "must be >= 0")
     need(all(v >= 0 for v in m.velocity_sigma_mps), "motion.velocity_sigma_mps", "must be >= 0")

@@ -1,11 +1,12 @@
 """Tests of the ModelNet40 OFF reader and dataset: known meshes written to tmp_path."""
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from voxbench.scenes.modelnet import ModelNet40, ModelNetError, load_off
+from voxbench.scenes.modelnet import ModelNet40, ModelNetError, benchmark_splits, holdout_mask, load_off
 
 CUBE_QUADS = """OFF
 # a unit cube made of quads
@@ -125,3 +126,121 @@ def test_dataset_errors_name_the_root_and_what_is_missing(tmp_path):
         ModelNet40(tmp_path / "mn", "val")
     with pytest.raises(IndexError):
         ModelNet40(tmp_path / "mn").load(3)
+
+
+def prism_off(n: int) -> str:
+    """OFF text of a prism over a regular n-gon: 2n vertices, so the vertex count names the file."""
+    a = 2 * np.pi * np.arange(n) / n
+    ring = np.stack([np.cos(a), np.sin(a)], axis=1)
+    v = np.concatenate([np.c_[ring, np.zeros(n)], np.c_[ring, np.ones(n)]])
+    faces = [[n, *range(n - 1, -1, -1)], [n, *range(n, 2 * n)]]
+    faces += [[4, k, (k + 1) % n, n + (k + 1) % n, n + k] for k in range(n)]
+    lines = ["OFF", f"{2 * n} {len(faces)} 0"] + [" ".join(map(str, r)) for r in v] + [" ".join(map(str, f)) for f in faces]
+    return "\n".join(lines) + "\n"
+
+
+def write_tree(root: Path, layout: dict) -> dict:
+    """Write ``{class: {folder: n_files}}`` of distinct prisms under root; returns {(class, folder): [Path]}."""
+    paths, sides = {}, 3
+    for cls, folders in layout.items():
+        for folder, n in folders.items():
+            d = root / cls / folder
+            d.mkdir(parents=True)
+            for k in range(n):
+                p = d / f"{cls}_{k + 1:04d}.off"
+                p.write_text(prism_off(sides))
+                sides += 1
+                paths.setdefault((cls, folder), []).append(p)
+    return paths
+
+
+def test_missing_split_folder_is_named_with_the_root_and_the_class_not_called_empty(tmp_path):
+    root = tmp_path / "mn"
+    write_tree(root, {"bottle": {"train": 2, "test": 1}, "chair": {"train": 2}})
+    assert len(ModelNet40(root, "train")) == 4  # train/ is complete: no error
+    with pytest.raises(ModelNetError) as e:
+        ModelNet40(root, "test")
+    msg = str(e.value)
+    assert msg == f"ModelNet40 root {root}: class folder(s) without a test/ folder: chair (expected {root}/<class>/test/*.off)"
+
+
+def test_no_class_with_a_train_folder_is_named_not_called_empty(tmp_path):
+    root = tmp_path / "mn"
+    write_tree(root, {"bottle": {"test": 1}, "chair": {"test": 1}})
+    with pytest.raises(ModelNetError) as e:
+        ModelNet40(root, "train")
+    assert f"{root}: no class folder has a train/ folder: bottle, chair" in str(e.value) and "is empty" not in str(e.value)
+    (tmp_path / "loose").mkdir()
+    (tmp_path / "loose" / "notes").mkdir()
+    with pytest.raises(ModelNetError, match="has no class folder"):
+        ModelNet40(tmp_path / "loose")
+
+
+def test_a_split_folder_without_off_files_is_named(tmp_path):
+    root = tmp_path / "mn"
+    write_tree(root, {"bottle": {"train": 2}, "chair": {"train": 1}})
+    (root / "bottle" / "test").mkdir()
+    (root / "chair" / "test").mkdir()
+    (root / "chair" / "test" / "chair_0001.off").write_text(prism_off(5))
+    with pytest.raises(ModelNetError, match=r"no \.off files in the test/ folder of class\(es\) bottle"):
+        ModelNet40(root, "test")
+
+
+def _items(cls: str, n: int) -> list:
+    return [(cls, Path("/anywhere") / cls / "train" / f"{cls}_{k:04d}.off") for k in range(1, n + 1)]
+
+
+def test_holdout_takes_the_rounded_share_of_each_class_with_the_smallest_path_hashes():
+    items = _items("chair", 20) + _items("bottle", 3)
+    held = holdout_mask(items, 0.1)
+    # chair: round(0.1 * 20) = 2 held out; bottle: round(0.3) = 0, raised to 1
+    assert held[:20].sum() == 2 and held[20:].sum() == 1
+    digest = [hashlib.sha256(f"{c}/{p.name}".encode()).hexdigest() for c, p in items]
+    chair_smallest = sorted(range(20), key=lambda k: digest[k])[:2]
+    assert sorted(np.flatnonzero(held[:20]).tolist()) == sorted(chair_smallest)
+    assert np.flatnonzero(held[20:]).tolist() == [min(range(3), key=lambda k: digest[20 + k])]
+    # at most n - 1 held out: a 2-mesh class at fraction 0.5 keeps one for train
+    assert holdout_mask(_items("cup", 2), 0.5).tolist().count(True) == 1
+
+
+def test_holdout_ignores_item_order_and_root_and_adding_a_file_moves_at_most_one_other():
+    items = _items("chair", 30)
+    held = holdout_mask(items, 0.2)
+    order = np.random.default_rng(0).permutation(30)
+    moved = [(c, Path("/elsewhere") / p.name) for c, p in (items[k] for k in order)]
+    assert np.array_equal(holdout_mask(moved, 0.2), held[order])
+    grown = holdout_mask(_items("chair", 31), 0.2)  # round(6.2) = 6 held out, as before
+    changed = np.flatnonzero(grown[:30] != held)
+    assert len(changed) <= 1
+
+
+def test_holdout_refuses_a_class_with_a_single_mesh_naming_it_and_a_bad_fraction():
+    with pytest.raises(ModelNetError, match=r"/anywhere/cup/train: class 'cup' has only 1 mesh"):
+        holdout_mask(_items("chair", 4) + _items("cup", 1), 0.1)
+    with pytest.raises(ModelNetError, match=r"val fraction must be in \(0, 0.5\], got 0.6"):
+        holdout_mask(_items("chair", 4), 0.6)
+
+
+def test_benchmark_splits_train_and_val_partition_train_and_test_is_test(tmp_path):
+    root = tmp_path / "ModelNet40"
+    paths = write_tree(root, {"bottle": {"train": 4, "test": 2}, "chair": {"train": 10, "test": 3}})
+    splits = benchmark_splits(tmp_path, val_fraction=0.2)  # the parent folder works too
+    files = {name: {p for _, p in ds.items} for name, ds in splits.items()}
+    assert not files["train"] & files["val"] and not files["train"] & files["test"] and not files["val"] & files["test"]
+    assert files["train"] | files["val"] == set(paths["bottle", "train"] + paths["chair", "train"])
+    assert files["test"] == set(paths["bottle", "test"] + paths["chair", "test"])
+    # bottle: round(0.8) = 1 of 4 held out, chair: round(2.0) = 2 of 10
+    assert [c for c, _ in splits["val"].items] == ["bottle", "chair", "chair"]
+    assert all(ds.classes == ("bottle", "chair") for ds in splits.values())
+    assert splits["val"].folder == "train" and "split='val' (from train/)" in repr(splits["val"])
+    mesh, cls = splits["val"].load(0)
+    assert cls == "bottle" and np.isclose(np.linalg.norm(mesh.vertices, axis=1).max(), 1.0)
+
+
+def test_benchmark_splits_name_a_class_missing_from_test_or_too_small_for_val(tmp_path):
+    write_tree(tmp_path / "a", {"bottle": {"train": 3, "test": 1}, "chair": {"train": 3}})
+    with pytest.raises(ModelNetError, match=r"a: class folder\(s\) without a test/ folder: chair"):
+        benchmark_splits(tmp_path / "a")
+    write_tree(tmp_path / "b", {"bottle": {"train": 3, "test": 1}, "chair": {"train": 1, "test": 1}})
+    with pytest.raises(ModelNetError, match=r"chair/train: class 'chair' has only 1 mesh"):
+        benchmark_splits(tmp_path / "b")

@@ -1,7 +1,9 @@
 """ModelNet40 loader: a tolerant, strict-where-it-matters OFF reader and a dataset over the official layout.
 
 The official archive unpacks to ``ModelNet40/<class>/{train,test}/<class>_<NNNN>.off``. Nothing is
-downloaded here: point :class:`ModelNet40` at an unpacked copy.
+downloaded here: point :class:`ModelNet40` at an unpacked copy. :func:`benchmark_splits` gives
+voxbench's three splits: ``train`` and ``val`` from ModelNet's ``train/`` meshes (disjoint, a fixed
+share of each class held out for ``val`` by :func:`holdout_mask`), ``test`` from ``test/``.
 
 :func:`load_off` accepts what the real files contain: the malformed header of many ModelNet files
 (``OFF`` fused with the counts, e.g. ``OFF490 518 0``), comments (``#`` to the end of a line),
@@ -13,6 +15,7 @@ vertex indices out of range.
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -20,9 +23,12 @@ import trimesh
 
 from . import _geometry as g
 
-__all__ = ["ModelNetError", "load_off", "normalize", "ModelNet40", "SPLITS"]
+__all__ = ["ModelNetError", "load_off", "normalize", "ModelNet40", "SPLITS", "BENCHMARK_SPLITS",
+           "DEFAULT_VAL_FRACTION", "holdout_mask", "benchmark_splits"]
 
-SPLITS: tuple[str, ...] = ("train", "test")
+SPLITS: tuple[str, ...] = ("train", "test")  # ModelNet40's own folders
+BENCHMARK_SPLITS: dict[str, str] = {"train": "train", "val": "train", "test": "test"}  # voxbench split -> folder
+DEFAULT_VAL_FRACTION = 0.1  # share of each class's train/ meshes held out for voxbench's val split
 
 
 class ModelNetError(ValueError):
@@ -167,11 +173,15 @@ class ModelNet40:
     """The meshes of one split of an unpacked ModelNet40 (``root/<class>/<split>/*.off``).
 
     root: the ``ModelNet40`` folder (or a folder that contains one); split: ``"train"`` or ``"test"``;
-    classes: the class names to keep (default: every class found).
+    classes: the class names to keep (default: every class folder found, i.e. every sub-folder of
+    root holding a ``train/`` or a ``test/`` folder).
     ``.classes``: sorted tuple of class names; ``.items``: list of (class name, Path), sorted by class
-    then file name; ``.load(i) -> (mesh normalised to the unit sphere, class name)``.
-    Raises :class:`ModelNetError` when the root is missing, holds no classes or no ``.off`` files,
-    or a requested class is absent.
+    then file name; ``.split``: the split's name (``"val"`` for the held-out part made by
+    :func:`benchmark_splits`); ``.folder``: the ModelNet folder its files are in (``"train"``/``"test"``);
+    ``.load(i) -> (mesh normalised to the unit sphere, class name)``.
+    Raises :class:`ModelNetError` naming the root when it is missing or holds no class folders, when
+    a requested class is absent, and naming the classes and the folder when a class has no
+    ``<split>/`` folder or no ``.off`` files in it.
     """
 
     def __init__(self, root, split: str = "train", classes=None):
@@ -180,29 +190,48 @@ class ModelNet40:
         root = Path(root).expanduser()
         if not root.is_dir():
             raise ModelNetError(f"ModelNet40 root {root} does not exist or is not a folder")
-        if not _class_dirs(root, split) and (root / "ModelNet40").is_dir():
+        if not _class_dirs(root) and (root / "ModelNet40").is_dir():
             root = root / "ModelNet40"
-        found = _class_dirs(root, split)
+        found = _class_dirs(root)
         if not found:
-            raise ModelNetError(f"ModelNet40 root {root} is empty: expected {root}/<class>/{split}/*.off")
+            if not any(root.iterdir()):
+                raise ModelNetError(f"ModelNet40 root {root} is empty: expected {root}/<class>/{split}/*.off")
+            raise ModelNetError(f"ModelNet40 root {root} has no class folder (a folder holding train/ or test/): "
+                                f"expected {root}/<class>/{{train,test}}/*.off")
         if classes is not None:
             classes = [classes] if isinstance(classes, str) else list(classes)
             missing = sorted(set(classes) - set(found))
             if missing:
-                raise ModelNetError(f"ModelNet40 root {root} has no class {', '.join(missing)} in split {split!r}; available: {', '.join(found)}")
+                raise ModelNetError(f"ModelNet40 root {root} has no class {', '.join(missing)}; available: {', '.join(found)}")
             found = sorted(set(classes))
+        lacking = [c for c in found if not (root / c / split).is_dir()]
+        if lacking:
+            which = "no class folder has" if len(lacking) == len(found) else "class folder(s) without"
+            raise ModelNetError(f"ModelNet40 root {root}: {which} a {split}/ folder: {', '.join(lacking)} "
+                                f"(expected {root}/<class>/{split}/*.off)")
         self.root = root
         self.split = split
+        self.folder = split
         self.classes: tuple[str, ...] = tuple(found)
         self.items: list[tuple[str, Path]] = [(c, p) for c in self.classes for p in sorted((root / c / split).glob("*.off"))]
-        if not self.items:
-            raise ModelNetError(f"ModelNet40 root {root}: no .off files in {root}/<class>/{split}/ for classes {', '.join(self.classes)}")
+        empty = sorted(set(self.classes) - {c for c, _ in self.items})
+        if empty:
+            raise ModelNetError(f"ModelNet40 root {root}: no .off files in the {split}/ folder of class(es) {', '.join(empty)} "
+                                f"(expected {root}/<class>/{split}/*.off)")
+
+    def _subset(self, keep: np.ndarray, split: str) -> ModelNet40:
+        """The items where ``keep`` ((len(self),) bool) is True, under the split name ``split``; same classes."""
+        out = object.__new__(ModelNet40)
+        out.root, out.split, out.folder, out.classes = self.root, split, self.folder, self.classes
+        out.items = [item for item, k in zip(self.items, keep) if k]
+        return out
 
     def __len__(self) -> int:
         return len(self.items)
 
     def __repr__(self) -> str:
-        return f"ModelNet40(root={str(self.root)!r}, split={self.split!r}, {len(self.classes)} classes, {len(self)} meshes)"
+        folder = "" if self.folder == self.split else f" (from {self.folder}/)"
+        return f"ModelNet40(root={str(self.root)!r}, split={self.split!r}{folder}, {len(self.classes)} classes, {len(self)} meshes)"
 
     def class_index(self, name: str) -> int:
         """Index of a class name in :attr:`classes`."""
@@ -223,5 +252,56 @@ class ModelNet40:
         return self.load(i)
 
 
-def _class_dirs(root: Path, split: str) -> list[str]:
-    return sorted(d.name for d in root.iterdir() if d.is_dir() and (d / split).is_dir())
+def holdout_mask(items, fraction: float) -> np.ndarray:
+    """Which items of ModelNet's ``train/`` voxbench holds out for its ``val`` split.
+
+    items: list of (class name, Path), as :attr:`ModelNet40.items`; fraction: in (0, 0.5].
+    Returns (len(items),) bool, True = held out. Per class of n items, the ``round(fraction * n)``
+    (clipped to [1, n - 1]) items whose key ``"<class>/<file name>"`` has the smallest SHA-256 are
+    held out: the partition does not depend on where the root is, on the order of ``items`` or on
+    any seed, and adding one file to a class moves at most one other between the two splits.
+    Raises :class:`ModelNetError` naming the folder and the class when a class has fewer than 2
+    items (train and val would not each get one).
+    """
+    if not 0 < fraction <= 0.5:
+        raise ModelNetError(f"val fraction must be in (0, 0.5], got {fraction}")
+    if not items:
+        return np.zeros(0, dtype=bool)
+    names = sorted({c for c, _ in items})
+    cls = np.array([names.index(c) for c, _ in items], dtype=np.int64)
+    key = np.array([int.from_bytes(hashlib.sha256(f"{c}/{p.name}".encode()).digest()[:8], "big") for c, p in items],
+                   dtype=np.uint64)
+    count = np.bincount(cls, minlength=len(names))
+    few = np.flatnonzero(count < 2)
+    if len(few):
+        c = names[int(few[0])]
+        folder = next(p.parent for k, p in items if k == c)
+        raise ModelNetError(f"{folder}: class {c!r} has only {count[few[0]]} mesh: voxbench's train and val splits "
+                            "both take theirs from it and need at least 2")
+    order = np.lexsort((key, cls))  # by class, then by hash
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    rank = np.empty(len(items), dtype=np.int64)
+    rank[order] = np.arange(len(items)) - start[cls[order]]
+    n_val = np.clip(np.floor(fraction * count + 0.5).astype(np.int64), 1, count - 1)
+    return rank < n_val[cls]
+
+
+def benchmark_splits(root, classes=None, val_fraction: float = DEFAULT_VAL_FRACTION) -> dict[str, ModelNet40]:
+    """voxbench's ``train``, ``val`` and ``test`` splits of a ModelNet40 folder, as :class:`ModelNet40` objects.
+
+    ``train`` and ``val`` partition ModelNet's ``train/`` meshes (disjoint, :func:`holdout_mask` with
+    ``val_fraction``); ``test`` is ModelNet's ``test/``. All three have the same ``.classes`` (every
+    class has at least one mesh in each), so a class index means the same in every split.
+    Raises :class:`ModelNetError` naming the root, the classes and the missing folder when a class
+    lacks ``train/`` or ``test/`` or its ``.off`` files, and naming the class when it has too few
+    ``train/`` meshes for both ``train`` and ``val``.
+    """
+    train = ModelNet40(root, "train", classes)
+    test = ModelNet40(root, "test", classes)
+    held = holdout_mask(train.items, val_fraction)
+    return {"train": train._subset(~held, "train"), "val": train._subset(held, "val"), "test": test}
+
+
+def _class_dirs(root: Path) -> list[str]:
+    """The class folders of a root: its sub-folders that hold a train/ or a test/ folder."""
+    return sorted(d.name for d in root.iterdir() if d.is_dir() and any((d / s).is_dir() for s in SPLITS))
