@@ -65,3 +65,27 @@ def test_invalid_toml_names_the_file(tmp_path):
 def test_missing_file_is_named(tmp_path):
     with pytest.raises(RecipeError, match="nope.toml: recipe file not found"):
         load_recipe(tmp_path / "nope.toml")
+
+
+def _objects_text(line: str) -> str:
+    text = (GENERATORS / "modelnet40-uniform-mini.toml").read_text()
+    return text.replace("[objects]\n", f"[objects]\n{line}\n", 1)
+
+
+def test_removed_modelnet_split_is_refused_saying_what_replaced_it():
+    with pytest.raises(RecipeError) as e:
+        parse_recipe(_objects_text('modelnet_split = "test"'), path="r.toml")
+    msg = str(e.value)
+    assert msg.startswith("r.toml: objects.modelnet_split: was removed")
+    assert "modelnet_val_fraction" in msg and "test/" in msg and "unknown field" not in msg
+
+
+@pytest.mark.parametrize("value", ["0.0", "0.6", "-0.1", '"a tenth"'])
+def test_modelnet_val_fraction_outside_zero_to_a_half_is_named(value):
+    with pytest.raises(RecipeError, match=r"r\.toml: objects\.modelnet_val_fraction"):
+        parse_recipe(_objects_text(f"modelnet_val_fraction = {value}"), path="r.toml")
+
+
+def test_modelnet_val_fraction_defaults_to_a_tenth_and_accepts_a_half():
+    assert parse_recipe(_objects_text("")).objects.modelnet_val_fraction == 0.1
+    assert parse_recipe(_objects_text("modelnet_val_fraction = 0.5")).objects.modelnet_val_fraction == 0.5
