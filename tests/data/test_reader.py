@@ -81,7 +81,7 @@ def test_dataframe_has_scalars_norms_class_names_and_frame_columns(tmp_path):
         sub = ds["train"].to_dataframe(index=[2, 0])
     assert list(df.columns) == [
         "count_ref", "count_new", "frame", "voxel", "bias_label", "moving_share", "overlap", "foliage_share",
-        "range_m", "incidence_rad", "class_id", "n_compact", "err_full_norm", "err_sampled_norm",
+        "range_m", "incidence_rad", "class_id", "sweep_smear_m", "n_compact", "err_full_norm", "err_sampled_norm",
         "err_full_compact_norm", "err_sampled_compact_norm", "class_name", "sequence", "time_s", "speed_mps",
     ]
     assert df.index.name == "task" and list(df.index) == [0, 1, 2]
@@ -188,7 +188,7 @@ def test_wrong_format_version_gives_an_error_naming_the_file(dataset):
         meta = json.loads(f.attrs["metadata"])
         meta["format_version"] = 99
         f.attrs["metadata"] = json.dumps(meta)
-    with pytest.raises(DatasetFormatError, match=rf"{path}: format_version is 99, this voxbench reads format_version 1"):
+    with pytest.raises(DatasetFormatError, match=rf"{path}: format_version is 99, this voxbench reads format_version 2"):
         open_dataset(path)
 
 

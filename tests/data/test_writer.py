@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from voxbench.data import DatasetCorruptError, DatasetWriter, content_hash, open_dataset
-from voxbench.data.schema import FRAME_FIELDS, TASK_FIELDS
+from voxbench.data.schema import FORMAT_VERSION, FRAME_FIELDS, TASK_FIELDS
 
 from ._helpers import (
     N_POINTS, TRAIN_SIZES, expected_split, make_metadata, make_shards, make_tasks, standard_shards, write_dataset,
@@ -125,7 +125,7 @@ def test_metadata_is_completed_by_the_writer(tmp_path):
     assert m["counts"] == {"train": 22, "val": 7}
     assert m["dropped"] == {"too_few_points": 3 + 6, "outside_grid": (0 + 1 + 2 + 3) + (0 + 1)}
     assert m["content_hash"] == h and len(h) == 64
-    assert m["format_version"] == 1 and m["points_per_voxel"] == N_POINTS
+    assert m["format_version"] == FORMAT_VERSION and m["points_per_voxel"] == N_POINTS
     assert m["recipe"].startswith("name =") and "created" in m and "voxbench_version" in m
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the sweep_smear_m cause
 DEFAULT_POINTS_PER_VOXEL = 100
 
 
@@ -68,6 +68,7 @@ TASK_FIELDS: tuple[Field, ...] = (
     Field("range_m", (), "float32", "distance of the keyframe mean from the keyframe sensor, m"),
     Field("incidence_rad", (), "float32", "mean incidence angle of the keyframe returns, rad"),
     Field("class_id", (), "int16", "object class index (object families) or dominant semantic class id (scenes)"),
+    Field("sweep_smear_m", (), "float32", "sweep smear: how far what the voxel's returns hit moves, relative to the frame its points are reported in, while they fire (the larger of the two scans), m"),
 )
 
 VISIBLE_FIELDS: tuple[str, ...] = (
@@ -75,7 +76,8 @@ VISIBLE_FIELDS: tuple[str, ...] = (
     "bounds_lo", "bounds_hi", "center", "d2d_full", "d2d_sampled", "count_ref", "count_new", "frame", "voxel",
 )
 TRUTH_FIELDS: tuple[str, ...] = ("t_true", "err_full", "err_sampled", "err_full_compact", "err_sampled_compact", "bias_label")
-CAUSE_FIELDS: tuple[str, ...] = ("moving_share", "overlap", "foliage_share", "range_m", "incidence_rad", "class_id")
+CAUSE_FIELDS: tuple[str, ...] = ("moving_share", "overlap", "foliage_share", "range_m", "incidence_rad", "class_id",
+                                 "sweep_smear_m")
 
 FRAME_FIELDS: tuple[Field, ...] = (
     Field("T_correction", (4, 4), "float64", "true rigid correction: applied to the new scan as placed (keyframe frame), aligns it with the keyframe"),

@@ -94,7 +94,8 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
     scene: static mesh and actors (its ray caster is built once and cached on it).
     sensor: the LIDAR model (beam table, timing, noise, bias, dropout, sub-rays).
     trajectory: ``T_world_sensor`` over time; column c fires at
-        ``t0 + c / (columns_per_turn * rotation_hz)`` from the pose there.
+        ``t0 + c / (columns_per_turn * rotation_hz)`` from the pose there (at ``t0`` for a
+        ``global_shutter`` sensor).
     t0: sweep start time, seconds. rng: the only source of randomness (noise, dropout).
     threads: worker threads (None = os.cpu_count()); the result does not depend on it.
     columns: ``(start, stop)``, fire only columns ``start <= c < stop`` (the others give no

@@ -4,7 +4,8 @@ A :class:`LidarModel` describes a rotating multi-beam LIDAR in its own frame (x 
 y left, z up). Laser ``l`` points at elevation ``elevations_rad[l]``; the head turns
 ``columns_per_turn`` firing columns per revolution at ``rotation_hz``, and in column ``c``
 laser ``l`` fires at azimuth ``azimuth_of_column(c) + azimuth_offsets_rad[l]``. All
-lasers of a column fire at the same instant. Ring ``l`` is the row of the range image:
+lasers of a column fire at the same instant; with ``global_shutter`` every column fires at
+the sweep's start (a ray caster from a point, as the paper's MATLAB generator). Ring ``l`` is the row of the range image:
 presets list their lasers from the top one down.
 
 The measurement model (applied by :func:`voxbench.sim.lidar.simulate_scan`) for a beam
@@ -66,6 +67,8 @@ class LidarModel:
     mount_height_m: height of the sensor origin above the ground, metres.
     start_azimuth_rad: azimuth of column 0 (default pi: the sweep's seam is behind, as in KITTI).
     clockwise: the head turns clockwise seen from above (azimuth decreasing), as Velodynes do.
+    global_shutter: every column fires at the sweep's start ``t0`` (an instantaneous scan, as
+        the paper's MATLAB generator); False: column c fires at ``t0 + c / (C * rotation_hz)``.
     name: a label (the preset's name).
     """
 
@@ -89,6 +92,7 @@ class LidarModel:
     mount_height_m: float = 1.73
     start_azimuth_rad: float = math.pi
     clockwise: bool = True
+    global_shutter: bool = False
     name: str = "custom"
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -164,6 +168,9 @@ class LidarModel:
         if not isinstance(self.clockwise, (bool, np.bool_)):
             raise err("clockwise", f"must be a bool, got {self.clockwise!r}")
         setf("clockwise", bool(self.clockwise))
+        if not isinstance(self.global_shutter, (bool, np.bool_)):
+            raise err("global_shutter", f"must be a bool, got {self.global_shutter!r}")
+        setf("global_shutter", bool(self.global_shutter))
 
     # ---- derived quantities -------------------------------------------------------
 
@@ -178,12 +185,20 @@ class LidarModel:
         return 1.0 / self.rotation_hz
 
     @property
+    def firing_window_s(self) -> float:
+        """Time from the first to the last column's firing, seconds (0 with a global shutter)."""
+        return 0.0 if self.global_shutter else (self.columns_per_turn - 1) / (self.columns_per_turn * self.rotation_hz)
+
+    @property
     def n_beams(self) -> int:
         """Beams per sweep, L * C."""
         return self.n_lasers * self.columns_per_turn
 
     def column_times_s(self, t0: float = 0.0) -> np.ndarray:
-        """Firing time of each column: (C,) float64 seconds, ``t0 + c / (C * rotation_hz)``."""
+        """Firing time of each column: (C,) float64 seconds, ``t0 + c / (C * rotation_hz)``
+        (all ``t0`` with a global shutter)."""
+        if self.global_shutter:
+            return np.full(self.columns_per_turn, float(t0))
         return t0 + np.arange(self.columns_per_turn) / (self.columns_per_turn * self.rotation_hz)
 
     def column_azimuths_rad(self) -> np.ndarray:
@@ -344,7 +359,8 @@ def _os1_128() -> LidarModel:
 
 def _paper_matlab() -> LidarModel:
     # The MATLAB LIDAR simulator of the paper's Experiment I: -30..+10 deg at 0.4 deg,
-    # 0.2 deg azimuth steps, 100 m range, 1 cm range noise, mounted 1.72 m up.
+    # 0.2 deg azimuth steps, 100 m range, 1 cm range noise, mounted 1.72 m up. It casts every
+    # ray from one pose at one instant (no rotating sweep): a global shutter.
     return LidarModel(
         name="paper-matlab",
         elevations_rad=np.deg2rad(np.linspace(10.0, -30.0, 101)),
@@ -354,6 +370,7 @@ def _paper_matlab() -> LidarModel:
         max_range_m=100.0,
         range_noise_m=0.01,
         mount_height_m=1.72,
+        global_shutter=True,
     )
 
 
