@@ -66,7 +66,7 @@ def test_uniform_tasks_are_consistent(tmp_path):
         # uniform sampling: the full-cloud D2D error is small next to the object's size
         assert np.sqrt(np.mean(np.sum(a["err_full"] ** 2, axis=1))) < 0.05
         assert a["L"].all()
-        assert ds.metadata["dataset_id"] == "voxbench/modelnet40-uniform-mini-v0"
+        assert ds.metadata["dataset_id"] == "voxbench/modelnet40-uniform-mini-v1"
         assert ds.metadata["recipe"].startswith("# Experiment I")
 
 
@@ -78,7 +78,7 @@ def test_cli_generate_and_info(tmp_path):
     run = subprocess.run([sys.executable, "-m", "voxbench.cli", "generate", str(recipe), "-q"], capture_output=True, text=True, env=env)
     assert run.returncode == 0, run.stderr
     assert "train" in run.stdout and "content hash" in run.stdout
-    info = subprocess.run([sys.executable, "-m", "voxbench.cli", "info", "voxbench/modelnet40-uniform-mini-v0", "--verify"],
+    info = subprocess.run([sys.executable, "-m", "voxbench.cli", "info", "voxbench/modelnet40-uniform-mini-v1", "--verify"],
                           capture_output=True, text=True, env=env)
     assert info.returncode == 0, info.stderr
     assert "verified" in info.stdout and "8 tasks" in info.stdout

@@ -76,7 +76,7 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
 def test_results_match_a_direct_computation(quick_run):
     _, out, data = quick_run
     df = pd.read_csv(out / "results.csv")
-    with open_dataset(data / "voxbench" / "modelnet40-lidar-mini-v0.h5") as ds:
+    with open_dataset(data / "voxbench" / "modelnet40-lidar-mini-v1.h5") as ds:
         a = ds["test"].arrays(["d2d_full", "t_true"])
     rms = np.sqrt(np.mean(np.sum((a["d2d_full"] - a["t_true"]) ** 2, axis=1)))
     row = df[(df.dataset == "modelnet40-lidar-mini") & (df.estimator == "mean_d2d") & (df.metric == "rms_full_m")]
@@ -85,7 +85,7 @@ def test_results_match_a_direct_computation(quick_run):
 
 def test_submission_is_rescored_and_bad_ones_are_rejected_with_a_reason(quick_run, tmp_path):
     _, _, data = quick_run
-    path = data / "voxbench" / "modelnet40-lidar-mini-v0.h5"
+    path = data / "voxbench" / "modelnet40-lidar-mini-v1.h5"
     record = evaluate_submission(str(GENERATORS.parent / "baselines" / "mean_d2d"), path, out=tmp_path / "good")
     datasets = {"modelnet40-lidar-mini": path}
     scored = rescore_submission(tmp_path / "good", datasets)

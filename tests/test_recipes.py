@@ -19,7 +19,7 @@ def test_every_dataset_has_a_full_and_a_mini_recipe():
 @pytest.mark.parametrize("path", RECIPES, ids=lambda p: p.stem)
 def test_shipped_recipe_loads_and_its_id_matches_the_file_name(path):
     recipe = load_recipe(path)
-    assert recipe.dataset_id == f"voxbench/{path.stem}-v0"
+    assert recipe.dataset_id == f"voxbench/{path.stem}-v1"
     assert sum(recipe.split_sizes.values()) > 0
 
 

@@ -151,14 +151,15 @@ def empty_unit(n_points: int, with_frames: bool, dropped: dict) -> Unit:
 
 
 @lru_cache(maxsize=4)
-def _modelnet(root: str, split: str, classes: tuple):
-    from voxbench.scenes.modelnet import ModelNet40
+def _modelnet(root: str, classes: tuple, val_fraction: float) -> dict:
+    """voxbench split name -> ModelNet40 of a folder source (see ``modelnet.benchmark_splits``), cached."""
+    from voxbench.scenes.modelnet import benchmark_splits
 
-    return ModelNet40(root, split=split, classes=list(classes) or None)
+    return benchmark_splits(root, classes=list(classes) or None, val_fraction=val_fraction)
 
 
 def object_classes(recipe: Recipe) -> tuple[str, ...]:
-    """The class names a recipe draws objects from, in the order of ``class_id``."""
+    """The class names a recipe draws objects from, in the order of ``class_id`` (the same for every split)."""
     o = recipe.objects
     if o.source == "procedural":
         from voxbench.scenes.objects import OBJECT_CLASSES
@@ -167,16 +168,35 @@ def object_classes(recipe: Recipe) -> tuple[str, ...]:
         if unknown:
             raise ValueError(f"objects.classes: unknown procedural classes {unknown}; known: {list(OBJECT_CLASSES)}")
         return tuple(o.classes) or tuple(OBJECT_CLASSES)
-    return tuple(_modelnet(o.source, o.modelnet_split, tuple(o.classes)).classes)
+    splits = _modelnet(o.source, tuple(o.classes), o.modelnet_val_fraction)
+    return tuple(sorted(set().union(*(ds.classes for ds in splits.values()))))
 
 
-def draw_object(recipe: Recipe, rng: np.random.Generator):
-    """An object mesh at the recipe's random scale and orientation, centred, in its own frame.
+def object_source_items(recipe: Recipe, split: str) -> list:
+    """The meshes a folder-source recipe draws a split's objects from: list of (class name, Path).
 
-    Returns (mesh, class_id). The mesh is normalised to the unit sphere by its source, then
-    scaled per axis by ``scale_min + scale_range * r`` and rotated (yaw, optional tilt).
+    ``train`` and ``val`` are disjoint parts of ModelNet's ``train/`` meshes, ``test`` its ``test/``.
+    Raises ValueError for the procedural source (its meshes are made, not read) or an unknown split.
     """
     o = recipe.objects
+    if split not in SPLIT_KEYS:
+        raise ValueError(f"unknown split {split!r}; known: {', '.join(SPLIT_KEYS)}")
+    if o.source == "procedural":
+        raise ValueError("objects.source is 'procedural': its meshes are generated, there are no files")
+    return list(_modelnet(o.source, tuple(o.classes), o.modelnet_val_fraction)[split].items)
+
+
+def draw_object(recipe: Recipe, split: str, rng: np.random.Generator):
+    """An object mesh of ``split`` at the recipe's random scale and orientation, centred, in its own frame.
+
+    Returns (mesh, class_id). A folder source draws from the split's meshes
+    (:func:`object_source_items`); the procedural source makes one from ``rng`` (a split's
+    units have their own Generators). The mesh is normalised to the unit sphere by its source,
+    then scaled per axis by ``scale_min + scale_range * r`` and rotated (yaw, optional tilt).
+    """
+    o = recipe.objects
+    if split not in SPLIT_KEYS:
+        raise ValueError(f"unknown split {split!r}; known: {', '.join(SPLIT_KEYS)}")
     classes = object_classes(recipe)
     if o.source == "procedural":
         from voxbench.scenes.objects import make_object
@@ -184,7 +204,7 @@ def draw_object(recipe: Recipe, rng: np.random.Generator):
         class_id = int(rng.integers(len(classes)))
         mesh = make_object(classes[class_id], rng)
     else:
-        ds = _modelnet(o.source, o.modelnet_split, tuple(o.classes))
+        ds = _modelnet(o.source, tuple(o.classes), o.modelnet_val_fraction)[split]
         mesh, name = ds.load(int(rng.integers(len(ds))))
         class_id = classes.index(name)
     scale = np.asarray(o.scale_min) + np.asarray(o.scale_range) * rng.random(3)
@@ -249,7 +269,7 @@ def build_uniform_unit(recipe: Recipe, split: str, index: int) -> Unit:
     """
     rng = unit_rng(recipe, split, index)
     n = recipe.dataset.points_per_voxel
-    mesh, class_id = draw_object(recipe, rng)
+    mesh, class_id = draw_object(recipe, split, rng)
     ref, _ = sample_surface(mesh, UNIFORM_FULL_FACTOR * n, rng)
     new, _ = sample_surface(mesh, UNIFORM_FULL_FACTOR * n, rng)
     displacement = rng.standard_normal(3) * np.asarray(recipe.motion.translation_sigma_m)
@@ -259,7 +279,7 @@ def build_uniform_unit(recipe: Recipe, split: str, index: int) -> Unit:
         ref = ref + rng.normal(0, noise, ref.shape)
         new = new + rng.normal(0, noise, new.shape)
     task = _object_task(recipe, ref, new, 1.0, -displacement, class_id, rng,
-                        {"incidence_rad": np.nan, "frame": 0})
+                        {"incidence_rad": np.nan, "frame": 0, "sweep_smear_m": 0.0})
     task["moving_share"] = 0.0
     values = {k: np.asarray(v)[None] for k, v in task.items()}
     fill_labels(values, recipe.dataset.bias_threshold_m)
@@ -278,23 +298,78 @@ def recipe_sensor(recipe: Recipe):
     return _sensor(recipe.text, recipe.sensor.preset, tuple(sorted(recipe.sensor.overrides.items())))
 
 
-def build_lidar_object_unit(recipe: Recipe, split: str, index: int, attempts: int = 8) -> Unit:
-    """``modelnet-lidar`` (shadowed): an object scanned twice by a LIDAR, moved in between.
+def body_truth(trajectory, points: np.ndarray, times_s: np.ndarray, t_ref_s: float) -> np.ndarray:
+    """Truth of a moving body's task from its returns' firing times -> (3,) float64, m.
 
-    The object stands on the ground at ``min_distance_m..max_distance_m`` from a sensor
-    mounted ``mount_height_m`` high, and moves with velocity ``N(0, velocity_sigma_mps^2)``
-    for ``dt_s``. Each scan only sees the faces turned to the sensor, so the two clouds
-    cover different parts of the object: the D2D mean estimate is biased.
+    points: (P, 3) new-scan returns on the body, in the frame the body's ``trajectory``
+    (``T_frame_body`` over time) is given in. times_s: (P,) firing time of each return, s.
+    t_ref_s: the keyframe's reference time on the body, s (the mean firing time of its returns).
+
+    Return j hit body point ``b_j = T(tau_j)^-1 p_j``; at the reference time that body point was
+    at ``T(t_ref) b_j``. The truth is the mean displacement that carries the returns there:
+    ``mean_j (T(t_ref) T(tau_j)^-1 p_j - p_j)``. For a body translating at velocity ``v`` it is
+    ``v (t_ref - mean(tau_new))``: ``-v dt`` for an instantaneous sensor, and for a rotating
+    one the time between the two sweeps' actual hits (at the sweep's seam one scan hits the
+    body at the start of its sweep and the other at the end).
+    """
+    T_ref = trajectory.pose_at(np.array([float(t_ref_s)]))[0]
+    T_hit = trajectory.pose_at(np.asarray(times_s, dtype=np.float64))
+    # T(t_ref) T(tau)^-1 p = R_ref R_tau^T (p - t_tau) + t_ref
+    local = np.einsum("pji,pj->pi", T_hit[:, :3, :3], points - T_hit[:, :3, 3])
+    at_ref = local @ T_ref[:3, :3].T + T_ref[:3, 3]
+    return (at_ref - points).mean(axis=0)
+
+
+def body_smear(trajectory, times_s: np.ndarray) -> float:
+    """How far a body moves while a scan's returns on it fire: the distance its origin travels
+    from the first to the last firing time, m (0 for an instantaneous scan)."""
+    t = np.asarray(times_s, dtype=np.float64)
+    ends = trajectory.pose_at(np.array([t.min(), t.max()]))
+    return float(np.linalg.norm(ends[1, :3, 3] - ends[0, :3, 3]))
+
+
+@dataclass
+class ObjectScanPair:
+    """The two scans of one ``modelnet-lidar`` task and what made them (keyframe frame = world).
+
+    mesh: the object in its body frame. class_id: index into :func:`object_classes`.
+    trajectory: ``T_world_body`` of the object (it translates at ``velocity``, m/s).
+    sensor_velocity: (3,) m/s, the sensor's motion (its origin is the world origin at t = 0).
+    scans: the keyframe scan (sweep from t = 0) and the new one (from ``dt_s``).
+    on_object: per scan, (P,) bool, the returns that hit the object.
+    """
+
+    mesh: object
+    class_id: int
+    trajectory: object
+    velocity: np.ndarray
+    sensor_velocity: np.ndarray
+    scans: list
+    on_object: list
+
+    def returns(self, which: int) -> np.ndarray:
+        """(P, 3) the object's returns of scan ``which`` (0 keyframe, 1 new) in the world frame, m:
+        deskewed into the scan's start frame, then moved by the sensor's known motion."""
+        scan = self.scans[which]
+        return scan.points_deskewed[self.on_object[which]] + self.sensor_velocity * scan.t0
+
+
+def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8):
+    """The scans of ``modelnet-lidar`` task ``index`` -> (ObjectScanPair or None, dropped, rng).
+
+    Draws object, placement and motion from the unit's generator and retries (up to
+    ``attempts``) while either scan has fewer than ``grid.min_points`` returns on the object.
+    The returned generator continues the unit's stream (the task's point sampling uses it).
     """
     from voxbench.scenes.base import SceneBuilder, Trajectory
     from voxbench.sim.lidar import columns_facing, simulate_scan
 
     rng = unit_rng(recipe, split, index)
-    m, n = recipe.motion, recipe.dataset.points_per_voxel
+    m = recipe.motion
     sensor = recipe_sensor(recipe)
     dropped: dict[str, int] = {}
     for _ in range(attempts):
-        mesh, class_id = draw_object(recipe, rng)
+        mesh, class_id = draw_object(recipe, split, rng)
         distance = rng.uniform(m.min_distance_m, m.max_distance_m)
         azimuth = rng.uniform(-np.pi, np.pi)
         base = np.array([distance * np.cos(azimuth), distance * np.sin(azimuth), -sensor.mount_height_m])
@@ -320,21 +395,40 @@ def build_lidar_object_unit(recipe: Recipe, split: str, index: int, attempts: in
         if min(int(o.sum()) for o in on_obj) < recipe.grid.min_points:
             dropped["too_few_points"] = dropped.get("too_few_points", 0) + 1
             continue
-        # keyframe frame: sensor at t = 0; the new scan placed there by the known sensor motion
-        ref = scans[0].points_deskewed[on_obj[0]]
-        new = scans[1].points_deskewed[on_obj[1]] + sensor_velocity * m.dt_s
-        k_ref = surface_keys(scans[0].triangle[on_obj[0]], scans[0].actor[on_obj[0]])
-        k_new = surface_keys(scans[1].triangle[on_obj[1]], scans[1].actor[on_obj[1]])
-        overlap = float(np.isin(k_ref, k_new).mean())
-        # The object moves during each sweep too, but a column that sees it fires dt_s later in
-        # the second sweep than in the first: corresponding returns are velocity * dt_s apart.
-        t_true = -velocity * m.dt_s
-        extra = {"incidence_rad": float(scans[0].incidence_rad[on_obj[0]].mean()), "frame": 0}
-        task = _object_task(recipe, ref, new, overlap, t_true, class_id, rng, extra)
-        values = {k: np.asarray(v)[None] for k, v in task.items()}
-        fill_labels(values, recipe.dataset.bias_threshold_m)
-        return Unit(finish_tasks(values, 1, n), None, dropped)
-    return empty_unit(n, False, dropped)
+        return ObjectScanPair(mesh, class_id, obj_traj, velocity, sensor_velocity, scans, on_obj), dropped, rng
+    return None, dropped, rng
+
+
+def build_lidar_object_unit(recipe: Recipe, split: str, index: int, attempts: int = 8) -> Unit:
+    """``modelnet-lidar`` (shadowed): an object scanned twice by a LIDAR, moved in between.
+
+    The object stands on the ground at ``min_distance_m..max_distance_m`` from a sensor
+    mounted ``mount_height_m`` high, and moves with velocity ``N(0, velocity_sigma_mps^2)``.
+    The scans start ``dt_s`` apart (see :func:`scan_object_pair`). Each scan only sees the
+    faces turned to the sensor, so the two clouds cover different parts of the object: the
+    D2D mean estimate is biased. The truth comes from the returns' firing times
+    (:func:`body_truth`): the keyframe's reference time is the mean firing time of its
+    returns on the object, and ``t_true`` carries the new returns to where the same body
+    points were then. ``sweep_smear_m`` is how far the object moves while either scan fires
+    on it (:func:`body_smear`; 0 for a ``global_shutter`` sensor).
+    """
+    n = recipe.dataset.points_per_voxel
+    pair, dropped, rng = scan_object_pair(recipe, split, index, attempts)
+    if pair is None:
+        return empty_unit(n, False, dropped)
+    scans, on_obj = pair.scans, pair.on_object
+    ref, new = pair.returns(0), pair.returns(1)
+    k_ref = surface_keys(scans[0].triangle[on_obj[0]], scans[0].actor[on_obj[0]])
+    k_new = surface_keys(scans[1].triangle[on_obj[1]], scans[1].actor[on_obj[1]])
+    overlap = float(np.isin(k_ref, k_new).mean())
+    tau_ref, tau_new = scans[0].time_s[on_obj[0]], scans[1].time_s[on_obj[1]]
+    t_true = body_truth(pair.trajectory, new, tau_new, float(tau_ref.mean()))
+    smear = max(body_smear(pair.trajectory, tau_ref), body_smear(pair.trajectory, tau_new))
+    extra = {"incidence_rad": float(scans[0].incidence_rad[on_obj[0]].mean()), "frame": 0, "sweep_smear_m": smear}
+    task = _object_task(recipe, ref, new, overlap, t_true, pair.class_id, rng, extra)
+    values = {k: np.asarray(v)[None] for k, v in task.items()}
+    fill_labels(values, recipe.dataset.bias_threshold_m)
+    return Unit(finish_tasks(values, 1, n), None, dropped)
 
 
 # --------------------------------------------------------------------------------------
@@ -430,6 +524,32 @@ def translation_at(T_correction: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ T_correction[:3, :3].T + T_correction[:3, 3] - points
 
 
+def scan_smear(scan, scene, trajectory, voxel_of: np.ndarray, n_voxels: int) -> np.ndarray:
+    """Sweep smear of each voxel in one scan -> (V,) float64, m.
+
+    The firing window of the voxel's returns (last minus first ``time_s``) times the largest
+    speed, relative to the sensor, of what they hit: the sensor's own speed for static
+    geometry (the scan's ``points`` are not motion compensated), ``|v_actor - v_sensor|`` on
+    moving actors. Rotation of the sensor during the window is not counted. 0 where the
+    voxel has no return in this scan. voxel_of: (P,) int, voxel of each return (-1: none).
+    """
+    col_times = scan.sensor.column_times_s(scan.t0)
+    v_sensor = trajectory.velocity_at(col_times)  # (C, 3)
+    speed = np.linalg.norm(v_sensor, axis=1)[scan.column]
+    for a in np.unique(scan.actor[scan.actor >= 0]):
+        on = scan.actor == a
+        v_actor = scene.actors[int(a)].trajectory.velocity_at(col_times)
+        speed[on] = np.linalg.norm((v_actor - v_sensor)[scan.column[on]], axis=1)
+    ok = voxel_of >= 0
+    first = np.full(n_voxels, np.inf)
+    last = np.full(n_voxels, -np.inf)
+    fastest = np.zeros(n_voxels)
+    np.minimum.at(first, voxel_of[ok], scan.time_s[ok])
+    np.maximum.at(last, voxel_of[ok], scan.time_s[ok])
+    np.maximum.at(fastest, voxel_of[ok], speed[ok])
+    return np.where(last >= first, (last - first) * fastest, 0.0)
+
+
 def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     """One scan pair of a sequence, cut into keyframe voxels (see the module docstring)."""
     from voxbench.voxels import compact_mask, eigen_axes, voxel_statistics
@@ -500,6 +620,8 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
         "range_m": np.linalg.norm(mean_ref, axis=1),
         "incidence_rad": grouped_mean(key.incidence_rad, v_ref, len(keep)),
         "class_id": dominant_label(key.semantic, v_ref, len(keep), len(SEMANTIC_ID)),
+        "sweep_smear_m": np.maximum(scan_smear(key, scene, trajectory, v_ref, len(keep)),
+                                    scan_smear(new, scene, trajectory, v_new, len(keep))),
     }
     fill_labels(values, recipe.dataset.bias_threshold_m)
     return Unit(finish_tasks(values, len(keep), n), frames, dropped)
