@@ -337,6 +337,74 @@ def test_load_entry_point_from_a_dist_info_on_sys_path(tmp_path, monkeypatch):
         load("broken-plugin")
 
 
+def test_dataset_identity_from_a_pair_a_card_and_a_dataset_like_object():
+    from types import SimpleNamespace
+
+    h = "c" * 64
+    a = E.DatasetIdentity.of(("voxbench/modelnet40-lidar-v12", h))
+    assert a == E.DatasetIdentity.of({"dataset_id": "voxbench/modelnet40-lidar-v12", "content_hash": h, "seed": 0})
+    ds = SimpleNamespace(metadata={"dataset_id": "voxbench/modelnet40-lidar-v12"}, content_hash=h)
+    assert E.DatasetIdentity.of(ds) == a and E.DatasetIdentity.of(SimpleNamespace(dataset=ds)) == a
+    assert a.name == "modelnet40-lidar" and E.DatasetIdentity("x/forest-mini-v0", h).name == "forest-mini"
+    with pytest.raises(ValueError, match="content_hash: expected a non-empty string"):
+        E.DatasetIdentity.of({"dataset_id": "voxbench/a-v0"})
+    with pytest.raises(ValueError, match="expected a VoxelDataset"):
+        E.DatasetIdentity.of(42)
+
+
+def _card(path, dataset_id, content_hash):
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"dataset_id": dataset_id, "content_hash": content_hash, "weights": "w.pt"}))
+    return path
+
+
+def test_find_checkpoint_takes_the_first_card_naming_id_and_hash_in_folder_order(tmp_path):
+    h1, h2 = "1" * 64, "2" * 64
+    first = _card(tmp_path / "a" / "x" / "card-small.json", "ns/d-v0", h1)
+    _card(tmp_path / "b" / "card-small.json", "ns/d-v0", h1)  # also matches, later folder
+    _card(tmp_path / "a" / "y" / "card-paper.json", "ns/d-v0", h2)  # another variant's card
+    assert E.find_checkpoint(("ns/d-v0", h1), ["a", "b"], card_name="card-small.json", baseline=tmp_path) == first
+    assert E.find_checkpoint(("ns/d-v0", h1), ["b", "a"], card_name="card-small.json", baseline=tmp_path) == tmp_path / "b" / "card-small.json"
+    assert E.find_checkpoint(("ns/d-v0", h2), [tmp_path / "a"], card_name="card-paper.json", baseline=tmp_path).parent.name == "y"
+    with pytest.raises(E.CheckpointMismatch, match=f"content hash {h2[:16]}: .*card-small.json has content hash {h1[:16]}"):
+        E.find_checkpoint(("ns/d-v0", h2), ["a"], card_name="card-small.json", baseline=tmp_path)
+    with pytest.raises(E.CheckpointNotFound, match=rf"no checkpoint trained on ns/e-v3 .*Train it: voxbench train {tmp_path} "
+                                                    rf"--data ns/e-v3 --out {tmp_path / 'a' / 'e'}$"):
+        E.find_checkpoint(("ns/e-v3", h1), ["a", "b"], card_name="card-small.json", baseline=tmp_path)
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "card-small.json").write_text("{not json")
+    with pytest.raises(EstimatorLoadError, match=r"checkpoint card .*c/card-small.json: cannot read it as JSON"):
+        E.find_checkpoint(("ns/d-v0", h1), ["c"], card_name="card-small.json", baseline=tmp_path)
+
+
+def test_load_for_a_dataset_passes_its_identity_to_factories_that_take_one_and_refuses_untrained(tmp_path):
+    body = """
+        import numpy as np
+        from voxbench.estimators import Prediction
+        class Fitted:
+            def __init__(self, dataset, trained):
+                self.name, self.dataset, self.trained = "fitted", dataset, trained
+            def predict(self, batch):
+                return Prediction(translation=np.zeros((len(batch), 3)))
+        def make_estimator(trained=True, dataset=None):
+            return Fitted(dataset, trained)
+    """
+    folder = _write_folder(tmp_path / "fitted", body)
+    h = "d" * 64
+    assert load(folder).dataset is None  # as before: no dataset, nothing passed
+    assert load(folder, dataset=("ns/d-v0", h)).dataset == E.DatasetIdentity("ns/d-v0", h)
+    with pytest.raises(E.UntrainedEstimator, match=r"'fitted' reports untrained weights for ns/d-v0; train it first "
+                                                  r"\(voxbench train .*fitted --data ns/d-v0\)"):
+        load(folder, dataset=("ns/d-v0", h), trained=False)
+    assert load(folder, dataset=("ns/d-v0", h), trained=False, allow_untrained=True).trained is False
+    assert load(folder, trained=False).trained is False  # without a dataset nothing is refused
+    # a factory without a dataset parameter is dataset-independent: loads as usual
+    assert load("baselines/mean_d2d", dataset=("ns/d-v0", h)).name == "mean_d2d"
+    assert load("test_estimators:make_zero", dataset=("ns/d-v0", h), scale=2.0).scale == 2.0
+
+
 def test_load_finds_the_repository_baselines_from_any_working_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     est = load("baselines/mean_d2d")

@@ -16,6 +16,7 @@ from voxbench.leaderboard import (
     rescore_submissions,
     run_leaderboard,
     table_i,
+    trained_pointnet,
 )
 
 GENERATORS = Path(__file__).resolve().parents[1] / "generators"
@@ -73,10 +74,16 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
     assert filters == {"no rejection", "2-sigma", "2-sigma + DNN", "oracle"}
 
 
+def _dataset_file(data: Path, name: str) -> Path:
+    """The file the quick run generated for a recipe name (whatever its version)."""
+    (path,) = sorted((data / "voxbench").glob(f"{name}-v*.h5"))
+    return path
+
+
 def test_results_match_a_direct_computation(quick_run):
     _, out, data = quick_run
     df = pd.read_csv(out / "results.csv")
-    with open_dataset(data / "voxbench" / "modelnet40-lidar-mini-v1.h5") as ds:
+    with open_dataset(_dataset_file(data, "modelnet40-lidar-mini")) as ds:
         a = ds["test"].arrays(["d2d_full", "t_true"])
     rms = np.sqrt(np.mean(np.sum((a["d2d_full"] - a["t_true"]) ** 2, axis=1)))
     row = df[(df.dataset == "modelnet40-lidar-mini") & (df.estimator == "mean_d2d") & (df.metric == "rms_full_m")]
@@ -85,7 +92,7 @@ def test_results_match_a_direct_computation(quick_run):
 
 def test_submission_is_rescored_and_bad_ones_are_rejected_with_a_reason(quick_run, tmp_path):
     _, _, data = quick_run
-    path = data / "voxbench" / "modelnet40-lidar-mini-v1.h5"
+    path = _dataset_file(data, "modelnet40-lidar-mini")
     record = evaluate_submission(str(GENERATORS.parent / "baselines" / "mean_d2d"), path, out=tmp_path / "good")
     datasets = {"modelnet40-lidar-mini": path}
     scored = rescore_submission(tmp_path / "good", datasets)
@@ -111,6 +118,39 @@ def test_submission_is_rescored_and_bad_ones_are_rejected_with_a_reason(quick_ru
     accepted, rejected = rescore_submissions(tmp_path, datasets)
     assert [s["name"] for s in accepted] == [record["name"]]
     assert len(rejected) == 2 and all(r.startswith(("short", "stale")) for r in rejected)
+
+
+def test_quick_run_trains_missing_checkpoints_keeps_them_with_a_card_and_loads_them_by_dataset(quick_run):
+    readme, out, data = quick_run
+    text = readme.read_text()
+    checkpoints = out / "checkpoints" / "pointnet"
+    for name in ("modelnet40-uniform-mini", "modelnet40-lidar-mini", "forest-mini"):
+        card_path = checkpoints / name / "card-small.json"
+        card = json.loads(card_path.read_text())
+        with open_dataset(_dataset_file(data, name)) as ds:
+            assert (card["dataset_id"], card["content_hash"]) == (ds.metadata["dataset_id"], ds.content_hash)
+            assert f"trained here on {ds.metadata['dataset_id']} for 8 epochs" in text
+            net, provenance = trained_pointnet(ds, checkpoints=checkpoints, train_missing=False)  # a second run
+        assert net.trained and net.checkpoint == card_path and provenance.startswith("checkpoint `")
+    assert "loaded back by dataset" in text
+
+
+def test_without_train_missing_the_leaderboard_refuses_datasets_no_checkpoint_names(quick_run, tmp_path):
+    from voxbench.estimators import CheckpointNotFound
+    from voxbench.leaderboard import check_checkpoints
+
+    _, _, data = quick_run
+    paths = {name: _dataset_file(data, name) for name in ("modelnet40-lidar-mini", "forest-mini")}
+    with pytest.raises(CheckpointNotFound) as info:
+        check_checkpoints(paths, tmp_path / "empty")
+    message = str(info.value)
+    assert message.startswith("2 of 2 datasets have no PointNet checkpoint")
+    for name, path in paths.items():
+        with open_dataset(path) as ds:
+            dataset_id = ds.metadata["dataset_id"]
+            assert f"voxbench train baselines/pointnet --data {dataset_id} --out baselines/pointnet/weights/{name}" in message
+            net, provenance = trained_pointnet(ds, checkpoints=tmp_path / "empty", train_missing=False, allow_untrained=True)
+        assert not net.trained and provenance.startswith("**untrained**")
 
 
 def test_table_i_puts_the_oracle_apart():

@@ -89,9 +89,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from voxbench.estimators import CheckpointNotFound, UntrainedEstimator
     from voxbench.leaderboard import evaluate_submission
 
-    record = evaluate_submission(args.estimator, args.data, split=args.split, out=args.out)
+    try:
+        record = evaluate_submission(args.estimator, args.data, split=args.split, out=args.out,
+                                     allow_untrained=args.allow_untrained)
+    except (CheckpointNotFound, UntrainedEstimator) as exc:
+        raise type(exc)(f"{exc} (or --allow-untrained to score untrained weights)") from None
+    if record.get("untrained"):
+        print(f"voxbench evaluate: warning: {record['name']} scored with untrained (randomly initialised) weights "
+              "(--allow-untrained)", file=sys.stderr)
     print(json.dumps(record["metrics"], indent=2, default=str))
     return 0
 
@@ -101,7 +109,8 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 
     from voxbench.leaderboard import default_out
 
-    path = run_leaderboard(quick=args.quick, out=args.out or default_out(args.quick), workers=args.workers)
+    path = run_leaderboard(quick=args.quick, out=args.out or default_out(args.quick), workers=args.workers,
+                           train_missing=True if args.train_missing else None, allow_untrained=args.allow_untrained)
     print(f"wrote {path}")
     return 0
 
@@ -152,12 +161,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--data", required=True, help="dataset (.h5 or id)")
     e.add_argument("--split", default="test")
     e.add_argument("--out", default=None, help="submission folder (default: leaderboard/submissions/<name>)")
+    e.add_argument("--allow-untrained", action="store_true",
+                   help="score an estimator that has no checkpoint for this dataset with untrained weights "
+                        "(refused otherwise, naming the voxbench train command)")
     e.set_defaults(func=_cmd_evaluate)
 
     lb = sub.add_parser("leaderboard", help="generate datasets, train/load baselines, evaluate all, write leaderboard/")
     lb.add_argument("--quick", action="store_true", help="the -mini recipes (minutes on 2 cores)")
     lb.add_argument("--out", default=None, help="output folder (default: leaderboard/, or leaderboard/quick/ with --quick)")
     lb.add_argument("--workers", type=int, default=1)
+    lb.add_argument("--train-missing", action="store_true",
+                    help="train a PointNet here (at most 10 min) for a dataset no checkpoint names, kept in "
+                         "<out>/checkpoints/ (always on with --quick)")
+    lb.add_argument("--allow-untrained", action="store_true",
+                    help="score an untrained PointNet for a dataset no checkpoint names (refused otherwise)")
     lb.set_defaults(func=_cmd_leaderboard)
     return p
 

@@ -5,6 +5,7 @@ and returns a :class:`Prediction`: a per-voxel translation ``(B, 3)`` (keyframe 
 m), a bias score ``(B,)`` (higher = more likely biased), or both::
 
     est = load("baselines/pointnet")                 # a baseline folder
+    est = load("baselines/pointnet", dataset=ds)     # ... with the checkpoint trained on ds (id + content hash)
     est = load("mypkg.estimators:MyEstimator")       # module:attr (instance, class or factory)
     est = load("my-estimator")                       # entry point in group "voxbench.estimators"
     check_estimator(est)                             # the contract a plug-in must pass
@@ -23,9 +24,11 @@ import importlib.metadata
 import importlib.util
 import json
 import os
+import inspect
 import re
 import sys
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -42,8 +45,14 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "CONTEXTS",
     "EstimatorLoadError",
+    "CheckpointNotFound",
+    "CheckpointMismatch",
+    "UntrainedEstimator",
     "CheckFailed",
+    "DatasetIdentity",
     "load",
+    "folder_config",
+    "find_checkpoint",
     "baseline_module",
     "estimator_context",
     "frame_chunks",
@@ -86,8 +95,68 @@ class EstimatorLoadError(ImportError):
     """An estimator spec could not be loaded; the message names the spec and what failed."""
 
 
+class CheckpointNotFound(EstimatorLoadError):
+    """No checkpoint of a baseline folder names the dataset it is loaded for; the message names the
+    dataset, the folders searched and the ``voxbench train`` command that makes the checkpoint."""
+
+    def __init__(self, message: str, *, train_command: str | None = None, cards: tuple[Path, ...] = ()):
+        super().__init__(message)
+        self.train_command = train_command
+        self.cards = tuple(cards)
+
+
+class CheckpointMismatch(CheckpointNotFound):
+    """A checkpoint names the dataset's id but another content hash (trained on another version of the
+    data); ``cards`` are the mismatching cards. The message names both hashes and the retrain command."""
+
+
+class UntrainedEstimator(EstimatorLoadError):
+    """An estimator loaded for a dataset reports ``trained = False`` (randomly initialised weights)."""
+
+
 class CheckFailed(AssertionError):
     """An estimator broke the contract; the message names the estimator and what it did wrong."""
+
+
+@dataclass(frozen=True)
+class DatasetIdentity:
+    """Which dataset an estimator is loaded for.
+
+    dataset_id: ``<namespace>/<name>-v<N>`` (e.g. ``voxbench/forest-v0``); content_hash: the
+    dataset's content hash (64 hex digits). :attr:`name` is the id without namespace and version.
+    """
+
+    dataset_id: str
+    content_hash: str
+
+    def __post_init__(self):
+        for field_name in ("dataset_id", "content_hash"):
+            value = getattr(self, field_name)
+            if not isinstance(value, str) or not value:
+                raise ValueError(f"DatasetIdentity.{field_name}: expected a non-empty string, got {value!r}")
+
+    @property
+    def name(self) -> str:
+        """``voxbench/modelnet40-lidar-v1`` -> ``modelnet40-lidar`` (the folder a checkpoint for it goes in)."""
+        return re.sub(r"-v\d+$", "", self.dataset_id.rsplit("/", 1)[-1])
+
+    @classmethod
+    def of(cls, dataset: Any) -> "DatasetIdentity":
+        """The identity of a :class:`~voxbench.data.VoxelDataset` (``.metadata["dataset_id"]``, ``.content_hash``),
+        a split of one (``.dataset``), a ``(dataset_id, content_hash)`` pair, a mapping with those keys (a
+        training card), or a DatasetIdentity. Raises ValueError saying what is missing."""
+        if isinstance(dataset, cls):
+            return dataset
+        if isinstance(dataset, tuple) and len(dataset) == 2:
+            return cls(*dataset)
+        if isinstance(dataset, dict):
+            return cls(dataset.get("dataset_id"), dataset.get("content_hash"))
+        holder = dataset if hasattr(dataset, "metadata") else getattr(dataset, "dataset", None)
+        meta = getattr(holder, "metadata", None)
+        if isinstance(meta, dict):
+            return cls(meta.get("dataset_id"), getattr(holder, "content_hash", None) or meta.get("content_hash"))
+        raise ValueError(f"dataset {dataset!r}: expected a VoxelDataset, a split, a (dataset_id, content_hash) pair "
+                         "or a dict with those keys")
 
 
 # --------------------------------------------------------------------------------------
@@ -95,9 +164,18 @@ class CheckFailed(AssertionError):
 # --------------------------------------------------------------------------------------
 
 
-def load(spec: str | os.PathLike, **config: Any) -> Estimator:
+def load(spec: str | os.PathLike, *, dataset: Any = None, allow_untrained: bool = False, **config: Any) -> Estimator:
     """Load an estimator from a baseline folder, a ``module:attr`` string or an entry-point name.
 
+    dataset: None (load as configured), or the dataset the estimator is loaded *for*: a
+      :class:`~voxbench.data.VoxelDataset`, a ``(dataset_id, content_hash)`` pair or a
+      :class:`DatasetIdentity`. Its identity is passed as ``dataset=`` to a factory that has a
+      ``dataset`` parameter (a baseline folder's ``make_estimator``, a class or a factory), which
+      picks the checkpoint trained on it (``baselines/pointnet``: the card naming that id and
+      content hash, see :func:`find_checkpoint`). An estimator loaded for a dataset that reports
+      ``trained = False`` is refused: its ``checkpoint_error`` (a :class:`CheckpointNotFound` or
+      :class:`CheckpointMismatch` naming the ``voxbench train`` command) is raised, else an
+      :class:`UntrainedEstimator` -- unless ``allow_untrained``, which returns it as it is.
     spec:
       - a folder holding ``estimator.py`` (e.g. ``"baselines/pointnet"``; relative paths are
         tried from the working directory, then from the voxbench checkout). The module is
@@ -113,15 +191,113 @@ def load(spec: str | os.PathLike, **config: Any) -> Estimator:
 
     Raises :class:`EstimatorLoadError` naming the spec and what failed.
     """
+    identity = None if dataset is None else DatasetIdentity.of(dataset)
     if isinstance(spec, os.PathLike):
-        return _load_folder(Path(spec), str(spec), config)
-    if not isinstance(spec, str) or not spec:
+        est = _load_folder(Path(spec), str(spec), config, identity)
+    elif not isinstance(spec, str) or not spec:
         raise EstimatorLoadError(f"estimator spec {spec!r}: expected a folder path, 'module:attr' or an entry-point name")
-    if ":" in spec and not Path(spec).exists():
-        return _load_attr(spec, config)
-    if "/" in spec or os.sep in spec or spec.startswith(".") or Path(spec).is_dir():
-        return _load_folder(Path(spec), spec, config)
-    return _load_entry_point(spec, config)
+    elif ":" in spec and not Path(spec).exists():
+        est = _load_attr(spec, config, identity)
+    elif "/" in spec or os.sep in spec or spec.startswith(".") or Path(spec).is_dir():
+        est = _load_folder(Path(spec), spec, config, identity)
+    else:
+        est = _load_entry_point(spec, config, identity)
+    if identity is not None and getattr(est, "trained", True) is False and not allow_untrained:
+        error = getattr(est, "checkpoint_error", None)
+        if isinstance(error, EstimatorLoadError):
+            raise error
+        raise UntrainedEstimator(
+            f"estimator spec {str(spec)!r}: {est.name!r} reports untrained weights for {identity.dataset_id}; "
+            f"train it first (voxbench train {spec} --data {identity.dataset_id}) or allow untrained weights explicitly"
+        )
+    return est
+
+
+def _accepts_dataset(factory: Any) -> bool:
+    """Whether ``factory`` has a parameter named ``dataset`` (a ``**kwargs`` catch-all does not count)."""
+    try:
+        params = inspect.signature(factory).parameters
+    except (TypeError, ValueError):
+        return False
+    p = params.get("dataset")
+    return p is not None and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+
+
+def _with_dataset(factory: Any, config: dict, identity: DatasetIdentity | None) -> dict:
+    return {**config, "dataset": identity} if identity is not None and _accepts_dataset(factory) else config
+
+
+def folder_config(folder: str | os.PathLike) -> dict:
+    """The settings a baseline folder's ``config.toml`` / ``config.json`` gives its factory ({} if none)."""
+    path = _find_folder(Path(folder))
+    if path is None:
+        raise EstimatorLoadError(f"estimator spec {str(folder)!r}: no such folder (tried {folder} and {_checkout_root() / folder})")
+    return _read_config(path, str(folder))
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the checkout root when it lies inside it (as a command would name it), else absolute."""
+    path = Path(path).resolve()
+    try:
+        return path.relative_to(_checkout_root()).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def find_checkpoint(dataset: Any, dirs, *, card_name: str, baseline: str | os.PathLike, variant: str | None = None) -> Path:
+    """The training card of the checkpoint trained on ``dataset``, among a baseline folder's checkpoints.
+
+    dataset: anything :meth:`DatasetIdentity.of` takes. dirs: folders searched in order (absolute,
+    or relative to ``baseline``); in each, ``<dir>/<card_name>`` and ``<dir>/*/<card_name>`` are read
+    (e.g. ``weights/modelnet40-lidar/card-small.json``). The first card, in that order (sorted within
+    a folder), whose ``dataset_id`` and ``content_hash`` both equal the dataset's is returned; the
+    checkpoint itself is the file its ``"weights"`` key names, beside it. baseline: the baseline folder
+    (for paths and the train command); variant: named in the train command when not the default.
+
+    Raises :class:`CheckpointMismatch` when no card matches but some name the dataset's id with
+    another content hash (the message names both hashes), else :class:`CheckpointNotFound`; both
+    name the command that makes the missing checkpoint,
+    ``voxbench train <baseline> --data <dataset_id> --out <dirs[0]>/<dataset name>``.
+    """
+    identity = DatasetIdentity.of(dataset)
+    base = Path(baseline).resolve()
+    folders = [Path(d) if Path(d).is_absolute() else base / d for d in dirs]
+    if not folders:
+        raise ValueError(f"find_checkpoint: no folders to search for {card_name} of {_shown(base)}")
+    cards, seen = [], set()
+    for folder in folders:
+        for path in [folder / card_name, *sorted(folder.glob(f"*/{card_name}"))]:
+            if path.is_file() and path.resolve() not in seen:
+                seen.add(path.resolve())
+                cards.append(path)
+    same_id = []
+    for path in cards:
+        try:
+            card = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise EstimatorLoadError(f"checkpoint card {_shown(path)}: cannot read it as JSON: {e}") from e
+        if not isinstance(card, dict):
+            raise EstimatorLoadError(f"checkpoint card {_shown(path)}: expected a JSON object, got {type(card).__name__}")
+        if card.get("dataset_id") == identity.dataset_id:
+            if card.get("content_hash") == identity.content_hash:
+                return path
+            same_id.append((path, str(card.get("content_hash"))))
+    out = folders[0] / identity.name
+    command = f"voxbench train {_shown(base)} --data {identity.dataset_id} --out {_shown(out)}"
+    if variant is not None:
+        command += f"  (variant {variant!r})"
+    searched = ", ".join(f"{_shown(f)}/[*/]{card_name}" for f in folders)
+    if same_id:
+        names = "; ".join(f"{_shown(p)} has content hash {h[:16]}" for p, h in same_id)
+        raise CheckpointMismatch(
+            f"{_shown(base)}: no checkpoint trained on {identity.dataset_id} with content hash {identity.content_hash[:16]}: "
+            f"{names} (trained on another version of the data). Retrain it: {command}",
+            train_command=command, cards=tuple(p for p, _ in same_id))
+    found = sorted({str(json.loads(p.read_text()).get("dataset_id")) for p in cards})
+    raise CheckpointNotFound(
+        f"{_shown(base)}: no checkpoint trained on {identity.dataset_id} (searched {searched}; "
+        f"cards found for: {', '.join(found) or 'none'}). Train it: {command}",
+        train_command=command)
 
 
 def _checkout_root() -> Path:
@@ -189,15 +365,18 @@ def baseline_module(folder: str | os.PathLike):
     return _import_folder(path, spec)
 
 
-def _load_folder(path: Path, spec: str, config: dict) -> Estimator:
+def _load_folder(path: Path, spec: str, config: dict, identity: DatasetIdentity | None = None) -> Estimator:
     folder = _find_folder(path)
     if folder is None:
         raise EstimatorLoadError(f"estimator spec {spec!r}: no such folder (tried {path} and {_checkout_root() / path})")
     module = _import_folder(folder, spec)
     settings = {**_read_config(folder, spec), **config}
     if hasattr(module, "make_estimator"):
+        settings = _with_dataset(module.make_estimator, settings, identity)
         try:
             est = module.make_estimator(**settings)
+        except EstimatorLoadError:
+            raise
         except Exception as e:
             raise EstimatorLoadError(
                 f"estimator spec {spec!r}: make_estimator({', '.join(sorted(settings))}) failed: {type(e).__name__}: {e}"
@@ -211,22 +390,25 @@ def _load_folder(path: Path, spec: str, config: dict) -> Estimator:
     return _as_estimator(est, spec)
 
 
-def _resolve_object(obj: Any, spec: str, config: dict) -> Estimator:
+def _resolve_object(obj: Any, spec: str, config: dict, identity: DatasetIdentity | None = None) -> Estimator:
     """An Estimator from an instance, a class or a factory."""
     if _is_estimator(obj):
         if config:
             raise EstimatorLoadError(f"estimator spec {spec!r}: is an instance, it takes no settings (got {sorted(config)})")
         return _as_estimator(obj, spec)
     if callable(obj):
+        config = _with_dataset(obj, config, identity)
         try:
             est = obj(**config)
+        except EstimatorLoadError:
+            raise
         except Exception as e:
             raise EstimatorLoadError(f"estimator spec {spec!r}: calling {obj!r} failed: {type(e).__name__}: {e}") from e
         return _as_estimator(est, spec)
     raise EstimatorLoadError(f"estimator spec {spec!r}: {obj!r} is neither an estimator (name + predict) nor a class or factory")
 
 
-def _load_attr(spec: str, config: dict) -> Estimator:
+def _load_attr(spec: str, config: dict, identity: DatasetIdentity | None = None) -> Estimator:
     module_name, _, attr = spec.partition(":")
     if not module_name or not attr:
         raise EstimatorLoadError(f"estimator spec {spec!r}: expected 'module:attr'")
@@ -239,14 +421,14 @@ def _load_attr(spec: str, config: dict) -> Estimator:
         if not hasattr(obj, part):
             raise EstimatorLoadError(f"estimator spec {spec!r}: module {module_name!r} has no attribute {attr!r}")
         obj = getattr(obj, part)
-    return _resolve_object(obj, spec, config)
+    return _resolve_object(obj, spec, config, identity)
 
 
 def _entry_points() -> dict:
     return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
 
 
-def _load_entry_point(spec: str, config: dict) -> Estimator:
+def _load_entry_point(spec: str, config: dict, identity: DatasetIdentity | None = None) -> Estimator:
     eps = _entry_points()
     if spec not in eps:
         known = ", ".join(sorted(eps)) or "none installed"
@@ -260,7 +442,7 @@ def _load_entry_point(spec: str, config: dict) -> Estimator:
         raise EstimatorLoadError(
             f"estimator spec {spec!r}: loading entry point {eps[spec].value!r} failed: {type(e).__name__}: {e}"
         ) from e
-    return _resolve_object(obj, spec, config)
+    return _resolve_object(obj, spec, config, identity)
 
 
 def _is_estimator(obj: Any) -> bool:

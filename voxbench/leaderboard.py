@@ -68,36 +68,64 @@ def ensure_dataset(recipe_path: Path, *, workers: int = 1, progress: bool = True
 
 
 def base_name(dataset_name: str) -> str:
-    """``forest-mini`` -> ``forest``: the full recipe whose checkpoints serve its mini variant."""
+    """``forest-mini`` -> ``forest``: the full recipe a mini variant shrinks (its family of tables)."""
     return dataset_name[: -len("-mini")] if dataset_name.endswith("-mini") else dataset_name
 
 
-def pointnet_weights(dataset_name: str, variant: str = "small") -> Path:
-    """Where the committed PointNet checkpoint for a dataset (and its mini variant) lives."""
-    return BASELINES / "pointnet" / "weights" / base_name(dataset_name) / f"weights-{variant}.pt"
+def _card_summary(card: dict) -> str:
+    if not card:
+        return ""
+    return (f": trained on {card.get('dataset_id')} ({str(card.get('content_hash', ''))[:12]}), "
+            f"{card.get('epochs_run')} epochs (best {card.get('best_epoch')}), {card.get('wall_time_s', 0) / 60:.1f} min, "
+            f"val compact RMS {100 * card.get('val_rms_compact_m', float('nan')):.2f} cm")
 
 
-def trained_pointnet(ds, dataset_name: str, *, quick: bool, seed: int = 0, progress: bool = True):
-    """The PointNet for a dataset: its committed checkpoint, else trained here on the train split.
+def _shown(path: Path) -> str:
+    path = Path(path).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
+
+def trained_pointnet(ds, *, checkpoints: Path, train_missing: bool, allow_untrained: bool = False, quick: bool = False,
+                     seed: int = 0, progress: bool = True):
+    """The PointNet for a dataset, loaded through ``load(baselines/pointnet, dataset=ds)`` (the checkpoint
+    whose card names the dataset's id and content hash), searching the folder's own checkpoint folders
+    and then ``checkpoints`` (where this leaderboard keeps the networks it trained).
+
+    When none matches: ``train_missing`` trains one here (8 epochs for ``quick``, else at most 10
+    minutes), saves it with its card under ``checkpoints/<dataset name>/`` and loads it back by
+    dataset; else ``allow_untrained`` scores the randomly initialised network; else the
+    :class:`~voxbench.estimators.CheckpointNotFound` (naming the ``voxbench train`` command) is raised.
     Returns (estimator, provenance text).
     """
-    weights = pointnet_weights(dataset_name)
-    net = load(BASELINES / "pointnet")
-    if weights.is_file():
-        net.load_weights(weights)
-        c = net.card
-        detail = (f": trained on {c.get('dataset_id')} ({str(c.get('content_hash', ''))[:12]}), "
-                  f"{c.get('epochs_run')} epochs (best {c.get('best_epoch')}), {c.get('wall_time_s', 0) / 60:.1f} min, "
-                  f"val compact RMS {100 * c.get('val_rms_compact_m', float('nan')):.2f} cm") if c else ""
-        return net, f"checkpoint `{weights.relative_to(ROOT)}`{detail}"
-    # no checkpoint: a short training here (8 epochs for --quick, else at most 10 minutes)
+    from voxbench.estimators import CheckpointMismatch, CheckpointNotFound, DatasetIdentity, folder_config
+
+    spec = BASELINES / "pointnet"
+    identity = DatasetIdentity.of(ds)
+    dirs = [*folder_config(spec).get("checkpoint_dirs", ["weights"]), str(Path(checkpoints).resolve())]
+    try:
+        net = load(spec, dataset=identity, checkpoint_dirs=dirs)
+        return net, f"checkpoint `{_shown(net.checkpoint.parent)}`{_card_summary(net.card)}"
+    except CheckpointNotFound as exc:
+        if not train_missing:
+            if not allow_untrained:
+                raise type(exc)(f"{exc} (voxbench leaderboard: or --train-missing to train it here briefly)",
+                                train_command=exc.train_command, cards=exc.cards) from None
+            net = load(spec, dataset=identity, checkpoint_dirs=dirs, allow_untrained=True)
+            return net, f"**untrained** (randomly initialised, --allow-untrained): {exc}"
+        why = ("its checkpoints name another content hash" if isinstance(exc, CheckpointMismatch)
+               else "no checkpoint names it")
+    # no checkpoint for this dataset: a short training here (8 epochs for --quick, else at most 10 minutes)
     options = {"epochs": 8} if quick else {"max_seconds": 600.0}
     start = time.perf_counter()
+    net = load(spec, weights=None)
     val = ds["val"] if "val" in ds.splits else None
-    net.fit(ds["train"], seed=seed, val=val, progress=progress, **options)
-    return net, (f"trained here for {net.card.get('epochs_run')} epochs in {time.perf_counter() - start:.0f} s "
-                 f"(no checkpoint in `{weights.relative_to(ROOT)}`)")
+    card = net.fit(ds["train"], seed=seed, val=val, progress=progress, **options)
+    folder = Path(checkpoints) / identity.name
+    net.save(folder, card={**card, "dataset_id": identity.dataset_id, "content_hash": identity.content_hash,
+                           "trained_by": "voxbench leaderboard"})
+    net = load(spec, dataset=identity, checkpoint_dirs=dirs)  # back through the same by-dataset path
+    return net, (f"trained here on {identity.dataset_id} for {net.card.get('epochs_run')} epochs in {time.perf_counter() - start:.0f} s ({why}); "
+                 f"saved to `{_shown(folder)}` and loaded back by dataset")
 
 
 def hybrid_from(pointnet, ds, *, seed: int = 0):
@@ -142,8 +170,13 @@ def _truth(split) -> dict:
     return split.arrays(["t_true", "U", "L", "bias_label", "err_full_compact", "d2d_full", "frame"])
 
 
-def score_dataset(name: str, path: Path, *, quick: bool, progress: bool = True) -> DatasetResults:
-    """Predict the test split with every baseline and compute the tables' metrics."""
+def score_dataset(name: str, path: Path, *, quick: bool, checkpoints: Path, train_missing: bool | None = None,
+                  allow_untrained: bool = False, progress: bool = True) -> DatasetResults:
+    """Predict the test split with every baseline and compute the tables' metrics.
+
+    checkpoints, train_missing (default: ``quick``), allow_untrained: how the PointNet is found
+    (see :func:`trained_pointnet`)."""
+    train_missing = quick if train_missing is None else train_missing
     with open_dataset(path) as ds:
         test = ds["test"]
         truth = _truth(test)
@@ -154,7 +187,9 @@ def score_dataset(name: str, path: Path, *, quick: bool, progress: bool = True) 
         prior = load(BASELINES / "prior")
         prior.fit(ds["train"], seed=0)
         preds["prior"] = predict_split(prior, test)
-        pointnet, res.provenance["pointnet"] = trained_pointnet(ds, name, quick=quick, progress=progress)
+        pointnet, res.provenance["pointnet"] = trained_pointnet(
+            ds, checkpoints=checkpoints, train_missing=train_missing, allow_untrained=allow_untrained, quick=quick,
+            progress=progress)
         preds["pointnet"] = predict_split(pointnet, test)
         hybrid = hybrid_from(pointnet, ds)
         res.provenance["hybrid_filter"] = f"threshold {hybrid.threshold_m:.3f} m picked for {hybrid.target_fpr:.0%} false alarms on val"
@@ -345,18 +380,24 @@ def _parameter_count(est) -> int | None:
     return None
 
 
-def evaluate_submission(spec: str, data: str | Path, *, split: str = "test", out: str | Path | None = None) -> dict:
+def evaluate_submission(spec: str, data: str | Path, *, split: str = "test", out: str | Path | None = None,
+                        allow_untrained: bool = False) -> dict:
     """Predict ``split`` of a dataset with an estimator and write a submission folder.
 
+    The estimator is loaded for the dataset (``load(spec, dataset=ds)``): a baseline folder picks
+    the checkpoint whose card names the dataset's id and content hash, and an estimator left
+    untrained is refused (:class:`~voxbench.estimators.CheckpointNotFound` naming the ``voxbench
+    train`` command, or :class:`~voxbench.estimators.UntrainedEstimator`) unless ``allow_untrained``.
     Writes ``predictions.npz`` (translation (B, 3) and/or bias_score (B,)) and ``record.json``
-    (voxbench version, dataset id and content hash, estimator spec, parameter count, the
-    command, and the metrics as computed now). Returns the record.
+    (voxbench version, dataset id and content hash, estimator spec, the checkpoint card used,
+    whether the weights were untrained, parameter count, the command, and the metrics as computed
+    now). Returns the record.
     """
-    est = load(spec)
-    name = getattr(est, "name", None) or Path(str(spec)).name
     with open_dataset(data) as ds:
         if split not in ds.splits:
             raise ValueError(f"{ds.path}: no split {split!r}; splits: {ds.splits}")
+        est = load(spec, dataset=ds, allow_untrained=allow_untrained)
+        name = getattr(est, "name", None) or Path(str(spec)).name
         pred = predict_split(est, ds[split], progress=True)
         metrics = _score_predictions(pred, ds[split])
         dataset_id, content_hash, dataset_name = ds.metadata["dataset_id"], ds.content_hash, ds.metadata["dataset_id"].split("/")[1].rsplit("-v", 1)[0]
@@ -368,12 +409,22 @@ def evaluate_submission(spec: str, data: str | Path, *, split: str = "test", out
         "name": name, "estimator": str(spec), "voxbench_version": voxbench.__version__,
         "dataset_id": dataset_id, "dataset": dataset_name, "content_hash": content_hash, "split": split,
         "seed": getattr(est, "seed", None), "parameters": _parameter_count(est),
+        "checkpoint": _checkpoint_of(est), "untrained": getattr(est, "trained", True) is False,
         "command": " ".join(shlex.quote(a) for a in ["voxbench", *sys.argv[1:]]) if sys.argv and "voxbench" in sys.argv[0] else None,
         "metrics": metrics,
     }
     (folder / "record.json").write_text(json.dumps(record, indent=2, default=float) + "\n")
     print(f"wrote {folder}")
     return record
+
+
+def _checkpoint_of(est) -> str | None:
+    """The card of the checkpoint an estimator (or the network it wraps) was loaded from, if any."""
+    for obj in (est, getattr(est, "pointnet", None)):
+        path = getattr(obj, "checkpoint", None)
+        if path is not None:
+            return _shown(path)
+    return None
 
 
 def _score_predictions(pred: Prediction, split) -> dict:
@@ -445,17 +496,44 @@ def rescore_submissions(root: Path, datasets: dict[str, Path]) -> tuple[list[dic
 # --------------------------------------------------------------------------------------
 
 
+def check_checkpoints(paths: dict[str, Path], checkpoints: Path) -> None:
+    """Raise :class:`~voxbench.estimators.CheckpointNotFound` listing every dataset of ``paths``
+    ({name: dataset file}) that no PointNet checkpoint names, with the command that trains each."""
+    from voxbench.estimators import CheckpointNotFound
+
+    problems = []
+    for path in paths.values():
+        with open_dataset(path) as ds:
+            try:
+                trained_pointnet(ds, checkpoints=checkpoints, train_missing=False)
+            except CheckpointNotFound as exc:
+                problems.append(exc)
+    if problems:
+        commands = "\n".join(f"  {p.train_command}" for p in problems)
+        raise CheckpointNotFound(
+            f"{len(problems)} of {len(paths)} datasets have no PointNet checkpoint:\n"
+            + "\n".join(f"- {p}" for p in problems)
+            + f"\ntrain them with\n{commands}\n(or --allow-untrained to score untrained networks)",
+            train_command=problems[0].train_command)
+
+
 def default_out(quick: bool) -> Path:
     """Where results go: ``leaderboard/`` (committed) or, for ``--quick``, ``leaderboard/quick/`` (not committed)."""
     return ROOT / "leaderboard" / "quick" if quick else ROOT / "leaderboard"
 
 
 def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", workers: int = 1,
-                    datasets: tuple[str, ...] = SUITE, recipe_dir: str | Path = GENERATORS, progress: bool = True) -> Path:
+                    datasets: tuple[str, ...] = SUITE, recipe_dir: str | Path = GENERATORS, progress: bool = True,
+                    train_missing: bool | None = None, allow_untrained: bool = False) -> Path:
     """Generate or reuse the suite's datasets, score every baseline, write ``out/README.md``.
 
     quick: the ``-mini`` recipes (minutes on 2 cores). recipe_dir: where the recipes are
-    (``<name>.toml``, ``<name>-mini.toml``). Returns the README's path.
+    (``<name>.toml``, ``<name>-mini.toml``). The PointNet of each dataset is the checkpoint whose card
+    names it (``load("baselines/pointnet", dataset=ds)``); when none does, ``train_missing`` (default:
+    ``quick``, whose ``-mini`` datasets have no committed checkpoints) trains one here and keeps it in
+    ``out/checkpoints/pointnet/<dataset name>/`` for the next run, ``allow_untrained`` scores the
+    untrained network, and otherwise the run stops with the ``voxbench train`` command that makes
+    it. Returns the README's path.
     """
     start = time.perf_counter()
     out = Path(out)
@@ -464,11 +542,16 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
     paths = {}
     for base in datasets:
         paths[base + suffix] = ensure_dataset(Path(recipe_dir) / f"{base}{suffix}.toml", workers=workers, progress=progress)
+    train_missing = quick if train_missing is None else train_missing
+    checkpoints = out / "checkpoints" / "pointnet"
+    if not train_missing and not allow_untrained:
+        check_checkpoints(paths, checkpoints)  # before any scoring: every missing checkpoint at once
     results = []
     for name, path in paths.items():
         if progress:
             print(f"scoring {name} ...", flush=True)
-        results.append(score_dataset(name, path, quick=quick, progress=progress))
+        results.append(score_dataset(name, path, quick=quick, checkpoints=checkpoints,
+                                     train_missing=train_missing, allow_untrained=allow_untrained, progress=progress))
     submissions, rejected = rescore_submissions(out / "submissions", paths)
     results_frame(results, submissions).to_csv(out / "results.csv", index=False)
     groups = [r.by_cause.assign(dataset=r.name) for r in results if r.by_cause is not None]

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from voxbench import d2d, registration
-from voxbench.estimators import Prediction, TaskBatch, load, predict_split
+from voxbench.estimators import DatasetIdentity, Prediction, TaskBatch, load, predict_split
 import voxbench.training as vtrain
 
 FOLDER = Path(__file__).resolve().parent
@@ -58,6 +58,11 @@ class HybridFilter:
     @property
     def trained(self) -> bool:
         return bool(getattr(self.pointnet, "trained", False))
+
+    @property
+    def checkpoint_error(self):
+        """Why the network has no checkpoint for the dataset it was loaded for (None when it has one)."""
+        return getattr(self.pointnet, "checkpoint_error", None)
 
     def predict(self, batch: TaskBatch) -> Prediction:
         x = self.pointnet.predict(batch).translation
@@ -117,21 +122,38 @@ class HybridFilter:
 
 
 def make_estimator(pointnet: str = "../pointnet", variant: str = "small", threshold_m: float = d2d.DEFAULT_BIAS_THRESHOLD_M,
-                   target_fpr: float = 0.05, state: str = STATE_FILE, weights: str = "weights-{variant}.pt") -> HybridFilter:
-    """The filter of ``config.toml``: the PointNet baseline folder ``pointnet`` with ``variant``; network
-    weights from the ``weights`` file when present (trained with the filter), else the PointNet folder's
-    own; the threshold from ``state`` when present, else ``threshold_m``. Relative paths are relative to
-    this folder."""
+                   target_fpr: float = 0.05, state: str = STATE_FILE, weights: str = "weights-{variant}.pt",
+                   checkpoint_dirs=None, dataset: DatasetIdentity | None = None) -> HybridFilter:
+    """The filter of ``config.toml``: the PointNet baseline folder ``pointnet`` with ``variant``. Relative
+    paths are relative to this folder.
+
+    Without ``dataset``: network weights from the ``weights`` file when present (trained with the
+    filter), else the PointNet folder's own; the threshold from ``state`` when present, else ``threshold_m``.
+    With ``dataset`` (a :class:`voxbench.estimators.DatasetIdentity`, passed by ``load(..., dataset=ds)``):
+    the PointNet is loaded for that dataset (its checkpoint picked by card; ``checkpoint_dirs``, when
+    given, overrides the PointNet folder's), the filter's own ``weights`` are used only when their card
+    names the same dataset id and content hash, and so is the ``state`` threshold; when no checkpoint
+    matches, ``checkpoint_error`` says why (``load`` raises it unless untrained weights are allowed).
+    """
     def here(p: str) -> Path:
         return Path(p) if Path(p).is_absolute() else (FOLDER / p).resolve()
 
-    net = load(here(pointnet), variant=variant)
+    def for_dataset(card: dict) -> bool:
+        return dataset is None or (card.get("dataset_id"), card.get("content_hash")) == (dataset.dataset_id, dataset.content_hash)
+
+    settings = {"variant": variant, **({} if checkpoint_dirs is None else {"checkpoint_dirs": checkpoint_dirs})}
+    net = load(here(pointnet), dataset=dataset, allow_untrained=True, **settings)
     own = here(weights.format(variant=variant))
-    if own.is_file():
+    own_card = own.with_name(own.name.replace("weights-", "card-")).with_suffix(".json")
+    if own.is_file() and (dataset is None or (own_card.is_file() and for_dataset(json.loads(own_card.read_text())))):
         net.load_weights(own)
+        if dataset is not None:
+            net.checkpoint = own_card
     est = HybridFilter(net, threshold_m=threshold_m, target_fpr=target_fpr)
     path = here(state)
     if path.is_file():
-        est.card = json.loads(path.read_text())
-        est.threshold_m = float(est.card["threshold_m"])
+        card = json.loads(path.read_text())
+        if for_dataset(card):
+            est.card = card
+            est.threshold_m = float(card["threshold_m"])
     return est

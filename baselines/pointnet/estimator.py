@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from voxbench.estimators import Prediction, TaskBatch
+from voxbench.estimators import CheckpointNotFound, DatasetIdentity, Prediction, TaskBatch, find_checkpoint
 import voxbench.training as vtrain
 
 FOLDER = Path(__file__).resolve().parent
@@ -221,6 +221,8 @@ class PointNetEstimator:
         self.trained = False
         self.card: dict = {}
         self.weights_path: Path | None = None
+        self.checkpoint: Path | None = None  # the card of the checkpoint picked for a dataset
+        self.checkpoint_error: Exception | None = None  # why none was (CheckpointNotFound), when loaded for one
         self._fused: FusedPCRNet | None = None
         self._warned = False
 
@@ -236,7 +238,7 @@ class PointNetEstimator:
         self.net.eval()
         card = path.with_name(path.name.replace("weights-", "card-")).with_suffix(".json")
         self.card = json.loads(card.read_text()) if card.is_file() else {}
-        self.trained, self.weights_path, self._fused = True, path, None
+        self.trained, self.weights_path, self._fused, self.checkpoint_error = True, path, None, None
 
     def save(self, folder=None, *, card: dict | None = None) -> list[Path]:
         """Write ``weights-<variant>.pt`` and ``card-<variant>.json`` in ``folder`` (default: this baseline's folder)."""
@@ -268,7 +270,7 @@ class PointNetEstimator:
                                                   progress=progress, desc=self.name)
         self.net.load_state_dict(result.state_dict)
         self.net.eval()
-        self.trained, self._fused = True, None
+        self.trained, self._fused, self.checkpoint_error = True, None, None
         self.card = {**result.card, "estimator": self.name, "variant": self.variant, "network": asdict(self.network_config)}
         return self.card
 
@@ -286,8 +288,10 @@ class PointNetEstimator:
     def translate(self, points_ref: np.ndarray, points_new: np.ndarray) -> np.ndarray:
         """Translation estimates for (B, N, 3) float32 point sets (voxel-local frame, m) -> (B, 3) float64, m."""
         if not self.trained and not self._warned:
+            how = (self.checkpoint_error.train_command if getattr(self.checkpoint_error, "train_command", None)
+                   else f"voxbench train {FOLDER} --data FILE")
             warnings.warn(f"{self.name}: predicting with untrained (randomly initialised) weights; "
-                          f"train it first: voxbench train {FOLDER} --data FILE", stacklevel=3)
+                          f"train it first: {how}", stacklevel=3)
             self._warned = True
         fused, device = self.fused(), self._device()
         ref = torch.from_numpy(np.ascontiguousarray(points_ref, dtype=np.float32))
@@ -309,11 +313,20 @@ class PointNetEstimator:
 
 def make_estimator(variant: str = "small", variants: dict | None = None, training: dict | None = None,
                    inference: dict | None = None, seed: int = 0, weights: str | None = "weights-{variant}.pt",
+                   checkpoint_dirs=("weights", "."), dataset: DatasetIdentity | None = None,
                    **network_overrides) -> PointNetEstimator:
     """Build the estimator from ``config.toml``: ``variant`` picks a ``[variants.<name>]`` table
     (network widths); ``[training]`` and ``[inference]`` tables set :class:`voxbench.training.TrainSettings`
-    and :class:`InferenceConfig`; ``weights`` (relative to this folder, ``{variant}`` substituted)
-    is loaded when the file exists; keyword overrides change single network settings."""
+    and :class:`InferenceConfig`; keyword overrides change single network settings.
+
+    Weights: with ``dataset`` (a :class:`voxbench.estimators.DatasetIdentity`, passed by
+    ``voxbench.estimators.load(..., dataset=ds)``), the checkpoint whose ``card-<variant>.json`` names
+    the dataset's id and content hash, searched in ``checkpoint_dirs`` and their subfolders (relative to
+    this folder; :func:`voxbench.estimators.find_checkpoint`); when none does, the network stays untrained
+    and ``checkpoint_error`` holds the error (naming the ``voxbench train`` command) that ``load``
+    raises unless it allows untrained weights. Without ``dataset``: the ``weights`` file (relative to
+    this folder, ``{variant}`` substituted) when it exists.
+    """
     variants = variants or {}
     if variant not in variants and variants:
         raise ValueError(f"pointnet: unknown variant {variant!r}; config.toml defines {sorted(variants)}")
@@ -321,7 +334,18 @@ def make_estimator(variant: str = "small", variants: dict | None = None, trainin
     train_cfg = vtrain.TrainSettings(**(training or {}))
     est = PointNetEstimator(net_cfg, variant=variant, training_settings=train_cfg,
                             inference=InferenceConfig(**(inference or {})), seed=seed)
-    if weights:
+    if dataset is not None:
+        dirs = [checkpoint_dirs] if isinstance(checkpoint_dirs, (str, Path)) else list(checkpoint_dirs)
+        try:
+            card_path = find_checkpoint(dataset, dirs, card_name=f"card-{variant}.json", baseline=FOLDER,
+                                        variant=None if variant == "small" else variant)
+        except CheckpointNotFound as e:
+            est.checkpoint_error = e
+            return est
+        card = json.loads(card_path.read_text())
+        est.load_weights(card_path.parent / card.get("weights", f"weights-{variant}.pt"))
+        est.card, est.checkpoint = card, card_path
+    elif weights:
         path = Path(weights.format(variant=variant))
         path = path if path.is_absolute() else FOLDER / path
         if path.is_file():

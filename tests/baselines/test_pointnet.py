@@ -148,3 +148,89 @@ def test_bfloat16_inference_is_close_to_float32_and_keeps_the_contract():
     check_estimator(b16)
     with pytest.raises(Exception, match="InferenceConfig.precision"):
         load("baselines/pointnet", inference={"precision": "float8"})
+
+
+# --------------------------------------------------------------------------------------
+# the checkpoint picked by dataset
+# --------------------------------------------------------------------------------------
+
+
+def _checkpoint(folder, dataset_id: str, content_hash: str, seed: int):
+    """A saved network (initial weights from ``seed``) whose card names the dataset; returns its state_dict."""
+    est = load("baselines/pointnet", weights=None)
+    est.net = pn.build_network(est.network_config, seed)
+    est.save(folder, card={"dataset_id": dataset_id, "content_hash": content_hash})
+    return est.net.state_dict()
+
+
+def test_loading_for_a_dataset_picks_the_checkpoint_whose_card_names_its_id_and_hash(tmp_path):
+    from voxbench.estimators import DatasetIdentity
+
+    ds = shadowed_dataset(tmp_path / "d.h5", n_train=8, n_val=4, n_test=6, seed=9)
+    me = DatasetIdentity.of(ds)
+    ckpt = tmp_path / "ckpt"
+    _checkpoint(ckpt / "other", "voxbench/other-v1", me.content_hash, seed=1)  # another id, same hash
+    _checkpoint(ckpt / "stale", me.dataset_id, "0" * 64, seed=2)  # same id, another hash: not an obstacle
+    want = _checkpoint(ckpt / "match", me.dataset_id, me.content_hash, seed=3)
+    for dataset in (ds, (me.dataset_id, me.content_hash), me):
+        est = load("baselines/pointnet", dataset=dataset, checkpoint_dirs=[str(ckpt)])
+        assert est.trained and est.checkpoint == ckpt / "match" / "card-small.json"
+        assert est.card["content_hash"] == me.content_hash
+        assert all(torch.equal(a, b) for a, b in zip(est.net.state_dict().values(), want.values()))
+    batch = ds["test"].batch()
+    hybrid = load("baselines/hybrid_filter", dataset=ds, checkpoint_dirs=[str(ckpt)])
+    assert hybrid.trained and hybrid.pointnet.checkpoint == ckpt / "match" / "card-small.json"
+    np.testing.assert_array_equal(hybrid.predict(batch).translation, est.predict(batch).translation)
+
+
+def test_a_checkpoint_of_another_content_hash_is_refused_naming_both_hashes_and_the_train_command(tmp_path):
+    from voxbench.estimators import CheckpointMismatch
+
+    ds = shadowed_dataset(tmp_path / "d.h5", n_train=8, n_val=4, n_test=6, seed=9)
+    ckpt = tmp_path / "ckpt"
+    _checkpoint(ckpt / "estimator-test", ds.metadata["dataset_id"], "ab" * 32, seed=2)
+    command = (f"voxbench train baselines/pointnet --data voxbench/estimator-test-v1 "
+               f"--out {ckpt / 'estimator-test'}")
+    for spec in ("baselines/pointnet", "baselines/hybrid_filter"):
+        with pytest.raises(CheckpointMismatch) as info:
+            load(spec, dataset=ds, checkpoint_dirs=[str(ckpt)])
+        message = str(info.value)
+        assert ds.content_hash[:16] in message and "abababababababab" in message
+        assert command in message and info.value.train_command == command
+        assert info.value.cards == (ckpt / "estimator-test" / "card-small.json",)
+
+
+def test_no_checkpoint_for_the_dataset_is_refused_unless_untrained_weights_are_allowed(tmp_path):
+    from voxbench.estimators import CheckpointNotFound, CheckpointMismatch
+
+    ds = shadowed_dataset(tmp_path / "d.h5", n_train=8, n_val=4, n_test=6, seed=9)
+    ckpt = tmp_path / "ckpt"
+    _checkpoint(ckpt / "other", "voxbench/other-v3", ds.content_hash, seed=1)
+    with pytest.raises(CheckpointNotFound, match=r"no checkpoint trained on voxbench/estimator-test-v1 .*"
+                                                 r"cards found for: voxbench/other-v3\)") as info:
+        load("baselines/pointnet", dataset=ds, checkpoint_dirs=[str(ckpt)])
+    assert not isinstance(info.value, CheckpointMismatch)
+    assert info.value.train_command.endswith(f"--data voxbench/estimator-test-v1 --out {ckpt / 'estimator-test'}")
+    est = load("baselines/pointnet", dataset=ds, checkpoint_dirs=[str(ckpt)], allow_untrained=True)
+    assert not est.trained and est.checkpoint is None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        est.predict(ds["test"].batch())
+    assert any(info.value.train_command in str(w.message) for w in caught)
+    # the default folders hold no checkpoint for this dataset either; the command writes under weights/
+    with pytest.raises(CheckpointNotFound, match="--out baselines/pointnet/weights/estimator-test"):
+        load("baselines/pointnet", dataset=ds)
+
+
+def test_every_committed_checkpoint_is_found_by_the_dataset_its_card_names():
+    import glob
+
+    from voxbench.estimators import DatasetIdentity
+
+    cards = sorted(glob.glob(str(pn.FOLDER / "weights" / "*" / "card-small.json")))
+    if not cards:
+        pytest.skip("no committed checkpoints")
+    for card in cards:
+        identity = DatasetIdentity.of(json.loads(open(card).read()))
+        est = load("baselines/pointnet", dataset=identity)
+        assert est.trained and str(est.checkpoint) == card
