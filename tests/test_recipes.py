@@ -89,3 +89,56 @@ def test_modelnet_val_fraction_outside_zero_to_a_half_is_named(value):
 def test_modelnet_val_fraction_defaults_to_a_tenth_and_accepts_a_half():
     assert parse_recipe(_objects_text("")).objects.modelnet_val_fraction == 0.1
     assert parse_recipe(_objects_text("modelnet_val_fraction = 0.5")).objects.modelnet_val_fraction == 0.5
+
+
+# --------------------------------------------------------------------------------------
+# Scene recipes: motion compensation, the residual perturbation, the variants and the control
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("old,new,message", [
+    ('compensation = "ego"', 'compensation = "deskewed"', r"scene\.compensation: must be one of \('none', 'ego', 'constant-velocity'\), got 'deskewed'"),
+    ('compensation = "ego"', "compensation = 1", r"scene\.compensation: expected a string"),
+    ('compensation = "ego"', 'compensation = "constant-velocity"\nstart_s = 0.05', r"scene\.start_s: must be >= one scan interval \(1 / scene\.scan_rate_hz = 0\.1 s\)"),
+    ("residual_translation_sigma_m = [0.02, 0.02, 0.01]", "residual_translation_sigma_m = [0.02, -0.02, 0.01]", r"perturbation\.residual_translation_sigma_m: must be in \[0, 10\] m"),
+    ("residual_translation_sigma_m = [0.02, 0.02, 0.01]", "residual_translation_sigma_m = [0.02, 0.01]", r"perturbation\.residual_translation_sigma_m: expected 3 values"),
+    ("residual_rotation_sigma_deg = [0.02, 0.02, 0.05]", "residual_rotation_sigma_deg = [0.02, 0.02, 45.0]", r"perturbation\.residual_rotation_sigma_deg: must be in \[0, 10\] degrees"),
+])
+def test_bad_compensation_or_residual_perturbation_is_named(old, new, message):
+    with pytest.raises(RecipeError, match=r"r\.toml: " + message):
+        parse_recipe(_text(**{old: new}), path="r.toml")
+
+
+def test_compensation_and_residual_defaults_and_constant_velocity_from_one_interval_on():
+    bare = parse_recipe(_text(**{'compensation = "ego"': "", "residual_translation_sigma_m = [0.02, 0.02, 0.01]": "",
+                                 "residual_rotation_sigma_deg = [0.02, 0.02, 0.05]": ""}))
+    assert bare.scene.compensation == "ego"
+    assert bare.perturbation.residual_translation_sigma_m == (0.02, 0.02, 0.01)
+    assert bare.perturbation.residual_rotation_sigma_deg == (0.02, 0.02, 0.05)
+    cv = parse_recipe(_text(**{'compensation = "ego"': 'compensation = "constant-velocity"\nstart_s = 0.1'}))
+    assert cv.scene.compensation == "constant-velocity" and cv.scene.start_s == 0.1
+    assert parse_recipe(_text(**{'compensation = "ego"': 'compensation = "none"\nstart_s = 0.0'})).scene.start_s == 0.0
+
+
+def test_table_ii_recipes_are_ego_compensated_and_the_forest_variants_differ_only_in_compensation():
+    for base in ("forest", "city", "residential"):
+        for suffix in ("", "-mini"):
+            assert load_recipe(GENERATORS / f"{base}{suffix}.toml").scene.compensation == "ego"
+    for suffix in ("", "-mini"):
+        for variant, mode in (("raw", "none"), ("cv", "constant-velocity")):
+            ego = load_recipe(GENERATORS / f"forest{suffix}.toml").as_dict()
+            other = load_recipe(GENERATORS / f"forest-{variant}{suffix}.toml").as_dict()
+            assert other["scene"]["compensation"] == mode and other["dataset"]["name"] == f"forest-{variant}{suffix}"
+            for d in (ego, other):  # same seed, scenes, scans and perturbations: only the mode and the name differ
+                d["scene"].pop("compensation")
+                d["dataset"].pop("name")
+                d["dataset"].pop("description")
+            assert other == ego
+
+
+def test_control_recipe_is_a_static_ego_compensated_scene():
+    for suffix in ("", "-mini"):
+        r = load_recipe(GENERATORS / f"control-static{suffix}.toml")
+        assert r.scene.compensation == "ego" and r.dataset.family == "scene"
+        assert r.scene.generator == "city" and r.scene.params["n_moving_cars"] == 0 and r.scene.params["n_pedestrians"] == 0
+        assert r.split_sizes == {"test": r.splits.test}

@@ -93,3 +93,97 @@ def test_object_task_points_are_in_the_voxel_local_frame(recipe):
     np.testing.assert_allclose(v["points_ref"][0].mean(axis=0), 0, atol=0.25)
     np.testing.assert_allclose(v["d2d_sampled"][0], v["points_ref"][0].mean(0) - v["points_new"][0].mean(0))
     assert v["L"].all()  # a compact blob inside its box: every axis observable
+
+
+# --------------------------------------------------------------------------------------
+# Scene family: scan pairs, the converged placement, the frames table
+# --------------------------------------------------------------------------------------
+
+
+def tiny_forest(**perturbation):
+    """forest-mini on a small stretch of forest (two pairs per sequence), with [perturbation] fields replaced."""
+    import re
+
+    text = (GENERATORS / "forest-mini.toml").read_text()
+    text = text.replace("params = { length_m = 80.0 }", "params = { length_m = 60.0, width_m = 30.0 }")
+    text = re.sub(r"(?m)^frames_per_sequence = .*$", "frames_per_sequence = 2", text)
+    for key, value in perturbation.items():
+        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+    return parse_recipe(text, path="tiny-forest.toml")
+
+
+@pytest.fixture(scope="module")
+def forest_pair():
+    from voxbench.tasks import build_unit, scan_pair
+
+    recipe = tiny_forest()
+    return recipe, scan_pair(recipe, "train", 1), build_unit(recipe, "train", 1)
+
+
+def test_scan_pair_poses_match_the_frames_table_of_its_unit(forest_pair):
+    from voxbench.tasks import frame_poses
+
+    recipe, pair, unit = forest_pair
+    assert (pair.sequence, pair.keyframe_scan, pair.frame_index) == (0, 1, 1)
+    assert pair.time_s == pytest.approx(recipe.scene.start_s + 0.1) and pair.compensation == "ego"
+    poses = frame_poses(unit.frames, 0)
+    np.testing.assert_allclose(poses["T_key_new"], pair.T_key_new, atol=1e-12)
+    np.testing.assert_allclose(poses["T_init"], pair.T_init, atol=1e-12)
+    np.testing.assert_allclose(poses["T_init_correction"], pair.T_correction, atol=1e-12)
+    np.testing.assert_allclose(poses["T_residual"], pair.T_residual, atol=1e-9)
+    np.testing.assert_allclose(unit.frames["T_correction"][0], pair.T_converged_correction, atol=1e-12)
+    np.testing.assert_allclose(pair.T_init, pair.T_key_new @ pair.T_perturbation, atol=1e-12)
+    np.testing.assert_allclose(pair.T_correction @ pair.T_init, pair.T_key_new, atol=1e-12)
+    # the converged placement is a few cm off (sigma 2 cm), the scan-level start tens of cm (sigma 20 cm)
+    assert np.linalg.norm(pair.T_residual[:3, 3]) < 0.1
+    np.testing.assert_allclose(pair.T_converged, pair.T_key_new @ pair.T_residual, atol=1e-12)
+    # ego compensation: the scans' deskewed points, in float64; the voxels are the keyframe's
+    np.testing.assert_array_equal(pair.points_ref, pair.key_scan.points_deskewed.astype(np.float64))
+    np.testing.assert_array_equal(pair.points_new, pair.new_scan.points_deskewed.astype(np.float64))
+    np.testing.assert_array_equal(pair.voxelization.voxel_of, pair.grid.fit(pair.points_ref).voxel_of)
+
+
+def test_scene_tasks_are_binned_at_the_converged_placement_and_t_true_is_the_residual_correction(forest_pair):
+    from voxbench.voxels import voxel_statistics
+
+    _, pair, unit = forest_pair
+    t = unit.tasks
+    # recompute the voxels' new-scan means from the pair placed by T_converged
+    placed = pair.points_new @ pair.T_converged[:3, :3].T + pair.T_converged[:3, 3]
+    stats = voxel_statistics(placed, pair.voxelization.assign(placed), len(pair.voxelization.centers))
+    np.testing.assert_allclose(t["mean_new"], stats.mean[t["voxel"]], atol=1e-9)
+    # t_true: the residual correction's displacement R m + t - m at each voxel's new mean
+    T = pair.T_key_new @ np.linalg.inv(pair.T_converged)
+    m = t["mean_new"]
+    np.testing.assert_allclose(t["t_true"], m @ T[:3, :3].T + T[:3, 3] - m, atol=1e-9)
+    assert 0 < np.abs(t["t_true"]).max() < 0.15  # a converged-size residual, not the 20 cm start
+
+
+def test_a_translation_only_residual_gives_every_voxel_the_same_known_t_true():
+    from voxbench.tasks import build_unit, scan_pair
+
+    recipe = tiny_forest(residual_rotation_sigma_deg="[0.0, 0.0, 0.0]")
+    pair, unit = scan_pair(recipe, "train", 0), build_unit(recipe, "train", 0)
+    # placed by T_key_new @ Trans(r): the correction moves every point by -R_key_new r
+    expect = -pair.T_key_new[:3, :3] @ pair.T_residual[:3, 3]
+    np.testing.assert_allclose(pair.T_residual[:3, :3], np.eye(3), atol=1e-15)
+    np.testing.assert_allclose(unit.tasks["t_true"], np.broadcast_to(expect, unit.tasks["t_true"].shape), atol=1e-12)
+    zero = build_unit(tiny_forest(residual_rotation_sigma_deg="[0.0, 0.0, 0.0]", residual_translation_sigma_m="[0.0, 0.0, 0.0]"),
+                      "train", 0)
+    np.testing.assert_allclose(zero.tasks["t_true"], 0.0, atol=1e-12)  # placed at the truth: nothing to correct
+    np.testing.assert_allclose(zero.frames["T_correction"][0], np.eye(4), atol=1e-12)
+
+
+def test_scan_pair_takes_the_recipes_compensation_and_refuses_other_families_and_indices():
+    import re
+
+    from voxbench.tasks import scan_pair
+
+    text = re.sub(r'(?m)^compensation = .*$', 'compensation = "none"', tiny_forest().text)
+    raw = scan_pair(parse_recipe(text, path="raw.toml"), "train", 0)
+    np.testing.assert_array_equal(raw.points_ref, raw.key_scan.points.astype(np.float64))
+    assert raw.compensation == "none"
+    with pytest.raises(IndexError, match=r"tiny-forest\.toml: scan pair 6 outside split 'train' of 6 pairs"):
+        scan_pair(tiny_forest(), "train", 6)
+    with pytest.raises(ValueError, match="scene-family recipe"):
+        scan_pair(parse_recipe((GENERATORS / "modelnet40-uniform-mini.toml").read_text()), "train", 0)

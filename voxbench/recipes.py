@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 
 FAMILIES = ("modelnet-uniform", "modelnet-lidar", "scene")
 SCENE_GENERATORS = ("forest", "city", "residential")
+COMPENSATIONS = ("none", "ego", "constant-velocity")  # scene.compensation, see SceneSection
 _NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]*$")
 
 
@@ -95,7 +96,15 @@ class MotionSection:
 
 @dataclass(frozen=True)
 class SceneSection:
-    """[scene]: the synthetic environment and the drive through it (scene family)."""
+    """[scene]: the synthetic environment and the drive through it (scene family).
+
+    compensation: how each sweep is motion compensated into the sensor frame at the start of its
+    sweep (``Scan.t0``, the scan's reference time) before it is voxelised (see ``voxbench.tasks``):
+    ``"none"`` the raw sweep as the sensor reports it, ``"ego"`` each return moved by the sensor's
+    true motion (KITTI odometry's processing; moving actors stay smeared), ``"constant-velocity"``
+    deskewed by the true motion between the previous scan and this one, held as a constant twist
+    over the sweep (KISS-ICP's model: it carries the error of a changing speed or yaw rate).
+    """
 
     generator: str = "forest"
     params: dict = field(default_factory=dict)
@@ -103,7 +112,8 @@ class SceneSection:
     frames_per_sequence: int = 20  # scan pairs per sequence
     frame_stride: int = 1  # scans between keyframe and new scan
     scan_rate_hz: float = 10.0
-    start_s: float = 1.0
+    start_s: float = 1.0  # time of the first scan, s; constant-velocity needs one scan interval before it
+    compensation: str = "ego"  # one of COMPENSATIONS
 
 
 @dataclass(frozen=True)
@@ -116,10 +126,22 @@ class SensorSection:
 
 @dataclass(frozen=True)
 class PerturbationSection:
-    """[perturbation]: the initial-estimate error the estimators must find (scene family)."""
+    """[perturbation]: the initial estimates of a scan pair (scene family), both applied in the new
+    sensor's frame (``T_init = T_keyframe_new @ T_perturbation``).
+
+    translation_sigma_m, rotation_sigma_deg: the scan-level initial estimate ``T_init``, where a
+    scan solve starts (stored in the frames table as ``T_perturbation``).
+    residual_translation_sigma_m, residual_rotation_sigma_deg: the residual error of a converged
+    solve, the placement the per-voxel tasks are binned at (the voxel filter runs near convergence,
+    from ICET's iteration 7): ~2 cm across and along, 1 cm up, 0.02 degrees of roll and pitch and
+    0.05 of yaw (2.6 cm at 30 m), the size of a D2D solve's converged error on these scenes
+    (0.2-1 cm re-binned, 1-8 cm with biased voxels), well under the 5 cm bias threshold.
+    """
 
     translation_sigma_m: tuple = (0.2, 0.2, 0.05)
     rotation_sigma_deg: tuple = (0.2, 0.2, 1.0)  # roll, pitch, yaw
+    residual_translation_sigma_m: tuple = (0.02, 0.02, 0.01)
+    residual_rotation_sigma_deg: tuple = (0.02, 0.02, 0.05)  # roll, pitch, yaw
 
 
 @dataclass(frozen=True)
@@ -271,9 +293,16 @@ def _check_ranges(r: Recipe, where: str) -> None:
     need(sc.frames_per_sequence >= 1, "scene.frames_per_sequence", f"must be >= 1, got {sc.frames_per_sequence}")
     need(sc.frame_stride >= 1, "scene.frame_stride", f"must be >= 1, got {sc.frame_stride}")
     need(0 < sc.scan_rate_hz <= 100, "scene.scan_rate_hz", f"must be in (0, 100] Hz, got {sc.scan_rate_hz}")
+    need(sc.compensation in COMPENSATIONS, "scene.compensation", f"must be one of {COMPENSATIONS}, got {sc.compensation!r}")
+    need(sc.start_s >= 0, "scene.start_s", f"must be >= 0 s, got {sc.start_s}")
+    need(sc.compensation != "constant-velocity" or sc.start_s >= 1.0 / sc.scan_rate_hz, "scene.start_s",
+         f"must be >= one scan interval (1 / scene.scan_rate_hz = {1.0 / sc.scan_rate_hz:g} s) with constant-velocity "
+         f"compensation, which takes the motion from the scan before, got {sc.start_s}")
     p = r.perturbation
-    need(all(v >= 0 for v in p.translation_sigma_m), "perturbation.translation_sigma_m", "must be >= 0")
-    need(all(0 <= v <= 10 for v in p.rotation_sigma_deg), "perturbation.rotation_sigma_deg", "must be in [0, 10] degrees")
+    for name in ("translation_sigma_m", "residual_translation_sigma_m"):
+        need(all(0 <= v <= 10 for v in getattr(p, name)), f"perturbation.{name}", f"must be in [0, 10] m, got {getattr(p, name)}")
+    for name in ("rotation_sigma_deg", "residual_rotation_sigma_deg"):
+        need(all(0 <= v <= 10 for v in getattr(p, name)), f"perturbation.{name}", f"must be in [0, 10] degrees, got {getattr(p, name)}")
     g = r.grid
     need(g.kind in ("spherical", "cartesian"), "grid.kind", f"must be 'spherical' or 'cartesian', got {g.kind!r}")
     need(g.edge_m > 0, "grid.edge_m", f"must be > 0, got {g.edge_m}")

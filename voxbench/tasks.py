@@ -5,11 +5,41 @@ ModelNet40-style families, one scan pair (all its voxels) for the scene family. 
 random numbers come from ``SeedSequence(recipe seed, spawn_key=(split, index))``, so a
 dataset is the same whatever the number of workers or the order units are built in.
 
-Scene family, one scan pair, top to bottom (see :func:`build_scene_unit`):
-scene -> trajectory -> keyframe and new scans -> place the new scan by the true pose
-composed with a known perturbation -> voxelise the keyframe -> put the new scan's points
-in the same voxels -> statistics, ``U``, ``L`` -> drop thin voxels -> sample N points
-per voxel -> truth, D2D estimates, bias label, causes.
+Scene family, one scan pair, top to bottom (see :func:`scan_pair` and :func:`build_scene_unit`):
+scene -> trajectory -> keyframe and new scans -> motion compensation (``scene.compensation``)
+-> voxelise the keyframe -> place the new scan where a converged solver sees it (the true
+pose composed with a small residual perturbation) -> put its points in the keyframe's voxels
+-> statistics, ``U``, ``L`` -> drop thin voxels -> sample N points per voxel -> truth, D2D
+estimates, bias label, causes.
+
+Reference times of the scene family. Every scan is expressed in the sensor frame at the
+start of its sweep, ``Scan.t0`` (= ``scene.start_s + k / scene.scan_rate_hz`` for scan k),
+and every pose of the frames table (``T_world_keyframe``, ``T_world_new``, hence
+``T_keyframe_new`` and the truth) is the sensor pose at that time, whatever the mode:
+
+- ``none``: the raw sweep (``Scan.points``). Each return is range x beam direction in the
+  sensor frame *at its own firing time*, collected into the t0 frame uncorrected; only the
+  returns fired at t0 are where the frame says. Static geometry is smeared by the sensor's
+  motion since t0 (about ``speed * (time_s - t0)`` along the travel, up to one sweep).
+- ``ego``: each return moved by the sensor's true motion from its firing time to t0
+  (``Scan.points_deskewed``): static geometry is exact (up to range noise), moving actors
+  stay smeared by their own motion during the sweep. KITTI odometry's processing.
+- ``constant-velocity``: the sensor's motion over the sweep modelled as the constant twist
+  ``log(T(t0 - dt)^-1 T(t0)) / dt`` (true poses of the previous scan and this one, ``dt`` one
+  scan interval), a return fired at ``t0 + s`` moved by ``exp(s * twist)``: exact at t0 and
+  for a constant twist; otherwise it carries the error of the change in speed or yaw rate
+  since the last interval, growing over the sweep. KISS-ICP deskews with the same model (from
+  its last two estimated poses) to the middle of the sweep instead; the two clouds differ by
+  one rigid transform (the model's motion over half a sweep), so they have the same shape, and
+  anchoring at t0 keeps the frames table's poses the truth of every mode.
+
+Per-voxel scene tasks are cut where the voxel filter sees them, near convergence (the paper
+runs it from ICET's iteration 7): the new scan is placed by ``T_keyframe_new @ T_residual``,
+``T_residual`` a random error of converged size (``perturbation.residual_*``), and ``t_true``
+is the displacement of the residual correction at each voxel's new-scan mean. The scan-level
+initial estimate ``T_init = T_keyframe_new @ T_perturbation`` (``perturbation.translation_sigma_m``,
+``rotation_sigma_deg``), where a scan solve starts, is in the frames table and in
+:class:`ScanPair`.
 """
 
 from __future__ import annotations
@@ -524,22 +554,141 @@ def translation_at(T_correction: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ T_correction[:3, :3].T + T_correction[:3, 3] - points
 
 
-def scan_smear(scan, scene, trajectory, voxel_of: np.ndarray, n_voxels: int) -> np.ndarray:
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(N, 3) vectors -> (N, 3, 3) skew matrices ``[v]x`` (``[v]x w = v x w``)."""
+    k = np.zeros((len(v), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return k
+
+
+def _se3_left_jacobian_terms(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """a = (1 - cos t) / t^2 and b = (t - sin t) / t^3, by their series below 1e-4 rad."""
+    small = theta < 1e-4
+    t = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(t)) / t**2)
+    b = np.where(small, 1 / 6 - theta**2 / 120, (t - np.sin(t)) / t**3)
+    return a, b
+
+
+def se3_exp(twist: np.ndarray) -> np.ndarray:
+    """Exponential of twists (N, 6) ``(rho, phi)`` (translation part, rotation vector) -> (N, 4, 4) poses.
+
+    ``R = exp([phi]x)``, ``t = V(phi) rho`` with ``V = I + a [phi]x + b [phi]x^2`` (the SE(3)
+    left Jacobian): ``exp(s * twist)`` is the screw motion a constant twist makes in time s.
+    """
+    twist = np.atleast_2d(np.asarray(twist, dtype=np.float64))
+    rho, phi = twist[:, :3], twist[:, 3:]
+    theta = np.linalg.norm(phi, axis=1)
+    a, b = _se3_left_jacobian_terms(theta)
+    k = _skew(phi)
+    V = np.eye(3) + a[:, None, None] * k + b[:, None, None] * (k @ k)
+    out = np.tile(np.eye(4), (len(twist), 1, 1))
+    out[:, :3, :3] = Rotation.from_rotvec(phi).as_matrix()
+    out[:, :3, 3] = np.einsum("nij,nj->ni", V, rho)
+    return out
+
+
+def se3_log(T: np.ndarray) -> np.ndarray:
+    """Logarithm of a pose (4, 4) -> twist (6,) ``(rho, phi)``, the inverse of :func:`se3_exp`."""
+    T = np.asarray(T, dtype=np.float64)
+    phi = Rotation.from_matrix(T[:3, :3]).as_rotvec()
+    a, b = _se3_left_jacobian_terms(np.array([np.linalg.norm(phi)]))
+    k = _skew(phi[None])[0]
+    V = np.eye(3) + a[0] * k + b[0] * (k @ k)
+    return np.concatenate([np.linalg.solve(V, T[:3, 3]), phi])
+
+
+def constant_velocity_twist(trajectory, t0: float, interval_s: float) -> np.ndarray:
+    """KISS-ICP's constant-velocity model of the motion over the sweep starting at ``t0`` -> (6,) per second.
+
+    The relative pose between the true sensor poses at ``t0 - interval_s`` (the previous scan)
+    and ``t0``, as a twist ``(v (3,) m/s, omega (3,) rad/s)`` in the sensor frame at ``t0``:
+    ``log(T(t0 - interval)^-1 T(t0)) / interval``. The sensor at ``t0 + s`` is modelled at
+    ``T(t0) exp(s * twist)``.
+    """
+    T_prev, T_now = trajectory.pose_at(np.array([t0 - interval_s, t0]))
+    return se3_log(np.linalg.inv(T_prev) @ T_now) / interval_s
+
+
+def compensation_poses(scan, trajectory, mode: str, interval_s: float) -> np.ndarray:
+    """Pose of the sensor at each column's firing time in the frame at ``scan.t0``, as ``mode`` models it.
+
+    Returns (C, 4, 4) float64 ``T_t0_column``: identity for ``"none"`` (no compensation), the true
+    relative pose for ``"ego"``, ``exp((time - t0) * twist)`` for ``"constant-velocity"``
+    (:func:`constant_velocity_twist`; ``interval_s``: the scan interval, s). A return of column c
+    reported at ``p`` (sensor frame at its firing time) is compensated to ``T_t0_column[c] p``.
+    """
+    from voxbench.sim.lidar import column_poses
+
+    times = scan.sensor.column_times_s(scan.t0)
+    if mode == "none":
+        return np.tile(np.eye(4), (len(times), 1, 1))
+    if mode == "ego":
+        return np.linalg.inv(scan.pose) @ column_poses(trajectory, times)
+    if mode == "constant-velocity":
+        twist = constant_velocity_twist(trajectory, scan.t0, interval_s)
+        return se3_exp((times - scan.t0)[:, None] * twist[None, :])
+    raise ValueError(f"scene.compensation must be one of none, ego, constant-velocity, got {mode!r}")
+
+
+def compensated_points(scan, trajectory, mode: str, interval_s: float) -> np.ndarray:
+    """A scan's returns motion compensated by ``mode`` -> (P, 3) float64, sensor frame at ``scan.t0``, m.
+
+    ``"none"``: ``scan.points`` (the raw sweep); ``"ego"``: ``scan.points_deskewed`` (the true
+    motion; the simulator computes it with each column's pose); ``"constant-velocity"``: the raw
+    returns moved by :func:`compensation_poses` (KISS-ICP's model). See the module docstring for
+    what each mode's reference time means. trajectory: the sensor's ``T_world_sensor`` over time.
+    """
+    if mode == "none":
+        return scan.points.astype(np.float64)
+    if mode == "ego":
+        return scan.points_deskewed.astype(np.float64)
+    T = compensation_poses(scan, trajectory, mode, interval_s)[scan.column]  # (P, 4, 4)
+    return np.einsum("pij,pj->pi", T[:, :3, :3], scan.points.astype(np.float64)) + T[:, :3, 3]
+
+
+def compensation_velocity(scan, trajectory, mode: str, interval_s: float) -> np.ndarray:
+    """World-frame velocity (C, 3), m/s, that ``mode``'s compensation credits the sensor with at each column.
+
+    0 for ``"none"``, the sensor's true velocity for ``"ego"``, the modelled one for
+    ``"constant-velocity"`` (``R_world_model(t) v``, the twist's linear part carried by the
+    modelled rotation). What a return hits appears to move, in the compensated frame, at
+    ``v_hit - v_sensor + v_compensation`` (:func:`scan_smear`).
+    """
+    times = scan.sensor.column_times_s(scan.t0)
+    if mode == "none":
+        return np.zeros((len(times), 3))
+    if mode == "ego":
+        return trajectory.velocity_at(times)
+    if mode != "constant-velocity":
+        raise ValueError(f"scene.compensation must be one of none, ego, constant-velocity, got {mode!r}")
+    twist = constant_velocity_twist(trajectory, scan.t0, interval_s)
+    R = scan.pose[:3, :3] @ compensation_poses(scan, trajectory, mode, interval_s)[:, :3, :3]
+    return R @ twist[:3]
+
+
+def scan_smear(scan, scene, trajectory, voxel_of: np.ndarray, n_voxels: int,
+               v_compensation: np.ndarray | None = None) -> np.ndarray:
     """Sweep smear of each voxel in one scan -> (V,) float64, m.
 
     The firing window of the voxel's returns (last minus first ``time_s``) times the largest
-    speed, relative to the sensor, of what they hit: the sensor's own speed for static
-    geometry (the scan's ``points`` are not motion compensated), ``|v_actor - v_sensor|`` on
-    moving actors. Rotation of the sensor during the window is not counted. 0 where the
-    voxel has no return in this scan. voxel_of: (P,) int, voxel of each return (-1: none).
+    speed, in the frame the points are reported in, of what they hit: ``|v_hit - v_sensor +
+    v_compensation|`` with ``v_hit`` 0 on static geometry and the actor's velocity on moving
+    actors. v_compensation: (C, 3) world velocity per column from :func:`compensation_velocity`
+    (None: 0, the raw sweep, where static geometry moves at the sensor's speed; with ``ego``
+    static geometry does not move and actors move at their own speed). Rotation of the sensor
+    during the window is not counted. 0 where the voxel has no return in this scan.
+    voxel_of: (P,) int, voxel of each return (-1: none).
     """
     col_times = scan.sensor.column_times_s(scan.t0)
     v_sensor = trajectory.velocity_at(col_times)  # (C, 3)
-    speed = np.linalg.norm(v_sensor, axis=1)[scan.column]
+    v_frame = v_sensor if v_compensation is None else v_sensor - v_compensation  # how the report frame's view moves
+    speed = np.linalg.norm(v_frame, axis=1)[scan.column]
     for a in np.unique(scan.actor[scan.actor >= 0]):
         on = scan.actor == a
         v_actor = scene.actors[int(a)].trajectory.velocity_at(col_times)
-        speed[on] = np.linalg.norm((v_actor - v_sensor)[scan.column[on]], axis=1)
+        speed[on] = np.linalg.norm((v_actor - v_frame)[scan.column[on]], axis=1)
     ok = voxel_of >= 0
     first = np.full(n_voxels, np.inf)
     last = np.full(n_voxels, -np.inf)
@@ -550,24 +699,126 @@ def scan_smear(scan, scene, trajectory, voxel_of: np.ndarray, n_voxels: int) -> 
     return np.where(last >= first, (last - first) * fastest, 0.0)
 
 
+_PERTURBATION_STREAM = 4  # a scan pair's T_perturbation and T_residual (after the streams at the top)
+
+
+@dataclass
+class ScanPair:
+    """One scan pair of the scene family, as :func:`build_scene_unit` cuts it into tasks.
+
+    points_ref: (P, 3) float64, keyframe returns, keyframe sensor frame at its reference time
+        (``key_scan.t0``), with the recipe's motion compensation (``compensation``), m.
+    points_new: (Q, 3) float64, new-scan returns, new sensor frame at its reference time, same
+        compensation, m. The new scan placed by a pose T is ``points_new @ T[:3, :3].T + T[:3, 3]``
+        (keyframe frame).
+    T_key_new: (4, 4) true pose of the new sensor in the keyframe frame (reference times).
+    T_perturbation: (4, 4) scan-level initial-estimate error (new sensor frame).
+    T_init: (4, 4) ``T_key_new @ T_perturbation``, where a scan-level solve starts.
+    T_correction: (4, 4) ``T_key_new @ inv(T_init)``: applied to the scan placed by ``T_init``, aligns it.
+    T_residual: (4, 4) the residual error of a converged solve (``perturbation.residual_*``).
+    T_converged: (4, 4) ``T_key_new @ T_residual``, the placement the per-voxel tasks are binned at.
+    T_converged_correction: (4, 4) ``T_key_new @ inv(T_converged)``; the frames table's ``T_correction``.
+    grid: the recipe's grid (:func:`make_grid`); voxelization: ``grid.fit(points_ref)``.
+    key_scan, new_scan: the raw :class:`voxbench.sim.lidar.Scan` s (``actor``, ``semantic``, ``time_s``...,
+        row for row with ``points_ref`` / ``points_new``).
+    scene, trajectory: the sequence's scene and sensor trajectory (``T_world_sensor``).
+    frame_index: row of the split's frames table (the unit index); sequence: its sequence;
+    keyframe_scan: index of the keyframe scan in the sequence; time_s: keyframe reference time, s;
+    speed_mps: sensor speed then, m/s; compensation: the recipe's mode.
+    """
+
+    points_ref: np.ndarray
+    points_new: np.ndarray
+    T_key_new: np.ndarray
+    T_perturbation: np.ndarray
+    T_init: np.ndarray
+    T_correction: np.ndarray
+    T_residual: np.ndarray
+    T_converged: np.ndarray
+    T_converged_correction: np.ndarray
+    grid: object
+    voxelization: object
+    key_scan: object
+    new_scan: object
+    scene: object
+    trajectory: object
+    frame_index: int
+    sequence: int
+    keyframe_scan: int
+    time_s: float
+    speed_mps: float
+    compensation: str
+
+
+def scan_pair(recipe: Recipe, split: str, index: int) -> ScanPair:
+    """Scan pair ``index`` of ``split`` (a scene-family recipe), deterministic from the recipe.
+
+    The pair's keyframe is scan ``k`` of sequence ``s`` (``s, k = divmod(index,
+    scene.frames_per_sequence)``), the new scan is ``k + scene.frame_stride``; both are motion
+    compensated by ``scene.compensation``. ``T_perturbation`` and ``T_residual`` come from the
+    unit's own stream. These are the scans, poses and voxels :func:`build_scene_unit` cuts into
+    tasks (row ``index`` of the split's frames table). Raises ValueError for another family or
+    split, IndexError for an index outside the split.
+    """
+    if recipe.dataset.family != "scene":
+        raise ValueError(f"{recipe.path}: scan_pair needs a scene-family recipe, got family {recipe.dataset.family!r}")
+    if split not in SPLIT_KEYS:
+        raise ValueError(f"unknown split {split!r}; expected one of {list(SPLIT_KEYS)}")
+    size = getattr(recipe.splits, split)
+    if not 0 <= int(index) < size:
+        raise IndexError(f"{recipe.path}: scan pair {index} outside split {split!r} of {size} pairs")
+    sc, pert = recipe.scene, recipe.perturbation
+    sequence, k = divmod(int(index), sc.frames_per_sequence)
+    interval = 1.0 / sc.scan_rate_hz
+    # scene, trajectory and the two scans, motion compensated
+    scene, trajectory = scene_and_trajectory(recipe, split, sequence)
+    key, new = sequence_scan(recipe, split, sequence, k), sequence_scan(recipe, split, sequence, k + sc.frame_stride)
+    points_ref = compensated_points(key, trajectory, sc.compensation, interval)
+    points_new = compensated_points(new, trajectory, sc.compensation, interval)
+    # the true pose, the scan-level initial estimate and the converged placement
+    T_key_new = np.linalg.inv(key.pose) @ new.pose
+    rng = unit_rng(recipe, split, index, _PERTURBATION_STREAM)
+    T_pert = random_perturbation(pert.translation_sigma_m, pert.rotation_sigma_deg, rng)
+    T_res = random_perturbation(pert.residual_translation_sigma_m, pert.residual_rotation_sigma_deg, rng)
+    T_init, T_corr = perturbed_placement(T_key_new, T_pert)
+    T_conv, T_conv_corr = perturbed_placement(T_key_new, T_res)
+    grid = make_grid(recipe)
+    return ScanPair(
+        points_ref=points_ref, points_new=points_new, T_key_new=T_key_new, T_perturbation=T_pert, T_init=T_init,
+        T_correction=T_corr, T_residual=T_res, T_converged=T_conv, T_converged_correction=T_conv_corr,
+        grid=grid, voxelization=grid.fit(points_ref), key_scan=key, new_scan=new, scene=scene, trajectory=trajectory,
+        frame_index=int(index), sequence=sequence, keyframe_scan=k, time_s=float(key.t0),
+        speed_mps=float(np.linalg.norm(trajectory.velocity_at([key.t0])[0])), compensation=sc.compensation)
+
+
+def frame_poses(frames: dict, row: int) -> dict:
+    """The poses of row ``row`` of a scene split's frames table (``VoxelSplit.frames()``) -> dict of (4, 4).
+
+    ``T_key_new`` (true pose of the new sensor in the keyframe frame), ``T_init`` (the scan-level
+    initial estimate, ``T_key_new @ T_perturbation``), ``T_init_correction``
+    (``T_key_new @ inv(T_init)``, :attr:`ScanPair.T_correction`), ``T_residual`` and
+    ``T_converged`` (the tasks' placement, whose correction is the table's ``T_correction``).
+    """
+    T_key_new = np.linalg.inv(frames["T_world_keyframe"][row]) @ frames["T_world_new"][row]
+    T_init = T_key_new @ frames["T_perturbation"][row]
+    T_converged = np.linalg.inv(frames["T_correction"][row]) @ T_key_new
+    return {"T_key_new": T_key_new, "T_init": T_init, "T_init_correction": T_key_new @ np.linalg.inv(T_init),
+            "T_converged": T_converged, "T_residual": np.linalg.inv(T_key_new) @ T_converged}
+
+
 def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
-    """One scan pair of a sequence, cut into keyframe voxels (see the module docstring)."""
+    """One scan pair of a sequence (:func:`scan_pair`), cut into keyframe voxels (see the module docstring)."""
     from voxbench.voxels import compact_mask, eigen_axes, voxel_statistics
 
     sc, n = recipe.scene, recipe.dataset.points_per_voxel
-    sequence, k = divmod(index, sc.frames_per_sequence)
     rng = unit_rng(recipe, split, index)
-    # scene, trajectory and the two scans
-    scene, trajectory = scene_and_trajectory(recipe, split, sequence)
-    key, new = sequence_scan(recipe, split, sequence, k), sequence_scan(recipe, split, sequence, k + sc.frame_stride)
-    # place the new scan in the keyframe frame by the true pose composed with a perturbation
-    T_key_new = np.linalg.inv(key.pose) @ new.pose
-    T_pert = random_perturbation(recipe.perturbation.translation_sigma_m, recipe.perturbation.rotation_sigma_deg, rng)
-    T_init, T_corr = perturbed_placement(T_key_new, T_pert)
-    x_ref = key.points
-    x_new = new.points @ T_init[:3, :3].T + T_init[:3, 3]
-    # voxelise the keyframe, put the new scan in the same voxels
-    vox = make_grid(recipe).fit(x_ref)
+    # the two compensated scans, the true pose and the placements
+    pair = scan_pair(recipe, split, index)
+    key, new, vox = pair.key_scan, pair.new_scan, pair.voxelization
+    # the tasks' new scan where a converged solver sees it: the truth composed with the residual
+    x_ref = pair.points_ref
+    x_new = pair.points_new @ pair.T_converged[:3, :3].T + pair.T_converged[:3, 3]
+    # put the new scan in the keyframe's voxels
     vox_new = vox.assign(x_new)
     n_vox = len(vox.centers)
     s_ref = voxel_statistics(x_ref, vox.voxel_of, n_vox)
@@ -576,10 +827,9 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     keep = np.flatnonzero((s_ref.count >= recipe.grid.min_points) & (s_new.count >= recipe.grid.min_points))
     dropped = {"too_few_points": int(n_vox - len(keep))}
     frame_row = {
-        "T_correction": T_corr, "T_world_keyframe": key.pose, "T_world_new": new.pose, "T_perturbation": T_pert,
-        "time_s": recipe.scene.start_s + k / sc.scan_rate_hz,
-        "speed_mps": float(np.linalg.norm(trajectory.velocity_at([recipe.scene.start_s + k / sc.scan_rate_hz])[0])),
-        "n_voxels": len(keep), "n_dropped": dropped["too_few_points"], "sequence": sequence,
+        "T_correction": pair.T_converged_correction, "T_world_keyframe": key.pose, "T_world_new": new.pose,
+        "T_perturbation": pair.T_perturbation, "time_s": pair.time_s, "speed_mps": pair.speed_mps,
+        "n_voxels": len(keep), "n_dropped": dropped["too_few_points"], "sequence": pair.sequence,
     }
     frames = {f.name: np.asarray(frame_row[f.name], dtype=f.dtype).reshape(1, *f.concrete_shape(n)) for f in FRAME_FIELDS}
     if len(keep) == 0:
@@ -594,8 +844,8 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     i_new = sample_per_voxel(vox_new, keep, n, rng)
     p_ref = x_ref[i_ref] - mean_ref[:, None, :]
     p_new = x_new[i_new] - mean_ref[:, None, :]
-    # truth: the correction's displacement at the new points' mean
-    t_true = translation_at(T_corr, mean_new)
+    # truth: the residual correction's displacement at the new points' mean
+    t_true = translation_at(pair.T_converged_correction, mean_new)
     # causes
     remap = np.full(n_vox, -1, dtype=np.int64)
     remap[keep] = np.arange(len(keep))
@@ -606,6 +856,10 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     moving = np.concatenate([key.actor >= 0, new.actor >= 0]).astype(np.float64)
     foliage = np.isin(np.concatenate([key.semantic, new.semantic]), list(FOLIAGE_CLASS_IDS)).astype(np.float64)
     seen_again = np.isin(surface_keys(key.triangle, key.actor), surface_keys(new.triangle, new.actor)).astype(np.float64)
+    interval = 1.0 / sc.scan_rate_hz
+    smear = [scan_smear(scan, pair.scene, pair.trajectory, v, len(keep),
+                        compensation_velocity(scan, pair.trajectory, sc.compensation, interval))
+             for scan, v in ((key, v_ref), (new, v_new))]
     values = {
         "points_ref": p_ref, "points_new": p_new, "U": U, "eigvals": eigvals, "L": L,
         "mean_ref": mean_ref, "mean_new": mean_new, "cov_ref": s_ref.cov[keep], "cov_new": s_new.cov[keep],
@@ -620,8 +874,7 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
         "range_m": np.linalg.norm(mean_ref, axis=1),
         "incidence_rad": grouped_mean(key.incidence_rad, v_ref, len(keep)),
         "class_id": dominant_label(key.semantic, v_ref, len(keep), len(SEMANTIC_ID)),
-        "sweep_smear_m": np.maximum(scan_smear(key, scene, trajectory, v_ref, len(keep)),
-                                    scan_smear(new, scene, trajectory, v_new, len(keep))),
+        "sweep_smear_m": np.maximum(*smear),
     }
     fill_labels(values, recipe.dataset.bias_threshold_m)
     return Unit(finish_tasks(values, len(keep), n), frames, dropped)

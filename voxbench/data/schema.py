@@ -37,7 +37,7 @@ class Field:
 TASK_FIELDS: tuple[Field, ...] = (
     # --- what estimators see -------------------------------------------------------------
     Field("points_ref", ("N", 3), "float32", "keyframe points sampled in the voxel, voxel-local frame, m"),
-    Field("points_new", ("N", 3), "float32", "new-scan points sampled in the voxel (placed by the initial estimate), voxel-local frame, m"),
+    Field("points_new", ("N", 3), "float32", "new-scan points sampled in the voxel, voxel-local frame, m; scenes: placed where a converged solver sees them (T_keyframe_new composed with a small residual error, the frames table's T_correction undoes it)"),
     Field("U", (3, 3), "float64", "eigenvectors (columns) of the keyframe voxel covariance, eigenvalues ascending"),
     Field("eigvals", (3,), "float64", "eigenvalues of the keyframe voxel covariance, ascending, m^2"),
     Field("L", (3,), "bool", "compact-axis mask: True where axis k of U is compact (kept)"),
@@ -80,10 +80,10 @@ CAUSE_FIELDS: tuple[str, ...] = ("moving_share", "overlap", "foliage_share", "ra
                                  "sweep_smear_m")
 
 FRAME_FIELDS: tuple[Field, ...] = (
-    Field("T_correction", (4, 4), "float64", "true rigid correction: applied to the new scan as placed (keyframe frame), aligns it with the keyframe"),
-    Field("T_world_keyframe", (4, 4), "float64", "keyframe sensor pose at its reference time"),
+    Field("T_correction", (4, 4), "float64", "true rigid correction: applied to the new scan as the tasks place it (keyframe frame; scenes: T_keyframe_new @ T_residual, the converged placement), aligns it with the keyframe; t_true is its displacement at each voxel's mean_new"),
+    Field("T_world_keyframe", (4, 4), "float64", "keyframe sensor pose at its reference time (the start of its sweep, whatever the motion compensation)"),
     Field("T_world_new", (4, 4), "float64", "new-scan sensor pose at its reference time"),
-    Field("T_perturbation", (4, 4), "float64", "initial-estimate error: new scan placed by T_keyframe_new @ T_perturbation"),
+    Field("T_perturbation", (4, 4), "float64", "scan-level initial-estimate error: a scan solve starts from T_init = T_keyframe_new @ T_perturbation (T_keyframe_new = T_world_keyframe^-1 T_world_new; see voxbench.tasks.frame_poses)"),
     Field("time_s", (), "float64", "keyframe reference time, s"),
     Field("speed_mps", (), "float64", "vehicle speed at the keyframe, m/s"),
     Field("n_voxels", (), "int32", "voxel tasks kept in this frame"),
