@@ -2,8 +2,10 @@
 
 A *unit* is the smallest deterministic piece of a dataset: one object task for the
 ModelNet40-style families, one scan pair (all its voxels) for the scene family. Its
-random numbers come from ``SeedSequence(recipe seed, spawn_key=(split, index))``, so a
-dataset is the same whatever the number of workers or the order units are built in.
+random numbers come from ``SeedSequence(recipe seed, spawn_key=(split, stream, index))``,
+one stream per use (a scene's layout, its trajectory, each scan's noise, a pair's
+perturbations, the sampling), so a dataset is the same whatever the number of workers or the
+order units are built in, and a draw added in one place shifts no other.
 
 Scene family, one scan pair, top to bottom (see :func:`scan_pair` and :func:`build_scene_unit`):
 scene -> trajectory -> keyframe and new scans -> motion compensation (``scene.compensation``)
