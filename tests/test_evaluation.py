@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 from voxbench.evaluation import (
     Evaluator,
     GroupBins,
+    bootstrap_rms_ratio,
     detection_metrics,
     evaluate_prediction,
     false_alarm_tradeoff,
@@ -40,6 +41,7 @@ def test_translation_metrics_match_hand_computed_rms_median_p95():
     assert m["rms_full_x_m"] == pytest.approx(np.sqrt((0.03**2 * 2) / 4))
     assert m["rms_full_y_m"] == pytest.approx(np.sqrt((0.04**2 * 2) / 4))
     assert m["rms_full_z_m"] == pytest.approx(0.02)
+    assert m["rms_full_xy_m"] == pytest.approx(np.sqrt((0.05**2 + 0.03**2 + 0.04**2) / 4))  # horizontal norms 0.05, 0, 0.03, 0.04
     assert m["rms_full_m"] == pytest.approx(np.sqrt((0.05**2 * 2 + 0.04**2) / 4))
     assert m["rms_full_m"] ** 2 == pytest.approx(m["rms_full_x_m"] ** 2 + m["rms_full_y_m"] ** 2 + m["rms_full_z_m"] ** 2)
     assert m["median_full_m"] == pytest.approx(0.045)  # norms 0, 0.04, 0.05, 0.05
@@ -112,6 +114,44 @@ def test_group_metrics_bins_are_configurable_and_inputs_checked():
         group_metrics(make_meta().iloc[:3], bias_score=np.arange(4.0), bias_label=[0, 1, 0, 1])
     with pytest.raises(ValueError, match="give all of translation"):
         group_metrics(make_meta(), T_TRUE_VOX, T_TRUE_VOX)
+
+
+def test_bootstrap_ratio_of_identical_classes_has_a_zero_width_interval():
+    # every class has the same errors: every resample gives the same ratio, 2 / 1
+    groups = np.repeat(np.arange(5), 3)
+    a = np.tile([[0.2, 0.0], [0.0, 0.4], [0.2, 0.2]], (5, 1))
+    r = bootstrap_rms_ratio(a, a / 2, groups, np.random.default_rng(0))
+    assert r["ratio"] == pytest.approx(2.0) and r["low"] == pytest.approx(2.0) and r["high"] == pytest.approx(2.0)
+    assert (r["n_groups"], r["n_resamples"], r["confidence"]) == (5, 2000, 0.95)
+
+
+def test_bootstrap_ratio_of_two_classes_spans_the_single_class_ratios():
+    # class 7: |e_a|^2 = 1 + 1, |e_b|^2 = 2 + 2 (ratio sqrt(1/2)); class 3: 9 and 1 (ratio 3).
+    # Drawing 2 of 2 classes gives {7, 7} (p 1/4, ratio 0.707), {7, 3} (1/2, sqrt(11/5) = 1.483), {3, 3} (1/4, 3):
+    # the 2.5 % and 97.5 % percentiles are the single-class ratios, and the point ratio is sqrt(11/5)
+    a = np.array([1.0, -1.0, 3.0])
+    b = np.array([np.sqrt(2.0), np.sqrt(2.0), 1.0])
+    groups = np.array([7, 7, 3])
+    r = bootstrap_rms_ratio(a, b, groups, np.random.default_rng(1), n_resamples=4000)
+    assert r["ratio"] == pytest.approx(np.sqrt(11 / 5))
+    assert r["low"] == pytest.approx(np.sqrt(0.5)) and r["high"] == pytest.approx(3.0)
+    narrow = bootstrap_rms_ratio(a, b, groups, np.random.default_rng(1), n_resamples=4000, confidence=0.4)
+    assert narrow["low"] == narrow["high"] == pytest.approx(np.sqrt(11 / 5))  # the middle half is {7, 3}
+    # seeded: the same generator state gives the same interval
+    again = bootstrap_rms_ratio(a, b, groups, np.random.default_rng(1), n_resamples=4000, confidence=0.4)
+    assert again == narrow
+
+
+def test_bootstrap_ratio_inputs_are_checked():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="at least 2 groups"):
+        bootstrap_rms_ratio(np.ones(3), np.ones(3), np.zeros(3), rng)
+    with pytest.raises(ValueError, match="different lengths"):
+        bootstrap_rms_ratio(np.ones(3), np.ones(2), np.arange(3), rng)
+    with pytest.raises(ValueError, match="errors_b are all zero"):
+        bootstrap_rms_ratio(np.ones(3), np.zeros(3), np.arange(3), rng)
+    with pytest.raises(ValueError, match="'errors_a' has non-finite"):
+        bootstrap_rms_ratio(np.array([1.0, np.nan]), np.ones(2), np.arange(2), rng)
 
 
 def test_perfect_score_gives_auc_one_and_no_missed_detections():

@@ -153,6 +153,87 @@ def test_without_train_missing_the_leaderboard_refuses_datasets_no_checkpoint_na
         assert not net.trained and provenance.startswith("**untrained**")
 
 
+def test_quick_run_reports_axes_class_intervals_and_the_findings(quick_run):
+    readme, out, _ = quick_run
+    text = readme.read_text()
+    df = pd.read_csv(out / "results.csv")
+    xy = df[(df.metric == "rms_full_xy_m") & (df.estimator == "mean_d2d")]
+    assert set(xy["dataset"]) == {"modelnet40-uniform-mini", "modelnet40-lidar-mini", "forest-mini"}
+    ratios = df[df.kind == "class_bootstrap"]
+    assert set(ratios["dataset"]) == {"modelnet40-uniform-mini", "modelnet40-lidar-mini"}  # object datasets only
+    assert set(ratios["metric"]) == {"rms_ratio_norm", "rms_ratio_horizontal"}
+    assert set(ratios["estimator"]) == {"mean_d2d_sampled / pointnet", "mean_d2d / pointnet"}
+    assert (ratios["ci_low"] <= ratios["value"] + 1e-12).all() and (ratios["value"] <= ratios["ci_high"] + 1e-12).all()
+    for dataset, d2d in (("modelnet40-lidar-mini", "mean_d2d_sampled"), ("modelnet40-uniform-mini", "mean_d2d")):
+        rms = {e: df[(df.dataset == dataset) & (df.estimator == e) & (df.metric == "rms_full_m")]["value"].item()
+               for e in (d2d, "pointnet")}
+        row = ratios[(ratios.dataset == dataset) & (ratios.estimator == f"{d2d} / pointnet") & (ratios.metric == "rms_ratio_norm")]
+        assert row["value"].item() == pytest.approx(rms[d2d] / rms["pointnet"])
+    for heading in ("RMS horizontal (x, y)", "RMS z", "D2D / PointNet on the object datasets",
+                    "Finding (a), on uniform samples", "Finding (b), on shadowed objects the DNN beats D2D"):
+        assert heading in text
+
+
+def _object_results(family: str, low: float, high: float):
+    from voxbench.leaderboard import DatasetResults, RATIO_AXES, RATIO_D2D
+
+    r = DatasetResults("objects", "voxbench/objects-v0", "h", 10, 0.1, family=family)
+    r.ratios = {(d, a): {"ratio": (low + high) / 2, "low": low, "high": high, "n_groups": 4, "n_resamples": 2000,
+                         "confidence": 0.95, "rms_d2d_m": 0.2, "rms_pointnet_m": 0.1}
+                for d in RATIO_D2D for a in RATIO_AXES}
+    return r
+
+
+def test_finding_sentences_are_decided_by_the_class_intervals():
+    from voxbench.leaderboard import finding_sentences
+
+    (b_holds,) = finding_sentences([_object_results("modelnet-lidar", 1.2, 1.5)])
+    assert b_holds.startswith("Finding (b), on shadowed objects the DNN beats D2D (paper: DNN 5.82 vs D2D 15.29 cm, "
+                              "D2D / DNN 2.63), on objects (4 classes)")
+    assert "1.35 (95% interval 1.20 - 1.50) on the norm error: **holds**" in b_holds and "does not hold" not in b_holds
+    (b_fails,) = finding_sentences([_object_results("modelnet-lidar", 0.95, 1.5)])
+    assert b_fails.count("**does not hold**") == 4 and "**holds**" not in b_fails
+    (a_holds,) = finding_sentences([_object_results("modelnet-uniform", 0.95, 1.5)])  # D2D not clearly worse
+    assert a_holds.startswith("Finding (a)") and a_holds.count("**holds**") == 4
+    (a_fails,) = finding_sentences([_object_results("modelnet-uniform", 1.05, 1.5)])  # the DNN clearly better
+    assert a_fails.count("**does not hold**") == 4
+    assert finding_sentences([_object_results("scene", 1.2, 1.5)]) == []
+
+
+def test_class_ratios_compare_d2d_and_pointnet_errors_on_the_norm_and_horizontally():
+    from voxbench.estimators import Prediction
+    from voxbench.leaderboard import class_ratios
+
+    t = np.zeros((4, 3))
+    net = Prediction(translation=np.array([[0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.1, 0.0, 0.0], [0.0, 0.0, 0.3]]))
+    d2d = Prediction(translation=np.array([[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [0.2, 0.0, 0.0], [0.0, 0.2, 0.0]]))
+    preds = {"pointnet": net, "mean_d2d": d2d, "mean_d2d_sampled": d2d}
+    out = class_ratios(preds, {"t_true": t, "class_id": np.array([0, 0, 1, 1])}, np.random.default_rng(0), n_resamples=500)
+    norm, horizontal = out[("mean_d2d", "norm")], out[("mean_d2d_sampled", "horizontal")]
+    assert norm["ratio"] == pytest.approx(np.sqrt(0.16 / 0.12)) and norm["rms_pointnet_m"] == pytest.approx(np.sqrt(0.12 / 4))
+    assert horizontal["ratio"] == pytest.approx(np.sqrt(0.16 / 0.03))  # the z error of the network does not count
+    # class 0 alone: ratio 2 on both; class 1 alone: sqrt(0.08 / 0.1) on the norm, sqrt(0.08 / 0.01) horizontally
+    assert norm["low"] == pytest.approx(np.sqrt(0.8)) and norm["high"] == pytest.approx(2.0)
+    assert horizontal["low"] == pytest.approx(2.0) and horizontal["high"] == pytest.approx(np.sqrt(8.0))
+
+
+def test_table_i_axes_gives_norm_horizontal_and_per_axis_rms_per_dataset_and_estimator():
+    from voxbench.evaluation import translation_metrics
+    from voxbench.leaderboard import DatasetResults, table_i_axes
+
+    e = np.array([[0.03, 0.04, 0.12], [0.0, 0.0, 0.0]])
+    U, L = np.repeat(np.eye(3)[None], 2, axis=0), np.ones((2, 3), bool)
+    r = DatasetResults("d", "voxbench/d-v0", "h", 2, 0.0)
+    r.translation = {"mean_d2d": translation_metrics(e, np.zeros((2, 3)), U, L),
+                     "oracle": translation_metrics(np.zeros((2, 3)), np.zeros((2, 3)), U, L)}
+    table = table_i_axes([r], []).set_index("estimator")
+    row = table.loc["mean_d2d"]
+    assert row["RMS norm"] == pytest.approx(100 * 0.13 / np.sqrt(2), abs=0.005)
+    assert row["RMS horizontal (x, y)"] == pytest.approx(100 * 0.05 / np.sqrt(2), abs=0.005)
+    assert row["RMS z"] == pytest.approx(100 * 0.12 / np.sqrt(2), abs=0.005)
+    assert list(table.index) == ["mean_d2d", "oracle (not ranked)"] and table.loc["oracle (not ranked)", "RMS x"] == 0.0
+
+
 def test_table_i_puts_the_oracle_apart():
     from voxbench.leaderboard import DatasetResults
 

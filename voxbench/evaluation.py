@@ -6,7 +6,8 @@ scalar metrics from :meth:`Evaluator.eval`, as OGB's evaluators do. The function
 calls are public too, for tables and plots:
 
 - translation: :func:`translation_error_table` (one row per voxel), :func:`translation_metrics`,
-  :func:`group_metrics` (a tidy table by class, range band and cause);
+  :func:`group_metrics` (a tidy table by class, range band and cause), :func:`bootstrap_rms_ratio`
+  (a ratio of two estimators' RMS errors with a bootstrap interval over groups, e.g. object classes);
 - detection: :func:`roc_table`, :func:`tpr_at_fpr`, :func:`false_alarm_tradeoff`, :func:`detection_metrics`
   (ROC, AUC and AP from scikit-learn);
 - registration: :func:`pose_errors`, :func:`nees`, :func:`frame_error_table`, :func:`trajectory_metrics`,
@@ -38,6 +39,7 @@ DEFAULT_FPR_TARGETS: tuple[float, ...] = (0.01, 0.05)
 DEFAULT_FALSE_ALARM_RATE = 0.05
 DEFAULT_SIGMA_BOUND = 2.0
 DEFAULT_RANGE_BINS_M: tuple[float, ...] = (0.0, 10.0, 20.0, 40.0, np.inf)
+DEFAULT_BOOTSTRAP_RESAMPLES = 2000
 
 
 # --------------------------------------------------------------------------------------
@@ -107,13 +109,14 @@ def translation_error_table(translation, t_true, U, L) -> pd.DataFrame:
 
 
 def _summarise_errors(errors: pd.DataFrame) -> dict[str, float]:
-    """RMS (norm and x, y, z), median and p95 of the full and compact error norms."""
+    """RMS (norm, x, y, z and horizontal x-y), median and p95 of the full and compact error norms."""
     out = {
         "n": int(len(errors)),
         "rms_full_m": float(np.sqrt(np.mean(errors["err_full_m"].to_numpy() ** 2))),
         "rms_full_x_m": float(np.sqrt(np.mean(errors["err_x_m"].to_numpy() ** 2))),
         "rms_full_y_m": float(np.sqrt(np.mean(errors["err_y_m"].to_numpy() ** 2))),
         "rms_full_z_m": float(np.sqrt(np.mean(errors["err_z_m"].to_numpy() ** 2))),
+        "rms_full_xy_m": float(np.sqrt(np.mean(errors["err_x_m"].to_numpy() ** 2 + errors["err_y_m"].to_numpy() ** 2))),
         "median_full_m": float(np.median(errors["err_full_m"])),
         "p95_full_m": float(np.percentile(errors["err_full_m"], 95)),
         "rms_compact_m": float(np.sqrt(np.mean(errors["err_compact_m"].to_numpy() ** 2))),
@@ -127,7 +130,8 @@ def translation_metrics(translation, t_true, U, L) -> dict[str, float]:
     """Per-voxel translation error metrics (the paper's Table I, in metres).
 
     translation, t_true: (B, 3) float64, keyframe frame, m; U: (B, 3, 3); L: (B, 3) bool.
-    Returns ``n``, ``rms_full_m`` = sqrt(mean |e|^2), ``rms_full_{x,y,z}_m``, ``median_full_m``,
+    Returns ``n``, ``rms_full_m`` = sqrt(mean |e|^2), ``rms_full_{x,y,z}_m``, ``rms_full_xy_m`` =
+    sqrt(mean(e_x^2 + e_y^2)) (horizontal, keyframe frame, z up), ``median_full_m``,
     ``p95_full_m`` of ``|e|`` with ``e = translation - t_true``, and ``rms_compact_m``,
     ``median_compact_m``, ``p95_compact_m`` of ``|L U^T e|``.
     """
@@ -228,6 +232,56 @@ def group_metrics(
                 row["ap"] = float(average_precision_score(labels, sub["bias_score"])) if both else np.nan
             rows.append(row)
     return pd.DataFrame(rows)
+
+
+def bootstrap_rms_ratio(
+    errors_a,
+    errors_b,
+    groups,
+    rng: np.random.Generator,
+    *,
+    n_resamples: int = DEFAULT_BOOTSTRAP_RESAMPLES,
+    confidence: float = 0.95,
+) -> dict[str, float]:
+    """RMS(a) / RMS(b) over the same tasks, with a percentile bootstrap interval that resamples groups.
+
+    errors_a, errors_b: (B,) or (B, d) float per-task errors of two estimators (m; e.g. ``e[:, :2]``
+    for the horizontal error), the squared norm of each row counted; groups: (B,) int group of
+    each task (``class_id`` for object datasets). The ratio is ``sqrt(sum |e_a|^2 / sum |e_b|^2)``.
+    Each of ``n_resamples`` resamples draws the K groups present K times with replacement (a
+    group drawn twice counts its tasks twice) and recomputes the ratio over the drawn tasks; the
+    interval is the ``(1 - confidence) / 2`` and ``(1 + confidence) / 2`` percentiles of those
+    ratios (numpy's linear interpolation). Randomness only from ``rng``. Tasks of one group move
+    together, so the interval reflects how much the ratio depends on which classes were drawn.
+
+    Returns ``ratio``, ``low``, ``high``, ``n_groups`` (K), ``n_resamples``, ``confidence``.
+    Raises ValueError when the inputs disagree in length, K < 2, or ``errors_b`` is all zero.
+    """
+    a = _array(errors_a, "errors_a", (None,) if np.ndim(errors_a) == 1 else (None, None))
+    b = _array(errors_b, "errors_b", (None,) if np.ndim(errors_b) == 1 else (None, None))
+    g = np.asarray(groups)
+    if g.ndim != 1:
+        raise ValueError(f"evaluation: input 'groups' has shape {g.shape}, expected (n,)")
+    _same_length(errors_a=a, errors_b=b, groups=g)
+    if n_resamples < 1 or not 0 < confidence < 1:
+        raise ValueError(f"bootstrap_rms_ratio: need n_resamples >= 1 and 0 < confidence < 1, got {n_resamples}, {confidence}")
+    sq_a = (a.reshape(len(a), -1) ** 2).sum(axis=1)
+    sq_b = (b.reshape(len(b), -1) ** 2).sum(axis=1)
+    _, group_of = np.unique(g, return_inverse=True)
+    k = int(group_of.max()) + 1
+    if k < 2:
+        raise ValueError(f"bootstrap_rms_ratio: need at least 2 groups to resample, got {k}")
+    sum_a = np.bincount(group_of, weights=sq_a, minlength=k)  # (K,) per-group sums of squared errors
+    sum_b = np.bincount(group_of, weights=sq_b, minlength=k)
+    if sum_b.sum() == 0:
+        raise ValueError("bootstrap_rms_ratio: errors_b are all zero; the ratio is undefined")
+    draws = rng.multinomial(k, np.full(k, 1.0 / k), size=n_resamples)  # (R, K) times each group is drawn
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = np.sqrt((draws @ sum_a) / (draws @ sum_b))  # the task counts cancel in RMS_a / RMS_b
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(ratios, [tail, 100 - tail])
+    return {"ratio": float(np.sqrt(sum_a.sum() / sum_b.sum())), "low": float(low), "high": float(high),
+            "n_groups": k, "n_resamples": int(n_resamples), "confidence": float(confidence)}
 
 
 # --------------------------------------------------------------------------------------

@@ -34,6 +34,19 @@ TRANSLATION_ROWS: tuple[str, ...] = ("mean_d2d", "mean_d2d_sampled", "prior", "p
 DETECTOR_ROWS: tuple[str, ...] = ("hybrid_filter", "sigma2")
 # The paper's Table I (cm): per-voxel RMS of the DNN and of D2D.
 PAPER_TABLE_I = {"modelnet40-uniform": (5.48, 3.61), "modelnet40-lidar": (5.82, 15.29), "kitti": (9.79, 14.04)}
+# The paper's findings on the object datasets, by dataset family: (letter, claim, PAPER_TABLE_I key, holds(low, high)).
+# The ratio tested is RMS(D2D) / RMS(DNN) with its class-bootstrap interval: (a) holds unless the
+# interval lies above 1 (the DNN clearly better), (b) holds when it lies above 1.
+FINDINGS = {
+    "modelnet-uniform": ("a", "on uniform samples D2D is about as good as or better than the DNN", "modelnet40-uniform",
+                         lambda low, high: low <= 1.0),
+    "modelnet-lidar": ("b", "on shadowed objects the DNN beats D2D", "modelnet40-lidar", lambda low, high: low > 1.0),
+}
+FINDING_RULES = {"a": "the interval's lower end is at most 1", "b": "the interval's lower end is above 1"}
+# The D2D estimates and error axes of the ratio (x, y, z: keyframe frame, z up).
+RATIO_D2D = {"mean_d2d_sampled": "D2D from the same N points", "mean_d2d": "D2D from all points"}
+RATIO_AXES = {"norm": [0, 1, 2], "horizontal": [0, 1]}
+BOOTSTRAP_SEED = 0
 # The paper's Table II (cm): RMS forward error, no rejection / 2-sigma / 2-sigma + DNN.
 PAPER_TABLE_II = {"city": (1.47, 1.32, 1.34), "forest": (5.09, 4.63, 4.45), "residential": (3.70, 2.75, 2.60)}
 SUBMISSION_FILES = ("record.json", "predictions.npz")
@@ -164,10 +177,39 @@ class DatasetResults:
     provenance: dict = field(default_factory=dict)  # estimator -> text
     curves: dict = field(default_factory=dict)  # detector -> (fpr, tpr)
     arrays: dict = field(default_factory=dict)  # for plots
+    family: str = ""  # the recipe's dataset family (modelnet-uniform, modelnet-lidar, scene)
+    ratios: dict = field(default_factory=dict)  # (D2D estimator, axes) -> bootstrap_rms_ratio dict (+ rms_d2d_m, rms_pointnet_m)
 
 
 def _truth(split) -> dict:
-    return split.arrays(["t_true", "U", "L", "bias_label", "err_full_compact", "d2d_full", "frame"])
+    return split.arrays(["t_true", "U", "L", "bias_label", "err_full_compact", "d2d_full", "frame", "class_id"])
+
+
+def class_ratios(preds: dict[str, Prediction], truth: dict, rng: np.random.Generator,
+                 n_resamples: int = ev.DEFAULT_BOOTSTRAP_RESAMPLES) -> dict:
+    """RMS(D2D) / RMS(PointNet) with a 95 % bootstrap interval over object classes (``class_id``).
+
+    For each D2D estimator of :data:`RATIO_D2D` (from the same N points, from all points) and each
+    of :data:`RATIO_AXES` (the error norm; the horizontal x-y error), :func:`voxbench.evaluation.bootstrap_rms_ratio`
+    of the two estimators' errors ``x - t_true``, plus their RMS (m) as ``rms_d2d_m`` and
+    ``rms_pointnet_m``. A ratio above 1 means the PointNet is the more accurate.
+    Returns {(D2D estimator, axes): dict}.
+    """
+    e_net = preds["pointnet"].translation - truth["t_true"]
+    out = {}
+    for d2d_name in RATIO_D2D:
+        e_d2d = preds[d2d_name].translation - truth["t_true"]
+        for axes, cols in RATIO_AXES.items():
+            r = ev.bootstrap_rms_ratio(e_d2d[:, cols], e_net[:, cols], truth["class_id"], rng, n_resamples=n_resamples)
+            r["rms_d2d_m"] = float(np.sqrt(np.mean(np.sum(e_d2d[:, cols] ** 2, axis=1))))
+            r["rms_pointnet_m"] = float(np.sqrt(np.mean(np.sum(e_net[:, cols] ** 2, axis=1))))
+            out[(d2d_name, axes)] = r
+    return out
+
+
+def _ratio_items(r: DatasetResults):
+    """The ((D2D estimator, axes), ratio dict) pairs of a dataset's results (none when only a note)."""
+    return [(k, v) for k, v in r.ratios.items() if k != "note"]
 
 
 def score_dataset(name: str, path: Path, *, quick: bool, checkpoints: Path, train_missing: bool | None = None,
@@ -180,7 +222,8 @@ def score_dataset(name: str, path: Path, *, quick: bool, checkpoints: Path, trai
     with open_dataset(path) as ds:
         test = ds["test"]
         truth = _truth(test)
-        res = DatasetResults(name, ds.metadata["dataset_id"], ds.content_hash, len(test), float(truth["bias_label"].mean()))
+        res = DatasetResults(name, ds.metadata["dataset_id"], ds.content_hash, len(test), float(truth["bias_label"].mean()),
+                             family=str(ds.metadata.get("family", "")))
         preds: dict[str, Prediction] = {}
         preds["mean_d2d"] = predict_split(load(BASELINES / "mean_d2d"), test)
         preds["mean_d2d_sampled"] = predict_split(load(BASELINES / "mean_d2d", source="d2d_sampled"), test)
@@ -208,6 +251,11 @@ def score_dataset(name: str, path: Path, *, quick: bool, checkpoints: Path, trai
                     res.curves[est_name] = (roc["fpr"].to_numpy(), roc["tpr"].to_numpy())
                 except ValueError as exc:  # one class only (e.g. a tiny unbiased split)
                     res.detection[est_name] = {"note": str(exc)}
+        if res.family in FINDINGS:  # the object datasets: the paper's D2D / DNN ratio, with an interval over classes
+            try:
+                res.ratios = class_ratios(preds, truth, np.random.default_rng(BOOTSTRAP_SEED))
+            except ValueError as exc:  # e.g. a test split of one class
+                res.ratios = {"note": str(exc)}
         meta = test.to_dataframe()
         res.by_cause = ev.group_metrics(meta, preds["pointnet"].translation, truth["t_true"], truth["U"], truth["L"],
                                         bias_score=preds["hybrid_filter"].bias_score, bias_label=truth["bias_label"])
@@ -272,7 +320,12 @@ def _cm(v) -> float:
 
 
 def results_frame(results: list[DatasetResults], submissions: list[dict]) -> pd.DataFrame:
-    """One tidy row per (dataset, estimator, metric): the content of results.csv."""
+    """One tidy row per (dataset, estimator, metric): the content of results.csv.
+
+    Translation metrics include ``rms_full_xy_m`` (horizontal) and ``rms_full_{x,y,z}_m``; the object
+    datasets' D2D / PointNet ratios are rows of kind ``class_bootstrap`` (estimator
+    ``"<D2D estimator> / pointnet"``, metric ``rms_ratio_norm`` / ``rms_ratio_horizontal``) whose
+    ``ci_low`` and ``ci_high`` columns hold the 95 % class-bootstrap interval (empty elsewhere)."""
     rows = []
     for r in results:
         for kind, table in (("translation", r.translation), ("detection", r.detection), ("registration", r.registration)):
@@ -281,13 +334,18 @@ def results_frame(results: list[DatasetResults], submissions: list[dict]) -> pd.
                     if isinstance(value, (int, float, np.floating, np.integer)):
                         rows.append({"dataset": r.name, "dataset_id": r.dataset_id, "content_hash": r.content_hash,
                                      "kind": kind, "estimator": est, "metric": metric, "value": float(value)})
+        for (d2d_name, axes), m in _ratio_items(r):
+            rows.append({"dataset": r.name, "dataset_id": r.dataset_id, "content_hash": r.content_hash,
+                         "kind": "class_bootstrap", "estimator": f"{d2d_name} / pointnet", "metric": f"rms_ratio_{axes}",
+                         "value": m["ratio"], "ci_low": m["low"], "ci_high": m["high"]})
     for s in submissions:
         if s.get("metrics"):
             for metric, value in s["metrics"].items():
                 if isinstance(value, (int, float)):
                     rows.append({"dataset": s["dataset"], "dataset_id": s["dataset_id"], "content_hash": s["content_hash"],
                                  "kind": "submission", "estimator": s["name"], "metric": metric, "value": float(value)})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=["dataset", "dataset_id", "content_hash", "kind", "estimator", "metric", "value",
+                                       "ci_low", "ci_high"])
 
 
 def table_i(results: list[DatasetResults], submissions: list[dict], key: str) -> pd.DataFrame:
@@ -303,6 +361,74 @@ def table_i(results: list[DatasetResults], submissions: list[dict], key: str) ->
                 table.loc[s["name"], r.name] = _cm(s["metrics"][key])
     table.index = [f"{n} (not ranked)" if n == "oracle" else n for n in table.index]
     return table.dropna(how="all")
+
+
+# Table I's columns: (header, metric key of voxbench.evaluation.translation_metrics)
+TABLE_I_COLUMNS = (("RMS norm", "rms_full_m"), ("RMS horizontal (x, y)", "rms_full_xy_m"), ("RMS x", "rms_full_x_m"),
+                   ("RMS y", "rms_full_y_m"), ("RMS z", "rms_full_z_m"), ("RMS compact", "rms_compact_m"))
+
+
+def table_i_axes(results: list[DatasetResults], submissions: list[dict]) -> pd.DataFrame:
+    """Table I per dataset and estimator (cm): RMS of the error norm, horizontal (x, y), per axis, compact."""
+    rows = []
+    for r in results:
+        entries = [(est, r.translation[est]) for est in TRANSLATION_ROWS if est in r.translation]
+        entries += [(s["name"], s["metrics"]) for s in submissions
+                    if s.get("metrics") and s["dataset"] == r.name and "rms_full_m" in s["metrics"]]
+        entries += [("oracle", r.translation["oracle"])] if "oracle" in r.translation else []
+        for est, m in entries:
+            rows.append({"dataset": r.name, "estimator": f"{est} (not ranked)" if est == "oracle" else est,
+                         **{head: _cm(m[key]) if key in m else np.nan for head, key in TABLE_I_COLUMNS}})
+    return pd.DataFrame(rows)
+
+
+def ratio_rows(results: list[DatasetResults]) -> pd.DataFrame:
+    """The D2D / PointNet RMS ratios of the object datasets with their 95 % class-bootstrap intervals."""
+    rows = []
+    for r in results:
+        if "note" in r.ratios:
+            rows.append({"dataset": r.name, "D2D": "-", "axes": "-", "note": r.ratios["note"]})
+        for (d2d_name, axes), m in _ratio_items(r):
+            rows.append({"dataset": r.name, "D2D": RATIO_D2D[d2d_name], "axes": axes,
+                         "D2D RMS (cm)": _cm(m["rms_d2d_m"]), "PointNet RMS (cm)": _cm(m["rms_pointnet_m"]),
+                         "D2D / PointNet": round(m["ratio"], 2),
+                         f"{m['confidence']:.0%} interval": f"{m['low']:.2f} - {m['high']:.2f}",
+                         "classes": m["n_groups"]})
+    return pd.DataFrame(rows)
+
+
+def _verdict(holds: bool) -> str:
+    return "**holds**" if holds else "**does not hold**"
+
+
+def finding_sentences(results: list[DatasetResults]) -> list[str]:
+    """One sentence per object dataset: whether the paper's finding (a) or (b) holds here, from its ratios.
+
+    Each ratio RMS(D2D) / RMS(PointNet) is judged by its class-bootstrap interval (:data:`FINDINGS`):
+    with D2D from the same N points (the paper's comparison) and from all points, on the error norm
+    and on the horizontal error.
+    """
+    out = []
+    for r in results:
+        if r.family not in FINDINGS or not r.ratios:
+            continue
+        letter, claim, paper_key, holds = FINDINGS[r.family]
+        dnn, d2d = PAPER_TABLE_I[paper_key]
+        head = f"Finding ({letter}), {claim} (paper: DNN {dnn} vs D2D {d2d} cm, D2D / DNN {d2d / dnn:.2f})"
+        if "note" in r.ratios:
+            out.append(f"{head}: cannot be judged on {r.name}: {r.ratios['note']}.")
+            continue
+        parts = []
+        for d2d_name, label in RATIO_D2D.items():
+            verdicts = []
+            for axes in RATIO_AXES:
+                m = r.ratios[(d2d_name, axes)]
+                verdicts.append(f"{m['ratio']:.2f} ({m['confidence']:.0%} interval {m['low']:.2f} - {m['high']:.2f}) "
+                                f"on the {axes} error: {_verdict(holds(m['low'], m['high']))}")
+            parts.append(f"with {label}, D2D / PointNet RMS is " + "; ".join(verdicts))
+        out.append(f"{head}, on {r.name} ({r.ratios[next(iter(r.ratios))]['n_groups']} classes): " + "; ".join(parts)
+                   + f". It holds when {FINDING_RULES[letter]}.")
+    return out
 
 
 def roc_rows(results: list[DatasetResults]) -> pd.DataFrame:
@@ -597,19 +723,30 @@ def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quic
         "",
         "## Table I analog: per-voxel RMS translation error (cm)",
         "",
-        "Full error `|x - t_true|`; `mean_d2d` is the D2D estimate from all of the voxel's points (what a D2D solver uses: "
-        "its error is bias), `mean_d2d_sampled` from the N points the learned estimators see; `prior` predicts the "
-        "training set's mean translation: an estimator that does not beat it has learned the motion prior, not geometry.",
+        "Error `e = x - t_true` (keyframe frame, z up): RMS of its norm, of its horizontal part `(e_x, e_y)`, per axis, "
+        "and compact `|L U^T e|` (ambiguous axes masked). `mean_d2d` is the D2D estimate from all of the voxel's points "
+        "(what a D2D solver uses: its error is bias), `mean_d2d_sampled` from the N points the learned estimators see "
+        "(the paper's D2D); `prior` predicts the training set's mean translation: an estimator that does not beat it, "
+        "axis by axis, has learned the motion prior, not geometry.",
         "",
-        _md(table_i(results, submissions, "rms_full_m"), index=True),
+        _md(table_i_axes(results, submissions)),
         "",
-        "Compact error `|L U^T (x - t_true)|` (ambiguous axes masked):",
+        "Compact error `|L U^T (x - t_true)|` by dataset:",
         "",
         _md(table_i(results, submissions, "rms_compact_m"), index=True),
         "",
         f"Paper (Table I, cm, DNN / D2D): uniform {PAPER_TABLE_I['modelnet40-uniform']}, "
         f"shadowed {PAPER_TABLE_I['modelnet40-lidar']}, KITTI {PAPER_TABLE_I['kitti']}.",
         "",
+        "### D2D / PointNet on the object datasets, with intervals over object classes",
+        "",
+        f"RMS(D2D) / RMS(PointNet) over the test tasks (above 1: the PointNet is more accurate); the interval is a "
+        f"percentile bootstrap that resamples the object classes (`class_id`) with replacement, "
+        f"{ev.DEFAULT_BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED} (`voxbench.evaluation.bootstrap_rms_ratio`).",
+        "",
+        _md(ratio_rows(results)),
+        "",
+        *[line for sentence in finding_sentences(results) for line in (sentence, "")],
         "## Bias detection",
         "",
         "A voxel is biased when `|L U^T (d2d_full - t_true)| > 5 cm`. `hybrid_filter` scores the monitor statistic "
