@@ -345,7 +345,8 @@ def body_truth(trajectory, points: np.ndarray, times_s: np.ndarray, t_ref_s: flo
     body at the start of its sweep and the other at the end).
     """
     T_ref = trajectory.pose_at(np.array([float(t_ref_s)]))[0]
-    T_hit = trajectory.pose_at(np.asarray(times_s, dtype=np.float64))
+    unique, which = np.unique(np.asarray(times_s, dtype=np.float64), return_inverse=True)  # a time per column
+    T_hit = trajectory.pose_at(unique)[which.reshape(-1)]
     # T(t_ref) T(tau)^-1 p = R_ref R_tau^T (p - t_tau) + t_ref
     local = np.einsum("pji,pj->pi", T_hit[:, :3, :3], points - T_hit[:, :3, 3])
     at_ref = local @ T_ref[:3, :3].T + T_ref[:3, 3]

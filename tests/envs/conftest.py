@@ -80,7 +80,7 @@ def make_frame(rng: np.random.Generator, n_voxels: int, *, bias_m: float = 0.3, 
         "bias_label": d2d.bias_label(d2d_full, t_true, U, L, 0.05),
         "moving_share": rng.random(V), "overlap": rng.random(V), "foliage_share": rng.random(V),
         "range_m": np.linalg.norm(mean_ref, axis=1), "incidence_rad": rng.uniform(0, 1.5, V),
-        "class_id": rng.integers(0, 5, V),
+        "class_id": rng.integers(0, 5, V), "sweep_smear_m": rng.uniform(0, 0.1, V),
     }
     return {f.name: np.asarray(values[f.name]).astype(f.dtype) for f in TASK_FIELDS}, T_corr
 
