@@ -44,12 +44,13 @@ def random_rotations(rng, n) -> np.ndarray:
     return q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
 
 
-def synthetic_voxels(rng, n=200, *, planar_share=0.5, T=T_TRUE, noise=False) -> tuple[ScanVoxels, dict]:
+def synthetic_voxels(rng, n=200, *, planar_share=0.5, T=T_TRUE, noise=False, noise_scale=1.0) -> tuple[ScanVoxels, dict]:
     """A scan pair of n voxels: planes (one compact axis, the normal) and blobs (all compact).
 
     The keyframe means lie 5..30 m from the origin; the new means are the keyframe means
     moved by the inverse of T, so that T aligns the new scan with the keyframe. With
-    ``noise`` both means get the noise of a mean of COUNT points (the solver's model).
+    ``noise`` both means get the noise of a mean of COUNT points (the solver's model), times
+    ``noise_scale`` (1: the model holds exactly).
     """
     az = rng.uniform(-np.pi, np.pi, n)
     rng_m = rng.uniform(5.0, 30.0, n)
@@ -64,8 +65,8 @@ def synthetic_voxels(rng, n=200, *, planar_share=0.5, T=T_TRUE, noise=False) -> 
     cov_new = R.T @ cov_ref @ R
     truth = {"mean_ref": mean_ref.copy(), "planar": planar}
     if noise:
-        chol_ref = np.linalg.cholesky(cov_ref / COUNT)
-        chol_new = np.linalg.cholesky(cov_new / COUNT)
+        chol_ref = noise_scale * np.linalg.cholesky(cov_ref / COUNT)
+        chol_new = noise_scale * np.linalg.cholesky(cov_new / COUNT)
         mean_ref = mean_ref + np.einsum("vij,vj->vi", chol_ref, rng.normal(size=(n, 3)))
         mean_new = mean_new + np.einsum("vij,vj->vi", chol_new, rng.normal(size=(n, 3)))
     counts = np.full(n, COUNT)
@@ -231,6 +232,35 @@ def test_solver_covariance_is_consistent_nees_near_degrees_of_freedom():
     # mean of 300 chi-square(6) values: 6 +- 0.2 (one sd)
     assert abs(n6.mean() - 6.0) < 0.8
     assert abs(n3.mean() - 3.0) < 0.6
+
+
+def nees_of_draws(rng, trials: int, noise_scale: float, n_voxels: int = 200):
+    """Mean NEES (ICET, sandwich) over ``trials`` fresh draws, and the draws' mean covariances."""
+    T_est, icet, sandwich = [], [], []
+    for _ in range(trials):
+        vox, _ = synthetic_voxels(np.random.default_rng(rng.integers(1 << 62)), n=n_voxels, noise=True, noise_scale=noise_scale)
+        sol = solve_scan(vox)
+        T_est.append(sol.T)
+        icet.append(sol.covariance)
+        sandwich.append(sol.covariance_sandwich)
+    e = pose_errors(np.array(T_est), np.repeat(T_TRUE[None], trials, axis=0))
+    return nees(e, np.array(icet))[0].mean(), nees(e, np.array(sandwich))[0].mean(), np.mean(icet, 0), np.mean(sandwich, 0)
+
+
+def test_sandwich_covariance_equals_icets_when_the_residuals_follow_the_model():
+    n_icet, n_sandwich, icet, sandwich = nees_of_draws(np.random.default_rng(20), 300, noise_scale=1.0)
+    # on average the sandwich is ICET's covariance (standard deviations within 3 %)
+    assert np.allclose(np.sqrt(np.diag(sandwich)), np.sqrt(np.diag(icet)), rtol=0.03)
+    # both honest: the mean of 300 chi-square(6) is 6 +- 0.2. The sandwich is itself estimated from
+    # the draw's residuals (~400 rows), and E[e^T S^-1 e] > 6 for a noisy S (Jensen): measured 7.0
+    assert abs(n_icet - 6.0) < 0.8 and 5.5 < n_sandwich < 7.8
+
+
+def test_sandwich_covariance_stays_honest_when_the_noise_is_twice_the_model():
+    n_icet, n_sandwich, icet, sandwich = nees_of_draws(np.random.default_rng(21), 200, noise_scale=2.0)
+    assert abs(n_icet - 24.0) < 4.0  # ICET's covariance is 4x too small: NEES 4 x 6
+    assert 5.5 < n_sandwich < 7.8  # the residuals say how large the noise is: as honest as above
+    assert np.allclose(np.sqrt(np.diag(sandwich)), 2 * np.sqrt(np.diag(icet)), rtol=0.03)
 
 
 def visible_batch(vox: ScanVoxels, rng) -> SimpleNamespace:

@@ -143,13 +143,27 @@ class ScanVoxels:
 class ScanSolution:
     """A solved frame.
 
-    T: (4, 4) float64 correction, keyframe frame: ``R x + t`` moves the new scan onto the keyframe;
-    covariance: (6, 6) float64 predicted covariance of ``(tx, ty, tz, rx, ry, rz)``, m and rad
-    (0 along ``dropped_directions``); kept: (V,) bool voxels used in the final solve;
-    iterations: Gauss-Newton iterations of the final solve; dropped_directions: (6, k) float64
-    unit columns, parameter directions left unconstrained by the condition check (k = 0..6);
-    preliminary_T: (4, 4) the solution before the voxel filter (= T without a filter);
-    converged: whether the last update fell below ``tol``.
+    T: (4, 4) float64. From :func:`solve_scan`: the correction, keyframe frame, ``R x + t`` moves the
+    new scan as placed onto the keyframe. From :func:`solve_scan_points` and
+    :func:`register_scan_pair`: the pose of the new sensor in the keyframe frame (maps new-sensor
+    points to the keyframe; compare with ``T_key_new``).
+    covariance: (6, 6) float64 predicted (ICET) covariance ``(H^T W H)^-1`` of ``(tx, ty, tz, rx, ry, rz)``,
+    m and rad: ``t`` of ``T`` and a rotation ``Exp(r) R`` in the keyframe frame (the errors of
+    :func:`voxbench.evaluation.pose_errors`); 0 along ``dropped_directions``; NaN when ``failure``.
+    kept: (V,) bool voxels used in the final solve (:func:`solve_scan_points`: V keyframe voxels);
+    iterations: Gauss-Newton steps of the final solve (:func:`solve_scan_points`: of the whole solve);
+    dropped_directions: (6, k) float64 unit columns, parameter directions left unconstrained by the
+    condition check (k = 0..6); preliminary_T: (4, 4) the solution when the voxel filter ran (= T
+    without a filter); converged: whether the last update fell below ``tol`` (False on failure).
+    covariance_sandwich: (6, 6) float64 robust covariance from the residuals at convergence,
+    ``(H^T W H)^-1 (sum_j H_j^T W_j r_j r_j^T W_j H_j) (H^T W H)^-1`` (see :func:`solve_scan_points`), or None.
+    rejected: (V,) bool voxels the filter rejected (:func:`solve_scan_points`), or None.
+    moving: (V,) bool voxels the moving-object test excluded at the last step, or None.
+    filter_iteration: Gauss-Newton steps done when the filter ran, or None (no filter).
+    failure: None, or why the solve failed (e.g. no voxel left with a compact axis): then ``T`` is
+    the last estimate, the covariances are NaN and ``converged`` is False.
+    T_placement: (4, 4) or None; set on the preliminary solution a filter of :func:`solve_scan_points`
+    receives: the pose the filter's voxels were placed by (its ``T`` is then the identity correction).
     """
 
     T: np.ndarray
@@ -159,6 +173,12 @@ class ScanSolution:
     dropped_directions: np.ndarray
     preliminary_T: np.ndarray
     converged: bool = True
+    covariance_sandwich: np.ndarray | None = None
+    rejected: np.ndarray | None = None
+    moving: np.ndarray | None = None
+    filter_iteration: int | None = None
+    failure: str | None = None
+    T_placement: np.ndarray | None = None
 
     @property
     def translation(self) -> np.ndarray:
@@ -196,7 +216,7 @@ def voxel_residuals(voxels: ScanVoxels, T: np.ndarray) -> np.ndarray:
 
 
 def _linear_system(voxels: ScanVoxels, active: np.ndarray, R: np.ndarray, t: np.ndarray):
-    """``A = sum H^T W H`` (6, 6) and ``g = sum H^T W y`` (6,) over the active voxels at (R, t)."""
+    """``A = sum H_j^T W_j H_j`` (6, 6) and the per-voxel gradients ``g_j = H_j^T W_j y_j`` (n, 6) over the active voxels at (R, t)."""
     v = voxels
     p = v.mean_new[active] @ R.T  # new means rotated, keyframe frame
     r = v.mean_ref[active] - p - t
@@ -214,7 +234,7 @@ def _linear_system(voxels: ScanVoxels, active: np.ndarray, R: np.ndarray, t: np.
     J = np.concatenate([np.broadcast_to(-np.eye(3), (len(p), 3, 3)), _skew(p)], axis=2)  # dr/d(dt, dr)
     H = Ut @ J * L[:, :, None]
     HtW = np.transpose(H, (0, 2, 1)) @ W
-    return np.einsum("vij,vjk->ik", HtW, H), np.einsum("vij,vj->i", HtW, y)
+    return np.einsum("vij,vjk->ik", HtW, H), np.einsum("vij,vj->vi", HtW, y)
 
 
 def _conditioned_inverse(A: np.ndarray, scale_m: float, threshold: float) -> tuple[np.ndarray, np.ndarray]:
@@ -231,24 +251,60 @@ def _conditioned_inverse(A: np.ndarray, scale_m: float, threshold: float) -> tup
     return 0.5 * (A_pinv + A_pinv.T), dropped / np.where(norms > 0, norms, 1.0)
 
 
+def _range_scale(mean_ref: np.ndarray) -> float:
+    """RMS distance (m) of the informative keyframe means (V, 3) from the origin, 1 when there are none."""
+    scale = float(np.sqrt(np.mean(np.sum(mean_ref**2, axis=1)))) if len(mean_ref) else 1.0
+    return scale if scale > 0 else 1.0
+
+
+@dataclass(frozen=True)
+class _Step:
+    """One Gauss-Newton step from (R, t): the new (R, t), the step length (m), the system's pseudo-inverse,
+    dropped directions, the per-voxel gradients ``g_j`` (n, 6) and the compact residual rows used."""
+
+    R: np.ndarray
+    t: np.ndarray
+    length_m: float
+    A_pinv: np.ndarray
+    dropped: np.ndarray
+    g: np.ndarray
+    n_rows: int
+
+
+def _gauss_newton_step(voxels, informative, R, t, scale, condition_threshold) -> _Step:
+    A, g = _linear_system(voxels, informative, R, t)
+    A_pinv, dropped = _conditioned_inverse(A, scale, condition_threshold)
+    delta = -A_pinv @ g.sum(axis=0)
+    R = (Rotation.from_rotvec(delta[3:]) * Rotation.from_matrix(R)).as_matrix()
+    length = float(np.sqrt(np.sum(delta[:3] ** 2) + scale**2 * np.sum(delta[3:] ** 2)))
+    return _Step(R, t + delta[:3], length, A_pinv, dropped, g, int(voxels.L[informative].sum()))
+
+
+def _sandwich(step: _Step) -> np.ndarray:
+    """The robust covariance ``A^+ (sum_j g_j g_j^T) A^+`` of a step, times ``m / (m - k)`` (m residual rows, k
+    constrained directions: the small-sample correction of the residuals' fit, HC1)."""
+    meat = step.g.T @ step.g
+    cov = step.A_pinv @ meat @ step.A_pinv
+    k = 6 - step.dropped.shape[1]
+    if step.n_rows > k:
+        cov = cov * (step.n_rows / (step.n_rows - k))
+    return 0.5 * (cov + cov.T)
+
+
 def _gauss_newton(voxels, active, T0, max_iterations, tol, condition_threshold):
     informative = active & voxels.L.any(axis=1)
-    scale = float(np.sqrt(np.mean(np.sum(voxels.mean_ref[informative] ** 2, axis=1)))) if informative.any() else 1.0
-    scale = scale if scale > 0 else 1.0
+    scale = _range_scale(voxels.mean_ref[informative])
     R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
-    A_pinv, dropped, converged, iterations = np.zeros((6, 6)), np.eye(6), False, 0
+    step, converged, iterations = None, False, 0
     for iterations in range(1, max_iterations + 1):
-        A, g = _linear_system(voxels, informative, R, t)
-        A_pinv, dropped = _conditioned_inverse(A, scale, condition_threshold)
-        delta = -A_pinv @ g
-        R = (Rotation.from_rotvec(delta[3:]) * Rotation.from_matrix(R)).as_matrix()
-        t = t + delta[:3]
-        if np.sqrt(np.sum(delta[:3] ** 2) + scale**2 * np.sum(delta[3:] ** 2)) < tol:
+        step = _gauss_newton_step(voxels, informative, R, t, scale, condition_threshold)
+        R, t = step.R, step.t
+        if step.length_m < tol:
             converged = True
             break
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, t
-    return T, A_pinv, iterations, dropped, converged
+    return T, step.A_pinv, iterations, step.dropped, converged, _sandwich(step)
 
 
 def _check_mask(mask, n: int, where: str) -> np.ndarray:
@@ -289,13 +345,548 @@ def solve_scan(
     if T0.shape != (4, 4):
         raise ValueError(f"solve_scan: initial_T has shape {T0.shape}, expected (4, 4)")
     all_voxels = np.ones(len(voxels), dtype=bool)
-    T, cov, it, dropped, conv = _gauss_newton(voxels, all_voxels, T0, max_iterations, tol, condition_threshold)
-    preliminary = ScanSolution(T, cov, all_voxels, it, dropped, T, conv)
+    T, cov, it, dropped, conv, sandwich = _gauss_newton(voxels, all_voxels, T0, max_iterations, tol, condition_threshold)
+    preliminary = ScanSolution(T, cov, all_voxels, it, dropped, T, conv, covariance_sandwich=sandwich)
     if voxel_filter is None:
         return preliminary
     keep = _check_mask(voxel_filter(voxels, preliminary), len(voxels), f"solve_scan: voxel_filter {voxel_filter!r}")
-    T, cov, it, dropped, conv = _gauss_newton(voxels, keep, preliminary.T, max_iterations, tol, condition_threshold)
-    return ScanSolution(T, cov, keep.copy(), it, dropped, preliminary.T, conv)
+    T, cov, it, dropped, conv, sandwich = _gauss_newton(voxels, keep, preliminary.T, max_iterations, tol, condition_threshold)
+    return ScanSolution(T, cov, keep.copy(), it, dropped, preliminary.T, conv, covariance_sandwich=sandwich)
+
+
+# --------------------------------------------------------------------------------------
+# ICET: the new scan re-binned into the keyframe's voxels at every iteration
+# --------------------------------------------------------------------------------------
+
+DEFAULT_FILTER_ITERATION = 7  # ICET's start_filter_iter: the voxel filter runs after 7 Gauss-Newton steps
+DEFAULT_REBIN_MAX_ITERATIONS = 30
+DEFAULT_REBIN_TOL_M = 1e-6  # a point crossing a voxel bound moves a mean by ~1e-4 m: 1e-7 would never settle
+DEFAULT_MOVING_THRESHOLD_M = 0.3  # ICET's RM_thresh, m
+DEFAULT_MOVING_START_ITERATION = 4  # ICET's start_RM_iter
+
+
+@dataclass(frozen=True, eq=False)
+class KeyframeVoxels:
+    """The keyframe side of a scan pair: fixed while the new scan is re-binned.
+
+    voxelization: the keyframe :class:`~voxbench.voxels.Voxelization` (V voxels); points: (P, 3)
+    float64 keyframe points, keyframe frame, m; count (V,) int64, mean (V, 3) m, cov (V, 3, 3) m^2:
+    the keyframe statistics; eigvals (V, 3) ascending m^2, U (V, 3, 3) eigenvector columns, L (V, 3)
+    bool compact axes (NaN / False where unusable); usable: (V,) bool voxels with at least
+    ``min_points`` keyframe points; min_points: the least points a voxel needs in either scan;
+    scale_m: RMS range of the usable voxels with a compact axis (the rotation's weight in the
+    convergence test and the condition check).
+    """
+
+    voxelization: Any
+    points: np.ndarray
+    count: np.ndarray
+    mean: np.ndarray
+    cov: np.ndarray
+    eigvals: np.ndarray
+    U: np.ndarray
+    L: np.ndarray
+    usable: np.ndarray
+    min_points: int
+    scale_m: float
+
+    @property
+    def n_voxels(self) -> int:
+        """V, the keyframe voxels."""
+        return len(self.count)
+
+
+def keyframe_voxels(points_ref, voxelization, *, min_points: int | None = None) -> KeyframeVoxels:
+    """Statistics, ``U`` and ``L`` of the keyframe's voxels, computed once per pair (see :class:`KeyframeVoxels`).
+
+    points_ref: (P, 3) float keyframe points, keyframe frame, m; voxelization: ``grid.fit(points_ref)``;
+    min_points: least points per voxel in either scan (default: the grid's ``min_points``; at least 2,
+    so that covariances exist).
+    """
+    from voxbench.voxels import compact_mask, eigen_axes, voxel_statistics
+
+    points = np.asarray(points_ref, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"solve_scan_points: points_ref has shape {points.shape}, expected (P, 3)")
+    voxel_of = np.asarray(voxelization.voxel_of)
+    if voxel_of.shape != (len(points),):
+        raise ValueError(f"solve_scan_points: the voxelization was fitted to {len(voxel_of)} points, points_ref has "
+                         f"{len(points)}; pass grid.fit(points_ref)")
+    if min_points is None:
+        min_points = int(voxelization.grid.min_points)
+    if int(min_points) != min_points or min_points < 1:
+        raise ValueError(f"solve_scan_points: min_points must be an integer >= 1, got {min_points!r}")
+    min_points = max(int(min_points), 2)
+    V = voxelization.n_voxels
+    s = voxel_statistics(points, voxel_of, V)
+    usable = s.count >= min_points
+    eigvals, U = eigen_axes(np.where(usable[:, None, None], s.cov, np.nan))
+    L = compact_mask(voxelization, np.where(usable[:, None], s.mean, np.nan), eigvals, U)
+    return KeyframeVoxels(voxelization, points, s.count, s.mean, s.cov, eigvals, U, L, usable, min_points,
+                          _range_scale(s.mean[usable & L.any(axis=1)]))
+
+
+def _strided_sample(voxel_of: np.ndarray, voxels: np.ndarray, n: int) -> np.ndarray:
+    """(V', n) indices of n points per voxel of ``voxels``, evenly spaced in scan order (no randomness)."""
+    pos = np.full(int(max(voxel_of.max(initial=-1), voxels.max(initial=-1))) + 2, -1, dtype=np.int64)
+    pos[voxels] = np.arange(len(voxels))
+    slot = np.where(voxel_of >= 0, pos[np.maximum(voxel_of, 0)], -1)
+    member = np.flatnonzero(slot >= 0)
+    order = member[np.argsort(slot[member], kind="stable")]
+    counts = np.bincount(slot[member], minlength=len(voxels))
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    return order[starts[:, None] + (np.arange(n)[None, :] * counts[:, None]) // n]
+
+
+def _filter_batch(kf: KeyframeVoxels, idx, mean_new, cov_new, count_new, placed, voxel_new, rng, n_points, frame):
+    """The TaskBatch of keyframe voxels ``idx`` with the new scan placed (``placed`` (Q, 3), keyframe frame)."""
+    from voxbench.data.batch import TaskBatch
+
+    if rng is not None:
+        from voxbench.tasks import sample_per_voxel
+
+        i_ref = sample_per_voxel(kf.voxelization.voxel_of, idx, n_points, rng)
+        i_new = sample_per_voxel(voxel_new, idx, n_points, rng)
+    else:
+        i_ref = _strided_sample(kf.voxelization.voxel_of, idx, n_points)
+        i_new = _strided_sample(voxel_new, idx, n_points)
+    mean_ref = kf.mean[idx]
+    p_ref = kf.points[i_ref] - mean_ref[:, None, :]
+    p_new = placed[i_new] - mean_ref[:, None, :]
+    vox = kf.voxelization
+    return TaskBatch(
+        points_ref=p_ref.astype(np.float32), points_new=p_new.astype(np.float32),
+        U=kf.U[idx], eigvals=kf.eigvals[idx], L=kf.L[idx], mean_ref=mean_ref, mean_new=mean_new,
+        cov_ref=kf.cov[idx], cov_new=cov_new, bounds_lo=vox.bounds_lo[idx], bounds_hi=vox.bounds_hi[idx],
+        center=vox.centers[idx], d2d_full=mean_ref - mean_new, d2d_sampled=p_ref.mean(axis=1) - p_new.mean(axis=1),
+        count_ref=kf.count[idx].astype(np.int32), count_new=np.asarray(count_new, dtype=np.int32),
+        frame=np.full(len(idx), frame, dtype=np.int32), voxel=np.asarray(idx, dtype=np.int32),
+    )
+
+
+#: Share of the new scan's points that may have changed voxel above which a step re-bins every point.
+FULL_REBIN_SHARE = 0.25
+#: A partial re-bin is tried only when the points at the median range moved less than this since the last full one, m
+#: (farther, most points may have changed voxel and the margins would be computed for nothing).
+PARTIAL_REBIN_MOVE_M = 0.02
+_MARGIN_EPS_M = 1e-9  # rounding allowance on the distance to a voxel bound, m
+
+
+def assignment_margin(voxelization, points) -> np.ndarray:
+    """Distance (m) each point may move without changing its voxel in ``voxelization.assign`` (a lower bound).
+
+    points: (Q, 3) float, keyframe frame, m. Returns (Q,) float64 >= 0: the distance to the nearest
+    bound that decides the point's voxel: cartesian, the faces of its cell; spherical, the azimuth
+    half-planes and elevation cones of its spike (``r_xy sin(d_az)``, ``r sin(d_el)``), the range
+    bounds of the spike's voxel and ``min_range_m`` (a point outside the elevation span: the span's
+    cones). A point moved by less keeps its voxel (or its absence of one). 0 for other grids.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    grid = voxelization.grid
+    with np.errstate(invalid="ignore"):
+        if voxelization.kind == "cartesian":
+            e = float(grid.edge_m)
+            f = p / e - np.floor(p / e)
+            margin = e * np.minimum(f, 1.0 - f).min(axis=1)
+        elif voxelization.kind == "spherical":
+            c = grid.to_grid_coords(p)
+            r, az, el = c[:, 0], c[:, 1], c[:, 2]
+            daz = 2 * np.pi / grid.n_azimuth
+            f = (az + np.pi) / daz - np.floor((az + np.pi) / daz)
+            d_az = np.minimum(np.minimum(f, 1.0 - f) * daz, np.pi / 2)
+            lo, hi = grid.elevation_span_rad
+            dele = (hi - lo) / grid.n_elevation
+            e_bin = np.clip(np.floor((el - lo) / dele), 0, grid.n_elevation - 1)
+            e_lo = lo + e_bin * dele
+            d_el = np.minimum(np.minimum(np.abs(el - e_lo), np.abs(e_lo + dele - el)), np.pi / 2)
+            margin = np.minimum(np.hypot(p[:, 0], p[:, 1]) * np.sin(d_az), r * np.sin(d_el))
+            margin = np.minimum(margin, np.abs(r - grid.min_range_m))
+            spike, _ = grid._spikes(c)
+            lookup = np.full(grid.n_spikes, -1, dtype=np.int64)
+            lookup[voxelization.cell] = np.arange(voxelization.n_voxels)
+            v = lookup[spike]
+            has = v >= 0
+            vv = np.where(has, v, 0)
+            if voxelization.n_voxels:
+                d_r = np.minimum(np.abs(r - voxelization.bounds_lo[vv, 0]), np.abs(r - voxelization.bounds_hi[vv, 0]))
+                margin = np.where(has, np.minimum(margin, d_r), margin)
+        else:
+            return np.zeros(len(p))
+    return np.where(np.isfinite(margin), np.maximum(margin, 0.0), 0.0)
+
+
+def _moments(points: np.ndarray, voxel: np.ndarray, anchor: np.ndarray, n_voxels: int):
+    """Per-voxel count (V,), sum of ``p - anchor`` (V, 3) and of its products (V, 6: xx yy zz xy xz yz); voxel -1 ignored."""
+    ok = voxel >= 0
+    v = voxel[ok]
+    d = points[ok] - anchor[v]
+    count = np.bincount(v, minlength=n_voxels).astype(np.float64)
+    s1 = np.stack([np.bincount(v, weights=d[:, k], minlength=n_voxels) for k in range(3)], axis=1)
+    pairs = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+    s2 = np.stack([np.bincount(v, weights=d[:, a] * d[:, b], minlength=n_voxels) for a, b in pairs], axis=1)
+    return count, s1, s2
+
+
+class _Rebinner:
+    """The new scan's voxels and per-voxel statistics at successive poses, equal to a full re-bin at each.
+
+    A full re-bin places every point, assigns it (``voxelization.assign``) and records its
+    :func:`assignment_margin`. At a later pose a point has moved by at most ``theta |p| + |dt|``
+    (``theta`` the rotation angle between the two poses, ``p`` the point in the new sensor frame);
+    only the points that moved at least their margin are re-assigned and their share of the sums
+    updated. When more than :data:`FULL_REBIN_SHARE` of the points may have moved, the step
+    re-bins all of them. Statistics are in the NEW sensor frame, summed about an anchor per voxel
+    (the keyframe mean at the initial pose), so that far voxels keep their precision.
+    """
+
+    def __init__(self, kf: KeyframeVoxels, points_new: np.ndarray, T_init: np.ndarray):
+        self.kf, self.points = kf, points_new
+        self.norm = np.linalg.norm(points_new, axis=1)
+        self.median_norm = float(np.median(self.norm)) if len(self.norm) else 0.0
+        R0, t0 = T_init[:3, :3], T_init[:3, 3]
+        self.anchor = np.where(kf.usable[:, None], (np.nan_to_num(kf.mean) - t0) @ R0, 0.0)
+        self.ref = None  # the last full re-bin: R, t, voxel, placed, margin (computed when first needed), count, s1, s2
+        self.voxel = None
+        self.full_rebins = 0
+
+    def _place(self, R, t, rows=None):
+        from voxbench.sim.raycast import matmul_small  # (Q, 3) x (3, 3) without BLAS threads
+
+        pts = self.points if rows is None else self.points[rows]
+        placed = matmul_small(pts, R.T)
+        placed += t
+        return placed
+
+    def at(self, R: np.ndarray, t: np.ndarray):
+        """VoxelStats (count (V,) int64, mean (V, 3), cov (V, 3, 3); new sensor frame) of the new scan at (R, t)."""
+        V, kf, ref = self.kf.n_voxels, self.kf, self.ref
+        if ref is not None:
+            theta = float(np.linalg.norm(Rotation.from_matrix(R @ ref["R"].T).as_rotvec()))
+            shift = float(np.linalg.norm(t - ref["t"]))
+            if ref["margin"] is not None or theta * self.median_norm + shift < PARTIAL_REBIN_MOVE_M:
+                if ref["margin"] is None:
+                    ref["margin"] = assignment_margin(kf.voxelization, ref["placed"])
+                rows = np.flatnonzero(self.norm * theta + shift + _MARGIN_EPS_M >= ref["margin"])
+                if len(rows) <= FULL_REBIN_SHARE * len(self.points):
+                    return self._partial(R, t, rows)
+        placed = self._place(R, t)
+        self.voxel = kf.voxelization.assign(placed)
+        count, s1, s2 = _moments(self.points, self.voxel, self.anchor, V)
+        self.ref = {"R": R.copy(), "t": t.copy(), "voxel": self.voxel, "placed": placed, "margin": None,
+                    "count": count, "s1": s1, "s2": s2}
+        self.full_rebins += 1
+        return self._stats(count, s1, s2)
+
+    def _partial(self, R, t, rows):
+        """Re-assign only ``rows`` (the points that may have changed voxel since the last full re-bin)."""
+        ref = self.ref
+        voxel_a = ref["voxel"]
+        new = self.kf.voxelization.assign(self._place(R, t, rows))
+        self.voxel = voxel_a.copy()
+        self.voxel[rows] = new
+        changed = rows[new != voxel_a[rows]]
+        count, s1, s2 = ref["count"], ref["s1"], ref["s2"]
+        if len(changed):
+            pts, V = self.points[changed], self.kf.n_voxels
+            c_out, s1_out, s2_out = _moments(pts, voxel_a[changed], self.anchor, V)
+            c_in, s1_in, s2_in = _moments(pts, self.voxel[changed], self.anchor, V)
+            count, s1, s2 = count - c_out + c_in, s1 - s1_out + s1_in, s2 - s2_out + s2_in
+        return self._stats(count, s1, s2)
+
+    def _stats(self, count, s1, s2):
+        from voxbench.voxels import VoxelStats
+
+        n = np.rint(count).astype(np.int64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = s1 / count[:, None]
+            mean = self.anchor + m
+            c = (s2 - s1[:, [0, 1, 2, 0, 0, 1]] * m[:, [0, 1, 2, 1, 2, 2]]) / (count - 1)[:, None]
+        c[n < 2] = np.nan
+        mean[n < 1] = np.nan
+        cov = c[:, [[0, 3, 4], [3, 1, 5], [4, 5, 2]]]
+        return VoxelStats(count=n, mean=mean, cov=cov)
+
+    def placement(self, R, t):
+        """(placed (Q, 3) keyframe frame, voxel (Q,) int64) of the last :meth:`at` call's pose (R, t)."""
+        return self._place(R, t), self.voxel
+
+
+def _placed_voxels(kf: KeyframeVoxels, idx, s_new, R, t, placed=None, voxel_new=None, *, rng=None,
+                   points_per_voxel: int = 0, frame: int = 0) -> ScanVoxels:
+    """ScanVoxels of keyframe voxels ``idx``, the new scan's statistics (new sensor frame) moved by (R, t) into the
+    keyframe frame; with ``points_per_voxel`` > 0 also their TaskBatch (for filters)."""
+    mean_new = s_new.mean[idx] @ R.T + t
+    cov_new = R @ s_new.cov[idx] @ R.T
+    batch = None
+    if points_per_voxel > 0:
+        batch = _filter_batch(kf, idx, mean_new, cov_new, s_new.count[idx], placed, voxel_new, rng, points_per_voxel, frame)
+    return ScanVoxels(kf.mean[idx], kf.cov[idx], mean_new, cov_new, kf.U[idx], kf.L[idx],
+                      kf.count[idx], s_new.count[idx], batch=batch)
+
+
+def moving_voxels(voxels: ScanVoxels, T: np.ndarray, threshold_m: float = DEFAULT_MOVING_THRESHOLD_M) -> np.ndarray:
+    """ICET's moving-object test (``remove_moving``): voxels whose compact residual exceeds ``threshold_m`` on any axis.
+
+    voxels: the frame's voxels; T: (4, 4) correction at which the residuals are taken
+    (:func:`voxel_residuals`: ``|L U^T (mean_ref - (R mean_new + t))|``, m). Returns (V,) bool, True = moving.
+    ICET also compares a yaw angle of the two voxel covariances (``R2Euler`` of ``sigma``, cutoff 0.1 rad);
+    its code applies that to a transposed (3, 3, n) array, so it tests only the first three voxels'
+    entries; it is left out here.
+    """
+    return (np.abs(voxel_residuals(voxels, T)) > threshold_m).any(axis=1)
+
+
+def _failed(kf: KeyframeVoxels, R, t, steps, why: str, **fields) -> ScanSolution:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    nan = np.full((6, 6), np.nan)
+    fields.setdefault("preliminary_T", T.copy())
+    return ScanSolution(T, nan, np.zeros(kf.n_voxels, dtype=bool), steps, np.eye(6), converged=False,
+                        covariance_sandwich=nan.copy(), failure=why, **fields)
+
+
+def solve_scan_points(
+    points_ref,
+    points_new,
+    voxelization,
+    T_init,
+    *,
+    voxel_filter: VoxelFilter | None = None,
+    filter_iteration: int = DEFAULT_FILTER_ITERATION,
+    max_iterations: int = DEFAULT_REBIN_MAX_ITERATIONS,
+    min_points: int | None = None,
+    tol: float = DEFAULT_REBIN_TOL_M,
+    condition_threshold: float = DEFAULT_CONDITION_THRESHOLD,
+    remove_moving: bool = False,
+    moving_threshold_m: float = DEFAULT_MOVING_THRESHOLD_M,
+    moving_start_iteration: int = DEFAULT_MOVING_START_ITERATION,
+    rng: np.random.Generator | None = None,
+    points_per_voxel: int | None = None,
+    frame: int = 0,
+    keyframe: KeyframeVoxels | None = None,
+) -> ScanSolution:
+    """Register a new scan to a keyframe as ICET does: the new scan re-binned into the keyframe's voxels at every step.
+
+    points_ref: (P, 3) float keyframe points, keyframe frame, m; points_new: (Q, 3) float new-scan
+    points, NEW sensor frame, m; voxelization: ``grid.fit(points_ref)``; T_init: (4, 4) initial pose of
+    the new sensor in the keyframe frame. Each Gauss-Newton step places the new scan by the current
+    pose (``points_new @ R.T + t``), re-assigns its points to the keyframe voxels
+    (``voxelization.assign``), recomputes the new scan's voxel statistics (the keyframe's are fixed),
+    drops voxels with fewer than ``min_points`` points in either scan (default: the grid's), and
+    takes one step of :func:`solve_scan`'s model (same residuals, weights, condition check).
+
+    voxel_filter: ``f(voxels, preliminary) -> keep`` run once, after ``filter_iteration`` steps
+    (ICET's ``start_filter_iter`` = 7; at convergence if that comes sooner), on the voxels with
+    enough points as re-binned there: ``voxels`` is a :class:`ScanVoxels` placed by the current pose
+    (keyframe frame) whose ``batch`` is a :class:`~voxbench.estimators.TaskBatch` of them
+    (``points_per_voxel`` points each, default 100, drawn by ``rng``, or evenly spaced in scan order
+    without one; ``frame`` its frame id; ``voxel`` the keyframe voxel ids), and ``preliminary`` has
+    ``T`` = identity (the correction from that placement), ``T_placement`` = the pose, ``kept`` = the
+    voxels the step used. The voxels it rejects (by keyframe voxel) stay out until the end.
+    remove_moving: ICET's moving-object rejection (:func:`moving_voxels` with ``moving_threshold_m``),
+    re-evaluated at every step from ``moving_start_iteration`` (ICET: 4) on, before the step.
+    tol: convergence on the step, m (rotation counted at the voxels' RMS range); max_iterations:
+    steps in all. keyframe: a :func:`keyframe_voxels` of the same points and voxelisation, to reuse
+    across solves of one pair.
+
+    Returns a :class:`ScanSolution`: ``T`` the pose of the new sensor in the keyframe frame (compare
+    with ``T_key_new``), ``covariance`` ICET's ``(H^T W H)^-1`` and ``covariance_sandwich`` the robust
+    ``(H^T W H)^-1 (sum_j H_j^T W_j r_j r_j^T W_j H_j) (H^T W H)^-1`` with ``m / (m - 6)`` (m compact
+    residual rows), both from the last step's residuals; ``kept`` (V,) the voxels of the last step,
+    ``rejected`` (V,) the filter's, ``moving`` (V,) the last moving test's, ``preliminary_T`` the pose
+    when the filter ran, ``filter_iteration`` the steps done then. When no voxel with a compact axis
+    is left (e.g. the filter rejected all), ``failure`` says so, ``converged`` is False and the
+    covariances are NaN.
+    """
+    kf = keyframe if keyframe is not None else keyframe_voxels(points_ref, voxelization, min_points=min_points)
+    if keyframe is not None and (keyframe.voxelization is not voxelization or len(keyframe.points) != len(points_ref)):
+        raise ValueError("solve_scan_points: keyframe was built from another voxelization or point set")
+    pts = np.asarray(points_new, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"solve_scan_points: points_new has shape {pts.shape}, expected (Q, 3)")
+    T0 = np.asarray(T_init, dtype=np.float64)
+    if T0.shape != (4, 4) or not np.isfinite(T0).all():
+        raise ValueError(f"solve_scan_points: T_init must be a finite (4, 4) pose, got shape {T0.shape}")
+    if max_iterations < 1:
+        raise ValueError(f"solve_scan_points: max_iterations must be >= 1, got {max_iterations}")
+    if voxel_filter is not None and not 0 <= filter_iteration < max_iterations:
+        raise ValueError(f"solve_scan_points: filter_iteration must be in [0, max_iterations={max_iterations}), "
+                         f"got {filter_iteration}")
+    n_points = _default_points_per_voxel() if points_per_voxel is None else int(points_per_voxel)
+    V = kf.n_voxels
+    R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
+    rejected, moving = np.zeros(V, dtype=bool), np.zeros(V, dtype=bool)
+    filter_at, preliminary_T, step, steps, converged = None, None, None, 0, False
+    report = {}
+    rebin = _Rebinner(kf, pts, T0)
+    while steps < max_iterations:
+        s_new = rebin.at(R, t)  # the new scan placed by the current pose, re-assigned to the keyframe voxels
+        active = kf.usable & (s_new.count >= kf.min_points)
+        if voxel_filter is not None and filter_at is None and (steps >= filter_iteration or converged):
+            idx = np.flatnonzero(active)
+            placed, voxel_new = rebin.placement(R, t)
+            fv = _placed_voxels(kf, idx, s_new, R, t, placed, voxel_new, rng=rng, points_per_voxel=n_points, frame=frame)
+            pose = _pose(R, t)
+            cov_now = step.A_pinv if step is not None else np.full((6, 6), np.nan)
+            prelim = ScanSolution(np.eye(4), cov_now, ~moving[idx], steps, np.eye(6) if step is None else step.dropped,
+                                  np.eye(4), converged, T_placement=pose)
+            keep = _check_mask(voxel_filter(fv, prelim), len(idx), f"solve_scan_points: voxel_filter {voxel_filter!r}")
+            rejected[idx[~keep]] = True
+            filter_at, preliminary_T, converged = steps, pose, False
+            report = {"rejected": rejected, "filter_iteration": filter_at, "preliminary_T": preliminary_T}
+        elif converged:
+            break
+        active &= ~rejected
+        if remove_moving:
+            moving[:] = False
+            if steps >= moving_start_iteration:
+                idx = np.flatnonzero(active)
+                moving[idx] = moving_voxels(_placed_voxels(kf, idx, s_new, R, t), np.eye(4), moving_threshold_m)
+                active &= ~moving
+        idx = np.flatnonzero(active & kf.L.any(axis=1))
+        if len(idx) == 0:
+            why = (f"after {steps} steps no voxel with a compact axis has {kf.min_points} points in both scans"
+                   + (f"; the voxel filter rejected {int(rejected.sum())}" if rejected.any() else "")
+                   + (f"; {int(moving.sum())} moving" if moving.any() else ""))
+            return _failed(kf, R, t, steps, why, moving=moving if remove_moving else None, **report)
+        voxels = _placed_voxels(kf, idx, s_new, np.eye(3), np.zeros(3))  # new-sensor-frame statistics
+        step = _gauss_newton_step(voxels, np.ones(len(idx), dtype=bool), R, t, kf.scale_m, condition_threshold)
+        R, t, steps = step.R, step.t, steps + 1
+        kept = np.zeros(V, dtype=bool)
+        kept[idx] = True
+        converged = step.length_m < tol
+        if converged and (voxel_filter is None or filter_at is not None):
+            break
+    report.setdefault("preliminary_T", _pose(R, t))
+    return ScanSolution(_pose(R, t), step.A_pinv, kept, steps, step.dropped, converged=converged,
+                        covariance_sandwich=_sandwich(step), moving=moving if remove_moving else None, **report)
+
+
+def _pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+def scan_voxels_at(points_ref, points_new, voxelization, T, *, min_points: int | None = None,
+                   rng: np.random.Generator | None = None, points_per_voxel: int = 0, frame: int = 0,
+                   keyframe: KeyframeVoxels | None = None) -> tuple[ScanVoxels, np.ndarray]:
+    """Fixed correspondences: the new scan placed by the pose ``T`` (4, 4) and cut into the keyframe's voxels once.
+
+    What :func:`solve_scan` solves (the correspondences of the scene tasks): points_ref (P, 3) keyframe
+    frame, points_new (Q, 3) new sensor frame, voxelization ``grid.fit(points_ref)``. Voxels with at
+    least ``min_points`` points in both scans (default: the grid's). With ``points_per_voxel`` > 0 the
+    voxels carry a TaskBatch (points drawn by ``rng``, as in :func:`solve_scan_points`).
+    Returns (ScanVoxels (V', ...) placed in the keyframe frame, (V',) int64 keyframe voxel ids).
+    """
+    kf = keyframe if keyframe is not None else keyframe_voxels(points_ref, voxelization, min_points=min_points)
+    T = np.asarray(T, dtype=np.float64)
+    pts = np.asarray(points_new, dtype=np.float64)
+    rebin = _Rebinner(kf, pts, T)
+    s_new = rebin.at(T[:3, :3], T[:3, 3])
+    idx = np.flatnonzero(kf.usable & (s_new.count >= kf.min_points))
+    placed, voxel_new = rebin.placement(T[:3, :3], T[:3, 3])
+    return _placed_voxels(kf, idx, s_new, T[:3, :3], T[:3, 3], placed, voxel_new, rng=rng,
+                          points_per_voxel=points_per_voxel, frame=frame), idx
+
+
+def _correction_to_pose(cov: np.ndarray | None, T_correction: np.ndarray, T_init: np.ndarray) -> np.ndarray | None:
+    """A covariance of a correction's ``(t, r)`` (applied to the scan placed by ``T_init``) as one of the pose
+    ``T_correction @ T_init``: ``t_pose = R_c t_init + t_c``, so ``d t_pose = dt - [R_c t_init]x dr``."""
+    if cov is None:
+        return None
+    J = np.eye(6)
+    J[:3, 3:] = -_skew(T_correction[:3, :3] @ T_init[:3, 3])
+    return J @ cov @ J.T
+
+
+@dataclass(frozen=True)
+class PairErrors:
+    """Errors of a solved pose against the truth, keyframe sensor axes (x forward, y left, z up).
+
+    forward_m, lateral_m, vertical_m: ``t_est - t_true`` along x, y, z, m; rotation_rad: angle of
+    ``R_est R_true^T``, rad.
+    """
+
+    forward_m: float
+    lateral_m: float
+    vertical_m: float
+    rotation_rad: float
+
+    @property
+    def translation_m(self) -> float:
+        """Norm of the translation error, m."""
+        return float(np.linalg.norm([self.forward_m, self.lateral_m, self.vertical_m]))
+
+
+def pair_errors(T_est, T_true) -> PairErrors:
+    """:class:`PairErrors` of a pose ``T_est`` (4, 4) of the new sensor in the keyframe frame against ``T_true`` (4, 4)."""
+    from voxbench.evaluation import pose_errors
+
+    e = pose_errors(np.asarray(T_est, dtype=np.float64)[None], np.asarray(T_true, dtype=np.float64)[None])[0]
+    return PairErrors(float(e[0]), float(e[1]), float(e[2]), float(np.linalg.norm(e[3:])))
+
+
+def solution_nees(solution: ScanSolution, T_true, *, covariance: str = "icet", translation_only: bool = False):
+    """NEES ``e^T P^+ e`` of a solution's error against its ICET (``"icet"``) or robust (``"sandwich"``) covariance.
+
+    T_true: (4, 4) true pose (or correction, for :func:`solve_scan`); the error is
+    :func:`voxbench.evaluation.pose_errors` ``(t (m), rotation vector (rad))``, 6 values or the 3
+    translations with ``translation_only``. Returns (nees float, degrees of freedom int: the rank of
+    P, :func:`voxbench.evaluation.nees`); about the degrees of freedom on average when P is honest.
+    """
+    from voxbench.evaluation import nees, pose_errors
+
+    P = {"icet": solution.covariance, "sandwich": solution.covariance_sandwich}.get(covariance, False)
+    if P is False:
+        raise ValueError(f"solution_nees: covariance must be 'icet' or 'sandwich', got {covariance!r}")
+    if P is None or not np.isfinite(P).all():
+        raise ValueError(f"solution_nees: the solution has no finite {covariance} covariance"
+                         + (f" ({solution.failure})" if solution.failure else ""))
+    e = pose_errors(solution.T[None], np.asarray(T_true, dtype=np.float64)[None])
+    k = 3 if translation_only else 6
+    n, dof = nees(e[:, :k], P[None, :k, :k])
+    return float(n[0]), int(dof[0])
+
+
+def register_scan_pair(pair, *, voxel_filter: VoxelFilter | None = None, rebin: bool = True,
+                       rng: np.random.Generator | None = None, **options) -> tuple[ScanSolution, PairErrors]:
+    """Solve one scan pair end to end and score it.
+
+    pair: a :class:`voxbench.tasks.ScanPair` (or any object with ``points_ref`` (P, 3) keyframe frame,
+    ``points_new`` (Q, 3) new sensor frame, ``voxelization``, ``T_init`` and ``T_key_new`` (4, 4)).
+    rebin: True, :func:`solve_scan_points` (ICET, re-binned at every step); False, the fixed
+    correspondences at ``T_init`` (:func:`scan_voxels_at` + :func:`solve_scan`, the filter after the
+    preliminary convergence), reported as a pose too (its covariances carried to the pose's
+    parameters). options: go to :func:`solve_scan_points` (or, without ``rebin``, ``min_points`` and
+    ``points_per_voxel`` to :func:`scan_voxels_at` and the rest to :func:`solve_scan`).
+    Returns (ScanSolution with ``T`` the new sensor's pose in the keyframe frame, :class:`PairErrors`
+    of ``T`` against ``pair.T_key_new``).
+    """
+    T_init = np.asarray(pair.T_init, dtype=np.float64)
+    if rebin:
+        sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_init,
+                                voxel_filter=voxel_filter, rng=rng, **options)
+        return sol, pair_errors(sol.T, pair.T_key_new)
+    cut = {k: options.pop(k) for k in ("min_points", "points_per_voxel", "frame") if k in options}
+    if voxel_filter is not None:
+        cut.setdefault("points_per_voxel", _default_points_per_voxel())
+    voxels, idx = scan_voxels_at(pair.points_ref, pair.points_new, pair.voxelization, T_init, rng=rng, **cut)
+    c = solve_scan(voxels, voxel_filter=voxel_filter, **options)
+    kept = np.zeros(pair.voxelization.n_voxels, dtype=bool)
+    kept[idx[c.kept]] = True
+    sol = dataclasses.replace(
+        c, T=c.T @ T_init, kept=kept, preliminary_T=c.preliminary_T @ T_init,
+        covariance=_correction_to_pose(c.covariance, c.T, T_init),
+        covariance_sandwich=_correction_to_pose(c.covariance_sandwich, c.T, T_init),
+    )
+    return sol, pair_errors(sol.T, pair.T_key_new)
+
+
+def _default_points_per_voxel() -> int:
+    from voxbench.data.schema import DEFAULT_POINTS_PER_VOXEL
+
+    return DEFAULT_POINTS_PER_VOXEL
 
 
 # --------------------------------------------------------------------------------------

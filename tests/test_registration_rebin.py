@@ -1,0 +1,411 @@
+"""Tests of voxbench.registration's ICET solver that re-bins the new scan at every step (solve_scan_points).
+
+The scene: boxes on a ground plane, every face sampled on a regular lattice (the same surface
+points in both scans, each with its own noise), seen from a keyframe sensor and from a new sensor
+1 m ahead and 1.7 deg turned. Placed by an initial estimate 25 cm off, the boxes' corners and
+small faces are clipped by the voxel bounds at the wrong place: fixed correspondences inherit
+that clipping as a bias of centimetres, re-binning at every step removes it.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from voxbench.registration import (
+    ScanSolution,
+    _correction_to_pose,
+    _Rebinner,
+    assignment_margin,
+    keyframe_voxels,
+    monitor_filter,
+    pair_errors,
+    register_scan_pair,
+    scan_voxels_at,
+    sigma2_filter,
+    solution_nees,
+    solve_scan,
+    solve_scan_points,
+)
+from voxbench.voxels import CartesianGrid, SphericalGrid, voxel_statistics
+
+NOISE_M = 0.001  # per-point noise of each scan, m
+SPACING_M = 0.07  # lattice spacing of the sampled faces, m
+
+
+def pose(rotvec, t) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+    T[:3, 3] = t
+    return T
+
+
+T_KEY_NEW = pose([0.0, 0.0, 0.03], [1.0, 0.2, 0.0])  # the new sensor 1 m ahead, 1.7 deg turned
+T_INIT = T_KEY_NEW @ pose([0.002, -0.002, 0.01], [0.2, -0.15, 0.05])  # 25 cm and 0.6 deg off
+
+
+def lattice(origin, u, v, spacing=SPACING_M) -> np.ndarray:
+    """Points of the parallelogram origin + a u + b v, a and b in (0, 1), on a regular lattice."""
+    nu = max(int(round(np.linalg.norm(u) / spacing)), 2)
+    nv = max(int(round(np.linalg.norm(v) / spacing)), 2)
+    a, b = np.meshgrid((np.arange(nu) + 0.5) / nu, (np.arange(nv) + 0.5) / nv, indexing="ij")
+    return origin + a.reshape(-1, 1) * u + b.reshape(-1, 1) * v
+
+
+def box(center, size, yaw) -> np.ndarray:
+    """The top and four sides of a box standing on the ground, yawed by ``yaw`` about its centre."""
+    lo = -0.5 * np.asarray(size, dtype=np.float64)
+    ex, ey, ez = np.eye(3) * np.asarray(size)[:, None]
+    faces = [lattice(lo + ez, ex, ey), lattice(lo, ex, ez), lattice(lo + ey, ex, ez), lattice(lo, ey, ez),
+             lattice(lo + ex, ey, ez)]
+    return np.concatenate(faces) @ Rotation.from_euler("z", yaw).as_matrix().T + np.asarray(center)
+
+
+def boxes_scene(rng, n_boxes=16) -> np.ndarray:
+    """(P, 3) points of boxes 0.4-1.6 m on a side, 4-15 m around the keyframe sensor, on the ground z = -1.7 m."""
+    parts = [lattice(np.array([-15.0, -15.0, -1.7]), np.array([30.0, 0, 0]), np.array([0, 30.0, 0]), spacing=0.2)]
+    for _ in range(n_boxes):
+        r, az = rng.uniform(4.0, 15.0), rng.uniform(-np.pi, np.pi)
+        size = rng.uniform(0.4, 1.6, 3)
+        parts.append(box([r * np.cos(az), r * np.sin(az), -1.7 + size[2] / 2], size, rng.uniform(0, np.pi)))
+    pts = np.concatenate(parts)
+    return pts[(np.abs(pts[:, 0]) < 15) & (np.abs(pts[:, 1]) < 15)]
+
+
+def observe(rng, world_ref, world_new=None, T_key_new=T_KEY_NEW):
+    """The keyframe (keyframe frame) and new scan (new sensor frame) of world points, each with its own noise."""
+    world_new = world_ref if world_new is None else world_new
+    ref = world_ref + rng.normal(scale=NOISE_M, size=world_ref.shape)
+    new = world_new + rng.normal(scale=NOISE_M, size=world_new.shape)
+    return ref, (new - T_key_new[:3, 3]) @ T_key_new[:3, :3]
+
+
+GRIDS = {
+    "cartesian": CartesianGrid(1.0, min_points=10),
+    "spherical": SphericalGrid(fid=50, elevation_span_rad=(-0.6, 0.3), min_range_m=2.0, min_points=10),
+}
+
+
+def scan_pair(seed=0, grid="spherical", **scene):
+    rng = np.random.default_rng(seed)
+    ref, new = observe(rng, boxes_scene(rng, **scene))
+    return SimpleNamespace(points_ref=ref, points_new=new, voxelization=GRIDS[grid].fit(ref), T_init=T_INIT,
+                           T_key_new=T_KEY_NEW)
+
+
+def translation_error_m(T) -> float:
+    return float(np.linalg.norm(T[:3, 3] - T_KEY_NEW[:3, 3]))
+
+
+# --------------------------------------------------------------------------------------
+# re-binning: exactly a full re-bin at every pose
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("grid", list(GRIDS))
+def test_points_moved_less_than_their_margin_keep_their_voxel(grid):
+    pair = scan_pair(1, grid)
+    rng = np.random.default_rng(2)
+    placed = pair.points_new @ T_INIT[:3, :3].T + T_INIT[:3, 3]
+    vox = pair.voxelization
+    margin = assignment_margin(vox, placed)
+    assert (margin >= 0).all() and np.median(margin) > 0.01  # most points sit centimetres inside their bounds
+    direction = rng.normal(size=placed.shape)
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    assert np.array_equal(vox.assign(placed + 0.999 * margin[:, None] * direction), vox.assign(placed))
+    # and the margin is tight for some: moved 2x their margin towards random directions, points change voxel
+    assert (vox.assign(placed + 2.0 * margin[:, None] * direction) != vox.assign(placed)).any()
+
+
+@pytest.mark.parametrize("grid", list(GRIDS))
+def test_incremental_rebinning_equals_a_full_rebin_at_every_pose(grid):
+    pair = scan_pair(3, grid)
+    kf = keyframe_voxels(pair.points_ref, pair.voxelization)
+    rebin = _Rebinner(kf, pair.points_new, T_INIT)
+    # a path from T_init to the truth with shrinking steps, as a solve takes
+    path = [T_KEY_NEW @ pose(np.array([0.002, -0.002, 0.01]) * s, np.array([0.2, -0.15, 0.05]) * s)
+            for s in (1.0, 0.3, 0.1, 0.05, 0.04, 0.02, 0.01, 0.0)]
+    for T in path:
+        got = rebin.at(T[:3, :3], T[:3, 3])
+        placed = pair.points_new @ T[:3, :3].T + T[:3, 3]
+        voxel = pair.voxelization.assign(placed)
+        want = voxel_statistics(pair.points_new, voxel, kf.n_voxels)
+        assert np.array_equal(rebin.voxel, voxel)
+        assert np.array_equal(got.count, want.count)
+        ok = want.count >= 2
+        assert np.allclose(got.mean[ok], want.mean[ok], rtol=0, atol=1e-9)
+        assert np.allclose(got.cov[ok], want.cov[ok], rtol=0, atol=1e-9)
+    assert rebin.full_rebins < len(path)  # the small steps re-assign only the points near a bound
+
+
+# --------------------------------------------------------------------------------------
+# fixed bins are biased by clipping; re-binning converges to the truth
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("grid", list(GRIDS))
+def test_fixed_bins_are_biased_by_clipping_and_rebinning_reaches_the_truth(grid):
+    pair = scan_pair(5, grid)
+    fixed, fixed_err = register_scan_pair(pair, rebin=False)
+    rebinned, err = register_scan_pair(pair)
+    assert fixed_err.translation_m > 0.01  # centimetres: the clipping at the initial estimate
+    assert rebinned.converged and rebinned.failure is None
+    assert err.translation_m < 0.001 and err.rotation_rad < 1e-4
+    assert abs(err.forward_m) < 0.001 and abs(err.lateral_m) < 0.001 and abs(err.vertical_m) < 0.001
+    # the bias is the bins' placement: the same fixed solver binned at the truth is unbiased
+    at_truth, _ = scan_voxels_at(pair.points_ref, pair.points_new, pair.voxelization, T_KEY_NEW)
+    assert translation_error_m(solve_scan(at_truth).T @ T_KEY_NEW) < 0.001
+    # the pose is what a fresh re-bin at it would give a zero step for (a fixed point), within the tolerance
+    again = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, rebinned.T)
+    assert again.iterations <= 3 and np.allclose(again.T[:3, 3], rebinned.T[:3, 3], atol=1e-5)
+
+
+def test_errors_are_forward_lateral_vertical_along_the_keyframe_axes():
+    T_est = T_KEY_NEW.copy()
+    T_est[:3, 3] += [0.03, -0.02, 0.01]
+    T_est[:3, :3] = Rotation.from_rotvec([0.0, 0.0, 0.002]).as_matrix() @ T_est[:3, :3]
+    e = pair_errors(T_est, T_KEY_NEW)
+    assert (e.forward_m, e.lateral_m, e.vertical_m) == pytest.approx((0.03, -0.02, 0.01), abs=1e-12)
+    assert e.rotation_rad == pytest.approx(0.002, abs=1e-12)
+    assert e.translation_m == pytest.approx(np.sqrt(0.03**2 + 0.02**2 + 0.01**2))
+
+
+# --------------------------------------------------------------------------------------
+# the voxel filter: once, at the stated iteration, on the re-binned voxels
+# --------------------------------------------------------------------------------------
+
+
+def test_filter_runs_once_after_seven_steps_on_the_voxels_rebinned_there():
+    pair = scan_pair(3)
+    calls = []
+
+    def spy(voxels, preliminary):
+        calls.append((voxels, preliminary))
+        return np.ones(len(voxels), dtype=bool)
+
+    plain = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    assert plain.iterations > 8  # the solve is still moving at step 7, so the test means something
+    assert translation_error_m(plain.T) < 0.002
+    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, voxel_filter=spy)
+    assert len(calls) == 1 and sol.filter_iteration == 7
+    voxels, prelim = calls[0]
+    assert prelim.iterations == 7 and np.array_equal(prelim.T, np.eye(4))
+    assert np.array_equal(prelim.T_placement, sol.preliminary_T)
+    # the filter saw exactly the voxels a fresh re-bin at that pose gives, placed in the keyframe frame
+    fresh, ids = scan_voxels_at(pair.points_ref, pair.points_new, pair.voxelization, prelim.T_placement)
+    assert np.array_equal(voxels.batch.voxel, ids)
+    assert np.array_equal(voxels.count_new, fresh.count_new)
+    assert np.allclose(voxels.mean_new, fresh.mean_new, atol=1e-9)
+    assert np.allclose(voxels.cov_new, fresh.cov_new, atol=1e-9)
+    assert np.allclose(voxels.batch.d2d_full, fresh.mean_ref - fresh.mean_new, atol=1e-9)
+    # keeping everything changes nothing
+    assert np.allclose(sol.T, plain.T, atol=1e-7) and not sol.rejected.any()
+
+
+def test_rejected_voxels_stay_rejected_to_the_end():
+    pair = scan_pair(5)
+    seen = []
+
+    def reject_ahead(voxels, preliminary):  # the voxels ahead of the sensor (by keyframe voxel id, once)
+        seen.append(voxels.batch.voxel.copy())
+        return voxels.mean_ref[:, 0] <= 0.0
+
+    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, voxel_filter=reject_ahead)
+    ahead = pair.voxelization.centers[:, 0] > 0
+    assert len(seen) == 1 and sol.rejected.any()
+    assert np.array_equal(np.flatnonzero(sol.rejected), np.sort(seen[0][keyframe_voxels(
+        pair.points_ref, pair.voxelization).mean[seen[0], 0] > 0]))
+    assert not (sol.kept & sol.rejected).any() and sol.kept.any()
+    assert sol.kept[ahead].sum() <= sol.kept[~ahead].sum()
+    assert sol.converged and translation_error_m(sol.T) < 0.002
+
+
+def test_a_filter_asked_for_after_convergence_runs_at_convergence():
+    pair = scan_pair(4)
+    calls = []
+    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, filter_iteration=25,
+                            voxel_filter=lambda v, p: calls.append(p.iterations) or np.ones(len(v), dtype=bool))
+    plain = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    assert calls == [plain.iterations] == [sol.filter_iteration] and sol.converged
+
+
+def test_a_filter_rejecting_every_voxel_is_a_failure_not_a_success():
+    pair = scan_pair(6)
+    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT,
+                            voxel_filter=lambda v, p: np.zeros(len(v), dtype=bool))
+    assert not sol.converged and "rejected" in sol.failure
+    assert sol.rejected.sum() > 100 and not sol.kept.any()
+    assert np.isnan(sol.covariance).all() and np.isnan(sol.covariance_sandwich).all()
+    assert np.array_equal(sol.T, sol.preliminary_T)
+    with pytest.raises(ValueError, match="no finite icet covariance"):
+        solution_nees(sol, T_KEY_NEW)
+
+
+def test_monitor_filter_sees_the_rebinned_batch():
+    pair = scan_pair(3)
+    seen = []
+    offset = np.array([1.0, 1.0, 1.0])
+
+    def estimator(batch):  # disagrees with D2D by (1, 1, 1) m in the voxels more than 5 m ahead of the sensor
+        ahead = batch.mean_ref[:, 0] > 5.0
+        seen.append((batch, ahead))
+        return batch.d2d_full + np.where(ahead[:, None], offset, 0.0)
+
+    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT,
+                            voxel_filter=monitor_filter(estimator, 0.05), rng=np.random.default_rng(0))
+    (batch, ahead), = seen
+    # rejected: the voxels ahead whose compact axes see the offset, |L U^T offset| > 5 cm
+    stat = np.linalg.norm(np.einsum("vji,j->vi", batch.U, offset) * batch.L, axis=1)
+    assert np.array_equal(np.flatnonzero(sol.rejected), np.sort(batch.voxel[ahead & (stat > 0.05)]))
+    assert ahead.sum() > 20 and (ahead & (stat > 0.05)).sum() > 0.8 * ahead.sum()
+    assert sol.converged and translation_error_m(sol.T) < 0.002
+
+
+def test_filter_batch_points_are_the_voxels_points_in_the_voxel_local_frame():
+    pair = scan_pair(8)
+    got = []
+    solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, points_per_voxel=16,
+                      voxel_filter=lambda v, p: got.append(v) or np.ones(len(v), dtype=bool))
+    b = got[0].batch
+    assert b.points_ref.shape == (len(b), 16, 3) and b.points_ref.dtype == np.float32
+    # the sampled points lie in their voxel (keyframe frame = voxel-local + mean_ref)
+    vox = pair.voxelization
+    for pts in (b.points_ref, b.points_new):
+        world = pts.astype(np.float64) + b.mean_ref[:, None, :]
+        inside = vox.contains_points(world.reshape(-1, 3), np.repeat(b.voxel.astype(np.int64), 16))
+        assert inside.mean() > 0.999  # float32 rounding may put a point on a bound a hair outside
+
+
+# --------------------------------------------------------------------------------------
+# moving objects
+# --------------------------------------------------------------------------------------
+
+
+def moving_car_pair(seed=0):
+    """The boxes scene and a 4.5 x 1.8 x 1.5 m car at (7, 3.5) that moved 0.6 m sideways between the scans.
+
+    Cartesian grid. Returns the pair and the keyframe voxels that hold car points in either scan
+    (the new scan placed by the truth)."""
+    rng = np.random.default_rng(seed)
+    world = boxes_scene(rng)
+    car = box([7.0, 3.5, -1.7 + 0.75], [4.5, 1.8, 1.5], 0.0)
+    ref, new = observe(rng, np.concatenate([world, car]), np.concatenate([world, car + [0.0, 0.6, 0.0]]))
+    vox = GRIDS["cartesian"].fit(ref)
+    placed = new[len(world):] @ T_KEY_NEW[:3, :3].T + T_KEY_NEW[:3, 3]
+    car_voxels = np.union1d(vox.voxel_of[len(world):], vox.assign(placed))
+    return SimpleNamespace(points_ref=ref, points_new=new, voxelization=vox, T_init=T_INIT, T_key_new=T_KEY_NEW), \
+        car_voxels[car_voxels >= 0]
+
+
+def test_moving_car_pulls_the_solution_and_icet_moving_rejection_removes_it():
+    pair, car = moving_car_pair()
+    plain, plain_err = register_scan_pair(pair)
+    rm, rm_err = register_scan_pair(pair, remove_moving=True)
+    assert plain_err.translation_m > 0.01
+    assert rm_err.translation_m < 0.002
+    flagged = np.flatnonzero(rm.moving)
+    assert len(flagged) >= 5 and np.isin(flagged, car).all()  # only car voxels are flagged
+    assert not rm.kept[flagged].any()
+
+
+def test_moving_rejection_starts_at_its_iteration():
+    pair, car = moving_car_pair()
+    late = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, remove_moving=True,
+                             moving_start_iteration=29, max_iterations=30)
+    never = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    assert late.iterations == never.iterations and np.allclose(late.T, never.T) and not late.moving.any()
+
+
+def test_sigma2_filter_works_unchanged_on_rebinned_voxels():
+    pair, car = moving_car_pair()
+    sol, err = register_scan_pair(pair, voxel_filter=sigma2_filter)
+    assert err.translation_m < 0.001  # 29 mm without it (above)
+    assert sol.rejected.any() and np.isin(np.flatnonzero(sol.rejected), car).all()
+
+
+# --------------------------------------------------------------------------------------
+# covariances
+# --------------------------------------------------------------------------------------
+
+
+def test_covariances_are_positive_and_of_the_size_of_the_error():
+    pair = scan_pair(9)
+    sol, err = register_scan_pair(pair)
+    for P in (sol.covariance, sol.covariance_sandwich):
+        assert np.allclose(P, P.T) and np.linalg.eigvalsh(P).min() > 0
+        sd = np.sqrt(np.diag(P))
+        assert np.all(sd[:3] < 0.005) and np.all(sd[:3] > 1e-6)  # sub-millimetre to millimetres
+    n, dof = solution_nees(sol, T_KEY_NEW)
+    assert dof == 6 and n == pytest.approx(float(_nees_by_hand(sol.T, sol.covariance)))
+    n3, dof3 = solution_nees(sol, T_KEY_NEW, covariance="sandwich", translation_only=True)
+    assert dof3 == 3 and n3 == pytest.approx(float(_nees_by_hand(sol.T, sol.covariance_sandwich, 3)))
+
+
+def _nees_by_hand(T, P, k=6):
+    e = np.r_[T[:3, 3] - T_KEY_NEW[:3, 3], Rotation.from_matrix(T[:3, :3] @ T_KEY_NEW[:3, :3].T).as_rotvec()][:k]
+    return e @ np.linalg.solve(P[:k, :k], e)
+
+
+def test_solution_nees_by_hand_on_a_diagonal_covariance():
+    P = np.diag([0.01**2, 0.02**2, 0.01**2, 1e-3**2, 1e-3**2, 2e-3**2])
+    T = T_KEY_NEW.copy()
+    T[:3, 3] += [0.01, 0.04, 0.0]  # 1 sd forward, 2 sd lateral
+    sol = ScanSolution(T, P, np.ones(1, dtype=bool), 1, np.zeros((6, 0)), T, covariance_sandwich=4 * P)
+    assert solution_nees(sol, T_KEY_NEW) == (pytest.approx(5.0), 6)
+    assert solution_nees(sol, T_KEY_NEW, covariance="sandwich") == (pytest.approx(1.25), 6)
+    with pytest.raises(ValueError, match="'icet' or 'sandwich'"):
+        solution_nees(sol, T_KEY_NEW, covariance="robust")
+
+
+def test_fixed_pair_covariance_is_carried_to_the_pose():
+    pair = scan_pair(10)
+    sol, _ = register_scan_pair(pair, rebin=False)
+    voxels, _ = scan_voxels_at(pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    corr = solve_scan(voxels)
+    assert np.allclose(sol.T, corr.T @ T_INIT)
+    # the rotation block is the correction's; translation picks up the lever arm of the rotation
+    assert np.allclose(sol.covariance[3:, 3:], corr.covariance[3:, 3:])
+    p = corr.T[:3, :3] @ T_INIT[:3, 3]
+    rng = np.random.default_rng(0)
+    d = rng.multivariate_normal(np.zeros(6), corr.covariance, size=20000)
+    t_pose = (Rotation.from_rotvec(d[:, 3:]).as_matrix() @ p) + d[:, :3]  # perturbed correction applied to t_init
+    sd = np.sqrt(np.diag(sol.covariance[:3, :3]))
+    assert np.allclose(np.cov(t_pose.T) / np.outer(sd, sd), sol.covariance[:3, :3] / np.outer(sd, sd), atol=0.03)
+    # by hand: 0.1 rad of yaw uncertainty at a 1.2 m forward lever arm is 0.12 m of lateral uncertainty
+    C = np.diag([0.01**2, 0.01**2, 0.01**2, 0.0, 0.0, 0.1**2])
+    P = _correction_to_pose(C, np.eye(4), pose([0, 0, 0], [1.2, 0.0, 0.0]))
+    assert P[1, 1] == pytest.approx(0.01**2 + 0.12**2) and P[0, 0] == pytest.approx(0.01**2)
+    assert P[1, 5] == pytest.approx(1.2 * 0.1**2) and P[5, 5] == pytest.approx(0.1**2)
+
+
+# --------------------------------------------------------------------------------------
+# argument checks
+# --------------------------------------------------------------------------------------
+
+
+def test_arguments_are_checked_with_their_names():
+    pair = scan_pair(11)
+    other = GRIDS["spherical"].fit(pair.points_ref[:1000])
+    with pytest.raises(ValueError, match="fitted to 1000 points"):
+        solve_scan_points(pair.points_ref, pair.points_new, other, T_INIT)
+    with pytest.raises(ValueError, match="T_init"):
+        solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, np.eye(3))
+    with pytest.raises(ValueError, match="points_new"):
+        solve_scan_points(pair.points_ref, pair.points_new[:, :2], pair.voxelization, T_INIT)
+    with pytest.raises(ValueError, match="filter_iteration"):
+        solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, filter_iteration=30,
+                          voxel_filter=sigma2_filter)
+    with pytest.raises(ValueError, match="keep mask has shape"):
+        solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT,
+                          voxel_filter=lambda v, p: np.ones(3, dtype=bool))
+
+
+def test_a_scan_that_misses_every_voxel_is_a_failure():
+    pair = scan_pair(12)
+    far = np.eye(4)
+    far[:3, 3] = [500.0, 0.0, 0.0]
+    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, far)
+    assert not sol.converged and "no voxel" in sol.failure and sol.iterations == 0
