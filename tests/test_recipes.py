@@ -142,3 +142,15 @@ def test_control_recipe_is_a_static_ego_compensated_scene():
         assert r.scene.compensation == "ego" and r.dataset.family == "scene"
         assert r.scene.generator == "city" and r.scene.params["n_moving_cars"] == 0 and r.scene.params["n_pedestrians"] == 0
         assert r.split_sizes == {"test": r.splits.test}
+
+
+def test_resolved_metadata_holds_only_the_sections_the_family_reads():
+    from voxbench.recipes import FAMILIES, FAMILY_SECTIONS
+
+    assert set(FAMILY_SECTIONS) == set(FAMILIES)
+    generators = Path(__file__).resolve().parents[1] / "generators"
+    objects = load_recipe(generators / "modelnet40-lidar-mini.toml").as_dict(used_only=True)
+    assert "scene" not in objects and "perturbation" not in objects and objects["sensor"]["preset"] == "paper-matlab"
+    scene = load_recipe(generators / "forest-mini.toml").as_dict(used_only=True)
+    assert "objects" not in scene and "motion" not in scene and "perturbation" in scene
+    assert set(load_recipe(generators / "forest-mini.toml").as_dict()) >= set(scene)  # the full record keeps all

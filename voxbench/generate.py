@@ -81,7 +81,7 @@ def dataset_metadata(recipe: Recipe) -> dict:
         "dataset_id": recipe.dataset_id,
         "family": recipe.dataset.family,
         "recipe": recipe.text,
-        "recipe_resolved": recipe.as_dict(),
+        "recipe_resolved": recipe.as_dict(used_only=True),
         "voxbench_version": voxbench.__version__,
         "seed": recipe.dataset.seed,
         "points_per_voxel": recipe.dataset.points_per_voxel,

@@ -185,14 +185,28 @@ class Recipe:
         sizes = {"train": self.splits.train, "val": self.splits.val, "test": self.splits.test}
         return {k: v for k, v in sizes.items() if v > 0}
 
-    def as_dict(self) -> dict[str, Any]:
-        """Every field with its resolved value (defaults included), JSON-serialisable."""
+    def as_dict(self, used_only: bool = False) -> dict[str, Any]:
+        """Every field with its resolved value (defaults included), JSON-serialisable.
+
+        used_only: only the sections the recipe's family reads (:data:`FAMILY_SECTIONS`), as the
+        dataset metadata records them: a default added to another family's section does not
+        change what this dataset is, so it must not change its content hash.
+        """
+        used = FAMILY_SECTIONS.get(self.dataset.family) if used_only else None
         out = {}
         for f in dataclasses.fields(self):
-            if f.name in ("text", "path"):
+            if f.name in ("text", "path") or (used is not None and f.name not in used):
                 continue
             out[f.name] = dataclasses.asdict(getattr(self, f.name))
         return out
+
+
+# The sections each family's builder reads (voxbench/tasks.py).
+FAMILY_SECTIONS: dict[str, tuple[str, ...]] = {
+    "modelnet-uniform": ("dataset", "splits", "objects", "motion"),
+    "modelnet-lidar": ("dataset", "splits", "objects", "motion", "sensor", "grid"),
+    "scene": ("dataset", "splits", "scene", "sensor", "perturbation", "grid"),
+}
 
 
 _SECTIONS = {
