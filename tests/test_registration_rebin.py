@@ -409,3 +409,14 @@ def test_a_scan_that_misses_every_voxel_is_a_failure():
     far[:3, 3] = [500.0, 0.0, 0.0]
     sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, far)
     assert not sol.converged and "no voxel" in sol.failure and sol.iterations == 0
+
+
+def test_a_solve_ending_in_a_limit_cycle_stops_as_converged():
+    # in this pair one point swaps voxels back and forth near the end: the pose alternates between
+    # two poses 1.8 micrometres apart (each step above tol = 1e-6 m); the solve stops at the cycle
+    pair = scan_pair(30)
+    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    assert sol.converged and sol.iterations < 20
+    again = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, sol.T)
+    assert again.converged and np.linalg.norm(again.T[:3, 3] - sol.T[:3, 3]) < 1e-5
+    assert translation_error_m(sol.T) < 0.002

@@ -363,6 +363,7 @@ DEFAULT_REBIN_MAX_ITERATIONS = 30
 DEFAULT_REBIN_TOL_M = 1e-6  # a point crossing a voxel bound moves a mean by ~1e-4 m: 1e-7 would never settle
 DEFAULT_MOVING_THRESHOLD_M = 0.3  # ICET's RM_thresh, m
 DEFAULT_MOVING_START_ITERATION = 4  # ICET's start_RM_iter
+CYCLE_STEPS = 4  # a pose that comes back within tol of one of the last 4 steps' ends the solve (a limit cycle)
 
 
 @dataclass(frozen=True, eq=False)
@@ -685,8 +686,9 @@ def solve_scan_points(
     voxels the step used. The voxels it rejects (by keyframe voxel) stay out until the end.
     remove_moving: ICET's moving-object rejection (:func:`moving_voxels` with ``moving_threshold_m``),
     re-evaluated at every step from ``moving_start_iteration`` (ICET: 4) on, before the step.
-    tol: convergence on the step, m (rotation counted at the voxels' RMS range); max_iterations:
-    steps in all. keyframe: a :func:`keyframe_voxels` of the same points and voxelisation, to reuse
+    tol: convergence on the step, m (rotation counted at the voxels' RMS range), or on a pose that
+    comes back within ``tol`` of one of the last :data:`CYCLE_STEPS` (a limit cycle: points swapping
+    voxels back and forth); max_iterations: steps in all. keyframe: a :func:`keyframe_voxels` of the same points and voxelisation, to reuse
     across solves of one pair.
 
     Returns a :class:`ScanSolution`: ``T`` the pose of the new sensor in the keyframe frame (compare
@@ -717,12 +719,13 @@ def solve_scan_points(
     R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
     rejected, moving = np.zeros(V, dtype=bool), np.zeros(V, dtype=bool)
     filter_at, preliminary_T, step, steps, converged = None, None, None, 0, False
-    report = {}
+    report, history = {}, []
     rebin = _Rebinner(kf, pts, T0)
     while steps < max_iterations:
         s_new = rebin.at(R, t)  # the new scan placed by the current pose, re-assigned to the keyframe voxels
         active = kf.usable & (s_new.count >= kf.min_points)
         if voxel_filter is not None and filter_at is None and (steps >= filter_iteration or converged):
+            history = []
             idx = np.flatnonzero(active)
             placed, voxel_new = rebin.placement(R, t)
             fv = _placed_voxels(kf, idx, s_new, R, t, placed, voxel_new, rng=rng, points_per_voxel=n_points, frame=frame)
@@ -754,12 +757,21 @@ def solve_scan_points(
         R, t, steps = step.R, step.t, steps + 1
         kept = np.zeros(V, dtype=bool)
         kept[idx] = True
-        converged = step.length_m < tol
+        # converged: the step fell below tol, or the steps cycle (a point or two swapping voxels
+        # back and forth brings the pose back exactly to where it was 2..CYCLE_STEPS steps ago)
+        converged = step.length_m < tol or any(_distance(R, t, *old, kf.scale_m) < tol for old in history)
+        history = (history + [(R, t)])[-CYCLE_STEPS:]
         if converged and (voxel_filter is None or filter_at is not None):
             break
     report.setdefault("preliminary_T", _pose(R, t))
     return ScanSolution(_pose(R, t), step.A_pinv, kept, steps, step.dropped, converged=converged,
                         covariance_sandwich=_sandwich(step), moving=moving if remove_moving else None, **report)
+
+
+def _distance(R: np.ndarray, t: np.ndarray, R_b: np.ndarray, t_b: np.ndarray, scale_m: float) -> float:
+    """Distance between two poses, m: translation and rotation angle times ``scale_m`` (as a step's length)."""
+    angle = np.linalg.norm(Rotation.from_matrix(R @ R_b.T).as_rotvec())
+    return float(np.sqrt(np.sum((t - t_b) ** 2) + (scale_m * angle) ** 2))
 
 
 def _pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
