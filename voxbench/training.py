@@ -60,7 +60,11 @@ class TrainSettings:
     ``"cpu"`` or ``"cuda"``. weight_decay: Adam's L2 term. val_batch_size: tasks per
     validation forward pass. precision: ``"float32"``, or ``"bfloat16"`` for mixed precision
     (forward under ``torch.autocast``, float32 weights, loss and validation; about 2.7x faster
-    for the ``paper`` network on CPUs with AMX; opt-in).
+    for the ``paper`` network on CPUs with AMX; opt-in). augment: ``"none"``, ``"yaw"`` (each
+    training task turned about the vertical by a random angle: both point sets, ``t_true`` and
+    ``U`` together, so the task stays exact) or ``"yaw-mirror"`` (and mirrored left-right with
+    probability 1/2). A task turned about the vertical is the same object seen from another
+    azimuth, so for a sensor that fires all azimuths alike it is as real as the drawn one.
     """
 
     epochs: int = 100
@@ -74,6 +78,7 @@ class TrainSettings:
     weight_decay: float = 0.0
     val_batch_size: int = 1024
     precision: str = "float32"
+    augment: str = "none"
 
     def __post_init__(self):
         if self.epochs < 1:
@@ -90,6 +95,8 @@ class TrainSettings:
             raise ValueError(f"TrainSettings.device: must be 'auto', 'cpu' or 'cuda', got {self.device!r}")
         if self.precision not in ("float32", "bfloat16"):
             raise ValueError(f"TrainSettings.precision: must be 'float32' or 'bfloat16', got {self.precision!r}")
+        if self.augment not in AUGMENTATIONS:
+            raise ValueError(f"TrainSettings.augment: must be one of {AUGMENTATIONS}, got {self.augment!r}")
         object.__setattr__(self, "learning_rates", tuple(float(x) for x in self.learning_rates))
 
     def replace(self, **changes) -> "TrainSettings":
@@ -105,6 +112,31 @@ class TrainResult:
 
     state_dict: dict
     card: dict = field(default_factory=dict)
+
+
+AUGMENTATIONS = ("none", "yaw", "yaw-mirror")
+
+
+def augmentation_rotations(n: int, kind: str, rng: np.random.Generator) -> np.ndarray:
+    """(n, 3, 3) float32 random orthogonal maps for ``TrainSettings.augment``: turns about z by
+    U(-pi, pi) (``"yaw"``), each followed by ``y -> -y`` with probability 1/2 (``"yaw-mirror"``)."""
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros((n, 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    if kind == "yaw-mirror":
+        R[:, 1, :] *= np.where(rng.random(n) < 0.5, -1.0, 1.0)[:, None]
+    return R.astype(np.float32)
+
+
+def augment_tasks(R, points_ref, points_new, t_true, U):
+    """Apply per-task maps R (B, 3, 3) to a training batch (tensors): points (B, N, 3) -> p R^T,
+    t_true (B, 3) -> R t, U (B, 3, 3) -> R U. The compact error ``L U^T (pred - t)`` of a
+    prediction mapped the same way is unchanged, so the loss means the same thing."""
+    import torch
+
+    rot = lambda p: torch.einsum("bij,bnj->bni", R, p)  # noqa: E731
+    return rot(points_ref), rot(points_new), torch.einsum("bij,bj->bi", R, t_true), torch.matmul(R, U)
 
 
 def compact_l1_loss(pred, t_true, U, L):
@@ -288,9 +320,13 @@ def fit_translation_network(
             loss_sum, steps = 0.0, 0
             for s in range(0, n_train, settings.batch_size):
                 idx = order[s:s + settings.batch_size]
+                p_ref, p_new, t_true, U = (train_t[k][idx] for k in ("points_ref", "points_new", "t_true", "U"))
+                if settings.augment != "none":
+                    R = torch.from_numpy(augmentation_rotations(len(idx), settings.augment, rng)).to(device)
+                    p_ref, p_new, t_true, U = augment_tasks(R, p_ref, p_new, t_true, U)
                 with torch.autocast(device, dtype=torch.bfloat16, enabled=mixed):
-                    pred = model(train_t["points_ref"][idx], train_t["points_new"][idx])
-                loss = compact_l1_loss(pred.float(), train_t["t_true"][idx], train_t["U"][idx], train_t["L"][idx])
+                    pred = model(p_ref, p_new)
+                loss = compact_l1_loss(pred.float(), t_true, U, train_t["L"][idx])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

@@ -108,3 +108,30 @@ def test_bfloat16_mixed_precision_training_learns(tmp_path):
     assert card["settings"]["precision"] == "bfloat16"
     assert card["val_mae_compact_m"] < 0.8 * before
     assert all(p.dtype == torch.float32 for p in net.parameters())  # float32 master weights
+
+
+def test_augmentation_maps_are_yaw_turns_and_mirrors_that_leave_the_compact_loss_unchanged():
+    rng = np.random.default_rng(0)
+    R = training.augmentation_rotations(64, "yaw-mirror", rng)
+    np.testing.assert_allclose(R @ np.transpose(R, (0, 2, 1)), np.broadcast_to(np.eye(3), R.shape), atol=1e-6)
+    np.testing.assert_allclose(R[:, 2], np.broadcast_to([0, 0, 1], (64, 3)), atol=0)  # z is kept
+    det = np.linalg.det(R)
+    assert set(np.round(det).astype(int)) == {-1, 1}  # mirrors among them
+    assert np.all(np.round(np.linalg.det(training.augmentation_rotations(32, "yaw", rng))) == 1)
+    # a quarter turn by hand: x -> y
+    quarter = torch.tensor([[[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]])
+    p = torch.tensor([[[1.0, 0.0, 0.5]]])
+    out = training.augment_tasks(quarter, p, p, torch.tensor([[1.0, 0.0, 0.0]]), torch.eye(3)[None])
+    np.testing.assert_allclose(out[0].numpy(), [[[0.0, 1.0, 0.5]]], atol=1e-7)
+    np.testing.assert_allclose(out[2].numpy(), [[0.0, 1.0, 0.0]], atol=1e-7)
+    # the compact error of a prediction mapped alike is unchanged
+    Rt = torch.from_numpy(R)
+    pred, t = torch.randn(64, 3), torch.randn(64, 3)
+    U = torch.from_numpy(Rotation.random(64, random_state=1).as_matrix().astype(np.float32))
+    L = torch.from_numpy(rng.random((64, 3)) < 0.7)
+    _, _, t_aug, U_aug = training.augment_tasks(Rt, torch.zeros(64, 1, 3), torch.zeros(64, 1, 3), t, U)
+    pred_aug = torch.einsum("bij,bj->bi", Rt, pred)
+    assert float(training.compact_l1_loss(pred_aug, t_aug, U_aug, L)) == pytest.approx(
+        float(training.compact_l1_loss(pred, t, U, L)), rel=1e-5)
+    with pytest.raises(ValueError, match="augment"):
+        training.TrainSettings(augment="spin")
