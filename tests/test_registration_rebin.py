@@ -9,6 +9,7 @@ that clipping as a bias of centimetres, re-binning at every step removes it.
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -420,3 +421,33 @@ def test_a_solve_ending_in_a_limit_cycle_stops_as_converged():
     again = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, sol.T)
     assert again.converged and np.linalg.norm(again.T[:3, 3] - sol.T[:3, 3]) < 1e-5
     assert translation_error_m(sol.T) < 0.002
+
+
+def test_a_keyframe_computed_once_serves_several_solves():
+    pair = scan_pair(13)
+    kf = keyframe_voxels(pair.points_ref, pair.voxelization)
+    a = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    b = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, keyframe=kf)
+    assert np.array_equal(a.T, b.T) and np.array_equal(a.kept, b.kept)
+    with pytest.raises(ValueError, match="another voxelization"):
+        solve_scan_points(pair.points_ref, pair.points_new, GRIDS["spherical"].fit(pair.points_ref), T_INIT, keyframe=kf)
+    # a higher min_points keeps fewer voxels
+    strict = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, min_points=200)
+    assert 0 < strict.kept.sum() < a.kept.sum()
+
+
+def test_a_city_scan_pair_end_to_end():
+    # city-mini test pair 2 (ego compensated, 110k returns a scan): fixed correspondences cut at T_init
+    # are 7.9 cm off forward; re-binned with 2-sigma, 0.5 mm (small_gicp GICP: 5.6 mm on the same pair)
+    from voxbench.recipes import load_recipe
+    from voxbench.tasks import scan_pair as real_pair
+
+    pair = real_pair(load_recipe(Path(__file__).parents[1] / "generators" / "city-mini.toml"), "test", 2)
+    fixed, fixed_err = register_scan_pair(pair, rebin=False)
+    sol, err = register_scan_pair(pair, voxel_filter=sigma2_filter)
+    assert abs(fixed_err.forward_m) > 0.03
+    assert sol.converged and abs(err.forward_m) < 0.003 and err.translation_m < 0.005
+    assert sol.filter_iteration <= 7 and 0 < sol.rejected.sum() < 0.2 * sol.kept.sum()  # (converged after 6 steps)
+    for which in ("icet", "sandwich"):
+        n, dof = solution_nees(sol, pair.T_key_new, covariance=which)
+        assert dof == 6 and n < 100  # (the fixed solver's NEES on such pairs is in the thousands)

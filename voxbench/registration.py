@@ -1,14 +1,21 @@
-"""Scan-level D2D registration (ICET-style Gauss-Newton on fixed voxel correspondences) with a voxel-filter hook.
+"""Scan-level D2D registration (ICET's Gauss-Newton on voxel distributions) with a voxel-filter hook.
 
-One frame is a keyframe and a new scan already placed by the initial estimate, cut into
-the keyframe's voxels (:class:`ScanVoxels`). :func:`solve_scan` finds the rigid correction
-``T`` (4x4, keyframe frame) that, applied to the new scan, aligns it with the keyframe,
-and predicts its covariance; in between, a voxel filter may drop voxels after a
-preliminary convergence, as in the paper's Experiment II:
+Two solvers share one model. :func:`solve_scan_points` is ICET's: it takes the two scans and
+the keyframe's voxelisation and, at every step, moves the new scan by the current pose and
+re-assigns its points to the keyframe's voxels (what the scene benchmark and Table II use);
+the voxel filter runs once, at a stated iteration (ICET's 7), on the voxels as re-binned
+there. :func:`solve_scan` keeps the correspondences of a frame already cut into voxels at the
+initial estimate (:class:`ScanVoxels`; the Gymnasium environment's solver) and finds the rigid
+correction ``T`` (4x4, keyframe frame) that aligns the new scan as placed; its filter runs
+after a preliminary convergence, as in the paper's Experiment II:
 
-    solution = solve_scan(voxels)                                             # no voxel rejection
-    solution = solve_scan(voxels, voxel_filter=sigma2_filter)                 # 2-sigma rejection only
-    solution = solve_scan(voxels, voxel_filter=combine_filters(sigma2_filter, dnn_filter))  # 2-sigma & DNN
+    solution = solve_scan_points(points_ref, points_new, voxelization, T_init)                   # ICET, no rejection
+    solution = solve_scan_points(points_ref, points_new, voxelization, T_init, voxel_filter=sigma2_filter)
+    solution, errors = register_scan_pair(pair, voxel_filter=combine_filters(sigma2_filter, dnn_filter))
+    solution = solve_scan(voxels, voxel_filter=sigma2_filter)                                  # fixed correspondences
+
+Both report ICET's predicted covariance ``(H^T W H)^-1`` and a robust (sandwich) covariance
+from the residuals at convergence; :func:`solution_nees` scores an error against either.
 
 The model, per voxel ``j`` (ICET, McDermott & Rife): the new scan is moved by
 ``x -> R x + t`` and the residual is ``y_j = L_j U_j^T (mean_ref_j - (R mean_new_j + t))``
@@ -29,6 +36,12 @@ over the kept voxels in that order (m, rad). The condition check eigen-decompose
 eigenvalue ratio to the largest is below ``condition_threshold``: no update is made along
 them, the covariance is 0 along them (it is the pseudo-inverse on the kept directions;
 their variance is unbounded) and they are reported in ``dropped_directions``.
+
+Where :func:`solve_scan_points` differs from ICET's code (``python/ICET_spherical.py``,
+``main_2``): the covariances of the means divide by the counts ``n`` (ICET: ``n - 1``); the
+filter runs once and its rejections hold (ICET re-runs its DNN test at every step from 7 on, on
+voxels it then re-admits); the steps run to convergence, not a fixed ``niter``; the moving-object
+test keeps ICET's residual threshold and leaves out its yaw comparison (see :func:`moving_voxels`).
 
 A voxel filter is any callable ``voxel_filter(voxels: ScanVoxels, preliminary: ScanSolution)
 -> keep (V,) bool``; :func:`sigma2_filter` (Magnusson's residual test), :func:`monitor_filter`
@@ -688,8 +701,8 @@ def solve_scan_points(
     re-evaluated at every step from ``moving_start_iteration`` (ICET: 4) on, before the step.
     tol: convergence on the step, m (rotation counted at the voxels' RMS range), or on a pose that
     comes back within ``tol`` of one of the last :data:`CYCLE_STEPS` (a limit cycle: points swapping
-    voxels back and forth); max_iterations: steps in all. keyframe: a :func:`keyframe_voxels` of the same points and voxelisation, to reuse
-    across solves of one pair.
+    voxels back and forth); max_iterations: steps in all. keyframe: a :func:`keyframe_voxels` of
+    the same points and voxelisation, to reuse across solves of one pair (e.g. one per filter).
 
     Returns a :class:`ScanSolution`: ``T`` the pose of the new sensor in the keyframe frame (compare
     with ``T_key_new``), ``covariance`` ICET's ``(H^T W H)^-1`` and ``covariance_sandwich`` the robust
@@ -802,13 +815,22 @@ def scan_voxels_at(points_ref, points_new, voxelization, T, *, min_points: int |
                           points_per_voxel=points_per_voxel, frame=frame), idx
 
 
-def _correction_to_pose(cov: np.ndarray | None, T_correction: np.ndarray, T_init: np.ndarray) -> np.ndarray | None:
-    """A covariance of a correction's ``(t, r)`` (applied to the scan placed by ``T_init``) as one of the pose
-    ``T_correction @ T_init``: ``t_pose = R_c t_init + t_c``, so ``d t_pose = dt - [R_c t_init]x dr``."""
-    if cov is None:
-        return None
+def _correction_jacobian(T_correction: np.ndarray, T_init: np.ndarray) -> np.ndarray:
+    """(6, 6) d(pose parameters) / d(correction parameters) for the pose ``T_correction @ T_init``.
+
+    A correction's ``(t, r)`` moves the scan placed by ``T_init``: ``t_pose = R_c t_init + t_c``,
+    so ``d t_pose = dt - [R_c t_init]x dr``; the rotation parameters are the same.
+    """
     J = np.eye(6)
     J[:3, 3:] = -_skew(T_correction[:3, :3] @ T_init[:3, 3])
+    return J
+
+
+def _correction_to_pose(cov: np.ndarray | None, T_correction: np.ndarray, T_init: np.ndarray) -> np.ndarray | None:
+    """A covariance (6, 6) of a correction's ``(t, r)`` as one of the pose ``T_correction @ T_init`` (None stays None)."""
+    if cov is None:
+        return None
+    J = _correction_jacobian(T_correction, T_init)
     return J @ cov @ J.T
 
 
@@ -887,8 +909,10 @@ def register_scan_pair(pair, *, voxel_filter: VoxelFilter | None = None, rebin: 
     c = solve_scan(voxels, voxel_filter=voxel_filter, **options)
     kept = np.zeros(pair.voxelization.n_voxels, dtype=bool)
     kept[idx[c.kept]] = True
+    dropped = _correction_jacobian(c.T, T_init) @ c.dropped_directions
+    dropped = dropped / np.maximum(np.linalg.norm(dropped, axis=0), 1e-300)
     sol = dataclasses.replace(
-        c, T=c.T @ T_init, kept=kept, preliminary_T=c.preliminary_T @ T_init,
+        c, T=c.T @ T_init, kept=kept, preliminary_T=c.preliminary_T @ T_init, dropped_directions=dropped,
         covariance=_correction_to_pose(c.covariance, c.T, T_init),
         covariance_sandwich=_correction_to_pose(c.covariance_sandwich, c.T, T_init),
     )
