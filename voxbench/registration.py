@@ -348,7 +348,8 @@ def solve_scan(
     ``H^T W H``) below which a direction is dropped; initial_T: (4, 4) start, default identity
     (the new scan is already placed by the initial estimate).
     Returns a :class:`ScanSolution` (T, covariance (6, 6), kept (V,), iterations,
-    dropped_directions (6, k), preliminary_T).
+    dropped_directions (6, k), preliminary_T, covariance_sandwich (6, 6) from the final solve's
+    residuals, as in :func:`solve_scan_points`).
     """
     if len(voxels) == 0:
         raise ValueError("solve_scan: the frame has no voxels")
