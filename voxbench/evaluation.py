@@ -11,7 +11,8 @@ calls are public too, for tables and plots:
 - detection: :func:`roc_table`, :func:`tpr_at_fpr`, :func:`false_alarm_tradeoff`, :func:`detection_metrics`
   (ROC, AUC and AP from scikit-learn);
 - registration: :func:`pose_errors`, :func:`nees`, :func:`frame_error_table`, :func:`trajectory_metrics`,
-  :func:`sequence_metrics`.
+  :func:`sequence_metrics`, :func:`bootstrap_frames` (an RMS, mean or median over frames with a
+  bootstrap interval that resamples the frames).
 
 Conventions (DESIGN.md): errors are ``prediction - t_true`` in the keyframe frame, metres;
 the compact error is ``L U^T e`` (eigen frame of the keyframe voxel, masked axes 0);
@@ -282,6 +283,54 @@ def bootstrap_rms_ratio(
     low, high = np.percentile(ratios, [tail, 100 - tail])
     return {"ratio": float(np.sqrt(sum_a.sum() / sum_b.sum())), "low": float(low), "high": float(high),
             "n_groups": k, "n_resamples": int(n_resamples), "confidence": float(confidence)}
+
+
+#: Statistics :func:`bootstrap_frames` computes over the frames of each resample, from (R, F, d) values.
+FRAME_STATISTICS = {
+    "rms": lambda v: np.sqrt(np.mean(np.sum(v**2, axis=2), axis=1)),  # RMS of the row norm
+    "mean": lambda v: np.mean(v[:, :, 0], axis=1),
+    "median": lambda v: np.median(v[:, :, 0], axis=1),
+}
+
+
+def bootstrap_frames(
+    values,
+    statistic: str,
+    rng: np.random.Generator,
+    *,
+    n_resamples: int = DEFAULT_BOOTSTRAP_RESAMPLES,
+    confidence: float = 0.95,
+) -> dict[str, float]:
+    """A statistic over frames with a percentile bootstrap interval that resamples the frames.
+
+    values: (F,) or (F, d) float, one row per frame (e.g. forward errors, m; or (F, 3) translation
+    errors, whose norm the ``"rms"`` counts); statistic: ``"rms"`` (``sqrt(mean |v|^2)``),
+    ``"mean"`` or ``"median"`` (of a (F,) column). Each of ``n_resamples`` resamples draws F frames
+    with replacement and recomputes the statistic; the interval is the ``(1 - confidence) / 2`` and
+    ``(1 + confidence) / 2`` percentiles (numpy's linear interpolation). Randomness only from
+    ``rng``: two calls with generators of the same seed on equally many frames draw the same
+    frames (a paired comparison of two methods on the same pairs).
+
+    Returns ``value``, ``low``, ``high``, ``n`` (F), ``n_resamples``, ``confidence``. Raises
+    ValueError for an unknown statistic, no frames, or non-finite values (drop them first).
+    """
+    if statistic not in FRAME_STATISTICS:
+        raise ValueError(f"bootstrap_frames: statistic must be one of {sorted(FRAME_STATISTICS)}, got {statistic!r}")
+    v = _array(values, "values", (None,) if np.ndim(values) == 1 else (None, None))
+    v = v.reshape(len(v), -1)
+    if len(v) == 0:
+        raise ValueError("bootstrap_frames: no frames")
+    if statistic != "rms" and v.shape[1] != 1:
+        raise ValueError(f"bootstrap_frames: {statistic!r} takes one value per frame, got shape {v.shape}")
+    if n_resamples < 1 or not 0 < confidence < 1:
+        raise ValueError(f"bootstrap_frames: need n_resamples >= 1 and 0 < confidence < 1, got {n_resamples}, {confidence}")
+    f = FRAME_STATISTICS[statistic]
+    draws = rng.integers(0, len(v), size=(n_resamples, len(v)))  # (R, F) frames drawn
+    stats = f(v[draws])
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(stats, [tail, 100 - tail])
+    return {"value": float(f(v[None])[0]), "low": float(low), "high": float(high), "n": len(v),
+            "n_resamples": int(n_resamples), "confidence": float(confidence)}
 
 
 # --------------------------------------------------------------------------------------

@@ -1,0 +1,212 @@
+"""The scan-level benchmark (voxbench.scan_table) on a tiny forest recipe, and its summary on hand-made frames."""
+
+import re
+import shutil
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from voxbench.registration import ScanVoxels, pair_errors, register_scan_pair, solution_nees
+from voxbench.scan_table import (
+    COLUMNS,
+    D2D_NONE,
+    D2D_ORACLE,
+    RegenerationError,
+    StoredSplit,
+    check_pair,
+    missing_peers,
+    oracle_filter,
+    run_scan_table,
+    standard_filters,
+    summarize,
+)
+
+GENERATORS = Path(__file__).resolve().parents[1] / "generators"
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """forest-mini on a small stretch of forest, a test split of 2 pairs, generated into a temporary folder."""
+    from voxbench.generate import generate
+    from voxbench.recipes import load_recipe
+
+    folder = tmp_path_factory.mktemp("scan-table")
+    text = (GENERATORS / "forest-mini.toml").read_text()
+    text = text.replace("params = { length_m = 80.0 }", "params = { length_m = 60.0, width_m = 30.0 }")
+    for key, value in dict(train=0, val=0, test=2, shard_size=1, frames_per_sequence=2).items():
+        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+    (folder / "tiny-forest.toml").write_text(text)
+    recipe = load_recipe(folder / "tiny-forest.toml")
+    path = folder / "tiny-forest.h5"
+    generate(recipe, path, progress=False)
+    return recipe, path
+
+
+def test_two_frames_give_finite_errors_in_the_stated_columns_equal_to_a_direct_solve(tiny):
+    from voxbench.tasks import scan_pair
+
+    recipe, path = tiny
+    df = run_scan_table(recipe, filters={D2D_NONE: None}, peers=("small_gicp-gicp",), dataset=path, progress=False)
+    assert list(df.columns) == list(COLUMNS)
+    assert len(df) == 4 and list(df["method"]) == [D2D_NONE, "small_gicp-gicp"] * 2
+    assert df["frame"].tolist() == [0, 0, 1, 1] and df["regeneration_checked"].all()
+    for col in ("forward_m", "lateral_m", "vertical_m", "translation_m", "rotation_rad", "ms"):
+        assert np.isfinite(df[col].to_numpy(dtype=float)).all(), col
+    d2d = df[df["method"] == D2D_NONE]
+    assert (d2d["n_voxels"] > 100).all() and not d2d["failure"].any()
+    assert np.isfinite(d2d[["nees_icet", "nees_sandwich"]].to_numpy(dtype=float)).all()
+    assert df[df["kind"] == "peer"]["nees_icet"].isna().all()
+    # the row is the solve of the regenerated pair from its T_init, scored against T_key_new
+    pair = scan_pair(recipe, "test", 1)
+    sol, err = register_scan_pair(pair, frame=1)
+    row = d2d[d2d["frame"] == 1].iloc[0]
+    assert row["forward_m"] == pytest.approx(err.forward_m, abs=1e-12)
+    assert row["rotation_rad"] == pytest.approx(err.rotation_rad, abs=1e-12)
+    assert row["nees_sandwich"] == pytest.approx(solution_nees(sol, pair.T_key_new, covariance="sandwich")[0])
+    assert abs(row["forward_m"]) < 0.05  # converged from a 20 cm start
+
+
+def test_a_subset_of_frames_and_the_cap(tiny):
+    recipe, path = tiny
+    df = run_scan_table(recipe, filters={D2D_NONE: None}, peers=(), frames=[1], dataset=path, progress=False)
+    assert df["frame"].tolist() == [1]
+    df = run_scan_table(recipe, filters={D2D_NONE: None}, peers=(), max_frames=1, dataset=path, progress=False)
+    assert df["frame"].tolist() == [0]
+    with pytest.raises(ValueError, match="unknown peer method 'gicp'"):
+        run_scan_table(recipe, filters={}, peers=("gicp",), dataset=path, progress=False)
+
+
+def test_the_regeneration_check_catches_a_tampered_frames_table(tiny, tmp_path):
+    import h5py
+
+    from voxbench.tasks import scan_pair
+
+    recipe, path = tiny
+    stored = StoredSplit.load(path, "test")
+    pair = scan_pair(recipe, "test", 0)
+    check_pair(pair, stored, min_points=recipe.grid.min_points)  # the stored frame itself passes
+    stored.frames["T_world_new"] = stored.frames["T_world_new"].copy()
+    stored.frames["T_world_new"][0, 0, 3] += 1e-6  # a micrometre along x
+    with pytest.raises(RegenerationError, match=r"forest-mini-v1 \(.*tiny-forest\.h5\), split 'test', frame 0: .*T_key_new"):
+        check_pair(pair, stored, min_points=recipe.grid.min_points)
+    # a file whose frame 1 was edited is refused by the table, naming the dataset and the frame
+    bad = tmp_path / "tampered.h5"
+    shutil.copy(path, bad)
+    with h5py.File(bad, "r+") as f:
+        f["test/frames/T_perturbation"][1, 1, 3] += 0.01
+    with pytest.raises(RegenerationError, match=r"tampered\.h5\), split 'test', frame 1: .*T_init"):
+        run_scan_table(recipe, filters={D2D_NONE: None}, peers=(), dataset=bad, progress=False)
+    # the tasks are checked too: a voxel mean moved by a millimetre
+    stored = StoredSplit.load(path, "test")
+    stored.tasks["mean_new"][stored.rows_of[0][3], 2] += 1e-3
+    with pytest.raises(RegenerationError, match="frame 0: the regenerated pair's mean_new differs by 0.001 m"):
+        check_pair(pair, stored, min_points=recipe.grid.min_points)
+
+
+def test_a_missing_peer_is_reported_not_raised(tiny, monkeypatch):
+    recipe, path = tiny
+    monkeypatch.setitem(sys.modules, "small_gicp", None)  # what an interpreter without the package sees
+    df = run_scan_table(recipe, filters={D2D_NONE: None}, peers=("small_gicp-vgicp",), frames=[0], dataset=path,
+                        progress=False)
+    assert df["method"].tolist() == [D2D_NONE]
+    message = missing_peers(df)["small_gicp-vgicp"]
+    assert "small-gicp" in message and 'pip install -e ".[peers]"' in message
+    summary = summarize(df, n_resamples=50)
+    note = summary.set_index("method").loc["small_gicp-vgicp"]
+    assert note["frames"] == 0 and note["note"] == message and np.isnan(note["rms_forward_m"])
+
+
+def test_oracle_filter_rejects_the_voxels_biased_at_the_placement_by_hand():
+    # truth: the new sensor 0.1 m ahead of where the filter's voxels are placed (identity placement)
+    T_key_new = np.eye(4)
+    T_key_new[0, 3] = 0.1
+    mean_ref = np.array([[5.0, 0, 0], [5.0, 2, 0], [5.0, 4, 0], [5.0, 6, 0]])
+    d2d = np.array([[0.1, 0, 0], [0.2, 0, 0], [0.1, 0.04, 0], [0.3, 0, 0]])  # t_true is (0.1, 0, 0) for all
+    L = np.array([[1, 1, 1], [1, 1, 1], [1, 1, 1], [0, 1, 1]], bool)  # the last voxel's x is ambiguous
+    U = np.repeat(np.eye(3)[None], 4, axis=0)
+    cov = np.repeat(0.01 * np.eye(3)[None], 4, axis=0)
+    voxels = ScanVoxels(mean_ref, cov, mean_ref - d2d, cov, U, L)
+    preliminary = SimpleNamespace(T_placement=np.eye(4))
+    assert oracle_filter(T_key_new)(voxels, preliminary).tolist() == [True, False, True, True]
+    assert oracle_filter(T_key_new, threshold_m=0.15)(voxels, preliminary).tolist() == [True, True, True, True]
+    with pytest.raises(ValueError, match="no T_placement"):
+        oracle_filter(T_key_new)(voxels, SimpleNamespace(T_placement=None))
+
+
+def test_oracle_row_is_no_worse_than_no_rejection_and_reports_rejections(tiny):
+    recipe, path = tiny
+    df = run_scan_table(recipe, filters=standard_filters(), peers=(), dataset=path, progress=False)
+    assert set(df["method"]) == {D2D_NONE, "D2D 2-sigma", D2D_ORACLE}  # no DNN given: no DNN row
+    oracle = df[df["method"] == D2D_ORACLE]
+    assert (oracle["n_rejected"] > 0).all()
+    summary = summarize(df, n_resamples=100).set_index("method")
+    assert summary.loc[D2D_ORACLE, "rms_forward_m"] <= summary.loc[D2D_NONE, "rms_forward_m"]
+
+
+def _frames(values: dict) -> pd.DataFrame:
+    n = len(next(iter(values.values())))
+    base = {c: [np.nan] * n for c in COLUMNS}
+    base.update(dataset=["d"] * n, compensation=["ego"] * n, method=["m"] * n, kind=["d2d"] * n, failure=[False] * n)
+    base.update(values)
+    return pd.DataFrame(base)
+
+
+def test_summarize_gives_bootstrap_intervals_over_frames_by_hand():
+    # two frames: forward errors 0 and 0.2 m. A resample draws (0, 0), (0, 0.2) or (0.2, 0.2), with
+    # probabilities 1/4, 1/2, 1/4: RMS 0, 0.1414, 0.2, so the 95% interval is [0, 0.2] around sqrt(0.02)
+    df = _frames({"forward_m": [0.0, 0.2], "lateral_m": [0.0, 0.0], "vertical_m": [0.0, 0.0], "rotation_rad": [0.01, 0.01],
+                  "ms": [10.0, 30.0], "nees_icet": [2.0, 4.0], "nees_sandwich": [6.0, np.nan], "dof_sandwich": [6, np.nan]})
+    row = summarize(df, n_resamples=4000).iloc[0]
+    assert row["frames"] == 2 and row["failures"] == 0
+    assert row["rms_forward_m"] == pytest.approx(np.sqrt(0.02))
+    assert (row["rms_forward_m_low"], row["rms_forward_m_high"]) == (0.0, pytest.approx(0.2))
+    assert row["rms_translation_m"] == pytest.approx(np.sqrt(0.02))
+    assert (row["rms_rotation_rad"], row["rms_rotation_rad_low"], row["rms_rotation_rad_high"]) == pytest.approx((0.01,) * 3)
+    assert (row["median_ms"], row["median_ms_low"], row["median_ms_high"]) == pytest.approx((20.0, 10.0, 30.0))
+    assert (row["mean_nees_icet"], row["mean_nees_icet_low"], row["mean_nees_icet_high"]) == pytest.approx((3.0, 2.0, 4.0))
+    # the NaN NEES (a failed frame) is left out of the mean, not counted as zero
+    assert row["mean_nees_sandwich"] == 6.0 and row["nees_frames"] == 1
+
+
+def test_bootstrap_frames_refuses_what_it_cannot_resample():
+    from voxbench.evaluation import bootstrap_frames
+
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="statistic must be one of"):
+        bootstrap_frames([1.0, 2.0], "max", rng)
+    with pytest.raises(ValueError, match="non-finite"):
+        bootstrap_frames([1.0, np.nan], "mean", rng)
+    with pytest.raises(ValueError, match="one value per frame"):
+        bootstrap_frames(np.ones((3, 2)), "median", rng)
+    same = [bootstrap_frames([0.0, 1.0, 3.0], "rms", np.random.default_rng(5), n_resamples=200) for _ in range(2)]
+    assert same[0] == same[1]  # randomness only from the generator
+
+
+def test_pair_errors_of_the_peer_rows_are_the_peers_pose_against_the_truth(tiny):
+    from voxbench import peers
+    from voxbench.tasks import scan_pair
+
+    recipe, path = tiny
+    df = run_scan_table(recipe, filters={}, peers=("small_gicp-gicp",), frames=[0], dataset=path, progress=False)
+    pair = scan_pair(recipe, "test", 0)
+    res = peers.register_pair("small_gicp-gicp", pair.points_ref, pair.points_new, pair.T_init)
+    assert df["forward_m"].item() == pytest.approx(pair_errors(res.T, pair.T_key_new).forward_m, abs=1e-9)
+
+
+def test_kiss_icp_odometry_rows_are_its_relative_pose_over_each_pair(tiny):
+    from voxbench import peers
+    from voxbench.tasks import scan_pair
+
+    recipe, path = tiny
+    df = run_scan_table(recipe, filters={}, peers=("kiss-icp-odometry",), dataset=path, progress=False)
+    assert df["frame"].tolist() == [0, 1] and set(df["kind"]) == {"odometry"}
+    pairs = [scan_pair(recipe, "test", i) for i in range(2)]
+    scans = [pairs[0].points_ref, pairs[0].points_new, pairs[1].points_new]  # scans 0, 1, 2 of the sequence
+    poses = peers.odometry("kiss-icp", scans, initial_motion=pairs[0].T_init)
+    T = np.linalg.inv(poses[1]) @ poses[2]
+    assert df["forward_m"].iloc[1] == pytest.approx(pair_errors(T, pairs[1].T_key_new).forward_m, abs=1e-9)
+    assert np.isfinite(df["ms"]).all()

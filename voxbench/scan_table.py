@@ -1,0 +1,558 @@
+"""The scan-level benchmark (Table II): D2D with voxel filters and the peer methods on the same scan pairs.
+
+One row per (frame, method). Each frame is a scan pair of a scene recipe's split, regenerated
+from the recipe (:func:`voxbench.tasks.scan_pair`: the same scans, motion compensated as the
+recipe's ``[scene] compensation`` says) and checked against the stored dataset
+(:func:`check_pair`: the frames table's poses, and the per-voxel means and counts of that
+frame's tasks), then registered from the pair's ``T_init`` by
+
+- ICET's D2D solver that re-bins the new scan at every step
+  (:func:`voxbench.registration.register_scan_pair`), once per voxel filter of ``filters``
+  (:func:`standard_filters`: no rejection, 2-sigma, 2-sigma + DNN, the oracle), the filter run
+  once at ICET's iteration 7 on the voxels as re-binned there;
+- the peers of :mod:`voxbench.peers` on the pair: small_gicp GICP and VGICP, KISS-ICP;
+- KISS-ICP as an odometry over the sequence's scans (its own prediction, adaptive threshold and
+  local map), scored on its relative pose over each pair;
+
+and scored against the pair's true ``T_key_new``. :func:`summarize` gives per method the RMS
+forward / translation / rotation error, the median time and the mean NEES, each with a 95 %
+bootstrap interval over frames:
+
+    filters = standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
+    df = run_scan_table("generators/forest-mini.toml", filters=filters, max_frames=6)
+    summary = summarize(df)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable, Mapping
+
+import numpy as np
+import pandas as pd
+
+from voxbench import evaluation as ev
+from voxbench import peers as peer_methods
+from voxbench.d2d import DEFAULT_BIAS_THRESHOLD_M, bias_label
+from voxbench.registration import (
+    ScanSolution,
+    ScanVoxels,
+    VoxelFilter,
+    combine_filters,
+    monitor_filter,
+    pair_errors,
+    register_scan_pair,
+    sigma2_filter,
+    solution_nees,
+)
+
+# the D2D rows of :func:`standard_filters`
+D2D_NONE, D2D_SIGMA2, D2D_DNN, D2D_ORACLE = "D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D oracle"
+#: The peer rows: each method of :data:`voxbench.peers.METHODS` on the pair, and KISS-ICP as an odometry.
+ODOMETRY_METHODS = {"kiss-icp-odometry": "kiss-icp"}
+PEERS: tuple[str, ...] = (*peer_methods.METHODS, *ODOMETRY_METHODS)
+#: Tolerances of the regeneration check: pose entries (m, or rotation-matrix entries) and voxel means (m).
+POSE_ATOL = 1e-9
+MEAN_ATOL_M = 1e-9
+BOOTSTRAP_SEED = 0
+#: One row of :func:`run_scan_table`: (column, meaning).
+COLUMNS = {
+    "dataset": "the recipe's dataset name (e.g. forest-mini)",
+    "compensation": "the recipe's motion compensation (none, ego, constant-velocity)",
+    "split": "the split the frame is from",
+    "frame": "row of the split's frames table (the scan pair's unit index)",
+    "sequence": "sequence of the frame",
+    "speed_mps": "sensor speed at the keyframe, m/s",
+    "method": "D2D filter name (a key of filters) or peer method",
+    "kind": "d2d, peer (one pair) or odometry (over the sequence)",
+    "forward_m": "t_est - t_true along the keyframe's x (forward), m",
+    "lateral_m": "the same along y (left), m",
+    "vertical_m": "the same along z (up), m",
+    "translation_m": "norm of the translation error, m",
+    "rotation_rad": "angle of R_est R_true^T, rad",
+    "ms": "wall time of the pair on one thread, ms (D2D: the keyframe's grid.fit + the solve, filter included; "
+          "peers: preprocessing of both scans + the registration; odometry: the whole run / scans registered)",
+    "n_voxels": "D2D: keyframe voxels used by the final step (NaN for peers)",
+    "n_rejected": "D2D: voxels the filter rejected (NaN for peers)",
+    "iterations": "Gauss-Newton steps (D2D) or the peer's iterations (NaN where it reports none)",
+    "converged": "the method's convergence flag (NaN where it reports none)",
+    "failure": "True when the D2D solve failed (no voxel with a compact axis left; its covariances are NaN)",
+    "failure_reason": "why, or empty",
+    "nees_icet": "D2D: NEES of the 6-dof error against ICET's covariance (H^T W H)^-1 (NaN for peers, failures)",
+    "dof_icet": "D2D: its degrees of freedom (rank of the covariance)",
+    "nees_sandwich": "D2D: NEES against the sandwich (robust) covariance from the residuals at convergence",
+    "dof_sandwich": "D2D: its degrees of freedom",
+    "nees_icet_translation": "D2D: NEES of the translation error (3 dof) against ICET's covariance",
+    "nees_sandwich_translation": "D2D: the same against the sandwich covariance",
+    "regeneration_checked": "whether the pair was checked against the stored dataset",
+}
+
+
+class RegenerationError(ValueError):
+    """A regenerated scan pair differs from the stored dataset's frame; the message names both."""
+
+
+# --------------------------------------------------------------------------------------
+# voxel filters
+# --------------------------------------------------------------------------------------
+
+
+def oracle_filter(T_key_new, threshold_m: float = DEFAULT_BIAS_THRESHOLD_M) -> VoxelFilter:
+    """The truth as a voxel filter: rejects the voxels whose D2D estimate is biased where the filter runs.
+
+    T_key_new: (4, 4) true pose of the new sensor in the keyframe frame. At the filter iteration
+    :func:`~voxbench.registration.solve_scan_points` hands the filter the voxels placed by the
+    current pose ``P = preliminary.T_placement`` (keyframe frame). The correction that would align
+    them is ``C = T_key_new @ inv(P)``; each voxel's true translation is the displacement ``C``
+    gives its new-scan mean, ``t_true = R_C mean_new + t_C - mean_new`` (as the dataset's
+    ``t_true``); a voxel is biased when ``|L U^T (d2d_full - t_true)| > threshold_m``
+    (:func:`voxbench.d2d.bias_label`, ``d2d_full = mean_ref - mean_new``: the dataset's label,
+    computed at the filter's own placement instead of the tasks'). Biased voxels are rejected;
+    so what is left is what no filter can remove (the sampling of the surfaces by the scan
+    pattern, the voxel means' noise). Returns ``f(voxels, preliminary) -> keep (V,) bool``.
+    """
+    T_true = np.asarray(T_key_new, dtype=np.float64)
+    if T_true.shape != (4, 4):
+        raise ValueError(f"oracle_filter: T_key_new has shape {T_true.shape}, expected (4, 4)")
+
+    def oracle(voxels: ScanVoxels, preliminary: ScanSolution) -> np.ndarray:
+        if preliminary.T_placement is None:
+            raise ValueError("oracle_filter: the preliminary solution has no T_placement; the oracle runs inside "
+                             "solve_scan_points (re-binned voxels placed by the current pose)")
+        C = T_true @ np.linalg.inv(preliminary.T_placement)
+        t_true = voxels.mean_new @ C[:3, :3].T + C[:3, 3] - voxels.mean_new
+        return ~bias_label(voxels.mean_ref - voxels.mean_new, t_true, voxels.U, voxels.L, threshold_m)
+
+    return oracle
+
+
+def _dnn_filter(dnn, monitor_threshold_m: float | None) -> VoxelFilter:
+    """The DNN filter of ``dnn``: a hybrid filter (``as_voxel_filter()``, its own threshold) or a translation
+    estimator (e.g. a PointNet) wrapped by :func:`~voxbench.registration.monitor_filter`."""
+    if hasattr(dnn, "as_voxel_filter"):
+        return dnn.as_voxel_filter(monitor_threshold_m)
+    if hasattr(dnn, "predict") or callable(dnn):
+        return monitor_filter(dnn, DEFAULT_BIAS_THRESHOLD_M if monitor_threshold_m is None else monitor_threshold_m)
+    raise ValueError(f"standard_filters: dnn {dnn!r} has neither as_voxel_filter() nor predict()")
+
+
+FilterFactory = Callable[[object], "VoxelFilter | None"]
+
+
+def standard_filters(dnn=None, *, bias_threshold_m: float = DEFAULT_BIAS_THRESHOLD_M,
+                     monitor_threshold_m: float | None = None) -> dict[str, FilterFactory | None]:
+    """The D2D rows of Table II: ``{name: factory(pair) -> voxel filter, or None for no rejection}``.
+
+    ``D2D no rejection`` (None); ``D2D 2-sigma`` (:func:`~voxbench.registration.sigma2_filter`);
+    ``D2D 2-sigma + DNN`` (2-sigma AND the DNN filter), only when ``dnn`` is given: the hybrid
+    filter around the dataset's PointNet (an object with ``as_voxel_filter(threshold)``, e.g.
+    ``baselines/hybrid_filter``'s with its threshold picked on val; ``monitor_threshold_m``
+    overrides it) or a translation estimator whose monitor statistic is thresholded at
+    ``monitor_threshold_m`` (default 0.05 m); ``D2D oracle`` (:func:`oracle_filter` with the
+    pair's truth and ``bias_threshold_m``, the recipe's ``dataset.bias_threshold_m``).
+    """
+    filters: dict[str, FilterFactory | None] = {D2D_NONE: None, D2D_SIGMA2: lambda pair: sigma2_filter}
+    if dnn is not None:
+        dnn_filter = _dnn_filter(dnn, monitor_threshold_m)
+        both = combine_filters(sigma2_filter, dnn_filter)
+        filters[D2D_DNN] = lambda pair: both
+    filters[D2D_ORACLE] = lambda pair: oracle_filter(pair.T_key_new, bias_threshold_m)
+    return filters
+
+
+# --------------------------------------------------------------------------------------
+# the stored dataset and the regeneration check
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class StoredSplit:
+    """What :func:`check_pair` compares a regenerated pair with: one split of a scene dataset.
+
+    where: ``"<dataset id> (<path>), split <name>"`` for messages; frames: the frames table
+    (``VoxelSplit.frames()``, rows = frame index); tasks: ``frame``, ``voxel`` (keyframe voxel id),
+    ``mean_ref``, ``mean_new`` (keyframe frame, m), ``count_ref``, ``count_new`` per task;
+    rows_of: frame -> (n,) int task rows of that frame, in stored order.
+    """
+
+    where: str
+    frames: dict
+    tasks: dict
+    rows_of: dict
+
+    @classmethod
+    def load(cls, dataset, split: str) -> "StoredSplit":
+        """The split ``split`` of ``dataset`` (a path or an id); raises naming the file or split when absent."""
+        from voxbench.data import open_dataset
+
+        with open_dataset(dataset) as ds:
+            where = f"{ds.metadata.get('dataset_id', '?')} ({ds.path}), split {split!r}"
+            if split not in ds.splits:
+                raise ValueError(f"{where}: no such split; splits: {ds.splits}")
+            frames = ds[split].frames()
+            if not frames:
+                raise ValueError(f"{where}: no frames table (not a scene dataset)")
+            tasks = ds[split].arrays(["frame", "voxel", "mean_ref", "mean_new", "count_ref", "count_new"])
+        order = np.argsort(tasks["frame"], kind="stable")
+        ids, starts = np.unique(tasks["frame"][order], return_index=True)
+        rows_of = dict(zip(ids.tolist(), np.split(order, starts[1:])))
+        return cls(where, frames, tasks, rows_of)
+
+
+def check_pair(pair, stored: StoredSplit, *, min_points: int) -> None:
+    """Raise :class:`RegenerationError` unless a regenerated pair is the stored dataset's frame ``pair.frame_index``.
+
+    Compares, to float rounding, the frames table's poses (:func:`voxbench.tasks.frame_poses`:
+    ``T_key_new``, ``T_init``, ``T_converged``) with the pair's (``POSE_ATOL``), then the frame's
+    tasks: the keyframe voxels kept (those with ``min_points`` points in both scans, the new scan
+    placed by ``T_converged``), their point counts and their means in both scans (``MEAN_ATOL_M``),
+    which pins both scans' points. The message names the dataset, the split and the frame.
+    """
+    from voxbench.tasks import frame_poses
+    from voxbench.voxels import voxel_statistics
+
+    row = int(pair.frame_index)
+    where = f"{stored.where}, frame {row}"
+    n_frames = len(stored.frames["T_world_keyframe"])
+    if not 0 <= row < n_frames:
+        raise RegenerationError(f"{where}: the frames table has {n_frames} rows")
+    poses = frame_poses(stored.frames, row)
+    for name in ("T_key_new", "T_init", "T_converged"):
+        diff = float(np.abs(np.asarray(getattr(pair, name)) - poses[name]).max())
+        if not diff <= POSE_ATOL:
+            raise RegenerationError(f"{where}: the regenerated pair's {name} differs from the frames table's by {diff:.3g} "
+                                    f"(tolerance {POSE_ATOL:g}); the dataset was made by another recipe or code: regenerate it")
+    vox = pair.voxelization
+    V = vox.n_voxels
+    s_ref = voxel_statistics(pair.points_ref, vox.voxel_of, V)
+    placed = pair.points_new @ pair.T_converged[:3, :3].T + pair.T_converged[:3, 3]
+    s_new = voxel_statistics(placed, vox.assign(placed), V)
+    keep = np.flatnonzero((s_ref.count >= min_points) & (s_new.count >= min_points))
+    rows = stored.rows_of.get(row, np.zeros(0, dtype=np.int64))
+    t = {k: v[rows] for k, v in stored.tasks.items()}
+    if not np.array_equal(np.sort(t["voxel"]), keep):
+        raise RegenerationError(f"{where}: the regenerated pair keeps {len(keep)} voxels, the dataset {len(rows)} "
+                                f"(or other ones); the scans differ: regenerate the dataset")
+    at = np.searchsorted(keep, t["voxel"])
+    for name, ours, theirs in (("count_ref", s_ref.count[keep][at], t["count_ref"]),
+                               ("count_new", s_new.count[keep][at], t["count_new"])):
+        if not np.array_equal(ours, theirs):
+            raise RegenerationError(f"{where}: the regenerated pair's {name} differs in {int((ours != theirs).sum())} voxels")
+    for name, ours, theirs in (("mean_ref", s_ref.mean[keep][at], t["mean_ref"]),
+                               ("mean_new", s_new.mean[keep][at], t["mean_new"])):
+        diff = float(np.abs(ours - theirs).max(initial=0.0))
+        if not diff <= MEAN_ATOL_M:
+            raise RegenerationError(f"{where}: the regenerated pair's {name} differs by {diff:.3g} m (tolerance {MEAN_ATOL_M:g})")
+
+
+# --------------------------------------------------------------------------------------
+# the table
+# --------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def one_thread():
+    """BLAS / OpenMP pools (threadpoolctl) and torch limited to one thread, restored after."""
+    from threadpoolctl import threadpool_limits
+
+    torch = sys.modules.get("torch")
+    was = torch.get_num_threads() if torch is not None else None
+    try:
+        with threadpool_limits(1):
+            if torch is not None:
+                torch.set_num_threads(1)
+            yield
+    finally:
+        if torch is not None:
+            torch.set_num_threads(was)
+
+
+def _error_fields(T, T_true) -> dict:
+    e = pair_errors(T, T_true)
+    return {"forward_m": e.forward_m, "lateral_m": e.lateral_m, "vertical_m": e.vertical_m,
+            "translation_m": e.translation_m, "rotation_rad": e.rotation_rad}
+
+
+def _nees_fields(sol: ScanSolution, T_true) -> dict:
+    out = {}
+    for cov in ("icet", "sandwich"):
+        for suffix, translation_only in (("", False), ("_translation", True)):
+            try:
+                n, dof = solution_nees(sol, T_true, covariance=cov, translation_only=translation_only)
+            except ValueError:  # a failed solve: no finite covariance
+                n, dof = np.nan, np.nan
+            out[f"nees_{cov}{suffix}"] = n
+            if not suffix:
+                out[f"dof_{cov}"] = dof
+    return out
+
+
+def _frame_rng(seed: int, frame: int) -> np.random.Generator:
+    """The generator of one frame's filter batches (the points a DNN sees), the same for every filter."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(frame),)))
+
+
+def _d2d_rows(pair, filters: Mapping, fit_ms: float, seed: int, solver_options: dict) -> list[dict]:
+    rows = []
+    for name, factory in filters.items():
+        voxel_filter = None if factory is None else factory(pair)
+        start = time.perf_counter()
+        sol, _ = register_scan_pair(pair, voxel_filter=voxel_filter, rng=_frame_rng(seed, pair.frame_index),
+                                    frame=int(pair.frame_index), **solver_options)
+        ms = fit_ms + 1e3 * (time.perf_counter() - start)
+        rows.append({"method": name, "kind": "d2d", **_error_fields(sol.T, pair.T_key_new), "ms": ms,
+                     "n_voxels": int(sol.kept.sum()),
+                     "n_rejected": int(sol.rejected.sum()) if sol.rejected is not None else 0,
+                     "iterations": sol.iterations, "converged": bool(sol.converged),
+                     "failure": sol.failure is not None, "failure_reason": sol.failure or "",
+                     **_nees_fields(sol, pair.T_key_new)})
+    return rows
+
+
+def _peer_rows(pair, methods: Iterable[str], settings) -> list[dict]:
+    rows = []
+    for method in methods:
+        res = peer_methods.register_pair(method, pair.points_ref, pair.points_new, pair.T_init, settings)
+        rows.append({"method": method, "kind": "peer", **_error_fields(res.T, pair.T_key_new), "ms": res.ms,
+                     "iterations": np.nan if res.iterations is None else res.iterations,
+                     "converged": np.nan if res.converged is None else bool(res.converged),
+                     "failure": False, "failure_reason": ""})
+    return rows
+
+
+def _odometry_rows(recipe, split: str, method: str, pairs: list[dict], scans: dict, settings) -> list[dict]:
+    """KISS-ICP over each sequence's scans from the first keyframe to the last new scan of ``pairs``.
+
+    The scans are the pairs' (motion compensated by the recipe; with ``none`` the per-return times
+    go in too and KISS-ICP deskews them itself); a scan between the frames used is simulated.
+    The first motion it predicts is the first pair's ``T_init`` (for a stride of 1; else the true
+    one-scan motion composed with that pair's perturbation), the start every other row has.
+    """
+    from voxbench.tasks import compensated_points, scene_and_trajectory, sequence_scan
+
+    sc = recipe.scene
+    interval, stride = 1.0 / sc.scan_rate_hz, sc.frame_stride
+    rows = []
+    for sequence in sorted({p["sequence"] for p in pairs}):
+        mine = sorted((p for p in pairs if p["sequence"] == sequence), key=lambda p: p["keyframe_scan"])
+        k0, k1 = mine[0]["keyframe_scan"], mine[-1]["keyframe_scan"] + stride
+        points, times, poses = [], [], []
+        for k in range(k0, k1 + 1):
+            if (sequence, k) not in scans:
+                scan = sequence_scan(recipe, split, sequence, k)
+                _, trajectory = scene_and_trajectory(recipe, split, sequence)
+                scans[(sequence, k)] = (compensated_points(scan, trajectory, sc.compensation, interval),
+                                        scan.time_s if sc.compensation == "none" else None, scan.pose)
+            p, t, pose = scans[(sequence, k)]
+            points.append(p)
+            times.append(t)
+            poses.append(pose)
+        first_motion = np.linalg.inv(poses[0]) @ poses[1] @ mine[0]["T_perturbation"]
+        start = time.perf_counter()
+        odo = peer_methods.odometry(ODOMETRY_METHODS[method], points, settings, times=times if sc.compensation == "none" else None,
+                                    initial_motion=first_motion)
+        ms = 1e3 * (time.perf_counter() - start) / max(len(points) - 1, 1)
+        for p in mine:
+            a, b = p["keyframe_scan"] - k0, p["keyframe_scan"] + stride - k0
+            T = np.linalg.inv(odo[a]) @ odo[b]
+            rows.append({**p["info"], "method": method, "kind": "odometry", **_error_fields(T, p["T_key_new"]), "ms": ms,
+                         "iterations": np.nan, "converged": np.nan, "failure": False, "failure_reason": ""})
+    return rows
+
+
+def _resolve_recipe(recipe):
+    from voxbench.recipes import Recipe, load_recipe
+
+    return recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
+
+
+def run_scan_table(recipe, split: str = "test", *, filters: Mapping[str, FilterFactory | None],
+                   peers: Iterable[str] = PEERS, frames: Iterable[int] | None = None, progress: bool = True,
+                   max_frames: int | None = None, dataset=None, check_regeneration: bool = True,
+                   settings=None, seed: int = BOOTSTRAP_SEED, solver_options: Mapping | None = None) -> pd.DataFrame:
+    """Table II on the scan pairs of one scene recipe's split: one row per (frame, method).
+
+    recipe: a :class:`~voxbench.recipes.Recipe` or the path of one (scene family).
+    filters: ``{name: factory(pair) -> voxel filter, or None}``, one D2D row per entry, the filter
+    run at ICET's iteration 7 (:func:`standard_filters` gives no rejection, 2-sigma, 2-sigma + DNN,
+    oracle). peers: methods of :data:`PEERS` (``small_gicp-gicp``, ``small_gicp-vgicp``, ``kiss-icp``
+    on the pair, ``kiss-icp-odometry`` over the sequence); one whose package is not installed is left
+    out and its :func:`voxbench.peers.missing_message` is kept in ``df.attrs["missing_peers"]``
+    (:func:`summarize` reports it), not raised. frames: the frame indices to run (default all of
+    the split), in ascending order; max_frames: at most that many of them (the first ones).
+    dataset: the stored dataset the pairs are checked against (a path or id; default the recipe's
+    default output, ``$VOXBENCH_DATA_DIR/<id>.h5``): each regenerated pair must equal its frame
+    (:func:`check_pair`, else :class:`RegenerationError` naming the dataset and frame);
+    ``check_regeneration=False`` skips it (then no dataset is needed, and the rows say so).
+    settings: the peers' settings (default ``voxbench/peers.toml``); seed: the filter batches'
+    sampling (per frame, :func:`_frame_rng`); solver_options: extra arguments of
+    :func:`~voxbench.registration.solve_scan_points` (e.g. ``remove_moving=True``).
+
+    Everything starts from the pair's ``T_init`` and runs on one thread (:func:`one_thread`).
+    Returns a DataFrame with the columns of :data:`COLUMNS` (m, rad, ms).
+    """
+    from voxbench.tasks import scan_pair
+
+    recipe = _resolve_recipe(recipe)
+    if recipe.dataset.family != "scene":
+        raise ValueError(f"{recipe.path}: run_scan_table needs a scene-family recipe, got family {recipe.dataset.family!r}")
+    peers = tuple(peers)
+    unknown = [m for m in peers if m not in PEERS]
+    if unknown:
+        raise ValueError(f"run_scan_table: unknown peer method {unknown[0]!r}; known: {', '.join(PEERS)}")
+    missing = {m: peer_methods.missing_message(ODOMETRY_METHODS.get(m, m)) for m in peers}
+    missing = {m: msg for m, msg in missing.items() if msg is not None}
+    pair_peers = [m for m in peers if m not in missing and m not in ODOMETRY_METHODS]
+    odometry_peers = [m for m in peers if m not in missing and m in ODOMETRY_METHODS]
+    n_split = getattr(recipe.splits, split, None) if split in ("train", "val", "test") else None
+    if n_split is None:
+        raise ValueError(f"{recipe.path}: unknown split {split!r}; expected train, val or test")
+    chosen = list(range(n_split)) if frames is None else sorted({int(f) for f in frames})
+    if max_frames is not None:
+        if max_frames < 1:
+            raise ValueError(f"run_scan_table: max_frames must be >= 1, got {max_frames}")
+        chosen = chosen[:max_frames]
+    stored = None
+    if check_regeneration:
+        if dataset is None:
+            from voxbench.generate import default_output
+
+            dataset = default_output(recipe)
+            if not Path(dataset).exists():
+                raise FileNotFoundError(f"{dataset}: no dataset of {recipe.path} to check the regenerated pairs against; "
+                                        f"voxbench generate {recipe.path} (or check_regeneration=False)")
+        stored = StoredSplit.load(dataset, split)
+    solver_options = dict(solver_options or {})
+    rows, done, scans = [], [], {}
+    with one_thread():
+        for frame in chosen:
+            pair = scan_pair(recipe, split, frame)
+            if stored is not None:
+                check_pair(pair, stored, min_points=recipe.grid.min_points)
+            info = {"dataset": recipe.dataset.name, "compensation": recipe.scene.compensation, "split": split,
+                    "frame": frame, "sequence": pair.sequence, "speed_mps": pair.speed_mps,
+                    "regeneration_checked": stored is not None}
+            start = time.perf_counter()
+            pair.grid.fit(pair.points_ref)  # the keyframe's voxelisation, counted in every D2D row's time
+            fit_ms = 1e3 * (time.perf_counter() - start)
+            frame_rows = _d2d_rows(pair, filters, fit_ms, seed, solver_options) + _peer_rows(pair, pair_peers, settings)
+            rows += [{**info, **r} for r in frame_rows]
+            if odometry_peers:  # keep the scans for the odometry (with their times when KISS-ICP deskews)
+                raw = recipe.scene.compensation == "none"
+                for k, points, scan in ((pair.keyframe_scan, pair.points_ref, pair.key_scan),
+                                        (pair.keyframe_scan + recipe.scene.frame_stride, pair.points_new, pair.new_scan)):
+                    scans[(pair.sequence, k)] = (points, scan.time_s if raw else None, scan.pose)
+                done.append({"sequence": pair.sequence, "keyframe_scan": pair.keyframe_scan, "info": info,
+                             "T_key_new": pair.T_key_new, "T_perturbation": pair.T_perturbation})
+            if progress:
+                print(f"{recipe.dataset.name} {split} frame {frame}: forward error (cm) "
+                      + ", ".join(f"{r['method']} {100 * r['forward_m']:+.2f}" for r in frame_rows), flush=True)
+            del pair
+        for method in odometry_peers:
+            rows += _odometry_rows(recipe, split, method, done, scans, settings)
+    df = pd.DataFrame(rows).reindex(columns=list(COLUMNS))
+    df.attrs["missing_peers"] = missing
+    return df
+
+
+# --------------------------------------------------------------------------------------
+# the summary
+# --------------------------------------------------------------------------------------
+
+#: The summary's statistics: (name, statistic of :func:`voxbench.evaluation.bootstrap_frames`, columns).
+SUMMARY_STATISTICS = (
+    ("rms_forward_m", "rms", ["forward_m"]),
+    ("rms_translation_m", "rms", ["forward_m", "lateral_m", "vertical_m"]),
+    ("rms_rotation_rad", "rms", ["rotation_rad"]),
+    ("median_ms", "median", ["ms"]),
+    ("mean_nees_icet", "mean", ["nees_icet"]),
+    ("mean_nees_sandwich", "mean", ["nees_sandwich"]),
+)
+
+
+def missing_peers(df: pd.DataFrame) -> dict[str, str]:
+    """The peers :func:`run_scan_table` left out (not installed): {method: install message}."""
+    return dict(df.attrs.get("missing_peers", {}))
+
+
+def summarize(df: pd.DataFrame, *, seed: int = BOOTSTRAP_SEED, n_resamples: int = ev.DEFAULT_BOOTSTRAP_RESAMPLES,
+              confidence: float = 0.95) -> pd.DataFrame:
+    """Per (dataset, method) of a :func:`run_scan_table` frame: the Table II figures with bootstrap intervals.
+
+    Columns: ``dataset``, ``compensation``, ``method``, ``kind``, ``frames``, ``failures``;
+    for each of :data:`SUMMARY_STATISTICS` the value and its ``_low`` / ``_high`` interval
+    (:func:`voxbench.evaluation.bootstrap_frames` over the frames, ``n_resamples`` resamples,
+    ``confidence``): ``rms_forward_m``, ``rms_translation_m`` (of the 3-d error's norm),
+    ``rms_rotation_rad``, ``median_ms``, ``mean_nees_icet``, ``mean_nees_sandwich`` (over the frames
+    with a finite NEES: not the failures, NaN for the peers), ``nees_frames`` (how many), ``mean_dof``
+    (the covariances' mean rank, the NEES an honest covariance gives on average), ``mean_voxels``
+    and ``mean_rejected``; ``note`` (a peer not installed: its install message, the figures NaN).
+    Every statistic's resamples come from a generator seeded with ``seed``, so methods with the
+    same frames are resampled on the same frames (paired).
+    """
+    out = []
+    keys = list(dict.fromkeys(zip(df["dataset"], df["method"]))) if len(df) else []
+    for dataset, method in keys:
+        g = df[(df["dataset"] == dataset) & (df["method"] == method)]
+        row = {"dataset": dataset, "compensation": g["compensation"].iloc[0], "method": method, "kind": g["kind"].iloc[0],
+               "frames": len(g), "failures": int(g["failure"].astype(bool).sum())}
+        for name, statistic, cols in SUMMARY_STATISTICS:
+            v = g[cols].to_numpy(dtype=np.float64)
+            v = v[np.isfinite(v).all(axis=1)]
+            if len(v) == 0:
+                row.update({name: np.nan, f"{name}_low": np.nan, f"{name}_high": np.nan})
+                continue
+            b = ev.bootstrap_frames(v if len(cols) > 1 else v[:, 0], statistic, np.random.default_rng(seed),
+                                    n_resamples=n_resamples, confidence=confidence)
+            row.update({name: b["value"], f"{name}_low": b["low"], f"{name}_high": b["high"]})
+        nees = g["nees_sandwich"].to_numpy(dtype=np.float64)
+        row["nees_frames"] = int(np.isfinite(nees).sum())
+        row["mean_dof"] = float(g["dof_sandwich"].mean()) if g["dof_sandwich"].notna().any() else np.nan
+        row["mean_voxels"] = float(g["n_voxels"].mean()) if g["n_voxels"].notna().any() else np.nan
+        row["mean_rejected"] = float(g["n_rejected"].mean()) if g["n_rejected"].notna().any() else np.nan
+        row["note"] = ""
+        out.append(row)
+    datasets = list(dict.fromkeys(df["dataset"])) if len(df) else [""]
+    for method, message in missing_peers(df).items():
+        for dataset in datasets:
+            out.append({"dataset": dataset, "method": method,
+                        "kind": "odometry" if method in ODOMETRY_METHODS else "peer", "frames": 0, "note": message})
+    columns = ["dataset", "compensation", "method", "kind", "frames", "failures"]
+    columns += [f"{n}{s}" for n, _, _ in SUMMARY_STATISTICS for s in ("", "_low", "_high")]
+    columns += ["nees_frames", "mean_dof", "mean_voxels", "mean_rejected", "note"]
+    return pd.DataFrame(out).reindex(columns=columns)
+
+
+def plot_summary(summary: pd.DataFrame, path) -> Path:
+    """RMS forward error (cm, log scale) per method and dataset with its bootstrap interval; PNG at ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = summary[summary["frames"] > 0]
+    datasets = list(dict.fromkeys(s["dataset"]))
+    methods = list(dict.fromkeys(s["method"]))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(datasets) + 2), 4.5))
+    width = 0.8 / max(len(methods), 1)
+    for i, method in enumerate(methods):
+        m = s[s["method"] == method].set_index("dataset").reindex(datasets)
+        value = 100 * m["rms_forward_m"].to_numpy(dtype=float)
+        err = np.abs(np.vstack([value - 100 * m["rms_forward_m_low"].to_numpy(dtype=float),
+                                100 * m["rms_forward_m_high"].to_numpy(dtype=float) - value]))
+        ax.bar(np.arange(len(datasets)) + (i - (len(methods) - 1) / 2) * width, value, width, yerr=err, capsize=2,
+               label=method)
+    ax.set_yscale("log")
+    ax.set_xticks(np.arange(len(datasets)), datasets)
+    ax.set(ylabel="RMS forward error (cm)", title="Scan registration (Table II analog), 95% interval over frames")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
