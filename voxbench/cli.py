@@ -115,6 +115,27 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from voxbench.leaderboard import GENERATORS, default_out, ensure_dataset
+    from voxbench.sweeps import DEFAULT_METHODS, SWEEPS, run_sweep, sweep_dnn, write_sweep
+
+    spec = SWEEPS[args.sweep]
+    paths = spec.recipe_paths(GENERATORS, quick=args.quick)
+    datasets = [ensure_dataset(p, workers=args.workers, progress=not args.quiet) for p in paths]
+    base = GENERATORS / f"{spec.base}{'-mini' if args.quick else ''}.toml"
+    checkpoints = Path(args.checkpoints) if args.checkpoints else default_out(args.quick) / "checkpoints"
+    dnn, note = sweep_dnn(base, checkpoints=checkpoints, generate=args.quick, progress=not args.quiet)
+    print(f"voxbench sweep {spec.name}: {note}")
+    methods = DEFAULT_METHODS if dnn is not None else tuple(m for m in DEFAULT_METHODS if m != "2sigma+dnn")
+    df = run_sweep(paths, estimator=dnn, methods=methods, datasets=datasets, max_frames=args.max_frames,
+                   progress=not args.quiet)
+    df.attrs["notes"] = [note, *df.attrs.get("notes", [])]
+    out = Path(args.out) if args.out else default_out(args.quick) / "sweeps"
+    for kind, path in write_sweep(df, out, spec, quick=args.quick).items():
+        print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``voxbench`` command."""
     p = argparse.ArgumentParser(prog="voxbench", description=__doc__)
@@ -176,6 +197,20 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--allow-untrained", action="store_true",
                     help="score an untrained PointNet for a dataset no checkpoint names (refused otherwise)")
     lb.set_defaults(func=_cmd_leaderboard)
+
+    sw = sub.add_parser("sweep", help="findings (d)-(e): Table II's D2D rows along the forest's speed or foliage")
+    sw.add_argument("sweep", choices=["speed", "foliage"],
+                    help="speed: the forest at 5/10/20/30 m/s; foliage: its crown leaves 15/30/45/60 cm at 20 m/s")
+    sw.add_argument("--quick", action="store_true", help="the -mini recipes (2 frames each, a minute on 2 cores)")
+    sw.add_argument("--out", default=None, help="output folder (default: leaderboard/sweeps/, or leaderboard/quick/sweeps/ "
+                                                "with --quick)")
+    sw.add_argument("--max-frames", type=int, default=None, help="at most this many frames per recipe")
+    sw.add_argument("--checkpoints", default=None,
+                    help="another folder to search for the forest PointNet's checkpoint (default: leaderboard/checkpoints, "
+                         "or leaderboard/quick/checkpoints with --quick); none found: no 2sigma+dnn row")
+    sw.add_argument("--workers", type=int, default=1, help="worker processes for generating the sweep datasets")
+    sw.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    sw.set_defaults(func=_cmd_sweep)
     return p
 
 

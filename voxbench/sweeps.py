@@ -1,0 +1,326 @@
+"""Findings (d) and (e): Table II's D2D rows along one recipe parameter (the forest's speed, its crown leaf size).
+
+A sweep is a list of scene recipes that differ in one parameter only (:func:`swept_parameter`
+finds it and refuses recipes that differ in more). :func:`run_sweep` runs the scan table
+(:func:`voxbench.scan_table.run_scan_table`, the D2D rows only: no rejection, 2-sigma,
+2-sigma + DNN, the oracle) on each recipe's test split and gives per recipe and method the RMS
+forward error with a 95 % bootstrap interval over frames, the share of voxels the filter
+rejected, and the RMS ratios to the no-rejection and 2-sigma rows with paired intervals (the
+gain the paper's finding (e) says grows with speed and fuzziness). :func:`plot_sweep` draws RMS
+forward against the swept value, one line per method. ``voxbench sweep speed|foliage`` runs
+the shipped sweeps (:data:`SWEEPS`) and writes a CSV, a PNG and a Markdown table:
+
+    df = run_sweep(["generators/forest-speed-05.toml", "generators/forest-speed-30.toml"], max_frames=5)
+    plot_sweep(df, "/tmp/speed.png", x_label="sensor speed (m/s)")
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from voxbench import evaluation as ev
+
+#: The methods of a sweep (short names) and the scan table's D2D rows they are.
+METHOD_ROWS = {"none": "D2D no rejection", "2sigma": "D2D 2-sigma", "2sigma+dnn": "D2D 2-sigma + DNN", "oracle": "D2D oracle"}
+DEFAULT_METHODS = tuple(METHOD_ROWS)
+BOOTSTRAP_SEED = 0
+#: Recipe fields that name a dataset and are never the swept parameter.
+_IDENTITY_FIELDS = ("dataset.name", "dataset.description")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A shipped sweep: ``recipes`` (names of ``generators/<name>.toml``; ``<name>-mini`` for a quick run),
+    the label of the swept value's axis, and ``base``: the recipe whose PointNet the DNN filter uses."""
+
+    name: str
+    recipes: tuple[str, ...]
+    x_label: str
+    base: str = "forest"
+    what: str = ""
+
+    def recipe_paths(self, generators: Path, *, quick: bool = False) -> list[Path]:
+        """The recipe files in ``generators`` (the ``-mini`` forms with ``quick``)."""
+        return [Path(generators) / f"{n}{'-mini' if quick else ''}.toml" for n in self.recipes]
+
+
+SWEEPS = {
+    "speed": SweepSpec("speed", ("forest-speed-05", "forest-speed-10", "forest-speed-20", "forest-speed-30"),
+                       "sensor speed (m/s)",
+                       what="the forest driven at a constant 5, 10, 20 and 30 m/s (`ego` compensation, one terrain)"),
+    "foliage": SweepSpec("foliage", ("forest-foliage-15cm", "forest-foliage-30cm", "forest-foliage-45cm", "forest-foliage-60cm"),
+                         "crown leaf size (m); leaf area per tree grows as its square",
+                         what="the forest's crown leaves 15, 30 (the default), 45 and 60 cm long at 20 m/s: the same trees and "
+                              "leaf positions, leaf area per tree 0.25x to 4x the default's"),
+}
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = tuple(v) if isinstance(v, list) else v
+    return out
+
+
+def _load(recipe):
+    from voxbench.recipes import Recipe, load_recipe
+
+    return recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
+
+
+def swept_parameter(recipes: Sequence) -> tuple[str, list[float]]:
+    """The one recipe field in which ``recipes`` (Recipe objects or paths, at least 2) differ, and its values.
+
+    Fields are compared as the dataset metadata records them (``Recipe.as_dict(used_only=True)``,
+    scene parameters as ``scene.params.<name>``), leaving out the dataset's name and description.
+    A pair of equal values (``scene.speed_mps = [v, v]``: a constant speed) is reported as ``v``.
+    Returns (dotted field name, one float per recipe). Raises ValueError naming the recipes when
+    they differ in no field, in more than one, or in a field that is not one number per recipe.
+    """
+    rs = [_load(r) for r in recipes]
+    if len(rs) < 2:
+        raise ValueError(f"swept_parameter: a sweep needs at least 2 recipes, got {len(rs)}")
+    flat = [_flatten(r.as_dict(used_only=True)) for r in rs]
+    keys = sorted(set().union(*flat) - set(_IDENTITY_FIELDS))
+    differ = [k for k in keys if len({repr(f.get(k)) for f in flat}) > 1]
+    names = ", ".join(r.path or r.dataset.name for r in rs)
+    if len(differ) != 1:
+        what = "no field" if not differ else f"{len(differ)} fields ({', '.join(differ)})"
+        raise ValueError(f"swept_parameter: the recipes {names} differ in {what}; a sweep varies exactly one")
+    key = differ[0]
+    values = []
+    for r, f in zip(rs, flat):
+        v = f.get(key)
+        if isinstance(v, tuple) and len(v) and all(x == v[0] for x in v):
+            v = v[0]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"swept_parameter: {r.path or r.dataset.name}: {key} = {f.get(key)!r} is not one number")
+        values.append(float(v))
+    return key, values
+
+
+def _ratio(a: pd.DataFrame, b: pd.DataFrame, rng_seed: int) -> tuple[float, float, float]:
+    """RMS forward of frames ``a`` over ``b`` (the same frames, paired), with its 95 % interval over frames."""
+    m = a.merge(b, on="frame", suffixes=("_a", "_b"))
+    m = m[np.isfinite(m["forward_m_a"]) & np.isfinite(m["forward_m_b"])]
+    if len(m) < 2 or not np.any(m["forward_m_b"].to_numpy() != 0):
+        return np.nan, np.nan, np.nan
+    r = ev.bootstrap_rms_ratio(m["forward_m_a"].to_numpy(), m["forward_m_b"].to_numpy(), m["frame"].to_numpy(),
+                               np.random.default_rng(rng_seed))
+    return r["ratio"], r["low"], r["high"]
+
+
+def run_sweep(
+    recipes: Sequence,
+    *,
+    estimator=None,
+    methods: Iterable[str] = DEFAULT_METHODS,
+    max_frames: int | None = None,
+    datasets: Sequence | None = None,
+    check_regeneration: bool = True,
+    monitor_threshold_m: float | None = None,
+    split: str = "test",
+    progress: bool = False,
+    seed: int = BOOTSTRAP_SEED,
+) -> pd.DataFrame:
+    """Table II's D2D rows on each recipe of a sweep: one row per (recipe, method).
+
+    recipes: scene recipes (Recipe objects or paths) that differ in one field only
+    (:func:`swept_parameter`). estimator: the DNN of the ``2sigma+dnn`` row: a hybrid filter
+    (``baselines/hybrid_filter``, its threshold) or a translation estimator such as the PointNet
+    of ``load("baselines/pointnet", dataset=<the forest dataset>)``, thresholded at
+    ``monitor_threshold_m`` (default 0.05 m, :func:`voxbench.scan_table.standard_filters`); None
+    leaves that row out and says so in ``df.attrs["notes"]``. methods: of :data:`METHOD_ROWS`.
+    max_frames: the first that many frames of each split. datasets: the stored dataset of each
+    recipe (paths or ids, default each recipe's default output) the regenerated scan pairs are
+    checked against (``check_regeneration=False``: no check, no dataset needed). seed: the filter
+    batches' sampling and the bootstrap resamples.
+
+    Columns: ``parameter`` (the swept field), ``value`` (its value), ``dataset``, ``method``,
+    ``frames``, ``failures``; ``rms_forward_m`` with ``rms_forward_m_low`` / ``_high`` (95 %
+    bootstrap over frames, m); ``rms_translation_m`` (m); ``rejected_share`` (voxels the filter
+    rejected / voxels it saw, summed over frames; 0 for ``none``); ``ratio_to_none`` and
+    ``ratio_to_2sigma`` (RMS forward of the row over that row's on the same frames, with
+    ``_low`` / ``_high``: the paired 95 % interval; NaN where that row is absent). The per-frame
+    table (:func:`voxbench.scan_table.run_scan_table`'s rows with ``parameter`` and ``value``) is
+    ``pd.DataFrame(df.attrs["frames"])``; ``df.attrs["notes"]`` says what was left out.
+    """
+    from voxbench.scan_table import run_scan_table, standard_filters, summarize
+
+    rs = [_load(r) for r in recipes]
+    parameter, values = swept_parameter(rs)
+    methods = tuple(methods)
+    unknown = [m for m in methods if m not in METHOD_ROWS]
+    if unknown or not methods:
+        raise ValueError(f"run_sweep: unknown method {unknown[0]!r}; known: {', '.join(METHOD_ROWS)}" if unknown
+                         else "run_sweep: give at least one method")
+    if datasets is not None and len(datasets) != len(rs):
+        raise ValueError(f"run_sweep: {len(datasets)} datasets for {len(rs)} recipes")
+    notes = []
+    if "2sigma+dnn" in methods and estimator is None:
+        methods = tuple(m for m in methods if m != "2sigma+dnn")
+        notes.append("no DNN estimator given: the 2sigma+dnn row is left out")
+    summaries, frames = [], []
+    for i, (recipe, value) in enumerate(zip(rs, values)):
+        everything = standard_filters(estimator if "2sigma+dnn" in methods else None,
+                                      bias_threshold_m=recipe.dataset.bias_threshold_m, monitor_threshold_m=monitor_threshold_m)
+        filters = {METHOD_ROWS[m]: everything[METHOD_ROWS[m]] for m in methods}
+        df = run_scan_table(recipe, split, filters=filters, peers=(), max_frames=max_frames, progress=progress,
+                            dataset=None if datasets is None else datasets[i], check_regeneration=check_regeneration, seed=seed)
+        short = {v: k for k, v in METHOD_ROWS.items()}
+        df["method"] = df["method"].map(short)
+        df.insert(0, "value", value)
+        df.insert(0, "parameter", parameter)
+        frames.append(df)
+        s = summarize(df, seed=seed).set_index("method")
+        for m in methods:
+            g = df[df["method"] == m]
+            seen = (g["n_voxels"] + g["n_rejected"]).sum()
+            row = {"parameter": parameter, "value": value, "dataset": recipe.dataset.name, "method": m,
+                   "frames": int(s.loc[m, "frames"]), "failures": int(s.loc[m, "failures"]),
+                   "rms_forward_m": s.loc[m, "rms_forward_m"], "rms_forward_m_low": s.loc[m, "rms_forward_m_low"],
+                   "rms_forward_m_high": s.loc[m, "rms_forward_m_high"], "rms_translation_m": s.loc[m, "rms_translation_m"],
+                   "rejected_share": float(g["n_rejected"].sum() / seen) if seen > 0 else np.nan}
+            for ref in ("none", "2sigma"):
+                if ref in methods and ref != m:
+                    r = _ratio(g[["frame", "forward_m"]], df[df["method"] == ref][["frame", "forward_m"]], seed)
+                else:
+                    r = (np.nan, np.nan, np.nan)
+                row.update({f"ratio_to_{ref}": r[0], f"ratio_to_{ref}_low": r[1], f"ratio_to_{ref}_high": r[2]})
+            summaries.append(row)
+    out = pd.DataFrame(summaries)
+    out.attrs["frames"] = pd.concat(frames, ignore_index=True).to_dict("records")  # records: attrs are copied and compared
+    out.attrs["notes"] = notes
+    return out
+
+
+def plot_sweep(df: pd.DataFrame, path, x_label: str) -> Path:
+    """One PNG at ``path``: RMS forward error (cm, log scale) of a :func:`run_sweep` frame against the swept
+    value, one line per method, the 95 % bootstrap interval as error bars; ``x_label`` labels the x axis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if len(df) == 0:
+        raise ValueError("plot_sweep: the sweep frame is empty")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    methods = list(dict.fromkeys(df["method"]))
+    span = float(df["value"].max() - df["value"].min()) or 1.0
+    for i, method in enumerate(methods):
+        g = df[df["method"] == method].sort_values("value")
+        y = 100 * g["rms_forward_m"].to_numpy(dtype=float)
+        err = np.abs(np.vstack([y - 100 * g["rms_forward_m_low"].to_numpy(dtype=float),
+                                100 * g["rms_forward_m_high"].to_numpy(dtype=float) - y]))
+        x = g["value"].to_numpy(dtype=float) + (i - (len(methods) - 1) / 2) * 0.012 * span  # side by side
+        ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=method)
+    ax.set_yscale("log")
+    ax.set(xlabel=x_label, ylabel="RMS forward error (cm)",
+           title=f"{df['parameter'].iloc[0]} sweep: 95% interval over frames")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _interval_cm(v, lo, hi) -> str:
+    return "-" if not np.isfinite(v) else f"{100 * v:.2f} [{100 * lo:.2f}, {100 * hi:.2f}]"
+
+
+def _ratio_text(v, lo, hi) -> str:
+    return "-" if not np.isfinite(v) else f"{v:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def sweep_markdown(df: pd.DataFrame, *, title: str, what: str = "", plot: str | None = None) -> str:
+    """A short Markdown section of a :func:`run_sweep` frame: one row per (value, method), RMS forward (cm)
+    with its interval, the paired ratios to no rejection and to 2-sigma, the rejected share; notes after."""
+    rows = [{"value": f"{r.value:g}", "dataset": r.dataset, "method": r.method, "frames": r.frames,
+             "RMS forward (cm) [95%]": _interval_cm(r.rms_forward_m, r.rms_forward_m_low, r.rms_forward_m_high),
+             "/ none [95%]": _ratio_text(r.ratio_to_none, r.ratio_to_none_low, r.ratio_to_none_high),
+             "/ 2sigma [95%]": _ratio_text(r.ratio_to_2sigma, r.ratio_to_2sigma_low, r.ratio_to_2sigma_high),
+             "rejected": f"{100 * r.rejected_share:.1f}%"} for r in df.itertuples()]
+    lines = [f"### {title}", ""]
+    if what:
+        lines += [what, ""]
+    lines += [pd.DataFrame(rows).to_markdown(index=False), ""]
+    lines += [f"`{df['parameter'].iloc[0]}` is the swept field. Intervals: 95% percentile bootstrap over frames "
+              "(`/ none`, `/ 2sigma`: the RMS ratio to that row on the same frames, paired). `rejected`: voxels the "
+              "filter rejected at ICET's iteration 7 over the voxels it saw.", ""]
+    lines += [f"- {n}" for n in df.attrs.get("notes", [])]
+    if plot:
+        lines += ["", f"![{title}]({plot})"]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+# --------------------------------------------------------------------------------------
+# the shipped sweeps: the DNN of the base dataset, the files
+# --------------------------------------------------------------------------------------
+
+
+def sweep_dnn(base_recipe, *, checkpoints, generate: bool = False, progress: bool = False):
+    """The DNN filter of a sweep: the hybrid filter around the base dataset's PointNet, or None and why.
+
+    base_recipe: the recipe (path) of the dataset the PointNet was trained on (the forest's);
+    its dataset is used when it exists and was made from this recipe text (``generate``: made
+    here when absent, for the small ``-mini`` recipes). The network is the checkpoint whose card
+    names that dataset's id and content hash (:func:`voxbench.leaderboard.trained_pointnet`,
+    searching ``baselines/pointnet``'s folders and then ``checkpoints``; nothing is trained), and
+    the monitor threshold is picked on the dataset's val split for the hybrid filter's false-alarm
+    rate (:func:`voxbench.leaderboard.hybrid_from`), as Table II's ``2-sigma + DNN`` row.
+    Returns (filter or None, a sentence saying which network and threshold, or why there is none).
+    """
+    from voxbench.data import open_dataset
+    from voxbench.estimators import CheckpointNotFound
+    from voxbench.generate import default_output
+    from voxbench.leaderboard import ensure_dataset, hybrid_from, trained_pointnet
+    from voxbench.recipes import load_recipe
+
+    recipe = load_recipe(base_recipe)
+    path = default_output(recipe)
+    if generate:
+        path = ensure_dataset(Path(base_recipe), progress=progress)
+    elif not path.exists():
+        return None, (f"no DNN filter: the PointNet's dataset {recipe.dataset_id} is not generated ({path}; "
+                      f"voxbench generate {base_recipe}), so the 2sigma+dnn row is left out")
+    with open_dataset(path) as ds:
+        if ds.metadata.get("recipe") != recipe.text:
+            return None, (f"no DNN filter: {path} was made from another recipe text than {base_recipe}; "
+                          "the 2sigma+dnn row is left out")
+        try:
+            net, provenance = trained_pointnet(ds, checkpoints=Path(checkpoints), train_missing=False)
+        except CheckpointNotFound as exc:
+            return None, f"no DNN filter: {exc}; the 2sigma+dnn row is left out (the sweep trains nothing)"
+        hybrid = hybrid_from(net, ds)
+    return hybrid, (f"DNN filter: PointNet {provenance}; monitor threshold {hybrid.threshold_m:.3f} m picked for "
+                    f"{hybrid.target_fpr:.0%} false alarms on {recipe.dataset_id}'s val split")
+
+
+def write_sweep(df: pd.DataFrame, out, spec: SweepSpec, *, quick: bool = False) -> dict[str, Path]:
+    """Write a :func:`run_sweep` frame as ``<out>/<name>.csv`` (one row per value and method),
+    ``<name>-frames.csv`` (one row per frame and method), ``<name>.png`` (:func:`plot_sweep`) and
+    ``<name>.md`` (:func:`sweep_markdown`); returns the paths by kind."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    name = spec.name
+    paths = {"csv": out / f"{name}.csv", "frames": out / f"{name}-frames.csv", "png": out / f"{name}.png",
+             "md": out / f"{name}.md"}
+    df.to_csv(paths["csv"], index=False)
+    if df.attrs.get("frames"):
+        pd.DataFrame(df.attrs["frames"]).to_csv(paths["frames"], index=False)
+    plot_sweep(df, paths["png"], spec.x_label)
+    title = f"{spec.name.capitalize()} sweep" + (" (quick: -mini recipes)" if quick else "")
+    paths["md"].write_text(sweep_markdown(df, title=title, what=spec.what, plot=paths["png"].name))
+    return paths
