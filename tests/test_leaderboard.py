@@ -33,9 +33,12 @@ def tiny_recipes(tmp_path_factory):
     folder = tmp_path_factory.mktemp("recipes")
     objects = dict(train=24, val=12, test=12, shard_size=12)
     scenes = dict(train=2, val=2, test=2, shard_size=1, frames_per_sequence=2)
-    for name, values in (("modelnet40-uniform-mini", objects), ("modelnet40-lidar-mini", objects), ("forest-mini", scenes)):
+    control = dict(test=2, shard_size=1, frames_per_sequence=2)
+    for name, values in (("modelnet40-uniform-mini", objects), ("modelnet40-lidar-mini", objects), ("forest-mini", scenes),
+                         ("control-static-mini", control)):
         text = _shrink((GENERATORS / f"{name}.toml").read_text(), **values)
         text = text.replace("params = { length_m = 80.0 }", "params = { length_m = 60.0, width_m = 30.0 }")
+        text = text.replace("length_m = 120.0,", "length_m = 60.0,")
         (folder / f"{name}.toml").write_text(text)
     return folder
 
@@ -67,11 +70,39 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
     for plot in ("roc.png", "monitor-vs-error.png", "error-histograms.png", "flagged-forest-mini.png"):
         assert (out / "plots" / plot).stat().st_size > 10_000
     df = pd.read_csv(out / "results.csv")
-    assert set(df["dataset"]) == {"modelnet40-uniform-mini", "modelnet40-lidar-mini", "forest-mini"}
+    assert set(df["dataset"]) == {"modelnet40-uniform-mini", "modelnet40-lidar-mini", "forest-mini", "control-static-mini"}
+    assert set(df[df.dataset == "control-static-mini"]["kind"]) == {"scan_table"}  # Table II only: a test split
     oracle = df[(df.estimator == "oracle") & (df.metric == "rms_full_m")]
     assert np.allclose(oracle["value"], 0.0)  # the ground truth has no error
-    filters = set(df[(df.kind == "registration") & (df.dataset == "forest-mini")]["estimator"])
-    assert filters == {"no rejection", "2-sigma", "2-sigma + DNN", "oracle"}
+    methods = set(df[(df.kind == "scan_table") & (df.dataset == "forest-mini")]["estimator"])
+    assert methods == {"D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D oracle", "small_gicp-gicp",
+                       "small_gicp-vgicp", "kiss-icp", "kiss-icp-odometry"}
+    control = set(df[(df.kind == "scan_table") & (df.dataset == "control-static-mini")]["estimator"])
+    assert {"D2D no rejection", "D2D oracle", "small_gicp-gicp"} <= control
+    assert (out / "plots" / "scan-table.png").stat().st_size > 10_000
+
+
+def test_quick_table_ii_runs_on_the_regenerated_scan_pairs_with_the_peers_and_the_control(quick_run, tiny_recipes):
+    from voxbench.registration import register_scan_pair
+    from voxbench.recipes import load_recipe
+    from voxbench.tasks import scan_pair
+
+    readme, out, _ = quick_run
+    text = readme.read_text()
+    frames = pd.read_csv(out / "scan_table.csv")
+    assert set(frames["dataset"]) == {"forest-mini", "control-static-mini"}
+    assert frames["regeneration_checked"].all() and set(frames["compensation"]) == {"ego"}
+    # the no-rejection row of a frame is the re-binning solve of the regenerated pair
+    _, err = register_scan_pair(scan_pair(load_recipe(tiny_recipes / "forest-mini.toml"), "test", 1), frame=1)
+    row = frames[(frames.dataset == "forest-mini") & (frames.frame == 1) & (frames.method == "D2D no rejection")]
+    assert row["forward_m"].item() == pytest.approx(err.forward_m, abs=1e-12)
+    df = pd.read_csv(out / "results.csv")
+    rms = df[(df.kind == "scan_table") & (df.metric == "rms_forward_m")]
+    assert (rms["ci_low"] <= rms["value"] + 1e-12).all() and (rms["value"] <= rms["ci_high"] + 1e-12).all()
+    for phrase in ("Table II analog: scan registration with voxel rejection, beside the peers", "motion compensation",
+                   "| ego ", "small_gicp-gicp", "kiss-icp-odometry", "mean NEES, sandwich", "**Control** (`voxbench/control-static-mini-v1`",
+                   "Table II's DNN filter: the hybrid filter of voxbench/forest-mini-v1's PointNet"):
+        assert phrase in text, phrase
 
 
 def _dataset_file(data: Path, name: str) -> Path:
@@ -244,17 +275,37 @@ def test_table_i_puts_the_oracle_apart():
     assert list(table.index)[-1] == "oracle (not ranked)"
 
 
-def test_oracle_filter_keeps_exactly_the_unbiased_voxels_of_a_frame():
-    from types import SimpleNamespace
+def _scan_results(name: str, rows: list[dict], control: bool = False):
+    from voxbench.leaderboard import ScanTableResults
+    from voxbench.scan_table import summarize
 
-    from voxbench.leaderboard import oracle_filter
+    summary = summarize(pd.DataFrame(rows))
+    return ScanTableResults(name, f"voxbench/{name}-v1", "h", "ego", pd.DataFrame(rows), summary, control=control)
 
-    labels = np.array([True, False, False, True, False])
-    frame = np.array([0, 0, 1, 1, 1])
-    voxel = np.array([0, 1, 0, 1, 2])
-    keep = oracle_filter(labels, frame, voxel)
-    frame1 = SimpleNamespace(batch=SimpleNamespace(frame=np.array([1, 1, 1]), voxel=np.array([2, 0, 1])))
-    assert keep(frame1, None).tolist() == [True, True, False]
-    stranger = SimpleNamespace(batch=SimpleNamespace(frame=np.array([2]), voxel=np.array([0])))
-    with pytest.raises(ValueError, match="not in the split"):
-        keep(stranger, None)
+
+def _rows(method: str, forward, nees=(np.nan, np.nan), kind: str = "d2d") -> list[dict]:
+    from voxbench.scan_table import COLUMNS
+
+    return [{**{c: np.nan for c in COLUMNS}, "dataset": "s", "compensation": "ego", "method": method, "kind": kind,
+             "frame": i, "forward_m": f, "lateral_m": 0.0, "vertical_m": 0.0, "rotation_rad": 0.0, "ms": 10.0,
+             "failure": False, "nees_icet": 10 * n, "nees_sandwich": n, "dof_sandwich": 6}
+            for i, (f, n) in enumerate(zip(forward, nees))]
+
+
+def test_table_ii_section_names_missing_peers_and_judges_the_controls_covariances():
+    from voxbench.leaderboard import table_ii, table_ii_section
+
+    rows = (_rows("D2D no rejection", [0.02, 0.04], (8.0, 10.0)) + _rows("D2D oracle", [0.01, 0.01], (5.0, 7.0))
+            + _rows("small_gicp-gicp", [0.02, 0.02], kind="peer"))
+    sr = _scan_results("s", rows, control=True)
+    sr.summary.loc[len(sr.summary)] = {"dataset": "s", "method": "kiss-icp", "kind": "peer", "frames": 0,
+                                       "note": "peer method 'kiss-icp' needs the Python package 'kiss-icp'"}
+    table = table_ii([sr]).set_index("method")
+    assert list(table.index) == ["D2D no rejection", "D2D oracle", "small_gicp-gicp"]  # the missing peer has no row
+    assert table.loc["D2D no rejection", "RMS forward (cm)"].startswith(f"{100 * np.sqrt(0.001):.2f} (")
+    assert table.loc["small_gicp-gicp", "mean NEES, ICET"] == "-"
+    text = "\n".join(table_ii_section([sr]))
+    assert "- `kiss-icp` is not in the table: peer method 'kiss-icp' needs the Python package 'kiss-icp'" in text
+    # oracle: sandwich mean 6.0 (honest), ICET mean 60 (not)
+    assert "ICET's covariance 60.0 (50.0 - 70.0): **not honest**; the sandwich covariance 6.0 (5.0 - 7.0): **honest**" in text
+    assert "`s`: D2D with no rejection 3.16 cm RMS forward, 1.58x small_gicp GICP's 2.00 cm." in text

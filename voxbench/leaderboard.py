@@ -3,7 +3,9 @@
 The leaderboard generates (or reuses) the datasets of ``generators/``, trains or loads the
 baselines, predicts every test split, and writes ``leaderboard/README.md`` (a Table I
 analog of per-voxel RMS, an ROC table overall and per cause, a Table II analog of
-scan-level forward error with voxel rejection), ``results.csv`` and PNG plots. Submitted
+scan-level registration on the scene recipes' test scan pairs, regenerated and checked:
+D2D with voxel rejection beside the peer methods, and the static control's NEES;
+:mod:`voxbench.scan_table`), ``results.csv``, ``scan_table.csv`` and PNG plots. Submitted
 predictions in ``leaderboard/submissions/<name>/`` are re-scored, never trusted.
 """
 
@@ -49,6 +51,12 @@ RATIO_AXES = {"norm": [0, 1, 2], "horizontal": [0, 1]}
 BOOTSTRAP_SEED = 0
 # The paper's Table II (cm): RMS forward error, no rejection / 2-sigma / 2-sigma + DNN.
 PAPER_TABLE_II = {"city": (1.47, 1.32, 1.34), "forest": (5.09, 4.63, 4.45), "residential": (3.70, 2.75, 2.60)}
+# Table II's control: a static scene (no moving actor, ego compensation) where an honest covariance gives NEES
+# near its degrees of freedom; its DNN filter is the network of the scene it is a static copy of.
+CONTROL = "control-static"
+CONTROL_NETWORK = {"control-static": "city"}
+HONEST_NEES = (3.0, 12.0)  # the control's mean NEES (6 dof) of a covariance called honest
+QUICK_SCAN_FRAMES = 6  # Table II frames per recipe in the quick run
 SUBMISSION_FILES = ("record.json", "predictions.npz")
 
 
@@ -173,7 +181,6 @@ class DatasetResults:
     translation: dict = field(default_factory=dict)  # estimator -> metrics dict
     detection: dict = field(default_factory=dict)  # detector -> metrics dict
     by_cause: pd.DataFrame | None = None
-    registration: dict = field(default_factory=dict)  # filter -> metrics dict
     provenance: dict = field(default_factory=dict)  # estimator -> text
     curves: dict = field(default_factory=dict)  # detector -> (fpr, tpr)
     arrays: dict = field(default_factory=dict)  # for plots
@@ -260,54 +267,54 @@ def score_dataset(name: str, path: Path, *, quick: bool, checkpoints: Path, trai
         res.by_cause = ev.group_metrics(meta, preds["pointnet"].translation, truth["t_true"], truth["U"], truth["L"],
                                         bias_score=preds["hybrid_filter"].bias_score, bias_label=truth["bias_label"])
         res.arrays = {"truth": truth, "preds": preds, "hybrid": hybrid}
-        if "sigma2" in preds:
+        if "sigma2" in preds:  # a scene: its tasks for the plot of flagged voxels (Table II runs on scans)
             res.arrays["test_batch"] = test.batch(np.arange(len(test)))
-            res.registration = register_scene(test, res.arrays["test_batch"], hybrid, truth)
     return res
 
 
-def oracle_filter(labels: np.ndarray, frame: np.ndarray, voxel: np.ndarray):
-    """A voxel filter that keeps exactly the voxels whose bias label is False (an upper bound).
+# --------------------------------------------------------------------------------------
+# Table II: the scan-level benchmark on regenerated scan pairs
+# --------------------------------------------------------------------------------------
 
-    labels, frame, voxel: (B,) per task of the split; the filter looks each voxel of a frame up
-    by its (frame, voxel) key (a sorted search, no Python loop over voxels).
+
+@dataclass
+class ScanTableResults:
+    """Table II of one scene recipe (:mod:`voxbench.scan_table`).
+
+    name: dataset name (``forest-mini``); dataset_id, content_hash: the stored dataset the pairs were
+    checked against; compensation: the recipe's mode; frames: :func:`~voxbench.scan_table.run_scan_table`'s
+    rows; summary: :func:`~voxbench.scan_table.summarize` of them; dnn: where the DNN filter's network
+    came from (empty when no DNN row); control: the static control recipe.
     """
-    keys = np.asarray(frame, np.int64) << 32 | np.asarray(voxel, np.int64)
-    order = np.argsort(keys, kind="stable")
-    sorted_keys, sorted_labels = keys[order], np.asarray(labels, bool)[order]
 
-    def keep(voxels, solution) -> np.ndarray:
-        b = voxels.batch
-        query = np.asarray(b.frame, np.int64) << 32 | np.asarray(b.voxel, np.int64)
-        at = np.minimum(np.searchsorted(sorted_keys, query), len(sorted_keys) - 1)
-        if np.any(sorted_keys[at] != query):
-            raise ValueError("oracle_filter: a voxel of the frame is not in the split it was built from")
-        return ~sorted_labels[at]
-
-    return keep
+    name: str
+    dataset_id: str
+    content_hash: str
+    compensation: str
+    frames: pd.DataFrame
+    summary: pd.DataFrame
+    dnn: str = ""
+    control: bool = False
 
 
-def register_scene(test, batch, hybrid, truth: dict) -> dict:
-    """Table II for one scene split: scan-level D2D with no rejection, 2-sigma, 2-sigma + DNN, oracle."""
-    from voxbench.registration import combine_filters, register_frames, sigma2_filter
+def score_scan_table(recipe_path: Path, dataset_path: Path, *, hybrid=None, dnn: str = "", max_frames: int | None = None,
+                     control: bool = False, progress: bool = True) -> ScanTableResults:
+    """Table II on one scene recipe's test pairs: D2D with no rejection, 2-sigma, 2-sigma + DNN (given the
+    ``hybrid`` filter of the dataset's PointNet) and the oracle, beside the peers of
+    :data:`voxbench.scan_table.PEERS` (a peer not installed is listed, not run), the pairs regenerated
+    from the recipe and checked against ``dataset_path``; ``max_frames`` caps the frames (the first ones)."""
+    from voxbench import scan_table
+    from voxbench.recipes import load_recipe
 
-    frames = test.frames()
-    voxel = np.asarray(batch.voxel)
-    filters = {
-        "no rejection": None,
-        "2-sigma": sigma2_filter,
-        "2-sigma + DNN": combine_filters(sigma2_filter, hybrid.as_voxel_filter()),
-        "oracle": oracle_filter(truth["bias_label"], truth["frame"], voxel),
-    }
-    out = {}
-    for label, filt in filters.items():
-        sol = register_frames(batch, voxel_filter=filt)
-        T_true = frames["T_correction"][sol.frame]
-        metrics = ev.trajectory_metrics(sol.T, T_true, sol.covariance)
-        metrics["rejected_share"] = float(1 - sol.n_kept.sum() / len(batch))
-        metrics["forward_error_m"] = (sol.T[:, 0, 3] - T_true[:, 0, 3]).tolist()
-        out[label] = metrics
-    return out
+    recipe = load_recipe(recipe_path)
+    filters = scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
+    df = scan_table.run_scan_table(recipe, "test", filters=filters, peers=scan_table.PEERS, max_frames=max_frames,
+                                   dataset=dataset_path, progress=progress)
+    with open_dataset(dataset_path) as ds:
+        dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
+    return ScanTableResults(recipe.dataset.name, dataset_id, content_hash, recipe.scene.compensation, df,
+                            scan_table.summarize(df, seed=BOOTSTRAP_SEED), dnn=dnn if hybrid is not None else "",
+                            control=control)
 
 
 # --------------------------------------------------------------------------------------
@@ -319,16 +326,31 @@ def _cm(v) -> float:
     return round(100 * float(v), 2)
 
 
-def results_frame(results: list[DatasetResults], submissions: list[dict]) -> pd.DataFrame:
+def results_frame(results: list[DatasetResults], submissions: list[dict],
+                  scan_results: list[ScanTableResults] = ()) -> pd.DataFrame:
     """One tidy row per (dataset, estimator, metric): the content of results.csv.
 
     Translation metrics include ``rms_full_xy_m`` (horizontal) and ``rms_full_{x,y,z}_m``; the object
     datasets' D2D / PointNet ratios are rows of kind ``class_bootstrap`` (estimator
     ``"<D2D estimator> / pointnet"``, metric ``rms_ratio_norm`` / ``rms_ratio_horizontal``) whose
-    ``ci_low`` and ``ci_high`` columns hold the 95 % class-bootstrap interval (empty elsewhere)."""
+    ``ci_low`` and ``ci_high`` columns hold the 95 % class-bootstrap interval (empty elsewhere).
+    Table II rows are of kind ``scan_table`` (estimator: the method, e.g. ``D2D 2-sigma`` or
+    ``small_gicp-gicp``; metrics of :data:`voxbench.scan_table.SUMMARY_STATISTICS` with their
+    95 % frame-bootstrap interval, and ``frames``)."""
+    from voxbench.scan_table import SUMMARY_STATISTICS
+
     rows = []
+    for sr in scan_results:
+        for _, m in sr.summary[sr.summary["frames"] > 0].iterrows():
+            common = {"dataset": sr.name, "dataset_id": sr.dataset_id, "content_hash": sr.content_hash,
+                      "kind": "scan_table", "estimator": m["method"]}
+            rows.append({**common, "metric": "frames", "value": float(m["frames"])})
+            for metric, _, _ in SUMMARY_STATISTICS:
+                if np.isfinite(m[metric]):
+                    rows.append({**common, "metric": metric, "value": float(m[metric]),
+                                 "ci_low": float(m[f"{metric}_low"]), "ci_high": float(m[f"{metric}_high"])})
     for r in results:
-        for kind, table in (("translation", r.translation), ("detection", r.detection), ("registration", r.registration)):
+        for kind, table in (("translation", r.translation), ("detection", r.detection)):
             for est, metrics in table.items():
                 for metric, value in metrics.items():
                     if isinstance(value, (int, float, np.floating, np.integer)):
@@ -472,17 +494,92 @@ def cause_rows(results: list[DatasetResults], groupings=CAUSE_GROUPINGS) -> pd.D
     return df.round(3)
 
 
-def table_ii(results: list[DatasetResults]) -> pd.DataFrame:
-    """RMS forward translation error (cm) per scene and voxel filter, with NEES and the 2-sigma share."""
+def _interval(m, key: str, scale: float = 1.0, digits: int = 2) -> str:
+    """``value (low - high)`` of a summary row's statistic, times ``scale``; ``-`` when not measured."""
+    if not np.isfinite(m.get(key, np.nan)):
+        return "-"
+    return f"{scale * m[key]:.{digits}f} ({scale * m[key + '_low']:.{digits}f} - {scale * m[key + '_high']:.{digits}f})"
+
+
+def table_ii(scan_results: list[ScanTableResults]) -> pd.DataFrame:
+    """Table II per scene and method: RMS forward (cm) with its 95 % frame-bootstrap interval, RMS translation
+    (cm) and rotation (mrad), median ms per pair (one thread), voxels kept and rejected, failures, and the
+    mean NEES of ICET's and of the sandwich covariance with their intervals (D2D rows only)."""
     rows = []
-    for r in results:
-        for filt, m in r.registration.items():
-            rows.append({"scene": r.name, "filter": filt, "RMS forward (cm)": _cm(m["rms_forward_m"]),
-                         "RMS translation (cm)": _cm(m["rms_translation_m"]),
-                         "rejected": f"{100 * m['rejected_share']:.1f}%",
-                         "mean NEES (6 dof)": round(m.get("mean_nees", np.nan), 2),
-                         "inside 2-sigma (x)": round(m.get("share_within_bound_x", np.nan), 3)})
+    for sr in scan_results:
+        for _, m in sr.summary[sr.summary["frames"] > 0].iterrows():
+            rows.append({"scene": sr.name, "method": m["method"], "frames": int(m["frames"]),
+                         "RMS forward (cm)": _interval(m, "rms_forward_m", 100),
+                         "RMS translation (cm)": round(100 * m["rms_translation_m"], 2),
+                         "RMS rotation (mrad)": round(1000 * m["rms_rotation_rad"], 2),
+                         "median ms": round(m["median_ms"], 0),
+                         "voxels kept": m["mean_voxels"], "rejected": m["mean_rejected"],
+                         "failures": int(m["failures"]),
+                         "mean NEES, ICET": _interval(m, "mean_nees_icet", digits=1),
+                         "mean NEES, sandwich": _interval(m, "mean_nees_sandwich", digits=1)})
     return pd.DataFrame(rows)
+
+
+def missing_peer_lines(scan_results: list[ScanTableResults]) -> list[str]:
+    """One line per peer method left out because its package is not installed (its install message)."""
+    notes = {}
+    for sr in scan_results:
+        for _, m in sr.summary[sr.summary["note"].fillna("") != ""].iterrows():
+            notes.setdefault(m["method"], m["note"])
+    return [f"- `{method}` is not in the table: {note}" for method, note in notes.items()]
+
+
+def _honest(value: float) -> bool:
+    return bool(HONEST_NEES[0] <= value <= HONEST_NEES[1])
+
+
+def control_sentences(scan_results: list[ScanTableResults]) -> list[str]:
+    """What the control says about the covariances: the oracle row's mean NEES of each, against :data:`HONEST_NEES`."""
+    from voxbench.scan_table import D2D_NONE, D2D_ORACLE
+
+    out = []
+    for sr in scan_results:
+        if not sr.control:
+            continue
+        by = sr.summary.set_index("method")
+        if D2D_ORACLE not in by.index:
+            out.append(f"The control `{sr.name}` has no oracle row.")
+            continue
+        m = by.loc[D2D_ORACLE]
+        verdicts = []
+        for key, label in (("mean_nees_icet", "ICET's covariance"), ("mean_nees_sandwich", "the sandwich covariance")):
+            verdicts.append(f"{label} {_interval(m, key, digits=1)}: "
+                            + ("**honest**" if np.isfinite(m[key]) and _honest(m[key]) else "**not honest**"))
+        none = by.loc[D2D_NONE] if D2D_NONE in by.index else None
+        tail = ""
+        if none is not None:
+            tail = (f" With no rejection: ICET {_interval(none, 'mean_nees_icet', digits=1)}, sandwich "
+                    f"{_interval(none, 'mean_nees_sandwich', digits=1)}.")
+        out.append(f"**Control** (`{sr.dataset_id}`, a static scene, `{sr.compensation}` compensation, {int(m['nees_frames'])} "
+                   f"frames): mean NEES of the oracle row, 6 degrees of freedom (mean rank {m['mean_dof']:.1f}; "
+                   f"a covariance is called honest when its mean is in {HONEST_NEES[0]:g} - {HONEST_NEES[1]:g}): "
+                   + "; ".join(verdicts) + "." + tail)
+    return out
+
+
+def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]:
+    """Per scene: D2D with no rejection and its best filtered row against small_gicp GICP (RMS forward, cm)."""
+    from voxbench.scan_table import D2D_DNN, D2D_NONE, D2D_SIGMA2
+
+    out = []
+    for sr in scan_results:
+        by = sr.summary[sr.summary["frames"] > 0].set_index("method")["rms_forward_m"]
+        if D2D_NONE not in by or "small_gicp-gicp" not in by:
+            continue
+        gicp = by["small_gicp-gicp"]
+        filtered = {k: by[k] for k in (D2D_SIGMA2, D2D_DNN) if k in by}
+        best = min(filtered, key=filtered.get) if filtered else None
+        text = (f"`{sr.name}`: D2D with no rejection {100 * by[D2D_NONE]:.2f} cm RMS forward, "
+                f"{by[D2D_NONE] / gicp:.2f}x small_gicp GICP's {100 * gicp:.2f} cm")
+        if best is not None:
+            text += f"; the best filtered row ({best}) {100 * filtered[best]:.2f} cm, {filtered[best] / gicp:.2f}x GICP's"
+        out.append(text + ".")
+    return out
 
 
 def _md(df: pd.DataFrame, index: bool = False) -> str:
@@ -650,7 +747,8 @@ def default_out(quick: bool) -> Path:
 
 def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", workers: int = 1,
                     datasets: tuple[str, ...] = SUITE, recipe_dir: str | Path = GENERATORS, progress: bool = True,
-                    train_missing: bool | None = None, allow_untrained: bool = False) -> Path:
+                    train_missing: bool | None = None, allow_untrained: bool = False,
+                    scan_recipes: tuple[str, ...] | None = None, scan_frames: int | None = None) -> Path:
     """Generate or reuse the suite's datasets, score every baseline, write ``out/README.md``.
 
     quick: the ``-mini`` recipes (minutes on 2 cores). recipe_dir: where the recipes are
@@ -659,7 +757,10 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
     ``quick``, whose ``-mini`` datasets have no committed checkpoints) trains one here and keeps it in
     ``out/checkpoints/pointnet/<dataset name>/`` for the next run, ``allow_untrained`` scores the
     untrained network, and otherwise the run stops with the ``voxbench train`` command that makes
-    it. Returns the README's path.
+    it. Table II (:func:`score_scan_table`) runs on the test scan pairs of ``scan_recipes`` (default:
+    the scenes of ``datasets`` and the :data:`CONTROL`), at most ``scan_frames`` each (default
+    :data:`QUICK_SCAN_FRAMES` for ``quick``, else all); the DNN filter of each is the hybrid filter
+    of its dataset's PointNet (the control's: :data:`CONTROL_NETWORK`'s). Returns the README's path.
     """
     start = time.perf_counter()
     out = Path(out)
@@ -678,8 +779,13 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
             print(f"scoring {name} ...", flush=True)
         results.append(score_dataset(name, path, quick=quick, checkpoints=checkpoints,
                                      train_missing=train_missing, allow_untrained=allow_untrained, progress=progress))
+    scan_results = run_scan_tables(results, datasets if scan_recipes is None else None, scan_recipes, suffix=suffix,
+                                   recipe_dir=Path(recipe_dir), paths=paths, workers=workers, progress=progress,
+                                   max_frames=(QUICK_SCAN_FRAMES if quick else None) if scan_frames is None else scan_frames)
+    if scan_results:
+        pd.concat([sr.frames for sr in scan_results], ignore_index=True).to_csv(out / "scan_table.csv", index=False)
     submissions, rejected = rescore_submissions(out / "submissions", paths)
-    results_frame(results, submissions).to_csv(out / "results.csv", index=False)
+    results_frame(results, submissions, scan_results).to_csv(out / "results.csv", index=False)
     groups = [r.by_cause.assign(dataset=r.name) for r in results if r.by_cause is not None]
     if groups:
         pd.concat(groups, ignore_index=True).to_csv(out / "by_group.csv", index=False)
@@ -689,10 +795,43 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
         "Per-voxel compact error histograms": _plot(out, "error-histograms.png", "error_histograms", results),
     }
     for r in results:
-        if r.registration:
+        if "test_batch" in r.arrays:
             plots[f"{r.name}: voxels flagged by 2-sigma and by the DNN (paper Fig. 7)"] = _plot(out, f"flagged-{r.name}.png", "flagged_voxels", r)
-    readme = write_readme(out, results, submissions, rejected, plots, quick=quick, seconds=time.perf_counter() - start)
+    if scan_results:
+        from voxbench.scan_table import plot_summary
+
+        plots["Table II analog: RMS forward error per method, with 95% intervals over frames"] = plot_summary(
+            pd.concat([sr.summary for sr in scan_results], ignore_index=True), out / "plots" / "scan-table.png")
+    readme = write_readme(out, results, submissions, rejected, plots, quick=quick, seconds=time.perf_counter() - start,
+                          scan_results=scan_results)
     return readme
+
+
+def run_scan_tables(results: list[DatasetResults], datasets: tuple[str, ...] | None, scan_recipes: tuple[str, ...] | None,
+                    *, suffix: str, recipe_dir: Path, paths: dict, workers: int = 1, progress: bool = True,
+                    max_frames: int | None = None) -> list[ScanTableResults]:
+    """Table II of each scene recipe: ``scan_recipes`` by base name, or (when None) the scenes of ``datasets``
+    and the :data:`CONTROL`. A recipe's dataset is the one scored above (``paths``) or generated here;
+    its DNN filter is the hybrid filter scored on its dataset (the control's: that of :data:`CONTROL_NETWORK`),
+    none when that dataset was not scored."""
+    if scan_recipes is None:
+        scan_recipes = (*[d for d in datasets if d in SCENES], CONTROL)
+    scored = {base_name(r.name): r for r in results}
+    out = []
+    for base in scan_recipes:
+        recipe_path = recipe_dir / f"{base}{suffix}.toml"
+        path = paths.get(base + suffix) or ensure_dataset(recipe_path, workers=workers, progress=progress)
+        source = scored.get(CONTROL_NETWORK.get(base, base))
+        hybrid = source.arrays.get("hybrid") if source is not None else None
+        dnn = ""
+        if hybrid is not None:
+            dnn = (f"the hybrid filter of {source.dataset_id}'s PointNet ({source.provenance.get('pointnet', '')}; "
+                   f"{source.provenance.get('hybrid_filter', '')})")
+        if progress:
+            print(f"Table II on {base}{suffix} ...", flush=True)
+        out.append(score_scan_table(recipe_path, path, hybrid=hybrid, dnn=dnn, max_frames=max_frames,
+                                    control=base == CONTROL, progress=progress))
+    return out
 
 
 def roc_curves_path(results, out: Path) -> Path:
@@ -707,7 +846,52 @@ def _plot(out: Path, filename: str, function: str, arg) -> Path:
     return path
 
 
-def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quick: bool, seconds: float) -> Path:
+def table_ii_section(scan_results: list[ScanTableResults]) -> list[str]:
+    """The README's Table II section: how the pairs are made and solved, each recipe's compensation,
+    the table (D2D rows beside the peers'), the peers not installed, the control's NEES and the paper's figures."""
+    from voxbench.scan_table import PEERS
+
+    lines = [
+        "## Table II analog: scan registration with voxel rejection, beside the peers",
+        "",
+        "Every row registers the same test scan pairs from the same initial estimate `T_init` (the true pose composed "
+        "with the recipe's scan-level perturbation, σ 20 cm across and along, 0.5° of yaw) and is scored against the true "
+        "pose: forward (x), translation and rotation error, RMS over frames. The pairs are regenerated from the recipe "
+        "(`voxbench.tasks.scan_pair`) and each is checked against the stored dataset (the frames table's poses, the "
+        "voxels kept, their counts and means) before it is solved (`voxbench.scan_table`). D2D rows are ICET's solver "
+        "re-binning the new scan into the keyframe's voxels at every step (`voxbench.registration.solve_scan_points`), "
+        "the voxel filter run once at iteration 7 on the voxels as re-binned there: no rejection, 2-sigma, 2-sigma + DNN "
+        "(the hybrid filter around the dataset's PointNet) and the oracle, which rejects the voxels whose D2D estimate is "
+        "biased there by more than the dataset's 5 cm threshold, from the truth (an upper bound, not ranked). "
+        f"Peers ({', '.join(f'`{p}`' for p in PEERS)}) run with the settings of `voxbench/peers.toml`: small_gicp GICP "
+        "and VGICP and KISS-ICP on each pair, and KISS-ICP as an odometry over the sequence (its own prediction, "
+        "adaptive threshold and local map, started with the first pair's `T_init` as its motion), scored on its relative "
+        "pose over each pair. Times are per pair on one thread (D2D: the keyframe's voxelisation and the solve; peers: "
+        "their preprocessing of both scans and the registration). Intervals are 95% percentile bootstraps over frames "
+        f"({ev.DEFAULT_BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}, the same frames drawn for every method). "
+        "NEES is the 6-dof pose error against ICET's covariance `(H^T W H)^-1` and against the sandwich covariance from "
+        "the residuals at convergence; about 6 when the covariance is honest.",
+        "",
+    ]
+    if not scan_results:
+        return lines + ["(no scene recipe in this run)", ""]
+    lines += [_md(pd.DataFrame([{"recipe": sr.name, "dataset": sr.dataset_id, "motion compensation": sr.compensation,
+                                 "frames": int(sr.frames["frame"].nunique()), "control": "yes" if sr.control else ""}
+                                for sr in scan_results])), "",
+              _md(table_ii(scan_results)), ""]
+    missing = missing_peer_lines(scan_results)
+    lines += missing + ([""] if missing else [])
+    for sentence in peer_comparison_sentences(scan_results) + control_sentences(scan_results):
+        lines += [sentence, ""]
+    lines += ["Per-frame rows: `scan_table.csv`.",
+              "",
+              "Paper (Table II, KITTI, cm of RMS forward error, none / 2-sigma / 2-sigma + DNN): "
+              + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE_II.items()) + ".", ""]
+    return lines
+
+
+def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quick: bool, seconds: float,
+                 scan_results: list[ScanTableResults] = ()) -> Path:
     """Write the leaderboard's README.md from the results (nothing typed by hand)."""
     command = "voxbench leaderboard" + (" --quick" if quick else "")
     lines = [
@@ -761,22 +945,16 @@ def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quic
         "",
         _md(cause_rows(results)),
         "",
-        "## Table II analog: scan registration with voxel rejection",
-        "",
-        "ICET-style D2D solve of each test scan pair; RMS forward (x) translation error against the true correction. "
-        "`oracle` drops exactly the biased voxels (an upper bound, not ranked). NEES should be near 6 and the 2-sigma "
-        "share near 0.95 when the predicted covariance is honest.",
-        "",
-        _md(table_ii(results)),
-        "",
-        f"Paper (Table II, cm: none / 2-sigma / 2-sigma + DNN): " + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE_II.items()) + ".",
-        "",
+        *table_ii_section(scan_results),
         "## Provenance of the learned baselines",
         "",
     ]
     for r in results:
         for est, text in r.provenance.items():
             lines.append(f"- {r.name} / {est}: {text}")
+    for sr in scan_results:
+        if sr.dnn:
+            lines.append(f"- {sr.name} / Table II's DNN filter: {sr.dnn}")
     lines += ["", "## Submissions", ""]
     if submissions:
         lines.append(_md(pd.DataFrame([{"name": s["name"], "dataset": s["dataset_id"],
