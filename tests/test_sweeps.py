@@ -120,3 +120,30 @@ def test_plot_and_files_are_written(sweep, tmp_path):
     for m in ("none", "2sigma", "2sigma+dnn", "oracle"):
         assert f"| {m} " in md
     assert sweep_markdown(sweep, title="t").count("forest-speed-30-mini") == 4
+
+
+def test_sweep_dnn_takes_the_checkpoint_that_names_the_base_dataset(tmp_path, monkeypatch):
+    from voxbench.data import open_dataset
+    from voxbench.estimators import DatasetIdentity, load
+    from voxbench.generate import default_output
+    from voxbench.sweeps import sweep_dnn
+
+    monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path / "data"))
+    text = (GENERATORS / "forest-mini.toml").read_text()
+    for old, new in (("train = 6", "train = 1"), ("val = 2", "val = 1"), ("test = 4", "test = 0")):
+        assert old in text
+        text = text.replace(old, new)
+    base = tmp_path / "forest-mini.toml"
+    base.write_text(text)
+    checkpoints = tmp_path / "checkpoints"
+    dnn, note = sweep_dnn(base, checkpoints=checkpoints)  # no dataset: nothing made, said
+    assert dnn is None and "is not generated" in note and not default_output(load_recipe(base)).exists()
+    dnn, note = sweep_dnn(base, checkpoints=checkpoints, generate=True)  # a dataset, no checkpoint names it
+    assert dnn is None and "no checkpoint trained on voxbench/forest-mini-v1" in note and "trains nothing" in note
+    with open_dataset(default_output(load_recipe(base))) as ds:
+        identity = DatasetIdentity.of(ds)
+    net = load("baselines/pointnet", weights=None)
+    net.save(checkpoints / "forest-mini", card={"dataset_id": identity.dataset_id, "content_hash": identity.content_hash})
+    dnn, note = sweep_dnn(base, checkpoints=checkpoints)
+    assert dnn is not None and np.isfinite(dnn.threshold_m) and dnn.threshold_m > 0
+    assert str(checkpoints / "forest-mini") in note and f"{dnn.threshold_m:.3f} m picked for 5% false alarms" in note
