@@ -31,6 +31,9 @@ __all__ = [
     "TrainSettings",
     "TrainResult",
     "compact_l1_loss",
+    "INPUT_FRAMES",
+    "input_frame_rotations",
+    "to_input_frame",
     "step_learning_rate",
     "training_arrays",
     "split_validation",
@@ -63,8 +66,9 @@ class TrainSettings:
     for the ``paper`` network on CPUs with AMX; opt-in). augment: ``"none"``, ``"yaw"`` (each
     training task turned about the vertical by a random angle: both point sets, ``t_true`` and
     ``U`` together, so the task stays exact) or ``"yaw-mirror"`` (and mirrored left-right with
-    probability 1/2). A task turned about the vertical is the same object seen from another
-    azimuth, so for a sensor that fires all azimuths alike it is as real as the drawn one.
+    probability 1/2) or ``"mirror"`` (the mirror alone, for a ``"sensor-aligned"`` input frame).
+    A task turned about the vertical is the same object seen from another azimuth, so for a
+    sensor that fires all azimuths alike it is as real as the drawn one.
     """
 
     epochs: int = 100
@@ -114,17 +118,57 @@ class TrainResult:
     card: dict = field(default_factory=dict)
 
 
-AUGMENTATIONS = ("none", "yaw", "yaw-mirror")
+AUGMENTATIONS = ("none", "yaw", "yaw-mirror", "mirror")
+# The frame a network sees a task in: "voxel" (voxel-local, the keyframe's axes) or
+# "sensor-aligned" (turned about the vertical so that x points from the keyframe sensor to the
+# voxel's keyframe mean: where the sensor stands, hence which side is in shadow, is the same for
+# every task).
+INPUT_FRAMES = ("voxel", "sensor-aligned")
+
+
+def input_frame_rotations(mean_ref: np.ndarray, frame: str) -> np.ndarray:
+    """(B, 3, 3) float64 rotations R taking keyframe-frame vectors into ``frame`` (``v_frame = R v``).
+
+    mean_ref: (B, 3) voxel means in the keyframe sensor frame, m. ``"voxel"``: identity;
+    ``"sensor-aligned"``: a turn about z by minus the mean's azimuth (a voxel straight
+    above or below the sensor, with no azimuth, is left as it is).
+    """
+    if frame not in INPUT_FRAMES:
+        raise ValueError(f"input frame must be one of {INPUT_FRAMES}, got {frame!r}")
+    mean_ref = np.asarray(mean_ref, dtype=np.float64)
+    R = np.broadcast_to(np.eye(3), (len(mean_ref), 3, 3)).copy()
+    if frame == "sensor-aligned":
+        az = np.arctan2(mean_ref[:, 1], mean_ref[:, 0])
+        c, s = np.cos(az), np.sin(az)
+        R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1] = c, s, -s, c
+    return R
+
+
+def to_input_frame(arrays: dict, R: np.ndarray) -> dict:
+    """Training arrays (points (B, N, 3), t_true / d2d_full (B, 3), U (B, 3, 3)) turned by R (B, 3, 3);
+    other fields as they are. The compact error of a prediction turned alike is unchanged."""
+    out = dict(arrays)
+    for k, v in arrays.items():
+        if k.startswith("points_"):
+            out[k] = np.einsum("bij,bnj->bni", R, v).astype(v.dtype)
+        elif k in ("t_true", "d2d_full", "d2d_sampled"):
+            out[k] = np.einsum("bij,bj->bi", R, v)
+        elif k == "U":
+            out[k] = R @ v
+    return out
 
 
 def augmentation_rotations(n: int, kind: str, rng: np.random.Generator) -> np.ndarray:
     """(n, 3, 3) float32 random orthogonal maps for ``TrainSettings.augment``: turns about z by
-    U(-pi, pi) (``"yaw"``), each followed by ``y -> -y`` with probability 1/2 (``"yaw-mirror"``)."""
+    U(-pi, pi) (``"yaw"``), each followed by ``y -> -y`` with probability 1/2 (``"yaw-mirror"``),
+    or that mirror alone (``"mirror"``: the augmentation that keeps a ``"sensor-aligned"`` frame)."""
     yaw = rng.uniform(-np.pi, np.pi, n)
     c, s = np.cos(yaw), np.sin(yaw)
     R = np.zeros((n, 3, 3))
     R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
-    if kind == "yaw-mirror":
+    if kind == "mirror":
+        R = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    if kind in ("yaw-mirror", "mirror"):
         R[:, 1, :] *= np.where(rng.random(n) < 0.5, -1.0, 1.0)[:, None]
     return R.astype(np.float32)
 
@@ -265,6 +309,7 @@ def fit_translation_network(
     val_split=None,
     progress: bool = True,
     desc: str = "train",
+    input_frame: str = "voxel",
 ) -> TrainResult:
     """Train ``model`` on ``train_split`` with the compact L1 loss; return the best state and a card.
 
@@ -272,7 +317,9 @@ def fit_translation_network(
     (float32 tensors, voxel-local frame, m), already initialised (seed it before). train_split,
     val_split: splits with ``.arrays(fields, index)`` (``VoxelSplit``); without ``val_split``,
     ``settings.val_fraction`` of the train split is held out (drawn with ``seed``). The model
-    is left holding the best validation state, on the CPU, in eval mode.
+    is left holding the best validation state, on the CPU, in eval mode. input_frame: the frame
+    the model sees each task in (:data:`INPUT_FRAMES`, :func:`input_frame_rotations`); the
+    model's predictions are then in that frame too (the caller turns them back).
 
     Card keys: seed, epochs_max, epochs_run, best_epoch, stopped (``"epochs"``,
     ``"patience"`` or ``"max_seconds"``), wall_time_s, seconds_per_epoch, train_tasks,
@@ -284,8 +331,16 @@ def fit_translation_network(
 
     t_start = time.perf_counter()
     rng = np.random.default_rng(seed)
+    fields = TRAINING_FIELDS if input_frame == "voxel" else (*TRAINING_FIELDS, "mean_ref")
+
+    def read(split):
+        arrays = training_arrays(split, fields=fields)
+        if input_frame != "voxel":
+            arrays = to_input_frame(arrays, input_frame_rotations(arrays.pop("mean_ref"), input_frame))
+        return arrays
+
     if val_split is None:
-        arrays = training_arrays(train_split)
+        arrays = read(train_split)
         n_total = len(arrays["t_true"])
         if n_total < 2:
             raise ValueError(f"fit_translation_network: split {train_split!r} has {n_total} tasks, need at least 2")
@@ -293,8 +348,8 @@ def fit_translation_network(
         train_arrays = {k: v[tr_idx] for k, v in arrays.items()}
         val_arrays = {k: v[va_idx] for k, v in arrays.items()}
     else:
-        train_arrays = training_arrays(train_split)
-        val_arrays = training_arrays(val_split)
+        train_arrays = read(train_split)
+        val_arrays = read(val_split)
     n_train, n_val = len(train_arrays["t_true"]), len(val_arrays["t_true"])
     if n_train == 0:
         raise ValueError(f"fit_translation_network: split {train_split!r} has no training tasks")
@@ -369,6 +424,7 @@ def fit_translation_network(
         "torch": torch.__version__,
         "host": platform.node(),
         "settings": asdict(settings),
+        "input_frame": input_frame,
         "history": history,
         **dataset_info(train_split),
     }

@@ -37,13 +37,17 @@ FOLDER = Path(__file__).resolve().parent
 class NetworkConfig:
     """Architecture. point_layers: widths of the shared per-point MLP; head_layers: widths of
     the head's hidden layers; output_scale_m: s in ``s * tanh(.)``, m; iterations: passes;
-    batch_norm: BatchNorm after each per-point Linear (folded away at inference)."""
+    batch_norm: BatchNorm after each per-point Linear (folded away at inference); input_frame: the
+    frame the network sees a task in, ``"voxel"`` (voxel-local, keyframe axes) or
+    ``"sensor-aligned"`` (turned about z so that x points from the sensor to the voxel; see
+    :func:`voxbench.training.input_frame_rotations`)."""
 
     point_layers: tuple[int, ...] = (64, 64, 64)
     head_layers: tuple[int, ...] = (512, 256, 64)
     output_scale_m: float = 5.0
     iterations: int = 2
     batch_norm: bool = False
+    input_frame: str = "voxel"
 
     def __post_init__(self):
         for name in ("point_layers", "head_layers"):
@@ -55,6 +59,8 @@ class NetworkConfig:
             raise ValueError(f"NetworkConfig.output_scale_m: must be > 0 m, got {self.output_scale_m!r}")
         if self.iterations < 1:
             raise ValueError(f"NetworkConfig.iterations: must be >= 1, got {self.iterations!r}")
+        if self.input_frame not in vtrain.INPUT_FRAMES:
+            raise ValueError(f"NetworkConfig.input_frame: must be one of {vtrain.INPUT_FRAMES}, got {self.input_frame!r}")
 
 
 @dataclass(frozen=True)
@@ -228,16 +234,23 @@ class PointNetEstimator:
 
     # ---- weights -------------------------------------------------------------------
     def load_weights(self, path) -> None:
-        """Load a state_dict saved by :meth:`save` (``torch.load(weights_only=True)``); its card too when beside it."""
+        """Load a state_dict saved by :meth:`save` (``torch.load(weights_only=True)``); its card too when beside it.
+
+        The card's ``network`` (widths, iterations, input frame) is the one the weights were trained
+        with: it replaces the configured one, so a checkpoint is always run as it was trained."""
         path = Path(path)
+        card = path.with_name(path.name.replace("weights-", "card-")).with_suffix(".json")
+        card_data = json.loads(card.read_text()) if card.is_file() else {}
         try:
+            if isinstance(card_data.get("network"), dict):
+                self.network_config = NetworkConfig(**card_data["network"])
+                self.net = build_network(self.network_config, 0)
             state = torch.load(path, map_location="cpu", weights_only=True)
             self.net.load_state_dict(state)
         except Exception as e:
             raise ValueError(f"{self.name}: cannot load weights {path}: {type(e).__name__}: {e}") from e
         self.net.eval()
-        card = path.with_name(path.name.replace("weights-", "card-")).with_suffix(".json")
-        self.card = json.loads(card.read_text()) if card.is_file() else {}
+        self.card = card_data
         self.trained, self.weights_path, self._fused, self.checkpoint_error = True, path, None, None
 
     def save(self, folder=None, *, card: dict | None = None) -> list[Path]:
@@ -267,7 +280,8 @@ class PointNetEstimator:
                                                   learning_rates=None if learning_rates is None else tuple(learning_rates))
         self.net = build_network(self.network_config, seed)
         result = vtrain.fit_translation_network(self.net, train, seed=seed, settings=settings, val_split=val,
-                                                  progress=progress, desc=self.name)
+                                                  progress=progress, desc=self.name,
+                                                  input_frame=self.network_config.input_frame)
         self.net.load_state_dict(result.state_dict)
         self.net.eval()
         self.trained, self._fused, self.checkpoint_error = True, None, None
@@ -307,8 +321,16 @@ class PointNetEstimator:
         return out
 
     def predict(self, batch: TaskBatch) -> Prediction:
-        """translation (B, 3) float64: the network's estimate of ``t_true``, keyframe frame, m."""
-        return Prediction(translation=self.translate(batch.points_ref, batch.points_new))
+        """translation (B, 3) float64: the network's estimate of ``t_true``, keyframe frame, m.
+
+        The points are turned into the network's input frame and its estimate turned back."""
+        frame = self.network_config.input_frame
+        if frame == "voxel":
+            return Prediction(translation=self.translate(batch.points_ref, batch.points_new))
+        R = vtrain.input_frame_rotations(batch.mean_ref, frame)  # keyframe -> input frame
+        turn = lambda p: np.einsum("bij,bnj->bni", R, p).astype(np.float32)  # noqa: E731
+        t = self.translate(turn(batch.points_ref), turn(batch.points_new))
+        return Prediction(translation=np.einsum("bji,bj->bi", R, t))
 
 
 def make_estimator(variant: str = "small", variants: dict | None = None, training: dict | None = None,

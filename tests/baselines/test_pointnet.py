@@ -234,3 +234,33 @@ def test_every_committed_checkpoint_is_found_by_the_dataset_its_card_names():
         identity = DatasetIdentity.of(json.loads(open(card).read()))
         est = load("baselines/pointnet", dataset=identity)
         assert est.trained and str(est.checkpoint) == card
+
+
+def test_sensor_aligned_frame_turns_with_the_scene_and_a_checkpoint_keeps_its_frame(tmp_path):
+    """A task turned about the sensor's vertical axis gets the turned estimate (the network sees it
+    in the same sensor-aligned frame); in the voxel frame it does not. The card's frame wins on load."""
+    from scipy.spatial.transform import Rotation
+
+    ds = shadowed_dataset(tmp_path / "d.h5", n_train=60, n_val=20, n_test=8, seed=5)
+    batch = ds["test"].batch()
+    Q = Rotation.from_euler("z", 0.7).as_matrix()
+    arrays = ds["test"].arrays()
+    turned = dict(arrays)
+    for k in ("points_ref", "points_new"):
+        turned[k] = (arrays[k] @ Q.T).astype(np.float32)
+    for k in ("mean_ref", "mean_new", "d2d_full", "d2d_sampled", "center"):
+        turned[k] = arrays[k] @ Q.T
+    turned_batch = TaskBatch.from_arrays(turned)
+    aligned = load("baselines/pointnet", weights=None, input_frame="sensor-aligned")
+    voxel = load("baselines/pointnet", weights=None, input_frame="voxel")
+    a0, a1 = aligned.predict(batch).translation, aligned.predict(turned_batch).translation
+    v0, v1 = voxel.predict(batch).translation, voxel.predict(turned_batch).translation
+    np.testing.assert_allclose(a1, a0 @ Q.T, atol=1e-5)
+    assert np.abs(v1 - v0 @ Q.T).max() > 1e-3
+    # trained in the sensor-aligned frame, loaded by a configuration that says "voxel": the card wins
+    aligned.fit(ds["train"], seed=0, val=ds["val"], epochs=1, batch_size=32, progress=False)
+    assert aligned.card["input_frame"] == "sensor-aligned"
+    aligned.save(tmp_path / "ckpt")
+    back = load("baselines/pointnet", weights=str(tmp_path / "ckpt" / "weights-small.pt"), input_frame="voxel")
+    assert back.network_config.input_frame == "sensor-aligned"
+    np.testing.assert_allclose(back.predict(turned_batch).translation, aligned.predict(turned_batch).translation, atol=1e-6)
