@@ -29,6 +29,7 @@ from voxbench import evaluation as ev
 METHOD_ROWS = {"none": "D2D no rejection", "2sigma": "D2D 2-sigma", "2sigma+dnn": "D2D 2-sigma + DNN", "oracle": "D2D oracle"}
 DEFAULT_METHODS = tuple(METHOD_ROWS)
 BOOTSTRAP_SEED = 0
+ROOT = Path(__file__).resolve().parents[1]  # the checkout (generators/, baselines/, leaderboard/)
 #: Recipe fields that name a dataset and are never the swept parameter.
 _IDENTITY_FIELDS = ("dataset.name", "dataset.description")
 
@@ -290,15 +291,17 @@ def sweep_dnn(base_recipe, *, checkpoints, generate: bool = False, progress: boo
 
     recipe = load_recipe(base_recipe)
     path = default_output(recipe)
+    shown = Path(base_recipe).resolve()
+    shown = shown.relative_to(ROOT) if shown.is_relative_to(ROOT) else shown  # no machine's paths in the outputs
     if generate:
         path = ensure_dataset(Path(base_recipe), progress=progress)
     elif not path.exists():
-        return None, (f"no DNN filter: the PointNet's dataset {recipe.dataset_id} is not generated ({path}; "
-                      f"voxbench generate {base_recipe}), so the 2sigma+dnn row is left out")
+        return None, (f"no DNN filter: the PointNet's dataset {recipe.dataset_id} is not generated "
+                      f"(voxbench generate {shown}), so the 2sigma+dnn row is left out")
     with open_dataset(path) as ds:
         if ds.metadata.get("recipe") != recipe.text:
-            return None, (f"no DNN filter: {path} was made from another recipe text than {base_recipe}; "
-                          "the 2sigma+dnn row is left out")
+            return None, (f"no DNN filter: the stored {recipe.dataset_id} was made from another recipe text than "
+                          f"{shown}; the 2sigma+dnn row is left out")
         try:
             net, provenance = trained_pointnet(ds, checkpoints=Path(checkpoints), train_missing=False)
         except CheckpointNotFound as exc:
