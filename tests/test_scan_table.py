@@ -210,3 +210,21 @@ def test_kiss_icp_odometry_rows_are_its_relative_pose_over_each_pair(tiny):
     T = np.linalg.inv(poses[1]) @ poses[2]
     assert df["forward_m"].iloc[1] == pytest.approx(pair_errors(T, pairs[1].T_key_new).forward_m, abs=1e-9)
     assert np.isfinite(df["ms"]).all()
+
+
+def test_odometry_runs_per_sequence_and_the_check_can_be_skipped(tiny, tmp_path, monkeypatch):
+    from voxbench import peers
+    from voxbench.recipes import parse_recipe
+    from voxbench.tasks import scan_pair
+
+    recipe, _ = tiny
+    text = re.sub(r"(?m)^frames_per_sequence = .*$", "frames_per_sequence = 1", recipe.text)
+    one_each = parse_recipe(text, path="one-pair-sequences.toml")  # two sequences of one pair: no dataset made
+    df = run_scan_table(one_each, filters={}, peers=("kiss-icp-odometry",), check_regeneration=False, progress=False)
+    assert df["sequence"].tolist() == [0, 1] and not df["regeneration_checked"].any()
+    pair = scan_pair(one_each, "test", 1)
+    poses = peers.odometry("kiss-icp", [pair.points_ref, pair.points_new], initial_motion=pair.T_init)
+    assert df["forward_m"].iloc[1] == pytest.approx(pair_errors(poses[1], pair.T_key_new).forward_m, abs=1e-9)
+    monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path))  # an empty dataset folder
+    with pytest.raises(FileNotFoundError, match="no dataset of one-pair-sequences.toml"):
+        run_scan_table(one_each, filters={}, peers=(), progress=False)

@@ -501,6 +501,10 @@ def _interval(m, key: str, scale: float = 1.0, digits: int = 2) -> str:
     return f"{scale * m[key]:.{digits}f} ({scale * m[key + '_low']:.{digits}f} - {scale * m[key + '_high']:.{digits}f})"
 
 
+def _whole(v) -> str:
+    return f"{v:.0f}" if np.isfinite(v) else "-"
+
+
 def table_ii(scan_results: list[ScanTableResults]) -> pd.DataFrame:
     """Table II per scene and method: RMS forward (cm) with its 95 % frame-bootstrap interval, RMS translation
     (cm) and rotation (mrad), median ms per pair (one thread), voxels kept and rejected, failures, and the
@@ -512,8 +516,8 @@ def table_ii(scan_results: list[ScanTableResults]) -> pd.DataFrame:
                          "RMS forward (cm)": _interval(m, "rms_forward_m", 100),
                          "RMS translation (cm)": round(100 * m["rms_translation_m"], 2),
                          "RMS rotation (mrad)": round(1000 * m["rms_rotation_rad"], 2),
-                         "median ms": round(m["median_ms"], 0),
-                         "voxels kept": m["mean_voxels"], "rejected": m["mean_rejected"],
+                         "median ms": _whole(m["median_ms"]),
+                         "voxels kept": _whole(m["mean_voxels"]), "rejected": _whole(m["mean_rejected"]),
                          "failures": int(m["failures"]),
                          "mean NEES, ICET": _interval(m, "mean_nees_icet", digits=1),
                          "mean NEES, sandwich": _interval(m, "mean_nees_sandwich", digits=1)})
@@ -563,7 +567,8 @@ def control_sentences(scan_results: list[ScanTableResults]) -> list[str]:
 
 
 def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]:
-    """Per scene: D2D with no rejection and its best filtered row against small_gicp GICP (RMS forward, cm)."""
+    """Per scene: D2D with no rejection and its best filtered row against small_gicp GICP (RMS forward, cm),
+    and the paper's Table II figures for the scene it stands for."""
     from voxbench.scan_table import D2D_DNN, D2D_NONE, D2D_SIGMA2
 
     out = []
@@ -578,6 +583,9 @@ def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]
                 f"{by[D2D_NONE] / gicp:.2f}x small_gicp GICP's {100 * gicp:.2f} cm")
         if best is not None:
             text += f"; the best filtered row ({best}) {100 * filtered[best]:.2f} cm, {filtered[best] / gicp:.2f}x GICP's"
+        paper = PAPER_TABLE_II.get(base_name(sr.name))
+        if paper is not None:
+            text += f" (paper, KITTI: {paper[0]} cm with no rejection, {paper[1]} with 2-sigma, {paper[2]} with 2-sigma + DNN)"
         out.append(text + ".")
     return out
 

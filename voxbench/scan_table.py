@@ -428,8 +428,9 @@ def run_scan_table(recipe, split: str = "test", *, filters: Mapping[str, FilterF
         stored = StoredSplit.load(dataset, split)
     solver_options = dict(solver_options or {})
     rows, done, scans = [], [], {}
+    sequence_of = {f: f // recipe.scene.frames_per_sequence for f in chosen}
     with one_thread():
-        for frame in chosen:
+        for i, frame in enumerate(chosen):
             pair = scan_pair(recipe, split, frame)
             if stored is not None:
                 check_pair(pair, stored, min_points=recipe.grid.min_points)
@@ -452,8 +453,10 @@ def run_scan_table(recipe, split: str = "test", *, filters: Mapping[str, FilterF
                 print(f"{recipe.dataset.name} {split} frame {frame}: forward error (cm) "
                       + ", ".join(f"{r['method']} {100 * r['forward_m']:+.2f}" for r in frame_rows), flush=True)
             del pair
-        for method in odometry_peers:
-            rows += _odometry_rows(recipe, split, method, done, scans, settings)
+            if done and (i + 1 == len(chosen) or sequence_of[chosen[i + 1]] != sequence_of[frame]):
+                for method in odometry_peers:  # the sequence's last frame: its odometry, then its scans go
+                    rows += _odometry_rows(recipe, split, method, done, scans, settings)
+                done, scans = [], {}
     df = pd.DataFrame(rows).reindex(columns=list(COLUMNS))
     df.attrs["missing_peers"] = missing
     return df
