@@ -27,6 +27,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
               f"{meta.get('points_per_voxel')} points per voxel, bias threshold {meta.get('bias_threshold_m')} m")
         if meta.get("sensor"):
             print(f"  sensor {meta['sensor']}")
+        if meta.get("family") == "scene":
+            print(f"  motion compensation {scene_compensation(meta)}")
         names = meta.get("class_names") or []
         for split in ds.splits:
             df = ds[split].to_dataframe()
@@ -41,6 +43,25 @@ def _cmd_info(args: argparse.Namespace) -> int:
         status = "verified" if args.verify else "not checked (use --verify)"
         print(f"  content hash {ds.content_hash} [{status}]")
     return 0
+
+
+def scene_compensation(metadata: dict) -> str:
+    """A scene dataset's motion compensation (``[scene] compensation``: none, ego, constant-velocity) from its metadata.
+
+    Read from ``recipe_resolved`` (the recipe's resolved fields, defaults included), else from the
+    ``[scene]`` table of the ``recipe`` TOML text. A dataset that records neither was made before the
+    option existed, when scene tasks used the raw sweep: ``"none (not recorded: made before [scene]
+    compensation existed)"``.
+    """
+    import tomllib
+
+    mode = ((metadata.get("recipe_resolved") or {}).get("scene") or {}).get("compensation")
+    if mode is None:
+        try:
+            mode = (tomllib.loads(metadata.get("recipe") or "").get("scene") or {}).get("compensation")
+        except tomllib.TOMLDecodeError:
+            mode = None
+    return str(mode) if mode is not None else "none (not recorded: made before [scene] compensation existed)"
 
 
 def _cmd_ls(args: argparse.Namespace) -> int:
@@ -80,10 +101,22 @@ def _cmd_render_scan(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from voxbench.training import train
+    from voxbench.data import open_dataset
+    from voxbench.estimators import load
 
+    # What voxbench.training.train does, with the baseline loaded by --variant (train() loads it as configured).
+    est = load(args.baseline, **({} if args.variant is None else {"variant": args.variant}))
+    if not callable(getattr(est, "fit", None)):
+        raise ValueError(f"train: estimator {est.name!r} from {args.baseline!r} has no fit method; nothing to train")
     options = {k: v for k, v in (("max_seconds", args.max_seconds), ("patience", args.patience)) if v is not None}
-    card = train(args.baseline, args.data, seed=args.seed, epochs=args.epochs, out=args.out, **options)
+    with open_dataset(args.data) as ds:
+        if "train" not in ds.splits:
+            raise ValueError(f"train: dataset {args.data!r} has no 'train' split (splits: {list(ds.splits)})")
+        val = ds["val"] if "val" in ds.splits else None
+        card = dict(est.fit(ds["train"], seed=args.seed, epochs=args.epochs, val=val, **options) or {})
+        card.update(dataset_id=ds.metadata.get("dataset_id"), content_hash=ds.content_hash, data=str(args.data))
+    if callable(getattr(est, "save", None)):
+        card["files"] = [str(p) for p in est.save(args.out, card=card)]
     print(json.dumps(card, indent=2, default=str))
     return 0
 
@@ -104,15 +137,29 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def leaderboard_options(args: argparse.Namespace) -> dict:
+    """The keyword arguments of :func:`voxbench.leaderboard.run_leaderboard` for ``voxbench leaderboard`` ``args``."""
+    from voxbench.leaderboard import default_out
+
+    return {"quick": args.quick, "out": args.out or default_out(args.quick), "workers": args.workers,
+            "train_missing": True if args.train_missing else None, "allow_untrained": args.allow_untrained,
+            "scan_frames": args.scan_frames}
+
+
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from voxbench.leaderboard import run_leaderboard
 
-    from voxbench.leaderboard import default_out
-
-    path = run_leaderboard(quick=args.quick, out=args.out or default_out(args.quick), workers=args.workers,
-                           train_missing=True if args.train_missing else None, allow_untrained=args.allow_untrained)
+    path = run_leaderboard(**leaderboard_options(args))
     print(f"wrote {path}")
     return 0
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -175,6 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--max-seconds", type=float, default=None, help="stop training after this wall time (the best epoch is kept)")
     t.add_argument("--patience", type=int, default=None, help="early stopping: epochs without a better validation error")
     t.add_argument("--out", default=None, help="where to write the checkpoint and card (default: the baseline folder)")
+    t.add_argument("--variant", default=None,
+                   help="the network variant, a [variants.<name>] table of the baseline's config.toml (pointnet: small, "
+                        "the default, or paper); the checkpoint is written as weights-<variant>.pt and card-<variant>.json")
     t.set_defaults(func=_cmd_train)
 
     e = sub.add_parser("evaluate", help="score an estimator on a dataset and write a submission record")
@@ -196,6 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "<out>/checkpoints/ (always on with --quick)")
     lb.add_argument("--allow-untrained", action="store_true",
                     help="score an untrained PointNet for a dataset no checkpoint names (refused otherwise)")
+    lb.add_argument("--scan-frames", type=_positive_int, default=None, metavar="N",
+                    help="Table II: at most the first N test scan pairs of each scene recipe (default: all; leaderboard.QUICK_SCAN_FRAMES with --quick)")
     lb.set_defaults(func=_cmd_leaderboard)
 
     sw = sub.add_parser("sweep", help="findings (d)-(e): Table II's D2D rows along the forest's speed or foliage")

@@ -257,7 +257,8 @@ def find_checkpoint(dataset: Any, dirs, *, card_name: str, baseline: str | os.Pa
     Raises :class:`CheckpointMismatch` when no card matches but some name the dataset's id with
     another content hash (the message names both hashes), else :class:`CheckpointNotFound`; both
     name the command that makes the missing checkpoint,
-    ``voxbench train <baseline> --data <dataset_id> --out <dirs[0]>/<dataset name>``.
+    ``voxbench train <baseline> --data <dataset_id> --out <dirs[0]>/<dataset name>`` (``--variant <variant>``
+    after it for a non-default variant).
     """
     identity = DatasetIdentity.of(dataset)
     base = Path(baseline).resolve()
@@ -285,7 +286,7 @@ def find_checkpoint(dataset: Any, dirs, *, card_name: str, baseline: str | os.Pa
     out = folders[0] / identity.name
     command = f"voxbench train {_shown(base)} --data {identity.dataset_id} --out {_shown(out)}"
     if variant is not None:
-        command += f"  (variant {variant!r})"
+        command += f" --variant {variant}"
     searched = ", ".join(f"{_shown(f)}/[*/]{card_name}" for f in folders)
     if same_id:
         names = "; ".join(f"{_shown(p)} has content hash {h[:16]}" for p, h in same_id)
