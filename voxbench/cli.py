@@ -101,22 +101,11 @@ def _cmd_render_scan(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from voxbench.data import open_dataset
-    from voxbench.estimators import load
+    from voxbench.training import train
 
-    # What voxbench.training.train does, with the baseline loaded by --variant (train() loads it as configured).
-    est = load(args.baseline, **({} if args.variant is None else {"variant": args.variant}))
-    if not callable(getattr(est, "fit", None)):
-        raise ValueError(f"train: estimator {est.name!r} from {args.baseline!r} has no fit method; nothing to train")
     options = {k: v for k, v in (("max_seconds", args.max_seconds), ("patience", args.patience)) if v is not None}
-    with open_dataset(args.data) as ds:
-        if "train" not in ds.splits:
-            raise ValueError(f"train: dataset {args.data!r} has no 'train' split (splits: {list(ds.splits)})")
-        val = ds["val"] if "val" in ds.splits else None
-        card = dict(est.fit(ds["train"], seed=args.seed, epochs=args.epochs, val=val, **options) or {})
-        card.update(dataset_id=ds.metadata.get("dataset_id"), content_hash=ds.content_hash, data=str(args.data))
-    if callable(getattr(est, "save", None)):
-        card["files"] = [str(p) for p in est.save(args.out, card=card)]
+    card = train(args.baseline, args.data, seed=args.seed, epochs=args.epochs, out=args.out,
+                 config=None if args.variant is None else {"variant": args.variant}, **options)
     print(json.dumps(card, indent=2, default=str))
     return 0
 

@@ -458,21 +458,23 @@ def write_card(card: dict, path: Path) -> Path:
     return path
 
 
-def train(estimator_dir, data_path, *, seed: int = 0, epochs: int | None = None, out=None, progress: bool = True, **fit_options: Any) -> dict:
+def train(estimator_dir, data_path, *, seed: int = 0, epochs: int | None = None, out=None, progress: bool = True,
+          config: dict | None = None, **fit_options: Any) -> dict:
     """``voxbench train ESTIMATOR_DIR --data FILE``: fit a baseline on a dataset and save what it learned.
 
     estimator_dir: a baseline folder or any spec :func:`voxbench.estimators.load` takes.
     data_path: dataset file or id (:func:`voxbench.data.open_dataset`); its ``train`` split
     is fitted and its ``val`` split, when present, validates. epochs: None = the baseline's
     configured maximum. out: folder for the checkpoint and card (default: the estimator's
-    own folder). fit_options go to the estimator's ``fit``.
+    own folder). config: settings for the loader (e.g. ``{"variant": "paper"}``, see
+    :func:`voxbench.estimators.load`). fit_options go to the estimator's ``fit``.
     Returns the training card (dataset id and content hash, seed, epochs, wall time,
     validation error, and the paths written under ``"files"``).
     """
     from voxbench.data import open_dataset
     from voxbench.estimators import load
 
-    est = load(estimator_dir)
+    est = load(estimator_dir, **(config or {}))
     if not callable(getattr(est, "fit", None)):
         raise ValueError(f"train: estimator {est.name!r} from {str(estimator_dir)!r} has no fit method; nothing to train")
     ds = open_dataset(data_path)

@@ -34,7 +34,7 @@ def test_both_configurations_pass_the_contract_and_have_the_paper_widths():
 
 
 def test_fused_inference_equals_the_module_and_refines_twice():
-    est = load("baselines/pointnet", batch_norm=True)
+    est = load("baselines/pointnet", batch_norm=True, input_frame="voxel")  # predict's input is the module's
     # give BatchNorm non-trivial statistics so that folding it is tested
     with torch.no_grad():
         for bn in est.net.point_norm:
