@@ -68,7 +68,8 @@ class TrainSettings:
     ``U`` together, so the task stays exact) or ``"yaw-mirror"`` (and mirrored left-right with
     probability 1/2) or ``"mirror"`` (the mirror alone, for a ``"sensor-aligned"`` input frame).
     A task turned about the vertical is the same object seen from another azimuth, so for a
-    sensor that fires all azimuths alike it is as real as the drawn one.
+    sensor that fires all azimuths alike it is as real as the drawn one. max_grad_norm: clip
+    the gradient's global norm to this before each step (None: no clipping).
     """
 
     epochs: int = 100
@@ -83,6 +84,7 @@ class TrainSettings:
     val_batch_size: int = 1024
     precision: str = "float32"
     augment: str = "none"
+    max_grad_norm: float | None = None
 
     def __post_init__(self):
         if self.epochs < 1:
@@ -99,6 +101,8 @@ class TrainSettings:
             raise ValueError(f"TrainSettings.device: must be 'auto', 'cpu' or 'cuda', got {self.device!r}")
         if self.precision not in ("float32", "bfloat16"):
             raise ValueError(f"TrainSettings.precision: must be 'float32' or 'bfloat16', got {self.precision!r}")
+        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
+            raise ValueError(f"TrainSettings.max_grad_norm: must be > 0 or None, got {self.max_grad_norm!r}")
         if self.augment not in AUGMENTATIONS:
             raise ValueError(f"TrainSettings.augment: must be one of {AUGMENTATIONS}, got {self.augment!r}")
         object.__setattr__(self, "learning_rates", tuple(float(x) for x in self.learning_rates))
@@ -384,6 +388,8 @@ def fit_translation_network(
                 loss = compact_l1_loss(pred.float(), t_true, U, train_t["L"][idx])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
+                if settings.max_grad_norm is not None:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), settings.max_grad_norm)
                 opt.step()
                 loss_sum += float(loss.detach())
                 steps += 1

@@ -135,3 +135,28 @@ def test_augmentation_maps_are_yaw_turns_and_mirrors_that_leave_the_compact_loss
         float(training.compact_l1_loss(pred, t, U, L)), rel=1e-5)
     with pytest.raises(ValueError, match="augment"):
         training.TrainSettings(augment="spin")
+
+
+def test_gradient_clipping_bounds_each_step(tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match="max_grad_norm"):
+        training.TrainSettings(max_grad_norm=0.0)
+    ds = shadowed_dataset(tmp_path / "d.h5", n_train=64, n_val=16, n_test=4, seed=3)
+    pn = baseline_module("baselines/pointnet")
+    norms = []
+    step = torch.optim.Adam.step
+
+    def recording_step(self, *args, **kwargs):  # the gradient's global norm as the optimiser sees it
+        grads = [p.grad.norm() for g in self.param_groups for p in g["params"] if p.grad is not None]
+        norms.append(float(torch.linalg.vector_norm(torch.stack(grads))))
+        return step(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", recording_step)
+    seen = {}
+    for clip in (None, 1e-3):
+        norms.clear()
+        net = pn.build_network(pn.NetworkConfig(), seed=0)
+        settings = training.TrainSettings(epochs=1, batch_size=16, learning_rates=[1e-3], patience=0, max_grad_norm=clip)
+        training.fit_translation_network(net, ds["train"], seed=0, settings=settings, val_split=ds["val"], progress=False)
+        seen[clip] = max(norms)
+    assert seen[None] > 1e-3  # unclipped gradients are larger than the bound...
+    assert seen[1e-3] <= 1e-3 * (1 + 1e-4)  # ...and clipped ones never exceed it
