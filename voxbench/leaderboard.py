@@ -811,7 +811,7 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
         plots["Table II analog: RMS forward error per method, with 95% intervals over frames"] = plot_summary(
             pd.concat([sr.summary for sr in scan_results], ignore_index=True), out / "plots" / "scan-table.png")
     readme = write_readme(out, results, submissions, rejected, plots, quick=quick, seconds=time.perf_counter() - start,
-                          scan_results=scan_results)
+                          scan_results=scan_results, scan_frames=scan_frames)
     return readme
 
 
@@ -899,9 +899,10 @@ def table_ii_section(scan_results: list[ScanTableResults]) -> list[str]:
 
 
 def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quick: bool, seconds: float,
-                 scan_results: list[ScanTableResults] = ()) -> Path:
+                 scan_results: list[ScanTableResults] = (), scan_frames: int | None = None) -> Path:
     """Write the leaderboard's README.md from the results (nothing typed by hand)."""
-    command = "voxbench leaderboard" + (" --quick" if quick else "")
+    command = ("voxbench leaderboard" + (" --quick" if quick else "")
+               + (f" --scan-frames {scan_frames}" if scan_frames is not None else ""))
     lines = [
         "# voxbench leaderboard",
         "",
