@@ -140,7 +140,7 @@ def test_oracle_filter_rejects_the_voxels_biased_at_the_placement_by_hand():
 def test_oracle_row_is_no_worse_than_no_rejection_and_reports_rejections(tiny):
     recipe, path = tiny
     df = run_scan_table(recipe, filters=standard_filters(), peers=(), dataset=path, progress=False)
-    assert set(df["method"]) == {D2D_NONE, "D2D 2-sigma", D2D_ORACLE}  # no DNN given: no DNN row
+    assert set(df["method"]) == {D2D_NONE, "D2D 2-sigma", "D2D ICET moving + 2-sigma", D2D_ORACLE}  # no DNN given: no DNN row
     oracle = df[df["method"] == D2D_ORACLE]
     assert (oracle["n_rejected"] > 0).all()
     summary = summarize(df, n_resamples=100).set_index("method")
@@ -228,3 +228,21 @@ def test_odometry_runs_per_sequence_and_the_check_can_be_skipped(tiny, tmp_path,
     monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path))  # an empty dataset folder
     with pytest.raises(FileNotFoundError, match="no dataset of one-pair-sequences.toml"):
         run_scan_table(one_each, filters={}, peers=(), progress=False)
+
+
+def test_a_row_with_its_own_solver_options_is_that_solve(tiny):
+    """``(factory, options)`` rows: ICET's moving-object rejection + 2-sigma equals the direct solve with them."""
+    from voxbench.registration import sigma2_filter
+    from voxbench.scan_table import D2D_MOVING
+    from voxbench.tasks import scan_pair
+
+    recipe, path = tiny
+    filters = standard_filters(bias_threshold_m=recipe.dataset.bias_threshold_m)
+    assert isinstance(filters[D2D_MOVING], tuple) and filters[D2D_MOVING][1] == {"remove_moving": True}
+    df = run_scan_table(recipe, filters={D2D_MOVING: filters[D2D_MOVING]}, peers=(), dataset=path, frames=[1],
+                        progress=False)
+    pair = scan_pair(recipe, "test", 1)
+    sol, err = register_scan_pair(pair, voxel_filter=sigma2_filter, remove_moving=True, frame=1,
+                                  rng=np.random.default_rng(np.random.SeedSequence(0, spawn_key=(1,))))
+    assert df["forward_m"].iloc[0] == pytest.approx(err.forward_m, abs=1e-12)
+    assert df["n_rejected"].iloc[0] == int(sol.rejected.sum())

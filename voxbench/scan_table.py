@@ -52,6 +52,7 @@ from voxbench.registration import (
 
 # the D2D rows of :func:`standard_filters`
 D2D_NONE, D2D_SIGMA2, D2D_DNN, D2D_ORACLE = "D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D oracle"
+D2D_MOVING = "D2D ICET moving + 2-sigma"
 #: The peer rows: each method of :data:`voxbench.peers.METHODS` on the pair, and KISS-ICP as an odometry.
 ODOMETRY_METHODS = {"kiss-icp-odometry": "kiss-icp"}
 PEERS: tuple[str, ...] = (*peer_methods.METHODS, *ODOMETRY_METHODS)
@@ -152,14 +153,18 @@ def standard_filters(dnn=None, *, bias_threshold_m: float = DEFAULT_BIAS_THRESHO
     filter around the dataset's PointNet (an object with ``as_voxel_filter(threshold)``, e.g.
     ``baselines/hybrid_filter``'s with its threshold picked on val; ``monitor_threshold_m``
     overrides it) or a translation estimator whose monitor statistic is thresholded at
-    ``monitor_threshold_m`` (default 0.05 m); ``D2D oracle`` (:func:`oracle_filter` with the
-    pair's truth and ``bias_threshold_m``, the recipe's ``dataset.bias_threshold_m``).
+    ``monitor_threshold_m`` (default 0.05 m); ``D2D ICET moving + 2-sigma`` (ICET's own
+    moving-object rejection, ``remove_moving=True`` from its start iteration, then 2-sigma);
+    ``D2D oracle`` (:func:`oracle_filter` with the pair's truth and ``bias_threshold_m``, the
+    recipe's ``dataset.bias_threshold_m``). A value may also be ``(factory, solver options)``:
+    options of :func:`~voxbench.registration.solve_scan_points` for that row only.
     """
-    filters: dict[str, FilterFactory | None] = {D2D_NONE: None, D2D_SIGMA2: lambda pair: sigma2_filter}
+    filters: dict = {D2D_NONE: None, D2D_SIGMA2: lambda pair: sigma2_filter}
     if dnn is not None:
         dnn_filter = _dnn_filter(dnn, monitor_threshold_m)
         both = combine_filters(sigma2_filter, dnn_filter)
         filters[D2D_DNN] = lambda pair: both
+    filters[D2D_MOVING] = (lambda pair: sigma2_filter, {"remove_moving": True})
     filters[D2D_ORACLE] = lambda pair: oracle_filter(pair.T_key_new, bias_threshold_m)
     return filters
 
@@ -298,11 +303,12 @@ def _frame_rng(seed: int, frame: int) -> np.random.Generator:
 
 def _d2d_rows(pair, filters: Mapping, fit_ms: float, seed: int, solver_options: dict) -> list[dict]:
     rows = []
-    for name, factory in filters.items():
+    for name, spec in filters.items():
+        factory, row_options = spec if isinstance(spec, tuple) else (spec, {})
         voxel_filter = None if factory is None else factory(pair)
         start = time.perf_counter()
         sol, _ = register_scan_pair(pair, voxel_filter=voxel_filter, rng=_frame_rng(seed, pair.frame_index),
-                                    frame=int(pair.frame_index), **solver_options)
+                                    frame=int(pair.frame_index), **{**solver_options, **row_options})
         ms = fit_ms + 1e3 * (time.perf_counter() - start)
         rows.append({"method": name, "kind": "d2d", **_error_fields(sol.T, pair.T_key_new), "ms": ms,
                      "n_voxels": int(sol.kept.sum()),
