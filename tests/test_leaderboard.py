@@ -309,3 +309,14 @@ def test_table_ii_section_names_missing_peers_and_judges_the_controls_covariance
     # oracle: sandwich mean 6.0 (honest), ICET mean 60 (not)
     assert "ICET's covariance 60.0 (50.0 - 70.0): **not honest**; the sandwich covariance 6.0 (5.0 - 7.0): **honest**" in text
     assert "`s`: D2D with no rejection 3.16 cm RMS forward, 1.58x small_gicp GICP's 2.00 cm." in text
+
+
+def test_the_sweeps_section_embeds_what_voxbench_sweep_wrote(tmp_path):
+    from voxbench.leaderboard import sweeps_section
+
+    assert sweeps_section(tmp_path) == []
+    (tmp_path / "sweeps").mkdir()
+    (tmp_path / "sweeps" / "speed.md").write_text("### Speed sweep\n\n| a |\n\n![Speed sweep](speed.png)\n")
+    lines = sweeps_section(tmp_path)
+    text = "\n".join(lines)
+    assert "### Speed sweep" in text and "](sweeps/speed.png)" in text and "Foliage sweep" not in text

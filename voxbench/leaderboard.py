@@ -898,6 +898,23 @@ def table_ii_section(scan_results: list[ScanTableResults]) -> list[str]:
     return lines
 
 
+SWEEPS = ("speed", "foliage")
+
+
+def sweeps_section(out: Path) -> list[str]:
+    """The speed and foliage sweeps (findings (d) and (e)) as ``voxbench sweep`` last wrote them under
+    ``out/sweeps/``: their tables (95% bootstrap intervals over frames) and plots; nothing when absent."""
+    found = [name for name in SWEEPS if (Path(out) / "sweeps" / f"{name}.md").is_file()]
+    if not found:
+        return []
+    lines = ["## Sweeps: the filters' gain against speed and foliage", "",
+             "Written by `voxbench sweep speed` and `voxbench sweep foliage` (`sweeps/`: CSV per frame and per row).", ""]
+    for name in found:
+        text = (Path(out) / "sweeps" / f"{name}.md").read_text().strip()
+        lines += [text.replace("](", "](sweeps/").replace("](sweeps/http", "](http"), ""]
+    return lines
+
+
 def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quick: bool, seconds: float,
                  scan_results: list[ScanTableResults] = (), scan_frames: int | None = None) -> Path:
     """Write the leaderboard's README.md from the results (nothing typed by hand)."""
@@ -955,6 +972,7 @@ def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quic
         _md(cause_rows(results)),
         "",
         *table_ii_section(scan_results),
+        *sweeps_section(out),
         "## Provenance of the learned baselines",
         "",
     ]
