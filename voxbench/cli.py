@@ -105,7 +105,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     options = {k: v for k, v in (("max_seconds", args.max_seconds), ("patience", args.patience)) if v is not None}
     card = train(args.baseline, args.data, seed=args.seed, epochs=args.epochs, out=args.out,
-                 config=None if args.variant is None else {"variant": args.variant}, **options)
+                 config=None if args.variant is None else {"variant": args.variant},
+                 max_train_tasks=args.max_train_tasks, **options)
     print(json.dumps(card, indent=2, default=str))
     return 0
 
@@ -210,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--max-seconds", type=float, default=None, help="stop training after this wall time (the best epoch is kept)")
     t.add_argument("--patience", type=int, default=None, help="early stopping: epochs without a better validation error")
+    t.add_argument("--max-train-tasks", type=int, default=None, help="fit on the first N tasks of the train split only")
     t.add_argument("--out", default=None, help="where to write the checkpoint and card (default: the baseline folder)")
     t.add_argument("--variant", default=None,
                    help="the network variant, a [variants.<name>] table of the baseline's config.toml (pointnet: small, "

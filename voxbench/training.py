@@ -465,7 +465,7 @@ def write_card(card: dict, path: Path) -> Path:
 
 
 def train(estimator_dir, data_path, *, seed: int = 0, epochs: int | None = None, out=None, progress: bool = True,
-          config: dict | None = None, **fit_options: Any) -> dict:
+          config: dict | None = None, max_train_tasks: int | None = None, **fit_options: Any) -> dict:
     """``voxbench train ESTIMATOR_DIR --data FILE``: fit a baseline on a dataset and save what it learned.
 
     estimator_dir: a baseline folder or any spec :func:`voxbench.estimators.load` takes.
@@ -473,7 +473,8 @@ def train(estimator_dir, data_path, *, seed: int = 0, epochs: int | None = None,
     is fitted and its ``val`` split, when present, validates. epochs: None = the baseline's
     configured maximum. out: folder for the checkpoint and card (default: the estimator's
     own folder). config: settings for the loader (e.g. ``{"variant": "paper"}``, see
-    :func:`voxbench.estimators.load`). fit_options go to the estimator's ``fit``.
+    :func:`voxbench.estimators.load`). max_train_tasks: fit on the first that many tasks of the
+    ``train`` split only (None: all; recorded in the card). fit_options go to the estimator's ``fit``.
     Returns the training card (dataset id and content hash, seed, epochs, wall time,
     validation error, and the paths written under ``"files"``).
     """
@@ -487,8 +488,14 @@ def train(estimator_dir, data_path, *, seed: int = 0, epochs: int | None = None,
     if "train" not in ds.splits:
         raise ValueError(f"train: dataset {str(data_path)!r} has no 'train' split (splits: {list(ds.splits)})")
     val = ds["val"] if "val" in ds.splits else None
-    card = est.fit(ds["train"], seed=seed, epochs=epochs, val=val, progress=progress, **fit_options) or {}
-    card = dict(card)
+    train_split = ds["train"]
+    if max_train_tasks is not None:
+        if not 1 <= max_train_tasks <= len(train_split):
+            raise ValueError(f"train: max_train_tasks must be in 1..{len(train_split)} (the train split of "
+                             f"{str(data_path)!r}), got {max_train_tasks}")
+        train_split = Subset(train_split, np.arange(max_train_tasks))
+    card = est.fit(train_split, seed=seed, epochs=epochs, val=val, progress=progress, **fit_options) or {}
+    card = dict(card, max_train_tasks=max_train_tasks)
     card.update(dataset_id=ds.metadata.get("dataset_id"), content_hash=ds.content_hash, data=str(data_path))
     save = getattr(est, "save", None)
     if callable(save):

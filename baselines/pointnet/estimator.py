@@ -328,9 +328,9 @@ class PointNetEstimator:
         if frame == "voxel":
             return Prediction(translation=self.translate(batch.points_ref, batch.points_new))
         R = vtrain.input_frame_rotations(batch.mean_ref, frame)  # keyframe -> input frame
-        turn = lambda p: np.einsum("bij,bnj->bni", R, p).astype(np.float32)  # noqa: E731
-        t = self.translate(turn(batch.points_ref), turn(batch.points_new))
-        return Prediction(translation=np.einsum("bji,bj->bi", R, t))
+        seen = vtrain.to_input_frame({"points_ref": batch.points_ref, "points_new": batch.points_new}, R)
+        t = self.translate(seen["points_ref"], seen["points_new"])
+        return Prediction(translation=np.einsum("bji,bj->bi", R, t))  # R^T t: back to the keyframe frame
 
 
 def make_estimator(variant: str = "small", variants: dict | None = None, training: dict | None = None,

@@ -264,3 +264,13 @@ def test_sensor_aligned_frame_turns_with_the_scene_and_a_checkpoint_keeps_its_fr
     back = load("baselines/pointnet", weights=str(tmp_path / "ckpt" / "weights-small.pt"), input_frame="voxel")
     assert back.network_config.input_frame == "sensor-aligned"
     np.testing.assert_allclose(back.predict(turned_batch).translation, aligned.predict(turned_batch).translation, atol=1e-6)
+
+
+def test_train_on_the_first_tasks_of_the_split_records_it_and_names_a_bad_count(tmp_path):
+    shadowed_dataset(tmp_path / "d.h5", n_train=80, n_val=20, n_test=4, seed=6)
+    card = train("baselines/pointnet", tmp_path / "d.h5", seed=0, epochs=1, out=tmp_path / "ckpt", progress=False,
+                 max_train_tasks=40)
+    assert card["train_tasks"] == 40 and card["max_train_tasks"] == 40
+    assert json.loads((tmp_path / "ckpt" / "card-small.json").read_text())["max_train_tasks"] == 40
+    with pytest.raises(ValueError, match=r"max_train_tasks must be in 1\.\.80 .*got 81"):
+        train("baselines/pointnet", tmp_path / "d.h5", epochs=1, out=tmp_path / "x", progress=False, max_train_tasks=81)
