@@ -75,7 +75,8 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
     oracle = df[(df.estimator == "oracle") & (df.metric == "rms_full_m")]
     assert np.allclose(oracle["value"], 0.0)  # the ground truth has no error
     methods = set(df[(df.kind == "scan_table") & (df.dataset == "forest-mini")]["estimator"])
-    assert methods == {"D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D ICET moving + 2-sigma", "D2D oracle", "small_gicp-gicp",
+    assert methods == {"D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D ICET moving + 2-sigma",
+                       "D2D Geman-McClure 5 cm (scale tuned on this table)", "D2D oracle", "small_gicp-gicp",
                        "small_gicp-vgicp", "kiss-icp", "kiss-icp-odometry"}
     control = set(df[(df.kind == "scan_table") & (df.dataset == "control-static-mini")]["estimator"])
     assert {"D2D no rejection", "D2D oracle", "small_gicp-gicp"} <= control

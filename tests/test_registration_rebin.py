@@ -21,6 +21,7 @@ from voxbench.registration import (
     _correction_to_pose,
     _Rebinner,
     assignment_margin,
+    geman_mcclure_weights,
     keyframe_voxels,
     monitor_filter,
     pair_errors,
@@ -325,6 +326,50 @@ def test_sigma2_filter_works_unchanged_on_rebinned_voxels():
     sol, err = register_scan_pair(pair, voxel_filter=sigma2_filter)
     assert err.translation_m < 0.001  # 29 mm without it (above)
     assert sol.rejected.any() and np.isin(np.flatnonzero(sol.rejected), car).all()
+
+
+def test_geman_mcclure_weights_by_hand():
+    y = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.0, 0.09, 0.12], [0.0, 0.0, -0.2]])  # |y| = 0, k, 3k, 4k
+    assert np.allclose(geman_mcclure_weights(y, 0.05), [1.0, 0.25, 0.01, 1 / 289])
+
+
+def test_robust_kernel_wider_than_the_initial_error_down_weights_the_moving_car():
+    pair, car = moving_car_pair()  # T_INIT is 25 cm off, the car moved 60 cm
+    sol, err = register_scan_pair(pair, robust_kernel="geman-mcclure", kernel_scale_m=0.2)
+    assert err.translation_m < 0.002  # 29 mm with plain least squares
+    assert sol.weights.shape == sol.kept.shape and sol.rejected is None
+    used = np.flatnonzero(sol.kept)
+    static_w, car_w = sol.weights[np.setdiff1d(used, car)], sol.weights[np.intersect1d(used, car)]
+    assert np.percentile(static_w, 10) > 0.5 and np.median(static_w) > 0.9
+    # the car's sides moved along their normals (down-weighted); its top did not (it keeps its weight)
+    assert np.median(car_w) < 0.5 and (car_w < 0.1).sum() >= 5
+    assert np.isfinite(sol.covariance).all() and np.isfinite(sol.covariance_sandwich).all()
+
+
+def test_robust_kernel_narrower_than_the_initial_error_is_trapped():
+    # at 5 cm every voxel's residual at T_INIT (25 cm, 0.6 deg off) is far in the kernel's tail: the voxels that
+    # happen to agree best with the wrong pose dominate, and the solve settles in a local minimum (docs/registration.md)
+    pair, car = moving_car_pair()
+    sol, err = register_scan_pair(pair, robust_kernel="geman-mcclure", kernel_scale_m=0.05)
+    assert sol.converged and err.translation_m > 0.05
+
+
+def test_robust_kernel_costs_at_most_a_millimetre_on_a_static_scene():
+    pair = scan_pair(3)
+    plain, plain_err = register_scan_pair(pair)
+    gm, gm_err = register_scan_pair(pair, robust_kernel="geman-mcclure", kernel_scale_m=0.3)
+    assert abs(gm_err.translation_m - plain_err.translation_m) < 1e-3
+    assert plain.weights is None and np.median(gm.weights[gm.kept]) > 0.95
+
+
+def test_robust_kernel_arguments_are_checked():
+    pair = scan_pair(0)
+    with pytest.raises(ValueError, match="robust_kernel must be None or one of"):
+        solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, robust_kernel="huber")
+    for bad in (0.0, None, float("nan")):
+        with pytest.raises(ValueError, match="kernel_scale_m must be a positive length"):
+            solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT,
+                              robust_kernel="geman-mcclure", kernel_scale_m=bad)
 
 
 # --------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ import pytest
 from voxbench.registration import ScanVoxels, pair_errors, register_scan_pair, solution_nees
 from voxbench.scan_table import (
     COLUMNS,
+    D2D_KERNEL,
     D2D_NONE,
     D2D_ORACLE,
     RegenerationError,
@@ -140,7 +141,10 @@ def test_oracle_filter_rejects_the_voxels_biased_at_the_placement_by_hand():
 def test_oracle_row_is_no_worse_than_no_rejection_and_reports_rejections(tiny):
     recipe, path = tiny
     df = run_scan_table(recipe, filters=standard_filters(), peers=(), dataset=path, progress=False)
-    assert set(df["method"]) == {D2D_NONE, "D2D 2-sigma", "D2D ICET moving + 2-sigma", D2D_ORACLE}  # no DNN given: no DNN row
+    assert set(df["method"]) == {D2D_NONE, "D2D 2-sigma", "D2D ICET moving + 2-sigma", D2D_KERNEL,
+                                 D2D_ORACLE}  # no DNN given: no DNN row
+    kernel = df[df["method"] == D2D_KERNEL]
+    assert (kernel["n_rejected"] == 0).all() and np.isfinite(kernel["forward_m"]).all()
     oracle = df[df["method"] == D2D_ORACLE]
     assert (oracle["n_rejected"] > 0).all()
     summary = summarize(df, n_resamples=100).set_index("method")

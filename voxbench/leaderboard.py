@@ -569,7 +569,7 @@ def control_sentences(scan_results: list[ScanTableResults]) -> list[str]:
 def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]:
     """Per scene: D2D with no rejection and its best filtered row against small_gicp GICP (RMS forward, cm),
     and the paper's Table II figures for the scene it stands for."""
-    from voxbench.scan_table import D2D_DNN, D2D_MOVING, D2D_NONE, D2D_SIGMA2
+    from voxbench.scan_table import D2D_NONE, FILTERED_ROWS
 
     out = []
     for sr in scan_results:
@@ -577,12 +577,14 @@ def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]
         if D2D_NONE not in by or "small_gicp-gicp" not in by:
             continue
         gicp = by["small_gicp-gicp"]
-        filtered = {k: by[k] for k in (D2D_SIGMA2, D2D_DNN, D2D_MOVING) if k in by}
+        filtered = {k: by[k] for k in FILTERED_ROWS if k in by}
         best = min(filtered, key=filtered.get) if filtered else None
         text = (f"`{sr.name}`: D2D with no rejection {100 * by[D2D_NONE]:.2f} cm RMS forward, "
                 f"{by[D2D_NONE] / gicp:.2f}x small_gicp GICP's {100 * gicp:.2f} cm")
         if best is not None:
             text += f"; the best filtered row ({best}) {100 * filtered[best]:.2f} cm, {filtered[best] / gicp:.2f}x GICP's"
+            if filtered[best] > gicp:
+                text += " (above GICP: why, measured, in [docs/registration.md](../docs/registration.md))"
         paper = PAPER_TABLE_II.get(base_name(sr.name))
         if paper is not None:
             text += f" (paper, KITTI: {paper[0]} cm with no rejection, {paper[1]} with 2-sigma, {paper[2]} with 2-sigma + DNN)"

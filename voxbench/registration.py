@@ -177,6 +177,8 @@ class ScanSolution:
     the last estimate, the covariances are NaN and ``converged`` is False.
     T_placement: (4, 4) or None; set on the preliminary solution a filter of :func:`solve_scan_points`
     receives: the pose the filter's voxels were placed by (its ``T`` is then the identity correction).
+    weights: (V,) float64 robust-kernel weights of the last step (0 for voxels it did not use), or None
+    (no kernel): see :func:`geman_mcclure_weights`.
     """
 
     T: np.ndarray
@@ -192,6 +194,7 @@ class ScanSolution:
     filter_iteration: int | None = None
     failure: str | None = None
     T_placement: np.ndarray | None = None
+    weights: np.ndarray | None = None
 
     @property
     def translation(self) -> np.ndarray:
@@ -228,8 +231,22 @@ def voxel_residuals(voxels: ScanVoxels, T: np.ndarray) -> np.ndarray:
     return np.einsum("vji,vj->vi", voxels.U, r) * voxels.L
 
 
-def _linear_system(voxels: ScanVoxels, active: np.ndarray, R: np.ndarray, t: np.ndarray):
-    """``A = sum H_j^T W_j H_j`` (6, 6) and the per-voxel gradients ``g_j = H_j^T W_j y_j`` (n, 6) over the active voxels at (R, t)."""
+def geman_mcclure_weights(residuals: np.ndarray, scale_m: float) -> np.ndarray:
+    """Geman-McClure IRLS weights ``(k^2 / (k^2 + |y|^2))^2`` of compact residuals ``y`` (n, 3), m; scale ``k`` m.
+
+    1 for a voxel that agrees with the current pose, falling as ``(k / |y|)^4`` beyond ``k``: a voxel
+    whose compact residual is 4k counts 1/289 as much as one at the pose. The same kernel as
+    KISS-ICP's (on point distances); here on each voxel's compact residual, the quantity D2D minimises.
+    """
+    d2 = np.sum(np.asarray(residuals, dtype=np.float64) ** 2, axis=1)
+    k2 = float(scale_m) ** 2
+    return (k2 / (k2 + d2)) ** 2
+
+
+def _linear_system(voxels: ScanVoxels, active: np.ndarray, R: np.ndarray, t: np.ndarray,
+                   kernel_scale_m: float | None = None):
+    """``A = sum H_j^T W_j H_j`` (6, 6) and the per-voxel gradients ``g_j = H_j^T W_j y_j`` (n, 6) over the active
+    voxels at (R, t), and the robust weights (n,) folded into ``W_j`` (ones without ``kernel_scale_m``)."""
     v = voxels
     p = v.mean_new[active] @ R.T  # new means rotated, keyframe frame
     r = v.mean_ref[active] - p - t
@@ -244,10 +261,13 @@ def _linear_system(voxels: ScanVoxels, active: np.ndarray, R: np.ndarray, t: np.
     LL = L[:, :, None] & L[:, None, :]
     W = np.linalg.inv(np.where(LL, S, np.eye(3))) * LL  # inverse of the compact block, 0 elsewhere
     y = np.einsum("vij,vj->vi", Ut, r) * L
+    weights = np.ones(len(p)) if kernel_scale_m is None else geman_mcclure_weights(y, kernel_scale_m)
+    if kernel_scale_m is not None:
+        W = W * weights[:, None, None]
     J = np.concatenate([np.broadcast_to(-np.eye(3), (len(p), 3, 3)), _skew(p)], axis=2)  # dr/d(dt, dr)
     H = Ut @ J * L[:, :, None]
     HtW = np.transpose(H, (0, 2, 1)) @ W
-    return np.einsum("vij,vjk->ik", HtW, H), np.einsum("vij,vj->vi", HtW, y)
+    return np.einsum("vij,vjk->ik", HtW, H), np.einsum("vij,vj->vi", HtW, y), weights
 
 
 def _conditioned_inverse(A: np.ndarray, scale_m: float, threshold: float) -> tuple[np.ndarray, np.ndarray]:
@@ -282,15 +302,16 @@ class _Step:
     dropped: np.ndarray
     g: np.ndarray
     n_rows: int
+    weights: np.ndarray
 
 
-def _gauss_newton_step(voxels, informative, R, t, scale, condition_threshold) -> _Step:
-    A, g = _linear_system(voxels, informative, R, t)
+def _gauss_newton_step(voxels, informative, R, t, scale, condition_threshold, kernel_scale_m=None) -> _Step:
+    A, g, weights = _linear_system(voxels, informative, R, t, kernel_scale_m)
     A_pinv, dropped = _conditioned_inverse(A, scale, condition_threshold)
     delta = -A_pinv @ g.sum(axis=0)
     R = (Rotation.from_rotvec(delta[3:]) * Rotation.from_matrix(R)).as_matrix()
     length = float(np.sqrt(np.sum(delta[:3] ** 2) + scale**2 * np.sum(delta[3:] ** 2)))
-    return _Step(R, t + delta[:3], length, A_pinv, dropped, g, int(voxels.L[informative].sum()))
+    return _Step(R, t + delta[:3], length, A_pinv, dropped, g, int(voxels.L[informative].sum()), weights)
 
 
 def _sandwich(step: _Step) -> np.ndarray:
@@ -377,6 +398,7 @@ DEFAULT_REBIN_MAX_ITERATIONS = 30
 DEFAULT_REBIN_TOL_M = 1e-6  # a point crossing a voxel bound moves a mean by ~1e-4 m: 1e-7 would never settle
 DEFAULT_MOVING_THRESHOLD_M = 0.3  # ICET's RM_thresh, m
 DEFAULT_MOVING_START_ITERATION = 4  # ICET's start_RM_iter
+ROBUST_KERNELS = ("geman-mcclure",)
 CYCLE_STEPS = 4  # a pose that comes back within tol of one of the last 4 steps' ends the solve (a limit cycle)
 
 
@@ -675,6 +697,8 @@ def solve_scan_points(
     remove_moving: bool = False,
     moving_threshold_m: float = DEFAULT_MOVING_THRESHOLD_M,
     moving_start_iteration: int = DEFAULT_MOVING_START_ITERATION,
+    robust_kernel: str | None = None,
+    kernel_scale_m: float | None = None,
     rng: np.random.Generator | None = None,
     points_per_voxel: int | None = None,
     frame: int = 0,
@@ -700,6 +724,12 @@ def solve_scan_points(
     voxels the step used. The voxels it rejects (by keyframe voxel) stay out until the end.
     remove_moving: ICET's moving-object rejection (:func:`moving_voxels` with ``moving_threshold_m``),
     re-evaluated at every step from ``moving_start_iteration`` (ICET: 4) on, before the step.
+    robust_kernel: None (ICET: least squares) or ``"geman-mcclure"``: every step is iteratively
+    re-weighted, each voxel's ``W_j`` times :func:`geman_mcclure_weights` of its compact residual at
+    the current pose with scale ``kernel_scale_m`` (m, required: wider than the initial error, or the
+    solve stays near ``T_init``; narrower than the outliers' residuals), from the first step on (not ICET's; what
+    point-based registration does against moving objects: KISS-ICP's kernel, GICP's correspondence
+    distance). The covariances are then those of the weighted system.
     tol: convergence on the step, m (rotation counted at the voxels' RMS range), or on a pose that
     comes back within ``tol`` of one of the last :data:`CYCLE_STEPS` (a limit cycle: points swapping
     voxels back and forth); max_iterations: steps in all. keyframe: a :func:`keyframe_voxels` of
@@ -725,6 +755,13 @@ def solve_scan_points(
         raise ValueError(f"solve_scan_points: T_init must be a finite (4, 4) pose, got shape {T0.shape}")
     if max_iterations < 1:
         raise ValueError(f"solve_scan_points: max_iterations must be >= 1, got {max_iterations}")
+    if robust_kernel is not None and robust_kernel not in ROBUST_KERNELS:
+        raise ValueError(f"solve_scan_points: robust_kernel must be None or one of {ROBUST_KERNELS}, got {robust_kernel!r}")
+    if robust_kernel is not None and not (isinstance(kernel_scale_m, (int, float)) and np.isfinite(kernel_scale_m)
+                                          and kernel_scale_m > 0):
+        raise ValueError(f"solve_scan_points: kernel_scale_m must be a positive length in m (no default: it must exceed "
+                         f"the initial error and stay below the outliers' residuals), got {kernel_scale_m!r}")
+    kernel = kernel_scale_m if robust_kernel is not None else None
     if voxel_filter is not None and not 0 <= filter_iteration < max_iterations:
         raise ValueError(f"solve_scan_points: filter_iteration must be in [0, max_iterations={max_iterations}), "
                          f"got {filter_iteration}")
@@ -767,10 +804,14 @@ def solve_scan_points(
                    + (f"; {int(moving.sum())} moving" if moving.any() else ""))
             return _failed(kf, R, t, steps, why, moving=moving if remove_moving else None, **report)
         voxels = _placed_voxels(kf, idx, s_new, np.eye(3), np.zeros(3))  # new-sensor-frame statistics
-        step = _gauss_newton_step(voxels, np.ones(len(idx), dtype=bool), R, t, kf.scale_m, condition_threshold)
+        step = _gauss_newton_step(voxels, np.ones(len(idx), dtype=bool), R, t, kf.scale_m, condition_threshold, kernel)
         R, t, steps = step.R, step.t, steps + 1
         kept = np.zeros(V, dtype=bool)
         kept[idx] = True
+        weights = None
+        if kernel is not None:
+            weights = np.zeros(V)
+            weights[idx] = step.weights
         # converged: the step fell below tol, or the steps cycle (a point or two swapping voxels
         # back and forth brings the pose back exactly to where it was 2..CYCLE_STEPS steps ago)
         converged = step.length_m < tol or any(_distance(R, t, *old, kf.scale_m) < tol for old in history)
@@ -779,7 +820,8 @@ def solve_scan_points(
             break
     report.setdefault("preliminary_T", _pose(R, t))
     return ScanSolution(_pose(R, t), step.A_pinv, kept, steps, step.dropped, converged=converged,
-                        covariance_sandwich=_sandwich(step), moving=moving if remove_moving else None, **report)
+                        covariance_sandwich=_sandwich(step), moving=moving if remove_moving else None,
+                        weights=weights, **report)
 
 
 def _distance(R: np.ndarray, t: np.ndarray, R_b: np.ndarray, t_b: np.ndarray, scale_m: float) -> float:

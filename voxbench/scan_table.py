@@ -53,6 +53,12 @@ from voxbench.registration import (
 # the D2D rows of :func:`standard_filters`
 D2D_NONE, D2D_SIGMA2, D2D_DNN, D2D_ORACLE = "D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D oracle"
 D2D_MOVING = "D2D ICET moving + 2-sigma"
+D2D_KERNEL = "D2D Geman-McClure 5 cm (scale tuned on this table)"
+#: The solver options of the robust-kernel row (:func:`~voxbench.registration.solve_scan_points`): its scale was
+#: picked on these test frames (docs/registration.md), so the row is a diagnostic, like the oracle, and not ranked.
+KERNEL_OPTIONS = {"robust_kernel": "geman-mcclure", "kernel_scale_m": 0.05}
+#: The rows that reject voxels without the truth and without a setting tuned on the test frames.
+FILTERED_ROWS = (D2D_SIGMA2, D2D_DNN, D2D_MOVING)
 #: The peer rows: each method of :data:`voxbench.peers.METHODS` on the pair, and KISS-ICP as an odometry.
 ODOMETRY_METHODS = {"kiss-icp-odometry": "kiss-icp"}
 PEERS: tuple[str, ...] = (*peer_methods.METHODS, *ODOMETRY_METHODS)
@@ -155,6 +161,8 @@ def standard_filters(dnn=None, *, bias_threshold_m: float = DEFAULT_BIAS_THRESHO
     overrides it) or a translation estimator whose monitor statistic is thresholded at
     ``monitor_threshold_m`` (default 0.05 m); ``D2D ICET moving + 2-sigma`` (ICET's own
     moving-object rejection, ``remove_moving=True`` from its start iteration, then 2-sigma);
+    :data:`D2D_KERNEL` (no filter; every step re-weighted by a Geman-McClure kernel on the voxels'
+    compact residuals, :data:`KERNEL_OPTIONS`; a diagnostic whose scale was tuned on the test frames);
     ``D2D oracle`` (:func:`oracle_filter` with the pair's truth and ``bias_threshold_m``, the
     recipe's ``dataset.bias_threshold_m``). A value may also be ``(factory, solver options)``:
     options of :func:`~voxbench.registration.solve_scan_points` for that row only.
@@ -165,6 +173,7 @@ def standard_filters(dnn=None, *, bias_threshold_m: float = DEFAULT_BIAS_THRESHO
         both = combine_filters(sigma2_filter, dnn_filter)
         filters[D2D_DNN] = lambda pair: both
     filters[D2D_MOVING] = (lambda pair: sigma2_filter, {"remove_moving": True})
+    filters[D2D_KERNEL] = (None, dict(KERNEL_OPTIONS))
     filters[D2D_ORACLE] = lambda pair: oracle_filter(pair.T_key_new, bias_threshold_m)
     return filters
 
