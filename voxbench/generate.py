@@ -21,7 +21,7 @@ from tqdm.auto import tqdm
 
 import voxbench
 from voxbench.recipes import Recipe, load_recipe
-from voxbench.tasks import Unit, build_unit, concatenate_units, object_classes
+from voxbench.tasks import FRAME_FAMILIES, Unit, build_unit, concatenate_units, object_classes
 
 
 @dataclass
@@ -63,7 +63,7 @@ def shard_plan(recipe: Recipe) -> list[tuple[str, int, range]]:
 def build_shard(recipe: Recipe, split: str, units: range) -> Unit:
     """Build and concatenate the units of one shard."""
     built = [build_unit(recipe, split, i) for i in units]
-    return concatenate_units(built, recipe.dataset.points_per_voxel, recipe.dataset.family == "scene")
+    return concatenate_units(built, recipe.dataset.points_per_voxel, recipe.dataset.family in FRAME_FAMILIES)
 
 
 def _worker_build(recipe_text: str, recipe_path: str, split: str, shard: int, units: range):
@@ -97,7 +97,26 @@ def dataset_metadata(recipe: Recipe) -> dict:
         from voxbench.scenes.base import SEMANTIC_CLASSES
 
         meta["class_names"] = list(SEMANTIC_CLASSES)
+    if recipe.dataset.family == "kitti":
+        meta.update(kitti_metadata(recipe))
     return meta
+
+
+def kitti_metadata(recipe: Recipe) -> dict:
+    """The metadata fields of a kitti-family dataset: its grid, the label space's class names, no simulated sensor,
+    the causes it cannot compute, and the source folder's own record (an export's voxbench.json) when it has one."""
+    import json
+
+    from voxbench.kitti import VOXBENCH_JSON, label_space
+    from voxbench.tasks import kitti_root
+
+    root = kitti_root(recipe)
+    record = json.loads((root / VOXBENCH_JSON).read_text()) if (root / VOXBENCH_JSON).is_file() else None
+    return {"grid": recipe.as_dict()["grid"], "sensor": None, "class_names": list(label_space(root).names),
+            "unavailable_causes": ["overlap", "sweep_smear_m"],
+            "kitti_source": {"voxbench_export": None if record is None else
+                             {k: record.get(k) for k in ("dataset_id", "content_hash", "split", "compensation", "sensor")}},
+            "provenance": {"kitti_folder": str(root)}}  # the folder's path is not part of the content hash
 
 
 def default_output(recipe: Recipe) -> Path:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-FAMILIES = ("modelnet-uniform", "modelnet-lidar", "scene")
+FAMILIES = ("modelnet-uniform", "modelnet-lidar", "scene", "kitti")
 SCENE_GENERATORS = ("forest", "city", "residential")
 COMPENSATIONS = ("none", "ego", "constant-velocity")  # scene.compensation, see SceneSection
 _NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]*$")
@@ -117,6 +117,25 @@ class SceneSection:
 
 
 @dataclass(frozen=True)
+class SourceSection:
+    """[source]: a folder in the KITTI odometry layout the ``kitti`` family cuts its tasks from.
+
+    path: the folder holding ``sequences/NN/`` (and ``poses/NN.txt``); sequences: the test split's
+    sequence ids (``[0, 2]`` or ``["00", "02"]``), train_sequences / val_sequences those of the
+    other splits. Unit ``i`` of a split is the pair (scan ``k``, scan ``k + frame_stride``) of the
+    split's sequence ``i // frames_per_sequence``, ``k = i % frames_per_sequence``, as the scene
+    family numbers its pairs (see :mod:`voxbench.kitti`).
+    """
+
+    path: str = ""
+    sequences: tuple = ()
+    train_sequences: tuple = ()
+    val_sequences: tuple = ()
+    frames_per_sequence: int = 20  # scan pairs per sequence
+    frame_stride: int = 1  # scans between keyframe and new scan
+
+
+@dataclass(frozen=True)
 class SensorSection:
     """[sensor]: a preset of :mod:`voxbench.sim.sensors` and overrides of its fields."""
 
@@ -171,6 +190,7 @@ class Recipe:
     sensor: SensorSection
     perturbation: PerturbationSection
     grid: GridSection
+    source: SourceSection = field(default_factory=SourceSection)
     text: str = ""
     path: str = ""
 
@@ -206,6 +226,7 @@ FAMILY_SECTIONS: dict[str, tuple[str, ...]] = {
     "modelnet-uniform": ("dataset", "splits", "objects", "motion"),
     "modelnet-lidar": ("dataset", "splits", "objects", "motion", "sensor", "grid"),
     "scene": ("dataset", "splits", "scene", "sensor", "perturbation", "grid"),
+    "kitti": ("dataset", "splits", "source", "perturbation", "grid"),
 }
 
 
@@ -218,6 +239,7 @@ _SECTIONS = {
     "sensor": SensorSection,
     "perturbation": PerturbationSection,
     "grid": GridSection,
+    "source": SourceSection,
 }
 
 
@@ -324,6 +346,29 @@ def _check_ranges(r: Recipe, where: str) -> None:
     need(-90 <= g.elevation_min_deg < g.elevation_max_deg <= 90, "grid.elevation_min_deg", "must satisfy -90 <= min < max <= 90")
     need(g.min_range_m >= 0, "grid.min_range_m", f"must be >= 0, got {g.min_range_m}")
     need(g.min_points >= 3, "grid.min_points", f"must be >= 3, got {g.min_points}")
+    if d.family == "kitti":
+        _check_source(r, where)
+
+
+def _check_source(r: Recipe, where: str) -> None:
+    """The [source] section of a ``kitti``-family recipe (the folder itself is read when the tasks are built)."""
+    src = r.source
+    if not src.path:
+        _fail(f"{where}: source.path", "a kitti-family recipe needs the folder holding sequences/ (KITTI odometry layout)")
+    if src.frames_per_sequence < 1:
+        _fail(f"{where}: source.frames_per_sequence", f"must be >= 1, got {src.frames_per_sequence}")
+    if src.frame_stride < 1:
+        _fail(f"{where}: source.frame_stride", f"must be >= 1, got {src.frame_stride}")
+    for split, key in (("test", "sequences"), ("train", "train_sequences"), ("val", "val_sequences")):
+        seqs = getattr(src, key)
+        for s in seqs:
+            if isinstance(s, bool) or not (isinstance(s, int) and 0 <= s <= 99
+                                           or isinstance(s, str) and s.isdigit() and len(s) <= 2):
+                _fail(f"{where}: source.{key}", f"sequence ids are integers 0-99 or strings like \"07\", got {s!r}")
+        n = getattr(r.splits, split)
+        if n > len(seqs) * src.frames_per_sequence:
+            _fail(f"{where}: splits.{split}", f"{n} pairs, but source.{key} has {len(seqs)} sequences of "
+                  f"source.frames_per_sequence = {src.frames_per_sequence} pairs")
 
 
 def scene_generator(name: str):

@@ -706,14 +706,9 @@ _PERTURBATION_STREAM = 4  # a scan pair's T_perturbation and T_residual (after t
 
 
 @dataclass
-class ScanPair:
-    """One scan pair of the scene family, as :func:`build_scene_unit` cuts it into tasks.
+class PairPlacements:
+    """The true pose of a scan pair and the placements drawn for it (scene and kitti families).
 
-    points_ref: (P, 3) float64, keyframe returns, keyframe sensor frame at its reference time
-        (``key_scan.t0``), with the recipe's motion compensation (``compensation``), m.
-    points_new: (Q, 3) float64, new-scan returns, new sensor frame at its reference time, same
-        compensation, m. The new scan placed by a pose T is ``points_new @ T[:3, :3].T + T[:3, 3]``
-        (keyframe frame).
     T_key_new: (4, 4) true pose of the new sensor in the keyframe frame (reference times).
     T_perturbation: (4, 4) scan-level initial-estimate error (new sensor frame).
     T_init: (4, 4) ``T_key_new @ T_perturbation``, where a scan-level solve starts.
@@ -721,6 +716,41 @@ class ScanPair:
     T_residual: (4, 4) the residual error of a converged solve (``perturbation.residual_*``).
     T_converged: (4, 4) ``T_key_new @ T_residual``, the placement the per-voxel tasks are binned at.
     T_converged_correction: (4, 4) ``T_key_new @ inv(T_converged)``; the frames table's ``T_correction``.
+    """
+
+    T_key_new: np.ndarray
+    T_perturbation: np.ndarray
+    T_init: np.ndarray
+    T_correction: np.ndarray
+    T_residual: np.ndarray
+    T_converged: np.ndarray
+    T_converged_correction: np.ndarray
+
+
+def pair_placements(recipe: Recipe, split: str, index: int, T_key_new: np.ndarray) -> dict:
+    """The :class:`PairPlacements` fields of unit ``index``: ``T_perturbation`` then ``T_residual`` drawn
+    from the unit's own stream (``perturbation.*``), composed with the true ``T_key_new`` (4, 4)."""
+    pert = recipe.perturbation
+    rng = unit_rng(recipe, split, index, _PERTURBATION_STREAM)
+    T_pert = random_perturbation(pert.translation_sigma_m, pert.rotation_sigma_deg, rng)
+    T_res = random_perturbation(pert.residual_translation_sigma_m, pert.residual_rotation_sigma_deg, rng)
+    T_init, T_corr = perturbed_placement(T_key_new, T_pert)
+    T_conv, T_conv_corr = perturbed_placement(T_key_new, T_res)
+    return {"T_key_new": T_key_new, "T_perturbation": T_pert, "T_init": T_init, "T_correction": T_corr,
+            "T_residual": T_res, "T_converged": T_conv, "T_converged_correction": T_conv_corr}
+
+
+@dataclass
+class ScanPair(PairPlacements):
+    """One scan pair of the scene family, as :func:`build_scene_unit` cuts it into tasks.
+
+    points_ref: (P, 3) float64, keyframe returns, keyframe sensor frame at its reference time
+        (``key_scan.t0``), with the recipe's motion compensation (``compensation``), m.
+    points_new: (Q, 3) float64, new-scan returns, new sensor frame at its reference time, same
+        compensation, m. The new scan placed by a pose T is ``points_new @ T[:3, :3].T + T[:3, 3]``
+        (keyframe frame).
+    The placements (``T_key_new``, ``T_perturbation``, ``T_init``, ``T_correction``, ``T_residual``,
+    ``T_converged``, ``T_converged_correction``): see :class:`PairPlacements`.
     grid: the recipe's grid (:func:`make_grid`); voxelization: ``grid.fit(points_ref)``.
     key_scan, new_scan: the raw :class:`voxbench.sim.lidar.Scan` s (``actor``, ``semantic``, ``time_s``...,
         row for row with ``points_ref`` / ``points_new``).
@@ -732,13 +762,6 @@ class ScanPair:
 
     points_ref: np.ndarray
     points_new: np.ndarray
-    T_key_new: np.ndarray
-    T_perturbation: np.ndarray
-    T_init: np.ndarray
-    T_correction: np.ndarray
-    T_residual: np.ndarray
-    T_converged: np.ndarray
-    T_converged_correction: np.ndarray
     grid: object
     voxelization: object
     key_scan: object
@@ -770,7 +793,7 @@ def scan_pair(recipe: Recipe, split: str, index: int) -> ScanPair:
     size = getattr(recipe.splits, split)
     if not 0 <= int(index) < size:
         raise IndexError(f"{recipe.path}: scan pair {index} outside split {split!r} of {size} pairs")
-    sc, pert = recipe.scene, recipe.perturbation
+    sc = recipe.scene
     sequence, k = divmod(int(index), sc.frames_per_sequence)
     interval = 1.0 / sc.scan_rate_hz
     # scene, trajectory and the two scans, motion compensated
@@ -779,17 +802,10 @@ def scan_pair(recipe: Recipe, split: str, index: int) -> ScanPair:
     points_ref = compensated_points(key, trajectory, sc.compensation, interval)
     points_new = compensated_points(new, trajectory, sc.compensation, interval)
     # the true pose, the scan-level initial estimate and the converged placement
-    T_key_new = np.linalg.inv(key.pose) @ new.pose
-    rng = unit_rng(recipe, split, index, _PERTURBATION_STREAM)
-    T_pert = random_perturbation(pert.translation_sigma_m, pert.rotation_sigma_deg, rng)
-    T_res = random_perturbation(pert.residual_translation_sigma_m, pert.residual_rotation_sigma_deg, rng)
-    T_init, T_corr = perturbed_placement(T_key_new, T_pert)
-    T_conv, T_conv_corr = perturbed_placement(T_key_new, T_res)
+    placements = pair_placements(recipe, split, index, np.linalg.inv(key.pose) @ new.pose)
     grid = make_grid(recipe)
     return ScanPair(
-        points_ref=points_ref, points_new=points_new, T_key_new=T_key_new, T_perturbation=T_pert, T_init=T_init,
-        T_correction=T_corr, T_residual=T_res, T_converged=T_conv, T_converged_correction=T_conv_corr,
-        grid=grid, voxelization=grid.fit(points_ref), key_scan=key, new_scan=new, scene=scene, trajectory=trajectory,
+        points_ref=points_ref, points_new=points_new, **placements, grid=grid, voxelization=grid.fit(points_ref), key_scan=key, new_scan=new, scene=scene, trajectory=trajectory,
         frame_index=int(index), sequence=sequence, keyframe_scan=k, time_s=float(key.t0),
         speed_mps=float(np.linalg.norm(trajectory.velocity_at([key.t0])[0])), compensation=sc.compensation)
 
@@ -809,15 +825,36 @@ def frame_poses(frames: dict, row: int) -> dict:
             "T_converged": T_converged, "T_residual": np.linalg.inv(T_key_new) @ T_converged}
 
 
-def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
-    """One scan pair of a sequence (:func:`scan_pair`), cut into keyframe voxels (see the module docstring)."""
+@dataclass
+class VoxelCut:
+    """A scan pair cut into the keyframe's voxels, everything but the causes (shared by the scene and kitti families).
+
+    values: task field -> (K, ...) array for every field of ``TASK_FIELDS`` but the causes and the
+    derived truth (:func:`fill_labels`); keep: (K,) int64 keyframe voxel ids kept; v_ref: (P,) int64,
+    row in ``keep`` of each keyframe point (-1: none); v_new: (Q,) the same for the placed new scan;
+    dropped: reason -> voxels dropped.
+    """
+
+    values: dict
+    keep: np.ndarray
+    v_ref: np.ndarray
+    v_new: np.ndarray
+    dropped: dict
+
+
+def cut_voxels(recipe: Recipe, pair, rng: np.random.Generator) -> VoxelCut:
+    """The voxel tasks of one scan pair: statistics, ``U``, ``L``, N sampled points, ``t_true``, D2D.
+
+    pair: a :class:`ScanPair` or any object with ``points_ref`` (P, 3) keyframe frame, ``points_new``
+    (Q, 3) new sensor frame, ``T_converged`` (the placement of the new scan), ``T_converged_correction``
+    and ``voxelization`` (``grid.fit(points_ref)``). The new scan is placed by ``T_converged`` and put
+    in the keyframe's voxels; voxels with fewer than ``grid.min_points`` points in either scan are
+    dropped; ``recipe.dataset.points_per_voxel`` points are sampled from each scan by ``rng`` (keyframe
+    first); ``t_true`` is the correction's displacement at each voxel's new-scan mean.
+    """
     from voxbench.voxels import compact_mask, eigen_axes, voxel_statistics
 
-    sc, n = recipe.scene, recipe.dataset.points_per_voxel
-    rng = unit_rng(recipe, split, index)
-    # the two compensated scans, the true pose and the placements
-    pair = scan_pair(recipe, split, index)
-    key, new, vox = pair.key_scan, pair.new_scan, pair.voxelization
+    n, vox = recipe.dataset.points_per_voxel, pair.voxelization
     # the tasks' new scan where a converged solver sees it: the truth composed with the residual
     x_ref = pair.points_ref
     x_new = pair.points_new @ pair.T_converged[:3, :3].T + pair.T_converged[:3, 3]
@@ -829,16 +866,13 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     # keep voxels with enough points in both scans
     keep = np.flatnonzero((s_ref.count >= recipe.grid.min_points) & (s_new.count >= recipe.grid.min_points))
     dropped = {"too_few_points": int(n_vox - len(keep))}
-    frame_row = {
-        "T_correction": pair.T_converged_correction, "T_world_keyframe": key.pose, "T_world_new": new.pose,
-        "T_perturbation": pair.T_perturbation, "time_s": pair.time_s, "speed_mps": pair.speed_mps,
-        "n_voxels": len(keep), "n_dropped": dropped["too_few_points"], "sequence": pair.sequence,
-    }
-    frames = {f.name: np.asarray(frame_row[f.name], dtype=f.dtype).reshape(1, *f.concrete_shape(n)) for f in FRAME_FIELDS}
+    remap = np.full(n_vox, -1, dtype=np.int64)
+    remap[keep] = np.arange(len(keep))
+    v_ref, v_new = remap[np.maximum(vox.voxel_of, 0)], remap[np.maximum(vox_new, 0)]
+    v_ref[vox.voxel_of < 0] = -1
+    v_new[vox_new < 0] = -1
     if len(keep) == 0:
-        unit = empty_unit(n, True, dropped)
-        unit.frames = frames
-        return unit
+        return VoxelCut({}, keep, v_ref, v_new, dropped)
     eigvals, U = eigen_axes(s_ref.cov[keep])
     mean_ref, mean_new = s_ref.mean[keep], s_new.mean[keep]
     L = compact_mask(vox.subset(keep), mean_ref, eigvals, U)
@@ -849,12 +883,44 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     p_new = x_new[i_new] - mean_ref[:, None, :]
     # truth: the residual correction's displacement at the new points' mean
     t_true = translation_at(pair.T_converged_correction, mean_new)
+    values = {
+        "points_ref": p_ref, "points_new": p_new, "U": U, "eigvals": eigvals, "L": L,
+        "mean_ref": mean_ref, "mean_new": mean_new, "cov_ref": s_ref.cov[keep], "cov_new": s_new.cov[keep],
+        "bounds_lo": vox.bounds_lo[keep], "bounds_hi": vox.bounds_hi[keep], "center": vox.centers[keep],
+        "d2d_full": d2d.d2d_estimate(mean_ref, mean_new),
+        "d2d_sampled": p_ref.mean(axis=1) - p_new.mean(axis=1),
+        "count_ref": s_ref.count[keep], "count_new": s_new.count[keep],
+        "frame": np.zeros(len(keep)), "voxel": keep, "t_true": t_true,
+        "range_m": np.linalg.norm(mean_ref, axis=1),
+    }
+    return VoxelCut(values, keep, v_ref, v_new, dropped)
+
+
+def frame_table(row: dict, n_points: int) -> dict:
+    """One frames-table row (field -> value) as (1, ...) arrays of ``FRAME_FIELDS``' dtypes."""
+    return {f.name: np.asarray(row[f.name], dtype=f.dtype).reshape(1, *f.concrete_shape(n_points)) for f in FRAME_FIELDS}
+
+
+def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
+    """One scan pair of a sequence (:func:`scan_pair`), cut into keyframe voxels (see the module docstring)."""
+    sc, n = recipe.scene, recipe.dataset.points_per_voxel
+    rng = unit_rng(recipe, split, index)
+    # the two compensated scans, the true pose and the placements
+    pair = scan_pair(recipe, split, index)
+    key, new = pair.key_scan, pair.new_scan
+    cut = cut_voxels(recipe, pair, rng)
+    keep, dropped = cut.keep, cut.dropped
+    frames = frame_table({
+        "T_correction": pair.T_converged_correction, "T_world_keyframe": key.pose, "T_world_new": new.pose,
+        "T_perturbation": pair.T_perturbation, "time_s": pair.time_s, "speed_mps": pair.speed_mps,
+        "n_voxels": len(keep), "n_dropped": dropped["too_few_points"], "sequence": pair.sequence,
+    }, n)
+    if len(keep) == 0:
+        unit = empty_unit(n, True, dropped)
+        unit.frames = frames
+        return unit
     # causes
-    remap = np.full(n_vox, -1, dtype=np.int64)
-    remap[keep] = np.arange(len(keep))
-    v_ref, v_new = remap[np.maximum(vox.voxel_of, 0)], remap[np.maximum(vox_new, 0)]
-    v_ref[vox.voxel_of < 0] = -1
-    v_new[vox_new < 0] = -1
+    v_ref, v_new = cut.v_ref, cut.v_new
     both_v = np.concatenate([v_ref, v_new])
     moving = np.concatenate([key.actor >= 0, new.actor >= 0]).astype(np.float64)
     foliage = np.isin(np.concatenate([key.semantic, new.semantic]), list(FOLIAGE_CLASS_IDS)).astype(np.float64)
@@ -864,17 +930,10 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
                         compensation_velocity(scan, pair.trajectory, sc.compensation, interval))
              for scan, v in ((key, v_ref), (new, v_new))]
     values = {
-        "points_ref": p_ref, "points_new": p_new, "U": U, "eigvals": eigvals, "L": L,
-        "mean_ref": mean_ref, "mean_new": mean_new, "cov_ref": s_ref.cov[keep], "cov_new": s_new.cov[keep],
-        "bounds_lo": vox.bounds_lo[keep], "bounds_hi": vox.bounds_hi[keep], "center": vox.centers[keep],
-        "d2d_full": d2d.d2d_estimate(mean_ref, mean_new),
-        "d2d_sampled": p_ref.mean(axis=1) - p_new.mean(axis=1),
-        "count_ref": s_ref.count[keep], "count_new": s_new.count[keep],
-        "frame": np.zeros(len(keep)), "voxel": keep, "t_true": t_true,
+        **cut.values,
         "moving_share": grouped_mean(moving, both_v, len(keep)),
         "overlap": grouped_mean(seen_again, v_ref, len(keep)),
         "foliage_share": grouped_mean(foliage, both_v, len(keep)),
-        "range_m": np.linalg.norm(mean_ref, axis=1),
         "incidence_rad": grouped_mean(key.incidence_rad, v_ref, len(keep)),
         "class_id": dominant_label(key.semantic, v_ref, len(keep), len(SEMANTIC_ID)),
         "sweep_smear_m": np.maximum(*smear),
@@ -883,11 +942,176 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     return Unit(finish_tasks(values, len(keep), n), frames, dropped)
 
 
+# --------------------------------------------------------------------------------------
+# kitti family: tasks cut from any folder in the KITTI odometry layout (voxbench.kitti)
+# --------------------------------------------------------------------------------------
+
+#: Neighbours of a return whose covariance gives its local normal (the kitti family's incidence).
+NORMAL_NEIGHBOURS = 10
+
+
+def local_incidence(points: np.ndarray, k: int = NORMAL_NEIGHBOURS) -> np.ndarray:
+    """Incidence angle of each return from its local normal -> (P,) float64, rad in [0, pi/2].
+
+    points: (P, 3) float, sensor frame (the beam of a return runs from the origin to it), m. The
+    normal of a return is the least-variance axis of its ``k`` nearest returns (itself included);
+    the incidence is the angle between that normal and the beam, ``arccos(|n . p| / |p|)``. What
+    the scene family reads from the mesh (``Scan.incidence_rad``), estimated from the points alone.
+    """
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < k:
+        return np.full(len(pts), np.nan)
+    _, nb = cKDTree(pts).query(pts, k=k)
+    local = pts[nb] - pts[nb].mean(axis=1, keepdims=True)  # (P, k, 3)
+    cov = np.einsum("pki,pkj->pij", local, local)
+    normal = np.linalg.eigh(cov)[1][:, :, 0]  # eigenvalues ascending: the first axis is the normal
+    beam = pts / np.maximum(np.linalg.norm(pts, axis=1, keepdims=True), 1e-12)
+    return np.arccos(np.clip(np.abs(np.einsum("pi,pi->p", normal, beam)), 0.0, 1.0))
+
+
+@dataclass
+class KittiPair(PairPlacements):
+    """One scan pair of a ``kitti``-family recipe, as :func:`build_kitti_unit` cuts it into tasks.
+
+    points_ref: (P, 3) float64 keyframe points, its velodyne frame (the .bin's float32 values), m;
+    points_new: (Q, 3) the new scan's, its velodyne frame. labels_ref, labels_new: (P,), (Q,) uint32
+    SemanticKITTI-style labels or None. T_world_keyframe, T_world_new: (4, 4) velodyne poses
+    (``Tr^-1 P Tr`` of the poses file); the placements (``T_key_new``, ``T_perturbation``, ``T_init``,
+    ``T_correction``, ``T_residual``, ``T_converged``, ``T_converged_correction``) have the meaning of
+    :class:`ScanPair`'s and come from the same random streams. grid, voxelization: as there.
+    sequence: the KITTI sequence number; keyframe_scan: the keyframe's scan index; time_s: its time
+    (``times.txt``, or ``keyframe_scan / 10`` s without one); speed_mps: the pose difference over the
+    pair divided by its time difference; space: the folder's :class:`voxbench.kitti.LabelSpace`.
+    """
+
+    points_ref: np.ndarray
+    points_new: np.ndarray
+    labels_ref: np.ndarray | None
+    labels_new: np.ndarray | None
+    T_world_keyframe: np.ndarray
+    T_world_new: np.ndarray
+    grid: object
+    voxelization: object
+    frame_index: int
+    sequence: int
+    keyframe_scan: int
+    time_s: float
+    speed_mps: float
+    space: object
+
+
+def kitti_root(recipe: Recipe):
+    """The folder a kitti-family recipe reads: ``source.path``, relative to the recipe file's folder."""
+    from pathlib import Path
+
+    root = Path(recipe.source.path).expanduser()
+    if not root.is_absolute() and recipe.path and Path(recipe.path).is_file():
+        root = Path(recipe.path).resolve().parent / root
+    return root
+
+
+def kitti_sequences(recipe: Recipe, split: str) -> tuple:
+    """The sequence ids (``"07"``) of a kitti-family recipe's split."""
+    from voxbench.kitti import sequence_id
+
+    key = {"test": "sequences", "train": "train_sequences", "val": "val_sequences"}[split]
+    return tuple(sequence_id(s) for s in getattr(recipe.source, key))
+
+
+def kitti_pair(recipe: Recipe, split: str, index: int) -> KittiPair:
+    """Scan pair ``index`` of a kitti-family recipe's split, read from its folder.
+
+    The keyframe is scan ``k`` of the split's sequence ``i`` (``i, k = divmod(index,
+    source.frames_per_sequence)``), the new scan ``k + source.frame_stride``: the numbering of
+    :func:`scan_pair`. ``T_key_new`` comes from the ground-truth poses, ``T_perturbation`` and
+    ``T_residual`` from the unit's stream, as the scene family draws them (the same seed and index
+    give the same perturbations). Raises :class:`voxbench.kitti.KittiFormatError` naming the file
+    for a bad folder, a sequence without poses, or a pair past the sequence's last scan.
+    """
+    from voxbench.kitti import KittiFormatError, cached_sequence, label_space
+
+    if recipe.dataset.family != "kitti":
+        raise ValueError(f"{recipe.path}: kitti_pair needs a kitti-family recipe, got family {recipe.dataset.family!r}")
+    if split not in SPLIT_KEYS:
+        raise ValueError(f"unknown split {split!r}; expected one of {list(SPLIT_KEYS)}")
+    size = getattr(recipe.splits, split)
+    if not 0 <= int(index) < size:
+        raise IndexError(f"{recipe.path}: scan pair {index} outside split {split!r} of {size} pairs")
+    src = recipe.source
+    which, k = divmod(int(index), src.frames_per_sequence)
+    root = kitti_root(recipe)
+    seq = cached_sequence(root, kitti_sequences(recipe, split)[which])
+    poses = seq.need_poses()
+    j = k + src.frame_stride
+    if j >= len(seq):
+        raise KittiFormatError(f"{root / 'sequences' / seq.sequence}: pair {index} of split {split!r} needs scan {j}, "
+                               f"the sequence has {len(seq)} (scans 0-{len(seq) - 1}); lower source.frames_per_sequence "
+                               f"or splits.{split}")
+    points_ref, points_new = seq.points(k), seq.points(j)
+    placements = pair_placements(recipe, split, index, np.linalg.inv(poses[k]) @ poses[j])
+    T_key_new = placements["T_key_new"]
+    times = seq.times if seq.times is not None else np.arange(len(seq)) / 10.0
+    dt = float(times[j] - times[k])
+    speed = float(np.linalg.norm(T_key_new[:3, 3]) / dt) if dt > 0 else float("nan")
+    grid = make_grid(recipe)
+    return KittiPair(
+        points_ref=points_ref, points_new=points_new, labels_ref=seq.labels(k, len(points_ref)),
+        labels_new=seq.labels(j, len(points_new)), T_world_keyframe=poses[k], T_world_new=poses[j],
+        **placements, grid=grid, voxelization=grid.fit(points_ref),
+        frame_index=int(index), sequence=int(seq.sequence), keyframe_scan=k, time_s=float(times[k]), speed_mps=speed,
+        space=label_space(root))
+
+
+def build_kitti_unit(recipe: Recipe, split: str, index: int) -> Unit:
+    """``kitti``: one scan pair of a KITTI-layout folder (:func:`kitti_pair`) cut into keyframe voxels.
+
+    The voxels, points, ``U``, ``L``, ``t_true`` and D2D estimates are the scene family's
+    (:func:`cut_voxels`, the same placements). Causes: ``range_m`` as there; ``incidence_rad`` from
+    local normals (:func:`local_incidence`); with ``labels/`` ``class_id`` (dominant class of the
+    keyframe's returns, in the folder's label space), ``foliage_share`` and ``moving_share``, else
+    NaN (``class_id`` -1). ``overlap`` and ``sweep_smear_m`` need the scene's meshes and motions:
+    NaN, unavailable, never invented.
+    """
+    n = recipe.dataset.points_per_voxel
+    rng = unit_rng(recipe, split, index)
+    pair = kitti_pair(recipe, split, index)
+    cut = cut_voxels(recipe, pair, rng)
+    keep, dropped = cut.keep, cut.dropped
+    frames = frame_table({
+        "T_correction": pair.T_converged_correction, "T_world_keyframe": pair.T_world_keyframe,
+        "T_world_new": pair.T_world_new, "T_perturbation": pair.T_perturbation, "time_s": pair.time_s,
+        "speed_mps": pair.speed_mps, "n_voxels": len(keep), "n_dropped": dropped["too_few_points"],
+        "sequence": pair.sequence,
+    }, n)
+    if len(keep) == 0:
+        unit = empty_unit(n, True, dropped)
+        unit.frames = frames
+        return unit
+    K, nan = len(keep), np.full(len(keep), np.nan)
+    values = {**cut.values, "overlap": nan, "sweep_smear_m": nan,
+              "incidence_rad": grouped_mean(local_incidence(pair.points_ref), cut.v_ref, K)}
+    if pair.labels_ref is None:
+        values.update(moving_share=nan, foliage_share=nan, class_id=np.full(K, -1))
+    else:
+        space, both_v = pair.space, np.concatenate([cut.v_ref, cut.v_new])
+        both = np.concatenate([pair.labels_ref, pair.labels_new])
+        values.update(moving_share=grouped_mean(space.moving_mask(both).astype(np.float64), both_v, K),
+                      foliage_share=grouped_mean(space.foliage_mask(both).astype(np.float64), both_v, K),
+                      class_id=dominant_label(space.classes(pair.labels_ref), cut.v_ref, K, len(space.names)))
+    fill_labels(values, recipe.dataset.bias_threshold_m)
+    return Unit(finish_tasks(values, K, n), frames, dropped)
+
+
 BUILDERS = {
     "modelnet-uniform": build_uniform_unit,
     "modelnet-lidar": build_lidar_object_unit,
     "scene": build_scene_unit,
+    "kitti": build_kitti_unit,
 }
+#: The families whose units are scan pairs with a frames table.
+FRAME_FAMILIES = ("scene", "kitti")
 
 
 def build_unit(recipe: Recipe, split: str, unit_index: int) -> Unit:
