@@ -173,6 +173,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export_kitti(args: argparse.Namespace) -> int:
+    from voxbench.kitti import export_kitti
+
+    summary = export_kitti(args.source, args.out, split=args.split, compensation=args.compensation,
+                           overwrite=args.overwrite, progress=not args.quiet)
+    print(summary.format())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``voxbench`` command."""
     p = argparse.ArgumentParser(prog="voxbench", description=__doc__)
@@ -254,6 +263,16 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=int, default=1, help="worker processes for generating the sweep datasets")
     sw.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     sw.set_defaults(func=_cmd_sweep)
+
+    ek = sub.add_parser("export-kitti", help="write a scene recipe's (or dataset's) split in the KITTI odometry layout")
+    ek.add_argument("source", help="a scene recipe (generators/forest-mini.toml) or a dataset (.h5 or id)")
+    ek.add_argument("--out", required=True, help="output folder (sequences/NN/..., poses/NN.txt, voxbench.json)")
+    ek.add_argument("--split", default="test", choices=["train", "val", "test"])
+    ek.add_argument("--compensation", default=None, choices=["none", "ego", "constant-velocity"],
+                    help="motion compensation of the written scans (default: the recipe's [scene] compensation)")
+    ek.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    ek.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    ek.set_defaults(func=_cmd_export_kitti)
     return p
 
 

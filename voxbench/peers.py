@@ -393,3 +393,97 @@ def _times(t, n: int, name: str) -> np.ndarray:
     if n > 1 and np.ptp(arr) <= 0:
         raise ValueError(f"{name}: every return has the same time; KISS-ICP deskews over the spread of the times")
     return arr
+
+
+# --------------------------------------------------------------------------------------
+# KISS-ICP's own pipeline on a sequence in the KITTI odometry layout
+# --------------------------------------------------------------------------------------
+
+#: The Table II row of KISS-ICP's own pipeline run on a KITTI-layout sequence (:func:`kiss_pipeline_rows`).
+KISS_PIPELINE_ROW = "KISS-ICP pipeline (exported sequence)"
+KISS_DATALOADERS = ("generic", "kitti")
+
+
+def kiss_pipeline_config(cfg: dict, out_dir) -> dict:
+    """The KISS-ICP YAML config (a dict) of the settings' ``kiss_icp`` tables, results written under ``out_dir``."""
+    k = cfg["kiss_icp"]
+    return {"out_dir": str(out_dir), "data": dict(k["data"]), "mapping": dict(k["mapping"]),
+            "adaptive_threshold": dict(k["adaptive_threshold"]),
+            "registration": {**k["registration"], "max_num_threads": cfg["threads"]}}
+
+
+def kiss_pipeline(folder, sequence="00", settings=None, *, dataloader: str = "generic", out_dir=None) -> np.ndarray:
+    """Run KISS-ICP's own ``OdometryPipeline`` on sequence ``sequence`` of a KITTI-layout ``folder``.
+
+    This is KISS-ICP as its command line runs it (``kiss_icp_pipeline --dataloader generic
+    <folder>/sequences/NN/velodyne``, or ``--dataloader kitti <folder> --sequence NN``): its dataloader
+    reads the ``.bin`` files, its pipeline predicts each pose by constant velocity from the identity,
+    keeps its own local map and adaptive threshold, and writes its results (``<out_dir>/latest/``).
+    ``generic`` reads the scans as they are (no per-point times: no deskewing; an ego-compensated
+    export needs none); ``kitti`` also applies KITTI's vertical-angle scan correction
+    (``_correct_kitti_scan``, for KITTI's HDL-64E calibration), which a simulated sensor does not need.
+    settings: the ``kiss_icp`` tables of ``voxbench/peers.toml`` (as :func:`register_pair`); out_dir:
+    where KISS-ICP writes its results (default: a temporary folder, removed).
+    Returns (K, 4, 4) float64: each scan's velodyne pose in the first scan's frame, as KISS-ICP estimates it.
+    Raises :class:`PeerNotInstalled` without kiss-icp, ValueError for an unknown dataloader.
+    """
+    import tempfile
+
+    _import("kiss-icp")
+    if dataloader not in KISS_DATALOADERS:
+        raise ValueError(f"kiss_pipeline: dataloader must be one of {', '.join(KISS_DATALOADERS)}, got {dataloader!r}")
+    import yaml
+    from kiss_icp.datasets import dataset_factory
+    from kiss_icp.pipeline import OdometryPipeline
+
+    from voxbench.kitti import open_sequence, sequence_id
+
+    cfg = _resolve_settings(settings)
+    seq = open_sequence(folder, sequence)  # the layout checked first, with voxbench's messages
+    with tempfile.TemporaryDirectory(prefix="voxbench-kiss-") as tmp:
+        config = Path(tmp) / "kiss_icp.yaml"
+        config.write_text(yaml.safe_dump(kiss_pipeline_config(cfg, out_dir or Path(tmp) / "results")))
+        if dataloader == "generic":
+            dataset = dataset_factory("generic", seq.root / "sequences" / seq.sequence / "velodyne")
+        else:
+            dataset = dataset_factory("kitti", Path(folder), sequence=int(sequence_id(sequence)))
+        pipeline = OdometryPipeline(dataset, config=config)
+        pipeline.run()
+        return np.array(pipeline.poses, dtype=np.float64)
+
+
+def kiss_pipeline_rows(folder, sequence="00", settings=None, *, stride: int = 1, dataloader: str = "generic") -> list[dict]:
+    """Table II rows of KISS-ICP's own pipeline (:func:`kiss_pipeline`) on a KITTI-layout sequence with poses.
+
+    One row per pair (scan ``k``, scan ``k + stride``): the error of KISS-ICP's relative pose
+    ``T_k^-1 T_{k+stride}`` against the ground truth of ``poses/NN.txt`` (velodyne poses,
+    :func:`voxbench.kitti.open_sequence`), :func:`voxbench.registration.pair_errors` in the keyframe's
+    axes, with the columns of :data:`voxbench.scan_table.COLUMNS` that apply: ``method`` is
+    :data:`KISS_PIPELINE_ROW`, ``kind`` ``odometry``, ``frame`` the pair's keyframe scan plus the
+    export's first unit (``voxbench.json``; 0 for another folder), ``ms`` the pipeline's wall time per scan.
+    A different number from a single-pair registration: KISS-ICP starts from its own constant-velocity
+    prediction (the identity for the first scan pair), not from the pair's ``T_init``.
+    """
+    import json
+
+    from voxbench.kitti import VOXBENCH_JSON, open_sequence
+    from voxbench.registration import pair_errors
+
+    seq = open_sequence(folder, sequence)
+    truth = seq.need_poses()
+    start = time.perf_counter()
+    est = kiss_pipeline(folder, sequence, settings, dataloader=dataloader)
+    ms = 1e3 * (time.perf_counter() - start) / len(est)
+    meta_path = Path(folder) / VOXBENCH_JSON
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    first = meta.get("sequences", {}).get(seq.sequence, {}).get("first_unit", 0)
+    rows = []
+    for k in range(len(est) - stride):
+        e = pair_errors(np.linalg.inv(est[k]) @ est[k + stride], np.linalg.inv(truth[k]) @ truth[k + stride])
+        rows.append({"dataset": meta.get("dataset_id", str(folder)).split("/")[-1], "compensation": meta.get("compensation", ""),
+                     "split": meta.get("split", ""), "frame": first + k, "sequence": int(seq.sequence),
+                     "method": KISS_PIPELINE_ROW, "kind": "odometry", "forward_m": e.forward_m, "lateral_m": e.lateral_m,
+                     "vertical_m": e.vertical_m, "translation_m": e.translation_m, "rotation_rad": e.rotation_rad,
+                     "ms": ms, "iterations": np.nan, "converged": np.nan, "failure": False, "failure_reason": "",
+                     "regeneration_checked": bool(meta.get("regeneration_checked", False))})
+    return rows
