@@ -93,6 +93,15 @@ def test_export_twice_is_byte_identical_and_the_cli_writes_the_same(exported, tm
     assert "exists" in capsys.readouterr().err
 
 
+def test_max_frames_exports_the_first_pairs_only_and_its_import_recipe_cuts_them(tmp_path, monkeypatch):
+    monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path / "data"))
+    summary = kitti.export_kitti(FOREST_MINI, tmp_path / "two", max_frames=2)
+    assert summary.sequences["00"]["scans"] == 3 and summary.record["pairs"] == 2
+    assert load_recipe(tmp_path / "two" / kitti.IMPORT_RECIPE).splits.test == 2
+    with pytest.raises(ValueError, match="max_frames must be >= 1"):
+        kitti.export_kitti(FOREST_MINI, tmp_path / "none", max_frames=0)
+
+
 def test_an_export_that_fails_leaves_nothing_under_the_final_name(tmp_path, monkeypatch):
     monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path / "data"))
     written = []
@@ -200,6 +209,9 @@ def test_kiss_icp_pipeline_on_the_export_tracks_the_ground_truth(exported):
     truth = kitti.open_sequence(exported, "00").poses
     # over the sequence (4 scans, 6-9 m): its end within the per-pair tolerance times the pairs
     assert np.linalg.norm(poses[-1][:3, 3] - truth[-1][:3, 3]) < 4 * KISS_TOLERANCE_M
+    # its KITTI loader (KITTI's vertical-angle correction of each scan, which a simulated sensor does not need)
+    for r in peers.kiss_pipeline_rows(exported, "00", dataloader="kitti"):
+        assert r["translation_m"] < KISS_TOLERANCE_M and r["rotation_rad"] < KISS_TOLERANCE_RAD, r
     with pytest.raises(ValueError, match="dataloader"):
         peers.kiss_pipeline(exported, "00", dataloader="ouster")
 

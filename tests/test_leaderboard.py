@@ -76,7 +76,7 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
     assert np.allclose(oracle["value"], 0.0)  # the ground truth has no error
     methods = set(df[(df.kind == "scan_table") & (df.dataset == "forest-mini")]["estimator"])
     assert methods == {"D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D ICET moving + 2-sigma", "D2D oracle", "small_gicp-gicp",
-                       "small_gicp-vgicp", "kiss-icp", "kiss-icp-odometry"}
+                       "small_gicp-vgicp", "kiss-icp", "kiss-icp-odometry", "KISS-ICP pipeline (exported sequence)"}
     control = set(df[(df.kind == "scan_table") & (df.dataset == "control-static-mini")]["estimator"])
     assert {"D2D no rejection", "D2D oracle", "small_gicp-gicp"} <= control
     assert (out / "plots" / "scan-table.png").stat().st_size > 10_000
@@ -320,3 +320,48 @@ def test_the_sweeps_section_embeds_what_voxbench_sweep_wrote(tmp_path):
     lines = sweeps_section(tmp_path)
     text = "\n".join(lines)
     assert "### Speed sweep" in text and "](sweeps/speed.png)" in text and "Foliage sweep" not in text
+
+
+def test_the_kitti_section_says_how_to_get_kitti_when_a_run_has_none():
+    from voxbench.leaderboard import KITTI_URL, kitti_section
+
+    text = "\n".join(kitti_section([]))
+    assert KITTI_URL in text and "voxbench leaderboard --kitti DIR" in text and "11-21" in text
+
+
+def test_kitti_recipe_reads_the_folder_given_and_refuses_one_without_sequences(tmp_path):
+    from voxbench.kitti import KittiFormatError
+    from voxbench.leaderboard import kitti_recipe
+    from voxbench.recipes import load_recipe
+
+    with pytest.raises(KittiFormatError, match="no sequences/ folder.*cvlibs"):
+        kitti_recipe(tmp_path, tmp_path / "out", quick=False)
+    (tmp_path / "kitti" / "sequences").mkdir(parents=True)
+    recipe = load_recipe(kitti_recipe(tmp_path / "kitti", tmp_path / "out", quick=False, sequences=("4", "07")))
+    assert recipe.source.path == str((tmp_path / "kitti").resolve()) and recipe.source.sequences == ("04", "07")
+    assert recipe.splits.test == 2 * recipe.source.frames_per_sequence and recipe.dataset_id == "voxbench/kitti-v1"
+    assert load_recipe(kitti_recipe(tmp_path / "kitti", tmp_path / "out", quick=True)).dataset_id == "voxbench/kitti-mini-v1"
+
+
+def test_run_kitti_adds_a_table_i_dataset_and_a_table_ii_scene_from_a_kitti_folder(tmp_path, monkeypatch):
+    """An export of forest-mini's test split stands in for KITTI: one pair in each split (the same one)."""
+    from voxbench.kitti import export_kitti
+    from voxbench.leaderboard import kitti_section, run_kitti, table_ii
+
+    monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path / "data"))
+    export_kitti(GENERATORS / "forest-mini.toml", tmp_path / "kitti")
+    recipes = tmp_path / "recipes"
+    recipes.mkdir()
+    text = _shrink((GENERATORS / "kitti-mini.toml").read_text(), train=1, val=1, test=1, frames_per_sequence=1,
+                   sequences='["00"]', train_sequences='["00"]', val_sequences='["00"]')
+    (recipes / "kitti-mini.toml").write_text(text)
+    result, scans = run_kitti(tmp_path / "kitti", tmp_path / "out", quick=True, checkpoints=tmp_path / "checkpoints",
+                              train_missing=False, allow_untrained=True, recipe_dir=recipes, progress=False)
+    assert result.family == "kitti" and result.n_test > 100 and "sigma2" in result.detection
+    methods = set(table_ii([scans])["method"])
+    assert {"D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D oracle"} <= methods
+    if "KISS-ICP pipeline (exported sequence)" not in scans.frames.attrs["missing_peers"]:
+        assert "KISS-ICP pipeline (exported sequence)" in methods
+    d2d = scans.frames[scans.frames["method"] == "D2D no rejection"]
+    assert len(d2d) == 1 and d2d["translation_m"].iloc[0] < 0.05
+    assert "was cut from a KITTI odometry folder" in "\n".join(kitti_section([result]))

@@ -246,3 +246,15 @@ def test_a_row_with_its_own_solver_options_is_that_solve(tiny):
                                   rng=np.random.default_rng(np.random.SeedSequence(0, spawn_key=(1,))))
     assert df["forward_m"].iloc[0] == pytest.approx(err.forward_m, abs=1e-12)
     assert df["n_rejected"].iloc[0] == int(sol.rejected.sum())
+
+
+def test_kiss_icps_own_pipeline_rows_run_on_the_split_exported_in_the_kitti_layout(tmp_path, monkeypatch):
+    monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path))  # no stored dataset: nothing to check against
+    pytest.importorskip("kiss_icp", reason="KISS-ICP is the peers extra: pip install -e \".[peers]\"")
+    from voxbench.peers import KISS_PIPELINE_ROW
+    from voxbench.scan_table import COLUMNS, scene_kiss_pipeline_rows
+
+    df = scene_kiss_pipeline_rows(Path(__file__).parents[1] / "generators" / "forest-mini.toml", max_frames=2)
+    assert list(df.columns) == list(COLUMNS) and list(df["frame"]) == [0, 1]
+    assert set(df["method"]) == {KISS_PIPELINE_ROW} and set(df["kind"]) == {"odometry"}
+    assert (df["translation_m"] < 0.10).all() and set(df["compensation"]) == {"ego"}

@@ -133,7 +133,8 @@ def leaderboard_options(args: argparse.Namespace) -> dict:
 
     return {"quick": args.quick, "out": args.out or default_out(args.quick), "workers": args.workers,
             "train_missing": True if args.train_missing else None, "allow_untrained": args.allow_untrained,
-            "scan_frames": args.scan_frames}
+            "scan_frames": args.scan_frames, "kitti": args.kitti,
+            "kitti_sequences": tuple(args.kitti_sequences) if args.kitti_sequences else None}
 
 
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
@@ -177,7 +178,7 @@ def _cmd_export_kitti(args: argparse.Namespace) -> int:
     from voxbench.kitti import export_kitti
 
     summary = export_kitti(args.source, args.out, split=args.split, compensation=args.compensation,
-                           overwrite=args.overwrite, progress=not args.quiet)
+                           overwrite=args.overwrite, max_frames=args.max_frames, progress=not args.quiet)
     print(summary.format())
     return 0
 
@@ -248,6 +249,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="score an untrained PointNet for a dataset no checkpoint names (refused otherwise)")
     lb.add_argument("--scan-frames", type=_positive_int, default=None, metavar="N",
                     help="Table II: at most the first N test scan pairs of each scene recipe (default: all; leaderboard.QUICK_SCAN_FRAMES with --quick)")
+    lb.add_argument("--kitti", default=None, metavar="DIR",
+                    help="a KITTI odometry folder (sequences/NN/velodyne, poses/NN.txt): adds Table I's KITTI row and "
+                         "Table II on its test sequences (generators/kitti.toml; kitti-mini.toml with --quick)")
+    lb.add_argument("--kitti-sequences", nargs="+", default=None, metavar="NN",
+                    help="with --kitti: the test sequences (default: the recipe's, 09 10)")
     lb.set_defaults(func=_cmd_leaderboard)
 
     sw = sub.add_parser("sweep", help="findings (d)-(e): Table II's D2D rows along the forest's speed or foliage")
@@ -270,6 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
     ek.add_argument("--split", default="test", choices=["train", "val", "test"])
     ek.add_argument("--compensation", default=None, choices=["none", "ego", "constant-velocity"],
                     help="motion compensation of the written scans (default: the recipe's [scene] compensation)")
+    ek.add_argument("--max-frames", type=_positive_int, default=None, metavar="N",
+                    help="only the split's first N scan pairs (and the sequences they are in)")
     ek.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     ek.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     ek.set_defaults(func=_cmd_export_kitti)

@@ -459,7 +459,7 @@ def import_recipe_text(recipe, pairs: dict, name: str) -> str:
 
 
 def export_kitti(source, out, *, split: str = "test", compensation: str | None = None, overwrite: bool = False,
-                 progress: bool = False) -> ExportSummary:
+                 max_frames: int | None = None, progress: bool = False) -> ExportSummary:
     """Write a scene recipe's (or dataset's) split in the KITTI odometry layout at ``out``.
 
     source: a scene-family recipe (path or :class:`~voxbench.recipes.Recipe`) or a dataset (path or id,
@@ -479,6 +479,8 @@ def export_kitti(source, out, *, split: str = "test", compensation: str | None =
     ``T_world_sensor`` at ``t0`` in ``poses/NN.txt`` (world = scan 0's sensor frame, KITTI's
     convention; identity ``Tr``). ``voxbench.json`` records the recipe, dataset id, content hash,
     sensor and mode; ``voxbench-import.toml`` is the kitti-family recipe that cuts the same tasks.
+    max_frames: only the split's first ``max_frames`` pairs (units), hence only the sequences they
+    are in (``voxbench-import.toml`` cuts just those).
     The same call gives byte-identical files. Written into a temporary folder beside ``out`` and
     renamed: nothing half-written is ever under ``out``. Raises FileExistsError when ``out`` exists
     (unless ``overwrite``), ValueError for a recipe of another family or an unknown split.
@@ -502,6 +504,10 @@ def export_kitti(source, out, *, split: str = "test", compensation: str | None =
         raise FileExistsError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
     out.parent.mkdir(parents=True, exist_ok=True)
     n_units = getattr(recipe.splits, split)
+    if max_frames is not None:
+        if max_frames < 1:
+            raise ValueError(f"export_kitti: max_frames must be >= 1, got {max_frames}")
+        n_units = min(n_units, int(max_frames))
     pairs: dict[int, int] = {}
     for index in range(n_units):
         pairs[index // sc.frames_per_sequence] = pairs.get(index // sc.frames_per_sequence, 0) + 1
@@ -543,7 +549,7 @@ def export_kitti(source, out, *, split: str = "test", compensation: str | None =
         summary.record = {
             "format": "KITTI odometry (voxbench export)", "voxbench_version": voxbench.__version__,
             "dataset_id": recipe.dataset_id, "content_hash": content_hash, "regeneration_checked": stored is not None,
-            "recipe": recipe.text, "split": split, "compensation": mode, "sensor": sensor,
+            "recipe": recipe.text, "split": split, "pairs": n_units, "compensation": mode, "sensor": sensor,
             "scan_rate_hz": sc.scan_rate_hz, "frames_per_sequence": sc.frames_per_sequence,
             "frame_stride": sc.frame_stride, "sequences": summary.sequences,
             "frames": {"points": "sensor frame at the scan's reference time, the start of its sweep (times.txt, s); "

@@ -246,7 +246,7 @@ def score_dataset(name: str, path: Path, *, quick: bool, checkpoints: Path, trai
         preds["hybrid_filter"] = Prediction(translation=None, bias_score=predict_split(hybrid, test).bias_score)
         oracle = _baseline_module("oracle").Oracle.from_split(test)
         preds["oracle"] = predict_split(oracle, test)
-        if name in SCENES or base_name(name) in SCENES:
+        if name in SCENES or base_name(name) in SCENES or res.family == "kitti":
             preds["sigma2"] = predict_split(load(BASELINES / "sigma2"), test)
         for est_name, p in preds.items():
             if p.translation is not None:
@@ -295,6 +295,7 @@ class ScanTableResults:
     summary: pd.DataFrame
     dnn: str = ""
     control: bool = False
+    dataset_path: Path | None = None
 
 
 def score_scan_table(recipe_path: Path, dataset_path: Path, *, hybrid=None, dnn: str = "", max_frames: int | None = None,
@@ -304,12 +305,18 @@ def score_scan_table(recipe_path: Path, dataset_path: Path, *, hybrid=None, dnn:
     :data:`voxbench.scan_table.PEERS` (a peer not installed is listed, not run), the pairs regenerated
     from the recipe and checked against ``dataset_path``; ``max_frames`` caps the frames (the first ones)."""
     from voxbench import scan_table
+    from voxbench.peers import available
     from voxbench.recipes import load_recipe
 
     recipe = load_recipe(recipe_path)
     filters = scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
     df = scan_table.run_scan_table(recipe, "test", filters=filters, peers=scan_table.PEERS, max_frames=max_frames,
                                    dataset=dataset_path, progress=progress)
+    if available("kiss-icp"):  # KISS-ICP's own pipeline on the pairs exported in the KITTI layout
+        attrs = df.attrs
+        df = pd.concat([df, scan_table.scene_kiss_pipeline_rows(recipe, "test", max_frames=max_frames,
+                                                                dataset=dataset_path)], ignore_index=True)
+        df.attrs = attrs
     with open_dataset(dataset_path) as ds:
         dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
     return ScanTableResults(recipe.dataset.name, dataset_id, content_hash, recipe.scene.compensation, df,
@@ -756,7 +763,8 @@ def default_out(quick: bool) -> Path:
 def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", workers: int = 1,
                     datasets: tuple[str, ...] = SUITE, recipe_dir: str | Path = GENERATORS, progress: bool = True,
                     train_missing: bool | None = None, allow_untrained: bool = False,
-                    scan_recipes: tuple[str, ...] | None = None, scan_frames: int | None = None) -> Path:
+                    scan_recipes: tuple[str, ...] | None = None, scan_frames: int | None = None,
+                    kitti: str | Path | None = None, kitti_sequences: tuple[str, ...] | None = None) -> Path:
     """Generate or reuse the suite's datasets, score every baseline, write ``out/README.md``.
 
     quick: the ``-mini`` recipes (minutes on 2 cores). recipe_dir: where the recipes are
@@ -768,7 +776,10 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
     it. Table II (:func:`score_scan_table`) runs on the test scan pairs of ``scan_recipes`` (default:
     the scenes of ``datasets`` and the :data:`CONTROL`), at most ``scan_frames`` each (default
     :data:`QUICK_SCAN_FRAMES` for ``quick``, else all); the DNN filter of each is the hybrid filter
-    of its dataset's PointNet (the control's: :data:`CONTROL_NETWORK`'s). Returns the README's path.
+    of its dataset's PointNet (the control's: :data:`CONTROL_NETWORK`'s). kitti: a folder in the KITTI
+    odometry layout; when given, :func:`run_kitti` adds its dataset (``generators/kitti.toml``, or
+    ``kitti-mini.toml`` with ``quick``, test sequences ``kitti_sequences`` if given) to Table I and its
+    test pairs to Table II. Returns the README's path.
     """
     start = time.perf_counter()
     out = Path(out)
@@ -790,6 +801,14 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
     scan_results = run_scan_tables(results, datasets if scan_recipes is None else None, scan_recipes, suffix=suffix,
                                    recipe_dir=Path(recipe_dir), paths=paths, workers=workers, progress=progress,
                                    max_frames=(QUICK_SCAN_FRAMES if quick else None) if scan_frames is None else scan_frames)
+    if kitti is not None:
+        kitti_result, kitti_scans = run_kitti(kitti, out, quick=quick, sequences=kitti_sequences, checkpoints=checkpoints,
+                                              train_missing=train_missing, allow_untrained=allow_untrained,
+                                              recipe_dir=Path(recipe_dir), workers=workers, progress=progress,
+                                              max_frames=(QUICK_SCAN_FRAMES if quick else None) if scan_frames is None else scan_frames)
+        results.append(kitti_result)
+        scan_results.append(kitti_scans)
+        paths[kitti_result.name] = kitti_scans.dataset_path
     if scan_results:
         pd.concat([sr.frames for sr in scan_results], ignore_index=True).to_csv(out / "scan_table.csv", index=False)
     submissions, rejected = rescore_submissions(out / "submissions", paths)
@@ -842,6 +861,110 @@ def run_scan_tables(results: list[DatasetResults], datasets: tuple[str, ...] | N
     return out
 
 
+KITTI_RECIPE = "kitti"  # generators/kitti.toml (kitti-mini.toml with --quick)
+KITTI_URL = "https://www.cvlibs.net/datasets/kitti/eval_odometry.php"
+SEMANTIC_KITTI_URL = "https://www.semantic-kitti.org/dataset.html"
+
+
+def kitti_recipe(folder: str | Path, out: Path, *, quick: bool, sequences: tuple[str, ...] | None = None,
+                 recipe_dir: Path = GENERATORS) -> Path:
+    """``generators/kitti.toml`` (``kitti-mini.toml`` with ``quick``) reading ``folder``, written to ``out/<name>.toml``.
+
+    sequences: the test split's sequences instead of the recipe's (its test size: the recipe's pairs
+    per sequence times their number). Raises :class:`voxbench.kitti.KittiFormatError` naming what is
+    missing when ``folder`` is not in the KITTI odometry layout.
+    """
+    import json
+    import re
+
+    from voxbench.kitti import KittiFormatError, sequence_id
+    from voxbench.recipes import load_recipe
+
+    folder = Path(folder).expanduser().resolve()
+    if not (folder / "sequences").is_dir():
+        raise KittiFormatError(f"{folder}: no sequences/ folder: not a KITTI odometry layout; download KITTI odometry "
+                               f"(velodyne laser data and ground-truth poses) from {KITTI_URL} and unpack both here")
+    template = Path(recipe_dir) / f"{KITTI_RECIPE}{'-mini' if quick else ''}.toml"
+    text = re.sub(r'(?m)^path = "[^"]*"', f"path = {json.dumps(str(folder))}", template.read_text())
+    if sequences:
+        fps = load_recipe(template).source.frames_per_sequence
+        ids = ", ".join(f'"{sequence_id(q)}"' for q in sequences)
+        text = re.sub(r"(?m)^sequences = \[[^\]]*\]", f"sequences = [{ids}]", text)
+        text = re.sub(r"(?m)^test = \d+", f"test = {fps * len(sequences)}", text)
+    path = Path(out) / template.name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    load_recipe(path)  # checked before any work
+    return path
+
+
+def score_kitti_scan_table(recipe_path: Path, dataset_path: Path, *, hybrid=None, dnn: str = "",
+                           max_frames: int | None = None, progress: bool = True) -> ScanTableResults:
+    """Table II on a kitti-family recipe's test pairs (:func:`voxbench.scan_table.run_kitti_scan_table`): the D2D rows,
+    the pair peers and KISS-ICP's own pipeline over each test sequence."""
+    from voxbench import scan_table
+    from voxbench.recipes import load_recipe
+
+    recipe = load_recipe(recipe_path)
+    filters = scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
+    df = scan_table.run_kitti_scan_table(recipe, "test", filters=filters, max_frames=max_frames, progress=progress)
+    with open_dataset(dataset_path) as ds:
+        dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
+    return ScanTableResults(recipe.dataset.name, dataset_id, content_hash, "as recorded", df,
+                            scan_table.summarize(df, seed=BOOTSTRAP_SEED), dnn=dnn if hybrid is not None else "",
+                            dataset_path=Path(dataset_path))
+
+
+def run_kitti(folder: str | Path, out: Path, *, quick: bool, checkpoints: Path, train_missing: bool,
+              allow_untrained: bool = False, sequences: tuple[str, ...] | None = None, recipe_dir: Path = GENERATORS,
+              workers: int = 1, progress: bool = True,
+              max_frames: int | None = None) -> tuple[DatasetResults, ScanTableResults]:
+    """The KITTI rows: the dataset of :func:`kitti_recipe` generated (or reused), scored as Table I's third
+    dataset (:func:`score_dataset`), and Table II on its test pairs with its PointNet's hybrid filter
+    (:func:`score_kitti_scan_table`, at most ``max_frames`` pairs)."""
+    recipe_path = kitti_recipe(folder, out, quick=quick, sequences=sequences, recipe_dir=recipe_dir)
+    path = ensure_dataset(recipe_path, workers=workers, progress=progress)
+    name = recipe_path.stem
+    if progress:
+        print(f"scoring {name} ...", flush=True)
+    result = score_dataset(name, path, quick=quick, checkpoints=checkpoints, train_missing=train_missing,
+                           allow_untrained=allow_untrained, progress=progress)
+    hybrid = result.arrays.get("hybrid")
+    dnn = (f"the hybrid filter of {result.dataset_id}'s PointNet ({result.provenance.get('pointnet', '')}; "
+           f"{result.provenance.get('hybrid_filter', '')})")
+    if progress:
+        print(f"Table II on {name} ...", flush=True)
+    return result, score_kitti_scan_table(recipe_path, path, hybrid=hybrid, dnn=dnn, max_frames=max_frames,
+                                          progress=progress)
+
+
+def kitti_section(results: list[DatasetResults]) -> list[str]:
+    """The README's KITTI section: what the KITTI rows are when a run had them, else how to get KITTI and add them."""
+    from voxbench.peers import KISS_PIPELINE_ROW
+
+    lines = ["## KITTI (Table I row 3, Table II on real scans)", ""]
+    rows = [r for r in results if r.family == "kitti"]
+    if rows:
+        return lines + [
+            f"`{', '.join(r.dataset_id for r in rows)}` was cut from a KITTI odometry folder by the `kitti` recipe family "
+            "(`generators/kitti.toml`): the velodyne scans and ground-truth poses (camera-0 poses turned into velodyne "
+            "poses by calib.txt's `Tr`), the same voxels, perturbations and labels as the scene recipes; `overlap` and "
+            "`sweep_smear_m` need meshes and are not computed, `incidence_rad` comes from local normals, and class, "
+            "foliage and moving shares from SemanticKITTI labels when present. It is a column of the Table I tables "
+            f"above and a scene of Table II, where `{KISS_PIPELINE_ROW}` is KISS-ICP's own pipeline over each test "
+            "sequence (its prediction from the identity, not the pair's `T_init`).", ""]
+    return lines + [
+        "Not in this run: KITTI cannot be downloaded here. With KITTI odometry's velodyne laser data (80 GB) and "
+        f"ground-truth poses from {KITTI_URL} unpacked into one folder `DIR` (`DIR/sequences/00/velodyne/000000.bin`, "
+        "`DIR/sequences/00/calib.txt`, `DIR/poses/00.txt`; SemanticKITTI's `labels/` from "
+        f"{SEMANTIC_KITTI_URL} optional), `voxbench leaderboard --kitti DIR` generates `voxbench/kitti-v1` from "
+        "`generators/kitti.toml` (train 00-07, val 08, test 09-10; `--quick`: `kitti-mini.toml`), trains or loads its "
+        "PointNet, and adds a `kitti` column to the Table I tables (the paper's third row) and a `kitti` scene to "
+        "Table II (D2D with each voxel filter, the peers, and KISS-ICP's own pipeline on the test sequences); "
+        "`--kitti-sequences 09 10` picks the test sequences. Sequences 11-21 have no poses: their tasks cannot be "
+        "labelled.", ""]
+
+
 def roc_curves_path(results, out: Path) -> Path:
     return _plot(out, "roc.png", "roc_curves", results)
 
@@ -857,6 +980,7 @@ def _plot(out: Path, filename: str, function: str, arg) -> Path:
 def table_ii_section(scan_results: list[ScanTableResults]) -> list[str]:
     """The README's Table II section: how the pairs are made and solved, each recipe's compensation,
     the table (D2D rows beside the peers'), the peers not installed, the control's NEES and the paper's figures."""
+    from voxbench.peers import KISS_PIPELINE_ROW
     from voxbench.scan_table import PEERS
 
     lines = [
@@ -879,6 +1003,11 @@ def table_ii_section(scan_results: list[ScanTableResults]) -> list[str]:
         f"({ev.DEFAULT_BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}, the same frames drawn for every method). "
         "NEES is the 6-dof pose error against ICET's covariance `(H^T W H)^-1` and against the sandwich covariance from "
         "the residuals at convergence; about 6 when the covariance is honest.",
+        "",
+        f"`{KISS_PIPELINE_ROW}` is KISS-ICP's own pipeline (`kiss_icp.pipeline.OdometryPipeline`, its generic "
+        "dataloader) run on the test pairs exported in the KITTI odometry layout (`voxbench export-kitti`), as a user "
+        "of KISS-ICP runs it: from its own constant-velocity prediction (the identity for the first pair), not from "
+        "`T_init`; a different number from a single-pair registration.",
         "",
     ]
     if not scan_results:
@@ -972,6 +1101,7 @@ def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quic
         _md(cause_rows(results)),
         "",
         *table_ii_section(scan_results),
+        *kitti_section(results),
         *sweeps_section(out),
         "## Provenance of the learned baselines",
         "",

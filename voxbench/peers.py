@@ -412,7 +412,8 @@ def kiss_pipeline_config(cfg: dict, out_dir) -> dict:
             "registration": {**k["registration"], "max_num_threads": cfg["threads"]}}
 
 
-def kiss_pipeline(folder, sequence="00", settings=None, *, dataloader: str = "generic", out_dir=None) -> np.ndarray:
+def kiss_pipeline(folder, sequence="00", settings=None, *, dataloader: str = "generic", out_dir=None,
+                  n_scans: int = -1) -> np.ndarray:
     """Run KISS-ICP's own ``OdometryPipeline`` on sequence ``sequence`` of a KITTI-layout ``folder``.
 
     This is KISS-ICP as its command line runs it (``kiss_icp_pipeline --dataloader generic
@@ -423,7 +424,8 @@ def kiss_pipeline(folder, sequence="00", settings=None, *, dataloader: str = "ge
     export needs none); ``kitti`` also applies KITTI's vertical-angle scan correction
     (``_correct_kitti_scan``, for KITTI's HDL-64E calibration), which a simulated sensor does not need.
     settings: the ``kiss_icp`` tables of ``voxbench/peers.toml`` (as :func:`register_pair`); out_dir:
-    where KISS-ICP writes its results (default: a temporary folder, removed).
+    where KISS-ICP writes its results (default: a temporary folder, removed); n_scans: run on the first
+    ``n_scans`` scans only (KISS-ICP's ``--n-scans``; -1: all).
     Returns (K, 4, 4) float64: each scan's velodyne pose in the first scan's frame, as KISS-ICP estimates it.
     Raises :class:`PeerNotInstalled` without kiss-icp, ValueError for an unknown dataloader.
     """
@@ -447,12 +449,16 @@ def kiss_pipeline(folder, sequence="00", settings=None, *, dataloader: str = "ge
             dataset = dataset_factory("generic", seq.root / "sequences" / seq.sequence / "velodyne")
         else:
             dataset = dataset_factory("kitti", Path(folder), sequence=int(sequence_id(sequence)))
-        pipeline = OdometryPipeline(dataset, config=config)
+            # KISS-ICP 1.3's KITTI loader gives its times as (K, 1), which its own TUM writer cannot format
+            stamps = dataset.get_frames_timestamps
+            dataset.get_frames_timestamps = lambda: np.ravel(stamps())
+        pipeline = OdometryPipeline(dataset, config=config, n_scans=n_scans)
         pipeline.run()
         return np.array(pipeline.poses, dtype=np.float64)
 
 
-def kiss_pipeline_rows(folder, sequence="00", settings=None, *, stride: int = 1, dataloader: str = "generic") -> list[dict]:
+def kiss_pipeline_rows(folder, sequence="00", settings=None, *, stride: int = 1, dataloader: str = "generic",
+                       n_scans: int = -1) -> list[dict]:
     """Table II rows of KISS-ICP's own pipeline (:func:`kiss_pipeline`) on a KITTI-layout sequence with poses.
 
     One row per pair (scan ``k``, scan ``k + stride``): the error of KISS-ICP's relative pose
@@ -460,7 +466,8 @@ def kiss_pipeline_rows(folder, sequence="00", settings=None, *, stride: int = 1,
     :func:`voxbench.kitti.open_sequence`), :func:`voxbench.registration.pair_errors` in the keyframe's
     axes, with the columns of :data:`voxbench.scan_table.COLUMNS` that apply: ``method`` is
     :data:`KISS_PIPELINE_ROW`, ``kind`` ``odometry``, ``frame`` the pair's keyframe scan plus the
-    export's first unit (``voxbench.json``; 0 for another folder), ``ms`` the pipeline's wall time per scan.
+    export's first unit (``voxbench.json``; 0 for another folder), ``ms`` the pipeline's wall time per scan;
+    n_scans: the first scans only (:func:`kiss_pipeline`).
     A different number from a single-pair registration: KISS-ICP starts from its own constant-velocity
     prediction (the identity for the first scan pair), not from the pair's ``T_init``.
     """
@@ -472,7 +479,7 @@ def kiss_pipeline_rows(folder, sequence="00", settings=None, *, stride: int = 1,
     seq = open_sequence(folder, sequence)
     truth = seq.need_poses()
     start = time.perf_counter()
-    est = kiss_pipeline(folder, sequence, settings, dataloader=dataloader)
+    est = kiss_pipeline(folder, sequence, settings, dataloader=dataloader, n_scans=n_scans)
     ms = 1e3 * (time.perf_counter() - start) / len(est)
     meta_path = Path(folder) / VOXBENCH_JSON
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
