@@ -156,3 +156,18 @@ def test_train_variant_of_a_baseline_without_variants_names_the_setting(dataset,
     code = main(["train", "baselines/prior", "--data", str(dataset), "--variant", "paper", "--out", str(tmp_path / "prior")])
     assert code == 2 and "unexpected keyword argument 'variant'" in capsys.readouterr().err
     assert not (tmp_path / "prior").exists()
+
+
+def test_leaderboard_kitti_options_reach_run_leaderboard():
+    from voxbench.leaderboard import run_leaderboard
+
+    options = leaderboard_options(build_parser().parse_args(["leaderboard", "--kitti", "DIR", "--kitti-sequences", "09", "10"]))
+    inspect.signature(run_leaderboard).bind(**options)
+    assert options["kitti"] == "DIR" and options["kitti_sequences"] == ("09", "10")
+    default = leaderboard_options(build_parser().parse_args(["leaderboard"]))
+    assert default["kitti"] is None and default["kitti_sequences"] is None
+
+
+def test_export_kitti_names_a_bad_source(tmp_path, capsys):
+    assert main(["export-kitti", str(ROOT / "generators" / "modelnet40-uniform-mini.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "needs a scene-family recipe" in capsys.readouterr().err and not (tmp_path / "o").exists()

@@ -41,8 +41,6 @@ import numpy as np
 POINT_BYTES = 16
 #: Largest |R R^T - I| entry of a pose read as rigid (KITTI's poses carry 7 significant digits).
 RIGID_ATOL = 1e-4
-#: KITTI odometry's sequences with published ground truth; 11-21 are its test set, without poses.
-KITTI_SEQUENCES_WITH_POSES = tuple(range(11))
 VOXBENCH_JSON = "voxbench.json"
 IMPORT_RECIPE = "voxbench-import.toml"
 #: SemanticKITTI's raw label ids and names (semantic-kitti.yaml); moving classes are 252 and above.
@@ -226,9 +224,11 @@ class LabelSpace:
         return self.compact[labels & 0xFFFF]
 
     def foliage_mask(self, labels: np.ndarray) -> np.ndarray:
+        """(P,) uint32 labels -> (P,) bool, the returns on foliage."""
         return np.isin(labels & 0xFFFF, self.foliage)
 
     def moving_mask(self, labels: np.ndarray) -> np.ndarray:
+        """(P,) uint32 labels -> (P,) bool, the returns on moving objects."""
         return (labels >> 16) > 0 if self.moving == "instance" else (labels & 0xFFFF) >= self.moving_min
 
 
@@ -397,6 +397,7 @@ class ExportSummary:
     record: dict = field(default_factory=dict)
 
     def format(self) -> str:
+        """A short human-readable report (what ``voxbench export-kitti`` prints)."""
         lines = [f"{self.record.get('dataset_id')} split {self.record.get('split')} "
                  f"({self.record.get('compensation')}) -> {self.path}"]
         for seq, info in self.sequences.items():
