@@ -272,6 +272,31 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"voxbench {args.command}: error: {exc} (VOXBENCH_DEBUG=1 for the traceback)", file=sys.stderr)
         return 2
+    except Exception as exc:  # noqa: BLE001 - the one top-level handler: bad input never prints a traceback
+        if os.environ.get("VOXBENCH_DEBUG"):
+            raise
+        print(f"voxbench {args.command}: error: {unexpected_error_line(exc)} (VOXBENCH_DEBUG=1 for the traceback)",
+              file=sys.stderr)
+        return 2
+
+
+def unexpected_error_line(exc: BaseException) -> str:
+    """One line for an error no subcommand turned into a message: its type, its text and where it was raised.
+
+    ``OSError`` keeps its file name and errno text (``disk full``, ``permission denied``);
+    others read ``<Type>: <message> (in <module>.<function>)``, the innermost voxbench frame.
+    """
+    import traceback
+
+    where = ""
+    frames = [f for f in traceback.extract_tb(exc.__traceback__) if "voxbench" in f.filename]
+    if frames:
+        module = Path(frames[-1].filename).with_suffix("").name
+        where = f" (in {module}.{frames[-1].name})"
+    text = str(exc) or repr(exc)
+    if isinstance(exc, OSError) and exc.filename is not None and str(exc.filename) not in text:
+        text = f"{exc.filename}: {text}"
+    return f"{type(exc).__name__}: {text}{where}"
 
 
 if __name__ == "__main__":

@@ -58,6 +58,9 @@ __all__ = [
     "frame_chunks",
     "predict_batches",
     "predict_split",
+    "predict_split_checked",
+    "value_problem",
+    "MAX_TRANSLATION_M",
     "synthetic_tasks",
     "check_estimator",
 ]
@@ -68,6 +71,11 @@ ENTRY_POINT_GROUP = "voxbench.estimators"
 CONTEXTS = ("voxel", "scan")
 #: Tasks per predict call when a whole split is predicted.
 DEFAULT_BATCH_SIZE = 1024
+#: The largest translation component a prediction may hold, m (voxels are metres across: a larger
+#: one is a bug, and its square would overflow the RMS).
+MAX_TRANSLATION_M = 1e3
+#: Tasks of the spot check (determinism, batch left unchanged) ``voxbench evaluate`` runs first.
+SPOT_CHECK_TASKS = 64
 #: The file a baseline folder must hold, and the config files read from it (first found wins).
 ESTIMATOR_FILE = "estimator.py"
 CONFIG_FILES = ("config.toml", "config.json")
@@ -700,6 +708,28 @@ def _fail(name: str, what: str) -> CheckFailed:
     return CheckFailed(f"estimator {name!r}: {what}")
 
 
+def value_problem(field: str, values: np.ndarray) -> str | None:
+    """What breaks the contract in a prediction field's values, or None.
+
+    field: ``"translation"`` ((B, 3), m) or ``"bias_score"`` ((B,)). Both must be finite (an
+    infinite score would leave the ROC undefined); a translation component must lie within
+    ``±MAX_TRANSLATION_M`` (a larger one overflows the squared errors of the RMS). The same
+    rule is applied by :func:`check_estimator`, by ``voxbench evaluate`` and by the
+    leaderboard's rescoring of a submission.
+    """
+    a = np.asarray(values, dtype=np.float64).reshape(len(values), -1)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        row = int(np.flatnonzero(bad.any(axis=1))[0])
+        return f"is not finite at task {row} ({a[row].tolist()})"
+    if field == "translation":
+        big = np.abs(a) > MAX_TRANSLATION_M
+        if big.any():
+            row = int(np.flatnonzero(big.any(axis=1))[0])
+            return f"is beyond ±{MAX_TRANSLATION_M:g} m at task {row} ({a[row].tolist()})"
+    return None
+
+
 def _validate(name: str, pred: Any, n: int, what: str) -> Prediction:
     """The prediction's fields checked against a batch of n tasks; CheckFailed naming the estimator."""
     if pred is None:
@@ -716,10 +746,9 @@ def _validate(name: str, pred: Any, n: int, what: str) -> Prediction:
             raise _fail(name, f"{field} has shape {a.shape}, expected {(n, *tail)} {what}".rstrip())
         if not np.issubdtype(a.dtype, np.floating):
             raise _fail(name, f"{field} has dtype {a.dtype}, expected a float dtype {what}".rstrip())
-        bad = np.isnan(a) if field == "bias_score" else ~np.isfinite(a)
-        if bad.any():
-            row = int(np.flatnonzero(bad.reshape(n, -1).any(axis=1))[0])
-            raise _fail(name, f"{field} is not {'a number' if field == 'bias_score' else 'finite'} at task {row} {what}".rstrip())
+        problem = value_problem(field, a)
+        if problem:
+            raise _fail(name, f"{field} {problem} {what}".rstrip())
     if not isinstance(pred, Prediction):
         raise _fail(name, f"predict returned {type(pred).__name__}, not a voxbench Prediction {what}".rstrip())
     return pred
@@ -736,9 +765,50 @@ def _predict(est: Any, name: str, batch: TaskBatch, what: str) -> Prediction:
         if hidden:
             raise _fail(name, f"predict reads {hidden[0]!r}, which estimators may not see ({e})") from e
         raise _fail(name, f"predict raised AttributeError{where}: {e}") from e
-    except Exception as e:
+    except (Exception, SystemExit) as e:  # SystemExit: a plug-in calling sys.exit() must not end the caller silently
         raise _fail(name, f"predict raised {type(e).__name__}{where}: {e}") from e
     return _validate(name, pred, len(batch), what)
+
+
+def predict_split_checked(est: Any, split, *, batch_size: int = DEFAULT_BATCH_SIZE, progress: bool = False,
+                          spot_tasks: int = SPOT_CHECK_TASKS, where: str = "the split") -> Prediction:
+    """:func:`predict_split` under the contract :func:`check_estimator` enforces; :class:`CheckFailed` naming the estimator.
+
+    First a cheap spot check on the split's first ``spot_tasks`` tasks (whole frames for
+    ``context = "scan"`` estimators): ``predict`` must leave the batch unchanged and give
+    identical predictions on a second call with a fresh copy (deterministic). Then every task is
+    predicted; any exception ``predict`` raises (``KeyError``, ``SystemExit`` included) becomes
+    one ``CheckFailed`` message, and the whole prediction must keep :func:`value_problem`'s rule
+    (finite, translations within ``±MAX_TRANSLATION_M``). ``where`` names the split in messages.
+    Returns the Prediction (one row per task, in the split's order).
+    """
+    name = getattr(est, "name", None) or type(est).__name__
+    n = len(split)
+    if n == 0:
+        raise ValueError(f"{where} has no tasks")
+    try:
+        context = estimator_context(est)
+    except ValueError as e:
+        raise _fail(name, str(e).split(": ", 1)[-1]) from e
+    head = np.arange(min(n, spot_tasks))
+    if context == "scan":
+        frame = np.asarray(split.arrays(["frame"], np.arange(n))["frame"])
+        head = np.flatnonzero(np.isin(frame, np.unique(frame[head])))
+    batch = split.batch(head)
+    before = {k: np.array(v, copy=True) for k, v in batch.as_dict().items()}
+    first = _predict(est, name, batch, f"on the first {len(head)} tasks of {where}")
+    for k, v in batch.as_dict().items():
+        if not np.array_equal(v, before[k], equal_nan=np.issubdtype(np.asarray(v).dtype, np.floating)):
+            raise _fail(name, f"predict modified the batch's {k!r} field (on the first {len(head)} tasks of {where})")
+    second = _predict(est, name, TaskBatch.from_arrays({k: v.copy() for k, v in before.items()}),
+                      f"on the first {len(head)} tasks of {where}, second call")
+    _compare(name, first, second, f"between two calls on the first {len(head)} tasks of {where} (not deterministic)",
+             exact=True, rtol=0, atol=0)
+    try:
+        pred = predict_split(est, split, batch_size=batch_size, progress=progress)
+    except (Exception, SystemExit) as e:
+        raise _fail(name, f"predict raised {type(e).__name__} on {where}: {e}") from e
+    return _validate(name, pred, n, f"on {where}")
 
 
 def _compare(name: str, a: Prediction, b: Prediction, what: str, *, exact: bool, rtol: float, atol: float) -> None:
@@ -769,8 +839,8 @@ def check_estimator(
     Checks, on a small batch of synthetic tasks (:func:`check_tasks`, or ``tasks``: a dict of
     schema fields, truth included, for estimators such as the oracle that must be built
     from the same tasks): ``name`` is a non-empty string and ``context`` valid; ``predict``
-    returns a :class:`Prediction` whose ``translation`` is (B, 3) float and finite and/or
-    whose ``bias_score`` is (B,) float without NaN; the batch passed holds no truth (reading
+    returns a :class:`Prediction` whose ``translation`` is (B, 3) float, finite and within
+    ``±MAX_TRANSLATION_M`` and/or whose ``bias_score`` is (B,) float and finite (:func:`value_problem`); the batch passed holds no truth (reading
     a truth field fails the check); predictions are identical across two calls and the
     batch is left unchanged; and they do not depend on the batch: predicting the halves
     (and the reversed order) agrees with predicting the whole within ``rtol``/``atol``

@@ -149,7 +149,7 @@ def generate(recipe: Recipe | str | Path, output: str | Path | None = None, *, w
                         bar.update(pending.pop(fut))
     finally:
         bar.close()
-    summary.content_hash = writer.finalize()
+    summary.content_hash = writer.finalize(require_tasks=True)  # an empty split fails, naming why it was dropped
     summary.seconds = time.perf_counter() - start
     from voxbench.data import open_dataset
 

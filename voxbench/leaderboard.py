@@ -24,7 +24,7 @@ import pandas as pd
 import voxbench
 from voxbench import evaluation as ev
 from voxbench.data import open_dataset
-from voxbench.estimators import Prediction, load, predict_split
+from voxbench.estimators import Prediction, load, predict_split, predict_split_checked, value_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 GENERATORS = ROOT / "generators"
@@ -627,9 +627,12 @@ def evaluate_submission(spec: str, data: str | Path, *, split: str = "test", out
     with open_dataset(data) as ds:
         if split not in ds.splits:
             raise ValueError(f"{ds.path}: no split {split!r}; splits: {ds.splits}")
+        if len(ds[split]) == 0:
+            raise ValueError(f"split {split} of dataset {ds.metadata['dataset_id']} has no tasks ({ds.path})")
         est = load(spec, dataset=ds, allow_untrained=allow_untrained)
         name = getattr(est, "name", None) or Path(str(spec)).name
-        pred = predict_split(est, ds[split], progress=True)
+        pred = predict_split_checked(est, ds[split], progress=True,
+                                     where=f"split {split} of dataset {ds.metadata['dataset_id']}")
         metrics = _score_predictions(pred, ds[split])
         dataset_id, content_hash, dataset_name = ds.metadata["dataset_id"], ds.content_hash, ds.metadata["dataset_id"].split("/")[1].rsplit("-v", 1)[0]
     folder = Path(out) if out is not None else ROOT / "leaderboard" / "submissions" / f"{name}-{dataset_name}"
@@ -671,18 +674,90 @@ def _score_predictions(pred: Prediction, split) -> dict:
     return out
 
 
+#: What a submission's predictions.npz may hold: array name -> shape after the row axis.
+SUBMISSION_ARRAYS = {"translation": (3,), "bias_score": ()}
+RECORD_KEYS = ("name", "dataset_id", "content_hash", "split")
+
+
+def parse_submission_record(text: str, where: str) -> dict:
+    """A submission's ``record.json`` text -> its record (a dict); :class:`SubmissionError` naming ``where`` if not.
+
+    The record must be a JSON object whose ``name``, ``dataset_id`` (``voxbench/<name>-v<N>``),
+    ``content_hash`` and ``split`` are strings (the split is checked against the dataset when rescored).
+    """
+    try:
+        record = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise SubmissionError(f"{where}: record.json is not valid JSON ({exc})") from None
+    if not isinstance(record, dict):
+        raise SubmissionError(f"{where}: record.json holds a JSON {type(record).__name__}, expected an object")
+    for key in RECORD_KEYS:
+        if key not in record:
+            raise SubmissionError(f"{where}: record.json has no {key!r}")
+        if not isinstance(record[key], str):
+            raise SubmissionError(f"{where}: record.json {key!r} must be a string, got {record[key]!r:.80}")
+    if "/" not in record["dataset_id"] or "-v" not in record["dataset_id"]:
+        raise SubmissionError(f"{where}: record.json dataset_id {record['dataset_id']!r:.80} is not voxbench/<name>-v<N>")
+    return record
+
+
+def read_submission_arrays(path: Path, n_rows: int, where: str) -> dict[str, np.ndarray]:
+    """The arrays of a submission's ``predictions.npz``, checked before anything is decompressed.
+
+    Each member's ``.npy`` header (``numpy.lib.format``) is read from the zip first: only
+    ``translation`` ((n_rows, 3)) and ``bias_score`` ((n_rows,)) of a real numeric dtype are
+    accepted, so a small file that would decompress to a huge array is refused by its header.
+    Then the arrays are loaded (no pickles) and their values checked
+    (:func:`voxbench.estimators.value_problem`). Returns {name: float64 array}; raises
+    :class:`SubmissionError` naming ``where`` and the member.
+    """
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            members = zf.infolist()
+            names = [m.filename for m in members]
+            extra = sorted(n for n in names if n.removesuffix(".npy") not in SUBMISSION_ARRAYS)
+            if extra:
+                raise SubmissionError(f"{where}: predictions.npz holds {extra}, only {list(SUBMISSION_ARRAYS)} are scored")
+            if not names:
+                raise SubmissionError(f"{where}: predictions.npz holds neither translation nor bias_score")
+            for member in members:
+                key = member.filename.removesuffix(".npy")
+                with zf.open(member) as fh:
+                    version = np.lib.format.read_magic(fh)
+                    read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                    shape, _, dtype = read_header(fh)
+                want = (n_rows, *SUBMISSION_ARRAYS[key])
+                if tuple(shape) != want:
+                    rows = f"{shape[0]} rows" if len(shape) else "a 0-d array"
+                    raise SubmissionError(f"{where}: {key} has shape {tuple(shape)} ({rows}), expected {want}: "
+                                          f"the split has {n_rows} tasks")
+                if dtype.hasobject or dtype.kind not in "fiu":
+                    raise SubmissionError(f"{where}: {key} has dtype {dtype}, expected real numbers")
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {k: np.asarray(npz[k], dtype=np.float64) for k in npz.files}
+    except SubmissionError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise SubmissionError(f"{where}: predictions.npz unreadable ({type(exc).__name__}: {exc})") from None
+    for key, value in arrays.items():
+        problem = value_problem(key, value)
+        if problem:
+            raise SubmissionError(f"{where}: {key} {problem}")
+    return arrays
+
+
 def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
     """Re-score one submission from its predictions; raises :class:`SubmissionError` saying why not."""
     record_path = folder / "record.json"
     if not record_path.is_file():
         raise SubmissionError(f"{folder.name}: no record.json")
     try:
-        record = json.loads(record_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise SubmissionError(f"{folder.name}: record.json is not valid JSON ({exc})") from None
-    for key in ("name", "dataset_id", "content_hash", "split"):
-        if key not in record:
-            raise SubmissionError(f"{folder.name}: record.json has no {key!r}")
+        text = record_path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SubmissionError(f"{folder.name}: record.json unreadable ({exc})") from None
+    record = parse_submission_record(text, folder.name)
     name = record["dataset_id"].split("/")[-1].rsplit("-v", 1)[0]
     if name not in datasets:
         raise SubmissionError(f"{folder.name}: dataset {record['dataset_id']} is not in this leaderboard run ({sorted(datasets)})")
@@ -690,27 +765,24 @@ def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
         if ds.content_hash != record["content_hash"]:
             raise SubmissionError(f"{folder.name}: made on content hash {record['content_hash'][:12]}, "
                                   f"but {record['dataset_id']} here is {ds.content_hash[:12]}")
+        if record["split"] not in ds.splits:
+            raise SubmissionError(f"{folder.name}: {record['dataset_id']} has no split {record['split']!r} ({list(ds.splits)})")
         split = ds[record["split"]]
-        try:
-            arrays = dict(np.load(folder / "predictions.npz"))
-        except (OSError, ValueError) as exc:
-            raise SubmissionError(f"{folder.name}: predictions.npz unreadable ({exc})") from None
+        arrays = read_submission_arrays(folder / "predictions.npz", len(split), folder.name)
         try:
             pred = Prediction(translation=arrays.get("translation"), bias_score=arrays.get("bias_score"))
         except (ValueError, TypeError) as exc:
             raise SubmissionError(f"{folder.name}: {exc}") from None
-        n = len(split)
-        for key, value in arrays.items():
-            if len(value) != n:
-                raise SubmissionError(f"{folder.name}: {key} has {len(value)} rows, the {record['split']} split has {n}")
-            if not np.all(np.isfinite(value)):
-                raise SubmissionError(f"{folder.name}: {key} has non-finite values")
         metrics = _score_predictions(pred, split)
     return {**record, "dataset": name, "metrics": metrics, "reported": record.get("metrics")}
 
 
 def rescore_submissions(root: Path, datasets: dict[str, Path]) -> tuple[list[dict], list[str]]:
-    """Every submission folder under ``root``: (accepted records with recomputed metrics, rejection reasons)."""
+    """Every submission folder under ``root``: (accepted records with recomputed metrics, rejection reasons).
+
+    A submission that cannot be scored, for whatever reason, is rejected with its reason (the
+    folder's name first); the others are scored: one bad submission never stops the run.
+    """
     accepted, rejected = [], []
     if not root.is_dir():
         return accepted, rejected
@@ -719,6 +791,8 @@ def rescore_submissions(root: Path, datasets: dict[str, Path]) -> tuple[list[dic
             accepted.append(rescore_submission(folder, datasets))
         except SubmissionError as exc:
             rejected.append(str(exc))
+        except Exception as exc:  # noqa: BLE001 - e.g. a dataset that fails to open: reject, keep going
+            rejected.append(f"{folder.name}: {type(exc).__name__}: {exc}")
     return accepted, rejected
 
 

@@ -6,7 +6,7 @@ is what ``VoxelSplit.torch_dataset()`` returns.
 """
 
 from voxbench.data.batch import Prediction, TaskBatch
-from voxbench.data.errors import DatasetCorruptError, DatasetError, DatasetFormatError
+from voxbench.data.errors import DatasetCorruptError, DatasetError, DatasetFormatError, DiskFullError
 from voxbench.data.hashing import content_hash
 from voxbench.data.metadata import DATASET_ID_RE, parse_dataset_id, validate_dataset_id, validate_metadata
 from voxbench.data.reader import VoxelDataset, VoxelSplit, open_dataset, verify_dataset
@@ -18,7 +18,7 @@ from voxbench.data.schema import (
 from voxbench.data.writer import DatasetWriter
 
 __all__ = [
-    "CAUSE_FIELDS", "DATASET_ID_RE", "DEFAULT_POINTS_PER_VOXEL", "DatasetCorruptError", "DatasetError",
+    "CAUSE_FIELDS", "DATASET_ID_RE", "DEFAULT_POINTS_PER_VOXEL", "DatasetCorruptError", "DatasetError", "DiskFullError",
     "DatasetFormatError", "DatasetWriter", "FORMAT_VERSION", "FRAME_FIELDS", "Prediction",
     "TASK_FIELDS", "TRUTH_FIELDS", "TaskBatch", "VISIBLE_FIELDS", "VoxelDataset", "VoxelSplit",
     "VoxelTorchDataset", "content_hash", "dataset_dir", "dataset_path", "empty_tasks", "list_datasets",

@@ -13,3 +13,11 @@ class DatasetCorruptError(DatasetError):
 
 class DatasetFormatError(DatasetError):
     """The file reads but is not a voxbench dataset of this format (missing field, wrong format_version)."""
+
+
+class DiskFullError(DatasetError, OSError):
+    """Writing a dataset ran out of space (or into the file size limit); the message names the path and the
+    free space. The staging file keeps the shards finished before: run the same command again to resume."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""

@@ -10,9 +10,11 @@ writes the metadata and renames the file to ``<path>`` atomically.
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import os
+import shutil
 import warnings
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -23,7 +25,7 @@ import numpy as np
 
 import voxbench
 from voxbench.data import hdf5
-from voxbench.data.errors import DatasetCorruptError
+from voxbench.data.errors import DatasetCorruptError, DiskFullError
 from voxbench.data.hashing import ContentHasher, shard_digest
 from voxbench.data.metadata import (
     content_metadata, to_json, validate_dataset_id, validate_metadata,
@@ -58,6 +60,53 @@ def _check_compression(compression, compression_opts):
             raise ValueError(f"compression {compression!r} takes no compression_opts, got {compression_opts!r}")
         return compression, None
     raise ValueError(f"compression must be 'gzip', 'lzf' or None, got {compression!r}")
+
+
+_NO_SPACE = (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+
+
+def _is_disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` is a write that ran out of space, quota or the file size limit (HDF5 reports it as
+    an OSError whose text carries the errno of the failed write)."""
+    if not isinstance(exc, OSError):
+        return False
+    if exc.errno in _NO_SPACE:
+        return True
+    text = str(exc)
+    return any(f"errno = {code}," in text for code in _NO_SPACE) or "No space left on device" in text \
+        or "File too large" in text
+
+
+def free_space_text(path: Path) -> str:
+    """The free space of the file system holding ``path`` (or its nearest existing parent), e.g. ``"12.3 MB free"``."""
+    probe = Path(path)
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    try:
+        return f"{shutil.disk_usage(probe).free / 1e6:.1f} MB free on {probe}"
+    except OSError:
+        return "free space unknown"
+
+
+def room_bytes(path: Path) -> int:
+    """Bytes that may still be written to ``path``: the free space of its file system, and under a file
+    size limit (``RLIMIT_FSIZE``) what the limit leaves above the file's current size."""
+    probe = Path(path)
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    room = shutil.disk_usage(probe).free
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    except (ImportError, OSError, ValueError):
+        return room
+    if soft != resource.RLIM_INFINITY:
+        room = min(room, soft - (Path(path).stat().st_size if Path(path).exists() else 0))
+    return max(0, room)
+
+
+SPACE_MARGIN_BYTES = 64 << 10  # HDF5's metadata for one shard's groups and datasets, with room to spare
 
 
 def _prevalidate(arrays, fields, where: str) -> dict[str, np.ndarray]:
@@ -293,6 +342,10 @@ class DatasetWriter:
         dropped = {k: int(v) for k, v in dropped.items()}
         digest = shard_digest(tasks, frames)
 
+        # HDF5 fails badly when a write hits a full disk (the data sit in its chunk cache and fail when flushed,
+        # as objects are freed): refuse a shard that cannot fit before writing any of it
+        need = sum(a.nbytes for a in tasks.values()) + sum(a.nbytes for a in (frames or {}).values())
+        self._check_room(self.tmp_path, int(need * 1.05) + SPACE_MARGIN_BYTES, f"staging {where}")
         root = f[hdf5.SHARDS_GROUP].require_group(split)
         name = f"{shard_index:08d}"
         if name in root:  # an unfinished leftover of a failed write in this session
@@ -314,13 +367,40 @@ class DatasetWriter:
             g.attrs["dropped"] = json.dumps(dropped, sort_keys=True)
             g.attrs["done"] = True
             hdf5.fsync_file(f)
-        except BaseException:
+        except BaseException as exc:
+            if _is_disk_full(exc):  # HDF5 cannot be trusted to write more into this file: leave it for a resume
+                self._abandon()
+                raise self._disk_full(exc, self.tmp_path, f"staging {where}") from None
             try:
                 del root[name]
             except Exception:  # noqa: BLE001 - the write error is the one to report
                 pass
             raise
         self._done.setdefault(split, {})[shard_index] = _Shard(n_tasks, n_frames, digest, dropped)
+
+    def _check_room(self, path: Path, need: int, doing: str) -> None:
+        """Raise DiskFullError (nothing written) unless ``need`` bytes may still be written to ``path``."""
+        room = room_bytes(path)
+        if room < need:
+            err = OSError(errno.ENOSPC, f"{need / 1e6:.1f} MB needed, {room / 1e6:.1f} MB may be written")
+            raise self._disk_full(err, path, doing)
+
+    def _abandon(self) -> None:
+        """Drop the staging file handle after a failed write (closing may fail again: that is not reported)."""
+        f, self._file = self._file, None
+        if f is not None:
+            try:
+                f.close()
+            except Exception:  # noqa: BLE001 - the disk-full error is the one to report
+                pass
+
+    def _disk_full(self, exc: OSError, path: Path, doing: str) -> DiskFullError:
+        n = sum(len(v) for v in self._done.values())
+        err = DiskFullError(
+            f"{path}: no space left while {doing} ({free_space_text(path)}; {str(exc).splitlines()[0][:200]}). The staging file {self.tmp_path} keeps the {n} shards finished "
+            "before: free some space and run the same command again to resume")
+        err.errno = exc.errno or errno.ENOSPC
+        return err
 
     # --- finishing ---------------------------------------------------------------------------
     def _layout(self, expected_shards, allow_gaps: bool) -> dict[str, list[int]]:
@@ -345,7 +425,7 @@ class DatasetWriter:
         return order
 
     def finalize(self, *, overwrite: bool | None = None, expected_shards: dict[str, int] | None = None,
-                 allow_gaps: bool = False) -> str:
+                 allow_gaps: bool = False, require_tasks: bool = False) -> str:
         """Consolidate the shards in shard order into ``path``, atomically; return the content hash.
 
         expected_shards: {split: number of shards}; each split must then hold exactly shards
@@ -354,6 +434,11 @@ class DatasetWriter:
         Task ``frame`` indices are offset by the frames (or tasks) of the shards before them.
         The file appears under ``path`` only complete (written as ``<path>.finalizing``, fsynced,
         then ``os.replace``); the staging file is removed afterwards.
+        require_tasks: a split whose shards hold no task raises ``ValueError`` naming it and the
+        ``dropped`` counts (why its candidates were dropped); the generator asks for this (an empty
+        split of a recipe is a failed generation), the format itself allows empty splits. Running out of space raises
+        :class:`~voxbench.data.errors.DiskFullError` naming the path and the free space; the staging
+        file is left as it was, so a later ``finalize`` (or a resumed run) completes it.
         """
         src = self._require_open()
         overwrite = self.overwrite if overwrite is None else overwrite
@@ -368,8 +453,17 @@ class DatasetWriter:
                     dropped[reason] = dropped.get(reason, 0) + count
         meta["dropped"] = dict(sorted(dropped.items()))
         meta["counts"] = {split: sum(self._done[split][i].n_tasks for i in order[split]) for split in sorted(order)}
+        empty = [split for split, n in meta["counts"].items() if n == 0]
+        if empty and require_tasks:
+            why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in meta["dropped"].items() if v) or "none recorded"
+            raise ValueError(f"{self.path}: split {empty[0]!r} of dataset {meta['dataset_id']} has no tasks "
+                             f"({'splits ' + str(empty) + ' are' if len(empty) > 1 else 'it is'} empty; dropped: {why}); "
+                             "check the recipe (grid.min_points, the sensor, the meshes)")
         hasher = ContentHasher(meta)
         self._final_tmp.unlink(missing_ok=True)
+        src.flush()
+        # the final file is at most about the staging file's size (the same data, compressed at least as well)
+        self._check_room(self._final_tmp, self.tmp_path.stat().st_size + SPACE_MARGIN_BYTES, "writing the final file")
         try:
             with hdf5.open_h5(self._final_tmp, "w") as out:
                 digests = self._consolidate(src, out, order, hasher)
@@ -385,8 +479,10 @@ class DatasetWriter:
                 hdf5.fsync_file(out)
             os.replace(self._final_tmp, self.path)
             hdf5.fsync_path(self.path.parent)
-        except BaseException:
+        except BaseException as exc:
             self._final_tmp.unlink(missing_ok=True)
+            if _is_disk_full(exc):
+                raise self._disk_full(exc, self._final_tmp, "writing the final file") from None
             raise
         self.close()
         self.tmp_path.unlink(missing_ok=True)
