@@ -349,7 +349,9 @@ def solve_scan(
     (the new scan is already placed by the initial estimate).
     Returns a :class:`ScanSolution` (T, covariance (6, 6), kept (V,), iterations,
     dropped_directions (6, k), preliminary_T, covariance_sandwich (6, 6) from the final solve's
-    residuals, as in :func:`solve_scan_points`).
+    residuals, as in :func:`solve_scan_points`). A filter that keeps no voxel with a compact axis
+    fails the solve: ``converged`` False, ``failure`` says so, ``T`` is the preliminary solution,
+    all six directions are dropped and the covariance is 0 (nothing was measured).
     """
     if len(voxels) == 0:
         raise ValueError("solve_scan: the frame has no voxels")
@@ -365,7 +367,10 @@ def solve_scan(
         return preliminary
     keep = _check_mask(voxel_filter(voxels, preliminary), len(voxels), f"solve_scan: voxel_filter {voxel_filter!r}")
     T, cov, it, dropped, conv, sandwich = _gauss_newton(voxels, keep, preliminary.T, max_iterations, tol, condition_threshold)
-    return ScanSolution(T, cov, keep.copy(), it, dropped, preliminary.T, conv, covariance_sandwich=sandwich)
+    failure = None
+    if not (keep & voxels.L.any(axis=1)).any():  # nothing was left to solve with: a failure, not a convergence
+        failure, conv = f"the voxel filter kept {int(keep.sum())} of {len(voxels)} voxels, none with a compact axis", False
+    return ScanSolution(T, cov, keep.copy(), it, dropped, preliminary.T, conv, covariance_sandwich=sandwich, failure=failure)
 
 
 # --------------------------------------------------------------------------------------

@@ -17,6 +17,7 @@ from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
+from gymnasium import spaces
 
 from voxbench.data.schema import TASK_FIELDS
 
@@ -52,6 +53,31 @@ def voxel_far_range_m(bounds_lo: np.ndarray, bounds_hi: np.ndarray, kind: str) -
     if kind == "spherical":
         return np.maximum(hi[:, 0], 0.0)
     return np.linalg.norm(np.maximum(np.abs(lo), np.abs(hi)), axis=1)
+
+
+def check_action(env: str, space, action) -> np.ndarray:
+    """``action`` as an array of exactly ``space``'s shape, of a dtype the space holds; ValueError naming both if not.
+
+    A ``Box`` takes real numbers (float or integer dtypes; bool and complex are refused), a
+    ``MultiBinary`` takes bool, integers or floats (its values are checked by the env). No
+    reshaping: a (1, 3) or (3, 1) action for a (3,) space is refused, not flattened.
+    """
+    a = np.asarray(action)
+    kinds = "fiu" if isinstance(space, spaces.Box) else "biuf"
+    if a.dtype.kind not in kinds:
+        raise ValueError(f"{env}: action has dtype {a.dtype}, expected {space.dtype} (the action space is {space})")
+    if a.shape != space.shape:
+        raise ValueError(f"{env}: action has shape {a.shape}, expected {space.shape} (the action space is {space}); "
+                         f"it must have {int(np.prod(space.shape))} entries")
+    return a
+
+
+def index_option(env: str, options: dict, key: str) -> int:
+    """``options[key]`` as an int; ValueError unless it is an integer (``1.5``, ``"3"``, ``True`` are refused)."""
+    value = options[key]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{env}: options[{key!r}] must be an integer, got {value!r} ({type(value).__name__})")
+    return int(value)
 
 
 def round_up(value_m: float, step_m: float = 0.1, margin: float = 1.01) -> float:

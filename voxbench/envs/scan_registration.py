@@ -21,20 +21,33 @@ Action: the voxels to keep. ``action_type="mask"``: ``MultiBinary(V)``, 1 keeps 
 ``action_type="score"``: (V,) float32 Box ``[0, 1]``, a bias score per voxel (higher: more
 likely biased), and voxels with ``score > threshold`` are rejected. Empty slots are ignored.
 
+The action must have the space's shape exactly ((V,); no reshaping) and a real dtype (bool,
+integers or floats for a mask, floats or integers for a score; complex is refused); a mask's
+entries must be 0 or 1 (or NaN, below), a score's finite: anything else raises ``ValueError``.
+
 The env solves the scan-level registration with the kept voxels (:func:`solve_frame`:
 ``voxbench.registration.solve_scan`` with the action as its voxel filter) and rewards ``-|t_estimate - t_correction|`` (m), the translation error of the solved
-correction against the frame's ground truth ``T_correction``. The episode terminates after
+correction against the frame's ground truth ``T_correction``.
+
+Failed solves are penalised: when the action keeps no voxel with a compact axis (reject-all,
+or all it keeps are ambiguous) the solve fails (``solve_scan`` gives ``converged=False`` and a
+``failure``), and a mask holding NaN is no decision at all. Either way ``T_estimate`` is the
+keep-all solve (the preliminary solution on every voxel), ``info["failure"]`` says why, and
+the reward is ``-(|t_keep_all - t_correction| + FAILED_SOLVE_PENALTY_M)``: always
+:data:`FAILED_SOLVE_PENALTY_M` (1 m) worse than keeping every voxel. ``failure`` is ``""``
+otherwise (and at reset). The episode terminates after
 the sequence's last frame; the final observation has an all-zero ``mask``.
 
 Info (same keys at reset and step): ``sequence``, ``frame`` (row just solved; -1 at reset),
 ``next_frame`` (row now shown; -1 when none), ``n_voxels``, ``n_kept``, ``n_rejected``
 (voxels the action rejected), ``n_truncated`` (voxels beyond ``max_voxels``, never used),
 ``translation_error_m``, ``rotation_error_rad``, ``T_estimate`` and ``T_correction``
-((4, 4), NaN at reset), ``revealed``.
+((4, 4), NaN at reset), ``revealed``, ``failure``.
 
 Randomness: ``reset(seed=s)`` draws the order of the sequences (a permutation, from
 ``self.np_random``); each later ``reset()`` serves the next sequence, and a new permutation
-is drawn when one is used up. ``reset(options={"sequence": k})`` serves sequence id ``k``.
+is drawn when one is used up. ``reset(options={"sequence": k})`` serves sequence id ``k``
+(an integer: ``1.5`` or ``"3"`` raise ``ValueError``).
 """
 
 from __future__ import annotations
@@ -43,11 +56,13 @@ import numpy as np
 import gymnasium as gym
 from gymnasium import spaces
 
-from voxbench.envs._source import DatasetTasks, round_up
+from voxbench.envs._source import DatasetTasks, check_action, index_option, round_up
 
 _VOXEL_FIELDS = ("mean_ref", "cov_ref", "mean_new", "cov_new", "U", "L", "eigvals", "d2d_full",
                  "count_ref", "count_new", "center", "voxel")
 _INT32_MAX = np.iinfo(np.int32).max
+#: What a failed solve (no kept voxel with a compact axis, or a NaN mask) costs beyond keeping every voxel, m.
+FAILED_SOLVE_PENALTY_M = 1.0
 
 
 def solve_frame(voxels: dict, keep: np.ndarray) -> np.ndarray:
@@ -61,12 +76,22 @@ def solve_frame(voxels: dict, keep: np.ndarray) -> np.ndarray:
     """
     from voxbench.registration import ScanVoxels, solve_scan
 
+    return frame_solution(voxels, keep)[0]
+
+
+def frame_solution(voxels: dict, keep: np.ndarray) -> tuple[np.ndarray, str]:
+    """:func:`solve_frame` and why it failed -> (T (4, 4) float64, failure: ``""`` or the solver's reason).
+
+    On failure (``keep`` leaves no voxel with a compact axis) T is the keep-all solve."""
+    from voxbench.registration import ScanVoxels, solve_scan
+
     keep = np.asarray(keep, dtype=bool)
     if len(keep) == 0:
-        return np.eye(4)
+        return np.eye(4), ""
     scan = ScanVoxels(voxels["mean_ref"], voxels["cov_ref"], voxels["mean_new"], voxels["cov_new"], voxels["U"],
                       voxels["L"], count_ref=voxels["count_ref"], count_new=voxels["count_new"])
-    return np.asarray(solve_scan(scan, voxel_filter=lambda _voxels, _preliminary: keep.copy()).T, dtype=np.float64)
+    sol = solve_scan(scan, voxel_filter=lambda _voxels, _preliminary: keep.copy())
+    return np.asarray(sol.T, dtype=np.float64), sol.failure or ""
 
 
 def rotation_angle_rad(R: np.ndarray) -> float:
@@ -182,16 +207,21 @@ class ScanRegistrationEnv(gym.Env):
         else:
             self._shown = None
 
-    def _keep(self, action) -> np.ndarray:
-        a = np.asarray(action).reshape(-1)
-        if a.shape != (self.max_voxels,):
-            raise ValueError(f"ScanRegistration-v0: action must have {self.max_voxels} entries, got shape {np.shape(action)}")
+    def _keep(self, action, n: int) -> tuple[np.ndarray, str]:
+        """The keep mask of the ``n`` filled slots, and ``""`` or why the action is no decision (a NaN mask)."""
+        a = check_action("ScanRegistration-v0", self.action_space, action).astype(np.float64)
         if self.action_type == "mask":
-            return a.astype(np.float64) > 0.5
-        a = a.astype(np.float64)
+            nan = np.isnan(a[:n])
+            if nan.any():
+                return np.ones(n, bool), f"the mask is NaN at {int(nan.sum())} of {n} voxels"
+            bad = (a != 0) & (a != 1) & ~np.isnan(a)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise ValueError(f"ScanRegistration-v0: mask entries must be 0 or 1, got {float(a[k])!r} at slot {k}")
+            return a[:n] > 0.5, ""
         if not np.all(np.isfinite(a)):
             raise ValueError("ScanRegistration-v0: score action has non-finite entries")
-        return a <= self.threshold
+        return a[:n] <= self.threshold, ""
 
     # --- gymnasium API ---------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -201,7 +231,7 @@ class ScanRegistrationEnv(gym.Env):
             self._order = None
         options = options or {}
         if "sequence" in options:
-            hit = np.flatnonzero(self.sequences == int(options["sequence"]))
+            hit = np.flatnonzero(self.sequences == index_option("ScanRegistration-v0", options, "sequence"))
             if hit.size == 0:
                 raise ValueError(f"ScanRegistration-v0: options['sequence']={options['sequence']!r} not in {self.sequences.tolist()}")
             k = int(hit[0])
@@ -218,7 +248,7 @@ class ScanRegistrationEnv(gym.Env):
         info = {"sequence": self._sequence, "frame": -1, "next_frame": self._shown[0] if self._shown else -1,
                 "n_voxels": 0, "n_kept": 0, "n_rejected": 0, "n_truncated": 0,
                 "translation_error_m": float("nan"), "rotation_error_rad": float("nan"),
-                "T_estimate": nan4, "T_correction": nan4.copy(), "revealed": False}
+                "T_estimate": nan4, "T_correction": nan4.copy(), "revealed": False, "failure": ""}
         return self._observation(), info
 
     def step(self, action):
@@ -227,8 +257,11 @@ class ScanRegistrationEnv(gym.Env):
             raise RuntimeError("ScanRegistration-v0: no scan pair to solve; call reset()")
         frame, vox, n_trunc = self._shown
         n = len(vox["voxel"])
-        keep = self._keep(action)[:n]
-        T_est = solve_frame(vox, keep)
+        keep, failure = self._keep(action, n)
+        T_est, solve_failure = frame_solution(vox, keep)
+        failure = failure or solve_failure
+        if failure:  # the penalty is measured from the keep-all solve (solve_scan's T on failure)
+            keep = np.zeros(n, bool) if not solve_failure else keep
         T_corr = np.array(self.frames["T_correction"][frame], dtype=np.float64)
         t_err = float(np.linalg.norm(T_est[:3, 3] - T_corr[:3, 3]))
         r_err = rotation_angle_rad(T_est[:3, :3].T @ T_corr[:3, :3])
@@ -237,8 +270,9 @@ class ScanRegistrationEnv(gym.Env):
         info = {"sequence": self._sequence, "frame": int(frame), "next_frame": self._shown[0] if self._shown else -1,
                 "n_voxels": int(n), "n_kept": int(keep.sum()), "n_rejected": int(n - keep.sum()), "n_truncated": int(n_trunc),
                 "translation_error_m": t_err, "rotation_error_rad": r_err,
-                "T_estimate": T_est.copy(), "T_correction": T_corr.copy(), "revealed": True}
-        return self._observation(), -t_err, self._shown is None, False, info
+                "T_estimate": T_est.copy(), "T_correction": T_corr.copy(), "revealed": True, "failure": failure}
+        reward = -(t_err + FAILED_SOLVE_PENALTY_M) if failure else -t_err
+        return self._observation(), reward, self._shown is None, False, info
 
     def render(self):
         """rgb_array: (320, 320, 3) uint8, the last solved scan pair from above (before a step: the shown one)."""

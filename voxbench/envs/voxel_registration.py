@@ -7,7 +7,8 @@ Observation (``Dict``), voxel-local frame (keyframe frame minus ``mean_ref``):
 - ``L``: ``MultiBinary(3)`` (int8), 1 where axis k of ``U`` is compact.
 
 Action: (3,) float32 Box ``[-1, 1]``; the translation estimate is ``action * action_scale``
-(m, keyframe frame; actions outside the box are clipped). Reward:
+(m, keyframe frame; actions outside the box are clipped). An action of another shape ((1, 3),
+(3, 1)), of a bool or complex dtype, or not finite raises ``ValueError`` naming the space. Reward:
 ``-|L U^T (action * action_scale - t_true)|`` (m), the compact error of the estimate.
 The episode terminates after the one step.
 
@@ -30,7 +31,8 @@ Randomness: ``reset(seed=s)`` draws the order of the tasks (a permutation, from
 ``self.np_random``); each later ``reset()`` serves the next task, and a new permutation
 is drawn when one is used up. Live from a recipe the permutation is over units, and the
 tasks of each unit are shuffled from ``self.np_random`` when the unit is built.
-``reset(options={"task_index": i})`` serves task ``i`` of a dataset split directly.
+``reset(options={"task_index": i})`` serves task ``i`` of a dataset split directly (``i`` an
+integer: ``1.5`` or ``"3"`` raise ``ValueError``).
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ import gymnasium as gym
 from gymnasium import spaces
 
 from voxbench.data.schema import CAUSE_FIELDS
-from voxbench.envs._source import DatasetTasks, RecipeTasks, round_up
+from voxbench.envs._source import DatasetTasks, RecipeTasks, check_action, index_option, round_up
 
 #: Tasks of the order read from a dataset in one call.
 READ_AHEAD = 256
@@ -155,7 +157,7 @@ class VoxelRegistrationEnv(gym.Env):
         if "task_index" in options:
             if not isinstance(self.source, DatasetTasks):
                 raise ValueError("VoxelRegistration-v0: options['task_index'] needs a dataset-backed env")
-            row, unit = int(options["task_index"]), -1
+            row, unit = index_option("VoxelRegistration-v0", options, "task_index"), -1
             if not 0 <= row < self.n_tasks:
                 raise ValueError(f"VoxelRegistration-v0: options['task_index']={row} outside [0, {self.n_tasks})")
         elif isinstance(self.source, DatasetTasks):
@@ -177,8 +179,8 @@ class VoxelRegistrationEnv(gym.Env):
             raise RuntimeError("VoxelRegistration-v0: call reset() before step()")
         if self._done:
             raise RuntimeError("VoxelRegistration-v0: the episode has terminated; call reset()")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (3,) or not np.all(np.isfinite(a)):
+        a = check_action("VoxelRegistration-v0", self.action_space, action).astype(np.float64)
+        if not np.all(np.isfinite(a)):
             raise ValueError(f"VoxelRegistration-v0: action must be 3 finite numbers, got {action!r}")
         self._estimate = np.clip(a, -1.0, 1.0) * self.action_scale
         self._done = True
