@@ -20,6 +20,8 @@ FAMILIES = ("modelnet-uniform", "modelnet-lidar", "scene")
 SCENE_GENERATORS = ("forest", "city", "residential")
 COMPENSATIONS = ("none", "ego", "constant-velocity")  # scene.compensation, see SceneSection
 _NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]*$")
+MAX_SPLIT_UNITS = 10_000_000  # units per split (object tasks or scan pairs): 100x the largest recipe here
+MAX_SHARD_UNITS = 100_000  # units per shard (a shard is built in memory)
 
 
 class RecipeError(ValueError):
@@ -290,8 +292,11 @@ def _check_ranges(r: Recipe, where: str) -> None:
     s = r.splits
     for name in ("train", "val", "test"):
         need(getattr(s, name) >= 0, f"splits.{name}", f"must be >= 0, got {getattr(s, name)}")
+    for name in ("train", "val", "test"):
+        need(getattr(s, name) <= MAX_SPLIT_UNITS, f"splits.{name}",
+             f"must be at most {MAX_SPLIT_UNITS:,} units (an object task or a scan pair each), got {getattr(s, name):,}")
     need(s.train + s.val + s.test > 0, "splits", "all splits are empty")
-    need(s.shard_size >= 1, "splits.shard_size", f"must be >= 1, got {s.shard_size}")
+    need(1 <= s.shard_size <= MAX_SHARD_UNITS, "splits.shard_size", f"must be in [1, {MAX_SHARD_UNITS:,}], got {s.shard_size}")
     o = r.objects
     need(all(v > 0 for v in o.scale_min), "objects.scale_min", f"must be positive, got {o.scale_min}")
     need(all(v >= 0 for v in o.scale_range), "objects.scale_range", f"must be >= 0, got {o.scale_range}")
@@ -333,17 +338,58 @@ def scene_generator(name: str):
     return getattr(importlib.import_module(f"voxbench.scenes.{name}"), f"make_{name}")
 
 
-def _check_scene_params(recipe: Recipe, path: str) -> None:
+def scene_params(name: str) -> dict:
+    """The keywords a recipe may set for scene generator ``name``: {keyword: (default, SceneParam)}.
+
+    From the generator's signature (the default gives the type) and its module's ``PARAMS``
+    declarations (unit and range); a keyword without a declaration is a bug, raised here."""
+    import importlib
     import inspect
 
-    signature = inspect.signature(scene_generator(recipe.scene.generator))
-    known = [n for n, p in signature.parameters.items() if n != "seed" and p.kind is p.KEYWORD_ONLY or
-             (n != "seed" and p.kind is p.POSITIONAL_OR_KEYWORD)]
-    for key in recipe.scene.params:
+    fn = scene_generator(name)
+    declared = importlib.import_module(f"voxbench.scenes.{name}").PARAMS
+    out = {}
+    for key, p in inspect.signature(fn).parameters.items():
+        if key == "seed" or p.kind not in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD):
+            continue
+        if key not in declared:
+            raise RuntimeError(f"voxbench.scenes.{name}.PARAMS declares no unit and range for make_{name}'s {key!r}")
+        out[key] = (p.default, declared[key])
+    return out
+
+
+def _check_scene_value(name: str, default: Any, spec, value: Any) -> None:
+    """A ``[scene] params`` value against its default's type and its declared range; RecipeError naming it."""
+    unit = "" if spec.unit in ("1", "count") else f" {spec.unit}"
+    is_int = lambda v: isinstance(v, int) and not isinstance(v, bool)  # noqa: E731
+    is_num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+    if isinstance(default, tuple):
+        element = is_int if all(is_int(v) for v in default) else is_num
+        kind = "integers" if element is is_int else "numbers"
+        if not isinstance(value, (list, tuple)) or len(value) != 2 or not all(element(v) for v in value):
+            _fail(name, f"expected [min, max], two {kind}{unit}, got {value!r}")
+        if not value[0] <= value[1]:
+            _fail(name, f"expected [min, max] with min <= max, got {list(value)}")
+        values = value
+    else:
+        element = is_int if is_int(default) else is_num
+        if not element(value):
+            _fail(name, f"expected {'an integer' if element is is_int else 'a number'}{unit}, got {value!r}")
+        values = (value,)
+    for v in values:
+        if not (spec.low <= v <= spec.high) or v != v:
+            _fail(name, f"must be in [{spec.low:g}, {spec.high:g}]{unit}, got {value!r}")
+
+
+def _check_scene_params(recipe: Recipe, path: str) -> None:
+    params = scene_params(recipe.scene.generator)
+    known = list(params)
+    for key, value in recipe.scene.params.items():
         if key not in known:
             hint = difflib.get_close_matches(key, known, n=1)
             _fail(f"{path}: scene.params.{key}", f"make_{recipe.scene.generator} has no such parameter"
                   + (f" (did you mean {hint[0]!r}?)" if hint else f"; known: {', '.join(known)}"))
+        _check_scene_value(f"{path}: scene.params.{key}", *params[key], value)
 
 
 def parse_recipe(text: str, *, path: str = "<recipe>") -> Recipe:

@@ -253,6 +253,9 @@ def sample_surface(mesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, 
     """``n`` points uniformly on a mesh's surface -> ((n, 3) float64, (n,) int64 triangle ids)."""
     tri = np.asarray(mesh.triangles)
     area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if not (np.isfinite(area).all() and area.sum() > 0):
+        raise ValueError(f"sample_surface: the mesh has no surface to sample ({len(tri)} triangles, total area "
+                         f"{area.sum():g} m^2: collinear or repeated vertices, or non-finite ones)")
     face = rng.choice(len(tri), size=n, p=area / area.sum())
     u, v = rng.random(n), rng.random(n)
     flip = u + v > 1
@@ -829,6 +832,9 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     # keep voxels with enough points in both scans
     keep = np.flatnonzero((s_ref.count >= recipe.grid.min_points) & (s_new.count >= recipe.grid.min_points))
     dropped = {"too_few_points": int(n_vox - len(keep))}
+    if n_vox == 0:  # why a scan pair gives no candidate at all (counted once per pair; the reasons of an empty split)
+        reason = "keyframe_without_returns" if len(x_ref) == 0 else f"keyframe_without_a_voxel_of_{recipe.grid.min_points}_points"
+        dropped[reason] = 1
     frame_row = {
         "T_correction": pair.T_converged_correction, "T_world_keyframe": key.pose, "T_world_new": new.pose,
         "T_perturbation": pair.T_perturbation, "time_s": pair.time_s, "speed_mps": pair.speed_mps,

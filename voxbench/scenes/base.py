@@ -57,6 +57,21 @@ def make_pose(rotation: np.ndarray | None = None, translation=(0.0, 0.0, 0.0)) -
     return pose
 
 
+@dataclass(frozen=True)
+class SceneParam:
+    """How a recipe may set one keyword of a scene generator (``[scene] params``): its unit and closed range.
+
+    The type is the generator's default's: an integer, a number, or a ``(min, max)`` pair of
+    them with ``min <= max``; every value must lie in ``[low, high]`` (in ``unit``: ``"m"``,
+    ``"m/s"``, ``"s"``, ``"1"`` for a fraction or probability, ``"count"``). Each scene module
+    declares one per keyword in its ``PARAMS``; :mod:`voxbench.recipes` checks them at load time.
+    """
+
+    unit: str
+    low: float
+    high: float
+
+
 @dataclass
 class Trajectory:
     """A rigid-body trajectory sampled at increasing times, interpolated in between.

@@ -18,7 +18,7 @@ import numpy as np
 import trimesh
 
 from . import _geometry as g
-from .base import Scene, SceneBuilder, Trajectory, make_pose
+from .base import Scene, SceneBuilder, SceneParam, Trajectory, make_pose
 from .forest import deciduous_tree
 from .objects import make_car, make_person
 from .trajectories import drive_along
@@ -166,6 +166,35 @@ def _tiles(x0, x1, y0, y1, z, step) -> trimesh.Trimesh:
     ny = max(2, int(np.ceil((y1 - y0) / step)) + 1)
     xs, ys = np.linspace(x0, x1, nx), np.linspace(y0, y1, ny)
     return g.height_field(xs, ys, np.full((ny, nx), float(z)))
+
+
+
+# What a recipe's ``[scene] params`` may set, with units and ranges (type: the default's; see SceneParam).
+PARAMS: dict[str, SceneParam] = {
+    "length_m": SceneParam("m", 20.0, 5000.0),
+    "block_length_m": SceneParam("m", 10.0, 500.0),
+    "block_depth_m": SceneParam("m", 5.0, 500.0),
+    "lanes_per_direction": SceneParam("count", 1, 8),
+    "lane_width_m": SceneParam("m", 2.0, 6.0),
+    "parking_lane_m": SceneParam("m", 0.0, 6.0),
+    "cross_street_width_m": SceneParam("m", 2.0, 60.0),
+    "sidewalk_width_m": SceneParam("m", 0.0, 20.0),
+    "curb_height_m": SceneParam("m", 0.0, 1.0),
+    "building_height_m": SceneParam("m", 2.0, 300.0),
+    "building_width_m": SceneParam("m", 2.0, 200.0),
+    "building_depth_m": SceneParam("m", 2.0, 200.0),
+    "light_spacing_m": SceneParam("m", 1.0, 500.0),
+    "tree_spacing_m": SceneParam("m", 1.0, 500.0),
+    "parking_occupancy": SceneParam("1", 0.0, 1.0),
+    "n_moving_cars": SceneParam("count", 0, 1000),
+    "car_speed_mps": SceneParam("m/s", 0.0, 60.0),
+    "n_pedestrians": SceneParam("count", 0, 10000),
+    "n_standing_pedestrians": SceneParam("count", 0, 10000),
+    "walk_speed_mps": SceneParam("m/s", 0.0, 10.0),
+    "actor_duration_s": SceneParam("s", 1.0, 3600.0),
+    "surface_noise_m": SceneParam("m", 0.0, 1.0),
+    "clearance_height_m": SceneParam("m", 1.0, 50.0),
+}
 
 
 def make_city(

@@ -16,7 +16,7 @@ import numpy as np
 import trimesh
 
 from . import _geometry as g
-from .base import Scene, SceneBuilder
+from .base import Scene, SceneBuilder, SceneParam
 
 __all__ = ["make_forest", "deciduous_tree", "conifer_tree", "bush", "rocks", "Terrain"]
 
@@ -269,6 +269,36 @@ class Terrain:
         ditch = self.ditch_m * np.exp(-(((d - self.flat_m - 1.2) / 0.9) ** 2))
         under_road = 0.25 * (d < self.flat_m - 0.8)  # keep the terrain clearly below the asphalt
         return self.road_z(x) + blend * (raw - self.road_z(x)) - ditch * (d > self.flat_m) - under_road
+
+
+
+# What a recipe's ``[scene] params`` may set, with units and ranges (type: the default's; see SceneParam).
+PARAMS: dict[str, SceneParam] = {
+    "length_m": SceneParam("m", 20.0, 5000.0),
+    "width_m": SceneParam("m", 10.0, 2000.0),
+    "ground_resolution_m": SceneParam("m", 0.1, 10.0),
+    "ground_noise_m": SceneParam("m", 0.0, 1.0),
+    "terrain_relief_m": SceneParam("m", 0.0, 50.0),
+    "road_width_m": SceneParam("m", 2.0, 50.0),
+    "shoulder_m": SceneParam("m", 0.0, 20.0),
+    "road_curve_m": SceneParam("m", 0.0, 100.0),
+    "tree_spacing_m": SceneParam("m", 1.0, 100.0),
+    "tree_clearance_m": SceneParam("m", 0.0, 50.0),
+    "conifer_fraction": SceneParam("1", 0.0, 1.0),
+    "tree_height_m": SceneParam("m", 1.0, 60.0),
+    "crown_base_frac": SceneParam("1", 0.0, 1.0),
+    "leaves_per_tree": SceneParam("count", 0, 20000),
+    "leaf_size_m": SceneParam("m", 0.01, 5.0),
+    "sapling_spacing_m": SceneParam("m", 1.0, 200.0),
+    "sapling_height_m": SceneParam("m", 0.2, 20.0),
+    "bush_spacing_m": SceneParam("m", 1.0, 200.0),
+    "edge_bush_spacing_m": SceneParam("m", 1.0, 200.0),
+    "bush_radius_m": SceneParam("m", 0.05, 10.0),
+    "rock_spacing_m": SceneParam("m", 1.0, 500.0),
+    "rock_size_m": SceneParam("m", 0.05, 10.0),
+    "n_logs": SceneParam("count", 0, 1000),
+    "clearance_height_m": SceneParam("m", 1.0, 50.0),
+}
 
 
 def make_forest(

@@ -28,6 +28,7 @@ __all__ = ["ModelNetError", "load_off", "normalize", "ModelNet40", "SPLITS", "BE
 
 SPLITS: tuple[str, ...] = ("train", "test")  # ModelNet40's own folders
 BENCHMARK_SPLITS: dict[str, str] = {"train": "train", "val": "train", "test": "test"}  # voxbench split -> folder
+AREA_EPS = 1e-12  # a face smaller than this share of the mesh's extent squared has no area (collinear vertices)
 DEFAULT_VAL_FRACTION = 0.1  # share of each class's train/ meshes held out for voxbench's val split
 
 
@@ -64,7 +65,8 @@ def load_off(path) -> trimesh.Trimesh:
     path: str or Path of a ``.off`` file.
     Returns a trimesh.Trimesh (not processed: vertices in file order, polygons fan-triangulated in
     file order), vertices (V, 3) float64 in the file's units and frame.
-    Raises :class:`ModelNetError` naming the file for any malformed content.
+    Raises :class:`ModelNetError` naming the file for any malformed content, and for a mesh whose
+    every face is degenerate (zero area: nothing to sample or ray cast).
     """
     path = Path(path)
     try:
@@ -93,6 +95,11 @@ def load_off(path) -> trimesh.Trimesh:
         )
     vertices = _parse_vertices(path, body[:nv])
     faces = _parse_faces(path, body[nv : nv + nf], nv)
+    tri = vertices[faces]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if not area.max() > AREA_EPS * max(1.0, float(np.ptp(vertices, axis=0).max())) ** 2:
+        raise ModelNetError(f"{path}: every one of its {len(faces)} faces is degenerate (zero area: collinear or "
+                            "repeated vertices); the mesh has no surface to sample or ray cast")
     return g.mesh(vertices, faces)
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import trimesh
 
 from . import _geometry as g
-from .base import Scene, SceneBuilder
+from .base import Scene, SceneBuilder, SceneParam
 from .city import place
 from .forest import Terrain, bush, conifer_tree, deciduous_tree
 from .objects import make_car, make_person
@@ -174,6 +174,35 @@ def _lot_pose(path: np.ndarray, tangent: np.ndarray, normal: np.ndarray, i: int,
     p = path[i] + side * offset * normal[i]
     yaw = np.arctan2(tangent[i, 1], tangent[i, 0]) + (0.0 if side > 0 else np.pi)
     return float(p[0]), float(p[1]), float(yaw)
+
+
+
+# What a recipe's ``[scene] params`` may set, with units and ranges (type: the default's; see SceneParam).
+PARAMS: dict[str, SceneParam] = {
+    "length_m": SceneParam("m", 20.0, 5000.0),
+    "lot_depth_m": SceneParam("m", 5.0, 200.0),
+    "lot_width_m": SceneParam("m", 5.0, 200.0),
+    "road_width_m": SceneParam("m", 2.0, 50.0),
+    "verge_m": SceneParam("m", 0.0, 20.0),
+    "sidewalk_width_m": SceneParam("m", 0.0, 20.0),
+    "road_curve_m": SceneParam("m", 0.0, 100.0),
+    "terrain_relief_m": SceneParam("m", 0.0, 50.0),
+    "ground_resolution_m": SceneParam("m", 0.1, 10.0),
+    "lawn_noise_m": SceneParam("m", 0.0, 1.0),
+    "house_setback_m": SceneParam("m", 0.0, 100.0),
+    "trees_per_lot": SceneParam("count", 0, 50),
+    "ornamental_tree_prob": SceneParam("1", 0.0, 1.0),
+    "street_tree_spacing_m": SceneParam("m", 1.0, 500.0),
+    "conifer_fraction": SceneParam("1", 0.0, 1.0),
+    "hedge_prob": SceneParam("1", 0.0, 1.0),
+    "fence_prob": SceneParam("1", 0.0, 1.0),
+    "driveway_car_prob": SceneParam("1", 0.0, 1.0),
+    "street_parking_prob": SceneParam("1", 0.0, 1.0),
+    "n_moving_cars": SceneParam("count", 0, 1000),
+    "n_pedestrians": SceneParam("count", 0, 10000),
+    "actor_duration_s": SceneParam("s", 1.0, 3600.0),
+    "clearance_height_m": SceneParam("m", 1.0, 50.0),
+}
 
 
 def make_residential(
