@@ -20,6 +20,12 @@ Grid coordinates (``bounds_lo`` / ``bounds_hi``):
 
 Point counts: a voxel has *at least* ``min_points`` keyframe points (both grids).
 Covariances are sample covariances (``ddof=1``, as ``np.cov``), float64.
+
+Non-finite input, the same in both grids: ``fit`` (the keyframe) raises ``ValueError`` naming
+the first non-finite row; ``assign`` (another scan) puts a non-finite point in no voxel (-1);
+:func:`voxel_statistics` raises on a non-finite point assigned to a voxel. A voxel with fewer
+than two points has a NaN covariance (a sample covariance needs two), and its eigen axes are
+NaN: callers keep voxels of at least ``min_points`` (>= 3 in recipes) in both scans.
 """
 
 from __future__ import annotations
@@ -54,6 +60,16 @@ def _as_points(points, name: str = "points") -> np.ndarray:
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ValueError(f"{name}: expected shape (P, 3), got {np.shape(points)}")
     return arr
+
+
+def _require_finite(points: np.ndarray, rows=None, name: str = "points") -> None:
+    """ValueError naming the first non-finite row of ``points`` (among ``rows``, a bool mask, if given)."""
+    bad = ~np.isfinite(points).all(axis=1)
+    if rows is not None:
+        bad &= rows
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{name}: row {k} ({points[k].tolist()}) is not finite ({int(bad.sum())} such rows)")
 
 
 # --------------------------------------------------------------------------------------
@@ -379,12 +395,13 @@ class SphericalGrid:
         """Voxelise a keyframe scan.
 
         Args:
-            points: (P, 3) float, keyframe sensor frame (the sensor at the origin), m.
+            points: (P, 3) float, keyframe sensor frame (the sensor at the origin), m. Must be finite.
 
         Returns:
             :class:`Voxelization`; at most one voxel per spike, voxels ordered by spike.
         """
         points = _as_points(points)
+        _require_finite(points)  # as CartesianGrid.fit: a keyframe with NaN is refused, not silently thinned
         coords = self.to_grid_coords(points)
         spike, valid = self._spikes(coords)
         voxel_of = np.full(points.shape[0], -1, dtype=np.int64)
@@ -513,12 +530,15 @@ def voxel_statistics(points, voxel_of, n_voxels: int) -> VoxelStats:
         n_voxels: V.
 
     Returns:
-        :class:`VoxelStats` with float64 ``mean`` (V, 3) and ``cov`` (V, 3, 3).
+        :class:`VoxelStats` with float64 ``mean`` (V, 3) and ``cov`` (V, 3, 3): ``mean`` NaN for a
+        voxel without points, ``cov`` NaN for one with fewer than 2 (a one-point voxel has no
+        sample covariance). Raises ``ValueError`` naming the row of a non-finite point in a voxel.
     """
     points = _as_points(points)
     voxel_of = np.asarray(voxel_of)
     if voxel_of.shape != (points.shape[0],):
         raise ValueError(f"voxel_of: expected shape ({points.shape[0]},) to match points, got {voxel_of.shape}")
+    _require_finite(points, voxel_of >= 0)
     if not np.issubdtype(voxel_of.dtype, np.integer):
         raise ValueError(f"voxel_of: expected an integer array, got dtype {voxel_of.dtype}")
     n_voxels = int(n_voxels)

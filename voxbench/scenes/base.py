@@ -57,6 +57,29 @@ def make_pose(rotation: np.ndarray | None = None, translation=(0.0, 0.0, 0.0)) -
     return pose
 
 
+RIGID_TOL = 1e-6  # |R^T R - I| and |det R - 1| a rigid pose may have (float64 poses composed many times)
+
+
+def check_poses(poses: np.ndarray, name: str) -> None:
+    """ValueError naming ``name`` and the first bad pose unless every (4, 4) pose is finite and rigid.
+
+    Rigid: ``R^T R = I`` and ``det R = +1`` within :data:`RIGID_TOL`, last row ``[0, 0, 0, 1]``."""
+    P = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    bad = ~np.isfinite(P).all(axis=(1, 2))
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{name}[{k}] is not finite: {P[k].tolist()}")
+    R = P[:, :3, :3]
+    ortho = np.abs(np.einsum("kji,kjl->kil", R, R) - np.eye(3)).max(axis=(1, 2))
+    det = np.abs(np.linalg.det(R) - 1.0)
+    row = np.abs(P[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+    bad = (ortho > RIGID_TOL) | (det > RIGID_TOL) | (row > 0)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{name}[{k}] is not a rigid pose (|R^T R - I| = {ortho[k]:.3g}, det R = {np.linalg.det(R[k]):.6g}, "
+                         f"last row {P[k, 3].tolist()}); poses are 4x4 T_world_body with a rotation R")
+
+
 @dataclass(frozen=True)
 class SceneParam:
     """How a recipe may set one keyword of a scene generator (``[scene] params``): its unit and closed range.
@@ -76,8 +99,9 @@ class SceneParam:
 class Trajectory:
     """A rigid-body trajectory sampled at increasing times, interpolated in between.
 
-    times: (K,) float64 seconds, strictly increasing, K >= 1.
-    poses: (K, 4, 4) float64, ``T_world_body`` at each time.
+    times: (K,) float64 seconds, finite, strictly increasing, K >= 1.
+    poses: (K, 4, 4) float64, ``T_world_body`` at each time: finite and rigid (:func:`check_poses`);
+    anything else raises ``ValueError`` naming the pose.
     Positions are interpolated linearly, orientations by slerp; outside the sampled
     span the first or last pose is held.
     """
@@ -90,8 +114,11 @@ class Trajectory:
         self.poses = np.asarray(self.poses, dtype=np.float64).reshape(-1, 4, 4)
         if len(self.times) != len(self.poses) or len(self.times) == 0:
             raise ValueError(f"Trajectory needs as many poses as times, got {len(self.poses)} and {len(self.times)}")
+        if not np.isfinite(self.times).all():
+            raise ValueError(f"Trajectory times must be finite seconds, got {self.times[~np.isfinite(self.times)][:3].tolist()}")
         if np.any(np.diff(self.times) <= 0):
             raise ValueError("Trajectory times must be strictly increasing")
+        check_poses(self.poses, "Trajectory poses")
         self._slerp = Slerp(self.times, Rotation.from_matrix(self.poses[:, :3, :3])) if len(self.times) > 1 else None
 
     @classmethod
@@ -200,12 +227,24 @@ class SceneBuilder:
         self._next_instance += 1
         return iid
 
+    def _check_mesh(self, mesh, where: str) -> None:
+        """ValueError naming the builder, the call and the first non-finite vertex (a NaN or inf vertex
+        would drop its triangles from the ray cast without a word)."""
+        v = np.asarray(mesh.vertices, dtype=np.float64)
+        bad = ~np.isfinite(v).all(axis=1) if v.ndim == 2 else np.array([True])
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"SceneBuilder {self.name!r}: {where}: mesh vertex {k} is not finite ({v[k].tolist()}; "
+                             f"{int(bad.sum())} of {len(v)} vertices)")
+
     def add(self, mesh: trimesh.Trimesh, semantic: str | int, instance: int | None = None) -> int:
         """Add a static mesh (world frame) with one semantic class; returns its instance id.
 
         ``instance=None`` gives the part a fresh instance id; pass 0 for unlabelled stuff
         like terrain, or an id from :meth:`new_instance` to group parts into one object.
+        A mesh with a NaN or infinite vertex raises ``ValueError`` naming it.
         """
+        self._check_mesh(mesh, f"add(semantic={semantic!r})")
         sid = semantic if isinstance(semantic, int) else semantic_id(semantic)
         if instance is None:
             instance = self.new_instance()
@@ -219,6 +258,10 @@ class SceneBuilder:
 
     def add_actor(self, mesh: trimesh.Trimesh, trajectory: Trajectory, semantic: str | int, name: str = "") -> int:
         """Add a moving actor (mesh in its body frame); returns its instance id."""
+        self._check_mesh(mesh, f"add_actor(name={name!r})")
+        if not isinstance(trajectory, Trajectory):
+            raise TypeError(f"SceneBuilder {self.name!r}: add_actor(name={name!r}): trajectory must be a Trajectory, "
+                            f"got {type(trajectory).__name__}")
         sid = semantic if isinstance(semantic, int) else semantic_id(semantic)
         iid = self.new_instance()
         self._actors.append(Actor(mesh=mesh, trajectory=trajectory, instance_id=iid, semantic_id=sid, name=name))

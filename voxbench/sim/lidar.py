@@ -96,7 +96,8 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
     trajectory: ``T_world_sensor`` over time; column c fires at
         ``t0 + c / (columns_per_turn * rotation_hz)`` from the pose there (at ``t0`` for a
         ``global_shutter`` sensor).
-    t0: sweep start time, seconds. rng: the only source of randomness (noise, dropout).
+    t0: sweep start time, seconds (finite: NaN or inf raise ``ValueError``). rng: the only source of
+        randomness (noise, dropout).
     threads: worker threads (None = os.cpu_count()); the result does not depend on it.
     columns: ``(start, stop)``, fire only columns ``start <= c < stop`` (the others give no
         return); for a scan of an isolated object, only the columns that can see it
@@ -107,6 +108,8 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
         raise TypeError(f"simulate_scan: sensor must be a LidarModel, got {type(sensor).__name__}")
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"simulate_scan: rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if isinstance(t0, (bool, np.bool_)) or not isinstance(t0, (int, float, np.integer, np.floating)) or not np.isfinite(t0):
+        raise ValueError(f"simulate_scan: t0 must be a finite sweep start time in seconds, got {t0!r}")
     n_threads = resolve_threads(threads)
     caster = SceneRaycaster.for_scene(scene)
     n_lasers, n_cols, k = sensor.n_lasers, sensor.columns_per_turn, sensor.subrays
