@@ -284,15 +284,18 @@ def unexpected_error_line(exc: BaseException) -> str:
     """One line for an error no subcommand turned into a message: its type, its text and where it was raised.
 
     ``OSError`` keeps its file name and errno text (``disk full``, ``permission denied``);
-    others read ``<Type>: <message> (in <module>.<function>)``, the innermost voxbench frame.
+    others read ``<Type>: <message> (in <module>.<function>)``: the innermost frame of voxbench
+    or of a plug-in (not of numpy or the standard library), else the innermost frame.
     """
     import traceback
 
     where = ""
-    frames = [f for f in traceback.extract_tb(exc.__traceback__) if "voxbench" in f.filename]
-    if frames:
-        module = Path(frames[-1].filename).with_suffix("").name
-        where = f" (in {module}.{frames[-1].name})"
+    frames = traceback.extract_tb(exc.__traceback__)
+    ours = [f for f in frames if "site-packages" not in f.filename and not f.filename.startswith((sys.prefix, sys.base_prefix))
+            and not (f.filename == __file__ and f.name == "main")]
+    frame = (ours or frames or [None])[-1]
+    if frame is not None:
+        where = f" (in {Path(frame.filename).with_suffix('').name}.{frame.name})"
     text = str(exc) or repr(exc)
     if isinstance(exc, OSError) and exc.filename is not None and str(exc.filename) not in text:
         text = f"{exc.filename}: {text}"
