@@ -6,7 +6,8 @@ analog of per-voxel RMS, an ROC table overall and per cause, a Table II analog o
 scan-level registration on the scene recipes' test scan pairs, regenerated and checked:
 D2D with voxel rejection beside the peer methods, and the static control's NEES;
 :mod:`voxbench.scan_table`), ``results.csv``, ``scan_table.csv`` and PNG plots. Submitted
-predictions in ``leaderboard/submissions/<name>/`` are re-scored, never trusted.
+predictions in ``leaderboard/submissions/<name>/`` are re-scored, never trusted; a submission
+that cannot be scored is listed with its reason in the README and ``rejected_submissions.csv``.
 """
 
 from __future__ import annotations
@@ -796,6 +797,12 @@ def rescore_submissions(root: Path, datasets: dict[str, Path]) -> tuple[list[dic
     return accepted, rejected
 
 
+def rejected_frame(rejected: list[str]) -> pd.DataFrame:
+    """The rejected submissions as rows (``submission``: the folder, ``reason``): ``rejected_submissions.csv``."""
+    rows = [dict(zip(("submission", "reason"), (r.split(": ", 1) + [""])[:2])) for r in rejected]
+    return pd.DataFrame(rows, columns=["submission", "reason"])
+
+
 # --------------------------------------------------------------------------------------
 # the run
 # --------------------------------------------------------------------------------------
@@ -868,6 +875,7 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
         pd.concat([sr.frames for sr in scan_results], ignore_index=True).to_csv(out / "scan_table.csv", index=False)
     submissions, rejected = rescore_submissions(out / "submissions", paths)
     results_frame(results, submissions, scan_results).to_csv(out / "results.csv", index=False)
+    rejected_frame(rejected).to_csv(out / "rejected_submissions.csv", index=False)
     groups = [r.by_cause.assign(dataset=r.name) for r in results if r.by_cause is not None]
     if groups:
         pd.concat(groups, ignore_index=True).to_csv(out / "by_group.csv", index=False)

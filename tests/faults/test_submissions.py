@@ -12,7 +12,8 @@ import pytest
 
 from voxbench.data import open_dataset
 from voxbench.leaderboard import (
-    SubmissionError, evaluate_submission, read_submission_arrays, rescore_submission, rescore_submissions,
+    SubmissionError, evaluate_submission, read_submission_arrays, rejected_frame, rescore_submission,
+    rescore_submissions,
 )
 
 BASELINES = Path(__file__).resolve().parents[2] / "baselines"
@@ -85,6 +86,8 @@ def test_every_malformed_submission_is_rejected_with_its_reason_and_the_good_one
         assert why in reasons[name], (name, reasons[name])
     assert "shape (1000000000, 3)" in reasons["bomb"] and "the split has 12 tasks" in reasons["bomb"]
     assert "predictions.npz unreadable" in reasons["not-zip"]
+    table = rejected_frame(rejected)
+    assert sorted(table["submission"]) == sorted(reasons) and all(table["reason"].str.len() > 0)
 
 
 def test_an_npz_that_would_decompress_to_a_huge_array_is_refused_by_its_header(tmp_path):
