@@ -20,7 +20,7 @@ from voxbench.leaderboard import SubmissionError, parse_submission_record, read_
 from voxbench.recipes import RecipeError, parse_recipe, scene_params
 from voxbench.scenes.modelnet import ModelNetError, load_off
 
-BOUNDED = settings(max_examples=60, deadline=2000, derandomize=True,
+BOUNDED = settings(max_examples=60, deadline=2000, derandomize=True, database=None,
                    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 

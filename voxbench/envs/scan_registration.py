@@ -74,8 +74,6 @@ def solve_frame(voxels: dict, keep: np.ndarray) -> np.ndarray:
     preliminary solve on all voxels, then the kept voxels re-solved from it (the paper's
     Experiment II). A frame without voxels gives the identity.
     """
-    from voxbench.registration import ScanVoxels, solve_scan
-
     return frame_solution(voxels, keep)[0]
 
 
