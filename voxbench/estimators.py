@@ -358,7 +358,7 @@ def _import_folder(folder: Path, spec: str):
     sys.modules[name] = module
     try:
         module_spec.loader.exec_module(module)
-    except Exception as e:
+    except (Exception, SystemExit) as e:  # a plug-in's sys.exit() is a load error
         del sys.modules[name]
         raise EstimatorLoadError(f"estimator spec {spec!r}: importing {file} failed: {type(e).__name__}: {e}") from e
     return module
@@ -386,7 +386,7 @@ def _load_folder(path: Path, spec: str, config: dict, identity: DatasetIdentity 
             est = module.make_estimator(**settings)
         except EstimatorLoadError:
             raise
-        except Exception as e:
+        except (Exception, SystemExit) as e:  # a plug-in's sys.exit() is a load error
             raise EstimatorLoadError(
                 f"estimator spec {spec!r}: make_estimator({', '.join(sorted(settings))}) failed: {type(e).__name__}: {e}"
             ) from e
@@ -411,7 +411,7 @@ def _resolve_object(obj: Any, spec: str, config: dict, identity: DatasetIdentity
             est = obj(**config)
         except EstimatorLoadError:
             raise
-        except Exception as e:
+        except (Exception, SystemExit) as e:  # a plug-in's sys.exit() is a load error
             raise EstimatorLoadError(f"estimator spec {spec!r}: calling {obj!r} failed: {type(e).__name__}: {e}") from e
         return _as_estimator(est, spec)
     raise EstimatorLoadError(f"estimator spec {spec!r}: {obj!r} is neither an estimator (name + predict) nor a class or factory")
@@ -423,7 +423,7 @@ def _load_attr(spec: str, config: dict, identity: DatasetIdentity | None = None)
         raise EstimatorLoadError(f"estimator spec {spec!r}: expected 'module:attr'")
     try:
         module = importlib.import_module(module_name)
-    except Exception as e:
+    except (Exception, SystemExit) as e:  # a plug-in's sys.exit() is a load error
         raise EstimatorLoadError(f"estimator spec {spec!r}: cannot import module {module_name!r}: {type(e).__name__}: {e}") from e
     obj: Any = module
     for part in attr.split("."):
@@ -447,7 +447,7 @@ def _load_entry_point(spec: str, config: dict, identity: DatasetIdentity | None 
         )
     try:
         obj = eps[spec].load()
-    except Exception as e:
+    except (Exception, SystemExit) as e:  # a plug-in's sys.exit() is a load error
         raise EstimatorLoadError(
             f"estimator spec {spec!r}: loading entry point {eps[spec].value!r} failed: {type(e).__name__}: {e}"
         ) from e

@@ -93,3 +93,13 @@ def test_evaluating_an_empty_split_says_the_split_is_empty(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "split test of dataset voxbench/faults-empty-v0 has no tasks" in err
     assert "Traceback (most recent call last)" not in err
+
+
+def test_an_estimator_that_exits_while_it_is_loaded_is_a_load_error(object_dataset, tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("VOXBENCH_DEBUG", raising=False)
+    folder = tmp_path / "exits_on_import"
+    folder.mkdir()
+    (folder / "estimator.py").write_text("import sys\nsys.exit(0)\n")
+    code = main(["evaluate", "--estimator", str(folder), "--data", str(object_dataset), "--out", str(tmp_path / "s")])
+    err = capsys.readouterr().err
+    assert code == 2 and f"importing {folder / 'estimator.py'} failed: SystemExit" in err
