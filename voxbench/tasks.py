@@ -253,6 +253,9 @@ def sample_surface(mesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, 
     """``n`` points uniformly on a mesh's surface -> ((n, 3) float64, (n,) int64 triangle ids)."""
     tri = np.asarray(mesh.triangles)
     area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if not (np.isfinite(area).all() and area.sum() > 0):
+        raise ValueError(f"sample_surface: the mesh has no surface to sample ({len(tri)} triangles, total area "
+                         f"{area.sum():g} m^2: collinear or repeated vertices, or non-finite ones)")
     face = rng.choice(len(tri), size=n, p=area / area.sum())
     u, v = rng.random(n), rng.random(n)
     flip = u + v > 1
@@ -866,11 +869,12 @@ def cut_voxels(recipe: Recipe, pair, rng: np.random.Generator) -> VoxelCut:
     # keep voxels with enough points in both scans
     keep = np.flatnonzero((s_ref.count >= recipe.grid.min_points) & (s_new.count >= recipe.grid.min_points))
     dropped = {"too_few_points": int(n_vox - len(keep))}
-    remap = np.full(n_vox, -1, dtype=np.int64)
+    if n_vox == 0:  # why a scan pair gives no candidate at all (counted once per pair; the reasons of an empty split)
+        reason = "keyframe_without_returns" if len(x_ref) == 0 else f"keyframe_without_a_voxel_of_{recipe.grid.min_points}_points"
+        dropped[reason] = 1
+    remap = np.full(n_vox + 1, -1, dtype=np.int64)  # the last slot: points in no voxel (also when there is none)
     remap[keep] = np.arange(len(keep))
-    v_ref, v_new = remap[np.maximum(vox.voxel_of, 0)], remap[np.maximum(vox_new, 0)]
-    v_ref[vox.voxel_of < 0] = -1
-    v_new[vox_new < 0] = -1
+    v_ref, v_new = remap[np.where(vox.voxel_of < 0, n_vox, vox.voxel_of)], remap[np.where(vox_new < 0, n_vox, vox_new)]
     if len(keep) == 0:
         return VoxelCut({}, keep, v_ref, v_new, dropped)
     eigvals, U = eigen_axes(s_ref.cov[keep])
