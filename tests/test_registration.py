@@ -212,7 +212,8 @@ def test_voxels_without_compact_axes_or_filters_keeping_nothing_do_not_break_the
     sol = solve_scan(vox, voxel_filter=lambda v, s: np.zeros(len(v), dtype=bool))
     assert np.allclose(sol.T, sol.preliminary_T)
     assert sol.dropped_directions.shape == (6, 6)
-    assert np.isfinite(sol.covariance).all()
+    assert not sol.converged and "kept 0 of 30 voxels" in sol.failure
+    assert np.isnan(sol.covariance).all() and np.isnan(sol.covariance_sandwich).all()
 
 
 def test_solver_covariance_is_consistent_nees_near_degrees_of_freedom():

@@ -372,7 +372,8 @@ def solve_scan(
     dropped_directions (6, k), preliminary_T, covariance_sandwich (6, 6) from the final solve's
     residuals, as in :func:`solve_scan_points`). A filter that keeps no voxel with a compact axis
     fails the solve: ``converged`` False, ``failure`` says so, ``T`` is the preliminary solution,
-    all six directions are dropped and the covariance is 0 (nothing was measured).
+    all six directions are dropped and the covariances are NaN (nothing was measured), as in
+    :func:`solve_scan_points`.
     """
     if len(voxels) == 0:
         raise ValueError("solve_scan: the frame has no voxels")
@@ -391,6 +392,7 @@ def solve_scan(
     failure = None
     if not (keep & voxels.L.any(axis=1)).any():  # nothing was left to solve with: a failure, not a convergence
         failure, conv = f"the voxel filter kept {int(keep.sum())} of {len(voxels)} voxels, none with a compact axis", False
+        cov, sandwich = np.full((6, 6), np.nan), np.full((6, 6), np.nan)
     return ScanSolution(T, cov, keep.copy(), it, dropped, preliminary.T, conv, covariance_sandwich=sandwich, failure=failure)
 
 
