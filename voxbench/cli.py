@@ -9,12 +9,35 @@ from pathlib import Path
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from voxbench.generate import generate
+    from voxbench.generate import GenerationInterrupted, MissingExtra, generate
 
-    summary = generate(args.recipe, args.output, workers=args.workers, resume=not args.no_resume,
-                       overwrite=args.overwrite, progress=not args.quiet)
+    try:
+        summary = generate(args.recipe, args.output, workers=args.workers, executor=args.executor,
+                           scheduler=args.scheduler, resume=not args.no_resume, overwrite=args.overwrite,
+                           progress=not args.quiet)
+    except GenerationInterrupted as exc:
+        print(f"voxbench generate: {exc}; to resume, run: {resume_command(args, exc.output)}", file=sys.stderr)
+        return 128 + exc.signal_number
+    except MissingExtra as exc:
+        print(f"voxbench generate: error: {exc}", file=sys.stderr)
+        return 2
     print(summary.format())
     return 0
+
+
+def resume_command(args: argparse.Namespace, output: Path) -> str:
+    """The ``voxbench generate`` command line that resumes an interrupted run of ``args`` into ``output``
+    (the same recipe, output, executor and workers; never ``--no-resume``)."""
+    import shlex
+
+    cmd = ["voxbench", "generate", args.recipe, "-o", str(output), "--workers", str(args.workers)]
+    if args.executor != "processes":
+        cmd += ["--executor", args.executor]
+    if args.scheduler:
+        cmd += ["--scheduler", args.scheduler]
+    if args.quiet:
+        cmd.append("-q")
+    return shlex.join(cmd)
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -181,7 +204,12 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("generate", help="generate a dataset from a recipe (generators/*.toml)")
     g.add_argument("recipe", help="recipe file, e.g. generators/forest-mini.toml")
     g.add_argument("-o", "--output", help="output .h5 (default: $VOXBENCH_DATA_DIR/<dataset id>.h5)")
-    g.add_argument("--workers", type=int, default=1, help="worker processes (the dataset is the same for any number)")
+    g.add_argument("--workers", type=_positive_int, default=1,
+                   help="worker processes (the dataset is the same for any number)")
+    g.add_argument("--executor", choices=["processes", "dask"], default="processes",
+                   help="processes: local worker processes; dask: tasks on a dask.distributed cluster (extra 'dask')")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="with --executor dask: the scheduler's address (default: a LocalCluster of --workers processes)")
     g.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     g.add_argument("--no-resume", action="store_true", help="ignore the shards of an interrupted run")
     g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

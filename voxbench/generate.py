@@ -1,19 +1,27 @@
-"""``voxbench generate``: build a dataset from a recipe, in shards, over worker processes.
+"""``voxbench generate``: build a dataset from a recipe, in shards, over worker processes or a Dask cluster.
 
 Shards are contiguous blocks of units. Each shard is built independently (from the
 recipe's seed and its own index) and written as it finishes; the writer orders them by
-index, so the dataset and its content hash do not depend on the number of workers. An
-interrupted run resumes from its last finished shard.
+index, so the dataset and its content hash do not depend on the number of workers or on
+the executor (``processes``: local worker processes; ``dask``: tasks of a dask.distributed
+cluster whose results are written here). An interrupted run resumes from its finished
+shards: SIGINT and SIGTERM keep them, cancel the rest and end the workers, which also die
+with their parent when it is killed. One run at a time writes an output (``<output>.lock``).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
+import sys
 import time
+import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -66,13 +74,278 @@ def build_shard(recipe: Recipe, split: str, units: range) -> Unit:
     return concatenate_units(built, recipe.dataset.points_per_voxel, recipe.dataset.family == "scene")
 
 
-def _worker_build(recipe_text: str, recipe_path: str, split: str, shard: int, units: range):
+def shard_group(recipe: Recipe, split: str, units: range):
+    """The key of the state a shard's worker reuses: (split, sequence) for a scene recipe (the
+    scene, its BVH and trajectory are built once per worker per sequence), None otherwise."""
+    if recipe.dataset.family != "scene":
+        return None
+    return split, units.start // recipe.scene.frames_per_sequence
+
+
+class ShardQueue:
+    """Hands out shards so that a worker keeps its sequence.
+
+    ``next_for(group)`` returns the next shard of ``group`` (the one the worker last built) while
+    that group has shards left; else the first shard of a group no worker has started; else the
+    last shard of the group with the most left (a worker steals from the end, where the owner
+    arrives last). Shards are (split, shard index, unit range); groups come from :func:`shard_group`.
+    """
+
+    def __init__(self, recipe: Recipe, todo: list[tuple[str, int, range]]):
+        self._groups: dict = {}
+        for item in todo:
+            self._groups.setdefault(shard_group(recipe, item[0], item[2]), []).append(item)
+        self._started: set = set()
+
+    def __len__(self) -> int:
+        return sum(len(v) for v in self._groups.values())
+
+    def next_for(self, group=None):
+        """(group, shard) for a worker whose last shard was of ``group``; (None, None) when empty."""
+        if self._groups.get(group):
+            return group, self._groups[group].pop(0)
+        fresh = [g for g, items in self._groups.items() if items and g not in self._started]
+        if fresh:
+            self._started.add(fresh[0])
+            return fresh[0], self._groups[fresh[0]].pop(0)
+        busy = max((g for g, items in self._groups.items() if items), key=lambda g: len(self._groups[g]), default=None)
+        if busy is None:
+            return None, None
+        return busy, self._groups[busy].pop()
+
+
+class GenerationInterrupted(Exception):
+    """A run stopped by SIGINT or SIGTERM. Its finished shards are kept in the staging file
+    ``staging`` and a run of the same recipe into the same output resumes from them."""
+
+    def __init__(self, message: str, signal_number: int, output: Path, staging: Path, shards_kept: int):
+        super().__init__(message)
+        self.signal_number = signal_number
+        self.output = output
+        self.staging = staging
+        self.shards_kept = shards_kept
+
+
+class OutputInUse(FileExistsError):
+    """Another run is generating into the same output (its lock file is held)."""
+
+
+class MissingExtra(ImportError):
+    """An executor needs an optional extra that is not installed."""
+
+
+class _Stop(BaseException):
+    """Raised in the main thread by the SIGINT/SIGTERM handler (a BaseException: no ``except Exception`` eats it)."""
+
+    def __init__(self, signal_number: int):
+        super().__init__(signal_number)
+        self.signal_number = signal_number
+
+
+@contextmanager
+def output_lock(output: Path):
+    """Hold ``<output>.lock`` (an exclusive ``flock``) for the run; raise :class:`OutputInUse` if held.
+
+    Taken before the staging file is opened or discarded, so a second run (``--no-resume``
+    included) never touches the first run's files. The lock dies with its process (kill -9
+    included); the file is removed on release. No-op where ``fcntl`` is missing (Windows).
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: HDF5's own file lock is the only guard
+        yield
+        return
+    lock_path = output.with_name(output.name + ".lock")
+    while True:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise OutputInUse(f"{output} is being generated by another run (pid {holder}, lock {lock_path}); "
+                              "wait for it to finish or stop it first") from None
+        try:  # a run that just finished may have unlinked the file between our open and flock
+            same = os.fstat(fd).st_ino == os.stat(lock_path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    try:
+        yield
+    finally:
+        lock_path.unlink(missing_ok=True)
+        os.close(fd)
+
+
+@contextmanager
+def _stop_on_signals(state: dict):
+    """SIGINT and SIGTERM raise :class:`_Stop` in the main thread, deferred while a shard is being
+    written (``state["writing"]``) so that no shard is left half-written. Main thread only."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        if state.get("writing") or state.get("stopping"):  # after the first signal: cleaning up
+            state["pending"] = signum
+        else:
+            state["stopping"] = True
+            raise _Stop(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """End this worker process when its parent dies (SIGTERM, kill -9): Linux's PR_SET_PDEATHSIG
+    where available, and a watchdog thread polling ``os.getppid()`` everywhere."""
+    import threading
+
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # 1: PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # pragma: no cover - no libc prctl: the watchdog remains
+            pass
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="voxbench-parent-watchdog", daemon=True).start()
+
+
+def _worker_init(parent_pid: int) -> None:
+    # Ctrl-C reaches the whole process group: the parent alone decides what to keep.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Workers use one thread each for ray casting: the processes already fill the cores.
     os.environ.setdefault("VOXBENCH_RAY_THREADS", "1")
+    _die_with_parent(parent_pid)
+
+
+def _worker_build(recipe_text: str, recipe_path: str, split: str, shard: int, units: range):
+    """Build one shard in a worker (a process of the pool or a Dask worker) -> (split, shard, Unit)."""
+    os.environ.setdefault("VOXBENCH_RAY_THREADS", "1")
+    recipe = _worker_recipe(recipe_text, recipe_path)
+    return split, shard, build_shard(recipe, split, units)
+
+
+@lru_cache(maxsize=2)
+def _worker_recipe(recipe_text: str, recipe_path: str) -> Recipe:
+    """The parsed recipe of a worker's shards (parsed once per worker)."""
     from voxbench.recipes import parse_recipe
 
-    recipe = parse_recipe(recipe_text, path=recipe_path)
-    return split, shard, build_shard(recipe, split, units)
+    return parse_recipe(recipe_text, path=recipe_path)
+
+
+def _run_serial(recipe: Recipe, todo: list, record) -> None:
+    for split, shard, units in todo:
+        record(split, shard, build_shard(recipe, split, units))
+
+
+def _run_processes(recipe: Recipe, todo: list, workers: int, record) -> None:
+    """One single-process pool per worker, two shards in flight each, fed by a :class:`ShardQueue`."""
+    ctx = mp.get_context("spawn")
+    queue = ShardQueue(recipe, todo)
+    pools = [ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
+             for _ in range(min(workers, len(todo)))]
+    group = {k: None for k in range(len(pools))}
+    pending: dict = {}
+
+    def feed(k: int) -> None:
+        g, item = queue.next_for(group[k])
+        if item is not None:
+            group[k] = g
+            pending[pools[k].submit(_worker_build, recipe.text, recipe.path, *item)] = k
+
+    try:
+        for _ in range(2):
+            for k in range(len(pools)):
+                feed(k)
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                k = pending.pop(fut)
+                record(*fut.result())
+                feed(k)
+    finally:
+        # interrupted or failed: the running shards are abandoned and their workers ended now
+        procs = [p for pool in pools for p in (getattr(pool, "_processes", None) or {}).values()] if pending else []
+        for pool in pools:
+            pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.kill()
+        for pool in pools:
+            pool.shutdown(wait=True)
+
+
+def _require_dask() -> None:
+    """Raise :class:`MissingExtra` naming the ``dask`` extra unless dask.distributed imports."""
+    try:
+        import dask.distributed  # noqa: F401
+    except ImportError as err:
+        raise MissingExtra(f"--executor dask needs the optional extra 'dask' (dask[distributed]): "
+                           f"pip install 'voxbench[dask]' ({err})") from None
+
+
+def _dask_client(scheduler: str | None, workers: int):
+    """A ``dask.distributed`` Client of ``scheduler`` (an address), or of a new LocalCluster of
+    ``workers`` processes with one thread each -> (client, cluster or None)."""
+    _require_dask()
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler), None
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def _run_dask(recipe: Recipe, todo: list, workers: int, scheduler: str | None, record) -> None:
+    """Every shard a task of a dask.distributed cluster; the results are written here as they arrive.
+
+    Scene shards of one sequence go to one worker (a loose restriction: any worker takes them if
+    that one is gone). A worker that dies mid-shard has its task rerun by the scheduler.
+    """
+    from dask.distributed import as_completed
+
+    client, cluster = _dask_client(scheduler, workers)
+    futures = []
+    try:
+        addresses = sorted(client.scheduler_info()["workers"])
+        owner: dict = {}
+        for split, shard, units in todo:
+            g, hint = shard_group(recipe, split, units), {}
+            if g is not None and addresses:
+                owner.setdefault(g, addresses[len(owner) % len(addresses)])
+                hint = {"workers": [owner[g]], "allow_other_workers": True}
+            futures.append(client.submit(_worker_build, recipe.text, recipe.path, split, shard, units, pure=False,
+                                         key=f"voxbench-shard-{split}-{shard}-{uuid.uuid4().hex[:8]}", **hint))
+        for fut in as_completed(futures):
+            record(*fut.result())
+            fut.release()
+    finally:
+        client.cancel(futures)
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+EXECUTORS = ("processes", "dask")
 
 
 def dataset_metadata(recipe: Recipe) -> dict:
@@ -108,48 +381,82 @@ def default_output(recipe: Recipe) -> Path:
 
 
 def generate(recipe: Recipe | str | Path, output: str | Path | None = None, *, workers: int = 1,
-             resume: bool = True, overwrite: bool = False, progress: bool = True) -> GenerateSummary:
+             executor: str = "processes", scheduler: str | None = None, resume: bool = True,
+             overwrite: bool = False, progress: bool = True) -> GenerateSummary:
     """Generate the dataset of ``recipe`` into ``output`` (default: the dataset directory).
 
-    workers: processes building shards (1: in this process). The result is identical for
-    any number of workers. resume: continue an interrupted run from its finished shards.
+    workers: processes building shards (``processes``: 1 builds in this process; ``dask``: the
+    size of the LocalCluster started when no ``scheduler`` is given). executor: ``"processes"``
+    or ``"dask"`` (needs the ``dask`` extra). scheduler: a dask.distributed scheduler address
+    (``tcp://host:8786``); its workers build the shards and send them back, this process writes
+    them. The result is identical for any executor and number of workers. resume: continue an
+    interrupted run from its finished shards (False discards them, once this run holds the lock).
+
+    Raises ValueError (bad ``workers``/``executor``, ``output`` a directory), FileExistsError
+    (``output`` exists without ``overwrite``), :class:`OutputInUse` (another run writes
+    ``output``), :class:`MissingExtra` (``dask`` not installed), all before any work, and
+    :class:`GenerationInterrupted` after SIGINT/SIGTERM (finished shards kept).
     """
     from voxbench.data import DatasetWriter
 
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be an integer of at least 1, got {workers!r}")
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if scheduler is not None and executor != "dask":
+        raise ValueError(f"a scheduler address ({scheduler!r}) needs executor='dask' (--executor dask)")
+    if executor == "dask":
+        _require_dask()
     if not isinstance(recipe, Recipe):
         recipe = load_recipe(recipe)
     output = Path(output) if output is not None else default_output(recipe)
+    if output.is_dir():
+        raise ValueError(f"output {output} is a directory; name the file to write, e.g. "
+                         f"{output / (recipe.dataset.name + '.h5')}")
     if output.exists() and not overwrite:
         raise FileExistsError(f"{output} exists; pass overwrite=True (--overwrite) to replace it")
     output.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    writer = DatasetWriter(output, dataset_metadata(recipe), resume=resume, overwrite=overwrite)
-    plan = shard_plan(recipe)
-    todo = [(s, i, u) for s, i, u in plan if i not in writer.done_shards(s)]
-    summary = GenerateSummary(output, recipe.dataset_id, "", shards_resumed=len(plan) - len(todo))
-    bar = tqdm(total=sum(len(u) for _, _, u in todo), unit="unit", desc=recipe.dataset.name, disable=not progress)
+    with output_lock(output):
+        writer = DatasetWriter(output, dataset_metadata(recipe), resume=resume, overwrite=overwrite)
+        plan = shard_plan(recipe)
+        todo = [(s, i, u) for s, i, u in plan if i not in writer.done_shards(s)]
+        sizes = {(s, i): len(u) for s, i, u in todo}
+        summary = GenerateSummary(output, recipe.dataset_id, "", shards_resumed=len(plan) - len(todo))
+        bar = tqdm(total=sum(sizes.values()), unit="unit", desc=recipe.dataset.name, disable=not progress)
+        state: dict = {"writing": False, "pending": None}
 
-    def record(split: str, shard: int, unit: Unit) -> None:
-        writer.write_shard(split, shard, unit.tasks, unit.frames, dropped=unit.dropped)
-        summary.shards_built += 1
+        def record(split: str, shard: int, unit: Unit) -> None:
+            state["writing"] = True  # a signal now waits for the shard to be on disk
+            try:
+                writer.write_shard(split, shard, unit.tasks, unit.frames, dropped=unit.dropped)
+            finally:
+                state["writing"] = False
+            summary.shards_built += 1
+            bar.update(sizes[(split, shard)])
+            if state["pending"] is not None:
+                state["stopping"] = True
+                raise _Stop(state["pending"])
 
-    try:
-        if workers <= 1:
-            for split, shard, units in todo:
-                record(split, shard, build_shard(recipe, split, units))
-                bar.update(len(units))
-        else:
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                pending = {pool.submit(_worker_build, recipe.text, recipe.path, s, i, u): len(u) for s, i, u in todo}
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        record(*fut.result())
-                        bar.update(pending.pop(fut))
-    finally:
-        bar.close()
-    summary.content_hash = writer.finalize()
+        try:
+            with _stop_on_signals(state):
+                try:
+                    if executor == "dask":
+                        _run_dask(recipe, todo, workers, scheduler, record)
+                    elif workers == 1:
+                        _run_serial(recipe, todo, record)
+                    else:
+                        _run_processes(recipe, todo, workers, record)
+                except (_Stop, KeyboardInterrupt) as stop:
+                    signum = getattr(stop, "signal_number", int(signal.SIGINT))
+                    kept = sum(len(writer.done_shards(s)) for s in recipe.split_sizes)
+                    raise GenerationInterrupted(
+                        f"interrupted by {signal.Signals(signum).name}: {kept} of {len(plan)} shards kept in "
+                        f"{writer.tmp_path}", signum, output, writer.tmp_path, kept) from None
+            summary.content_hash = writer.finalize()
+        finally:
+            bar.close()
+            writer.close()
     summary.seconds = time.perf_counter() - start
     from voxbench.data import open_dataset
 
