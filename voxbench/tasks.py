@@ -387,14 +387,42 @@ class ObjectScanPair:
         return scan.points_deskewed[self.on_object[which]] + self.sensor_velocity * scan.t0
 
 
-def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8):
+_GROUND_CASTERS: dict = {}
+
+
+def object_scene(ground, mesh, trajectory):
+    """The scene of an object task: ``ground`` (static, instance 0) and ``mesh`` moving along
+    ``trajectory`` (an actor: rays move into its frame, its mesh is never rebuilt).
+
+    The ground's ray caster comes from a per-process pool keyed by the ground's vertices and
+    faces (every task of a recipe has the same ground), so a task builds one BVH: its object's.
+    """
+    from voxbench.scenes.base import SceneBuilder
+    from voxbench.sim.raycast import RayCaster, SceneRaycaster
+
+    builder = SceneBuilder("object")
+    builder.add(ground, "ground", instance=0)
+    builder.add_actor(mesh, trajectory, "object", name="object")
+    scene = builder.build()
+    key = (np.asarray(scene.mesh.vertices).tobytes(), np.asarray(scene.mesh.faces).tobytes())
+    if key not in _GROUND_CASTERS:
+        if len(_GROUND_CASTERS) >= 4:
+            _GROUND_CASTERS.pop(next(iter(_GROUND_CASTERS)))
+        _GROUND_CASTERS[key] = RayCaster(scene.mesh)
+    scene.__dict__["_voxbench_raycaster"] = SceneRaycaster(scene, static=_GROUND_CASTERS[key])
+    return scene
+
+
+def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8, only_object: bool = False):
     """The scans of ``modelnet-lidar`` task ``index`` -> (ObjectScanPair or None, dropped, rng).
 
     Draws object, placement and motion from the unit's generator and retries (up to
     ``attempts``) while either scan has fewer than ``grid.min_points`` returns on the object.
     The returned generator continues the unit's stream (the task's point sampling uses it).
+    only_object: the scans keep only the returns on the object (``simulate_scan(only_actors=True)``:
+    the same returns, bit for bit, without the post-processing of the ground's).
     """
-    from voxbench.scenes.base import SceneBuilder, Trajectory
+    from voxbench.scenes.base import Trajectory
     from voxbench.sim.lidar import columns_facing, simulate_scan
 
     rng = unit_rng(recipe, split, index)
@@ -415,15 +443,13 @@ def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8):
         times = np.array([-1.0, m.dt_s + sweep + 1.0])
         obj_traj = Trajectory(times, [make_pose(translation=base + velocity * t) for t in times])
         sen_traj = Trajectory(times, [make_pose(translation=sensor_velocity * t) for t in times])
-        builder = SceneBuilder("object")
-        builder.add(ground_quad(-sensor.mount_height_m, 2 * m.max_distance_m + 10), "ground", instance=0)
-        builder.add_actor(mesh, obj_traj, "object", name="object")
-        scene = builder.build()
+        scene = object_scene(ground_quad(-sensor.mount_height_m, 2 * m.max_distance_m + 10), mesh, obj_traj)
         # fire only the columns that can see the object (at either scan, wherever it moves)
         reach = np.linalg.norm(np.asarray(mesh.vertices)[:, :2], axis=1).max() + np.linalg.norm(
             (velocity - sensor_velocity)[:2]) * (m.dt_s + 2 * sweep)
         window = columns_facing(sensor, azimuth, float(np.arcsin(reach / distance))) if reach < 0.95 * distance else None
-        scans = [simulate_scan(scene, sensor, sen_traj, t, rng, columns=window) for t in (0.0, m.dt_s)]
+        scans = [simulate_scan(scene, sensor, sen_traj, t, rng, columns=window, only_actors=only_object)
+                 for t in (0.0, m.dt_s)]
         on_obj = [s.actor >= 0 for s in scans]
         if min(int(o.sum()) for o in on_obj) < recipe.grid.min_points:
             dropped["too_few_points"] = dropped.get("too_few_points", 0) + 1
@@ -446,7 +472,7 @@ def build_lidar_object_unit(recipe: Recipe, split: str, index: int, attempts: in
     on it (:func:`body_smear`; 0 for a ``global_shutter`` sensor).
     """
     n = recipe.dataset.points_per_voxel
-    pair, dropped, rng = scan_object_pair(recipe, split, index, attempts)
+    pair, dropped, rng = scan_object_pair(recipe, split, index, attempts, only_object=True)
     if pair is None:
         return empty_unit(n, False, dropped)
     scans, on_obj = pair.scans, pair.on_object

@@ -88,7 +88,7 @@ CAST_SPLIT = 4
 
 def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: float,
                   rng: np.random.Generator, *, threads: int | None = None,
-                  columns: tuple[int, int] | None = None) -> Scan:
+                  columns: tuple[int, int] | None = None, only_actors: bool = False) -> Scan:
     """Simulate one sweep of ``sensor`` moving along ``trajectory`` through ``scene``, starting at ``t0``.
 
     scene: static mesh and actors (its ray caster is built once and cached on it).
@@ -101,6 +101,10 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
     columns: ``(start, stop)``, fire only columns ``start <= c < stop`` (the others give no
         return); for a scan of an isolated object, only the columns that can see it
         (:func:`columns_facing`). Default: the whole sweep.
+    only_actors: keep only the returns on moving actors (the Scan's P returns are those;
+        ``no_return`` still covers every beam). Each kept return is bit for bit the same return
+        of the full scan (the random draws are those of every beam), at a fraction of the work
+        when the static scene takes most returns (an object on the ground).
     Returns a :class:`Scan`.
     """
     if not isinstance(sensor, LidarModel):
@@ -159,7 +163,8 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
         c1 = min(c0 + block_cols, col_hi)
         tr = ColumnTrace.concatenate([t for (a, _), t in zip(chunks, traces) if c0 <= a < c1])
         brng = np.random.Generator(np.random.PCG64(int(seeds[b])))
-        cos_ray = tr.cos_incidence()
+        # only_actors without dropout: the static surfaces' incidence is never used
+        cos_ray = tr.actor_cos_incidence() if only_actors and not dropout else tr.cos_incidence()
         if k == 1:
             valid = tr.triangle >= 0
             if sensor.min_range_m > 0:
@@ -175,6 +180,10 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
                 keep = np.flatnonzero(dropout_keep(brng, r_true, cos_ray.take(ray, mode="clip")))
                 beam, ray, r_true = beam.take(keep), ray.take(keep), r_true.take(keep)
             no_return[c0:c1].reshape(-1)[beam] = False
+        n_valid, noise_at = len(beam), None
+        if only_actors:  # the returns on actors, and where each one's noise is among the block's draws
+            noise_at = np.zeros(0, np.int64) if tr.actor is None else np.flatnonzero(tr.actor.take(ray, mode="clip") >= 0)
+            beam, ray, r_true = beam.take(noise_at), ray.take(noise_at), r_true.take(noise_at)
         beam = beam + c0 * n_lasers  # global beam index, column-major (a new array: `ray` still indexes the block)
         return {
             "beam": beam,
@@ -184,6 +193,8 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
             "actor": None if tr.actor is None else tr.actor.take(ray, mode="clip"),
             "dirs": tr.directions.take(ray, axis=0, mode="clip") if k == 1 else None,
             "rng": brng,
+            "n_valid": n_valid,
+            "noise_at": noise_at,
         }
 
     traces = parallel_map(cast, chunks, n_threads)
@@ -218,7 +229,7 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
                 np.tan(tan, out=tan)
                 tan *= np.float32(sig_inc)
                 sigma += tan
-            np.multiply(sigma, _standard_normal(blk["rng"], len(sigma)), out=r_meas)
+            np.multiply(sigma, _standard_normal(blk["rng"], blk["n_valid"], at=blk["noise_at"]), out=r_meas)
             r_meas += r_true
         else:
             np.copyto(r_meas, r_true)
@@ -325,11 +336,27 @@ def _beam_tables(sensor: LidarModel) -> dict:
     return cache["sim_tables"]
 
 
-def _standard_normal(rng: np.random.Generator, n: int) -> np.ndarray:
+def _standard_normal(rng: np.random.Generator, n: int, at: np.ndarray | None = None) -> np.ndarray:
     """(n,) float32 standard normal samples by the Box-Muller transform (3x faster than
-    Generator.standard_normal in float32; |z| < 5.8 from float32 uniforms)."""
+    Generator.standard_normal in float32; |z| < 5.8 from float32 uniforms).
+
+    at: (A,) int64 indices in [0, n): return only those samples, (A,) float32, equal bit for bit
+    to ``_standard_normal(rng, n)[at]`` and drawing the same uniforms from ``rng``.
+    """
     h = (n + 1) // 2
     u = rng.random(2 * h, dtype=np.float32)
+    if at is not None:
+        first = at < h  # z[i] = cos(theta[i]) rad[i] for i < h, sin(theta[i - h]) rad[i - h] above
+        j = np.where(first, at, at - h)
+        rad = np.subtract(np.float32(1.0), u.take(j))
+        np.log(rad, out=rad)
+        rad *= np.float32(-2.0)
+        np.sqrt(rad, out=rad)
+        theta = u.take(j + h)
+        theta *= np.float32(2.0 * math.pi)
+        z = np.where(first, np.cos(theta), np.sin(theta))
+        z *= rad
+        return z
     rad = np.subtract(np.float32(1.0), u[:h])  # in (0, 1]
     np.log(rad, out=rad)
     rad *= np.float32(-2.0)

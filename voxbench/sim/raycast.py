@@ -277,6 +277,14 @@ class ColumnTrace:
             cos[rays] = c
         return cos
 
+    def actor_cos_incidence(self) -> np.ndarray:
+        """(n*R,) float32 like :meth:`cos_incidence` on the rays that hit an actor, 0 elsewhere
+        (the static mesh's incidence is not computed)."""
+        cos = np.zeros(len(self.distance), np.float32)
+        for rays, c in self._actor_rays:
+            cos[rays] = c
+        return cos
+
 
 class SceneRaycaster:
     """Traces a Scene: the static mesh in the world frame plus each actor in its body frame.
@@ -284,8 +292,9 @@ class SceneRaycaster:
     Build it once per scene with :meth:`for_scene` (cached on the scene object).
     """
 
-    def __init__(self, scene: Scene):
-        self.static = RayCaster(scene.mesh)
+    def __init__(self, scene: Scene, static: RayCaster | None = None):
+        # static: a caster already built over a mesh equal to scene.mesh (a per-worker pool's)
+        self.static = RayCaster(scene.mesh) if static is None else static
         self.triangle_semantic = np.asarray(scene.triangle_semantic, dtype=np.int16)
         self.triangle_instance = np.asarray(scene.triangle_instance, dtype=np.int32)
         self.actors = list(scene.actors)
