@@ -101,7 +101,16 @@ class Trajectory:
         """World-frame linear velocity (M, 3) m/s at times ``t`` (central differences)."""
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         h = 1e-3
-        return (self.pose_at(t + h)[:, :3, 3] - self.pose_at(t - h)[:, :3, 3]) / (2 * h)
+        return (self.positions_at(t + h) - self.positions_at(t - h)) / (2 * h)
+
+    def positions_at(self, t) -> np.ndarray:
+        """World positions (M, 3) float64 of the body origin at times ``t`` (M,) seconds: the
+        translations of :meth:`pose_at`, equal bit for bit, without interpolating orientations."""
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        if len(self.times) == 1:
+            return np.tile(self.poses[0, :3, 3], (len(t), 1))
+        tc = np.clip(t, self.times[0], self.times[-1])
+        return np.stack([np.interp(tc, self.times, self.poses[:, k, 3]) for k in range(3)], axis=1)
 
     @property
     def duration(self) -> float:
