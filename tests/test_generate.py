@@ -130,3 +130,25 @@ def test_lidar_object_dataset_is_the_same_with_one_and_two_workers(tmp_path):
     assert np.all(a["moving_share"] == 1.0)  # the object is the moving actor
     assert np.all((a["overlap"] >= 0) & (a["overlap"] <= 1))
     assert np.all(a["count_ref"] >= recipe.grid.min_points)
+
+
+def test_shard_queue_keeps_a_worker_on_its_sequence_and_steals_from_the_end():
+    import re
+
+    from voxbench.generate import ShardQueue, shard_group
+
+    text = (GENERATORS / "forest-mini.toml").read_text()
+    for key, value in (("train", 8), ("val", 0), ("test", 0), ("shard_size", 2), ("frames_per_sequence", 4)):
+        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+    recipe = parse_recipe(text, path="queue-forest.toml")
+    plan = shard_plan(recipe)  # shards 0, 1: sequence 0; shards 2, 3: sequence 1
+    assert [shard_group(recipe, s, u) for s, _, u in plan] == [("train", 0)] * 2 + [("train", 1)] * 2
+    q = ShardQueue(recipe, plan)
+    a, first = q.next_for(None)  # worker A starts sequence 0
+    b, second = q.next_for(None)  # worker B starts the untouched sequence 1
+    assert (a, first[1], b, second[1]) == (("train", 0), 0, ("train", 1), 2)
+    assert q.next_for(a)[1][1] == 1  # A keeps sequence 0
+    assert q.next_for(a)[1][1] == 3  # sequence 0 done, none untouched: A steals B's last shard
+    assert q.next_for(b) == (None, None) and len(q) == 0
+    objects = ShardQueue(small_uniform(), shard_plan(small_uniform()))  # no sequences: plan order
+    assert [objects.next_for(None)[1][1] for _ in range(len(objects))] == [0, 1, 2, 0]
