@@ -11,6 +11,7 @@ with their parent when it is killed. One run at a time writes an output (``<outp
 
 from __future__ import annotations
 
+import logging
 import multiprocessing as mp
 import os
 import signal
@@ -311,7 +312,8 @@ def _dask_client(scheduler: str | None, workers: int):
 
     if scheduler:
         return Client(scheduler), None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.ERROR)  # a cancelled shard is not a warning
     return Client(cluster), cluster
 
 
