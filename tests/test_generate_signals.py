@@ -175,3 +175,19 @@ def test_an_output_directory_and_a_negative_worker_count_are_refused_before_any_
             generate(rec, tmp_path / "y.h5", workers=bad, progress=False)
     with pytest.raises(ValueError, match="executor must be one of processes, dask"):
         generate(rec, tmp_path / "y.h5", executor="ray", progress=False)
+
+
+def test_a_worker_killed_mid_run_ends_the_run_with_one_message_and_keeps_the_finished_shards(tmp_path):
+    recipe, out = lidar_recipe(tmp_path), tmp_path / "out.h5"
+    proc, log = start(recipe, out, "--workers", "2")
+    workers = wait_for_progress(proc, log, 8)
+    victim = max(p for p in workers if "spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes().decode(errors="replace"))
+    os.kill(victim, signal.SIGKILL)
+    assert proc.wait(timeout=30) == 2
+    assert not wait_gone(workers), "workers outlived the run"
+    text = log.read_text()
+    assert "Traceback" not in text
+    lines = messages(log)
+    assert len(lines) == 1 and re.fullmatch(r"voxbench generate: error: a worker process ended while building a shard "
+                                            r"\(killed, or out of memory\?\); \d+ of 40 shards kept in .*out\.h5\.tmp: "
+                                            r"run the same command again to resume", lines[0]), lines

@@ -9,7 +9,7 @@ from pathlib import Path
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from voxbench.generate import GenerationInterrupted, MissingExtra, generate
+    from voxbench.generate import GenerationInterrupted, MissingExtra, WorkerDied, generate
 
     try:
         summary = generate(args.recipe, args.output, workers=args.workers, executor=args.executor,
@@ -18,7 +18,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     except GenerationInterrupted as exc:
         print(f"voxbench generate: {exc}; to resume, run: {resume_command(args, exc.output)}", file=sys.stderr)
         return 128 + exc.signal_number
-    except MissingExtra as exc:
+    except (MissingExtra, WorkerDied) as exc:
         print(f"voxbench generate: error: {exc}", file=sys.stderr)
         return 2
     print(summary.format())

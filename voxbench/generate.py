@@ -19,6 +19,7 @@ import sys
 import time
 import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -129,6 +130,10 @@ class GenerationInterrupted(Exception):
 
 class OutputInUse(FileExistsError):
     """Another run is generating into the same output (its lock file is held)."""
+
+
+class WorkerDied(RuntimeError):
+    """A worker process ended while building a shard (killed, out of memory); the finished shards are kept."""
 
 
 class MissingExtra(ImportError):
@@ -282,7 +287,11 @@ def _run_processes(recipe: Recipe, todo: list, workers: int, record) -> None:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
                 k = pending.pop(fut)
-                record(*fut.result())
+                try:
+                    result = fut.result()
+                except BrokenProcessPool:
+                    raise WorkerDied("a worker process ended while building a shard (killed, or out of memory?)") from None
+                record(*result)
                 feed(k)
     finally:
         # interrupted or failed: the running shards are abandoned and their workers ended now
@@ -449,6 +458,10 @@ def generate(recipe: Recipe | str | Path, output: str | Path | None = None, *, w
                         _run_serial(recipe, todo, record)
                     else:
                         _run_processes(recipe, todo, workers, record)
+                except WorkerDied as err:
+                    kept = sum(len(writer.done_shards(s)) for s in recipe.split_sizes)
+                    raise WorkerDied(f"{err}; {kept} of {len(plan)} shards kept in {writer.tmp_path}: run the same "
+                                     "command again to resume") from None
                 except (_Stop, KeyboardInterrupt) as stop:
                     signum = getattr(stop, "signal_number", int(signal.SIGINT))
                     kept = sum(len(writer.done_shards(s)) for s in recipe.split_sizes)
