@@ -152,3 +152,29 @@ def test_shard_queue_keeps_a_worker_on_its_sequence_and_steals_from_the_end():
     assert q.next_for(b) == (None, None) and len(q) == 0
     objects = ShardQueue(small_uniform(), shard_plan(small_uniform()))  # no sequences: plan order
     assert [objects.next_for(None)[1][1] for _ in range(len(objects))] == [0, 1, 2, 0]
+
+
+def test_lzf_compression_gives_the_same_content_hash(tmp_path):
+    recipe = small_uniform(train=8, test=0, shard=4)
+    gz = generate(recipe, tmp_path / "gz.h5", progress=False)
+    lzf = generate(recipe, tmp_path / "lzf.h5", progress=False, compression="lzf")
+    assert gz.content_hash == lzf.content_hash
+    with open_dataset(lzf.path, verify=True) as ds:
+        import h5py
+
+        with h5py.File(lzf.path, "r") as f:
+            filters = {d.compression for d in _datasets(f)}
+        assert filters == {"lzf"} and len(ds["train"].arrays(["bias_label"])["bias_label"]) == 8
+    with pytest.raises(ValueError, match="compression must be 'gzip' or 'lzf', got 'zstd'"):
+        generate(recipe, tmp_path / "z.h5", progress=False, compression="zstd")
+
+
+def _datasets(group):
+    import h5py
+
+    for item in group.values():
+        if isinstance(item, h5py.Dataset):
+            if item.chunks is not None:
+                yield item
+        else:
+            yield from _datasets(item)

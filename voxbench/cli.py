@@ -14,7 +14,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     try:
         summary = generate(args.recipe, args.output, workers=args.workers, executor=args.executor,
                            scheduler=args.scheduler, resume=not args.no_resume, overwrite=args.overwrite,
-                           progress=not args.quiet)
+                           progress=not args.quiet, compression=args.compression)
     except GenerationInterrupted as exc:
         print(f"voxbench generate: {exc}; to resume, run: {resume_command(args, exc.output)}", file=sys.stderr)
         return 128 + exc.signal_number
@@ -35,6 +35,8 @@ def resume_command(args: argparse.Namespace, output: Path) -> str:
         cmd += ["--executor", args.executor]
     if args.scheduler:
         cmd += ["--scheduler", args.scheduler]
+    if args.compression != "gzip":
+        cmd += ["--compression", args.compression]
     if args.quiet:
         cmd.append("-q")
     return shlex.join(cmd)
@@ -210,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="processes: local worker processes; dask: tasks on a dask.distributed cluster (extra 'dask')")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="with --executor dask: the scheduler's address (default: a LocalCluster of --workers processes)")
+    g.add_argument("--compression", choices=["gzip", "lzf"], default="gzip",
+                   help="of the final file: gzip (any HDF5 reader) or lzf (h5py; finalizing ~2x faster, ~10%% larger); "
+                        "the content hash is the same")
     g.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     g.add_argument("--no-resume", action="store_true", help="ignore the shards of an interrupted run")
     g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

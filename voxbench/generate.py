@@ -393,7 +393,7 @@ def default_output(recipe: Recipe) -> Path:
 
 def generate(recipe: Recipe | str | Path, output: str | Path | None = None, *, workers: int = 1,
              executor: str = "processes", scheduler: str | None = None, resume: bool = True,
-             overwrite: bool = False, progress: bool = True) -> GenerateSummary:
+             overwrite: bool = False, progress: bool = True, compression: str = "gzip") -> GenerateSummary:
     """Generate the dataset of ``recipe`` into ``output`` (default: the dataset directory).
 
     workers: processes building shards (``processes``: 1 builds in this process; ``dask``: the
@@ -402,6 +402,8 @@ def generate(recipe: Recipe | str | Path, output: str | Path | None = None, *, w
     (``tcp://host:8786``); its workers build the shards and send them back, this process writes
     them. The result is identical for any executor and number of workers. resume: continue an
     interrupted run from its finished shards (False discards them, once this run holds the lock).
+    compression: of the final file, ``"gzip"`` (level 4, readable by any HDF5 tool) or ``"lzf"``
+    (h5py's filter: finalizing about 2x faster, files about 10% larger); the content hash is the same.
 
     Raises ValueError (bad ``workers``/``executor``, ``output`` a directory), FileExistsError
     (``output`` exists without ``overwrite``), :class:`OutputInUse` (another run writes
@@ -414,6 +416,8 @@ def generate(recipe: Recipe | str | Path, output: str | Path | None = None, *, w
         raise ValueError(f"workers must be an integer of at least 1, got {workers!r}")
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if compression not in ("gzip", "lzf"):
+        raise ValueError(f"compression must be 'gzip' or 'lzf', got {compression!r}")
     if scheduler is not None and executor != "dask":
         raise ValueError(f"a scheduler address ({scheduler!r}) needs executor='dask' (--executor dask)")
     if executor == "dask":
@@ -429,7 +433,7 @@ def generate(recipe: Recipe | str | Path, output: str | Path | None = None, *, w
     output.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     with output_lock(output):
-        writer = DatasetWriter(output, dataset_metadata(recipe), resume=resume, overwrite=overwrite)
+        writer = DatasetWriter(output, dataset_metadata(recipe), resume=resume, overwrite=overwrite, compression=compression)
         plan = shard_plan(recipe)
         todo = [(s, i, u) for s, i, u in plan if i not in writer.done_shards(s)]
         sizes = {(s, i): len(u) for s, i, u in todo}
