@@ -1,10 +1,22 @@
-"""Dataset generation throughput: modelnet40-lidar tasks/s and forest scan pairs/s, 1 and 2 workers.
+"""Dataset generation throughput against the issue's targets, each beside its baseline in the same run.
 
-Also the share of the time spent in ray casting (Embree), measured with cProfile in a
-single-process run: ray casting should dominate; where voxel or task code costs more
-than the rays, that code is the thing to make faster.
+Figures (issue 13's table):
+- ``modelnet40-lidar`` object tasks/s on 2 workers from cold (a full ``generate`` run, writing and
+  the content hash included), beside the ray-bound limit measured in the same run (2 / the seconds
+  one thread spends in Embree per task) and the per-task path this release replaced, in the same
+  process: scans with every return post-processed and a ground BVH built per task
+  (``scan_object_pair(only_object=False)``), against the object-only scans (``only_object=True``);
+- ``forest`` scan pairs/s on 2 workers from cold over the full recipe's train split (two 194-pair
+  sequences, 10-pair shards; each worker keeps its sequence), beside the same run through one pool
+  fed in plan order (the executor before, where both workers build both scenes) with ``--forest-baseline``;
+- the share of the steady-state time (one thread, cProfile) spent in ray casting: Embree alone
+  (``RayCaster.run``) and with the ray set-up around it (``trace_columns``, ``cast``);
+- the time a 100k-training-task ``modelnet40-lidar`` generation (109k tasks with val and test) takes
+  at the measured 2-worker rate.
 
-    python benchmarks/bench_generate.py [--lidar-tasks 200] [--forest-pairs 8]
+Each target gets a ``met`` / ``not met`` line. The machine may be shared: compare the ratios.
+
+    python benchmarks/bench_generate.py [--lidar-tasks 2000] [--forest-pairs 388] [--forest-baseline] [--lzf]
 """
 
 from __future__ import annotations
@@ -21,6 +33,7 @@ from voxbench.generate import build_shard, generate
 from voxbench.recipes import parse_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
+TARGETS = {"lidar_tasks_per_s": 400.0, "forest_pairs_per_s": 12.0, "ray_share": 0.60}
 
 
 def _recipe(name: str, train: int, shard: int, frames_per_sequence: int | None = None):
@@ -46,55 +59,145 @@ def _cold() -> None:
 
     tasks._SCENE_CACHE.clear()
     tasks._SCAN_CACHE.clear()
+    tasks._GROUND_CASTERS.clear()
 
 
-def raycast_share(recipe) -> tuple[float, float]:
-    """(seconds per unit, share of them in ray casting) in steady state: one thread (cProfile
-    sees only the calling thread), after a first unit that builds the scene."""
+def raycast_share(recipe, units: range) -> tuple[float, float, float]:
+    """(seconds per unit, share in Embree, share in ray casting with its set-up) in steady state: one
+    thread (cProfile sees only the calling thread), after a first unit that builds the scene."""
     os.environ["VOXBENCH_RAY_THREADS"] = "1"
     _cold()
-    build_shard(recipe, "train", range(1))
+    build_shard(recipe, "train", range(units.start, units.start + 1))
     prof = cProfile.Profile()
     t = time.perf_counter()
     prof.enable()
-    build_shard(recipe, "train", range(1, recipe.splits.train))
+    build_shard(recipe, "train", range(units.start + 1, units.stop))
     prof.disable()
     total = time.perf_counter() - t
     del os.environ["VOXBENCH_RAY_THREADS"]
-    stats = pstats.Stats(prof)
+    stats = pstats.Stats(prof).stats
+    raycast = os.path.join("sim", "raycast.py")
+    embree = sum(v[2] for k, v in stats.items() if k[0].endswith(raycast) and k[2] == "run")
     # the tracing entry points of the ray caster (Embree and the ray set-up around it)
-    cast = sum(v[3] for k, v in stats.stats.items()
-               if k[0].endswith(os.path.join("sim", "raycast.py")) and k[2] in ("cast", "trace_columns"))
-    return total / (recipe.splits.train - 1), cast / total
+    cast = sum(v[3] for k, v in stats.items() if k[0].endswith(raycast) and k[2] in ("cast", "trace_columns"))
+    return total / (len(units) - 1), embree / total, cast / total
 
 
-def throughput(recipe, workers: int) -> float:
+def object_paths(recipe, n: int, repeats: int = 3) -> tuple[float, float]:
+    """(seconds per task of the object-only scans, of the full scans with a ground BVH per task), one
+    thread, steady state, best of ``repeats`` interleaved: the scans of ``n`` tasks each."""
+    from voxbench import tasks
+    from voxbench.scenes.base import SceneBuilder
+
+    def rebuilt_scene(ground, mesh, trajectory):  # the scene as it was built before: every BVH per task
+        builder = SceneBuilder("object")
+        builder.add(ground, "ground", instance=0)
+        builder.add_actor(mesh, trajectory, "object", name="object")
+        return builder.build()
+
+    os.environ["VOXBENCH_RAY_THREADS"] = "1"
+    pooled = tasks.object_scene
+    best = {True: float("inf"), False: float("inf")}
+    try:
+        for _ in range(repeats):
+            for only in (True, False):
+                tasks.object_scene = pooled if only else rebuilt_scene
+                t = time.perf_counter()
+                for i in range(n):
+                    tasks.scan_object_pair(recipe, "train", i, only_object=only)
+                best[only] = min(best[only], (time.perf_counter() - t) / n)
+    finally:
+        tasks.object_scene = pooled
+        del os.environ["VOXBENCH_RAY_THREADS"]
+    return best[True], best[False]
+
+
+def throughput(recipe, workers: int, compression: str = "gzip") -> float:
     """Units per second of a full `generate` run from cold (scene builds and writing included)."""
     _cold()
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        generate(recipe, Path(tmp) / "bench.h5", workers=workers, progress=False)
+        generate(recipe, Path(tmp) / "bench.h5", workers=workers, progress=False, compression=compression)
         return recipe.splits.train / (time.perf_counter() - t)
+
+
+def throughput_plan_order(recipe, workers: int) -> float:
+    """Units per second of the executor before: one pool of ``workers`` fed every shard in plan order."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from voxbench.data import DatasetWriter
+    from voxbench.generate import _worker_build, _worker_init, dataset_metadata, shard_plan
+
+    _cold()
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        writer = DatasetWriter(Path(tmp) / "bench.h5", dataset_metadata(recipe))
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                                 initargs=(os.getpid(),)) as pool:
+            futures = [pool.submit(_worker_build, recipe.text, recipe.path, s, i, u) for s, i, u in shard_plan(recipe)]
+            for fut in as_completed(futures):
+                split, shard, unit = fut.result()
+                writer.write_shard(split, shard, unit.tasks, unit.frames, dropped=unit.dropped)
+        writer.finalize()
+        return recipe.splits.train / (time.perf_counter() - t)
+
+
+def verdict(value: float, target: float) -> str:
+    return "met" if value >= target else "not met"
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--lidar-tasks", type=int, default=200)
-    p.add_argument("--forest-pairs", type=int, default=8)
+    p.add_argument("--lidar-tasks", type=int, default=2000, help="object tasks of the 2-worker run (500-task shards)")
+    p.add_argument("--forest-pairs", type=int, default=388, help="forest train pairs (194 per sequence; 10-pair shards)")
+    p.add_argument("--forest-baseline", action="store_true", help="also run the forest through the plan-order executor")
+    p.add_argument("--lzf", action="store_true", help="also time the 2-worker runs with --compression lzf")
+    p.add_argument("--steady-units", type=int, default=41, help="units of the one-thread steady-state profile")
     args = p.parse_args()
-    lidar = _recipe("modelnet40-lidar", args.lidar_tasks, max(1, args.lidar_tasks // 4))
-    # one sequence split into 2 shards, so that 2 workers share it
-    forest = _recipe("forest", args.forest_pairs, max(1, args.forest_pairs // 2), frames_per_sequence=args.forest_pairs)
-    rows = []
-    for name, recipe, unit in (("modelnet40-lidar", lidar, "tasks"), ("forest", forest, "scan pairs")):
-        seconds, share = raycast_share(recipe)
-        one = throughput(recipe, 1)
-        two = throughput(recipe, 2)
-        rows.append((name, unit, 1 / seconds, one, two, two / one, share))
-    print(f"{'dataset':<18} {'unit':<11} {'warm 1 thread/s':>16} {'1 worker/s':>11} {'2 workers/s':>12} {'speed-up':>9} "
-          f"{'ray casting (warm)':>19}")
-    for name, unit, warm, one, two, ratio, share in rows:
-        print(f"{name:<18} {unit:<11} {warm:>16.2f} {one:>11.2f} {two:>12.2f} {ratio:>8.2f}x {100 * share:>18.0f}%")
+    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
+    lidar = _recipe("modelnet40-lidar", args.lidar_tasks, min(500, max(1, args.lidar_tasks // 4)))
+    forest = _recipe("forest", args.forest_pairs, 10)
+
+    only, full = object_paths(lidar, 40)
+    l_sec, l_embree, l_cast = raycast_share(lidar, range(0, 4 * args.steady_units))
+    l_two = throughput(lidar, 2)
+    f_sec, f_embree, f_cast = raycast_share(forest, range(0, min(args.steady_units, args.forest_pairs)))
+    f_two = throughput(forest, 2)
+    f_plan = throughput_plan_order(forest, 2) if args.forest_baseline else None
+    l_lzf, f_lzf = (throughput(lidar, 2, "lzf"), throughput(forest, 2, "lzf")) if args.lzf else (None, None)
+    ray_bound = 2 / (l_sec * l_embree)
+
+    print("\nmodelnet40-lidar object tasks")
+    print(f"  scans of one task, 1 thread: {1e3 * full:.1f} ms before (every return, ground BVH per task) -> "
+          f"{1e3 * only:.1f} ms now (object returns only, pooled ground): {full / only:.2f}x")
+    print(f"  steady state, 1 thread: {1 / l_sec:.1f} tasks/s; Embree {100 * l_embree:.0f}% of the time, ray casting "
+          f"with its set-up {100 * l_cast:.0f}%")
+    print(f"  2 workers from cold: {l_two:.1f} tasks/s; ray-bound limit here (2 / Embree time per task): "
+          f"{ray_bound:.0f} tasks/s ({l_two / ray_bound:.0%} of it)")
+    if l_lzf:
+        print(f"  2 workers from cold, --compression lzf: {l_lzf:.1f} tasks/s ({l_lzf / l_two:.2f}x gzip)")
+    total = 109_000
+    print(f"  a 100k-training-task generation (109k tasks): {total / l_two / 60:.1f} min at this rate "
+          f"({total / ray_bound / 60:.1f} min ray-bound)")
+    print("\nforest scan pairs")
+    print(f"  steady state, 1 thread: {1 / f_sec:.2f} pairs/s; Embree {100 * f_embree:.0f}% of the time, ray casting "
+          f"with its set-up {100 * f_cast:.0f}%")
+    base = f"; plan-order executor (before) {f_plan:.2f} pairs/s: {f_two / f_plan:.2f}x" if f_plan else ""
+    print(f"  2 workers from cold, {args.forest_pairs} pairs in {-(-args.forest_pairs // 194)} sequences: "
+          f"{f_two:.2f} pairs/s{base}")
+    if f_lzf:
+        print(f"  2 workers from cold, --compression lzf: {f_lzf:.2f} pairs/s ({f_lzf / f_two:.2f}x gzip)")
+    print("\ntargets (issue 13)")
+    print(f"  object tasks/s, 2 workers, cold >= {TARGETS['lidar_tasks_per_s']:.0f}: {l_two:.1f} -> "
+          f"{verdict(l_two, TARGETS['lidar_tasks_per_s'])}")
+    print(f"  forest pairs/s, 2 workers, full recipe >= {TARGETS['forest_pairs_per_s']:.0f}: {f_two:.2f} -> "
+          f"{verdict(f_two, TARGETS['forest_pairs_per_s'])}")
+    for name, share in (("modelnet40-lidar", l_cast), ("forest", f_cast)):
+        print(f"  share of generation time in ray casting >= {100 * TARGETS['ray_share']:.0f}% ({name}): "
+              f"{100 * share:.0f}% -> {verdict(share, TARGETS['ray_share'])}")
+    print(f"  100k-task modelnet40-lidar generation < 10 min: {total / l_two / 60:.1f} min -> "
+          f"{'met' if total / l_two < 600 else 'not met'}")
 
 
 if __name__ == "__main__":

@@ -7,8 +7,9 @@ exists, else (or with ``--synthetic``) a stand-in of about 200k triangles (icosp
 over a ground plane). Sensor: a full ``hdl64e`` sweep (64 x 2048 = 131k rays) while driving along the scene's road
 (``trajectories.drive_scene``; a straight line at 10 m/s in the synthetic scene). Every variant is timed in the same run, interleaved, best of ``--repeats``, so the ratios
 hold on a shared machine even when the absolute rates do not. Prints the scene build time per
-100k triangles and the ratios the targets are stated in:
-simulate_scan (1 thread) / raw embreex (1 thread) >= 0.8, and with 2 threads >= 1.6.
+100k triangles and the ratios the targets are stated in (issue 13): simulate_scan (1 thread) / raw
+embreex (1 thread) >= 0.9, and with 2 threads >= 1.6 (raw embreex's own 2-thread scaling is the limit),
+each with a met / not met line.
 """
 
 from __future__ import annotations
@@ -144,8 +145,12 @@ def main() -> None:
         print(f"  {k:40s} {v * 1e3:7.2f} ms  {rate / 1e6:6.2f} Mrays/s  {rate / base:5.2f} x raw 1 thread")
     r1 = best["raw embreex, 1 thread"] / best["simulate_scan, 1 thread"]
     r2 = best["raw embreex, 1 thread"] / best["simulate_scan, 2 threads"]
-    print(f"simulate_scan / raw single-thread embreex: 1 thread {r1:.2f} (target >= 0.8), "
-          f"2 threads {r2:.2f} (target >= 1.6)")
+    raw2 = best["raw embreex, 1 thread"] / best["raw embreex, 2 threads"]
+    print(f"targets (issue 13), each against raw single-thread embreex in this run:")
+    for what, ratio, target, limit in (("simulate_scan, 1 thread", r1, 0.9, 1.0),
+                                       ("simulate_scan, 2 threads", r2, 1.6, raw2)):
+        print(f"  {what:26s} {ratio:.2f}x (target >= {target}x; limit here {limit:.2f}x): "
+              f"{'met' if ratio >= target else 'not met'}")
 
 
 if __name__ == "__main__":
