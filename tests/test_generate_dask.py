@@ -84,3 +84,19 @@ def test_the_dask_executor_without_the_extra_names_it(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []  # refused before any work
     with pytest.raises(ValueError, match="needs executor='dask'"):
         generate(recipe, tmp_path / "x.h5", scheduler="tcp://127.0.0.1:8786", progress=False)
+
+
+def test_a_scheduler_that_does_not_answer_is_a_named_error(tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    import socket
+
+    from voxbench import generate as gen
+
+    monkeypatch.setattr(gen, "DASK_CONNECT_TIMEOUT_S", 2)
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    recipe = tiny("modelnet40-lidar-mini", train=4, val=0, test=0, shard_size=4)
+    with pytest.raises(ValueError, match=rf"--scheduler tcp://127.0.0.1:{port}: no dask scheduler answered within 2 s"):
+        generate(recipe, tmp_path / "x.h5", executor="dask", scheduler=f"tcp://127.0.0.1:{port}", progress=False)
+    assert list(tmp_path.iterdir()) == []  # nothing staged

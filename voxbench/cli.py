@@ -21,6 +21,9 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     except (MissingExtra, WorkerDied) as exc:
         print(f"voxbench generate: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before the first shard was under way (loading, starting a cluster)
+        print("voxbench generate: interrupted before any shard was built", file=sys.stderr)
+        return 130
     print(summary.format())
     return 0
 

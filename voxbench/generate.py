@@ -20,7 +20,7 @@ import time
 import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import lru_cache
@@ -313,20 +313,33 @@ def _require_dask() -> None:
                            f"pip install 'voxbench[dask]' ({err})") from None
 
 
-def _dask_client(scheduler: str | None, workers: int):
+@contextmanager
+def dask_client(scheduler: str | None, workers: int):
     """A ``dask.distributed`` Client of ``scheduler`` (an address), or of a new LocalCluster of
-    ``workers`` processes with one thread each -> (client, cluster or None)."""
+    ``workers`` processes with one thread each, closed (with its cluster) on exit. Raises
+    ValueError naming the address when no scheduler answers within ``DASK_CONNECT_TIMEOUT_S``."""
     _require_dask()
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler), None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)  # a cancelled shard is not a warning
-    return Client(cluster), cluster
+        try:
+            client, cluster = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT_S), None
+        except (OSError, TimeoutError) as err:
+            raise ValueError(f"--scheduler {scheduler}: no dask scheduler answered within {DASK_CONNECT_TIMEOUT_S} s "
+                             f"({type(err).__name__}: {err})") from None
+    else:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)  # a cancelled shard is not a warning
+        client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
 
 
-def _run_dask(recipe: Recipe, todo: list, workers: int, scheduler: str | None, record) -> None:
+def _run_dask(recipe: Recipe, todo: list, client, record) -> None:
     """Every shard a task of a dask.distributed cluster; the results are written here as they arrive.
 
     Scene shards of one sequence go to one worker (a loose restriction: any worker takes them if
@@ -334,7 +347,6 @@ def _run_dask(recipe: Recipe, todo: list, workers: int, scheduler: str | None, r
     """
     from dask.distributed import as_completed
 
-    client, cluster = _dask_client(scheduler, workers)
     futures = []
     try:
         addresses = sorted(client.scheduler_info()["workers"])
@@ -351,12 +363,10 @@ def _run_dask(recipe: Recipe, todo: list, workers: int, scheduler: str | None, r
             fut.release()
     finally:
         client.cancel(futures)
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 EXECUTORS = ("processes", "dask")
+DASK_CONNECT_TIMEOUT_S = 20  # how long --scheduler ADDRESS may take to answer
 
 
 def dataset_metadata(recipe: Recipe) -> dict:
@@ -432,7 +442,9 @@ def generate(recipe: Recipe | str | Path, output: str | Path | None = None, *, w
         raise FileExistsError(f"{output} exists; pass overwrite=True (--overwrite) to replace it")
     output.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    with output_lock(output):
+    with output_lock(output), ExitStack() as stack:
+        # a Dask client (and its LocalCluster) before the staging file: an unreachable scheduler stages nothing
+        client = stack.enter_context(dask_client(scheduler, workers)) if executor == "dask" else None
         writer = DatasetWriter(output, dataset_metadata(recipe), resume=resume, overwrite=overwrite, compression=compression)
         plan = shard_plan(recipe)
         todo = [(s, i, u) for s, i, u in plan if i not in writer.done_shards(s)]
@@ -457,7 +469,7 @@ def generate(recipe: Recipe | str | Path, output: str | Path | None = None, *, w
             with _stop_on_signals(state):
                 try:
                     if executor == "dask":
-                        _run_dask(recipe, todo, workers, scheduler, record)
+                        _run_dask(recipe, todo, client, record)
                     elif workers == 1:
                         _run_serial(recipe, todo, record)
                     else:
