@@ -154,13 +154,14 @@ def _positive_int(text: str) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from voxbench.leaderboard import GENERATORS, default_out, ensure_dataset
+    from voxbench.leaderboard import default_generators, default_out, ensure_dataset
     from voxbench.sweeps import DEFAULT_METHODS, SWEEPS, run_sweep, sweep_dnn, write_sweep
 
     spec = SWEEPS[args.sweep]
-    paths = spec.recipe_paths(GENERATORS, quick=args.quick)
+    generators = default_generators()
+    paths = spec.recipe_paths(generators, quick=args.quick)
     datasets = [ensure_dataset(p, workers=args.workers, progress=not args.quiet) for p in paths]
-    base = GENERATORS / f"{spec.base}{'-mini' if args.quick else ''}.toml"
+    base = generators / f"{spec.base}{'-mini' if args.quick else ''}.toml"
     checkpoints = Path(args.checkpoints) if args.checkpoints else default_out(args.quick) / "checkpoints"
     dnn, note = sweep_dnn(base, checkpoints=checkpoints, generate=args.quick, progress=not args.quiet)
     print(f"voxbench sweep {spec.name}: {note}")

@@ -1,0 +1,208 @@
+"""The leaderboard's ``README.md``, written from the results (nothing typed by hand), and its plots."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+import voxbench
+from voxbench import evaluation as ev
+from voxbench.leaderboard.scoring import DatasetResults
+from voxbench.leaderboard.suite import (
+    BOOTSTRAP_SEED, KITTI_URL, PAPER_TABLE_I, PAPER_TABLE_II, SEMANTIC_KITTI_URL, SWEEPS,
+)
+from voxbench.leaderboard.table_ii import ScanTableResults
+from voxbench.leaderboard.tables import (
+    _cm, _md, cause_rows, control_sentences, finding_sentences, missing_peer_lines, peer_comparison_sentences,
+    ratio_rows, roc_rows, table_i, table_i_axes, table_ii,
+)
+
+
+def kitti_section(results: list[DatasetResults]) -> list[str]:
+    """The README's KITTI section: what the KITTI rows are when a run had them, else how to get KITTI and add them."""
+    from voxbench.peers import KISS_PIPELINE_ROW
+
+    lines = ["## KITTI (Table I row 3, Table II on real scans)", ""]
+    rows = [r for r in results if r.family == "kitti"]
+    if rows:
+        return lines + [
+            f"`{', '.join(r.dataset_id for r in rows)}` was cut from a KITTI odometry folder by the `kitti` recipe family "
+            "(`generators/kitti.toml`): the velodyne scans and ground-truth poses (camera-0 poses turned into velodyne "
+            "poses by calib.txt's `Tr`), the same voxels, perturbations and labels as the scene recipes; `overlap` and "
+            "`sweep_smear_m` need meshes and are not computed, `incidence_rad` comes from local normals, and class, "
+            "foliage and moving shares from SemanticKITTI labels when present. It is a column of the Table I tables "
+            f"above and a scene of Table II, where `{KISS_PIPELINE_ROW}` is KISS-ICP's own pipeline over each test "
+            "sequence (its prediction from the identity, not the pair's `T_init`).", ""]
+    return lines + [
+        "Not in this run: KITTI cannot be downloaded here. With KITTI odometry's velodyne laser data (80 GB) and "
+        f"ground-truth poses from {KITTI_URL} unpacked into one folder `DIR` (`DIR/sequences/00/velodyne/000000.bin`, "
+        "`DIR/sequences/00/calib.txt`, `DIR/poses/00.txt`; SemanticKITTI's `labels/` from "
+        f"{SEMANTIC_KITTI_URL} optional), `voxbench leaderboard --kitti DIR` generates `voxbench/kitti-v1` from "
+        "`generators/kitti.toml` (train 00-07, val 08, test 09-10; `--quick`: `kitti-mini.toml`), trains or loads its "
+        "PointNet, and adds a `kitti` column to the Table I tables (the paper's third row) and a `kitti` scene to "
+        "Table II (D2D with each voxel filter, the peers, and KISS-ICP's own pipeline on the test sequences); "
+        "`--kitti-sequences 09 10` picks the test sequences. Sequences 11-21 have no poses: their tasks cannot be "
+        "labelled.", ""]
+
+
+def roc_curves_path(results, out: Path) -> Path:
+    return _plot(out, "roc.png", "roc_curves", results)
+
+
+def _plot(out: Path, filename: str, function: str, arg) -> Path:
+    from voxbench import plots
+
+    path = out / "plots" / filename
+    getattr(plots, function)(arg, path)
+    return path
+
+
+def table_ii_section(scan_results: list[ScanTableResults]) -> list[str]:
+    """The README's Table II section: how the pairs are made and solved, each recipe's compensation,
+    the table (D2D rows beside the peers'), the peers not installed, the control's NEES and the paper's figures."""
+    from voxbench.peers import KISS_PIPELINE_ROW
+    from voxbench.scan_table import PEERS
+
+    lines = [
+        "## Table II analog: scan registration with voxel rejection, beside the peers",
+        "",
+        "Every row registers the same test scan pairs from the same initial estimate `T_init` (the true pose composed "
+        "with the recipe's scan-level perturbation, σ 20 cm across and along, 0.5° of yaw) and is scored against the true "
+        "pose: forward (x), translation and rotation error, RMS over frames. The pairs are regenerated from the recipe "
+        "(`voxbench.tasks.scan_pair`) and each is checked against the stored dataset (the frames table's poses, the "
+        "voxels kept, their counts and means) before it is solved (`voxbench.scan_table`). D2D rows are ICET's solver "
+        "re-binning the new scan into the keyframe's voxels at every step (`voxbench.registration.solve_scan_points`), "
+        "the voxel filter run once at iteration 7 on the voxels as re-binned there: no rejection, 2-sigma, 2-sigma + DNN "
+        "(the hybrid filter around the dataset's PointNet) and the oracle, which rejects the voxels whose D2D estimate is "
+        "biased there by more than the dataset's 5 cm threshold, from the truth (an upper bound, not ranked). "
+        f"Peers ({', '.join(f'`{p}`' for p in PEERS)}) run with the settings of `voxbench/peers.toml`: small_gicp GICP "
+        "and VGICP and KISS-ICP on each pair, and KISS-ICP as an odometry over the sequence (its own prediction, "
+        "adaptive threshold and local map, started with the first pair's `T_init` as its motion), scored on its relative "
+        "pose over each pair. Times are per pair on one thread (D2D: the keyframe's voxelisation and the solve; peers: "
+        "their preprocessing of both scans and the registration). Intervals are 95% percentile bootstraps over frames "
+        f"({ev.DEFAULT_BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}, the same frames drawn for every method). "
+        "NEES is the 6-dof pose error against ICET's covariance `(H^T W H)^-1` and against the sandwich covariance from "
+        "the residuals at convergence; about 6 when the covariance is honest.",
+        "",
+        f"`{KISS_PIPELINE_ROW}` is KISS-ICP's own pipeline (`kiss_icp.pipeline.OdometryPipeline`, its generic "
+        "dataloader) run on the test pairs exported in the KITTI odometry layout (`voxbench export-kitti`), as a user "
+        "of KISS-ICP runs it: from its own constant-velocity prediction (the identity for the first pair), not from "
+        "`T_init`; a different number from a single-pair registration.",
+        "",
+    ]
+    if not scan_results:
+        return lines + ["(no scene recipe in this run)", ""]
+    lines += [_md(pd.DataFrame([{"recipe": sr.name, "dataset": sr.dataset_id, "motion compensation": sr.compensation,
+                                 "frames": int(sr.frames["frame"].nunique()), "control": "yes" if sr.control else ""}
+                                for sr in scan_results])), "",
+              _md(table_ii(scan_results)), ""]
+    missing = missing_peer_lines(scan_results)
+    lines += missing + ([""] if missing else [])
+    for sentence in peer_comparison_sentences(scan_results) + control_sentences(scan_results):
+        lines += [sentence, ""]
+    lines += ["Per-frame rows: `scan_table.csv`.",
+              "",
+              "Paper (Table II, KITTI, cm of RMS forward error, none / 2-sigma / 2-sigma + DNN): "
+              + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE_II.items()) + ".", ""]
+    return lines
+
+
+def sweeps_section(out: Path) -> list[str]:
+    """The speed and foliage sweeps (findings (d) and (e)) as ``voxbench sweep`` last wrote them under
+    ``out/sweeps/``: their tables (95% bootstrap intervals over frames) and plots; nothing when absent."""
+    found = [name for name in SWEEPS if (Path(out) / "sweeps" / f"{name}.md").is_file()]
+    if not found:
+        return []
+    lines = ["## Sweeps: the filters' gain against speed and foliage", "",
+             "Written by `voxbench sweep speed` and `voxbench sweep foliage` (`sweeps/`: CSV per frame and per row).", ""]
+    for name in found:
+        text = (Path(out) / "sweeps" / f"{name}.md").read_text().strip()
+        lines += [text.replace("](", "](sweeps/").replace("](sweeps/http", "](http"), ""]
+    return lines
+
+
+def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quick: bool, seconds: float,
+                 scan_results: list[ScanTableResults] = (), scan_frames: int | None = None) -> Path:
+    """Write the leaderboard's README.md from the results (nothing typed by hand)."""
+    command = ("voxbench leaderboard" + (" --quick" if quick else "")
+               + (f" --scan-frames {scan_frames}" if scan_frames is not None else ""))
+    lines = [
+        "# voxbench leaderboard",
+        "",
+        f"Generated by `{command}` (voxbench {voxbench.__version__}) in {seconds / 60:.1f} min. "
+        "Every number below is computed from predictions on the test splits; rebuild with the same command.",
+        "",
+        "## Datasets",
+        "",
+        _md(pd.DataFrame([{"dataset": r.dataset_id, "test tasks": r.n_test, "biased": f"{100 * r.biased_share:.1f}%",
+                           "content hash": r.content_hash[:16]} for r in results])),
+        "",
+        "## Table I analog: per-voxel RMS translation error (cm)",
+        "",
+        "Error `e = x - t_true` (keyframe frame, z up): RMS of its norm, of its horizontal part `(e_x, e_y)`, per axis, "
+        "and compact `|L U^T e|` (ambiguous axes masked). `mean_d2d` is the D2D estimate from all of the voxel's points "
+        "(what a D2D solver uses: its error is bias), `mean_d2d_sampled` from the N points the learned estimators see "
+        "(the paper's D2D); `prior` predicts the training set's mean translation: an estimator that does not beat it, "
+        "axis by axis, has learned the motion prior, not geometry.",
+        "",
+        _md(table_i_axes(results, submissions)),
+        "",
+        "Compact error `|L U^T (x - t_true)|` by dataset:",
+        "",
+        _md(table_i(results, submissions, "rms_compact_m"), index=True),
+        "",
+        f"Paper (Table I, cm, DNN / D2D): uniform {PAPER_TABLE_I['modelnet40-uniform']}, "
+        f"shadowed {PAPER_TABLE_I['modelnet40-lidar']}, KITTI {PAPER_TABLE_I['kitti']}.",
+        "",
+        "### D2D / PointNet on the object datasets, with intervals over object classes",
+        "",
+        f"RMS(D2D) / RMS(PointNet) over the test tasks (above 1: the PointNet is more accurate); the interval is a "
+        f"percentile bootstrap that resamples the object classes (`class_id`) with replacement, "
+        f"{ev.DEFAULT_BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED} (`voxbench.evaluation.bootstrap_rms_ratio`).",
+        "",
+        _md(ratio_rows(results)),
+        "",
+        *[line for sentence in finding_sentences(results) for line in (sentence, "")],
+        "## Bias detection",
+        "",
+        "A voxel is biased when `|L U^T (d2d_full - t_true)| > 5 cm`. `hybrid_filter` scores the monitor statistic "
+        "`|L U^T (x_PointNet - d2d_full)|`; `sigma2` the normalised residual after a preliminary scan solve.",
+        "",
+        _md(roc_rows(results)),
+        "",
+        "`threshold@5%FA` is in the detector's own unit (m for the monitor statistic, a z-score for 2-sigma); "
+        "`missed@5%FA` is the share of biased voxels kept at that threshold (the paper's Fig. 2 trade-off).",
+        "",
+        "### By cause (hybrid filter AUC, PointNet compact RMS; per class in `by_group.csv`)",
+        "",
+        _md(cause_rows(results)),
+        "",
+        *table_ii_section(scan_results),
+        *kitti_section(results),
+        *sweeps_section(out),
+        "## Provenance of the learned baselines",
+        "",
+    ]
+    for r in results:
+        for est, text in r.provenance.items():
+            lines.append(f"- {r.name} / {est}: {text}")
+    for sr in scan_results:
+        if sr.dnn:
+            lines.append(f"- {sr.name} / Table II's DNN filter: {sr.dnn}")
+    lines += ["", "## Submissions", ""]
+    if submissions:
+        lines.append(_md(pd.DataFrame([{"name": s["name"], "dataset": s["dataset_id"],
+                                        "RMS compact (cm)": _cm(s["metrics"]["rms_compact_m"]) if "rms_compact_m" in s["metrics"] else None,
+                                        "AUC": round(s["metrics"]["auc"], 3) if "auc" in s["metrics"] else None,
+                                        "parameters": s.get("parameters")} for s in submissions])))
+    else:
+        lines.append("None yet: `voxbench evaluate --estimator SPEC --data FILE` writes one to `leaderboard/submissions/`.")
+    for reason in rejected:
+        lines.append(f"- rejected: {reason}")
+    lines += ["", "## Plots", ""]
+    for title, path in plots.items():
+        lines += [f"### {title}", "", f"![{title}](plots/{path.name})", ""]
+    readme = out / "README.md"
+    readme.write_text("\n".join(lines) + "\n")
+    return readme

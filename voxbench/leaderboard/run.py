@@ -1,0 +1,126 @@
+"""``voxbench leaderboard``: the run, a short sequence of the package's steps — datasets, checkpoints, scoring,
+Table II, KITTI, submissions, tables, plots, README."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from voxbench.leaderboard.readme import _plot, roc_curves_path, write_readme
+from voxbench.leaderboard.scoring import check_checkpoints, score_dataset
+from voxbench.leaderboard.submissions import rejected_frame, rescore_submissions
+from voxbench.leaderboard.suite import (
+    LEADERBOARD_DIR, QUICK_SCAN_FRAMES, SUITE, checkout_root, default_baselines, default_generators, ensure_dataset,
+)
+from voxbench.leaderboard.table_ii import run_kitti, run_scan_tables
+from voxbench.leaderboard.tables import results_frame
+
+
+def default_out(quick: bool, root: str | Path | None = None) -> Path:
+    """Where results go: ``<checkout>/leaderboard/`` (committed) or, for ``--quick``, ``<checkout>/leaderboard/quick/``
+    (not committed); the checkout is :func:`~voxbench.leaderboard.suite.checkout_root` of ``root``."""
+    folder = checkout_root(root) / LEADERBOARD_DIR
+    return folder / "quick" if quick else folder
+
+
+def _datasets(datasets: tuple[str, ...], suffix: str, recipe_dir: Path, workers: int, progress: bool) -> dict[str, Path]:
+    """{dataset name: file} of the suite's recipes ``<recipe_dir>/<base><suffix>.toml``, generated or reused."""
+    return {base + suffix: ensure_dataset(recipe_dir / f"{base}{suffix}.toml", workers=workers, progress=progress)
+            for base in datasets}
+
+
+def _write_csvs(out: Path, results, submissions, rejected, scan_results) -> None:
+    """results.csv, rejected_submissions.csv, by_group.csv and (with Table II) scan_table.csv under ``out``."""
+    if scan_results:
+        pd.concat([sr.frames for sr in scan_results], ignore_index=True).to_csv(out / "scan_table.csv", index=False)
+    results_frame(results, submissions, scan_results).to_csv(out / "results.csv", index=False)
+    rejected_frame(rejected).to_csv(out / "rejected_submissions.csv", index=False)
+    groups = [r.by_cause.assign(dataset=r.name) for r in results if r.by_cause is not None]
+    if groups:
+        pd.concat(groups, ignore_index=True).to_csv(out / "by_group.csv", index=False)
+
+
+def _write_plots(out: Path, results, scan_results) -> dict[str, Path]:
+    """The README's plots under ``out/plots/``: {title: PNG path}."""
+    plots = {
+        "ROC curves of the bias detectors": roc_curves_path(results, out),
+        "Monitor statistic against the true D2D error (paper Fig. 5)": _plot(out, "monitor-vs-error.png",
+                                                                             "monitor_vs_error", results),
+        "Per-voxel compact error histograms": _plot(out, "error-histograms.png", "error_histograms", results),
+    }
+    for r in results:
+        if "test_batch" in r.arrays:
+            plots[f"{r.name}: voxels flagged by 2-sigma and by the DNN (paper Fig. 7)"] = _plot(
+                out, f"flagged-{r.name}.png", "flagged_voxels", r)
+    if scan_results:
+        from voxbench.scan_table import plot_summary
+
+        plots["Table II analog: RMS forward error per method, with 95% intervals over frames"] = plot_summary(
+            pd.concat([sr.summary for sr in scan_results], ignore_index=True), out / "plots" / "scan-table.png")
+    return plots
+
+
+def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", workers: int = 1,
+                    datasets: tuple[str, ...] = SUITE, recipe_dir: str | Path | None = None, progress: bool = True,
+                    train_missing: bool | None = None, allow_untrained: bool = False,
+                    scan_recipes: tuple[str, ...] | None = None, scan_frames: int | None = None,
+                    kitti: str | Path | None = None, kitti_sequences: tuple[str, ...] | None = None,
+                    baselines: str | Path | None = None) -> Path:
+    """Generate or reuse the suite's datasets, score every baseline, write ``out/README.md``.
+
+    quick: the ``-mini`` recipes (minutes on 2 cores). recipe_dir: where the recipes are
+    (``<name>.toml``, ``<name>-mini.toml``; default ``generators/`` of the checkout,
+    :func:`~voxbench.leaderboard.suite.default_generators`); baselines: the baseline folders (default
+    ``baselines/`` of the checkout). The PointNet of each dataset is the checkpoint whose card
+    names it (``load("baselines/pointnet", dataset=ds)``); when none does, ``train_missing`` (default:
+    ``quick``, whose ``-mini`` datasets have no committed checkpoints) trains one here and keeps it in
+    ``out/checkpoints/pointnet/<dataset name>/`` for the next run, ``allow_untrained`` scores the
+    untrained network, and otherwise the run stops with the ``voxbench train`` command that makes
+    it. Table II (:func:`~voxbench.leaderboard.table_ii.score_scan_table`) runs on the test scan pairs of
+    ``scan_recipes`` (default: the scenes of ``datasets`` and the :data:`~voxbench.leaderboard.suite.CONTROL`),
+    at most ``scan_frames`` each (default :data:`~voxbench.leaderboard.suite.QUICK_SCAN_FRAMES` for ``quick``,
+    else all); the DNN filter of each is the hybrid filter of its dataset's PointNet (the control's:
+    :data:`~voxbench.leaderboard.suite.CONTROL_NETWORK`'s). kitti: a folder in the KITTI odometry layout;
+    when given, :func:`~voxbench.leaderboard.table_ii.run_kitti` adds its dataset (``generators/kitti.toml``, or
+    ``kitti-mini.toml`` with ``quick``, test sequences ``kitti_sequences`` if given) to Table I and its
+    test pairs to Table II. Returns the README's path.
+    """
+    start = time.perf_counter()
+    out = Path(out)
+    (out / "plots").mkdir(parents=True, exist_ok=True)
+    recipe_dir = Path(recipe_dir) if recipe_dir is not None else default_generators()
+    baselines = Path(baselines) if baselines is not None else default_baselines()
+    suffix = "-mini" if quick else ""
+    max_frames = (QUICK_SCAN_FRAMES if quick else None) if scan_frames is None else scan_frames
+    train_missing = quick if train_missing is None else train_missing
+    checkpoints = out / "checkpoints" / "pointnet"
+    found = {"checkpoints": checkpoints, "train_missing": train_missing, "allow_untrained": allow_untrained}
+    # datasets, then every missing checkpoint at once (before any scoring)
+    paths = _datasets(datasets, suffix, recipe_dir, workers, progress)
+    if not train_missing and not allow_untrained:
+        check_checkpoints(paths, checkpoints, baselines=baselines)
+    # Table I: every baseline on every dataset
+    results = []
+    for name, path in paths.items():
+        if progress:
+            print(f"scoring {name} ...", flush=True)
+        results.append(score_dataset(name, path, quick=quick, progress=progress, baselines=baselines, **found))
+    # Table II: the scene recipes' and the control's test scan pairs
+    scan_results = run_scan_tables(results, datasets if scan_recipes is None else None, scan_recipes, suffix=suffix,
+                                   recipe_dir=recipe_dir, paths=paths, workers=workers, progress=progress,
+                                   max_frames=max_frames)
+    if kitti is not None:  # KITTI: a column of Table I and a scene of Table II
+        kitti_result, kitti_scans = run_kitti(kitti, out, quick=quick, sequences=kitti_sequences, recipe_dir=recipe_dir,
+                                              workers=workers, progress=progress, max_frames=max_frames,
+                                              baselines=baselines, **found)
+        results.append(kitti_result)
+        scan_results.append(kitti_scans)
+        paths[kitti_result.name] = kitti_scans.dataset_path
+    # submissions re-scored, then the tables, plots and README
+    submissions, rejected = rescore_submissions(out / "submissions", paths)
+    _write_csvs(out, results, submissions, rejected, scan_results)
+    plots = _write_plots(out, results, scan_results)
+    return write_readme(out, results, submissions, rejected, plots, quick=quick, seconds=time.perf_counter() - start,
+                        scan_results=scan_results, scan_frames=scan_frames)

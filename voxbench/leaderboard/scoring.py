@@ -1,0 +1,259 @@
+"""Scoring one dataset: every baseline of :data:`~voxbench.leaderboard.suite.BASELINE_ROWS` predicts the test split,
+and the Table I metrics, ROC, the class-bootstrap ratios and the by-cause groups are computed from the predictions."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from voxbench import evaluation as ev
+from voxbench.data import open_dataset
+from voxbench.estimators import Prediction, load, predict_split
+from voxbench.leaderboard.suite import (
+    BASELINE_ROWS, BOOTSTRAP_SEED, DETECTOR_ROWS, FINDINGS, RATIO_AXES, RATIO_D2D, SCENES, _shown, base_name, default_baselines,
+)
+
+
+def _card_summary(card: dict) -> str:
+    if not card:
+        return ""
+    return (f": trained on {card.get('dataset_id')} ({str(card.get('content_hash', ''))[:12]}), "
+            f"{card.get('epochs_run')} epochs (best {card.get('best_epoch')}), {card.get('wall_time_s', 0) / 60:.1f} min, "
+            f"val compact RMS {100 * card.get('val_rms_compact_m', float('nan')):.2f} cm")
+
+
+def trained_pointnet(ds, *, checkpoints: Path, train_missing: bool, allow_untrained: bool = False, quick: bool = False,
+                     seed: int = 0, progress: bool = True, baselines: str | Path | None = None):
+    """The PointNet for a dataset, loaded through ``load(baselines/pointnet, dataset=ds)`` (the checkpoint
+    whose card names the dataset's id and content hash), searching the folder's own checkpoint folders
+    and then ``checkpoints`` (where this leaderboard keeps the networks it trained).
+
+    When none matches: ``train_missing`` trains one here (8 epochs for ``quick``, else at most 10
+    minutes), saves it with its card under ``checkpoints/<dataset name>/`` and loads it back by
+    dataset; else ``allow_untrained`` scores the randomly initialised network; else the
+    :class:`~voxbench.estimators.CheckpointNotFound` (naming the ``voxbench train`` command) is raised.
+    baselines: the folder holding ``pointnet/`` (default :func:`~voxbench.leaderboard.suite.default_baselines`).
+    Returns (estimator, provenance text).
+    """
+    from voxbench.estimators import CheckpointMismatch, CheckpointNotFound, DatasetIdentity, folder_config
+
+    spec = (Path(baselines) if baselines is not None else default_baselines()) / "pointnet"
+    identity = DatasetIdentity.of(ds)
+    dirs = [*folder_config(spec).get("checkpoint_dirs", ["weights"]), str(Path(checkpoints).resolve())]
+    try:
+        net = load(spec, dataset=identity, checkpoint_dirs=dirs)
+        return net, f"checkpoint `{_shown(net.checkpoint.parent)}`{_card_summary(net.card)}"
+    except CheckpointNotFound as exc:
+        if not train_missing:
+            if not allow_untrained:
+                raise type(exc)(f"{exc} (voxbench leaderboard: or --train-missing to train it here briefly)",
+                                train_command=exc.train_command, cards=exc.cards) from None
+            net = load(spec, dataset=identity, checkpoint_dirs=dirs, allow_untrained=True)
+            return net, f"**untrained** (randomly initialised, --allow-untrained): {exc}"
+        why = ("its checkpoints name another content hash" if isinstance(exc, CheckpointMismatch)
+               else "no checkpoint names it")
+    # no checkpoint for this dataset: a short training here (8 epochs for --quick, else at most 10 minutes)
+    options = {"epochs": 8} if quick else {"max_seconds": 600.0}
+    start = time.perf_counter()
+    net = load(spec, weights=None)
+    val = ds["val"] if "val" in ds.splits else None
+    card = net.fit(ds["train"], seed=seed, val=val, progress=progress, **options)
+    folder = Path(checkpoints) / identity.name
+    net.save(folder, card={**card, "dataset_id": identity.dataset_id, "content_hash": identity.content_hash,
+                           "trained_by": "voxbench leaderboard"})
+    net = load(spec, dataset=identity, checkpoint_dirs=dirs)  # back through the same by-dataset path
+    return net, (f"trained here on {identity.dataset_id} for {net.card.get('epochs_run')} epochs in {time.perf_counter() - start:.0f} s ({why}); "
+                 f"saved to `{_shown(folder)}` and loaded back by dataset")
+
+
+def hybrid_from(pointnet, ds, *, seed: int = 0, baselines: str | Path | None = None):
+    """The hybrid DNN filter around a trained PointNet, its threshold picked on the val split
+    for the filter's target false-alarm rate (the network is not retrained). baselines: the folder
+    holding ``hybrid_filter/`` (default :func:`~voxbench.leaderboard.suite.default_baselines`)."""
+    est = _baseline_module("hybrid_filter", baselines).HybridFilter(pointnet)
+    val = ds["val"] if "val" in ds.splits else None
+    est.fit(ds["train"], seed=seed, val=val, train_network=False, progress=False)
+    return est
+
+
+def _baseline_module(name: str, baselines: str | Path | None = None):
+    from voxbench.estimators import baseline_module
+
+    return baseline_module((Path(baselines) if baselines is not None else default_baselines()) / name)
+
+
+@dataclass
+class DatasetResults:
+    """Everything the leaderboard shows for one dataset."""
+
+    name: str
+    dataset_id: str
+    content_hash: str
+    n_test: int
+    biased_share: float
+    translation: dict = field(default_factory=dict)  # estimator -> metrics dict
+    detection: dict = field(default_factory=dict)  # detector -> metrics dict
+    by_cause: pd.DataFrame | None = None
+    provenance: dict = field(default_factory=dict)  # estimator -> text
+    curves: dict = field(default_factory=dict)  # detector -> (fpr, tpr)
+    arrays: dict = field(default_factory=dict)  # for plots
+    family: str = ""  # the recipe's dataset family (modelnet-uniform, modelnet-lidar, scene)
+    ratios: dict = field(default_factory=dict)  # (D2D estimator, axes) -> bootstrap_rms_ratio dict (+ rms_d2d_m, rms_pointnet_m)
+
+
+def _truth(split) -> dict:
+    return split.arrays(["t_true", "U", "L", "bias_label", "err_full_compact", "d2d_full", "frame", "class_id"])
+
+
+def class_ratios(preds: dict[str, Prediction], truth: dict, rng: np.random.Generator,
+                 n_resamples: int = ev.DEFAULT_BOOTSTRAP_RESAMPLES) -> dict:
+    """RMS(D2D) / RMS(PointNet) with a 95 % bootstrap interval over object classes (``class_id``).
+
+    For each D2D estimator of :data:`RATIO_D2D` (from the same N points, from all points) and each
+    of :data:`RATIO_AXES` (the error norm; the horizontal x-y error), :func:`voxbench.evaluation.bootstrap_rms_ratio`
+    of the two estimators' errors ``x - t_true``, plus their RMS (m) as ``rms_d2d_m`` and
+    ``rms_pointnet_m``. A ratio above 1 means the PointNet is the more accurate.
+    Returns {(D2D estimator, axes): dict}.
+    """
+    e_net = preds["pointnet"].translation - truth["t_true"]
+    out = {}
+    for d2d_name in RATIO_D2D:
+        e_d2d = preds[d2d_name].translation - truth["t_true"]
+        for axes, cols in RATIO_AXES.items():
+            r = ev.bootstrap_rms_ratio(e_d2d[:, cols], e_net[:, cols], truth["class_id"], rng, n_resamples=n_resamples)
+            r["rms_d2d_m"] = float(np.sqrt(np.mean(np.sum(e_d2d[:, cols] ** 2, axis=1))))
+            r["rms_pointnet_m"] = float(np.sqrt(np.mean(np.sum(e_net[:, cols] ** 2, axis=1))))
+            out[(d2d_name, axes)] = r
+    return out
+
+
+def _ratio_items(r: DatasetResults):
+    """The ((D2D estimator, axes), ratio dict) pairs of a dataset's results (none when only a note)."""
+    return [(k, v) for k, v in r.ratios.items() if k != "note"]
+
+
+def _is_scene(name: str, family: str) -> bool:
+    """Whether a dataset is a scene (or KITTI): the datasets the scene-only baselines are scored on."""
+    return name in SCENES or base_name(name) in SCENES or family == "kitti"
+
+
+def _predict_baselines(ds, res: DatasetResults, *, baselines: Path, quick: bool, checkpoints: Path,
+                       train_missing: bool, allow_untrained: bool, progress: bool) -> tuple[dict[str, Prediction], object]:
+    """Every row of :data:`~voxbench.leaderboard.suite.BASELINE_ROWS` built as its ``how`` says and run on the test
+    split, in that order; the PointNet's and the hybrid filter's provenance go into ``res``.
+    Returns ({row name: Prediction}, the hybrid filter)."""
+    test = ds["test"]
+    preds: dict[str, Prediction] = {}
+    pointnet = hybrid = None
+    for row in BASELINE_ROWS:
+        if row.scenes_only and not _is_scene(res.name, res.family):
+            continue
+        folder = Path(baselines) / row.folder
+        if row.how == "load":
+            preds[row.name] = predict_split(load(folder, **row.options), test)
+        elif row.how == "fit":
+            est = load(folder, **row.options)
+            est.fit(ds["train"], seed=0)
+            preds[row.name] = predict_split(est, test)
+        elif row.how == "pointnet":
+            pointnet, res.provenance[row.name] = trained_pointnet(
+                ds, checkpoints=checkpoints, train_missing=train_missing, allow_untrained=allow_untrained, quick=quick,
+                progress=progress, baselines=baselines)
+            preds[row.name] = predict_split(pointnet, test)
+        elif row.how == "hybrid":
+            hybrid = hybrid_from(pointnet, ds, baselines=baselines)
+            res.provenance[row.name] = (f"threshold {hybrid.threshold_m:.3f} m picked for {hybrid.target_fpr:.0%} "
+                                        "false alarms on val")
+            preds[row.name] = Prediction(translation=None, bias_score=predict_split(hybrid, test).bias_score)
+        elif row.how == "oracle":
+            preds[row.name] = predict_split(_baseline_module(row.folder, baselines).Oracle.from_split(test), test)
+        else:
+            raise ValueError(f"baseline row {row.name!r}: unknown how {row.how!r} (load, fit, pointnet, hybrid, oracle)")
+    return preds, hybrid
+
+
+def _score_rows(res: DatasetResults, preds: dict[str, Prediction], truth: dict) -> None:
+    """Table I's translation metrics of every row with a translation, the detection metrics and ROC curve of
+    every :data:`~voxbench.leaderboard.suite.DETECTOR_ROWS` row, and (object datasets) the class ratios, into ``res``."""
+    for est_name, p in preds.items():
+        if p.translation is not None:
+            res.translation[est_name] = ev.Evaluator("translation").eval({"translation": p.translation, **truth})
+        if p.bias_score is not None and est_name in DETECTOR_ROWS:
+            try:
+                res.detection[est_name] = ev.Evaluator("detection").eval({"bias_score": p.bias_score,
+                                                                          "bias_label": truth["bias_label"]})
+                roc = ev.roc_table(p.bias_score, truth["bias_label"])
+                res.curves[est_name] = (roc["fpr"].to_numpy(), roc["tpr"].to_numpy())
+            except ValueError as exc:  # one class only (e.g. a tiny unbiased split)
+                res.detection[est_name] = {"note": str(exc)}
+    if res.family in FINDINGS:  # the object datasets: the paper's D2D / DNN ratio, with an interval over classes
+        try:
+            res.ratios = class_ratios(preds, truth, np.random.default_rng(BOOTSTRAP_SEED))
+        except ValueError as exc:  # e.g. a test split of one class
+            res.ratios = {"note": str(exc)}
+
+
+def score_dataset(name: str, path: Path, *, quick: bool, checkpoints: Path, train_missing: bool | None = None,
+                  allow_untrained: bool = False, progress: bool = True,
+                  baselines: str | Path | None = None) -> DatasetResults:
+    """Predict the test split with every baseline and compute the tables' metrics.
+
+    checkpoints, train_missing (default: ``quick``), allow_untrained: how the PointNet is found
+    (see :func:`trained_pointnet`). baselines: the baseline folders (default
+    :func:`~voxbench.leaderboard.suite.default_baselines`)."""
+    train_missing = quick if train_missing is None else train_missing
+    baselines = Path(baselines) if baselines is not None else default_baselines()
+    with open_dataset(path) as ds:
+        test = ds["test"]
+        truth = _truth(test)
+        res = DatasetResults(name, ds.metadata["dataset_id"], ds.content_hash, len(test), float(truth["bias_label"].mean()),
+                             family=str(ds.metadata.get("family", "")))
+        preds, hybrid = _predict_baselines(ds, res, baselines=baselines, quick=quick, checkpoints=checkpoints,
+                                           train_missing=train_missing, allow_untrained=allow_untrained,
+                                           progress=progress)
+        _score_rows(res, preds, truth)
+        res.by_cause = ev.group_metrics(test.to_dataframe(), preds["pointnet"].translation, truth["t_true"], truth["U"],
+                                        truth["L"], bias_score=preds["hybrid_filter"].bias_score,
+                                        bias_label=truth["bias_label"])
+        res.arrays = {"truth": truth, "preds": preds, "hybrid": hybrid}
+        if "sigma2" in preds:  # a scene: its tasks for the plot of flagged voxels (Table II runs on scans)
+            res.arrays["test_batch"] = test.batch(np.arange(len(test)))
+    return res
+
+
+def _score_predictions(pred: Prediction, split) -> dict:
+    truth = _truth(split)
+    out = {}
+    if pred.translation is not None:
+        out.update(ev.Evaluator("translation").eval({"translation": pred.translation, **truth}))
+    if pred.bias_score is not None:
+        try:
+            out.update(ev.Evaluator("detection").eval({"bias_score": pred.bias_score, "bias_label": truth["bias_label"]}))
+        except ValueError:
+            pass
+    return out
+
+
+def check_checkpoints(paths: dict[str, Path], checkpoints: Path, *, baselines: str | Path | None = None) -> None:
+    """Raise :class:`~voxbench.estimators.CheckpointNotFound` listing every dataset of ``paths``
+    ({name: dataset file}) that no PointNet checkpoint names, with the command that trains each."""
+    from voxbench.estimators import CheckpointNotFound
+
+    problems = []
+    for path in paths.values():
+        with open_dataset(path) as ds:
+            try:
+                trained_pointnet(ds, checkpoints=checkpoints, train_missing=False, baselines=baselines)
+            except CheckpointNotFound as exc:
+                problems.append(exc)
+    if problems:
+        commands = "\n".join(f"  {p.train_command}" for p in problems)
+        raise CheckpointNotFound(
+            f"{len(problems)} of {len(paths)} datasets have no PointNet checkpoint:\n"
+            + "\n".join(f"- {p}" for p in problems)
+            + f"\ntrain them with\n{commands}\n(or --allow-untrained to score untrained networks)",
+            train_command=problems[0].train_command)

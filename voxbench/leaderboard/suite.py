@@ -1,0 +1,167 @@
+"""The suite as data: which datasets, which baselines, the paper's figures, and where the checkout's folders are.
+
+Nothing here computes a metric; the other modules of :mod:`voxbench.leaderboard` read these declarations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from voxbench.data import open_dataset
+
+# --------------------------------------------------------------------------------------
+# the checkout's folders: arguments with these defaults
+# --------------------------------------------------------------------------------------
+
+#: The folders a checkout holds, relative to its root.
+GENERATORS_DIR, BASELINES_DIR, LEADERBOARD_DIR = "generators", "baselines", "leaderboard"
+
+
+def _is_checkout(folder: Path) -> bool:
+    return (folder / GENERATORS_DIR).is_dir() and (folder / BASELINES_DIR).is_dir()
+
+
+def checkout_root(start: str | Path | None = None) -> Path:
+    """The voxbench checkout the leaderboard reads and writes: the nearest folder at or above ``start``
+    (default: the current directory) holding ``generators/`` and ``baselines/``.
+
+    When none does, the folder above the imported package if it holds them (an editable install run
+    from elsewhere); else ``start`` itself, resolved, so that an installed voxbench run from a
+    checkout reads that checkout. Returns an absolute path.
+    """
+    here = Path(start if start is not None else Path.cwd()).resolve()
+    for folder in (here, *here.parents):
+        if _is_checkout(folder):
+            return folder
+    source = Path(__file__).resolve().parents[2]
+    return source if _is_checkout(source) else here
+
+
+def default_generators(root: str | Path | None = None) -> Path:
+    """``<checkout>/generators``: the recipes (``<name>.toml``, ``<name>-mini.toml``)."""
+    return checkout_root(root) / GENERATORS_DIR
+
+
+def default_baselines(root: str | Path | None = None) -> Path:
+    """``<checkout>/baselines``: the baseline folders the leaderboard loads."""
+    return checkout_root(root) / BASELINES_DIR
+
+
+# --------------------------------------------------------------------------------------
+# the suite
+# --------------------------------------------------------------------------------------
+
+#: The datasets of the suite, by recipe base name (``generators/<name>.toml``; ``--quick``: ``<name>-mini.toml``).
+SUITE: tuple[str, ...] = ("modelnet40-uniform", "modelnet40-lidar", "forest", "city", "residential")
+
+SCENES: tuple[str, ...] = ("forest", "city", "residential")
+
+
+@dataclass(frozen=True)
+class BaselineRow:
+    """One baseline the leaderboard scores on every dataset.
+
+    name: its row (the key of the results); folder: ``baselines/<folder>``; how: how it is built
+    (``load``: ``load(folder, **options)``; ``fit``: loaded and fitted on the train split with seed 0;
+    ``pointnet``: the dataset's checkpoint, :func:`~voxbench.leaderboard.scoring.trained_pointnet`;
+    ``hybrid``: the hybrid filter around that PointNet, its bias score only; ``oracle``: the folder's
+    ``Oracle`` read from the test split's truth); scenes_only: scored on scene and KITTI datasets only.
+    """
+
+    name: str
+    folder: str
+    how: str = "load"
+    options: dict = field(default_factory=dict)
+    scenes_only: bool = False
+
+
+#: The baselines, in the order they are scored (and listed in results.csv).
+BASELINE_ROWS: tuple[BaselineRow, ...] = (
+    BaselineRow("mean_d2d", "mean_d2d"),
+    BaselineRow("mean_d2d_sampled", "mean_d2d", options={"source": "d2d_sampled"}),
+    BaselineRow("prior", "prior", how="fit"),
+    BaselineRow("pointnet", "pointnet", how="pointnet"),
+    BaselineRow("hybrid_filter", "hybrid_filter", how="hybrid"),
+    BaselineRow("oracle", "oracle", how="oracle"),
+    BaselineRow("sigma2", "sigma2", scenes_only=True),
+)
+
+# Table I rows (translation estimators); the oracle is shown apart from the ranking.
+TRANSLATION_ROWS: tuple[str, ...] = ("mean_d2d", "mean_d2d_sampled", "prior", "pointnet")
+
+DETECTOR_ROWS: tuple[str, ...] = ("hybrid_filter", "sigma2")
+
+# The paper's Table I (cm): per-voxel RMS of the DNN and of D2D.
+PAPER_TABLE_I = {"modelnet40-uniform": (5.48, 3.61), "modelnet40-lidar": (5.82, 15.29), "kitti": (9.79, 14.04)}
+
+# The paper's findings on the object datasets, by dataset family: (letter, claim, PAPER_TABLE_I key, holds(low, high)).
+# The ratio tested is RMS(D2D) / RMS(DNN) with its class-bootstrap interval: (a) holds unless the
+# interval lies above 1 (the DNN clearly better), (b) holds when it lies above 1.
+FINDINGS = {
+    "modelnet-uniform": ("a", "on uniform samples D2D is about as good as or better than the DNN", "modelnet40-uniform",
+                         lambda low, high: low <= 1.0),
+    "modelnet-lidar": ("b", "on shadowed objects the DNN beats D2D", "modelnet40-lidar", lambda low, high: low > 1.0),
+}
+
+FINDING_RULES = {"a": "the interval's lower end is at most 1", "b": "the interval's lower end is above 1"}
+
+# The D2D estimates and error axes of the ratio (x, y, z: keyframe frame, z up).
+RATIO_D2D = {"mean_d2d_sampled": "D2D from the same N points", "mean_d2d": "D2D from all points"}
+
+RATIO_AXES = {"norm": [0, 1, 2], "horizontal": [0, 1]}
+
+BOOTSTRAP_SEED = 0
+
+# The paper's Table II (cm): RMS forward error, no rejection / 2-sigma / 2-sigma + DNN.
+PAPER_TABLE_II = {"city": (1.47, 1.32, 1.34), "forest": (5.09, 4.63, 4.45), "residential": (3.70, 2.75, 2.60)}
+
+# Table II's control: a static scene (no moving actor, ego compensation) where an honest covariance gives NEES
+# near its degrees of freedom; its DNN filter is the network of the scene it is a static copy of.
+CONTROL = "control-static"
+
+CONTROL_NETWORK = {"control-static": "city"}
+
+HONEST_NEES = (3.0, 12.0)  # the control's mean NEES (6 dof) of a covariance called honest
+
+QUICK_SCAN_FRAMES = 6  # Table II frames per recipe in the quick run
+
+SUBMISSION_FILES = ("record.json", "predictions.npz")
+
+KITTI_RECIPE = "kitti"  # generators/kitti.toml (kitti-mini.toml with --quick)
+
+KITTI_URL = "https://www.cvlibs.net/datasets/kitti/eval_odometry.php"
+
+SEMANTIC_KITTI_URL = "https://www.semantic-kitti.org/dataset.html"
+
+SWEEPS = ("speed", "foliage")
+
+
+def ensure_dataset(recipe_path: Path, *, workers: int = 1, progress: bool = True) -> Path:
+    """The dataset of a recipe, generated unless an up-to-date file exists.
+
+    A file made from a different recipe text (an edited recipe) is regenerated.
+    """
+    from voxbench.generate import default_output, generate
+    from voxbench.recipes import load_recipe
+
+    recipe = load_recipe(recipe_path)
+    path = default_output(recipe)
+    if path.exists():
+        with open_dataset(path) as ds:
+            if ds.metadata.get("recipe") == recipe.text:
+                return path
+    summary = generate(recipe, path, workers=workers, overwrite=True, progress=progress)
+    print(summary.format())
+    return path
+
+
+def base_name(dataset_name: str) -> str:
+    """``forest-mini`` -> ``forest``: the full recipe a mini variant shrinks (its family of tables)."""
+    return dataset_name[: -len("-mini")] if dataset_name.endswith("-mini") else dataset_name
+
+
+def _shown(path: Path, root: Path | None = None) -> str:
+    """``path`` relative to the checkout (``root``, default :func:`checkout_root`) when inside it, else absolute."""
+    path, root = Path(path).resolve(), Path(root if root is not None else checkout_root()).resolve()
+    return str(path.relative_to(root)) if path.is_relative_to(root) else str(path)

@@ -1,0 +1,163 @@
+"""Table II: the scan-level benchmark on regenerated scan pairs of the scene recipes, the control and KITTI
+(:mod:`voxbench.scan_table` does the work; this module picks the recipes and their DNN filters)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from voxbench.data import open_dataset
+from voxbench.leaderboard.scoring import DatasetResults, score_dataset
+from voxbench.leaderboard.suite import (
+    BOOTSTRAP_SEED, CONTROL, CONTROL_NETWORK, KITTI_RECIPE, KITTI_URL, SCENES, base_name, default_generators,
+    ensure_dataset,
+)
+
+
+@dataclass
+class ScanTableResults:
+    """Table II of one scene recipe (:mod:`voxbench.scan_table`).
+
+    name: dataset name (``forest-mini``); dataset_id, content_hash: the stored dataset the pairs were
+    checked against; compensation: the recipe's mode; frames: :func:`~voxbench.scan_table.run_scan_table`'s
+    rows; summary: :func:`~voxbench.scan_table.summarize` of them; dnn: where the DNN filter's network
+    came from (empty when no DNN row); control: the static control recipe.
+    """
+
+    name: str
+    dataset_id: str
+    content_hash: str
+    compensation: str
+    frames: pd.DataFrame
+    summary: pd.DataFrame
+    dnn: str = ""
+    control: bool = False
+    dataset_path: Path | None = None
+
+
+def score_scan_table(recipe_path: Path, dataset_path: Path, *, hybrid=None, dnn: str = "", max_frames: int | None = None,
+                     control: bool = False, progress: bool = True) -> ScanTableResults:
+    """Table II on one scene recipe's test pairs: D2D with no rejection, 2-sigma, 2-sigma + DNN (given the
+    ``hybrid`` filter of the dataset's PointNet) and the oracle, beside the peers of
+    :data:`voxbench.scan_table.PEERS` (a peer not installed is listed, not run), the pairs regenerated
+    from the recipe and checked against ``dataset_path``; ``max_frames`` caps the frames (the first ones)."""
+    from voxbench import scan_table
+    from voxbench.peers import available
+    from voxbench.recipes import load_recipe
+
+    recipe = load_recipe(recipe_path)
+    filters = scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
+    df = scan_table.run_scan_table(recipe, "test", filters=filters, peers=scan_table.PEERS, max_frames=max_frames,
+                                   dataset=dataset_path, progress=progress)
+    if available("kiss-icp"):  # KISS-ICP's own pipeline on the pairs exported in the KITTI layout
+        attrs = df.attrs
+        df = pd.concat([df, scan_table.scene_kiss_pipeline_rows(recipe, "test", max_frames=max_frames,
+                                                                dataset=dataset_path)], ignore_index=True)
+        df.attrs = attrs
+    with open_dataset(dataset_path) as ds:
+        dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
+    return ScanTableResults(recipe.dataset.name, dataset_id, content_hash, recipe.scene.compensation, df,
+                            scan_table.summarize(df, seed=BOOTSTRAP_SEED), dnn=dnn if hybrid is not None else "",
+                            control=control)
+
+
+def run_scan_tables(results: list[DatasetResults], datasets: tuple[str, ...] | None, scan_recipes: tuple[str, ...] | None,
+                    *, suffix: str, recipe_dir: Path, paths: dict, workers: int = 1, progress: bool = True,
+                    max_frames: int | None = None) -> list[ScanTableResults]:
+    """Table II of each scene recipe: ``scan_recipes`` by base name, or (when None) the scenes of ``datasets``
+    and the :data:`CONTROL`. A recipe's dataset is the one scored above (``paths``) or generated here;
+    its DNN filter is the hybrid filter scored on its dataset (the control's: that of :data:`CONTROL_NETWORK`),
+    none when that dataset was not scored."""
+    if scan_recipes is None:
+        scan_recipes = (*[d for d in datasets if d in SCENES], CONTROL)
+    scored = {base_name(r.name): r for r in results}
+    out = []
+    for base in scan_recipes:
+        recipe_path = recipe_dir / f"{base}{suffix}.toml"
+        path = paths.get(base + suffix) or ensure_dataset(recipe_path, workers=workers, progress=progress)
+        source = scored.get(CONTROL_NETWORK.get(base, base))
+        hybrid = source.arrays.get("hybrid") if source is not None else None
+        dnn = ""
+        if hybrid is not None:
+            dnn = (f"the hybrid filter of {source.dataset_id}'s PointNet ({source.provenance.get('pointnet', '')}; "
+                   f"{source.provenance.get('hybrid_filter', '')})")
+        if progress:
+            print(f"Table II on {base}{suffix} ...", flush=True)
+        out.append(score_scan_table(recipe_path, path, hybrid=hybrid, dnn=dnn, max_frames=max_frames,
+                                    control=base == CONTROL, progress=progress))
+    return out
+
+
+def kitti_recipe(folder: str | Path, out: Path, *, quick: bool, sequences: tuple[str, ...] | None = None,
+                 recipe_dir: Path | None = None) -> Path:
+    """``generators/kitti.toml`` (``kitti-mini.toml`` with ``quick``) reading ``folder``, written to ``out/<name>.toml``.
+
+    sequences: the test split's sequences instead of the recipe's (its test size: the recipe's pairs
+    per sequence times their number). Raises :class:`voxbench.kitti.KittiFormatError` naming what is
+    missing when ``folder`` is not in the KITTI odometry layout.
+    """
+    import json
+    import re
+
+    from voxbench.kitti import KittiFormatError, sequence_id
+    from voxbench.recipes import load_recipe
+
+    folder = Path(folder).expanduser().resolve()
+    if not (folder / "sequences").is_dir():
+        raise KittiFormatError(f"{folder}: no sequences/ folder: not a KITTI odometry layout; download KITTI odometry "
+                               f"(velodyne laser data and ground-truth poses) from {KITTI_URL} and unpack both here")
+    recipe_dir = Path(recipe_dir) if recipe_dir is not None else default_generators()
+    template = recipe_dir / f"{KITTI_RECIPE}{'-mini' if quick else ''}.toml"
+    text = re.sub(r'(?m)^path = "[^"]*"', f"path = {json.dumps(str(folder))}", template.read_text())
+    if sequences:
+        fps = load_recipe(template).source.frames_per_sequence
+        ids = ", ".join(f'"{sequence_id(q)}"' for q in sequences)
+        text = re.sub(r"(?m)^sequences = \[[^\]]*\]", f"sequences = [{ids}]", text)
+        text = re.sub(r"(?m)^test = \d+", f"test = {fps * len(sequences)}", text)
+    path = Path(out) / template.name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    load_recipe(path)  # checked before any work
+    return path
+
+
+def score_kitti_scan_table(recipe_path: Path, dataset_path: Path, *, hybrid=None, dnn: str = "",
+                           max_frames: int | None = None, progress: bool = True) -> ScanTableResults:
+    """Table II on a kitti-family recipe's test pairs (:func:`voxbench.scan_table.run_kitti_scan_table`): the D2D rows,
+    the pair peers and KISS-ICP's own pipeline over each test sequence."""
+    from voxbench import scan_table
+    from voxbench.recipes import load_recipe
+
+    recipe = load_recipe(recipe_path)
+    filters = scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
+    df = scan_table.run_kitti_scan_table(recipe, "test", filters=filters, max_frames=max_frames, progress=progress)
+    with open_dataset(dataset_path) as ds:
+        dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
+    return ScanTableResults(recipe.dataset.name, dataset_id, content_hash, "as recorded", df,
+                            scan_table.summarize(df, seed=BOOTSTRAP_SEED), dnn=dnn if hybrid is not None else "",
+                            dataset_path=Path(dataset_path))
+
+
+def run_kitti(folder: str | Path, out: Path, *, quick: bool, checkpoints: Path, train_missing: bool,
+              allow_untrained: bool = False, sequences: tuple[str, ...] | None = None, recipe_dir: Path | None = None,
+              workers: int = 1, progress: bool = True, max_frames: int | None = None,
+              baselines: str | Path | None = None) -> tuple[DatasetResults, ScanTableResults]:
+    """The KITTI rows: the dataset of :func:`kitti_recipe` generated (or reused), scored as Table I's third
+    dataset (:func:`score_dataset`), and Table II on its test pairs with its PointNet's hybrid filter
+    (:func:`score_kitti_scan_table`, at most ``max_frames`` pairs)."""
+    recipe_path = kitti_recipe(folder, out, quick=quick, sequences=sequences, recipe_dir=recipe_dir)
+    path = ensure_dataset(recipe_path, workers=workers, progress=progress)
+    name = recipe_path.stem
+    if progress:
+        print(f"scoring {name} ...", flush=True)
+    result = score_dataset(name, path, quick=quick, checkpoints=checkpoints, train_missing=train_missing,
+                           allow_untrained=allow_untrained, progress=progress, baselines=baselines)
+    hybrid = result.arrays.get("hybrid")
+    dnn = (f"the hybrid filter of {result.dataset_id}'s PointNet ({result.provenance.get('pointnet', '')}; "
+           f"{result.provenance.get('hybrid_filter', '')})")
+    if progress:
+        print(f"Table II on {name} ...", flush=True)
+    return result, score_kitti_scan_table(recipe_path, path, hybrid=hybrid, dnn=dnn, max_frames=max_frames,
+                                          progress=progress)

@@ -1,0 +1,289 @@
+"""The leaderboard's tables: ``results.csv`` and the README's Table I, ratio, ROC, by-cause and Table II tables
+and sentences, all from :class:`~voxbench.leaderboard.scoring.DatasetResults` and
+:class:`~voxbench.leaderboard.table_ii.ScanTableResults`."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from voxbench.leaderboard.scoring import DatasetResults, _ratio_items
+from voxbench.leaderboard.suite import (
+    FINDING_RULES, FINDINGS, HONEST_NEES, PAPER_TABLE_I, PAPER_TABLE_II, RATIO_AXES, RATIO_D2D, TRANSLATION_ROWS,
+    base_name,
+)
+from voxbench.leaderboard.table_ii import ScanTableResults
+
+
+def _cm(v) -> float:
+    return round(100 * float(v), 2)
+
+
+def results_frame(results: list[DatasetResults], submissions: list[dict],
+                  scan_results: list[ScanTableResults] = ()) -> pd.DataFrame:
+    """One tidy row per (dataset, estimator, metric): the content of results.csv.
+
+    Translation metrics include ``rms_full_xy_m`` (horizontal) and ``rms_full_{x,y,z}_m``; the object
+    datasets' D2D / PointNet ratios are rows of kind ``class_bootstrap`` (estimator
+    ``"<D2D estimator> / pointnet"``, metric ``rms_ratio_norm`` / ``rms_ratio_horizontal``) whose
+    ``ci_low`` and ``ci_high`` columns hold the 95 % class-bootstrap interval (empty elsewhere).
+    Table II rows are of kind ``scan_table`` (estimator: the method, e.g. ``D2D 2-sigma`` or
+    ``small_gicp-gicp``; metrics of :data:`voxbench.scan_table.SUMMARY_STATISTICS` with their
+    95 % frame-bootstrap interval, and ``frames``)."""
+    from voxbench.scan_table import SUMMARY_STATISTICS
+
+    rows = []
+    for sr in scan_results:
+        for _, m in sr.summary[sr.summary["frames"] > 0].iterrows():
+            common = {"dataset": sr.name, "dataset_id": sr.dataset_id, "content_hash": sr.content_hash,
+                      "kind": "scan_table", "estimator": m["method"]}
+            rows.append({**common, "metric": "frames", "value": float(m["frames"])})
+            for metric, _, _ in SUMMARY_STATISTICS:
+                if np.isfinite(m[metric]):
+                    rows.append({**common, "metric": metric, "value": float(m[metric]),
+                                 "ci_low": float(m[f"{metric}_low"]), "ci_high": float(m[f"{metric}_high"])})
+    for r in results:
+        for kind, table in (("translation", r.translation), ("detection", r.detection)):
+            for est, metrics in table.items():
+                for metric, value in metrics.items():
+                    if isinstance(value, (int, float, np.floating, np.integer)):
+                        rows.append({"dataset": r.name, "dataset_id": r.dataset_id, "content_hash": r.content_hash,
+                                     "kind": kind, "estimator": est, "metric": metric, "value": float(value)})
+        for (d2d_name, axes), m in _ratio_items(r):
+            rows.append({"dataset": r.name, "dataset_id": r.dataset_id, "content_hash": r.content_hash,
+                         "kind": "class_bootstrap", "estimator": f"{d2d_name} / pointnet", "metric": f"rms_ratio_{axes}",
+                         "value": m["ratio"], "ci_low": m["low"], "ci_high": m["high"]})
+    for s in submissions:
+        if s.get("metrics"):
+            for metric, value in s["metrics"].items():
+                if isinstance(value, (int, float)):
+                    rows.append({"dataset": s["dataset"], "dataset_id": s["dataset_id"], "content_hash": s["content_hash"],
+                                 "kind": "submission", "estimator": s["name"], "metric": metric, "value": float(value)})
+    return pd.DataFrame(rows, columns=["dataset", "dataset_id", "content_hash", "kind", "estimator", "metric", "value",
+                                       "ci_low", "ci_high"])
+
+
+def table_i(results: list[DatasetResults], submissions: list[dict], key: str) -> pd.DataFrame:
+    """Per-voxel RMS (cm), estimators x datasets; ``key`` is ``rms_full_m`` or ``rms_compact_m``."""
+    names = list(TRANSLATION_ROWS) + sorted({s["name"] for s in submissions if s.get("metrics")}) + ["oracle"]
+    table = pd.DataFrame(index=names, columns=[r.name for r in results], dtype=float)
+    for r in results:
+        for est in names:
+            if est in r.translation:
+                table.loc[est, r.name] = _cm(r.translation[est][key])
+        for s in submissions:
+            if s.get("metrics") and s["dataset"] == r.name and key in s["metrics"]:
+                table.loc[s["name"], r.name] = _cm(s["metrics"][key])
+    table.index = [f"{n} (not ranked)" if n == "oracle" else n for n in table.index]
+    return table.dropna(how="all")
+
+# Table I's columns: (header, metric key of voxbench.evaluation.translation_metrics)
+TABLE_I_COLUMNS = (("RMS norm", "rms_full_m"), ("RMS horizontal (x, y)", "rms_full_xy_m"), ("RMS x", "rms_full_x_m"),
+                   ("RMS y", "rms_full_y_m"), ("RMS z", "rms_full_z_m"), ("RMS compact", "rms_compact_m"))
+
+
+def table_i_axes(results: list[DatasetResults], submissions: list[dict]) -> pd.DataFrame:
+    """Table I per dataset and estimator (cm): RMS of the error norm, horizontal (x, y), per axis, compact."""
+    rows = []
+    for r in results:
+        entries = [(est, r.translation[est]) for est in TRANSLATION_ROWS if est in r.translation]
+        entries += [(s["name"], s["metrics"]) for s in submissions
+                    if s.get("metrics") and s["dataset"] == r.name and "rms_full_m" in s["metrics"]]
+        entries += [("oracle", r.translation["oracle"])] if "oracle" in r.translation else []
+        for est, m in entries:
+            rows.append({"dataset": r.name, "estimator": f"{est} (not ranked)" if est == "oracle" else est,
+                         **{head: _cm(m[key]) if key in m else np.nan for head, key in TABLE_I_COLUMNS}})
+    return pd.DataFrame(rows)
+
+
+def ratio_rows(results: list[DatasetResults]) -> pd.DataFrame:
+    """The D2D / PointNet RMS ratios of the object datasets with their 95 % class-bootstrap intervals."""
+    rows = []
+    for r in results:
+        if "note" in r.ratios:
+            rows.append({"dataset": r.name, "D2D": "-", "axes": "-", "note": r.ratios["note"]})
+        for (d2d_name, axes), m in _ratio_items(r):
+            rows.append({"dataset": r.name, "D2D": RATIO_D2D[d2d_name], "axes": axes,
+                         "D2D RMS (cm)": _cm(m["rms_d2d_m"]), "PointNet RMS (cm)": _cm(m["rms_pointnet_m"]),
+                         "D2D / PointNet": round(m["ratio"], 2),
+                         f"{m['confidence']:.0%} interval": f"{m['low']:.2f} - {m['high']:.2f}",
+                         "classes": m["n_groups"]})
+    return pd.DataFrame(rows)
+
+
+def _verdict(holds: bool) -> str:
+    return "**holds**" if holds else "**does not hold**"
+
+
+def finding_sentences(results: list[DatasetResults]) -> list[str]:
+    """One sentence per object dataset: whether the paper's finding (a) or (b) holds here, from its ratios.
+
+    Each ratio RMS(D2D) / RMS(PointNet) is judged by its class-bootstrap interval (:data:`FINDINGS`):
+    with D2D from the same N points (the paper's comparison) and from all points, on the error norm
+    and on the horizontal error.
+    """
+    out = []
+    for r in results:
+        if r.family not in FINDINGS or not r.ratios:
+            continue
+        letter, claim, paper_key, holds = FINDINGS[r.family]
+        dnn, d2d = PAPER_TABLE_I[paper_key]
+        head = f"Finding ({letter}), {claim} (paper: DNN {dnn} vs D2D {d2d} cm, D2D / DNN {d2d / dnn:.2f})"
+        if "note" in r.ratios:
+            out.append(f"{head}: cannot be judged on {r.name}: {r.ratios['note']}.")
+            continue
+        parts = []
+        for d2d_name, label in RATIO_D2D.items():
+            verdicts = []
+            for axes in RATIO_AXES:
+                m = r.ratios[(d2d_name, axes)]
+                verdicts.append(f"{m['ratio']:.2f} ({m['confidence']:.0%} interval {m['low']:.2f} - {m['high']:.2f}) "
+                                f"on the {axes} error: {_verdict(holds(m['low'], m['high']))}")
+            parts.append(f"with {label}, D2D / PointNet RMS is " + "; ".join(verdicts))
+        out.append(f"{head}, on {r.name} ({r.ratios[next(iter(r.ratios))]['n_groups']} classes): " + "; ".join(parts)
+                   + f". It holds when {FINDING_RULES[letter]}.")
+    return out
+
+
+def roc_rows(results: list[DatasetResults]) -> pd.DataFrame:
+    """AUC, AP, TPR at 1%/5% FPR and the 5%-false-alarm trade-off, per dataset and detector."""
+    rows = []
+    for r in results:
+        for det, m in r.detection.items():
+            if "note" in m:
+                rows.append({"dataset": r.name, "detector": det, "note": m["note"]})
+                continue
+            rows.append({"dataset": r.name, "detector": det, "biased share": round(r.biased_share, 3),
+                         "AUC": round(m["auc"], 3), "AP": round(m["ap"], 3),
+                         "TPR@1%FPR": round(m["tpr_at_fpr_0.01"], 3), "TPR@5%FPR": round(m["tpr_at_fpr_0.05"], 3),
+                         "threshold@5%FA": round(m["threshold_at_fa_0.05"], 3),
+                         "missed@5%FA": round(m["missed_detection_at_fa_0.05"], 3)})
+    return pd.DataFrame(rows)
+
+CAUSE_GROUPINGS = ("all", "range_band_m", "moving_share>0", "overlap<0.8", "foliage_share>0.5")
+
+
+def cause_rows(results: list[DatasetResults], groupings=CAUSE_GROUPINGS) -> pd.DataFrame:
+    """The hybrid filter's AUC and the PointNet's compact RMS per cause group (classes: see by_group.csv)."""
+    frames = []
+    for r in results:
+        if r.by_cause is None or not len(r.by_cause):
+            continue
+        df = r.by_cause.copy()
+        df.insert(0, "dataset", r.name)
+        frames.append(df)
+    if not frames:
+        return pd.DataFrame()
+    df = pd.concat(frames, ignore_index=True)
+    df = df[df["grouping"].isin(groupings)].copy()
+    df["biased_share"] = df["n_biased"] / df["n"]
+    keep = [c for c in ("dataset", "grouping", "level", "n", "biased_share", "auc", "rms_compact_m") if c in df]
+    df = df[keep]
+    if "rms_compact_m" in df:
+        df["rms_compact_m"] = (100 * df["rms_compact_m"]).round(2)
+        df = df.rename(columns={"rms_compact_m": "PointNet RMS compact (cm)"})
+    return df.round(3)
+
+
+def _interval(m, key: str, scale: float = 1.0, digits: int = 2) -> str:
+    """``value (low - high)`` of a summary row's statistic, times ``scale``; ``-`` when not measured."""
+    if not np.isfinite(m.get(key, np.nan)):
+        return "-"
+    return f"{scale * m[key]:.{digits}f} ({scale * m[key + '_low']:.{digits}f} - {scale * m[key + '_high']:.{digits}f})"
+
+
+def _whole(v) -> str:
+    return f"{v:.0f}" if np.isfinite(v) else "-"
+
+
+def table_ii(scan_results: list[ScanTableResults]) -> pd.DataFrame:
+    """Table II per scene and method: RMS forward (cm) with its 95 % frame-bootstrap interval, RMS translation
+    (cm) and rotation (mrad), median ms per pair (one thread), voxels kept and rejected, failures, and the
+    mean NEES of ICET's and of the sandwich covariance with their intervals (D2D rows only)."""
+    rows = []
+    for sr in scan_results:
+        for _, m in sr.summary[sr.summary["frames"] > 0].iterrows():
+            rows.append({"scene": sr.name, "method": m["method"], "frames": int(m["frames"]),
+                         "RMS forward (cm)": _interval(m, "rms_forward_m", 100),
+                         "RMS translation (cm)": round(100 * m["rms_translation_m"], 2),
+                         "RMS rotation (mrad)": round(1000 * m["rms_rotation_rad"], 2),
+                         "median ms": _whole(m["median_ms"]),
+                         "voxels kept": _whole(m["mean_voxels"]), "rejected": _whole(m["mean_rejected"]),
+                         "failures": int(m["failures"]),
+                         "mean NEES, ICET": _interval(m, "mean_nees_icet", digits=1),
+                         "mean NEES, sandwich": _interval(m, "mean_nees_sandwich", digits=1)})
+    return pd.DataFrame(rows)
+
+
+def missing_peer_lines(scan_results: list[ScanTableResults]) -> list[str]:
+    """One line per peer method left out because its package is not installed (its install message)."""
+    notes = {}
+    for sr in scan_results:
+        for _, m in sr.summary[sr.summary["note"].fillna("") != ""].iterrows():
+            notes.setdefault(m["method"], m["note"])
+    return [f"- `{method}` is not in the table: {note}" for method, note in notes.items()]
+
+
+def _honest(value: float) -> bool:
+    return bool(HONEST_NEES[0] <= value <= HONEST_NEES[1])
+
+
+def control_sentences(scan_results: list[ScanTableResults]) -> list[str]:
+    """What the control says about the covariances: the oracle row's mean NEES of each, against :data:`HONEST_NEES`."""
+    from voxbench.scan_table import D2D_NONE, D2D_ORACLE
+
+    out = []
+    for sr in scan_results:
+        if not sr.control:
+            continue
+        by = sr.summary.set_index("method")
+        if D2D_ORACLE not in by.index:
+            out.append(f"The control `{sr.name}` has no oracle row.")
+            continue
+        m = by.loc[D2D_ORACLE]
+        verdicts = []
+        for key, label in (("mean_nees_icet", "ICET's covariance"), ("mean_nees_sandwich", "the sandwich covariance")):
+            verdicts.append(f"{label} {_interval(m, key, digits=1)}: "
+                            + ("**honest**" if np.isfinite(m[key]) and _honest(m[key]) else "**not honest**"))
+        none = by.loc[D2D_NONE] if D2D_NONE in by.index else None
+        tail = ""
+        if none is not None:
+            tail = (f" With no rejection: ICET {_interval(none, 'mean_nees_icet', digits=1)}, sandwich "
+                    f"{_interval(none, 'mean_nees_sandwich', digits=1)}.")
+        out.append(f"**Control** (`{sr.dataset_id}`, a static scene, `{sr.compensation}` compensation, {int(m['nees_frames'])} "
+                   f"frames): mean NEES of the oracle row, 6 degrees of freedom (mean rank {m['mean_dof']:.1f}; "
+                   f"a covariance is called honest when its mean is in {HONEST_NEES[0]:g} - {HONEST_NEES[1]:g}): "
+                   + "; ".join(verdicts) + "." + tail)
+    return out
+
+
+def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]:
+    """Per scene: D2D with no rejection and its best filtered row against small_gicp GICP (RMS forward, cm),
+    and the paper's Table II figures for the scene it stands for."""
+    from voxbench.scan_table import D2D_NONE, FILTERED_ROWS
+
+    out = []
+    for sr in scan_results:
+        by = sr.summary[sr.summary["frames"] > 0].set_index("method")["rms_forward_m"]
+        if D2D_NONE not in by or "small_gicp-gicp" not in by:
+            continue
+        gicp = by["small_gicp-gicp"]
+        filtered = {k: by[k] for k in FILTERED_ROWS if k in by}
+        best = min(filtered, key=filtered.get) if filtered else None
+        text = (f"`{sr.name}`: D2D with no rejection {100 * by[D2D_NONE]:.2f} cm RMS forward, "
+                f"{by[D2D_NONE] / gicp:.2f}x small_gicp GICP's {100 * gicp:.2f} cm")
+        if best is not None:
+            text += f"; the best filtered row ({best}) {100 * filtered[best]:.2f} cm, {filtered[best] / gicp:.2f}x GICP's"
+            if filtered[best] > gicp:
+                text += " (above GICP: why, measured, in [docs/registration.md](../docs/registration.md))"
+        paper = PAPER_TABLE_II.get(base_name(sr.name))
+        if paper is not None:
+            text += f" (paper, KITTI: {paper[0]} cm with no rejection, {paper[1]} with 2-sigma, {paper[2]} with 2-sigma + DNN)"
+        out.append(text + ".")
+    return out
+
+
+def _md(df: pd.DataFrame, index: bool = False) -> str:
+    if not len(df):
+        return "(none)"
+    return df.to_markdown(index=index, floatfmt=".2f").replace(" nan ", "  -  ")
