@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from voxbench.scenes import SEMANTIC_ID, SceneBuilder, Trajectory, make_pose
-from voxbench.scenes import _geometry as g
+from voxbench.scenes import geometry as g
 from voxbench.sim.lidar import simulate_scan
 from voxbench.sim.sensors import LidarModel
 from voxbench.viz import SEMANTIC_COLORS, range_image, render_camera, render_scan, render_scene_topdown, semantic_colors

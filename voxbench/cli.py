@@ -75,21 +75,29 @@ def _cmd_ls(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scene_family(text: str) -> str:
+    """A ``--scene`` value: a family of the scene registry (:data:`voxbench.scenes.SCENE_GENERATORS`)."""
+    from voxbench.scenes import SCENE_GENERATORS
+
+    if text not in SCENE_GENERATORS:
+        raise argparse.ArgumentTypeError(f"unknown scene family {text!r}; known: {', '.join(SCENE_GENERATORS)}")
+    return text
+
+
 def _cmd_render_scan(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from voxbench.scenes import city, forest, residential
+    from voxbench.scenes import SCENE_GENERATORS, make_scene
     from voxbench.scenes.trajectories import drive_scene
     from voxbench.sim.lidar import simulate_scan
     from voxbench.sim.sensors import LidarModel
     from voxbench.viz import render_scan
 
-    make = {"forest": forest.make_forest, "city": city.make_city, "residential": residential.make_residential}
     sensor = LidarModel.preset(args.sensor)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    for name in args.scene:
-        scene = make[name](args.seed)
+    for name in args.scene or list(SCENE_GENERATORS):
+        scene = make_scene(name, args.seed)
         trajectory = drive_scene(scene, 3.0, speed_profile_mps=args.speed, mount_height_m=sensor.mount_height_m,
                                  rng=np.random.default_rng(args.seed))
         scan = simulate_scan(scene, sensor, trajectory, 1.0, np.random.default_rng(args.seed))
@@ -208,7 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
     ls.set_defaults(func=_cmd_ls)
 
     r = sub.add_parser("render-scan", help="simulate a scan of a scene and write a PNG (top-down and range image)")
-    r.add_argument("--scene", nargs="+", default=["forest", "city", "residential"], choices=["forest", "city", "residential"])
+    r.add_argument("--scene", nargs="+", type=_scene_family, default=None,
+                   help="scene families of voxbench.scenes' registry (default: all of them)")
     r.add_argument("--sensor", default="hdl64e")
     r.add_argument("--speed", type=float, default=10.0, help="vehicle speed, m/s")
     r.add_argument("--seed", type=int, default=0)

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 FAMILIES = ("modelnet-uniform", "modelnet-lidar", "scene", "kitti")
-SCENE_GENERATORS = ("forest", "city", "residential")
 COMPENSATIONS = ("none", "ego", "constant-velocity")  # scene.compensation, see SceneSection
 _NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]*$")
 MAX_SPLIT_UNITS = 10_000_000  # units per split (object tasks or scan pairs): 100x the largest recipe here
@@ -329,7 +328,9 @@ def _check_ranges(r: Recipe, where: str) -> None:
     need(0 < m.dt_s <= 10, "motion.dt_s", f"must be in (0, 10] s, got {m.dt_s}")
     need(0 < m.min_distance_m < m.max_distance_m, "motion.min_distance_m", "must be positive and below motion.max_distance_m")
     sc = r.scene
-    need(sc.generator in SCENE_GENERATORS, "scene.generator", f"must be one of {SCENE_GENERATORS}, got {sc.generator!r}")
+    from voxbench.scenes.registry import SCENE_FAMILIES
+
+    need(sc.generator in SCENE_FAMILIES, "scene.generator", f"must be one of {tuple(SCENE_FAMILIES)}, got {sc.generator!r}")
     need(len(sc.speed_mps) == 2 and 0 <= sc.speed_mps[0] <= sc.speed_mps[1] <= 60, "scene.speed_mps", f"must be [min, max] with 0 <= min <= max <= 60 m/s, got {sc.speed_mps}")
     need(sc.frames_per_sequence >= 1, "scene.frames_per_sequence", f"must be >= 1, got {sc.frames_per_sequence}")
     need(sc.frame_stride >= 1, "scene.frame_stride", f"must be >= 1, got {sc.frame_stride}")
@@ -376,31 +377,17 @@ def _check_source(r: Recipe, where: str) -> None:
                   f"source.frames_per_sequence = {src.frames_per_sequence} pairs")
 
 
-def scene_generator(name: str):
-    """The function that builds a scene family: ``make_forest``, ``make_city`` or ``make_residential``."""
-    import importlib
-
-    return getattr(importlib.import_module(f"voxbench.scenes.{name}"), f"make_{name}")
+#: Names this module re-exports from the scene registry (:mod:`voxbench.scenes.registry`), imported when first used.
+_FROM_SCENE_REGISTRY = ("SCENE_GENERATORS", "scene_generator", "scene_params")
 
 
-def scene_params(name: str) -> dict:
-    """The keywords a recipe may set for scene generator ``name``: {keyword: (default, SceneParam)}.
+def __getattr__(name: str):
+    """``recipes.SCENE_GENERATORS``, ``recipes.scene_generator`` and ``recipes.scene_params``: the scene registry's."""
+    if name in _FROM_SCENE_REGISTRY:
+        from voxbench.scenes import registry
 
-    From the generator's signature (the default gives the type) and its module's ``PARAMS``
-    declarations (unit and range); a keyword without a declaration is a bug, raised here."""
-    import importlib
-    import inspect
-
-    fn = scene_generator(name)
-    declared = importlib.import_module(f"voxbench.scenes.{name}").PARAMS
-    out = {}
-    for key, p in inspect.signature(fn).parameters.items():
-        if key == "seed" or p.kind not in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD):
-            continue
-        if key not in declared:
-            raise RuntimeError(f"voxbench.scenes.{name}.PARAMS declares no unit and range for make_{name}'s {key!r}")
-        out[key] = (p.default, declared[key])
-    return out
+        return getattr(registry, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _check_scene_value(name: str, default: Any, spec, value: Any) -> None:
@@ -427,6 +414,8 @@ def _check_scene_value(name: str, default: Any, spec, value: Any) -> None:
 
 
 def _check_scene_params(recipe: Recipe, path: str) -> None:
+    from voxbench.scenes.registry import scene_params
+
     params = scene_params(recipe.scene.generator)
     known = list(params)
     for key, value in recipe.scene.params.items():

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from voxbench.scenes import SEMANTIC_ID, make_scene
-from voxbench.scenes.forest import bush, conifer_tree, deciduous_tree, make_forest
+from voxbench.scenes.forest import make_forest
+from voxbench.scenes.landscape import bush, conifer_tree, deciduous_tree
 
 SMALL = dict(length_m=40.0, width_m=30.0)
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from voxbench.scenes import _geometry as g
+from voxbench.scenes import geometry as g
 
 
 def test_boxes_have_the_requested_volume_centre_and_yaw():

@@ -7,7 +7,8 @@
 >>> t0s = scan_times(traj, 10.0)
 
 Every generator is deterministic given its seed and takes its sizes as keyword arguments with
-units in their names. :data:`SCENE_GENERATORS` maps a scene family to its generator.
+units in their names. The scene registry (:mod:`voxbench.scenes.registry`: :data:`SCENE_FAMILIES`,
+:data:`SCENE_GENERATORS`, :func:`make_scene`) maps a scene family to its generator and its keywords' units and ranges.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from .city import make_city
 from .forest import make_forest
 from .modelnet import ModelNet40, ModelNetError, load_off
 from .objects import OBJECT_CLASSES, UnknownObjectError, make_object
+from .registry import SCENE_FAMILIES, SCENE_GENERATORS, SceneFamily, make_scene, scene_generator, scene_params
 from .residential import make_residential
 from .trajectories import PAPER_SPEEDS_MPS, drive_along, drive_scene, path_height_fn, scan_times
 
@@ -50,6 +52,10 @@ __all__ = [
     "make_city",
     "make_residential",
     "SCENE_GENERATORS",
+    "SCENE_FAMILIES",
+    "SceneFamily",
+    "scene_generator",
+    "scene_params",
     "make_scene",
     "drive_along",
     "drive_scene",
@@ -57,18 +63,3 @@ __all__ = [
     "path_height_fn",
     "PAPER_SPEEDS_MPS",
 ]
-
-# Scene family -> generator ``f(seed, **params) -> Scene``.
-SCENE_GENERATORS = {"forest": make_forest, "city": make_city, "residential": make_residential}
-
-
-def make_scene(family: str, seed: int, **params) -> Scene:
-    """Build a scene of ``family`` (``"forest"``, ``"city"``, ``"residential"``) from ``seed`` and keyword ``params``.
-
-    Raises ``KeyError`` naming the known families, ``TypeError`` naming an unknown parameter.
-    """
-    try:
-        gen = SCENE_GENERATORS[family]
-    except KeyError:
-        raise KeyError(f"unknown scene family {family!r}; known: {', '.join(SCENE_GENERATORS)}") from None
-    return gen(seed, **params)

@@ -17,18 +17,14 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from . import _geometry as g
-from .base import Scene, SceneBuilder, SceneParam, Trajectory, make_pose
-from .forest import deciduous_tree
+from . import geometry as g
+from .geometry import place
+from .base import Scene, SceneBuilder, SceneParam
+from .landscape import deciduous_tree
 from .objects import make_car, make_person
 from .trajectories import drive_along
 
 __all__ = ["make_city", "building", "place", "street_light", "sign_post", "traffic_light"]
-
-
-def place(m: trimesh.Trimesh, x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> trimesh.Trimesh:
-    """``m`` rotated by ``yaw`` about z and moved to (x, y, z)."""
-    return g.transform(m, make_pose(g.rotation_z(yaw), (x, y, z)))
 
 
 def _boxes_lohi(lo: np.ndarray, hi: np.ndarray) -> trimesh.Trimesh:

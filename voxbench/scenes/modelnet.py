@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from . import _geometry as g
+from . import geometry as g
 
 __all__ = ["ModelNetError", "load_off", "normalize", "ModelNet40", "SPLITS", "BENCHMARK_SPLITS",
            "DEFAULT_VAL_FRACTION", "holdout_mask", "benchmark_splits"]

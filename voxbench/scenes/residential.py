@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from . import _geometry as g
+from . import geometry as g
+from .geometry import place
 from .base import Scene, SceneBuilder, SceneParam
-from .city import place
-from .forest import Terrain, bush, conifer_tree, deciduous_tree
+from .landscape import Terrain, bush, conifer_tree, deciduous_tree
 from .objects import make_car, make_person
 from .trajectories import drive_along
 

@@ -18,8 +18,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.ndimage import gaussian_filter1d
 
-from . import _geometry as g
-from .base import Scene, Trajectory, make_pose
+from . import geometry as g
+from .base import Scene, Trajectory
 
 __all__ = ["drive_along", "drive_scene", "scan_times", "speed_profile", "path_height_fn", "PAPER_SPEEDS_MPS"]
 
