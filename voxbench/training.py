@@ -335,6 +335,48 @@ def fit_translation_network(
 
     t_start = time.perf_counter()
     rng = np.random.default_rng(seed)
+    train_arrays, val_arrays = _training_data(train_split, val_split, settings, rng, input_frame)
+    n_train, n_val = len(train_arrays["t_true"]), len(val_arrays["t_true"])
+    device = pick_device(settings.device)
+    history: list[dict] = []
+    best = {"score": math.inf, "epoch": -1, "state": copy.deepcopy(model.state_dict()), "metrics": {}}
+    stopped = "epochs"
+    with deterministic_torch(seed, settings.threads):
+        model.to(device)
+        train_t = _to_tensors(train_arrays, device)
+        val_t = _to_tensors(val_arrays, device)
+        opt = torch.optim.Adam(model.parameters(), lr=settings.learning_rates[0], weight_decay=settings.weight_decay)
+        bar = tqdm(range(settings.epochs), desc=desc, disable=not progress, unit="epoch")
+        for epoch in bar:
+            t_epoch = time.perf_counter()
+            lr, train_loss = _train_epoch(model, opt, train_t, epoch, settings, rng, device)
+            metrics = _evaluate(model, val_t if n_val else train_t, settings.val_batch_size)
+            row = {"epoch": epoch, "lr": lr, "train_loss_m": train_loss,
+                   "val_mae_compact_m": metrics["mae_compact_m"], "seconds": time.perf_counter() - t_epoch}
+            history.append(row)
+            bar.set_postfix(loss=f"{row['train_loss_m']:.4f}", val=f"{row['val_mae_compact_m']:.4f}")
+            if metrics["mae_compact_m"] < best["score"]:
+                best = {"score": metrics["mae_compact_m"], "epoch": epoch,
+                        "state": {k: v.detach().to("cpu").clone() for k, v in model.state_dict().items()},
+                        "metrics": metrics}
+            stop = _stop_reason(epoch, best["epoch"], settings, t_start)
+            if stop is not None:
+                stopped = stop
+                break
+        bar.close()
+        model.to("cpu")
+        model.load_state_dict(best["state"])
+        model.eval()
+    card = _training_card(seed, settings, history, best, stopped, time.perf_counter() - t_start, n_train, n_val,
+                          device, input_frame, train_split)
+    return TrainResult(state_dict=best["state"], card=card)
+
+
+def _training_data(train_split, val_split, settings: TrainSettings, rng: np.random.Generator,
+                   input_frame: str) -> tuple[dict, dict]:
+    """The train and validation arrays (:func:`training_arrays`, in ``input_frame``): ``val_split``'s, or
+    ``settings.val_fraction`` of the train split held out (drawn from ``rng``). ValueError naming the split when it
+    has too few tasks."""
     fields = TRAINING_FIELDS if input_frame == "voxel" else (*TRAINING_FIELDS, "mean_ref")
 
     def read(split):
@@ -354,66 +396,60 @@ def fit_translation_network(
     else:
         train_arrays = read(train_split)
         val_arrays = read(val_split)
-    n_train, n_val = len(train_arrays["t_true"]), len(val_arrays["t_true"])
-    if n_train == 0:
+    if len(train_arrays["t_true"]) == 0:
         raise ValueError(f"fit_translation_network: split {train_split!r} has no training tasks")
+    return train_arrays, val_arrays
 
-    device = pick_device(settings.device)
+
+def _train_epoch(model, opt, train_t: dict, epoch: int, settings: TrainSettings, rng: np.random.Generator,
+                 device: str) -> tuple[float, float]:
+    """One epoch over the train tensors in a random order (from ``rng``), augmented as ``settings.augment`` says,
+    with the compact L1 loss at the epoch's step learning rate. Returns (learning rate, mean loss m)."""
+    import torch
+
+    lr = step_learning_rate(epoch, settings.epochs, settings.learning_rates)
+    for group in opt.param_groups:
+        group["lr"] = lr
+    model.train()
+    n_train = len(train_t["t_true"])
     mixed = settings.precision == "bfloat16"
-    history: list[dict] = []
-    best = {"score": math.inf, "epoch": -1, "state": copy.deepcopy(model.state_dict()), "metrics": {}}
-    stopped = "epochs"
-    with deterministic_torch(seed, settings.threads):
-        model.to(device)
-        train_t = _to_tensors(train_arrays, device)
-        val_t = _to_tensors(val_arrays, device)
-        opt = torch.optim.Adam(model.parameters(), lr=settings.learning_rates[0], weight_decay=settings.weight_decay)
-        bar = tqdm(range(settings.epochs), desc=desc, disable=not progress, unit="epoch")
-        for epoch in bar:
-            t_epoch = time.perf_counter()
-            lr = step_learning_rate(epoch, settings.epochs, settings.learning_rates)
-            for group in opt.param_groups:
-                group["lr"] = lr
-            model.train()
-            order = torch.from_numpy(rng.permutation(n_train)).to(device)
-            loss_sum, steps = 0.0, 0
-            for s in range(0, n_train, settings.batch_size):
-                idx = order[s:s + settings.batch_size]
-                p_ref, p_new, t_true, U = (train_t[k][idx] for k in ("points_ref", "points_new", "t_true", "U"))
-                if settings.augment != "none":
-                    R = torch.from_numpy(augmentation_rotations(len(idx), settings.augment, rng)).to(device)
-                    p_ref, p_new, t_true, U = augment_tasks(R, p_ref, p_new, t_true, U)
-                with torch.autocast(device, dtype=torch.bfloat16, enabled=mixed):
-                    pred = model(p_ref, p_new)
-                loss = compact_l1_loss(pred.float(), t_true, U, train_t["L"][idx])
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                if settings.max_grad_norm is not None:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), settings.max_grad_norm)
-                opt.step()
-                loss_sum += float(loss.detach())
-                steps += 1
-            metrics = _evaluate(model, val_t if n_val else train_t, settings.val_batch_size)
-            row = {"epoch": epoch, "lr": lr, "train_loss_m": loss_sum / max(steps, 1),
-                   "val_mae_compact_m": metrics["mae_compact_m"], "seconds": time.perf_counter() - t_epoch}
-            history.append(row)
-            bar.set_postfix(loss=f"{row['train_loss_m']:.4f}", val=f"{row['val_mae_compact_m']:.4f}")
-            if metrics["mae_compact_m"] < best["score"]:
-                best = {"score": metrics["mae_compact_m"], "epoch": epoch,
-                        "state": {k: v.detach().to("cpu").clone() for k, v in model.state_dict().items()},
-                        "metrics": metrics}
-            if settings.patience and epoch - best["epoch"] >= settings.patience:
-                stopped = "patience"
-                break
-            if settings.max_seconds is not None and time.perf_counter() - t_start >= settings.max_seconds:
-                stopped = "max_seconds"
-                break
-        bar.close()
-        model.to("cpu")
-        model.load_state_dict(best["state"])
-        model.eval()
-    wall = time.perf_counter() - t_start
-    card = {
+    order = torch.from_numpy(rng.permutation(n_train)).to(device)
+    loss_sum, steps = 0.0, 0
+    for s in range(0, n_train, settings.batch_size):
+        idx = order[s:s + settings.batch_size]
+        p_ref, p_new, t_true, U = (train_t[k][idx] for k in ("points_ref", "points_new", "t_true", "U"))
+        if settings.augment != "none":
+            R = torch.from_numpy(augmentation_rotations(len(idx), settings.augment, rng)).to(device)
+            p_ref, p_new, t_true, U = augment_tasks(R, p_ref, p_new, t_true, U)
+        with torch.autocast(device, dtype=torch.bfloat16, enabled=mixed):
+            pred = model(p_ref, p_new)
+        loss = compact_l1_loss(pred.float(), t_true, U, train_t["L"][idx])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if settings.max_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), settings.max_grad_norm)
+        opt.step()
+        loss_sum += float(loss.detach())
+        steps += 1
+    return lr, loss_sum / max(steps, 1)
+
+
+def _stop_reason(epoch: int, best_epoch: int, settings: TrainSettings, t_start: float) -> str | None:
+    """``"patience"`` when ``settings.patience`` epochs passed without a better validation score, ``"max_seconds"``
+    when the time budget is spent, else None (go on)."""
+    if settings.patience and epoch - best_epoch >= settings.patience:
+        return "patience"
+    if settings.max_seconds is not None and time.perf_counter() - t_start >= settings.max_seconds:
+        return "max_seconds"
+    return None
+
+
+def _training_card(seed: int, settings: TrainSettings, history: list[dict], best: dict, stopped: str, wall: float,
+                   n_train: int, n_val: int, device: str, input_frame: str, train_split) -> dict:
+    """The card of a finished fit (keys: see :func:`fit_translation_network`)."""
+    import torch
+
+    return {
         "seed": int(seed),
         "epochs_max": settings.epochs,
         "epochs_run": len(history),
@@ -434,7 +470,6 @@ def fit_translation_network(
         "history": history,
         **dataset_info(train_split),
     }
-    return TrainResult(state_dict=best["state"], card=card)
 
 
 def dataset_info(split) -> dict:

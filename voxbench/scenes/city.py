@@ -10,9 +10,16 @@ Traffic keeps to the right: lanes with y < 0 run towards +x, lanes with y > 0 to
 vehicle (``info["ego_lateral_offset_m"]``) drives in the inner +x lane (next to the centre line);
 no actor uses that lane.
 World frame: x along the main street (0 .. ``length_m``), y across (centred on the street), z up.
+
+One concern, the city family: its parts (buildings, street furniture) and the named stages
+``make_city`` runs (street, roads, blocks, buildings, lights, signs, trees, parked cars, moving cars,
+pedestrians).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 import trimesh
@@ -237,174 +244,16 @@ def make_city(
     foliage, ground. ``Scene.path``: main street centre line (P, 2) every metre.
     """
     params = {k: v for k, v in locals().items() if k != "seed"}
-    rng = np.random.default_rng(seed)
-    b = SceneBuilder("city")
-    half_road = lanes_per_direction * lane_width_m + parking_lane_m
-    curb = half_road  # curb line |y|
-    back = curb + sidewalk_width_m + block_depth_m  # scene half width
-    hc = cross_street_width_m / 2
-    z_sw = curb_height_m
-
-    # cross streets: centres from a random offset, one block apart
-    xc, x = [], rng.uniform(15.0, 40.0)
-    while x < length_m - 15.0:
-        xc.append(x)
-        x += rng.uniform(*block_length_m) + cross_street_width_m
-    xc = np.array(xc)
-
-    # road surfaces: main street and cross streets (tiled so that no triangle is huge)
-    roads = [_tiles(0.0, length_m, -curb, curb, 0.0, 6.0)]
-    for c in xc:
-        for s in (-1, 1):
-            y0, y1 = sorted((s * curb, s * back))
-            roads.append(_tiles(c - hc, c + hc, y0, y1, 0.0, 6.0))
-    b.add(g.displace(g.concatenate(roads), rng, surface_noise_m), "road", 0)
-
-    # blocks: x spans between cross streets (and the scene ends)
-    edges = np.r_[0.0, np.ravel(np.c_[xc - hc, xc + hc]), length_m]
-    spans = edges.reshape(-1, 2)
-    sidewalks, courts = [], []
-    lots = []  # (x0, x1, side) frontage runs for buildings
-    for xa, xb in spans:
-        if xb - xa < 2.0:
-            continue
-        for s in (-1, 1):
-            ya, yb = s * curb, s * back
-            lo, hi = min(ya, yb), max(ya, yb)
-            # sidewalk along the main street and along the cross streets (not at the scene ends)
-            y_in = ya + s * sidewalk_width_m
-            sidewalks.append(([xa, min(ya, y_in), 0.0], [xb, max(ya, y_in), z_sw]))
-            xa_in = xa + (sidewalk_width_m if xa > 0.0 else 0.0)
-            xb_in = xb - (sidewalk_width_m if xb < length_m else 0.0)
-            if xa > 0.0:
-                sidewalks.append(([xa, lo, 0.0], [xa + sidewalk_width_m, hi, z_sw]))
-            if xb < length_m:
-                sidewalks.append(([xb - sidewalk_width_m, lo, 0.0], [xb, hi, z_sw]))
-            courts.append(_tiles(xa_in, xb_in, min(y_in, yb), max(y_in, yb), z_sw, 8.0))
-            lots.append((xa_in, xb_in, s))
-    sw = np.array(sidewalks, dtype=np.float64)
-    b.add(_boxes_lohi(sw[:, 0], sw[:, 1]), "sidewalk", 0)
-    b.add(g.displace(g.concatenate(courts), rng, surface_noise_m), "ground", 0)
-
-    # buildings: a front row along the main street (facade relief), a plain back row behind
-    n_buildings = 0
-    for xa, xb, s in lots:
-        y_face = s * (curb + sidewalk_width_m)
-        x = xa + rng.uniform(0.0, 2.0)
-        while x < xb - 6.0:
-            w = min(rng.uniform(*building_width_m), xb - x)
-            if w < 6.0:
-                break
-            d = rng.uniform(*building_depth_m)
-            h = float(np.clip(rng.lognormal(np.log(15.0), 0.45), *building_height_m))
-            setback = rng.uniform(0.0, 0.8) if rng.random() < 0.7 else rng.uniform(1.0, 4.0)
-            walls, roof = building(rng, w, d, h)
-            yaw = 0.0 if s > 0 else np.pi  # facade at local y = 0 faces -y locally: towards the street
-            iid = b.new_instance()
-            b.add(place(walls, x + w / 2, y_face + s * setback, z_sw, yaw), "building", iid)
-            b.add(place(roof, x + w / 2, y_face + s * setback, z_sw, yaw), "roof", iid)
-            n_buildings += 1
-            # back row: deeper in the block, plain walls
-            d2 = rng.uniform(10.0, 18.0)
-            y_back = y_face + s * (setback + d + rng.uniform(3.0, 8.0))
-            if abs(y_back) + d2 < back - 1.0:
-                walls2, roof2 = building(rng, w * rng.uniform(0.7, 1.0), d2, float(np.clip(h * rng.uniform(0.7, 1.6), *building_height_m)), relief=False)
-                iid = b.new_instance()
-                b.add(place(walls2, x + w / 2, y_back, z_sw, yaw), "building", iid)
-                b.add(place(roof2, x + w / 2, y_back, z_sw, yaw), "roof", iid)
-                n_buildings += 1
-            x += w + (rng.uniform(1.5, 4.0) if rng.random() < 0.25 else 0.0)
-
-    def near_cross(xq, margin):
-        return np.any(np.abs(np.asarray(xq)[:, None] - xc[None, :]) < hc + margin, axis=1) if len(xc) else np.zeros(len(xq), bool)
-
-    # street lights along both curbs, arms over the road
-    for s in (-1, 1):
-        xl = np.arange(rng.uniform(5, light_spacing_m), length_m, light_spacing_m)
-        xl = xl[~near_cross(xl, 2.0)]
-        for xq in xl:
-            b.add(place(street_light(rng), xq, s * (curb + 0.6), z_sw, -s * np.pi / 2), "pole")
-    # signs and traffic lights at the corners of each intersection
-    n_signs = 0
-    for c in xc:
-        for sx in (-1, 1):
-            for s in (-1, 1):
-                px, py = c + sx * (hc + 1.0), s * (curb + 0.8)
-                if rng.random() < 0.6:
-                    pole, heads = traffic_light(rng, reach_m=rng.uniform(2.0, 5.0) if rng.random() < 0.5 else 0.0)
-                else:
-                    pole, heads = sign_post(rng)
-                yaw = 0.0 if s < 0 else np.pi  # a mast arm (local +y) reaches over the road
-                iid = b.new_instance()
-                b.add(place(pole, px, py, z_sw, yaw), "pole", iid)
-                b.add(place(heads, px, py, z_sw, yaw), "sign", iid)
-                n_signs += 1
-    # street trees between the lights, trimmed out of the travel lanes' clearance box
-    n_trees = 0
-    travel_half = lanes_per_direction * lane_width_m
-    clear_path, clear_z = np.array([[-1.0, 0.0], [length_m + 1.0, 0.0]]), np.zeros(2)
-    for s in (-1, 1):
-        xt = np.arange(rng.uniform(3, tree_spacing_m), length_m, tree_spacing_m) + rng.uniform(-1.0, 1.0)
-        xt = xt[~near_cross(xt, 3.0)]
-        for xq in xt:
-            h = rng.uniform(6.0, 11.0)
-            trunk, foliage = deciduous_tree(
-                rng, (xq, s * (curb + 1.4), z_sw), height_m=h, crown_radius_m=h * rng.uniform(0.25, 0.33),
-                crown_base_frac=rng.uniform(0.35, 0.5), trunk_radius_m=0.12 + 0.01 * h, n_branches=int(rng.integers(6, 10)),
-                n_leaves=int(rng.uniform(600, 900)), leaf_size_m=0.28,
-            )
-            iid = b.new_instance()
-            b.add(g.drop_faces_in_corridor(trunk, clear_path, clear_z, travel_half, clearance_height_m), "trunk", iid)
-            b.add(g.drop_faces_in_corridor(foliage, clear_path, clear_z, travel_half, clearance_height_m), "foliage", iid)
-            n_trees += 1
-
-    # parked cars in the parking lanes, facing the traffic direction of their side
-    n_parked = 0
-    for s in (-1, 1):
-        slots = np.arange(3.0, length_m - 3.0, 6.2)
-        slots = slots[~near_cross(slots, 4.0)]
-        taken = slots[rng.random(len(slots)) < parking_occupancy]
-        for xq in taken:
-            car = make_car(rng)
-            yaw = (0.0 if s < 0 else np.pi) + rng.normal(0, 0.02)
-            b.add(place(car, xq + rng.uniform(-0.4, 0.4), s * (curb - parking_lane_m / 2 - rng.uniform(-0.1, 0.15)), 0.0, yaw), "car")
-            n_parked += 1
-
-    # moving cars: every lane but the ego lane (the inner +x lane), at constant speed
-    ext = max(400.0, max(car_speed_mps) * actor_duration_s + 60.0)  # lanes run on beyond the scene
-    lanes = [(-(i + 0.5) * lane_width_m, +1) for i in range(1, lanes_per_direction)] + [((i + 0.5) * lane_width_m, -1) for i in range(lanes_per_direction)]
-    moving = []
-    for k in range(n_moving_cars):
-        y, direction = lanes[k % len(lanes)]
-        line = np.array([[-ext, y], [length_m + ext, y]])
-        if direction < 0:
-            line = line[::-1]
-        v = rng.uniform(*car_speed_mps)
-        start = rng.uniform(ext - 60.0, ext + length_m)  # somewhere along the street (or just before it)
-        traj = drive_along(line, v, actor_duration_s, mount_height_m=0.0, start_s=start, rate_hz=2.0, smoothing_m=0.0)
-        moving.append((start, y))
-        b.add_actor(make_car(rng), traj, "car", name=f"car{k}")
-    # pedestrians walking along the sidewalks (over the cross streets' crossings too)
-    def walk_height(xy):
-        return np.where(near_cross(xy[:, 0], 0.0), 0.0, z_sw)
-
-    for k in range(n_pedestrians):
-        s = -1 if rng.random() < 0.5 else 1
-        y = s * (curb + rng.uniform(0.8, sidewalk_width_m - 0.6))
-        line = np.array([[-ext, y], [length_m + ext, y]])
-        if rng.random() < 0.5:
-            line = line[::-1]
-        v = rng.uniform(*walk_speed_mps)
-        start = rng.uniform(ext, ext + length_m - v * actor_duration_s * 0.5)
-        traj = drive_along(line, v, actor_duration_s, mount_height_m=0.0, start_s=start, rate_hz=2.0, smoothing_m=0.0, ground_height_fn=walk_height, follow_slope=False)
-        b.add_actor(make_person(rng), traj, "pedestrian", name=f"pedestrian{k}")
-    for k in range(n_standing_pedestrians):
-        s = -1 if rng.random() < 0.5 else 1
-        xq = rng.uniform(0, length_m)
-        if near_cross(np.array([xq]), 0.5)[0]:
-            xq += cross_street_width_m + 2.0
-        b.add(place(make_person(rng, stride_rad=rng.uniform(0, 0.1)), xq, s * (curb + rng.uniform(0.8, sidewalk_width_m - 0.5)), z_sw, rng.uniform(0, 2 * np.pi)), "pedestrian")
-
+    st = _street(seed, params)
+    _roads(st)
+    lots = _blocks(st)
+    counts = {"n_buildings": _buildings(st, lots)}
+    _street_lights(st)
+    counts["n_signs"] = _signs(st)
+    counts["n_trees"] = _street_trees(st)
+    counts["n_parked_cars"] = _parked_cars(st)
+    _moving_cars(st)
+    _pedestrians(st)
     px = np.arange(0.0, length_m + 1e-9, 1.0)
     path = np.c_[px, np.zeros_like(px)]
     info = {
@@ -415,12 +264,252 @@ def make_city(
         "ego_lateral_offset_m": -0.5 * lane_width_m,
         "speed_mps": [3.0, 7.0],
         "start_s": 0.2 * length_m,
-        "cross_streets_x_m": xc.tolist(),
-        "n_buildings": n_buildings,
-        "n_trees": n_trees,
-        "n_signs": n_signs,
-        "n_parked_cars": n_parked,
+        "cross_streets_x_m": st.xc.tolist(),
+        "n_buildings": counts["n_buildings"],
+        "n_trees": counts["n_trees"],
+        "n_signs": counts["n_signs"],
+        "n_parked_cars": counts["n_parked_cars"],
         "n_moving_cars": n_moving_cars,
         "n_pedestrians": n_pedestrians,
     }
-    return b.build(path=path, info=info)
+    return st.b.build(path=path, info=info)
+
+
+# --------------------------------------------------------------------------- the stages of make_city
+# Each stage draws from the street's one Generator in the order make_city calls them (the order fixes
+# the scene of a seed).
+
+
+@dataclass
+class _Street:
+    """What the stages of :func:`make_city` share: its keywords ``p``, the Generator, the builder, the main
+    street's cross-section (``curb``: the curb line |y|, ``back``: the scene's half width, ``z_sw``: the sidewalk
+    height, ``hc``: half a cross street's width, m) and ``xc``: the cross streets' centres along x (m)."""
+
+    p: SimpleNamespace
+    rng: np.random.Generator
+    b: SceneBuilder
+    curb: float
+    back: float
+    hc: float
+    z_sw: float
+    xc: np.ndarray
+
+    def near_cross(self, xq, margin):
+        """(K,) bool: whether positions ``xq`` (K,) along x are within ``hc + margin`` of a cross street."""
+        xc = self.xc
+        return (np.any(np.abs(np.asarray(xq)[:, None] - xc[None, :]) < self.hc + margin, axis=1) if len(xc)
+                else np.zeros(len(xq), bool))
+
+
+def _street(seed: int, params: dict) -> _Street:
+    """The Generator of ``seed``, the cross-section, and the cross streets: centres from a random offset, one block
+    apart (the first draws)."""
+    p = SimpleNamespace(**params)
+    rng = np.random.default_rng(seed)
+    curb = p.lanes_per_direction * p.lane_width_m + p.parking_lane_m  # curb line |y|: the road's half width
+    back = curb + p.sidewalk_width_m + p.block_depth_m  # scene half width
+    xc, x = [], rng.uniform(15.0, 40.0)
+    while x < p.length_m - 15.0:
+        xc.append(x)
+        x += rng.uniform(*p.block_length_m) + p.cross_street_width_m
+    return _Street(p, rng, SceneBuilder("city"), curb, back, p.cross_street_width_m / 2, p.curb_height_m, np.array(xc))
+
+
+def _roads(st: _Street) -> None:
+    """Road surfaces: the main street and the cross streets (tiled so that no triangle is huge)."""
+    p, curb, back, hc = st.p, st.curb, st.back, st.hc
+    roads = [_tiles(0.0, p.length_m, -curb, curb, 0.0, 6.0)]
+    for c in st.xc:
+        for s in (-1, 1):
+            y0, y1 = sorted((s * curb, s * back))
+            roads.append(_tiles(c - hc, c + hc, y0, y1, 0.0, 6.0))
+    st.b.add(g.displace(g.concatenate(roads), st.rng, p.surface_noise_m), "road", 0)
+
+
+def _blocks(st: _Street) -> list[tuple[float, float, int]]:
+    """Blocks between the cross streets (and the scene ends): sidewalks along the main and the cross streets, the
+    courts behind them. Returns the frontage runs ``(x0, x1, side)`` the buildings stand on."""
+    p, curb, back, hc, z_sw = st.p, st.curb, st.back, st.hc, st.z_sw
+    edges = np.r_[0.0, np.ravel(np.c_[st.xc - hc, st.xc + hc]), p.length_m]
+    spans = edges.reshape(-1, 2)
+    sidewalks, courts = [], []
+    lots = []  # (x0, x1, side) frontage runs for buildings
+    for xa, xb in spans:
+        if xb - xa < 2.0:
+            continue
+        for s in (-1, 1):
+            ya, yb = s * curb, s * back
+            lo, hi = min(ya, yb), max(ya, yb)
+            # sidewalk along the main street and along the cross streets (not at the scene ends)
+            y_in = ya + s * p.sidewalk_width_m
+            sidewalks.append(([xa, min(ya, y_in), 0.0], [xb, max(ya, y_in), z_sw]))
+            xa_in = xa + (p.sidewalk_width_m if xa > 0.0 else 0.0)
+            xb_in = xb - (p.sidewalk_width_m if xb < p.length_m else 0.0)
+            if xa > 0.0:
+                sidewalks.append(([xa, lo, 0.0], [xa + p.sidewalk_width_m, hi, z_sw]))
+            if xb < p.length_m:
+                sidewalks.append(([xb - p.sidewalk_width_m, lo, 0.0], [xb, hi, z_sw]))
+            courts.append(_tiles(xa_in, xb_in, min(y_in, yb), max(y_in, yb), z_sw, 8.0))
+            lots.append((xa_in, xb_in, s))
+    sw = np.array(sidewalks, dtype=np.float64)
+    st.b.add(_boxes_lohi(sw[:, 0], sw[:, 1]), "sidewalk", 0)
+    st.b.add(g.displace(g.concatenate(courts), st.rng, p.surface_noise_m), "ground", 0)
+    return lots
+
+
+def _buildings(st: _Street, lots) -> int:
+    """Buildings: a front row along the main street (facade relief), a plain back row behind; returns their number."""
+    p, rng, b, z_sw = st.p, st.rng, st.b, st.z_sw
+    n_buildings = 0
+    for xa, xb, s in lots:
+        y_face = s * (st.curb + p.sidewalk_width_m)
+        x = xa + rng.uniform(0.0, 2.0)
+        while x < xb - 6.0:
+            w = min(rng.uniform(*p.building_width_m), xb - x)
+            if w < 6.0:
+                break
+            d = rng.uniform(*p.building_depth_m)
+            h = float(np.clip(rng.lognormal(np.log(15.0), 0.45), *p.building_height_m))
+            setback = rng.uniform(0.0, 0.8) if rng.random() < 0.7 else rng.uniform(1.0, 4.0)
+            walls, roof = building(rng, w, d, h)
+            yaw = 0.0 if s > 0 else np.pi  # facade at local y = 0 faces -y locally: towards the street
+            iid = b.new_instance()
+            b.add(place(walls, x + w / 2, y_face + s * setback, z_sw, yaw), "building", iid)
+            b.add(place(roof, x + w / 2, y_face + s * setback, z_sw, yaw), "roof", iid)
+            n_buildings += 1
+            # back row: deeper in the block, plain walls
+            d2 = rng.uniform(10.0, 18.0)
+            y_back = y_face + s * (setback + d + rng.uniform(3.0, 8.0))
+            if abs(y_back) + d2 < st.back - 1.0:
+                walls2, roof2 = building(rng, w * rng.uniform(0.7, 1.0), d2,
+                                         float(np.clip(h * rng.uniform(0.7, 1.6), *p.building_height_m)), relief=False)
+                iid = b.new_instance()
+                b.add(place(walls2, x + w / 2, y_back, z_sw, yaw), "building", iid)
+                b.add(place(roof2, x + w / 2, y_back, z_sw, yaw), "roof", iid)
+                n_buildings += 1
+            x += w + (rng.uniform(1.5, 4.0) if rng.random() < 0.25 else 0.0)
+    return n_buildings
+
+
+def _street_lights(st: _Street) -> None:
+    """Street lights along both curbs every ``light_spacing_m``, arms over the road, none at a crossing."""
+    p, rng = st.p, st.rng
+    for s in (-1, 1):
+        xl = np.arange(rng.uniform(5, p.light_spacing_m), p.length_m, p.light_spacing_m)
+        xl = xl[~st.near_cross(xl, 2.0)]
+        for xq in xl:
+            st.b.add(place(street_light(rng), xq, s * (st.curb + 0.6), st.z_sw, -s * np.pi / 2), "pole")
+
+
+def _signs(st: _Street) -> int:
+    """Signs and traffic lights at the corners of each intersection; returns their number."""
+    rng, b = st.rng, st.b
+    n_signs = 0
+    for c in st.xc:
+        for sx in (-1, 1):
+            for s in (-1, 1):
+                px, py = c + sx * (st.hc + 1.0), s * (st.curb + 0.8)
+                if rng.random() < 0.6:
+                    pole, heads = traffic_light(rng, reach_m=rng.uniform(2.0, 5.0) if rng.random() < 0.5 else 0.0)
+                else:
+                    pole, heads = sign_post(rng)
+                yaw = 0.0 if s < 0 else np.pi  # a mast arm (local +y) reaches over the road
+                iid = b.new_instance()
+                b.add(place(pole, px, py, st.z_sw, yaw), "pole", iid)
+                b.add(place(heads, px, py, st.z_sw, yaw), "sign", iid)
+                n_signs += 1
+    return n_signs
+
+
+def _street_trees(st: _Street) -> int:
+    """Street trees between the lights, trimmed out of the travel lanes' clearance box; returns their number."""
+    p, rng, b = st.p, st.rng, st.b
+    n_trees = 0
+    travel_half = p.lanes_per_direction * p.lane_width_m
+    clear_path, clear_z = np.array([[-1.0, 0.0], [p.length_m + 1.0, 0.0]]), np.zeros(2)
+    for s in (-1, 1):
+        xt = np.arange(rng.uniform(3, p.tree_spacing_m), p.length_m, p.tree_spacing_m) + rng.uniform(-1.0, 1.0)
+        xt = xt[~st.near_cross(xt, 3.0)]
+        for xq in xt:
+            h = rng.uniform(6.0, 11.0)
+            trunk, foliage = deciduous_tree(
+                rng, (xq, s * (st.curb + 1.4), st.z_sw), height_m=h, crown_radius_m=h * rng.uniform(0.25, 0.33),
+                crown_base_frac=rng.uniform(0.35, 0.5), trunk_radius_m=0.12 + 0.01 * h,
+                n_branches=int(rng.integers(6, 10)), n_leaves=int(rng.uniform(600, 900)), leaf_size_m=0.28,
+            )
+            iid = b.new_instance()
+            b.add(g.drop_faces_in_corridor(trunk, clear_path, clear_z, travel_half, p.clearance_height_m), "trunk", iid)
+            b.add(g.drop_faces_in_corridor(foliage, clear_path, clear_z, travel_half, p.clearance_height_m), "foliage",
+                  iid)
+            n_trees += 1
+    return n_trees
+
+
+def _parked_cars(st: _Street) -> int:
+    """Parked cars in the parking lanes (``parking_occupancy`` of the slots), facing their side's traffic; returns
+    their number."""
+    p, rng = st.p, st.rng
+    n_parked = 0
+    for s in (-1, 1):
+        slots = np.arange(3.0, p.length_m - 3.0, 6.2)
+        slots = slots[~st.near_cross(slots, 4.0)]
+        taken = slots[rng.random(len(slots)) < p.parking_occupancy]
+        for xq in taken:
+            car = make_car(rng)
+            yaw = (0.0 if s < 0 else np.pi) + rng.normal(0, 0.02)
+            st.b.add(place(car, xq + rng.uniform(-0.4, 0.4),
+                           s * (st.curb - p.parking_lane_m / 2 - rng.uniform(-0.1, 0.15)), 0.0, yaw), "car")
+            n_parked += 1
+    return n_parked
+
+
+def _lane_extension_m(p: SimpleNamespace) -> float:
+    """How far the actors' lanes and walks run on beyond the scene, m (they stay on them for the actors' duration)."""
+    return max(400.0, max(p.car_speed_mps) * p.actor_duration_s + 60.0)
+
+
+def _moving_cars(st: _Street) -> None:
+    """Moving cars: every lane but the ego lane (the inner +x lane), at constant speed."""
+    p, rng = st.p, st.rng
+    ext = _lane_extension_m(p)
+    lanes = ([(-(i + 0.5) * p.lane_width_m, +1) for i in range(1, p.lanes_per_direction)]
+             + [((i + 0.5) * p.lane_width_m, -1) for i in range(p.lanes_per_direction)])
+    for k in range(p.n_moving_cars):
+        y, direction = lanes[k % len(lanes)]
+        line = np.array([[-ext, y], [p.length_m + ext, y]])
+        if direction < 0:
+            line = line[::-1]
+        v = rng.uniform(*p.car_speed_mps)
+        start = rng.uniform(ext - 60.0, ext + p.length_m)  # somewhere along the street (or just before it)
+        traj = drive_along(line, v, p.actor_duration_s, mount_height_m=0.0, start_s=start, rate_hz=2.0, smoothing_m=0.0)
+        st.b.add_actor(make_car(rng), traj, "car", name=f"car{k}")
+
+
+def _pedestrians(st: _Street) -> None:
+    """Pedestrians walking along the sidewalks (over the cross streets' crossings too), and standing ones."""
+    p, rng, b, curb, z_sw = st.p, st.rng, st.b, st.curb, st.z_sw
+    ext = _lane_extension_m(p)
+
+    def walk_height(xy):
+        return np.where(st.near_cross(xy[:, 0], 0.0), 0.0, z_sw)
+
+    for k in range(p.n_pedestrians):
+        s = -1 if rng.random() < 0.5 else 1
+        y = s * (curb + rng.uniform(0.8, p.sidewalk_width_m - 0.6))
+        line = np.array([[-ext, y], [p.length_m + ext, y]])
+        if rng.random() < 0.5:
+            line = line[::-1]
+        v = rng.uniform(*p.walk_speed_mps)
+        start = rng.uniform(ext, ext + p.length_m - v * p.actor_duration_s * 0.5)
+        traj = drive_along(line, v, p.actor_duration_s, mount_height_m=0.0, start_s=start, rate_hz=2.0, smoothing_m=0.0,
+                           ground_height_fn=walk_height, follow_slope=False)
+        b.add_actor(make_person(rng), traj, "pedestrian", name=f"pedestrian{k}")
+    for k in range(p.n_standing_pedestrians):
+        s = -1 if rng.random() < 0.5 else 1
+        xq = rng.uniform(0, p.length_m)
+        if st.near_cross(np.array([xq]), 0.5)[0]:
+            xq += p.cross_street_width_m + 2.0
+        b.add(place(make_person(rng, stride_rad=rng.uniform(0, 0.1)), xq,
+                    s * (curb + rng.uniform(0.8, p.sidewalk_width_m - 0.5)), z_sw, rng.uniform(0, 2 * np.pi)),
+              "pedestrian")
