@@ -7,9 +7,8 @@ is what ``VoxelSplit.torch_dataset()`` returns.
 
 from voxbench.data.batch import Prediction, TaskBatch
 from voxbench.data.errors import DatasetCorruptError, DatasetError, DatasetFormatError, DiskFullError
-from voxbench.data.hashing import content_hash
 from voxbench.data.metadata import DATASET_ID_RE, parse_dataset_id, validate_dataset_id, validate_metadata
-from voxbench.data.reader import VoxelDataset, VoxelSplit, open_dataset, verify_dataset
+from voxbench.data.reader import VoxelDataset, VoxelSplit, content_hash, open_dataset, verify_dataset
 from voxbench.data.registry import dataset_dir, dataset_path, list_datasets, resolve
 from voxbench.data.schema import (
     CAUSE_FIELDS, DEFAULT_POINTS_PER_VOXEL, FORMAT_VERSION, FRAME_FIELDS, TASK_FIELDS, TRUTH_FIELDS,

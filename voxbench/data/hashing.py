@@ -111,18 +111,6 @@ def hash_h5_arrays(hasher: ContentHasher, split: str, group: str, name: str, dse
         hasher.update(dset[lo:lo + step])
 
 
-def content_hash(path_or_id) -> str:
-    """Recompute the content hash of a finished dataset file (path or dataset id) from its arrays.
-
-    Returns 64 hex digits. Raises :class:`DatasetCorruptError` or :class:`DatasetFormatError`
-    naming the file when it cannot be read or is not a voxbench dataset.
-    """
-    from voxbench.data.reader import open_dataset
-
-    with open_dataset(path_or_id) as ds:
-        return ds.compute_hash()
-
-
 def compute_file_hash(h5file, metadata: dict, splits, path) -> str:
     """Content hash of an open h5py file whose layout has been checked (used by the reader).
 

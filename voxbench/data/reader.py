@@ -303,8 +303,7 @@ class VoxelSplit:
         from voxbench.data.torch_dataset import VoxelTorchDataset
 
         names = self._field_list(fields, TASK_FIELD_BY_NAME, "task", TASK_FIELD_BY_NAME)
-        return VoxelTorchDataset(self.path, self.name, names, in_memory=in_memory,
-                                 content_hash=self.dataset.content_hash)
+        return VoxelTorchDataset(self, names, in_memory=in_memory, content_hash=self.dataset.content_hash)
 
     def __reduce__(self):
         return (_reopen_split, (str(self.path), self.name))
@@ -336,3 +335,13 @@ def verify_dataset(path_or_id) -> str:
     """Open, verify and close a dataset; returns its content hash (for ``voxbench data verify``)."""
     with open_dataset(path_or_id, verify=True) as ds:
         return ds.content_hash
+
+
+def content_hash(path_or_id) -> str:
+    """Recompute the content hash of a finished dataset file (path or dataset id) from its arrays.
+
+    Returns 64 hex digits. Raises :class:`DatasetCorruptError` or :class:`DatasetFormatError`
+    naming the file when it cannot be read or is not a voxbench dataset.
+    """
+    with open_dataset(path_or_id) as ds:
+        return ds.compute_hash()

@@ -21,23 +21,22 @@ class VoxelTorchDataset(Dataset):
     """Per-task samples ``{field: Tensor}`` of one split (item shapes and dtypes per schema, e.g.
     ``points_ref`` (N, 3) float32, ``L`` (3,) bool, ``bias_label`` () bool).
 
-    path: dataset file; split: split name; fields: task field names.
+    source: the :class:`~voxbench.data.reader.VoxelSplit` it reads (made by ``VoxelSplit.torch_dataset()``);
+    each process reopens it by the split's own pickling recipe (``source.__reduce__()``: its file and
+    name), so this module never imports the reader. fields: task field names.
     in_memory: read the fields once into memory (in the process that first reads).
-    content_hash: if given, a worker that finds a file with another hash raises ``DatasetCorruptError``.
+    content_hash: the dataset's (default: ``source``'s); a worker that finds a file with another hash raises
+    ``DatasetCorruptError``.
     """
 
-    def __init__(self, path, split: str, fields, *, in_memory: bool = False, content_hash: str | None = None):
-        from voxbench.data.reader import open_dataset
-
-        self.path = Path(path)
-        self.split = split
+    def __init__(self, source, fields, *, in_memory: bool = False, content_hash: str | None = None):
+        self.path = Path(source.path)
+        self.split = source.name
         self.fields = tuple(fields)
         self.in_memory = in_memory
-        self.content_hash = content_hash
-        with open_dataset(self.path) as ds:
-            self._len = len(ds[split])
-            if content_hash is None:
-                self.content_hash = ds.content_hash
+        self.content_hash = content_hash if content_hash is not None else source.dataset.content_hash
+        self._reopen = source.__reduce__()  # (function, args) that open the split again, in any process
+        self._len = len(source)
         self._split = None
         self._pid = None
         self._cache: dict[str, np.ndarray] | None = None
@@ -47,14 +46,14 @@ class VoxelTorchDataset(Dataset):
 
     def _open(self):
         if self._split is None or self._pid != os.getpid():
-            from voxbench.data.reader import open_dataset
-
-            ds = open_dataset(self.path)
-            if ds.content_hash != self.content_hash:
-                ds.close()
+            reopen, args = self._reopen
+            split = reopen(*args)
+            found = split.dataset.content_hash
+            if found != self.content_hash:
+                split.dataset.close()
                 raise DatasetCorruptError(f"{self.path}: content hash changed since the torch dataset was made "
-                                          f"({self.content_hash} -> {ds.content_hash})")
-            self._split, self._pid = ds[self.split], os.getpid()
+                                          f"({self.content_hash} -> {found})")
+            self._split, self._pid = split, os.getpid()
             if self.in_memory:
                 self._cache = self._split.arrays(self.fields)
         return self._split
