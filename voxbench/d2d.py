@@ -1,6 +1,6 @@
 """The per-voxel D2D mean estimate, its compact projection L U^T v, the bias label and the monitor statistic.
 
-Conventions (DESIGN.md, paper section 4):
+Conventions (docs/design.md; paper section 4):
 
 - ``d2d = mean(x_r) - mean(x_n)``: the translation that, added to the new scan's
   points, moves their mean onto the keyframe's.

@@ -14,7 +14,7 @@ calls are public too, for tables and plots:
   :func:`sequence_metrics`, :func:`bootstrap_frames` (an RMS, mean or median over frames with a
   bootstrap interval that resamples the frames).
 
-Conventions (DESIGN.md): errors are ``prediction - t_true`` in the keyframe frame, metres;
+Conventions (docs/design.md): errors are ``prediction - t_true`` in the keyframe frame, metres;
 the compact error is ``L U^T e`` (eigen frame of the keyframe voxel, masked axes 0);
 a higher bias score means "more likely biased". A pose error compares an estimated
 correction ``T_est`` with the true ``T_true`` (both 4x4, keyframe frame):
