@@ -31,6 +31,8 @@ config) is in ``voxbench/peers.toml`` (:data:`SETTINGS_PATH`), read by
 :func:`load_settings`. The packages are an optional extra (``pip install -e ".[peers]"``):
 :func:`available` says whether a method can run, and calling a method whose package is
 missing raises :class:`PeerNotInstalled` with that install line.
+
+One concern (over 400 lines): the peer methods behind one interface, and their settings.
 """
 
 from __future__ import annotations

@@ -4,6 +4,8 @@ A recipe is data, not code: it names a task family, the scene or object source, 
 sensor, the motion and perturbation distributions, the voxel grid and the split sizes.
 Every field has a default, a unit in its name and a valid range; a misspelt or
 out-of-range field fails at load time with a message that names it.
+
+One concern (over 400 lines): the recipe format, its sections and their checks.
 """
 
 from __future__ import annotations

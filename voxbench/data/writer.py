@@ -6,6 +6,8 @@ group and marked done only after its data is flushed to disk. An interrupted run
 staging file and asks :meth:`DatasetWriter.done_shards` what to skip. :meth:`finalize`
 consolidates the shards in shard order into ``<path>.finalizing``, computes the content hash,
 writes the metadata and renames the file to ``<path>`` atomically.
+
+One concern (over 400 lines): writing a dataset file, resumable and atomic.
 """
 
 from __future__ import annotations

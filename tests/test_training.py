@@ -1,18 +1,23 @@
 """Tests of voxbench.training: the compact L1 loss, the step schedule, validation hold-out, Subset, the fit loop.
 
-(Here rather than tests/test_training.py: they share the synthetic datasets of this folder.)
+The synthetic datasets come from tests/baselines/_baseline_data.py, shared with the baselines' tests.
 """
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from _baseline_data import shadowed_dataset
-from voxbench import training
-from voxbench.estimators import baseline_module
+sys.path.insert(0, str(Path(__file__).resolve().parent / "baselines"))  # the baselines' test data helpers
+
+from _baseline_data import shadowed_dataset  # noqa: E402
+from voxbench import training  # noqa: E402
+from voxbench.estimators import baseline_module  # noqa: E402
 
 
 def test_compact_l1_loss_counts_only_compact_axes_in_the_eigen_frame():
