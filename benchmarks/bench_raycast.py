@@ -146,7 +146,7 @@ def main() -> None:
     r1 = best["raw embreex, 1 thread"] / best["simulate_scan, 1 thread"]
     r2 = best["raw embreex, 1 thread"] / best["simulate_scan, 2 threads"]
     raw2 = best["raw embreex, 1 thread"] / best["raw embreex, 2 threads"]
-    print(f"targets (issue 13), each against raw single-thread embreex in this run:")
+    print("targets (issue 13), each against raw single-thread embreex in this run:")
     for what, ratio, target, limit in (("simulate_scan, 1 thread", r1, 0.9, 1.0),
                                        ("simulate_scan, 2 threads", r2, 1.6, raw2)):
         print(f"  {what:26s} {ratio:.2f}x (target >= {target}x; limit here {limit:.2f}x): "

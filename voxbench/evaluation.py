@@ -14,13 +14,15 @@ calls are public too, for tables and plots:
   :func:`sequence_metrics`, :func:`bootstrap_frames` (an RMS, mean or median over frames with a
   bootstrap interval that resamples the frames).
 
-Conventions (DESIGN.md): errors are ``prediction - t_true`` in the keyframe frame, metres;
+Conventions (docs/design.md): errors are ``prediction - t_true`` in the keyframe frame, metres;
 the compact error is ``L U^T e`` (eigen frame of the keyframe voxel, masked axes 0);
 a higher bias score means "more likely biased". A pose error compares an estimated
 correction ``T_est`` with the true ``T_true`` (both 4x4, keyframe frame):
 ``e_t = t_est - t_true`` (x forward) and ``e_r = Log(R_est R_true^T)`` (rotation vector,
 rad), the same parameters ``(tx, ty, tz, rx, ry, rz)`` in which
 :func:`voxbench.registration.solve_scan` predicts its covariance.
+
+One concern (over 400 lines): the metrics every table is built from.
 """
 
 from __future__ import annotations

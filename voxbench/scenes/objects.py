@@ -735,8 +735,7 @@ def _person(rng, height_m: float | None = None, stride_rad: float | None = None)
     phi = _u(rng, 0.0, 0.45) if stride_rad is None else float(stride_rad)  # walking stride half-angle
     bend = _u(rng, 0.0, 0.5)
     hip_z = 0.53 * H
-    legs, feet = [], []
-    ankles = []
+    legs, ankles = [], []
     for side, a in ((1, phi), (-1, -phi)):
         hip = np.array([0.0, side * hw, hip_z])
         knee = hip + _ry(a) @ [0, 0, -thigh]
@@ -746,9 +745,9 @@ def _person(rng, height_m: float | None = None, stride_rad: float | None = None)
         ankles.append(ankle)
     drop = min(a[2] for a in ankles) - 0.07  # lower the body so the lowest ankle is at foot height
     parts = []
-    p0 = np.array([l[0] for l in legs])
-    p1 = np.array([l[1] for l in legs])
-    parts.append(g.frustums(p0, p1, [l[2] for l in legs], [l[3] for l in legs], 8))
+    p0 = np.array([leg[0] for leg in legs])
+    p1 = np.array([leg[1] for leg in legs])
+    parts.append(g.frustums(p0, p1, [leg[2] for leg in legs], [leg[3] for leg in legs], 8))
     ank = np.array(ankles)
     parts.append(g.boxes(ank + [0.06, 0, -0.035], np.tile([0.26, 0.09 * build, 0.07], (2, 1))))
     # torso: convex hull of an ellipse at the hips and one at the chest

@@ -164,7 +164,7 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
         """Keep block b's beams that return: true range, incidence, triangle, actor."""
         c0 = starts[b]
         c1 = min(c0 + block_cols, col_hi)
-        tr = ColumnTrace.concatenate([t for (a, _), t in zip(chunks, traces) if c0 <= a < c1])
+        tr = ColumnTrace.concatenate([t for (a, _), t in zip(chunks, traces) if c0 <= a < c1])  # noqa: F821 (bound below, before select runs)
         brng = np.random.Generator(np.random.PCG64(int(seeds[b])))
         # only_actors without dropout: the static surfaces' incidence is never used
         cos_ray = tr.actor_cos_incidence() if only_actors and not dropout else tr.cos_incidence()
