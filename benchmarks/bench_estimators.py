@@ -91,7 +91,9 @@ def bench_inference(variant: str, batch: TaskBatch, reps: int) -> dict:
     ref, new = torch.from_numpy(batch.points_ref), torch.from_numpy(batch.points_new)
     fns = {"plain": lambda: _no_grad(plain, ref, new), "voxbench": lambda: est.predict(batch)}
     if variant == "paper":
-        bf16 = load("baselines/pointnet", variant=variant, weights=None, inference={"device": "cpu", "precision": "bfloat16"})
+        bf16 = load(
+            "baselines/pointnet", variant=variant, weights=None, inference={"device": "cpu", "precision": "bfloat16"}
+        )
         fns["voxbench_bf16"] = lambda: bf16.predict(batch)
     t = _best(fns, reps)
     out = {f"{k}_voxels_per_s": len(batch) / v for k, v in t.items()}
@@ -111,7 +113,7 @@ def _plain_epoch(model, opt, data, rng):
     n = len(data["t_true"])
     order = torch.from_numpy(rng.permutation(n))
     for s in range(0, n, TRAIN_BATCH):
-        idx = order[s:s + TRAIN_BATCH]
+        idx = order[s : s + TRAIN_BATCH]
         pred = model(data["points_ref"][idx], data["points_new"][idx])
         loss = compact_l1_loss(pred, data["t_true"][idx], data["U"][idx], data["L"][idx])
         opt.zero_grad()
@@ -126,8 +128,16 @@ def bench_training(variant: str, n_train: int, epochs: int, workdir: Path) -> di
     train = synthetic_tasks(n_train, 1, rng, n_points=N_POINTS, shadowed=True)
     val = synthetic_tasks(64, 1, rng, n_points=N_POINTS, shadowed=True)
     path = workdir / f"bench-{variant}.h5"
-    meta = {"dataset_id": f"voxbench/bench-{variant}-v1", "recipe": "", "seed": 0, "family": "objects", "sensor": "synthetic",
-            "grid": "cartesian", "points_per_voxel": N_POINTS, "bias_threshold_m": 0.05}
+    meta = {
+        "dataset_id": f"voxbench/bench-{variant}-v1",
+        "recipe": "",
+        "seed": 0,
+        "family": "objects",
+        "sensor": "synthetic",
+        "grid": "cartesian",
+        "points_per_voxel": N_POINTS,
+        "bias_threshold_m": 0.05,
+    }
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         w = DatasetWriter(path, meta, resume=False, compression=None)
@@ -137,20 +147,38 @@ def bench_training(variant: str, n_train: int, epochs: int, workdir: Path) -> di
     ds = open_dataset(path)
 
     results = {}
-    runs = (("voxbench", {}, "float32"), ("voxbench_bn", {"batch_norm": True}, "float32"), ("voxbench_bf16", {}, "bfloat16"))
+    runs = (
+        ("voxbench", {}, "float32"),
+        ("voxbench_bn", {"batch_norm": True}, "float32"),
+        ("voxbench_bf16", {}, "bfloat16"),
+    )
     for label, overrides, precision in runs:
         est = load("baselines/pointnet", variant=variant, weights=None, **overrides)
-        card = est.fit(ds["train"], seed=0, val=ds["val"], epochs=epochs, batch_size=TRAIN_BATCH, patience=0,
-                       learning_rates=[5e-4], precision=precision, progress=False)
+        card = est.fit(
+            ds["train"],
+            seed=0,
+            val=ds["val"],
+            epochs=epochs,
+            batch_size=TRAIN_BATCH,
+            patience=0,
+            learning_rates=[5e-4],
+            precision=precision,
+            progress=False,
+        )
         results[label] = min(h["seconds"] for h in card["history"])
 
     pn = baseline_module("baselines/pointnet")
-    cfg = pn.NetworkConfig(**{"small": {}, "paper": dict(point_layers=(256, 256, 512, 1024),
-                                                            head_layers=(1024, 1024, 512, 512, 256))}[variant])
+    cfg = pn.NetworkConfig(
+        **{"small": {}, "paper": dict(point_layers=(256, 256, 512, 1024), head_layers=(1024, 1024, 512, 512, 256))}[
+            variant
+        ]
+    )
     plain = PlainPointNet(cfg.point_layers, cfg.head_layers, cfg.output_scale_m)
     opt = torch.optim.Adam(plain.parameters(), lr=5e-4)
-    data = {k: torch.from_numpy(np.asarray(v, dtype=np.float32) if v.dtype == np.float64 else v)
-            for k, v in ds["train"].arrays(["points_ref", "points_new", "U", "L", "t_true"]).items()}
+    data = {
+        k: torch.from_numpy(np.asarray(v, dtype=np.float32) if v.dtype == np.float64 else v)
+        for k, v in ds["train"].arrays(["points_ref", "points_new", "U", "L", "t_true"]).items()
+    }
     prng = np.random.default_rng(0)
     results["plain"] = _best({"plain": lambda: _plain_epoch(plain, opt, data, prng)}, max(1, epochs - 1))["plain"]
     per10k = {f"{k}_s_per_epoch_per_10k": v * 10_000 / n_train for k, v in results.items()}
@@ -170,7 +198,12 @@ def main(argv=None) -> int:
     warnings.filterwarnings("ignore", message=".*untrained")
     rng = np.random.default_rng(0)
     batch = TaskBatch.from_arrays(synthetic_tasks(BATCH, 1, rng, n_points=N_POINTS, shadowed=True))
-    report = {"host": platform.node(), "cpu_threads": torch.get_num_threads(), "torch": torch.__version__, "results": {}}
+    report = {
+        "host": platform.node(),
+        "cpu_threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "results": {},
+    }
     with tempfile.TemporaryDirectory() as tmp:
         for variant in args.variants.split(","):
             small = variant == "small"
@@ -179,13 +212,23 @@ def main(argv=None) -> int:
             n_train = (2048 if args.quick else 4096) if small else (256 if args.quick else 1024)
             tr = bench_training(variant, n_train, epochs=3 if small else 2, workdir=Path(tmp))
             report["results"][variant] = {"inference": inf, "training": tr}
-            print(f"{variant}: inference {inf['voxbench_voxels_per_s']:,.0f} voxels/s vs plain {inf['plain_voxels_per_s']:,.0f} "
-                  f"({inf['ratio']:.1f}x)" + (f", bfloat16 {inf['voxbench_bf16_voxels_per_s']:,.0f} ({inf['ratio_bf16']:.1f}x)"
-                                              if "ratio_bf16" in inf else ""), flush=True)
-            print(f"{variant}: training {tr['voxbench_s_per_epoch_per_10k']:.2f} s/epoch/10k tasks vs plain "
-                  f"{tr['plain_s_per_epoch_per_10k']:.2f} ({tr['ratio']:.1f}x); with BatchNorm "
-                  f"{tr['voxbench_bn_s_per_epoch_per_10k']:.2f} ({tr['ratio_bn']:.1f}x); bfloat16 mixed precision "
-                  f"{tr['voxbench_bf16_s_per_epoch_per_10k']:.2f} ({tr['ratio_bf16']:.1f}x)", flush=True)
+            print(
+                f"{variant}: inference {inf['voxbench_voxels_per_s']:,.0f} voxels/s vs plain {inf['plain_voxels_per_s']:,.0f} "
+                f"({inf['ratio']:.1f}x)"
+                + (
+                    f", bfloat16 {inf['voxbench_bf16_voxels_per_s']:,.0f} ({inf['ratio_bf16']:.1f}x)"
+                    if "ratio_bf16" in inf
+                    else ""
+                ),
+                flush=True,
+            )
+            print(
+                f"{variant}: training {tr['voxbench_s_per_epoch_per_10k']:.2f} s/epoch/10k tasks vs plain "
+                f"{tr['plain_s_per_epoch_per_10k']:.2f} ({tr['ratio']:.1f}x); with BatchNorm "
+                f"{tr['voxbench_bn_s_per_epoch_per_10k']:.2f} ({tr['ratio_bn']:.1f}x); bfloat16 mixed precision "
+                f"{tr['voxbench_bf16_s_per_epoch_per_10k']:.2f} ({tr['ratio_bf16']:.1f}x)",
+                flush=True,
+            )
     if args.out:
         args.out.write_text(json.dumps(report, indent=2) + "\n")
     return 0

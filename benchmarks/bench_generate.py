@@ -133,8 +133,9 @@ def throughput_plan_order(recipe, workers: int) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
         writer = DatasetWriter(Path(tmp) / "bench.h5", dataset_metadata(recipe))
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                                 initargs=(os.getpid(),)) as pool:
+        with ProcessPoolExecutor(
+            workers, mp_context=mp.get_context("spawn"), initializer=_worker_init, initargs=(os.getpid(),)
+        ) as pool:
             futures = [pool.submit(_worker_build, recipe.text, recipe.path, s, i, u) for s, i, u in shard_plan(recipe)]
             for fut in as_completed(futures):
                 split, shard, unit = fut.result()
@@ -150,7 +151,9 @@ def verdict(value: float, target: float) -> str:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--lidar-tasks", type=int, default=2000, help="object tasks of the 2-worker run (500-task shards)")
-    p.add_argument("--forest-pairs", type=int, default=388, help="forest train pairs (194 per sequence; 10-pair shards)")
+    p.add_argument(
+        "--forest-pairs", type=int, default=388, help="forest train pairs (194 per sequence; 10-pair shards)"
+    )
     p.add_argument("--forest-baseline", action="store_true", help="also run the forest through the plan-order executor")
     p.add_argument("--lzf", action="store_true", help="also time the 2-worker runs with --compression lzf")
     p.add_argument("--steady-units", type=int, default=41, help="units of the one-thread steady-state profile")
@@ -169,35 +172,55 @@ def main() -> None:
     ray_bound = 2 / (l_sec * l_embree)
 
     print("\nmodelnet40-lidar object tasks")
-    print(f"  scans of one task, 1 thread: {1e3 * full:.1f} ms before (every return, ground BVH per task) -> "
-          f"{1e3 * only:.1f} ms now (object returns only, pooled ground): {full / only:.2f}x")
-    print(f"  steady state, 1 thread: {1 / l_sec:.1f} tasks/s; Embree {100 * l_embree:.0f}% of the time, ray casting "
-          f"with its set-up {100 * l_cast:.0f}%")
-    print(f"  2 workers from cold: {l_two:.1f} tasks/s; ray-bound limit here (2 / Embree time per task): "
-          f"{ray_bound:.0f} tasks/s ({l_two / ray_bound:.0%} of it)")
+    print(
+        f"  scans of one task, 1 thread: {1e3 * full:.1f} ms before (every return, ground BVH per task) -> "
+        f"{1e3 * only:.1f} ms now (object returns only, pooled ground): {full / only:.2f}x"
+    )
+    print(
+        f"  steady state, 1 thread: {1 / l_sec:.1f} tasks/s; Embree {100 * l_embree:.0f}% of the time, ray casting "
+        f"with its set-up {100 * l_cast:.0f}%"
+    )
+    print(
+        f"  2 workers from cold: {l_two:.1f} tasks/s; ray-bound limit here (2 / Embree time per task): "
+        f"{ray_bound:.0f} tasks/s ({l_two / ray_bound:.0%} of it)"
+    )
     if l_lzf:
         print(f"  2 workers from cold, --compression lzf: {l_lzf:.1f} tasks/s ({l_lzf / l_two:.2f}x gzip)")
     total = 109_000
-    print(f"  a 100k-training-task generation (109k tasks): {total / l_two / 60:.1f} min at this rate "
-          f"({total / ray_bound / 60:.1f} min ray-bound)")
+    print(
+        f"  a 100k-training-task generation (109k tasks): {total / l_two / 60:.1f} min at this rate "
+        f"({total / ray_bound / 60:.1f} min ray-bound)"
+    )
     print("\nforest scan pairs")
-    print(f"  steady state, 1 thread: {1 / f_sec:.2f} pairs/s; Embree {100 * f_embree:.0f}% of the time, ray casting "
-          f"with its set-up {100 * f_cast:.0f}%")
+    print(
+        f"  steady state, 1 thread: {1 / f_sec:.2f} pairs/s; Embree {100 * f_embree:.0f}% of the time, ray casting "
+        f"with its set-up {100 * f_cast:.0f}%"
+    )
     base = f"; plan-order executor (before) {f_plan:.2f} pairs/s: {f_two / f_plan:.2f}x" if f_plan else ""
-    print(f"  2 workers from cold, {args.forest_pairs} pairs in {-(-args.forest_pairs // 194)} sequences: "
-          f"{f_two:.2f} pairs/s{base}")
+    print(
+        f"  2 workers from cold, {args.forest_pairs} pairs in {-(-args.forest_pairs // 194)} sequences: "
+        f"{f_two:.2f} pairs/s{base}"
+    )
     if f_lzf:
         print(f"  2 workers from cold, --compression lzf: {f_lzf:.2f} pairs/s ({f_lzf / f_two:.2f}x gzip)")
     print("\ntargets (issue 13)")
-    print(f"  object tasks/s, 2 workers, cold >= {TARGETS['lidar_tasks_per_s']:.0f}: {l_two:.1f} -> "
-          f"{verdict(l_two, TARGETS['lidar_tasks_per_s'])}")
-    print(f"  forest pairs/s, 2 workers, full recipe >= {TARGETS['forest_pairs_per_s']:.0f}: {f_two:.2f} -> "
-          f"{verdict(f_two, TARGETS['forest_pairs_per_s'])}")
+    print(
+        f"  object tasks/s, 2 workers, cold >= {TARGETS['lidar_tasks_per_s']:.0f}: {l_two:.1f} -> "
+        f"{verdict(l_two, TARGETS['lidar_tasks_per_s'])}"
+    )
+    print(
+        f"  forest pairs/s, 2 workers, full recipe >= {TARGETS['forest_pairs_per_s']:.0f}: {f_two:.2f} -> "
+        f"{verdict(f_two, TARGETS['forest_pairs_per_s'])}"
+    )
     for name, share in (("modelnet40-lidar", l_cast), ("forest", f_cast)):
-        print(f"  share of generation time in ray casting >= {100 * TARGETS['ray_share']:.0f}% ({name}): "
-              f"{100 * share:.0f}% -> {verdict(share, TARGETS['ray_share'])}")
-    print(f"  100k-task modelnet40-lidar generation < 10 min: {total / l_two / 60:.1f} min -> "
-          f"{'met' if total / l_two < 600 else 'not met'}")
+        print(
+            f"  share of generation time in ray casting >= {100 * TARGETS['ray_share']:.0f}% ({name}): "
+            f"{100 * share:.0f}% -> {verdict(share, TARGETS['ray_share'])}"
+        )
+    print(
+        f"  100k-task modelnet40-lidar generation < 10 min: {total / l_two / 60:.1f} min -> "
+        f"{'met' if total / l_two < 600 else 'not met'}"
+    )
 
 
 if __name__ == "__main__":

@@ -5,7 +5,8 @@ Run: ``python benchmarks/bench_raycast.py [--repeats N] [--synthetic]``.
 Scene: ``voxbench.scenes.forest.make_forest(seed=0)`` (about 200k triangles) when that module
 exists, else (or with ``--synthetic``) a stand-in of about 200k triangles (icosphere "trees"
 over a ground plane). Sensor: a full ``hdl64e`` sweep (64 x 2048 = 131k rays) while driving along the scene's road
-(``trajectories.drive_scene``; a straight line at 10 m/s in the synthetic scene). Every variant is timed in the same run, interleaved, best of ``--repeats``, so the ratios
+(``trajectories.drive_scene``; a straight line at 10 m/s in the synthetic scene). Every variant is timed in the same
+run, interleaved, best of ``--repeats``, so the ratios
 hold on a shared machine even when the absolute rates do not. Prints the scene build time per
 100k triangles and the ratios the targets are stated in (issue 13): simulate_scan (1 thread) / raw
 embreex (1 thread) >= 0.9, and with 2 threads >= 1.6 (raw embreex's own 2-thread scaling is the limit),
@@ -136,9 +137,13 @@ def main() -> None:
     hit_fraction = len(scan) / m
 
     print(f"scene: {label}, {n_tri} triangles, {len(scene.actors)} actors; sensor path: {how}")
-    print(f"scene build (static BVH + actors): {build_s * 1e3:.0f} ms = {build_s * 1e3 * 1e5 / n_tri:.0f} ms per 100k triangles")
-    print(f"rays: {m} (hdl64e, {sensor.n_lasers} x {sensor.columns_per_turn}), returns: {hit_fraction:.1%}, "
-          f"best of {args.repeats}")
+    print(
+        f"scene build (static BVH + actors): {build_s * 1e3:.0f} ms = {build_s * 1e3 * 1e5 / n_tri:.0f} ms per 100k triangles"
+    )
+    print(
+        f"rays: {m} (hdl64e, {sensor.n_lasers} x {sensor.columns_per_turn}), returns: {hit_fraction:.1%}, "
+        f"best of {args.repeats}"
+    )
     base = m / best["raw embreex, 1 thread"]
     for k, v in best.items():
         rate = m / v
@@ -147,10 +152,14 @@ def main() -> None:
     r2 = best["raw embreex, 1 thread"] / best["simulate_scan, 2 threads"]
     raw2 = best["raw embreex, 1 thread"] / best["raw embreex, 2 threads"]
     print("targets (issue 13), each against raw single-thread embreex in this run:")
-    for what, ratio, target, limit in (("simulate_scan, 1 thread", r1, 0.9, 1.0),
-                                       ("simulate_scan, 2 threads", r2, 1.6, raw2)):
-        print(f"  {what:26s} {ratio:.2f}x (target >= {target}x; limit here {limit:.2f}x): "
-              f"{'met' if ratio >= target else 'not met'}")
+    for what, ratio, target, limit in (
+        ("simulate_scan, 1 thread", r1, 0.9, 1.0),
+        ("simulate_scan, 2 threads", r2, 1.6, raw2),
+    ):
+        print(
+            f"  {what:26s} {ratio:.2f}x (target >= {target}x; limit here {limit:.2f}x): "
+            f"{'met' if ratio >= target else 'not met'}"
+        )
 
 
 if __name__ == "__main__":

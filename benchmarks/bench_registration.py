@@ -39,7 +39,13 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 from voxbench import peers  # noqa: E402
 from voxbench.recipes import load_recipe  # noqa: E402
 from voxbench.registration import (  # noqa: E402
-    keyframe_voxels, pair_errors, register_scan_pair, scan_voxels_at, sigma2_filter, solve_scan, solve_scan_points,
+    keyframe_voxels,
+    pair_errors,
+    register_scan_pair,
+    scan_voxels_at,
+    sigma2_filter,
+    solve_scan,
+    solve_scan_points,
 )
 from voxbench.tasks import scan_pair  # noqa: E402
 
@@ -107,9 +113,12 @@ def rms_cm(rows, key) -> float:
 def summarise(name: str, rows: list[dict]) -> dict:
     ratio = [r["rebin_ms"] / r["small_gicp-vgicp_ms"] for r in rows]
     ratio_fit = [(r["fit_ms"] + r["rebin_ms"]) / r["small_gicp-vgicp_ms"] for r in rows]
-    out = {"recipe": name, "pairs": len(rows),
-           "points_new_median": float(np.median([r["points_new"] for r in rows])),
-           "voxels_median": float(np.median([r["voxels"] for r in rows]))}
+    out = {
+        "recipe": name,
+        "pairs": len(rows),
+        "points_new_median": float(np.median([r["points_new"] for r in rows])),
+        "voxels_median": float(np.median([r["voxels"] for r in rows])),
+    }
     for k in ("fit", "rebin", "fixed", *PEERS):
         out[f"{k}_ms_median"] = float(np.median([r[f"{k}_ms"] for r in rows]))
     out["rebin_over_vgicp_median"] = float(np.median(ratio))
@@ -136,7 +145,8 @@ def markdown(summaries: list[dict]) -> str:
             f"| {s['rebin_none_rms_forward_cm']:.2f} / {s['rebin_2sigma_rms_forward_cm']:.2f} / {s['rebin_moving_rms_forward_cm']:.2f} "
             f"| {s['small_gicp-gicp_rms_forward_cm']:.2f} | {s['small_gicp-vgicp_rms_forward_cm']:.2f} "
             f"| {s['rebin_ms_median']:.0f} | {s['small_gicp-vgicp_ms_median']:.0f} | {s['rebin_over_vgicp_median']:.2f}x "
-            f"| {s['fit_rebin_over_vgicp_median']:.2f}x | {s['fixed_ms_median']:.0f} |")
+            f"| {s['fit_rebin_over_vgicp_median']:.2f}x | {s['fixed_ms_median']:.0f} |"
+        )
     return "\n".join(lines)
 
 
@@ -161,21 +171,35 @@ def main(argv=None) -> int:
             rows = []
             for i in range(n):
                 pair = scan_pair(recipe, args.split, i)
-                row = {"pair": i, "points_new": len(pair.points_new),
-                       "voxels": int(keyframe_voxels(pair.points_ref, pair.voxelization).usable.sum())}
+                row = {
+                    "pair": i,
+                    "points_new": len(pair.points_new),
+                    "voxels": int(keyframe_voxels(pair.points_ref, pair.voxelization).usable.sum()),
+                }
                 row.update({f"{k}_ms": v for k, v in time_pair(pair, args.repeats).items()})
                 row.update(accuracy_pair(pair))
                 rows.append(row)
-                print(f"{recipe.dataset.name} pair {i}: rebin {row['rebin_ms']:.0f} ms, VGICP {row['small_gicp-vgicp_ms']:.0f} ms, "
-                      f"fwd fixed {100 * row['fixed_none_forward_m']:+.2f} / rebin {100 * row['rebin_none_forward_m']:+.2f} "
-                      f"/ rebin 2σ {100 * row['rebin_2sigma_forward_m']:+.2f} / GICP {100 * row['small_gicp-gicp_forward_m']:+.2f} cm",
-                      flush=True)
+                print(
+                    f"{recipe.dataset.name} pair {i}: rebin {row['rebin_ms']:.0f} ms, VGICP {row['small_gicp-vgicp_ms']:.0f} ms, "
+                    f"fwd fixed {100 * row['fixed_none_forward_m']:+.2f} / rebin {100 * row['rebin_none_forward_m']:+.2f} "
+                    f"/ rebin 2σ {100 * row['rebin_2sigma_forward_m']:+.2f} / GICP {100 * row['small_gicp-gicp_forward_m']:+.2f} cm",
+                    flush=True,
+                )
             summaries.append(summarise(recipe.dataset.name, rows))
             all_rows[recipe.dataset.name] = rows
     print(markdown(summaries))
     if args.out:
-        args.out.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "python": sys.version,
-                                        "summaries": summaries, "pairs": all_rows}, indent=1))
+        args.out.write_text(
+            json.dumps(
+                {
+                    "machine": platform.processor() or platform.machine(),
+                    "python": sys.version,
+                    "summaries": summaries,
+                    "pairs": all_rows,
+                },
+                indent=1,
+            )
+        )
     return 0
 
 

@@ -38,17 +38,31 @@ def pointnet_copy(tmp_path: Path) -> Path:
 
 
 def test_evaluate_of_an_untrained_pointnet_exits_non_zero_naming_the_train_command(dataset, tmp_path, capsys):
-    code = main(["evaluate", "--estimator", "baselines/pointnet", "--data", str(dataset), "--out", str(tmp_path / "sub")])
+    code = main(
+        ["evaluate", "--estimator", "baselines/pointnet", "--data", str(dataset), "--out", str(tmp_path / "sub")]
+    )
     err = capsys.readouterr().err
     assert code == 2
-    assert ("voxbench train baselines/pointnet --data voxbench/estimator-test-v1 "
-            "--out baselines/pointnet/weights/estimator-test") in err
+    assert (
+        "voxbench train baselines/pointnet --data voxbench/estimator-test-v1 "
+        "--out baselines/pointnet/weights/estimator-test"
+    ) in err
     assert "--allow-untrained" in err and not (tmp_path / "sub").exists()
 
 
 def test_allow_untrained_lets_an_untrained_pointnet_through_and_says_so(dataset, tmp_path, capsys):
-    code = main(["evaluate", "--estimator", "baselines/hybrid_filter", "--data", str(dataset), "--out", str(tmp_path / "sub"),
-                 "--allow-untrained"])
+    code = main(
+        [
+            "evaluate",
+            "--estimator",
+            "baselines/hybrid_filter",
+            "--data",
+            str(dataset),
+            "--out",
+            str(tmp_path / "sub"),
+            "--allow-untrained",
+        ]
+    )
     assert code == 0
     record = json.loads((tmp_path / "sub" / "record.json").read_text())
     assert record["untrained"] is True and record["checkpoint"] is None and "rms_full_m" in record["metrics"]
@@ -63,7 +77,10 @@ def test_evaluate_uses_the_checkpoint_whose_card_names_the_dataset_without_flags
     with open_dataset(dataset) as ds:
         net = load(folder, weights=None)
         net.fit(ds["train"], seed=0, val=ds["val"], epochs=1, progress=False)
-        net.save(folder / "weights" / "estimator-test", card={"dataset_id": ds.metadata["dataset_id"], "content_hash": ds.content_hash})
+        net.save(
+            folder / "weights" / "estimator-test",
+            card={"dataset_id": ds.metadata["dataset_id"], "content_hash": ds.content_hash},
+        )
     code = main(["evaluate", "--estimator", str(folder), "--data", str(dataset), "--out", str(tmp_path / "sub")])
     assert code == 0
     record = json.loads((tmp_path / "sub" / "record.json").read_text())
@@ -89,8 +106,9 @@ def scene_dataset(path: Path, recipe_name: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("recipe_name, mode", [("forest-raw-mini", "none"), ("forest-cv-mini", "constant-velocity"),
-                                               ("forest-mini", "ego")])
+@pytest.mark.parametrize(
+    "recipe_name, mode", [("forest-raw-mini", "none"), ("forest-cv-mini", "constant-velocity"), ("forest-mini", "ego")]
+)
 def test_info_shows_a_scene_datasets_motion_compensation(recipe_name, mode, tmp_path, capsys):
     path = scene_dataset(tmp_path / "scene.h5", recipe_name)
     assert main(["info", str(path)]) == 0
@@ -104,8 +122,12 @@ def test_info_of_an_object_dataset_shows_no_motion_compensation(dataset, capsys)
 
 
 def test_scene_compensation_falls_back_to_the_recipe_text_then_to_the_raw_sweep():
-    assert scene_compensation({"recipe_resolved": {"scene": {"compensation": "ego"}},
-                               "recipe": '[scene]\ncompensation = "none"\n'}) == "ego"  # the resolved fields win
+    assert (
+        scene_compensation(
+            {"recipe_resolved": {"scene": {"compensation": "ego"}}, "recipe": '[scene]\ncompensation = "none"\n'}
+        )
+        == "ego"
+    )  # the resolved fields win
     assert scene_compensation({"recipe": '[scene]\ncompensation = "constant-velocity"\n'}) == "constant-velocity"
     # made before the option existed: the resolved scene section has no such field, the text none
     old = scene_compensation({"recipe_resolved": {"scene": {"speed_mps": [11.0, 22.0]}}, "recipe": "[scene]\n"})
@@ -140,8 +162,10 @@ def test_train_variant_runs_the_command_a_missing_paper_checkpoint_names(tmp_pat
         with pytest.raises(CheckpointNotFound) as missing:
             load(folder, dataset=ds, variant="paper")
     command = missing.value.train_command
-    assert command == (f"voxbench train {folder} --data voxbench/estimator-test-v1 "
-                       f"--out {folder / 'weights' / 'estimator-test'} --variant paper")
+    assert command == (
+        f"voxbench train {folder} --data voxbench/estimator-test-v1 "
+        f"--out {folder / 'weights' / 'estimator-test'} --variant paper"
+    )
     argv = shlex.split(command)
     assert main(argv[1:] + ["--epochs", "1"]) == 0
     with open_dataset(path) as ds:
@@ -153,7 +177,9 @@ def test_train_variant_runs_the_command_a_missing_paper_checkpoint_names(tmp_pat
 
 
 def test_train_variant_of_a_baseline_without_variants_names_the_setting(dataset, tmp_path, capsys):
-    code = main(["train", "baselines/prior", "--data", str(dataset), "--variant", "paper", "--out", str(tmp_path / "prior")])
+    code = main(
+        ["train", "baselines/prior", "--data", str(dataset), "--variant", "paper", "--out", str(tmp_path / "prior")]
+    )
     assert code == 2 and "unexpected keyword argument 'variant'" in capsys.readouterr().err
     assert not (tmp_path / "prior").exists()
 
@@ -161,7 +187,9 @@ def test_train_variant_of_a_baseline_without_variants_names_the_setting(dataset,
 def test_leaderboard_kitti_options_reach_run_leaderboard():
     from voxbench.leaderboard import run_leaderboard
 
-    options = leaderboard_options(build_parser().parse_args(["leaderboard", "--kitti", "DIR", "--kitti-sequences", "09", "10"]))
+    options = leaderboard_options(
+        build_parser().parse_args(["leaderboard", "--kitti", "DIR", "--kitti-sequences", "09", "10"])
+    )
     inspect.signature(run_leaderboard).bind(**options)
     assert options["kitti"] == "DIR" and options["kitti_sequences"] == ("09", "10")
     default = leaderboard_options(build_parser().parse_args(["leaderboard"]))
@@ -169,5 +197,8 @@ def test_leaderboard_kitti_options_reach_run_leaderboard():
 
 
 def test_export_kitti_names_a_bad_source(tmp_path, capsys):
-    assert main(["export-kitti", str(ROOT / "generators" / "modelnet40-uniform-mini.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert (
+        main(["export-kitti", str(ROOT / "generators" / "modelnet40-uniform-mini.toml"), "--out", str(tmp_path / "o")])
+        == 2
+    )
     assert "needs a scene-family recipe" in capsys.readouterr().err and not (tmp_path / "o").exists()

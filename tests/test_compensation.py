@@ -39,7 +39,9 @@ def sensor():
 def drive(position_fn, yaw_fn=lambda t: 0.0 * t, step_s=1e-3, until_s=3.0):
     """A sensor trajectory sampled every ``step_s``: position (3,) and yaw (rad) as functions of time."""
     times = np.arange(0.0, until_s, step_s)
-    poses = [make_pose(trimesh.transformations.rotation_matrix(yaw_fn(t), [0, 0, 1])[:3, :3], position_fn(t)) for t in times]
+    poses = [
+        make_pose(trimesh.transformations.rotation_matrix(yaw_fn(t), [0, 0, 1])[:3, :3], position_fn(t)) for t in times
+    ]
     return Trajectory(times, np.array(poses))
 
 
@@ -66,8 +68,10 @@ def test_straight_constant_speed_drive_ego_and_constant_velocity_agree_and_none_
 
 
 def test_ego_compensation_is_the_simulators_deskewed_points_and_the_true_column_poses():
-    turn = drive(lambda t: np.array([15.0 * np.sin(0.8 * t) / 0.8, 15.0 * (1 - np.cos(0.8 * t)) / 0.8, 1.7]),
-                 yaw_fn=lambda t: 0.8 * t)
+    turn = drive(
+        lambda t: np.array([15.0 * np.sin(0.8 * t) / 0.8, 15.0 * (1 - np.cos(0.8 * t)) / 0.8, 1.7]),
+        yaw_fn=lambda t: 0.8 * t,
+    )
     scan = scan_of(turn)
     T = compensation_poses(scan, turn, "ego", INTERVAL)[scan.column]
     by_pose = np.einsum("pij,pj->pi", T[:, :3, :3], scan.points.astype(np.float64)) + T[:, :3, 3]
@@ -81,18 +85,25 @@ def test_a_constant_turn_is_a_constant_twist_so_constant_velocity_is_exact():
     twist = constant_velocity_twist(turn, T0, INTERVAL)
     np.testing.assert_allclose(twist, [v, 0, 0, 0, 0, w], atol=1e-3)
     scan = scan_of(turn)
-    np.testing.assert_allclose(compensated_points(scan, turn, "constant-velocity", INTERVAL),
-                               compensated_points(scan, turn, "ego", INTERVAL), atol=2e-4)
+    np.testing.assert_allclose(
+        compensated_points(scan, turn, "constant-velocity", INTERVAL),
+        compensated_points(scan, turn, "ego", INTERVAL),
+        atol=2e-4,
+    )
 
 
 def test_constant_velocity_lags_an_acceleration_by_the_known_amount():
     v0, a = 10.0, 5.0  # speed at t0 and acceleration along x
     accel = drive(lambda t: np.array([v0 * (t - T0) + 0.5 * a * (t - T0) ** 2, 0.0, 1.7]))
     # the model's speed is the mean over the previous interval: v0 - a * dt / 2
-    np.testing.assert_allclose(constant_velocity_twist(accel, T0, INTERVAL), [v0 - a * INTERVAL / 2, 0, 0, 0, 0, 0], atol=1e-4)
+    np.testing.assert_allclose(
+        constant_velocity_twist(accel, T0, INTERVAL), [v0 - a * INTERVAL / 2, 0, 0, 0, 0, 0], atol=1e-4
+    )
     scan = scan_of(accel)
     s = scan.time_s - T0
-    err = compensated_points(scan, accel, "ego", INTERVAL) - compensated_points(scan, accel, "constant-velocity", INTERVAL)
+    err = compensated_points(scan, accel, "ego", INTERVAL) - compensated_points(
+        scan, accel, "constant-velocity", INTERVAL
+    )
     # truth moved v0 s + a s^2 / 2, the model (v0 - a dt / 2) s: the model is short by a (dt s + s^2) / 2
     np.testing.assert_allclose(err[:, 0], a * (INTERVAL * s + s**2) / 2, atol=1e-4)
     np.testing.assert_allclose(err[:, 1:], 0.0, atol=1e-4)
@@ -114,8 +125,10 @@ def test_sweep_smear_of_static_geometry_is_speed_times_window_raw_and_zero_compe
     scan = scan_of(STRAIGHT)
     one_voxel = np.zeros(len(scan), dtype=np.int64)
     window = scan.time_s.max() - scan.time_s.min()
-    smear = {mode: scan_smear(scan, room(), STRAIGHT, one_voxel, 1, compensation_velocity(scan, STRAIGHT, mode, INTERVAL))[0]
-             for mode in ("none", "ego", "constant-velocity")}
+    smear = {
+        mode: scan_smear(scan, room(), STRAIGHT, one_voxel, 1, compensation_velocity(scan, STRAIGHT, mode, INTERVAL))[0]
+        for mode in ("none", "ego", "constant-velocity")
+    }
     assert smear["none"] == pytest.approx(SPEED * window, rel=1e-6)
     assert smear["none"] == pytest.approx(scan_smear(scan, room(), STRAIGHT, one_voxel, 1)[0])  # None: the raw sweep
     assert smear["ego"] == pytest.approx(0.0, abs=1e-6) and smear["constant-velocity"] == pytest.approx(0.0, abs=1e-6)

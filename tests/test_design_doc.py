@@ -38,8 +38,13 @@ def test_the_bias_label_is_the_strict_compact_rule_it_states():
     # one voxel, eigen frame = keyframe frame, the z axis ambiguous: only the x-y error counts
     U, L = np.eye(3), np.array([True, True, False])
     t_true = np.zeros(3)
-    cases = {(0.05, 0.0, 0.0): False, (0.0501, 0.0, 0.0): True, (0.03, 0.04, 0.0): False, (0.0, 0.0, 9.0): False,
-             (0.04, 0.04, 0.0): True}
+    cases = {
+        (0.05, 0.0, 0.0): False,
+        (0.0501, 0.0, 0.0): True,
+        (0.03, 0.04, 0.0): False,
+        (0.0, 0.0, 9.0): False,
+        (0.04, 0.04, 0.0): True,
+    }
     for d2d_full, biased in cases.items():
         assert bool(d2d.bias_label(np.array(d2d_full), t_true, U, L)) is biased, d2d_full
 

@@ -131,7 +131,9 @@ def test_check_estimator_names_the_plugin_and_the_wrong_shape():
 
 
 def test_check_estimator_rejects_a_prediction_that_depends_on_the_batch():
-    with pytest.raises(CheckFailed, match="estimator 'batch_mean': translation differs when the batch is predicted in two halves"):
+    with pytest.raises(
+        CheckFailed, match="estimator 'batch_mean': translation differs when the batch is predicted in two halves"
+    ):
         check_estimator(BatchMean())
 
 
@@ -162,7 +164,9 @@ def test_check_estimator_rejects_prediction_errors_raised_inside_predict():
         def predict(self, batch):
             return Prediction(translation=np.zeros((len(batch), 2)))
 
-    with pytest.raises(CheckFailed, match=r"estimator 'builds': predict raised ValueError: Prediction.translation has shape \(48, 2\)"):
+    with pytest.raises(
+        CheckFailed, match=r"estimator 'builds': predict raised ValueError: Prediction.translation has shape \(48, 2\)"
+    ):
         check_estimator(Builds())
 
 
@@ -176,7 +180,10 @@ def test_check_estimator_checks_scan_estimators_across_whole_frames():
             n = np.linalg.norm(batch.d2d_full, axis=1)
             return Prediction(bias_score=n - n.mean())
 
-    with pytest.raises(CheckFailed, match="estimator 'cross_frame': bias_score differs when the batch is predicted in two halves of whole frames"):
+    with pytest.raises(
+        CheckFailed,
+        match="estimator 'cross_frame': bias_score differs when the batch is predicted in two halves of whole frames",
+    ):
         check_estimator(CrossFrame())
 
 
@@ -254,15 +261,27 @@ def test_load_module_attr_instance_class_and_factory():
 
 
 def test_load_errors_name_the_spec_and_the_failure():
-    with pytest.raises(EstimatorLoadError, match="estimator spec 'no_such_module_xyz:thing': cannot import module 'no_such_module_xyz'"):
+    with pytest.raises(
+        EstimatorLoadError, match="estimator spec 'no_such_module_xyz:thing': cannot import module 'no_such_module_xyz'"
+    ):
         load("no_such_module_xyz:thing")
-    with pytest.raises(EstimatorLoadError, match="estimator spec 'test_estimators:Missing': module 'test_estimators' has no attribute 'Missing'"):
+    with pytest.raises(
+        EstimatorLoadError,
+        match="estimator spec 'test_estimators:Missing': module 'test_estimators' has no attribute 'Missing'",
+    ):
         load("test_estimators:Missing")
-    with pytest.raises(EstimatorLoadError, match="estimator spec 'test_estimators:ZERO': is an instance, it takes no settings"):
+    with pytest.raises(
+        EstimatorLoadError, match="estimator spec 'test_estimators:ZERO': is an instance, it takes no settings"
+    ):
         load("test_estimators:ZERO", scale=2)
-    with pytest.raises(EstimatorLoadError, match=r"estimator spec 'test_estimators:make_zero': calling .* failed: TypeError"):
+    with pytest.raises(
+        EstimatorLoadError, match=r"estimator spec 'test_estimators:make_zero': calling .* failed: TypeError"
+    ):
         load("test_estimators:make_zero", bogus=1)
-    with pytest.raises(EstimatorLoadError, match="estimator spec 'not-registered-anywhere': not a folder, not 'module:attr', and not an entry point"):
+    with pytest.raises(
+        EstimatorLoadError,
+        match="estimator spec 'not-registered-anywhere': not a folder, not 'module:attr', and not an entry point",
+    ):
         load("not-registered-anywhere")
     with pytest.raises(EstimatorLoadError, match="estimator spec 'baselines/no_such_baseline': no such folder"):
         load("baselines/no_such_baseline")
@@ -333,7 +352,10 @@ def test_load_entry_point_from_a_dist_info_on_sys_path(tmp_path, monkeypatch):
     check_estimator(est)
     with pytest.raises(CheckFailed, match=r"estimator 'foo': translation has shape \(48, 2\), expected \(48, 3\)"):
         check_estimator(load("wrong-shape"))
-    with pytest.raises(EstimatorLoadError, match="estimator spec 'broken-plugin': loading entry point 'no_such_module_xyz:thing' failed"):
+    with pytest.raises(
+        EstimatorLoadError,
+        match="estimator spec 'broken-plugin': loading entry point 'no_such_module_xyz:thing' failed",
+    ):
         load("broken-plugin")
 
 
@@ -366,12 +388,23 @@ def test_find_checkpoint_takes_the_first_card_naming_id_and_hash_in_folder_order
     _card(tmp_path / "b" / "card-small.json", "ns/d-v0", h1)  # also matches, later folder
     _card(tmp_path / "a" / "y" / "card-paper.json", "ns/d-v0", h2)  # another variant's card
     assert E.find_checkpoint(("ns/d-v0", h1), ["a", "b"], card_name="card-small.json", baseline=tmp_path) == first
-    assert E.find_checkpoint(("ns/d-v0", h1), ["b", "a"], card_name="card-small.json", baseline=tmp_path) == tmp_path / "b" / "card-small.json"
-    assert E.find_checkpoint(("ns/d-v0", h2), [tmp_path / "a"], card_name="card-paper.json", baseline=tmp_path).parent.name == "y"
-    with pytest.raises(E.CheckpointMismatch, match=f"content hash {h2[:16]}: .*card-small.json has content hash {h1[:16]}"):
+    assert (
+        E.find_checkpoint(("ns/d-v0", h1), ["b", "a"], card_name="card-small.json", baseline=tmp_path)
+        == tmp_path / "b" / "card-small.json"
+    )
+    assert (
+        E.find_checkpoint(("ns/d-v0", h2), [tmp_path / "a"], card_name="card-paper.json", baseline=tmp_path).parent.name
+        == "y"
+    )
+    with pytest.raises(
+        E.CheckpointMismatch, match=f"content hash {h2[:16]}: .*card-small.json has content hash {h1[:16]}"
+    ):
         E.find_checkpoint(("ns/d-v0", h2), ["a"], card_name="card-small.json", baseline=tmp_path)
-    with pytest.raises(E.CheckpointNotFound, match=rf"no checkpoint trained on ns/e-v3 .*Train it: voxbench train {tmp_path} "
-                                                    rf"--data ns/e-v3 --out {tmp_path / 'a' / 'e'}$"):
+    with pytest.raises(
+        E.CheckpointNotFound,
+        match=rf"no checkpoint trained on ns/e-v3 .*Train it: voxbench train {tmp_path} "
+        rf"--data ns/e-v3 --out {tmp_path / 'a' / 'e'}$",
+    ):
         E.find_checkpoint(("ns/e-v3", h1), ["a", "b"], card_name="card-small.json", baseline=tmp_path)
     (tmp_path / "c").mkdir()
     (tmp_path / "c" / "card-small.json").write_text("{not json")
@@ -395,8 +428,11 @@ def test_load_for_a_dataset_passes_its_identity_to_factories_that_take_one_and_r
     h = "d" * 64
     assert load(folder).dataset is None  # as before: no dataset, nothing passed
     assert load(folder, dataset=("ns/d-v0", h)).dataset == E.DatasetIdentity("ns/d-v0", h)
-    with pytest.raises(E.UntrainedEstimator, match=r"'fitted' reports untrained weights for ns/d-v0; train it first "
-                                                  r"\(voxbench train .*fitted --data ns/d-v0\)"):
+    with pytest.raises(
+        E.UntrainedEstimator,
+        match=r"'fitted' reports untrained weights for ns/d-v0; train it first "
+        r"\(voxbench train .*fitted --data ns/d-v0\)",
+    ):
         load(folder, dataset=("ns/d-v0", h), trained=False)
     assert load(folder, dataset=("ns/d-v0", h), trained=False, allow_untrained=True).trained is False
     assert load(folder, trained=False).trained is False  # without a dataset nothing is refused

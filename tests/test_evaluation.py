@@ -41,9 +41,13 @@ def test_translation_metrics_match_hand_computed_rms_median_p95():
     assert m["rms_full_x_m"] == pytest.approx(np.sqrt((0.03**2 * 2) / 4))
     assert m["rms_full_y_m"] == pytest.approx(np.sqrt((0.04**2 * 2) / 4))
     assert m["rms_full_z_m"] == pytest.approx(0.02)
-    assert m["rms_full_xy_m"] == pytest.approx(np.sqrt((0.05**2 + 0.03**2 + 0.04**2) / 4))  # horizontal norms 0.05, 0, 0.03, 0.04
+    assert m["rms_full_xy_m"] == pytest.approx(
+        np.sqrt((0.05**2 + 0.03**2 + 0.04**2) / 4)
+    )  # horizontal norms 0.05, 0, 0.03, 0.04
     assert m["rms_full_m"] == pytest.approx(np.sqrt((0.05**2 * 2 + 0.04**2) / 4))
-    assert m["rms_full_m"] ** 2 == pytest.approx(m["rms_full_x_m"] ** 2 + m["rms_full_y_m"] ** 2 + m["rms_full_z_m"] ** 2)
+    assert m["rms_full_m"] ** 2 == pytest.approx(
+        m["rms_full_x_m"] ** 2 + m["rms_full_y_m"] ** 2 + m["rms_full_z_m"] ** 2
+    )
     assert m["median_full_m"] == pytest.approx(0.045)  # norms 0, 0.04, 0.05, 0.05
     assert m["p95_full_m"] == pytest.approx(0.05)
     # compact: |L U^T e| = 0.03, 0, 0.04, 0
@@ -54,7 +58,9 @@ def test_translation_metrics_match_hand_computed_rms_median_p95():
 
 def test_compact_error_uses_the_eigen_frame():
     U = np.array([[[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]])  # u0 = y, u1 = -x
-    table = translation_error_table(np.array([[0.03, 0.04, 0.0]]), np.zeros((1, 3)), U, np.array([[True, False, False]]))
+    table = translation_error_table(
+        np.array([[0.03, 0.04, 0.0]]), np.zeros((1, 3)), U, np.array([[True, False, False]])
+    )
     assert table["err_compact_0_m"].iloc[0] == pytest.approx(0.04)
     assert table["err_compact_1_m"].iloc[0] == 0.0
     assert table["err_compact_m"].iloc[0] == pytest.approx(0.04)
@@ -89,10 +95,19 @@ def test_group_metrics_is_a_tidy_table_per_grouping_and_level():
     label = np.array([False, True, False, True])
     g = group_metrics(make_meta(), T_TRUE_VOX + E, T_TRUE_VOX, U_ID, L4, bias_score=score, bias_label=label)
     assert list(g.columns[:3]) == ["grouping", "level", "n"]
-    assert set(g["grouping"]) == {"all", "class_id", "range_band_m", "moving_share>0", "overlap<0.8", "foliage_share>0.5"}
+    assert set(g["grouping"]) == {
+        "all",
+        "class_id",
+        "range_band_m",
+        "moving_share>0",
+        "overlap<0.8",
+        "foliage_share>0.5",
+    }
     row = lambda grouping, level: g[(g.grouping == grouping) & (g.level == level)].iloc[0]  # noqa: E731
     assert row("all", "all")["n"] == 4
-    assert row("all", "all")["rms_full_m"] == pytest.approx(translation_metrics(T_TRUE_VOX + E, T_TRUE_VOX, U_ID, L4)["rms_full_m"])
+    assert row("all", "all")["rms_full_m"] == pytest.approx(
+        translation_metrics(T_TRUE_VOX + E, T_TRUE_VOX, U_ID, L4)["rms_full_m"]
+    )
     # class 5 holds voxels 2 and 3: errors (-0.03, 0, 0.04) and (0, 0.04, 0)
     assert row("class_id", "5")["n"] == 2
     assert row("class_id", "5")["rms_full_x_m"] == pytest.approx(np.sqrt(0.03**2 / 2))
@@ -282,9 +297,13 @@ def test_evaluator_states_its_input_and_names_missing_keys():
 
 def test_evaluate_prediction_scores_what_the_estimator_predicts():
     truth = {"t_true": T_TRUE_VOX, "U": U_ID, "L": L4, "bias_label": np.array([False, True, False, True])}
-    both = evaluate_prediction(SimpleNamespace(translation=T_TRUE_VOX + E, bias_score=np.array([0.0, 1.0, 0.0, 1.0])), truth)
+    both = evaluate_prediction(
+        SimpleNamespace(translation=T_TRUE_VOX + E, bias_score=np.array([0.0, 1.0, 0.0, 1.0])), truth
+    )
     assert both["auc"] == 1.0 and both["rms_full_z_m"] == pytest.approx(0.02)
-    only_score = evaluate_prediction(SimpleNamespace(translation=None, bias_score=np.array([1.0, 0.0, 1.0, 0.0])), truth)
+    only_score = evaluate_prediction(
+        SimpleNamespace(translation=None, bias_score=np.array([1.0, 0.0, 1.0, 0.0])), truth
+    )
     assert only_score["auc"] == 0.0 and "rms_full_m" not in only_score
     with pytest.raises(ValueError, match="neither translation nor bias_score"):
         evaluate_prediction(SimpleNamespace(translation=None, bias_score=None), truth)

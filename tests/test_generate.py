@@ -62,7 +62,9 @@ def test_uniform_tasks_are_consistent(tmp_path):
         a = ds["train"].arrays()
         np.testing.assert_allclose(a["d2d_full"], a["mean_ref"] - a["mean_new"])
         np.testing.assert_allclose(a["err_full"], a["d2d_full"] - a["t_true"])
-        np.testing.assert_allclose(a["points_ref"].mean(axis=1) - a["points_new"].mean(axis=1), a["d2d_sampled"], atol=1e-5)
+        np.testing.assert_allclose(
+            a["points_ref"].mean(axis=1) - a["points_new"].mean(axis=1), a["d2d_sampled"], atol=1e-5
+        )
         # uniform sampling: the full-cloud D2D error is small next to the object's size
         assert np.sqrt(np.mean(np.sum(a["err_full"] ** 2, axis=1))) < 0.05
         assert a["L"].all()
@@ -75,19 +77,31 @@ def test_cli_generate_and_info(tmp_path):
     recipe = tmp_path / "tiny.toml"
     recipe.write_text(text)
     env = {**os.environ, "VOXBENCH_DATA_DIR": str(tmp_path / "data")}
-    run = subprocess.run([sys.executable, "-m", "voxbench.cli", "generate", str(recipe), "-q"], capture_output=True, text=True, env=env)
+    run = subprocess.run(
+        [sys.executable, "-m", "voxbench.cli", "generate", str(recipe), "-q"], capture_output=True, text=True, env=env
+    )
     assert run.returncode == 0, run.stderr
     assert "train" in run.stdout and "content hash" in run.stdout
-    info = subprocess.run([sys.executable, "-m", "voxbench.cli", "info", "voxbench/modelnet40-uniform-mini-v1", "--verify"],
-                          capture_output=True, text=True, env=env)
+    info = subprocess.run(
+        [sys.executable, "-m", "voxbench.cli", "info", "voxbench/modelnet40-uniform-mini-v1", "--verify"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert info.returncode == 0, info.stderr
     assert "verified" in info.stdout and "8 tasks" in info.stdout
-    bad = subprocess.run([sys.executable, "-m", "voxbench.cli", "generate", str(recipe).replace("tiny", "missing")],
-                         capture_output=True, text=True, env=env)
+    bad = subprocess.run(
+        [sys.executable, "-m", "voxbench.cli", "generate", str(recipe).replace("tiny", "missing")],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert bad.returncode == 2 and "recipe file not found" in bad.stderr
     broken = tmp_path / "broken.h5"
     broken.write_text("not hdf5")
-    corrupt = subprocess.run([sys.executable, "-m", "voxbench.cli", "info", str(broken)], capture_output=True, text=True, env=env)
+    corrupt = subprocess.run(
+        [sys.executable, "-m", "voxbench.cli", "info", str(broken)], capture_output=True, text=True, env=env
+    )
     assert corrupt.returncode == 2 and "broken.h5: cannot open" in corrupt.stderr and "Traceback" not in corrupt.stderr
 
 

@@ -35,7 +35,9 @@ def cluster():
 def test_dask_gives_the_content_hash_of_one_process(tmp_path, cluster):
     lidar = tiny("modelnet40-lidar-mini", train=8, val=0, test=4, shard_size=4)
     one = generate(lidar, tmp_path / "one.h5", workers=1, progress=False)
-    on_dask = generate(lidar, tmp_path / "dask.h5", executor="dask", scheduler=cluster.scheduler_address, progress=False)
+    on_dask = generate(
+        lidar, tmp_path / "dask.h5", executor="dask", scheduler=cluster.scheduler_address, progress=False
+    )
     assert on_dask.content_hash == one.content_hash and on_dask.shards_built == 3
     # a scene recipe: shards of one sequence go to one worker, any order of arrival
     forest = tiny("forest-mini", train=4, val=0, test=0, shard_size=1, frames_per_sequence=2)
@@ -55,8 +57,11 @@ def test_a_worker_killed_mid_shard_is_retried_and_changes_nothing(tmp_path, clus
         with Client(cluster.scheduler_address) as client:
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline and not killed:
-                busy = {a: keys for a, keys in client.processing().items()
-                        if any(str(k).startswith("voxbench-shard-") for k in keys)}
+                busy = {
+                    a: keys
+                    for a, keys in client.processing().items()
+                    if any(str(k).startswith("voxbench-shard-") for k in keys)
+                }
                 if busy:
                     address = sorted(busy)[0]
                     pid = client.run(os.getpid, workers=[address])[address]
@@ -69,7 +74,9 @@ def test_a_worker_killed_mid_shard_is_retried_and_changes_nothing(tmp_path, clus
 
     monitor = threading.Thread(target=kill_a_busy_worker)
     monitor.start()
-    summary = generate(recipe, tmp_path / "dask.h5", executor="dask", scheduler=cluster.scheduler_address, progress=False)
+    summary = generate(
+        recipe, tmp_path / "dask.h5", executor="dask", scheduler=cluster.scheduler_address, progress=False
+    )
     monitor.join()
     assert killed, "no worker was caught inside a shard"
     assert summary.content_hash == reference and summary.shards_built == 4

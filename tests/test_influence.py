@@ -18,7 +18,9 @@ def with_actors(pair, n_static_ref: int, n_static_new: int):
     """The pair with ``key_scan.actor`` / ``new_scan.actor``: -1 for the first points, 0 (the car) for the rest."""
     actor_ref = np.where(np.arange(len(pair.points_ref)) < n_static_ref, -1, 0)
     actor_new = np.where(np.arange(len(pair.points_new)) < n_static_new, -1, 0)
-    return SimpleNamespace(**vars(pair), key_scan=SimpleNamespace(actor=actor_ref), new_scan=SimpleNamespace(actor=actor_new))
+    return SimpleNamespace(
+        **vars(pair), key_scan=SimpleNamespace(actor=actor_ref), new_scan=SimpleNamespace(actor=actor_new)
+    )
 
 
 def test_at_the_truth_the_step_is_the_moving_cars_pull():
@@ -47,8 +49,13 @@ def test_without_actors_there_is_no_share_and_no_pull():
 def test_bad_inputs_are_named():
     pair = scan_pair(2)
     with pytest.raises(ValueError, match="key_scan.actor has 3 rows"):
-        actor_influence(SimpleNamespace(**vars(pair), key_scan=SimpleNamespace(actor=np.zeros(3)),
-                                        new_scan=SimpleNamespace(actor=np.zeros(len(pair.points_new)))))
+        actor_influence(
+            SimpleNamespace(
+                **vars(pair),
+                key_scan=SimpleNamespace(actor=np.zeros(3)),
+                new_scan=SimpleNamespace(actor=np.zeros(len(pair.points_new))),
+            )
+        )
     good = with_actors(pair, len(pair.points_ref), len(pair.points_new))
     with pytest.raises(ValueError, match="finite"):
         actor_influence(good, T=np.full((4, 4), np.nan))

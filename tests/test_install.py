@@ -49,8 +49,23 @@ def _install(tmp_path: Path) -> Path:
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, src / name)
     site = tmp_path / "site"
-    run = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
-                          "--no-index", "--target", str(site), str(src)], capture_output=True, text=True)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "--target",
+            str(site),
+            str(src),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert run.returncode == 0, run.stderr
     return site
 
@@ -60,12 +75,23 @@ def test_pip_install_then_voxbench_leaderboard_quick_from_the_checkout(tmp_path)
     assert not (site / "generators").exists() and not (site / "baselines").exists()
     checkout = _checkout(tmp_path / "checkout")
     env = {**os.environ, "PYTHONPATH": str(site), "VOXBENCH_DATA_DIR": str(tmp_path / "data"), "OMP_NUM_THREADS": "1"}
-    where = subprocess.run([sys.executable, "-c", "import voxbench; print(voxbench.__file__)"], cwd=checkout, env=env,
-                           capture_output=True, text=True)
+    where = subprocess.run(
+        [sys.executable, "-c", "import voxbench; print(voxbench.__file__)"],
+        cwd=checkout,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert Path(where.stdout.strip()).is_relative_to(site), where  # the installed copy, not the repository
     command = [sys.executable, str(site / "bin" / "voxbench")]  # the console script pip wrote
-    run = subprocess.run([*command, "leaderboard", "--quick", "--scan-frames", "1"],
-                         cwd=checkout, env=env, capture_output=True, text=True, timeout=900)
+    run = subprocess.run(
+        [*command, "leaderboard", "--quick", "--scan-frames", "1"],
+        cwd=checkout,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     out = checkout / "leaderboard" / "quick"
     assert (out / "README.md").is_file()

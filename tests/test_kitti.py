@@ -19,8 +19,15 @@ from voxbench.cli import main
 from voxbench.data.schema import TASK_FIELDS
 from voxbench.kitti import KittiFormatError
 from voxbench.recipes import RecipeError, load_recipe, parse_recipe
-from voxbench.tasks import (build_unit, compensated_points, kitti_pair, local_incidence, scan_pair,
-                            scene_and_trajectory, sequence_scan)
+from voxbench.tasks import (
+    build_unit,
+    compensated_points,
+    kitti_pair,
+    local_incidence,
+    scan_pair,
+    scene_and_trajectory,
+    sequence_scan,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 FOREST_MINI = ROOT / "generators" / "forest-mini.toml"
@@ -122,8 +129,12 @@ def test_an_export_that_fails_leaves_nothing_under_the_final_name(tmp_path, monk
 def test_export_of_a_dataset_checks_the_regenerated_scans_and_records_its_content_hash(tmp_path, monkeypatch):
     from voxbench.generate import generate
 
-    text = FOREST_MINI.read_text().replace("train = 6", "train = 0").replace("val = 2", "val = 0").replace(
-        "test = 4", "test = 1")
+    text = (
+        FOREST_MINI.read_text()
+        .replace("train = 6", "train = 0")
+        .replace("val = 2", "val = 0")
+        .replace("test = 4", "test = 1")
+    )
     recipe_path = tmp_path / "forest-mini.toml"
     recipe_path.write_text(text)
     summary = generate(recipe_path, tmp_path / "one.h5", progress=False)
@@ -197,7 +208,7 @@ def test_kitti_pair_feeds_voxbenchs_scan_solver_as_the_scene_pair_does(exported)
 
 
 def test_kiss_icp_pipeline_on_the_export_tracks_the_ground_truth(exported):
-    pytest.importorskip("kiss_icp", reason="KISS-ICP is the peers extra: pip install -e \".[peers]\"")
+    pytest.importorskip("kiss_icp", reason='KISS-ICP is the peers extra: pip install -e ".[peers]"')
     from voxbench import peers
 
     rows = peers.kiss_pipeline_rows(exported, "00")
@@ -240,7 +251,9 @@ def write_folder(root: Path, rng, *, sequence="04", n_scans=3, labels=True, with
             (folder / "labels").mkdir(exist_ok=True)
             label.tofile(folder / "labels" / f"{k:06d}.label")
     tr = " ".join(f"{v:.17e}" for v in TR[:3].ravel())
-    (folder / "calib.txt").write_text("".join(f"P{i}: " + " ".join(["1"] * 12) + "\n" for i in range(4)) + f"Tr: {tr}\n")
+    (folder / "calib.txt").write_text(
+        "".join(f"P{i}: " + " ".join(["1"] * 12) + "\n" for i in range(4)) + f"Tr: {tr}\n"
+    )
     (folder / "times.txt").write_text("".join(f"{0.1 * k:e}\n" for k in range(n_scans)))
     if with_poses:
         (root / "poses").mkdir(exist_ok=True)

@@ -34,8 +34,12 @@ def tiny_recipes(tmp_path_factory):
     objects = dict(train=24, val=12, test=12, shard_size=12)
     scenes = dict(train=2, val=2, test=2, shard_size=1, frames_per_sequence=2)
     control = dict(test=2, shard_size=1, frames_per_sequence=2)
-    for name, values in (("modelnet40-uniform-mini", objects), ("modelnet40-lidar-mini", objects), ("forest-mini", scenes),
-                         ("control-static-mini", control)):
+    for name, values in (
+        ("modelnet40-uniform-mini", objects),
+        ("modelnet40-lidar-mini", objects),
+        ("forest-mini", scenes),
+        ("control-static-mini", control),
+    ):
         text = _shrink((GENERATORS / f"{name}.toml").read_text(), **values)
         text = text.replace("params = { length_m = 80.0 }", "params = { length_m = 60.0, width_m = 30.0 }")
         text = text.replace("length_m = 120.0,", "length_m = 60.0,")
@@ -52,8 +56,13 @@ def quick_run(tiny_recipes, tmp_path_factory):
     os.environ["VOXBENCH_DATA_DIR"] = str(data)
     out = tmp_path_factory.mktemp("leaderboard")
     try:
-        readme = run_leaderboard(quick=True, out=out, recipe_dir=tiny_recipes, progress=False,
-                                 datasets=("modelnet40-uniform", "modelnet40-lidar", "forest"))
+        readme = run_leaderboard(
+            quick=True,
+            out=out,
+            recipe_dir=tiny_recipes,
+            progress=False,
+            datasets=("modelnet40-uniform", "modelnet40-lidar", "forest"),
+        )
         yield readme, out, data
     finally:
         if old is None:
@@ -70,14 +79,29 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
     for plot in ("roc.png", "monitor-vs-error.png", "error-histograms.png", "flagged-forest-mini.png"):
         assert (out / "plots" / plot).stat().st_size > 10_000
     df = pd.read_csv(out / "results.csv")
-    assert set(df["dataset"]) == {"modelnet40-uniform-mini", "modelnet40-lidar-mini", "forest-mini", "control-static-mini"}
+    assert set(df["dataset"]) == {
+        "modelnet40-uniform-mini",
+        "modelnet40-lidar-mini",
+        "forest-mini",
+        "control-static-mini",
+    }
     assert set(df[df.dataset == "control-static-mini"]["kind"]) == {"scan_table"}  # Table II only: a test split
     oracle = df[(df.estimator == "oracle") & (df.metric == "rms_full_m")]
     assert np.allclose(oracle["value"], 0.0)  # the ground truth has no error
     methods = set(df[(df.kind == "scan_table") & (df.dataset == "forest-mini")]["estimator"])
-    assert methods == {"D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D ICET moving + 2-sigma",
-                       "D2D Geman-McClure 5 cm (scale tuned on this table)", "D2D oracle", "small_gicp-gicp",
-                       "small_gicp-vgicp", "kiss-icp", "kiss-icp-odometry", "KISS-ICP pipeline (exported sequence)"}
+    assert methods == {
+        "D2D no rejection",
+        "D2D 2-sigma",
+        "D2D 2-sigma + DNN",
+        "D2D ICET moving + 2-sigma",
+        "D2D Geman-McClure 5 cm (scale tuned on this table)",
+        "D2D oracle",
+        "small_gicp-gicp",
+        "small_gicp-vgicp",
+        "kiss-icp",
+        "kiss-icp-odometry",
+        "KISS-ICP pipeline (exported sequence)",
+    }
     control = set(df[(df.kind == "scan_table") & (df.dataset == "control-static-mini")]["estimator"])
     assert {"D2D no rejection", "D2D oracle", "small_gicp-gicp"} <= control
     assert (out / "plots" / "scan-table.png").stat().st_size > 10_000
@@ -100,9 +124,16 @@ def test_quick_table_ii_runs_on_the_regenerated_scan_pairs_with_the_peers_and_th
     df = pd.read_csv(out / "results.csv")
     rms = df[(df.kind == "scan_table") & (df.metric == "rms_forward_m")]
     assert (rms["ci_low"] <= rms["value"] + 1e-12).all() and (rms["value"] <= rms["ci_high"] + 1e-12).all()
-    for phrase in ("Table II analog: scan registration with voxel rejection, beside the peers", "motion compensation",
-                   "| ego ", "small_gicp-gicp", "kiss-icp-odometry", "mean NEES, sandwich", "**Control** (`voxbench/control-static-mini-v1`",
-                   "Table II's DNN filter: the hybrid filter of voxbench/forest-mini-v1's PointNet"):
+    for phrase in (
+        "Table II analog: scan registration with voxel rejection, beside the peers",
+        "motion compensation",
+        "| ego ",
+        "small_gicp-gicp",
+        "kiss-icp-odometry",
+        "mean NEES, sandwich",
+        "**Control** (`voxbench/control-static-mini-v1`",
+        "Table II's DNN filter: the hybrid filter of voxbench/forest-mini-v1's PointNet",
+    ):
         assert phrase in text, phrase
 
 
@@ -133,7 +164,9 @@ def test_submission_is_rescored_and_bad_ones_are_rejected_with_a_reason(quick_ru
     edited = json.loads((tmp_path / "good" / "record.json").read_text())
     edited["metrics"]["rms_full_m"] = 0.0
     (tmp_path / "good" / "record.json").write_text(json.dumps(edited))
-    assert rescore_submission(tmp_path / "good", datasets)["metrics"]["rms_full_m"] == pytest.approx(record["metrics"]["rms_full_m"])
+    assert rescore_submission(tmp_path / "good", datasets)["metrics"]["rms_full_m"] == pytest.approx(
+        record["metrics"]["rms_full_m"]
+    )
     # mismatched content hash
     (tmp_path / "stale").mkdir()
     stale = dict(edited, content_hash="0" * 64)
@@ -180,8 +213,13 @@ def test_without_train_missing_the_leaderboard_refuses_datasets_no_checkpoint_na
     for name, path in paths.items():
         with open_dataset(path) as ds:
             dataset_id = ds.metadata["dataset_id"]
-            assert f"voxbench train baselines/pointnet --data {dataset_id} --out baselines/pointnet/weights/{name}" in message
-            net, provenance = trained_pointnet(ds, checkpoints=tmp_path / "empty", train_missing=False, allow_untrained=True)
+            assert (
+                f"voxbench train baselines/pointnet --data {dataset_id} --out baselines/pointnet/weights/{name}"
+                in message
+            )
+            net, provenance = trained_pointnet(
+                ds, checkpoints=tmp_path / "empty", train_missing=False, allow_untrained=True
+            )
         assert not net.trained and provenance.startswith("**untrained**")
 
 
@@ -197,12 +235,23 @@ def test_quick_run_reports_axes_class_intervals_and_the_findings(quick_run):
     assert set(ratios["estimator"]) == {"mean_d2d_sampled / pointnet", "mean_d2d / pointnet"}
     assert (ratios["ci_low"] <= ratios["value"] + 1e-12).all() and (ratios["value"] <= ratios["ci_high"] + 1e-12).all()
     for dataset, d2d in (("modelnet40-lidar-mini", "mean_d2d_sampled"), ("modelnet40-uniform-mini", "mean_d2d")):
-        rms = {e: df[(df.dataset == dataset) & (df.estimator == e) & (df.metric == "rms_full_m")]["value"].item()
-               for e in (d2d, "pointnet")}
-        row = ratios[(ratios.dataset == dataset) & (ratios.estimator == f"{d2d} / pointnet") & (ratios.metric == "rms_ratio_norm")]
+        rms = {
+            e: df[(df.dataset == dataset) & (df.estimator == e) & (df.metric == "rms_full_m")]["value"].item()
+            for e in (d2d, "pointnet")
+        }
+        row = ratios[
+            (ratios.dataset == dataset)
+            & (ratios.estimator == f"{d2d} / pointnet")
+            & (ratios.metric == "rms_ratio_norm")
+        ]
         assert row["value"].item() == pytest.approx(rms[d2d] / rms["pointnet"])
-    for heading in ("RMS horizontal (x, y)", "RMS z", "D2D / PointNet on the object datasets",
-                    "Finding (a), on uniform samples", "Finding (b), on shadowed objects the DNN beats D2D"):
+    for heading in (
+        "RMS horizontal (x, y)",
+        "RMS z",
+        "D2D / PointNet on the object datasets",
+        "Finding (a), on uniform samples",
+        "Finding (b), on shadowed objects the DNN beats D2D",
+    ):
         assert heading in text
 
 
@@ -210,9 +259,20 @@ def _object_results(family: str, low: float, high: float):
     from voxbench.leaderboard import DatasetResults, RATIO_AXES, RATIO_D2D
 
     r = DatasetResults("objects", "voxbench/objects-v0", "h", 10, 0.1, family=family)
-    r.ratios = {(d, a): {"ratio": (low + high) / 2, "low": low, "high": high, "n_groups": 4, "n_resamples": 2000,
-                         "confidence": 0.95, "rms_d2d_m": 0.2, "rms_pointnet_m": 0.1}
-                for d in RATIO_D2D for a in RATIO_AXES}
+    r.ratios = {
+        (d, a): {
+            "ratio": (low + high) / 2,
+            "low": low,
+            "high": high,
+            "n_groups": 4,
+            "n_resamples": 2000,
+            "confidence": 0.95,
+            "rms_d2d_m": 0.2,
+            "rms_pointnet_m": 0.1,
+        }
+        for d in RATIO_D2D
+        for a in RATIO_AXES
+    }
     return r
 
 
@@ -220,8 +280,10 @@ def test_finding_sentences_are_decided_by_the_class_intervals():
     from voxbench.leaderboard import finding_sentences
 
     (b_holds,) = finding_sentences([_object_results("modelnet-lidar", 1.2, 1.5)])
-    assert b_holds.startswith("Finding (b), on shadowed objects the DNN beats D2D (paper: DNN 5.82 vs D2D 15.29 cm, "
-                              "D2D / DNN 2.63), on objects (4 classes)")
+    assert b_holds.startswith(
+        "Finding (b), on shadowed objects the DNN beats D2D (paper: DNN 5.82 vs D2D 15.29 cm, "
+        "D2D / DNN 2.63), on objects (4 classes)"
+    )
     assert "1.35 (95% interval 1.20 - 1.50) on the norm error: **holds**" in b_holds and "does not hold" not in b_holds
     (b_fails,) = finding_sentences([_object_results("modelnet-lidar", 0.95, 1.5)])
     assert b_fails.count("**does not hold**") == 4 and "**holds**" not in b_fails
@@ -240,9 +302,13 @@ def test_class_ratios_compare_d2d_and_pointnet_errors_on_the_norm_and_horizontal
     net = Prediction(translation=np.array([[0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.1, 0.0, 0.0], [0.0, 0.0, 0.3]]))
     d2d = Prediction(translation=np.array([[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [0.2, 0.0, 0.0], [0.0, 0.2, 0.0]]))
     preds = {"pointnet": net, "mean_d2d": d2d, "mean_d2d_sampled": d2d}
-    out = class_ratios(preds, {"t_true": t, "class_id": np.array([0, 0, 1, 1])}, np.random.default_rng(0), n_resamples=500)
+    out = class_ratios(
+        preds, {"t_true": t, "class_id": np.array([0, 0, 1, 1])}, np.random.default_rng(0), n_resamples=500
+    )
     norm, horizontal = out[("mean_d2d", "norm")], out[("mean_d2d_sampled", "horizontal")]
-    assert norm["ratio"] == pytest.approx(np.sqrt(0.16 / 0.12)) and norm["rms_pointnet_m"] == pytest.approx(np.sqrt(0.12 / 4))
+    assert norm["ratio"] == pytest.approx(np.sqrt(0.16 / 0.12)) and norm["rms_pointnet_m"] == pytest.approx(
+        np.sqrt(0.12 / 4)
+    )
     assert horizontal["ratio"] == pytest.approx(np.sqrt(0.16 / 0.03))  # the z error of the network does not count
     # class 0 alone: ratio 2 on both; class 1 alone: sqrt(0.08 / 0.1) on the norm, sqrt(0.08 / 0.01) horizontally
     assert norm["low"] == pytest.approx(np.sqrt(0.8)) and norm["high"] == pytest.approx(2.0)
@@ -256,8 +322,10 @@ def test_table_i_axes_gives_norm_horizontal_and_per_axis_rms_per_dataset_and_est
     e = np.array([[0.03, 0.04, 0.12], [0.0, 0.0, 0.0]])
     U, L = np.repeat(np.eye(3)[None], 2, axis=0), np.ones((2, 3), bool)
     r = DatasetResults("d", "voxbench/d-v0", "h", 2, 0.0)
-    r.translation = {"mean_d2d": translation_metrics(e, np.zeros((2, 3)), U, L),
-                     "oracle": translation_metrics(np.zeros((2, 3)), np.zeros((2, 3)), U, L)}
+    r.translation = {
+        "mean_d2d": translation_metrics(e, np.zeros((2, 3)), U, L),
+        "oracle": translation_metrics(np.zeros((2, 3)), np.zeros((2, 3)), U, L),
+    }
     table = table_i_axes([r], []).set_index("estimator")
     row = table.loc["mean_d2d"]
     assert row["RMS norm"] == pytest.approx(100 * 0.13 / np.sqrt(2), abs=0.005)
@@ -287,20 +355,44 @@ def _scan_results(name: str, rows: list[dict], control: bool = False):
 def _rows(method: str, forward, nees=(np.nan, np.nan), kind: str = "d2d") -> list[dict]:
     from voxbench.scan_table import COLUMNS
 
-    return [{**{c: np.nan for c in COLUMNS}, "dataset": "s", "compensation": "ego", "method": method, "kind": kind,
-             "frame": i, "forward_m": f, "lateral_m": 0.0, "vertical_m": 0.0, "rotation_rad": 0.0, "ms": 10.0,
-             "failure": False, "nees_icet": 10 * n, "nees_sandwich": n, "dof_sandwich": 6}
-            for i, (f, n) in enumerate(zip(forward, nees))]
+    return [
+        {
+            **{c: np.nan for c in COLUMNS},
+            "dataset": "s",
+            "compensation": "ego",
+            "method": method,
+            "kind": kind,
+            "frame": i,
+            "forward_m": f,
+            "lateral_m": 0.0,
+            "vertical_m": 0.0,
+            "rotation_rad": 0.0,
+            "ms": 10.0,
+            "failure": False,
+            "nees_icet": 10 * n,
+            "nees_sandwich": n,
+            "dof_sandwich": 6,
+        }
+        for i, (f, n) in enumerate(zip(forward, nees))
+    ]
 
 
 def test_table_ii_section_names_missing_peers_and_judges_the_controls_covariances():
     from voxbench.leaderboard import table_ii, table_ii_section
 
-    rows = (_rows("D2D no rejection", [0.02, 0.04], (8.0, 10.0)) + _rows("D2D oracle", [0.01, 0.01], (5.0, 7.0))
-            + _rows("small_gicp-gicp", [0.02, 0.02], kind="peer"))
+    rows = (
+        _rows("D2D no rejection", [0.02, 0.04], (8.0, 10.0))
+        + _rows("D2D oracle", [0.01, 0.01], (5.0, 7.0))
+        + _rows("small_gicp-gicp", [0.02, 0.02], kind="peer")
+    )
     sr = _scan_results("s", rows, control=True)
-    sr.summary.loc[len(sr.summary)] = {"dataset": "s", "method": "kiss-icp", "kind": "peer", "frames": 0,
-                                       "note": "peer method 'kiss-icp' needs the Python package 'kiss-icp'"}
+    sr.summary.loc[len(sr.summary)] = {
+        "dataset": "s",
+        "method": "kiss-icp",
+        "kind": "peer",
+        "frames": 0,
+        "note": "peer method 'kiss-icp' needs the Python package 'kiss-icp'",
+    }
     table = table_ii([sr]).set_index("method")
     assert list(table.index) == ["D2D no rejection", "D2D oracle", "small_gicp-gicp"]  # the missing peer has no row
     assert table.loc["D2D no rejection", "RMS forward (cm)"].startswith(f"{100 * np.sqrt(0.001):.2f} (")
@@ -308,7 +400,10 @@ def test_table_ii_section_names_missing_peers_and_judges_the_controls_covariance
     text = "\n".join(table_ii_section([sr]))
     assert "- `kiss-icp` is not in the table: peer method 'kiss-icp' needs the Python package 'kiss-icp'" in text
     # oracle: sandwich mean 6.0 (honest), ICET mean 60 (not)
-    assert "ICET's covariance 60.0 (50.0 - 70.0): **not honest**; the sandwich covariance 6.0 (5.0 - 7.0): **honest**" in text
+    assert (
+        "ICET's covariance 60.0 (50.0 - 70.0): **not honest**; the sandwich covariance 6.0 (5.0 - 7.0): **honest**"
+        in text
+    )
     assert "`s`: D2D with no rejection 3.16 cm RMS forward, 1.58x small_gicp GICP's 2.00 cm." in text
 
 
@@ -341,7 +436,10 @@ def test_kitti_recipe_reads_the_folder_given_and_refuses_one_without_sequences(t
     recipe = load_recipe(kitti_recipe(tmp_path / "kitti", tmp_path / "out", quick=False, sequences=("4", "07")))
     assert recipe.source.path == str((tmp_path / "kitti").resolve()) and recipe.source.sequences == ("04", "07")
     assert recipe.splits.test == 2 * recipe.source.frames_per_sequence and recipe.dataset_id == "voxbench/kitti-v1"
-    assert load_recipe(kitti_recipe(tmp_path / "kitti", tmp_path / "out", quick=True)).dataset_id == "voxbench/kitti-mini-v1"
+    assert (
+        load_recipe(kitti_recipe(tmp_path / "kitti", tmp_path / "out", quick=True)).dataset_id
+        == "voxbench/kitti-mini-v1"
+    )
 
 
 def test_run_kitti_adds_a_table_i_dataset_and_a_table_ii_scene_from_a_kitti_folder(tmp_path, monkeypatch):
@@ -353,11 +451,27 @@ def test_run_kitti_adds_a_table_i_dataset_and_a_table_ii_scene_from_a_kitti_fold
     export_kitti(GENERATORS / "forest-mini.toml", tmp_path / "kitti")
     recipes = tmp_path / "recipes"
     recipes.mkdir()
-    text = _shrink((GENERATORS / "kitti-mini.toml").read_text(), train=1, val=1, test=1, frames_per_sequence=1,
-                   sequences='["00"]', train_sequences='["00"]', val_sequences='["00"]')
+    text = _shrink(
+        (GENERATORS / "kitti-mini.toml").read_text(),
+        train=1,
+        val=1,
+        test=1,
+        frames_per_sequence=1,
+        sequences='["00"]',
+        train_sequences='["00"]',
+        val_sequences='["00"]',
+    )
     (recipes / "kitti-mini.toml").write_text(text)
-    result, scans = run_kitti(tmp_path / "kitti", tmp_path / "out", quick=True, checkpoints=tmp_path / "checkpoints",
-                              train_missing=False, allow_untrained=True, recipe_dir=recipes, progress=False)
+    result, scans = run_kitti(
+        tmp_path / "kitti",
+        tmp_path / "out",
+        quick=True,
+        checkpoints=tmp_path / "checkpoints",
+        train_missing=False,
+        allow_untrained=True,
+        recipe_dir=recipes,
+        progress=False,
+    )
     assert result.family == "kitti" and result.n_test > 100 and "sigma2" in result.detection
     methods = set(table_ii([scans])["method"])
     assert {"D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D oracle"} <= methods

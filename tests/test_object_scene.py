@@ -10,7 +10,9 @@ from voxbench.tasks import ground_quad, object_scene
 
 
 def test_object_scenes_share_the_ground_caster_and_cast_as_a_fresh_scene():
-    traj = Trajectory(np.array([0.0, 1.0]), [make_pose(translation=(5.0, 0.0, -1.0)), make_pose(translation=(6.0, 0, -1.0))])
+    traj = Trajectory(
+        np.array([0.0, 1.0]), [make_pose(translation=(5.0, 0.0, -1.0)), make_pose(translation=(6.0, 0, -1.0))]
+    )
     a = object_scene(ground_quad(-1.7, 20.0), trimesh.creation.box((1, 1, 1)), traj)
     b = object_scene(ground_quad(-1.7, 20.0), trimesh.creation.icosphere(1), traj)
     other = object_scene(ground_quad(-2.0, 20.0), trimesh.creation.box((1, 1, 1)), traj)
@@ -23,7 +25,10 @@ def test_object_scenes_share_the_ground_caster_and_cast_as_a_fresh_scene():
     rng = np.random.default_rng(0)
     d = rng.normal(size=(500, 3)) + np.array([5.0, 0.0, -0.5])
     times = rng.uniform(0, 1, 500)
-    got, want = cb.cast(np.zeros((500, 3)), d, times), SceneRaycaster.for_scene(fresh).cast(np.zeros((500, 3)), d, times)
+    got, want = (
+        cb.cast(np.zeros((500, 3)), d, times),
+        SceneRaycaster.for_scene(fresh).cast(np.zeros((500, 3)), d, times),
+    )
     assert 50 < (got.actor >= 0).sum() < 450 and (got.semantic >= 0).sum() > 100
     for name in ("distance", "triangle", "actor", "semantic", "instance"):
         np.testing.assert_array_equal(getattr(got, name), getattr(want, name))

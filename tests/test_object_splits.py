@@ -15,7 +15,8 @@ SPLITS = ("train", "val", "test")
 
 def recipe(source: str = "procedural", extra: str = ""):
     """A small object recipe: unit scale and no yaw, so a drawn mesh keeps its source's shape."""
-    return parse_recipe(f"""
+    return parse_recipe(
+        f"""
 [dataset]
 name = "object-splits"
 family = "modelnet-uniform"
@@ -31,7 +32,9 @@ scale_min = [1.0, 1.0, 1.0]
 scale_range = [0.0, 0.0, 0.0]
 random_yaw = false
 {extra}
-""", path="object-splits.toml")
+""",
+        path="object-splits.toml",
+    )
 
 
 def test_procedural_meshes_of_train_val_and_test_never_coincide():

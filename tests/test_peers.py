@@ -31,9 +31,9 @@ def structured_cloud(rng: np.random.Generator, n: int = 8000) -> np.ndarray:
     k = n // 8
     ground = np.c_[-20 + 40 * u[: n // 2], np.zeros(n // 2)]
     wall_x = np.c_[np.full(k, 15.0), -15 + 30 * u[:k, 0], 5 * u[:k, 1]]
-    wall_y = np.c_[-15 + 30 * u[k:2 * k, 0], np.full(k, 12.0), 4 * u[k:2 * k, 1]]
+    wall_y = np.c_[-15 + 30 * u[k : 2 * k, 0], np.full(k, 12.0), 4 * u[k : 2 * k, 1]]
     along = np.array([np.cos(0.7), np.sin(0.7)])
-    wall_d = np.c_[np.array([-10.0, -10.0]) + np.outer(12 * u[2 * k:3 * k, 0], along), 3 * u[2 * k:3 * k, 1]]
+    wall_d = np.c_[np.array([-10.0, -10.0]) + np.outer(12 * u[2 * k : 3 * k, 0], along), 3 * u[2 * k : 3 * k, 1]]
     boxes = []
     for centre, size in (((5.0, -4.0, 1.0), (2.0, 3.0, 2.0)), ((-6.0, 5.0, 1.5), (3.0, 2.0, 3.0))):
         b = rng.uniform(-0.5, 0.5, (n // 16, 3))
@@ -141,8 +141,9 @@ def test_odometry_refuses_times_for_a_method_that_does_not_deskew():
         peers.odometry("small_gicp-gicp", scans, times=[np.linspace(0, 0.1, len(p)) for p in scans])
 
 
-@pytest.mark.parametrize("method,modules", [("small_gicp-vgicp", ("small_gicp",)),
-                                            ("kiss-icp", ("kiss_icp", "kiss_icp.kiss_icp"))])
+@pytest.mark.parametrize(
+    "method,modules", [("small_gicp-vgicp", ("small_gicp",)), ("kiss-icp", ("kiss_icp", "kiss_icp.kiss_icp"))]
+)
 def test_a_missing_package_is_reported_with_the_install_line(method, modules, monkeypatch):
     for name in modules:
         monkeypatch.setitem(sys.modules, name, None)  # makes `import name` fail

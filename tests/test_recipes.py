@@ -41,15 +41,18 @@ def test_unknown_section_is_named():
         parse_recipe(_text(**{"[grid]": "[gird]"}), path="r.toml")
 
 
-@pytest.mark.parametrize("old,new,field", [
-    ("bias_threshold_m = 0.05", "bias_threshold_m = -0.05", "dataset.bias_threshold_m"),
-    ("fid = 50", "fid = 1", "grid.fid"),
-    ("speed_mps = [11.0, 22.0]", "speed_mps = [22.0, 11.0]", "scene.speed_mps"),
-    ('kind = "spherical"', 'kind = "hexagonal"', "grid.kind"),
-    ("points_per_voxel = 100", 'points_per_voxel = "many"', "dataset.points_per_voxel"),
-    ('preset = "hdl64e"', 'preset = "hdl65e"', "sensor"),
-    ("length_m = 80.0", "lenght_m = 80.0", "scene.params.lenght_m"),
-])
+@pytest.mark.parametrize(
+    "old,new,field",
+    [
+        ("bias_threshold_m = 0.05", "bias_threshold_m = -0.05", "dataset.bias_threshold_m"),
+        ("fid = 50", "fid = 1", "grid.fid"),
+        ("speed_mps = [11.0, 22.0]", "speed_mps = [22.0, 11.0]", "scene.speed_mps"),
+        ('kind = "spherical"', 'kind = "hexagonal"', "grid.kind"),
+        ("points_per_voxel = 100", 'points_per_voxel = "many"', "dataset.points_per_voxel"),
+        ('preset = "hdl64e"', 'preset = "hdl65e"', "sensor"),
+        ("length_m = 80.0", "lenght_m = 80.0", "scene.params.lenght_m"),
+    ],
+)
 def test_out_of_range_or_mistyped_field_is_named(old, new, field):
     with pytest.raises(RecipeError, match=field.replace(".", r"\.")):
         parse_recipe(_text(**{old: new}), path="r.toml")
@@ -96,22 +99,52 @@ def test_modelnet_val_fraction_defaults_to_a_tenth_and_accepts_a_half():
 # --------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("old,new,message", [
-    ('compensation = "ego"', 'compensation = "deskewed"', r"scene\.compensation: must be one of \('none', 'ego', 'constant-velocity'\), got 'deskewed'"),
-    ('compensation = "ego"', "compensation = 1", r"scene\.compensation: expected a string"),
-    ('compensation = "ego"', 'compensation = "constant-velocity"\nstart_s = 0.05', r"scene\.start_s: must be >= one scan interval \(1 / scene\.scan_rate_hz = 0\.1 s\)"),
-    ("residual_translation_sigma_m = [0.02, 0.02, 0.01]", "residual_translation_sigma_m = [0.02, -0.02, 0.01]", r"perturbation\.residual_translation_sigma_m: must be in \[0, 10\] m"),
-    ("residual_translation_sigma_m = [0.02, 0.02, 0.01]", "residual_translation_sigma_m = [0.02, 0.01]", r"perturbation\.residual_translation_sigma_m: expected 3 values"),
-    ("residual_rotation_sigma_deg = [0.02, 0.02, 0.05]", "residual_rotation_sigma_deg = [0.02, 0.02, 45.0]", r"perturbation\.residual_rotation_sigma_deg: must be in \[0, 10\] degrees"),
-])
+@pytest.mark.parametrize(
+    "old,new,message",
+    [
+        (
+            'compensation = "ego"',
+            'compensation = "deskewed"',
+            r"scene\.compensation: must be one of \('none', 'ego', 'constant-velocity'\), got 'deskewed'",
+        ),
+        ('compensation = "ego"', "compensation = 1", r"scene\.compensation: expected a string"),
+        (
+            'compensation = "ego"',
+            'compensation = "constant-velocity"\nstart_s = 0.05',
+            r"scene\.start_s: must be >= one scan interval \(1 / scene\.scan_rate_hz = 0\.1 s\)",
+        ),
+        (
+            "residual_translation_sigma_m = [0.02, 0.02, 0.01]",
+            "residual_translation_sigma_m = [0.02, -0.02, 0.01]",
+            r"perturbation\.residual_translation_sigma_m: must be in \[0, 10\] m",
+        ),
+        (
+            "residual_translation_sigma_m = [0.02, 0.02, 0.01]",
+            "residual_translation_sigma_m = [0.02, 0.01]",
+            r"perturbation\.residual_translation_sigma_m: expected 3 values",
+        ),
+        (
+            "residual_rotation_sigma_deg = [0.02, 0.02, 0.05]",
+            "residual_rotation_sigma_deg = [0.02, 0.02, 45.0]",
+            r"perturbation\.residual_rotation_sigma_deg: must be in \[0, 10\] degrees",
+        ),
+    ],
+)
 def test_bad_compensation_or_residual_perturbation_is_named(old, new, message):
     with pytest.raises(RecipeError, match=r"r\.toml: " + message):
         parse_recipe(_text(**{old: new}), path="r.toml")
 
 
 def test_compensation_and_residual_defaults_and_constant_velocity_from_one_interval_on():
-    bare = parse_recipe(_text(**{'compensation = "ego"': "", "residual_translation_sigma_m = [0.02, 0.02, 0.01]": "",
-                                 "residual_rotation_sigma_deg = [0.02, 0.02, 0.05]": ""}))
+    bare = parse_recipe(
+        _text(
+            **{
+                'compensation = "ego"': "",
+                "residual_translation_sigma_m = [0.02, 0.02, 0.01]": "",
+                "residual_rotation_sigma_deg = [0.02, 0.02, 0.05]": "",
+            }
+        )
+    )
     assert bare.scene.compensation == "ego"
     assert bare.perturbation.residual_translation_sigma_m == (0.02, 0.02, 0.01)
     assert bare.perturbation.residual_rotation_sigma_deg == (0.02, 0.02, 0.05)
@@ -140,7 +173,11 @@ def test_control_recipe_is_a_static_ego_compensated_scene():
     for suffix in ("", "-mini"):
         r = load_recipe(GENERATORS / f"control-static{suffix}.toml")
         assert r.scene.compensation == "ego" and r.dataset.family == "scene"
-        assert r.scene.generator == "city" and r.scene.params["n_moving_cars"] == 0 and r.scene.params["n_pedestrians"] == 0
+        assert (
+            r.scene.generator == "city"
+            and r.scene.params["n_moving_cars"] == 0
+            and r.scene.params["n_pedestrians"] == 0
+        )
         assert r.split_sizes == {"test": r.splits.test}
 
 

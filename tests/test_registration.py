@@ -44,7 +44,9 @@ def random_rotations(rng, n) -> np.ndarray:
     return q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
 
 
-def synthetic_voxels(rng, n=200, *, planar_share=0.5, T=T_TRUE, noise=False, noise_scale=1.0) -> tuple[ScanVoxels, dict]:
+def synthetic_voxels(
+    rng, n=200, *, planar_share=0.5, T=T_TRUE, noise=False, noise_scale=1.0
+) -> tuple[ScanVoxels, dict]:
     """A scan pair of n voxels: planes (one compact axis, the normal) and blobs (all compact).
 
     The keyframe means lie 5..30 m from the origin; the new means are the keyframe means
@@ -239,13 +241,20 @@ def nees_of_draws(rng, trials: int, noise_scale: float, n_voxels: int = 200):
     """Mean NEES (ICET, sandwich) over ``trials`` fresh draws, and the draws' mean covariances."""
     T_est, icet, sandwich = [], [], []
     for _ in range(trials):
-        vox, _ = synthetic_voxels(np.random.default_rng(rng.integers(1 << 62)), n=n_voxels, noise=True, noise_scale=noise_scale)
+        vox, _ = synthetic_voxels(
+            np.random.default_rng(rng.integers(1 << 62)), n=n_voxels, noise=True, noise_scale=noise_scale
+        )
         sol = solve_scan(vox)
         T_est.append(sol.T)
         icet.append(sol.covariance)
         sandwich.append(sol.covariance_sandwich)
     e = pose_errors(np.array(T_est), np.repeat(T_TRUE[None], trials, axis=0))
-    return nees(e, np.array(icet))[0].mean(), nees(e, np.array(sandwich))[0].mean(), np.mean(icet, 0), np.mean(sandwich, 0)
+    return (
+        nees(e, np.array(icet))[0].mean(),
+        nees(e, np.array(sandwich))[0].mean(),
+        np.mean(icet, 0),
+        np.mean(sandwich, 0),
+    )
 
 
 def test_sandwich_covariance_equals_icets_when_the_residuals_follow_the_model():
@@ -273,10 +282,19 @@ def visible_batch(vox: ScanVoxels, rng) -> SimpleNamespace:
     pn -= pn.mean(axis=1, keepdims=True)
     pn += (vox.mean_new - vox.mean_ref)[:, None, :]
     return SimpleNamespace(
-        points_ref=pr.astype(np.float32), points_new=pn.astype(np.float32), U=vox.U, L=vox.L,
-        mean_ref=vox.mean_ref, mean_new=vox.mean_new, cov_ref=vox.cov_ref, cov_new=vox.cov_new,
-        d2d_full=vox.mean_ref - vox.mean_new, d2d_sampled=(pr.mean(axis=1) - pn.mean(axis=1)),
-        count_ref=vox.count_ref, count_new=vox.count_new, frame=np.zeros(n, dtype=np.int32),
+        points_ref=pr.astype(np.float32),
+        points_new=pn.astype(np.float32),
+        U=vox.U,
+        L=vox.L,
+        mean_ref=vox.mean_ref,
+        mean_new=vox.mean_new,
+        cov_ref=vox.cov_ref,
+        cov_new=vox.cov_new,
+        d2d_full=vox.mean_ref - vox.mean_new,
+        d2d_sampled=(pr.mean(axis=1) - pn.mean(axis=1)),
+        count_ref=vox.count_ref,
+        count_new=vox.count_new,
+        frame=np.zeros(n, dtype=np.int32),
     )
 
 

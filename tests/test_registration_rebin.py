@@ -61,8 +61,13 @@ def box(center, size, yaw) -> np.ndarray:
     """The top and four sides of a box standing on the ground, yawed by ``yaw`` about its centre."""
     lo = -0.5 * np.asarray(size, dtype=np.float64)
     ex, ey, ez = np.eye(3) * np.asarray(size)[:, None]
-    faces = [lattice(lo + ez, ex, ey), lattice(lo, ex, ez), lattice(lo + ey, ex, ez), lattice(lo, ey, ez),
-             lattice(lo + ex, ey, ez)]
+    faces = [
+        lattice(lo + ez, ex, ey),
+        lattice(lo, ex, ez),
+        lattice(lo + ey, ex, ez),
+        lattice(lo, ey, ez),
+        lattice(lo + ex, ey, ez),
+    ]
     return np.concatenate(faces) @ Rotation.from_euler("z", yaw).as_matrix().T + np.asarray(center)
 
 
@@ -94,8 +99,9 @@ GRIDS = {
 def scan_pair(seed=0, grid="spherical", **scene):
     rng = np.random.default_rng(seed)
     ref, new = observe(rng, boxes_scene(rng, **scene))
-    return SimpleNamespace(points_ref=ref, points_new=new, voxelization=GRIDS[grid].fit(ref), T_init=T_INIT,
-                           T_key_new=T_KEY_NEW)
+    return SimpleNamespace(
+        points_ref=ref, points_new=new, voxelization=GRIDS[grid].fit(ref), T_init=T_INIT, T_key_new=T_KEY_NEW
+    )
 
 
 def translation_error_m(T) -> float:
@@ -128,8 +134,10 @@ def test_incremental_rebinning_equals_a_full_rebin_at_every_pose(grid):
     kf = keyframe_voxels(pair.points_ref, pair.voxelization)
     rebin = _Rebinner(kf, pair.points_new, T_INIT)
     # a path from T_init to the truth with shrinking steps, as a solve takes
-    path = [T_KEY_NEW @ pose(np.array([0.002, -0.002, 0.01]) * s, np.array([0.2, -0.15, 0.05]) * s)
-            for s in (1.0, 0.3, 0.1, 0.05, 0.04, 0.02, 0.01, 0.0)]
+    path = [
+        T_KEY_NEW @ pose(np.array([0.002, -0.002, 0.01]) * s, np.array([0.2, -0.15, 0.05]) * s)
+        for s in (1.0, 0.3, 0.1, 0.05, 0.04, 0.02, 0.01, 0.0)
+    ]
     for T in path:
         got = rebin.at(T[:3, :3], T[:3, 3])
         placed = pair.points_new @ T[:3, :3].T + T[:3, 3]
@@ -218,8 +226,10 @@ def test_rejected_voxels_stay_rejected_to_the_end():
     sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, voxel_filter=reject_ahead)
     ahead = pair.voxelization.centers[:, 0] > 0
     assert len(seen) == 1 and sol.rejected.any()
-    assert np.array_equal(np.flatnonzero(sol.rejected), np.sort(seen[0][keyframe_voxels(
-        pair.points_ref, pair.voxelization).mean[seen[0], 0] > 0]))
+    assert np.array_equal(
+        np.flatnonzero(sol.rejected),
+        np.sort(seen[0][keyframe_voxels(pair.points_ref, pair.voxelization).mean[seen[0], 0] > 0]),
+    )
     assert not (sol.kept & sol.rejected).any() and sol.kept.any()
     assert sol.kept[ahead].sum() <= sol.kept[~ahead].sum()
     assert sol.converged and translation_error_m(sol.T) < 0.002
@@ -228,16 +238,27 @@ def test_rejected_voxels_stay_rejected_to_the_end():
 def test_a_filter_asked_for_after_convergence_runs_at_convergence():
     pair = scan_pair(4)
     calls = []
-    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, filter_iteration=25,
-                            voxel_filter=lambda v, p: calls.append(p.iterations) or np.ones(len(v), dtype=bool))
+    sol = solve_scan_points(
+        pair.points_ref,
+        pair.points_new,
+        pair.voxelization,
+        T_INIT,
+        filter_iteration=25,
+        voxel_filter=lambda v, p: calls.append(p.iterations) or np.ones(len(v), dtype=bool),
+    )
     plain = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
     assert calls == [plain.iterations] == [sol.filter_iteration] and sol.converged
 
 
 def test_a_filter_rejecting_every_voxel_is_a_failure_not_a_success():
     pair = scan_pair(6)
-    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT,
-                            voxel_filter=lambda v, p: np.zeros(len(v), dtype=bool))
+    sol = solve_scan_points(
+        pair.points_ref,
+        pair.points_new,
+        pair.voxelization,
+        T_INIT,
+        voxel_filter=lambda v, p: np.zeros(len(v), dtype=bool),
+    )
     assert not sol.converged and "rejected" in sol.failure
     assert sol.rejected.sum() > 100 and not sol.kept.any()
     assert np.isnan(sol.covariance).all() and np.isnan(sol.covariance_sandwich).all()
@@ -256,9 +277,15 @@ def test_monitor_filter_sees_the_rebinned_batch():
         seen.append((batch, ahead))
         return batch.d2d_full + np.where(ahead[:, None], offset, 0.0)
 
-    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT,
-                            voxel_filter=monitor_filter(estimator, 0.05), rng=np.random.default_rng(0))
-    (batch, ahead), = seen
+    sol = solve_scan_points(
+        pair.points_ref,
+        pair.points_new,
+        pair.voxelization,
+        T_INIT,
+        voxel_filter=monitor_filter(estimator, 0.05),
+        rng=np.random.default_rng(0),
+    )
+    ((batch, ahead),) = seen
     # rejected: the voxels ahead whose compact axes see the offset, |L U^T offset| > 5 cm
     stat = np.linalg.norm(np.einsum("vji,j->vi", batch.U, offset) * batch.L, axis=1)
     assert np.array_equal(np.flatnonzero(sol.rejected), np.sort(batch.voxel[ahead & (stat > 0.05)]))
@@ -269,8 +296,14 @@ def test_monitor_filter_sees_the_rebinned_batch():
 def test_filter_batch_points_are_the_voxels_points_in_the_voxel_local_frame():
     pair = scan_pair(8)
     got = []
-    solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, points_per_voxel=16,
-                      voxel_filter=lambda v, p: got.append(v) or np.ones(len(v), dtype=bool))
+    solve_scan_points(
+        pair.points_ref,
+        pair.points_new,
+        pair.voxelization,
+        T_INIT,
+        points_per_voxel=16,
+        voxel_filter=lambda v, p: got.append(v) or np.ones(len(v), dtype=bool),
+    )
     b = got[0].batch
     assert b.points_ref.shape == (len(b), 16, 3) and b.points_ref.dtype == np.float32
     # the sampled points lie in their voxel (keyframe frame = voxel-local + mean_ref)
@@ -296,10 +329,11 @@ def moving_car_pair(seed=0):
     car = box([7.0, 3.5, -1.7 + 0.75], [4.5, 1.8, 1.5], 0.0)
     ref, new = observe(rng, np.concatenate([world, car]), np.concatenate([world, car + [0.0, 0.6, 0.0]]))
     vox = GRIDS["cartesian"].fit(ref)
-    placed = new[len(world):] @ T_KEY_NEW[:3, :3].T + T_KEY_NEW[:3, 3]
-    car_voxels = np.union1d(vox.voxel_of[len(world):], vox.assign(placed))
-    return SimpleNamespace(points_ref=ref, points_new=new, voxelization=vox, T_init=T_INIT, T_key_new=T_KEY_NEW), \
-        car_voxels[car_voxels >= 0]
+    placed = new[len(world) :] @ T_KEY_NEW[:3, :3].T + T_KEY_NEW[:3, 3]
+    car_voxels = np.union1d(vox.voxel_of[len(world) :], vox.assign(placed))
+    return SimpleNamespace(
+        points_ref=ref, points_new=new, voxelization=vox, T_init=T_INIT, T_key_new=T_KEY_NEW
+    ), car_voxels[car_voxels >= 0]
 
 
 def test_moving_car_pulls_the_solution_and_icet_moving_rejection_removes_it():
@@ -315,8 +349,15 @@ def test_moving_car_pulls_the_solution_and_icet_moving_rejection_removes_it():
 
 def test_moving_rejection_starts_at_its_iteration():
     pair, car = moving_car_pair()
-    late = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, remove_moving=True,
-                             moving_start_iteration=29, max_iterations=30)
+    late = solve_scan_points(
+        pair.points_ref,
+        pair.points_new,
+        pair.voxelization,
+        T_INIT,
+        remove_moving=True,
+        moving_start_iteration=29,
+        max_iterations=30,
+    )
     never = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
     assert late.iterations == never.iterations and np.allclose(late.T, never.T) and not late.moving.any()
 
@@ -368,8 +409,14 @@ def test_robust_kernel_arguments_are_checked():
         solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, robust_kernel="huber")
     for bad in (0.0, None, float("nan")):
         with pytest.raises(ValueError, match="kernel_scale_m must be a positive length"):
-            solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT,
-                              robust_kernel="geman-mcclure", kernel_scale_m=bad)
+            solve_scan_points(
+                pair.points_ref,
+                pair.points_new,
+                pair.voxelization,
+                T_INIT,
+                robust_kernel="geman-mcclure",
+                kernel_scale_m=bad,
+            )
 
 
 # --------------------------------------------------------------------------------------
@@ -442,11 +489,17 @@ def test_arguments_are_checked_with_their_names():
     with pytest.raises(ValueError, match="points_new"):
         solve_scan_points(pair.points_ref, pair.points_new[:, :2], pair.voxelization, T_INIT)
     with pytest.raises(ValueError, match="filter_iteration"):
-        solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, filter_iteration=30,
-                          voxel_filter=sigma2_filter)
+        solve_scan_points(
+            pair.points_ref, pair.points_new, pair.voxelization, T_INIT, filter_iteration=30, voxel_filter=sigma2_filter
+        )
     with pytest.raises(ValueError, match="keep mask has shape"):
-        solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT,
-                          voxel_filter=lambda v, p: np.ones(3, dtype=bool))
+        solve_scan_points(
+            pair.points_ref,
+            pair.points_new,
+            pair.voxelization,
+            T_INIT,
+            voxel_filter=lambda v, p: np.ones(3, dtype=bool),
+        )
 
 
 def test_a_scan_that_misses_every_voxel_is_a_failure():
@@ -475,7 +528,9 @@ def test_a_keyframe_computed_once_serves_several_solves():
     b = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, keyframe=kf)
     assert np.array_equal(a.T, b.T) and np.array_equal(a.kept, b.kept)
     with pytest.raises(ValueError, match="another voxelization"):
-        solve_scan_points(pair.points_ref, pair.points_new, GRIDS["spherical"].fit(pair.points_ref), T_INIT, keyframe=kf)
+        solve_scan_points(
+            pair.points_ref, pair.points_new, GRIDS["spherical"].fit(pair.points_ref), T_INIT, keyframe=kf
+        )
     # a higher min_points keeps fewer voxels
     strict = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, min_points=200)
     assert 0 < strict.kept.sum() < a.kept.sum()

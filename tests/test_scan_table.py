@@ -92,7 +92,9 @@ def test_the_regeneration_check_catches_a_tampered_frames_table(tiny, tmp_path):
     check_pair(pair, stored, min_points=recipe.grid.min_points)  # the stored frame itself passes
     stored.frames["T_world_new"] = stored.frames["T_world_new"].copy()
     stored.frames["T_world_new"][0, 0, 3] += 1e-6  # a micrometre along x
-    with pytest.raises(RegenerationError, match=r"forest-mini-v1 \(.*tiny-forest\.h5\), split 'test', frame 0: .*T_key_new"):
+    with pytest.raises(
+        RegenerationError, match=r"forest-mini-v1 \(.*tiny-forest\.h5\), split 'test', frame 0: .*T_key_new"
+    ):
         check_pair(pair, stored, min_points=recipe.grid.min_points)
     # a file whose frame 1 was edited is refused by the table, naming the dataset and the frame
     bad = tmp_path / "tampered.h5"
@@ -111,8 +113,9 @@ def test_the_regeneration_check_catches_a_tampered_frames_table(tiny, tmp_path):
 def test_a_missing_peer_is_reported_not_raised(tiny, monkeypatch):
     recipe, path = tiny
     monkeypatch.setitem(sys.modules, "small_gicp", None)  # what an interpreter without the package sees
-    df = run_scan_table(recipe, filters={D2D_NONE: None}, peers=("small_gicp-vgicp",), frames=[0], dataset=path,
-                        progress=False)
+    df = run_scan_table(
+        recipe, filters={D2D_NONE: None}, peers=("small_gicp-vgicp",), frames=[0], dataset=path, progress=False
+    )
     assert df["method"].tolist() == [D2D_NONE]
     message = missing_peers(df)["small_gicp-vgicp"]
     assert "small-gicp" in message and 'pip install -e ".[peers]"' in message
@@ -141,8 +144,13 @@ def test_oracle_filter_rejects_the_voxels_biased_at_the_placement_by_hand():
 def test_oracle_row_is_no_worse_than_no_rejection_and_reports_rejections(tiny):
     recipe, path = tiny
     df = run_scan_table(recipe, filters=standard_filters(), peers=(), dataset=path, progress=False)
-    assert set(df["method"]) == {D2D_NONE, "D2D 2-sigma", "D2D ICET moving + 2-sigma", D2D_KERNEL,
-                                 D2D_ORACLE}  # no DNN given: no DNN row
+    assert set(df["method"]) == {
+        D2D_NONE,
+        "D2D 2-sigma",
+        "D2D ICET moving + 2-sigma",
+        D2D_KERNEL,
+        D2D_ORACLE,
+    }  # no DNN given: no DNN row
     kernel = df[df["method"] == D2D_KERNEL]
     assert (kernel["n_rejected"] == 0).all() and np.isfinite(kernel["forward_m"]).all()
     oracle = df[df["method"] == D2D_ORACLE]
@@ -162,16 +170,30 @@ def _frames(values: dict) -> pd.DataFrame:
 def test_summarize_gives_bootstrap_intervals_over_frames_by_hand():
     # two frames: forward errors 0 and 0.2 m. A resample draws (0, 0), (0, 0.2) or (0.2, 0.2), with
     # probabilities 1/4, 1/2, 1/4: RMS 0, 0.1414, 0.2, so the 95% interval is [0, 0.2] around sqrt(0.02)
-    df = _frames({"forward_m": [0.0, 0.2], "lateral_m": [0.0, 0.0], "vertical_m": [0.0, 0.0], "rotation_rad": [0.01, 0.01],
-                  "ms": [10.0, 30.0], "nees_icet": [2.0, 4.0], "nees_sandwich": [6.0, np.nan], "dof_sandwich": [6, np.nan]})
+    df = _frames(
+        {
+            "forward_m": [0.0, 0.2],
+            "lateral_m": [0.0, 0.0],
+            "vertical_m": [0.0, 0.0],
+            "rotation_rad": [0.01, 0.01],
+            "ms": [10.0, 30.0],
+            "nees_icet": [2.0, 4.0],
+            "nees_sandwich": [6.0, np.nan],
+            "dof_sandwich": [6, np.nan],
+        }
+    )
     row = summarize(df, n_resamples=4000).iloc[0]
     assert row["frames"] == 2 and row["failures"] == 0
     assert row["rms_forward_m"] == pytest.approx(np.sqrt(0.02))
     assert (row["rms_forward_m_low"], row["rms_forward_m_high"]) == (0.0, pytest.approx(0.2))
     assert row["rms_translation_m"] == pytest.approx(np.sqrt(0.02))
-    assert (row["rms_rotation_rad"], row["rms_rotation_rad_low"], row["rms_rotation_rad_high"]) == pytest.approx((0.01,) * 3)
+    assert (row["rms_rotation_rad"], row["rms_rotation_rad_low"], row["rms_rotation_rad_high"]) == pytest.approx(
+        (0.01,) * 3
+    )
     assert (row["median_ms"], row["median_ms_low"], row["median_ms_high"]) == pytest.approx((20.0, 10.0, 30.0))
-    assert (row["mean_nees_icet"], row["mean_nees_icet_low"], row["mean_nees_icet_high"]) == pytest.approx((3.0, 2.0, 4.0))
+    assert (row["mean_nees_icet"], row["mean_nees_icet_low"], row["mean_nees_icet_high"]) == pytest.approx(
+        (3.0, 2.0, 4.0)
+    )
     # the NaN NEES (a failed frame) is left out of the mean, not counted as zero
     assert row["mean_nees_sandwich"] == 6.0 and row["nees_frames"] == 1
 
@@ -243,18 +265,24 @@ def test_a_row_with_its_own_solver_options_is_that_solve(tiny):
     recipe, path = tiny
     filters = standard_filters(bias_threshold_m=recipe.dataset.bias_threshold_m)
     assert isinstance(filters[D2D_MOVING], tuple) and filters[D2D_MOVING][1] == {"remove_moving": True}
-    df = run_scan_table(recipe, filters={D2D_MOVING: filters[D2D_MOVING]}, peers=(), dataset=path, frames=[1],
-                        progress=False)
+    df = run_scan_table(
+        recipe, filters={D2D_MOVING: filters[D2D_MOVING]}, peers=(), dataset=path, frames=[1], progress=False
+    )
     pair = scan_pair(recipe, "test", 1)
-    sol, err = register_scan_pair(pair, voxel_filter=sigma2_filter, remove_moving=True, frame=1,
-                                  rng=np.random.default_rng(np.random.SeedSequence(0, spawn_key=(1,))))
+    sol, err = register_scan_pair(
+        pair,
+        voxel_filter=sigma2_filter,
+        remove_moving=True,
+        frame=1,
+        rng=np.random.default_rng(np.random.SeedSequence(0, spawn_key=(1,))),
+    )
     assert df["forward_m"].iloc[0] == pytest.approx(err.forward_m, abs=1e-12)
     assert df["n_rejected"].iloc[0] == int(sol.rejected.sum())
 
 
 def test_kiss_icps_own_pipeline_rows_run_on_the_split_exported_in_the_kitti_layout(tmp_path, monkeypatch):
     monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path))  # no stored dataset: nothing to check against
-    pytest.importorskip("kiss_icp", reason="KISS-ICP is the peers extra: pip install -e \".[peers]\"")
+    pytest.importorskip("kiss_icp", reason='KISS-ICP is the peers extra: pip install -e ".[peers]"')
     from voxbench.peers import KISS_PIPELINE_ROW
     from voxbench.scan_table import COLUMNS, scene_kiss_pipeline_rows
 

@@ -10,8 +10,10 @@ from voxbench.recipes import load_recipe, parse_recipe
 from voxbench.sweeps import SWEEPS, plot_sweep, run_sweep, sweep_markdown, swept_parameter, write_sweep
 
 GENERATORS = Path(__file__).resolve().parents[1] / "generators"
-EXPECTED = {"speed": ("scene.speed_mps", [5.0, 10.0, 20.0, 30.0]),
-            "foliage": ("scene.params.leaf_size_m", [0.15, 0.30, 0.45, 0.60])}
+EXPECTED = {
+    "speed": ("scene.speed_mps", [5.0, 10.0, 20.0, 30.0]),
+    "foliage": ("scene.params.leaf_size_m", [0.15, 0.30, 0.45, 0.60]),
+}
 
 
 @pytest.mark.parametrize("quick", [False, True], ids=["full", "mini"])
@@ -64,8 +66,9 @@ def sweep():
 
 
 def test_run_sweep_gives_a_row_per_value_and_method_with_finite_figures(sweep):
-    assert list(zip(sweep["value"], sweep["method"])) == [(v, m) for v in (5.0, 30.0)
-                                                          for m in ("none", "2sigma", "2sigma+dnn", "oracle")]
+    assert list(zip(sweep["value"], sweep["method"])) == [
+        (v, m) for v in (5.0, 30.0) for m in ("none", "2sigma", "2sigma+dnn", "oracle")
+    ]
     assert (sweep["parameter"] == "scene.speed_mps").all() and (sweep["frames"] == 2).all()
     for col in ("rms_forward_m", "rms_forward_m_low", "rms_forward_m_high", "rms_translation_m", "rejected_share"):
         assert np.isfinite(sweep[col]).all(), col
@@ -81,11 +84,18 @@ def test_rms_and_ratios_are_those_of_the_frame_errors(sweep):
     frames = pd.DataFrame(sweep.attrs["frames"])
     for v in (5.0, 30.0):
         f = frames[frames["value"] == v]
-        e = {m: f.loc[f["method"] == m].sort_values("frame")["forward_m"].to_numpy() for m in ("none", "2sigma", "oracle")}
+        e = {
+            m: f.loc[f["method"] == m].sort_values("frame")["forward_m"].to_numpy()
+            for m in ("none", "2sigma", "oracle")
+        }
         row = sweep[(sweep["value"] == v) & (sweep["method"] == "oracle")].iloc[0]
         assert row["rms_forward_m"] == pytest.approx(np.sqrt(np.mean(e["oracle"] ** 2)), rel=1e-12)
-        assert row["ratio_to_none"] == pytest.approx(np.sqrt(np.sum(e["oracle"] ** 2) / np.sum(e["none"] ** 2)), rel=1e-12)
-        assert row["ratio_to_2sigma"] == pytest.approx(np.sqrt(np.sum(e["oracle"] ** 2) / np.sum(e["2sigma"] ** 2)), rel=1e-12)
+        assert row["ratio_to_none"] == pytest.approx(
+            np.sqrt(np.sum(e["oracle"] ** 2) / np.sum(e["none"] ** 2)), rel=1e-12
+        )
+        assert row["ratio_to_2sigma"] == pytest.approx(
+            np.sqrt(np.sum(e["oracle"] ** 2) / np.sum(e["2sigma"] ** 2)), rel=1e-12
+        )
         none = sweep[(sweep["value"] == v) & (sweep["method"] == "none")].iloc[0]
         assert np.isnan(none["ratio_to_none"])
 
@@ -99,12 +109,18 @@ def test_a_dnn_that_agrees_with_d2d_leaves_the_2sigma_row_unchanged(sweep):
 
 
 def test_without_an_estimator_the_dnn_row_is_left_out_and_said_so():
-    df = run_sweep([GENERATORS / "forest-foliage-15cm-mini.toml", GENERATORS / "forest-foliage-60cm-mini.toml"],
-                   methods=("none", "2sigma+dnn"), max_frames=1, check_regeneration=False)
+    df = run_sweep(
+        [GENERATORS / "forest-foliage-15cm-mini.toml", GENERATORS / "forest-foliage-60cm-mini.toml"],
+        methods=("none", "2sigma+dnn"),
+        max_frames=1,
+        check_regeneration=False,
+    )
     assert list(df["method"]) == ["none", "none"] and list(df["value"]) == [0.15, 0.60]
     assert "2sigma+dnn row is left out" in df.attrs["notes"][0]
     with pytest.raises(ValueError, match="unknown method 'ransac'"):
-        run_sweep([GENERATORS / "forest-speed-05-mini.toml", GENERATORS / "forest-speed-30-mini.toml"], methods=("ransac",))
+        run_sweep(
+            [GENERATORS / "forest-speed-05-mini.toml", GENERATORS / "forest-speed-30-mini.toml"], methods=("ransac",)
+        )
 
 
 def test_plot_and_files_are_written(sweep, tmp_path):
@@ -143,7 +159,9 @@ def test_sweep_dnn_takes_the_checkpoint_that_names_the_base_dataset(tmp_path, mo
     with open_dataset(default_output(load_recipe(base))) as ds:
         identity = DatasetIdentity.of(ds)
     net = load("baselines/pointnet", weights=None)
-    net.save(checkpoints / "forest-mini", card={"dataset_id": identity.dataset_id, "content_hash": identity.content_hash})
+    net.save(
+        checkpoints / "forest-mini", card={"dataset_id": identity.dataset_id, "content_hash": identity.content_hash}
+    )
     dnn, note = sweep_dnn(base, checkpoints=checkpoints)
     assert dnn is not None and np.isfinite(dnn.threshold_m) and dnn.threshold_m > 0
     assert str(checkpoints / "forest-mini") in note and f"{dnn.threshold_m:.3f} m picked for 5% false alarms" in note

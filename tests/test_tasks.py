@@ -168,8 +168,11 @@ def test_a_translation_only_residual_gives_every_voxel_the_same_known_t_true():
     expect = -pair.T_key_new[:3, :3] @ pair.T_residual[:3, 3]
     np.testing.assert_allclose(pair.T_residual[:3, :3], np.eye(3), atol=1e-15)
     np.testing.assert_allclose(unit.tasks["t_true"], np.broadcast_to(expect, unit.tasks["t_true"].shape), atol=1e-12)
-    zero = build_unit(tiny_forest(residual_rotation_sigma_deg="[0.0, 0.0, 0.0]", residual_translation_sigma_m="[0.0, 0.0, 0.0]"),
-                      "train", 0)
+    zero = build_unit(
+        tiny_forest(residual_rotation_sigma_deg="[0.0, 0.0, 0.0]", residual_translation_sigma_m="[0.0, 0.0, 0.0]"),
+        "train",
+        0,
+    )
     np.testing.assert_allclose(zero.tasks["t_true"], 0.0, atol=1e-12)  # placed at the truth: nothing to correct
     np.testing.assert_allclose(zero.frames["T_correction"][0], np.eye(4), atol=1e-12)
 
@@ -179,7 +182,7 @@ def test_scan_pair_takes_the_recipes_compensation_and_refuses_other_families_and
 
     from voxbench.tasks import scan_pair
 
-    text = re.sub(r'(?m)^compensation = .*$', 'compensation = "none"', tiny_forest().text)
+    text = re.sub(r"(?m)^compensation = .*$", 'compensation = "none"', tiny_forest().text)
     raw = scan_pair(parse_recipe(text, path="raw.toml"), "train", 0)
     np.testing.assert_array_equal(raw.points_ref, raw.key_scan.points.astype(np.float64))
     assert raw.compensation == "none"

@@ -29,13 +29,24 @@ def test_compact_l1_loss_counts_only_compact_axes_in_the_eigen_frame():
     U = torch.tensor(Rotation.from_rotvec([0, 0, np.pi / 2]).as_matrix(), dtype=torch.float32)[None]
     pred = torch.tensor([[0.0, 0.3, 0.0]])  # along y: all on eigen axis 0
     assert float(training.compact_l1_loss(pred, t, U, torch.tensor([[True, False, False]]))) == pytest.approx(0.3)
-    assert float(training.compact_l1_loss(pred, t, U, torch.tensor([[False, True, True]]))) == pytest.approx(0.0, abs=1e-7)
+    assert float(training.compact_l1_loss(pred, t, U, torch.tensor([[False, True, True]]))) == pytest.approx(
+        0.0, abs=1e-7
+    )
     assert float(training.compact_l1_loss(pred, t, U, torch.zeros(1, 3, dtype=torch.bool))) == 0.0
 
 
 def test_step_schedule_steps_through_the_rates_over_equal_parts():
     rates = (5e-4, 1e-4, 5e-5, 1e-5)
-    assert [training.step_learning_rate(e, 8, rates) for e in range(8)] == [5e-4, 5e-4, 1e-4, 1e-4, 5e-5, 5e-5, 1e-5, 1e-5]
+    assert [training.step_learning_rate(e, 8, rates) for e in range(8)] == [
+        5e-4,
+        5e-4,
+        1e-4,
+        1e-4,
+        5e-5,
+        5e-5,
+        1e-5,
+        1e-5,
+    ]
     assert [training.step_learning_rate(e, 3, rates) for e in range(3)] == [5e-4, 1e-4, 5e-5]
     assert training.step_learning_rate(0, 1, rates) == 5e-4
 
@@ -75,7 +86,9 @@ def test_fit_keeps_the_best_validation_state_and_stops_on_its_time_budget(tmp_pa
     ds = shadowed_dataset(tmp_path / "d.h5", n_train=200, n_val=50, n_test=5, seed=3)
     net = pn.build_network(pn.NetworkConfig(), seed=0)
     settings = training.TrainSettings(epochs=4, batch_size=50, learning_rates=(3e-3,), patience=0)
-    result = training.fit_translation_network(net, ds["train"], seed=0, settings=settings, val_split=ds["val"], progress=False)
+    result = training.fit_translation_network(
+        net, ds["train"], seed=0, settings=settings, val_split=ds["val"], progress=False
+    )
     card = result.card
     assert card["epochs_run"] == 4 and card["stopped"] == "epochs"
     best = int(np.argmin([h["val_mae_compact_m"] for h in card["history"]]))
@@ -84,8 +97,14 @@ def test_fit_keeps_the_best_validation_state_and_stops_on_its_time_budget(tmp_pa
     val = training._to_tensors(training.training_arrays(ds["val"]), "cpu")
     assert training._evaluate(net, val, 1024)["mae_compact_m"] == pytest.approx(card["val_mae_compact_m"], rel=1e-6)
     assert [h["lr"] for h in card["history"]] == [3e-3] * 4
-    quick = training.fit_translation_network(pn.build_network(pn.NetworkConfig(), seed=0), ds["train"], seed=0,
-                                             settings=settings.replace(max_seconds=0.0), val_split=ds["val"], progress=False)
+    quick = training.fit_translation_network(
+        pn.build_network(pn.NetworkConfig(), seed=0),
+        ds["train"],
+        seed=0,
+        settings=settings.replace(max_seconds=0.0),
+        val_split=ds["val"],
+        progress=False,
+    )
     assert quick.card["epochs_run"] == 1 and quick.card["stopped"] == "max_seconds"
 
 
@@ -109,7 +128,9 @@ def test_bfloat16_mixed_precision_training_learns(tmp_path):
     val = training._to_tensors(training.training_arrays(ds["val"]), "cpu")
     before = training._evaluate(net, val, 1024)["mae_compact_m"]
     settings = training.TrainSettings(epochs=3, batch_size=50, learning_rates=(3e-3,), patience=0, precision="bfloat16")
-    card = training.fit_translation_network(net, ds["train"], seed=0, settings=settings, val_split=ds["val"], progress=False).card
+    card = training.fit_translation_network(
+        net, ds["train"], seed=0, settings=settings, val_split=ds["val"], progress=False
+    ).card
     assert card["settings"]["precision"] == "bfloat16"
     assert card["val_mae_compact_m"] < 0.8 * before
     assert all(p.dtype == torch.float32 for p in net.parameters())  # float32 master weights
@@ -137,7 +158,8 @@ def test_augmentation_maps_are_yaw_turns_and_mirrors_that_leave_the_compact_loss
     _, _, t_aug, U_aug = training.augment_tasks(Rt, torch.zeros(64, 1, 3), torch.zeros(64, 1, 3), t, U)
     pred_aug = torch.einsum("bij,bj->bi", Rt, pred)
     assert float(training.compact_l1_loss(pred_aug, t_aug, U_aug, L)) == pytest.approx(
-        float(training.compact_l1_loss(pred, t, U, L)), rel=1e-5)
+        float(training.compact_l1_loss(pred, t, U, L)), rel=1e-5
+    )
     with pytest.raises(ValueError, match="augment"):
         training.TrainSettings(augment="spin")
 
@@ -160,8 +182,12 @@ def test_gradient_clipping_bounds_each_step(tmp_path, monkeypatch):
     for clip in (None, 1e-3):
         norms.clear()
         net = pn.build_network(pn.NetworkConfig(), seed=0)
-        settings = training.TrainSettings(epochs=1, batch_size=16, learning_rates=[1e-3], patience=0, max_grad_norm=clip)
-        training.fit_translation_network(net, ds["train"], seed=0, settings=settings, val_split=ds["val"], progress=False)
+        settings = training.TrainSettings(
+            epochs=1, batch_size=16, learning_rates=[1e-3], patience=0, max_grad_norm=clip
+        )
+        training.fit_translation_network(
+            net, ds["train"], seed=0, settings=settings, val_split=ds["val"], progress=False
+        )
         seen[clip] = max(norms)
     assert seen[None] > 1e-3  # unclipped gradients are larger than the bound...
     assert seen[1e-3] <= 1e-3 * (1 + 1e-4)  # ...and clipped ones never exceed it

@@ -160,9 +160,17 @@ def test_spherical_grid_rejects_bad_parameters():
 def test_cartesian_fit_keeps_cells_with_at_least_min_points_and_assigns_shifted_points():
     grid = CartesianGrid(1.0, min_points=3)
     pts = np.array(
-        [[0.2, 0.5, 0.5], [0.5, 0.5, 0.5], [0.8, 0.5, 0.5],  # cell (0,0,0): voxel 0
-         [1.2, 0.5, 0.5], [1.5, 0.5, 0.5], [1.8, 0.5, 0.5], [1.9, 0.5, 0.5],  # cell (1,0,0): voxel 1
-         [-0.2, 0.5, 0.5], [-0.6, 0.5, 0.5]]  # cell (-1,0,0): 2 points, no voxel
+        [
+            [0.2, 0.5, 0.5],
+            [0.5, 0.5, 0.5],
+            [0.8, 0.5, 0.5],  # cell (0,0,0): voxel 0
+            [1.2, 0.5, 0.5],
+            [1.5, 0.5, 0.5],
+            [1.8, 0.5, 0.5],
+            [1.9, 0.5, 0.5],  # cell (1,0,0): voxel 1
+            [-0.2, 0.5, 0.5],
+            [-0.6, 0.5, 0.5],
+        ]  # cell (-1,0,0): 2 points, no voxel
     )
     vox = grid.fit(pts)
     assert vox.kind == "cartesian" and vox.n_voxels == 2

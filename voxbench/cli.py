@@ -12,9 +12,17 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     from voxbench.generate import GenerationInterrupted, MissingExtra, WorkerDied, generate
 
     try:
-        summary = generate(args.recipe, args.output, workers=args.workers, executor=args.executor,
-                           scheduler=args.scheduler, resume=not args.no_resume, overwrite=args.overwrite,
-                           progress=not args.quiet, compression=args.compression)
+        summary = generate(
+            args.recipe,
+            args.output,
+            workers=args.workers,
+            executor=args.executor,
+            scheduler=args.scheduler,
+            resume=not args.no_resume,
+            overwrite=args.overwrite,
+            progress=not args.quiet,
+            compression=args.compression,
+        )
     except GenerationInterrupted as exc:
         print(f"voxbench generate: {exc}; to resume, run: {resume_command(args, exc.output)}", file=sys.stderr)
         return 128 + exc.signal_number
@@ -51,8 +59,10 @@ def _cmd_info(args: argparse.Namespace) -> int:
     with open_dataset(args.dataset, verify=args.verify) as ds:
         meta = dict(ds.metadata)
         print(f"{meta['dataset_id']}  ({ds.path})")
-        print(f"  family {meta.get('family')}, voxbench {meta.get('voxbench_version')}, seed {meta.get('seed')}, "
-              f"{meta.get('points_per_voxel')} points per voxel, bias threshold {meta.get('bias_threshold_m')} m")
+        print(
+            f"  family {meta.get('family')}, voxbench {meta.get('voxbench_version')}, seed {meta.get('seed')}, "
+            f"{meta.get('points_per_voxel')} points per voxel, bias threshold {meta.get('bias_threshold_m')} m"
+        )
         if meta.get("sensor"):
             print(f"  sensor {meta['sensor']}")
         if meta.get("family") == "scene":
@@ -126,12 +136,21 @@ def _cmd_render_scan(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for name in args.scene or list(SCENE_GENERATORS):
         scene = make_scene(name, args.seed)
-        trajectory = drive_scene(scene, 3.0, speed_profile_mps=args.speed, mount_height_m=sensor.mount_height_m,
-                                 rng=np.random.default_rng(args.seed))
+        trajectory = drive_scene(
+            scene,
+            3.0,
+            speed_profile_mps=args.speed,
+            mount_height_m=sensor.mount_height_m,
+            rng=np.random.default_rng(args.seed),
+        )
         scan = simulate_scan(scene, sensor, trajectory, 1.0, np.random.default_rng(args.seed))
         path = out / f"scan-{name}.png"
-        render_scan(scan, path, title=f"{name} (seed {args.seed}), {args.sensor}, {args.speed} m/s: "
-                                      f"{len(scan.points)} returns, {len(scene.mesh.faces)} triangles")
+        render_scan(
+            scan,
+            path,
+            title=f"{name} (seed {args.seed}), {args.sensor}, {args.speed} m/s: "
+            f"{len(scan.points)} returns, {len(scene.mesh.faces)} triangles",
+        )
         print(f"wrote {path}")
     return 0
 
@@ -140,9 +159,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from voxbench.training import train
 
     options = {k: v for k, v in (("max_seconds", args.max_seconds), ("patience", args.patience)) if v is not None}
-    card = train(args.baseline, args.data, seed=args.seed, epochs=args.epochs, out=args.out,
-                 config=None if args.variant is None else {"variant": args.variant},
-                 max_train_tasks=args.max_train_tasks, **options)
+    card = train(
+        args.baseline,
+        args.data,
+        seed=args.seed,
+        epochs=args.epochs,
+        out=args.out,
+        config=None if args.variant is None else {"variant": args.variant},
+        max_train_tasks=args.max_train_tasks,
+        **options,
+    )
     print(json.dumps(card, indent=2, default=str))
     return 0
 
@@ -152,13 +178,17 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from voxbench.leaderboard import evaluate_submission
 
     try:
-        record = evaluate_submission(args.estimator, args.data, split=args.split, out=args.out,
-                                     allow_untrained=args.allow_untrained)
+        record = evaluate_submission(
+            args.estimator, args.data, split=args.split, out=args.out, allow_untrained=args.allow_untrained
+        )
     except (CheckpointNotFound, UntrainedEstimator) as exc:
         raise type(exc)(f"{exc} (or --allow-untrained to score untrained weights)") from None
     if record.get("untrained"):
-        print(f"voxbench evaluate: warning: {record['name']} scored with untrained (randomly initialised) weights "
-              "(--allow-untrained)", file=sys.stderr)
+        print(
+            f"voxbench evaluate: warning: {record['name']} scored with untrained (randomly initialised) weights "
+            "(--allow-untrained)",
+            file=sys.stderr,
+        )
     print(json.dumps(record["metrics"], indent=2, default=str))
     return 0
 
@@ -167,10 +197,16 @@ def leaderboard_options(args: argparse.Namespace) -> dict:
     """The keyword arguments of :func:`voxbench.leaderboard.run_leaderboard` for ``voxbench leaderboard`` ``args``."""
     from voxbench.leaderboard import default_out
 
-    return {"quick": args.quick, "out": args.out or default_out(args.quick), "workers": args.workers,
-            "train_missing": True if args.train_missing else None, "allow_untrained": args.allow_untrained,
-            "scan_frames": args.scan_frames, "kitti": args.kitti,
-            "kitti_sequences": tuple(args.kitti_sequences) if args.kitti_sequences else None}
+    return {
+        "quick": args.quick,
+        "out": args.out or default_out(args.quick),
+        "workers": args.workers,
+        "train_missing": True if args.train_missing else None,
+        "allow_untrained": args.allow_untrained,
+        "scan_frames": args.scan_frames,
+        "kitti": args.kitti,
+        "kitti_sequences": tuple(args.kitti_sequences) if args.kitti_sequences else None,
+    }
 
 
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
@@ -202,8 +238,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     dnn, note = sweep_dnn(base, checkpoints=checkpoints, generate=args.quick, progress=not args.quiet)
     print(f"voxbench sweep {spec.name}: {note}")
     methods = DEFAULT_METHODS if dnn is not None else tuple(m for m in DEFAULT_METHODS if m != "2sigma+dnn")
-    df = run_sweep(paths, estimator=dnn, methods=methods, datasets=datasets, max_frames=args.max_frames,
-                   progress=not args.quiet)
+    df = run_sweep(
+        paths, estimator=dnn, methods=methods, datasets=datasets, max_frames=args.max_frames, progress=not args.quiet
+    )
     df.attrs["notes"] = [note, *df.attrs.get("notes", [])]
     out = Path(args.out) if args.out else default_out(args.quick) / "sweeps"
     for kind, path in write_sweep(df, out, spec, quick=args.quick).items():
@@ -214,8 +251,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _cmd_export_kitti(args: argparse.Namespace) -> int:
     from voxbench.kitti import export_kitti
 
-    summary = export_kitti(args.source, args.out, split=args.split, compensation=args.compensation,
-                           overwrite=args.overwrite, max_frames=args.max_frames, progress=not args.quiet)
+    summary = export_kitti(
+        args.source,
+        args.out,
+        split=args.split,
+        compensation=args.compensation,
+        overwrite=args.overwrite,
+        max_frames=args.max_frames,
+        progress=not args.quiet,
+    )
     print(summary.format())
     return 0
 
@@ -228,15 +272,28 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("generate", help="generate a dataset from a recipe (generators/*.toml)")
     g.add_argument("recipe", help="recipe file, e.g. generators/forest-mini.toml")
     g.add_argument("-o", "--output", help="output .h5 (default: $VOXBENCH_DATA_DIR/<dataset id>.h5)")
-    g.add_argument("--workers", type=_positive_int, default=1,
-                   help="worker processes (the dataset is the same for any number)")
-    g.add_argument("--executor", choices=["processes", "dask"], default="processes",
-                   help="processes: local worker processes; dask: tasks on a dask.distributed cluster (extra 'dask')")
-    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="with --executor dask: the scheduler's address (default: a LocalCluster of --workers processes)")
-    g.add_argument("--compression", choices=["gzip", "lzf"], default="gzip",
-                   help="of the final file: gzip (any HDF5 reader) or lzf (h5py; finalizing ~2x faster, ~10%% larger); "
-                        "the content hash is the same")
+    g.add_argument(
+        "--workers", type=_positive_int, default=1, help="worker processes (the dataset is the same for any number)"
+    )
+    g.add_argument(
+        "--executor",
+        choices=["processes", "dask"],
+        default="processes",
+        help="processes: local worker processes; dask: tasks on a dask.distributed cluster (extra 'dask')",
+    )
+    g.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="with --executor dask: the scheduler's address (default: a LocalCluster of --workers processes)",
+    )
+    g.add_argument(
+        "--compression",
+        choices=["gzip", "lzf"],
+        default="gzip",
+        help="of the final file: gzip (any HDF5 reader) or lzf (h5py; finalizing ~2x faster, ~10%% larger); "
+        "the content hash is the same",
+    )
     g.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     g.add_argument("--no-resume", action="store_true", help="ignore the shards of an interrupted run")
     g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -252,8 +309,13 @@ def build_parser() -> argparse.ArgumentParser:
     ls.set_defaults(func=_cmd_ls)
 
     r = sub.add_parser("render-scan", help="simulate a scan of a scene and write a PNG (top-down and range image)")
-    r.add_argument("--scene", nargs="+", type=_scene_family, default=None,
-                   help="scene families of voxbench.scenes' registry (default: all of them)")
+    r.add_argument(
+        "--scene",
+        nargs="+",
+        type=_scene_family,
+        default=None,
+        help="scene families of voxbench.scenes' registry (default: all of them)",
+    )
     r.add_argument("--sensor", default="hdl64e")
     r.add_argument("--speed", type=float, default=10.0, help="vehicle speed, m/s")
     r.add_argument("--seed", type=int, default=0)
@@ -265,13 +327,20 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--data", required=True, help="training dataset (.h5 or id)")
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--max-seconds", type=float, default=None, help="stop training after this wall time (the best epoch is kept)")
-    t.add_argument("--patience", type=int, default=None, help="early stopping: epochs without a better validation error")
+    t.add_argument(
+        "--max-seconds", type=float, default=None, help="stop training after this wall time (the best epoch is kept)"
+    )
+    t.add_argument(
+        "--patience", type=int, default=None, help="early stopping: epochs without a better validation error"
+    )
     t.add_argument("--max-train-tasks", type=int, default=None, help="fit on the first N tasks of the train split only")
     t.add_argument("--out", default=None, help="where to write the checkpoint and card (default: the baseline folder)")
-    t.add_argument("--variant", default=None,
-                   help="the network variant, a [variants.<name>] table of the baseline's config.toml (pointnet: small, "
-                        "the default, or paper); the checkpoint is written as weights-<variant>.pt and card-<variant>.json")
+    t.add_argument(
+        "--variant",
+        default=None,
+        help="the network variant, a [variants.<name>] table of the baseline's config.toml (pointnet: small, "
+        "the default, or paper); the checkpoint is written as weights-<variant>.pt and card-<variant>.json",
+    )
     t.set_defaults(func=_cmd_train)
 
     e = sub.add_parser("evaluate", help="score an estimator on a dataset and write a submission record")
@@ -279,39 +348,73 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--data", required=True, help="dataset (.h5 or id)")
     e.add_argument("--split", default="test")
     e.add_argument("--out", default=None, help="submission folder (default: leaderboard/submissions/<name>)")
-    e.add_argument("--allow-untrained", action="store_true",
-                   help="score an estimator that has no checkpoint for this dataset with untrained weights "
-                        "(refused otherwise, naming the voxbench train command)")
+    e.add_argument(
+        "--allow-untrained",
+        action="store_true",
+        help="score an estimator that has no checkpoint for this dataset with untrained weights "
+        "(refused otherwise, naming the voxbench train command)",
+    )
     e.set_defaults(func=_cmd_evaluate)
 
     lb = sub.add_parser("leaderboard", help="generate datasets, train/load baselines, evaluate all, write leaderboard/")
     lb.add_argument("--quick", action="store_true", help="the -mini recipes (minutes on 2 cores)")
-    lb.add_argument("--out", default=None, help="output folder (default: leaderboard/, or leaderboard/quick/ with --quick)")
+    lb.add_argument(
+        "--out", default=None, help="output folder (default: leaderboard/, or leaderboard/quick/ with --quick)"
+    )
     lb.add_argument("--workers", type=int, default=1)
-    lb.add_argument("--train-missing", action="store_true",
-                    help="train a PointNet here (at most 10 min) for a dataset no checkpoint names, kept in "
-                         "<out>/checkpoints/ (always on with --quick)")
-    lb.add_argument("--allow-untrained", action="store_true",
-                    help="score an untrained PointNet for a dataset no checkpoint names (refused otherwise)")
-    lb.add_argument("--scan-frames", type=_positive_int, default=None, metavar="N",
-                    help="Table II: at most the first N test scan pairs of each scene recipe (default: all; leaderboard.QUICK_SCAN_FRAMES with --quick)")
-    lb.add_argument("--kitti", default=None, metavar="DIR",
-                    help="a KITTI odometry folder (sequences/NN/velodyne, poses/NN.txt): adds Table I's KITTI row and "
-                         "Table II on its test sequences (generators/kitti.toml; kitti-mini.toml with --quick)")
-    lb.add_argument("--kitti-sequences", nargs="+", default=None, metavar="NN",
-                    help="with --kitti: the test sequences (default: the recipe's, 09 10)")
+    lb.add_argument(
+        "--train-missing",
+        action="store_true",
+        help="train a PointNet here (at most 10 min) for a dataset no checkpoint names, kept in "
+        "<out>/checkpoints/ (always on with --quick)",
+    )
+    lb.add_argument(
+        "--allow-untrained",
+        action="store_true",
+        help="score an untrained PointNet for a dataset no checkpoint names (refused otherwise)",
+    )
+    lb.add_argument(
+        "--scan-frames",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="Table II: at most the first N test scan pairs of each scene recipe (default: all; leaderboard.QUICK_SCAN_FRAMES with --quick)",
+    )
+    lb.add_argument(
+        "--kitti",
+        default=None,
+        metavar="DIR",
+        help="a KITTI odometry folder (sequences/NN/velodyne, poses/NN.txt): adds Table I's KITTI row and "
+        "Table II on its test sequences (generators/kitti.toml; kitti-mini.toml with --quick)",
+    )
+    lb.add_argument(
+        "--kitti-sequences",
+        nargs="+",
+        default=None,
+        metavar="NN",
+        help="with --kitti: the test sequences (default: the recipe's, 09 10)",
+    )
     lb.set_defaults(func=_cmd_leaderboard)
 
     sw = sub.add_parser("sweep", help="findings (d)-(e): Table II's D2D rows along the forest's speed or foliage")
-    sw.add_argument("sweep", choices=["speed", "foliage"],
-                    help="speed: the forest at 5/10/20/30 m/s; foliage: its crown leaves 15/30/45/60 cm at 20 m/s")
+    sw.add_argument(
+        "sweep",
+        choices=["speed", "foliage"],
+        help="speed: the forest at 5/10/20/30 m/s; foliage: its crown leaves 15/30/45/60 cm at 20 m/s",
+    )
     sw.add_argument("--quick", action="store_true", help="the -mini recipes (2 frames each, a minute on 2 cores)")
-    sw.add_argument("--out", default=None, help="output folder (default: leaderboard/sweeps/, or leaderboard/quick/sweeps/ "
-                                                "with --quick)")
+    sw.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default: leaderboard/sweeps/, or leaderboard/quick/sweeps/ with --quick)",
+    )
     sw.add_argument("--max-frames", type=int, default=None, help="at most this many frames per recipe")
-    sw.add_argument("--checkpoints", default=None,
-                    help="another folder to search for the forest PointNet's checkpoint (default: leaderboard/checkpoints, "
-                         "or leaderboard/quick/checkpoints with --quick); none found: no 2sigma+dnn row")
+    sw.add_argument(
+        "--checkpoints",
+        default=None,
+        help="another folder to search for the forest PointNet's checkpoint (default: leaderboard/checkpoints, "
+        "or leaderboard/quick/checkpoints with --quick); none found: no 2sigma+dnn row",
+    )
     sw.add_argument("--workers", type=int, default=1, help="worker processes for generating the sweep datasets")
     sw.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     sw.set_defaults(func=_cmd_sweep)
@@ -320,10 +423,19 @@ def build_parser() -> argparse.ArgumentParser:
     ek.add_argument("source", help="a scene recipe (generators/forest-mini.toml) or a dataset (.h5 or id)")
     ek.add_argument("--out", required=True, help="output folder (sequences/NN/..., poses/NN.txt, voxbench.json)")
     ek.add_argument("--split", default="test", choices=["train", "val", "test"])
-    ek.add_argument("--compensation", default=None, choices=["none", "ego", "constant-velocity"],
-                    help="motion compensation of the written scans (default: the recipe's [scene] compensation)")
-    ek.add_argument("--max-frames", type=_positive_int, default=None, metavar="N",
-                    help="only the split's first N scan pairs (and the sequences they are in)")
+    ek.add_argument(
+        "--compensation",
+        default=None,
+        choices=["none", "ego", "constant-velocity"],
+        help="motion compensation of the written scans (default: the recipe's [scene] compensation)",
+    )
+    ek.add_argument(
+        "--max-frames",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="only the split's first N scan pairs (and the sequences they are in)",
+    )
     ek.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     ek.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     ek.set_defaults(func=_cmd_export_kitti)
@@ -340,7 +452,15 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (FileNotFoundError, FileExistsError, ValueError, KeyError, DatasetError, EstimatorLoadError, CheckFailed) as exc:
+    except (
+        FileNotFoundError,
+        FileExistsError,
+        ValueError,
+        KeyError,
+        DatasetError,
+        EstimatorLoadError,
+        CheckFailed,
+    ) as exc:
         if os.environ.get("VOXBENCH_DEBUG"):
             raise
         print(f"voxbench {args.command}: error: {exc} (VOXBENCH_DEBUG=1 for the traceback)", file=sys.stderr)
@@ -348,8 +468,10 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - the one top-level handler: bad input never prints a traceback
         if os.environ.get("VOXBENCH_DEBUG"):
             raise
-        print(f"voxbench {args.command}: error: {unexpected_error_line(exc)} (VOXBENCH_DEBUG=1 for the traceback)",
-              file=sys.stderr)
+        print(
+            f"voxbench {args.command}: error: {unexpected_error_line(exc)} (VOXBENCH_DEBUG=1 for the traceback)",
+            file=sys.stderr,
+        )
         return 2
 
 
@@ -364,8 +486,13 @@ def unexpected_error_line(exc: BaseException) -> str:
 
     where = ""
     frames = traceback.extract_tb(exc.__traceback__)
-    ours = [f for f in frames if "site-packages" not in f.filename and not f.filename.startswith((sys.prefix, sys.base_prefix))
-            and not (f.filename == __file__ and f.name == "main")]
+    ours = [
+        f
+        for f in frames
+        if "site-packages" not in f.filename
+        and not f.filename.startswith((sys.prefix, sys.base_prefix))
+        and not (f.filename == __file__ and f.name == "main")
+    ]
     frame = (ours or frames or [None])[-1]
     if frame is not None:
         where = f" (in {Path(frame.filename).with_suffix('').name}.{frame.name})"

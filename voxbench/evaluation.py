@@ -103,9 +103,13 @@ def translation_error_table(translation, t_true, U, L) -> pd.DataFrame:
     c = compact(e, U, L)
     return pd.DataFrame(
         {
-            "err_x_m": e[:, 0], "err_y_m": e[:, 1], "err_z_m": e[:, 2],
+            "err_x_m": e[:, 0],
+            "err_y_m": e[:, 1],
+            "err_z_m": e[:, 2],
             "err_full_m": np.linalg.norm(e, axis=1),
-            "err_compact_0_m": c[:, 0], "err_compact_1_m": c[:, 1], "err_compact_2_m": c[:, 2],
+            "err_compact_0_m": c[:, 0],
+            "err_compact_1_m": c[:, 1],
+            "err_compact_2_m": c[:, 2],
             "err_compact_m": np.linalg.norm(c, axis=1),
         }
     )
@@ -267,7 +271,9 @@ def bootstrap_rms_ratio(
         raise ValueError(f"evaluation: input 'groups' has shape {g.shape}, expected (n,)")
     _same_length(errors_a=a, errors_b=b, groups=g)
     if n_resamples < 1 or not 0 < confidence < 1:
-        raise ValueError(f"bootstrap_rms_ratio: need n_resamples >= 1 and 0 < confidence < 1, got {n_resamples}, {confidence}")
+        raise ValueError(
+            f"bootstrap_rms_ratio: need n_resamples >= 1 and 0 < confidence < 1, got {n_resamples}, {confidence}"
+        )
     sq_a = (a.reshape(len(a), -1) ** 2).sum(axis=1)
     sq_b = (b.reshape(len(b), -1) ** 2).sum(axis=1)
     _, group_of = np.unique(g, return_inverse=True)
@@ -283,8 +289,14 @@ def bootstrap_rms_ratio(
         ratios = np.sqrt((draws @ sum_a) / (draws @ sum_b))  # the task counts cancel in RMS_a / RMS_b
     tail = 100 * (1 - confidence) / 2
     low, high = np.percentile(ratios, [tail, 100 - tail])
-    return {"ratio": float(np.sqrt(sum_a.sum() / sum_b.sum())), "low": float(low), "high": float(high),
-            "n_groups": k, "n_resamples": int(n_resamples), "confidence": float(confidence)}
+    return {
+        "ratio": float(np.sqrt(sum_a.sum() / sum_b.sum())),
+        "low": float(low),
+        "high": float(high),
+        "n_groups": k,
+        "n_resamples": int(n_resamples),
+        "confidence": float(confidence),
+    }
 
 
 #: Statistics :func:`bootstrap_frames` computes over the frames of each resample, from (R, F, d) values.
@@ -325,14 +337,22 @@ def bootstrap_frames(
     if statistic != "rms" and v.shape[1] != 1:
         raise ValueError(f"bootstrap_frames: {statistic!r} takes one value per frame, got shape {v.shape}")
     if n_resamples < 1 or not 0 < confidence < 1:
-        raise ValueError(f"bootstrap_frames: need n_resamples >= 1 and 0 < confidence < 1, got {n_resamples}, {confidence}")
+        raise ValueError(
+            f"bootstrap_frames: need n_resamples >= 1 and 0 < confidence < 1, got {n_resamples}, {confidence}"
+        )
     f = FRAME_STATISTICS[statistic]
     draws = rng.integers(0, len(v), size=(n_resamples, len(v)))  # (R, F) frames drawn
     stats = f(v[draws])
     tail = 100 * (1 - confidence) / 2
     low, high = np.percentile(stats, [tail, 100 - tail])
-    return {"value": float(f(v[None])[0]), "low": float(low), "high": float(high), "n": len(v),
-            "n_resamples": int(n_resamples), "confidence": float(confidence)}
+    return {
+        "value": float(f(v[None])[0]),
+        "low": float(low),
+        "high": float(high),
+        "n": len(v),
+        "n_resamples": int(n_resamples),
+        "confidence": float(confidence),
+    }
 
 
 # --------------------------------------------------------------------------------------
@@ -382,7 +402,9 @@ def tpr_at_fpr(fpr: np.ndarray, tpr: np.ndarray, target_fpr: float) -> float:
     return float(np.interp(target_fpr, fpr[last_of_run], tpr[last_of_run]))
 
 
-def false_alarm_tradeoff(bias_score, bias_label, false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE) -> dict[str, float]:
+def false_alarm_tradeoff(
+    bias_score, bias_label, false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE
+) -> dict[str, float]:
     """The alert limit that keeps false alarms at or below a rate, and the missed detections there (Fig. 2).
 
     The threshold is the lowest score threshold (flag when ``score >= threshold``) whose
@@ -490,8 +512,12 @@ def frame_error_table(T_est, T_true, covariance=None, *, sigma_bound: float = DE
     e = pose_errors(T_est, T_true)
     table = pd.DataFrame(
         {
-            "err_x_m": e[:, 0], "err_y_m": e[:, 1], "err_z_m": e[:, 2],
-            "err_rx_rad": e[:, 3], "err_ry_rad": e[:, 4], "err_rz_rad": e[:, 5],
+            "err_x_m": e[:, 0],
+            "err_y_m": e[:, 1],
+            "err_z_m": e[:, 2],
+            "err_rx_rad": e[:, 3],
+            "err_ry_rad": e[:, 4],
+            "err_rz_rad": e[:, 5],
             "translation_err_m": np.linalg.norm(e[:, :3], axis=1),
             "rotation_err_rad": np.linalg.norm(e[:, 3:], axis=1),
         }
@@ -659,5 +685,9 @@ def evaluate_prediction(prediction, truth: Mapping[str, np.ndarray], **evaluator
     if translation is not None:
         out.update(Evaluator("translation", **evaluator_options).eval({"translation": translation, **truth}))
     if score is not None:
-        out.update(Evaluator("detection", **evaluator_options).eval({"bias_score": score, "bias_label": truth.get("bias_label")}))
+        out.update(
+            Evaluator("detection", **evaluator_options).eval(
+                {"bias_score": score, "bias_label": truth.get("bias_label")}
+            )
+        )
     return out

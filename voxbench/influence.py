@@ -61,8 +61,10 @@ def actor_influence(pair, T: np.ndarray | None = None, *, min_points: int | None
     actor_ref = np.asarray(pair.key_scan.actor) >= 0
     actor_new = np.asarray(pair.new_scan.actor) >= 0
     if actor_ref.shape != (len(pair.points_ref),) or actor_new.shape != (len(pair.points_new),):
-        raise ValueError(f"actor_influence: key_scan.actor has {actor_ref.size} rows and new_scan.actor "
-                         f"{actor_new.size}; the points have {len(pair.points_ref)} and {len(pair.points_new)}")
+        raise ValueError(
+            f"actor_influence: key_scan.actor has {actor_ref.size} rows and new_scan.actor "
+            f"{actor_new.size}; the points have {len(pair.points_ref)} and {len(pair.points_new)}"
+        )
     kf = reg.keyframe_voxels(pair.points_ref, pair.voxelization, min_points=min_points)
     R, t = T[:3, :3], T[:3, 3]
     rebin = reg._Rebinner(kf, np.asarray(pair.points_new, dtype=np.float64), T)

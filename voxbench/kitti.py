@@ -47,12 +47,39 @@ VOXBENCH_JSON = "voxbench.json"
 IMPORT_RECIPE = "voxbench-import.toml"
 #: SemanticKITTI's raw label ids and names (semantic-kitti.yaml); moving classes are 252 and above.
 SEMANTIC_KITTI_LABELS: dict[int, str] = {
-    0: "unlabeled", 1: "outlier", 10: "car", 11: "bicycle", 13: "bus", 15: "motorcycle", 16: "on-rails",
-    18: "truck", 20: "other-vehicle", 30: "person", 31: "bicyclist", 32: "motorcyclist", 40: "road",
-    44: "parking", 48: "sidewalk", 49: "other-ground", 50: "building", 51: "fence", 52: "other-structure",
-    60: "lane-marking", 70: "vegetation", 71: "trunk", 72: "terrain", 80: "pole", 81: "traffic-sign",
-    99: "other-object", 252: "moving-car", 253: "moving-bicyclist", 254: "moving-person",
-    255: "moving-motorcyclist", 256: "moving-on-rails", 257: "moving-bus", 258: "moving-truck",
+    0: "unlabeled",
+    1: "outlier",
+    10: "car",
+    11: "bicycle",
+    13: "bus",
+    15: "motorcycle",
+    16: "on-rails",
+    18: "truck",
+    20: "other-vehicle",
+    30: "person",
+    31: "bicyclist",
+    32: "motorcyclist",
+    40: "road",
+    44: "parking",
+    48: "sidewalk",
+    49: "other-ground",
+    50: "building",
+    51: "fence",
+    52: "other-structure",
+    60: "lane-marking",
+    70: "vegetation",
+    71: "trunk",
+    72: "terrain",
+    80: "pole",
+    81: "traffic-sign",
+    99: "other-object",
+    252: "moving-car",
+    253: "moving-bicyclist",
+    254: "moving-person",
+    255: "moving-motorcyclist",
+    256: "moving-on-rails",
+    257: "moving-bus",
+    258: "moving-truck",
     259: "moving-other-vehicle",
 }
 SEMANTIC_KITTI_FOLIAGE = (70,)  # vegetation: crowns, bushes, hedges
@@ -84,8 +111,10 @@ def read_scan(path) -> np.ndarray:
     path = Path(path)
     size = path.stat().st_size
     if size % POINT_BYTES:
-        raise KittiFormatError(f"{path}: {size} bytes is not a multiple of {POINT_BYTES} (float32 x y z intensity "
-                               f"per point): the file is truncated or not a velodyne scan")
+        raise KittiFormatError(
+            f"{path}: {size} bytes is not a multiple of {POINT_BYTES} (float32 x y z intensity "
+            f"per point): the file is truncated or not a velodyne scan"
+        )
     return np.fromfile(path, dtype="<f4").reshape(-1, 4)
 
 
@@ -144,11 +173,14 @@ def read_poses(path, n_scans: int | None = None) -> np.ndarray:
     err = _rigid_error(poses[:, :3, :3])
     bad = np.flatnonzero(~(err <= RIGID_ATOL))
     if len(bad):
-        raise KittiFormatError(f"{path}, line {bad[0] + 1}: not a rigid pose: its rotation block is not orthonormal "
-                               f"with determinant +1 (|R R^T - I| up to {err[bad[0]]:.3g}, tolerance {RIGID_ATOL:g})")
+        raise KittiFormatError(
+            f"{path}, line {bad[0] + 1}: not a rigid pose: its rotation block is not orthonormal "
+            f"with determinant +1 (|R R^T - I| up to {err[bad[0]]:.3g}, tolerance {RIGID_ATOL:g})"
+        )
     if n_scans is not None and len(poses) != n_scans:
-        raise KittiFormatError(f"{path}: {len(poses)} poses (lines), but the sequence has {n_scans} scans: "
-                               "one pose a scan")
+        raise KittiFormatError(
+            f"{path}: {len(poses)} poses (lines), but the sequence has {n_scans} scans: one pose a scan"
+        )
     return poses
 
 
@@ -171,8 +203,9 @@ def read_calib(path) -> dict[str, np.ndarray]:
     try:
         lines = path.read_text().splitlines()
     except FileNotFoundError:
-        raise KittiFormatError(f"{path}: missing (KITTI's calib.txt, with the line 'Tr: <12 numbers>', "
-                               "the velodyne-to-camera-0 transform)") from None
+        raise KittiFormatError(
+            f"{path}: missing (KITTI's calib.txt, with the line 'Tr: <12 numbers>', the velodyne-to-camera-0 transform)"
+        ) from None
     out = {}
     for i, line in enumerate(lines, start=1):
         if not line.strip():
@@ -198,8 +231,9 @@ def read_labels(path, n_points: int) -> np.ndarray:
     path = Path(path)
     size = path.stat().st_size
     if size != 4 * n_points:
-        raise KittiFormatError(f"{path}: {size} bytes, expected {4 * n_points} (one uint32 per point of its "
-                               f"{n_points}-point scan)")
+        raise KittiFormatError(
+            f"{path}: {size} bytes, expected {4 * n_points} (one uint32 per point of its {n_points}-point scan)"
+        )
     return np.fromfile(path, dtype="<u4")
 
 
@@ -239,8 +273,9 @@ def semantic_kitti_space() -> LabelSpace:
     ids = sorted(SEMANTIC_KITTI_LABELS)
     compact = np.zeros(1 << 16, dtype=np.int64)
     compact[ids] = np.arange(len(ids))
-    return LabelSpace("semantic-kitti", tuple(SEMANTIC_KITTI_LABELS[i] for i in ids), compact,
-                      SEMANTIC_KITTI_FOLIAGE, "semantic")
+    return LabelSpace(
+        "semantic-kitti", tuple(SEMANTIC_KITTI_LABELS[i] for i in ids), compact, SEMANTIC_KITTI_FOLIAGE, "semantic"
+    )
 
 
 def voxbench_space() -> LabelSpace:
@@ -310,8 +345,9 @@ def _numbered(folder: Path, suffix: str) -> list[Path]:
     want = [f"{k:06d}{suffix}" for k in range(len(paths))]
     if names != want:
         first = next(i for i, (a, b) in enumerate(zip(names, want)) if a != b)
-        raise KittiFormatError(f"{folder / names[first]}: expected {want[first]} (scans are numbered %06d from 0 "
-                               "without gaps)")
+        raise KittiFormatError(
+            f"{folder / names[first]}: expected {want[first]} (scans are numbered %06d from 0 without gaps)"
+        )
     return paths
 
 
@@ -327,8 +363,10 @@ def open_sequence(root, sequence) -> KittiSequence:
     seq = sequence_id(sequence)
     seqs = root / "sequences"
     if not seqs.is_dir():
-        raise KittiFormatError(f"{root}: no sequences/ folder: not a KITTI odometry layout "
-                               "(sequences/NN/velodyne/%06d.bin, sequences/NN/calib.txt, poses/NN.txt)")
+        raise KittiFormatError(
+            f"{root}: no sequences/ folder: not a KITTI odometry layout "
+            "(sequences/NN/velodyne/%06d.bin, sequences/NN/calib.txt, poses/NN.txt)"
+        )
     folder = seqs / seq
     if not folder.is_dir():
         present = sorted(p.name for p in seqs.iterdir() if p.is_dir())
@@ -344,9 +382,15 @@ def open_sequence(root, sequence) -> KittiSequence:
         cam = read_poses(pose_path, len(scans))
         poses = np.linalg.inv(Tr) @ cam @ Tr  # camera-0 poses -> velodyne poses
     else:
-        missing = (f"{pose_path}: missing, so the tasks of sequence {seq} cannot be labelled (t_true needs ground-"
-                   "truth poses)" + ("; KITTI's sequences 11-21 are its test set, published without poses: use 00-10"
-                                     if 11 <= int(seq) <= 21 else ""))
+        missing = (
+            f"{pose_path}: missing, so the tasks of sequence {seq} cannot be labelled (t_true needs ground-"
+            "truth poses)"
+            + (
+                "; KITTI's sequences 11-21 are its test set, published without poses: use 00-10"
+                if 11 <= int(seq) <= 21
+                else ""
+            )
+        )
     labels = folder / "labels"
     label_paths = _numbered(labels, ".label") if labels.is_dir() else None
     if label_paths is not None and len(label_paths) != len(scans):
@@ -400,13 +444,17 @@ class ExportSummary:
 
     def format(self) -> str:
         """A short human-readable report (what ``voxbench export-kitti`` prints)."""
-        lines = [f"{self.record.get('dataset_id')} split {self.record.get('split')} "
-                 f"({self.record.get('compensation')}) -> {self.path}"]
+        lines = [
+            f"{self.record.get('dataset_id')} split {self.record.get('split')} "
+            f"({self.record.get('compensation')}) -> {self.path}"
+        ]
         for seq, info in self.sequences.items():
             lines.append(f"  sequence {seq}: {info['scans']} scans, {info['pairs']} pairs")
         checked = self.record.get("regeneration_checked")
-        lines.append(f"  content hash {self.record.get('content_hash')} "
-                     f"[{'regenerated scans checked against it' if checked else 'not checked: no stored dataset'}]")
+        lines.append(
+            f"  content hash {self.record.get('content_hash')} "
+            f"[{'regenerated scans checked against it' if checked else 'not checked: no stored dataset'}]"
+        )
         return "\n".join(lines)
 
 
@@ -447,12 +495,26 @@ def import_recipe_text(recipe, pairs: dict, name: str) -> str:
     raw = tomllib.loads(recipe.text)
     d, sc = recipe.dataset, recipe.scene
     seqs = list(pairs)
-    lines = [f"# Tasks cut from this KITTI-layout export of {recipe.dataset_id} by the kitti family",
-             "[dataset]", f'name = "{name}"', f"version = {d.version}", 'family = "kitti"', f"seed = {d.seed}",
-             f"points_per_voxel = {d.points_per_voxel}", f"bias_threshold_m = {d.bias_threshold_m!r}", "",
-             "[splits]", f"test = {sum(pairs.values())}", "",
-             "[source]", 'path = "."', "sequences = [" + ", ".join(f'"{s}"' for s in seqs) + "]",
-             f"frames_per_sequence = {sc.frames_per_sequence}", f"frame_stride = {sc.frame_stride}", ""]
+    lines = [
+        f"# Tasks cut from this KITTI-layout export of {recipe.dataset_id} by the kitti family",
+        "[dataset]",
+        f'name = "{name}"',
+        f"version = {d.version}",
+        'family = "kitti"',
+        f"seed = {d.seed}",
+        f"points_per_voxel = {d.points_per_voxel}",
+        f"bias_threshold_m = {d.bias_threshold_m!r}",
+        "",
+        "[splits]",
+        f"test = {sum(pairs.values())}",
+        "",
+        "[source]",
+        'path = "."',
+        "sequences = [" + ", ".join(f'"{s}"' for s in seqs) + "]",
+        f"frames_per_sequence = {sc.frames_per_sequence}",
+        f"frame_stride = {sc.frame_stride}",
+        "",
+    ]
     for section in ("perturbation", "grid"):
         lines.append(f"[{section}]")
         for key, value in raw.get(section, {}).items():
@@ -461,8 +523,16 @@ def import_recipe_text(recipe, pairs: dict, name: str) -> str:
     return "\n".join(lines)
 
 
-def export_kitti(source, out, *, split: str = "test", compensation: str | None = None, overwrite: bool = False,
-                 max_frames: int | None = None, progress: bool = False) -> ExportSummary:
+def export_kitti(
+    source,
+    out,
+    *,
+    split: str = "test",
+    compensation: str | None = None,
+    overwrite: bool = False,
+    max_frames: int | None = None,
+    progress: bool = False,
+) -> ExportSummary:
     """Write a scene recipe's (or dataset's) split in the KITTI odometry layout at ``out``.
 
     source: a scene-family recipe (path or :class:`~voxbench.recipes.Recipe`) or a dataset (path or id,
@@ -495,7 +565,9 @@ def export_kitti(source, out, *, split: str = "test", compensation: str | None =
 
     recipe, stored, content_hash, dataset = _resolve_source(source, split)
     if recipe.dataset.family != "scene":
-        raise ValueError(f"{recipe.path}: export-kitti needs a scene-family recipe, got family {recipe.dataset.family!r}")
+        raise ValueError(
+            f"{recipe.path}: export-kitti needs a scene-family recipe, got family {recipe.dataset.family!r}"
+        )
     if split not in SPLIT_KEYS or getattr(recipe.splits, split) == 0:
         raise ValueError(f"{recipe.path}: split {split!r} is empty or unknown; splits: {recipe.split_sizes}")
     sc = recipe.scene
@@ -529,8 +601,11 @@ def export_kitti(source, out, *, split: str = "test", compensation: str | None =
             poses, times = np.zeros((n_scans, 4, 4)), np.zeros(n_scans)
             for k in range(n_scans):
                 if stored is not None and k < n_pairs:  # the pair regenerated = the stored frame
-                    check_pair(scan_pair(recipe, split, s * sc.frames_per_sequence + k), stored,
-                               min_points=recipe.grid.min_points)
+                    check_pair(
+                        scan_pair(recipe, split, s * sc.frames_per_sequence + k),
+                        stored,
+                        min_points=recipe.grid.min_points,
+                    )
                 scan = sequence_scan(recipe, split, s, k)
                 points = compensated_points(scan, trajectory, mode, interval)
                 write_scan(folder / "velodyne" / f"{k:06d}.bin", points, np.cos(scan.incidence_rad))
@@ -546,29 +621,49 @@ def export_kitti(source, out, *, split: str = "test", compensation: str | None =
             relative = np.linalg.inv(poses[0]) @ poses
             relative[0] = np.eye(4)  # exactly, as KITTI's first pose
             (tmp / "poses" / f"{seq}.txt").write_text(pose_text(relative))
-            summary.sequences[seq] = {"voxbench_sequence": s, "scans": n_scans, "pairs": n_pairs,
-                                      "first_unit": s * sc.frames_per_sequence, "t0_s": float(times[0])}
+            summary.sequences[seq] = {
+                "voxbench_sequence": s,
+                "scans": n_scans,
+                "pairs": n_pairs,
+                "first_unit": s * sc.frames_per_sequence,
+                "t0_s": float(times[0]),
+            }
         sensor = recipe_sensor_record(recipe)
         summary.record = {
-            "format": "KITTI odometry (voxbench export)", "voxbench_version": voxbench.__version__,
-            "dataset_id": recipe.dataset_id, "content_hash": content_hash, "regeneration_checked": stored is not None,
-            "recipe": recipe.text, "split": split, "pairs": n_units, "compensation": mode, "sensor": sensor,
-            "scan_rate_hz": sc.scan_rate_hz, "frames_per_sequence": sc.frames_per_sequence,
-            "frame_stride": sc.frame_stride, "sequences": summary.sequences,
-            "frames": {"points": "sensor frame at the scan's reference time, the start of its sweep (times.txt, s); "
-                                 f"motion compensation {mode!r}",
-                       "poses": "poses/NN.txt: T_world_sensor at each scan's reference time, row-major 3x4; world = "
-                                "scan 0's sensor frame; with the identity Tr of calib.txt KITTI's camera-0 poses and "
-                                "the velodyne poses coincide",
-                       "calib": "Tr = identity, P0..P3 = [I | 0] placeholders (no camera)",
-                       "intensity": "cos(incidence angle), a stand-in: the simulator has no reflectivity",
-                       "timestamps": "timestamps/%06d.npy: float64 firing time of each point, s since the sweep start"},
-            "labels": {"space": "voxbench", "class_names": list(_semantic_classes()),
-                       "encoding": "uint32: voxbench semantic class (low 16 bits) | (moving actor + 1) << 16, 0 static"},
+            "format": "KITTI odometry (voxbench export)",
+            "voxbench_version": voxbench.__version__,
+            "dataset_id": recipe.dataset_id,
+            "content_hash": content_hash,
+            "regeneration_checked": stored is not None,
+            "recipe": recipe.text,
+            "split": split,
+            "pairs": n_units,
+            "compensation": mode,
+            "sensor": sensor,
+            "scan_rate_hz": sc.scan_rate_hz,
+            "frames_per_sequence": sc.frames_per_sequence,
+            "frame_stride": sc.frame_stride,
+            "sequences": summary.sequences,
+            "frames": {
+                "points": "sensor frame at the scan's reference time, the start of its sweep (times.txt, s); "
+                f"motion compensation {mode!r}",
+                "poses": "poses/NN.txt: T_world_sensor at each scan's reference time, row-major 3x4; world = "
+                "scan 0's sensor frame; with the identity Tr of calib.txt KITTI's camera-0 poses and "
+                "the velodyne poses coincide",
+                "calib": "Tr = identity, P0..P3 = [I | 0] placeholders (no camera)",
+                "intensity": "cos(incidence angle), a stand-in: the simulator has no reflectivity",
+                "timestamps": "timestamps/%06d.npy: float64 firing time of each point, s since the sweep start",
+            },
+            "labels": {
+                "space": "voxbench",
+                "class_names": list(_semantic_classes()),
+                "encoding": "uint32: voxbench semantic class (low 16 bits) | (moving actor + 1) << 16, 0 static",
+            },
         }
         (tmp / VOXBENCH_JSON).write_text(json.dumps(summary.record, indent=2, sort_keys=True) + "\n")
-        (tmp / IMPORT_RECIPE).write_text(import_recipe_text(recipe, {sequence_id(s): n for s, n in pairs.items()},
-                                                            f"{recipe.dataset.name}-kitti"))
+        (tmp / IMPORT_RECIPE).write_text(
+            import_recipe_text(recipe, {sequence_id(s): n for s, n in pairs.items()}, f"{recipe.dataset.name}-kitti")
+        )
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
@@ -589,6 +684,12 @@ def recipe_sensor_record(recipe) -> dict:
     from voxbench.tasks import recipe_sensor
 
     s = recipe_sensor(recipe)
-    return {"preset": recipe.sensor.preset, "overrides": dict(recipe.sensor.overrides), "n_lasers": int(s.n_lasers),
-            "rotation_hz": float(s.rotation_hz), "columns_per_turn": int(s.columns_per_turn),
-            "global_shutter": bool(s.global_shutter), "mount_height_m": float(s.mount_height_m)}
+    return {
+        "preset": recipe.sensor.preset,
+        "overrides": dict(recipe.sensor.overrides),
+        "n_lasers": int(s.n_lasers),
+        "rotation_hz": float(s.rotation_hz),
+        "columns_per_turn": int(s.columns_per_turn),
+        "global_shutter": bool(s.global_shutter),
+        "mount_height_m": float(s.mount_height_m),
+    }

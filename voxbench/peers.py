@@ -56,8 +56,12 @@ _DISTRIBUTION = {"small_gicp-gicp": "small-gicp", "small_gicp-vgicp": "small-gic
 _SCHEMA = {
     "threads": int,
     "small_gicp": {
-        "downsampling_resolution_m": float, "num_neighbors": int, "max_correspondence_distance_m": float,
-        "max_iterations": int, "rotation_epsilon_rad": float, "translation_epsilon_m": float,
+        "downsampling_resolution_m": float,
+        "num_neighbors": int,
+        "max_correspondence_distance_m": float,
+        "max_iterations": int,
+        "rotation_epsilon_rad": float,
+        "translation_epsilon_m": float,
         "vgicp": {"voxel_resolution_m": float},
     },
     "kiss_icp": {
@@ -129,7 +133,9 @@ def _check_table(table, schema: dict, source: str, prefix: str) -> None:
     known = {key.rstrip("?") for key in schema}
     unknown = sorted(set(table) - known)
     if unknown:
-        raise ValueError(f"{source}: unknown field {prefix}{unknown[0]}; known in this table: {', '.join(sorted(known))}")
+        raise ValueError(
+            f"{source}: unknown field {prefix}{unknown[0]}; known in this table: {', '.join(sorted(known))}"
+        )
     for key, kind in schema.items():
         name, optional = key.rstrip("?"), key.endswith("?")
         field = prefix + name
@@ -141,8 +147,15 @@ def _check_table(table, schema: dict, source: str, prefix: str) -> None:
         if isinstance(kind, dict):
             _check_table(value, kind, source, field + ".")
             continue
-        ok = isinstance(value, bool) if kind is bool else (
-            isinstance(value, (int, float)) and not isinstance(value, bool) and (kind is float or isinstance(value, int)))
+        ok = (
+            isinstance(value, bool)
+            if kind is bool
+            else (
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                and (kind is float or isinstance(value, int))
+            )
+        )
         if not ok:
             raise ValueError(f"{source}: {field} must be {kind.__name__}, got {value!r}")
         if kind is not bool and (value < 0 if field in _NONNEGATIVE else value <= 0):
@@ -178,7 +191,8 @@ def _import(method: str):
     except ImportError as err:
         raise PeerNotInstalled(
             f"peer method {method!r} needs the Python package {_DISTRIBUTION[method]!r}, which is not installed "
-            f"({err}); install the peers with {INSTALL_HINT} in the voxbench folder") from None
+            f"({err}); install the peers with {INSTALL_HINT} in the voxbench folder"
+        ) from None
 
 
 def available(method: str) -> bool:
@@ -232,13 +246,19 @@ def _small_gicp_pair(sg, points_ref, points_new, T_init, cfg, vgicp: bool) -> Pe
     source, _ = _small_gicp_preprocess(sg, points_new, cfg)
     result = _small_gicp_align(sg, target, source, T_init, cfg, vgicp)
     ms = 1e3 * (time.perf_counter() - start)
-    return PeerResult(np.array(result.T_target_source, dtype=np.float64), ms, bool(result.converged), int(result.iterations))
+    return PeerResult(
+        np.array(result.T_target_source, dtype=np.float64), ms, bool(result.converged), int(result.iterations)
+    )
 
 
 def _small_gicp_preprocess(sg, points: np.ndarray, cfg: dict):
     s = cfg["small_gicp"]
-    return sg.preprocess_points(points, downsampling_resolution=s["downsampling_resolution_m"],
-                                num_neighbors=s["num_neighbors"], num_threads=cfg["threads"])
+    return sg.preprocess_points(
+        points,
+        downsampling_resolution=s["downsampling_resolution_m"],
+        num_neighbors=s["num_neighbors"],
+        num_threads=cfg["threads"],
+    )
 
 
 def _small_gicp_target(sg, points: np.ndarray, cfg: dict, vgicp: bool):
@@ -253,9 +273,13 @@ def _small_gicp_target(sg, points: np.ndarray, cfg: dict, vgicp: bool):
 
 def _small_gicp_align(sg, target, source, T_guess: np.ndarray, cfg: dict, vgicp: bool):
     s = cfg["small_gicp"]
-    common = dict(max_correspondence_distance=s["max_correspondence_distance_m"], num_threads=cfg["threads"],
-                  max_iterations=s["max_iterations"], rotation_epsilon=s["rotation_epsilon_rad"],
-                  translation_epsilon=s["translation_epsilon_m"])
+    common = dict(
+        max_correspondence_distance=s["max_correspondence_distance_m"],
+        num_threads=cfg["threads"],
+        max_iterations=s["max_iterations"],
+        rotation_epsilon=s["rotation_epsilon_rad"],
+        translation_epsilon=s["translation_epsilon_m"],
+    )
     if vgicp:
         return sg.align(target, source, init_T_target_source=T_guess, **common)
     cloud, tree = target
@@ -270,8 +294,12 @@ def _kiss_pipeline(kiss_module, cfg: dict):
     from kiss_icp.config import KISSConfig
 
     k = cfg["kiss_icp"]
-    config = KISSConfig(data=k["data"], mapping=k["mapping"], adaptive_threshold=k["adaptive_threshold"],
-                        registration={**k["registration"], "max_num_threads": cfg["threads"]})
+    config = KISSConfig(
+        data=k["data"],
+        mapping=k["mapping"],
+        adaptive_threshold=k["adaptive_threshold"],
+        registration={**k["registration"], "max_num_threads": cfg["threads"]},
+    )
     return kiss_module.KissICP(config)
 
 
@@ -293,8 +321,9 @@ def _kiss_pair(kiss_module, points_ref, points_new, T_init, cfg) -> PeerResult:
 # --------------------------------------------------------------------------------------
 
 
-def odometry(method: str, scans: Sequence, settings=None, times: Sequence | None = None, *,
-             initial_motion=None) -> list[np.ndarray]:
+def odometry(
+    method: str, scans: Sequence, settings=None, times: Sequence | None = None, *, initial_motion=None
+) -> list[np.ndarray]:
     """Run a peer method as an odometry over consecutive scans.
 
     scans: K arrays (P_k, 3) float, each scan's returns in its own sensor frame, m.
@@ -322,8 +351,10 @@ def odometry(method: str, scans: Sequence, settings=None, times: Sequence | None
     motion = np.eye(4) if initial_motion is None else _pose(initial_motion, "initial_motion")
     if times is not None:
         if method != "kiss-icp":
-            raise ValueError(f"times are for kiss-icp's deskewing; {method} does not deskew: pass motion-compensated "
-                             "scans and times=None")
+            raise ValueError(
+                f"times are for kiss-icp's deskewing; {method} does not deskew: pass motion-compensated "
+                "scans and times=None"
+            )
         if len(times) != len(scans):
             raise ValueError(f"times has {len(times)} arrays for {len(scans)} scans")
         times = [_times(t, len(p), f"times[{k}]") for k, (t, p) in enumerate(zip(times, scans))]
@@ -380,8 +411,12 @@ def _pose(T, name: str) -> np.ndarray:
     if arr.shape != (4, 4):
         raise ValueError(f"{name} must have shape (4, 4), got {arr.shape}")
     R = arr[:3, :3]
-    if not (np.isfinite(arr).all() and np.allclose(arr[3], [0, 0, 0, 1]) and np.allclose(R @ R.T, np.eye(3), atol=1e-6)
-            and np.linalg.det(R) > 0):
+    if not (
+        np.isfinite(arr).all()
+        and np.allclose(arr[3], [0, 0, 0, 1])
+        and np.allclose(R @ R.T, np.eye(3), atol=1e-6)
+        and np.linalg.det(R) > 0
+    ):
         raise ValueError(f"{name} must be a rigid transform (rotation block orthonormal, last row 0 0 0 1)")
     return arr
 
@@ -409,13 +444,18 @@ KISS_DATALOADERS = ("generic", "kitti")
 def kiss_pipeline_config(cfg: dict, out_dir) -> dict:
     """The KISS-ICP YAML config (a dict) of the settings' ``kiss_icp`` tables, results written under ``out_dir``."""
     k = cfg["kiss_icp"]
-    return {"out_dir": str(out_dir), "data": dict(k["data"]), "mapping": dict(k["mapping"]),
-            "adaptive_threshold": dict(k["adaptive_threshold"]),
-            "registration": {**k["registration"], "max_num_threads": cfg["threads"]}}
+    return {
+        "out_dir": str(out_dir),
+        "data": dict(k["data"]),
+        "mapping": dict(k["mapping"]),
+        "adaptive_threshold": dict(k["adaptive_threshold"]),
+        "registration": {**k["registration"], "max_num_threads": cfg["threads"]},
+    }
 
 
-def kiss_pipeline(folder, sequence="00", settings=None, *, dataloader: str = "generic", out_dir=None,
-                  n_scans: int = -1) -> np.ndarray:
+def kiss_pipeline(
+    folder, sequence="00", settings=None, *, dataloader: str = "generic", out_dir=None, n_scans: int = -1
+) -> np.ndarray:
     """Run KISS-ICP's own ``OdometryPipeline`` on sequence ``sequence`` of a KITTI-layout ``folder``.
 
     This is KISS-ICP as its command line runs it (``kiss_icp_pipeline --dataloader generic
@@ -459,8 +499,9 @@ def kiss_pipeline(folder, sequence="00", settings=None, *, dataloader: str = "ge
         return np.array(pipeline.poses, dtype=np.float64)
 
 
-def kiss_pipeline_rows(folder, sequence="00", settings=None, *, stride: int = 1, dataloader: str = "generic",
-                       n_scans: int = -1) -> list[dict]:
+def kiss_pipeline_rows(
+    folder, sequence="00", settings=None, *, stride: int = 1, dataloader: str = "generic", n_scans: int = -1
+) -> list[dict]:
     """Table II rows of KISS-ICP's own pipeline (:func:`kiss_pipeline`) on a KITTI-layout sequence with poses.
 
     One row per pair (scan ``k``, scan ``k + stride``): the error of KISS-ICP's relative pose
@@ -489,10 +530,26 @@ def kiss_pipeline_rows(folder, sequence="00", settings=None, *, stride: int = 1,
     rows = []
     for k in range(len(est) - stride):
         e = pair_errors(np.linalg.inv(est[k]) @ est[k + stride], np.linalg.inv(truth[k]) @ truth[k + stride])
-        rows.append({"dataset": meta.get("dataset_id", str(folder)).split("/")[-1], "compensation": meta.get("compensation", ""),
-                     "split": meta.get("split", ""), "frame": first + k, "sequence": int(seq.sequence),
-                     "method": KISS_PIPELINE_ROW, "kind": "odometry", "forward_m": e.forward_m, "lateral_m": e.lateral_m,
-                     "vertical_m": e.vertical_m, "translation_m": e.translation_m, "rotation_rad": e.rotation_rad,
-                     "ms": ms, "iterations": np.nan, "converged": np.nan, "failure": False, "failure_reason": "",
-                     "regeneration_checked": bool(meta.get("regeneration_checked", False))})
+        rows.append(
+            {
+                "dataset": meta.get("dataset_id", str(folder)).split("/")[-1],
+                "compensation": meta.get("compensation", ""),
+                "split": meta.get("split", ""),
+                "frame": first + k,
+                "sequence": int(seq.sequence),
+                "method": KISS_PIPELINE_ROW,
+                "kind": "odometry",
+                "forward_m": e.forward_m,
+                "lateral_m": e.lateral_m,
+                "vertical_m": e.vertical_m,
+                "translation_m": e.translation_m,
+                "rotation_rad": e.rotation_rad,
+                "ms": ms,
+                "iterations": np.nan,
+                "converged": np.nan,
+                "failure": False,
+                "failure_reason": "",
+                "regeneration_checked": bool(meta.get("regeneration_checked", False)),
+            }
+        )
     return rows

@@ -34,8 +34,13 @@ def roc_curves(results, path: Path) -> Path:
             ax.plot(fpr, tpr, label=f"{det} (AUC {auc:.2f})")
         ax.plot([0, 1], [0, 1], color="0.7", lw=0.8, ls="--")
         ax.axvline(0.05, color="0.5", lw=0.6, ls=":")
-        ax.set(title=f"{r.name} ({100 * r.biased_share:.0f}% biased)", xlabel="false-alarm rate", ylabel="detection rate",
-               xlim=(0, 1), ylim=(0, 1.01))
+        ax.set(
+            title=f"{r.name} ({100 * r.biased_share:.0f}% biased)",
+            xlabel="false-alarm rate",
+            ylabel="detection rate",
+            xlim=(0, 1),
+            ylim=(0, 1.01),
+        )
         ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -69,8 +74,13 @@ def monitor_vs_error(results, path: Path, threshold_m: float = 0.05) -> Path:
         ax.axvline(100 * threshold_m, color="0.3", lw=0.8, ls=":")
         ax.axhline(100 * r.arrays["hybrid"].threshold_m, color=DNN_COLOUR, lw=0.8, ls="--", label="alert limit T")
         rho = np.corrcoef(err, score)[0, 1] if len(err) > 2 else np.nan
-        ax.set(title=f"{r.name} (r = {rho:.2f})", xlabel="true D2D error, compact (cm)", ylabel="monitor statistic (cm)",
-               xlim=(0, hi), ylim=(0, hi))
+        ax.set(
+            title=f"{r.name} (r = {rho:.2f})",
+            xlabel="true D2D error, compact (cm)",
+            ylabel="monitor statistic (cm)",
+            xlim=(0, hi),
+            ylim=(0, hi),
+        )
         ax.legend(loc="upper left", fontsize=7, markerscale=3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -85,12 +95,15 @@ def error_histograms(results, path: Path, estimators=("mean_d2d", "pointnet", "p
     fig, axes = _grid(len(results))
     for ax, r in zip(axes, results):
         truth = r.arrays["truth"]
-        errors = {e: 100 * compact_norm(r.arrays["preds"][e].translation - truth["t_true"], truth["U"], truth["L"])
-                  for e in estimators if e in r.arrays["preds"]}
+        errors = {
+            e: 100 * compact_norm(r.arrays["preds"][e].translation - truth["t_true"], truth["U"], truth["L"])
+            for e in estimators
+            if e in r.arrays["preds"]
+        }
         hi = max(1.0, float(np.percentile(np.concatenate(list(errors.values())), 99)))
         bins = np.linspace(0, hi, 40)
         for e, v in errors.items():
-            ax.hist(v, bins=bins, histtype="step", lw=1.4, label=f"{e} (RMS {np.sqrt(np.mean(v ** 2)):.1f} cm)")
+            ax.hist(v, bins=bins, histtype="step", lw=1.4, label=f"{e} (RMS {np.sqrt(np.mean(v**2)):.1f} cm)")
         ax.set(title=r.name, xlabel="compact error |L U^T e| (cm)", ylabel="voxels")
         ax.legend(fontsize=7)
     fig.tight_layout()
@@ -120,13 +133,31 @@ def flagged_voxels(result, path: Path) -> Path:
     ax.scatter(new[:, 0], new[:, 1], s=0.3, color="tab:cyan", alpha=0.5, label="new scan")
     m = batch.mean_ref
     both = ~keep_sigma & ~keep_dnn
-    ax.scatter(m[~keep_sigma & keep_dnn, 0], m[~keep_sigma & keep_dnn, 1], s=40, facecolor="none", edgecolor=SIGMA2_COLOUR, lw=1.5,
-               label=f"2-sigma only ({int((~keep_sigma & keep_dnn).sum())})")
-    ax.scatter(m[keep_sigma & ~keep_dnn, 0], m[keep_sigma & ~keep_dnn, 1], s=40, facecolor="none", edgecolor=DNN_COLOUR, lw=1.5,
-               label=f"DNN only ({int((keep_sigma & ~keep_dnn).sum())})")
-    ax.scatter(m[both, 0], m[both, 1], s=40, facecolor="none", edgecolor="black", lw=1.5, label=f"both ({int(both.sum())})")
+    ax.scatter(
+        m[~keep_sigma & keep_dnn, 0],
+        m[~keep_sigma & keep_dnn, 1],
+        s=40,
+        facecolor="none",
+        edgecolor=SIGMA2_COLOUR,
+        lw=1.5,
+        label=f"2-sigma only ({int((~keep_sigma & keep_dnn).sum())})",
+    )
+    ax.scatter(
+        m[keep_sigma & ~keep_dnn, 0],
+        m[keep_sigma & ~keep_dnn, 1],
+        s=40,
+        facecolor="none",
+        edgecolor=DNN_COLOUR,
+        lw=1.5,
+        label=f"DNN only ({int((keep_sigma & ~keep_dnn).sum())})",
+    )
+    ax.scatter(
+        m[both, 0], m[both, 1], s=40, facecolor="none", edgecolor="black", lw=1.5, label=f"both ({int(both.sum())})"
+    )
     biased = truth["bias_label"][idx]
-    ax.scatter(m[biased, 0], m[biased, 1], s=6, marker="x", color="tab:red", label=f"truly biased ({int(biased.sum())})")
+    ax.scatter(
+        m[biased, 0], m[biased, 1], s=6, marker="x", color="tab:red", label=f"truly biased ({int(biased.sum())})"
+    )
     ax.scatter([0], [0], marker="^", s=80, color="black")
     ax.set_aspect("equal")
     ax.set(title=f"{result.name}: test frame {f}, {len(idx)} voxels", xlabel="x forward (m)", ylabel="y left (m)")

@@ -73,8 +73,8 @@ class ObjectsSection:
     # Fields that were removed: a recipe that still sets one is told what replaced it.
     replaced_fields: ClassVar[dict] = {
         "modelnet_split": "was removed: voxbench's train and val splits now come from ModelNet40's train/ "
-                          "meshes (disjoint; set the share held out for val with modelnet_val_fraction, "
-                          "default 0.1) and its test split from test/; delete this line",
+        "meshes (disjoint; set the share held out for val with modelnet_val_fraction, "
+        "default 0.1) and its test split from test/; delete this line",
     }
 
 
@@ -295,7 +295,10 @@ def _build_section(where: str, cls, table: dict) -> Any:
             _fail(f"{where}.{key}", cls.replaced_fields[key])
         if key not in names:
             hint = difflib.get_close_matches(key, names, n=1)
-            _fail(f"{where}.{key}", "unknown field" + (f" (did you mean {hint[0]!r}?)" if hint else f"; known: {', '.join(names)}"))
+            _fail(
+                f"{where}.{key}",
+                "unknown field" + (f" (did you mean {hint[0]!r}?)" if hint else f"; known: {', '.join(names)}"),
+            )
         kwargs[key] = _coerce(where, key, getattr(defaults, key), value)
     return cls(**kwargs)
 
@@ -306,7 +309,9 @@ def _check_ranges(r: Recipe, where: str) -> None:
             _fail(f"{where}: {fld}", msg)
 
     d = r.dataset
-    need(bool(_NAME_RE.match(d.name)), "dataset.name", f"must be lower-case letters, digits, '-' or '_', got {d.name!r}")
+    need(
+        bool(_NAME_RE.match(d.name)), "dataset.name", f"must be lower-case letters, digits, '-' or '_', got {d.name!r}"
+    )
     need(d.version >= 0, "dataset.version", f"must be >= 0, got {d.version}")
     need(d.family in FAMILIES, "dataset.family", f"must be one of {FAMILIES}, got {d.family!r}")
     need(d.seed >= 0, "dataset.seed", f"must be >= 0, got {d.seed}")
@@ -316,42 +321,84 @@ def _check_ranges(r: Recipe, where: str) -> None:
     for name in ("train", "val", "test"):
         need(getattr(s, name) >= 0, f"splits.{name}", f"must be >= 0, got {getattr(s, name)}")
     for name in ("train", "val", "test"):
-        need(getattr(s, name) <= MAX_SPLIT_UNITS, f"splits.{name}",
-             f"must be at most {MAX_SPLIT_UNITS:,} units (an object task or a scan pair each), got {getattr(s, name):,}")
+        need(
+            getattr(s, name) <= MAX_SPLIT_UNITS,
+            f"splits.{name}",
+            f"must be at most {MAX_SPLIT_UNITS:,} units (an object task or a scan pair each), got {getattr(s, name):,}",
+        )
     need(s.train + s.val + s.test > 0, "splits", "all splits are empty")
-    need(1 <= s.shard_size <= MAX_SHARD_UNITS, "splits.shard_size", f"must be in [1, {MAX_SHARD_UNITS:,}], got {s.shard_size}")
+    need(
+        1 <= s.shard_size <= MAX_SHARD_UNITS,
+        "splits.shard_size",
+        f"must be in [1, {MAX_SHARD_UNITS:,}], got {s.shard_size}",
+    )
     o = r.objects
     need(all(v > 0 for v in o.scale_min), "objects.scale_min", f"must be positive, got {o.scale_min}")
     need(all(v >= 0 for v in o.scale_range), "objects.scale_range", f"must be >= 0, got {o.scale_range}")
-    need(0 < o.modelnet_val_fraction <= 0.5, "objects.modelnet_val_fraction", f"must be in (0, 0.5], got {o.modelnet_val_fraction}")
+    need(
+        0 < o.modelnet_val_fraction <= 0.5,
+        "objects.modelnet_val_fraction",
+        f"must be in (0, 0.5], got {o.modelnet_val_fraction}",
+    )
     m = r.motion
     need(all(v >= 0 for v in m.translation_sigma_m), "motion.translation_sigma_m", "must be >= 0")
     need(all(v >= 0 for v in m.velocity_sigma_mps), "motion.velocity_sigma_mps", "must be >= 0")
     need(0 < m.dt_s <= 10, "motion.dt_s", f"must be in (0, 10] s, got {m.dt_s}")
-    need(0 < m.min_distance_m < m.max_distance_m, "motion.min_distance_m", "must be positive and below motion.max_distance_m")
+    need(
+        0 < m.min_distance_m < m.max_distance_m,
+        "motion.min_distance_m",
+        "must be positive and below motion.max_distance_m",
+    )
     sc = r.scene
     from voxbench.scenes.registry import SCENE_FAMILIES
 
-    need(sc.generator in SCENE_FAMILIES, "scene.generator", f"must be one of {tuple(SCENE_FAMILIES)}, got {sc.generator!r}")
-    need(len(sc.speed_mps) == 2 and 0 <= sc.speed_mps[0] <= sc.speed_mps[1] <= 60, "scene.speed_mps", f"must be [min, max] with 0 <= min <= max <= 60 m/s, got {sc.speed_mps}")
+    need(
+        sc.generator in SCENE_FAMILIES,
+        "scene.generator",
+        f"must be one of {tuple(SCENE_FAMILIES)}, got {sc.generator!r}",
+    )
+    need(
+        len(sc.speed_mps) == 2 and 0 <= sc.speed_mps[0] <= sc.speed_mps[1] <= 60,
+        "scene.speed_mps",
+        f"must be [min, max] with 0 <= min <= max <= 60 m/s, got {sc.speed_mps}",
+    )
     need(sc.frames_per_sequence >= 1, "scene.frames_per_sequence", f"must be >= 1, got {sc.frames_per_sequence}")
     need(sc.frame_stride >= 1, "scene.frame_stride", f"must be >= 1, got {sc.frame_stride}")
     need(0 < sc.scan_rate_hz <= 100, "scene.scan_rate_hz", f"must be in (0, 100] Hz, got {sc.scan_rate_hz}")
-    need(sc.compensation in COMPENSATIONS, "scene.compensation", f"must be one of {COMPENSATIONS}, got {sc.compensation!r}")
+    need(
+        sc.compensation in COMPENSATIONS,
+        "scene.compensation",
+        f"must be one of {COMPENSATIONS}, got {sc.compensation!r}",
+    )
     need(sc.start_s >= 0, "scene.start_s", f"must be >= 0 s, got {sc.start_s}")
-    need(sc.compensation != "constant-velocity" or sc.start_s >= 1.0 / sc.scan_rate_hz, "scene.start_s",
-         f"must be >= one scan interval (1 / scene.scan_rate_hz = {1.0 / sc.scan_rate_hz:g} s) with constant-velocity "
-         f"compensation, which takes the motion from the scan before, got {sc.start_s}")
+    need(
+        sc.compensation != "constant-velocity" or sc.start_s >= 1.0 / sc.scan_rate_hz,
+        "scene.start_s",
+        f"must be >= one scan interval (1 / scene.scan_rate_hz = {1.0 / sc.scan_rate_hz:g} s) with constant-velocity "
+        f"compensation, which takes the motion from the scan before, got {sc.start_s}",
+    )
     p = r.perturbation
     for name in ("translation_sigma_m", "residual_translation_sigma_m"):
-        need(all(0 <= v <= 10 for v in getattr(p, name)), f"perturbation.{name}", f"must be in [0, 10] m, got {getattr(p, name)}")
+        need(
+            all(0 <= v <= 10 for v in getattr(p, name)),
+            f"perturbation.{name}",
+            f"must be in [0, 10] m, got {getattr(p, name)}",
+        )
     for name in ("rotation_sigma_deg", "residual_rotation_sigma_deg"):
-        need(all(0 <= v <= 10 for v in getattr(p, name)), f"perturbation.{name}", f"must be in [0, 10] degrees, got {getattr(p, name)}")
+        need(
+            all(0 <= v <= 10 for v in getattr(p, name)),
+            f"perturbation.{name}",
+            f"must be in [0, 10] degrees, got {getattr(p, name)}",
+        )
     g = r.grid
     need(g.kind in ("spherical", "cartesian"), "grid.kind", f"must be 'spherical' or 'cartesian', got {g.kind!r}")
     need(g.edge_m > 0, "grid.edge_m", f"must be > 0, got {g.edge_m}")
     need(3 <= g.fid <= 3600, "grid.fid", f"must be in [3, 3600], got {g.fid}")
-    need(-90 <= g.elevation_min_deg < g.elevation_max_deg <= 90, "grid.elevation_min_deg", "must satisfy -90 <= min < max <= 90")
+    need(
+        -90 <= g.elevation_min_deg < g.elevation_max_deg <= 90,
+        "grid.elevation_min_deg",
+        "must satisfy -90 <= min < max <= 90",
+    )
     need(g.min_range_m >= 0, "grid.min_range_m", f"must be >= 0, got {g.min_range_m}")
     need(g.min_points >= 3, "grid.min_points", f"must be >= 3, got {g.min_points}")
     if d.family == "kitti":
@@ -362,7 +409,9 @@ def _check_source(r: Recipe, where: str) -> None:
     """The [source] section of a ``kitti``-family recipe (the folder itself is read when the tasks are built)."""
     src = r.source
     if not src.path:
-        _fail(f"{where}: source.path", "a kitti-family recipe needs the folder holding sequences/ (KITTI odometry layout)")
+        _fail(
+            f"{where}: source.path", "a kitti-family recipe needs the folder holding sequences/ (KITTI odometry layout)"
+        )
     if src.frames_per_sequence < 1:
         _fail(f"{where}: source.frames_per_sequence", f"must be >= 1, got {src.frames_per_sequence}")
     if src.frame_stride < 1:
@@ -370,13 +419,17 @@ def _check_source(r: Recipe, where: str) -> None:
     for split, key in (("test", "sequences"), ("train", "train_sequences"), ("val", "val_sequences")):
         seqs = getattr(src, key)
         for s in seqs:
-            if isinstance(s, bool) or not (isinstance(s, int) and 0 <= s <= 99
-                                           or isinstance(s, str) and s.isdigit() and len(s) <= 2):
-                _fail(f"{where}: source.{key}", f"sequence ids are integers 0-99 or strings like \"07\", got {s!r}")
+            if isinstance(s, bool) or not (
+                isinstance(s, int) and 0 <= s <= 99 or isinstance(s, str) and s.isdigit() and len(s) <= 2
+            ):
+                _fail(f"{where}: source.{key}", f'sequence ids are integers 0-99 or strings like "07", got {s!r}')
         n = getattr(r.splits, split)
         if n > len(seqs) * src.frames_per_sequence:
-            _fail(f"{where}: splits.{split}", f"{n} pairs, but source.{key} has {len(seqs)} sequences of "
-                  f"source.frames_per_sequence = {src.frames_per_sequence} pairs")
+            _fail(
+                f"{where}: splits.{split}",
+                f"{n} pairs, but source.{key} has {len(seqs)} sequences of "
+                f"source.frames_per_sequence = {src.frames_per_sequence} pairs",
+            )
 
 
 #: Names this module re-exports from the scene registry (:mod:`voxbench.scenes.registry`), imported when first used.
@@ -423,8 +476,11 @@ def _check_scene_params(recipe: Recipe, path: str) -> None:
     for key, value in recipe.scene.params.items():
         if key not in known:
             hint = difflib.get_close_matches(key, known, n=1)
-            _fail(f"{path}: scene.params.{key}", f"make_{recipe.scene.generator} has no such parameter"
-                  + (f" (did you mean {hint[0]!r}?)" if hint else f"; known: {', '.join(known)}"))
+            _fail(
+                f"{path}: scene.params.{key}",
+                f"make_{recipe.scene.generator} has no such parameter"
+                + (f" (did you mean {hint[0]!r}?)" if hint else f"; known: {', '.join(known)}"),
+            )
         _check_scene_value(f"{path}: scene.params.{key}", *params[key], value)
 
 

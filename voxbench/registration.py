@@ -124,7 +124,9 @@ class ScanVoxels:
             for name in ("count_ref", "count_new"):
                 c = _as(getattr(self, name), name, (V,))
                 if (c < 1).any():
-                    raise ValueError(f"ScanVoxels: field {name!r} has {int((c < 1).sum())} voxels with fewer than 1 point")
+                    raise ValueError(
+                        f"ScanVoxels: field {name!r} has {int((c < 1).sum())} voxels with fewer than 1 point"
+                    )
                 set_(name, c)
         if self.batch is not None:
             rows = len(self.batch) if hasattr(self.batch, "__len__") else len(np.asarray(self.batch.mean_ref))
@@ -141,7 +143,9 @@ class ScanVoxels:
         counts = {}
         if use_counts:
             counts = {"count_ref": batch.count_ref, "count_new": batch.count_new}
-        return cls(batch.mean_ref, batch.cov_ref, batch.mean_new, batch.cov_new, batch.U, batch.L, **counts, batch=batch)
+        return cls(
+            batch.mean_ref, batch.cov_ref, batch.mean_new, batch.cov_new, batch.U, batch.L, **counts, batch=batch
+        )
 
     def take(self, index) -> "ScanVoxels":
         """The voxels at ``index`` (int array or (V,) bool mask), the batch too (via its ``take``)."""
@@ -243,8 +247,9 @@ def geman_mcclure_weights(residuals: np.ndarray, scale_m: float) -> np.ndarray:
     return (k2 / (k2 + d2)) ** 2
 
 
-def _linear_system(voxels: ScanVoxels, active: np.ndarray, R: np.ndarray, t: np.ndarray,
-                   kernel_scale_m: float | None = None):
+def _linear_system(
+    voxels: ScanVoxels, active: np.ndarray, R: np.ndarray, t: np.ndarray, kernel_scale_m: float | None = None
+):
     """``A = sum H_j^T W_j H_j`` (6, 6) and the per-voxel gradients ``g_j = H_j^T W_j y_j`` (n, 6) over the active
     voxels at (R, t), and the robust weights (n,) folded into ``W_j`` (ones without ``kernel_scale_m``)."""
     v = voxels
@@ -383,17 +388,26 @@ def solve_scan(
     if T0.shape != (4, 4):
         raise ValueError(f"solve_scan: initial_T has shape {T0.shape}, expected (4, 4)")
     all_voxels = np.ones(len(voxels), dtype=bool)
-    T, cov, it, dropped, conv, sandwich = _gauss_newton(voxels, all_voxels, T0, max_iterations, tol, condition_threshold)
+    T, cov, it, dropped, conv, sandwich = _gauss_newton(
+        voxels, all_voxels, T0, max_iterations, tol, condition_threshold
+    )
     preliminary = ScanSolution(T, cov, all_voxels, it, dropped, T, conv, covariance_sandwich=sandwich)
     if voxel_filter is None:
         return preliminary
     keep = _check_mask(voxel_filter(voxels, preliminary), len(voxels), f"solve_scan: voxel_filter {voxel_filter!r}")
-    T, cov, it, dropped, conv, sandwich = _gauss_newton(voxels, keep, preliminary.T, max_iterations, tol, condition_threshold)
+    T, cov, it, dropped, conv, sandwich = _gauss_newton(
+        voxels, keep, preliminary.T, max_iterations, tol, condition_threshold
+    )
     failure = None
     if not (keep & voxels.L.any(axis=1)).any():  # nothing was left to solve with: a failure, not a convergence
-        failure, conv = f"the voxel filter kept {int(keep.sum())} of {len(voxels)} voxels, none with a compact axis", False
+        failure, conv = (
+            f"the voxel filter kept {int(keep.sum())} of {len(voxels)} voxels, none with a compact axis",
+            False,
+        )
         cov, sandwich = np.full((6, 6), np.nan), np.full((6, 6), np.nan)
-    return ScanSolution(T, cov, keep.copy(), it, dropped, preliminary.T, conv, covariance_sandwich=sandwich, failure=failure)
+    return ScanSolution(
+        T, cov, keep.copy(), it, dropped, preliminary.T, conv, covariance_sandwich=sandwich, failure=failure
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -454,8 +468,10 @@ def keyframe_voxels(points_ref, voxelization, *, min_points: int | None = None) 
         raise ValueError(f"solve_scan_points: points_ref has shape {points.shape}, expected (P, 3)")
     voxel_of = np.asarray(voxelization.voxel_of)
     if voxel_of.shape != (len(points),):
-        raise ValueError(f"solve_scan_points: the voxelization was fitted to {len(voxel_of)} points, points_ref has "
-                         f"{len(points)}; pass grid.fit(points_ref)")
+        raise ValueError(
+            f"solve_scan_points: the voxelization was fitted to {len(voxel_of)} points, points_ref has "
+            f"{len(points)}; pass grid.fit(points_ref)"
+        )
     if min_points is None:
         min_points = int(voxelization.grid.min_points)
     if int(min_points) != min_points or min_points < 1:
@@ -466,8 +482,19 @@ def keyframe_voxels(points_ref, voxelization, *, min_points: int | None = None) 
     usable = s.count >= min_points
     eigvals, U = eigen_axes(np.where(usable[:, None, None], s.cov, np.nan))
     L = compact_mask(voxelization, np.where(usable[:, None], s.mean, np.nan), eigvals, U)
-    return KeyframeVoxels(voxelization, points, s.count, s.mean, s.cov, eigvals, U, L, usable, min_points,
-                          _range_scale(s.mean[usable & L.any(axis=1)]))
+    return KeyframeVoxels(
+        voxelization,
+        points,
+        s.count,
+        s.mean,
+        s.cov,
+        eigvals,
+        U,
+        L,
+        usable,
+        min_points,
+        _range_scale(s.mean[usable & L.any(axis=1)]),
+    )
 
 
 def _strided_sample(voxel_of: np.ndarray, voxels: np.ndarray, n: int) -> np.ndarray:
@@ -499,12 +526,24 @@ def _filter_batch(kf: KeyframeVoxels, idx, mean_new, cov_new, count_new, placed,
     p_new = placed[i_new] - mean_ref[:, None, :]
     vox = kf.voxelization
     return TaskBatch(
-        points_ref=p_ref.astype(np.float32), points_new=p_new.astype(np.float32),
-        U=kf.U[idx], eigvals=kf.eigvals[idx], L=kf.L[idx], mean_ref=mean_ref, mean_new=mean_new,
-        cov_ref=kf.cov[idx], cov_new=cov_new, bounds_lo=vox.bounds_lo[idx], bounds_hi=vox.bounds_hi[idx],
-        center=vox.centers[idx], d2d_full=mean_ref - mean_new, d2d_sampled=p_ref.mean(axis=1) - p_new.mean(axis=1),
-        count_ref=kf.count[idx].astype(np.int32), count_new=np.asarray(count_new, dtype=np.int32),
-        frame=np.full(len(idx), frame, dtype=np.int32), voxel=np.asarray(idx, dtype=np.int32),
+        points_ref=p_ref.astype(np.float32),
+        points_new=p_new.astype(np.float32),
+        U=kf.U[idx],
+        eigvals=kf.eigvals[idx],
+        L=kf.L[idx],
+        mean_ref=mean_ref,
+        mean_new=mean_new,
+        cov_ref=kf.cov[idx],
+        cov_new=cov_new,
+        bounds_lo=vox.bounds_lo[idx],
+        bounds_hi=vox.bounds_hi[idx],
+        center=vox.centers[idx],
+        d2d_full=mean_ref - mean_new,
+        d2d_sampled=p_ref.mean(axis=1) - p_new.mean(axis=1),
+        count_ref=kf.count[idx].astype(np.int32),
+        count_new=np.asarray(count_new, dtype=np.int32),
+        frame=np.full(len(idx), frame, dtype=np.int32),
+        voxel=np.asarray(idx, dtype=np.int32),
     )
 
 
@@ -616,8 +655,16 @@ class _Rebinner:
         placed = self._place(R, t)
         self.voxel = kf.voxelization.assign(placed)
         count, s1, s2 = _moments(self.points, self.voxel, self.anchor, V)
-        self.ref = {"R": R.copy(), "t": t.copy(), "voxel": self.voxel, "placed": placed, "margin": None,
-                    "count": count, "s1": s1, "s2": s2}
+        self.ref = {
+            "R": R.copy(),
+            "t": t.copy(),
+            "voxel": self.voxel,
+            "placed": placed,
+            "margin": None,
+            "count": count,
+            "s1": s1,
+            "s2": s2,
+        }
         self.full_rebins += 1
         return self._stats(count, s1, s2)
 
@@ -655,17 +702,31 @@ class _Rebinner:
         return self._place(R, t), self.voxel
 
 
-def _placed_voxels(kf: KeyframeVoxels, idx, s_new, R, t, placed=None, voxel_new=None, *, rng=None,
-                   points_per_voxel: int = 0, frame: int = 0) -> ScanVoxels:
+def _placed_voxels(
+    kf: KeyframeVoxels,
+    idx,
+    s_new,
+    R,
+    t,
+    placed=None,
+    voxel_new=None,
+    *,
+    rng=None,
+    points_per_voxel: int = 0,
+    frame: int = 0,
+) -> ScanVoxels:
     """ScanVoxels of keyframe voxels ``idx``, the new scan's statistics (new sensor frame) moved by (R, t) into the
     keyframe frame; with ``points_per_voxel`` > 0 also their TaskBatch (for filters)."""
     mean_new = s_new.mean[idx] @ R.T + t
     cov_new = R @ s_new.cov[idx] @ R.T
     batch = None
     if points_per_voxel > 0:
-        batch = _filter_batch(kf, idx, mean_new, cov_new, s_new.count[idx], placed, voxel_new, rng, points_per_voxel, frame)
-    return ScanVoxels(kf.mean[idx], kf.cov[idx], mean_new, cov_new, kf.U[idx], kf.L[idx],
-                      kf.count[idx], s_new.count[idx], batch=batch)
+        batch = _filter_batch(
+            kf, idx, mean_new, cov_new, s_new.count[idx], placed, voxel_new, rng, points_per_voxel, frame
+        )
+    return ScanVoxels(
+        kf.mean[idx], kf.cov[idx], mean_new, cov_new, kf.U[idx], kf.L[idx], kf.count[idx], s_new.count[idx], batch=batch
+    )
 
 
 def moving_voxels(voxels: ScanVoxels, T: np.ndarray, threshold_m: float = DEFAULT_MOVING_THRESHOLD_M) -> np.ndarray:
@@ -685,8 +746,17 @@ def _failed(kf: KeyframeVoxels, R, t, steps, why: str, **fields) -> ScanSolution
     T[:3, :3], T[:3, 3] = R, t
     nan = np.full((6, 6), np.nan)
     fields.setdefault("preliminary_T", T.copy())
-    return ScanSolution(T, nan, np.zeros(kf.n_voxels, dtype=bool), steps, np.eye(6), converged=False,
-                        covariance_sandwich=nan.copy(), failure=why, **fields)
+    return ScanSolution(
+        T,
+        nan,
+        np.zeros(kf.n_voxels, dtype=bool),
+        steps,
+        np.eye(6),
+        converged=False,
+        covariance_sandwich=nan.copy(),
+        failure=why,
+        **fields,
+    )
 
 
 def solve_scan_points(
@@ -763,15 +833,22 @@ def solve_scan_points(
     if max_iterations < 1:
         raise ValueError(f"solve_scan_points: max_iterations must be >= 1, got {max_iterations}")
     if robust_kernel is not None and robust_kernel not in ROBUST_KERNELS:
-        raise ValueError(f"solve_scan_points: robust_kernel must be None or one of {ROBUST_KERNELS}, got {robust_kernel!r}")
-    if robust_kernel is not None and not (isinstance(kernel_scale_m, (int, float)) and np.isfinite(kernel_scale_m)
-                                          and kernel_scale_m > 0):
-        raise ValueError(f"solve_scan_points: kernel_scale_m must be a positive length in m (no default: it must exceed "
-                         f"the initial error and stay below the outliers' residuals), got {kernel_scale_m!r}")
+        raise ValueError(
+            f"solve_scan_points: robust_kernel must be None or one of {ROBUST_KERNELS}, got {robust_kernel!r}"
+        )
+    if robust_kernel is not None and not (
+        isinstance(kernel_scale_m, (int, float)) and np.isfinite(kernel_scale_m) and kernel_scale_m > 0
+    ):
+        raise ValueError(
+            f"solve_scan_points: kernel_scale_m must be a positive length in m (no default: it must exceed "
+            f"the initial error and stay below the outliers' residuals), got {kernel_scale_m!r}"
+        )
     kernel = kernel_scale_m if robust_kernel is not None else None
     if voxel_filter is not None and not 0 <= filter_iteration < max_iterations:
-        raise ValueError(f"solve_scan_points: filter_iteration must be in [0, max_iterations={max_iterations}), "
-                         f"got {filter_iteration}")
+        raise ValueError(
+            f"solve_scan_points: filter_iteration must be in [0, max_iterations={max_iterations}), "
+            f"got {filter_iteration}"
+        )
     n_points = _default_points_per_voxel() if points_per_voxel is None else int(points_per_voxel)
     V = kf.n_voxels
     R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
@@ -786,11 +863,21 @@ def solve_scan_points(
             history = []
             idx = np.flatnonzero(active)
             placed, voxel_new = rebin.placement(R, t)
-            fv = _placed_voxels(kf, idx, s_new, R, t, placed, voxel_new, rng=rng, points_per_voxel=n_points, frame=frame)
+            fv = _placed_voxels(
+                kf, idx, s_new, R, t, placed, voxel_new, rng=rng, points_per_voxel=n_points, frame=frame
+            )
             pose = _pose(R, t)
             cov_now = step.A_pinv if step is not None else np.full((6, 6), np.nan)
-            prelim = ScanSolution(np.eye(4), cov_now, ~moving[idx], steps, np.eye(6) if step is None else step.dropped,
-                                  np.eye(4), converged, T_placement=pose)
+            prelim = ScanSolution(
+                np.eye(4),
+                cov_now,
+                ~moving[idx],
+                steps,
+                np.eye(6) if step is None else step.dropped,
+                np.eye(4),
+                converged,
+                T_placement=pose,
+            )
             keep = _check_mask(voxel_filter(fv, prelim), len(idx), f"solve_scan_points: voxel_filter {voxel_filter!r}")
             rejected[idx[~keep]] = True
             filter_at, preliminary_T, converged = steps, pose, False
@@ -806,9 +893,11 @@ def solve_scan_points(
                 active &= ~moving
         idx = np.flatnonzero(active & kf.L.any(axis=1))
         if len(idx) == 0:
-            why = (f"after {steps} steps no voxel with a compact axis has {kf.min_points} points in both scans"
-                   + (f"; the voxel filter rejected {int(rejected.sum())}" if rejected.any() else "")
-                   + (f"; {int(moving.sum())} moving" if moving.any() else ""))
+            why = (
+                f"after {steps} steps no voxel with a compact axis has {kf.min_points} points in both scans"
+                + (f"; the voxel filter rejected {int(rejected.sum())}" if rejected.any() else "")
+                + (f"; {int(moving.sum())} moving" if moving.any() else "")
+            )
             return _failed(kf, R, t, steps, why, moving=moving if remove_moving else None, **report)
         voxels = _placed_voxels(kf, idx, s_new, np.eye(3), np.zeros(3))  # new-sensor-frame statistics
         step = _gauss_newton_step(voxels, np.ones(len(idx), dtype=bool), R, t, kf.scale_m, condition_threshold, kernel)
@@ -826,9 +915,18 @@ def solve_scan_points(
         if converged and (voxel_filter is None or filter_at is not None):
             break
     report.setdefault("preliminary_T", _pose(R, t))
-    return ScanSolution(_pose(R, t), step.A_pinv, kept, steps, step.dropped, converged=converged,
-                        covariance_sandwich=_sandwich(step), moving=moving if remove_moving else None,
-                        weights=weights, **report)
+    return ScanSolution(
+        _pose(R, t),
+        step.A_pinv,
+        kept,
+        steps,
+        step.dropped,
+        converged=converged,
+        covariance_sandwich=_sandwich(step),
+        moving=moving if remove_moving else None,
+        weights=weights,
+        **report,
+    )
 
 
 def _distance(R: np.ndarray, t: np.ndarray, R_b: np.ndarray, t_b: np.ndarray, scale_m: float) -> float:
@@ -843,9 +941,18 @@ def _pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return T
 
 
-def scan_voxels_at(points_ref, points_new, voxelization, T, *, min_points: int | None = None,
-                   rng: np.random.Generator | None = None, points_per_voxel: int = 0, frame: int = 0,
-                   keyframe: KeyframeVoxels | None = None) -> tuple[ScanVoxels, np.ndarray]:
+def scan_voxels_at(
+    points_ref,
+    points_new,
+    voxelization,
+    T,
+    *,
+    min_points: int | None = None,
+    rng: np.random.Generator | None = None,
+    points_per_voxel: int = 0,
+    frame: int = 0,
+    keyframe: KeyframeVoxels | None = None,
+) -> tuple[ScanVoxels, np.ndarray]:
     """Fixed correspondences: the new scan placed by the pose ``T`` (4, 4) and cut into the keyframe's voxels once.
 
     What :func:`solve_scan` solves (the correspondences of the scene tasks): points_ref (P, 3) keyframe
@@ -861,8 +968,9 @@ def scan_voxels_at(points_ref, points_new, voxelization, T, *, min_points: int |
     s_new = rebin.at(T[:3, :3], T[:3, 3])
     idx = np.flatnonzero(kf.usable & (s_new.count >= kf.min_points))
     placed, voxel_new = rebin.placement(T[:3, :3], T[:3, 3])
-    return _placed_voxels(kf, idx, s_new, T[:3, :3], T[:3, 3], placed, voxel_new, rng=rng,
-                          points_per_voxel=points_per_voxel, frame=frame), idx
+    return _placed_voxels(
+        kf, idx, s_new, T[:3, :3], T[:3, 3], placed, voxel_new, rng=rng, points_per_voxel=points_per_voxel, frame=frame
+    ), idx
 
 
 def _correction_jacobian(T_correction: np.ndarray, T_init: np.ndarray) -> np.ndarray:
@@ -925,16 +1033,24 @@ def solution_nees(solution: ScanSolution, T_true, *, covariance: str = "icet", t
     if P is False:
         raise ValueError(f"solution_nees: covariance must be 'icet' or 'sandwich', got {covariance!r}")
     if P is None or not np.isfinite(P).all():
-        raise ValueError(f"solution_nees: the solution has no finite {covariance} covariance"
-                         + (f" ({solution.failure})" if solution.failure else ""))
+        raise ValueError(
+            f"solution_nees: the solution has no finite {covariance} covariance"
+            + (f" ({solution.failure})" if solution.failure else "")
+        )
     e = pose_errors(solution.T[None], np.asarray(T_true, dtype=np.float64)[None])
     k = 3 if translation_only else 6
     n, dof = nees(e[:, :k], P[None, :k, :k])
     return float(n[0]), int(dof[0])
 
 
-def register_scan_pair(pair, *, voxel_filter: VoxelFilter | None = None, rebin: bool = True,
-                       rng: np.random.Generator | None = None, **options) -> tuple[ScanSolution, PairErrors]:
+def register_scan_pair(
+    pair,
+    *,
+    voxel_filter: VoxelFilter | None = None,
+    rebin: bool = True,
+    rng: np.random.Generator | None = None,
+    **options,
+) -> tuple[ScanSolution, PairErrors]:
     """Solve one scan pair end to end and score it.
 
     pair: a :class:`voxbench.tasks.ScanPair` (or any object with ``points_ref`` (P, 3) keyframe frame,
@@ -949,8 +1065,9 @@ def register_scan_pair(pair, *, voxel_filter: VoxelFilter | None = None, rebin: 
     """
     T_init = np.asarray(pair.T_init, dtype=np.float64)
     if rebin:
-        sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_init,
-                                voxel_filter=voxel_filter, rng=rng, **options)
+        sol = solve_scan_points(
+            pair.points_ref, pair.points_new, pair.voxelization, T_init, voxel_filter=voxel_filter, rng=rng, **options
+        )
         return sol, pair_errors(sol.T, pair.T_key_new)
     cut = {k: options.pop(k) for k in ("min_points", "points_per_voxel", "frame") if k in options}
     if voxel_filter is not None:
@@ -962,7 +1079,11 @@ def register_scan_pair(pair, *, voxel_filter: VoxelFilter | None = None, rebin: 
     dropped = _correction_jacobian(c.T, T_init) @ c.dropped_directions
     dropped = dropped / np.maximum(np.linalg.norm(dropped, axis=0), 1e-300)
     sol = dataclasses.replace(
-        c, T=c.T @ T_init, kept=kept, preliminary_T=c.preliminary_T @ T_init, dropped_directions=dropped,
+        c,
+        T=c.T @ T_init,
+        kept=kept,
+        preliminary_T=c.preliminary_T @ T_init,
+        dropped_directions=dropped,
         covariance=_correction_to_pose(c.covariance, c.T, T_init),
         covariance_sandwich=_correction_to_pose(c.covariance_sandwich, c.T, T_init),
     )
@@ -1085,7 +1206,9 @@ def monitor_filter(estimator, threshold_m: float) -> VoxelFilter:
             raise ValueError(f"monitor_filter: {estimator!r} predicted no translation")
         translation = np.asarray(translation, dtype=np.float64)
         if translation.shape != (len(voxels), 3):
-            raise ValueError(f"monitor_filter: {estimator!r} predicted shape {translation.shape}, expected ({len(voxels)}, 3)")
+            raise ValueError(
+                f"monitor_filter: {estimator!r} predicted shape {translation.shape}, expected ({len(voxels)}, 3)"
+            )
         return monitor_statistic(translation, batch.d2d_full, batch.U, batch.L) <= threshold_m
 
     return dnn_filter
@@ -1108,7 +1231,9 @@ class FrameSolutions:
     solutions: tuple
 
 
-def register_frames(batch, *, voxel_filter: VoxelFilter | None = None, use_counts: bool = True, **solver_options) -> FrameSolutions:
+def register_frames(
+    batch, *, voxel_filter: VoxelFilter | None = None, use_counts: bool = True, **solver_options
+) -> FrameSolutions:
     """Solve every frame of a TaskBatch-like ``batch`` (its ``frame`` field groups the voxels).
 
     Frames come out in ascending id, to be compared with the frames table's ``T_correction``
@@ -1120,7 +1245,11 @@ def register_frames(batch, *, voxel_filter: VoxelFilter | None = None, use_count
     ids, starts = np.unique(frame[order], return_index=True)
     groups = np.split(order, starts[1:])
     sols = tuple(
-        solve_scan(ScanVoxels.from_batch(_take_batch(batch, g), use_counts=use_counts), voxel_filter=voxel_filter, **solver_options)
+        solve_scan(
+            ScanVoxels.from_batch(_take_batch(batch, g), use_counts=use_counts),
+            voxel_filter=voxel_filter,
+            **solver_options,
+        )
         for g in groups
     )
     return FrameSolutions(

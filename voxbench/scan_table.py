@@ -82,7 +82,7 @@ COLUMNS = {
     "translation_m": "norm of the translation error, m",
     "rotation_rad": "angle of R_est R_true^T, rad",
     "ms": "wall time of the pair on one thread, ms (D2D: the keyframe's grid.fit + the solve, filter included; "
-          "peers: preprocessing of both scans + the registration; odometry: the whole run / scans registered)",
+    "peers: preprocessing of both scans + the registration; odometry: the whole run / scans registered)",
     "n_voxels": "D2D: keyframe voxels used by the final step (NaN for peers)",
     "n_rejected": "D2D: voxels the filter rejected (NaN for peers)",
     "iterations": "Gauss-Newton steps (D2D) or the peer's iterations (NaN where it reports none)",
@@ -128,8 +128,10 @@ def oracle_filter(T_key_new, threshold_m: float = DEFAULT_BIAS_THRESHOLD_M) -> V
 
     def oracle(voxels: ScanVoxels, preliminary: ScanSolution) -> np.ndarray:
         if preliminary.T_placement is None:
-            raise ValueError("oracle_filter: the preliminary solution has no T_placement; the oracle runs inside "
-                             "solve_scan_points (re-binned voxels placed by the current pose)")
+            raise ValueError(
+                "oracle_filter: the preliminary solution has no T_placement; the oracle runs inside "
+                "solve_scan_points (re-binned voxels placed by the current pose)"
+            )
         C = T_true @ np.linalg.inv(preliminary.T_placement)
         t_true = voxels.mean_new @ C[:3, :3].T + C[:3, 3] - voxels.mean_new
         return ~bias_label(voxels.mean_ref - voxels.mean_new, t_true, voxels.U, voxels.L, threshold_m)
@@ -150,8 +152,9 @@ def _dnn_filter(dnn, monitor_threshold_m: float | None) -> VoxelFilter:
 FilterFactory = Callable[[object], "VoxelFilter | None"]
 
 
-def standard_filters(dnn=None, *, bias_threshold_m: float = DEFAULT_BIAS_THRESHOLD_M,
-                     monitor_threshold_m: float | None = None) -> dict[str, FilterFactory | None]:
+def standard_filters(
+    dnn=None, *, bias_threshold_m: float = DEFAULT_BIAS_THRESHOLD_M, monitor_threshold_m: float | None = None
+) -> dict[str, FilterFactory | None]:
     """The D2D rows of Table II: ``{name: factory(pair) -> voxel filter, or None for no rejection}``.
 
     ``D2D no rejection`` (None); ``D2D 2-sigma`` (:func:`~voxbench.registration.sigma2_filter`);
@@ -238,8 +241,10 @@ def check_pair(pair, stored: StoredSplit, *, min_points: int) -> None:
     for name in ("T_key_new", "T_init", "T_converged"):
         diff = float(np.abs(np.asarray(getattr(pair, name)) - poses[name]).max())
         if not diff <= POSE_ATOL:
-            raise RegenerationError(f"{where}: the regenerated pair's {name} differs from the frames table's by {diff:.3g} "
-                                    f"(tolerance {POSE_ATOL:g}); the dataset was made by another recipe or code: regenerate it")
+            raise RegenerationError(
+                f"{where}: the regenerated pair's {name} differs from the frames table's by {diff:.3g} "
+                f"(tolerance {POSE_ATOL:g}); the dataset was made by another recipe or code: regenerate it"
+            )
     vox = pair.voxelization
     V = vox.n_voxels
     s_ref = voxel_statistics(pair.points_ref, vox.voxel_of, V)
@@ -249,18 +254,28 @@ def check_pair(pair, stored: StoredSplit, *, min_points: int) -> None:
     rows = stored.rows_of.get(row, np.zeros(0, dtype=np.int64))
     t = {k: v[rows] for k, v in stored.tasks.items()}
     if not np.array_equal(np.sort(t["voxel"]), keep):
-        raise RegenerationError(f"{where}: the regenerated pair keeps {len(keep)} voxels, the dataset {len(rows)} "
-                                f"(or other ones); the scans differ: regenerate the dataset")
+        raise RegenerationError(
+            f"{where}: the regenerated pair keeps {len(keep)} voxels, the dataset {len(rows)} "
+            f"(or other ones); the scans differ: regenerate the dataset"
+        )
     at = np.searchsorted(keep, t["voxel"])
-    for name, ours, theirs in (("count_ref", s_ref.count[keep][at], t["count_ref"]),
-                               ("count_new", s_new.count[keep][at], t["count_new"])):
+    for name, ours, theirs in (
+        ("count_ref", s_ref.count[keep][at], t["count_ref"]),
+        ("count_new", s_new.count[keep][at], t["count_new"]),
+    ):
         if not np.array_equal(ours, theirs):
-            raise RegenerationError(f"{where}: the regenerated pair's {name} differs in {int((ours != theirs).sum())} voxels")
-    for name, ours, theirs in (("mean_ref", s_ref.mean[keep][at], t["mean_ref"]),
-                               ("mean_new", s_new.mean[keep][at], t["mean_new"])):
+            raise RegenerationError(
+                f"{where}: the regenerated pair's {name} differs in {int((ours != theirs).sum())} voxels"
+            )
+    for name, ours, theirs in (
+        ("mean_ref", s_ref.mean[keep][at], t["mean_ref"]),
+        ("mean_new", s_new.mean[keep][at], t["mean_new"]),
+    ):
         diff = float(np.abs(ours - theirs).max(initial=0.0))
         if not diff <= MEAN_ATOL_M:
-            raise RegenerationError(f"{where}: the regenerated pair's {name} differs by {diff:.3g} m (tolerance {MEAN_ATOL_M:g})")
+            raise RegenerationError(
+                f"{where}: the regenerated pair's {name} differs by {diff:.3g} m (tolerance {MEAN_ATOL_M:g})"
+            )
 
 
 # --------------------------------------------------------------------------------------
@@ -287,8 +302,13 @@ def one_thread():
 
 def _error_fields(T, T_true) -> dict:
     e = pair_errors(T, T_true)
-    return {"forward_m": e.forward_m, "lateral_m": e.lateral_m, "vertical_m": e.vertical_m,
-            "translation_m": e.translation_m, "rotation_rad": e.rotation_rad}
+    return {
+        "forward_m": e.forward_m,
+        "lateral_m": e.lateral_m,
+        "vertical_m": e.vertical_m,
+        "translation_m": e.translation_m,
+        "rotation_rad": e.rotation_rad,
+    }
 
 
 def _nees_fields(sol: ScanSolution, T_true) -> dict:
@@ -316,15 +336,29 @@ def _d2d_rows(pair, filters: Mapping, fit_ms: float, seed: int, solver_options: 
         factory, row_options = spec if isinstance(spec, tuple) else (spec, {})
         voxel_filter = None if factory is None else factory(pair)
         start = time.perf_counter()
-        sol, _ = register_scan_pair(pair, voxel_filter=voxel_filter, rng=_frame_rng(seed, pair.frame_index),
-                                    frame=int(pair.frame_index), **{**solver_options, **row_options})
+        sol, _ = register_scan_pair(
+            pair,
+            voxel_filter=voxel_filter,
+            rng=_frame_rng(seed, pair.frame_index),
+            frame=int(pair.frame_index),
+            **{**solver_options, **row_options},
+        )
         ms = fit_ms + 1e3 * (time.perf_counter() - start)
-        rows.append({"method": name, "kind": "d2d", **_error_fields(sol.T, pair.T_key_new), "ms": ms,
-                     "n_voxels": int(sol.kept.sum()),
-                     "n_rejected": int(sol.rejected.sum()) if sol.rejected is not None else 0,
-                     "iterations": sol.iterations, "converged": bool(sol.converged),
-                     "failure": sol.failure is not None, "failure_reason": sol.failure or "",
-                     **_nees_fields(sol, pair.T_key_new)})
+        rows.append(
+            {
+                "method": name,
+                "kind": "d2d",
+                **_error_fields(sol.T, pair.T_key_new),
+                "ms": ms,
+                "n_voxels": int(sol.kept.sum()),
+                "n_rejected": int(sol.rejected.sum()) if sol.rejected is not None else 0,
+                "iterations": sol.iterations,
+                "converged": bool(sol.converged),
+                "failure": sol.failure is not None,
+                "failure_reason": sol.failure or "",
+                **_nees_fields(sol, pair.T_key_new),
+            }
+        )
     return rows
 
 
@@ -332,10 +366,18 @@ def _peer_rows(pair, methods: Iterable[str], settings) -> list[dict]:
     rows = []
     for method in methods:
         res = peer_methods.register_pair(method, pair.points_ref, pair.points_new, pair.T_init, settings)
-        rows.append({"method": method, "kind": "peer", **_error_fields(res.T, pair.T_key_new), "ms": res.ms,
-                     "iterations": np.nan if res.iterations is None else res.iterations,
-                     "converged": np.nan if res.converged is None else bool(res.converged),
-                     "failure": False, "failure_reason": ""})
+        rows.append(
+            {
+                "method": method,
+                "kind": "peer",
+                **_error_fields(res.T, pair.T_key_new),
+                "ms": res.ms,
+                "iterations": np.nan if res.iterations is None else res.iterations,
+                "converged": np.nan if res.converged is None else bool(res.converged),
+                "failure": False,
+                "failure_reason": "",
+            }
+        )
     return rows
 
 
@@ -360,22 +402,41 @@ def _odometry_rows(recipe, split: str, method: str, pairs: list[dict], scans: di
             if (sequence, k) not in scans:
                 scan = sequence_scan(recipe, split, sequence, k)
                 _, trajectory = scene_and_trajectory(recipe, split, sequence)
-                scans[(sequence, k)] = (compensated_points(scan, trajectory, sc.compensation, interval),
-                                        scan.time_s if sc.compensation == "none" else None, scan.pose)
+                scans[(sequence, k)] = (
+                    compensated_points(scan, trajectory, sc.compensation, interval),
+                    scan.time_s if sc.compensation == "none" else None,
+                    scan.pose,
+                )
             p, t, pose = scans[(sequence, k)]
             points.append(p)
             times.append(t)
             poses.append(pose)
         first_motion = np.linalg.inv(poses[0]) @ poses[1] @ mine[0]["T_perturbation"]
         start = time.perf_counter()
-        odo = peer_methods.odometry(ODOMETRY_METHODS[method], points, settings, times=times if sc.compensation == "none" else None,
-                                    initial_motion=first_motion)
+        odo = peer_methods.odometry(
+            ODOMETRY_METHODS[method],
+            points,
+            settings,
+            times=times if sc.compensation == "none" else None,
+            initial_motion=first_motion,
+        )
         ms = 1e3 * (time.perf_counter() - start) / max(len(points) - 1, 1)
         for p in mine:
             a, b = p["keyframe_scan"] - k0, p["keyframe_scan"] + stride - k0
             T = np.linalg.inv(odo[a]) @ odo[b]
-            rows.append({**p["info"], "method": method, "kind": "odometry", **_error_fields(T, p["T_key_new"]), "ms": ms,
-                         "iterations": np.nan, "converged": np.nan, "failure": False, "failure_reason": ""})
+            rows.append(
+                {
+                    **p["info"],
+                    "method": method,
+                    "kind": "odometry",
+                    **_error_fields(T, p["T_key_new"]),
+                    "ms": ms,
+                    "iterations": np.nan,
+                    "converged": np.nan,
+                    "failure": False,
+                    "failure_reason": "",
+                }
+            )
     return rows
 
 
@@ -385,10 +446,21 @@ def _resolve_recipe(recipe):
     return recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
 
 
-def run_scan_table(recipe, split: str = "test", *, filters: Mapping[str, FilterFactory | None],
-                   peers: Iterable[str] = PEERS, frames: Iterable[int] | None = None, progress: bool = True,
-                   max_frames: int | None = None, dataset=None, check_regeneration: bool = True,
-                   settings=None, seed: int = BOOTSTRAP_SEED, solver_options: Mapping | None = None) -> pd.DataFrame:
+def run_scan_table(
+    recipe,
+    split: str = "test",
+    *,
+    filters: Mapping[str, FilterFactory | None],
+    peers: Iterable[str] = PEERS,
+    frames: Iterable[int] | None = None,
+    progress: bool = True,
+    max_frames: int | None = None,
+    dataset=None,
+    check_regeneration: bool = True,
+    settings=None,
+    seed: int = BOOTSTRAP_SEED,
+    solver_options: Mapping | None = None,
+) -> pd.DataFrame:
     """Table II on the scan pairs of one scene recipe's split: one row per (frame, method).
 
     recipe: a :class:`~voxbench.recipes.Recipe` or the path of one (scene family).
@@ -414,7 +486,9 @@ def run_scan_table(recipe, split: str = "test", *, filters: Mapping[str, FilterF
 
     recipe = _resolve_recipe(recipe)
     if recipe.dataset.family != "scene":
-        raise ValueError(f"{recipe.path}: run_scan_table needs a scene-family recipe, got family {recipe.dataset.family!r}")
+        raise ValueError(
+            f"{recipe.path}: run_scan_table needs a scene-family recipe, got family {recipe.dataset.family!r}"
+        )
     peers = tuple(peers)
     unknown = [m for m in peers if m not in PEERS]
     if unknown:
@@ -438,8 +512,10 @@ def run_scan_table(recipe, split: str = "test", *, filters: Mapping[str, FilterF
 
             dataset = default_output(recipe)
             if not Path(dataset).exists():
-                raise FileNotFoundError(f"{dataset}: no dataset of {recipe.path} to check the regenerated pairs against; "
-                                        f"voxbench generate {recipe.path} (or check_regeneration=False)")
+                raise FileNotFoundError(
+                    f"{dataset}: no dataset of {recipe.path} to check the regenerated pairs against; "
+                    f"voxbench generate {recipe.path} (or check_regeneration=False)"
+                )
         stored = StoredSplit.load(dataset, split)
     solver_options = dict(solver_options or {})
     rows, done, scans = [], [], {}
@@ -449,9 +525,15 @@ def run_scan_table(recipe, split: str = "test", *, filters: Mapping[str, FilterF
             pair = scan_pair(recipe, split, frame)
             if stored is not None:
                 check_pair(pair, stored, min_points=recipe.grid.min_points)
-            info = {"dataset": recipe.dataset.name, "compensation": recipe.scene.compensation, "split": split,
-                    "frame": frame, "sequence": pair.sequence, "speed_mps": pair.speed_mps,
-                    "regeneration_checked": stored is not None}
+            info = {
+                "dataset": recipe.dataset.name,
+                "compensation": recipe.scene.compensation,
+                "split": split,
+                "frame": frame,
+                "sequence": pair.sequence,
+                "speed_mps": pair.speed_mps,
+                "regeneration_checked": stored is not None,
+            }
             start = time.perf_counter()
             pair.grid.fit(pair.points_ref)  # the keyframe's voxelisation, counted in every D2D row's time
             fit_ms = 1e3 * (time.perf_counter() - start)
@@ -459,14 +541,26 @@ def run_scan_table(recipe, split: str = "test", *, filters: Mapping[str, FilterF
             rows += [{**info, **r} for r in frame_rows]
             if odometry_peers:  # keep the scans for the odometry (with their times when KISS-ICP deskews)
                 raw = recipe.scene.compensation == "none"
-                for k, points, scan in ((pair.keyframe_scan, pair.points_ref, pair.key_scan),
-                                        (pair.keyframe_scan + recipe.scene.frame_stride, pair.points_new, pair.new_scan)):
+                for k, points, scan in (
+                    (pair.keyframe_scan, pair.points_ref, pair.key_scan),
+                    (pair.keyframe_scan + recipe.scene.frame_stride, pair.points_new, pair.new_scan),
+                ):
                     scans[(pair.sequence, k)] = (points, scan.time_s if raw else None, scan.pose)
-                done.append({"sequence": pair.sequence, "keyframe_scan": pair.keyframe_scan, "info": info,
-                             "T_key_new": pair.T_key_new, "T_perturbation": pair.T_perturbation})
+                done.append(
+                    {
+                        "sequence": pair.sequence,
+                        "keyframe_scan": pair.keyframe_scan,
+                        "info": info,
+                        "T_key_new": pair.T_key_new,
+                        "T_perturbation": pair.T_perturbation,
+                    }
+                )
             if progress:
-                print(f"{recipe.dataset.name} {split} frame {frame}: forward error (cm) "
-                      + ", ".join(f"{r['method']} {100 * r['forward_m']:+.2f}" for r in frame_rows), flush=True)
+                print(
+                    f"{recipe.dataset.name} {split} frame {frame}: forward error (cm) "
+                    + ", ".join(f"{r['method']} {100 * r['forward_m']:+.2f}" for r in frame_rows),
+                    flush=True,
+                )
             del pair
             if done and (i + 1 == len(chosen) or sequence_of[chosen[i + 1]] != sequence_of[frame]):
                 for method in odometry_peers:  # the sequence's last frame: its odometry, then its scans go
@@ -477,8 +571,15 @@ def run_scan_table(recipe, split: str = "test", *, filters: Mapping[str, FilterF
     return df
 
 
-def scene_kiss_pipeline_rows(recipe, split: str = "test", *, max_frames: int | None = None, dataset=None,
-                             settings=None, dataloader: str = "generic") -> pd.DataFrame:
+def scene_kiss_pipeline_rows(
+    recipe,
+    split: str = "test",
+    *,
+    max_frames: int | None = None,
+    dataset=None,
+    settings=None,
+    dataloader: str = "generic",
+) -> pd.DataFrame:
     """The :data:`voxbench.peers.KISS_PIPELINE_ROW` rows of a scene recipe's split: its first ``max_frames`` pairs
     exported in the KITTI layout (:func:`voxbench.kitti.export_kitti`, into a temporary folder; from ``dataset``,
     a path or id, when given, so its scans are checked against it) and KISS-ICP's own pipeline run on each
@@ -494,20 +595,32 @@ def scene_kiss_pipeline_rows(recipe, split: str = "test", *, max_frames: int | N
     peer_methods._import("kiss-icp")
     rows = []
     with tempfile.TemporaryDirectory(prefix="voxbench-kitti-") as tmp:
-        summary = export_kitti(dataset if dataset is not None else recipe, Path(tmp) / "export", split=split,
-                               max_frames=max_frames)
+        summary = export_kitti(
+            dataset if dataset is not None else recipe, Path(tmp) / "export", split=split, max_frames=max_frames
+        )
         for seq, info in summary.sequences.items():
-            for r in peer_methods.kiss_pipeline_rows(summary.path, seq, settings, stride=recipe.scene.frame_stride,
-                                                     dataloader=dataloader):
-                rows.append({**r, "dataset": recipe.dataset.name, "sequence": info["voxbench_sequence"],
-                             "speed_mps": np.nan})
+            for r in peer_methods.kiss_pipeline_rows(
+                summary.path, seq, settings, stride=recipe.scene.frame_stride, dataloader=dataloader
+            ):
+                rows.append(
+                    {**r, "dataset": recipe.dataset.name, "sequence": info["voxbench_sequence"], "speed_mps": np.nan}
+                )
     return pd.DataFrame(rows).reindex(columns=list(COLUMNS))
 
 
-def run_kitti_scan_table(recipe, split: str = "test", *, filters: Mapping[str, FilterFactory | None],
-                         peers: Iterable[str] = peer_methods.METHODS, kiss_pipeline: bool = True,
-                         max_frames: int | None = None, progress: bool = True, settings=None,
-                         seed: int = BOOTSTRAP_SEED, dataloader: str = "generic") -> pd.DataFrame:
+def run_kitti_scan_table(
+    recipe,
+    split: str = "test",
+    *,
+    filters: Mapping[str, FilterFactory | None],
+    peers: Iterable[str] = peer_methods.METHODS,
+    kiss_pipeline: bool = True,
+    max_frames: int | None = None,
+    progress: bool = True,
+    settings=None,
+    seed: int = BOOTSTRAP_SEED,
+    dataloader: str = "generic",
+) -> pd.DataFrame:
     """Table II on the scan pairs of a ``kitti``-family recipe's split (real scans, or an export): one row per (frame, method).
 
     The pairs are :func:`voxbench.tasks.kitti_pair` (the folder's scans and ground-truth poses, the
@@ -524,37 +637,66 @@ def run_kitti_scan_table(recipe, split: str = "test", *, filters: Mapping[str, F
 
     recipe = _resolve_recipe(recipe)
     if recipe.dataset.family != "kitti":
-        raise ValueError(f"{recipe.path}: run_kitti_scan_table needs a kitti-family recipe, got {recipe.dataset.family!r}")
+        raise ValueError(
+            f"{recipe.path}: run_kitti_scan_table needs a kitti-family recipe, got {recipe.dataset.family!r}"
+        )
     wanted = {m: peer_methods.missing_message(m) for m in (*peers, *(["kiss-icp"] if kiss_pipeline else []))}
-    missing = {(peer_methods.KISS_PIPELINE_ROW if m == "kiss-icp" and m not in peers else m): msg
-               for m, msg in wanted.items() if msg is not None}
+    missing = {
+        (peer_methods.KISS_PIPELINE_ROW if m == "kiss-icp" and m not in peers else m): msg
+        for m, msg in wanted.items()
+        if msg is not None
+    }
     pair_peers = [m for m in peers if m not in missing]
     chosen = list(range(getattr(recipe.splits, split)))[:max_frames]
     src, rows = recipe.source, []
     with one_thread():
         for frame in chosen:
             pair = kitti_pair(recipe, split, frame)
-            info = {"dataset": recipe.dataset.name, "compensation": "as recorded", "split": split, "frame": frame,
-                    "sequence": pair.sequence, "speed_mps": pair.speed_mps, "regeneration_checked": False}
+            info = {
+                "dataset": recipe.dataset.name,
+                "compensation": "as recorded",
+                "split": split,
+                "frame": frame,
+                "sequence": pair.sequence,
+                "speed_mps": pair.speed_mps,
+                "regeneration_checked": False,
+            }
             start = time.perf_counter()
             pair.grid.fit(pair.points_ref)  # the keyframe's voxelisation, counted in every D2D row's time
             fit_ms = 1e3 * (time.perf_counter() - start)
             frame_rows = _d2d_rows(pair, filters, fit_ms, seed, {}) + _peer_rows(pair, pair_peers, settings)
             rows += [{**info, **r} for r in frame_rows]
             if progress:
-                print(f"{recipe.dataset.name} {split} frame {frame}: forward error (cm) "
-                      + ", ".join(f"{r['method']} {100 * r['forward_m']:+.2f}" for r in frame_rows), flush=True)
+                print(
+                    f"{recipe.dataset.name} {split} frame {frame}: forward error (cm) "
+                    + ", ".join(f"{r['method']} {100 * r['forward_m']:+.2f}" for r in frame_rows),
+                    flush=True,
+                )
         if kiss_pipeline and peer_methods.KISS_PIPELINE_ROW not in missing:
             sequences = kitti_sequences(recipe, split)
             for which in sorted({f // src.frames_per_sequence for f in chosen}):
                 mine = [f for f in chosen if f // src.frames_per_sequence == which]
                 last = mine[-1] % src.frames_per_sequence + src.frame_stride
-                odo = peer_methods.kiss_pipeline_rows(kitti_root(recipe), sequences[which], settings, stride=src.frame_stride,
-                                                      dataloader=dataloader, n_scans=last + 1)
+                odo = peer_methods.kiss_pipeline_rows(
+                    kitti_root(recipe),
+                    sequences[which],
+                    settings,
+                    stride=src.frame_stride,
+                    dataloader=dataloader,
+                    n_scans=last + 1,
+                )
                 for f in mine:
                     r = odo[f % src.frames_per_sequence]
-                    rows.append({**r, "dataset": recipe.dataset.name, "compensation": "as recorded", "split": split,
-                                 "frame": f, "regeneration_checked": False})
+                    rows.append(
+                        {
+                            **r,
+                            "dataset": recipe.dataset.name,
+                            "compensation": "as recorded",
+                            "split": split,
+                            "frame": f,
+                            "regeneration_checked": False,
+                        }
+                    )
     df = pd.DataFrame(rows).reindex(columns=list(COLUMNS))
     df.attrs["missing_peers"] = missing
     return df
@@ -580,8 +722,13 @@ def missing_peers(df: pd.DataFrame) -> dict[str, str]:
     return dict(df.attrs.get("missing_peers", {}))
 
 
-def summarize(df: pd.DataFrame, *, seed: int = BOOTSTRAP_SEED, n_resamples: int = ev.DEFAULT_BOOTSTRAP_RESAMPLES,
-              confidence: float = 0.95) -> pd.DataFrame:
+def summarize(
+    df: pd.DataFrame,
+    *,
+    seed: int = BOOTSTRAP_SEED,
+    n_resamples: int = ev.DEFAULT_BOOTSTRAP_RESAMPLES,
+    confidence: float = 0.95,
+) -> pd.DataFrame:
     """Per (dataset, method) of a :func:`run_scan_table` frame: the Table II figures with bootstrap intervals.
 
     Columns: ``dataset``, ``compensation``, ``method``, ``kind``, ``frames``, ``failures``;
@@ -599,16 +746,27 @@ def summarize(df: pd.DataFrame, *, seed: int = BOOTSTRAP_SEED, n_resamples: int 
     keys = list(dict.fromkeys(zip(df["dataset"], df["method"]))) if len(df) else []
     for dataset, method in keys:
         g = df[(df["dataset"] == dataset) & (df["method"] == method)]
-        row = {"dataset": dataset, "compensation": g["compensation"].iloc[0], "method": method, "kind": g["kind"].iloc[0],
-               "frames": len(g), "failures": int(g["failure"].astype(bool).sum())}
+        row = {
+            "dataset": dataset,
+            "compensation": g["compensation"].iloc[0],
+            "method": method,
+            "kind": g["kind"].iloc[0],
+            "frames": len(g),
+            "failures": int(g["failure"].astype(bool).sum()),
+        }
         for name, statistic, cols in SUMMARY_STATISTICS:
             v = g[cols].to_numpy(dtype=np.float64)
             v = v[np.isfinite(v).all(axis=1)]
             if len(v) == 0:
                 row.update({name: np.nan, f"{name}_low": np.nan, f"{name}_high": np.nan})
                 continue
-            b = ev.bootstrap_frames(v if len(cols) > 1 else v[:, 0], statistic, np.random.default_rng(seed),
-                                    n_resamples=n_resamples, confidence=confidence)
+            b = ev.bootstrap_frames(
+                v if len(cols) > 1 else v[:, 0],
+                statistic,
+                np.random.default_rng(seed),
+                n_resamples=n_resamples,
+                confidence=confidence,
+            )
             row.update({name: b["value"], f"{name}_low": b["low"], f"{name}_high": b["high"]})
         nees = g["nees_sandwich"].to_numpy(dtype=np.float64)
         row["nees_frames"] = int(np.isfinite(nees).sum())
@@ -620,8 +778,15 @@ def summarize(df: pd.DataFrame, *, seed: int = BOOTSTRAP_SEED, n_resamples: int 
     datasets = list(dict.fromkeys(df["dataset"])) if len(df) else [""]
     for method, message in missing_peers(df).items():
         for dataset in datasets:
-            out.append({"dataset": dataset, "method": method,
-                        "kind": "odometry" if method in ODOMETRY_METHODS else "peer", "frames": 0, "note": message})
+            out.append(
+                {
+                    "dataset": dataset,
+                    "method": method,
+                    "kind": "odometry" if method in ODOMETRY_METHODS else "peer",
+                    "frames": 0,
+                    "note": message,
+                }
+            )
     columns = ["dataset", "compensation", "method", "kind", "frames", "failures"]
     columns += [f"{n}{s}" for n, _, _ in SUMMARY_STATISTICS for s in ("", "_low", "_high")]
     columns += ["nees_frames", "mean_dof", "mean_voxels", "mean_rejected", "note"]
@@ -643,10 +808,22 @@ def plot_summary(summary: pd.DataFrame, path) -> Path:
     for i, method in enumerate(methods):
         m = s[s["method"] == method].set_index("dataset").reindex(datasets)
         value = 100 * m["rms_forward_m"].to_numpy(dtype=float)
-        err = np.abs(np.vstack([value - 100 * m["rms_forward_m_low"].to_numpy(dtype=float),
-                                100 * m["rms_forward_m_high"].to_numpy(dtype=float) - value]))
-        ax.bar(np.arange(len(datasets)) + (i - (len(methods) - 1) / 2) * width, value, width, yerr=err, capsize=2,
-               label=method)
+        err = np.abs(
+            np.vstack(
+                [
+                    value - 100 * m["rms_forward_m_low"].to_numpy(dtype=float),
+                    100 * m["rms_forward_m_high"].to_numpy(dtype=float) - value,
+                ]
+            )
+        )
+        ax.bar(
+            np.arange(len(datasets)) + (i - (len(methods) - 1) / 2) * width,
+            value,
+            width,
+            yerr=err,
+            capsize=2,
+            label=method,
+        )
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(datasets)), datasets)
     ax.set(ylabel="RMS forward error (cm)", title="Scan registration (Table II analog), 95% interval over frames")

@@ -26,7 +26,12 @@ import pandas as pd
 from voxbench import evaluation as ev
 
 #: The methods of a sweep (short names) and the scan table's D2D rows they are.
-METHOD_ROWS = {"none": "D2D no rejection", "2sigma": "D2D 2-sigma", "2sigma+dnn": "D2D 2-sigma + DNN", "oracle": "D2D oracle"}
+METHOD_ROWS = {
+    "none": "D2D no rejection",
+    "2sigma": "D2D 2-sigma",
+    "2sigma+dnn": "D2D 2-sigma + DNN",
+    "oracle": "D2D oracle",
+}
 DEFAULT_METHODS = tuple(METHOD_ROWS)
 BOOTSTRAP_SEED = 0
 ROOT = Path(__file__).resolve().parents[1]  # the checkout (generators/, baselines/, leaderboard/)
@@ -51,13 +56,19 @@ class SweepSpec:
 
 
 SWEEPS = {
-    "speed": SweepSpec("speed", ("forest-speed-05", "forest-speed-10", "forest-speed-20", "forest-speed-30"),
-                       "sensor speed (m/s)",
-                       what="the forest driven at a constant 5, 10, 20 and 30 m/s (`ego` compensation, one terrain)"),
-    "foliage": SweepSpec("foliage", ("forest-foliage-15cm", "forest-foliage-30cm", "forest-foliage-45cm", "forest-foliage-60cm"),
-                         "crown leaf size (m); leaf area per tree grows as its square",
-                         what="the forest's crown leaves 15, 30 (the default), 45 and 60 cm long at 20 m/s: the same trees and "
-                              "leaf positions, leaf area per tree 0.25x to 4x the default's"),
+    "speed": SweepSpec(
+        "speed",
+        ("forest-speed-05", "forest-speed-10", "forest-speed-20", "forest-speed-30"),
+        "sensor speed (m/s)",
+        what="the forest driven at a constant 5, 10, 20 and 30 m/s (`ego` compensation, one terrain)",
+    ),
+    "foliage": SweepSpec(
+        "foliage",
+        ("forest-foliage-15cm", "forest-foliage-30cm", "forest-foliage-45cm", "forest-foliage-60cm"),
+        "crown leaf size (m); leaf area per tree grows as its square",
+        what="the forest's crown leaves 15, 30 (the default), 45 and 60 cm long at 20 m/s: the same trees and "
+        "leaf positions, leaf area per tree 0.25x to 4x the default's",
+    ),
 }
 
 
@@ -115,8 +126,9 @@ def _ratio(a: pd.DataFrame, b: pd.DataFrame, rng_seed: int) -> tuple[float, floa
     m = m[np.isfinite(m["forward_m_a"]) & np.isfinite(m["forward_m_b"])]
     if len(m) < 2 or not np.any(m["forward_m_b"].to_numpy() != 0):
         return np.nan, np.nan, np.nan
-    r = ev.bootstrap_rms_ratio(m["forward_m_a"].to_numpy(), m["forward_m_b"].to_numpy(), m["frame"].to_numpy(),
-                               np.random.default_rng(rng_seed))
+    r = ev.bootstrap_rms_ratio(
+        m["forward_m_a"].to_numpy(), m["forward_m_b"].to_numpy(), m["frame"].to_numpy(), np.random.default_rng(rng_seed)
+    )
     return r["ratio"], r["low"], r["high"]
 
 
@@ -162,8 +174,11 @@ def run_sweep(
     methods = tuple(methods)
     unknown = [m for m in methods if m not in METHOD_ROWS]
     if unknown or not methods:
-        raise ValueError(f"run_sweep: unknown method {unknown[0]!r}; known: {', '.join(METHOD_ROWS)}" if unknown
-                         else "run_sweep: give at least one method")
+        raise ValueError(
+            f"run_sweep: unknown method {unknown[0]!r}; known: {', '.join(METHOD_ROWS)}"
+            if unknown
+            else "run_sweep: give at least one method"
+        )
     if datasets is not None and len(datasets) != len(rs):
         raise ValueError(f"run_sweep: {len(datasets)} datasets for {len(rs)} recipes")
     notes = []
@@ -172,11 +187,23 @@ def run_sweep(
         notes.append("no DNN estimator given: the 2sigma+dnn row is left out")
     summaries, frames = [], []
     for i, (recipe, value) in enumerate(zip(rs, values)):
-        everything = standard_filters(estimator if "2sigma+dnn" in methods else None,
-                                      bias_threshold_m=recipe.dataset.bias_threshold_m, monitor_threshold_m=monitor_threshold_m)
+        everything = standard_filters(
+            estimator if "2sigma+dnn" in methods else None,
+            bias_threshold_m=recipe.dataset.bias_threshold_m,
+            monitor_threshold_m=monitor_threshold_m,
+        )
         filters = {METHOD_ROWS[m]: everything[METHOD_ROWS[m]] for m in methods}
-        df = run_scan_table(recipe, split, filters=filters, peers=(), max_frames=max_frames, progress=progress,
-                            dataset=None if datasets is None else datasets[i], check_regeneration=check_regeneration, seed=seed)
+        df = run_scan_table(
+            recipe,
+            split,
+            filters=filters,
+            peers=(),
+            max_frames=max_frames,
+            progress=progress,
+            dataset=None if datasets is None else datasets[i],
+            check_regeneration=check_regeneration,
+            seed=seed,
+        )
         short = {v: k for k, v in METHOD_ROWS.items()}
         df["method"] = df["method"].map(short)
         df.insert(0, "value", value)
@@ -186,11 +213,19 @@ def run_sweep(
         for m in methods:
             g = df[df["method"] == m]
             seen = (g["n_voxels"] + g["n_rejected"]).sum()
-            row = {"parameter": parameter, "value": value, "dataset": recipe.dataset.name, "method": m,
-                   "frames": int(s.loc[m, "frames"]), "failures": int(s.loc[m, "failures"]),
-                   "rms_forward_m": s.loc[m, "rms_forward_m"], "rms_forward_m_low": s.loc[m, "rms_forward_m_low"],
-                   "rms_forward_m_high": s.loc[m, "rms_forward_m_high"], "rms_translation_m": s.loc[m, "rms_translation_m"],
-                   "rejected_share": float(g["n_rejected"].sum() / seen) if seen > 0 else np.nan}
+            row = {
+                "parameter": parameter,
+                "value": value,
+                "dataset": recipe.dataset.name,
+                "method": m,
+                "frames": int(s.loc[m, "frames"]),
+                "failures": int(s.loc[m, "failures"]),
+                "rms_forward_m": s.loc[m, "rms_forward_m"],
+                "rms_forward_m_low": s.loc[m, "rms_forward_m_low"],
+                "rms_forward_m_high": s.loc[m, "rms_forward_m_high"],
+                "rms_translation_m": s.loc[m, "rms_translation_m"],
+                "rejected_share": float(g["n_rejected"].sum() / seen) if seen > 0 else np.nan,
+            }
             for ref in ("none", "2sigma"):
                 if ref in methods and ref != m:
                     r = _ratio(g[["frame", "forward_m"]], df[df["method"] == ref][["frame", "forward_m"]], seed)
@@ -199,7 +234,9 @@ def run_sweep(
                 row.update({f"ratio_to_{ref}": r[0], f"ratio_to_{ref}_low": r[1], f"ratio_to_{ref}_high": r[2]})
             summaries.append(row)
     out = pd.DataFrame(summaries)
-    out.attrs["frames"] = pd.concat(frames, ignore_index=True).to_dict("records")  # records: attrs are copied and compared
+    out.attrs["frames"] = pd.concat(frames, ignore_index=True).to_dict(
+        "records"
+    )  # records: attrs are copied and compared
     out.attrs["notes"] = notes
     return out
 
@@ -222,13 +259,22 @@ def plot_sweep(df: pd.DataFrame, path, x_label: str) -> Path:
     for i, method in enumerate(methods):
         g = df[df["method"] == method].sort_values("value")
         y = 100 * g["rms_forward_m"].to_numpy(dtype=float)
-        err = np.abs(np.vstack([y - 100 * g["rms_forward_m_low"].to_numpy(dtype=float),
-                                100 * g["rms_forward_m_high"].to_numpy(dtype=float) - y]))
+        err = np.abs(
+            np.vstack(
+                [
+                    y - 100 * g["rms_forward_m_low"].to_numpy(dtype=float),
+                    100 * g["rms_forward_m_high"].to_numpy(dtype=float) - y,
+                ]
+            )
+        )
         x = g["value"].to_numpy(dtype=float) + (i - (len(methods) - 1) / 2) * 0.012 * span  # side by side
         ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=method)
     ax.set_yscale("log")
-    ax.set(xlabel=x_label, ylabel="RMS forward error (cm)",
-           title=f"{df['parameter'].iloc[0]} sweep: 95% interval over frames")
+    ax.set(
+        xlabel=x_label,
+        ylabel="RMS forward error (cm)",
+        title=f"{df['parameter'].iloc[0]} sweep: 95% interval over frames",
+    )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -248,18 +294,29 @@ def _ratio_text(v, lo, hi) -> str:
 def sweep_markdown(df: pd.DataFrame, *, title: str, what: str = "", plot: str | None = None) -> str:
     """A short Markdown section of a :func:`run_sweep` frame: one row per (value, method), RMS forward (cm)
     with its interval, the paired ratios to no rejection and to 2-sigma, the rejected share; notes after."""
-    rows = [{"value": f"{r.value:g}", "dataset": r.dataset, "method": r.method, "frames": r.frames,
-             "RMS forward (cm) [95%]": _interval_cm(r.rms_forward_m, r.rms_forward_m_low, r.rms_forward_m_high),
-             "/ none [95%]": _ratio_text(r.ratio_to_none, r.ratio_to_none_low, r.ratio_to_none_high),
-             "/ 2sigma [95%]": _ratio_text(r.ratio_to_2sigma, r.ratio_to_2sigma_low, r.ratio_to_2sigma_high),
-             "rejected": f"{100 * r.rejected_share:.1f}%"} for r in df.itertuples()]
+    rows = [
+        {
+            "value": f"{r.value:g}",
+            "dataset": r.dataset,
+            "method": r.method,
+            "frames": r.frames,
+            "RMS forward (cm) [95%]": _interval_cm(r.rms_forward_m, r.rms_forward_m_low, r.rms_forward_m_high),
+            "/ none [95%]": _ratio_text(r.ratio_to_none, r.ratio_to_none_low, r.ratio_to_none_high),
+            "/ 2sigma [95%]": _ratio_text(r.ratio_to_2sigma, r.ratio_to_2sigma_low, r.ratio_to_2sigma_high),
+            "rejected": f"{100 * r.rejected_share:.1f}%",
+        }
+        for r in df.itertuples()
+    ]
     lines = [f"### {title}", ""]
     if what:
         lines += [what, ""]
     lines += [pd.DataFrame(rows).to_markdown(index=False), ""]
-    lines += [f"`{df['parameter'].iloc[0]}` is the swept field. Intervals: 95% percentile bootstrap over frames "
-              "(`/ none`, `/ 2sigma`: the RMS ratio to that row on the same frames, paired). `rejected`: voxels the "
-              "filter rejected at ICET's iteration 7 over the voxels it saw.", ""]
+    lines += [
+        f"`{df['parameter'].iloc[0]}` is the swept field. Intervals: 95% percentile bootstrap over frames "
+        "(`/ none`, `/ 2sigma`: the RMS ratio to that row on the same frames, paired). `rejected`: voxels the "
+        "filter rejected at ICET's iteration 7 over the voxels it saw.",
+        "",
+    ]
     lines += [f"- {n}" for n in df.attrs.get("notes", [])]
     if plot:
         lines += ["", f"![{title}]({plot})"]
@@ -296,19 +353,25 @@ def sweep_dnn(base_recipe, *, checkpoints, generate: bool = False, progress: boo
     if generate:
         path = ensure_dataset(Path(base_recipe), progress=progress)
     elif not path.exists():
-        return None, (f"no DNN filter: the PointNet's dataset {recipe.dataset_id} is not generated "
-                      f"(voxbench generate {shown}), so the 2sigma+dnn row is left out")
+        return None, (
+            f"no DNN filter: the PointNet's dataset {recipe.dataset_id} is not generated "
+            f"(voxbench generate {shown}), so the 2sigma+dnn row is left out"
+        )
     with open_dataset(path) as ds:
         if ds.metadata.get("recipe") != recipe.text:
-            return None, (f"no DNN filter: the stored {recipe.dataset_id} was made from another recipe text than "
-                          f"{shown}; the 2sigma+dnn row is left out")
+            return None, (
+                f"no DNN filter: the stored {recipe.dataset_id} was made from another recipe text than "
+                f"{shown}; the 2sigma+dnn row is left out"
+            )
         try:
             net, provenance = trained_pointnet(ds, checkpoints=Path(checkpoints), train_missing=False)
         except CheckpointNotFound as exc:
             return None, f"no DNN filter: {exc}; the 2sigma+dnn row is left out (the sweep trains nothing)"
         hybrid = hybrid_from(net, ds)
-    return hybrid, (f"DNN filter: PointNet {provenance}; monitor threshold {hybrid.threshold_m:.3f} m picked for "
-                    f"{hybrid.target_fpr:.0%} false alarms on {recipe.dataset_id}'s val split")
+    return hybrid, (
+        f"DNN filter: PointNet {provenance}; monitor threshold {hybrid.threshold_m:.3f} m picked for "
+        f"{hybrid.target_fpr:.0%} false alarms on {recipe.dataset_id}'s val split"
+    )
 
 
 def write_sweep(df: pd.DataFrame, out, spec: SweepSpec, *, quick: bool = False) -> dict[str, Path]:
@@ -318,8 +381,12 @@ def write_sweep(df: pd.DataFrame, out, spec: SweepSpec, *, quick: bool = False) 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     name = spec.name
-    paths = {"csv": out / f"{name}.csv", "frames": out / f"{name}-frames.csv", "png": out / f"{name}.png",
-             "md": out / f"{name}.md"}
+    paths = {
+        "csv": out / f"{name}.csv",
+        "frames": out / f"{name}-frames.csv",
+        "png": out / f"{name}.png",
+        "md": out / f"{name}.md",
+    }
     df.to_csv(paths["csv"], index=False)
     if df.attrs.get("frames"):
         pd.DataFrame(df.attrs["frames"]).to_csv(paths["frames"], index=False)

@@ -173,7 +173,9 @@ def empty_unit(n_points: int, with_frames: bool, dropped: dict) -> Unit:
     """A unit with no task (everything dropped)."""
     from voxbench.data.schema import empty_tasks
 
-    frames = {f.name: np.zeros((0, *f.concrete_shape(n_points)), f.dtype) for f in FRAME_FIELDS} if with_frames else None
+    frames = (
+        {f.name: np.zeros((0, *f.concrete_shape(n_points)), f.dtype) for f in FRAME_FIELDS} if with_frames else None
+    )
     return Unit(empty_tasks(0, n_points), frames, dropped)
 
 
@@ -254,8 +256,10 @@ def sample_surface(mesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, 
     tri = np.asarray(mesh.triangles)
     area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     if not (np.isfinite(area).all() and area.sum() > 0):
-        raise ValueError(f"sample_surface: the mesh has no surface to sample ({len(tri)} triangles, total area "
-                         f"{area.sum():g} m^2: collinear or repeated vertices, or non-finite ones)")
+        raise ValueError(
+            f"sample_surface: the mesh has no surface to sample ({len(tri)} triangles, total area "
+            f"{area.sum():g} m^2: collinear or repeated vertices, or non-finite ones)"
+        )
     face = rng.choice(len(tri), size=n, p=area / area.sum())
     u, v = rng.random(n), rng.random(n)
     flip = u + v > 1
@@ -264,8 +268,16 @@ def sample_surface(mesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, 
     return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0]), face
 
 
-def _object_task(recipe: Recipe, ref: np.ndarray, new: np.ndarray, overlap: float, t_true: np.ndarray,
-                 class_id: int, rng: np.random.Generator, extra: dict) -> dict:
+def _object_task(
+    recipe: Recipe,
+    ref: np.ndarray,
+    new: np.ndarray,
+    overlap: float,
+    t_true: np.ndarray,
+    class_id: int,
+    rng: np.random.Generator,
+    extra: dict,
+) -> dict:
     """One object task from the full keyframe and new clouds (object frame == voxel)."""
     from voxbench.voxels import eigen_axes, voxel_statistics
 
@@ -285,13 +297,30 @@ def _object_task(recipe: Recipe, ref: np.ndarray, new: np.ndarray, overlap: floa
     origin = s_ref.mean[0]
     p_ref, p_new = ref[i_ref] - origin, new[i_new] - origin
     return {
-        "points_ref": p_ref, "points_new": p_new, "U": U[0], "eigvals": eigvals[0], "L": L[0],
-        "mean_ref": s_ref.mean[0], "mean_new": s_new.mean[0], "cov_ref": s_ref.cov[0], "cov_new": s_new.cov[0],
-        "bounds_lo": lo, "bounds_hi": hi, "center": (lo + hi) / 2,
-        "d2d_full": s_ref.mean[0] - s_new.mean[0], "d2d_sampled": p_ref.mean(axis=0) - p_new.mean(axis=0),
-        "count_ref": len(ref), "count_new": len(new), "voxel": 0, "t_true": t_true,
-        "moving_share": 1.0, "overlap": overlap, "foliage_share": 0.0,
-        "range_m": float(np.linalg.norm(origin)), "class_id": class_id, **extra,
+        "points_ref": p_ref,
+        "points_new": p_new,
+        "U": U[0],
+        "eigvals": eigvals[0],
+        "L": L[0],
+        "mean_ref": s_ref.mean[0],
+        "mean_new": s_new.mean[0],
+        "cov_ref": s_ref.cov[0],
+        "cov_new": s_new.cov[0],
+        "bounds_lo": lo,
+        "bounds_hi": hi,
+        "center": (lo + hi) / 2,
+        "d2d_full": s_ref.mean[0] - s_new.mean[0],
+        "d2d_sampled": p_ref.mean(axis=0) - p_new.mean(axis=0),
+        "count_ref": len(ref),
+        "count_new": len(new),
+        "voxel": 0,
+        "t_true": t_true,
+        "moving_share": 1.0,
+        "overlap": overlap,
+        "foliage_share": 0.0,
+        "range_m": float(np.linalg.norm(origin)),
+        "class_id": class_id,
+        **extra,
     }
 
 
@@ -313,8 +342,9 @@ def build_uniform_unit(recipe: Recipe, split: str, index: int) -> Unit:
     if noise > 0:
         ref = ref + rng.normal(0, noise, ref.shape)
         new = new + rng.normal(0, noise, new.shape)
-    task = _object_task(recipe, ref, new, 1.0, -displacement, class_id, rng,
-                        {"incidence_rad": np.nan, "frame": 0, "sweep_smear_m": 0.0})
+    task = _object_task(
+        recipe, ref, new, 1.0, -displacement, class_id, rng, {"incidence_rad": np.nan, "frame": 0, "sweep_smear_m": 0.0}
+    )
     task["moving_share"] = 0.0
     values = {k: np.asarray(v)[None] for k, v in task.items()}
     fill_labels(values, recipe.dataset.bias_threshold_m)
@@ -439,7 +469,9 @@ def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8, 
         base = np.array([distance * np.cos(azimuth), distance * np.sin(azimuth), -sensor.mount_height_m])
         base[2] -= np.asarray(mesh.vertices)[:, 2].min()  # rest on the ground
         velocity = rng.standard_normal(3) * np.asarray(m.velocity_sigma_mps)
-        sensor_velocity = rng.standard_normal(3) * np.asarray(m.sensor_velocity_sigma_mps) if m.sensor_moves else np.zeros(3)
+        sensor_velocity = (
+            rng.standard_normal(3) * np.asarray(m.sensor_velocity_sigma_mps) if m.sensor_moves else np.zeros(3)
+        )
         sweep = sensor.sweep_time_s
         # Sensor frame of the keyframe = world frame. The object is an actor: both scans trace
         # the same mesh, with rays moved into its frame (no mesh is rebuilt).
@@ -449,10 +481,15 @@ def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8, 
         scene = object_scene(ground_quad(-sensor.mount_height_m, 2 * m.max_distance_m + 10), mesh, obj_traj)
         # fire only the columns that can see the object (at either scan, wherever it moves)
         reach = np.linalg.norm(np.asarray(mesh.vertices)[:, :2], axis=1).max() + np.linalg.norm(
-            (velocity - sensor_velocity)[:2]) * (m.dt_s + 2 * sweep)
-        window = columns_facing(sensor, azimuth, float(np.arcsin(reach / distance))) if reach < 0.95 * distance else None
-        scans = [simulate_scan(scene, sensor, sen_traj, t, rng, columns=window, only_actors=only_object)
-                 for t in (0.0, m.dt_s)]
+            (velocity - sensor_velocity)[:2]
+        ) * (m.dt_s + 2 * sweep)
+        window = (
+            columns_facing(sensor, azimuth, float(np.arcsin(reach / distance))) if reach < 0.95 * distance else None
+        )
+        scans = [
+            simulate_scan(scene, sensor, sen_traj, t, rng, columns=window, only_actors=only_object)
+            for t in (0.0, m.dt_s)
+        ]
         on_obj = [s.actor >= 0 for s in scans]
         if min(int(o.sum()) for o in on_obj) < recipe.grid.min_points:
             dropped["too_few_points"] = dropped.get("too_few_points", 0) + 1
@@ -512,8 +549,13 @@ def _build_scene_and_trajectory(recipe: Recipe, split: str, sequence: int):
     duration = sc.start_s + (sc.frames_per_sequence + sc.frame_stride + 1) / sc.scan_rate_hz  # + one sweep
     speed = sc.speed_mps[0] if sc.speed_mps[0] == sc.speed_mps[1] else tuple(sc.speed_mps)
     # along the road, in the ego lane, at the road's height (the scene's info says where those are)
-    trajectory = drive_scene(scene, duration, speed_profile_mps=speed, mount_height_m=recipe_sensor(recipe).mount_height_m,
-                             rng=unit_rng(recipe, split, sequence, _TRAJECTORY_STREAM))
+    trajectory = drive_scene(
+        scene,
+        duration,
+        speed_profile_mps=speed,
+        mount_height_m=recipe_sensor(recipe).mount_height_m,
+        rng=unit_rng(recipe, split, sequence, _TRAJECTORY_STREAM),
+    )
     return scene, trajectory
 
 
@@ -554,8 +596,14 @@ def make_grid(recipe: Recipe):
     g = recipe.grid
     if g.kind == "cartesian":
         return CartesianGrid(edge_m=g.edge_m, min_points=g.min_points)
-    return SphericalGrid(fid=g.fid, elevation_span_rad=(np.deg2rad(g.elevation_min_deg), np.deg2rad(g.elevation_max_deg)),
-                         min_range_m=g.min_range_m, gap_m=g.gap_m, pad_m=g.pad_m, min_points=g.min_points)
+    return SphericalGrid(
+        fid=g.fid,
+        elevation_span_rad=(np.deg2rad(g.elevation_min_deg), np.deg2rad(g.elevation_max_deg)),
+        min_range_m=g.min_range_m,
+        gap_m=g.gap_m,
+        pad_m=g.pad_m,
+        min_points=g.min_points,
+    )
 
 
 def random_perturbation(sigma_t_m, sigma_rot_deg, rng: np.random.Generator) -> np.ndarray:
@@ -700,8 +748,9 @@ def compensation_velocity(scan, trajectory, mode: str, interval_s: float) -> np.
     return R @ twist[:3]
 
 
-def scan_smear(scan, scene, trajectory, voxel_of: np.ndarray, n_voxels: int,
-               v_compensation: np.ndarray | None = None) -> np.ndarray:
+def scan_smear(
+    scan, scene, trajectory, voxel_of: np.ndarray, n_voxels: int, v_compensation: np.ndarray | None = None
+) -> np.ndarray:
     """Sweep smear of each voxel in one scan -> (V,) float64, m.
 
     The firing window of the voxel's returns (last minus first ``time_s``) times the largest
@@ -765,8 +814,15 @@ def pair_placements(recipe: Recipe, split: str, index: int, T_key_new: np.ndarra
     T_res = random_perturbation(pert.residual_translation_sigma_m, pert.residual_rotation_sigma_deg, rng)
     T_init, T_corr = perturbed_placement(T_key_new, T_pert)
     T_conv, T_conv_corr = perturbed_placement(T_key_new, T_res)
-    return {"T_key_new": T_key_new, "T_perturbation": T_pert, "T_init": T_init, "T_correction": T_corr,
-            "T_residual": T_res, "T_converged": T_conv, "T_converged_correction": T_conv_corr}
+    return {
+        "T_key_new": T_key_new,
+        "T_perturbation": T_pert,
+        "T_init": T_init,
+        "T_correction": T_corr,
+        "T_residual": T_res,
+        "T_converged": T_conv,
+        "T_converged_correction": T_conv_corr,
+    }
 
 
 @dataclass
@@ -834,9 +890,22 @@ def scan_pair(recipe: Recipe, split: str, index: int) -> ScanPair:
     placements = pair_placements(recipe, split, index, np.linalg.inv(key.pose) @ new.pose)
     grid = make_grid(recipe)
     return ScanPair(
-        points_ref=points_ref, points_new=points_new, **placements, grid=grid, voxelization=grid.fit(points_ref), key_scan=key, new_scan=new, scene=scene, trajectory=trajectory,
-        frame_index=int(index), sequence=sequence, keyframe_scan=k, time_s=float(key.t0),
-        speed_mps=float(np.linalg.norm(trajectory.velocity_at([key.t0])[0])), compensation=sc.compensation)
+        points_ref=points_ref,
+        points_new=points_new,
+        **placements,
+        grid=grid,
+        voxelization=grid.fit(points_ref),
+        key_scan=key,
+        new_scan=new,
+        scene=scene,
+        trajectory=trajectory,
+        frame_index=int(index),
+        sequence=sequence,
+        keyframe_scan=k,
+        time_s=float(key.t0),
+        speed_mps=float(np.linalg.norm(trajectory.velocity_at([key.t0])[0])),
+        compensation=sc.compensation,
+    )
 
 
 def frame_poses(frames: dict, row: int) -> dict:
@@ -850,8 +919,13 @@ def frame_poses(frames: dict, row: int) -> dict:
     T_key_new = np.linalg.inv(frames["T_world_keyframe"][row]) @ frames["T_world_new"][row]
     T_init = T_key_new @ frames["T_perturbation"][row]
     T_converged = np.linalg.inv(frames["T_correction"][row]) @ T_key_new
-    return {"T_key_new": T_key_new, "T_init": T_init, "T_init_correction": T_key_new @ np.linalg.inv(T_init),
-            "T_converged": T_converged, "T_residual": np.linalg.inv(T_key_new) @ T_converged}
+    return {
+        "T_key_new": T_key_new,
+        "T_init": T_init,
+        "T_init_correction": T_key_new @ np.linalg.inv(T_init),
+        "T_converged": T_converged,
+        "T_residual": np.linalg.inv(T_key_new) @ T_converged,
+    }
 
 
 @dataclass
@@ -896,7 +970,11 @@ def cut_voxels(recipe: Recipe, pair, rng: np.random.Generator) -> VoxelCut:
     keep = np.flatnonzero((s_ref.count >= recipe.grid.min_points) & (s_new.count >= recipe.grid.min_points))
     dropped = {"too_few_points": int(n_vox - len(keep))}
     if n_vox == 0:  # why a scan pair gives no candidate at all (counted once per pair; the reasons of an empty split)
-        reason = "keyframe_without_returns" if len(x_ref) == 0 else f"keyframe_without_a_voxel_of_{recipe.grid.min_points}_points"
+        reason = (
+            "keyframe_without_returns"
+            if len(x_ref) == 0
+            else f"keyframe_without_a_voxel_of_{recipe.grid.min_points}_points"
+        )
         dropped[reason] = 1
     remap = np.full(n_vox + 1, -1, dtype=np.int64)  # the last slot: points in no voxel (also when there is none)
     remap[keep] = np.arange(len(keep))
@@ -914,13 +992,25 @@ def cut_voxels(recipe: Recipe, pair, rng: np.random.Generator) -> VoxelCut:
     # truth: the residual correction's displacement at the new points' mean
     t_true = translation_at(pair.T_converged_correction, mean_new)
     values = {
-        "points_ref": p_ref, "points_new": p_new, "U": U, "eigvals": eigvals, "L": L,
-        "mean_ref": mean_ref, "mean_new": mean_new, "cov_ref": s_ref.cov[keep], "cov_new": s_new.cov[keep],
-        "bounds_lo": vox.bounds_lo[keep], "bounds_hi": vox.bounds_hi[keep], "center": vox.centers[keep],
+        "points_ref": p_ref,
+        "points_new": p_new,
+        "U": U,
+        "eigvals": eigvals,
+        "L": L,
+        "mean_ref": mean_ref,
+        "mean_new": mean_new,
+        "cov_ref": s_ref.cov[keep],
+        "cov_new": s_new.cov[keep],
+        "bounds_lo": vox.bounds_lo[keep],
+        "bounds_hi": vox.bounds_hi[keep],
+        "center": vox.centers[keep],
         "d2d_full": d2d.d2d_estimate(mean_ref, mean_new),
         "d2d_sampled": p_ref.mean(axis=1) - p_new.mean(axis=1),
-        "count_ref": s_ref.count[keep], "count_new": s_new.count[keep],
-        "frame": np.zeros(len(keep)), "voxel": keep, "t_true": t_true,
+        "count_ref": s_ref.count[keep],
+        "count_new": s_new.count[keep],
+        "frame": np.zeros(len(keep)),
+        "voxel": keep,
+        "t_true": t_true,
         "range_m": np.linalg.norm(mean_ref, axis=1),
     }
     return VoxelCut(values, keep, v_ref, v_new, dropped)
@@ -928,7 +1018,9 @@ def cut_voxels(recipe: Recipe, pair, rng: np.random.Generator) -> VoxelCut:
 
 def frame_table(row: dict, n_points: int) -> dict:
     """One frames-table row (field -> value) as (1, ...) arrays of ``FRAME_FIELDS``' dtypes."""
-    return {f.name: np.asarray(row[f.name], dtype=f.dtype).reshape(1, *f.concrete_shape(n_points)) for f in FRAME_FIELDS}
+    return {
+        f.name: np.asarray(row[f.name], dtype=f.dtype).reshape(1, *f.concrete_shape(n_points)) for f in FRAME_FIELDS
+    }
 
 
 def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
@@ -940,11 +1032,20 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     key, new = pair.key_scan, pair.new_scan
     cut = cut_voxels(recipe, pair, rng)
     keep, dropped = cut.keep, cut.dropped
-    frames = frame_table({
-        "T_correction": pair.T_converged_correction, "T_world_keyframe": key.pose, "T_world_new": new.pose,
-        "T_perturbation": pair.T_perturbation, "time_s": pair.time_s, "speed_mps": pair.speed_mps,
-        "n_voxels": len(keep), "n_dropped": dropped["too_few_points"], "sequence": pair.sequence,
-    }, n)
+    frames = frame_table(
+        {
+            "T_correction": pair.T_converged_correction,
+            "T_world_keyframe": key.pose,
+            "T_world_new": new.pose,
+            "T_perturbation": pair.T_perturbation,
+            "time_s": pair.time_s,
+            "speed_mps": pair.speed_mps,
+            "n_voxels": len(keep),
+            "n_dropped": dropped["too_few_points"],
+            "sequence": pair.sequence,
+        },
+        n,
+    )
     if len(keep) == 0:
         unit = empty_unit(n, True, dropped)
         unit.frames = frames
@@ -954,11 +1055,21 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     both_v = np.concatenate([v_ref, v_new])
     moving = np.concatenate([key.actor >= 0, new.actor >= 0]).astype(np.float64)
     foliage = np.isin(np.concatenate([key.semantic, new.semantic]), list(FOLIAGE_CLASS_IDS)).astype(np.float64)
-    seen_again = np.isin(surface_keys(key.triangle, key.actor), surface_keys(new.triangle, new.actor)).astype(np.float64)
+    seen_again = np.isin(surface_keys(key.triangle, key.actor), surface_keys(new.triangle, new.actor)).astype(
+        np.float64
+    )
     interval = 1.0 / sc.scan_rate_hz
-    smear = [scan_smear(scan, pair.scene, pair.trajectory, v, len(keep),
-                        compensation_velocity(scan, pair.trajectory, sc.compensation, interval))
-             for scan, v in ((key, v_ref), (new, v_new))]
+    smear = [
+        scan_smear(
+            scan,
+            pair.scene,
+            pair.trajectory,
+            v,
+            len(keep),
+            compensation_velocity(scan, pair.trajectory, sc.compensation, interval),
+        )
+        for scan, v in ((key, v_ref), (new, v_new))
+    ]
     values = {
         **cut.values,
         "moving_share": grouped_mean(moving, both_v, len(keep)),
@@ -1076,9 +1187,11 @@ def kitti_pair(recipe: Recipe, split: str, index: int) -> KittiPair:
     poses = seq.need_poses()
     j = k + src.frame_stride
     if j >= len(seq):
-        raise KittiFormatError(f"{root / 'sequences' / seq.sequence}: pair {index} of split {split!r} needs scan {j}, "
-                               f"the sequence has {len(seq)} (scans 0-{len(seq) - 1}); lower source.frames_per_sequence "
-                               f"or splits.{split}")
+        raise KittiFormatError(
+            f"{root / 'sequences' / seq.sequence}: pair {index} of split {split!r} needs scan {j}, "
+            f"the sequence has {len(seq)} (scans 0-{len(seq) - 1}); lower source.frames_per_sequence "
+            f"or splits.{split}"
+        )
     points_ref, points_new = seq.points(k), seq.points(j)
     placements = pair_placements(recipe, split, index, np.linalg.inv(poses[k]) @ poses[j])
     T_key_new = placements["T_key_new"]
@@ -1087,11 +1200,22 @@ def kitti_pair(recipe: Recipe, split: str, index: int) -> KittiPair:
     speed = float(np.linalg.norm(T_key_new[:3, 3]) / dt) if dt > 0 else float("nan")
     grid = make_grid(recipe)
     return KittiPair(
-        points_ref=points_ref, points_new=points_new, labels_ref=seq.labels(k, len(points_ref)),
-        labels_new=seq.labels(j, len(points_new)), T_world_keyframe=poses[k], T_world_new=poses[j],
-        **placements, grid=grid, voxelization=grid.fit(points_ref),
-        frame_index=int(index), sequence=int(seq.sequence), keyframe_scan=k, time_s=float(times[k]), speed_mps=speed,
-        space=label_space(root))
+        points_ref=points_ref,
+        points_new=points_new,
+        labels_ref=seq.labels(k, len(points_ref)),
+        labels_new=seq.labels(j, len(points_new)),
+        T_world_keyframe=poses[k],
+        T_world_new=poses[j],
+        **placements,
+        grid=grid,
+        voxelization=grid.fit(points_ref),
+        frame_index=int(index),
+        sequence=int(seq.sequence),
+        keyframe_scan=k,
+        time_s=float(times[k]),
+        speed_mps=speed,
+        space=label_space(root),
+    )
 
 
 def build_kitti_unit(recipe: Recipe, split: str, index: int) -> Unit:
@@ -1109,27 +1233,41 @@ def build_kitti_unit(recipe: Recipe, split: str, index: int) -> Unit:
     pair = kitti_pair(recipe, split, index)
     cut = cut_voxels(recipe, pair, rng)
     keep, dropped = cut.keep, cut.dropped
-    frames = frame_table({
-        "T_correction": pair.T_converged_correction, "T_world_keyframe": pair.T_world_keyframe,
-        "T_world_new": pair.T_world_new, "T_perturbation": pair.T_perturbation, "time_s": pair.time_s,
-        "speed_mps": pair.speed_mps, "n_voxels": len(keep), "n_dropped": dropped["too_few_points"],
-        "sequence": pair.sequence,
-    }, n)
+    frames = frame_table(
+        {
+            "T_correction": pair.T_converged_correction,
+            "T_world_keyframe": pair.T_world_keyframe,
+            "T_world_new": pair.T_world_new,
+            "T_perturbation": pair.T_perturbation,
+            "time_s": pair.time_s,
+            "speed_mps": pair.speed_mps,
+            "n_voxels": len(keep),
+            "n_dropped": dropped["too_few_points"],
+            "sequence": pair.sequence,
+        },
+        n,
+    )
     if len(keep) == 0:
         unit = empty_unit(n, True, dropped)
         unit.frames = frames
         return unit
     K, nan = len(keep), np.full(len(keep), np.nan)
-    values = {**cut.values, "overlap": nan, "sweep_smear_m": nan,
-              "incidence_rad": grouped_mean(local_incidence(pair.points_ref), cut.v_ref, K)}
+    values = {
+        **cut.values,
+        "overlap": nan,
+        "sweep_smear_m": nan,
+        "incidence_rad": grouped_mean(local_incidence(pair.points_ref), cut.v_ref, K),
+    }
     if pair.labels_ref is None:
         values.update(moving_share=nan, foliage_share=nan, class_id=np.full(K, -1))
     else:
         space, both_v = pair.space, np.concatenate([cut.v_ref, cut.v_new])
         both = np.concatenate([pair.labels_ref, pair.labels_new])
-        values.update(moving_share=grouped_mean(space.moving_mask(both).astype(np.float64), both_v, K),
-                      foliage_share=grouped_mean(space.foliage_mask(both).astype(np.float64), both_v, K),
-                      class_id=dominant_label(space.classes(pair.labels_ref), cut.v_ref, K, len(space.names)))
+        values.update(
+            moving_share=grouped_mean(space.moving_mask(both).astype(np.float64), both_v, K),
+            foliage_share=grouped_mean(space.foliage_mask(both).astype(np.float64), both_v, K),
+            class_id=dominant_label(space.classes(pair.labels_ref), cut.v_ref, K, len(space.names)),
+        )
     fill_labels(values, recipe.dataset.bias_threshold_m)
     return Unit(finish_tasks(values, K, n), frames, dropped)
 

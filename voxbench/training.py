@@ -353,14 +353,22 @@ def fit_translation_network(
             t_epoch = time.perf_counter()
             lr, train_loss = _train_epoch(model, opt, train_t, epoch, settings, rng, device)
             metrics = _evaluate(model, val_t if n_val else train_t, settings.val_batch_size)
-            row = {"epoch": epoch, "lr": lr, "train_loss_m": train_loss,
-                   "val_mae_compact_m": metrics["mae_compact_m"], "seconds": time.perf_counter() - t_epoch}
+            row = {
+                "epoch": epoch,
+                "lr": lr,
+                "train_loss_m": train_loss,
+                "val_mae_compact_m": metrics["mae_compact_m"],
+                "seconds": time.perf_counter() - t_epoch,
+            }
             history.append(row)
             bar.set_postfix(loss=f"{row['train_loss_m']:.4f}", val=f"{row['val_mae_compact_m']:.4f}")
             if metrics["mae_compact_m"] < best["score"]:
-                best = {"score": metrics["mae_compact_m"], "epoch": epoch,
-                        "state": {k: v.detach().to("cpu").clone() for k, v in model.state_dict().items()},
-                        "metrics": metrics}
+                best = {
+                    "score": metrics["mae_compact_m"],
+                    "epoch": epoch,
+                    "state": {k: v.detach().to("cpu").clone() for k, v in model.state_dict().items()},
+                    "metrics": metrics,
+                }
             stop = _stop_reason(epoch, best["epoch"], settings, t_start)
             if stop is not None:
                 stopped = stop
@@ -369,13 +377,25 @@ def fit_translation_network(
         model.to("cpu")
         model.load_state_dict(best["state"])
         model.eval()
-    card = _training_card(seed, settings, history, best, stopped, time.perf_counter() - t_start, n_train, n_val,
-                          device, input_frame, train_split)
+    card = _training_card(
+        seed,
+        settings,
+        history,
+        best,
+        stopped,
+        time.perf_counter() - t_start,
+        n_train,
+        n_val,
+        device,
+        input_frame,
+        train_split,
+    )
     return TrainResult(state_dict=best["state"], card=card)
 
 
-def _training_data(train_split, val_split, settings: TrainSettings, rng: np.random.Generator,
-                   input_frame: str) -> tuple[dict, dict]:
+def _training_data(
+    train_split, val_split, settings: TrainSettings, rng: np.random.Generator, input_frame: str
+) -> tuple[dict, dict]:
     """The train and validation arrays (:func:`training_arrays`, in ``input_frame``): ``val_split``'s, or
     ``settings.val_fraction`` of the train split held out (drawn from ``rng``). ValueError naming the split when it
     has too few tasks."""
@@ -403,8 +423,9 @@ def _training_data(train_split, val_split, settings: TrainSettings, rng: np.rand
     return train_arrays, val_arrays
 
 
-def _train_epoch(model, opt, train_t: dict, epoch: int, settings: TrainSettings, rng: np.random.Generator,
-                 device: str) -> tuple[float, float]:
+def _train_epoch(
+    model, opt, train_t: dict, epoch: int, settings: TrainSettings, rng: np.random.Generator, device: str
+) -> tuple[float, float]:
     """One epoch over the train tensors in a random order (from ``rng``), augmented as ``settings.augment`` says,
     with the compact L1 loss at the epoch's step learning rate. Returns (learning rate, mean loss m)."""
     import torch
@@ -418,7 +439,7 @@ def _train_epoch(model, opt, train_t: dict, epoch: int, settings: TrainSettings,
     order = torch.from_numpy(rng.permutation(n_train)).to(device)
     loss_sum, steps = 0.0, 0
     for s in range(0, n_train, settings.batch_size):
-        idx = order[s:s + settings.batch_size]
+        idx = order[s : s + settings.batch_size]
         p_ref, p_new, t_true, U = (train_t[k][idx] for k in ("points_ref", "points_new", "t_true", "U"))
         if settings.augment != "none":
             R = torch.from_numpy(augmentation_rotations(len(idx), settings.augment, rng)).to(device)
@@ -446,8 +467,19 @@ def _stop_reason(epoch: int, best_epoch: int, settings: TrainSettings, t_start: 
     return None
 
 
-def _training_card(seed: int, settings: TrainSettings, history: list[dict], best: dict, stopped: str, wall: float,
-                   n_train: int, n_val: int, device: str, input_frame: str, train_split) -> dict:
+def _training_card(
+    seed: int,
+    settings: TrainSettings,
+    history: list[dict],
+    best: dict,
+    stopped: str,
+    wall: float,
+    n_train: int,
+    n_val: int,
+    device: str,
+    input_frame: str,
+    train_split,
+) -> dict:
     """The card of a finished fit (keys: see :func:`fit_translation_network`)."""
     import torch
 
@@ -481,13 +513,16 @@ def dataset_info(split) -> dict:
             continue
         meta = getattr(holder, "metadata", None)
         if isinstance(meta, dict) and ("dataset_id" in meta or "content_hash" in meta):
-            return {"dataset_id": meta.get("dataset_id"),
-                    "content_hash": getattr(holder, "content_hash", None) or meta.get("content_hash")}
+            return {
+                "dataset_id": meta.get("dataset_id"),
+                "content_hash": getattr(holder, "content_hash", None) or meta.get("content_hash"),
+            }
     return {}
 
 
 def write_card(card: dict, path: Path) -> Path:
     """Write a training card as indented JSON (numpy scalars converted); returns the path."""
+
     def default(o):
         if isinstance(o, np.generic):
             return o.item()
@@ -501,8 +536,18 @@ def write_card(card: dict, path: Path) -> Path:
     return path
 
 
-def train(estimator_dir, data_path, *, seed: int = 0, epochs: int | None = None, out=None, progress: bool = True,
-          config: dict | None = None, max_train_tasks: int | None = None, **fit_options: Any) -> dict:
+def train(
+    estimator_dir,
+    data_path,
+    *,
+    seed: int = 0,
+    epochs: int | None = None,
+    out=None,
+    progress: bool = True,
+    config: dict | None = None,
+    max_train_tasks: int | None = None,
+    **fit_options: Any,
+) -> dict:
     """``voxbench train ESTIMATOR_DIR --data FILE``: fit a baseline on a dataset and save what it learned.
 
     estimator_dir: a baseline folder or any spec :func:`voxbench.estimators.load` takes.
@@ -520,7 +565,9 @@ def train(estimator_dir, data_path, *, seed: int = 0, epochs: int | None = None,
 
     est = load(estimator_dir, **(config or {}))
     if not callable(getattr(est, "fit", None)):
-        raise ValueError(f"train: estimator {est.name!r} from {str(estimator_dir)!r} has no fit method; nothing to train")
+        raise ValueError(
+            f"train: estimator {est.name!r} from {str(estimator_dir)!r} has no fit method; nothing to train"
+        )
     ds = open_dataset(data_path)
     if "train" not in ds.splits:
         raise ValueError(f"train: dataset {str(data_path)!r} has no 'train' split (splits: {list(ds.splits)})")
@@ -528,8 +575,10 @@ def train(estimator_dir, data_path, *, seed: int = 0, epochs: int | None = None,
     train_split = ds["train"]
     if max_train_tasks is not None:
         if not 1 <= max_train_tasks <= len(train_split):
-            raise ValueError(f"train: max_train_tasks must be in 1..{len(train_split)} (the train split of "
-                             f"{str(data_path)!r}), got {max_train_tasks}")
+            raise ValueError(
+                f"train: max_train_tasks must be in 1..{len(train_split)} (the train split of "
+                f"{str(data_path)!r}), got {max_train_tasks}"
+            )
         train_split = Subset(train_split, np.arange(max_train_tasks))
     card = est.fit(train_split, seed=seed, epochs=epochs, val=val, progress=progress, **fit_options) or {}
     card = dict(card, max_train_tasks=max_train_tasks)

@@ -90,7 +90,9 @@ def range_image(scan) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return sem, rng_img, np.rad2deg(elev[np.argsort(-elev, kind="stable")]), np.rad2deg(col_az[col_order])
 
 
-def render_scan(scan, path, *, title: str | None = None, topdown_extent_m: float | None = None, max_points: int = 150_000) -> Path:
+def render_scan(
+    scan, path, *, title: str | None = None, topdown_extent_m: float | None = None, max_points: int = 150_000
+) -> Path:
     """Write a PNG picture of one scan to ``path``; returns the path.
 
     scan: a :class:`voxbench.sim.lidar.Scan` (uses ``points (P, 3)`` sensor frame, ``semantic``,
@@ -147,7 +149,9 @@ def render_scan(scan, path, *, title: str | None = None, topdown_extent_m: float
     ax3.set_title(f"range image by class ({sem_img.shape[0]} rings x {sem_img.shape[1]} columns, white: no return)")
     _legend(ax3, np.unique(sem_img[hit]), loc="upper left", ncol=9)
     ax4 = fig.add_subplot(gs[2, :])
-    im = ax4.imshow(np.log10(np.clip(rng_img, 0.5, None)), aspect="auto", interpolation="nearest", extent=extent, cmap="turbo")
+    im = ax4.imshow(
+        np.log10(np.clip(rng_img, 0.5, None)), aspect="auto", interpolation="nearest", extent=extent, cmap="turbo"
+    )
     ax4.set_xlabel("azimuth [deg] (left ... front ... right)")
     ax4.set_ylabel("elevation [deg]")
     ax4.set_title("range image by range")
@@ -162,7 +166,9 @@ def render_scan(scan, path, *, title: str | None = None, topdown_extent_m: float
     return path
 
 
-def render_scene_topdown(scene: Scene, path, *, title: str | None = None, max_triangles: int = 400_000, time_s: float = 0.0) -> Path:
+def render_scene_topdown(
+    scene: Scene, path, *, title: str | None = None, max_triangles: int = 400_000, time_s: float = 0.0
+) -> Path:
     """Write a PNG of ``scene`` seen from above: its triangles filled by semantic class (higher ones drawn over
     lower ones), the road path, and the actors at ``time_s`` (arrows along their heading). Returns the path.
     """
@@ -187,7 +193,17 @@ def render_scene_topdown(scene: Scene, path, *, title: str | None = None, max_tr
     if scene.actors:
         poses = np.stack([a.trajectory.pose_at(np.array([time_s]))[0] for a in scene.actors])
         col = semantic_colors(np.array([a.semantic_id for a in scene.actors]))
-        ax.quiver(poses[:, 0, 3], poses[:, 1, 3], poses[:, 0, 0], poses[:, 1, 0], color=col, scale=60, width=0.002, edgecolor="k", linewidth=0.3)
+        ax.quiver(
+            poses[:, 0, 3],
+            poses[:, 1, 3],
+            poses[:, 0, 0],
+            poses[:, 1, 0],
+            color=col,
+            scale=60,
+            width=0.002,
+            edgecolor="k",
+            linewidth=0.3,
+        )
         ids |= {a.semantic_id for a in scene.actors}
     ax.set_aspect("equal")
     ax.set_xlim(lo[0], hi[0])

@@ -48,7 +48,13 @@ class HybridFilter:
 
     context = "voxel"
 
-    def __init__(self, pointnet, threshold_m: float = d2d.DEFAULT_BIAS_THRESHOLD_M, target_fpr: float = 0.05, name: str = "hybrid_filter"):
+    def __init__(
+        self,
+        pointnet,
+        threshold_m: float = d2d.DEFAULT_BIAS_THRESHOLD_M,
+        target_fpr: float = 0.05,
+        name: str = "hybrid_filter",
+    ):
         self.pointnet = pointnet
         self.threshold_m = float(threshold_m)
         self.target_fpr = float(target_fpr)
@@ -77,9 +83,13 @@ class HybridFilter:
 
         Moves the new scan to the preliminary solution, runs the network, and keeps voxels whose
         monitor statistic is at most ``threshold_m`` (default: this filter's threshold)."""
-        return registration.monitor_filter(self.pointnet, self.threshold_m if threshold_m is None else float(threshold_m))
+        return registration.monitor_filter(
+            self.pointnet, self.threshold_m if threshold_m is None else float(threshold_m)
+        )
 
-    def fit(self, train, *, seed: int = 0, val=None, train_network: bool | None = None, progress: bool = True, **fit_options) -> dict:
+    def fit(
+        self, train, *, seed: int = 0, val=None, train_network: bool | None = None, progress: bool = True, **fit_options
+    ) -> dict:
         """Train the network when it has no weights (or ``train_network=True``), then pick the threshold.
 
         The threshold is picked on ``val`` (default: a held-out share of ``train`` the network
@@ -98,8 +108,12 @@ class HybridFilter:
         self.threshold_m = pick_threshold(scores, labels, self.target_fpr)
         reject = scores > self.threshold_m
         self.card = {
-            "estimator": self.name, "seed": int(seed), "threshold_m": self.threshold_m, "target_fpr": self.target_fpr,
-            "val_tasks": int(len(labels)), "val_biased_share": float(labels.mean()),
+            "estimator": self.name,
+            "seed": int(seed),
+            "threshold_m": self.threshold_m,
+            "target_fpr": self.target_fpr,
+            "val_tasks": int(len(labels)),
+            "val_biased_share": float(labels.mean()),
             "val_false_alarm_rate": float(reject[~labels].mean()) if (~labels).any() else None,
             "val_detection_rate": float(reject[labels].mean()) if labels.any() else None,
             "network": network_card if network_card is not None else getattr(self.pointnet, "card", {}),
@@ -121,9 +135,16 @@ class HybridFilter:
         return written
 
 
-def make_estimator(pointnet: str = "../pointnet", variant: str = "small", threshold_m: float = d2d.DEFAULT_BIAS_THRESHOLD_M,
-                   target_fpr: float = 0.05, state: str = STATE_FILE, weights: str = "weights-{variant}.pt",
-                   checkpoint_dirs=None, dataset: DatasetIdentity | None = None) -> HybridFilter:
+def make_estimator(
+    pointnet: str = "../pointnet",
+    variant: str = "small",
+    threshold_m: float = d2d.DEFAULT_BIAS_THRESHOLD_M,
+    target_fpr: float = 0.05,
+    state: str = STATE_FILE,
+    weights: str = "weights-{variant}.pt",
+    checkpoint_dirs=None,
+    dataset: DatasetIdentity | None = None,
+) -> HybridFilter:
     """The filter of ``config.toml``: the PointNet baseline folder ``pointnet`` with ``variant``. Relative
     paths are relative to this folder.
 
@@ -135,11 +156,15 @@ def make_estimator(pointnet: str = "../pointnet", variant: str = "small", thresh
     names the same dataset id and content hash, and so is the ``state`` threshold; when no checkpoint
     matches, ``checkpoint_error`` says why (``load`` raises it unless untrained weights are allowed).
     """
+
     def here(p: str) -> Path:
         return Path(p) if Path(p).is_absolute() else (FOLDER / p).resolve()
 
     def for_dataset(card: dict) -> bool:
-        return dataset is None or (card.get("dataset_id"), card.get("content_hash")) == (dataset.dataset_id, dataset.content_hash)
+        return dataset is None or (card.get("dataset_id"), card.get("content_hash")) == (
+            dataset.dataset_id,
+            dataset.content_hash,
+        )
 
     settings = {"variant": variant, **({} if checkpoint_dirs is None else {"checkpoint_dirs": checkpoint_dirs})}
     net = load(here(pointnet), dataset=dataset, allow_untrained=True, **settings)

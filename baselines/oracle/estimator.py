@@ -36,7 +36,9 @@ class Oracle:
         dup = np.flatnonzero(np.diff(self.keys) == 0)
         if len(dup):
             k = self.keys[dup[0]]
-            raise ValueError(f"oracle: task key (frame {int(k >> 32)}, voxel {int(k & 0xFFFFFFFF)}) occurs twice; keys must be unique")
+            raise ValueError(
+                f"oracle: task key (frame {int(k >> 32)}, voxel {int(k & 0xFFFFFFFF)}) occurs twice; keys must be unique"
+            )
         self.t_true = np.asarray(t_true, dtype=np.float64)[order]
         self.score = np.linalg.norm(np.asarray(err_full_compact, dtype=np.float64), axis=1)[order]
         self.name = name
@@ -60,16 +62,20 @@ class Oracle:
         found = (self.keys[pos] == keys) if len(self.keys) else np.zeros(len(keys), dtype=bool)
         if not found.all():
             i = int(np.flatnonzero(~found)[0])
-            raise KeyError(f"oracle: task (frame {int(batch.frame[i])}, voxel {int(batch.voxel[i])}) is not in the split "
-                           f"the oracle was built from")
+            raise KeyError(
+                f"oracle: task (frame {int(batch.frame[i])}, voxel {int(batch.voxel[i])}) is not in the split "
+                f"the oracle was built from"
+            )
         return Prediction(translation=self.t_true[pos].copy(), bias_score=self.score[pos].copy())
 
 
 def make_estimator(data: str | None = None, split: str = "test") -> Oracle:
     """The oracle of split ``split`` of dataset ``data`` (a path or id): ``load("baselines/oracle", data=FILE)``."""
     if data is None:
-        raise ValueError("oracle: give the dataset it answers for, e.g. load('baselines/oracle', data='file.h5', split='test'), "
-                         "or build it with Oracle.from_split(split)")
+        raise ValueError(
+            "oracle: give the dataset it answers for, e.g. load('baselines/oracle', data='file.h5', split='test'), "
+            "or build it with Oracle.from_split(split)"
+        )
     from voxbench.data import open_dataset
 
     return Oracle.from_split(open_dataset(data)[split], name="oracle")

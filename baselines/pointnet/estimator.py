@@ -60,7 +60,9 @@ class NetworkConfig:
         if self.iterations < 1:
             raise ValueError(f"NetworkConfig.iterations: must be >= 1, got {self.iterations!r}")
         if self.input_frame not in vtrain.INPUT_FRAMES:
-            raise ValueError(f"NetworkConfig.input_frame: must be one of {vtrain.INPUT_FRAMES}, got {self.input_frame!r}")
+            raise ValueError(
+                f"NetworkConfig.input_frame: must be one of {vtrain.INPUT_FRAMES}, got {self.input_frame!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,9 @@ class InferenceConfig:
         if self.precision not in PRECISIONS:
             raise ValueError(f"InferenceConfig.precision: must be one of {sorted(PRECISIONS)}, got {self.precision!r}")
         if self.batch_size < 1 or self.chunk_voxels < 1:
-            raise ValueError(f"InferenceConfig: batch_size and chunk_voxels must be >= 1, got {self.batch_size}, {self.chunk_voxels}")
+            raise ValueError(
+                f"InferenceConfig: batch_size and chunk_voxels must be >= 1, got {self.batch_size}, {self.chunk_voxels}"
+            )
 
 
 PRECISIONS = {"float32": torch.float32, "bfloat16": torch.bfloat16}
@@ -164,7 +168,7 @@ class FusedPCRNet:
         B, N, _ = points.shape
         feats = []
         for s in range(0, B, self.chunk_voxels):
-            x = points[s:s + self.chunk_voxels].reshape(-1, 3)
+            x = points[s : s + self.chunk_voxels].reshape(-1, 3)
             for w, b in self.point:
                 x = torch.addmm(b, x, w).relu_()
             feats.append(x.view(-1, N, x.shape[1]).amax(dim=1))
@@ -216,8 +220,16 @@ class PointNetEstimator:
 
     context = "voxel"
 
-    def __init__(self, network: NetworkConfig, *, variant: str = "small", training_settings: vtrain.TrainSettings | None = None,
-                 inference: InferenceConfig | None = None, seed: int = 0, name: str | None = None):
+    def __init__(
+        self,
+        network: NetworkConfig,
+        *,
+        variant: str = "small",
+        training_settings: vtrain.TrainSettings | None = None,
+        inference: InferenceConfig | None = None,
+        seed: int = 0,
+        name: str | None = None,
+    ):
         self.variant = variant
         self.name = name or f"pointnet-{variant}"
         self.network_config = network
@@ -259,15 +271,33 @@ class PointNetEstimator:
         folder.mkdir(parents=True, exist_ok=True)
         weights = folder / f"weights-{self.variant}.pt"
         torch.save(self.net.state_dict(), weights)
-        card = {**self.card, **(card or {}), "estimator": self.name, "variant": self.variant,
-                "network": asdict(self.network_config), "weights": weights.name}
+        card = {
+            **self.card,
+            **(card or {}),
+            "estimator": self.name,
+            "variant": self.variant,
+            "network": asdict(self.network_config),
+            "weights": weights.name,
+        }
         self.card = card
         return [weights, vtrain.write_card(card, folder / f"card-{self.variant}.json")]
 
     # ---- training ------------------------------------------------------------------
-    def fit(self, train, *, seed: int = 0, epochs: int | None = None, batch_size: int | None = None, val=None,
-            val_fraction: float | None = None, patience: int | None = None, max_seconds: float | None = None,
-            learning_rates=None, precision: str | None = None, progress: bool = True) -> dict:
+    def fit(
+        self,
+        train,
+        *,
+        seed: int = 0,
+        epochs: int | None = None,
+        batch_size: int | None = None,
+        val=None,
+        val_fraction: float | None = None,
+        patience: int | None = None,
+        max_seconds: float | None = None,
+        learning_rates=None,
+        precision: str | None = None,
+        progress: bool = True,
+    ) -> dict:
         """Train from scratch (weights initialised from ``seed``) on ``train`` (a ``VoxelSplit``).
 
         val: validation split (default: ``val_fraction`` of ``train`` held out); early stopping
@@ -275,17 +305,35 @@ class PointNetEstimator:
         caps the wall time. Other arguments override the config's ``[training]`` table.
         Keeps the best-validation weights; returns the training card.
         """
-        settings = self.training_settings.replace(epochs=epochs, batch_size=batch_size, val_fraction=val_fraction,
-                                                  patience=patience, max_seconds=max_seconds, precision=precision,
-                                                  learning_rates=None if learning_rates is None else tuple(learning_rates))
+        settings = self.training_settings.replace(
+            epochs=epochs,
+            batch_size=batch_size,
+            val_fraction=val_fraction,
+            patience=patience,
+            max_seconds=max_seconds,
+            precision=precision,
+            learning_rates=None if learning_rates is None else tuple(learning_rates),
+        )
         self.net = build_network(self.network_config, seed)
-        result = vtrain.fit_translation_network(self.net, train, seed=seed, settings=settings, val_split=val,
-                                                  progress=progress, desc=self.name,
-                                                  input_frame=self.network_config.input_frame)
+        result = vtrain.fit_translation_network(
+            self.net,
+            train,
+            seed=seed,
+            settings=settings,
+            val_split=val,
+            progress=progress,
+            desc=self.name,
+            input_frame=self.network_config.input_frame,
+        )
         self.net.load_state_dict(result.state_dict)
         self.net.eval()
         self.trained, self._fused, self.checkpoint_error = True, None, None
-        self.card = {**result.card, "estimator": self.name, "variant": self.variant, "network": asdict(self.network_config)}
+        self.card = {
+            **result.card,
+            "estimator": self.name,
+            "variant": self.variant,
+            "network": asdict(self.network_config),
+        }
         return self.card
 
     # ---- inference -----------------------------------------------------------------
@@ -302,10 +350,15 @@ class PointNetEstimator:
     def translate(self, points_ref: np.ndarray, points_new: np.ndarray) -> np.ndarray:
         """Translation estimates for (B, N, 3) float32 point sets (voxel-local frame, m) -> (B, 3) float64, m."""
         if not self.trained and not self._warned:
-            how = (self.checkpoint_error.train_command if getattr(self.checkpoint_error, "train_command", None)
-                   else f"voxbench train {FOLDER} --data FILE")
-            warnings.warn(f"{self.name}: predicting with untrained (randomly initialised) weights; "
-                          f"train it first: {how}", stacklevel=3)
+            how = (
+                self.checkpoint_error.train_command
+                if getattr(self.checkpoint_error, "train_command", None)
+                else f"voxbench train {FOLDER} --data FILE"
+            )
+            warnings.warn(
+                f"{self.name}: predicting with untrained (randomly initialised) weights; train it first: {how}",
+                stacklevel=3,
+            )
             self._warned = True
         fused, device = self.fused(), self._device()
         ref = torch.from_numpy(np.ascontiguousarray(points_ref, dtype=np.float32))
@@ -316,8 +369,8 @@ class PointNetEstimator:
         step = self.inference.batch_size
         with torch.inference_mode(), _threads(self.inference.threads):
             for s in range(0, len(ref), step):
-                t = fused(ref[s:s + step].to(device), new[s:s + step].to(device))
-                out[s:s + step] = t.float().cpu().numpy()
+                t = fused(ref[s : s + step].to(device), new[s : s + step].to(device))
+                out[s : s + step] = t.float().cpu().numpy()
         return out
 
     def predict(self, batch: TaskBatch) -> Prediction:
@@ -333,10 +386,17 @@ class PointNetEstimator:
         return Prediction(translation=np.einsum("bji,bj->bi", R, t))  # R^T t: back to the keyframe frame
 
 
-def make_estimator(variant: str = "small", variants: dict | None = None, training: dict | None = None,
-                   inference: dict | None = None, seed: int = 0, weights: str | None = "weights-{variant}.pt",
-                   checkpoint_dirs=("weights", "."), dataset: DatasetIdentity | None = None,
-                   **network_overrides) -> PointNetEstimator:
+def make_estimator(
+    variant: str = "small",
+    variants: dict | None = None,
+    training: dict | None = None,
+    inference: dict | None = None,
+    seed: int = 0,
+    weights: str | None = "weights-{variant}.pt",
+    checkpoint_dirs=("weights", "."),
+    dataset: DatasetIdentity | None = None,
+    **network_overrides,
+) -> PointNetEstimator:
     """Build the estimator from ``config.toml``: ``variant`` picks a ``[variants.<name>]`` table
     (network widths); ``[training]`` and ``[inference]`` tables set :class:`voxbench.training.TrainSettings`
     and :class:`InferenceConfig`; keyword overrides change single network settings.
@@ -354,13 +414,19 @@ def make_estimator(variant: str = "small", variants: dict | None = None, trainin
         raise ValueError(f"pointnet: unknown variant {variant!r}; config.toml defines {sorted(variants)}")
     net_cfg = NetworkConfig(**{**variants.get(variant, {}), **network_overrides})
     train_cfg = vtrain.TrainSettings(**(training or {}))
-    est = PointNetEstimator(net_cfg, variant=variant, training_settings=train_cfg,
-                            inference=InferenceConfig(**(inference or {})), seed=seed)
+    est = PointNetEstimator(
+        net_cfg, variant=variant, training_settings=train_cfg, inference=InferenceConfig(**(inference or {})), seed=seed
+    )
     if dataset is not None:
         dirs = [checkpoint_dirs] if isinstance(checkpoint_dirs, (str, Path)) else list(checkpoint_dirs)
         try:
-            card_path = find_checkpoint(dataset, dirs, card_name=f"card-{variant}.json", baseline=FOLDER,
-                                        variant=None if variant == "small" else variant)
+            card_path = find_checkpoint(
+                dataset,
+                dirs,
+                card_name=f"card-{variant}.json",
+                baseline=FOLDER,
+                variant=None if variant == "small" else variant,
+            )
         except CheckpointNotFound as e:
             est.checkpoint_error = e
             return est

@@ -26,7 +26,9 @@ class Prior:
     name = "prior"
 
     def __init__(self, mean_translation_m=None, card: dict | None = None):
-        self.mean_translation_m = None if mean_translation_m is None else np.asarray(mean_translation_m, dtype=np.float64)
+        self.mean_translation_m = (
+            None if mean_translation_m is None else np.asarray(mean_translation_m, dtype=np.float64)
+        )
         if self.mean_translation_m is not None and self.mean_translation_m.shape != (3,):
             raise ValueError(f"prior: mean_translation_m must have shape (3,), got {self.mean_translation_m.shape}")
         self.card = card or {}
@@ -38,10 +40,16 @@ class Prior:
             raise ValueError(f"prior: split {train!r} has no tasks")
         total = np.zeros(3)
         for s in range(0, n, 65536):
-            total += np.asarray(train.arrays(["t_true"], np.arange(s, min(s + 65536, n)))["t_true"], dtype=np.float64).sum(axis=0)
+            total += np.asarray(
+                train.arrays(["t_true"], np.arange(s, min(s + 65536, n)))["t_true"], dtype=np.float64
+            ).sum(axis=0)
         self.mean_translation_m = total / n
-        self.card = {"estimator": self.name, "seed": int(seed), "train_tasks": n,
-                     "mean_translation_m": self.mean_translation_m.tolist()}
+        self.card = {
+            "estimator": self.name,
+            "seed": int(seed),
+            "train_tasks": n,
+            "mean_translation_m": self.mean_translation_m.tolist(),
+        }
         return self.card
 
     def save(self, folder=None, *, card: dict | None = None) -> list[Path]:
@@ -56,7 +64,9 @@ class Prior:
 
     def predict(self, batch: TaskBatch) -> Prediction:
         if self.mean_translation_m is None:
-            raise ValueError("prior: not fitted; call fit(train_split, seed=...) or train it with `voxbench train baselines/prior`")
+            raise ValueError(
+                "prior: not fitted; call fit(train_split, seed=...) or train it with `voxbench train baselines/prior`"
+            )
         return Prediction(translation=np.broadcast_to(self.mean_translation_m, (len(batch), 3)).copy())
 
 

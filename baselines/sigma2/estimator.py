@@ -24,7 +24,12 @@ class Sigma2:
     context = "scan"
     name = "sigma2"
 
-    def __init__(self, k: float = registration.DEFAULT_SIGMA2_K, use_counts: bool = True, max_iterations: int = registration.DEFAULT_MAX_ITERATIONS):
+    def __init__(
+        self,
+        k: float = registration.DEFAULT_SIGMA2_K,
+        use_counts: bool = True,
+        max_iterations: int = registration.DEFAULT_MAX_ITERATIONS,
+    ):
         if not k > 0:
             raise ValueError(f"sigma2: k must be > 0 standard deviations, got {k!r}")
         self.k = float(k)
@@ -53,7 +58,10 @@ class Sigma2:
         return functools.partial(registration.sigma2_filter, k=self.k)
 
 
-def make_estimator(k: float = registration.DEFAULT_SIGMA2_K, use_counts: bool = True,
-                   max_iterations: int = registration.DEFAULT_MAX_ITERATIONS) -> Sigma2:
+def make_estimator(
+    k: float = registration.DEFAULT_SIGMA2_K,
+    use_counts: bool = True,
+    max_iterations: int = registration.DEFAULT_MAX_ITERATIONS,
+) -> Sigma2:
     """The filter of ``config.toml``: ``k`` standard deviations; ``use_counts``: weight voxels by the covariance of their means (ICET)."""
     return Sigma2(k=k, use_counts=use_counts, max_iterations=max_iterations)

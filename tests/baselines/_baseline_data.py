@@ -29,8 +29,13 @@ def write_dataset(path: Path, splits: dict[str, dict], name: str = "estimator-te
     """Write ``{split: tasks}`` (synthetic tasks, frame ids 0..F-1 per split) as one shard each; return the path."""
     n_points = next(iter(splits.values()))["points_ref"].shape[1]
     meta = {
-        "dataset_id": f"voxbench/{name}-v1", "recipe": f'name = "{name}"\n', "seed": 0, "family": "objects",
-        "sensor": "synthetic", "grid": {"kind": "cartesian", "edge_m": 2.0}, "points_per_voxel": n_points,
+        "dataset_id": f"voxbench/{name}-v1",
+        "recipe": f'name = "{name}"\n',
+        "seed": 0,
+        "family": "objects",
+        "sensor": "synthetic",
+        "grid": {"kind": "cartesian", "edge_m": 2.0},
+        "points_per_voxel": n_points,
         "bias_threshold_m": 0.05,
     }
     with warnings.catch_warnings():
@@ -42,16 +47,28 @@ def write_dataset(path: Path, splits: dict[str, dict], name: str = "estimator-te
     return Path(path)
 
 
-def shadowed_dataset(path: Path, *, n_train: int, n_val: int, n_test: int, seed: int = 0, n_points: int = 32,
-                     t_sigma_m: float = 0.25, shadowed_share: float = 1.0):
+def shadowed_dataset(
+    path: Path,
+    *,
+    n_train: int,
+    n_val: int,
+    n_test: int,
+    seed: int = 0,
+    n_points: int = 32,
+    t_sigma_m: float = 0.25,
+    shadowed_share: float = 1.0,
+):
     """A dataset of object tasks, ``shadowed_share`` of them shadowed (the new scan sees half of each
     object), the rest fully seen (shadowed ones last); returns the open VoxelDataset."""
     rng = np.random.default_rng(seed)
 
     def make(n):
         k = int(round(n * shadowed_share))
-        parts = [synthetic_tasks(m, 1, rng, n_points=n_points, shadowed=sh, t_sigma_m=t_sigma_m)
-                 for m, sh in ((n - k, False), (k, True)) if m]
+        parts = [
+            synthetic_tasks(m, 1, rng, n_points=n_points, shadowed=sh, t_sigma_m=t_sigma_m)
+            for m, sh in ((n - k, False), (k, True))
+            if m
+        ]
         out = {f: np.concatenate([p[f] for p in parts]) for f in parts[0]}
         out["frame"] = np.arange(n, dtype=np.int32)
         return out

@@ -52,7 +52,12 @@ def test_bias_score_is_the_compact_norm_of_the_disagreement():
 
 def test_default_filter_runs_the_pointnet_and_passes_the_contract():
     est = load("baselines/hybrid_filter")
-    assert (est.name, est.pointnet.name, est.threshold_m, est.target_fpr) == ("hybrid_filter", "pointnet-small", 0.05, 0.05)
+    assert (est.name, est.pointnet.name, est.threshold_m, est.target_fpr) == (
+        "hybrid_filter",
+        "pointnet-small",
+        0.05,
+        0.05,
+    )
     check_estimator(est)
     batch = TaskBatch.from_arrays(check_tasks(1))
     pred = est.predict(batch)
@@ -68,7 +73,9 @@ def test_as_voxel_filter_keeps_the_voxels_the_estimator_does_not_reject():
     one_frame = TaskBatch.from_arrays(tasks).take(tasks["frame"] == 4)
     voxels = registration.ScanVoxels.from_batch(one_frame)
     preliminary = registration.solve_scan(voxels)
-    placed = registration.place_new_scan(one_frame, preliminary.T)  # the network sees the scan at the preliminary solution
+    placed = registration.place_new_scan(
+        one_frame, preliminary.T
+    )  # the network sees the scan at the preliminary solution
     score = est.predict(placed).bias_score
     T = float(np.median(score))
     keep = est.as_voxel_filter(T)(voxels, preliminary)

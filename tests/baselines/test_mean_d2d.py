@@ -27,12 +27,22 @@ def shifted_copy_tasks(rng, t, n_points=16):
     starts = np.searchsorted(vox.voxel_of[order], keep)
     pick = order[starts[:, None] + np.arange(n_points)[None, :]]
     eigvals, U = eigen_axes(s_ref.cov[keep])
-    tasks.update(points_ref=(ref[pick] - s_ref.mean[keep][:, None]).astype(np.float32),
-                 points_new=(new[pick] - s_ref.mean[keep][:, None]).astype(np.float32),
-                 U=U, eigvals=eigvals, L=np.ones((V, 3), bool), mean_ref=s_ref.mean[keep], mean_new=s_new.mean[keep],
-                 cov_ref=s_ref.cov[keep], cov_new=s_new.cov[keep], d2d_full=s_ref.mean[keep] - s_new.mean[keep],
-                 d2d_sampled=ref[pick].mean(1) - new[pick].mean(1), count_ref=s_ref.count[keep].astype(np.int32),
-                 count_new=s_new.count[keep].astype(np.int32), voxel=np.arange(V, dtype=np.int32))
+    tasks.update(
+        points_ref=(ref[pick] - s_ref.mean[keep][:, None]).astype(np.float32),
+        points_new=(new[pick] - s_ref.mean[keep][:, None]).astype(np.float32),
+        U=U,
+        eigvals=eigvals,
+        L=np.ones((V, 3), bool),
+        mean_ref=s_ref.mean[keep],
+        mean_new=s_new.mean[keep],
+        cov_ref=s_ref.cov[keep],
+        cov_new=s_new.cov[keep],
+        d2d_full=s_ref.mean[keep] - s_new.mean[keep],
+        d2d_sampled=ref[pick].mean(1) - new[pick].mean(1),
+        count_ref=s_ref.count[keep].astype(np.int32),
+        count_new=s_new.count[keep].astype(np.int32),
+        voxel=np.arange(V, dtype=np.int32),
+    )
     return tasks
 
 

@@ -7,7 +7,15 @@ import pytest
 
 from _baseline_data import write_dataset
 from voxbench.data import open_dataset
-from voxbench.estimators import EstimatorLoadError, baseline_module, TaskBatch, check_estimator, check_tasks, load, predict_split
+from voxbench.estimators import (
+    EstimatorLoadError,
+    baseline_module,
+    TaskBatch,
+    check_estimator,
+    check_tasks,
+    load,
+    predict_split,
+)
 
 
 def oracle_class():

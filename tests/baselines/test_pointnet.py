@@ -26,9 +26,15 @@ def _quiet_untrained():
 def test_both_configurations_pass_the_contract_and_have_the_paper_widths():
     small, paper = load("baselines/pointnet"), load("baselines/pointnet", variant="paper")
     assert (small.name, small.network_config.point_layers, small.network_config.head_layers) == (
-        "pointnet-small", (64, 64, 64), (512, 256, 64))
-    assert (paper.network_config.point_layers, paper.network_config.head_layers, paper.network_config.output_scale_m) == (
-        (256, 256, 512, 1024), (1024, 1024, 512, 512, 256), 5.0)
+        "pointnet-small",
+        (64, 64, 64),
+        (512, 256, 64),
+    )
+    assert (
+        paper.network_config.point_layers,
+        paper.network_config.head_layers,
+        paper.network_config.output_scale_m,
+    ) == ((256, 256, 512, 1024), (1024, 1024, 512, 512, 256), 5.0)
     check_estimator(small)
     check_estimator(paper)
 
@@ -70,8 +76,9 @@ def test_initial_weights_depend_only_on_the_seed_and_leave_the_global_rng_alone(
 def test_small_pointnet_trained_for_seconds_beats_d2d_on_shadowed_objects(tmp_path):
     ds = shadowed_dataset(tmp_path / "shadowed.h5", n_train=1500, n_val=200, n_test=400, seed=1)
     est = load("baselines/pointnet", weights=None)
-    card = est.fit(ds["train"], seed=0, val=ds["val"], epochs=6, batch_size=64, learning_rates=[3e-3], patience=0,
-                   progress=False)
+    card = est.fit(
+        ds["train"], seed=0, val=ds["val"], epochs=6, batch_size=64, learning_rates=[3e-3], patience=0, progress=False
+    )
     test = ds["test"].arrays(["t_true", "U", "L", "d2d_full"])
     net = compact_rms(predict_split(est, ds["test"]).translation, test)
     d2d = compact_rms(test["d2d_full"], test)
@@ -189,8 +196,7 @@ def test_a_checkpoint_of_another_content_hash_is_refused_naming_both_hashes_and_
     ds = shadowed_dataset(tmp_path / "d.h5", n_train=8, n_val=4, n_test=6, seed=9)
     ckpt = tmp_path / "ckpt"
     _checkpoint(ckpt / "estimator-test", ds.metadata["dataset_id"], "ab" * 32, seed=2)
-    command = (f"voxbench train baselines/pointnet --data voxbench/estimator-test-v1 "
-               f"--out {ckpt / 'estimator-test'}")
+    command = f"voxbench train baselines/pointnet --data voxbench/estimator-test-v1 --out {ckpt / 'estimator-test'}"
     for spec in ("baselines/pointnet", "baselines/hybrid_filter"):
         with pytest.raises(CheckpointMismatch) as info:
             load(spec, dataset=ds, checkpoint_dirs=[str(ckpt)])
@@ -206,8 +212,11 @@ def test_no_checkpoint_for_the_dataset_is_refused_unless_untrained_weights_are_a
     ds = shadowed_dataset(tmp_path / "d.h5", n_train=8, n_val=4, n_test=6, seed=9)
     ckpt = tmp_path / "ckpt"
     _checkpoint(ckpt / "other", "voxbench/other-v3", ds.content_hash, seed=1)
-    with pytest.raises(CheckpointNotFound, match=r"no checkpoint trained on voxbench/estimator-test-v1 .*"
-                                                 r"cards found for: voxbench/other-v3\)") as info:
+    with pytest.raises(
+        CheckpointNotFound,
+        match=r"no checkpoint trained on voxbench/estimator-test-v1 .*"
+        r"cards found for: voxbench/other-v3\)",
+    ) as info:
         load("baselines/pointnet", dataset=ds, checkpoint_dirs=[str(ckpt)])
     assert not isinstance(info.value, CheckpointMismatch)
     assert info.value.train_command.endswith(f"--data voxbench/estimator-test-v1 --out {ckpt / 'estimator-test'}")
@@ -263,13 +272,22 @@ def test_sensor_aligned_frame_turns_with_the_scene_and_a_checkpoint_keeps_its_fr
     aligned.save(tmp_path / "ckpt")
     back = load("baselines/pointnet", weights=str(tmp_path / "ckpt" / "weights-small.pt"), input_frame="voxel")
     assert back.network_config.input_frame == "sensor-aligned"
-    np.testing.assert_allclose(back.predict(turned_batch).translation, aligned.predict(turned_batch).translation, atol=1e-6)
+    np.testing.assert_allclose(
+        back.predict(turned_batch).translation, aligned.predict(turned_batch).translation, atol=1e-6
+    )
 
 
 def test_train_on_the_first_tasks_of_the_split_records_it_and_names_a_bad_count(tmp_path):
     shadowed_dataset(tmp_path / "d.h5", n_train=80, n_val=20, n_test=4, seed=6)
-    card = train("baselines/pointnet", tmp_path / "d.h5", seed=0, epochs=1, out=tmp_path / "ckpt", progress=False,
-                 max_train_tasks=40)
+    card = train(
+        "baselines/pointnet",
+        tmp_path / "d.h5",
+        seed=0,
+        epochs=1,
+        out=tmp_path / "ckpt",
+        progress=False,
+        max_train_tasks=40,
+    )
     assert card["train_tasks"] == 40 and card["max_train_tasks"] == 40
     assert json.loads((tmp_path / "ckpt" / "card-small.json").read_text())["max_train_tasks"] == 40
     with pytest.raises(ValueError, match=r"max_train_tasks must be in 1\.\.80 .*got 81"):

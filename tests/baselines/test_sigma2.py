@@ -22,9 +22,19 @@ def frame_with_one_outlier(rng, n: int, outlier: int, t: np.ndarray, frame_id: i
     mean_new = mean_ref - t
     mean_new[outlier] += np.array([0.3, -0.4, 0.0])
     eigvals, U = eigen_axes(cov)
-    tasks.update(mean_ref=mean_ref, mean_new=mean_new, cov_ref=cov, cov_new=cov.copy(), U=U, eigvals=eigvals,
-                 L=np.ones((n, 3), bool), d2d_full=mean_ref - mean_new, count_ref=np.full(n, 100, np.int32),
-                 count_new=np.full(n, 100, np.int32), frame=np.full(n, frame_id, np.int32))
+    tasks.update(
+        mean_ref=mean_ref,
+        mean_new=mean_new,
+        cov_ref=cov,
+        cov_new=cov.copy(),
+        U=U,
+        eigvals=eigvals,
+        L=np.ones((n, 3), bool),
+        d2d_full=mean_ref - mean_new,
+        count_ref=np.full(n, 100, np.int32),
+        count_new=np.full(n, 100, np.int32),
+        frame=np.full(n, frame_id, np.int32),
+    )
     return tasks
 
 

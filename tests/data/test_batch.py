@@ -25,15 +25,18 @@ def test_from_arrays_keeps_visible_fields_and_drops_truth(arrays):
     assert b.points_ref is arrays["points_ref"]  # no copy
 
 
-@pytest.mark.parametrize("field,bad,message", [
-    ("U", lambda a: a[:, :2], r"'U' has per-task shape \(2, 3\), expected \(3, 3\)"),
-    ("eigvals", lambda a: a.astype(np.float32), r"'eigvals' has dtype float32, expected float64"),
-    ("L", lambda a: a.astype(np.int8), r"'L' has dtype int8, expected bool"),
-    ("points_new", lambda a: a[:, :5], r"'points_new' has 5 points per voxel, points_ref has 8"),
-    ("mean_new", lambda a: a[:4], r"'mean_new' has 4 tasks, points_ref has 6"),
-    ("count_ref", lambda a: a[:, None], r"'count_ref' has shape \(6, 1\)"),
-    ("voxel", lambda a: a.tolist(), r"'voxel' has dtype int64, expected int32"),
-])
+@pytest.mark.parametrize(
+    "field,bad,message",
+    [
+        ("U", lambda a: a[:, :2], r"'U' has per-task shape \(2, 3\), expected \(3, 3\)"),
+        ("eigvals", lambda a: a.astype(np.float32), r"'eigvals' has dtype float32, expected float64"),
+        ("L", lambda a: a.astype(np.int8), r"'L' has dtype int8, expected bool"),
+        ("points_new", lambda a: a[:, :5], r"'points_new' has 5 points per voxel, points_ref has 8"),
+        ("mean_new", lambda a: a[:4], r"'mean_new' has 4 tasks, points_ref has 6"),
+        ("count_ref", lambda a: a[:, None], r"'count_ref' has shape \(6, 1\)"),
+        ("voxel", lambda a: a.tolist(), r"'voxel' has dtype int64, expected int32"),
+    ],
+)
 def test_validation_error_names_the_field(arrays, field, bad, message):
     arrays[field] = bad(arrays[field])
     with pytest.raises(ValueError, match=message):

@@ -19,8 +19,10 @@ from ._helpers import expected_split, make_metadata, standard_shards, write_data
 def _hand_hash(meta: dict, splits: dict) -> str:
     """The documented stream: preamble, canonical content metadata, then each array's header and bytes."""
     content = {k: v for k, v in meta.items() if k not in {"content_hash", "created", "voxbench_version", "provenance"}}
-    stream = [b"voxbench-content-v1\n",
-              b"metadata " + json.dumps(content, sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode() + b"\n"]
+    stream = [
+        b"voxbench-content-v1\n",
+        b"metadata " + json.dumps(content, sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode() + b"\n",
+    ]
     for split in sorted(splits):
         tasks, frames = splits[split]
         for group, fields, arrays in (("tasks", TASK_FIELDS, tasks), ("frames", FRAME_FIELDS, frames)):
@@ -47,8 +49,10 @@ def test_same_arrays_same_hash_whatever_order_compression_and_chunks(tmp_path):
     runs = [
         (None, dict(compression="gzip")),
         ([("train", 3), ("val", 1), ("train", 0), ("train", 2), ("val", 0), ("train", 1)], dict(compression="lzf")),
-        ([("val", 0), ("train", 1), ("train", 3), ("train", 0), ("val", 1), ("train", 2)],
-         dict(compression=None, chunk_tasks=3)),
+        (
+            [("val", 0), ("train", 1), ("train", 3), ("train", 0), ("val", 1), ("train", 2)],
+            dict(compression=None, chunk_tasks=3),
+        ),
         (None, dict(compression="gzip", compression_opts=9, chunk_tasks=1)),
     ]
     hashes = []
@@ -114,7 +118,7 @@ def test_hasher_refuses_short_or_long_arrays():
 
 
 def test_shard_digest_depends_on_values():
-    (tasks, frames), = standard_shards()["val"][:1]
+    ((tasks, frames),) = standard_shards()["val"][:1]
     d = shard_digest(tasks, frames)
     assert d == shard_digest({k: v.copy() for k, v in tasks.items()}, frames)
     tasks["voxel"][0] += 1

@@ -27,7 +27,7 @@ def test_the_data_modules_import_without_a_circle():
     done, path = set(), []
 
     def visit(module):
-        assert module not in path, f"import circle: {' -> '.join(path[path.index(module):] + [module])}"
+        assert module not in path, f"import circle: {' -> '.join(path[path.index(module) :] + [module])}"
         if module in done:
             return
         path.append(module)

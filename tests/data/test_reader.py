@@ -10,7 +10,12 @@ import numpy as np
 import pytest
 
 from voxbench.data import (
-    DatasetCorruptError, DatasetFormatError, DatasetWriter, TaskBatch, open_dataset, verify_dataset,
+    DatasetCorruptError,
+    DatasetFormatError,
+    DatasetWriter,
+    TaskBatch,
+    open_dataset,
+    verify_dataset,
 )
 from voxbench.data.schema import CAUSE_FIELDS, TRUTH_FIELDS, VISIBLE_FIELDS
 
@@ -32,8 +37,13 @@ def test_index_forms_return_rows_in_the_order_asked(dataset):
         train = ds["train"]
         assert len(train) == 22 and train.n_points == 8 and train.n_frames == 8
         cases = [
-            (3, [3]), (-1, [21]), (slice(2, 9), list(range(2, 9))), (slice(1, 20, 6), [1, 7, 13, 19]),
-            ([21, 0, 5, 5, 13], [21, 0, 5, 5, 13]), ([], []), (None, list(range(22))),
+            (3, [3]),
+            (-1, [21]),
+            (slice(2, 9), list(range(2, 9))),
+            (slice(1, 20, 6), [1, 7, 13, 19]),
+            ([21, 0, 5, 5, 13], [21, 0, 5, 5, 13]),
+            ([], []),
+            (None, list(range(22))),
         ]
         for idx, rows in cases:
             got = train.arrays(["U", "voxel"], idx)
@@ -80,15 +90,37 @@ def test_dataframe_has_scalars_norms_class_names_and_frame_columns(tmp_path):
         df = ds["train"].to_dataframe()
         sub = ds["train"].to_dataframe(index=[2, 0])
     assert list(df.columns) == [
-        "count_ref", "count_new", "frame", "voxel", "bias_label", "moving_share", "overlap", "foliage_share",
-        "range_m", "incidence_rad", "class_id", "sweep_smear_m", "n_compact", "err_full_norm", "err_sampled_norm",
-        "err_full_compact_norm", "err_sampled_compact_norm", "class_name", "sequence", "time_s", "speed_mps",
+        "count_ref",
+        "count_new",
+        "frame",
+        "voxel",
+        "bias_label",
+        "moving_share",
+        "overlap",
+        "foliage_share",
+        "range_m",
+        "incidence_rad",
+        "class_id",
+        "sweep_smear_m",
+        "n_compact",
+        "err_full_norm",
+        "err_sampled_norm",
+        "err_full_compact_norm",
+        "err_sampled_compact_norm",
+        "class_name",
+        "sequence",
+        "time_s",
+        "speed_mps",
     ]
     assert df.index.name == "task" and list(df.index) == [0, 1, 2]
     np.testing.assert_allclose(df["err_full_norm"], [5, 0, 3])
     np.testing.assert_allclose(df["err_sampled_compact_norm"], [2, 10, 0])
     assert df["n_compact"].tolist() == [3, 1, 0]
-    assert df["class_name"].tolist()[:2] == ["foliage", "ground"] and df["class_name"].isna().tolist() == [False, False, True]
+    assert df["class_name"].tolist()[:2] == ["foliage", "ground"] and df["class_name"].isna().tolist() == [
+        False,
+        False,
+        True,
+    ]
     assert df["sequence"].tolist() == [9, 4, 9]
     assert df["bias_label"].dtype == bool and df["range_m"].dtype == np.float32
     assert list(sub.index) == [2, 0] and sub["err_full_norm"].tolist() == [3, 5]
@@ -188,7 +220,9 @@ def test_wrong_format_version_gives_an_error_naming_the_file(dataset):
         meta = json.loads(f.attrs["metadata"])
         meta["format_version"] = 99
         f.attrs["metadata"] = json.dumps(meta)
-    with pytest.raises(DatasetFormatError, match=rf"{path}: format_version is 99, this voxbench reads format_version 2"):
+    with pytest.raises(
+        DatasetFormatError, match=rf"{path}: format_version is 99, this voxbench reads format_version 2"
+    ):
         open_dataset(path)
 
 

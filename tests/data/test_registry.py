@@ -48,7 +48,11 @@ def test_list_datasets_reports_id_path_counts_hash_and_unreadable_files(monkeypa
     assert [Path(r["path"]).name for r in rows] == ["junk.h5", "unit-test-v0.h5"]
     junk, good = rows
     assert junk["dataset_id"] is None and junk["counts"] is None and "junk.h5" in junk["path"] and junk["error"]
-    assert good == {"dataset_id": "voxbench/unit-test-v0", "path": str(tmp_path / "voxbench" / "unit-test-v0.h5"),
-                    "counts": {"train": 22, "val": 7}, "content_hash": h}
+    assert good == {
+        "dataset_id": "voxbench/unit-test-v0",
+        "path": str(tmp_path / "voxbench" / "unit-test-v0.h5"),
+        "counts": {"train": 22, "val": 7},
+        "content_hash": h,
+    }
     assert json.loads(json.dumps(rows)) == rows
     assert list_datasets(tmp_path / "empty") == []

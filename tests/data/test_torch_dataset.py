@@ -47,8 +47,9 @@ def test_dataloader_yields_every_task_once(dataset, num_workers, in_memory):
     path, want = dataset
     with open_dataset(path) as ds:
         tds = ds["train"].torch_dataset(FIELDS, in_memory=in_memory)
-    loader = DataLoader(tds, batch_size=4, shuffle=True, num_workers=num_workers,
-                        generator=torch.Generator().manual_seed(0))
+    loader = DataLoader(
+        tds, batch_size=4, shuffle=True, num_workers=num_workers, generator=torch.Generator().manual_seed(0)
+    )
     seen = []
     for batch in loader:
         assert batch["points_ref"].shape[1:] == (8, 3) and batch["bias_label"].dtype == torch.bool

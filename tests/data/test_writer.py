@@ -17,14 +17,24 @@ from voxbench.data import DatasetCorruptError, DatasetWriter, content_hash, open
 from voxbench.data.schema import FORMAT_VERSION, FRAME_FIELDS, TASK_FIELDS
 
 from ._helpers import (
-    N_POINTS, TRAIN_SIZES, expected_split, make_metadata, make_shards, make_tasks, standard_shards, write_dataset,
+    N_POINTS,
+    TRAIN_SIZES,
+    expected_split,
+    make_metadata,
+    make_shards,
+    make_tasks,
+    standard_shards,
+    write_dataset,
 )
 
 import voxbench
 
 CHILD = Path(__file__).with_name("_writer_child.py")
 # the child imports the same voxbench as this process, whatever the current directory
-CHILD_ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(voxbench.__file__).parents[1]), os.environ.get("PYTHONPATH", "")])}
+CHILD_ENV = {
+    **os.environ,
+    "PYTHONPATH": os.pathsep.join([str(Path(voxbench.__file__).parents[1]), os.environ.get("PYTHONPATH", "")]),
+}
 
 
 def test_round_trip_keeps_every_field_exactly(tmp_path):
@@ -105,7 +115,9 @@ def test_bad_field_is_rejected_by_name_and_leaves_written_shards_intact(tmp_path
             w.write_shard("train", 1, bad_tasks, bad_frames)
         assert w.done_shards("train") == {0}
     with pytest.raises(ValueError, match="'points_ref' has 9 points per voxel"):  # metadata says 8
-        w.write_shard("train", 1, make_tasks(np.random.default_rng(0), 2, 1, n_points=9), {k: v[:1] for k, v in frames.items()})
+        w.write_shard(
+            "train", 1, make_tasks(np.random.default_rng(0), 2, 1, n_points=9), {k: v[:1] for k, v in frames.items()}
+        )
     with pytest.raises(ValueError, match="already written"):
         w.write_shard("train", 0, *shards[0])
     for i in (1, 2, 3):
@@ -236,8 +248,13 @@ def test_killed_writer_process_resumes_to_the_same_hash(tmp_path, mode, count):
     shards = make_shards(1, TRAIN_SIZES)
     reference = write_dataset(tmp_path / "ref.h5", {"train": shards})
     path = tmp_path / "d.h5"
-    proc = subprocess.run([sys.executable, str(CHILD), str(path), mode, str(count)],
-                          capture_output=True, text=True, timeout=60, env=CHILD_ENV)
+    proc = subprocess.run(
+        [sys.executable, str(CHILD), str(path), mode, str(count)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=CHILD_ENV,
+    )
     assert proc.returncode == -9, proc.stderr  # killed by SIGKILL while writing shard 2
     assert proc.stdout.split() == ["done", "0", "done", "1"]
     assert not path.exists()
@@ -254,7 +271,9 @@ def test_writer_process_killed_at_a_random_moment_resumes_to_the_same_hash(tmp_p
     sizes = [(100, 5)] * 10
     shards = make_shards(1, sizes)
     path = tmp_path / "d.h5"
-    proc = subprocess.Popen([sys.executable, str(CHILD), str(path), "none", "0"], stdout=subprocess.PIPE, text=True, env=CHILD_ENV)
+    proc = subprocess.Popen(
+        [sys.executable, str(CHILD), str(path), "none", "0"], stdout=subprocess.PIPE, text=True, env=CHILD_ENV
+    )
     try:
         for line in proc.stdout:
             if line.strip() == "done 2":
@@ -324,12 +343,19 @@ def test_staging_file_held_by_a_live_writer_is_not_taken_over(tmp_path):
     shards = make_shards(1, TRAIN_SIZES)
     w = DatasetWriter(tmp_path / "d.h5", make_metadata())
     w.write_shard("train", 0, *shards[0])
-    code = ("import sys; sys.path.insert(0, sys.argv[2]); from _helpers import make_metadata\n"
-            "from voxbench.data import DatasetWriter\n"
-            "try:\n    DatasetWriter(sys.argv[1], make_metadata())\n"
-            "except BlockingIOError as e:\n    print('refused:', e)\n")
-    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "d.h5"), str(CHILD.parent)],
-                         capture_output=True, text=True, timeout=60, env=CHILD_ENV)
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[2]); from _helpers import make_metadata\n"
+        "from voxbench.data import DatasetWriter\n"
+        "try:\n    DatasetWriter(sys.argv[1], make_metadata())\n"
+        "except BlockingIOError as e:\n    print('refused:', e)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path / "d.h5"), str(CHILD.parent)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=CHILD_ENV,
+    )
     assert "refused:" in out.stdout and "d.h5.tmp is open in another process" in out.stdout, out.stderr
     w.write_shard("train", 1, *shards[1])  # the live writer's file is untouched
     assert w.done_shards("train") == {0, 1}

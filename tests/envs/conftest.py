@@ -28,8 +28,15 @@ def _pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return T
 
 
-def make_frame(rng: np.random.Generator, n_voxels: int, *, bias_m: float = 0.3, biased_share: float = 0.3,
-               T_corr: np.ndarray | None = None, n_points: int = N_POINTS) -> dict:
+def make_frame(
+    rng: np.random.Generator,
+    n_voxels: int,
+    *,
+    bias_m: float = 0.3,
+    biased_share: float = 0.3,
+    T_corr: np.ndarray | None = None,
+    n_points: int = N_POINTS,
+) -> dict:
     """The tasks of one scan pair: field -> (n_voxels, ...) array per TASK_FIELDS.
 
     Voxels sit 5..25 m from the keyframe sensor; each keyframe cloud is a flat ellipsoid
@@ -68,30 +75,65 @@ def make_frame(rng: np.random.Generator, n_voxels: int, *, bias_m: float = 0.3, 
     d2d_full = d2d.d2d_estimate(mean_ref, mean_new)
     d2d_sampled = p_ref.astype(np.float64).mean(axis=1) - p_new.astype(np.float64).mean(axis=1)
     values = {
-        "points_ref": p_ref, "points_new": p_new, "U": U, "eigvals": eigvals, "L": L,
-        "mean_ref": mean_ref, "mean_new": mean_new, "cov_ref": cov_ref, "cov_new": cov_new,
-        "bounds_lo": lo, "bounds_hi": hi, "center": (lo + hi) / 2,
-        "d2d_full": d2d_full, "d2d_sampled": d2d_sampled,
-        "count_ref": np.full(V, N_FULL), "count_new": np.full(V, N_FULL),
-        "frame": np.zeros(V), "voxel": np.arange(V), "t_true": t_true,
-        "err_full": d2d_full - t_true, "err_sampled": d2d_sampled - t_true,
+        "points_ref": p_ref,
+        "points_new": p_new,
+        "U": U,
+        "eigvals": eigvals,
+        "L": L,
+        "mean_ref": mean_ref,
+        "mean_new": mean_new,
+        "cov_ref": cov_ref,
+        "cov_new": cov_new,
+        "bounds_lo": lo,
+        "bounds_hi": hi,
+        "center": (lo + hi) / 2,
+        "d2d_full": d2d_full,
+        "d2d_sampled": d2d_sampled,
+        "count_ref": np.full(V, N_FULL),
+        "count_new": np.full(V, N_FULL),
+        "frame": np.zeros(V),
+        "voxel": np.arange(V),
+        "t_true": t_true,
+        "err_full": d2d_full - t_true,
+        "err_sampled": d2d_sampled - t_true,
         "err_full_compact": d2d.compact(d2d_full - t_true, U, L),
         "err_sampled_compact": d2d.compact(d2d_sampled - t_true, U, L),
         "bias_label": d2d.bias_label(d2d_full, t_true, U, L, 0.05),
-        "moving_share": rng.random(V), "overlap": rng.random(V), "foliage_share": rng.random(V),
-        "range_m": np.linalg.norm(mean_ref, axis=1), "incidence_rad": rng.uniform(0, 1.5, V),
-        "class_id": rng.integers(0, 5, V), "sweep_smear_m": rng.uniform(0, 0.1, V),
+        "moving_share": rng.random(V),
+        "overlap": rng.random(V),
+        "foliage_share": rng.random(V),
+        "range_m": np.linalg.norm(mean_ref, axis=1),
+        "incidence_rad": rng.uniform(0, 1.5, V),
+        "class_id": rng.integers(0, 5, V),
+        "sweep_smear_m": rng.uniform(0, 0.1, V),
     }
     return {f.name: np.asarray(values[f.name]).astype(f.dtype) for f in TASK_FIELDS}, T_corr
 
 
 def _metadata(name: str, family: str, grid: dict, n_points: int) -> dict:
-    return {"dataset_id": f"voxbench/{name}-v0", "recipe": "# synthetic test dataset\n", "seed": 0,
-            "family": family, "sensor": "none", "grid": grid, "points_per_voxel": n_points, "bias_threshold_m": 0.05}
+    return {
+        "dataset_id": f"voxbench/{name}-v0",
+        "recipe": "# synthetic test dataset\n",
+        "seed": 0,
+        "family": family,
+        "sensor": "none",
+        "grid": grid,
+        "points_per_voxel": n_points,
+        "bias_threshold_m": 0.05,
+    }
 
 
-def write_scene_dataset(path, *, seed: int = 0, n_sequences: int = 2, frames_per_sequence: int = 3,
-                        voxels_per_frame=(10, 16), splits=("test",), n_points: int = N_POINTS, name: str = "envtest-scene"):
+def write_scene_dataset(
+    path,
+    *,
+    seed: int = 0,
+    n_sequences: int = 2,
+    frames_per_sequence: int = 3,
+    voxels_per_frame=(10, 16),
+    splits=("test",),
+    n_points: int = N_POINTS,
+    name: str = "envtest-scene",
+):
     """A scene-family dataset at ``path``: one shard per frame, frames grouped into sequences."""
     from voxbench.data import DatasetWriter
 
@@ -105,18 +147,30 @@ def write_scene_dataset(path, *, seed: int = 0, n_sequences: int = 2, frames_per
                 T_key = _pose(np.eye(3), np.array([10.0 * k, 0.0, 1.7]))
                 T_key_new = _pose(np.eye(3), np.array([1.0, 0.0, 0.0]))
                 T_pert = np.linalg.inv(T_key_new) @ np.linalg.inv(T_corr) @ T_key_new
-                row = {"T_correction": T_corr, "T_world_keyframe": T_key, "T_world_new": T_key @ T_key_new,
-                       "T_perturbation": T_pert, "time_s": 1.0 + 0.1 * k, "speed_mps": 10.0,
-                       "n_voxels": len(tasks["frame"]), "n_dropped": 0, "sequence": s}
-                frames = {f.name: np.asarray(row[f.name], dtype=f.dtype).reshape(1, *f.concrete_shape(n_points))
-                          for f in FRAME_FIELDS}
+                row = {
+                    "T_correction": T_corr,
+                    "T_world_keyframe": T_key,
+                    "T_world_new": T_key @ T_key_new,
+                    "T_perturbation": T_pert,
+                    "time_s": 1.0 + 0.1 * k,
+                    "speed_mps": 10.0,
+                    "n_voxels": len(tasks["frame"]),
+                    "n_dropped": 0,
+                    "sequence": s,
+                }
+                frames = {
+                    f.name: np.asarray(row[f.name], dtype=f.dtype).reshape(1, *f.concrete_shape(n_points))
+                    for f in FRAME_FIELDS
+                }
                 writer.write_shard(split, shard, tasks, frames)
                 shard += 1
     writer.finalize()
     return path
 
 
-def write_object_dataset(path, *, seed: int = 1, n_tasks: int = 12, n_points: int = N_POINTS, name: str = "envtest-objects"):
+def write_object_dataset(
+    path, *, seed: int = 1, n_tasks: int = 12, n_points: int = N_POINTS, name: str = "envtest-objects"
+):
     """An object-family dataset (no frames table): ``n_tasks`` tasks in the test split."""
     from voxbench.data import DatasetWriter
 

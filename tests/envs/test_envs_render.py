@@ -21,8 +21,15 @@ def test_voxel_frame_shows_points_axes_and_arrows():
     rng = np.random.default_rng(0)
     pr, pn = rng.normal(0, 0.3, (20, 3)), rng.normal(0, 0.3, (20, 3))
     plain = render_voxel(pr, pn, np.eye(3), np.array([0.01, 0.04, 0.09]), np.array([True, True, False]))
-    arrows = render_voxel(pr, pn, np.eye(3), np.array([0.01, 0.04, 0.09]), np.array([True, True, False]),
-                          estimate=np.array([0.2, 0.0, 0.0]), t_true=np.array([0.0, 0.2, 0.0]))
+    arrows = render_voxel(
+        pr,
+        pn,
+        np.eye(3),
+        np.array([0.01, 0.04, 0.09]),
+        np.array([True, True, False]),
+        estimate=np.array([0.2, 0.0, 0.0]),
+        t_true=np.array([0.0, 0.2, 0.0]),
+    )
     assert plain.shape == (320, 320, 3) and plain.dtype == np.uint8
     assert len(np.unique(plain.reshape(-1, 3), axis=0)) > 10  # not a blank frame
     assert (plain != arrows).any()
@@ -31,7 +38,9 @@ def test_voxel_frame_shows_points_axes_and_arrows():
 def test_scan_frame_draws_kept_and_rejected_voxels():
     c = np.array([[5.0, 0.0, 0.0], [0.0, 8.0, 0.0], [-6.0, -2.0, 0.0]])
     d = np.full((3, 3), 0.1)
-    img = render_scan(c, d, np.array([True, True, False]), np.array([False, False, True]), np.zeros(3), np.ones(3) * 0.1)
+    img = render_scan(
+        c, d, np.array([True, True, False]), np.array([False, False, True]), np.zeros(3), np.ones(3) * 0.1
+    )
     assert img.shape == (320, 320, 3) and img.dtype == np.uint8
     red = (img[..., 0] > 180) & (img[..., 1] < 80) & (img[..., 2] < 80)
     assert red.any()  # the rejected voxel

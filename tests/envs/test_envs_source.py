@@ -26,8 +26,14 @@ def test_spherical_extent_bounds_every_pair_of_points():
     rng = np.random.default_rng(0)
     lo, hi = np.array([[5.0, -0.2, -0.3]]), np.array([[9.0, 0.3, 0.1]])
     s = lo + (hi - lo) * rng.random((2000, 3))
-    xyz = np.stack([s[:, 0] * np.cos(s[:, 2]) * np.cos(s[:, 1]), s[:, 0] * np.cos(s[:, 2]) * np.sin(s[:, 1]),
-                    s[:, 0] * np.sin(s[:, 2])], axis=1)
+    xyz = np.stack(
+        [
+            s[:, 0] * np.cos(s[:, 2]) * np.cos(s[:, 1]),
+            s[:, 0] * np.cos(s[:, 2]) * np.sin(s[:, 1]),
+            s[:, 0] * np.sin(s[:, 2]),
+        ],
+        axis=1,
+    )
     worst = np.max(np.abs(xyz[:1000] - xyz[1000:]))
     assert worst <= voxel_extent_m(lo, hi, "spherical")[0]
     assert np.max(np.linalg.norm(xyz, axis=1)) <= voxel_far_range_m(lo, hi, "spherical")[0] + 1e-12

@@ -15,7 +15,7 @@ import pytest
 
 from conftest import write_object_dataset
 
-README_LOOP = '''\
+README_LOOP = """\
 import gymnasium as gym, numpy as np
 import voxbench.envs  # registers voxbench/VoxelRegistration-v0 and voxbench/ScanRegistration-v0
 
@@ -28,7 +28,7 @@ for _ in range(env.unwrapped.n_tasks):  # one episode = one voxel task = one ste
     errors.append(info["error_m"])      # = -reward = |L U^T (estimate - t_true)|, m
     obs, info = env.reset()
 print(f"D2D: mean compact error {np.mean(errors):.4f} m over {len(errors)} tasks")
-'''
+"""
 
 
 def test_readme_loop_scores_the_sampled_d2d_error(tmp_path, monkeypatch):

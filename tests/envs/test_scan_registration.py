@@ -83,7 +83,7 @@ def test_rejecting_the_biased_voxels_removes_the_error(scene_dataset):
     _, reward_all, _, _, info_all = env.step(keep_all)
     obs, info = env.reset(seed=0)
     keep = obs["mask"].copy()
-    keep[:len(rows)] = _exact(tasks, rows)
+    keep[: len(rows)] = _exact(tasks, rows)
     _, reward, _, _, info = env.step(keep)
     assert reward == pytest.approx(0.0, abs=1e-6)
     assert reward_all < -1e-3
@@ -104,7 +104,7 @@ def test_score_action_rejects_above_the_threshold(scene_dataset):
     by_score.reset(seed=4)
     rows = _frame_rows(tasks, info["next_frame"])
     score = np.zeros(by_mask.max_voxels, np.float32)
-    score[:len(rows)] = np.where(tasks["bias_label"][rows], 0.9, 0.1)
+    score[: len(rows)] = np.where(tasks["bias_label"][rows], 0.9, 0.1)
     keep = (score <= 0.5).astype(np.int8)
     _, r_mask, _, _, i_mask = by_mask.step(keep)
     _, r_score, _, _, i_score = by_score.step(score)

@@ -151,7 +151,6 @@ def test_bad_arguments_are_named(object_dataset):
         VoxelRegistrationEnv(dataset=object_dataset).reset(options={"task_index": 99})
 
 
-
 def test_live_recipe_tasks_match_build_unit(recipe_path):
     from voxbench.recipes import load_recipe
     from voxbench.tasks import build_unit

@@ -31,7 +31,15 @@ def _bad_inputs(tmp: Path) -> dict[str, list[str]]:
         "info of an unknown id": ["info", "voxbench/does-not-exist-v0"],
         "evaluate a failing import": ["evaluate", "--estimator", str(tmp / "estimator"), "--data", str(tmp / "not.h5")],
         "evaluate a bad module": ["evaluate", "--estimator", "no_such_module:thing", "--data", str(tmp / "not.h5")],
-        "render an unknown sensor": ["render-scan", "--sensor", "no-such-lidar", "--scene", "forest", "-o", str(tmp / "o")],
+        "render an unknown sensor": [
+            "render-scan",
+            "--sensor",
+            "no-such-lidar",
+            "--scene",
+            "forest",
+            "-o",
+            str(tmp / "o"),
+        ],
         "train a missing baseline": ["train", str(tmp / "nothing"), "--data", str(tmp / "not.h5")],
     }
 
@@ -56,7 +64,10 @@ def test_an_unexpected_error_names_its_type_and_where_it_was_raised(capsys, monk
     monkeypatch.setattr("voxbench.cli._cmd_ls", boom)
     assert main(["ls"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("voxbench ls: error: TypeError: unsupported operand (in test_cli.boom)") and "Traceback" not in err
+    assert (
+        err.startswith("voxbench ls: error: TypeError: unsupported operand (in test_cli.boom)")
+        and "Traceback" not in err
+    )
 
 
 def test_voxbench_debug_shows_the_traceback(tmp_path, monkeypatch):
@@ -67,6 +78,17 @@ def test_voxbench_debug_shows_the_traceback(tmp_path, monkeypatch):
 
 def test_the_console_script_prints_no_traceback_for_a_bad_recipe(tmp_path):
     env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
-    run = subprocess.run([sys.executable, "-c", "import sys; from voxbench.cli import main; sys.exit(main())",
-                          "generate", str(tmp_path / "nope.toml")], capture_output=True, text=True, env=env, timeout=120)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from voxbench.cli import main; sys.exit(main())",
+            "generate",
+            str(tmp_path / "nope.toml"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert run.returncode == 2 and "Traceback" not in run.stderr and "recipe file not found" in run.stderr

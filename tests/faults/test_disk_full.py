@@ -19,7 +19,10 @@ from voxbench.data import DatasetWriter, open_dataset
 from ._shards import METADATA, SHARDS
 
 CHILD = Path(__file__).with_name("_disk_full_child.py")
-ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(voxbench.__file__).parents[1]), os.environ.get("PYTHONPATH", "")])}
+ENV = {
+    **os.environ,
+    "PYTHONPATH": os.pathsep.join([str(Path(voxbench.__file__).parents[1]), os.environ.get("PYTHONPATH", "")]),
+}
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="RLIMIT_FSIZE is POSIX")
 
@@ -34,8 +37,13 @@ def reference_hash(tmp_path_factory) -> str:
 
 
 def _child(path: Path, mode: str, limit_bytes: int) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(CHILD), str(path), mode, str(limit_bytes)], capture_output=True,
-                          text=True, env=ENV, timeout=120)
+    return subprocess.run(
+        [sys.executable, str(CHILD), str(path), mode, str(limit_bytes)],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=120,
+    )
 
 
 def _resume_and_finish(path: Path) -> str:
@@ -67,7 +75,10 @@ def test_disk_full_while_finalising_leaves_no_final_file_and_the_staging_file_fi
     run = _child(path, "finalize", 500_000)  # the final file is ~1.3 MB
     assert run.returncode == 3, run.stdout + run.stderr
     last = run.stdout.strip().splitlines()[-1]
-    assert last.startswith("error DiskFullError: ") and f"{path}.finalizing: no space left while writing the final file" in last
+    assert (
+        last.startswith("error DiskFullError: ")
+        and f"{path}.finalizing: no space left while writing the final file" in last
+    )
     assert "keeps the 6 shards finished before" in last
     assert not path.exists() and not path.with_name(path.name + ".finalizing").exists()
     assert _resume_and_finish(path) == reference_hash
@@ -80,15 +91,25 @@ def test_a_split_with_no_task_fails_finalize_naming_it_and_why_its_candidates_we
 
     w = DatasetWriter(tmp_path / "empty.h5", METADATA)
     w.write_shard("train", 0, *SHARDS[0])
-    w.write_shard("test", 0, empty_tasks(0, 8), {k: v[:0] for k, v in SHARDS[0][1].items()},
-                  dropped={"too_few_points": 41, "no_returns": 2})
-    with pytest.raises(ValueError, match=r"split 'test' of dataset voxbench/disk-full-test-v0 has no tasks "
-                                         r"\(it is empty; dropped: 2 no returns, 41 too few points\)"):
+    w.write_shard(
+        "test",
+        0,
+        empty_tasks(0, 8),
+        {k: v[:0] for k, v in SHARDS[0][1].items()},
+        dropped={"too_few_points": 41, "no_returns": 2},
+    )
+    with pytest.raises(
+        ValueError,
+        match=r"split 'test' of dataset voxbench/disk-full-test-v0 has no tasks "
+        r"\(it is empty; dropped: 2 no returns, 41 too few points\)",
+    ):
         w.finalize(require_tasks=True)
     assert w.finalize()  # the format allows an empty split; the generator does not
 
 
-def test_a_write_that_fails_with_enospc_after_the_space_check_is_the_same_one_error(tmp_path, monkeypatch, reference_hash):
+def test_a_write_that_fails_with_enospc_after_the_space_check_is_the_same_one_error(
+    tmp_path, monkeypatch, reference_hash
+):
     import errno
 
     from voxbench.data import DiskFullError, hdf5
@@ -102,8 +123,11 @@ def test_a_write_that_fails_with_enospc_after_the_space_check_is_the_same_one_er
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(hdf5, "fsync_file", full)
-    with pytest.raises(DiskFullError, match=r"race.h5.tmp: no space left while staging train shard 1 .*"
-                                            r"keeps the 1 shards finished before"):
+    with pytest.raises(
+        DiskFullError,
+        match=r"race.h5.tmp: no space left while staging train shard 1 .*"
+        r"keeps the 1 shards finished before",
+    ):
         w.write_shard("train", 1, *SHARDS[1])
     monkeypatch.setattr(hdf5, "fsync_file", real)
     assert _resume_and_finish(path) == reference_hash

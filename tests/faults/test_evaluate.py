@@ -22,14 +22,25 @@ from voxbench.estimators import Prediction
 # name -> (predict body using `batch`, what the one message must say)
 FAULTS = {
     "inf_score": ("return Prediction(bias_score=np.full(len(batch), np.inf))", "bias_score is not finite at task 0"),
-    "huge": ("return Prediction(translation=np.full((len(batch), 3), 1e300))", "translation is beyond ±1000 m at task 0"),
-    "random": ("return Prediction(translation=np.random.default_rng().normal(size=(len(batch), 3)))", "not deterministic"),
-    "mutating": ("batch.d2d_full[:] += 1.0\nreturn Prediction(translation=batch.d2d_full.copy())",
-                 "predict modified the batch's 'd2d_full' field"),
+    "huge": (
+        "return Prediction(translation=np.full((len(batch), 3), 1e300))",
+        "translation is beyond ±1000 m at task 0",
+    ),
+    "random": (
+        "return Prediction(translation=np.random.default_rng().normal(size=(len(batch), 3)))",
+        "not deterministic",
+    ),
+    "mutating": (
+        "batch.d2d_full[:] += 1.0\nreturn Prediction(translation=batch.d2d_full.copy())",
+        "predict modified the batch's 'd2d_full' field",
+    ),
     "keyerror": ("raise KeyError('weights')", "predict raised KeyError"),
     "exits": ("sys.exit(0)", "predict raised SystemExit"),
-    "late_failure": ("CALLS.append(1)\nif len(CALLS) > 2:  # after the spot check's two calls\n    raise RuntimeError('boom')\n"
-                     "return Prediction(translation=np.zeros((len(batch), 3)))", "predict raised RuntimeError on split test"),
+    "late_failure": (
+        "CALLS.append(1)\nif len(CALLS) > 2:  # after the spot check's two calls\n    raise RuntimeError('boom')\n"
+        "return Prediction(translation=np.zeros((len(batch), 3)))",
+        "predict raised RuntimeError on split test",
+    ),
 }
 
 
@@ -39,12 +50,15 @@ def _estimator_folder(tmp_path, name: str, body: str):
     lines = "".join(f"        {line}\n" for line in body.splitlines())
     (folder / "estimator.py").write_text(
         f"{HEADER}\nCALLS = []\n\n\nclass Faulty:\n    name = {name!r}\n    context = 'voxel'\n\n"
-        f"    def predict(self, batch):\n{lines}\n\nESTIMATOR = Faulty()\n")
+        f"    def predict(self, batch):\n{lines}\n\nESTIMATOR = Faulty()\n"
+    )
     return folder
 
 
 @pytest.mark.parametrize("fault", sorted(FAULTS))
-def test_evaluate_refuses_a_faulty_estimator_with_one_message_naming_it(fault, object_dataset, tmp_path, capsys, monkeypatch):
+def test_evaluate_refuses_a_faulty_estimator_with_one_message_naming_it(
+    fault, object_dataset, tmp_path, capsys, monkeypatch
+):
     monkeypatch.delenv("VOXBENCH_DEBUG", raising=False)
     body, message = FAULTS[fault]
     folder = _estimator_folder(tmp_path, fault, body)

@@ -29,11 +29,17 @@ def _forest(tmp_path, name: str, **replace) -> Path:
     return path
 
 
-@pytest.mark.parametrize("name, replace, why", [
-    ("min-points", {"min_points = 50": "min_points = 100000"}, "1 keyframe without a voxel of 100000 points"),
-    ("one-column", {'preset = "hdl64e"': 'preset = "hdl64e"\noverrides = { columns_per_turn = 1 }'},
-     "1 keyframe without a voxel of 50 points"),
-])
+@pytest.mark.parametrize(
+    "name, replace, why",
+    [
+        ("min-points", {"min_points = 50": "min_points = 100000"}, "1 keyframe without a voxel of 100000 points"),
+        (
+            "one-column",
+            {'preset = "hdl64e"': 'preset = "hdl64e"\noverrides = { columns_per_turn = 1 }'},
+            "1 keyframe without a voxel of 50 points",
+        ),
+    ],
+)
 def test_a_recipe_whose_split_comes_out_empty_fails_and_says_why(tmp_path, capsys, monkeypatch, name, replace, why):
     monkeypatch.delenv("VOXBENCH_DEBUG", raising=False)
     recipe = _forest(tmp_path, name, **replace)
@@ -83,7 +89,9 @@ def test_sample_surface_of_a_mesh_without_area_says_so():
 
 def test_split_sizes_are_bounded(tmp_path):
     text = (GENERATORS / "modelnet40-uniform-mini.toml").read_text()
-    with pytest.raises(RecipeError, match=rf"splits.test: must be at most {MAX_SPLIT_UNITS:,} units.*got 1,000,000,000,000"):
+    with pytest.raises(
+        RecipeError, match=rf"splits.test: must be at most {MAX_SPLIT_UNITS:,} units.*got 1,000,000,000,000"
+    ):
         parse_recipe(re.sub(r"(?m)^test = .*$", "test = 1000000000000", text), path="big.toml")
     with pytest.raises(RecipeError, match=r"splits.test: expected an integer, got 1000000000000.0"):
         parse_recipe(re.sub(r"(?m)^test = .*$", "test = 1e12", text), path="big.toml")
@@ -91,16 +99,19 @@ def test_split_sizes_are_bounded(tmp_path):
         parse_recipe(re.sub(r"(?m)^shard_size = .*$", "shard_size = 1000000", text), path="big.toml")
 
 
-@pytest.mark.parametrize("params, message", [
-    ("{ length_m = -80.0 }", r"scene.params.length_m: must be in \[20, 5000\] m, got -80.0"),
-    ('{ length_m = "long" }', r"scene.params.length_m: expected a number m, got 'long'"),
-    ("{ n_logs = 2.5 }", r"scene.params.n_logs: expected an integer, got 2.5"),
-    ("{ n_logs = true }", r"scene.params.n_logs: expected an integer, got True"),
-    ("{ tree_height_m = [20.0, 9.0] }", r"scene.params.tree_height_m: expected \[min, max\] with min <= max"),
-    ("{ tree_height_m = 9.0 }", r"scene.params.tree_height_m: expected \[min, max\], two numbers m, got 9.0"),
-    ("{ conifer_fraction = 1.5 }", r"scene.params.conifer_fraction: must be in \[0, 1\], got 1.5"),
-    ("{ leaf_size_m = nan }", r"scene.params.leaf_size_m: must be in \[0.01, 5\] m, got nan"),
-])
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        ("{ length_m = -80.0 }", r"scene.params.length_m: must be in \[20, 5000\] m, got -80.0"),
+        ('{ length_m = "long" }', r"scene.params.length_m: expected a number m, got 'long'"),
+        ("{ n_logs = 2.5 }", r"scene.params.n_logs: expected an integer, got 2.5"),
+        ("{ n_logs = true }", r"scene.params.n_logs: expected an integer, got True"),
+        ("{ tree_height_m = [20.0, 9.0] }", r"scene.params.tree_height_m: expected \[min, max\] with min <= max"),
+        ("{ tree_height_m = 9.0 }", r"scene.params.tree_height_m: expected \[min, max\], two numbers m, got 9.0"),
+        ("{ conifer_fraction = 1.5 }", r"scene.params.conifer_fraction: must be in \[0, 1\], got 1.5"),
+        ("{ leaf_size_m = nan }", r"scene.params.leaf_size_m: must be in \[0.01, 5\] m, got nan"),
+    ],
+)
 def test_scene_params_are_typed_and_ranged_at_load_time(params, message):
     text = (GENERATORS / "forest-mini.toml").read_text().replace("params = { length_m = 80.0 }", f"params = {params}")
     with pytest.raises(RecipeError, match=r"^forest.toml: " + message):

@@ -22,7 +22,9 @@ def test_a_mesh_with_a_non_finite_vertex_is_refused_naming_it(bad):
     mesh = _quad()
     mesh.vertices[2, 1] = bad
     builder = SceneBuilder("faulty")
-    with pytest.raises(ValueError, match=r"SceneBuilder 'faulty': add\(semantic='ground'\): mesh vertex 2 is not finite"):
+    with pytest.raises(
+        ValueError, match=r"SceneBuilder 'faulty': add\(semantic='ground'\): mesh vertex 2 is not finite"
+    ):
         builder.add(mesh, "ground")
     with pytest.raises(ValueError, match=r"add_actor\(name='car'\): mesh vertex 2 is not finite \(.*1 of 4 vertices\)"):
         builder.add_actor(mesh, Trajectory.static(np.eye(4)), "ground", name="car")
@@ -67,9 +69,11 @@ def test_a_one_point_voxel_has_a_nan_covariance_and_a_two_point_one_the_sample_c
     np.testing.assert_allclose(stats.cov[1], np.diag([2.0, 0.0, 0.0]))  # ((1-2)^2 + (3-2)^2) / (2 - 1)
 
 
-@pytest.mark.parametrize("grid", [CartesianGrid(edge_m=2.0, min_points=3),
-                                  SphericalGrid(fid=12, elevation_span_rad=(-0.5, 0.5), min_points=3)],
-                         ids=["cartesian", "spherical"])
+@pytest.mark.parametrize(
+    "grid",
+    [CartesianGrid(edge_m=2.0, min_points=3), SphericalGrid(fid=12, elevation_span_rad=(-0.5, 0.5), min_points=3)],
+    ids=["cartesian", "spherical"],
+)
 def test_both_grids_refuse_nan_keyframe_points_and_place_nan_new_points_in_no_voxel(grid):
     rng = np.random.default_rng(0)
     points = np.c_[rng.uniform(5.0, 5.9, 40), rng.uniform(0.1, 0.9, 40), rng.uniform(0.1, 0.9, 40)]

@@ -20,8 +20,13 @@ from voxbench.leaderboard import SubmissionError, parse_submission_record, read_
 from voxbench.recipes import RecipeError, parse_recipe, scene_params
 from voxbench.scenes.modelnet import ModelNetError, load_off
 
-BOUNDED = settings(max_examples=60, deadline=2000, derandomize=True, database=None,
-                   suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+BOUNDED = settings(
+    max_examples=60,
+    deadline=2000,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 
 
 @pytest.fixture(scope="module")
@@ -30,6 +35,7 @@ def scratch(tmp_path_factory):
 
 
 # --- OFF ------------------------------------------------------------------------------
+
 
 def _off_text(vertices: np.ndarray, faces: list[list[int]], header_on_one_line: bool) -> str:
     counts = f"{len(vertices)} {len(faces)} 0"
@@ -59,15 +65,22 @@ def test_a_well_formed_off_file_reads_back_its_vertices_and_fan_triangles(scratc
     try:
         m = load_off(path)
     except ModelNetError as exc:  # only a mesh without area is refused
-        assert str(exc).startswith(f"{path}: every one of its") and area.max() <= 1e-12 * max(1.0, np.ptp(vertices, 0).max()) ** 2
+        assert (
+            str(exc).startswith(f"{path}: every one of its")
+            and area.max() <= 1e-12 * max(1.0, np.ptp(vertices, 0).max()) ** 2
+        )
         return
     np.testing.assert_array_equal(m.vertices, vertices)
     np.testing.assert_array_equal(m.faces, fans)
 
 
 @BOUNDED
-@given(mesh=meshes(), cut=st.integers(0, 10_000), junk=st.text(string.printable, max_size=12), mode=st.sampled_from(
-    ["truncate", "replace-token", "insert-line", "drop-line"]))
+@given(
+    mesh=meshes(),
+    cut=st.integers(0, 10_000),
+    junk=st.text(string.printable, max_size=12),
+    mode=st.sampled_from(["truncate", "replace-token", "insert-line", "drop-line"]),
+)
 def test_a_damaged_off_file_is_a_mesh_or_a_modelnet_error_naming_it(scratch, mesh, cut, junk, mode):
     text = _off_text(*mesh, header_on_one_line=False)
     lines = text.splitlines(keepends=True)
@@ -82,7 +95,7 @@ def test_a_damaged_off_file_is_a_mesh_or_a_modelnet_error_naming_it(scratch, mes
     elif mode == "insert-line":
         text = "".join(lines[:i] + [junk + "\n"] + lines[i:])
     else:
-        text = "".join(lines[:i] + lines[i + 1:])
+        text = "".join(lines[:i] + lines[i + 1 :])
     path = scratch / "damaged.off"
     path.write_text(text)
     try:
@@ -115,16 +128,23 @@ FIELDS = {
     "sensor": ["preset", "overrides"],
     "grid": ["kind", "edge_m", "fid", "min_points", "elevation_min_deg", "elevation_max_deg"],
 }
-scalars = st.one_of(st.integers(-10**13, 10**13), st.floats(allow_nan=True, allow_infinity=True),
-                    st.sampled_from(["scene", "forest", "hdl64e", "x", "", "spherical", "ego", "modelnet-lidar"]),
-                    st.booleans())
+scalars = st.one_of(
+    st.integers(-(10**13), 10**13),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from(["scene", "forest", "hdl64e", "x", "", "spherical", "ego", "modelnet-lidar"]),
+    st.booleans(),
+)
 
 
 def _toml(value) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
-        return "nan" if value != value else ("inf" if value == float("inf") else "-inf" if value == float("-inf") else repr(value))
+        return (
+            "nan"
+            if value != value
+            else ("inf" if value == float("inf") else "-inf" if value == float("-inf") else repr(value))
+        )
     if isinstance(value, str):
         return json.dumps(value)
     if isinstance(value, dict):
@@ -141,9 +161,15 @@ def recipes(draw):
         lines.append(f"[{section}]")
         keys = FIELDS.get(section, ["anything"]) + ["unknown_key"]
         for key in draw(st.lists(st.sampled_from(keys), unique=True, max_size=5)):
-            value = draw(st.one_of(scalars, st.lists(scalars, max_size=4),
-                                   st.dictionaries(st.sampled_from(["length_m", "n_logs", "columns_per_turn", "z"]),
-                                                   scalars, max_size=2)))
+            value = draw(
+                st.one_of(
+                    scalars,
+                    st.lists(scalars, max_size=4),
+                    st.dictionaries(
+                        st.sampled_from(["length_m", "n_logs", "columns_per_turn", "z"]), scalars, max_size=2
+                    ),
+                )
+            )
             lines.append(f"{key} = {_toml(value)}")
     return "\n".join(lines) + "\n"
 
@@ -160,15 +186,26 @@ def test_any_recipe_is_a_valid_recipe_or_a_recipe_error_naming_the_file(text):
 
 
 GENERATORS = Path(__file__).resolve().parents[2] / "generators"
-BASE_RECIPES = [(GENERATORS / f"{name}.toml").read_text() for name in
-                ("forest-mini", "modelnet40-lidar-mini", "modelnet40-uniform-mini", "control-static-mini")]
+BASE_RECIPES = [
+    (GENERATORS / f"{name}.toml").read_text()
+    for name in ("forest-mini", "modelnet40-lidar-mini", "modelnet40-uniform-mini", "control-static-mini")
+]
 
 
 @BOUNDED
-@given(base=st.sampled_from(BASE_RECIPES), line=st.integers(0, 200), value=st.one_of(
-    scalars, st.lists(scalars, max_size=3), st.dictionaries(st.sampled_from(["length_m", "n_logs", "leaf_size_m",
-                                                                             "columns_per_turn", "rotation_hz"]),
-                                                            scalars, max_size=2)))
+@given(
+    base=st.sampled_from(BASE_RECIPES),
+    line=st.integers(0, 200),
+    value=st.one_of(
+        scalars,
+        st.lists(scalars, max_size=3),
+        st.dictionaries(
+            st.sampled_from(["length_m", "n_logs", "leaf_size_m", "columns_per_turn", "rotation_hz"]),
+            scalars,
+            max_size=2,
+        ),
+    ),
+)
 def test_a_real_recipe_with_one_value_replaced_is_a_recipe_or_a_recipe_error(base, line, value):
     lines = base.splitlines()
     fields = [i for i, text in enumerate(lines) if " = " in text and not text.lstrip().startswith("#")]
@@ -184,8 +221,9 @@ def test_a_real_recipe_with_one_value_replaced_is_a_recipe_or_a_recipe_error(bas
         for key, v in recipe.scene.params.items():
             values = v if isinstance(v, list) else [v]
             spec = declared[key][1]
-            assert all(isinstance(x, (int, float)) and not isinstance(x, bool) and spec.low <= x <= spec.high
-                       for x in values), (key, v)
+            assert all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and spec.low <= x <= spec.high for x in values
+            ), (key, v)
 
 
 @BOUNDED
@@ -199,10 +237,16 @@ def test_any_text_is_a_recipe_or_a_recipe_error(text):
 
 # --- submissions ----------------------------------------------------------------------
 
-json_values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
-                           lambda inner: st.lists(inner, max_size=4) | st.dictionaries(
-                               st.sampled_from(["name", "dataset_id", "content_hash", "split", "metrics", "x"]), inner,
-                               max_size=6), max_leaves=12)
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
+    lambda inner: (
+        st.lists(inner, max_size=4)
+        | st.dictionaries(
+            st.sampled_from(["name", "dataset_id", "content_hash", "split", "metrics", "x"]), inner, max_size=6
+        )
+    ),
+    max_leaves=12,
+)
 
 
 @BOUNDED
@@ -221,14 +265,24 @@ shapes = st.lists(st.integers(0, 5), max_size=3).map(tuple)
 
 
 @BOUNDED
-@given(arrays=st.dictionaries(st.sampled_from(["translation", "bias_score", "note", "bias_score_v2"]),
-                              st.tuples(dtypes, shapes, st.floats(-1e308, 1e308) | st.just(float("inf"))),
-                              max_size=3), n=st.integers(0, 5))
+@given(
+    arrays=st.dictionaries(
+        st.sampled_from(["translation", "bias_score", "note", "bias_score_v2"]),
+        st.tuples(dtypes, shapes, st.floats(-1e308, 1e308) | st.just(float("inf"))),
+        max_size=3,
+    ),
+    n=st.integers(0, 5),
+)
 def test_any_predictions_npz_is_checked_arrays_or_a_submission_error(scratch, arrays, n):
     path = scratch / "predictions.npz"
     with np.errstate(over="ignore", invalid="ignore"):
-        np.savez(path, **{k: np.full(shape, fill if dtype[1] in "fc" else 1, dtype=dtype)
-                          for k, (dtype, shape, fill) in arrays.items()})
+        np.savez(
+            path,
+            **{
+                k: np.full(shape, fill if dtype[1] in "fc" else 1, dtype=dtype)
+                for k, (dtype, shape, fill) in arrays.items()
+            },
+        )
     try:
         out = read_submission_arrays(path, n, "fuzz")
     except SubmissionError as exc:

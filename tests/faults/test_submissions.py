@@ -12,7 +12,11 @@ import pytest
 
 from voxbench.data import open_dataset
 from voxbench.leaderboard import (
-    SubmissionError, evaluate_submission, read_submission_arrays, rejected_frame, rescore_submission,
+    SubmissionError,
+    evaluate_submission,
+    read_submission_arrays,
+    rejected_frame,
+    rescore_submission,
     rescore_submissions,
 )
 
@@ -30,7 +34,9 @@ def good(object_dataset, tmp_path_factory):
 
 def _copy(good_folder: Path, dest: Path, record_text: str | None = None, arrays: dict | None = None) -> Path:
     dest.mkdir(parents=True)
-    (dest / "record.json").write_text(record_text if record_text is not None else (good_folder / "record.json").read_text())
+    (dest / "record.json").write_text(
+        record_text if record_text is not None else (good_folder / "record.json").read_text()
+    )
     if arrays is None:
         (dest / "predictions.npz").write_bytes((good_folder / "predictions.npz").read_bytes())
     else:
@@ -52,7 +58,9 @@ def _npz_with_header(path: Path, name: str, shape: tuple, body: bytes) -> None:
         zf.writestr(f"{name}.npy", buf.getvalue() + body)
 
 
-def test_every_malformed_submission_is_rejected_with_its_reason_and_the_good_one_is_scored(good, object_dataset, tmp_path):
+def test_every_malformed_submission_is_rejected_with_its_reason_and_the_good_one_is_scored(
+    good, object_dataset, tmp_path
+):
     folder, record = good
     datasets = {"envtest-objects": object_dataset}
     t = np.zeros((N_TASKS, 3))
@@ -115,5 +123,7 @@ def test_rescoring_a_submission_of_another_split_than_the_dataset_has_names_both
     bad = _copy(folder, tmp_path / "val-split", _edited(folder, split="val"))
     with open_dataset(object_dataset) as ds:
         assert "val" not in ds.splits
-    with pytest.raises(SubmissionError, match=r"val-split: voxbench/envtest-objects-v0 has no split 'val' \(\['test'\]\)"):
+    with pytest.raises(
+        SubmissionError, match=r"val-split: voxbench/envtest-objects-v0 has no split 'val' \(\['test'\]\)"
+    ):
         rescore_submission(bad, {"envtest-objects": object_dataset})

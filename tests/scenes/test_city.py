@@ -6,7 +6,9 @@ import pytest
 from voxbench.scenes import SEMANTIC_ID, drive_scene
 from voxbench.scenes.city import building, make_city
 
-SMALL = dict(length_m=90.0, block_depth_m=25.0, n_moving_cars=4, n_pedestrians=5, n_standing_pedestrians=2, actor_duration_s=20.0)
+SMALL = dict(
+    length_m=90.0, block_depth_m=25.0, n_moving_cars=4, n_pedestrians=5, n_standing_pedestrians=2, actor_duration_s=20.0
+)
 CLASSES = {"road", "sidewalk", "building", "roof", "pole", "sign", "car", "pedestrian", "trunk", "foliage", "ground"}
 
 
@@ -17,10 +19,14 @@ def city():
 
 def test_city_is_reproducible_and_has_its_classes(city):
     again = make_city(5, **SMALL)
-    assert np.array_equal(city.mesh.vertices, again.mesh.vertices) and np.array_equal(city.triangle_semantic, again.triangle_semantic)
+    assert np.array_equal(city.mesh.vertices, again.mesh.vertices) and np.array_equal(
+        city.triangle_semantic, again.triangle_semantic
+    )
     assert len(again.actors) == len(city.actors)
     for a, b in zip(city.actors, again.actors):
-        assert np.array_equal(a.mesh.vertices, b.mesh.vertices) and np.array_equal(a.trajectory.poses, b.trajectory.poses)
+        assert np.array_equal(a.mesh.vertices, b.mesh.vertices) and np.array_equal(
+            a.trajectory.poses, b.trajectory.poses
+        )
     assert city.semantic_classes_present == CLASSES
     assert not np.allclose(make_city(6, **SMALL).mesh.vertices[:100], city.mesh.vertices[:100])
 
@@ -61,7 +67,9 @@ def test_facades_are_recessed_behind_piers_and_bands():
     c = walls.vertices[walls.faces].mean(axis=1)
     front = n[:, 1] < -0.99  # faces looking at the street (-y)
     depths = np.unique(np.round(c[front, 1], 3))
-    assert np.any(np.isclose(depths, 0.0))  # pier and band faces at the facade plane (cornice and awning stick out further)
+    assert np.any(
+        np.isclose(depths, 0.0)
+    )  # pier and band faces at the facade plane (cornice and awning stick out further)
     assert np.any((depths > 0.2) & (depths <= 0.5))  # the window wall, recessed behind them
     up = roof.face_normals[:, 2] > 0.99
     assert roof.area_faces[up].sum() >= 12.0 * (15.0 - 0.5) - 1e-6  # the core's flat top (plus rooftop units' tops)

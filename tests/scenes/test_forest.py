@@ -17,10 +17,16 @@ def forest():
 
 def test_forest_is_reproducible_from_its_seed(forest):
     again = make_forest(3, **SMALL)
-    assert np.array_equal(forest.mesh.vertices, again.mesh.vertices) and np.array_equal(forest.mesh.faces, again.mesh.faces)
-    assert np.array_equal(forest.triangle_semantic, again.triangle_semantic) and np.array_equal(forest.triangle_instance, again.triangle_instance)
+    assert np.array_equal(forest.mesh.vertices, again.mesh.vertices) and np.array_equal(
+        forest.mesh.faces, again.mesh.faces
+    )
+    assert np.array_equal(forest.triangle_semantic, again.triangle_semantic) and np.array_equal(
+        forest.triangle_instance, again.triangle_instance
+    )
     other = make_forest(4, **SMALL)
-    assert len(other.mesh.vertices) != len(forest.mesh.vertices) or not np.allclose(other.mesh.vertices, forest.mesh.vertices)
+    assert len(other.mesh.vertices) != len(forest.mesh.vertices) or not np.allclose(
+        other.mesh.vertices, forest.mesh.vertices
+    )
 
 
 def test_forest_has_exactly_the_classes_it_claims(forest):
@@ -59,7 +65,9 @@ def test_default_forest_is_about_200k_triangles():
 
 def test_trees_have_tapered_trunks_and_many_small_leaves():
     rng = np.random.default_rng(0)
-    trunk, leaves = deciduous_tree(rng, (1.0, 2.0, 3.0), height_m=12.0, crown_radius_m=3.0, n_leaves=900, leaf_size_m=0.3)
+    trunk, leaves = deciduous_tree(
+        rng, (1.0, 2.0, 3.0), height_m=12.0, crown_radius_m=3.0, n_leaves=900, leaf_size_m=0.3
+    )
     assert len(leaves.faces) == 900
     assert trunk.bounds[0, 2] < 3.0 < trunk.bounds[1, 2] < 3.0 + 12.0
     assert leaves.bounds[1, 2] < 3.0 + 12.0 * 1.25 and leaves.bounds[0, 2] > 3.0 + 12.0 * 0.4 - 3.0

@@ -102,7 +102,11 @@ def test_dataset_lists_classes_and_items_and_loads_normalised_meshes(tmp_path):
     make_tree(root)
     ds = ModelNet40(root, "train")
     assert ds.classes == ("bottle", "chair") and len(ds) == 3
-    assert [(c, p.name) for c, p in ds.items] == [("bottle", "bottle_0001.off"), ("chair", "chair_0001.off"), ("chair", "chair_0002.off")]
+    assert [(c, p.name) for c, p in ds.items] == [
+        ("bottle", "bottle_0001.off"),
+        ("chair", "chair_0001.off"),
+        ("chair", "chair_0002.off"),
+    ]
     mesh, cls = ds.load(1)
     assert cls == "chair"
     # the unit cube, centred: corners at distance sqrt(3)/2 scaled to 1
@@ -135,7 +139,9 @@ def prism_off(n: int) -> str:
     v = np.concatenate([np.c_[ring, np.zeros(n)], np.c_[ring, np.ones(n)]])
     faces = [[n, *range(n - 1, -1, -1)], [n, *range(n, 2 * n)]]
     faces += [[4, k, (k + 1) % n, n + (k + 1) % n, n + k] for k in range(n)]
-    lines = ["OFF", f"{2 * n} {len(faces)} 0"] + [" ".join(map(str, r)) for r in v] + [" ".join(map(str, f)) for f in faces]
+    lines = (
+        ["OFF", f"{2 * n} {len(faces)} 0"] + [" ".join(map(str, r)) for r in v] + [" ".join(map(str, f)) for f in faces]
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -161,7 +167,10 @@ def test_missing_split_folder_is_named_with_the_root_and_the_class_not_called_em
     with pytest.raises(ModelNetError) as e:
         ModelNet40(root, "test")
     msg = str(e.value)
-    assert msg == f"ModelNet40 root {root}: class folder(s) without a test/ folder: chair (expected {root}/<class>/test/*.off)"
+    assert (
+        msg
+        == f"ModelNet40 root {root}: class folder(s) without a test/ folder: chair (expected {root}/<class>/test/*.off)"
+    )
 
 
 def test_no_class_with_a_train_folder_is_named_not_called_empty(tmp_path):
@@ -169,7 +178,9 @@ def test_no_class_with_a_train_folder_is_named_not_called_empty(tmp_path):
     write_tree(root, {"bottle": {"test": 1}, "chair": {"test": 1}})
     with pytest.raises(ModelNetError) as e:
         ModelNet40(root, "train")
-    assert f"{root}: no class folder has a train/ folder: bottle, chair" in str(e.value) and "is empty" not in str(e.value)
+    assert f"{root}: no class folder has a train/ folder: bottle, chair" in str(e.value) and "is empty" not in str(
+        e.value
+    )
     (tmp_path / "loose").mkdir()
     (tmp_path / "loose" / "notes").mkdir()
     with pytest.raises(ModelNetError, match="has no class folder"):

@@ -24,7 +24,9 @@ def test_object_is_finite_normalised_modest_and_varies_with_the_seed(name):
     assert r.max() == pytest.approx(1.0, abs=1e-9)  # fits the unit sphere, touching it
     assert np.allclose(a.bounds.mean(axis=0), 0.0, atol=1e-9)  # bounding box centred at the origin
     # another seed gives another shape (proportions, not just a rescale): compare bbox aspect ratios
-    shapes = {tuple(np.round(np.ptp(make_object(name, np.random.default_rng(s)).vertices, axis=0), 6)) for s in range(4)}
+    shapes = {
+        tuple(np.round(np.ptp(make_object(name, np.random.default_rng(s)).vertices, axis=0), 6)) for s in range(4)
+    }
     assert len(shapes) >= 3, f"{name} barely varies with the seed"
 
 

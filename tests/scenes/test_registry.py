@@ -24,8 +24,9 @@ def test_an_unknown_family_is_named_with_the_known_ones():
     with pytest.raises(KeyError, match="unknown scene family 'moon'; known: forest, city, residential"):
         scenes.make_scene("moon", 0)
     with pytest.raises(recipes.RecipeError, match=r"scene.generator.*one of \('forest', 'city', 'residential'\)"):
-        recipes.parse_recipe('[dataset]\nname = "x"\nfamily = "scene"\n[splits]\ntest = 1\n[scene]\ngenerator = "moon"\n',
-                             path="x.toml")
+        recipes.parse_recipe(
+            '[dataset]\nname = "x"\nfamily = "scene"\n[splits]\ntest = 1\n[scene]\ngenerator = "moon"\n', path="x.toml"
+        )
     with pytest.raises(SystemExit):
         build_parser().parse_args(["render-scan", "--scene", "moon"])
     assert build_parser().parse_args(["render-scan", "--scene", "city"]).scene == ["city"]

@@ -7,7 +7,21 @@ from voxbench.scenes import SEMANTIC_ID
 from voxbench.scenes.residential import _pitched_roof, board_fence, hedge, house, make_residential, picket_fence
 
 SMALL = dict(length_m=70.0, lot_depth_m=24.0, n_moving_cars=1, n_pedestrians=2, actor_duration_s=10.0)
-CLASSES = {"lawn", "road", "sidewalk", "building", "roof", "hedge", "fence", "trunk", "foliage", "bush", "ground", "car", "pedestrian"}
+CLASSES = {
+    "lawn",
+    "road",
+    "sidewalk",
+    "building",
+    "roof",
+    "hedge",
+    "fence",
+    "trunk",
+    "foliage",
+    "bush",
+    "ground",
+    "car",
+    "pedestrian",
+}
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +31,9 @@ def street():
 
 def test_residential_is_reproducible_and_has_its_classes(street):
     again = make_residential(2, **SMALL)
-    assert np.array_equal(street.mesh.vertices, again.mesh.vertices) and np.array_equal(street.triangle_instance, again.triangle_instance)
+    assert np.array_equal(street.mesh.vertices, again.mesh.vertices) and np.array_equal(
+        street.triangle_instance, again.triangle_instance
+    )
     assert street.semantic_classes_present == CLASSES
     assert street.info["speed_mps"] == 8.0 and street.path.shape == (71, 2)
 

@@ -10,8 +10,16 @@ from voxbench.scenes.base import SEMANTIC_ID, SceneBuilder, Trajectory, make_pos
 from voxbench.sim.lidar import Scan, column_poses, simulate_scan
 from voxbench.sim.sensors import LidarModel
 
-QUIET = dict(range_noise_m=0.0, range_noise_per_m=0.0, range_noise_incidence_m=0.0, dropout_prob=0.0,
-             dropout_range_coef=0.0, dropout_incidence_coef=0.0, min_range_m=0.1, max_range_m=100.0)
+QUIET = dict(
+    range_noise_m=0.0,
+    range_noise_per_m=0.0,
+    range_noise_incidence_m=0.0,
+    dropout_prob=0.0,
+    dropout_range_coef=0.0,
+    dropout_incidence_coef=0.0,
+    min_range_m=0.1,
+    max_range_m=100.0,
+)
 
 
 def box_at(extents, centre):
@@ -60,9 +68,20 @@ def test_scan_fields_have_their_shapes_dtypes_and_beam_tables():
     s = sensor(start_azimuth_rad=0.0, rotation_hz=20.0)
     scan = simulate_scan(wall_scene(), s, STILL, 5.0, np.random.default_rng(0))
     p = len(scan)
-    dtypes = {"points": np.float32, "points_deskewed": np.float32, "range_m": np.float32, "ring": np.int16,
-              "column": np.int32, "azimuth_rad": np.float32, "time_s": np.float64, "triangle": np.int32,
-              "instance": np.int32, "semantic": np.int16, "actor": np.int32, "incidence_rad": np.float32}
+    dtypes = {
+        "points": np.float32,
+        "points_deskewed": np.float32,
+        "range_m": np.float32,
+        "ring": np.int16,
+        "column": np.int32,
+        "azimuth_rad": np.float32,
+        "time_s": np.float64,
+        "triangle": np.int32,
+        "instance": np.int32,
+        "semantic": np.int16,
+        "actor": np.int32,
+        "incidence_rad": np.float32,
+    }
     for name, dt in dtypes.items():
         a = getattr(scan, name)
         assert a.dtype == dt, name
@@ -128,8 +147,20 @@ def test_scans_cut_in_many_blocks_equal_one_block(monkeypatch):
     monkeypatch.setattr(lidar, "BLOCK_BEAMS", 64)  # 90 blocks of 8 columns
     for threads in (1, 2):
         many = simulate_scan(b.build(), s, STILL, 0.0, np.random.default_rng(0), threads=threads)
-        for f in ("points", "points_deskewed", "range_m", "ring", "column", "time_s", "triangle", "instance",
-                  "semantic", "actor", "incidence_rad", "no_return"):
+        for f in (
+            "points",
+            "points_deskewed",
+            "range_m",
+            "ring",
+            "column",
+            "time_s",
+            "triangle",
+            "instance",
+            "semantic",
+            "actor",
+            "incidence_rad",
+            "no_return",
+        ):
             np.testing.assert_array_equal(getattr(many, f), getattr(one, f), err_msg=f)
     # and every block's labels are those of the wall its points lie on
     x, y = one.points[:, 0], one.points[:, 1]
@@ -150,8 +181,15 @@ def test_same_seed_gives_identical_scans_whatever_the_threads():
 
 
 def test_range_noise_has_the_models_standard_deviation_and_laser_bias_its_offset():
-    s = sensor(elev_deg=np.linspace(8, -8, 9), columns=1440, start_azimuth_rad=0.0, range_noise_m=0.03,
-               range_noise_per_m=0.002, range_noise_incidence_m=0.01, range_bias_m=np.linspace(-0.2, 0.2, 9))
+    s = sensor(
+        elev_deg=np.linspace(8, -8, 9),
+        columns=1440,
+        start_azimuth_rad=0.0,
+        range_noise_m=0.03,
+        range_noise_per_m=0.002,
+        range_noise_incidence_m=0.01,
+        range_bias_m=np.linspace(-0.2, 0.2, 9),
+    )
     scan = simulate_scan(wall_scene(), s, STILL, 0.0, np.random.default_rng(1))
     err = scan.range_m.astype(np.float64) - scan.range_true_m - s.range_bias_m[scan.ring]
     theta = np.minimum(scan.incidence_rad.astype(np.float64), np.deg2rad(85))
@@ -160,8 +198,13 @@ def test_range_noise_has_the_models_standard_deviation_and_laser_bias_its_offset
     assert len(z) > 5000
     assert abs(z.mean()) < 4 / math.sqrt(len(z))
     assert z.std() == pytest.approx(1.0, abs=0.04)
-    biased = simulate_scan(wall_scene(), s.replace(range_noise_m=0.0, range_noise_per_m=0.0, range_noise_incidence_m=0.0),
-                           STILL, 0.0, np.random.default_rng(1))
+    biased = simulate_scan(
+        wall_scene(),
+        s.replace(range_noise_m=0.0, range_noise_per_m=0.0, range_noise_incidence_m=0.0),
+        STILL,
+        0.0,
+        np.random.default_rng(1),
+    )
     np.testing.assert_allclose(biased.range_m - biased.range_true_m, s.range_bias_m[biased.ring], atol=2e-6)
 
 
@@ -253,8 +296,14 @@ def test_a_column_window_fires_only_those_columns_and_sees_the_same_geometry():
     from voxbench.sim.lidar import columns_facing as _facing, simulate_scan as _simulate
     from voxbench.sim.sensors import LidarModel as _Lidar
 
-    sensor = _Lidar.preset("vlp16").replace(range_noise_m=0.0, range_noise_per_m=0.0, range_noise_incidence_m=0.0,
-                                            dropout_prob=0.0, dropout_range_coef=0.0, dropout_incidence_coef=0.0)
+    sensor = _Lidar.preset("vlp16").replace(
+        range_noise_m=0.0,
+        range_noise_per_m=0.0,
+        range_noise_incidence_m=0.0,
+        dropout_prob=0.0,
+        dropout_range_coef=0.0,
+        dropout_incidence_coef=0.0,
+    )
     box = _trimesh.creation.box((1.0, 1.0, 2.0))
     box.apply_translation((0.0, 6.0, 0.0))  # to the left: azimuth +pi/2
     builder = _Builder("box")
@@ -266,7 +315,7 @@ def test_a_column_window_fires_only_those_columns_and_sees_the_same_geometry():
     assert window is not None and window[1] - window[0] < sensor.columns_per_turn // 8
     part = _simulate(scene, sensor, still, 0.0, np.random.default_rng(0), columns=window)
     assert np.all((part.column >= window[0]) & (part.column < window[1]))
-    assert part.no_return[:, : window[0]].all() and part.no_return[:, window[1]:].all()
+    assert part.no_return[:, : window[0]].all() and part.no_return[:, window[1] :].all()
     # every return of the full sweep lies in the window, and the window finds the same ones
     assert len(part) == len(full)
     np.testing.assert_allclose(np.sort(part.points, axis=0), np.sort(full.points, axis=0), atol=1e-6)

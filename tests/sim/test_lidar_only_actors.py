@@ -22,16 +22,30 @@ def box_scene():
 
 
 def sensor(**changes):
-    base = LidarModel(elevations_rad=np.deg2rad(np.linspace(-20, 5, 24)), columns_per_turn=720, rotation_hz=10.0,
-                      range_noise_m=0.02, range_noise_per_m=0.001, range_noise_incidence_m=0.01,
-                      range_bias_m=np.linspace(-0.01, 0.01, 24), dropout_prob=0.05, dropout_range_coef=0.1,
-                      dropout_incidence_coef=0.2)
+    base = LidarModel(
+        elevations_rad=np.deg2rad(np.linspace(-20, 5, 24)),
+        columns_per_turn=720,
+        rotation_hz=10.0,
+        range_noise_m=0.02,
+        range_noise_per_m=0.001,
+        range_noise_incidence_m=0.01,
+        range_bias_m=np.linspace(-0.01, 0.01, 24),
+        dropout_prob=0.05,
+        dropout_range_coef=0.1,
+        dropout_incidence_coef=0.2,
+    )
     return base.replace(**changes)
 
 
-@pytest.mark.parametrize("changes, threads", [({}, 1), ({}, 2), ({"subrays": 3, "beam_divergence_rad": 0.003}, 1),
-                                              ({"dropout_prob": 0.0, "dropout_range_coef": 0.0,
-                                                "dropout_incidence_coef": 0.0, "global_shutter": True}, 1)])
+@pytest.mark.parametrize(
+    "changes, threads",
+    [
+        ({}, 1),
+        ({}, 2),
+        ({"subrays": 3, "beam_divergence_rad": 0.003}, 1),
+        ({"dropout_prob": 0.0, "dropout_range_coef": 0.0, "dropout_incidence_coef": 0.0, "global_shutter": True}, 1),
+    ],
+)
 def test_only_actors_keeps_the_actor_returns_of_the_full_scan_bit_for_bit(changes, threads):
     scene, lidar = box_scene(), sensor(**changes)
     sensor_path = Trajectory(np.array([0.0, 1.0]), [make_pose(), make_pose(translation=(5.0, 0.0, 0.0))])

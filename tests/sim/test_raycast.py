@@ -104,16 +104,22 @@ def test_trace_columns_culls_actors_without_losing_hits():
     n, r = 360, 5
     az = -np.deg2rad(np.arange(n))  # clockwise
     el = np.deg2rad(np.linspace(4, -4, r))
-    d = np.stack([np.cos(el) * np.cos(az)[:, None], np.cos(el) * np.sin(az)[:, None],
-                  np.broadcast_to(np.sin(el), (n, r))], axis=-1).astype(np.float32)
+    d = np.stack(
+        [np.cos(el) * np.cos(az)[:, None], np.cos(el) * np.sin(az)[:, None], np.broadcast_to(np.sin(el), (n, r))],
+        axis=-1,
+    ).astype(np.float32)
     times = np.linspace(0.0, 1.0, n)
     poses = np.tile(make_pose(translation=(0, 0, 0.2)), (n, 1, 1))
     tr = caster.trace_columns(d, poses, times, az, 1e-6, 100.0)
-    brute = caster.cast(np.repeat(poses[:, :3, 3], r, axis=0), d.reshape(-1, 3), np.repeat(times, r), max_distance=100.0)
+    brute = caster.cast(
+        np.repeat(poses[:, :3, 3], r, axis=0), d.reshape(-1, 3), np.repeat(times, r), max_distance=100.0
+    )
     hit = brute.triangle >= 0
     np.testing.assert_array_equal(tr.triangle >= 0, hit)
     np.testing.assert_allclose(tr.distance[hit], brute.distance[hit], rtol=1e-5)
-    np.testing.assert_array_equal(np.where(hit, tr.actor if tr.actor is not None else -1, -1), np.where(hit, brute.actor, -1))
+    np.testing.assert_array_equal(
+        np.where(hit, tr.actor if tr.actor is not None else -1, -1), np.where(hit, brute.actor, -1)
+    )
     assert (brute.actor == 0).sum() > 0
 
 

@@ -52,8 +52,12 @@ def test_os1_columns_can_be_2048_and_hdl64e_has_two_blocks():
 
 
 def test_beam_directions_are_unit_and_point_at_their_elevation_and_azimuth():
-    m = LidarModel(elevations_rad=np.deg2rad([10.0, 0.0, -20.0]), columns_per_turn=8, start_azimuth_rad=0.0,
-                   azimuth_offsets_rad=np.deg2rad([0.0, 1.0, -1.0]))
+    m = LidarModel(
+        elevations_rad=np.deg2rad([10.0, 0.0, -20.0]),
+        columns_per_turn=8,
+        start_azimuth_rad=0.0,
+        azimuth_offsets_rad=np.deg2rad([0.0, 1.0, -1.0]),
+    )
     d = m.beam_directions()
     assert d.shape == (8, 3, 3) and d.dtype == np.float32
     np.testing.assert_allclose(np.linalg.norm(d, axis=-1), 1.0, atol=1e-6)

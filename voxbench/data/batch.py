@@ -30,7 +30,9 @@ def _normalize_index(index, n: int) -> np.ndarray | slice:
     if idx.size == 0:
         return np.zeros(0, dtype=np.int64)
     if not np.issubdtype(idx.dtype, np.integer) or idx.ndim != 1:
-        raise IndexError(f"index must be an int, a slice, a 1-D int array or a ({n},) bool mask, got {idx.dtype} {idx.shape}")
+        raise IndexError(
+            f"index must be an int, a slice, a 1-D int array or a ({n},) bool mask, got {idx.dtype} {idx.shape}"
+        )
     if idx.min() < -n or idx.max() >= n:
         raise IndexError(f"index out of range for {n} tasks (min {idx.min()}, max {idx.max()})")
     return np.where(idx < 0, idx + n, idx).astype(np.int64)
@@ -78,13 +80,17 @@ class TaskBatch:
             if a.dtype != np.dtype(f.dtype):
                 raise ValueError(f"TaskBatch field {name!r} has dtype {a.dtype}, expected {f.dtype}")
             if a.ndim != 1 + len(f.shape):
-                raise ValueError(f"TaskBatch field {name!r} has shape {a.shape}, expected (B, {', '.join(map(str, f.shape))})")
+                raise ValueError(
+                    f"TaskBatch field {name!r} has shape {a.shape}, expected (B, {', '.join(map(str, f.shape))})"
+                )
             if "N" in f.shape:
                 n_here = a.shape[1 + f.shape.index("N")]
                 if n_points is None:
                     n_points = n_here
                 elif n_here != n_points:
-                    raise ValueError(f"TaskBatch field {name!r} has {n_here} points per voxel, points_ref has {n_points}")
+                    raise ValueError(
+                        f"TaskBatch field {name!r} has {n_here} points per voxel, points_ref has {n_points}"
+                    )
             want = f.concrete_shape(n_points if n_points is not None else 0)
             if a.shape[1:] != want:
                 raise ValueError(f"TaskBatch field {name!r} has per-task shape {a.shape[1:]}, expected {want}")
@@ -143,8 +149,7 @@ class TaskBatch:
         """The fields as torch tensors on ``device`` (``{name: Tensor}``, dtypes kept: float32/64, bool, int32)."""
         import torch
 
-        return {name: torch.from_numpy(np.ascontiguousarray(getattr(self, name))).to(device)
-                for name in VISIBLE_FIELDS}
+        return {name: torch.from_numpy(np.ascontiguousarray(getattr(self, name))).to(device) for name in VISIBLE_FIELDS}
 
     def __repr__(self) -> str:
         return f"TaskBatch(B={len(self)}, N={self.n_points})"
@@ -191,8 +196,14 @@ class Prediction:
             bad = np.isnan(self.bias_score)
             if bad.any():
                 raise ValueError(f"Prediction.bias_score is NaN at task {int(np.flatnonzero(bad)[0])}")
-        if self.translation is not None and self.bias_score is not None and len(self.translation) != len(self.bias_score):
-            raise ValueError(f"Prediction.translation has {len(self.translation)} tasks, bias_score has {len(self.bias_score)}")
+        if (
+            self.translation is not None
+            and self.bias_score is not None
+            and len(self.translation) != len(self.bias_score)
+        ):
+            raise ValueError(
+                f"Prediction.translation has {len(self.translation)} tasks, bias_score has {len(self.bias_score)}"
+            )
 
     def __len__(self) -> int:
         return len(self.translation if self.translation is not None else self.bias_score)

@@ -108,7 +108,7 @@ def hash_h5_arrays(hasher: ContentHasher, split: str, group: str, name: str, dse
     n = dset.shape[0]
     step = block_rows(dset)
     for lo in range(0, n, step):
-        hasher.update(dset[lo:lo + step])
+        hasher.update(dset[lo : lo + step])
 
 
 def compute_file_hash(h5file, metadata: dict, splits, path) -> str:

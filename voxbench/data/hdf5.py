@@ -41,7 +41,9 @@ SPLIT_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 def validate_split_name(split) -> str:
     """Return ``split`` if it is a usable group name (letters, digits, ``_ . -``, not starting with ``_``)."""
     if not isinstance(split, str) or not SPLIT_NAME_RE.match(split):
-        raise ValueError(f"invalid split name {split!r}: use letters, digits, '_', '.', '-', starting with a letter or digit")
+        raise ValueError(
+            f"invalid split name {split!r}: use letters, digits, '_', '.', '-', starting with a letter or digit"
+        )
     return split
 
 
@@ -51,8 +53,17 @@ def chunk_rows(item_shape: tuple[int, ...], dtype, n_rows: int, chunk_tasks: int
     return max(1, min(chunk_tasks, n_rows, MAX_CHUNK_BYTES // item_bytes))
 
 
-def create_array(group: h5py.Group, name: str, shape: tuple[int, ...], dtype, *, compression, compression_opts,
-                 chunk_tasks: int = CHUNK_TASKS, data=None) -> h5py.Dataset:
+def create_array(
+    group: h5py.Group,
+    name: str,
+    shape: tuple[int, ...],
+    dtype,
+    *,
+    compression,
+    compression_opts,
+    chunk_tasks: int = CHUNK_TASKS,
+    data=None,
+) -> h5py.Dataset:
     """A dataset chunked along axis 0, compressed with shuffle and fletcher32; contiguous when empty."""
     if shape[0] == 0:
         return group.create_dataset(name, shape=shape, dtype=dtype)

@@ -29,7 +29,14 @@ from voxbench.data.schema import FORMAT_VERSION
 DATASET_ID_RE = re.compile(r"^voxbench/(?P<name>[a-z0-9]+(?:[-_][a-z0-9]+)*)-v(?P<version>0|[1-9][0-9]*)$")
 
 REQUIRED_KEYS: tuple[str, ...] = (
-    "dataset_id", "recipe", "seed", "family", "sensor", "grid", "points_per_voxel", "bias_threshold_m",
+    "dataset_id",
+    "recipe",
+    "seed",
+    "family",
+    "sensor",
+    "grid",
+    "points_per_voxel",
+    "bias_threshold_m",
 )
 WRITER_KEYS: tuple[str, ...] = ("format_version", "voxbench_version", "counts", "dropped", "content_hash", "created")
 # Provenance, not content: two files that differ only in these hold the same dataset.
@@ -91,8 +98,9 @@ def _nonfinite_key(obj, where: str = "") -> str | None:
 def to_json(metadata: dict) -> str:
     """Serialise a metadata record: sorted keys, strict JSON (no NaN), numpy scalars/arrays as plain values."""
     try:
-        return json.dumps(metadata, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
-                          allow_nan=False, default=_json_default)
+        return json.dumps(
+            metadata, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False, default=_json_default
+        )
     except ValueError:  # NaN / inf
         key = _nonfinite_key(metadata)
         raise ValueError(f"metadata key {key!r} is NaN or infinite, which JSON cannot store") from None
@@ -143,21 +151,38 @@ def validate_metadata(metadata: dict, *, where: str = "metadata", complete: bool
         "sensor": lambda v: v is None or isinstance(v, (str, dict)),
         "grid": lambda v: isinstance(v, (str, dict)),
         "points_per_voxel": lambda v: _is_int(v) and v >= 1,
-        "bias_threshold_m": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0,
-        "dropped": lambda v: isinstance(v, dict) and all(isinstance(k, str) and _is_int(n) and n >= 0 for k, n in v.items()),
-        "counts": lambda v: isinstance(v, dict) and all(isinstance(k, str) and _is_int(n) and n >= 0 for k, n in v.items()),
+        "bias_threshold_m": lambda v: (
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+        ),
+        "dropped": lambda v: (
+            isinstance(v, dict) and all(isinstance(k, str) and _is_int(n) and n >= 0 for k, n in v.items())
+        ),
+        "counts": lambda v: (
+            isinstance(v, dict) and all(isinstance(k, str) and _is_int(n) and n >= 0 for k, n in v.items())
+        ),
         "content_hash": lambda v: isinstance(v, str) and re.fullmatch(r"[0-9a-f]{64}", v) is not None,
         "created": lambda v: isinstance(v, str),
         "voxbench_version": lambda v: isinstance(v, str),
-        "class_names": lambda v: v is None or (isinstance(v, list) and all(isinstance(s, str) for s in v))
-        or (isinstance(v, dict) and all(isinstance(s, str) for s in v.values())),
+        "class_names": lambda v: (
+            v is None
+            or (isinstance(v, list) and all(isinstance(s, str) for s in v))
+            or (isinstance(v, dict) and all(isinstance(s, str) for s in v.values()))
+        ),
     }
     expected = {
-        "recipe": "a string (the recipe's TOML text)", "seed": "a non-negative integer", "family": "a non-empty string",
-        "sensor": "a string, a dict or None (no lidar)", "grid": "a string or a dict", "points_per_voxel": "a positive integer",
-        "bias_threshold_m": "a positive number of metres", "dropped": "a dict {reason: count}",
-        "counts": "a dict {split: n_tasks}", "content_hash": "64 hex digits", "created": "a string",
-        "voxbench_version": "a string", "class_names": "a list of names, a dict {id: name} or None",
+        "recipe": "a string (the recipe's TOML text)",
+        "seed": "a non-negative integer",
+        "family": "a non-empty string",
+        "sensor": "a string, a dict or None (no lidar)",
+        "grid": "a string or a dict",
+        "points_per_voxel": "a positive integer",
+        "bias_threshold_m": "a positive number of metres",
+        "dropped": "a dict {reason: count}",
+        "counts": "a dict {split: n_tasks}",
+        "content_hash": "64 hex digits",
+        "created": "a string",
+        "voxbench_version": "a string",
+        "class_names": "a list of names, a dict {id: name} or None",
     }
     for key, ok in checks.items():
         if key in meta and not ok(meta[key]):

@@ -20,8 +20,14 @@ from voxbench.data.hashing import compute_file_hash
 from voxbench.data.metadata import class_name_table, validate_metadata
 from voxbench.data.registry import resolve
 from voxbench.data.schema import (
-    CAUSE_FIELDS, FORMAT_VERSION, FRAME_FIELD_BY_NAME, FRAME_FIELDS, TASK_FIELD_BY_NAME, TASK_FIELDS,
-    TRUTH_FIELDS, VISIBLE_FIELDS,
+    CAUSE_FIELDS,
+    FORMAT_VERSION,
+    FRAME_FIELD_BY_NAME,
+    FRAME_FIELDS,
+    TASK_FIELD_BY_NAME,
+    TASK_FIELDS,
+    TRUTH_FIELDS,
+    VISIBLE_FIELDS,
 )
 
 ERROR_VECTOR_FIELDS: tuple[str, ...] = ("err_full", "err_sampled", "err_full_compact", "err_sampled_compact")
@@ -64,8 +70,9 @@ def _check_group(path: Path, split: str, g, group: str, fields, n_rows, n_points
 def _check_layout(f: h5py.File, path: Path) -> tuple[dict, dict[str, int]]:
     """The metadata record and ``{split: n_frames (-1: none)}``; raises a DatasetError naming the problem."""
     if hdf5.STAGING_ATTR in f.attrs:
-        raise DatasetFormatError(f"{path}: an unfinished DatasetWriter staging file, not a dataset: "
-                                 "resume the writer and call finalize()")
+        raise DatasetFormatError(
+            f"{path}: an unfinished DatasetWriter staging file, not a dataset: resume the writer and call finalize()"
+        )
     if hdf5.METADATA_ATTR not in f.attrs:
         raise DatasetFormatError(f"{path}: no root attribute 'metadata': not a voxbench dataset")
     try:
@@ -75,8 +82,10 @@ def _check_layout(f: h5py.File, path: Path) -> tuple[dict, dict[str, int]]:
     if not isinstance(meta, dict):
         raise DatasetFormatError(f"{path}: the 'metadata' attribute is not a JSON object")
     if meta.get("format_version") != FORMAT_VERSION:
-        raise DatasetFormatError(f"{path}: format_version is {meta.get('format_version')!r}, "
-                                 f"this voxbench reads format_version {FORMAT_VERSION}")
+        raise DatasetFormatError(
+            f"{path}: format_version is {meta.get('format_version')!r}, "
+            f"this voxbench reads format_version {FORMAT_VERSION}"
+        )
     try:
         meta = validate_metadata(meta, where=f"{path}: metadata", complete=True)
     except ValueError as err:
@@ -84,7 +93,9 @@ def _check_layout(f: h5py.File, path: Path) -> tuple[dict, dict[str, int]]:
     counts = meta["counts"]
     in_file = set(f.keys())
     if in_file != set(counts):
-        raise DatasetFormatError(f"{path}: splits in the file {sorted(in_file)} differ from metadata counts {sorted(counts)}")
+        raise DatasetFormatError(
+            f"{path}: splits in the file {sorted(in_file)} differ from metadata counts {sorted(counts)}"
+        )
     n_points = meta["points_per_voxel"]
     n_frames = {}
     for split in sorted(counts):
@@ -160,8 +171,10 @@ class VoxelDataset:
         """Recompute the content hash and compare with the metadata's; returns it or raises ``DatasetCorruptError``."""
         computed = self.compute_hash()
         if computed != self.content_hash:
-            raise DatasetCorruptError(f"{self.path}: content hash mismatch: metadata records {self.content_hash}, "
-                                      f"the arrays give {computed}: the file is damaged or was modified")
+            raise DatasetCorruptError(
+                f"{self.path}: content hash mismatch: metadata records {self.content_hash}, "
+                f"the arrays give {computed}: the file is damaged or was modified"
+            )
         return computed
 
     def close(self) -> None:

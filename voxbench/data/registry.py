@@ -47,7 +47,8 @@ def resolve(path_or_id, *, must_exist: bool = True) -> Path:
         if must_exist and not p.is_file():
             raise FileNotFoundError(
                 f"dataset {path_or_id!r} not found: no file {p} (dataset dir from ${DATA_DIR_ENV} "
-                f"or ~/.voxbench/datasets)")
+                f"or ~/.voxbench/datasets)"
+            )
         return p
     if must_exist:
         raise FileNotFoundError(f"dataset file {p} not found (and {str(path_or_id)!r} is not a dataset id)")
@@ -75,7 +76,9 @@ def list_datasets(root=None) -> list[dict]:
         try:
             with h5py.File(p, "r") as f:
                 meta = json.loads(f.attrs["metadata"])
-            row.update(dataset_id=meta.get("dataset_id"), counts=meta.get("counts"), content_hash=meta.get("content_hash"))
+            row.update(
+                dataset_id=meta.get("dataset_id"), counts=meta.get("counts"), content_hash=meta.get("content_hash")
+            )
         except Exception as err:  # noqa: BLE001 - listing must survive any unreadable file
             row["error"] = f"{type(err).__name__}: {err}"
         rows.append(row)

@@ -37,22 +37,45 @@ class Field:
 TASK_FIELDS: tuple[Field, ...] = (
     # --- what estimators see -------------------------------------------------------------
     Field("points_ref", ("N", 3), "float32", "keyframe points sampled in the voxel, voxel-local frame, m"),
-    Field("points_new", ("N", 3), "float32", "new-scan points sampled in the voxel, voxel-local frame, m; scenes: placed where a converged solver sees them (T_keyframe_new composed with a small residual error, the frames table's T_correction undoes it)"),
+    Field(
+        "points_new",
+        ("N", 3),
+        "float32",
+        "new-scan points sampled in the voxel, voxel-local frame, m; scenes: placed where a converged solver sees them "
+        "(T_keyframe_new composed with a small residual error, the frames table's T_correction undoes it)",
+    ),
     Field("U", (3, 3), "float64", "eigenvectors (columns) of the keyframe voxel covariance, eigenvalues ascending"),
     Field("eigvals", (3,), "float64", "eigenvalues of the keyframe voxel covariance, ascending, m^2"),
     Field("L", (3,), "bool", "compact-axis mask: True where axis k of U is compact (kept)"),
-    Field("mean_ref", (3,), "float64", "mean of all keyframe points in the voxel, keyframe frame, m (the voxel-local origin)"),
+    Field(
+        "mean_ref",
+        (3,),
+        "float64",
+        "mean of all keyframe points in the voxel, keyframe frame, m (the voxel-local origin)",
+    ),
     Field("mean_new", (3,), "float64", "mean of all new-scan points in the voxel, keyframe frame, m"),
     Field("cov_ref", (3, 3), "float64", "covariance of all keyframe points in the voxel, m^2"),
     Field("cov_new", (3, 3), "float64", "covariance of all new-scan points in the voxel, m^2"),
-    Field("bounds_lo", (3,), "float64", "voxel lower bounds in grid coordinates (cartesian x,y,z m; spherical range m, azimuth rad, elevation rad)"),
+    Field(
+        "bounds_lo",
+        (3,),
+        "float64",
+        "voxel lower bounds in grid coordinates (cartesian x,y,z m; spherical range m, azimuth rad, elevation rad)",
+    ),
     Field("bounds_hi", (3,), "float64", "voxel upper bounds in grid coordinates"),
     Field("center", (3,), "float64", "voxel centre, keyframe frame, m"),
     Field("d2d_full", (3,), "float64", "D2D estimate mean_ref - mean_new from all points, m"),
-    Field("d2d_sampled", (3,), "float64", "D2D estimate mean(points_ref) - mean(points_new) from the N sampled points, m"),
+    Field(
+        "d2d_sampled", (3,), "float64", "D2D estimate mean(points_ref) - mean(points_new) from the N sampled points, m"
+    ),
     Field("count_ref", (), "int32", "keyframe points in the voxel before sampling"),
     Field("count_new", (), "int32", "new-scan points in the voxel before sampling"),
-    Field("frame", (), "int32", "index of the scan pair (row of the frames table) this voxel belongs to; for object tasks the task's own index"),
+    Field(
+        "frame",
+        (),
+        "int32",
+        "index of the scan pair (row of the frames table) this voxel belongs to; for object tasks the task's own index",
+    ),
     Field("voxel", (), "int32", "index of the voxel within its frame"),
     # --- truth and labels (evaluator only) -----------------------------------------------
     Field("t_true", (3,), "float64", "translation that, added to the new points, aligns them with the keyframe, m"),
@@ -68,22 +91,76 @@ TASK_FIELDS: tuple[Field, ...] = (
     Field("range_m", (), "float32", "distance of the keyframe mean from the keyframe sensor, m"),
     Field("incidence_rad", (), "float32", "mean incidence angle of the keyframe returns, rad"),
     Field("class_id", (), "int16", "object class index (object families) or dominant semantic class id (scenes)"),
-    Field("sweep_smear_m", (), "float32", "sweep smear: how far what the voxel's returns hit moves, relative to the frame its points are reported in, while they fire (the larger of the two scans), m"),
+    Field(
+        "sweep_smear_m",
+        (),
+        "float32",
+        "sweep smear: how far what the voxel's returns hit moves, relative to the frame its points are reported in, "
+        "while they fire (the larger of the two scans), m",
+    ),
 )
 
 VISIBLE_FIELDS: tuple[str, ...] = (
-    "points_ref", "points_new", "U", "eigvals", "L", "mean_ref", "mean_new", "cov_ref", "cov_new",
-    "bounds_lo", "bounds_hi", "center", "d2d_full", "d2d_sampled", "count_ref", "count_new", "frame", "voxel",
+    "points_ref",
+    "points_new",
+    "U",
+    "eigvals",
+    "L",
+    "mean_ref",
+    "mean_new",
+    "cov_ref",
+    "cov_new",
+    "bounds_lo",
+    "bounds_hi",
+    "center",
+    "d2d_full",
+    "d2d_sampled",
+    "count_ref",
+    "count_new",
+    "frame",
+    "voxel",
 )
-TRUTH_FIELDS: tuple[str, ...] = ("t_true", "err_full", "err_sampled", "err_full_compact", "err_sampled_compact", "bias_label")
-CAUSE_FIELDS: tuple[str, ...] = ("moving_share", "overlap", "foliage_share", "range_m", "incidence_rad", "class_id",
-                                 "sweep_smear_m")
+TRUTH_FIELDS: tuple[str, ...] = (
+    "t_true",
+    "err_full",
+    "err_sampled",
+    "err_full_compact",
+    "err_sampled_compact",
+    "bias_label",
+)
+CAUSE_FIELDS: tuple[str, ...] = (
+    "moving_share",
+    "overlap",
+    "foliage_share",
+    "range_m",
+    "incidence_rad",
+    "class_id",
+    "sweep_smear_m",
+)
 
 FRAME_FIELDS: tuple[Field, ...] = (
-    Field("T_correction", (4, 4), "float64", "true rigid correction: applied to the new scan as the tasks place it (keyframe frame; scenes: T_keyframe_new @ T_residual, the converged placement), aligns it with the keyframe; t_true is its displacement at each voxel's mean_new"),
-    Field("T_world_keyframe", (4, 4), "float64", "keyframe sensor pose at its reference time (the start of its sweep, whatever the motion compensation)"),
+    Field(
+        "T_correction",
+        (4, 4),
+        "float64",
+        "true rigid correction: applied to the new scan as the tasks place it (keyframe frame; scenes: T_keyframe_new "
+        "@ T_residual, the converged placement), aligns it with the keyframe; t_true is its displacement at each "
+        "voxel's mean_new",
+    ),
+    Field(
+        "T_world_keyframe",
+        (4, 4),
+        "float64",
+        "keyframe sensor pose at its reference time (the start of its sweep, whatever the motion compensation)",
+    ),
     Field("T_world_new", (4, 4), "float64", "new-scan sensor pose at its reference time"),
-    Field("T_perturbation", (4, 4), "float64", "scan-level initial-estimate error: a scan solve starts from T_init = T_keyframe_new @ T_perturbation (T_keyframe_new = T_world_keyframe^-1 T_world_new; see voxbench.tasks.frame_poses)"),
+    Field(
+        "T_perturbation",
+        (4, 4),
+        "float64",
+        "scan-level initial-estimate error: a scan solve starts from T_init = T_keyframe_new @ T_perturbation "
+        "(T_keyframe_new = T_world_keyframe^-1 T_world_new; see voxbench.tasks.frame_poses)",
+    ),
     Field("time_s", (), "float64", "keyframe reference time, s"),
     Field("speed_mps", (), "float64", "vehicle speed at the keyframe, m/s"),
     Field("n_voxels", (), "int32", "voxel tasks kept in this frame"),

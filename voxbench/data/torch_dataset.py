@@ -51,8 +51,10 @@ class VoxelTorchDataset(Dataset):
             found = split.dataset.content_hash
             if found != self.content_hash:
                 split.dataset.close()
-                raise DatasetCorruptError(f"{self.path}: content hash changed since the torch dataset was made "
-                                          f"({self.content_hash} -> {found})")
+                raise DatasetCorruptError(
+                    f"{self.path}: content hash changed since the torch dataset was made "
+                    f"({self.content_hash} -> {found})"
+                )
             self._split, self._pid = split, os.getpid()
             if self.in_memory:
                 self._cache = self._split.arrays(self.fields)

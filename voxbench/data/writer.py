@@ -30,7 +30,10 @@ from voxbench.data import hdf5
 from voxbench.data.errors import DatasetCorruptError, DiskFullError
 from voxbench.data.hashing import ContentHasher, shard_digest
 from voxbench.data.metadata import (
-    content_metadata, to_json, validate_dataset_id, validate_metadata,
+    content_metadata,
+    to_json,
+    validate_dataset_id,
+    validate_metadata,
 )
 from voxbench.data.registry import is_dataset_id, resolve
 from voxbench.data.schema import FORMAT_VERSION, FRAME_FIELDS, TASK_FIELDS, validate_arrays
@@ -75,8 +78,11 @@ def _is_disk_full(exc: BaseException) -> bool:
     if exc.errno in _NO_SPACE:
         return True
     text = str(exc)
-    return any(f"errno = {code}," in text for code in _NO_SPACE) or "No space left on device" in text \
+    return (
+        any(f"errno = {code}," in text for code in _NO_SPACE)
+        or "No space left on device" in text
         or "File too large" in text
+    )
 
 
 def free_space_text(path: Path) -> str:
@@ -121,8 +127,10 @@ def _prevalidate(arrays, fields, where: str) -> dict[str, np.ndarray]:
             continue
         a = np.asarray(arrays[f.name])
         if a.ndim != 1 + len(f.shape):
-            raise ValueError(f"{where}: field {f.name!r} has shape {a.shape}, expected {1 + len(f.shape)} dimensions "
-                             f"(items, {', '.join(map(str, f.shape))})")
+            raise ValueError(
+                f"{where}: field {f.name!r} has shape {a.shape}, expected {1 + len(f.shape)} dimensions "
+                f"(items, {', '.join(map(str, f.shape))})"
+            )
         out[f.name] = a
     out.update({k: v for k, v in arrays.items() if k not in out})
     validate_arrays(out, fields, where=where)
@@ -144,13 +152,24 @@ class DatasetWriter:
     chunk_tasks: rows per chunk along the task axis in the final file.
     """
 
-    def __init__(self, path, metadata: dict, *, resume: bool = True, overwrite: bool = False,
-                 compression="gzip", compression_opts=None, chunk_tasks: int = hdf5.CHUNK_TASKS):
+    def __init__(
+        self,
+        path,
+        metadata: dict,
+        *,
+        resume: bool = True,
+        overwrite: bool = False,
+        compression="gzip",
+        compression_opts=None,
+        chunk_tasks: int = hdf5.CHUNK_TASKS,
+    ):
         meta = validate_metadata(metadata, where="DatasetWriter metadata")
         if is_dataset_id(str(path)) and not Path(path).is_file():
             if str(path) != meta["dataset_id"]:
-                raise ValueError(f"DatasetWriter: path {path!r} is a dataset id other than metadata dataset_id "
-                                 f"{meta['dataset_id']!r}")
+                raise ValueError(
+                    f"DatasetWriter: path {path!r} is a dataset id other than metadata dataset_id "
+                    f"{meta['dataset_id']!r}"
+                )
             path = resolve(path, must_exist=False)
         validate_dataset_id(meta["dataset_id"])
         self.path = Path(path)
@@ -194,11 +213,18 @@ class DatasetWriter:
         try:
             f = hdf5.open_h5(self.tmp_path, "r+")
         except BlockingIOError as err:  # HDF5's file lock: a live writer, not a damaged file
-            raise BlockingIOError(err.errno, f"{self.tmp_path} is open in another process (another writer "
-                                  f"of this dataset still running?): {err.strerror}") from None
+            raise BlockingIOError(
+                err.errno,
+                f"{self.tmp_path} is open in another process (another writer "
+                f"of this dataset still running?): {err.strerror}",
+            ) from None
         except Exception as err:  # noqa: BLE001 - an unreadable file from a killed run
-            warnings.warn(f"{self.tmp_path}: staging file from an interrupted run is unreadable ({err}); "
-                          "starting afresh: every shard will be written again", RuntimeWarning, stacklevel=3)
+            warnings.warn(
+                f"{self.tmp_path}: staging file from an interrupted run is unreadable ({err}); "
+                "starting afresh: every shard will be written again",
+                RuntimeWarning,
+                stacklevel=3,
+            )
             self._start_afresh()
             return
         try:
@@ -208,16 +234,22 @@ class DatasetWriter:
             names = [(split, name) for split in f[hdf5.SHARDS_GROUP] for name in f[hdf5.SHARDS_GROUP][split]]
         except Exception as err:  # noqa: BLE001
             f.close()
-            warnings.warn(f"{self.tmp_path}: staging file from an interrupted run is damaged ({err}); "
-                          "starting afresh: every shard will be written again", RuntimeWarning, stacklevel=3)
+            warnings.warn(
+                f"{self.tmp_path}: staging file from an interrupted run is damaged ({err}); "
+                "starting afresh: every shard will be written again",
+                RuntimeWarning,
+                stacklevel=3,
+            )
             self._start_afresh()
             return
         old, new = content_metadata(old_meta), content_metadata(self.metadata)
         if old != new:
             f.close()
             diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
-            raise ValueError(f"{self.tmp_path}: staging file was written with other metadata (keys {diff} differ); "
-                             "pass resume=False to discard it")
+            raise ValueError(
+                f"{self.tmp_path}: staging file was written with other metadata (keys {diff} differ); "
+                "pass resume=False to discard it"
+            )
         good: dict[str, dict[int, _Shard]] = {}
         partial, corrupt = [], []
         for split, name in names:
@@ -234,8 +266,12 @@ class DatasetWriter:
         self._done = good
         if partial or corrupt:
             if corrupt:
-                warnings.warn(f"{self.tmp_path}: dropping staged shards that fail their checks: {', '.join(corrupt)}; "
-                              "they will be written again", RuntimeWarning, stacklevel=3)
+                warnings.warn(
+                    f"{self.tmp_path}: dropping staged shards that fail their checks: {', '.join(corrupt)}; "
+                    "they will be written again",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
             if partial:
                 log.info("%s: dropping unfinished shards of an interrupted run: %s", self.tmp_path, ", ".join(partial))
             self._salvage()
@@ -295,8 +331,9 @@ class DatasetWriter:
             raise RuntimeError(f"DatasetWriter for {self.path} is closed")
         return self._file
 
-    def write_shard(self, split: str, shard_index: int, tasks: dict, frames: dict | None = None, *,
-                    dropped: dict | None = None) -> None:
+    def write_shard(
+        self, split: str, shard_index: int, tasks: dict, frames: dict | None = None, *, dropped: dict | None = None
+    ) -> None:
         """Stage one shard: ``tasks`` per TASK_FIELDS, ``frames`` per FRAME_FIELDS (or None for object families).
 
         tasks: {field: (n, *shape) array of the schema dtype}; ``frame`` is shard-local: an index
@@ -319,8 +356,10 @@ class DatasetWriter:
         n_tasks = len(tasks["points_ref"])
         n_points = tasks["points_ref"].shape[1]
         if n_points != self.metadata["points_per_voxel"]:
-            raise ValueError(f"{where} tasks: field 'points_ref' has {n_points} points per voxel, "
-                             f"metadata points_per_voxel is {self.metadata['points_per_voxel']}")
+            raise ValueError(
+                f"{where} tasks: field 'points_ref' has {n_points} points per voxel, "
+                f"metadata points_per_voxel is {self.metadata['points_per_voxel']}"
+            )
         n_frames = -1
         if frames is not None:
             frames = _prevalidate(frames, FRAME_FIELDS, f"{where} frames")
@@ -329,18 +368,28 @@ class DatasetWriter:
         if others:
             had_frames = next(iter(others.values())).n_frames >= 0
             if had_frames != (frames is not None):
-                raise ValueError(f"{where}: frames is {'None' if frames is None else 'given'} but the split's other "
-                                 f"shards {'have' if had_frames else 'have no'} frames")
+                raise ValueError(
+                    f"{where}: frames is {'None' if frames is None else 'given'} but the split's other "
+                    f"shards {'have' if had_frames else 'have no'} frames"
+                )
         limit = n_frames if frames is not None else n_tasks
         fr = tasks["frame"]
         if n_tasks and (fr.min() < 0 or fr.max() >= limit):
             what = f"its {n_frames} frames" if frames is not None else f"its {n_tasks} tasks (no frames given)"
-            raise ValueError(f"{where} tasks: field 'frame' holds values {fr.min()}..{fr.max()}, "
-                             f"it must index {what} (shard-local)")
+            raise ValueError(
+                f"{where} tasks: field 'frame' holds values {fr.min()}..{fr.max()}, it must index {what} (shard-local)"
+            )
         dropped = dict(dropped or {})
         for reason, count in dropped.items():
-            if not isinstance(reason, str) or isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
-                raise ValueError(f"{where}: dropped must map reason names to non-negative counts, got {reason!r}: {count!r}")
+            if (
+                not isinstance(reason, str)
+                or isinstance(count, bool)
+                or not isinstance(count, (int, np.integer))
+                or count < 0
+            ):
+                raise ValueError(
+                    f"{where}: dropped must map reason names to non-negative counts, got {reason!r}: {count!r}"
+                )
         dropped = {k: int(v) for k, v in dropped.items()}
         digest = shard_digest(tasks, frames)
 
@@ -360,8 +409,16 @@ class DatasetWriter:
                 sub = g.create_group(group)
                 for fld in fields:
                     a = arrays[fld.name]
-                    hdf5.create_array(sub, fld.name, a.shape, a.dtype, compression=_STAGING_COMPRESSION[0],
-                                      compression_opts=_STAGING_COMPRESSION[1], chunk_tasks=self.chunk_tasks, data=a)
+                    hdf5.create_array(
+                        sub,
+                        fld.name,
+                        a.shape,
+                        a.dtype,
+                        compression=_STAGING_COMPRESSION[0],
+                        compression_opts=_STAGING_COMPRESSION[1],
+                        chunk_tasks=self.chunk_tasks,
+                        data=a,
+                    )
             hdf5.fsync_file(f)  # the data is on disk before the shard is marked done
             g.attrs["n_tasks"] = n_tasks
             g.attrs["n_frames"] = n_frames
@@ -399,8 +456,10 @@ class DatasetWriter:
     def _disk_full(self, exc: OSError, path: Path, doing: str) -> DiskFullError:
         n = sum(len(v) for v in self._done.values())
         err = DiskFullError(
-            f"{path}: no space left while {doing} ({free_space_text(path)}; {str(exc).splitlines()[0][:200]}). The staging file {self.tmp_path} keeps the {n} shards finished "
-            "before: free some space and run the same command again to resume")
+            f"{path}: no space left while {doing} ({free_space_text(path)}; {str(exc).splitlines()[0][:200]}). "
+            f"The staging file {self.tmp_path} keeps the {n} shards finished "
+            "before: free some space and run the same command again to resume"
+        )
         err.errno = exc.errno or errno.ENOSPC
         return err
 
@@ -412,22 +471,36 @@ class DatasetWriter:
             missing_splits = sorted(set(expected_shards) - set(self._done))
             extra_splits = sorted(set(self._done) - set(expected_shards))
             if missing_splits or extra_splits:
-                raise ValueError(f"{self.path}: splits {missing_splits} have no shards, splits {extra_splits} were not expected")
+                raise ValueError(
+                    f"{self.path}: splits {missing_splits} have no shards, splits {extra_splits} were not expected"
+                )
         order = {}
         for split, shards in self._done.items():
             idx = sorted(shards)
-            want = range(expected_shards[split]) if expected_shards is not None else (None if allow_gaps else range(idx[-1] + 1))
+            want = (
+                range(expected_shards[split])
+                if expected_shards is not None
+                else (None if allow_gaps else range(idx[-1] + 1))
+            )
             if want is not None and idx != list(want):
                 missing = sorted(set(want) - set(idx))
                 extra = sorted(set(idx) - set(want))
-                raise ValueError(f"{self.path}: split {split!r} is incomplete: shards {missing[:20]} missing"
-                                 + (f", shards {extra[:20]} unexpected" if extra else "")
-                                 + "; write them (or pass allow_gaps=True)")
+                raise ValueError(
+                    f"{self.path}: split {split!r} is incomplete: shards {missing[:20]} missing"
+                    + (f", shards {extra[:20]} unexpected" if extra else "")
+                    + "; write them (or pass allow_gaps=True)"
+                )
             order[split] = idx
         return order
 
-    def finalize(self, *, overwrite: bool | None = None, expected_shards: dict[str, int] | None = None,
-                 allow_gaps: bool = False, require_tasks: bool = False) -> str:
+    def finalize(
+        self,
+        *,
+        overwrite: bool | None = None,
+        expected_shards: dict[str, int] | None = None,
+        allow_gaps: bool = False,
+        require_tasks: bool = False,
+    ) -> str:
         """Consolidate the shards in shard order into ``path``, atomically; return the content hash.
 
         expected_shards: {split: number of shards}; each split must then hold exactly shards
@@ -458,9 +531,11 @@ class DatasetWriter:
         empty = [split for split, n in meta["counts"].items() if n == 0]
         if empty and require_tasks:
             why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in meta["dropped"].items() if v) or "none recorded"
-            raise ValueError(f"{self.path}: split {empty[0]!r} of dataset {meta['dataset_id']} has no tasks "
-                             f"({'splits ' + str(empty) + ' are' if len(empty) > 1 else 'it is'} empty; dropped: {why}); "
-                             "check the recipe (grid.min_points, the sensor, the meshes)")
+            raise ValueError(
+                f"{self.path}: split {empty[0]!r} of dataset {meta['dataset_id']} has no tasks "
+                f"({'splits ' + str(empty) + ' are' if len(empty) > 1 else 'it is'} empty; dropped: {why}); "
+                "check the recipe (grid.min_points, the sensor, the meshes)"
+            )
         hasher = ContentHasher(meta)
         self._final_tmp.unlink(missing_ok=True)
         src.flush()
@@ -474,7 +549,8 @@ class DatasetWriter:
                     self._drop_shards(bad)
                     raise DatasetCorruptError(
                         f"{self.tmp_path}: staged shards {bad} no longer match the data written; they were dropped "
-                        "from the staging file: write them again and finalize")
+                        "from the staging file: write them again and finalize"
+                    )
                 meta["content_hash"] = hasher.hexdigest()
                 meta["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
                 out.attrs[hdf5.METADATA_ATTR] = to_json(meta)
@@ -507,18 +583,29 @@ class DatasetWriter:
             g.attrs["shards"] = np.asarray(order[split], dtype=np.int64)
             g.attrs["shard_task_offsets"] = task_off
             g.attrs["shard_frame_offsets"] = frame_off if has_frames else np.full(len(recs) + 1, -1, np.int64)
-            groups = (("tasks", TASK_FIELDS, task_off),) + ((("frames", FRAME_FIELDS, frame_off),) if has_frames else ())
+            groups = (("tasks", TASK_FIELDS, task_off),) + (
+                (("frames", FRAME_FIELDS, frame_off),) if has_frames else ()
+            )
             for group, fields, offsets in groups:
                 sub = g.create_group(group)
                 n_points = self.metadata["points_per_voxel"]
                 for fld in fields:
                     shape = (int(offsets[-1]), *fld.concrete_shape(n_points))
-                    dset = hdf5.create_array(sub, fld.name, shape, fld.dtype, compression=self.compression,
-                                             compression_opts=self.compression_opts, chunk_tasks=self.chunk_tasks)
+                    dset = hdf5.create_array(
+                        sub,
+                        fld.name,
+                        shape,
+                        fld.dtype,
+                        compression=self.compression,
+                        compression_opts=self.compression_opts,
+                        chunk_tasks=self.chunk_tasks,
+                    )
                     hasher.begin_array(split, group, fld.name, fld.dtype, shape)
                     buf, buf_lo, buf_rows = [], 0, 0
-                    flush_rows = max(dset.chunks[0] if dset.chunks else 1,
-                                     _COPY_BLOCK_BYTES // max(1, dset.dtype.itemsize * int(np.prod(shape[1:], dtype=np.int64))))
+                    flush_rows = max(
+                        dset.chunks[0] if dset.chunks else 1,
+                        _COPY_BLOCK_BYTES // max(1, dset.dtype.itemsize * int(np.prod(shape[1:], dtype=np.int64))),
+                    )
                     for k, idx in enumerate(order[split]):
                         a = shards_root[split][f"{idx:08d}"][group][fld.name][()]
                         h = digests[(split, idx)]
@@ -530,10 +617,10 @@ class DatasetWriter:
                         buf.append(a)
                         buf_rows += len(a)
                         if buf_rows >= flush_rows:
-                            dset[buf_lo:buf_lo + buf_rows] = np.concatenate(buf)
+                            dset[buf_lo : buf_lo + buf_rows] = np.concatenate(buf)
                             buf_lo, buf, buf_rows = buf_lo + buf_rows, [], 0
                     if buf_rows:
-                        dset[buf_lo:buf_lo + buf_rows] = np.concatenate(buf)
+                        dset[buf_lo : buf_lo + buf_rows] = np.concatenate(buf)
         return digests
 
     def _drop_shards(self, names: list[str]) -> None:

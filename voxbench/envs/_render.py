@@ -73,10 +73,23 @@ def render_scan(center, d2d_full, kept, rejected, t_estimate=None, t_true=None, 
     fig.subplots_adjust(left=0.16, bottom=0.13, right=0.96, top=0.92)
     ax = fig.add_subplot()
     c, d = np.asarray(center, float), np.asarray(d2d_full, float)
-    for sel, color, name in ((np.asarray(kept, bool), "tab:green", "kept"), (np.asarray(rejected, bool), "tab:red", "rejected")):
+    for sel, color, name in (
+        (np.asarray(kept, bool), "tab:green", "kept"),
+        (np.asarray(rejected, bool), "tab:red", "rejected"),
+    ):
         if sel.any():
             ax.scatter(c[sel, 0], c[sel, 1], s=6, c=color, label=name)
-            ax.quiver(c[sel, 0], c[sel, 1], d[sel, 0], d[sel, 1], color=color, angles="xy", scale_units="xy", scale=0.05, width=0.003)
+            ax.quiver(
+                c[sel, 0],
+                c[sel, 1],
+                d[sel, 0],
+                d[sel, 1],
+                color=color,
+                angles="xy",
+                scale_units="xy",
+                scale=0.05,
+                width=0.003,
+            )
     ax.plot([0], [0], marker="^", color="black")
     for vec, color, name in ((t_estimate, "tab:blue", "estimate x20"), (t_true, "black", "truth x20")):
         if vec is not None and np.all(np.isfinite(vec)):

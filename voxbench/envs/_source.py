@@ -67,8 +67,10 @@ def check_action(env: str, space, action) -> np.ndarray:
     if a.dtype.kind not in kinds:
         raise ValueError(f"{env}: action has dtype {a.dtype}, expected {space.dtype} (the action space is {space})")
     if a.shape != space.shape:
-        raise ValueError(f"{env}: action has shape {a.shape}, expected {space.shape} (the action space is {space}); "
-                         f"it must have {int(np.prod(space.shape))} entries")
+        raise ValueError(
+            f"{env}: action has shape {a.shape}, expected {space.shape} (the action space is {space}); "
+            f"it must have {int(np.prod(space.shape))} entries"
+        )
     return a
 
 
@@ -130,7 +132,9 @@ class DatasetTasks:
         """Rows ``index`` ((K,) int, any order) of ``fields`` (default: all) -> field -> (K, ...) array."""
         index = np.asarray(index, dtype=np.int64).reshape(-1)
         if index.size and (index.min() < 0 or index.max() >= self.n_tasks):
-            raise IndexError(f"dataset {self.dataset} split {self.split!r}: task index out of range [0, {self.n_tasks})")
+            raise IndexError(
+                f"dataset {self.dataset} split {self.split!r}: task index out of range [0, {self.n_tasks})"
+            )
         fields = list(ALL_TASK_FIELDS if fields is None else fields)
         rows = self._open()[self.split].arrays(fields, index)
         return {k: np.asarray(rows[k]) for k in fields}
@@ -148,8 +152,10 @@ class DatasetTasks:
         """The split's frames table: field -> (F, ...) array (``FRAME_FIELDS``)."""
         frames = self._open()[self.split].frames()
         if not frames or "T_correction" not in frames:
-            raise ValueError(f"dataset {self.dataset} split {self.split!r} has no frames table "
-                             "(object families have none; use voxbench/VoxelRegistration-v0)")
+            raise ValueError(
+                f"dataset {self.dataset} split {self.split!r} has no frames table "
+                "(object families have none; use voxbench/VoxelRegistration-v0)"
+            )
         return {k: np.asarray(v) for k, v in frames.items()}
 
     def geometry_bounds(self) -> dict[str, float]:
@@ -188,7 +194,9 @@ class RecipeTasks:
         self.split = str(split)
         sizes = self.recipe.split_sizes
         if self.split not in sizes:
-            raise ValueError(f"recipe {self.recipe_path}: split {self.split!r} has no units; non-empty splits: {list(sizes)}")
+            raise ValueError(
+                f"recipe {self.recipe_path}: split {self.split!r} has no units; non-empty splits: {list(sizes)}"
+            )
         self.n_units = int(sizes[self.split])
         self.n_points = int(self.recipe.dataset.points_per_voxel)
         self.cache_units = int(cache_units)

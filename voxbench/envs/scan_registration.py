@@ -58,8 +58,20 @@ from gymnasium import spaces
 
 from voxbench.envs._source import DatasetTasks, check_action, index_option, round_up
 
-_VOXEL_FIELDS = ("mean_ref", "cov_ref", "mean_new", "cov_new", "U", "L", "eigvals", "d2d_full",
-                 "count_ref", "count_new", "center", "voxel")
+_VOXEL_FIELDS = (
+    "mean_ref",
+    "cov_ref",
+    "mean_new",
+    "cov_new",
+    "U",
+    "L",
+    "eigvals",
+    "d2d_full",
+    "count_ref",
+    "count_new",
+    "center",
+    "voxel",
+)
 _INT32_MAX = np.iinfo(np.int32).max
 #: What a failed solve (no kept voxel with a compact axis, or a NaN mask) costs beyond keeping every voxel, m.
 FAILED_SOLVE_PENALTY_M = 1.0
@@ -86,8 +98,16 @@ def frame_solution(voxels: dict, keep: np.ndarray) -> tuple[np.ndarray, str]:
     keep = np.asarray(keep, dtype=bool)
     if len(keep) == 0:
         return np.eye(4), ""
-    scan = ScanVoxels(voxels["mean_ref"], voxels["cov_ref"], voxels["mean_new"], voxels["cov_new"], voxels["U"],
-                      voxels["L"], count_ref=voxels["count_ref"], count_new=voxels["count_new"])
+    scan = ScanVoxels(
+        voxels["mean_ref"],
+        voxels["cov_ref"],
+        voxels["mean_new"],
+        voxels["cov_new"],
+        voxels["U"],
+        voxels["L"],
+        count_ref=voxels["count_ref"],
+        count_new=voxels["count_new"],
+    )
     sol = solve_scan(scan, voxel_filter=lambda _voxels, _preliminary: keep.copy())
     return np.asarray(sol.T, dtype=np.float64), sol.failure or ""
 
@@ -111,8 +131,15 @@ class ScanRegistrationEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
-    def __init__(self, dataset: str, split: str = "test", max_voxels: int | None = None,
-                 action_type: str = "mask", threshold: float = 0.5, render_mode: str | None = None):
+    def __init__(
+        self,
+        dataset: str,
+        split: str = "test",
+        max_voxels: int | None = None,
+        action_type: str = "mask",
+        threshold: float = 0.5,
+        render_mode: str | None = None,
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"ScanRegistration-v0: render_mode {render_mode!r} not in {self.metadata['render_modes']}")
         if action_type not in ("mask", "score"):
@@ -126,7 +153,9 @@ class ScanRegistrationEnv(gym.Env):
         n_frames = len(self.frames["T_correction"])
         frame_of_task = self.source.column(["frame"])["frame"].astype(np.int64)
         if frame_of_task.size and (frame_of_task.min() < 0 or frame_of_task.max() >= n_frames):
-            raise ValueError(f"dataset {dataset} split {split!r}: field 'frame' outside the {n_frames} rows of the frames table")
+            raise ValueError(
+                f"dataset {dataset} split {split!r}: field 'frame' outside the {n_frames} rows of the frames table"
+            )
         self._task_order = np.argsort(frame_of_task, kind="stable")
         counts = np.bincount(frame_of_task, minlength=n_frames)
         self._task_start = np.concatenate([[0], np.cumsum(counts)])
@@ -144,17 +173,19 @@ class ScanRegistrationEnv(gym.Env):
         self.extent_bound_m, self.range_bound_m = b, R
         V = self.max_voxels
         box = lambda lo, hi, shape: spaces.Box(np.float32(lo), np.float32(hi), shape=shape, dtype=np.float32)  # noqa: E731
-        self.observation_space = spaces.Dict({
-            "mask": spaces.MultiBinary(V),
-            "d2d_full": box(-b, b, (V, 3)),
-            "d2d_compact": box(-round_up(np.sqrt(3.0) * b), round_up(np.sqrt(3.0) * b), (V, 3)),
-            "eigvals": box(0.0, round_up(2.0 * b * b), (V, 3)),
-            "U": box(-1.0, 1.0, (V, 3, 3)),
-            "L": spaces.MultiBinary((V, 3)),
-            "counts": spaces.Box(0, _INT32_MAX, shape=(V, 2), dtype=np.int32),
-            "range_m": box(0.0, R, (V,)),
-            "center": box(-R, R, (V, 3)),
-        })
+        self.observation_space = spaces.Dict(
+            {
+                "mask": spaces.MultiBinary(V),
+                "d2d_full": box(-b, b, (V, 3)),
+                "d2d_compact": box(-round_up(np.sqrt(3.0) * b), round_up(np.sqrt(3.0) * b), (V, 3)),
+                "eigvals": box(0.0, round_up(2.0 * b * b), (V, 3)),
+                "U": box(-1.0, 1.0, (V, 3, 3)),
+                "L": spaces.MultiBinary((V, 3)),
+                "counts": spaces.Box(0, _INT32_MAX, shape=(V, 2), dtype=np.int32),
+                "range_m": box(0.0, R, (V,)),
+                "center": box(-R, R, (V, 3)),
+            }
+        )
         if action_type == "mask":
             self.action_space = spaces.MultiBinary(V)
         else:
@@ -168,9 +199,9 @@ class ScanRegistrationEnv(gym.Env):
 
     # --- data --------------------------------------------------------------------------
     def _frame_voxels(self, frame: int) -> tuple[dict, int]:
-        idx = self._task_order[self._task_start[frame]:self._task_start[frame + 1]]
+        idx = self._task_order[self._task_start[frame] : self._task_start[frame + 1]]
         n_trunc = max(0, len(idx) - self.max_voxels)
-        vox = self.source.read(idx[:self.max_voxels], _VOXEL_FIELDS)
+        vox = self.source.read(idx[: self.max_voxels], _VOXEL_FIELDS)
         return vox, n_trunc
 
     def _observation(self) -> dict:
@@ -200,8 +231,10 @@ class ScanRegistrationEnv(gym.Env):
             obs = self._observation()
             bad = [k for k, space in self.observation_space.spaces.items() if not space.contains(obs[k])]
             if bad:
-                raise ValueError(f"ScanRegistration-v0: frame {f} of split {self.split!r} has {bad} outside the "
-                                 f"observation bounds (extent {self.extent_bound_m} m, range {self.range_bound_m} m)")
+                raise ValueError(
+                    f"ScanRegistration-v0: frame {f} of split {self.split!r} has {bad} outside the "
+                    f"observation bounds (extent {self.extent_bound_m} m, range {self.range_bound_m} m)"
+                )
         else:
             self._shown = None
 
@@ -231,7 +264,9 @@ class ScanRegistrationEnv(gym.Env):
         if "sequence" in options:
             hit = np.flatnonzero(self.sequences == index_option("ScanRegistration-v0", options, "sequence"))
             if hit.size == 0:
-                raise ValueError(f"ScanRegistration-v0: options['sequence']={options['sequence']!r} not in {self.sequences.tolist()}")
+                raise ValueError(
+                    f"ScanRegistration-v0: options['sequence']={options['sequence']!r} not in {self.sequences.tolist()}"
+                )
             k = int(hit[0])
         else:
             if self._order is None or self._pos >= len(self._order):
@@ -243,10 +278,21 @@ class ScanRegistrationEnv(gym.Env):
         self._last = None
         self._show_next()
         nan4 = np.full((4, 4), np.nan)
-        info = {"sequence": self._sequence, "frame": -1, "next_frame": self._shown[0] if self._shown else -1,
-                "n_voxels": 0, "n_kept": 0, "n_rejected": 0, "n_truncated": 0,
-                "translation_error_m": float("nan"), "rotation_error_rad": float("nan"),
-                "T_estimate": nan4, "T_correction": nan4.copy(), "revealed": False, "failure": ""}
+        info = {
+            "sequence": self._sequence,
+            "frame": -1,
+            "next_frame": self._shown[0] if self._shown else -1,
+            "n_voxels": 0,
+            "n_kept": 0,
+            "n_rejected": 0,
+            "n_truncated": 0,
+            "translation_error_m": float("nan"),
+            "rotation_error_rad": float("nan"),
+            "T_estimate": nan4,
+            "T_correction": nan4.copy(),
+            "revealed": False,
+            "failure": "",
+        }
         return self._observation(), info
 
     def step(self, action):
@@ -265,10 +311,21 @@ class ScanRegistrationEnv(gym.Env):
         r_err = rotation_angle_rad(T_est[:3, :3].T @ T_corr[:3, :3])
         self._last = {"frame": frame, "voxels": vox, "keep": keep, "T_estimate": T_est, "T_correction": T_corr}
         self._show_next()
-        info = {"sequence": self._sequence, "frame": int(frame), "next_frame": self._shown[0] if self._shown else -1,
-                "n_voxels": int(n), "n_kept": int(keep.sum()), "n_rejected": int(n - keep.sum()), "n_truncated": int(n_trunc),
-                "translation_error_m": t_err, "rotation_error_rad": r_err,
-                "T_estimate": T_est.copy(), "T_correction": T_corr.copy(), "revealed": True, "failure": failure}
+        info = {
+            "sequence": self._sequence,
+            "frame": int(frame),
+            "next_frame": self._shown[0] if self._shown else -1,
+            "n_voxels": int(n),
+            "n_kept": int(keep.sum()),
+            "n_rejected": int(n - keep.sum()),
+            "n_truncated": int(n_trunc),
+            "translation_error_m": t_err,
+            "rotation_error_rad": r_err,
+            "T_estimate": T_est.copy(),
+            "T_correction": T_corr.copy(),
+            "revealed": True,
+            "failure": failure,
+        }
         reward = -(t_err + FAILED_SOLVE_PENALTY_M) if failure else -t_err
         return self._observation(), reward, self._shown is None, False, info
 
@@ -283,13 +340,22 @@ class ScanRegistrationEnv(gym.Env):
             last = self._last
             v, keep = last["voxels"], last["keep"]
             err = np.linalg.norm(last["T_estimate"][:3, 3] - last["T_correction"][:3, 3])
-            return render_scan(v["center"], v["d2d_full"], keep, ~keep, last["T_estimate"][:3, 3],
-                               last["T_correction"][:3, 3], f"frame {last['frame']}  error {err:.3f} m")
+            return render_scan(
+                v["center"],
+                v["d2d_full"],
+                keep,
+                ~keep,
+                last["T_estimate"][:3, 3],
+                last["T_correction"][:3, 3],
+                f"frame {last['frame']}  error {err:.3f} m",
+            )
         if self._shown is None:
             raise RuntimeError("ScanRegistration-v0: call reset() before render()")
         frame, v, _ = self._shown
         n = len(v["voxel"])
-        return render_scan(v["center"], v["d2d_full"], np.ones(n, bool), np.zeros(n, bool), title=f"frame {frame} (to solve)")
+        return render_scan(
+            v["center"], v["d2d_full"], np.ones(n, bool), np.zeros(n, bool), title=f"frame {frame} (to solve)"
+        )
 
     def close(self):
         """Close the dataset file (closing twice is fine)."""

@@ -69,13 +69,21 @@ class VoxelRegistrationEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
-    def __init__(self, dataset: str | None = None, split: str = "test", recipe: str | None = None,
-                 action_scale: float | None = None, point_bound_m: float | None = None,
-                 render_mode: str | None = None):
+    def __init__(
+        self,
+        dataset: str | None = None,
+        split: str = "test",
+        recipe: str | None = None,
+        action_scale: float | None = None,
+        point_bound_m: float | None = None,
+        render_mode: str | None = None,
+    ):
         if (dataset is None) == (recipe is None):
             raise ValueError("VoxelRegistration-v0: give exactly one of dataset= (id or path) and recipe= (TOML path)")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"VoxelRegistration-v0: render_mode {render_mode!r} not in {self.metadata['render_modes']}")
+            raise ValueError(
+                f"VoxelRegistration-v0: render_mode {render_mode!r} not in {self.metadata['render_modes']}"
+            )
         self.render_mode = render_mode
         self.split = split
         if dataset is not None:
@@ -92,12 +100,14 @@ class VoxelRegistrationEnv(gym.Env):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"VoxelRegistration-v0: {name} must be a positive length in m, got {value!r}")
         n, b = self.source.n_points, np.float32(self.point_bound_m)
-        self.observation_space = spaces.Dict({
-            "points_ref": spaces.Box(-b, b, shape=(n, 3), dtype=np.float32),
-            "points_new": spaces.Box(-b, b, shape=(n, 3), dtype=np.float32),
-            "U": spaces.Box(-1.0, 1.0, shape=(3, 3), dtype=np.float64),
-            "L": spaces.MultiBinary(3),
-        })
+        self.observation_space = spaces.Dict(
+            {
+                "points_ref": spaces.Box(-b, b, shape=(n, 3), dtype=np.float32),
+                "points_new": spaces.Box(-b, b, shape=(n, 3), dtype=np.float32),
+                "U": spaces.Box(-1.0, 1.0, shape=(3, 3), dtype=np.float64),
+                "L": spaces.MultiBinary(3),
+            }
+        )
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self._order: np.ndarray | None = None  # dataset: task indices; recipe: unit indices
         self._pos = 0
@@ -127,7 +137,9 @@ class VoxelRegistrationEnv(gym.Env):
             self._pos += 1
             n = len(self.source.unit(unit)["t_true"])
             self._unit_tasks = [(int(r), unit) for r in self.np_random.permutation(n)]
-        raise RuntimeError(f"recipe {self.source.recipe_path}: split {self.split!r} produced no task in two passes over its units")
+        raise RuntimeError(
+            f"recipe {self.source.recipe_path}: split {self.split!r} produced no task in two passes over its units"
+        )
 
     def _load(self, row: int, unit: int) -> dict:
         if isinstance(self.source, DatasetTasks):
@@ -137,14 +149,14 @@ class VoxelRegistrationEnv(gym.Env):
                 # decompresses each chunk once, not once per task
                 ahead = [row]
                 if self._order is not None and self._pos > 0 and int(self._order[self._pos - 1]) == row:
-                    ahead = self._order[self._pos - 1:self._pos - 1 + READ_AHEAD]
+                    ahead = self._order[self._pos - 1 : self._pos - 1 + READ_AHEAD]
                 block = self.source.read(ahead)
                 slots = {int(r): k for k, r in enumerate(ahead)}
                 self._block = (slots, block)
-            rows = {k: v[slots[row]:slots[row] + 1] for k, v in block.items()}
+            rows = {k: v[slots[row] : slots[row] + 1] for k, v in block.items()}
         else:
             tasks = self.source.unit(unit)
-            rows = {k: v[row:row + 1] for k, v in tasks.items()}
+            rows = {k: v[row : row + 1] for k, v in tasks.items()}
         return {k: np.asarray(v[0]) for k, v in rows.items()}
 
     # --- gymnasium API ---------------------------------------------------------------
@@ -169,8 +181,10 @@ class VoxelRegistrationEnv(gym.Env):
         obs = self._observation()
         if not self.observation_space.contains(obs):
             worst = max(float(np.max(np.abs(obs["points_ref"]))), float(np.max(np.abs(obs["points_new"]))))
-            raise ValueError(f"VoxelRegistration-v0: task {row} (unit {unit}) has a point {worst:.3f} m from mean_ref, "
-                             f"beyond point_bound_m={self.point_bound_m} m; pass a larger point_bound_m")
+            raise ValueError(
+                f"VoxelRegistration-v0: task {row} (unit {unit}) has a point {worst:.3f} m from mean_ref, "
+                f"beyond point_bound_m={self.point_bound_m} m; pass a larger point_bound_m"
+            )
         return obs, self._info(revealed=False)
 
     def step(self, action):
@@ -199,8 +213,9 @@ class VoxelRegistrationEnv(gym.Env):
         t = self._task
         truth = t["t_true"] if self._done else None
         title = f"task {self._task_id[0]}" + (f"  error {self._info(True)['error_m']:.3f} m" if self._done else "")
-        return render_voxel(t["points_ref"], t["points_new"], t["U"], t["eigvals"], t["L"],
-                            self._estimate, truth, title)
+        return render_voxel(
+            t["points_ref"], t["points_new"], t["U"], t["eigvals"], t["L"], self._estimate, truth, title
+        )
 
     def close(self):
         """Close the dataset file, if any (closing twice is fine)."""
@@ -220,8 +235,13 @@ class VoxelRegistrationEnv(gym.Env):
     def _info(self, revealed: bool) -> dict:
         t = self._task
         row, unit = self._task_id
-        info = {"task_index": int(row), "unit": int(unit), "frame": int(t["frame"]), "voxel": int(t["voxel"]),
-                "revealed": bool(revealed)}
+        info = {
+            "task_index": int(row),
+            "unit": int(unit),
+            "frame": int(t["frame"]),
+            "voxel": int(t["voxel"]),
+            "revealed": bool(revealed),
+        }
         if not revealed:
             info.update({k: np.full(3, np.nan) for k in _INFO_VECTORS})
             info.update({"error_m": float("nan"), "d2d_error_m": float("nan"), "bias_label": False})
@@ -230,12 +250,18 @@ class VoxelRegistrationEnv(gym.Env):
             return info
         U, L, t_true = np.asarray(t["U"], float), np.asarray(t["L"], bool), np.asarray(t["t_true"], float)
         err = _compact(self._estimate - t_true, U, L)
-        info.update({
-            "estimate": self._estimate.copy(), "t_true": t_true.copy(),
-            "d2d_full": np.array(t["d2d_full"], dtype=np.float64), "d2d_sampled": np.array(t["d2d_sampled"], dtype=np.float64),
-            "error_compact": err, "error_m": float(np.linalg.norm(err)),
-            "d2d_error_m": float(np.linalg.norm(t["err_full_compact"])), "bias_label": bool(t["bias_label"]),
-        })
+        info.update(
+            {
+                "estimate": self._estimate.copy(),
+                "t_true": t_true.copy(),
+                "d2d_full": np.array(t["d2d_full"], dtype=np.float64),
+                "d2d_sampled": np.array(t["d2d_sampled"], dtype=np.float64),
+                "error_compact": err,
+                "error_m": float(np.linalg.norm(err)),
+                "d2d_error_m": float(np.linalg.norm(t["err_full_compact"])),
+                "bias_label": bool(t["bias_label"]),
+            }
+        )
         for c in _INFO_FLOAT_CAUSES:
             v = float(t[c])
             info[c] = v if np.isfinite(v) else -1.0

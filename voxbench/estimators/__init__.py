@@ -24,16 +24,39 @@ DatasetIdentity), :mod:`~voxbench.estimators.loading` (folders, ``module:attr``,
 """
 
 from voxbench.estimators.checks import (
-    SPOT_CHECK_TASKS, check_batch_hides_truth, check_batch_independent, check_context, check_deterministic,
-    check_estimator, check_name, predict_split_checked, value_problem,
+    SPOT_CHECK_TASKS,
+    check_batch_hides_truth,
+    check_batch_independent,
+    check_context,
+    check_deterministic,
+    check_estimator,
+    check_name,
+    predict_split_checked,
+    value_problem,
 )
 from voxbench.estimators.loading import (
-    CONFIG_FILES, ESTIMATOR_FILE, baseline_module, find_checkpoint, folder_config, load,
+    CONFIG_FILES,
+    ESTIMATOR_FILE,
+    baseline_module,
+    find_checkpoint,
+    folder_config,
+    load,
 )
 from voxbench.estimators.predict import frame_chunks, predict_batches, predict_split
 from voxbench.estimators.protocol import (
-    CONTEXTS, DEFAULT_BATCH_SIZE, ENTRY_POINT_GROUP, MAX_TRANSLATION_M, CheckFailed, CheckpointMismatch,
-    CheckpointNotFound, DatasetIdentity, Estimator, EstimatorLoadError, Prediction, TaskBatch, UntrainedEstimator,
+    CONTEXTS,
+    DEFAULT_BATCH_SIZE,
+    ENTRY_POINT_GROUP,
+    MAX_TRANSLATION_M,
+    CheckFailed,
+    CheckpointMismatch,
+    CheckpointNotFound,
+    DatasetIdentity,
+    Estimator,
+    EstimatorLoadError,
+    Prediction,
+    TaskBatch,
+    UntrainedEstimator,
     estimator_context,
 )
 from voxbench.estimators.synthetic import _surface_samples, check_tasks, synthetic_tasks  # noqa: F401 (_surface_samples: tests)

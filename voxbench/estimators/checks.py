@@ -10,7 +10,12 @@ import numpy as np
 from voxbench.data.schema import CAUSE_FIELDS, TRUTH_FIELDS, VISIBLE_FIELDS
 from voxbench.estimators.predict import _concat, predict_split
 from voxbench.estimators.protocol import (
-    DEFAULT_BATCH_SIZE, MAX_TRANSLATION_M, CheckFailed, Prediction, TaskBatch, estimator_context,
+    DEFAULT_BATCH_SIZE,
+    MAX_TRANSLATION_M,
+    CheckFailed,
+    Prediction,
+    TaskBatch,
+    estimator_context,
 )
 from voxbench.estimators.synthetic import check_tasks
 
@@ -84,8 +89,15 @@ def _predict(est: Any, name: str, batch: TaskBatch, what: str) -> Prediction:
     return _validate(name, pred, len(batch), what)
 
 
-def predict_split_checked(est: Any, split, *, batch_size: int = DEFAULT_BATCH_SIZE, progress: bool = False,
-                          spot_tasks: int = SPOT_CHECK_TASKS, where: str = "the split") -> Prediction:
+def predict_split_checked(
+    est: Any,
+    split,
+    *,
+    batch_size: int = DEFAULT_BATCH_SIZE,
+    progress: bool = False,
+    spot_tasks: int = SPOT_CHECK_TASKS,
+    where: str = "the split",
+) -> Prediction:
     """:func:`predict_split` under the contract :func:`check_estimator` enforces; :class:`CheckFailed` naming the estimator.
 
     First a cheap spot check on the split's first ``spot_tasks`` tasks (whole frames for
@@ -111,10 +123,21 @@ def predict_split_checked(est: Any, split, *, batch_size: int = DEFAULT_BATCH_SI
     for k, v in batch.as_dict().items():
         if not np.array_equal(v, before[k], equal_nan=np.issubdtype(np.asarray(v).dtype, np.floating)):
             raise _fail(name, f"predict modified the batch's {k!r} field (on the first {len(head)} tasks of {where})")
-    second = _predict(est, name, TaskBatch.from_arrays({k: v.copy() for k, v in before.items()}),
-                      f"on the first {len(head)} tasks of {where}, second call")
-    _compare(name, first, second, f"between two calls on the first {len(head)} tasks of {where} (not deterministic)",
-             exact=True, rtol=0, atol=0)
+    second = _predict(
+        est,
+        name,
+        TaskBatch.from_arrays({k: v.copy() for k, v in before.items()}),
+        f"on the first {len(head)} tasks of {where}, second call",
+    )
+    _compare(
+        name,
+        first,
+        second,
+        f"between two calls on the first {len(head)} tasks of {where} (not deterministic)",
+        exact=True,
+        rtol=0,
+        atol=0,
+    )
     try:
         pred = predict_split(est, split, batch_size=batch_size, progress=progress)
     except (Exception, SystemExit) as e:
@@ -189,23 +212,44 @@ def _halves_and_reverse(batch: TaskBatch, context: str, name: str) -> tuple[list
     return [np.flatnonzero(first_half), np.flatnonzero(~first_half)], reverse, "frames"
 
 
-def check_batch_independent(est: Any, name: str, batch: TaskBatch, first: Prediction, context: str, *,
-                            rtol: float, atol: float) -> None:
+def check_batch_independent(
+    est: Any, name: str, batch: TaskBatch, first: Prediction, context: str, *, rtol: float, atol: float
+) -> None:
     """Predicting the batch in two halves (whole frames for ``scan`` estimators), in reversed order and (``voxel``
     estimators) one task alone agrees with ``first``, the prediction of the whole, within ``rtol``/``atol``."""
     n = len(batch)
     parts, reverse, unit = _halves_and_reverse(batch, context, name)
     halves = [_predict(est, name, batch.take(p), f"on a batch of {len(p)} {unit}") for p in parts]
-    _compare(name, first, _concat(halves, n, np.concatenate(parts)),
-             f"when the batch is predicted in two halves of whole {unit} (depends on the batch)", exact=False,
-             rtol=rtol, atol=atol)
+    _compare(
+        name,
+        first,
+        _concat(halves, n, np.concatenate(parts)),
+        f"when the batch is predicted in two halves of whole {unit} (depends on the batch)",
+        exact=False,
+        rtol=rtol,
+        atol=atol,
+    )
     rev = _predict(est, name, batch.take(reverse), "on the batch in reversed order")
-    _compare(name, first, _concat([rev], n, reverse),
-             "when the batch order is reversed (depends on the batch)", exact=False, rtol=rtol, atol=atol)
+    _compare(
+        name,
+        first,
+        _concat([rev], n, reverse),
+        "when the batch order is reversed (depends on the batch)",
+        exact=False,
+        rtol=rtol,
+        atol=atol,
+    )
     if context == "voxel":
         one = _predict(est, name, batch.take(np.array([n - 1])), "on a batch of 1 task")
-        _compare(name, _rows(first, slice(n - 1, n)), one, "on a batch of 1 task (depends on the batch)",
-                 exact=False, rtol=rtol, atol=atol)
+        _compare(
+            name,
+            _rows(first, slice(n - 1, n)),
+            one,
+            "on a batch of 1 task (depends on the batch)",
+            exact=False,
+            rtol=rtol,
+            atol=atol,
+        )
 
 
 def check_estimator(

@@ -17,7 +17,12 @@ from pathlib import Path
 from typing import Any
 
 from voxbench.estimators.protocol import (
-    ENTRY_POINT_GROUP, CheckpointMismatch, CheckpointNotFound, DatasetIdentity, Estimator, EstimatorLoadError,
+    ENTRY_POINT_GROUP,
+    CheckpointMismatch,
+    CheckpointNotFound,
+    DatasetIdentity,
+    Estimator,
+    EstimatorLoadError,
     UntrainedEstimator,
 )
 
@@ -58,7 +63,9 @@ def load(spec: str | os.PathLike, *, dataset: Any = None, allow_untrained: bool 
     if isinstance(spec, os.PathLike):
         est = _load_folder(Path(spec), str(spec), config, identity)
     elif not isinstance(spec, str) or not spec:
-        raise EstimatorLoadError(f"estimator spec {spec!r}: expected a folder path, 'module:attr' or an entry-point name")
+        raise EstimatorLoadError(
+            f"estimator spec {spec!r}: expected a folder path, 'module:attr' or an entry-point name"
+        )
     elif ":" in spec and not Path(spec).exists():
         est = _load_attr(spec, config, identity)
     elif "/" in spec or os.sep in spec or spec.startswith(".") or Path(spec).is_dir():
@@ -94,7 +101,9 @@ def folder_config(folder: str | os.PathLike) -> dict:
     """The settings a baseline folder's ``config.toml`` / ``config.json`` gives its factory ({} if none)."""
     path = _find_folder(Path(folder))
     if path is None:
-        raise EstimatorLoadError(f"estimator spec {str(folder)!r}: no such folder (tried {folder} and {_checkout_root() / folder})")
+        raise EstimatorLoadError(
+            f"estimator spec {str(folder)!r}: no such folder (tried {folder} and {_checkout_root() / folder})"
+        )
     return _read_config(path, str(folder))
 
 
@@ -107,7 +116,9 @@ def _shown(path: Path) -> str:
         return str(path)
 
 
-def find_checkpoint(dataset: Any, dirs, *, card_name: str, baseline: str | os.PathLike, variant: str | None = None) -> Path:
+def find_checkpoint(
+    dataset: Any, dirs, *, card_name: str, baseline: str | os.PathLike, variant: str | None = None
+) -> Path:
     """The training card of the checkpoint trained on ``dataset``, among a baseline folder's checkpoints.
 
     dataset: anything :meth:`DatasetIdentity.of` takes. dirs: folders searched in order (absolute,
@@ -141,7 +152,9 @@ def find_checkpoint(dataset: Any, dirs, *, card_name: str, baseline: str | os.Pa
         except (OSError, json.JSONDecodeError) as e:
             raise EstimatorLoadError(f"checkpoint card {_shown(path)}: cannot read it as JSON: {e}") from e
         if not isinstance(card, dict):
-            raise EstimatorLoadError(f"checkpoint card {_shown(path)}: expected a JSON object, got {type(card).__name__}")
+            raise EstimatorLoadError(
+                f"checkpoint card {_shown(path)}: expected a JSON object, got {type(card).__name__}"
+            )
         if card.get("dataset_id") == identity.dataset_id:
             if card.get("content_hash") == identity.content_hash:
                 return path
@@ -156,12 +169,15 @@ def find_checkpoint(dataset: Any, dirs, *, card_name: str, baseline: str | os.Pa
         raise CheckpointMismatch(
             f"{_shown(base)}: no checkpoint trained on {identity.dataset_id} with content hash {identity.content_hash[:16]}: "
             f"{names} (trained on another version of the data). Retrain it: {command}",
-            train_command=command, cards=tuple(p for p, _ in same_id))
+            train_command=command,
+            cards=tuple(p for p, _ in same_id),
+        )
     found = sorted({str(json.loads(p.read_text()).get("dataset_id")) for p in cards})
     raise CheckpointNotFound(
         f"{_shown(base)}: no checkpoint trained on {identity.dataset_id} (searched {searched}; "
         f"cards found for: {', '.join(found) or 'none'}). Train it: {command}",
-        train_command=command)
+        train_command=command,
+    )
 
 
 def _checkout_root() -> Path:
@@ -225,14 +241,18 @@ def baseline_module(folder: str | os.PathLike):
     spec = str(folder)
     path = _find_folder(Path(folder))
     if path is None:
-        raise EstimatorLoadError(f"estimator spec {spec!r}: no such folder (tried {folder} and {_checkout_root() / folder})")
+        raise EstimatorLoadError(
+            f"estimator spec {spec!r}: no such folder (tried {folder} and {_checkout_root() / folder})"
+        )
     return _import_folder(path, spec)
 
 
 def _load_folder(path: Path, spec: str, config: dict, identity: DatasetIdentity | None = None) -> Estimator:
     folder = _find_folder(path)
     if folder is None:
-        raise EstimatorLoadError(f"estimator spec {spec!r}: no such folder (tried {path} and {_checkout_root() / path})")
+        raise EstimatorLoadError(
+            f"estimator spec {spec!r}: no such folder (tried {path} and {_checkout_root() / path})"
+        )
     module = _import_folder(folder, spec)
     settings = {**_read_config(folder, spec), **config}
     if hasattr(module, "make_estimator"):
@@ -247,10 +267,14 @@ def _load_folder(path: Path, spec: str, config: dict, identity: DatasetIdentity 
             ) from e
     elif hasattr(module, "ESTIMATOR"):
         if config:
-            raise EstimatorLoadError(f"estimator spec {spec!r}: exposes ESTIMATOR, which takes no settings (got {sorted(config)})")
+            raise EstimatorLoadError(
+                f"estimator spec {spec!r}: exposes ESTIMATOR, which takes no settings (got {sorted(config)})"
+            )
         est = module.ESTIMATOR
     else:
-        raise EstimatorLoadError(f"estimator spec {spec!r}: {folder / ESTIMATOR_FILE} defines neither make_estimator nor ESTIMATOR")
+        raise EstimatorLoadError(
+            f"estimator spec {spec!r}: {folder / ESTIMATOR_FILE} defines neither make_estimator nor ESTIMATOR"
+        )
     return _as_estimator(est, spec)
 
 
@@ -258,7 +282,9 @@ def _resolve_object(obj: Any, spec: str, config: dict, identity: DatasetIdentity
     """An Estimator from an instance, a class or a factory."""
     if _is_estimator(obj):
         if config:
-            raise EstimatorLoadError(f"estimator spec {spec!r}: is an instance, it takes no settings (got {sorted(config)})")
+            raise EstimatorLoadError(
+                f"estimator spec {spec!r}: is an instance, it takes no settings (got {sorted(config)})"
+            )
         return _as_estimator(obj, spec)
     if callable(obj):
         config = _with_dataset(obj, config, identity)
@@ -269,7 +295,9 @@ def _resolve_object(obj: Any, spec: str, config: dict, identity: DatasetIdentity
         except (Exception, SystemExit) as e:  # a plug-in's sys.exit() is a load error
             raise EstimatorLoadError(f"estimator spec {spec!r}: calling {obj!r} failed: {type(e).__name__}: {e}") from e
         return _as_estimator(est, spec)
-    raise EstimatorLoadError(f"estimator spec {spec!r}: {obj!r} is neither an estimator (name + predict) nor a class or factory")
+    raise EstimatorLoadError(
+        f"estimator spec {spec!r}: {obj!r} is neither an estimator (name + predict) nor a class or factory"
+    )
 
 
 def _load_attr(spec: str, config: dict, identity: DatasetIdentity | None = None) -> Estimator:
@@ -279,7 +307,9 @@ def _load_attr(spec: str, config: dict, identity: DatasetIdentity | None = None)
     try:
         module = importlib.import_module(module_name)
     except (Exception, SystemExit) as e:  # a plug-in's sys.exit() is a load error
-        raise EstimatorLoadError(f"estimator spec {spec!r}: cannot import module {module_name!r}: {type(e).__name__}: {e}") from e
+        raise EstimatorLoadError(
+            f"estimator spec {spec!r}: cannot import module {module_name!r}: {type(e).__name__}: {e}"
+        ) from e
     obj: Any = module
     for part in attr.split("."):
         if not hasattr(obj, part):
@@ -315,5 +345,7 @@ def _is_estimator(obj: Any) -> bool:
 
 def _as_estimator(est: Any, spec: str) -> Estimator:
     if not _is_estimator(est):
-        raise EstimatorLoadError(f"estimator spec {spec!r}: produced {est!r}, which lacks a 'name' or a 'predict' method")
+        raise EstimatorLoadError(
+            f"estimator spec {spec!r}: produced {est!r}, which lacks a 'name' or a 'predict' method"
+        )
     return est

@@ -21,11 +21,11 @@ def frame_chunks(frame: np.ndarray, batch_size: int) -> list[np.ndarray]:
     chunks, begin, total = [], 0, 0
     for i, size in enumerate(sizes):
         if total and total + size > batch_size:
-            chunks.append(np.sort(order[starts[begin]:starts[i]]))
+            chunks.append(np.sort(order[starts[begin] : starts[i]]))
             begin, total = i, 0
         total += size
     if len(sizes):
-        chunks.append(np.sort(order[starts[begin]:]))
+        chunks.append(np.sort(order[starts[begin] :]))
     return chunks
 
 
@@ -60,7 +60,9 @@ def predict_batches(est: Estimator, batch: TaskBatch, batch_size: int = DEFAULT_
     return _concat(preds, n, np.concatenate(chunks) if chunks else np.zeros(0, np.int64))
 
 
-def predict_split(est: Estimator, split, *, index=None, batch_size: int = DEFAULT_BATCH_SIZE, progress: bool = False) -> Prediction:
+def predict_split(
+    est: Estimator, split, *, index=None, batch_size: int = DEFAULT_BATCH_SIZE, progress: bool = False
+) -> Prediction:
     """Predict every task of a split (``VoxelSplit``: ``len()``, ``.arrays(fields, index)``, ``.batch(index)``).
 
     index: optional ascending int array of task indices (default: all). Tasks are read
@@ -85,5 +87,7 @@ def predict_split(est: Estimator, split, *, index=None, batch_size: int = DEFAUL
 def _checked_call(est: Estimator, batch: TaskBatch) -> Prediction:
     pred = est.predict(batch)
     if not isinstance(pred, Prediction):
-        raise TypeError(f"estimator {getattr(est, 'name', est)!r}: predict returned {type(pred).__name__}, not a Prediction")
+        raise TypeError(
+            f"estimator {getattr(est, 'name', est)!r}: predict returned {type(pred).__name__}, not a Prediction"
+        )
     return pred.check_length(len(batch), who=f"estimator {getattr(est, 'name', est)!r}")

@@ -106,8 +106,10 @@ class DatasetIdentity:
         meta = getattr(holder, "metadata", None)
         if isinstance(meta, dict):
             return cls(meta.get("dataset_id"), getattr(holder, "content_hash", None) or meta.get("content_hash"))
-        raise ValueError(f"dataset {dataset!r}: expected a VoxelDataset, a split, a (dataset_id, content_hash) pair "
-                         "or a dict with those keys")
+        raise ValueError(
+            f"dataset {dataset!r}: expected a VoxelDataset, a split, a (dataset_id, content_hash) pair "
+            "or a dict with those keys"
+        )
 
 
 def estimator_context(est: Any) -> str:

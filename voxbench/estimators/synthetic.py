@@ -50,18 +50,24 @@ def _masked_stats(cand: np.ndarray, visible: np.ndarray) -> tuple[np.ndarray, np
     return mean, cov
 
 
-def _cube_compact_mask(center: np.ndarray, half_edge_m: float, mean: np.ndarray, eigvals: np.ndarray,
-                       U: np.ndarray) -> np.ndarray:
+def _cube_compact_mask(
+    center: np.ndarray, half_edge_m: float, mean: np.ndarray, eigvals: np.ndarray, U: np.ndarray
+) -> np.ndarray:
     """L (B, 3) bool of tasks whose voxels are cubes of half-edge ``half_edge_m`` m centred at ``center`` (B, 3):
     :func:`voxbench.voxels.compact_mask` (the ICET rule) on a cartesian :class:`~voxbench.voxels.Voxelization`
     of those cubes, one voxel per task. mean (B, 3) m, eigvals (B, 3) m^2, U (B, 3, 3): keyframe statistics."""
     from voxbench.voxels import CartesianGrid, Voxelization, compact_mask
 
     center = np.asarray(center, dtype=np.float64)
-    cubes = Voxelization(voxel_of=np.zeros(0, dtype=np.int64), bounds_lo=center - half_edge_m,
-                         bounds_hi=center + half_edge_m, centers=center, kind="cartesian",
-                         grid=CartesianGrid(edge_m=2.0 * half_edge_m, min_points=1),
-                         cell=np.arange(len(center), dtype=np.int64))
+    cubes = Voxelization(
+        voxel_of=np.zeros(0, dtype=np.int64),
+        bounds_lo=center - half_edge_m,
+        bounds_hi=center + half_edge_m,
+        centers=center,
+        kind="cartesian",
+        grid=CartesianGrid(edge_m=2.0 * half_edge_m, min_points=1),
+        cell=np.arange(len(center), dtype=np.int64),
+    )
     return compact_mask(cubes, mean, eigvals, U)
 
 
@@ -135,12 +141,27 @@ def synthetic_tasks(
     tasks.update(
         points_ref=(pts_ref - mean_ref[:, None]).astype(np.float32),
         points_new=(pts_new - mean_ref[:, None]).astype(np.float32),
-        U=U, eigvals=eigvals, L=L, mean_ref=mean_ref, mean_new=mean_new, cov_ref=cov_ref, cov_new=cov_new,
-        bounds_lo=lo, bounds_hi=hi, center=center, d2d_full=d2d_full, d2d_sampled=d2d_sampled,
-        count_ref=count_ref.astype(np.int32), count_new=count_new.astype(np.int32),
-        frame=frame.astype(np.int32), voxel=(np.arange(B) % voxels_per_frame).astype(np.int32),
-        t_true=t_true, err_full=d2d_full - t_true, err_sampled=d2d_sampled - t_true,
-        err_full_compact=compact(d2d_full - t_true, U, L), err_sampled_compact=compact(d2d_sampled - t_true, U, L),
+        U=U,
+        eigvals=eigvals,
+        L=L,
+        mean_ref=mean_ref,
+        mean_new=mean_new,
+        cov_ref=cov_ref,
+        cov_new=cov_new,
+        bounds_lo=lo,
+        bounds_hi=hi,
+        center=center,
+        d2d_full=d2d_full,
+        d2d_sampled=d2d_sampled,
+        count_ref=count_ref.astype(np.int32),
+        count_new=count_new.astype(np.int32),
+        frame=frame.astype(np.int32),
+        voxel=(np.arange(B) % voxels_per_frame).astype(np.int32),
+        t_true=t_true,
+        err_full=d2d_full - t_true,
+        err_sampled=d2d_sampled - t_true,
+        err_full_compact=compact(d2d_full - t_true, U, L),
+        err_sampled_compact=compact(d2d_sampled - t_true, U, L),
         bias_label=bias_label(d2d_full, t_true, U, L, threshold_m=bias_threshold_m),
         overlap=np.full(B, 0.5 if shadowed else 1.0, dtype=np.float32),
         range_m=np.linalg.norm(mean_ref, axis=1).astype(np.float32),

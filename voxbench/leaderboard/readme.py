@@ -10,12 +10,27 @@ import voxbench
 from voxbench import evaluation as ev
 from voxbench.leaderboard.scoring import DatasetResults
 from voxbench.leaderboard.suite import (
-    BOOTSTRAP_SEED, KITTI_URL, PAPER_TABLE_I, PAPER_TABLE_II, SEMANTIC_KITTI_URL, SWEEPS,
+    BOOTSTRAP_SEED,
+    KITTI_URL,
+    PAPER_TABLE_I,
+    PAPER_TABLE_II,
+    SEMANTIC_KITTI_URL,
+    SWEEPS,
 )
 from voxbench.leaderboard.table_ii import ScanTableResults
 from voxbench.leaderboard.tables import (
-    _cm, _md, cause_rows, control_sentences, finding_sentences, missing_peer_lines, peer_comparison_sentences,
-    ratio_rows, roc_rows, table_i, table_i_axes, table_ii,
+    _cm,
+    _md,
+    cause_rows,
+    control_sentences,
+    finding_sentences,
+    missing_peer_lines,
+    peer_comparison_sentences,
+    ratio_rows,
+    roc_rows,
+    table_i,
+    table_i_axes,
+    table_ii,
 )
 
 
@@ -33,7 +48,9 @@ def kitti_section(results: list[DatasetResults]) -> list[str]:
             "`sweep_smear_m` need meshes and are not computed, `incidence_rad` comes from local normals, and class, "
             "foliage and moving shares from SemanticKITTI labels when present. It is a column of the Table I tables "
             f"above and a scene of Table II, where `{KISS_PIPELINE_ROW}` is KISS-ICP's own pipeline over each test "
-            "sequence (its prediction from the identity, not the pair's `T_init`).", ""]
+            "sequence (its prediction from the identity, not the pair's `T_init`).",
+            "",
+        ]
     return lines + [
         "Not in this run: KITTI cannot be downloaded here. With KITTI odometry's velodyne laser data (80 GB) and "
         f"ground-truth poses from {KITTI_URL} unpacked into one folder `DIR` (`DIR/sequences/00/velodyne/000000.bin`, "
@@ -43,7 +60,9 @@ def kitti_section(results: list[DatasetResults]) -> list[str]:
         "PointNet, and adds a `kitti` column to the Table I tables (the paper's third row) and a `kitti` scene to "
         "Table II (D2D with each voxel filter, the peers, and KISS-ICP's own pipeline on the test sequences); "
         "`--kitti-sequences 09 10` picks the test sequences. Sequences 11-21 have no poses: their tasks cannot be "
-        "labelled.", ""]
+        "labelled.",
+        "",
+    ]
 
 
 def roc_curves_path(results, out: Path) -> Path:
@@ -96,18 +115,37 @@ def table_ii_section(scan_results: list[ScanTableResults]) -> list[str]:
     ]
     if not scan_results:
         return lines + ["(no scene recipe in this run)", ""]
-    lines += [_md(pd.DataFrame([{"recipe": sr.name, "dataset": sr.dataset_id, "motion compensation": sr.compensation,
-                                 "frames": int(sr.frames["frame"].nunique()), "control": "yes" if sr.control else ""}
-                                for sr in scan_results])), "",
-              _md(table_ii(scan_results)), ""]
+    lines += [
+        _md(
+            pd.DataFrame(
+                [
+                    {
+                        "recipe": sr.name,
+                        "dataset": sr.dataset_id,
+                        "motion compensation": sr.compensation,
+                        "frames": int(sr.frames["frame"].nunique()),
+                        "control": "yes" if sr.control else "",
+                    }
+                    for sr in scan_results
+                ]
+            )
+        ),
+        "",
+        _md(table_ii(scan_results)),
+        "",
+    ]
     missing = missing_peer_lines(scan_results)
     lines += missing + ([""] if missing else [])
     for sentence in peer_comparison_sentences(scan_results) + control_sentences(scan_results):
         lines += [sentence, ""]
-    lines += ["Per-frame rows: `scan_table.csv`.",
-              "",
-              "Paper (Table II, KITTI, cm of RMS forward error, none / 2-sigma / 2-sigma + DNN): "
-              + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE_II.items()) + ".", ""]
+    lines += [
+        "Per-frame rows: `scan_table.csv`.",
+        "",
+        "Paper (Table II, KITTI, cm of RMS forward error, none / 2-sigma / 2-sigma + DNN): "
+        + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE_II.items())
+        + ".",
+        "",
+    ]
     return lines
 
 
@@ -117,19 +155,36 @@ def sweeps_section(out: Path) -> list[str]:
     found = [name for name in SWEEPS if (Path(out) / "sweeps" / f"{name}.md").is_file()]
     if not found:
         return []
-    lines = ["## Sweeps: the filters' gain against speed and foliage", "",
-             "Written by `voxbench sweep speed` and `voxbench sweep foliage` (`sweeps/`: CSV per frame and per row).", ""]
+    lines = [
+        "## Sweeps: the filters' gain against speed and foliage",
+        "",
+        "Written by `voxbench sweep speed` and `voxbench sweep foliage` (`sweeps/`: CSV per frame and per row).",
+        "",
+    ]
     for name in found:
         text = (Path(out) / "sweeps" / f"{name}.md").read_text().strip()
         lines += [text.replace("](", "](sweeps/").replace("](sweeps/http", "](http"), ""]
     return lines
 
 
-def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quick: bool, seconds: float,
-                 scan_results: list[ScanTableResults] = (), scan_frames: int | None = None) -> Path:
+def write_readme(
+    out: Path,
+    results,
+    submissions,
+    rejected,
+    plots: dict,
+    *,
+    quick: bool,
+    seconds: float,
+    scan_results: list[ScanTableResults] = (),
+    scan_frames: int | None = None,
+) -> Path:
     """Write the leaderboard's README.md from the results (nothing typed by hand)."""
-    command = ("voxbench leaderboard" + (" --quick" if quick else "")
-               + (f" --scan-frames {scan_frames}" if scan_frames is not None else ""))
+    command = (
+        "voxbench leaderboard"
+        + (" --quick" if quick else "")
+        + (f" --scan-frames {scan_frames}" if scan_frames is not None else "")
+    )
     lines = [
         "# voxbench leaderboard",
         "",
@@ -138,8 +193,19 @@ def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quic
         "",
         "## Datasets",
         "",
-        _md(pd.DataFrame([{"dataset": r.dataset_id, "test tasks": r.n_test, "biased": f"{100 * r.biased_share:.1f}%",
-                           "content hash": r.content_hash[:16]} for r in results])),
+        _md(
+            pd.DataFrame(
+                [
+                    {
+                        "dataset": r.dataset_id,
+                        "test tasks": r.n_test,
+                        "biased": f"{100 * r.biased_share:.1f}%",
+                        "content hash": r.content_hash[:16],
+                    }
+                    for r in results
+                ]
+            )
+        ),
         "",
         "## Table I analog: per-voxel RMS translation error (cm)",
         "",
@@ -195,12 +261,28 @@ def write_readme(out: Path, results, submissions, rejected, plots: dict, *, quic
             lines.append(f"- {sr.name} / Table II's DNN filter: {sr.dnn}")
     lines += ["", "## Submissions", ""]
     if submissions:
-        lines.append(_md(pd.DataFrame([{"name": s["name"], "dataset": s["dataset_id"],
-                                        "RMS compact (cm)": _cm(s["metrics"]["rms_compact_m"]) if "rms_compact_m" in s["metrics"] else None,
-                                        "AUC": round(s["metrics"]["auc"], 3) if "auc" in s["metrics"] else None,
-                                        "parameters": s.get("parameters")} for s in submissions])))
+        lines.append(
+            _md(
+                pd.DataFrame(
+                    [
+                        {
+                            "name": s["name"],
+                            "dataset": s["dataset_id"],
+                            "RMS compact (cm)": _cm(s["metrics"]["rms_compact_m"])
+                            if "rms_compact_m" in s["metrics"]
+                            else None,
+                            "AUC": round(s["metrics"]["auc"], 3) if "auc" in s["metrics"] else None,
+                            "parameters": s.get("parameters"),
+                        }
+                        for s in submissions
+                    ]
+                )
+            )
+        )
     else:
-        lines.append("None yet: `voxbench evaluate --estimator SPEC --data FILE` writes one to `leaderboard/submissions/`.")
+        lines.append(
+            "None yet: `voxbench evaluate --estimator SPEC --data FILE` writes one to `leaderboard/submissions/`."
+        )
     for reason in rejected:
         lines.append(f"- rejected: {reason}")
     lines += ["", "## Plots", ""]

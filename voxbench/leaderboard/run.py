@@ -12,7 +12,13 @@ from voxbench.leaderboard.readme import _plot, roc_curves_path, write_readme
 from voxbench.leaderboard.scoring import check_checkpoints, score_dataset
 from voxbench.leaderboard.submissions import rejected_frame, rescore_submissions
 from voxbench.leaderboard.suite import (
-    LEADERBOARD_DIR, QUICK_SCAN_FRAMES, SUITE, checkout_root, default_baselines, default_generators, ensure_dataset,
+    LEADERBOARD_DIR,
+    QUICK_SCAN_FRAMES,
+    SUITE,
+    checkout_root,
+    default_baselines,
+    default_generators,
+    ensure_dataset,
 )
 from voxbench.leaderboard.table_ii import run_kitti, run_scan_tables
 from voxbench.leaderboard.tables import results_frame
@@ -25,10 +31,14 @@ def default_out(quick: bool, root: str | Path | None = None) -> Path:
     return folder / "quick" if quick else folder
 
 
-def _datasets(datasets: tuple[str, ...], suffix: str, recipe_dir: Path, workers: int, progress: bool) -> dict[str, Path]:
+def _datasets(
+    datasets: tuple[str, ...], suffix: str, recipe_dir: Path, workers: int, progress: bool
+) -> dict[str, Path]:
     """{dataset name: file} of the suite's recipes ``<recipe_dir>/<base><suffix>.toml``, generated or reused."""
-    return {base + suffix: ensure_dataset(recipe_dir / f"{base}{suffix}.toml", workers=workers, progress=progress)
-            for base in datasets}
+    return {
+        base + suffix: ensure_dataset(recipe_dir / f"{base}{suffix}.toml", workers=workers, progress=progress)
+        for base in datasets
+    }
 
 
 def _write_csvs(out: Path, results, submissions, rejected, scan_results) -> None:
@@ -46,28 +56,41 @@ def _write_plots(out: Path, results, scan_results) -> dict[str, Path]:
     """The README's plots under ``out/plots/``: {title: PNG path}."""
     plots = {
         "ROC curves of the bias detectors": roc_curves_path(results, out),
-        "Monitor statistic against the true D2D error (paper Fig. 5)": _plot(out, "monitor-vs-error.png",
-                                                                             "monitor_vs_error", results),
+        "Monitor statistic against the true D2D error (paper Fig. 5)": _plot(
+            out, "monitor-vs-error.png", "monitor_vs_error", results
+        ),
         "Per-voxel compact error histograms": _plot(out, "error-histograms.png", "error_histograms", results),
     }
     for r in results:
         if "test_batch" in r.arrays:
             plots[f"{r.name}: voxels flagged by 2-sigma and by the DNN (paper Fig. 7)"] = _plot(
-                out, f"flagged-{r.name}.png", "flagged_voxels", r)
+                out, f"flagged-{r.name}.png", "flagged_voxels", r
+            )
     if scan_results:
         from voxbench.scan_table import plot_summary
 
         plots["Table II analog: RMS forward error per method, with 95% intervals over frames"] = plot_summary(
-            pd.concat([sr.summary for sr in scan_results], ignore_index=True), out / "plots" / "scan-table.png")
+            pd.concat([sr.summary for sr in scan_results], ignore_index=True), out / "plots" / "scan-table.png"
+        )
     return plots
 
 
-def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", workers: int = 1,
-                    datasets: tuple[str, ...] = SUITE, recipe_dir: str | Path | None = None, progress: bool = True,
-                    train_missing: bool | None = None, allow_untrained: bool = False,
-                    scan_recipes: tuple[str, ...] | None = None, scan_frames: int | None = None,
-                    kitti: str | Path | None = None, kitti_sequences: tuple[str, ...] | None = None,
-                    baselines: str | Path | None = None) -> Path:
+def run_leaderboard(
+    *,
+    quick: bool = False,
+    out: str | Path = "leaderboard",
+    workers: int = 1,
+    datasets: tuple[str, ...] = SUITE,
+    recipe_dir: str | Path | None = None,
+    progress: bool = True,
+    train_missing: bool | None = None,
+    allow_untrained: bool = False,
+    scan_recipes: tuple[str, ...] | None = None,
+    scan_frames: int | None = None,
+    kitti: str | Path | None = None,
+    kitti_sequences: tuple[str, ...] | None = None,
+    baselines: str | Path | None = None,
+) -> Path:
     """Generate or reuse the suite's datasets, score every baseline, write ``out/README.md``.
 
     quick: the ``-mini`` recipes (minutes on 2 cores). recipe_dir: where the recipes are
@@ -108,13 +131,30 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
             print(f"scoring {name} ...", flush=True)
         results.append(score_dataset(name, path, quick=quick, progress=progress, baselines=baselines, **found))
     # Table II: the scene recipes' and the control's test scan pairs
-    scan_results = run_scan_tables(results, datasets if scan_recipes is None else None, scan_recipes, suffix=suffix,
-                                   recipe_dir=recipe_dir, paths=paths, workers=workers, progress=progress,
-                                   max_frames=max_frames)
+    scan_results = run_scan_tables(
+        results,
+        datasets if scan_recipes is None else None,
+        scan_recipes,
+        suffix=suffix,
+        recipe_dir=recipe_dir,
+        paths=paths,
+        workers=workers,
+        progress=progress,
+        max_frames=max_frames,
+    )
     if kitti is not None:  # KITTI: a column of Table I and a scene of Table II
-        kitti_result, kitti_scans = run_kitti(kitti, out, quick=quick, sequences=kitti_sequences, recipe_dir=recipe_dir,
-                                              workers=workers, progress=progress, max_frames=max_frames,
-                                              baselines=baselines, **found)
+        kitti_result, kitti_scans = run_kitti(
+            kitti,
+            out,
+            quick=quick,
+            sequences=kitti_sequences,
+            recipe_dir=recipe_dir,
+            workers=workers,
+            progress=progress,
+            max_frames=max_frames,
+            baselines=baselines,
+            **found,
+        )
         results.append(kitti_result)
         scan_results.append(kitti_scans)
         paths[kitti_result.name] = kitti_scans.dataset_path
@@ -122,5 +162,14 @@ def run_leaderboard(*, quick: bool = False, out: str | Path = "leaderboard", wor
     submissions, rejected = rescore_submissions(out / "submissions", paths)
     _write_csvs(out, results, submissions, rejected, scan_results)
     plots = _write_plots(out, results, scan_results)
-    return write_readme(out, results, submissions, rejected, plots, quick=quick, seconds=time.perf_counter() - start,
-                        scan_results=scan_results, scan_frames=scan_frames)
+    return write_readme(
+        out,
+        results,
+        submissions,
+        rejected,
+        plots,
+        quick=quick,
+        seconds=time.perf_counter() - start,
+        scan_results=scan_results,
+        scan_frames=scan_frames,
+    )

@@ -14,20 +14,40 @@ from voxbench import evaluation as ev
 from voxbench.data import open_dataset
 from voxbench.estimators import Prediction, load, predict_split
 from voxbench.leaderboard.suite import (
-    BASELINE_ROWS, BOOTSTRAP_SEED, DETECTOR_ROWS, FINDINGS, RATIO_AXES, RATIO_D2D, SCENES, _shown, base_name, default_baselines,
+    BASELINE_ROWS,
+    BOOTSTRAP_SEED,
+    DETECTOR_ROWS,
+    FINDINGS,
+    RATIO_AXES,
+    RATIO_D2D,
+    SCENES,
+    _shown,
+    base_name,
+    default_baselines,
 )
 
 
 def _card_summary(card: dict) -> str:
     if not card:
         return ""
-    return (f": trained on {card.get('dataset_id')} ({str(card.get('content_hash', ''))[:12]}), "
-            f"{card.get('epochs_run')} epochs (best {card.get('best_epoch')}), {card.get('wall_time_s', 0) / 60:.1f} min, "
-            f"val compact RMS {100 * card.get('val_rms_compact_m', float('nan')):.2f} cm")
+    return (
+        f": trained on {card.get('dataset_id')} ({str(card.get('content_hash', ''))[:12]}), "
+        f"{card.get('epochs_run')} epochs (best {card.get('best_epoch')}), {card.get('wall_time_s', 0) / 60:.1f} min, "
+        f"val compact RMS {100 * card.get('val_rms_compact_m', float('nan')):.2f} cm"
+    )
 
 
-def trained_pointnet(ds, *, checkpoints: Path, train_missing: bool, allow_untrained: bool = False, quick: bool = False,
-                     seed: int = 0, progress: bool = True, baselines: str | Path | None = None):
+def trained_pointnet(
+    ds,
+    *,
+    checkpoints: Path,
+    train_missing: bool,
+    allow_untrained: bool = False,
+    quick: bool = False,
+    seed: int = 0,
+    progress: bool = True,
+    baselines: str | Path | None = None,
+):
     """The PointNet for a dataset, loaded through ``load(baselines/pointnet, dataset=ds)`` (the checkpoint
     whose card names the dataset's id and content hash), searching the folder's own checkpoint folders
     and then ``checkpoints`` (where this leaderboard keeps the networks it trained).
@@ -50,12 +70,18 @@ def trained_pointnet(ds, *, checkpoints: Path, train_missing: bool, allow_untrai
     except CheckpointNotFound as exc:
         if not train_missing:
             if not allow_untrained:
-                raise type(exc)(f"{exc} (voxbench leaderboard: or --train-missing to train it here briefly)",
-                                train_command=exc.train_command, cards=exc.cards) from None
+                raise type(exc)(
+                    f"{exc} (voxbench leaderboard: or --train-missing to train it here briefly)",
+                    train_command=exc.train_command,
+                    cards=exc.cards,
+                ) from None
             net = load(spec, dataset=identity, checkpoint_dirs=dirs, allow_untrained=True)
             return net, f"**untrained** (randomly initialised, --allow-untrained): {exc}"
-        why = ("its checkpoints name another content hash" if isinstance(exc, CheckpointMismatch)
-               else "no checkpoint names it")
+        why = (
+            "its checkpoints name another content hash"
+            if isinstance(exc, CheckpointMismatch)
+            else "no checkpoint names it"
+        )
     # no checkpoint for this dataset: a short training here (8 epochs for --quick, else at most 10 minutes)
     options = {"epochs": 8} if quick else {"max_seconds": 600.0}
     start = time.perf_counter()
@@ -63,11 +89,20 @@ def trained_pointnet(ds, *, checkpoints: Path, train_missing: bool, allow_untrai
     val = ds["val"] if "val" in ds.splits else None
     card = net.fit(ds["train"], seed=seed, val=val, progress=progress, **options)
     folder = Path(checkpoints) / identity.name
-    net.save(folder, card={**card, "dataset_id": identity.dataset_id, "content_hash": identity.content_hash,
-                           "trained_by": "voxbench leaderboard"})
+    net.save(
+        folder,
+        card={
+            **card,
+            "dataset_id": identity.dataset_id,
+            "content_hash": identity.content_hash,
+            "trained_by": "voxbench leaderboard",
+        },
+    )
     net = load(spec, dataset=identity, checkpoint_dirs=dirs)  # back through the same by-dataset path
-    return net, (f"trained here on {identity.dataset_id} for {net.card.get('epochs_run')} epochs in {time.perf_counter() - start:.0f} s ({why}); "
-                 f"saved to `{_shown(folder)}` and loaded back by dataset")
+    return net, (
+        f"trained here on {identity.dataset_id} for {net.card.get('epochs_run')} epochs in {time.perf_counter() - start:.0f} s ({why}); "
+        f"saved to `{_shown(folder)}` and loaded back by dataset"
+    )
 
 
 def hybrid_from(pointnet, ds, *, seed: int = 0, baselines: str | Path | None = None):
@@ -102,15 +137,21 @@ class DatasetResults:
     curves: dict = field(default_factory=dict)  # detector -> (fpr, tpr)
     arrays: dict = field(default_factory=dict)  # for plots
     family: str = ""  # the recipe's dataset family (modelnet-uniform, modelnet-lidar, scene)
-    ratios: dict = field(default_factory=dict)  # (D2D estimator, axes) -> bootstrap_rms_ratio dict (+ rms_d2d_m, rms_pointnet_m)
+    ratios: dict = field(
+        default_factory=dict
+    )  # (D2D estimator, axes) -> bootstrap_rms_ratio dict (+ rms_d2d_m, rms_pointnet_m)
 
 
 def _truth(split) -> dict:
     return split.arrays(["t_true", "U", "L", "bias_label", "err_full_compact", "d2d_full", "frame", "class_id"])
 
 
-def class_ratios(preds: dict[str, Prediction], truth: dict, rng: np.random.Generator,
-                 n_resamples: int = ev.DEFAULT_BOOTSTRAP_RESAMPLES) -> dict:
+def class_ratios(
+    preds: dict[str, Prediction],
+    truth: dict,
+    rng: np.random.Generator,
+    n_resamples: int = ev.DEFAULT_BOOTSTRAP_RESAMPLES,
+) -> dict:
     """RMS(D2D) / RMS(PointNet) with a 95 % bootstrap interval over object classes (``class_id``).
 
     For each D2D estimator of :data:`RATIO_D2D` (from the same N points, from all points) and each
@@ -141,8 +182,17 @@ def _is_scene(name: str, family: str) -> bool:
     return name in SCENES or base_name(name) in SCENES or family == "kitti"
 
 
-def _predict_baselines(ds, res: DatasetResults, *, baselines: Path, quick: bool, checkpoints: Path,
-                       train_missing: bool, allow_untrained: bool, progress: bool) -> tuple[dict[str, Prediction], object]:
+def _predict_baselines(
+    ds,
+    res: DatasetResults,
+    *,
+    baselines: Path,
+    quick: bool,
+    checkpoints: Path,
+    train_missing: bool,
+    allow_untrained: bool,
+    progress: bool,
+) -> tuple[dict[str, Prediction], object]:
     """Every row of :data:`~voxbench.leaderboard.suite.BASELINE_ROWS` built as its ``how`` says and run on the test
     split, in that order; the PointNet's and the hybrid filter's provenance go into ``res``.
     Returns ({row name: Prediction}, the hybrid filter)."""
@@ -161,18 +211,27 @@ def _predict_baselines(ds, res: DatasetResults, *, baselines: Path, quick: bool,
             preds[row.name] = predict_split(est, test)
         elif row.how == "pointnet":
             pointnet, res.provenance[row.name] = trained_pointnet(
-                ds, checkpoints=checkpoints, train_missing=train_missing, allow_untrained=allow_untrained, quick=quick,
-                progress=progress, baselines=baselines)
+                ds,
+                checkpoints=checkpoints,
+                train_missing=train_missing,
+                allow_untrained=allow_untrained,
+                quick=quick,
+                progress=progress,
+                baselines=baselines,
+            )
             preds[row.name] = predict_split(pointnet, test)
         elif row.how == "hybrid":
             hybrid = hybrid_from(pointnet, ds, baselines=baselines)
-            res.provenance[row.name] = (f"threshold {hybrid.threshold_m:.3f} m picked for {hybrid.target_fpr:.0%} "
-                                        "false alarms on val")
+            res.provenance[row.name] = (
+                f"threshold {hybrid.threshold_m:.3f} m picked for {hybrid.target_fpr:.0%} false alarms on val"
+            )
             preds[row.name] = Prediction(translation=None, bias_score=predict_split(hybrid, test).bias_score)
         elif row.how == "oracle":
             preds[row.name] = predict_split(_baseline_module(row.folder, baselines).Oracle.from_split(test), test)
         else:
-            raise ValueError(f"baseline row {row.name!r}: unknown how {row.how!r} (load, fit, pointnet, hybrid, oracle)")
+            raise ValueError(
+                f"baseline row {row.name!r}: unknown how {row.how!r} (load, fit, pointnet, hybrid, oracle)"
+            )
     return preds, hybrid
 
 
@@ -184,8 +243,9 @@ def _score_rows(res: DatasetResults, preds: dict[str, Prediction], truth: dict) 
             res.translation[est_name] = ev.Evaluator("translation").eval({"translation": p.translation, **truth})
         if p.bias_score is not None and est_name in DETECTOR_ROWS:
             try:
-                res.detection[est_name] = ev.Evaluator("detection").eval({"bias_score": p.bias_score,
-                                                                          "bias_label": truth["bias_label"]})
+                res.detection[est_name] = ev.Evaluator("detection").eval(
+                    {"bias_score": p.bias_score, "bias_label": truth["bias_label"]}
+                )
                 roc = ev.roc_table(p.bias_score, truth["bias_label"])
                 res.curves[est_name] = (roc["fpr"].to_numpy(), roc["tpr"].to_numpy())
             except ValueError as exc:  # one class only (e.g. a tiny unbiased split)
@@ -197,9 +257,17 @@ def _score_rows(res: DatasetResults, preds: dict[str, Prediction], truth: dict) 
             res.ratios = {"note": str(exc)}
 
 
-def score_dataset(name: str, path: Path, *, quick: bool, checkpoints: Path, train_missing: bool | None = None,
-                  allow_untrained: bool = False, progress: bool = True,
-                  baselines: str | Path | None = None) -> DatasetResults:
+def score_dataset(
+    name: str,
+    path: Path,
+    *,
+    quick: bool,
+    checkpoints: Path,
+    train_missing: bool | None = None,
+    allow_untrained: bool = False,
+    progress: bool = True,
+    baselines: str | Path | None = None,
+) -> DatasetResults:
     """Predict the test split with every baseline and compute the tables' metrics.
 
     checkpoints, train_missing (default: ``quick``), allow_untrained: how the PointNet is found
@@ -210,15 +278,34 @@ def score_dataset(name: str, path: Path, *, quick: bool, checkpoints: Path, trai
     with open_dataset(path) as ds:
         test = ds["test"]
         truth = _truth(test)
-        res = DatasetResults(name, ds.metadata["dataset_id"], ds.content_hash, len(test), float(truth["bias_label"].mean()),
-                             family=str(ds.metadata.get("family", "")))
-        preds, hybrid = _predict_baselines(ds, res, baselines=baselines, quick=quick, checkpoints=checkpoints,
-                                           train_missing=train_missing, allow_untrained=allow_untrained,
-                                           progress=progress)
+        res = DatasetResults(
+            name,
+            ds.metadata["dataset_id"],
+            ds.content_hash,
+            len(test),
+            float(truth["bias_label"].mean()),
+            family=str(ds.metadata.get("family", "")),
+        )
+        preds, hybrid = _predict_baselines(
+            ds,
+            res,
+            baselines=baselines,
+            quick=quick,
+            checkpoints=checkpoints,
+            train_missing=train_missing,
+            allow_untrained=allow_untrained,
+            progress=progress,
+        )
         _score_rows(res, preds, truth)
-        res.by_cause = ev.group_metrics(test.to_dataframe(), preds["pointnet"].translation, truth["t_true"], truth["U"],
-                                        truth["L"], bias_score=preds["hybrid_filter"].bias_score,
-                                        bias_label=truth["bias_label"])
+        res.by_cause = ev.group_metrics(
+            test.to_dataframe(),
+            preds["pointnet"].translation,
+            truth["t_true"],
+            truth["U"],
+            truth["L"],
+            bias_score=preds["hybrid_filter"].bias_score,
+            bias_label=truth["bias_label"],
+        )
         res.arrays = {"truth": truth, "preds": preds, "hybrid": hybrid}
         if "sigma2" in preds:  # a scene: its tasks for the plot of flagged voxels (Table II runs on scans)
             res.arrays["test_batch"] = test.batch(np.arange(len(test)))
@@ -232,7 +319,9 @@ def _score_predictions(pred: Prediction, split) -> dict:
         out.update(ev.Evaluator("translation").eval({"translation": pred.translation, **truth}))
     if pred.bias_score is not None:
         try:
-            out.update(ev.Evaluator("detection").eval({"bias_score": pred.bias_score, "bias_label": truth["bias_label"]}))
+            out.update(
+                ev.Evaluator("detection").eval({"bias_score": pred.bias_score, "bias_label": truth["bias_label"]})
+            )
         except ValueError:
             pass
     return out
@@ -256,4 +345,5 @@ def check_checkpoints(paths: dict[str, Path], checkpoints: Path, *, baselines: s
             f"{len(problems)} of {len(paths)} datasets have no PointNet checkpoint:\n"
             + "\n".join(f"- {p}" for p in problems)
             + f"\ntrain them with\n{commands}\n(or --allow-untrained to score untrained networks)",
-            train_command=problems[0].train_command)
+            train_command=problems[0].train_command,
+        )

@@ -23,7 +23,12 @@ class SubmissionError(ValueError):
 
 
 def _parameter_count(est) -> int | None:
-    for obj in (est, getattr(est, "model", None), getattr(est, "pointnet", None), getattr(getattr(est, "pointnet", None), "model", None)):
+    for obj in (
+        est,
+        getattr(est, "model", None),
+        getattr(est, "pointnet", None),
+        getattr(getattr(est, "pointnet", None), "model", None),
+    ):
         if obj is not None and hasattr(obj, "parameters") and callable(obj.parameters):
             try:
                 return int(sum(p.numel() for p in obj.parameters()))
@@ -32,8 +37,9 @@ def _parameter_count(est) -> int | None:
     return None
 
 
-def evaluate_submission(spec: str, data: str | Path, *, split: str = "test", out: str | Path | None = None,
-                        allow_untrained: bool = False) -> dict:
+def evaluate_submission(
+    spec: str, data: str | Path, *, split: str = "test", out: str | Path | None = None, allow_untrained: bool = False
+) -> dict:
     """Predict ``split`` of a dataset with an estimator and write a submission folder.
 
     The estimator is loaded for the dataset (``load(spec, dataset=ds)``): a baseline folder picks
@@ -52,21 +58,33 @@ def evaluate_submission(spec: str, data: str | Path, *, split: str = "test", out
             raise ValueError(f"split {split} of dataset {ds.metadata['dataset_id']} has no tasks ({ds.path})")
         est = load(spec, dataset=ds, allow_untrained=allow_untrained)
         name = getattr(est, "name", None) or Path(str(spec)).name
-        pred = predict_split_checked(est, ds[split], progress=True,
-                                     where=f"split {split} of dataset {ds.metadata['dataset_id']}")
+        pred = predict_split_checked(
+            est, ds[split], progress=True, where=f"split {split} of dataset {ds.metadata['dataset_id']}"
+        )
         metrics = _score_predictions(pred, ds[split])
         dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
         dataset_name = parse_dataset_id(dataset_id)[0]
-    folder = Path(out) if out is not None else checkout_root() / LEADERBOARD_DIR / "submissions" / f"{name}-{dataset_name}"
+    folder = (
+        Path(out) if out is not None else checkout_root() / LEADERBOARD_DIR / "submissions" / f"{name}-{dataset_name}"
+    )
     folder.mkdir(parents=True, exist_ok=True)
     arrays = {k: v for k, v in (("translation", pred.translation), ("bias_score", pred.bias_score)) if v is not None}
     np.savez_compressed(folder / "predictions.npz", **arrays)
     record = {
-        "name": name, "estimator": str(spec), "voxbench_version": voxbench.__version__,
-        "dataset_id": dataset_id, "dataset": dataset_name, "content_hash": content_hash, "split": split,
-        "seed": getattr(est, "seed", None), "parameters": _parameter_count(est),
-        "checkpoint": _checkpoint_of(est), "untrained": getattr(est, "trained", True) is False,
-        "command": " ".join(shlex.quote(a) for a in ["voxbench", *sys.argv[1:]]) if sys.argv and "voxbench" in sys.argv[0] else None,
+        "name": name,
+        "estimator": str(spec),
+        "voxbench_version": voxbench.__version__,
+        "dataset_id": dataset_id,
+        "dataset": dataset_name,
+        "content_hash": content_hash,
+        "split": split,
+        "seed": getattr(est, "seed", None),
+        "parameters": _parameter_count(est),
+        "checkpoint": _checkpoint_of(est),
+        "untrained": getattr(est, "trained", True) is False,
+        "command": " ".join(shlex.quote(a) for a in ["voxbench", *sys.argv[1:]])
+        if sys.argv and "voxbench" in sys.argv[0]
+        else None,
         "metrics": metrics,
     }
     (folder / "record.json").write_text(json.dumps(record, indent=2, default=float) + "\n")
@@ -81,6 +99,7 @@ def _checkpoint_of(est) -> str | None:
         if path is not None:
             return _shown(path)
     return None
+
 
 #: What a submission's predictions.npz may hold: array name -> shape after the row axis.
 SUBMISSION_ARRAYS = {"translation": (3,), "bias_score": ()}
@@ -108,7 +127,9 @@ def parse_submission_record(text: str, where: str) -> dict:
     try:
         parse_dataset_id(record["dataset_id"])
     except ValueError:
-        raise SubmissionError(f"{where}: record.json dataset_id {record['dataset_id']!r:.80} is not voxbench/<name>-v<N>") from None
+        raise SubmissionError(
+            f"{where}: record.json dataset_id {record['dataset_id']!r:.80} is not voxbench/<name>-v<N>"
+        ) from None
     return record
 
 
@@ -130,20 +151,28 @@ def read_submission_arrays(path: Path, n_rows: int, where: str) -> dict[str, np.
             names = [m.filename for m in members]
             extra = sorted(n for n in names if n.removesuffix(".npy") not in SUBMISSION_ARRAYS)
             if extra:
-                raise SubmissionError(f"{where}: predictions.npz holds {extra}, only {list(SUBMISSION_ARRAYS)} are scored")
+                raise SubmissionError(
+                    f"{where}: predictions.npz holds {extra}, only {list(SUBMISSION_ARRAYS)} are scored"
+                )
             if not names:
                 raise SubmissionError(f"{where}: predictions.npz holds neither translation nor bias_score")
             for member in members:
                 key = member.filename.removesuffix(".npy")
                 with zf.open(member) as fh:
                     version = np.lib.format.read_magic(fh)
-                    read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                    read_header = (
+                        np.lib.format.read_array_header_1_0
+                        if version == (1, 0)
+                        else np.lib.format.read_array_header_2_0
+                    )
                     shape, _, dtype = read_header(fh)
                 want = (n_rows, *SUBMISSION_ARRAYS[key])
                 if tuple(shape) != want:
                     rows = f"{shape[0]} rows" if len(shape) else "a 0-d array"
-                    raise SubmissionError(f"{where}: {key} has shape {tuple(shape)} ({rows}), expected {want}: "
-                                          f"the split has {n_rows} tasks")
+                    raise SubmissionError(
+                        f"{where}: {key} has shape {tuple(shape)} ({rows}), expected {want}: "
+                        f"the split has {n_rows} tasks"
+                    )
                 if dtype.hasobject or dtype.kind not in "fiu":
                     raise SubmissionError(f"{where}: {key} has dtype {dtype}, expected real numbers")
         with np.load(path, allow_pickle=False) as npz:
@@ -171,13 +200,19 @@ def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
     record = parse_submission_record(text, folder.name)
     name = parse_dataset_id(record["dataset_id"])[0]
     if name not in datasets:
-        raise SubmissionError(f"{folder.name}: dataset {record['dataset_id']} is not in this leaderboard run ({sorted(datasets)})")
+        raise SubmissionError(
+            f"{folder.name}: dataset {record['dataset_id']} is not in this leaderboard run ({sorted(datasets)})"
+        )
     with open_dataset(datasets[name]) as ds:
         if ds.content_hash != record["content_hash"]:
-            raise SubmissionError(f"{folder.name}: made on content hash {record['content_hash'][:12]}, "
-                                  f"but {record['dataset_id']} here is {ds.content_hash[:12]}")
+            raise SubmissionError(
+                f"{folder.name}: made on content hash {record['content_hash'][:12]}, "
+                f"but {record['dataset_id']} here is {ds.content_hash[:12]}"
+            )
         if record["split"] not in ds.splits:
-            raise SubmissionError(f"{folder.name}: {record['dataset_id']} has no split {record['split']!r} ({list(ds.splits)})")
+            raise SubmissionError(
+                f"{folder.name}: {record['dataset_id']} has no split {record['split']!r} ({list(ds.splits)})"
+            )
         split = ds[record["split"]]
         arrays = read_submission_arrays(folder / "predictions.npz", len(split), folder.name)
         try:

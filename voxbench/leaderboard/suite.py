@@ -99,8 +99,12 @@ PAPER_TABLE_I = {"modelnet40-uniform": (5.48, 3.61), "modelnet40-lidar": (5.82, 
 # The ratio tested is RMS(D2D) / RMS(DNN) with its class-bootstrap interval: (a) holds unless the
 # interval lies above 1 (the DNN clearly better), (b) holds when it lies above 1.
 FINDINGS = {
-    "modelnet-uniform": ("a", "on uniform samples D2D is about as good as or better than the DNN", "modelnet40-uniform",
-                         lambda low, high: low <= 1.0),
+    "modelnet-uniform": (
+        "a",
+        "on uniform samples D2D is about as good as or better than the DNN",
+        "modelnet40-uniform",
+        lambda low, high: low <= 1.0,
+    ),
     "modelnet-lidar": ("b", "on shadowed objects the DNN beats D2D", "modelnet40-lidar", lambda low, high: low > 1.0),
 }
 

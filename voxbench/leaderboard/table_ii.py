@@ -11,7 +11,14 @@ import pandas as pd
 from voxbench.data import open_dataset
 from voxbench.leaderboard.scoring import DatasetResults, score_dataset
 from voxbench.leaderboard.suite import (
-    BOOTSTRAP_SEED, CONTROL, CONTROL_NETWORK, KITTI_RECIPE, KITTI_URL, SCENES, base_name, default_generators,
+    BOOTSTRAP_SEED,
+    CONTROL,
+    CONTROL_NETWORK,
+    KITTI_RECIPE,
+    KITTI_URL,
+    SCENES,
+    base_name,
+    default_generators,
     ensure_dataset,
 )
 
@@ -37,8 +44,16 @@ class ScanTableResults:
     dataset_path: Path | None = None
 
 
-def score_scan_table(recipe_path: Path, dataset_path: Path, *, hybrid=None, dnn: str = "", max_frames: int | None = None,
-                     control: bool = False, progress: bool = True) -> ScanTableResults:
+def score_scan_table(
+    recipe_path: Path,
+    dataset_path: Path,
+    *,
+    hybrid=None,
+    dnn: str = "",
+    max_frames: int | None = None,
+    control: bool = False,
+    progress: bool = True,
+) -> ScanTableResults:
     """Table II on one scene recipe's test pairs: D2D with no rejection, 2-sigma, 2-sigma + DNN (given the
     ``hybrid`` filter of the dataset's PointNet) and the oracle, beside the peers of
     :data:`voxbench.scan_table.PEERS` (a peer not installed is listed, not run), the pairs regenerated
@@ -49,23 +64,48 @@ def score_scan_table(recipe_path: Path, dataset_path: Path, *, hybrid=None, dnn:
 
     recipe = load_recipe(recipe_path)
     filters = scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
-    df = scan_table.run_scan_table(recipe, "test", filters=filters, peers=scan_table.PEERS, max_frames=max_frames,
-                                   dataset=dataset_path, progress=progress)
+    df = scan_table.run_scan_table(
+        recipe,
+        "test",
+        filters=filters,
+        peers=scan_table.PEERS,
+        max_frames=max_frames,
+        dataset=dataset_path,
+        progress=progress,
+    )
     if available("kiss-icp"):  # KISS-ICP's own pipeline on the pairs exported in the KITTI layout
         attrs = df.attrs
-        df = pd.concat([df, scan_table.scene_kiss_pipeline_rows(recipe, "test", max_frames=max_frames,
-                                                                dataset=dataset_path)], ignore_index=True)
+        df = pd.concat(
+            [df, scan_table.scene_kiss_pipeline_rows(recipe, "test", max_frames=max_frames, dataset=dataset_path)],
+            ignore_index=True,
+        )
         df.attrs = attrs
     with open_dataset(dataset_path) as ds:
         dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
-    return ScanTableResults(recipe.dataset.name, dataset_id, content_hash, recipe.scene.compensation, df,
-                            scan_table.summarize(df, seed=BOOTSTRAP_SEED), dnn=dnn if hybrid is not None else "",
-                            control=control)
+    return ScanTableResults(
+        recipe.dataset.name,
+        dataset_id,
+        content_hash,
+        recipe.scene.compensation,
+        df,
+        scan_table.summarize(df, seed=BOOTSTRAP_SEED),
+        dnn=dnn if hybrid is not None else "",
+        control=control,
+    )
 
 
-def run_scan_tables(results: list[DatasetResults], datasets: tuple[str, ...] | None, scan_recipes: tuple[str, ...] | None,
-                    *, suffix: str, recipe_dir: Path, paths: dict, workers: int = 1, progress: bool = True,
-                    max_frames: int | None = None) -> list[ScanTableResults]:
+def run_scan_tables(
+    results: list[DatasetResults],
+    datasets: tuple[str, ...] | None,
+    scan_recipes: tuple[str, ...] | None,
+    *,
+    suffix: str,
+    recipe_dir: Path,
+    paths: dict,
+    workers: int = 1,
+    progress: bool = True,
+    max_frames: int | None = None,
+) -> list[ScanTableResults]:
     """Table II of each scene recipe: ``scan_recipes`` by base name, or (when None) the scenes of ``datasets``
     and the :data:`CONTROL`. A recipe's dataset is the one scored above (``paths``) or generated here;
     its DNN filter is the hybrid filter scored on its dataset (the control's: that of :data:`CONTROL_NETWORK`),
@@ -81,17 +121,34 @@ def run_scan_tables(results: list[DatasetResults], datasets: tuple[str, ...] | N
         hybrid = source.arrays.get("hybrid") if source is not None else None
         dnn = ""
         if hybrid is not None:
-            dnn = (f"the hybrid filter of {source.dataset_id}'s PointNet ({source.provenance.get('pointnet', '')}; "
-                   f"{source.provenance.get('hybrid_filter', '')})")
+            dnn = (
+                f"the hybrid filter of {source.dataset_id}'s PointNet ({source.provenance.get('pointnet', '')}; "
+                f"{source.provenance.get('hybrid_filter', '')})"
+            )
         if progress:
             print(f"Table II on {base}{suffix} ...", flush=True)
-        out.append(score_scan_table(recipe_path, path, hybrid=hybrid, dnn=dnn, max_frames=max_frames,
-                                    control=base == CONTROL, progress=progress))
+        out.append(
+            score_scan_table(
+                recipe_path,
+                path,
+                hybrid=hybrid,
+                dnn=dnn,
+                max_frames=max_frames,
+                control=base == CONTROL,
+                progress=progress,
+            )
+        )
     return out
 
 
-def kitti_recipe(folder: str | Path, out: Path, *, quick: bool, sequences: tuple[str, ...] | None = None,
-                 recipe_dir: Path | None = None) -> Path:
+def kitti_recipe(
+    folder: str | Path,
+    out: Path,
+    *,
+    quick: bool,
+    sequences: tuple[str, ...] | None = None,
+    recipe_dir: Path | None = None,
+) -> Path:
     """``generators/kitti.toml`` (``kitti-mini.toml`` with ``quick``) reading ``folder``, written to ``out/<name>.toml``.
 
     sequences: the test split's sequences instead of the recipe's (its test size: the recipe's pairs
@@ -106,8 +163,10 @@ def kitti_recipe(folder: str | Path, out: Path, *, quick: bool, sequences: tuple
 
     folder = Path(folder).expanduser().resolve()
     if not (folder / "sequences").is_dir():
-        raise KittiFormatError(f"{folder}: no sequences/ folder: not a KITTI odometry layout; download KITTI odometry "
-                               f"(velodyne laser data and ground-truth poses) from {KITTI_URL} and unpack both here")
+        raise KittiFormatError(
+            f"{folder}: no sequences/ folder: not a KITTI odometry layout; download KITTI odometry "
+            f"(velodyne laser data and ground-truth poses) from {KITTI_URL} and unpack both here"
+        )
     recipe_dir = Path(recipe_dir) if recipe_dir is not None else default_generators()
     template = recipe_dir / f"{KITTI_RECIPE}{'-mini' if quick else ''}.toml"
     text = re.sub(r'(?m)^path = "[^"]*"', f"path = {json.dumps(str(folder))}", template.read_text())
@@ -123,8 +182,15 @@ def kitti_recipe(folder: str | Path, out: Path, *, quick: bool, sequences: tuple
     return path
 
 
-def score_kitti_scan_table(recipe_path: Path, dataset_path: Path, *, hybrid=None, dnn: str = "",
-                           max_frames: int | None = None, progress: bool = True) -> ScanTableResults:
+def score_kitti_scan_table(
+    recipe_path: Path,
+    dataset_path: Path,
+    *,
+    hybrid=None,
+    dnn: str = "",
+    max_frames: int | None = None,
+    progress: bool = True,
+) -> ScanTableResults:
     """Table II on a kitti-family recipe's test pairs (:func:`voxbench.scan_table.run_kitti_scan_table`): the D2D rows,
     the pair peers and KISS-ICP's own pipeline over each test sequence."""
     from voxbench import scan_table
@@ -135,15 +201,33 @@ def score_kitti_scan_table(recipe_path: Path, dataset_path: Path, *, hybrid=None
     df = scan_table.run_kitti_scan_table(recipe, "test", filters=filters, max_frames=max_frames, progress=progress)
     with open_dataset(dataset_path) as ds:
         dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
-    return ScanTableResults(recipe.dataset.name, dataset_id, content_hash, "as recorded", df,
-                            scan_table.summarize(df, seed=BOOTSTRAP_SEED), dnn=dnn if hybrid is not None else "",
-                            dataset_path=Path(dataset_path))
+    return ScanTableResults(
+        recipe.dataset.name,
+        dataset_id,
+        content_hash,
+        "as recorded",
+        df,
+        scan_table.summarize(df, seed=BOOTSTRAP_SEED),
+        dnn=dnn if hybrid is not None else "",
+        dataset_path=Path(dataset_path),
+    )
 
 
-def run_kitti(folder: str | Path, out: Path, *, quick: bool, checkpoints: Path, train_missing: bool,
-              allow_untrained: bool = False, sequences: tuple[str, ...] | None = None, recipe_dir: Path | None = None,
-              workers: int = 1, progress: bool = True, max_frames: int | None = None,
-              baselines: str | Path | None = None) -> tuple[DatasetResults, ScanTableResults]:
+def run_kitti(
+    folder: str | Path,
+    out: Path,
+    *,
+    quick: bool,
+    checkpoints: Path,
+    train_missing: bool,
+    allow_untrained: bool = False,
+    sequences: tuple[str, ...] | None = None,
+    recipe_dir: Path | None = None,
+    workers: int = 1,
+    progress: bool = True,
+    max_frames: int | None = None,
+    baselines: str | Path | None = None,
+) -> tuple[DatasetResults, ScanTableResults]:
     """The KITTI rows: the dataset of :func:`kitti_recipe` generated (or reused), scored as Table I's third
     dataset (:func:`score_dataset`), and Table II on its test pairs with its PointNet's hybrid filter
     (:func:`score_kitti_scan_table`, at most ``max_frames`` pairs)."""
@@ -152,12 +236,23 @@ def run_kitti(folder: str | Path, out: Path, *, quick: bool, checkpoints: Path, 
     name = recipe_path.stem
     if progress:
         print(f"scoring {name} ...", flush=True)
-    result = score_dataset(name, path, quick=quick, checkpoints=checkpoints, train_missing=train_missing,
-                           allow_untrained=allow_untrained, progress=progress, baselines=baselines)
+    result = score_dataset(
+        name,
+        path,
+        quick=quick,
+        checkpoints=checkpoints,
+        train_missing=train_missing,
+        allow_untrained=allow_untrained,
+        progress=progress,
+        baselines=baselines,
+    )
     hybrid = result.arrays.get("hybrid")
-    dnn = (f"the hybrid filter of {result.dataset_id}'s PointNet ({result.provenance.get('pointnet', '')}; "
-           f"{result.provenance.get('hybrid_filter', '')})")
+    dnn = (
+        f"the hybrid filter of {result.dataset_id}'s PointNet ({result.provenance.get('pointnet', '')}; "
+        f"{result.provenance.get('hybrid_filter', '')})"
+    )
     if progress:
         print(f"Table II on {name} ...", flush=True)
-    return result, score_kitti_scan_table(recipe_path, path, hybrid=hybrid, dnn=dnn, max_frames=max_frames,
-                                          progress=progress)
+    return result, score_kitti_scan_table(
+        recipe_path, path, hybrid=hybrid, dnn=dnn, max_frames=max_frames, progress=progress
+    )

@@ -9,7 +9,14 @@ import pandas as pd
 
 from voxbench.leaderboard.scoring import DatasetResults, _ratio_items
 from voxbench.leaderboard.suite import (
-    FINDING_RULES, FINDINGS, HONEST_NEES, PAPER_TABLE_I, PAPER_TABLE_II, RATIO_AXES, RATIO_D2D, TRANSLATION_ROWS,
+    FINDING_RULES,
+    FINDINGS,
+    HONEST_NEES,
+    PAPER_TABLE_I,
+    PAPER_TABLE_II,
+    RATIO_AXES,
+    RATIO_D2D,
+    TRANSLATION_ROWS,
     base_name,
 )
 from voxbench.leaderboard.table_ii import ScanTableResults
@@ -19,8 +26,9 @@ def _cm(v) -> float:
     return round(100 * float(v), 2)
 
 
-def results_frame(results: list[DatasetResults], submissions: list[dict],
-                  scan_results: list[ScanTableResults] = ()) -> pd.DataFrame:
+def results_frame(
+    results: list[DatasetResults], submissions: list[dict], scan_results: list[ScanTableResults] = ()
+) -> pd.DataFrame:
     """One tidy row per (dataset, estimator, metric): the content of results.csv.
 
     Translation metrics include ``rms_full_xy_m`` (horizontal) and ``rms_full_{x,y,z}_m``; the object
@@ -35,32 +43,74 @@ def results_frame(results: list[DatasetResults], submissions: list[dict],
     rows = []
     for sr in scan_results:
         for _, m in sr.summary[sr.summary["frames"] > 0].iterrows():
-            common = {"dataset": sr.name, "dataset_id": sr.dataset_id, "content_hash": sr.content_hash,
-                      "kind": "scan_table", "estimator": m["method"]}
+            common = {
+                "dataset": sr.name,
+                "dataset_id": sr.dataset_id,
+                "content_hash": sr.content_hash,
+                "kind": "scan_table",
+                "estimator": m["method"],
+            }
             rows.append({**common, "metric": "frames", "value": float(m["frames"])})
             for metric, _, _ in SUMMARY_STATISTICS:
                 if np.isfinite(m[metric]):
-                    rows.append({**common, "metric": metric, "value": float(m[metric]),
-                                 "ci_low": float(m[f"{metric}_low"]), "ci_high": float(m[f"{metric}_high"])})
+                    rows.append(
+                        {
+                            **common,
+                            "metric": metric,
+                            "value": float(m[metric]),
+                            "ci_low": float(m[f"{metric}_low"]),
+                            "ci_high": float(m[f"{metric}_high"]),
+                        }
+                    )
     for r in results:
         for kind, table in (("translation", r.translation), ("detection", r.detection)):
             for est, metrics in table.items():
                 for metric, value in metrics.items():
                     if isinstance(value, (int, float, np.floating, np.integer)):
-                        rows.append({"dataset": r.name, "dataset_id": r.dataset_id, "content_hash": r.content_hash,
-                                     "kind": kind, "estimator": est, "metric": metric, "value": float(value)})
+                        rows.append(
+                            {
+                                "dataset": r.name,
+                                "dataset_id": r.dataset_id,
+                                "content_hash": r.content_hash,
+                                "kind": kind,
+                                "estimator": est,
+                                "metric": metric,
+                                "value": float(value),
+                            }
+                        )
         for (d2d_name, axes), m in _ratio_items(r):
-            rows.append({"dataset": r.name, "dataset_id": r.dataset_id, "content_hash": r.content_hash,
-                         "kind": "class_bootstrap", "estimator": f"{d2d_name} / pointnet", "metric": f"rms_ratio_{axes}",
-                         "value": m["ratio"], "ci_low": m["low"], "ci_high": m["high"]})
+            rows.append(
+                {
+                    "dataset": r.name,
+                    "dataset_id": r.dataset_id,
+                    "content_hash": r.content_hash,
+                    "kind": "class_bootstrap",
+                    "estimator": f"{d2d_name} / pointnet",
+                    "metric": f"rms_ratio_{axes}",
+                    "value": m["ratio"],
+                    "ci_low": m["low"],
+                    "ci_high": m["high"],
+                }
+            )
     for s in submissions:
         if s.get("metrics"):
             for metric, value in s["metrics"].items():
                 if isinstance(value, (int, float)):
-                    rows.append({"dataset": s["dataset"], "dataset_id": s["dataset_id"], "content_hash": s["content_hash"],
-                                 "kind": "submission", "estimator": s["name"], "metric": metric, "value": float(value)})
-    return pd.DataFrame(rows, columns=["dataset", "dataset_id", "content_hash", "kind", "estimator", "metric", "value",
-                                       "ci_low", "ci_high"])
+                    rows.append(
+                        {
+                            "dataset": s["dataset"],
+                            "dataset_id": s["dataset_id"],
+                            "content_hash": s["content_hash"],
+                            "kind": "submission",
+                            "estimator": s["name"],
+                            "metric": metric,
+                            "value": float(value),
+                        }
+                    )
+    return pd.DataFrame(
+        rows,
+        columns=["dataset", "dataset_id", "content_hash", "kind", "estimator", "metric", "value", "ci_low", "ci_high"],
+    )
 
 
 def table_i(results: list[DatasetResults], submissions: list[dict], key: str) -> pd.DataFrame:
@@ -77,9 +127,16 @@ def table_i(results: list[DatasetResults], submissions: list[dict], key: str) ->
     table.index = [f"{n} (not ranked)" if n == "oracle" else n for n in table.index]
     return table.dropna(how="all")
 
+
 # Table I's columns: (header, metric key of voxbench.evaluation.translation_metrics)
-TABLE_I_COLUMNS = (("RMS norm", "rms_full_m"), ("RMS horizontal (x, y)", "rms_full_xy_m"), ("RMS x", "rms_full_x_m"),
-                   ("RMS y", "rms_full_y_m"), ("RMS z", "rms_full_z_m"), ("RMS compact", "rms_compact_m"))
+TABLE_I_COLUMNS = (
+    ("RMS norm", "rms_full_m"),
+    ("RMS horizontal (x, y)", "rms_full_xy_m"),
+    ("RMS x", "rms_full_x_m"),
+    ("RMS y", "rms_full_y_m"),
+    ("RMS z", "rms_full_z_m"),
+    ("RMS compact", "rms_compact_m"),
+)
 
 
 def table_i_axes(results: list[DatasetResults], submissions: list[dict]) -> pd.DataFrame:
@@ -87,12 +144,20 @@ def table_i_axes(results: list[DatasetResults], submissions: list[dict]) -> pd.D
     rows = []
     for r in results:
         entries = [(est, r.translation[est]) for est in TRANSLATION_ROWS if est in r.translation]
-        entries += [(s["name"], s["metrics"]) for s in submissions
-                    if s.get("metrics") and s["dataset"] == r.name and "rms_full_m" in s["metrics"]]
+        entries += [
+            (s["name"], s["metrics"])
+            for s in submissions
+            if s.get("metrics") and s["dataset"] == r.name and "rms_full_m" in s["metrics"]
+        ]
         entries += [("oracle", r.translation["oracle"])] if "oracle" in r.translation else []
         for est, m in entries:
-            rows.append({"dataset": r.name, "estimator": f"{est} (not ranked)" if est == "oracle" else est,
-                         **{head: _cm(m[key]) if key in m else np.nan for head, key in TABLE_I_COLUMNS}})
+            rows.append(
+                {
+                    "dataset": r.name,
+                    "estimator": f"{est} (not ranked)" if est == "oracle" else est,
+                    **{head: _cm(m[key]) if key in m else np.nan for head, key in TABLE_I_COLUMNS},
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -103,11 +168,18 @@ def ratio_rows(results: list[DatasetResults]) -> pd.DataFrame:
         if "note" in r.ratios:
             rows.append({"dataset": r.name, "D2D": "-", "axes": "-", "note": r.ratios["note"]})
         for (d2d_name, axes), m in _ratio_items(r):
-            rows.append({"dataset": r.name, "D2D": RATIO_D2D[d2d_name], "axes": axes,
-                         "D2D RMS (cm)": _cm(m["rms_d2d_m"]), "PointNet RMS (cm)": _cm(m["rms_pointnet_m"]),
-                         "D2D / PointNet": round(m["ratio"], 2),
-                         f"{m['confidence']:.0%} interval": f"{m['low']:.2f} - {m['high']:.2f}",
-                         "classes": m["n_groups"]})
+            rows.append(
+                {
+                    "dataset": r.name,
+                    "D2D": RATIO_D2D[d2d_name],
+                    "axes": axes,
+                    "D2D RMS (cm)": _cm(m["rms_d2d_m"]),
+                    "PointNet RMS (cm)": _cm(m["rms_pointnet_m"]),
+                    "D2D / PointNet": round(m["ratio"], 2),
+                    f"{m['confidence']:.0%} interval": f"{m['low']:.2f} - {m['high']:.2f}",
+                    "classes": m["n_groups"],
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -137,11 +209,16 @@ def finding_sentences(results: list[DatasetResults]) -> list[str]:
             verdicts = []
             for axes in RATIO_AXES:
                 m = r.ratios[(d2d_name, axes)]
-                verdicts.append(f"{m['ratio']:.2f} ({m['confidence']:.0%} interval {m['low']:.2f} - {m['high']:.2f}) "
-                                f"on the {axes} error: {_verdict(holds(m['low'], m['high']))}")
+                verdicts.append(
+                    f"{m['ratio']:.2f} ({m['confidence']:.0%} interval {m['low']:.2f} - {m['high']:.2f}) "
+                    f"on the {axes} error: {_verdict(holds(m['low'], m['high']))}"
+                )
             parts.append(f"with {label}, D2D / PointNet RMS is " + "; ".join(verdicts))
-        out.append(f"{head}, on {r.name} ({r.ratios[next(iter(r.ratios))]['n_groups']} classes): " + "; ".join(parts)
-                   + f". It holds when {FINDING_RULES[letter]}.")
+        out.append(
+            f"{head}, on {r.name} ({r.ratios[next(iter(r.ratios))]['n_groups']} classes): "
+            + "; ".join(parts)
+            + f". It holds when {FINDING_RULES[letter]}."
+        )
     return out
 
 
@@ -153,12 +230,21 @@ def roc_rows(results: list[DatasetResults]) -> pd.DataFrame:
             if "note" in m:
                 rows.append({"dataset": r.name, "detector": det, "note": m["note"]})
                 continue
-            rows.append({"dataset": r.name, "detector": det, "biased share": round(r.biased_share, 3),
-                         "AUC": round(m["auc"], 3), "AP": round(m["ap"], 3),
-                         "TPR@1%FPR": round(m["tpr_at_fpr_0.01"], 3), "TPR@5%FPR": round(m["tpr_at_fpr_0.05"], 3),
-                         "threshold@5%FA": round(m["threshold_at_fa_0.05"], 3),
-                         "missed@5%FA": round(m["missed_detection_at_fa_0.05"], 3)})
+            rows.append(
+                {
+                    "dataset": r.name,
+                    "detector": det,
+                    "biased share": round(r.biased_share, 3),
+                    "AUC": round(m["auc"], 3),
+                    "AP": round(m["ap"], 3),
+                    "TPR@1%FPR": round(m["tpr_at_fpr_0.01"], 3),
+                    "TPR@5%FPR": round(m["tpr_at_fpr_0.05"], 3),
+                    "threshold@5%FA": round(m["threshold_at_fa_0.05"], 3),
+                    "missed@5%FA": round(m["missed_detection_at_fa_0.05"], 3),
+                }
+            )
     return pd.DataFrame(rows)
+
 
 CAUSE_GROUPINGS = ("all", "range_band_m", "moving_share>0", "overlap<0.8", "foliage_share>0.5")
 
@@ -203,15 +289,22 @@ def table_ii(scan_results: list[ScanTableResults]) -> pd.DataFrame:
     rows = []
     for sr in scan_results:
         for _, m in sr.summary[sr.summary["frames"] > 0].iterrows():
-            rows.append({"scene": sr.name, "method": m["method"], "frames": int(m["frames"]),
-                         "RMS forward (cm)": _interval(m, "rms_forward_m", 100),
-                         "RMS translation (cm)": round(100 * m["rms_translation_m"], 2),
-                         "RMS rotation (mrad)": round(1000 * m["rms_rotation_rad"], 2),
-                         "median ms": _whole(m["median_ms"]),
-                         "voxels kept": _whole(m["mean_voxels"]), "rejected": _whole(m["mean_rejected"]),
-                         "failures": int(m["failures"]),
-                         "mean NEES, ICET": _interval(m, "mean_nees_icet", digits=1),
-                         "mean NEES, sandwich": _interval(m, "mean_nees_sandwich", digits=1)})
+            rows.append(
+                {
+                    "scene": sr.name,
+                    "method": m["method"],
+                    "frames": int(m["frames"]),
+                    "RMS forward (cm)": _interval(m, "rms_forward_m", 100),
+                    "RMS translation (cm)": round(100 * m["rms_translation_m"], 2),
+                    "RMS rotation (mrad)": round(1000 * m["rms_rotation_rad"], 2),
+                    "median ms": _whole(m["median_ms"]),
+                    "voxels kept": _whole(m["mean_voxels"]),
+                    "rejected": _whole(m["mean_rejected"]),
+                    "failures": int(m["failures"]),
+                    "mean NEES, ICET": _interval(m, "mean_nees_icet", digits=1),
+                    "mean NEES, sandwich": _interval(m, "mean_nees_sandwich", digits=1),
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -243,17 +336,25 @@ def control_sentences(scan_results: list[ScanTableResults]) -> list[str]:
         m = by.loc[D2D_ORACLE]
         verdicts = []
         for key, label in (("mean_nees_icet", "ICET's covariance"), ("mean_nees_sandwich", "the sandwich covariance")):
-            verdicts.append(f"{label} {_interval(m, key, digits=1)}: "
-                            + ("**honest**" if np.isfinite(m[key]) and _honest(m[key]) else "**not honest**"))
+            verdicts.append(
+                f"{label} {_interval(m, key, digits=1)}: "
+                + ("**honest**" if np.isfinite(m[key]) and _honest(m[key]) else "**not honest**")
+            )
         none = by.loc[D2D_NONE] if D2D_NONE in by.index else None
         tail = ""
         if none is not None:
-            tail = (f" With no rejection: ICET {_interval(none, 'mean_nees_icet', digits=1)}, sandwich "
-                    f"{_interval(none, 'mean_nees_sandwich', digits=1)}.")
-        out.append(f"**Control** (`{sr.dataset_id}`, a static scene, `{sr.compensation}` compensation, {int(m['nees_frames'])} "
-                   f"frames): mean NEES of the oracle row, 6 degrees of freedom (mean rank {m['mean_dof']:.1f}; "
-                   f"a covariance is called honest when its mean is in {HONEST_NEES[0]:g} - {HONEST_NEES[1]:g}): "
-                   + "; ".join(verdicts) + "." + tail)
+            tail = (
+                f" With no rejection: ICET {_interval(none, 'mean_nees_icet', digits=1)}, sandwich "
+                f"{_interval(none, 'mean_nees_sandwich', digits=1)}."
+            )
+        out.append(
+            f"**Control** (`{sr.dataset_id}`, a static scene, `{sr.compensation}` compensation, {int(m['nees_frames'])} "
+            f"frames): mean NEES of the oracle row, 6 degrees of freedom (mean rank {m['mean_dof']:.1f}; "
+            f"a covariance is called honest when its mean is in {HONEST_NEES[0]:g} - {HONEST_NEES[1]:g}): "
+            + "; ".join(verdicts)
+            + "."
+            + tail
+        )
     return out
 
 
@@ -270,10 +371,14 @@ def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]
         gicp = by["small_gicp-gicp"]
         filtered = {k: by[k] for k in FILTERED_ROWS if k in by}
         best = min(filtered, key=filtered.get) if filtered else None
-        text = (f"`{sr.name}`: D2D with no rejection {100 * by[D2D_NONE]:.2f} cm RMS forward, "
-                f"{by[D2D_NONE] / gicp:.2f}x small_gicp GICP's {100 * gicp:.2f} cm")
+        text = (
+            f"`{sr.name}`: D2D with no rejection {100 * by[D2D_NONE]:.2f} cm RMS forward, "
+            f"{by[D2D_NONE] / gicp:.2f}x small_gicp GICP's {100 * gicp:.2f} cm"
+        )
         if best is not None:
-            text += f"; the best filtered row ({best}) {100 * filtered[best]:.2f} cm, {filtered[best] / gicp:.2f}x GICP's"
+            text += (
+                f"; the best filtered row ({best}) {100 * filtered[best]:.2f} cm, {filtered[best] / gicp:.2f}x GICP's"
+            )
             if filtered[best] > gicp:
                 text += " (above GICP: why, measured, in [docs/registration.md](../docs/registration.md))"
         paper = PAPER_TABLE_II.get(base_name(sr.name))

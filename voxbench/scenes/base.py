@@ -76,8 +76,10 @@ def check_poses(poses: np.ndarray, name: str) -> None:
     bad = (ortho > RIGID_TOL) | (det > RIGID_TOL) | (row > 0)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{name}[{k}] is not a rigid pose (|R^T R - I| = {ortho[k]:.3g}, det R = {np.linalg.det(R[k]):.6g}, "
-                         f"last row {P[k, 3].tolist()}); poses are 4x4 T_world_body with a rotation R")
+        raise ValueError(
+            f"{name}[{k}] is not a rigid pose (|R^T R - I| = {ortho[k]:.3g}, det R = {np.linalg.det(R[k]):.6g}, "
+            f"last row {P[k, 3].tolist()}); poses are 4x4 T_world_body with a rotation R"
+        )
 
 
 @dataclass(frozen=True)
@@ -115,7 +117,9 @@ class Trajectory:
         if len(self.times) != len(self.poses) or len(self.times) == 0:
             raise ValueError(f"Trajectory needs as many poses as times, got {len(self.poses)} and {len(self.times)}")
         if not np.isfinite(self.times).all():
-            raise ValueError(f"Trajectory times must be finite seconds, got {self.times[~np.isfinite(self.times)][:3].tolist()}")
+            raise ValueError(
+                f"Trajectory times must be finite seconds, got {self.times[~np.isfinite(self.times)][:3].tolist()}"
+            )
         if np.any(np.diff(self.times) <= 0):
             raise ValueError("Trajectory times must be strictly increasing")
         check_poses(self.poses, "Trajectory poses")
@@ -243,8 +247,10 @@ class SceneBuilder:
         bad = ~np.isfinite(v).all(axis=1) if v.ndim == 2 else np.array([True])
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"SceneBuilder {self.name!r}: {where}: mesh vertex {k} is not finite ({v[k].tolist()}; "
-                             f"{int(bad.sum())} of {len(v)} vertices)")
+            raise ValueError(
+                f"SceneBuilder {self.name!r}: {where}: mesh vertex {k} is not finite ({v[k].tolist()}; "
+                f"{int(bad.sum())} of {len(v)} vertices)"
+            )
 
     def add(self, mesh: trimesh.Trimesh, semantic: str | int, instance: int | None = None) -> int:
         """Add a static mesh (world frame) with one semantic class; returns its instance id.
@@ -269,8 +275,10 @@ class SceneBuilder:
         """Add a moving actor (mesh in its body frame); returns its instance id."""
         self._check_mesh(mesh, f"add_actor(name={name!r})")
         if not isinstance(trajectory, Trajectory):
-            raise TypeError(f"SceneBuilder {self.name!r}: add_actor(name={name!r}): trajectory must be a Trajectory, "
-                            f"got {type(trajectory).__name__}")
+            raise TypeError(
+                f"SceneBuilder {self.name!r}: add_actor(name={name!r}): trajectory must be a Trajectory, "
+                f"got {type(trajectory).__name__}"
+            )
         sid = semantic if isinstance(semantic, int) else semantic_id(semantic)
         iid = self.new_instance()
         self._actors.append(Actor(mesh=mesh, trajectory=trajectory, instance_id=iid, semantic_id=sid, name=name))

@@ -77,7 +77,12 @@ def building(
             zb = np.r_[gf - 0.6, zf + fh - bh] if n_floors else np.array([gf - 0.6])
             zb = zb[zb + bh < H - 0.2]
             nb = len(zb)
-            walls.append(_boxes_lohi(np.c_[np.full(nb, -w / 2), np.zeros(nb), zb], np.c_[np.full(nb, w / 2), np.full(nb, recess), zb + bh]))
+            walls.append(
+                _boxes_lohi(
+                    np.c_[np.full(nb, -w / 2), np.zeros(nb), zb],
+                    np.c_[np.full(nb, w / 2), np.full(nb, recess), zb + bh],
+                )
+            )
             bay = rng.uniform(2.4, 4.0)
             n_bays = max(1, int(round(w / bay)))
             pw = rng.uniform(0.35, 0.8) if style != "ribbon" else 0.6
@@ -85,10 +90,20 @@ def building(
             if style == "ribbon":
                 xp = xp[[0, -1]]
             z0 = 0.0 if style == "ribbon" else gf - 0.6  # shop fronts: wide ground-floor openings
-            walls.append(_boxes_lohi(np.c_[xp - pw / 2, np.zeros(len(xp)), np.full(len(xp), z0)], np.c_[xp + pw / 2, np.full(len(xp), recess), np.full(len(xp), H)]))
+            walls.append(
+                _boxes_lohi(
+                    np.c_[xp - pw / 2, np.zeros(len(xp)), np.full(len(xp), z0)],
+                    np.c_[xp + pw / 2, np.full(len(xp), recess), np.full(len(xp), H)],
+                )
+            )
             if style != "ribbon":  # ground-floor columns between shop windows, fewer of them
                 xg = xp[:: max(1, int(rng.integers(2, 4)))]
-                walls.append(_boxes_lohi(np.c_[xg - 0.3, np.zeros(len(xg)), np.zeros(len(xg))], np.c_[xg + 0.3, np.full(len(xg), recess), np.full(len(xg), gf - 0.6)]))
+                walls.append(
+                    _boxes_lohi(
+                        np.c_[xg - 0.3, np.zeros(len(xg)), np.zeros(len(xg))],
+                        np.c_[xg + 0.3, np.full(len(xg), recess), np.full(len(xg), gf - 0.6)],
+                    )
+                )
             if style == "balcony" and n_floors:
                 fl, bays = np.meshgrid(np.arange(n_floors), np.arange(n_bays))
                 keep = rng.random(fl.shape) < rng.uniform(0.35, 0.8)
@@ -100,27 +115,52 @@ def building(
                     bd = rng.uniform(1.0, 1.6)
                     k = len(fl)
                     slab = _boxes_lohi(np.c_[x0, np.full(k, -bd), zb0], np.c_[x1, np.full(k, recess), zb0 + 0.2])
-                    front = _boxes_lohi(np.c_[x0, np.full(k, -bd), zb0 + 0.2], np.c_[x1, np.full(k, -bd + 0.06), zb0 + 1.1])
+                    front = _boxes_lohi(
+                        np.c_[x0, np.full(k, -bd), zb0 + 0.2], np.c_[x1, np.full(k, -bd + 0.06), zb0 + 1.1]
+                    )
                     left = _boxes_lohi(np.c_[x0, np.full(k, -bd), zb0 + 0.2], np.c_[x0 + 0.06, np.zeros(k), zb0 + 1.1])
                     right = _boxes_lohi(np.c_[x1 - 0.06, np.full(k, -bd), zb0 + 0.2], np.c_[x1, np.zeros(k), zb0 + 1.1])
                     walls += [slab, front, left, right]
         else:  # glass curtain wall: thin mullions and transoms proud of the wall
             mx = np.arange(-w / 2, w / 2 + 1e-6, rng.uniform(1.2, 1.8))
-            walls.append(_boxes_lohi(np.c_[mx - 0.05, np.full(len(mx), -0.12), np.zeros(len(mx))], np.c_[mx + 0.05, np.zeros(len(mx)), np.full(len(mx), H)]))
+            walls.append(
+                _boxes_lohi(
+                    np.c_[mx - 0.05, np.full(len(mx), -0.12), np.zeros(len(mx))],
+                    np.c_[mx + 0.05, np.zeros(len(mx)), np.full(len(mx), H)],
+                )
+            )
             zt = np.r_[gf, zf + fh][:-1] if n_floors else np.array([gf])
             zt = zt[zt < H - 0.3]
-            walls.append(_boxes_lohi(np.c_[np.full(len(zt), -w / 2), np.full(len(zt), -0.12), zt - 0.1], np.c_[np.full(len(zt), w / 2), np.zeros(len(zt)), zt + 0.1]))
+            walls.append(
+                _boxes_lohi(
+                    np.c_[np.full(len(zt), -w / 2), np.full(len(zt), -0.12), zt - 0.1],
+                    np.c_[np.full(len(zt), w / 2), np.zeros(len(zt)), zt + 0.1],
+                )
+            )
         if rng.random() < 0.35 and style != "glass":  # shop awning over the ground floor
             aw = rng.uniform(1.2, 2.0)
-            walls.append(g.oriented_boxes(np.array([[0.0, -aw / 2, gf - 0.9]]), np.array([[w * rng.uniform(0.5, 0.95), aw, 0.08]]), g.rotation_axis_angle((1, 0, 0), -0.3)[None]))
+            walls.append(
+                g.oriented_boxes(
+                    np.array([[0.0, -aw / 2, gf - 0.9]]),
+                    np.array([[w * rng.uniform(0.5, 0.95), aw, 0.08]]),
+                    g.rotation_axis_angle((1, 0, 0), -0.3)[None],
+                )
+            )
         # cornice and parapet around the roof
         cz = rng.uniform(0.0, 0.4)
         walls.append(_boxes_lohi([[-w / 2 - cz, -cz, H - 0.4]], [[w / 2 + cz, recess + 0.3, H + 0.6]]))
-        walls.append(_boxes_lohi([[-w / 2, d - 0.3, H], [-w / 2, recess, H], [w / 2 - 0.3, recess, H]], [[w / 2, d, H + 0.6], [-w / 2 + 0.3, d, H + 0.6], [w / 2, d, H + 0.6]]))
+        walls.append(
+            _boxes_lohi(
+                [[-w / 2, d - 0.3, H], [-w / 2, recess, H], [w / 2 - 0.3, recess, H]],
+                [[w / 2, d, H + 0.6], [-w / 2 + 0.3, d, H + 0.6], [w / 2, d, H + 0.6]],
+            )
+        )
     # rooftop units
     n_units = int(rng.integers(0, 4))
     if n_units:
-        c = np.c_[rng.uniform(-w / 2 + 2, w / 2 - 2, n_units), rng.uniform(recess + 2, d - 2, n_units), np.zeros(n_units)]
+        c = np.c_[
+            rng.uniform(-w / 2 + 2, w / 2 - 2, n_units), rng.uniform(recess + 2, d - 2, n_units), np.zeros(n_units)
+        ]
         e = np.c_[rng.uniform(1.0, 3.5, n_units), rng.uniform(1.0, 3.5, n_units), rng.uniform(1.0, 2.5, n_units)]
         c[:, 2] = H + e[:, 2] / 2
         roof.append(g.boxes(c, e))
@@ -148,7 +188,9 @@ def sign_post(rng: np.random.Generator) -> tuple[trimesh.Trimesh, trimesh.Trimes
     elif kind == 1:  # square / rectangular
         plate = g.boxes([[0.065, 0, h - 0.35]], [[0.03, rng.uniform(0.5, 0.9), rng.uniform(0.5, 0.8)]])
     else:  # triangle-ish: a thin box rotated 45 degrees about x
-        plate = g.oriented_boxes([[0.065, 0, h - 0.4]], [[0.03, 0.55, 0.55]], g.rotation_axis_angle((1, 0, 0), np.pi / 4)[None])
+        plate = g.oriented_boxes(
+            [[0.065, 0, h - 0.4]], [[0.03, 0.55, 0.55]], g.rotation_axis_angle((1, 0, 0), np.pi / 4)[None]
+        )
     return pole, plate
 
 
@@ -169,7 +211,6 @@ def _tiles(x0, x1, y0, y1, z, step) -> trimesh.Trimesh:
     ny = max(2, int(np.ceil((y1 - y0) / step)) + 1)
     xs, ys = np.linspace(x0, x1, nx), np.linspace(y0, y1, ny)
     return g.height_field(xs, ys, np.full((ny, nx), float(z)))
-
 
 
 # What a recipe's ``[scene] params`` may set, with units and ranges (type: the default's; see SceneParam).
@@ -298,8 +339,11 @@ class _Street:
     def near_cross(self, xq, margin):
         """(K,) bool: whether positions ``xq`` (K,) along x are within ``hc + margin`` of a cross street."""
         xc = self.xc
-        return (np.any(np.abs(np.asarray(xq)[:, None] - xc[None, :]) < self.hc + margin, axis=1) if len(xc)
-                else np.zeros(len(xq), bool))
+        return (
+            np.any(np.abs(np.asarray(xq)[:, None] - xc[None, :]) < self.hc + margin, axis=1)
+            if len(xc)
+            else np.zeros(len(xq), bool)
+        )
 
 
 def _street(seed: int, params: dict) -> _Street:
@@ -382,8 +426,13 @@ def _buildings(st: _Street, lots) -> int:
             d2 = rng.uniform(10.0, 18.0)
             y_back = y_face + s * (setback + d + rng.uniform(3.0, 8.0))
             if abs(y_back) + d2 < st.back - 1.0:
-                walls2, roof2 = building(rng, w * rng.uniform(0.7, 1.0), d2,
-                                         float(np.clip(h * rng.uniform(0.7, 1.6), *p.building_height_m)), relief=False)
+                walls2, roof2 = building(
+                    rng,
+                    w * rng.uniform(0.7, 1.0),
+                    d2,
+                    float(np.clip(h * rng.uniform(0.7, 1.6), *p.building_height_m)),
+                    relief=False,
+                )
                 iid = b.new_instance()
                 b.add(place(walls2, x + w / 2, y_back, z_sw, yaw), "building", iid)
                 b.add(place(roof2, x + w / 2, y_back, z_sw, yaw), "roof", iid)
@@ -434,14 +483,23 @@ def _street_trees(st: _Street) -> int:
         for xq in xt:
             h = rng.uniform(6.0, 11.0)
             trunk, foliage = deciduous_tree(
-                rng, (xq, s * (st.curb + 1.4), st.z_sw), height_m=h, crown_radius_m=h * rng.uniform(0.25, 0.33),
-                crown_base_frac=rng.uniform(0.35, 0.5), trunk_radius_m=0.12 + 0.01 * h,
-                n_branches=int(rng.integers(6, 10)), n_leaves=int(rng.uniform(600, 900)), leaf_size_m=0.28,
+                rng,
+                (xq, s * (st.curb + 1.4), st.z_sw),
+                height_m=h,
+                crown_radius_m=h * rng.uniform(0.25, 0.33),
+                crown_base_frac=rng.uniform(0.35, 0.5),
+                trunk_radius_m=0.12 + 0.01 * h,
+                n_branches=int(rng.integers(6, 10)),
+                n_leaves=int(rng.uniform(600, 900)),
+                leaf_size_m=0.28,
             )
             iid = b.new_instance()
             b.add(g.drop_faces_in_corridor(trunk, clear_path, clear_z, travel_half, p.clearance_height_m), "trunk", iid)
-            b.add(g.drop_faces_in_corridor(foliage, clear_path, clear_z, travel_half, p.clearance_height_m), "foliage",
-                  iid)
+            b.add(
+                g.drop_faces_in_corridor(foliage, clear_path, clear_z, travel_half, p.clearance_height_m),
+                "foliage",
+                iid,
+            )
             n_trees += 1
     return n_trees
 
@@ -458,8 +516,16 @@ def _parked_cars(st: _Street) -> int:
         for xq in taken:
             car = make_car(rng)
             yaw = (0.0 if s < 0 else np.pi) + rng.normal(0, 0.02)
-            st.b.add(place(car, xq + rng.uniform(-0.4, 0.4),
-                           s * (st.curb - p.parking_lane_m / 2 - rng.uniform(-0.1, 0.15)), 0.0, yaw), "car")
+            st.b.add(
+                place(
+                    car,
+                    xq + rng.uniform(-0.4, 0.4),
+                    s * (st.curb - p.parking_lane_m / 2 - rng.uniform(-0.1, 0.15)),
+                    0.0,
+                    yaw,
+                ),
+                "car",
+            )
             n_parked += 1
     return n_parked
 
@@ -473,8 +539,9 @@ def _moving_cars(st: _Street) -> None:
     """Moving cars: every lane but the ego lane (the inner +x lane), at constant speed."""
     p, rng = st.p, st.rng
     ext = _lane_extension_m(p)
-    lanes = ([(-(i + 0.5) * p.lane_width_m, +1) for i in range(1, p.lanes_per_direction)]
-             + [((i + 0.5) * p.lane_width_m, -1) for i in range(p.lanes_per_direction)])
+    lanes = [(-(i + 0.5) * p.lane_width_m, +1) for i in range(1, p.lanes_per_direction)] + [
+        ((i + 0.5) * p.lane_width_m, -1) for i in range(p.lanes_per_direction)
+    ]
     for k in range(p.n_moving_cars):
         y, direction = lanes[k % len(lanes)]
         line = np.array([[-ext, y], [p.length_m + ext, y]])
@@ -502,14 +569,30 @@ def _pedestrians(st: _Street) -> None:
             line = line[::-1]
         v = rng.uniform(*p.walk_speed_mps)
         start = rng.uniform(ext, ext + p.length_m - v * p.actor_duration_s * 0.5)
-        traj = drive_along(line, v, p.actor_duration_s, mount_height_m=0.0, start_s=start, rate_hz=2.0, smoothing_m=0.0,
-                           ground_height_fn=walk_height, follow_slope=False)
+        traj = drive_along(
+            line,
+            v,
+            p.actor_duration_s,
+            mount_height_m=0.0,
+            start_s=start,
+            rate_hz=2.0,
+            smoothing_m=0.0,
+            ground_height_fn=walk_height,
+            follow_slope=False,
+        )
         b.add_actor(make_person(rng), traj, "pedestrian", name=f"pedestrian{k}")
     for k in range(p.n_standing_pedestrians):
         s = -1 if rng.random() < 0.5 else 1
         xq = rng.uniform(0, p.length_m)
         if st.near_cross(np.array([xq]), 0.5)[0]:
             xq += p.cross_street_width_m + 2.0
-        b.add(place(make_person(rng, stride_rad=rng.uniform(0, 0.1)), xq,
-                    s * (curb + rng.uniform(0.8, p.sidewalk_width_m - 0.5)), z_sw, rng.uniform(0, 2 * np.pi)),
-              "pedestrian")
+        b.add(
+            place(
+                make_person(rng, stride_rad=rng.uniform(0, 0.1)),
+                xq,
+                s * (curb + rng.uniform(0.8, p.sidewalk_width_m - 0.5)),
+                z_sw,
+                rng.uniform(0, 2 * np.pi),
+            ),
+            "pedestrian",
+        )

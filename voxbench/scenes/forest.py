@@ -145,8 +145,9 @@ class _Site:
     def grid(self, spacing_m: float, jitter: float) -> np.ndarray:
         """A jittered grid of positions (K, 2) over the terrain at ``spacing_m``."""
         p = self.p
-        return self.on_terrain(g.jittered_grid(self.rng, (0.0, -p.width_m / 2), (p.length_m, p.width_m / 2), spacing_m,
-                                               jitter))
+        return self.on_terrain(
+            g.jittered_grid(self.rng, (0.0, -p.width_m / 2), (p.length_m, p.width_m / 2), spacing_m, jitter)
+        )
 
     def off_road(self, pts: np.ndarray, margin_m: float) -> np.ndarray:
         """The points (K, 2) farther than ``flat + margin_m`` from the road's centre line."""
@@ -207,15 +208,26 @@ def _trees(site: _Site) -> dict:
         n_leaves = int(p.leaves_per_tree * rng.uniform(0.8, 1.2))
         if conifer[k]:
             trunk, foliage = conifer_tree(
-                rng, base, height_m=h, crown_radius_m=h * rng.uniform(0.16, 0.24),
-                crown_base_frac=rng.uniform(*p.crown_base_frac) / 3, trunk_radius_m=h * rng.uniform(0.012, 0.02),
-                n_leaves=n_leaves, leaf_size_m=p.leaf_size_m * 0.85,
+                rng,
+                base,
+                height_m=h,
+                crown_radius_m=h * rng.uniform(0.16, 0.24),
+                crown_base_frac=rng.uniform(*p.crown_base_frac) / 3,
+                trunk_radius_m=h * rng.uniform(0.012, 0.02),
+                n_leaves=n_leaves,
+                leaf_size_m=p.leaf_size_m * 0.85,
             )
         else:
             trunk, foliage = deciduous_tree(
-                rng, base, height_m=h, crown_radius_m=h * rng.uniform(0.2, 0.32),
-                crown_base_frac=rng.uniform(*p.crown_base_frac), trunk_radius_m=h * rng.uniform(0.013, 0.022),
-                n_branches=int(rng.integers(7, 12)), n_leaves=n_leaves, leaf_size_m=p.leaf_size_m,
+                rng,
+                base,
+                height_m=h,
+                crown_radius_m=h * rng.uniform(0.2, 0.32),
+                crown_base_frac=rng.uniform(*p.crown_base_frac),
+                trunk_radius_m=h * rng.uniform(0.013, 0.022),
+                n_branches=int(rng.integers(7, 12)),
+                n_leaves=n_leaves,
+                leaf_size_m=p.leaf_size_m,
             )
         iid = b.new_instance()
         b.add(site.trim(trunk, base, h * 0.4), "trunk", iid)
@@ -235,14 +247,30 @@ def _saplings(site: _Site) -> dict:
         base = (spos[k, 0], spos[k, 1], sz[k])
         n_leaves = int(p.leaves_per_tree * 0.25 * h / 4.0 * rng.uniform(0.8, 1.2))
         if rng.random() < p.conifer_fraction:
-            trunk, foliage = conifer_tree(rng, base, height_m=h, crown_radius_m=h * rng.uniform(0.2, 0.3),
-                                          crown_base_frac=rng.uniform(0.0, 0.15), trunk_radius_m=0.03 + 0.01 * h,
-                                          whorl_spacing_m=0.6, n_leaves=n_leaves, leaf_size_m=p.leaf_size_m * 0.7)
+            trunk, foliage = conifer_tree(
+                rng,
+                base,
+                height_m=h,
+                crown_radius_m=h * rng.uniform(0.2, 0.3),
+                crown_base_frac=rng.uniform(0.0, 0.15),
+                trunk_radius_m=0.03 + 0.01 * h,
+                whorl_spacing_m=0.6,
+                n_leaves=n_leaves,
+                leaf_size_m=p.leaf_size_m * 0.7,
+            )
         else:
-            trunk, foliage = deciduous_tree(rng, base, height_m=h, crown_radius_m=h * rng.uniform(0.25, 0.4),
-                                            crown_base_frac=rng.uniform(0.15, 0.4), trunk_radius_m=0.03 + 0.01 * h,
-                                            n_branches=int(rng.integers(4, 7)), n_leaves=n_leaves,
-                                            leaf_size_m=p.leaf_size_m * 0.8, cluster_spread_m=0.3)
+            trunk, foliage = deciduous_tree(
+                rng,
+                base,
+                height_m=h,
+                crown_radius_m=h * rng.uniform(0.25, 0.4),
+                crown_base_frac=rng.uniform(0.15, 0.4),
+                trunk_radius_m=0.03 + 0.01 * h,
+                n_branches=int(rng.integers(4, 7)),
+                n_leaves=n_leaves,
+                leaf_size_m=p.leaf_size_m * 0.8,
+                cluster_spread_m=0.3,
+            )
         iid = b.new_instance()
         b.add(site.trim(trunk, base, h * 0.5), "trunk", iid)
         b.add(site.trim(foliage, base, h * 0.5), "foliage", iid)
@@ -298,8 +326,9 @@ def _logs(site: _Site) -> None:
     za = terrain.height(a[:, 0], a[:, 1]) + lr * 0.8
     zc = terrain.height(c[:, 0], c[:, 1]) + lr * 0.8
     for k in range(n_logs):
-        site.b.add(g.frustums(np.r_[a[k], za[k]][None], np.r_[c[k], zc[k]][None], [lr[k]], [lr[k] * 0.7], sections=8),
-                   "trunk")
+        site.b.add(
+            g.frustums(np.r_[a[k], za[k]][None], np.r_[c[k], zc[k]][None], [lr[k]], [lr[k] * 0.7], sections=8), "trunk"
+        )
 
 
 def _jsonable(params: dict) -> dict:

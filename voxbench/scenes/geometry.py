@@ -315,7 +315,10 @@ def spheres(
 
 _LEAF_TEMPLATES = {
     # unit leaf in its own x-y plane, centred near the origin
-    "triangle": (np.array([[0.0, 3**-0.5, 0.0], [-0.5, -0.5 * 3**-0.5, 0.0], [0.5, -0.5 * 3**-0.5, 0.0]]), np.array([[0, 1, 2]])),  # side 1
+    "triangle": (
+        np.array([[0.0, 3**-0.5, 0.0], [-0.5, -0.5 * 3**-0.5, 0.0], [0.5, -0.5 * 3**-0.5, 0.0]]),
+        np.array([[0, 1, 2]]),
+    ),  # side 1
     "needle": (np.array([[0.0, 0.5, 0.0], [-0.06, -0.5, 0.0], [0.06, -0.5, 0.0]]), np.array([[0, 1, 2]])),
     "quad": (
         np.array([[0.0, 0.6, 0.0], [-0.35, 0.0, 0.0], [0.0, -0.6, 0.0], [0.35, 0.0, 0.0]]),
@@ -468,7 +471,9 @@ def displace(m: trimesh.Trimesh, rng: np.random.Generator, sigma_m: float) -> tr
     return mesh(v, np.asarray(m.faces))
 
 
-def corridor_mask(points: np.ndarray, path: np.ndarray, path_z: np.ndarray, half_width_m: float, height_m: float) -> np.ndarray:
+def corridor_mask(
+    points: np.ndarray, path: np.ndarray, path_z: np.ndarray, half_width_m: float, height_m: float
+) -> np.ndarray:
     """(N,) bool: which ``points (N, 3)`` lie in the clearance box of a road: within ``half_width_m``
     of the polyline ``path (P, 2)`` (horizontal distance) and below ``path_z + height_m`` there
     (``path_z (P,)`` the road height at each vertex, interpolated along the nearest segment).
@@ -489,7 +494,9 @@ def corridor_mask(points: np.ndarray, path: np.ndarray, path_z: np.ndarray, half
     return out
 
 
-def drop_faces_in_corridor(m: trimesh.Trimesh, path: np.ndarray, path_z: np.ndarray, half_width_m: float, height_m: float) -> trimesh.Trimesh:
+def drop_faces_in_corridor(
+    m: trimesh.Trimesh, path: np.ndarray, path_z: np.ndarray, half_width_m: float, height_m: float
+) -> trimesh.Trimesh:
     """``m`` without the faces having a vertex inside a road's clearance box (see :func:`corridor_mask`):
     trims branches and leaves that would hang into the space a vehicle drives through."""
     f = np.asarray(m.faces)

@@ -39,7 +39,9 @@ def _in_ellipsoid_shell(rng, n: int, centre, radii, inner: float) -> np.ndarray:
     return np.asarray(centre) + d * r[:, None] * np.asarray(radii)
 
 
-def _clustered_leaves(rng, cluster_centres: np.ndarray, n_leaves: int, spread_m: float, size_m: float, shape: str = "triangle") -> trimesh.Trimesh:
+def _clustered_leaves(
+    rng, cluster_centres: np.ndarray, n_leaves: int, spread_m: float, size_m: float, shape: str = "triangle"
+) -> trimesh.Trimesh:
     """``n_leaves`` leaves spread (Gaussian, ``spread_m``) around randomly chosen cluster centres."""
     k = rng.integers(0, len(cluster_centres), n_leaves)
     pts = cluster_centres[k] + rng.normal(0.0, spread_m, (n_leaves, 3)) * rng.uniform(0.4, 1.0, (n_leaves, 1))
@@ -83,7 +85,9 @@ def deciduous_tree(
     parts = [g.frustums(pts[:-1], pts[1:], r[:-1], r[1:], sections=8, caps=False)]
 
     def trunk_at(z):
-        return np.stack([np.interp(z, zs, pts[:, 0]), np.interp(z, zs, pts[:, 1]), base[2] + z], -1), np.interp(z, zs, r)
+        return np.stack([np.interp(z, zs, pts[:, 0]), np.interp(z, zs, pts[:, 1]), base[2] + z], -1), np.interp(
+            z, zs, r
+        )
 
     # primary branches: golden-angle azimuths, rising, reaching 70-95% of the way to the crown boundary
     nb = int(n_branches)
@@ -97,7 +101,16 @@ def deciduous_tree(
     mid[:, 2] += length * 0.08
     end = p0 + d * length[:, None]
     rb = r0 * 0.55
-    parts.append(g.frustums(np.r_[p0, mid], np.r_[mid, end], np.r_[rb, rb * 0.6], np.r_[rb * 0.6, np.full(nb, 0.02)], sections=4, caps=False))
+    parts.append(
+        g.frustums(
+            np.r_[p0, mid],
+            np.r_[mid, end],
+            np.r_[rb, rb * 0.6],
+            np.r_[rb * 0.6, np.full(nb, 0.02)],
+            sections=4,
+            caps=False,
+        )
+    )
     # twigs: 2 per branch from its outer half
     nt = 2
     t = rng.uniform(0.45, 0.9, (nb, nt))
@@ -141,13 +154,15 @@ def conifer_tree(
     pts = base + np.c_[np.outer(zs, lean), zs]
     r = trunk_radius_m * np.array([1.25, 0.8, 0.45, 0.05])
     parts = [g.frustums(pts[:-1], pts[1:], r[:-1], r[1:], sections=8, caps=False)]
-    zw = np.arange(hb, H - 0.4, whorl_spacing_m) + rng.uniform(-0.15, 0.15, len(np.arange(hb, H - 0.4, whorl_spacing_m)))
+    zw = np.arange(hb, H - 0.4, whorl_spacing_m) + rng.uniform(
+        -0.15, 0.15, len(np.arange(hb, H - 0.4, whorl_spacing_m))
+    )
     per = rng.integers(3, 6, len(zw))
     zb = np.repeat(zw, per)
     nbr = len(zb)
     az = rng.uniform(0, 2 * np.pi, nbr)
     droop = rng.uniform(-0.35, 0.05, nbr)
-    length = (crown_radius_m * (H - zb) / (H - hb) * rng.uniform(0.75, 1.1, nbr) + 0.25)
+    length = crown_radius_m * (H - zb) / (H - hb) * rng.uniform(0.75, 1.1, nbr) + 0.25
     d = np.c_[np.cos(az) * np.cos(droop), np.sin(az) * np.cos(droop), np.sin(droop)]
     p0 = base + np.c_[np.outer(zb, lean), zb]
     end = p0 + d * length[:, None]
@@ -191,7 +206,9 @@ def bush(
     return g.concatenate([stems, leaves]), n
 
 
-def rocks(rng: np.random.Generator, positions: np.ndarray, *, size_m=(0.3, 1.2), roughness: float = 0.3) -> trimesh.Trimesh:
+def rocks(
+    rng: np.random.Generator, positions: np.ndarray, *, size_m=(0.3, 1.2), roughness: float = 0.3
+) -> trimesh.Trimesh:
     """Lumpy, flattened boulders at ``positions (N, 3)`` (their base), sizes uniform in ``size_m``, sunk a third into the ground."""
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     n = len(positions)

@@ -23,8 +23,17 @@ import trimesh
 
 from . import geometry as g
 
-__all__ = ["ModelNetError", "load_off", "normalize", "ModelNet40", "SPLITS", "BENCHMARK_SPLITS",
-           "DEFAULT_VAL_FRACTION", "holdout_mask", "benchmark_splits"]
+__all__ = [
+    "ModelNetError",
+    "load_off",
+    "normalize",
+    "ModelNet40",
+    "SPLITS",
+    "BENCHMARK_SPLITS",
+    "DEFAULT_VAL_FRACTION",
+    "holdout_mask",
+    "benchmark_splits",
+]
 
 SPLITS: tuple[str, ...] = ("train", "test")  # ModelNet40's own folders
 BENCHMARK_SPLITS: dict[str, str] = {"train": "train", "val": "train", "test": "test"}  # voxbench split -> folder
@@ -48,14 +57,18 @@ def _data_lines(text: str) -> list[tuple[int, str]]:
 
 def _parse_counts(path: Path, tokens: list[str], line_no: int) -> tuple[int, int]:
     if len(tokens) < 2:
-        raise ModelNetError(f"{path}: bad counts on line {line_no}: expected 'n_vertices n_faces n_edges', got {' '.join(tokens)!r}")
+        raise ModelNetError(
+            f"{path}: bad counts on line {line_no}: expected 'n_vertices n_faces n_edges', got {' '.join(tokens)!r}"
+        )
     try:
         counts = [int(t) for t in tokens[:3]]
     except ValueError:
         raise ModelNetError(f"{path}: bad counts on line {line_no}: {' '.join(tokens)!r} are not integers") from None
     nv, nf = counts[0], counts[1]
     if nv <= 0 or nf <= 0 or min(counts) < 0:
-        raise ModelNetError(f"{path}: bad counts on line {line_no}: {nv} vertices and {nf} faces (both must be positive)")
+        raise ModelNetError(
+            f"{path}: bad counts on line {line_no}: {nv} vertices and {nf} faces (both must be positive)"
+        )
     return nv, nf
 
 
@@ -98,8 +111,10 @@ def load_off(path) -> trimesh.Trimesh:
     tri = vertices[faces]
     area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     if not area.max() > AREA_EPS * max(1.0, float(np.ptp(vertices, axis=0).max())) ** 2:
-        raise ModelNetError(f"{path}: every one of its {len(faces)} faces is degenerate (zero area: collinear or "
-                            "repeated vertices); the mesh has no surface to sample or ray cast")
+        raise ModelNetError(
+            f"{path}: every one of its {len(faces)} faces is degenerate (zero area: collinear or "
+            "repeated vertices); the mesh has no surface to sample or ray cast"
+        )
     return g.mesh(vertices, faces)
 
 
@@ -154,7 +169,9 @@ def _parse_faces(path: Path, lines: list[tuple[int, str]], n_vertices: int) -> n
         idx_f = flat[offsets[sel][:, None] + 1 + np.arange(size)]
         if np.any(idx_f != np.round(idx_f)):
             k = int(sel[np.flatnonzero((idx_f != np.round(idx_f)).any(axis=1))[0]])
-            raise ModelNetError(f"{path}: face {k} on line {lines[k][0]} has a non-integer vertex index: {lines[k][1]!r}")
+            raise ModelNetError(
+                f"{path}: face {k} on line {lines[k][0]} has a non-integer vertex index: {lines[k][1]!r}"
+            )
         poly = idx_f.astype(np.int64)
         out = (poly < 0) | (poly >= n_vertices)
         if out.any():
@@ -203,28 +220,38 @@ class ModelNet40:
         if not found:
             if not any(root.iterdir()):
                 raise ModelNetError(f"ModelNet40 root {root} is empty: expected {root}/<class>/{split}/*.off")
-            raise ModelNetError(f"ModelNet40 root {root} has no class folder (a folder holding train/ or test/): "
-                                f"expected {root}/<class>/{{train,test}}/*.off")
+            raise ModelNetError(
+                f"ModelNet40 root {root} has no class folder (a folder holding train/ or test/): "
+                f"expected {root}/<class>/{{train,test}}/*.off"
+            )
         if classes is not None:
             classes = [classes] if isinstance(classes, str) else list(classes)
             missing = sorted(set(classes) - set(found))
             if missing:
-                raise ModelNetError(f"ModelNet40 root {root} has no class {', '.join(missing)}; available: {', '.join(found)}")
+                raise ModelNetError(
+                    f"ModelNet40 root {root} has no class {', '.join(missing)}; available: {', '.join(found)}"
+                )
             found = sorted(set(classes))
         lacking = [c for c in found if not (root / c / split).is_dir()]
         if lacking:
             which = "no class folder has" if len(lacking) == len(found) else "class folder(s) without"
-            raise ModelNetError(f"ModelNet40 root {root}: {which} a {split}/ folder: {', '.join(lacking)} "
-                                f"(expected {root}/<class>/{split}/*.off)")
+            raise ModelNetError(
+                f"ModelNet40 root {root}: {which} a {split}/ folder: {', '.join(lacking)} "
+                f"(expected {root}/<class>/{split}/*.off)"
+            )
         self.root = root
         self.split = split
         self.folder = split
         self.classes: tuple[str, ...] = tuple(found)
-        self.items: list[tuple[str, Path]] = [(c, p) for c in self.classes for p in sorted((root / c / split).glob("*.off"))]
+        self.items: list[tuple[str, Path]] = [
+            (c, p) for c in self.classes for p in sorted((root / c / split).glob("*.off"))
+        ]
         empty = sorted(set(self.classes) - {c for c, _ in self.items})
         if empty:
-            raise ModelNetError(f"ModelNet40 root {root}: no .off files in the {split}/ folder of class(es) {', '.join(empty)} "
-                                f"(expected {root}/<class>/{split}/*.off)")
+            raise ModelNetError(
+                f"ModelNet40 root {root}: no .off files in the {split}/ folder of class(es) {', '.join(empty)} "
+                f"(expected {root}/<class>/{split}/*.off)"
+            )
 
     def _subset(self, keep: np.ndarray, split: str) -> ModelNet40:
         """The items where ``keep`` ((len(self),) bool) is True, under the split name ``split``; same classes."""
@@ -276,15 +303,19 @@ def holdout_mask(items, fraction: float) -> np.ndarray:
         return np.zeros(0, dtype=bool)
     names = sorted({c for c, _ in items})
     cls = np.array([names.index(c) for c, _ in items], dtype=np.int64)
-    key = np.array([int.from_bytes(hashlib.sha256(f"{c}/{p.name}".encode()).digest()[:8], "big") for c, p in items],
-                   dtype=np.uint64)
+    key = np.array(
+        [int.from_bytes(hashlib.sha256(f"{c}/{p.name}".encode()).digest()[:8], "big") for c, p in items],
+        dtype=np.uint64,
+    )
     count = np.bincount(cls, minlength=len(names))
     few = np.flatnonzero(count < 2)
     if len(few):
         c = names[int(few[0])]
         folder = next(p.parent for k, p in items if k == c)
-        raise ModelNetError(f"{folder}: class {c!r} has only {count[few[0]]} mesh: voxbench's train and val splits "
-                            "both take theirs from it and need at least 2")
+        raise ModelNetError(
+            f"{folder}: class {c!r} has only {count[few[0]]} mesh: voxbench's train and val splits "
+            "both take theirs from it and need at least 2"
+        )
     order = np.lexsort((key, cls))  # by class, then by hash
     start = np.concatenate([[0], np.cumsum(count)[:-1]])
     rank = np.empty(len(items), dtype=np.int64)

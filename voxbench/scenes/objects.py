@@ -48,7 +48,9 @@ def _pick(rng: np.random.Generator, options):
 
 def _bar(p0, p1, r, sections: int = 8, r1=None) -> trimesh.Trimesh:
     """One (tapered) cylinder from p0 to p1."""
-    return g.frustums(np.asarray(p0, float)[None], np.asarray(p1, float)[None], [r], [r if r1 is None else r1], sections)
+    return g.frustums(
+        np.asarray(p0, float)[None], np.asarray(p1, float)[None], [r], [r if r1 is None else r1], sections
+    )
 
 
 def _bars(p0, p1, r, sections: int = 8, r1=None) -> trimesh.Trimesh:
@@ -66,7 +68,9 @@ def _rx(angle: float) -> np.ndarray:
 
 
 def _obox(center, extents, rotation) -> trimesh.Trimesh:
-    return g.oriented_boxes(np.asarray(center, float)[None], np.asarray(extents, float)[None], np.asarray(rotation)[None])
+    return g.oriented_boxes(
+        np.asarray(center, float)[None], np.asarray(extents, float)[None], np.asarray(rotation)[None]
+    )
 
 
 def _disc(center_xy, z0, z1, r, sections: int = 24) -> trimesh.Trimesh:
@@ -180,7 +184,9 @@ def _table(rng):
         else:
             xy = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]]) * [L / 2 - inset, W / 2 - inset]
         r = _u(rng, 0.02, 0.045)
-        parts.append(_bars(np.c_[xy, np.zeros(n)], np.c_[xy, np.full(n, h - t)], r, _pick(rng, (4, 10)), r * _u(rng, 0.6, 1)))
+        parts.append(
+            _bars(np.c_[xy, np.zeros(n)], np.c_[xy, np.full(n, h - t)], r, _pick(rng, (4, 10)), r * _u(rng, 0.6, 1))
+        )
         if not round_top and rng.random() < 0.6:  # apron
             ah = _u(rng, 0.06, 0.12)
             ax, ay = L / 2 - inset, W / 2 - inset
@@ -232,14 +238,24 @@ def _sofa(rng):
     parts.append(_obox(base + rot @ [0, 0, (zb - leg) / 2], (back_t, W - 2 * aw + 0.02, zb - leg), rot))
     if arms != "none":
         for s in (-1, 1):
-            parts.append(g.box((-D / 2, s * (W / 2) - (aw if s > 0 else 0), leg), (D / 2, s * (W / 2) + (aw if s < 0 else 0), za)))
+            parts.append(
+                g.box(
+                    (-D / 2, s * (W / 2) - (aw if s > 0 else 0), leg), (D / 2, s * (W / 2) + (aw if s < 0 else 0), za)
+                )
+            )
     if leg > 0.02:
         xy = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]]) * [D / 2 - 0.06, W / 2 - 0.06]
         parts.append(_bars(np.c_[xy, np.zeros(4)], np.c_[xy, np.full(4, leg + 0.01)], 0.025, 6))
     if rng.random() < 0.5:  # back cushions / pillows
         n = int(rng.integers(2, 4))
         yc = np.linspace(-W / 2 + aw, W / 2 - aw, n + 2)[1:-1]
-        parts.append(g.spheres(np.c_[np.full(n, -D / 2 + back_t + 0.08), yc, np.full(n, zs + 0.18)], np.tile([0.07, 0.2, 0.17], (n, 1)), 1))
+        parts.append(
+            g.spheres(
+                np.c_[np.full(n, -D / 2 + back_t + 0.08), yc, np.full(n, zs + 0.18)],
+                np.tile([0.07, 0.2, 0.17], (n, 1)),
+                1,
+            )
+        )
     return g.concatenate(parts)
 
 
@@ -250,7 +266,12 @@ def _bench(rng):
         n = int(rng.integers(3, 7))
         xs = np.linspace(-D / 2, D / 2, n + 1)
         gap = _u(rng, 0.005, 0.02)
-        parts.append(g.boxes(np.c_[0.5 * (xs[1:] + xs[:-1]), np.zeros(n), np.full(n, h - 0.02)], np.c_[np.diff(xs) - gap, np.full(n, L), np.full(n, 0.04)]))
+        parts.append(
+            g.boxes(
+                np.c_[0.5 * (xs[1:] + xs[:-1]), np.zeros(n), np.full(n, h - 0.02)],
+                np.c_[np.diff(xs) - gap, np.full(n, L), np.full(n, 0.04)],
+            )
+        )
     else:
         parts.append(g.box((-D / 2, -L / 2, h - 0.06), (D / 2, L / 2, h)))
     ey = L / 2 - _u(rng, 0.05, 0.2)
@@ -276,7 +297,10 @@ def _bench(rng):
 def _bed(rng):
     L, W = _u(rng, 1.9, 2.2), _pick(rng, (_u(rng, 0.9, 1.0), _u(rng, 1.35, 1.9)))  # L along x
     zf, tm = _u(rng, 0.2, 0.4), _u(rng, 0.15, 0.3)
-    parts = [g.box((-L / 2, -W / 2, zf - 0.1), (L / 2, W / 2, zf)), g.box((-L / 2 + 0.03, -W / 2 + 0.03, zf), (L / 2 - 0.03, W / 2 - 0.03, zf + tm))]
+    parts = [
+        g.box((-L / 2, -W / 2, zf - 0.1), (L / 2, W / 2, zf)),
+        g.box((-L / 2 + 0.03, -W / 2 + 0.03, zf), (L / 2 - 0.03, W / 2 - 0.03, zf + tm)),
+    ]
     xy = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]]) * [L / 2 - 0.05, W / 2 - 0.05]
     parts.append(_bars(np.c_[xy, np.zeros(4)], np.c_[xy, np.full(4, zf - 0.1)], 0.03, _pick(rng, (4, 8))))
     hh = _u(rng, 0.8, 1.3)
@@ -285,7 +309,13 @@ def _bed(rng):
         parts.append(g.box((L / 2, -W / 2 - 0.02, 0), (L / 2 + 0.05, W / 2 + 0.02, zf + _u(rng, 0.1, 0.4))))
     n = 1 if W < 1.2 else 2
     yc = np.linspace(-W / 2, W / 2, n + 2)[1:-1]
-    parts.append(g.spheres(np.c_[np.full(n, -L / 2 + 0.3), yc, np.full(n, zf + tm + 0.05)], np.tile([0.18, W / (2.4 * n), 0.07], (n, 1)), 1))
+    parts.append(
+        g.spheres(
+            np.c_[np.full(n, -L / 2 + 0.3), yc, np.full(n, zf + tm + 0.05)],
+            np.tile([0.18, W / (2.4 * n), 0.07], (n, 1)),
+            1,
+        )
+    )
     return g.concatenate(parts)
 
 
@@ -301,7 +331,12 @@ def _case(rng, W, D, H, legs: float, drawers: int, knobs: bool = True):
         yb = np.linspace(-W / 2 + 0.03, W / 2 - 0.03, cols + 1)
         zc, yc = np.meshgrid(0.5 * (zs[1:] + zs[:-1]), 0.5 * (yb[1:] + yb[:-1]))
         n = zc.size
-        parts.append(g.boxes(np.c_[np.full(n, D / 2 + 0.008), yc.ravel(), zc.ravel()], np.c_[np.full(n, 0.016), np.full(n, np.diff(yb)[0] - 0.02), np.full(n, np.diff(zs)[0] - 0.02)]))
+        parts.append(
+            g.boxes(
+                np.c_[np.full(n, D / 2 + 0.008), yc.ravel(), zc.ravel()],
+                np.c_[np.full(n, 0.016), np.full(n, np.diff(yb)[0] - 0.02), np.full(n, np.diff(zs)[0] - 0.02)],
+            )
+        )
         if knobs:
             parts.append(g.spheres(np.c_[np.full(n, D / 2 + 0.03), yc.ravel(), zc.ravel()], 0.015, 0))
     return parts
@@ -330,8 +365,20 @@ def _wardrobe(rng):
     n = int(rng.integers(2, 5))
     yb = np.linspace(-W / 2 + 0.01, W / 2 - 0.01, n + 1)
     zc = 0.5 * (legs + H)
-    parts.append(g.boxes(np.c_[np.full(n, D / 2 + 0.01), 0.5 * (yb[1:] + yb[:-1]), np.full(n, zc)], np.c_[np.full(n, 0.02), np.diff(yb) - 0.012, np.full(n, H - legs - 0.04)]))
-    parts.append(_bars(np.c_[np.full(n, D / 2 + 0.04), yb[1:] - 0.06, np.full(n, zc - 0.15)], np.c_[np.full(n, D / 2 + 0.04), yb[1:] - 0.06, np.full(n, zc + 0.15)], 0.012, 6))
+    parts.append(
+        g.boxes(
+            np.c_[np.full(n, D / 2 + 0.01), 0.5 * (yb[1:] + yb[:-1]), np.full(n, zc)],
+            np.c_[np.full(n, 0.02), np.diff(yb) - 0.012, np.full(n, H - legs - 0.04)],
+        )
+    )
+    parts.append(
+        _bars(
+            np.c_[np.full(n, D / 2 + 0.04), yb[1:] - 0.06, np.full(n, zc - 0.15)],
+            np.c_[np.full(n, D / 2 + 0.04), yb[1:] - 0.06, np.full(n, zc + 0.15)],
+            0.012,
+            6,
+        )
+    )
     if rng.random() < 0.5:  # crown moulding
         parts.append(g.box((-D / 2 - 0.03, -W / 2 - 0.03, H), (D / 2 + 0.03, W / 2 + 0.03, H + 0.06)))
     return g.concatenate(parts)
@@ -350,7 +397,12 @@ def _bookshelf(rng):
     n_shelves = max(2, int(round(H / _u(rng, 0.28, 0.4))))
     zs = np.linspace(parts[3].bounds[1, 2], H - t, n_shelves + 1)
     inner = W - 2 * t
-    parts.append(g.boxes(np.c_[np.zeros(n_shelves - 1), np.zeros(n_shelves - 1), zs[1:-1]], np.c_[np.full(n_shelves - 1, D), np.full(n_shelves - 1, inner), np.full(n_shelves - 1, t)]))
+    parts.append(
+        g.boxes(
+            np.c_[np.zeros(n_shelves - 1), np.zeros(n_shelves - 1), zs[1:-1]],
+            np.c_[np.full(n_shelves - 1, D), np.full(n_shelves - 1, inner), np.full(n_shelves - 1, t)],
+        )
+    )
     # books: vectorised per shelf, random widths filled from the left up to a random fraction
     centres, sizes = [], []
     for k in range(n_shelves):
@@ -390,7 +442,9 @@ def _desk(rng):
     else:
         xy = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]]) * [W / 2 - 0.04, L / 2 - 0.04]
         parts.append(_bars(np.c_[xy, np.zeros(4)], np.c_[xy, np.full(4, h - t)], 0.025, _pick(rng, (4, 10))))
-    parts.append(g.box((-W / 2 + 0.02, -L / 2 + 0.05, h - t - _u(rng, 0.25, 0.45)), (-W / 2 + 0.04, L / 2 - 0.05, h - t)))  # modesty panel
+    parts.append(
+        g.box((-W / 2 + 0.02, -L / 2 + 0.05, h - t - _u(rng, 0.25, 0.45)), (-W / 2 + 0.04, L / 2 - 0.05, h - t))
+    )  # modesty panel
     return g.concatenate(parts)
 
 
@@ -398,14 +452,23 @@ def _door(rng):
     W, H, T = _u(rng, 0.75, 1.0), _u(rng, 1.95, 2.2), _u(rng, 0.035, 0.05)  # in the y-z plane, facing +x
     parts = [g.box((-T / 2, -W / 2, 0), (T / 2, W / 2, H))]
     fw = _u(rng, 0.05, 0.1)
-    parts += [g.box((-T, -W / 2 - fw, 0), (T, -W / 2, H + fw)), g.box((-T, W / 2, 0), (T, W / 2 + fw, H + fw)), g.box((-T, -W / 2, H), (T, W / 2, H + fw))]
+    parts += [
+        g.box((-T, -W / 2 - fw, 0), (T, -W / 2, H + fw)),
+        g.box((-T, W / 2, 0), (T, W / 2 + fw, H + fw)),
+        g.box((-T, -W / 2, H), (T, W / 2, H + fw)),
+    ]
     rows, cols = int(rng.integers(1, 4)), int(rng.integers(1, 3))
     zb = np.linspace(0.12, H - 0.12, rows + 1)
     yb = np.linspace(-W / 2 + 0.1, W / 2 - 0.1, cols + 1)
     zc, yc = np.meshgrid(0.5 * (zb[1:] + zb[:-1]), 0.5 * (yb[1:] + yb[:-1]))
     n = zc.size
     for s in (-1, 1):
-        parts.append(g.boxes(np.c_[np.full(n, s * (T / 2 + 0.006)), yc.ravel(), zc.ravel()], np.c_[np.full(n, 0.012), np.full(n, np.diff(yb)[0] - 0.08), np.full(n, np.diff(zb)[0] - 0.08)]))
+        parts.append(
+            g.boxes(
+                np.c_[np.full(n, s * (T / 2 + 0.006)), yc.ravel(), zc.ravel()],
+                np.c_[np.full(n, 0.012), np.full(n, np.diff(yb)[0] - 0.08), np.full(n, np.diff(zb)[0] - 0.08)],
+            )
+        )
     yh = W / 2 - 0.08
     parts.append(_bar((-T / 2 - 0.06, yh, 1.0), (T / 2 + 0.06, yh, 1.0), 0.01, 6))
     parts.append(_bar((T / 2 + 0.06, yh, 1.0), (T / 2 + 0.06, yh - 0.12, 1.0), 0.01, 6))
@@ -417,12 +480,24 @@ def _stairs(rng):
     rise, run, W = _u(rng, 0.15, 0.2), _u(rng, 0.25, 0.32), _u(rng, 0.8, 1.6)  # climbing towards +x
     k = np.arange(n)
     # solid steps: step k spans z in [0, (k+1) rise]
-    parts = [g.boxes(np.c_[(k + 0.5) * run, np.zeros(n), (k + 1) * rise / 2], np.c_[np.full(n, run), np.full(n, W), (k + 1) * rise])]
+    parts = [
+        g.boxes(
+            np.c_[(k + 0.5) * run, np.zeros(n), (k + 1) * rise / 2],
+            np.c_[np.full(n, run), np.full(n, W), (k + 1) * rise],
+        )
+    ]
     if rng.random() < 0.6:  # railing on one or both sides
-        for s in ((-1, 1) if rng.random() < 0.5 else (1,)):
+        for s in (-1, 1) if rng.random() < 0.5 else (1,):
             y = s * (W / 2 - 0.04)
             top = (k + 1) * rise + 0.9
-            parts.append(_bars(np.c_[(k + 0.5) * run, np.full(n, y), (k + 1) * rise], np.c_[(k + 0.5) * run, np.full(n, y), top], 0.015, 6))
+            parts.append(
+                _bars(
+                    np.c_[(k + 0.5) * run, np.full(n, y), (k + 1) * rise],
+                    np.c_[(k + 0.5) * run, np.full(n, y), top],
+                    0.015,
+                    6,
+                )
+            )
             parts.append(_bar((0.5 * run, y, top[0]), ((n - 0.5) * run, y, top[-1]), 0.025, 8))
     return g.concatenate(parts)
 
@@ -508,7 +583,21 @@ def _flower_pot(rng):
 
 def _plant(rng):
     pot_h, pot_r = _u(rng, 0.15, 0.35), _u(rng, 0.1, 0.2)
-    parts = [g.revolve(np.array([[0, 0], [pot_r * 0.8, 0], [pot_r, pot_h], [pot_r * 1.05, pot_h], [pot_r * 1.05, pot_h + 0.02], [0, pot_h + 0.02]]), 20)]
+    parts = [
+        g.revolve(
+            np.array(
+                [
+                    [0, 0],
+                    [pot_r * 0.8, 0],
+                    [pot_r, pot_h],
+                    [pot_r * 1.05, pot_h],
+                    [pot_r * 1.05, pot_h + 0.02],
+                    [0, pot_h + 0.02],
+                ]
+            ),
+            20,
+        )
+    ]
     style = _pick(rng, ("bushy", "tall", "fronds"))
     n = int(rng.integers(4, 10))
     ang = rng.uniform(0, 2 * np.pi, n)
@@ -524,7 +613,14 @@ def _plant(rng):
         reach = _u(rng, 0.2, 0.5)
         lift = _u(rng, 0.2, 0.8)
         mid = base + np.c_[np.cos(ang) * reach * 0.4, np.sin(ang) * reach * 0.4, rng.uniform(0.5, 1.0, n) * lift]
-        tips = base + np.c_[np.cos(ang) * reach, np.sin(ang) * reach, rng.uniform(0.3, 1.0, n) * lift * (0.6 if style == "fronds" else 1.1)]
+        tips = (
+            base
+            + np.c_[
+                np.cos(ang) * reach,
+                np.sin(ang) * reach,
+                rng.uniform(0.3, 1.0, n) * lift * (0.6 if style == "fronds" else 1.1),
+            ]
+        )
         parts.append(_bars(np.r_[base, mid], np.r_[mid, tips], 0.006, 4))
         if style == "fronds":  # leaves lined along each stem
             t = rng.uniform(0.2, 1.0, (n, 20))
@@ -532,7 +628,9 @@ def _plant(rng):
             pts = pts.reshape(-1, 3) + rng.normal(0, 0.02, (n * 20, 3))
             parts.append(g.triangle_soup(rng, pts, _u(rng, 0.05, 0.1), shape="quad"))
         else:
-            parts.append(_leaves_around(rng, np.r_[mid, tips], int(rng.integers(10, 25)), reach * 0.15, _u(rng, 0.04, 0.08)))
+            parts.append(
+                _leaves_around(rng, np.r_[mid, tips], int(rng.integers(10, 25)), reach * 0.15, _u(rng, 0.04, 0.08))
+            )
     return g.concatenate(parts)
 
 
@@ -547,7 +645,14 @@ def _lamp(rng):
         rb, rt, hs = _u(rng, 0.15, 0.25), _u(rng, 0.08, 0.16), _u(rng, 0.2, 0.32)
     elif style == "table":
         H = _u(rng, 0.4, 0.7)
-        parts.append(g.revolve(np.array([[0, 0], [0.08, 0], [_u(rng, 0.05, 0.1), H * 0.4], [0.015, H * 0.6], [0.01, H - 0.1], [0, H - 0.1]]), 20))
+        parts.append(
+            g.revolve(
+                np.array(
+                    [[0, 0], [0.08, 0], [_u(rng, 0.05, 0.1), H * 0.4], [0.015, H * 0.6], [0.01, H - 0.1], [0, H - 0.1]]
+                ),
+                20,
+            )
+        )
         top = np.array([0, 0, H - 0.15])
         rb, rt, hs = _u(rng, 0.1, 0.2), _u(rng, 0.06, 0.12), _u(rng, 0.14, 0.25)
     else:  # desk lamp with an elbow and a downward shade
@@ -573,7 +678,10 @@ def _monitor(rng):
     parts = [g.box((-t / 2, -w / 2, zs), (t / 2, w / 2, zs + h))]
     if rng.random() < 0.3:  # CRT-like back
         d = _u(rng, 0.2, 0.4)
-        back = np.array([[-t / 2, y, z] for y in (-w / 2 + 0.02, w / 2 - 0.02) for z in (zs + 0.02, zs + h - 0.02)] + [[-t / 2 - d, y, z] for y in (-w / 4, w / 4) for z in (zs + h * 0.25, zs + h * 0.75)])
+        back = np.array(
+            [[-t / 2, y, z] for y in (-w / 2 + 0.02, w / 2 - 0.02) for z in (zs + 0.02, zs + h - 0.02)]
+            + [[-t / 2 - d, y, z] for y in (-w / 4, w / 4) for z in (zs + h * 0.25, zs + h * 0.75)]
+        )
         parts.append(g.convex(back))
     if rng.random() < 0.6:  # bezel in relief
         parts.append(g.box((t / 2, -w / 2, zs), (t / 2 + 0.008, w / 2, zs + 0.03)))
@@ -601,7 +709,11 @@ def _laptop(rng):
     yk = np.linspace(-W / 2 + 0.03, W / 2 - 0.03, cols)
     X, Y = np.meshgrid(xk, yk)
     n = X.size
-    parts.append(g.boxes(np.c_[X.ravel(), Y.ravel(), np.full(n, T + 0.002)], np.tile([0.014, (W - 0.06) / cols * 0.8, 0.004], (n, 1))))
+    parts.append(
+        g.boxes(
+            np.c_[X.ravel(), Y.ravel(), np.full(n, T + 0.002)], np.tile([0.014, (W - 0.06) / cols * 0.8, 0.004], (n, 1))
+        )
+    )
     return g.concatenate(parts)
 
 
@@ -611,13 +723,26 @@ def _keyboard(rng):
     W, D = cols * pitch + 0.03, rows * pitch + 0.03  # W along y
     T = _u(rng, 0.012, 0.025)
     tilt = _u(rng, 0.0, 0.08)
-    parts = [g.convex(np.array([[x, y, z] for x in (-D / 2, D / 2) for y in (-W / 2, W / 2) for z in (0, T + (tilt * D if x < 0 else 0))]))]
+    parts = [
+        g.convex(
+            np.array(
+                [
+                    [x, y, z]
+                    for x in (-D / 2, D / 2)
+                    for y in (-W / 2, W / 2)
+                    for z in (0, T + (tilt * D if x < 0 else 0))
+                ]
+            )
+        )
+    ]
     xk = (np.arange(rows) - (rows - 1) / 2) * pitch
     yk = (np.arange(cols) - (cols - 1) / 2) * pitch
     X, Y = np.meshgrid(xk, yk)
     n = X.size
     ztop = T + tilt * D * (D / 2 - X.ravel()) / D
-    parts.append(g.boxes(np.c_[X.ravel(), Y.ravel(), ztop + 0.004], np.tile([pitch * 0.82, pitch * 0.82, 0.008], (n, 1))))
+    parts.append(
+        g.boxes(np.c_[X.ravel(), Y.ravel(), ztop + 0.004], np.tile([pitch * 0.82, pitch * 0.82, 0.008], (n, 1)))
+    )
     if rng.random() < 0.6:  # space bar
         parts.append(g.box((xk[0] - pitch * 1.4, -pitch * 3, T), (xk[0] - pitch * 0.6, pitch * 3, T + 0.01)))
     return g.concatenate(parts)
@@ -668,14 +793,30 @@ def _tent(rng):
     L, W, H = _u(rng, 1.8, 3.0), _u(rng, 1.2, 2.5), _u(rng, 1.0, 1.8)
     if rng.random() < 0.5:  # A-frame ridge tent
         over = _u(rng, 0.0, 0.2)
-        pts = np.array([[-L / 2, -W / 2, 0], [L / 2, -W / 2, 0], [-L / 2, W / 2, 0], [L / 2, W / 2, 0], [-L / 2 - over, 0, H], [L / 2 + over, 0, H]])
+        pts = np.array(
+            [
+                [-L / 2, -W / 2, 0],
+                [L / 2, -W / 2, 0],
+                [-L / 2, W / 2, 0],
+                [L / 2, W / 2, 0],
+                [-L / 2 - over, 0, H],
+                [L / 2 + over, 0, H],
+            ]
+        )
         parts = [g.convex(pts)]
     else:  # dome: a revolved quarter ellipse stretched to L x W
         a = np.linspace(0, np.pi / 2, 9)
         prof = np.r_[[[0, 0]], np.c_[np.cos(a), np.sin(a) * H][:-1], [[0, H]]]
         parts = [_scaled(g.revolve(prof, 24), sx=L / 2, sy=W / 2)]
     # guy pegs and a door flap in relief
-    parts.append(_bars(np.array([[L / 2 + 0.3, 0, 0.0], [-L / 2 - 0.3, 0, 0]]), np.array([[L / 2 + 0.3, 0, 0.15], [-L / 2 - 0.3, 0, 0.15]]), 0.01, 4))
+    parts.append(
+        _bars(
+            np.array([[L / 2 + 0.3, 0, 0.0], [-L / 2 - 0.3, 0, 0]]),
+            np.array([[L / 2 + 0.3, 0, 0.15], [-L / 2 - 0.3, 0, 0.15]]),
+            0.01,
+            4,
+        )
+    )
     return g.concatenate(parts)
 
 
@@ -769,10 +910,20 @@ def _person(rng, height_m: float | None = None, stride_rad: float | None = None)
         el = sh + rot @ [0, 0, -upper]
         wr = el + rot @ _ry(-_u(rng, 0.0, 0.7)) @ [0, 0, -fore]
         arms += [(sh, el, limb * 0.95, limb * 0.8), (el, wr, limb * 0.8, limb * 0.6)]
-    parts.append(g.frustums(np.array([a[0] for a in arms]), np.array([a[1] for a in arms]), [a[2] for a in arms], [a[3] for a in arms], 8))
+    parts.append(
+        g.frustums(
+            np.array([a[0] for a in arms]),
+            np.array([a[1] for a in arms]),
+            [a[2] for a in arms],
+            [a[3] for a in arms],
+            8,
+        )
+    )
     parts.append(g.spheres(np.array([arms[1][1], arms[3][1]]), limb * 0.75, 1))
     if rng.random() < 0.3:  # a backpack
-        parts.append(g.box((-0.07 * H * build - 0.15, -sw * 0.7, 0.6 * H), (-0.07 * H * build + 0.02, sw * 0.7, 0.79 * H)))
+        parts.append(
+            g.box((-0.07 * H * build - 0.15, -sw * 0.7, 0.6 * H), (-0.07 * H * build + 0.02, sw * 0.7, 0.79 * H))
+        )
     m = g.concatenate(parts)
     v = np.asarray(m.vertices) - [0, 0, drop]
     return g.mesh(v, m.faces)
@@ -786,17 +937,38 @@ def _car(rng, kind: str | None = None):
     c = _u(rng, 0.14, 0.2) if kind in ("sedan", "hatchback") else _u(rng, 0.2, 0.3)
     rw = _u(rng, 0.3, 0.36) if kind in ("sedan", "hatchback") else _u(rng, 0.35, 0.42)
     belt = c + (_u(rng, 0.55, 0.7) if kind in ("sedan", "hatchback") else _u(rng, 0.7, 0.9))
-    roof = {"sedan": (1.38, 1.5), "hatchback": (1.42, 1.55), "suv": (1.65, 1.85), "van": (1.85, 2.1), "pickup": (1.75, 1.9)}[kind]
+    roof = {
+        "sedan": (1.38, 1.5),
+        "hatchback": (1.42, 1.55),
+        "suv": (1.65, 1.85),
+        "van": (1.85, 2.1),
+        "pickup": (1.75, 1.9),
+    }[kind]
     roof = _u(rng, *roof)
     bev = _u(rng, 0.08, 0.2)
     hw = W / 2
     # lower body: convex hull of a bevelled side profile, slightly narrower at the belt line
-    prof = np.array([[-L / 2, c + bev], [-L / 2 + bev, c], [L / 2 - bev * 1.5, c], [L / 2, c + bev * 1.5], [L / 2 - 0.05, belt - 0.05], [L / 2 - 0.25, belt], [-L / 2 + 0.1, belt], [-L / 2, belt - 0.1]])
-    body = np.r_[np.c_[prof[:, 0], np.full(len(prof), -hw), prof[:, 1]], np.c_[prof[:, 0], np.full(len(prof), hw), prof[:, 1]]]
+    prof = np.array(
+        [
+            [-L / 2, c + bev],
+            [-L / 2 + bev, c],
+            [L / 2 - bev * 1.5, c],
+            [L / 2, c + bev * 1.5],
+            [L / 2 - 0.05, belt - 0.05],
+            [L / 2 - 0.25, belt],
+            [-L / 2 + 0.1, belt],
+            [-L / 2, belt - 0.1],
+        ]
+    )
+    body = np.r_[
+        np.c_[prof[:, 0], np.full(len(prof), -hw), prof[:, 1]], np.c_[prof[:, 0], np.full(len(prof), hw), prof[:, 1]]
+    ]
     body[:, 1] *= np.where(body[:, 2] > belt - 0.15, 0.97, 1.0)
     parts = [g.convex(body)]
     # cabin (greenhouse): a trapezoid prism narrower at the roof
-    hood = {"sedan": (1.0, 1.3), "hatchback": (0.8, 1.0), "suv": (0.9, 1.1), "van": (0.4, 0.7), "pickup": (1.0, 1.3)}[kind]
+    hood = {"sedan": (1.0, 1.3), "hatchback": (0.8, 1.0), "suv": (0.9, 1.1), "van": (0.4, 0.7), "pickup": (1.0, 1.3)}[
+        kind
+    ]
     xf_base = L / 2 - _u(rng, *hood)
     rake_f = _u(rng, 0.5, 0.9) if kind != "van" else _u(rng, 0.3, 0.6)
     if kind == "sedan":
@@ -809,20 +981,42 @@ def _car(rng, kind: str | None = None):
         xr_base = -L / 2 + 0.1
         rake_r = _u(rng, 0.1, 0.35)
     rh = hw - _u(rng, 0.1, 0.2)
-    cab = np.array([[xf_base, -hw * 0.97, belt], [xf_base, hw * 0.97, belt], [xr_base, -hw * 0.97, belt], [xr_base, hw * 0.97, belt], [xf_base - rake_f, -rh, roof], [xf_base - rake_f, rh, roof], [xr_base + rake_r, -rh, roof], [xr_base + rake_r, rh, roof]])
+    cab = np.array(
+        [
+            [xf_base, -hw * 0.97, belt],
+            [xf_base, hw * 0.97, belt],
+            [xr_base, -hw * 0.97, belt],
+            [xr_base, hw * 0.97, belt],
+            [xf_base - rake_f, -rh, roof],
+            [xf_base - rake_f, rh, roof],
+            [xr_base + rake_r, -rh, roof],
+            [xr_base + rake_r, rh, roof],
+        ]
+    )
     parts.append(g.convex(cab))
     if kind == "pickup":  # the bed: floor and walls behind the cabin
         t = 0.05
         zb = belt + _u(rng, 0.0, 0.1)
-        parts += [g.box((-L / 2, -hw, belt - 0.1), (xr_base, -hw + t, zb)), g.box((-L / 2, hw - t, belt - 0.1), (xr_base, hw, zb)), g.box((-L / 2, -hw, belt - 0.1), (-L / 2 + t, hw, zb))]
+        parts += [
+            g.box((-L / 2, -hw, belt - 0.1), (xr_base, -hw + t, zb)),
+            g.box((-L / 2, hw - t, belt - 0.1), (xr_base, hw, zb)),
+            g.box((-L / 2, -hw, belt - 0.1), (-L / 2 + t, hw, zb)),
+        ]
     # wheels: cylinders along y, slightly proud of the body
     over_f, over_r = _u(rng, 0.75, 1.0), _u(rng, 0.7, 1.1)
     xw = np.array([L / 2 - over_f, L / 2 - over_f, -L / 2 + over_r, -L / 2 + over_r])
     sy = np.array([1, -1, 1, -1])
     tire = _u(rng, 0.18, 0.26)
-    parts.append(g.frustums(np.c_[xw, sy * (hw - tire), np.full(4, rw)], np.c_[xw, sy * (hw + 0.02), np.full(4, rw)], rw, rw, 14))
+    parts.append(
+        g.frustums(np.c_[xw, sy * (hw - tire), np.full(4, rw)], np.c_[xw, sy * (hw + 0.02), np.full(4, rw)], rw, rw, 14)
+    )
     # mirrors
-    parts.append(g.boxes(np.array([[xf_base - 0.1, hw + 0.08, belt + 0.1], [xf_base - 0.1, -hw - 0.08, belt + 0.1]]), np.tile([0.12, 0.16, 0.1], (2, 1))))
+    parts.append(
+        g.boxes(
+            np.array([[xf_base - 0.1, hw + 0.08, belt + 0.1], [xf_base - 0.1, -hw - 0.08, belt + 0.1]]),
+            np.tile([0.12, 0.16, 0.1], (2, 1)),
+        )
+    )
     if rng.random() < 0.2 and kind in ("suv", "van"):  # roof box / rails
         parts.append(g.box((xr_base + 0.5, -rh * 0.7, roof), (xf_base - rake_f - 0.2, rh * 0.7, roof + 0.25)))
     return g.concatenate(parts)
@@ -850,16 +1044,32 @@ def _airplane(rng):
     wing = []
     for s in (-1, 1):
         tip_y = s * span / 2
-        pts = np.array([[xw + chord / 2, 0, zt], [xw - chord / 2, 0, zt], [xw + chord / 4 - sweep, tip_y, zt + dihedral * span / 2], [xw - chord / 4 - sweep * 1.0 - chord * 0.1, tip_y, zt + dihedral * span / 2]])
+        pts = np.array(
+            [
+                [xw + chord / 2, 0, zt],
+                [xw - chord / 2, 0, zt],
+                [xw + chord / 4 - sweep, tip_y, zt + dihedral * span / 2],
+                [xw - chord / 4 - sweep * 1.0 - chord * 0.1, tip_y, zt + dihedral * span / 2],
+            ]
+        )
         wing.append(g.convex(np.r_[pts, pts + [0, 0, th]]))
     parts = [fus] + wing
     ts = span * _u(rng, 0.28, 0.4)
     xt = -L / 2 + 0.08
     for s in (-1, 1):
-        pts = np.array([[xt + 0.08, 0, 0], [xt - 0.04, 0, 0], [xt - 0.02 - sweep * 0.3, s * ts / 2, 0.01], [xt - 0.08 - sweep * 0.3, s * ts / 2, 0.01]])
+        pts = np.array(
+            [
+                [xt + 0.08, 0, 0],
+                [xt - 0.04, 0, 0],
+                [xt - 0.02 - sweep * 0.3, s * ts / 2, 0.01],
+                [xt - 0.08 - sweep * 0.3, s * ts / 2, 0.01],
+            ]
+        )
         parts.append(g.convex(np.r_[pts, pts + [0, 0, 0.008]]))
     fh = _u(rng, 0.1, 0.18)
-    pts = np.array([[xt + 0.1, 0, 0], [xt - 0.05, 0, 0], [xt - 0.02 - sweep * 0.4, 0, fh], [xt - 0.09 - sweep * 0.4, 0, fh]])
+    pts = np.array(
+        [[xt + 0.1, 0, 0], [xt - 0.05, 0, 0], [xt - 0.02 - sweep * 0.4, 0, fh], [xt - 0.09 - sweep * 0.4, 0, fh]]
+    )
     parts.append(g.convex(np.r_[pts - [0, 0.004, 0], pts + [0, 0.004, 0]]))
     if rng.random() < 0.7:  # engines under the wings
         n = _pick(rng, (1, 2))
@@ -877,15 +1087,25 @@ def _cone(rng):
     if style == "traffic":
         H = _u(rng, 0.3, 0.9)
         b = H * _u(rng, 0.45, 0.6)
-        parts = [g.box((-b / 2, -b / 2, 0), (b / 2, b / 2, 0.03)), _bar((0, 0, 0.03), (0, 0, H), b * 0.38, 24, b * 0.06)]
+        parts = [
+            g.box((-b / 2, -b / 2, 0), (b / 2, b / 2, 0.03)),
+            _bar((0, 0, 0.03), (0, 0, H), b * 0.38, 24, b * 0.06),
+        ]
         for f in rng.uniform(0.35, 0.8, int(rng.integers(0, 3))):  # reflective bands in relief
             r_at = b * 0.38 + (b * 0.06 - b * 0.38) * f
-            parts.append(_bar((0, 0, 0.03 + f * (H - 0.03) - 0.02), (0, 0, 0.03 + f * (H - 0.03) + 0.02), r_at + 0.004, 24))
+            parts.append(
+                _bar((0, 0, 0.03 + f * (H - 0.03) - 0.02), (0, 0, 0.03 + f * (H - 0.03) + 0.02), r_at + 0.004, 24)
+            )
         return g.concatenate(parts)
     R = _u(rng, 0.2, 0.5)
     H = _u(rng, 0.5, 1.5)
     rt = 0.0 if style == "solid" else R * _u(rng, 0.15, 0.5)
-    return g.revolve(np.array([[0, 0], [R, 0], [max(rt, 1e-3) if rt else 0.0, H], [0, H]]) if rt else np.array([[0, 0], [R, 0], [0, H]]), int(rng.integers(16, 33)))
+    return g.revolve(
+        np.array([[0, 0], [R, 0], [max(rt, 1e-3) if rt else 0.0, H], [0, H]])
+        if rt
+        else np.array([[0, 0], [R, 0], [0, H]]),
+        int(rng.integers(16, 33)),
+    )
 
 
 _BUILDERS: dict[str, Callable[[np.random.Generator], trimesh.Trimesh]] = {
@@ -954,7 +1174,9 @@ def make_car(rng: np.random.Generator, kind: str | None = None) -> trimesh.Trime
     return _at_rest(_car(rng, kind))
 
 
-def make_person(rng: np.random.Generator, height_m: float | None = None, stride_rad: float | None = None) -> trimesh.Trimesh:
+def make_person(
+    rng: np.random.Generator, height_m: float | None = None, stride_rad: float | None = None
+) -> trimesh.Trimesh:
     """A person at real size (metres), facing +x, centred in x-y, feet on z = 0.
 
     height_m: body height (None: drawn in [1.5, 1.95]); stride_rad: leg half-angle of the walking pose.

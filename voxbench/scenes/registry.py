@@ -28,7 +28,8 @@ class SceneFamily:
 
 #: The registered scene families, by name.
 SCENE_FAMILIES: dict[str, SceneFamily] = {
-    f.name: f for f in (
+    f.name: f
+    for f in (
         SceneFamily("forest", forest.make_forest, forest.PARAMS),
         SceneFamily("city", city.make_city, city.PARAMS),
         SceneFamily("residential", residential.make_residential, residential.PARAMS),

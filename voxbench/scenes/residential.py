@@ -34,7 +34,9 @@ def _lohi(lo, hi) -> trimesh.Trimesh:
     return g.boxes((lo + hi) / 2, hi - lo)
 
 
-def _pitched_roof(w: float, d: float, z: float, pitch: float, overhang: float, hip: bool, ridge_along_x: bool) -> trimesh.Trimesh:
+def _pitched_roof(
+    w: float, d: float, z: float, pitch: float, overhang: float, hip: bool, ridge_along_x: bool
+) -> trimesh.Trimesh:
     """A solid gable or hip roof over the footprint [-w/2, w/2] x [0, d] with eaves at height z."""
     if not ridge_along_x:  # build it on the swapped footprint, then map (x, y) -> (y - w/2, x + d/2)
         v = np.asarray(_pitched_roof(d, w, z, pitch, overhang, hip, True).vertices)
@@ -70,7 +72,10 @@ def house(
     n = int(rng.integers(1, 3)) if storeys is None else storeys
     sh = rng.uniform(2.7, 3.0)
     wall_h = 0.4 + n * sh
-    walls = [_lohi([-w / 2, 0, -0.6], [w / 2, d, wall_h]), _lohi([-w / 2 - 0.08, -0.08, -0.6], [w / 2 + 0.08, d + 0.08, 0.4])]
+    walls = [
+        _lohi([-w / 2, 0, -0.6], [w / 2, d, wall_h]),
+        _lohi([-w / 2 - 0.08, -0.08, -0.6], [w / 2 + 0.08, d + 0.08, 0.4]),
+    ]
     # windows: protruding frames with sills, optional shutters, on the front and the sides
     ww, wh = rng.uniform(0.9, 1.5), rng.uniform(1.1, 1.6)
     n_front = max(2, int(w // 2.8))
@@ -83,7 +88,9 @@ def house(
     X, Z = X[keep], Z[keep]
     k = len(X)
     walls.append(_lohi(np.c_[X - ww / 2, np.full(k, -0.1), Z], np.c_[X + ww / 2, np.zeros(k), Z + wh]))  # frames
-    walls.append(_lohi(np.c_[X - ww / 2 - 0.1, np.full(k, -0.18), Z - 0.08], np.c_[X + ww / 2 + 0.1, np.zeros(k), Z]))  # sills
+    walls.append(
+        _lohi(np.c_[X - ww / 2 - 0.1, np.full(k, -0.18), Z - 0.08], np.c_[X + ww / 2 + 0.1, np.zeros(k), Z])
+    )  # sills
     if rng.random() < 0.4:  # shutters
         for s in (-1, 1):
             xc = X + s * (ww / 2 + 0.3)
@@ -94,7 +101,12 @@ def house(
     k = len(Y)
     for s in (-1, 1):
         xw = s * w / 2
-        walls.append(_lohi(np.c_[np.full(k, min(xw, xw + s * 0.1)), Y - ww / 2, Zs], np.c_[np.full(k, max(xw, xw + s * 0.1)), Y + ww / 2, Zs + wh]))
+        walls.append(
+            _lohi(
+                np.c_[np.full(k, min(xw, xw + s * 0.1)), Y - ww / 2, Zs],
+                np.c_[np.full(k, max(xw, xw + s * 0.1)), Y + ww / 2, Zs + wh],
+            )
+        )
     # door and porch
     walls.append(_lohi([door_x - 0.55, -0.08, 0.4], [door_x + 0.55, 0.0, 0.4 + 2.15]))
     roofs = []
@@ -102,8 +114,22 @@ def house(
         pw, pd = rng.uniform(2.2, 4.0), rng.uniform(1.5, 2.4)
         walls.append(_lohi([door_x - pw / 2, -pd, -0.3], [door_x + pw / 2, 0, 0.35]))  # porch deck
         posts_x = np.array([door_x - pw / 2 + 0.15, door_x + pw / 2 - 0.15])
-        walls.append(g.frustums(np.c_[posts_x, np.full(2, -pd + 0.15), np.full(2, 0.35)], np.c_[posts_x, np.full(2, -pd + 0.15), np.full(2, 0.4 + 2.5)], 0.08, 0.08, sections=6))
-        roofs.append(g.oriented_boxes(np.array([[door_x, -pd / 2, 0.4 + 2.6]]), np.array([[pw + 0.4, pd + 0.6, 0.12]]), g.rotation_axis_angle((1, 0, 0), -0.25)[None]))
+        walls.append(
+            g.frustums(
+                np.c_[posts_x, np.full(2, -pd + 0.15), np.full(2, 0.35)],
+                np.c_[posts_x, np.full(2, -pd + 0.15), np.full(2, 0.4 + 2.5)],
+                0.08,
+                0.08,
+                sections=6,
+            )
+        )
+        roofs.append(
+            g.oriented_boxes(
+                np.array([[door_x, -pd / 2, 0.4 + 2.6]]),
+                np.array([[pw + 0.4, pd + 0.6, 0.12]]),
+                g.rotation_axis_angle((1, 0, 0), -0.25)[None],
+            )
+        )
     # roof
     pitch = rng.uniform(np.deg2rad(22), np.deg2rad(40))
     hip = rng.random() < 0.4
@@ -132,7 +158,15 @@ def house(
     return g.concatenate(walls), g.concatenate(roofs)
 
 
-def hedge(rng: np.random.Generator, length_m: float, *, height_m: float = 1.4, thickness_m: float = 0.8, leaf_size_m: float = 0.15, leaves_per_m2: float = 28.0) -> trimesh.Trimesh:
+def hedge(
+    rng: np.random.Generator,
+    length_m: float,
+    *,
+    height_m: float = 1.4,
+    thickness_m: float = 0.8,
+    leaf_size_m: float = 0.15,
+    leaves_per_m2: float = 28.0,
+) -> trimesh.Trimesh:
     """A clipped hedge along local x from 0 to ``length_m`` (centred on y = 0): a dense core with a fuzzy leaf skin."""
     L, H, T = float(length_m), float(height_m), float(thickness_m)
     core = _lohi([0.15, -T / 2 + 0.18, 0.0], [L - 0.15, T / 2 - 0.18, H - 0.18])
@@ -150,15 +184,23 @@ def hedge(rng: np.random.Generator, length_m: float, *, height_m: float = 1.4, t
     return g.concatenate([core, leaves])
 
 
-def picket_fence(rng: np.random.Generator, length_m: float, *, height_m: float = 1.0, spacing_m: float = 0.14) -> trimesh.Trimesh:
+def picket_fence(
+    rng: np.random.Generator, length_m: float, *, height_m: float = 1.0, spacing_m: float = 0.14
+) -> trimesh.Trimesh:
     """A picket fence along local x from 0 to ``length_m``: posts every 2.4 m, two rails and pickets."""
     L = float(length_m)
     posts = np.arange(0.0, L + 1e-6, 2.4)
     pk = np.arange(spacing_m / 2, L, spacing_m)
     parts = [
-        g.boxes(np.c_[posts, np.zeros(len(posts)), np.full(len(posts), (height_m + 0.1) / 2)], np.tile([0.09, 0.09, height_m + 0.1], (len(posts), 1))),
+        g.boxes(
+            np.c_[posts, np.zeros(len(posts)), np.full(len(posts), (height_m + 0.1) / 2)],
+            np.tile([0.09, 0.09, height_m + 0.1], (len(posts), 1)),
+        ),
         g.boxes(np.array([[L / 2, 0.06, 0.3], [L / 2, 0.06, height_m - 0.25]]), np.tile([L, 0.03, 0.08], (2, 1))),
-        g.boxes(np.c_[pk, np.full(len(pk), 0.09), np.full(len(pk), height_m / 2)], np.tile([0.07, 0.02, height_m], (len(pk), 1))),
+        g.boxes(
+            np.c_[pk, np.full(len(pk), 0.09), np.full(len(pk), height_m / 2)],
+            np.tile([0.07, 0.02, height_m], (len(pk), 1)),
+        ),
     ]
     return g.concatenate(parts)
 
@@ -168,19 +210,30 @@ def board_fence(rng: np.random.Generator, length_m: float, *, height_m: float = 
     L = float(length_m)
     posts = np.arange(0.0, L + 1e-6, 2.4)
     n = len(posts) - 1
-    parts = [g.boxes(np.c_[posts, np.zeros(len(posts)), np.full(len(posts), height_m / 2)], np.tile([0.1, 0.1, height_m], (len(posts), 1)))]
+    parts = [
+        g.boxes(
+            np.c_[posts, np.zeros(len(posts)), np.full(len(posts), height_m / 2)],
+            np.tile([0.1, 0.1, height_m], (len(posts), 1)),
+        )
+    ]
     if n > 0:
         mid = (posts[:-1] + posts[1:]) / 2
-        parts.append(g.boxes(np.c_[mid, np.full(n, 0.07), np.full(n, (height_m + 0.08) / 2)], np.tile([2.3, 0.03, height_m - 0.08], (n, 1))))
+        parts.append(
+            g.boxes(
+                np.c_[mid, np.full(n, 0.07), np.full(n, (height_m + 0.08) / 2)],
+                np.tile([2.3, 0.03, height_m - 0.08], (n, 1)),
+            )
+        )
     return g.concatenate(parts)
 
 
-def _lot_pose(path: np.ndarray, tangent: np.ndarray, normal: np.ndarray, i: int, side: int, offset: float) -> tuple[float, float, float]:
+def _lot_pose(
+    path: np.ndarray, tangent: np.ndarray, normal: np.ndarray, i: int, side: int, offset: float
+) -> tuple[float, float, float]:
     """(x, y, yaw) of a lot frame whose local y points away from the road on ``side`` (+1 left, -1 right)."""
     p = path[i] + side * offset * normal[i]
     yaw = np.arctan2(tangent[i, 1], tangent[i, 0]) + (0.0 if side > 0 else np.pi)
     return float(p[0]), float(p[1]), float(yaw)
-
 
 
 # What a recipe's ``[scene] params`` may set, with units and ranges (type: the default's; see SceneParam).
@@ -322,8 +375,21 @@ def _street(seed: int, params: dict) -> _Street:
     px = np.arange(0.0, p.length_m + 1e-9, 1.0)
     path = np.c_[px, terrain.road_y(px)]
     tangent, normal = g.polyline_frame(path)
-    return _Street(p, rng, SceneBuilder("residential"), terrain, half, sw_in, sw_out, front, px, path,
-                   terrain.road_z(px), tangent, normal)
+    return _Street(
+        p,
+        rng,
+        SceneBuilder("residential"),
+        terrain,
+        half,
+        sw_in,
+        sw_out,
+        front,
+        px,
+        path,
+        terrain.road_z(px),
+        tangent,
+        normal,
+    )
 
 
 def _lawn(st: _Street) -> None:
@@ -342,15 +408,20 @@ def _road(st: _Street) -> None:
     b.add(g.ribbon(path, road_z + 0.03, half, half, across=5), "road", 0)
     for s in (-1, 1):
         off = s * (st.sw_in + st.sw_out) / 2
-        b.add(g.ribbon(path + off * normal, road_z + 0.08, p.sidewalk_width_m / 2, p.sidewalk_width_m / 2), "sidewalk", 0)
+        b.add(
+            g.ribbon(path + off * normal, road_z + 0.08, p.sidewalk_width_m / 2, p.sidewalk_width_m / 2), "sidewalk", 0
+        )
         # curb stones along the road edge: one box per path segment
         p0, p1 = path[:-1] + s * half * normal[:-1], path[1:] + s * half * normal[1:]
         mid = (p0 + p1) / 2
         seg = np.linalg.norm(p1 - p0, axis=1)
         yaw = np.arctan2(p1[:, 1] - p0[:, 1], p1[:, 0] - p0[:, 0])
         zc = (road_z[:-1] + road_z[1:]) / 2
-        b.add(g.boxes(np.c_[mid, zc + 0.06], np.c_[seg + 0.02, np.full(len(seg), 0.15), np.full(len(seg), 0.16)], yaw),
-              "sidewalk", 0)
+        b.add(
+            g.boxes(np.c_[mid, zc + 0.06], np.c_[seg + 0.02, np.full(len(seg), 0.15), np.full(len(seg), 0.16)], yaw),
+            "sidewalk",
+            0,
+        )
 
 
 @dataclass
@@ -371,7 +442,9 @@ class _Lot:
         wx, wy = self.x + c * lx - sn * ly, self.y + sn * lx + c * ly
         zz = float(st.terrain.height(np.array(wx), np.array(wy))) + dz
         placed = place(m, wx, wy, zz, self.yaw + lyaw)
-        if label in ("trunk", "foliage") and abs(float(st.terrain.lateral(wx, wy))) < st.half + 8.0:  # it can reach the street
+        if (
+            label in ("trunk", "foliage") and abs(float(st.terrain.lateral(wx, wy))) < st.half + 8.0
+        ):  # it can reach the street
             placed = st.trim(placed, wx)
         return st.b.add(placed, label, iid)
 
@@ -402,8 +475,11 @@ def _house(lot: _Lot, counts: dict):
     setback = rng.uniform(*p.house_setback_m)
     walls, roof = house(rng, width_m=min(rng.uniform(9.0, 15.0), lw - 9.0))
     hw = walls.bounds[1, 0] - walls.bounds[0, 0]
-    hx = (rng.uniform(-lw / 2 + 1.5 - walls.bounds[0, 0], lw / 2 - 1.5 - walls.bounds[1, 0]) if lw - hw > 3.0
-          else -(walls.bounds[0, 0] + walls.bounds[1, 0]) / 2)
+    hx = (
+        rng.uniform(-lw / 2 + 1.5 - walls.bounds[0, 0], lw / 2 - 1.5 - walls.bounds[1, 0])
+        if lw - hw > 3.0
+        else -(walls.bounds[0, 0] + walls.bounds[1, 0]) / 2
+    )
     iid = st.b.new_instance()
     lot.put(walls, "building", iid, hx, setback)
     lot.put(roof, "roof", iid, hx, setback)
@@ -415,8 +491,15 @@ def _house(lot: _Lot, counts: dict):
     drive_len = setback + (st.front - st.half)
     lot.put(_lohi([-1.6, 0.0, -0.3], [1.6, drive_len, 0.1]), "road", 0, dx, -(st.front - st.half))
     if rng.random() < p.driveway_car_prob:
-        lot.put(make_car(rng), "car", None, dx, setback * rng.uniform(0.3, 0.55),
-                np.pi / 2 * (1 if rng.random() < 0.5 else -1), 0.1)
+        lot.put(
+            make_car(rng),
+            "car",
+            None,
+            dx,
+            setback * rng.uniform(0.3, 0.55),
+            np.pi / 2 * (1 if rng.random() < 0.5 else -1),
+            0.1,
+        )
         counts["n_parked_cars"] += 1
     return setback, walls, hx, dx
 
@@ -464,10 +547,18 @@ def _yard_trees(lot: _Lot, setback: float, walls, counts: dict) -> None:
     p, rng, b = st.p, st.rng, st.b
     if rng.random() < p.ornamental_tree_prob:
         h = rng.uniform(3.0, 6.5)
-        trunk, foliage = deciduous_tree(rng, (0, 0, 0), height_m=h, crown_radius_m=h * rng.uniform(0.3, 0.42),
-                                        crown_base_frac=rng.uniform(0.2, 0.35), trunk_radius_m=0.05 + 0.012 * h,
-                                        n_branches=int(rng.integers(5, 8)), n_leaves=int(rng.uniform(400, 700)),
-                                        leaf_size_m=0.22, cluster_spread_m=0.35)
+        trunk, foliage = deciduous_tree(
+            rng,
+            (0, 0, 0),
+            height_m=h,
+            crown_radius_m=h * rng.uniform(0.3, 0.42),
+            crown_base_frac=rng.uniform(0.2, 0.35),
+            trunk_radius_m=0.05 + 0.012 * h,
+            n_branches=int(rng.integers(5, 8)),
+            n_leaves=int(rng.uniform(400, 700)),
+            leaf_size_m=0.22,
+            cluster_spread_m=0.35,
+        )
         iid = b.new_instance()
         tx, ty = rng.uniform(-lw / 2 + 2, lw / 2 - 2), rng.uniform(2.5, max(2.6, setback - 3.0))
         lot.put(trunk, "trunk", iid, tx, ty)
@@ -483,14 +574,28 @@ def _yard_trees(lot: _Lot, setback: float, walls, counts: dict) -> None:
         ty = rng.uniform(y0, y1)
         h = rng.uniform(8.0, 20.0)
         if rng.random() < p.conifer_fraction:
-            trunk, foliage = conifer_tree(rng, (0, 0, 0), height_m=h, crown_radius_m=h * rng.uniform(0.16, 0.24),
-                                          crown_base_frac=rng.uniform(0.03, 0.15), trunk_radius_m=h * 0.016,
-                                          n_leaves=int(rng.uniform(800, 1100)), leaf_size_m=0.26)
+            trunk, foliage = conifer_tree(
+                rng,
+                (0, 0, 0),
+                height_m=h,
+                crown_radius_m=h * rng.uniform(0.16, 0.24),
+                crown_base_frac=rng.uniform(0.03, 0.15),
+                trunk_radius_m=h * 0.016,
+                n_leaves=int(rng.uniform(800, 1100)),
+                leaf_size_m=0.26,
+            )
         else:
-            trunk, foliage = deciduous_tree(rng, (0, 0, 0), height_m=h, crown_radius_m=h * rng.uniform(0.25, 0.35),
-                                            crown_base_frac=rng.uniform(0.2, 0.4), trunk_radius_m=h * 0.018,
-                                            n_branches=int(rng.integers(7, 12)), n_leaves=int(rng.uniform(900, 1300)),
-                                            leaf_size_m=0.3)
+            trunk, foliage = deciduous_tree(
+                rng,
+                (0, 0, 0),
+                height_m=h,
+                crown_radius_m=h * rng.uniform(0.25, 0.35),
+                crown_base_frac=rng.uniform(0.2, 0.4),
+                trunk_radius_m=h * 0.018,
+                n_branches=int(rng.integers(7, 12)),
+                n_leaves=int(rng.uniform(900, 1300)),
+                leaf_size_m=0.3,
+            )
         iid = b.new_instance()
         lot.put(trunk, "trunk", iid, tx, ty)
         lot.put(foliage, "foliage", iid, tx, ty)
@@ -505,11 +610,17 @@ def _verges(st: _Street, counts: dict) -> None:
             i = int(round(xq))
             q = path[i] + s * (st.half + p.verge_m / 2) * normal[i]
             h = rng.uniform(9.0, 16.0)
-            trunk, foliage = deciduous_tree(rng, (q[0], q[1], road_z[i]), height_m=h,
-                                            crown_radius_m=h * rng.uniform(0.25, 0.33),
-                                            crown_base_frac=rng.uniform(0.2, 0.35), trunk_radius_m=h * 0.017,
-                                            n_branches=int(rng.integers(7, 11)), n_leaves=int(rng.uniform(900, 1200)),
-                                            leaf_size_m=0.3)
+            trunk, foliage = deciduous_tree(
+                rng,
+                (q[0], q[1], road_z[i]),
+                height_m=h,
+                crown_radius_m=h * rng.uniform(0.25, 0.33),
+                crown_base_frac=rng.uniform(0.2, 0.35),
+                trunk_radius_m=h * 0.017,
+                n_branches=int(rng.integers(7, 11)),
+                n_leaves=int(rng.uniform(900, 1200)),
+                leaf_size_m=0.3,
+            )
             iid = b.new_instance()
             b.add(st.trim(trunk, q[0]), "trunk", iid)
             b.add(st.trim(foliage, q[0]), "foliage", iid)
@@ -535,9 +646,18 @@ def _actors(st: _Street) -> float:
     for k in range(p.n_moving_cars):
         v = rng.uniform(7.0, 12.0)
         start = rng.uniform(ext - 30.0, min(ext + p.length_m, total - v * p.actor_duration_s - 1.0))
-        traj = drive_along(ext_path[::-1], v, p.actor_duration_s, mount_height_m=0.03, start_s=start,
-                           lateral_offset_m=-lane, rate_hz=5.0, smoothing_m=2.0,
-                           ground_height_fn=lambda xy: np.interp(xy[:, 0], px, road_z), follow_slope=False)
+        traj = drive_along(
+            ext_path[::-1],
+            v,
+            p.actor_duration_s,
+            mount_height_m=0.03,
+            start_s=start,
+            lateral_offset_m=-lane,
+            rate_hz=5.0,
+            smoothing_m=2.0,
+            ground_height_fn=lambda xy: np.interp(xy[:, 0], px, road_z),
+            follow_slope=False,
+        )
         b.add_actor(make_car(rng), traj, "car", name=f"car{k}")
     for k in range(p.n_pedestrians):
         s = -1 if rng.random() < 0.5 else 1
@@ -546,8 +666,17 @@ def _actors(st: _Street) -> float:
         line = ext_path if forward else ext_path[::-1]
         off = (st.sw_in + st.sw_out) / 2 * s * (1 if forward else -1)  # reversing the line swaps left and right
         start = rng.uniform(ext, ext + p.length_m - v * p.actor_duration_s * 0.5)
-        traj = drive_along(line, v, p.actor_duration_s, mount_height_m=0.08, start_s=start, lateral_offset_m=off,
-                           rate_hz=2.0, smoothing_m=2.0,
-                           ground_height_fn=lambda xy: np.interp(xy[:, 0], px, road_z), follow_slope=False)
+        traj = drive_along(
+            line,
+            v,
+            p.actor_duration_s,
+            mount_height_m=0.08,
+            start_s=start,
+            lateral_offset_m=off,
+            rate_hz=2.0,
+            smoothing_m=2.0,
+            ground_height_fn=lambda xy: np.interp(xy[:, 0], px, road_z),
+            follow_slope=False,
+        )
         b.add_actor(make_person(rng), traj, "pedestrian", name=f"pedestrian{k}")
     return lane

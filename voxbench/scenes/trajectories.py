@@ -24,12 +24,18 @@ from .base import Scene, Trajectory
 __all__ = ["drive_along", "drive_scene", "scan_times", "speed_profile", "path_height_fn", "PAPER_SPEEDS_MPS"]
 
 # Speeds of the paper's three KITTI sequences (city, forest highway, residential), m/s.
-PAPER_SPEEDS_MPS: dict[str, float | tuple[float, float]] = {"city": (3.0, 7.0), "forest": (11.0, 22.0), "residential": 8.0}
+PAPER_SPEEDS_MPS: dict[str, float | tuple[float, float]] = {
+    "city": (3.0, 7.0),
+    "forest": (11.0, 22.0),
+    "residential": 8.0,
+}
 
 SpeedProfile = float | tuple[float, float] | Callable[[np.ndarray], np.ndarray]
 
 
-def speed_profile(spec: SpeedProfile, times_s: np.ndarray, rng: np.random.Generator | None = None, *, period_s=(8.0, 30.0)) -> np.ndarray:
+def speed_profile(
+    spec: SpeedProfile, times_s: np.ndarray, rng: np.random.Generator | None = None, *, period_s=(8.0, 30.0)
+) -> np.ndarray:
     """Speeds (K,) m/s at ``times_s (K,)`` seconds from a profile spec.
 
     spec: a number (constant speed); a ``(min, max)`` pair (a smooth random profile that stays in
@@ -142,7 +148,9 @@ def drive_along(
     left = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
     xy = xy + lateral_offset_m * left
     yaw = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
-    ground = np.zeros(len(t)) if ground_height_fn is None else np.asarray(ground_height_fn(xy), dtype=np.float64).reshape(-1)
+    ground = (
+        np.zeros(len(t)) if ground_height_fn is None else np.asarray(ground_height_fn(xy), dtype=np.float64).reshape(-1)
+    )
     pitch = np.zeros(len(t))
     if ground_height_fn is not None and follow_slope:
         h = 0.5
@@ -169,7 +177,9 @@ def path_height_fn(path: np.ndarray, heights_m: np.ndarray) -> Callable[[np.ndar
     path = np.asarray(path, dtype=np.float64)
     heights = np.asarray(heights_m, dtype=np.float64).reshape(-1)
     if heights.shape != (len(path),):
-        raise ValueError(f"path_height_fn: heights_m must have one value per path vertex ({len(path)}), got {heights.shape}")
+        raise ValueError(
+            f"path_height_fn: heights_m must have one value per path vertex ({len(path)}), got {heights.shape}"
+        )
     a, b = path[:-1], path[1:]
     ab = b - a
     ab2 = np.maximum((ab**2).sum(axis=1), 1e-18)
@@ -226,7 +236,9 @@ def drive_scene(
     )
 
 
-def scan_times(trajectory: Trajectory, rate_hz: float = 10.0, n: int | None = None, *, sweep_s: float | None = None) -> np.ndarray:
+def scan_times(
+    trajectory: Trajectory, rate_hz: float = 10.0, n: int | None = None, *, sweep_s: float | None = None
+) -> np.ndarray:
     """Start times (S,) seconds of the sweeps along a trajectory: ``t0 + k / rate_hz`` for every sweep that fits.
 
     A sweep starting at t lasts ``sweep_s`` (default ``1 / rate_hz``) and must end within the
@@ -239,6 +251,8 @@ def scan_times(trajectory: Trajectory, rate_hz: float = 10.0, n: int | None = No
     count = int(np.floor((t1 - t0 - sweep) * rate_hz + 1e-9)) + 1 if t1 - t0 >= sweep - 1e-12 else 0
     if n is not None:
         if n > count:
-            raise ValueError(f"trajectory of {t1 - t0:.2f} s holds {count} sweeps of {sweep:.3f} s at {rate_hz} Hz, not {n}")
+            raise ValueError(
+                f"trajectory of {t1 - t0:.2f} s holds {count} sweeps of {sweep:.3f} s at {rate_hz} Hz, not {n}"
+            )
         count = n
     return t0 + np.arange(count) / rate_hz

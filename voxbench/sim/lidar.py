@@ -72,12 +72,36 @@ class Scan:
         return len(self.range_m)
 
 
-_FIELDS = ("points", "points_deskewed", "range_m", "range_true_m", "ring", "column", "azimuth_rad", "time_s",
-           "triangle", "instance", "semantic", "actor", "incidence_rad")
-_DTYPES = {"points": np.float32, "points_deskewed": np.float32, "range_m": np.float32, "range_true_m": np.float32,
-           "ring": np.int16, "column": np.int32, "azimuth_rad": np.float32, "time_s": np.float64,
-           "triangle": np.int32, "instance": np.int32, "semantic": np.int16, "actor": np.int32,
-           "incidence_rad": np.float32}
+_FIELDS = (
+    "points",
+    "points_deskewed",
+    "range_m",
+    "range_true_m",
+    "ring",
+    "column",
+    "azimuth_rad",
+    "time_s",
+    "triangle",
+    "instance",
+    "semantic",
+    "actor",
+    "incidence_rad",
+)
+_DTYPES = {
+    "points": np.float32,
+    "points_deskewed": np.float32,
+    "range_m": np.float32,
+    "range_true_m": np.float32,
+    "ring": np.int16,
+    "column": np.int32,
+    "azimuth_rad": np.float32,
+    "time_s": np.float64,
+    "triangle": np.int32,
+    "instance": np.int32,
+    "semantic": np.int16,
+    "actor": np.int32,
+    "incidence_rad": np.float32,
+}
 # Beams per block of columns: a block is the unit of post-processing work of a thread and of
 # random draws (each block has its own generator), so a scan does not depend on the number of
 # threads. Large blocks keep numpy's calls long, so that threads do not queue on the GIL.
@@ -86,9 +110,17 @@ BLOCK_BEAMS = 65536
 CAST_SPLIT = 4
 
 
-def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: float,
-                  rng: np.random.Generator, *, threads: int | None = None,
-                  columns: tuple[int, int] | None = None, only_actors: bool = False) -> Scan:
+def simulate_scan(
+    scene: Scene,
+    sensor: LidarModel,
+    trajectory: Trajectory,
+    t0: float,
+    rng: np.random.Generator,
+    *,
+    threads: int | None = None,
+    columns: tuple[int, int] | None = None,
+    only_actors: bool = False,
+) -> Scan:
     """Simulate one sweep of ``sensor`` moving along ``trajectory`` through ``scene``, starting at ``t0``.
 
     scene: static mesh and actors (its ray caster is built once and cached on it).
@@ -112,7 +144,11 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
         raise TypeError(f"simulate_scan: sensor must be a LidarModel, got {type(sensor).__name__}")
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"simulate_scan: rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    if isinstance(t0, (bool, np.bool_)) or not isinstance(t0, (int, float, np.integer, np.floating)) or not np.isfinite(t0):
+    if (
+        isinstance(t0, (bool, np.bool_))
+        or not isinstance(t0, (int, float, np.integer, np.floating))
+        or not np.isfinite(t0)
+    ):
         raise ValueError(f"simulate_scan: t0 must be a finite sweep start time in seconds, got {t0!r}")
     n_threads = resolve_threads(threads)
     caster = SceneRaycaster.for_scene(scene)
@@ -128,8 +164,11 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
     has_bias = bool(np.any(bias != 0))
     noisy = sensor.range_noise_m > 0 or sensor.range_noise_per_m > 0 or sensor.range_noise_incidence_m > 0
     sig0, sig_r, sig_inc = sensor.range_noise_m, sensor.range_noise_per_m, sensor.range_noise_incidence_m
-    drop0, drop_r, drop_inc = sensor.dropout_prob, sensor.dropout_range_coef / sensor.max_range_m, \
-        sensor.dropout_incidence_coef
+    drop0, drop_r, drop_inc = (
+        sensor.dropout_prob,
+        sensor.dropout_range_coef / sensor.max_range_m,
+        sensor.dropout_incidence_coef,
+    )
     tri_sem, tri_inst = caster.triangle_semantic, caster.triangle_instance
 
     # blocks of columns: the unit of post-processing and of random draws (fixed, so that a scan
@@ -140,8 +179,7 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
         raise ValueError(f"simulate_scan: columns must satisfy 0 <= start < stop <= {n_cols}, got {columns}")
     starts = list(range(col_lo, col_hi, block_cols))
     split = 1 if n_threads == 1 else CAST_SPLIT
-    chunks = [(c0 + i * block_cols // split, c0 + (i + 1) * block_cols // split)
-              for c0 in starts for i in range(split)]
+    chunks = [(c0 + i * block_cols // split, c0 + (i + 1) * block_cols // split) for c0 in starts for i in range(split)]
     chunks = [(a, min(b, col_hi)) for a, b in chunks if a < min(b, col_hi)]
     seeds = rng.integers(0, np.iinfo(np.int64).max, size=len(starts))
     no_return = np.ones((n_cols, n_lasers), dtype=bool)
@@ -157,8 +195,14 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
     def cast(chunk: tuple[int, int]):
         """Cast the rays of columns c0..c1 (the Embree work, kept apart so that the BVH stays in cache)."""
         c0, c1 = chunk
-        return caster.trace_columns(tables["rays"][c0:c1], poses[c0:c1], times[c0:c1], tables["col_az"][c0:c1],
-                                    tables["halfwidth"], sensor.max_range_m)
+        return caster.trace_columns(
+            tables["rays"][c0:c1],
+            poses[c0:c1],
+            times[c0:c1],
+            tables["col_az"][c0:c1],
+            tables["halfwidth"],
+            sensor.max_range_m,
+        )
 
     def select(b: int) -> dict:
         """Keep block b's beams that return: true range, incidence, triangle, actor."""
@@ -185,7 +229,9 @@ def simulate_scan(scene: Scene, sensor: LidarModel, trajectory: Trajectory, t0: 
             no_return[c0:c1].reshape(-1)[beam] = False
         n_valid, noise_at = len(beam), None
         if only_actors:  # the returns on actors, and where each one's noise is among the block's draws
-            noise_at = np.zeros(0, np.int64) if tr.actor is None else np.flatnonzero(tr.actor.take(ray, mode="clip") >= 0)
+            noise_at = (
+                np.zeros(0, np.int64) if tr.actor is None else np.flatnonzero(tr.actor.take(ray, mode="clip") >= 0)
+            )
             beam, ray, r_true = beam.take(noise_at), ray.take(noise_at), r_true.take(noise_at)
         beam = beam + c0 * n_lasers  # global beam index, column-major (a new array: `ray` still indexes the block)
         return {
@@ -294,7 +340,7 @@ def column_poses(trajectory: Trajectory, times: np.ndarray) -> np.ndarray:
     ind = np.searchsorted(tt, tc) - 1  # the interval [tt[i], tt[i+1]] holding each time
     ind[tc == tt[0]] = 0
     lo, hi = int(ind.min()), int(ind.max())
-    rots = Rotation.from_matrix(samples[lo:hi + 2, :3, :3])  # only the intervals the sweep spans
+    rots = Rotation.from_matrix(samples[lo : hi + 2, :3, :3])  # only the intervals the sweep spans
     start = rots[:-1]
     rotvec = (start.inv() * rots[1:]).as_rotvec()  # (I, 3) rotation over each interval
     # exp(alpha w) = I + sin(alpha theta) K + (1 - cos(alpha theta)) K^2, K the skew matrix of the
@@ -325,8 +371,11 @@ def _beam_tables(sensor: LidarModel) -> dict:
     cache = sensor._cache
     if "sim_tables" not in cache:
         n_lasers, n_cols = sensor.n_lasers, sensor.columns_per_turn
-        halfwidth = (float(np.abs(sensor.azimuth_offsets_rad).max()) + 1e-6
-                     + 0.5 * sensor.beam_divergence_rad / math.cos(float(np.abs(sensor.elevations_rad).max())))
+        halfwidth = (
+            float(np.abs(sensor.azimuth_offsets_rad).max())
+            + 1e-6
+            + 0.5 * sensor.beam_divergence_rad / math.cos(float(np.abs(sensor.elevations_rad).max()))
+        )
         cache["sim_tables"] = {
             "rays": sensor.subray_directions(),  # (C, L*k, 3) float32
             "axis_soa": np.ascontiguousarray(sensor.beam_directions().reshape(-1, 3).T),  # (3, C*L) float32

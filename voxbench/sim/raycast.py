@@ -257,8 +257,9 @@ class ColumnTrace:
         offsets = np.cumsum([0] + [len(p.distance) for p in parts])
         actor = None
         if any(p.actor is not None for p in parts):
-            actor = np.concatenate([np.full(len(p.distance), -1, np.int32) if p.actor is None else p.actor
-                                    for p in parts])
+            actor = np.concatenate(
+                [np.full(len(p.distance), -1, np.int32) if p.actor is None else p.actor for p in parts]
+            )
         return cls(
             distance=np.concatenate([p.distance for p in parts]),
             triangle=np.concatenate([p.triangle for p in parts]),
@@ -327,8 +328,9 @@ class SceneRaycaster:
 
     # ---- general rays ----------------------------------------------------------------
 
-    def cast(self, origins, directions, times=0.0, threads: int | None = None,
-             max_distance: float | None = None) -> SceneHits:
+    def cast(
+        self, origins, directions, times=0.0, threads: int | None = None, max_distance: float | None = None
+    ) -> SceneHits:
         """First hits of rays fired at ``times`` into the scene, actors at their pose then.
 
         origins: (M, 3) float, world frame, metres. directions: (M, 3) float, non-zero.
@@ -377,8 +379,15 @@ class SceneRaycaster:
             on = actor == ai
             instance[on] = a.instance_id
             semantic[on] = a.semantic_id
-        return SceneHits(distance=hits.distance, triangle=hits.triangle, barycentric=bary, normal=hits.normal,
-                         instance=instance, semantic=semantic, actor=actor)
+        return SceneHits(
+            distance=hits.distance,
+            triangle=hits.triangle,
+            barycentric=bary,
+            normal=hits.normal,
+            instance=instance,
+            semantic=semantic,
+            actor=actor,
+        )
 
     # ---- firing columns of a spinning sensor (the scan simulator's hot path) ---------
 
@@ -392,9 +401,16 @@ class SceneRaycaster:
         origins = np.repeat(poses[:, :3, 3].astype(np.float32), r, axis=0)
         return origins, dirs
 
-    def trace_columns(self, sensor_dirs: np.ndarray, poses: np.ndarray, times: np.ndarray,
-                      column_azimuths: np.ndarray, azimuth_halfwidth: float, max_range: float,
-                      rays: tuple[np.ndarray, np.ndarray] | None = None) -> ColumnTrace:
+    def trace_columns(
+        self,
+        sensor_dirs: np.ndarray,
+        poses: np.ndarray,
+        times: np.ndarray,
+        column_azimuths: np.ndarray,
+        azimuth_halfwidth: float,
+        max_range: float,
+        rays: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> ColumnTrace:
         """Trace n firing columns of R rays each, on the calling thread.
 
         sensor_dirs: (n, R, 3) float32 unit ray directions, sensor frame, per column.
@@ -432,8 +448,15 @@ class SceneRaycaster:
             if actor is None:
                 actor = np.full(n * r, -1, np.int32)
             actor[sel] = ai
-        return ColumnTrace(distance=distance, triangle=triangle, actor=actor, directions=dirs, _ng=res["Ng"],
-                           _static=self.static, _actor_rays=actor_rays)
+        return ColumnTrace(
+            distance=distance,
+            triangle=triangle,
+            actor=actor,
+            directions=dirs,
+            _ng=res["Ng"],
+            _static=self.static,
+            _actor_rays=actor_rays,
+        )
 
     def _actor_columns(self, ai: int, poses, times, column_azimuths, halfwidth: float, max_range: float) -> np.ndarray:
         """Columns whose rays can reach actor ``ai``'s bounding sphere: (K,) int64."""

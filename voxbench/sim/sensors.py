@@ -217,7 +217,7 @@ class LidarModel:
     def beam_directions(self) -> np.ndarray:
         """Unit direction of every beam axis: (C, L, 3) float32, sensor frame. Cached."""
         if "directions" not in self._cache:
-            az = (self.column_azimuths_rad()[:, None] + self.azimuth_offsets_rad[None, :])
+            az = self.column_azimuths_rad()[:, None] + self.azimuth_offsets_rad[None, :]
             el = np.broadcast_to(self.elevations_rad[None, :], az.shape)
             d = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1)
             self._cache["directions"] = _readonly(d.astype(np.float32))
@@ -233,7 +233,7 @@ class LidarModel:
         if k == 1:
             return self.beam_directions()
         if "subrays" not in self._cache:
-            az = (self.column_azimuths_rad()[:, None] + self.azimuth_offsets_rad[None, :])
+            az = self.column_azimuths_rad()[:, None] + self.azimuth_offsets_rad[None, :]
             el = np.broadcast_to(self.elevations_rad[None, :], az.shape)
             d = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1)
             e_az = np.stack([-np.sin(az), np.cos(az), np.zeros_like(az)], axis=-1)
