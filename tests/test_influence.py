@@ -59,3 +59,11 @@ def test_bad_inputs_are_named():
     good = with_actors(pair, len(pair.points_ref), len(pair.points_new))
     with pytest.raises(ValueError, match="finite"):
         actor_influence(good, T=np.full((4, 4), np.nan))
+
+
+def test_when_every_voxel_holds_an_actor_it_holds_all_the_information_and_all_the_pull():
+    pair, _ = moving_car_pair()
+    inf = actor_influence(with_actors(pair, 0, 0))  # every point an actor's
+    assert inf.actor.all()
+    assert np.allclose(inf.information_share, 1.0) and inf.forward_information_share == pytest.approx(1.0)
+    assert np.allclose(inf.actor_pull_m, inf.step_m)

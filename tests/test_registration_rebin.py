@@ -398,7 +398,7 @@ def test_robust_kernel_narrower_than_the_initial_error_is_trapped():
 def test_robust_kernel_costs_at_most_a_millimetre_on_a_static_scene():
     pair = scan_pair(3)
     plain, plain_err = register_scan_pair(pair)
-    gm, gm_err = register_scan_pair(pair, robust_kernel="geman-mcclure", kernel_scale_m=0.3)
+    gm, gm_err = register_scan_pair(pair, robust_kernel="geman-mcclure", kernel_scale_m=np.float32(0.3))
     assert abs(gm_err.translation_m - plain_err.translation_m) < 1e-3
     assert plain.weights is None and np.median(gm.weights[gm.kept]) > 0.95
 
@@ -407,7 +407,7 @@ def test_robust_kernel_arguments_are_checked():
     pair = scan_pair(0)
     with pytest.raises(ValueError, match="robust_kernel must be None or one of"):
         solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, robust_kernel="huber")
-    for bad in (0.0, None, float("nan")):
+    for bad in (0.0, None, float("nan"), True, "0.2"):
         with pytest.raises(ValueError, match="kernel_scale_m must be a positive length"):
             solve_scan_points(
                 pair.points_ref,

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import numbers
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Any, Callable
@@ -266,8 +267,9 @@ def _linear_system(
     LL = L[:, :, None] & L[:, None, :]
     W = np.linalg.inv(np.where(LL, S, np.eye(3))) * LL  # inverse of the compact block, 0 elsewhere
     y = np.einsum("vij,vj->vi", Ut, r) * L
-    weights = np.ones(len(p)) if kernel_scale_m is None else geman_mcclure_weights(y, kernel_scale_m)
+    weights = np.ones(len(p))
     if kernel_scale_m is not None:
+        weights = geman_mcclure_weights(y, kernel_scale_m)
         W = W * weights[:, None, None]
     J = np.concatenate([np.broadcast_to(-np.eye(3), (len(p), 3, 3)), _skew(p)], axis=2)  # dr/d(dt, dr)
     H = Ut @ J * L[:, :, None]
@@ -837,7 +839,10 @@ def solve_scan_points(
             f"solve_scan_points: robust_kernel must be None or one of {ROBUST_KERNELS}, got {robust_kernel!r}"
         )
     if robust_kernel is not None and not (
-        isinstance(kernel_scale_m, (int, float)) and np.isfinite(kernel_scale_m) and kernel_scale_m > 0
+        isinstance(kernel_scale_m, numbers.Real)
+        and not isinstance(kernel_scale_m, (bool, np.bool_))
+        and np.isfinite(kernel_scale_m)
+        and kernel_scale_m > 0
     ):
         raise ValueError(
             f"solve_scan_points: kernel_scale_m must be a positive length in m (no default: it must exceed "

@@ -1023,6 +1023,32 @@ def frame_table(row: dict, n_points: int) -> dict:
     }
 
 
+def pair_frame_table(pair, T_world_keyframe: np.ndarray, T_world_new: np.ndarray, cut: VoxelCut, n: int) -> dict:
+    """The one-row frames table of a scan pair cut into ``cut`` (scene and kitti families): its placements,
+    the keyframe's and new scan's world poses (4, 4), time, speed, voxels kept and dropped, sequence."""
+    return frame_table(
+        {
+            "T_correction": pair.T_converged_correction,
+            "T_world_keyframe": T_world_keyframe,
+            "T_world_new": T_world_new,
+            "T_perturbation": pair.T_perturbation,
+            "time_s": pair.time_s,
+            "speed_mps": pair.speed_mps,
+            "n_voxels": len(cut.keep),
+            "n_dropped": cut.dropped["too_few_points"],
+            "sequence": pair.sequence,
+        },
+        n,
+    )
+
+
+def empty_pair_unit(frames: dict, n: int, dropped: dict) -> Unit:
+    """A scan pair without a task: its frames row is kept (the pair exists), ``dropped`` says why."""
+    unit = empty_unit(n, True, dropped)
+    unit.frames = frames
+    return unit
+
+
 def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     """One scan pair of a sequence (:func:`scan_pair`), cut into keyframe voxels (see the module docstring)."""
     sc, n = recipe.scene, recipe.dataset.points_per_voxel
@@ -1032,24 +1058,9 @@ def build_scene_unit(recipe: Recipe, split: str, index: int) -> Unit:
     key, new = pair.key_scan, pair.new_scan
     cut = cut_voxels(recipe, pair, rng)
     keep, dropped = cut.keep, cut.dropped
-    frames = frame_table(
-        {
-            "T_correction": pair.T_converged_correction,
-            "T_world_keyframe": key.pose,
-            "T_world_new": new.pose,
-            "T_perturbation": pair.T_perturbation,
-            "time_s": pair.time_s,
-            "speed_mps": pair.speed_mps,
-            "n_voxels": len(keep),
-            "n_dropped": dropped["too_few_points"],
-            "sequence": pair.sequence,
-        },
-        n,
-    )
+    frames = pair_frame_table(pair, key.pose, new.pose, cut, n)
     if len(keep) == 0:
-        unit = empty_unit(n, True, dropped)
-        unit.frames = frames
-        return unit
+        return empty_pair_unit(frames, n, dropped)
     # causes
     v_ref, v_new = cut.v_ref, cut.v_new
     both_v = np.concatenate([v_ref, v_new])
@@ -1233,24 +1244,9 @@ def build_kitti_unit(recipe: Recipe, split: str, index: int) -> Unit:
     pair = kitti_pair(recipe, split, index)
     cut = cut_voxels(recipe, pair, rng)
     keep, dropped = cut.keep, cut.dropped
-    frames = frame_table(
-        {
-            "T_correction": pair.T_converged_correction,
-            "T_world_keyframe": pair.T_world_keyframe,
-            "T_world_new": pair.T_world_new,
-            "T_perturbation": pair.T_perturbation,
-            "time_s": pair.time_s,
-            "speed_mps": pair.speed_mps,
-            "n_voxels": len(keep),
-            "n_dropped": dropped["too_few_points"],
-            "sequence": pair.sequence,
-        },
-        n,
-    )
+    frames = pair_frame_table(pair, pair.T_world_keyframe, pair.T_world_new, cut, n)
     if len(keep) == 0:
-        unit = empty_unit(n, True, dropped)
-        unit.frames = frames
-        return unit
+        return empty_pair_unit(frames, n, dropped)
     K, nan = len(keep), np.full(len(keep), np.nan)
     values = {
         **cut.values,

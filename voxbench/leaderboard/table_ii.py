@@ -44,6 +44,28 @@ class ScanTableResults:
     dataset_path: Path | None = None
 
 
+def _results(
+    recipe, dataset_path: Path, compensation: str, df: pd.DataFrame, dnn: str, control: bool = False
+) -> ScanTableResults:
+    """The :class:`ScanTableResults` of one recipe's per-frame rows ``df``: named by the dataset's id and content
+    hash, summarised with the leaderboard's bootstrap seed."""
+    from voxbench import scan_table
+
+    with open_dataset(dataset_path) as ds:
+        dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
+    return ScanTableResults(
+        recipe.dataset.name,
+        dataset_id,
+        content_hash,
+        compensation,
+        df,
+        scan_table.summarize(df, seed=BOOTSTRAP_SEED),
+        dnn=dnn,
+        control=control,
+        dataset_path=Path(dataset_path),
+    )
+
+
 def score_scan_table(
     recipe_path: Path,
     dataset_path: Path,
@@ -80,18 +102,7 @@ def score_scan_table(
             ignore_index=True,
         )
         df.attrs = attrs
-    with open_dataset(dataset_path) as ds:
-        dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
-    return ScanTableResults(
-        recipe.dataset.name,
-        dataset_id,
-        content_hash,
-        recipe.scene.compensation,
-        df,
-        scan_table.summarize(df, seed=BOOTSTRAP_SEED),
-        dnn=dnn if hybrid is not None else "",
-        control=control,
-    )
+    return _results(recipe, dataset_path, recipe.scene.compensation, df, dnn if hybrid is not None else "", control)
 
 
 def run_scan_tables(
@@ -199,18 +210,7 @@ def score_kitti_scan_table(
     recipe = load_recipe(recipe_path)
     filters = scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
     df = scan_table.run_kitti_scan_table(recipe, "test", filters=filters, max_frames=max_frames, progress=progress)
-    with open_dataset(dataset_path) as ds:
-        dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
-    return ScanTableResults(
-        recipe.dataset.name,
-        dataset_id,
-        content_hash,
-        "as recorded",
-        df,
-        scan_table.summarize(df, seed=BOOTSTRAP_SEED),
-        dnn=dnn if hybrid is not None else "",
-        dataset_path=Path(dataset_path),
-    )
+    return _results(recipe, dataset_path, "as recorded", df, dnn if hybrid is not None else "")
 
 
 def run_kitti(
