@@ -8,6 +8,7 @@ same returns deskewed into the sensor frame at the sweep's start.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -204,11 +205,11 @@ def simulate_scan(
             sensor.max_range_m,
         )
 
-    def select(b: int) -> dict:
-        """Keep block b's beams that return: true range, incidence, triangle, actor."""
+    def select(b: int, traces: list) -> dict:
+        """Keep block b's beams that return (``traces``: the chunks' ColumnTraces): true range, incidence, triangle, actor."""
         c0 = starts[b]
         c1 = min(c0 + block_cols, col_hi)
-        tr = ColumnTrace.concatenate([t for (a, _), t in zip(chunks, traces) if c0 <= a < c1])  # noqa: F821 (bound below, before select runs)
+        tr = ColumnTrace.concatenate([t for (a, _), t in zip(chunks, traces) if c0 <= a < c1])
         brng = np.random.Generator(np.random.PCG64(int(seeds[b])))
         # only_actors without dropout: the static surfaces' incidence is never used
         cos_ray = tr.actor_cos_incidence() if only_actors and not dropout else tr.cos_incidence()
@@ -247,7 +248,7 @@ def simulate_scan(
         }
 
     traces = parallel_map(cast, chunks, n_threads)
-    blocks = parallel_map(select, range(len(starts)), n_threads)
+    blocks = parallel_map(functools.partial(select, traces=traces), range(len(starts)), n_threads)
     del traces
     counts = [len(blk["beam"]) for blk in blocks]
     ends = np.cumsum(counts)
