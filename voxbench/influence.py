@@ -74,7 +74,7 @@ def actor_influence(pair, T: np.ndarray | None = None, *, min_points: int | None
     has_actor = np.zeros(V, dtype=bool)
     has_actor[voxel_ref[actor_ref & (voxel_ref >= 0)]] = True
     has_actor[voxel_new[actor_new & (voxel_new >= 0)]] = True
-    idx = np.flatnonzero(kf.usable & (s_new.count >= kf.min_points) & kf.L.any(axis=1))
+    idx = np.flatnonzero(kf.shared(s_new.count) & kf.L.any(axis=1))  # the voxels a solver step uses
     if len(idx) == 0:
         raise ValueError("actor_influence: no voxel with a compact axis has enough points in both scans at T")
     voxels = reg._placed_voxels(kf, idx, s_new, np.eye(3), np.zeros(3))

@@ -455,6 +455,10 @@ class KeyframeVoxels:
         """V, the keyframe voxels."""
         return len(self.count)
 
+    def shared(self, count_new: np.ndarray) -> np.ndarray:
+        """(V,) bool: the voxels with at least ``min_points`` points in both scans (``count_new``: (V,) the new scan's)."""
+        return self.usable & (count_new >= self.min_points)
+
 
 def keyframe_voxels(points_ref, voxelization, *, min_points: int | None = None) -> KeyframeVoxels:
     """Statistics, ``U`` and ``L`` of the keyframe's voxels, computed once per pair (see :class:`KeyframeVoxels`).
@@ -863,7 +867,7 @@ def solve_scan_points(
     rebin = _Rebinner(kf, pts, T0)
     while steps < max_iterations:
         s_new = rebin.at(R, t)  # the new scan placed by the current pose, re-assigned to the keyframe voxels
-        active = kf.usable & (s_new.count >= kf.min_points)
+        active = kf.shared(s_new.count)
         if voxel_filter is not None and filter_at is None and (steps >= filter_iteration or converged):
             history = []
             idx = np.flatnonzero(active)
@@ -971,7 +975,7 @@ def scan_voxels_at(
     pts = np.asarray(points_new, dtype=np.float64)
     rebin = _Rebinner(kf, pts, T)
     s_new = rebin.at(T[:3, :3], T[:3, 3])
-    idx = np.flatnonzero(kf.usable & (s_new.count >= kf.min_points))
+    idx = np.flatnonzero(kf.shared(s_new.count))
     placed, voxel_new = rebin.placement(T[:3, :3], T[:3, 3])
     return _placed_voxels(
         kf, idx, s_new, T[:3, :3], T[:3, 3], placed, voxel_new, rng=rng, points_per_voxel=points_per_voxel, frame=frame
