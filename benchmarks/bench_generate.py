@@ -4,8 +4,9 @@ Figures (issue 13's table):
 - ``modelnet40-lidar`` object tasks/s on 2 workers from cold (a full ``generate`` run, writing and
   the content hash included), beside the ray-bound limit measured in the same run (2 / the seconds
   one thread spends in Embree per task) and the per-task path this release replaced, in the same
-  process: scans with every return post-processed and a ground BVH built per task
-  (``scan_object_pair(only_object=False)``), against the object-only scans (``only_object=True``);
+  process: the scans of the same tasks with every laser of the facing columns cast (the recipe with
+  ``noise_draws = "per-return"``, as version 1 of the dataset) against the recipe's windowed scans
+  (per-beam draws: only the beams facing the object's box are cast);
 - ``forest`` scan pairs/s on 2 workers from cold over the full recipe's train split (two 194-pair
   sequences, 10-pair shards; each worker keeps its sequence), beside the same run through one pool
   fed in plan order (the executor before, where both workers build both scenes) with ``--forest-baseline``;
@@ -84,30 +85,29 @@ def raycast_share(recipe, units: range) -> tuple[float, float, float]:
 
 
 def object_paths(recipe, n: int, repeats: int = 3) -> tuple[float, float]:
-    """(seconds per task of the object-only scans, of the full scans with a ground BVH per task), one
-    thread, steady state, best of ``repeats`` interleaved: the scans of ``n`` tasks each."""
+    """(seconds per task of the recipe's scans, of the same tasks with every laser of the facing columns cast),
+    one thread, steady state, best of ``repeats`` interleaved: the scans of ``n`` tasks each.
+
+    The baseline is the recipe with ``noise_draws = "per-return"`` (the version-1 datasets' draws), under which a
+    beam's noise depends on the beams before it, so every laser of a facing column has to be cast.
+    """
     from voxbench import tasks
-    from voxbench.scenes.base import SceneBuilder
 
-    def rebuilt_scene(ground, mesh, trajectory):  # the scene as it was built before: every BVH per task
-        builder = SceneBuilder("object")
-        builder.add(ground, "ground", instance=0)
-        builder.add_actor(mesh, trajectory, "object", name="object")
-        return builder.build()
-
+    per_return = parse_recipe(
+        recipe.text.replace('noise_draws = "per-beam"', 'noise_draws = "per-return"'), path="per-return (benchmark)"
+    )
+    assert tasks.recipe_sensor(per_return).noise_draws == "per-return" != tasks.recipe_sensor(recipe).noise_draws
     os.environ["VOXBENCH_RAY_THREADS"] = "1"
-    pooled = tasks.object_scene
     best = {True: float("inf"), False: float("inf")}
     try:
         for _ in range(repeats):
-            for only in (True, False):
-                tasks.object_scene = pooled if only else rebuilt_scene
+            for windowed in (True, False):
+                r = recipe if windowed else per_return
                 t = time.perf_counter()
                 for i in range(n):
-                    tasks.scan_object_pair(recipe, "train", i, only_object=only)
-                best[only] = min(best[only], (time.perf_counter() - t) / n)
+                    tasks.scan_object_pair(r, "train", i, only_object=True)
+                best[windowed] = min(best[windowed], (time.perf_counter() - t) / n)
     finally:
-        tasks.object_scene = pooled
         del os.environ["VOXBENCH_RAY_THREADS"]
     return best[True], best[False]
 
@@ -173,8 +173,9 @@ def main() -> None:
 
     print("\nmodelnet40-lidar object tasks")
     print(
-        f"  scans of one task, 1 thread: {1e3 * full:.1f} ms before (every return, ground BVH per task) -> "
-        f"{1e3 * only:.1f} ms now (object returns only, pooled ground): {full / only:.2f}x"
+        f"  scans of one task, 1 thread: {1e3 * full:.1f} ms with every laser of the facing columns cast "
+        f"(per-return draws, v1) -> {1e3 * only:.1f} ms with the beams facing the object (per-beam draws, v2): "
+        f"{full / only:.2f}x"
     )
     print(
         f"  steady state, 1 thread: {1 / l_sec:.1f} tasks/s; Embree {100 * l_embree:.0f}% of the time, ray casting "

@@ -31,7 +31,7 @@ CONTENT_HASHES = {
     "forest-speed-10-mini": "5e18642a6351de5dc6a19f130e0d20ff5e9841764d6cb3f13cf44318b14fc76e",
     "forest-speed-20-mini": "b4c2717b5a8e73b1fe961d3ffb3c8c57ec9ad5e668ed43894ac8725ef9f8c289",
     "forest-speed-30-mini": "28459937908becb4b193956cb5d5e221a111a8aea9aed8790feda12c3a04e8ae",
-    "modelnet40-lidar-mini": "dbc85968b118f417db10872f454c16ec8fa71f9c22de5192a7dcf6df0683ce72",
+    "modelnet40-lidar-mini": "5f9bd996e560847a86b4ea10b75085459a73f8fccf8bebd5193325b916e303e3",
     "modelnet40-uniform-mini": "14f75ad4aebaa59ca05d68985bef2d69836e1d6d4d7f35623b3bb312a7767844",
     "residential-mini": "de8fc0cbb57a0ee58a1d603c25c8625098c3a8fe749f2a0e61b2c619d859bf11",
 }

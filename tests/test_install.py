@@ -18,6 +18,7 @@ import pandas as pd
 
 from voxbench.data import open_dataset
 from voxbench.leaderboard import CONTROL, SUITE
+from voxbench.recipes import load_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_OBJECTS = dict(train=24, val=12, test=12, shard_size=12)
@@ -98,7 +99,8 @@ def test_pip_install_then_voxbench_leaderboard_quick_from_the_checkout(tmp_path)
     df = pd.read_csv(out / "results.csv")
     assert set(df["dataset"]) == {f"{base}-mini" for base in (*SUITE, CONTROL)}
     for base in SUITE:  # the copy's recipes were read: their shrunk test splits
-        with open_dataset(tmp_path / "data" / "voxbench" / f"{base}-mini-v1.h5") as ds:
+        dataset_id = load_recipe(checkout / "generators" / f"{base}-mini.toml").dataset_id  # voxbench/<name>-v<N>
+        with open_dataset(tmp_path / "data" / f"{dataset_id}.h5") as ds:
             assert len(ds["test"]) == TINY_OBJECTS["test"] or not base.startswith("modelnet")
             assert ds.metadata["recipe"] == (checkout / "generators" / f"{base}-mini.toml").read_text()
     assert "checkpoints/pointnet" in (out / "README.md").read_text()  # trained here and kept under out/

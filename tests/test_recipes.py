@@ -19,7 +19,9 @@ def test_every_dataset_has_a_full_and_a_mini_recipe():
 @pytest.mark.parametrize("path", RECIPES, ids=lambda p: p.stem)
 def test_shipped_recipe_loads_and_its_id_matches_the_file_name(path):
     recipe = load_recipe(path)
-    assert recipe.dataset_id == f"voxbench/{path.stem}-v1"
+    # version 2: the object families' per-beam draws and windowed casting; the others are at 1
+    version = 2 if recipe.dataset.family == "modelnet-lidar" else 1
+    assert recipe.dataset_id == f"voxbench/{path.stem}-v{version}"
     assert sum(recipe.split_sizes.values()) > 0
 
 

@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+import trimesh
 from scipy.spatial.transform import Rotation
 
 from voxbench import d2d
@@ -246,9 +247,8 @@ def draw_object(recipe: Recipe, split: str, rng: np.random.Generator):
     tilt = np.deg2rad(o.random_tilt_deg) * rng.standard_normal(2)
     R = Rotation.from_euler("zyx", [yaw, tilt[0], tilt[1]]).as_matrix()
     vertices = (np.asarray(mesh.vertices) * scale) @ R.T
-    mesh = mesh.copy()
-    mesh.vertices = vertices - vertices.mean(axis=0) * np.array([1.0, 1.0, 0.0])
-    return mesh, class_id
+    vertices = vertices - vertices.mean(axis=0) * np.array([1.0, 1.0, 0.0])
+    return trimesh.Trimesh(vertices=vertices, faces=mesh.faces, process=False), class_id
 
 
 def sample_surface(mesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -454,20 +454,26 @@ def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8, 
     The returned generator continues the unit's stream (the task's point sampling uses it).
     only_object: the scans keep only the returns on the object (``simulate_scan(only_actors=True)``:
     the same returns, bit for bit, without the post-processing of the ground's).
+
+    Each scan fires only the beams that can see the object: the columns facing it, and with a
+    sensor of ``noise_draws = "per-beam"`` also only the lasers facing it (the ground is still
+    cast for those beams; under per-beam draws the returns are the full sweep's, bit for bit).
     """
-    from voxbench.scenes.base import Trajectory
-    from voxbench.sim.lidar import columns_facing, simulate_scan
+    from voxbench.scenes.base import LinearMotion
+    from voxbench.sim.lidar import beams_facing_box, simulate_scan
 
     rng = unit_rng(recipe, split, index)
     m = recipe.motion
     sensor = recipe_sensor(recipe)
+    per_beam = sensor.noise_draws == "per-beam"
     dropped: dict[str, int] = {}
     for _ in range(attempts):
         mesh, class_id = draw_object(recipe, split, rng)
         distance = rng.uniform(m.min_distance_m, m.max_distance_m)
         azimuth = rng.uniform(-np.pi, np.pi)
+        vertices = np.asarray(mesh.vertices)
         base = np.array([distance * np.cos(azimuth), distance * np.sin(azimuth), -sensor.mount_height_m])
-        base[2] -= np.asarray(mesh.vertices)[:, 2].min()  # rest on the ground
+        base[2] -= vertices[:, 2].min()  # rest on the ground
         velocity = rng.standard_normal(3) * np.asarray(m.velocity_sigma_mps)
         sensor_velocity = (
             rng.standard_normal(3) * np.asarray(m.sensor_velocity_sigma_mps) if m.sensor_moves else np.zeros(3)
@@ -475,23 +481,27 @@ def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8, 
         sweep = sensor.sweep_time_s
         # Sensor frame of the keyframe = world frame. The object is an actor: both scans trace
         # the same mesh, with rays moved into its frame (no mesh is rebuilt).
-        times = np.array([-1.0, m.dt_s + sweep + 1.0])
-        obj_traj = Trajectory(times, [make_pose(translation=base + velocity * t) for t in times])
-        sen_traj = Trajectory(times, [make_pose(translation=sensor_velocity * t) for t in times])
+        t_end = m.dt_s + sweep + 1.0
+        obj_traj = LinearMotion(base, velocity, -1.0, t_end)
+        sen_traj = LinearMotion(np.zeros(3), sensor_velocity, -1.0, t_end)
         scene = object_scene(ground_quad(-sensor.mount_height_m, 2 * m.max_distance_m + 10), mesh, obj_traj)
-        # fire only the columns that can see the object (at either scan, wherever it moves)
-        reach = np.linalg.norm(np.asarray(mesh.vertices)[:, :2], axis=1).max() + np.linalg.norm(
-            (velocity - sensor_velocity)[:2]
-        ) * (m.dt_s + 2 * sweep)
-        window = (
-            columns_facing(sensor, azimuth, float(np.arcsin(reach / distance))) if reach < 0.95 * distance else None
-        )
-        scans = [
-            simulate_scan(scene, sensor, sen_traj, t, rng, columns=window, only_actors=only_object)
-            for t in (0.0, m.dt_s)
-        ]
+        # the object's bounding box relative to the sensor, over each sweep (+ 1 mm for float32 rays)
+        lo, hi = vertices.min(axis=0) + base - 1e-3, vertices.max(axis=0) + base + 1e-3
+        relative = velocity - sensor_velocity
+        firing = sensor.firing_window_s
+        scans = []
+        for t in (0.0, m.dt_s):
+            ends = (relative * t, relative * (t + firing))
+            columns, lasers = beams_facing_box(sensor, lo + np.minimum(*ends), hi + np.maximum(*ends))
+            if not per_beam:
+                lasers = None
+            if lasers is not None and len(lasers) == 0:
+                break  # no laser can see the object
+            scans.append(
+                simulate_scan(scene, sensor, sen_traj, t, rng, columns=columns, lasers=lasers, only_actors=only_object)
+            )
         on_obj = [s.actor >= 0 for s in scans]
-        if min(int(o.sum()) for o in on_obj) < recipe.grid.min_points:
+        if len(scans) < 2 or min(int(o.sum()) for o in on_obj) < recipe.grid.min_points:
             dropped["too_few_points"] = dropped.get("too_few_points", 0) + 1
             continue
         return ObjectScanPair(mesh, class_id, obj_traj, velocity, sensor_velocity, scans, on_obj), dropped, rng

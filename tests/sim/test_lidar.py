@@ -319,4 +319,33 @@ def test_a_column_window_fires_only_those_columns_and_sees_the_same_geometry():
     # every return of the full sweep lies in the window, and the window finds the same ones
     assert len(part) == len(full)
     np.testing.assert_allclose(np.sort(part.points, axis=0), np.sort(full.points, axis=0), atol=1e-6)
-    assert _facing(sensor, np.pi, 0.1) is None  # across the seam behind the sensor: fire everything
+    assert _facing(sensor, 0.0, np.pi) is None  # every column
+
+
+def test_a_column_window_across_the_seam_fires_both_ends_of_the_sweep():
+    import trimesh as _trimesh
+
+    from voxbench.scenes.base import SceneBuilder as _Builder, Trajectory as _Trajectory
+    from voxbench.sim.lidar import columns_facing as _facing, simulate_scan as _simulate
+    from voxbench.sim.sensors import LidarModel as _Lidar
+
+    sensor = _Lidar.preset("vlp16").replace(range_noise_m=0.0, dropout_prob=0.0, noise_draws="per-beam")
+    box = _trimesh.creation.box((1.0, 1.0, 2.0))
+    box.apply_translation((-6.0, 0.0, 0.0))  # behind the sensor, where the sweep starts and ends
+    builder = _Builder("box")
+    builder.add(box, "object")
+    scene = builder.build()
+    still = _Trajectory.static(np.eye(4))
+    full = _simulate(scene, sensor, still, 0.0, np.random.default_rng(0))
+    start, stop = _facing(sensor, np.pi, np.arcsin(0.75 / 6.0))
+    assert stop < start and stop + sensor.columns_per_turn - start < sensor.columns_per_turn // 8
+    part = _simulate(scene, sensor, still, 0.0, np.random.default_rng(0), columns=(start, stop))
+    assert np.all((part.column >= start) | (part.column < stop))
+    assert part.no_return[:, stop:start].all()
+    assert part.column.min() < stop and part.column.max() >= start  # both ends of the sweep see the box
+    assert len(part) == len(full)
+    for name in ("points", "range_m", "column", "ring", "time_s"):  # the full sweep's returns, in its order
+        np.testing.assert_array_equal(getattr(part, name), getattr(full, name), err_msg=name)
+    for bad in ((5, 5), (-1, 3), (0, sensor.columns_per_turn + 1)):
+        with pytest.raises(ValueError, match="columns"):
+            _simulate(scene, sensor, still, 0.0, np.random.default_rng(0), columns=bad)

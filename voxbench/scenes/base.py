@@ -164,6 +164,47 @@ class Trajectory:
         return float(self.times[-1] - self.times[0])
 
 
+class LinearMotion(Trajectory):
+    """A body translating at a constant velocity with a fixed orientation: ``T(t) = [R | p + v t]``
+    for ``t_start <= t <= t_end``, held outside like any :class:`Trajectory`.
+
+    rotation: (3, 3) the orientation (default identity). position: (3,) m, the origin at ``t = 0``.
+    velocity: (3,) m/s. Evaluated in closed form: no interpolation tables and no slerp, which
+    for the many short-lived bodies of the object families (two per task) cost more than the rays.
+    """
+
+    def __init__(self, position, velocity, t_start: float, t_end: float, rotation=None):
+        self.position = np.asarray(position, dtype=np.float64).reshape(3)
+        self.velocity = np.asarray(velocity, dtype=np.float64).reshape(3)
+        self.rotation = np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64).reshape(3, 3)
+        if not (np.isfinite(self.position).all() and np.isfinite(self.velocity).all()):
+            raise ValueError(
+                f"LinearMotion: position and velocity must be finite, got {self.position}, {self.velocity}"
+            )
+        self.times = np.array([t_start, t_end], dtype=np.float64)
+        if not np.isfinite(self.times).all() or self.times[1] <= self.times[0]:
+            raise ValueError(f"LinearMotion: needs finite times t_start < t_end, got {t_start}, {t_end}")
+        self.poses = np.tile(np.eye(4), (2, 1, 1))
+        self.poses[:, :3, :3] = self.rotation
+        self.poses[:, :3, 3] = self.position + self.velocity * self.times[:, None]
+        check_poses(self.poses, "LinearMotion poses")
+        self._slerp = None
+
+    def positions_at(self, t) -> np.ndarray:
+        """World positions (M, 3) of the body origin at times ``t`` (M,) seconds."""
+        tc = np.clip(np.atleast_1d(np.asarray(t, dtype=np.float64)), self.times[0], self.times[1])
+        return self.position + tc[:, None] * self.velocity
+
+    def pose_at(self, t) -> np.ndarray:
+        """Poses at times ``t``: (M,) seconds -> (M, 4, 4) float64 ``T_world_body``."""
+        pos = self.positions_at(t)
+        out = np.zeros((len(pos), 4, 4))
+        out[:, :3, :3] = self.rotation
+        out[:, :3, 3] = pos
+        out[:, 3, 3] = 1.0
+        return out
+
+
 @dataclass
 class Actor:
     """A moving object: a mesh in its body frame following a trajectory.

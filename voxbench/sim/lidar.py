@@ -120,6 +120,7 @@ def simulate_scan(
     *,
     threads: int | None = None,
     columns: tuple[int, int] | None = None,
+    lasers=None,
     only_actors: bool = False,
 ) -> Scan:
     """Simulate one sweep of ``sensor`` moving along ``trajectory`` through ``scene``, starting at ``t0``.
@@ -135,6 +136,10 @@ def simulate_scan(
     columns: ``(start, stop)``, fire only columns ``start <= c < stop`` (the others give no
         return); for a scan of an isolated object, only the columns that can see it
         (:func:`columns_facing`). Default: the whole sweep.
+    lasers: the lasers to fire, indices into ``sensor.elevations_rad`` (e.g. :func:`lasers_facing`);
+        the others give no return. Needs ``sensor.noise_draws == "per-beam"``, under which a scan
+        of a window of columns and lasers returns exactly the full scan's returns there.
+        Default: every laser.
     only_actors: keep only the returns on moving actors (the Scan's P returns are those;
         ``no_return`` still covers every beam). Each kept return is bit for bit the same return
         of the full scan (the random draws are those of every beam), at a fraction of the work
@@ -154,13 +159,25 @@ def simulate_scan(
     n_threads = resolve_threads(threads)
     caster = SceneRaycaster.for_scene(scene)
     n_lasers, n_cols, k = sensor.n_lasers, sensor.columns_per_turn, sensor.subrays
+    per_beam = sensor.noise_draws == "per-beam"
     tables = _beam_tables(sensor)
+    ranges = _column_ranges(columns, n_cols)  # the fired columns: ascending (start, stop) ranges
+    laser_idx, laser_rays = _laser_window(sensor, lasers)
+    n_fired = len(laser_idx)  # lasers fired per column
     times = sensor.column_times_s(float(t0))
-    poses = column_poses(trajectory, times)  # (C, 4, 4) T_world_sensor of each column
-    pose0 = poses[0].copy()
+    if columns is None:
+        poses = column_poses(trajectory, times)  # (C, 4, 4) T_world_sensor of each column
+        pose0 = poses[0].copy()
+    else:  # only the fired columns' poses, and the pose at t0 (the scan's frame)
+        poses = np.zeros((n_cols, 4, 4))
+        for lo, hi in ranges:
+            poses[lo:hi] = column_poses(trajectory, times[lo:hi])
+        pose0 = column_poses(trajectory, times[:1])[0]
     # column frame -> t0 frame: p_t0 = R0^T R_c p + b_c (row vectors: v_w @ R0 for world directions)
     rot0_32 = pose0[:3, :3].astype(np.float32)
-    offset0 = matmul_small(poses[:, :3, 3] - pose0[:3, 3], pose0[:3, :3]).astype(np.float32)  # (C, 3) b_c
+    offset0 = np.zeros((n_cols, 3), np.float32)  # (C, 3) b_c (zero for columns not fired)
+    for lo, hi in ranges:
+        offset0[lo:hi] = matmul_small(poses[lo:hi, :3, 3] - pose0[:3, 3], pose0[:3, :3])
     bias = sensor.range_bias_m.astype(np.float32)
     has_bias = bool(np.any(bias != 0))
     noisy = sensor.range_noise_m > 0 or sensor.range_noise_per_m > 0 or sensor.range_noise_incidence_m > 0
@@ -174,30 +191,44 @@ def simulate_scan(
 
     # blocks of columns: the unit of post-processing and of random draws (fixed, so that a scan
     # does not depend on the threads); each is cast in `split` chunks so threads share Embree evenly
-    block_cols = max(1, BLOCK_BEAMS // (n_lasers * k))
-    col_lo, col_hi = (0, n_cols) if columns is None else (int(columns[0]), int(columns[1]))
-    if not 0 <= col_lo < col_hi <= n_cols:
-        raise ValueError(f"simulate_scan: columns must satisfy 0 <= start < stop <= {n_cols}, got {columns}")
-    starts = list(range(col_lo, col_hi, block_cols))
+    block_cols = max(1, BLOCK_BEAMS // (n_fired * k))
+    bounds = [(c0, min(c0 + block_cols, hi)) for lo, hi in ranges for c0 in range(lo, hi, block_cols)]
+    starts = [c0 for c0, _ in bounds]
     split = 1 if n_threads == 1 else CAST_SPLIT
-    chunks = [(c0 + i * block_cols // split, c0 + (i + 1) * block_cols // split) for c0 in starts for i in range(split)]
-    chunks = [(a, min(b, col_hi)) for a, b in chunks if a < min(b, col_hi)]
-    seeds = rng.integers(0, np.iinfo(np.int64).max, size=len(starts))
+    chunks = [
+        (c0 + i * block_cols // split, min(c0 + (i + 1) * block_cols // split, c1))
+        for c0, c1 in bounds
+        for i in range(split)
+    ]
+    chunks = [(a, b) for a, b in chunks if a < b]
+    if per_beam:  # one key for the sweep; every draw is a function of (key, beam, stream)
+        beam_key = int(rng.integers(0, np.iinfo(np.int64).max))
+        seeds = np.zeros(len(starts), np.int64)
+    else:
+        seeds = rng.integers(0, np.iinfo(np.int64).max, size=len(starts))
     no_return = np.ones((n_cols, n_lasers), dtype=bool)
     dropout = drop0 > 0 or drop_r > 0 or drop_inc > 0
 
-    def dropout_keep(brng, r_true, cos):
-        """(n,) bool: the beams that survive dropout (probability grows with range and incidence)."""
+    def dropout_keep(uniform, r_true, cos):
+        """(n,) bool: the beams that survive dropout (probability grows with range and incidence);
+        ``uniform``: a Generator (per-return draws) or the beams' own (n,) float32 uniforms."""
         p = r_true * np.float32(drop_r)
         p += np.float32(drop0 + drop_inc)
         p -= np.float32(drop_inc) * cos
-        return brng.random(len(p), dtype=np.float32) >= p
+        u = uniform.random(len(p), dtype=np.float32) if isinstance(uniform, np.random.Generator) else uniform
+        return u >= p
+
+    def global_beam(local: np.ndarray, c0: int) -> np.ndarray:
+        """Global beam indices (column-major, c * L + l) of a block's beams numbered from column c0."""
+        if laser_rays is None:
+            return local + c0 * n_lasers
+        return (local // n_fired + c0) * n_lasers + laser_idx.take(local % n_fired)
 
     def cast(chunk: tuple[int, int]):
         """Cast the rays of columns c0..c1 (the Embree work, kept apart so that the BVH stays in cache)."""
         c0, c1 = chunk
         return caster.trace_columns(
-            tables["rays"][c0:c1],
+            tables["rays"][c0:c1] if laser_rays is None else tables["rays"][c0:c1, laser_rays],
             poses[c0:c1],
             times[c0:c1],
             tables["col_az"][c0:c1],
@@ -207,10 +238,9 @@ def simulate_scan(
 
     def select(b: int, traces: list) -> dict:
         """Keep block b's beams that return (``traces``: the chunks' ColumnTraces): true range, incidence, triangle, actor."""
-        c0 = starts[b]
-        c1 = min(c0 + block_cols, col_hi)
+        c0, c1 = bounds[b]
         tr = ColumnTrace.concatenate([t for (a, _), t in zip(chunks, traces) if c0 <= a < c1])
-        brng = np.random.Generator(np.random.PCG64(int(seeds[b])))
+        brng = None if per_beam else np.random.Generator(np.random.PCG64(int(seeds[b])))
         # only_actors without dropout: the static surfaces' incidence is never used
         cos_ray = tr.actor_cos_incidence() if only_actors and not dropout else tr.cos_incidence()
         if k == 1:
@@ -218,23 +248,28 @@ def simulate_scan(
             if sensor.min_range_m > 0:
                 valid &= tr.distance >= np.float32(sensor.min_range_m)
             if dropout:
-                valid &= dropout_keep(brng, tr.distance, cos_ray)
-            np.logical_not(valid, out=no_return[c0:c1].reshape(-1))
+                u = brng if not per_beam else _beam_uniforms(beam_key, global_beam(np.arange(len(valid)), c0), 0)
+                valid &= dropout_keep(u, tr.distance, cos_ray)
+            if laser_rays is None:
+                np.logical_not(valid, out=no_return[c0:c1].reshape(-1))
+            else:
+                no_return[c0:c1, laser_idx] = ~valid.reshape(c1 - c0, n_fired)
             beam = ray = np.flatnonzero(valid)
             r_true = tr.distance.take(beam, mode="clip")
         else:
-            beam, ray, r_true = _combine_subrays(tr, (c1 - c0) * n_lasers, k, sensor)
+            beam, ray, r_true = _combine_subrays(tr, (c1 - c0) * n_fired, k, sensor)
             if dropout:
-                keep = np.flatnonzero(dropout_keep(brng, r_true, cos_ray.take(ray, mode="clip")))
+                u = brng if not per_beam else _beam_uniforms(beam_key, global_beam(beam, c0), 0)
+                keep = np.flatnonzero(dropout_keep(u, r_true, cos_ray.take(ray, mode="clip")))
                 beam, ray, r_true = beam.take(keep), ray.take(keep), r_true.take(keep)
-            no_return[c0:c1].reshape(-1)[beam] = False
+            no_return.reshape(-1)[global_beam(beam, c0)] = False
         n_valid, noise_at = len(beam), None
         if only_actors:  # the returns on actors, and where each one's noise is among the block's draws
             noise_at = (
                 np.zeros(0, np.int64) if tr.actor is None else np.flatnonzero(tr.actor.take(ray, mode="clip") >= 0)
             )
             beam, ray, r_true = beam.take(noise_at), ray.take(noise_at), r_true.take(noise_at)
-        beam = beam + c0 * n_lasers  # global beam index, column-major (a new array: `ray` still indexes the block)
+        beam = global_beam(beam, c0)  # column-major c * L + l (a new array: `ray` still indexes the block)
         return {
             "beam": beam,
             "r_true": r_true,
@@ -279,7 +314,12 @@ def simulate_scan(
                 np.tan(tan, out=tan)
                 tan *= np.float32(sig_inc)
                 sigma += tan
-            np.multiply(sigma, _standard_normal(blk["rng"], blk["n_valid"], at=blk["noise_at"]), out=r_meas)
+            z = (
+                _beam_normal(beam_key, beam)
+                if per_beam
+                else _standard_normal(blk["rng"], blk["n_valid"], blk["noise_at"])
+            )
+            np.multiply(sigma, z, out=r_meas)
             r_meas += r_true
         else:
             np.copyto(r_meas, r_true)
@@ -312,15 +352,97 @@ def simulate_scan(
 
 
 def columns_facing(sensor: LidarModel, azimuth_rad: float, half_width_rad: float) -> tuple[int, int] | None:
-    """The contiguous range of firing columns whose beams pass within ``half_width_rad`` of
-    ``azimuth_rad`` (sensor frame), for :func:`simulate_scan`'s ``columns``; None when the
-    window crosses the sweep's seam (then fire the whole sweep)."""
+    """The firing columns whose beams pass within ``half_width_rad`` of ``azimuth_rad`` (sensor
+    frame), for :func:`simulate_scan`'s ``columns``: ``(start, stop)``, with ``stop < start`` when
+    the window crosses the sweep's seam (columns ``start..C-1`` and ``0..stop-1``); None when it
+    covers every column."""
     col_az = sensor.column_azimuths_rad()
+    n = len(col_az)
     margin = half_width_rad + float(np.abs(sensor.azimuth_offsets_rad).max()) + 2 * np.pi / sensor.columns_per_turn
-    near = np.flatnonzero(np.abs(np.angle(np.exp(1j * (col_az - azimuth_rad)))) <= margin)
-    if len(near) == 0 or near[-1] - near[0] + 1 != len(near):
+    near = np.abs(np.mod(col_az - (azimuth_rad - np.pi), 2 * np.pi) - np.pi) <= margin  # wrapped difference
+    if near.all():
         return None
-    return int(near[0]), int(near[-1]) + 1
+    # one circular run of columns (the margin holds at least one): from the near column after a far
+    # one to the far column after a near one
+    start = int(np.flatnonzero(near & ~np.roll(near, 1))[0])
+    stop = int(np.flatnonzero(~near & np.roll(near, 1))[0])
+    return start, stop if stop != 0 else n
+
+
+def lasers_facing(sensor: LidarModel, elevation_lo_rad: float, elevation_hi_rad: float) -> np.ndarray:
+    """The lasers whose beams can pass between two elevations (sensor frame), for
+    :func:`simulate_scan`'s ``lasers``: (n,) int64 indices into ``sensor.elevations_rad``.
+
+    A margin of half the beam divergence is added (sub-rays spread that far off the axis).
+    """
+    margin = 0.5 * sensor.beam_divergence_rad + 1e-9
+    elev = sensor.elevations_rad
+    return np.flatnonzero((elev >= elevation_lo_rad - margin) & (elev <= elevation_hi_rad + margin))
+
+
+def beams_facing_box(sensor: LidarModel, lo, hi) -> tuple[tuple[int, int] | None, np.ndarray | None]:
+    """The window of beams that can pass through an axis-aligned box of the sensor frame:
+    ``(columns, lasers)`` for :func:`simulate_scan` (``columns`` None: every column; ``lasers``
+    None: every laser, when the box holds the sensor's vertical axis).
+
+    lo, hi: (3,) the box's corners, sensor frame, m (for a body that moves during the sweep, a
+    box enclosing it over the sweep). A ray through the box passes through its footprint (the
+    azimuths of the footprint's corners bound the columns) and its elevation lies between the
+    box's lowest and highest elevation from the sensor.
+    """
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    if lo[0] <= 0 <= hi[0] and lo[1] <= 0 <= hi[1]:  # the footprint holds the sensor: any azimuth, elevation
+        return None, None
+    # horizontal distances of the footprint from the sensor: nearest and farthest points
+    near = math.hypot(max(lo[0], 0.0, -hi[0]), max(lo[1], 0.0, -hi[1]))
+    far = math.hypot(max(abs(lo[0]), abs(hi[0])), max(abs(lo[1]), abs(hi[1])))
+    top = math.atan2(hi[2], near if hi[2] > 0 else far)
+    bottom = math.atan2(lo[2], near if lo[2] < 0 else far)
+    lasers = lasers_facing(sensor, bottom, top)
+    corners = np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
+    centre = math.atan2((lo[1] + hi[1]) / 2, (lo[0] + hi[0]) / 2)
+    offsets = np.angle(np.exp(1j * (np.arctan2(corners[:, 1], corners[:, 0]) - centre)))
+    # the footprint does not hold the sensor, so its corners span less than pi about the centre's azimuth
+    mid = centre + (offsets.max() + offsets.min()) / 2
+    columns = columns_facing(sensor, mid, (offsets.max() - offsets.min()) / 2)
+    return columns, lasers
+
+
+def _column_ranges(columns, n_cols: int) -> list[tuple[int, int]]:
+    """``columns`` of :func:`simulate_scan` checked -> the fired columns as ascending (start, stop) ranges."""
+    if columns is None:
+        return [(0, n_cols)]
+    start, stop = (int(c) for c in columns)
+    if not (0 <= start < n_cols and 0 <= stop <= n_cols and start != stop):
+        raise ValueError(
+            f"simulate_scan: columns must be (start, stop) with 0 <= start < {n_cols}, 0 <= stop <= {n_cols} and "
+            f"start != stop (stop < start: across the seam), got {columns}"
+        )
+    if start < stop:
+        return [(start, stop)]
+    return [r for r in ((0, stop), (start, n_cols)) if r[0] < r[1]]
+
+
+def _laser_window(sensor: LidarModel, lasers) -> tuple[np.ndarray, np.ndarray | None]:
+    """``lasers`` of :func:`simulate_scan` checked -> (sorted laser indices, the (n * k,) sub-ray
+    indices of a column to fire, or None when every laser fires)."""
+    n_lasers, k = sensor.n_lasers, sensor.subrays
+    if lasers is None:
+        return np.arange(n_lasers), None
+    idx = np.asarray(lasers)
+    if idx.ndim != 1 or not (np.issubdtype(idx.dtype, np.integer) or idx.size == 0):
+        raise ValueError(f"simulate_scan: lasers must be a 1-d array of laser indices, got {lasers!r}")
+    idx = np.unique(idx.astype(np.int64))
+    if len(idx) == 0 or idx[0] < 0 or idx[-1] >= n_lasers:
+        raise ValueError(f"simulate_scan: lasers must be a non-empty set of indices in [0, {n_lasers}), got {lasers!r}")
+    if sensor.noise_draws != "per-beam":
+        raise ValueError(
+            "simulate_scan: lasers= needs sensor.noise_draws == 'per-beam' (with per-return draws a beam's noise "
+            f"depends on every beam before it), sensor {sensor.name!r} has {sensor.noise_draws!r}"
+        )
+    if len(idx) == n_lasers:
+        return idx, None
+    return idx, (idx[:, None] * k + np.arange(k)).reshape(-1)
 
 
 def column_poses(trajectory: Trajectory, times: np.ndarray) -> np.ndarray:
@@ -422,6 +544,43 @@ def _standard_normal(rng: np.random.Generator, n: int, at: np.ndarray | None = N
     z[:h] *= rad
     z[h:] *= rad
     return z[:n]
+
+
+_WEYL = np.uint64(0x9E3779B97F4A7C15)
+_MIX1, _MIX2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
+_DRAW_STREAMS = 4  # counters per beam: 0 dropout, 1 and 2 the noise's Box-Muller pair
+
+
+def _beam_uniforms(key: int, beam: np.ndarray, stream: int) -> np.ndarray:
+    """(n,) float32 uniforms in [0, 1) of draw ``stream`` of each beam: SplitMix64's output for the
+    counter ``beam * 4 + stream`` from state ``key`` (a counter-based generator: a beam's draws
+    depend on nothing else), with the 24 high bits as numpy's float32 ``random`` uses."""
+    x = np.asarray(beam, dtype=np.uint64) * np.uint64(_DRAW_STREAMS)
+    x += np.uint64(stream + 1)
+    x *= _WEYL
+    x += np.uint64(key)
+    x ^= x >> np.uint64(30)
+    x *= _MIX1
+    x ^= x >> np.uint64(27)
+    x *= _MIX2
+    x ^= x >> np.uint64(31)
+    x >>= np.uint64(40)
+    u = x.astype(np.float32)
+    u *= np.float32(2.0**-24)
+    return u
+
+
+def _beam_normal(key: int, beam: np.ndarray) -> np.ndarray:
+    """(n,) float32 standard normal draw of each beam (Box-Muller on its streams 1 and 2)."""
+    rad = np.subtract(np.float32(1.0), _beam_uniforms(key, beam, 1))  # in (0, 1]
+    np.log(rad, out=rad)
+    rad *= np.float32(-2.0)
+    np.sqrt(rad, out=rad)
+    theta = _beam_uniforms(key, beam, 2)
+    theta *= np.float32(2.0 * math.pi)
+    np.cos(theta, out=theta)
+    theta *= rad
+    return theta
 
 
 def _combine_subrays(tr, n_beams: int, k: int, sensor: LidarModel):

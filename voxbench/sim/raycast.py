@@ -17,6 +17,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 import trimesh
+from embreex import rtcore as rtc
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
@@ -32,6 +33,16 @@ _pools_lock = threading.Lock()
 
 
 THREADS_ENV = "VOXBENCH_RAY_THREADS"
+
+_device: tuple[int, object] | None = None  # (pid, the process's Embree device)
+
+
+def _embree_device():
+    """The process's one Embree device: a new device per scene costs more than a small object's BVH."""
+    global _device
+    if _device is None or _device[0] != os.getpid():
+        _device = (os.getpid(), rtc.EmbreeDevice())
+    return _device[1]
 
 
 def resolve_threads(threads: int | None) -> int:
@@ -163,8 +174,13 @@ class RayCaster:
         # 1 / |Embree's unnormalised Ng| per triangle, float32 (0 for degenerate triangles)
         self._inv_ng = np.divide(1.0, length[:, 0], out=np.zeros(len(faces)), where=length[:, 0] > 0).astype(np.float32)
         self.mesh = mesh
-        self._scene = rtcs.EmbreeScene()
-        TriangleMesh(scene=self._scene, vertices=np.ascontiguousarray(tri, dtype=np.float32))
+        self._scene = rtcs.EmbreeScene(_embree_device())
+        # indexed triangles: the same float32 corners as a triangle soup, half the copying
+        TriangleMesh(
+            self._scene,
+            np.ascontiguousarray(vertices, dtype=np.float32),
+            np.ascontiguousarray(faces, dtype=np.int32),
+        )
         # Embree builds the BVH at the first query: do it now, once.
         self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32))
 

@@ -38,6 +38,7 @@ import numpy as np
 
 LIDAR_PRESETS: tuple[str, ...] = ("hdl64e", "vlp16", "os1-128", "paper-matlab")
 RETURN_MODES: tuple[str, ...] = ("strongest", "first", "last")
+NOISE_DRAWS: tuple[str, ...] = ("per-return", "per-beam")
 
 _GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 _ARRAY_FIELDS = ("elevations_rad", "azimuth_offsets_rad", "range_bias_m")
@@ -69,6 +70,15 @@ class LidarModel:
     clockwise: the head turns clockwise seen from above (azimuth decreasing), as Velodynes do.
     global_shutter: every column fires at the sweep's start ``t0`` (an instantaneous scan, as
         the paper's MATLAB generator); False: column c fires at ``t0 + c / (C * rotation_hz)``.
+    noise_draws: how a sweep's random draws (range noise, dropout) are assigned to beams.
+        ``"per-beam"``: each beam's draws come from a counter-based generator keyed by the
+        sweep's seed and the beam's index, so they do not depend on what any other beam hits:
+        a sweep fired over a window of beams returns, bit for bit, the full sweep's returns in
+        that window (the object families cast only the beams that can see the object), and two
+        scenes that differ in geometry share their noise (common random numbers). ``"per-return"``
+        (the default, the scene datasets' scheme): the i-th return of a block of columns takes
+        the block generator's i-th draw, so a beam's noise depends on how many beams before it
+        returned.
     name: a label (the preset's name).
     """
 
@@ -93,6 +103,7 @@ class LidarModel:
     start_azimuth_rad: float = math.pi
     clockwise: bool = True
     global_shutter: bool = False
+    noise_draws: str = "per-return"
     name: str = "custom"
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -171,6 +182,8 @@ class LidarModel:
         if not isinstance(self.global_shutter, (bool, np.bool_)):
             raise err("global_shutter", f"must be a bool, got {self.global_shutter!r}")
         setf("global_shutter", bool(self.global_shutter))
+        if self.noise_draws not in NOISE_DRAWS:
+            raise err("noise_draws", f"must be one of {NOISE_DRAWS}, got {self.noise_draws!r}")
 
     # ---- derived quantities -------------------------------------------------------
 
