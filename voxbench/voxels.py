@@ -35,6 +35,8 @@ from typing import Union
 
 import numpy as np
 
+from voxbench import kernels
+
 __all__ = [
     "CartesianGrid",
     "SphericalGrid",
@@ -62,14 +64,17 @@ def _as_points(points, name: str = "points") -> np.ndarray:
     return arr
 
 
-def _require_finite(points: np.ndarray, rows=None, name: str = "points") -> None:
-    """ValueError naming the first non-finite row of ``points`` (among ``rows``, a bool mask, if given)."""
-    bad = ~np.isfinite(points).all(axis=1)
-    if rows is not None:
-        bad &= rows
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"{name}: row {k} ({points[k].tolist()}) is not finite ({int(bad.sum())} such rows)")
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+
+
+def _require_finite(points: np.ndarray, voxel_of=None, name: str = "points") -> None:
+    """ValueError naming the first non-finite row of ``points`` (among the rows with ``voxel_of >= 0``, if given)."""
+    if voxel_of is None:
+        k, n_bad = kernels.first_nonfinite_row(points, _NO_ROWS, True)
+    else:
+        k, n_bad = kernels.first_nonfinite_row(points, voxel_of, False)
+    if k >= 0:
+        raise ValueError(f"{name}: row {k} ({points[k].tolist()}) is not finite ({n_bad} such rows)")
 
 
 # --------------------------------------------------------------------------------------
@@ -379,17 +384,29 @@ class SphericalGrid:
         ce = np.cos(el)
         return np.stack([r * ce * np.cos(az), r * ce * np.sin(az), r * np.sin(el)], axis=1)
 
-    def _spikes(self, coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Spike index (Q,) int64 of grid coordinates and (Q,) bool of points that may be in a voxel."""
+    def _spike_args(self) -> tuple:
+        """The grid's arguments of :func:`voxbench.kernels.spike_index` (after ``coords``)."""
         lo, hi = self.elevation_span_rad
-        r, az, el = coords[:, 0], coords[:, 1], coords[:, 2]
-        with np.errstate(invalid="ignore"):
-            valid = np.isfinite(coords).all(axis=1) & (r >= self.min_range_m) & (el >= lo) & (el <= hi)
-            a = np.floor((az + np.pi) * (self.n_azimuth / (2 * np.pi)))
-            e = np.floor((el - lo) * (self.n_elevation / (hi - lo)))
-        a = np.clip(np.where(valid, a, 0), 0, self.n_azimuth - 1).astype(np.int64)
-        e = np.clip(np.where(valid, e, 0), 0, self.n_elevation - 1).astype(np.int64)
-        return a * self.n_elevation + e, valid
+        scale_az = self.n_azimuth / (2 * np.pi)
+        scale_el = self.n_elevation / (hi - lo)
+        return scale_az, lo, hi, scale_el, self.n_azimuth, self.n_elevation, float(self.min_range_m)
+
+    def _spike_of(self, coords: np.ndarray) -> np.ndarray:
+        """Spike index (Q,) int64 of grid coordinates, -1 for the points that may be in no voxel.
+
+        A point may be in a voxel when its coordinates are finite, its range at least ``min_range_m`` and its
+        elevation inside the span; its spike is ``a * n_elevation + e``, the azimuth bin
+        ``floor((az + pi) * n_azimuth / (2 pi))`` and the elevation bin ``floor((el - lo) * n_elevation / (hi - lo))``
+        clipped to the bins.
+        """
+        return kernels.spike_index(coords, *self._spike_args())
+
+    def _spikes(self, coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Spike index (Q,) int64 of grid coordinates (0 where not valid) and (Q,) bool of points that may be in a voxel."""
+        spike = self._spike_of(coords)
+        valid = spike >= 0
+        spike[~valid] = 0
+        return spike, valid
 
     def fit(self, points) -> Voxelization:
         """Voxelise a keyframe scan.
@@ -403,52 +420,17 @@ class SphericalGrid:
         points = _as_points(points)
         _require_finite(points)  # as CartesianGrid.fit: a keyframe with NaN is refused, not silently thinned
         coords = self.to_grid_coords(points)
-        spike, valid = self._spikes(coords)
-        voxel_of = np.full(points.shape[0], -1, dtype=np.int64)
-        idx = np.flatnonzero(valid)
-        n = idx.size
-        if n == 0:
-            return self._empty(voxel_of)
-        # Sort valid points by (spike, range); split into clusters at spike changes and range gaps.
-        order = np.lexsort((coords[idx, 0], spike[idx]))
-        pts = idx[order]
-        sp = spike[pts]
-        rs = coords[pts, 0]
-        start = np.empty(n, dtype=bool)
-        start[0] = True
-        start[1:] = (sp[1:] != sp[:-1]) | (np.diff(rs) > self.gap_m)
-        cluster = np.cumsum(start) - 1
-        starts = np.flatnonzero(start)
-        ends = np.append(starts[1:], n)  # exclusive
-        counts = ends - starts
-        c_spike = sp[starts]
-        c_rmin = rs[starts]
-        c_rmax = rs[ends - 1]
-        # The nearest cluster with enough points in each spike.
-        eligible = np.flatnonzero(counts >= self.min_points)
-        if eligible.size == 0:
-            return self._empty(voxel_of)
-        e_spike = c_spike[eligible]
-        first = np.ones(eligible.size, dtype=bool)
-        first[1:] = e_spike[1:] != e_spike[:-1]
-        keep = eligible[first]
-        n_clusters = starts.size
-        # Padding: pad_m, or half the gap to the neighbouring cluster of the same spike.
-        pad_lo = np.full(keep.size, float(self.pad_m))
-        has_prev = keep > 0
-        prev = np.where(has_prev, keep - 1, 0)
-        has_prev &= c_spike[prev] == c_spike[keep]
-        pad_lo[has_prev] = np.minimum(pad_lo[has_prev], 0.5 * (c_rmin[keep] - c_rmax[prev])[has_prev])
-        pad_hi = np.full(keep.size, float(self.pad_m))
-        nxt = np.minimum(keep + 1, n_clusters - 1)
-        has_next = (keep + 1 < n_clusters) & (c_spike[nxt] == c_spike[keep])
-        pad_hi[has_next] = np.minimum(pad_hi[has_next], 0.5 * (c_rmin[nxt] - c_rmax[keep])[has_next])
-        r_lo = np.maximum(c_rmin[keep] - pad_lo, self.min_range_m)
-        r_hi = c_rmax[keep] + pad_hi
-        cluster_to_voxel = np.full(n_clusters, -1, dtype=np.int64)
-        cluster_to_voxel[keep] = np.arange(keep.size, dtype=np.int64)
-        voxel_of[pts] = cluster_to_voxel[cluster]
-        spikes = c_spike[keep]
+        # Valid points sorted by (spike, range), split into clusters at spike changes and range gaps, the
+        # nearest cluster of enough points in each spike kept and padded (voxbench.kernels.spherical_fit).
+        voxel_of, spikes, r_lo, r_hi = kernels.spherical_fit(
+            self._spike_of(coords),
+            coords[:, 0],
+            self.n_spikes,
+            float(self.gap_m),
+            float(self.pad_m),
+            int(self.min_points),
+            float(self.min_range_m),
+        )
         return self._voxelization(voxel_of, spikes, r_lo, r_hi)
 
     def _spike_bounds(self, spikes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -478,24 +460,12 @@ class SphericalGrid:
             cell=spikes.astype(np.int64),
         )
 
-    def _empty(self, voxel_of) -> Voxelization:
-        z = np.zeros(0)
-        return self._voxelization(voxel_of, np.zeros(0, dtype=np.int64), z, z)
-
     def _assign(self, vox: Voxelization, points: np.ndarray) -> np.ndarray:
         coords = self.to_grid_coords(points)
-        spike, valid = self._spikes(coords)
         lookup = np.full(self.n_spikes, -1, dtype=np.int64)
         lookup[vox.cell] = np.arange(vox.n_voxels, dtype=np.int64)
-        v = np.where(valid, lookup[spike], -1)
-        out = np.full(points.shape[0], -1, dtype=np.int64)
-        has = v >= 0
-        if vox.n_voxels:
-            vv = np.where(has, v, 0)
-            r = coords[:, 0]
-            has &= (r >= vox.bounds_lo[vv, 0]) & (r <= vox.bounds_hi[vv, 0])
-        out[has] = v[has]
-        return out
+        # a point's spike's voxel, when the point lies within its range bounds (voxbench.kernels.spherical_assign)
+        return kernels.spherical_assign(coords, lookup, vox.bounds_lo[:, 0], vox.bounds_hi[:, 0], *self._spike_args())
 
 
 # --------------------------------------------------------------------------------------
@@ -519,7 +489,7 @@ class VoxelStats:
 
 
 def voxel_statistics(points, voxel_of, n_voxels: int) -> VoxelStats:
-    """Count, mean and sample covariance (ddof=1) of the points in each voxel, vectorised.
+    """Count, mean and sample covariance (ddof=1) of the points in each voxel (a compiled kernel).
 
     Two passes (means, then centred outer products) so that voxels far from the origin
     keep their precision.
@@ -538,30 +508,17 @@ def voxel_statistics(points, voxel_of, n_voxels: int) -> VoxelStats:
     voxel_of = np.asarray(voxel_of)
     if voxel_of.shape != (points.shape[0],):
         raise ValueError(f"voxel_of: expected shape ({points.shape[0]},) to match points, got {voxel_of.shape}")
-    _require_finite(points, voxel_of >= 0)
     if not np.issubdtype(voxel_of.dtype, np.integer):
+        _require_finite(points, np.where(voxel_of >= 0, 0, -1))  # the first error, as for an integer voxel_of
         raise ValueError(f"voxel_of: expected an integer array, got dtype {voxel_of.dtype}")
+    _require_finite(points, voxel_of)
     n_voxels = int(n_voxels)
     if n_voxels < 0:
         raise ValueError(f"n_voxels: must be >= 0, got {n_voxels}")
     if voxel_of.size and voxel_of.max() >= n_voxels:
         raise ValueError(f"voxel_of: index {int(voxel_of.max())} out of range for n_voxels={n_voxels}")
-    sel = voxel_of >= 0
-    v = voxel_of[sel].astype(np.intp)
-    p = points[sel]
-    count = np.bincount(v, minlength=n_voxels).astype(np.int64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sums = np.stack([np.bincount(v, weights=p[:, k], minlength=n_voxels) for k in range(3)], axis=1)
-        mean = sums / count[:, None]
-        d = p - mean[v]
-        cov = np.empty((n_voxels, 3, 3))
-        denom = (count - 1).astype(np.float64)
-        denom[count < 2] = np.nan
-        for a in range(3):
-            for b in range(a, 3):
-                c = np.bincount(v, weights=d[:, a] * d[:, b], minlength=n_voxels) / denom
-                cov[:, a, b] = c
-                cov[:, b, a] = c
+    # sums and centred products added point by point in row order (voxbench.kernels.voxel_moments)
+    count, mean, cov = kernels.voxel_moments(points, voxel_of.astype(np.int64, copy=False), n_voxels)
     return VoxelStats(count=count, mean=mean, cov=cov)
 
 
