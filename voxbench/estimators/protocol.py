@@ -88,7 +88,7 @@ class DatasetIdentity:
 
     @property
     def name(self) -> str:
-        """``voxbench/modelnet40-lidar-v1`` -> ``modelnet40-lidar`` (the folder a checkpoint for it goes in)."""
+        """``voxbench/modelnet40-lidar-v2`` -> ``modelnet40-lidar`` (the folder a checkpoint for it goes in)."""
         return re.sub(r"-v\d+$", "", self.dataset_id.rsplit("/", 1)[-1])
 
     @classmethod
