@@ -17,7 +17,7 @@ Figures (issue 13's table):
 
 Each target gets a ``met`` / ``not met`` line. The machine may be shared: compare the ratios.
 
-    python benchmarks/bench_generate.py [--lidar-tasks 2000] [--forest-pairs 388] [--forest-baseline] [--lzf]
+    python benchmarks/bench_generate.py [--lidar-tasks 10000] [--forest-pairs 388] [--forest-baseline] [--lzf]
 """
 
 from __future__ import annotations
@@ -150,7 +150,7 @@ def verdict(value: float, target: float) -> str:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--lidar-tasks", type=int, default=2000, help="object tasks of the 2-worker run (500-task shards)")
+    p.add_argument("--lidar-tasks", type=int, default=10000, help="object tasks of the 2-worker run (500-task shards)")
     p.add_argument(
         "--forest-pairs", type=int, default=388, help="forest train pairs (194 per sequence; 10-pair shards)"
     )
