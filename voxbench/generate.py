@@ -245,12 +245,23 @@ def _worker_init(parent_pid: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Workers use one thread each for ray casting: the processes already fill the cores.
     os.environ.setdefault("VOXBENCH_RAY_THREADS", "1")
+    _one_blas_thread()
     _die_with_parent(parent_pid)
+
+
+def _one_blas_thread() -> None:
+    """Limit this worker's BLAS pool to one thread, for good. The processes already fill the cores; a
+    second OpenBLAS thread waits on a busy core, and a forest pair's (Q, 3) x (3, 3) products took 20 ms
+    instead of 2 (a pair 1.4x slower). Each output element is computed the same way: the data is the same."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1, user_api="blas")
 
 
 def _worker_build(recipe_text: str, recipe_path: str, split: str, shard: int, units: range):
     """Build one shard in a worker (a process of the pool or a Dask worker) -> (split, shard, Unit)."""
     os.environ.setdefault("VOXBENCH_RAY_THREADS", "1")
+    _one_blas_thread()  # a Dask worker runs no initializer of ours
     recipe = _worker_recipe(recipe_text, recipe_path)
     return split, shard, build_shard(recipe, split, units)
 
