@@ -193,3 +193,12 @@ def test_resolved_metadata_holds_only_the_sections_the_family_reads():
     scene = load_recipe(generators / "forest-mini.toml").as_dict(used_only=True)
     assert "objects" not in scene and "motion" not in scene and "perturbation" in scene
     assert set(load_recipe(generators / "forest-mini.toml").as_dict()) >= set(scene)  # the full record keeps all
+
+
+def test_unknown_noise_draws_is_named_with_the_choices():
+    text = (Path(__file__).resolve().parents[1] / "generators" / "modelnet40-lidar-mini.toml").read_text()
+    assert 'noise_draws = "per-beam"' in text
+    with pytest.raises(
+        RecipeError, match=r"r\.toml: sensor: .*'noise_draws' must be one of \('per-return', 'per-beam'\)"
+    ):
+        parse_recipe(text.replace('"per-beam"', '"per-ray"'), path="r.toml")
