@@ -189,8 +189,9 @@ def simulate_scan(
     )
     tri_sem, tri_inst = caster.triangle_semantic, caster.triangle_instance
 
-    # blocks of columns: the unit of post-processing and of random draws (fixed, so that a scan
-    # does not depend on the threads); each is cast in `split` chunks so threads share Embree evenly
+    # blocks of columns: the unit of post-processing and, with per-return draws, of random draws
+    # (fixed, so that a scan does not depend on the threads); each is cast in `split` chunks so
+    # threads share Embree evenly
     block_cols = max(1, BLOCK_BEAMS // (n_fired * k))
     bounds = [(c0, min(c0 + block_cols, hi)) for lo, hi in ranges for c0 in range(lo, hi, block_cols)]
     starts = [c0 for c0, _ in bounds]
@@ -202,8 +203,7 @@ def simulate_scan(
     ]
     chunks = [(a, b) for a, b in chunks if a < b]
     if per_beam:  # one key for the sweep; every draw is a function of (key, beam, stream)
-        beam_key = int(rng.integers(0, np.iinfo(np.int64).max))
-        seeds = np.zeros(len(starts), np.int64)
+        beam_key, seeds = int(rng.integers(0, np.iinfo(np.int64).max)), None
     else:
         seeds = rng.integers(0, np.iinfo(np.int64).max, size=len(starts))
     no_return = np.ones((n_cols, n_lasers), dtype=bool)
