@@ -17,7 +17,7 @@ Figures (issue 13's table):
 
 Each target gets a ``met`` / ``not met`` line. The machine may be shared: compare the ratios.
 
-    python benchmarks/bench_generate.py [--lidar-tasks 10000] [--forest-pairs 388] [--forest-baseline] [--lzf]
+    python benchmarks/bench_generate.py [--lidar-tasks 10000] [--forest-pairs 388] [--forest-baseline] [--compressions lzf none]
 """
 
 from __future__ import annotations
@@ -155,7 +155,13 @@ def main() -> None:
         "--forest-pairs", type=int, default=388, help="forest train pairs (194 per sequence; 10-pair shards)"
     )
     p.add_argument("--forest-baseline", action="store_true", help="also run the forest through the plan-order executor")
-    p.add_argument("--lzf", action="store_true", help="also time the 2-worker runs with --compression lzf")
+    p.add_argument(
+        "--compressions",
+        nargs="*",
+        choices=["lzf", "none"],
+        default=[],
+        help="also time the 2-worker runs with these final-file compressions (the default is gzip)",
+    )
     p.add_argument("--steady-units", type=int, default=41, help="units of the one-thread steady-state profile")
     args = p.parse_args()
     print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
@@ -168,7 +174,7 @@ def main() -> None:
     f_sec, f_embree, f_cast = raycast_share(forest, range(0, min(args.steady_units, args.forest_pairs)))
     f_two = throughput(forest, 2)
     f_plan = throughput_plan_order(forest, 2) if args.forest_baseline else None
-    l_lzf, f_lzf = (throughput(lidar, 2, "lzf"), throughput(forest, 2, "lzf")) if args.lzf else (None, None)
+    others = {c: (throughput(lidar, 2, c), throughput(forest, 2, c)) for c in args.compressions}
     ray_bound = 2 / (l_sec * l_embree)
 
     print("\nmodelnet40-lidar object tasks")
@@ -185,8 +191,8 @@ def main() -> None:
         f"  2 workers from cold: {l_two:.1f} tasks/s; ray-bound limit here (2 / Embree time per task): "
         f"{ray_bound:.0f} tasks/s ({l_two / ray_bound:.0%} of it)"
     )
-    if l_lzf:
-        print(f"  2 workers from cold, --compression lzf: {l_lzf:.1f} tasks/s ({l_lzf / l_two:.2f}x gzip)")
+    for c, (rate, _) in others.items():
+        print(f"  2 workers from cold, --compression {c}: {rate:.1f} tasks/s ({rate / l_two:.2f}x gzip)")
     total = 109_000
     print(
         f"  a 100k-training-task generation (109k tasks): {total / l_two / 60:.1f} min at this rate "
@@ -202,8 +208,8 @@ def main() -> None:
         f"  2 workers from cold, {args.forest_pairs} pairs in {-(-args.forest_pairs // 194)} sequences: "
         f"{f_two:.2f} pairs/s{base}"
     )
-    if f_lzf:
-        print(f"  2 workers from cold, --compression lzf: {f_lzf:.2f} pairs/s ({f_lzf / f_two:.2f}x gzip)")
+    for c, (_, rate) in others.items():
+        print(f"  2 workers from cold, --compression {c}: {rate:.2f} pairs/s ({rate / f_two:.2f}x gzip)")
     print("\ntargets (issue 13)")
     print(
         f"  object tasks/s, 2 workers, cold >= {TARGETS['lidar_tasks_per_s']:.0f}: {l_two:.1f} -> "

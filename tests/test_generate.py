@@ -168,18 +168,19 @@ def test_shard_queue_keeps_a_worker_on_its_sequence_and_steals_from_the_end():
     assert [objects.next_for(None)[1][1] for _ in range(len(objects))] == [0, 1, 2, 0]
 
 
-def test_lzf_compression_gives_the_same_content_hash(tmp_path):
+@pytest.mark.parametrize("compression, filters", [("lzf", {"lzf"}), ("none", {None})])
+def test_other_compressions_give_the_same_content_hash(tmp_path, compression, filters):
     recipe = small_uniform(train=8, test=0, shard=4)
     gz = generate(recipe, tmp_path / "gz.h5", progress=False)
-    lzf = generate(recipe, tmp_path / "lzf.h5", progress=False, compression="lzf")
-    assert gz.content_hash == lzf.content_hash
-    with open_dataset(lzf.path, verify=True) as ds:
+    other = generate(recipe, tmp_path / f"{compression}.h5", progress=False, compression=compression)
+    assert gz.content_hash == other.content_hash
+    with open_dataset(other.path, verify=True) as ds:
         import h5py
 
-        with h5py.File(lzf.path, "r") as f:
-            filters = {d.compression for d in _datasets(f)}
-        assert filters == {"lzf"} and len(ds["train"].arrays(["bias_label"])["bias_label"]) == 8
-    with pytest.raises(ValueError, match="compression must be 'gzip' or 'lzf', got 'zstd'"):
+        with h5py.File(other.path, "r") as f:
+            assert {d.compression for d in _datasets(f)} == filters
+        assert len(ds["train"].arrays(["bias_label"])["bias_label"]) == 8
+    with pytest.raises(ValueError, match="compression must be one of 'gzip', 'lzf', 'none', got 'zstd'"):
         generate(recipe, tmp_path / "z.h5", progress=False, compression="zstd")
 
 

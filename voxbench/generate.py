@@ -400,6 +400,7 @@ def _run_dask(recipe: Recipe, todo: list, client, record) -> None:
 
 
 EXECUTORS = ("processes", "dask")
+COMPRESSIONS: tuple[str, ...] = ("gzip", "lzf", "none")  # of the final file (the staging file is always lzf)
 DASK_CONNECT_TIMEOUT_S = 20  # how long --scheduler ADDRESS may take to answer
 
 
@@ -482,8 +483,9 @@ def generate(
     (``tcp://host:8786``); its workers build the shards and send them back, this process writes
     them. The result is identical for any executor and number of workers. resume: continue an
     interrupted run from its finished shards (False discards them, once this run holds the lock).
-    compression: of the final file, ``"gzip"`` (level 4, readable by any HDF5 tool) or ``"lzf"``
-    (h5py's filter: finalizing about 2x faster, files about 10% larger); the content hash is the same.
+    compression: of the final file, ``"gzip"`` (level 4, readable by any HDF5 tool), ``"lzf"``
+    (h5py's filter: finalizing about 3x faster, files about 10% larger) or ``"none"`` (the fastest,
+    files about 14% larger than gzip: float32 point clouds barely compress); the content hash is the same.
 
     Raises ValueError (bad ``workers``/``executor``, ``output`` a directory), FileExistsError
     (``output`` exists without ``overwrite``), :class:`OutputInUse` (another run writes
@@ -496,8 +498,8 @@ def generate(
         raise ValueError(f"workers must be an integer of at least 1, got {workers!r}")
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
-    if compression not in ("gzip", "lzf"):
-        raise ValueError(f"compression must be 'gzip' or 'lzf', got {compression!r}")
+    if compression not in COMPRESSIONS:
+        raise ValueError(f"compression must be one of {', '.join(map(repr, COMPRESSIONS))}, got {compression!r}")
     if scheduler is not None and executor != "dask":
         raise ValueError(f"a scheduler address ({scheduler!r}) needs executor='dask' (--executor dask)")
     if executor == "dask":
@@ -517,7 +519,11 @@ def generate(
         # a Dask client (and its LocalCluster) before the staging file: an unreachable scheduler stages nothing
         client = stack.enter_context(dask_client(scheduler, workers)) if executor == "dask" else None
         writer = DatasetWriter(
-            output, dataset_metadata(recipe), resume=resume, overwrite=overwrite, compression=compression
+            output,
+            dataset_metadata(recipe),
+            resume=resume,
+            overwrite=overwrite,
+            compression=None if compression == "none" else compression,
         )
         plan = shard_plan(recipe)
         todo = [(s, i, u) for s, i, u in plan if i not in writer.done_shards(s)]
