@@ -49,7 +49,8 @@ def test_dask_gives_the_content_hash_of_one_process(tmp_path, cluster):
 def test_a_worker_killed_mid_shard_is_retried_and_changes_nothing(tmp_path, cluster):
     from distributed import Client
 
-    recipe = tiny("modelnet40-lidar-mini", train=40, val=0, test=0, shard_size=10)
+    # shards of ~1 s (object tasks take ~8 ms each): long enough for the monitor to catch one in flight
+    recipe = tiny("modelnet40-lidar-mini", train=400, val=0, test=0, shard_size=100)
     reference = generate(recipe, tmp_path / "one.h5", workers=1, progress=False).content_hash
     killed: list = []
 

@@ -23,7 +23,8 @@ N_SHARDS = 40
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process tree from /proc")
 
 
-def lidar_recipe(tmp_path: Path, train: int = 4 * N_SHARDS, shard: int = 4) -> Path:
+# 10-task shards: object tasks take ~8 ms, so a run lasts a few seconds and a signal finds it mid-run
+def lidar_recipe(tmp_path: Path, train: int = 10 * N_SHARDS, shard: int = 10) -> Path:
     text = (GENERATORS / "modelnet40-lidar-mini.toml").read_text()
     for key, value in (("train", train), ("val", 0), ("test", 0), ("shard_size", shard)):
         text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
@@ -103,7 +104,7 @@ def messages(log: Path) -> list[str]:
 def test_a_signal_keeps_the_finished_shards_ends_the_workers_and_says_how_to_resume(tmp_path, sig, name):
     recipe, out = lidar_recipe(tmp_path), tmp_path / "out.h5"
     proc, log = start(recipe, out, "--workers", "2")
-    workers = wait_for_progress(proc, log, 8)
+    workers = wait_for_progress(proc, log, 20)  # two shards
     assert len(workers) >= 2
     os.kill(proc.pid, sig)
     t0 = time.monotonic()
@@ -132,7 +133,7 @@ def test_a_signal_keeps_the_finished_shards_ends_the_workers_and_says_how_to_res
 
 
 def test_kill_9_of_the_parent_ends_its_workers_and_leaves_a_resumable_run(tmp_path):
-    recipe, out = lidar_recipe(tmp_path, train=60), tmp_path / "out.h5"
+    recipe, out = lidar_recipe(tmp_path, train=600, shard=40), tmp_path / "out.h5"  # 15 shards
     proc, log = start(recipe, out, "--workers", "2", "-q")
     deadline = time.monotonic() + 60
     while len(descendants(proc.pid)) < 2 and time.monotonic() < deadline:
@@ -198,7 +199,7 @@ def test_an_output_directory_and_a_negative_worker_count_are_refused_before_any_
 def test_a_worker_killed_mid_run_ends_the_run_with_one_message_and_keeps_the_finished_shards(tmp_path):
     recipe, out = lidar_recipe(tmp_path), tmp_path / "out.h5"
     proc, log = start(recipe, out, "--workers", "2")
-    workers = wait_for_progress(proc, log, 8)
+    workers = wait_for_progress(proc, log, 20)  # two shards
     victim = max(p for p in workers if "spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes().decode(errors="replace"))
     os.kill(victim, signal.SIGKILL)
     assert proc.wait(timeout=30) == 2

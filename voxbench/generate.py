@@ -400,7 +400,7 @@ def _run_dask(recipe: Recipe, todo: list, client, record) -> None:
 
 
 EXECUTORS = ("processes", "dask")
-COMPRESSIONS: tuple[str, ...] = ("gzip", "lzf", "none")  # of the final file (the staging file is always lzf)
+COMPRESSIONS: tuple[str, ...] = ("gzip", "lzf", "none")  # of the final file (shards are staged unfiltered)
 DASK_CONNECT_TIMEOUT_S = 20  # how long --scheduler ADDRESS may take to answer
 
 
