@@ -292,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["gzip", "lzf", "none"],
         default="gzip",
         help="of the final file: gzip (any HDF5 reader), lzf (h5py; finalizing ~3x faster, ~10%% larger) or "
-        "none (the fastest, ~14%% larger); the content hash is the same",
+        "none (the fastest, ~19%% larger); the content hash is the same",
     )
     g.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     g.add_argument("--no-resume", action="store_true", help="ignore the shards of an interrupted run")

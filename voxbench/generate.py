@@ -485,7 +485,7 @@ def generate(
     interrupted run from its finished shards (False discards them, once this run holds the lock).
     compression: of the final file, ``"gzip"`` (level 4, readable by any HDF5 tool), ``"lzf"``
     (h5py's filter: finalizing about 3x faster, files about 10% larger) or ``"none"`` (the fastest,
-    files about 14% larger than gzip: float32 point clouds barely compress); the content hash is the same.
+    files about 19% larger than gzip: float32 point clouds barely compress); the content hash is the same.
 
     Raises ValueError (bad ``workers``/``executor``, ``output`` a directory), FileExistsError
     (``output`` exists without ``overwrite``), :class:`OutputInUse` (another run writes

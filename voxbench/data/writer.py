@@ -40,7 +40,7 @@ from voxbench.data.schema import FORMAT_VERSION, FRAME_FIELDS, TASK_FIELDS, vali
 
 log = logging.getLogger(__name__)
 
-# Shards are staged unfiltered: lzf saved about 4% on these float32 arrays, and its CPU in this process
+# Shards are staged unfiltered: lzf saved about 9% on these float32 arrays, and its CPU in this process
 # competed with the workers (forest, 2 workers: 10.2 -> 11.9 pairs/s with the final file unfiltered too).
 # The final file is compressed as asked; a staging file of an older run (lzf) is read back all the same.
 _STAGING_COMPRESSION = (None, None)
