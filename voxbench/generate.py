@@ -249,10 +249,12 @@ def _worker_init(parent_pid: int) -> None:
     _die_with_parent(parent_pid)
 
 
+@lru_cache(maxsize=1)
 def _one_blas_thread() -> None:
     """Limit this worker's BLAS pool to one thread, for good. The processes already fill the cores; a
     second OpenBLAS thread waits on a busy core, and a forest pair's (Q, 3) x (3, 3) products took 20 ms
-    instead of 2 (a pair 1.4x slower). Each output element is computed the same way: the data is the same."""
+    instead of 2 (a pair 1.4x slower). Each output element is computed the same way: the data is the same.
+    Once per process (cached): a Dask worker calls it for every shard it builds."""
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1, user_api="blas")

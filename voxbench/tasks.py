@@ -871,6 +871,19 @@ class ScanPair(PairPlacements):
     compensation: str
 
 
+def _check_pair_index(recipe: Recipe, family: str, caller: str, split: str, index: int) -> None:
+    """The family, split and pair index a scan-pair builder was asked for, checked: ValueError or IndexError naming them."""
+    if recipe.dataset.family != family:
+        raise ValueError(
+            f"{recipe.path}: {caller} needs a {family}-family recipe, got family {recipe.dataset.family!r}"
+        )
+    if split not in SPLIT_KEYS:
+        raise ValueError(f"unknown split {split!r}; expected one of {list(SPLIT_KEYS)}")
+    size = getattr(recipe.splits, split)
+    if not 0 <= int(index) < size:
+        raise IndexError(f"{recipe.path}: scan pair {index} outside split {split!r} of {size} pairs")
+
+
 def scan_pair(recipe: Recipe, split: str, index: int) -> ScanPair:
     """Scan pair ``index`` of ``split`` (a scene-family recipe), deterministic from the recipe.
 
@@ -881,13 +894,7 @@ def scan_pair(recipe: Recipe, split: str, index: int) -> ScanPair:
     tasks (row ``index`` of the split's frames table). Raises ValueError for another family or
     split, IndexError for an index outside the split.
     """
-    if recipe.dataset.family != "scene":
-        raise ValueError(f"{recipe.path}: scan_pair needs a scene-family recipe, got family {recipe.dataset.family!r}")
-    if split not in SPLIT_KEYS:
-        raise ValueError(f"unknown split {split!r}; expected one of {list(SPLIT_KEYS)}")
-    size = getattr(recipe.splits, split)
-    if not 0 <= int(index) < size:
-        raise IndexError(f"{recipe.path}: scan pair {index} outside split {split!r} of {size} pairs")
+    _check_pair_index(recipe, "scene", "scan_pair", split, index)
     sc = recipe.scene
     sequence, k = divmod(int(index), sc.frames_per_sequence)
     interval = 1.0 / sc.scan_rate_hz
@@ -1194,13 +1201,7 @@ def kitti_pair(recipe: Recipe, split: str, index: int) -> KittiPair:
     """
     from voxbench.kitti import KittiFormatError, cached_sequence, label_space
 
-    if recipe.dataset.family != "kitti":
-        raise ValueError(f"{recipe.path}: kitti_pair needs a kitti-family recipe, got family {recipe.dataset.family!r}")
-    if split not in SPLIT_KEYS:
-        raise ValueError(f"unknown split {split!r}; expected one of {list(SPLIT_KEYS)}")
-    size = getattr(recipe.splits, split)
-    if not 0 <= int(index) < size:
-        raise IndexError(f"{recipe.path}: scan pair {index} outside split {split!r} of {size} pairs")
+    _check_pair_index(recipe, "kitti", "kitti_pair", split, index)
     src = recipe.source
     which, k = divmod(int(index), src.frames_per_sequence)
     root = kitti_root(recipe)

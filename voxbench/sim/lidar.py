@@ -209,14 +209,17 @@ def simulate_scan(
     no_return = np.ones((n_cols, n_lasers), dtype=bool)
     dropout = drop0 > 0 or drop_r > 0 or drop_inc > 0
 
-    def dropout_keep(uniform, r_true, cos):
-        """(n,) bool: the beams that survive dropout (probability grows with range and incidence);
-        ``uniform``: a Generator (per-return draws) or the beams' own (n,) float32 uniforms."""
+    def dropout_keep(brng, c0, local, r_true, cos):
+        """(n,) bool: the beams that survive dropout (probability grows with range and incidence).
+        Their uniforms: the block generator's next n (per-return draws) or each beam's own (per-beam:
+        ``local``, the block's beams from column c0; None for every beam of the block)."""
         p = r_true * np.float32(drop_r)
         p += np.float32(drop0 + drop_inc)
         p -= np.float32(drop_inc) * cos
-        u = uniform.random(len(p), dtype=np.float32) if isinstance(uniform, np.random.Generator) else uniform
-        return u >= p
+        if not per_beam:
+            return brng.random(len(p), dtype=np.float32) >= p
+        local = np.arange(len(p)) if local is None else local
+        return _beam_uniforms(beam_key, global_beam(local, c0), 0) >= p
 
     def global_beam(local: np.ndarray, c0: int) -> np.ndarray:
         """Global beam indices (column-major, c * L + l) of a block's beams numbered from column c0."""
@@ -248,8 +251,7 @@ def simulate_scan(
             if sensor.min_range_m > 0:
                 valid &= tr.distance >= np.float32(sensor.min_range_m)
             if dropout:
-                u = brng if not per_beam else _beam_uniforms(beam_key, global_beam(np.arange(len(valid)), c0), 0)
-                valid &= dropout_keep(u, tr.distance, cos_ray)
+                valid &= dropout_keep(brng, c0, None, tr.distance, cos_ray)
             if laser_rays is None:
                 np.logical_not(valid, out=no_return[c0:c1].reshape(-1))
             else:
@@ -259,8 +261,7 @@ def simulate_scan(
         else:
             beam, ray, r_true = _combine_subrays(tr, (c1 - c0) * n_fired, k, sensor)
             if dropout:
-                u = brng if not per_beam else _beam_uniforms(beam_key, global_beam(beam, c0), 0)
-                keep = np.flatnonzero(dropout_keep(u, r_true, cos_ray.take(ray, mode="clip")))
+                keep = np.flatnonzero(dropout_keep(brng, c0, beam, r_true, cos_ray.take(ray, mode="clip")))
                 beam, ray, r_true = beam.take(keep), ray.take(keep), r_true.take(keep)
             no_return.reshape(-1)[global_beam(beam, c0)] = False
         n_valid, noise_at = len(beam), None
