@@ -213,3 +213,27 @@ def test_a_worker_killed_mid_run_ends_the_run_with_one_message_and_keeps_the_fin
         r"run the same command again to resume",
         lines[0],
     ), lines
+
+
+def test_a_worker_dying_between_shards_is_reported_when_the_next_shard_is_submitted(tmp_path):
+    # The pool is found broken by submit() rather than by a result when its worker dies after
+    # handing a shard back: both paths must end in WorkerDied (CI once saw a raw BrokenProcessPool).
+    import multiprocessing as mp
+
+    from voxbench.generate import WorkerDied, _run_processes
+
+    rec = parse_recipe(lidar_recipe(tmp_path, train=80).read_text(), path="lidar.toml")
+    todo = [("train", k, range(10 * k, 10 * k + 10)) for k in range(8)]  # more than the 4 first submitted
+    received = []
+
+    def record(split, shard, unit):
+        received.append(shard)
+        for child in mp.active_children():
+            child.kill()
+            child.join(timeout=10)
+        time.sleep(0.5)  # let the pools' manager threads see their workers gone
+
+    with pytest.raises(WorkerDied, match="a worker process ended while building a shard"):
+        _run_processes(rec, todo, 2, record)
+    assert received == received[:1] and received[0] in range(8)
+    assert not [c for c in mp.active_children() if c.is_alive()]

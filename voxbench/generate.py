@@ -306,14 +306,11 @@ def _run_processes(recipe: Recipe, todo: list, workers: int, record) -> None:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
                 k = pending.pop(fut)
-                try:
-                    result = fut.result()
-                except BrokenProcessPool:
-                    raise WorkerDied(
-                        "a worker process ended while building a shard (killed, or out of memory?)"
-                    ) from None
-                record(*result)
+                record(*fut.result())
                 feed(k)
+    except BrokenProcessPool:
+        # raised by a result, or by submitting to a pool whose worker has just died
+        raise WorkerDied("a worker process ended while building a shard (killed, or out of memory?)") from None
     finally:
         # interrupted or failed: the running shards are abandoned and their workers ended now
         procs = [p for pool in pools for p in (getattr(pool, "_processes", None) or {}).values()] if pending else []
