@@ -18,6 +18,7 @@ import logging
 import os
 import shutil
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -27,6 +28,7 @@ import numpy as np
 
 import voxbench
 from voxbench.data import hdf5
+from voxbench.data.chunks import RowWriter
 from voxbench.data.errors import DatasetCorruptError, DiskFullError
 from voxbench.data.hashing import ContentHasher, shard_digest
 from voxbench.data.metadata import (
@@ -45,6 +47,15 @@ log = logging.getLogger(__name__)
 # The final file is compressed as asked; a staging file of an older run (lzf) is read back all the same.
 _STAGING_COMPRESSION = (None, None)
 _COPY_BLOCK_BYTES = 16 << 20
+
+
+def _finalize_threads() -> int:
+    """Threads that encode the final file's chunks: the cores this process may run on (at most 8)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(8, cores))
 
 
 @dataclass(frozen=True)
@@ -571,7 +582,15 @@ class DatasetWriter:
         return meta["content_hash"]
 
     def _consolidate(self, src: h5py.File, out: h5py.File, order: dict[str, list[int]], hasher: ContentHasher) -> dict:
-        """Write each split's fields, shard after shard, into ``out``; feed the hashes; return per-shard digests."""
+        """Write each split's fields, shard after shard, into ``out``; feed the hashes; return per-shard digests.
+
+        gzip chunks are encoded on a thread per core while this thread reads and hashes the next rows
+        (:class:`~voxbench.data.chunks.RowWriter`): the generation's workers have finished by now.
+        """
+        with ThreadPoolExecutor(_finalize_threads(), thread_name_prefix="voxbench-finalize") as pool:
+            return self._consolidate_with(src, out, order, hasher, pool)
+
+    def _consolidate_with(self, src, out, order, hasher, pool) -> dict:
         shards_root = src[hdf5.SHARDS_GROUP]
         digests = {(s, i): ContentHasher() for s in order for i in order[s]}
         for split in sorted(order):
@@ -604,11 +623,7 @@ class DatasetWriter:
                         chunk_tasks=self.chunk_tasks,
                     )
                     hasher.begin_array(split, group, fld.name, fld.dtype, shape)
-                    buf, buf_lo, buf_rows = [], 0, 0
-                    flush_rows = max(
-                        dset.chunks[0] if dset.chunks else 1,
-                        _COPY_BLOCK_BYTES // max(1, dset.dtype.itemsize * int(np.prod(shape[1:], dtype=np.int64))),
-                    )
+                    rows = RowWriter(dset, pool, _COPY_BLOCK_BYTES)
                     for k, idx in enumerate(order[split]):
                         a = shards_root[split][f"{idx:08d}"][group][fld.name][()]
                         h = digests[(split, idx)]
@@ -617,13 +632,8 @@ class DatasetWriter:
                         if group == "tasks" and fld.name == "frame":
                             a = (a.astype(np.int64) + frame_base[k]).astype(np.int32)
                         hasher.update(a)
-                        buf.append(a)
-                        buf_rows += len(a)
-                        if buf_rows >= flush_rows:
-                            dset[buf_lo : buf_lo + buf_rows] = np.concatenate(buf)
-                            buf_lo, buf, buf_rows = buf_lo + buf_rows, [], 0
-                    if buf_rows:
-                        dset[buf_lo : buf_lo + buf_rows] = np.concatenate(buf)
+                        rows.write(a)
+                    rows.close()
         return digests
 
     def _drop_shards(self, names: list[str]) -> None:
