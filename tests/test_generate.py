@@ -162,10 +162,30 @@ def test_shard_queue_keeps_a_worker_on_its_sequence_and_steals_from_the_end():
     b, second = q.next_for(None)  # worker B starts the untouched sequence 1
     assert (a, first[1], b, second[1]) == (("train", 0), 0, ("train", 1), 2)
     assert q.next_for(a)[1][1] == 1  # A keeps sequence 0
-    assert q.next_for(a)[1][1] == 3  # sequence 0 done, none untouched: A steals B's last shard
+    # sequence 0 done, none untouched: B's last shard is worth stealing only if building sequence
+    # 1's scene costs A less than a shard's work
+    assert q.next_for(a, switch_cost=1.0) == (None, None) and len(q) == 1
+    assert q.next_for(a, switch_cost=0.5)[1][1] == 3  # A steals B's last shard
     assert q.next_for(b) == (None, None) and len(q) == 0
     objects = ShardQueue(small_uniform(), shard_plan(small_uniform()))  # no sequences: plan order
     assert [objects.next_for(None)[1][1] for _ in range(len(objects))] == [0, 1, 2, 0]
+
+
+def test_switch_cost_by_hand():
+    from voxbench.generate import SwitchCost
+
+    cost = SwitchCost()
+    assert cost.shards() == 0.0  # nothing measured: steal freely
+    # worker 0: two shards submitted at 0; the first pays the start (5 s), the second runs 5 -> 6
+    cost.done(0, "a", 0.0, 5.0)
+    assert cost.shards() == 0.0  # no steady shard yet
+    cost.done(0, "a", 0.0, 6.0)
+    cost.done(0, "a", 5.5, 7.0)  # submitted while the previous one ran: 6 -> 7
+    cost.done(0, "a", 9.0, 10.0)  # submitted after an idle spell: 9 -> 10
+    assert cost.shards() == pytest.approx((5 - 1) / 1)
+    # worker 1 changes group: 3 s for a 1 s shard; median switching (3 + 5) / 2 = 4 s
+    cost.done(1, "b", 0.0, 3.0)
+    assert cost.shards() == pytest.approx((4 - 1) / 1)
 
 
 @pytest.mark.parametrize("compression, filters", [("lzf", {"lzf"}), ("none", {None})])

@@ -92,7 +92,10 @@ class ShardQueue:
     ``next_for(group)`` returns the next shard of ``group`` (the one the worker last built) while
     that group has shards left; else the first shard of a group no worker has started; else the
     last shard of the group with the most left (a worker steals from the end, where the owner
-    arrives last). Shards are (split, shard index, unit range); groups come from :func:`shard_group`.
+    arrives last), if that group has more than ``switch_cost`` shards left: a worker that changes
+    group first builds the group's scene, and stealing one of the owner's last few shards ends the
+    run later than leaving them to it. Shards are (split, shard index, unit range); groups come
+    from :func:`shard_group`.
     """
 
     def __init__(self, recipe: Recipe, todo: list[tuple[str, int, range]]):
@@ -104,8 +107,9 @@ class ShardQueue:
     def __len__(self) -> int:
         return sum(len(v) for v in self._groups.values())
 
-    def next_for(self, group=None):
-        """(group, shard) for a worker whose last shard was of ``group``; (None, None) when empty."""
+    def next_for(self, group=None, switch_cost: float = 0.0):
+        """(group, shard) for a worker whose last shard was of ``group``; (None, None) when nothing is
+        left for it. switch_cost: what changing group costs, in shards of work (:class:`SwitchCost`)."""
         if self._groups.get(group):
             return group, self._groups[group].pop(0)
         fresh = [g for g, items in self._groups.items() if items and g not in self._started]
@@ -113,9 +117,40 @@ class ShardQueue:
             self._started.add(fresh[0])
             return fresh[0], self._groups[fresh[0]].pop(0)
         busy = max((g for g, items in self._groups.items() if items), key=lambda g: len(self._groups[g]), default=None)
-        if busy is None:
+        if busy is None or len(self._groups[busy]) <= switch_cost:
             return None, None
         return busy, self._groups[busy].pop()
+
+
+class SwitchCost:
+    """What a worker's change of group costs, in shards, from the shards' measured times.
+
+    ``done(worker, group, submitted_s, done_s)`` records a finished shard; a worker builds its shards
+    one after the other, so a shard ran from its submission or the worker's previous shard, whichever
+    is later. A shard of another group than the worker's previous one (or its first) pays the group's
+    set-up (the scene and its BVH, and the worker's start for its first). ``shards()`` is
+    ``(median switching shard - median other shard) / median other shard``, 0 until both were seen.
+    """
+
+    def __init__(self):
+        self._last: dict = {}  # worker -> (group, done_s) of its latest shard
+        self._switching: list[float] = []
+        self._steady: list[float] = []
+
+    def done(self, worker, group, submitted_s: float, done_s: float) -> None:
+        last_group, last_done = self._last.get(worker, (_NO_GROUP, -np.inf))
+        seconds = done_s - max(submitted_s, last_done)
+        (self._steady if group == last_group else self._switching).append(seconds)
+        self._last[worker] = (group, done_s)
+
+    def shards(self) -> float:
+        if not (self._switching and self._steady):
+            return 0.0
+        steady = float(np.median(self._steady))
+        return max(0.0, (float(np.median(self._switching)) - steady) / steady) if steady > 0 else 0.0
+
+
+_NO_GROUP = object()
 
 
 class GenerationInterrupted(Exception):
@@ -290,13 +325,14 @@ def _run_processes(recipe: Recipe, todo: list, workers: int, record) -> None:
         for _ in range(min(workers, len(todo)))
     ]
     group = {k: None for k in range(len(pools))}
-    pending: dict = {}
+    pending: dict = {}  # future -> (worker, group, submitted at)
+    cost = SwitchCost()
 
     def feed(k: int) -> None:
-        g, item = queue.next_for(group[k])
+        g, item = queue.next_for(group[k], cost.shards())
         if item is not None:
             group[k] = g
-            pending[pools[k].submit(_worker_build, recipe.text, recipe.path, *item)] = k
+            pending[pools[k].submit(_worker_build, recipe.text, recipe.path, *item)] = (k, g, time.monotonic())
 
     try:
         for _ in range(2):
@@ -304,9 +340,11 @@ def _run_processes(recipe: Recipe, todo: list, workers: int, record) -> None:
                 feed(k)
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                k = pending.pop(fut)
+            now = time.monotonic()
+            for fut in sorted(done, key=lambda f: pending[f][2]):  # in submission order: a worker's own order
+                k, g, submitted = pending.pop(fut)
                 record(*fut.result())
+                cost.done(k, g, submitted, now)
                 feed(k)
     except BrokenProcessPool:
         # raised by a result, or by submitting to a pool whose worker has just died
