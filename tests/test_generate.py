@@ -30,6 +30,62 @@ def test_shard_plan_covers_every_unit_once():
     assert [(s, i, len(u)) for s, i, u in plan] == [("train", 0, 8), ("train", 1, 8), ("train", 2, 4), ("test", 0, 7)]
 
 
+def tiny_forest(train=5, shard=2, per_sequence=3):
+    import re
+
+    text = (GENERATORS / "forest-mini.toml").read_text()
+    for key, value in (
+        ("train", train),
+        ("val", 0),
+        ("test", 0),
+        ("shard_size", shard),
+        ("frames_per_sequence", per_sequence),
+    ):
+        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+    text = text.replace("params = { length_m = 80.0 }", "params = { length_m = 60.0, width_m = 30.0 }")
+    return parse_recipe(text, path="tiny-forest.toml")
+
+
+def test_scene_shards_end_where_their_sequence_ends():
+    # sequences of 3 pairs, shards of 2: [0, 2) [2, 3) | [3, 5), never [2, 4) across the boundary
+    plan = shard_plan(tiny_forest(train=5, shard=2, per_sequence=3))
+    assert [(i, (u.start, u.stop)) for _, i, u in plan] == [(0, (0, 2)), (1, (2, 3)), (2, (3, 5))]
+    # sequences a multiple of the shard size: the plan cuts every shard_size units, as before
+    assert [(u.start, u.stop) for _, _, u in shard_plan(tiny_forest(train=8, shard=2, per_sequence=4))] == [
+        (0, 2),
+        (2, 4),
+        (4, 6),
+        (6, 8),
+    ]
+
+
+def test_a_staging_file_cut_by_the_older_plan_is_resumed_with_its_stale_shards_rebuilt(tmp_path):
+    recipe = tiny_forest(train=5, shard=2, per_sequence=3)
+    reference = generate(recipe, tmp_path / "ref.h5", progress=False)
+    # an older voxbench cut every 2 units, across the sequences ([2, 4) spans both), recording no range
+    out = tmp_path / "resumed.h5"
+    writer = DatasetWriter(out, dataset_metadata(recipe))
+    for shard, (lo, hi) in enumerate([(0, 2), (2, 4)]):
+        unit = build_shard(recipe, "train", range(lo, hi))
+        writer.write_shard("train", shard, unit.tasks, unit.frames, dropped=unit.dropped)
+    writer.close()
+    with pytest.warns(RuntimeWarning, match="1 staged train shards were cut otherwise than this plan"):
+        summary = generate(recipe, out, progress=False)
+    assert (summary.shards_resumed, summary.shards_built) == (1, 2)  # [0, 2) kept; [2, 3) and [3, 5) built
+    assert summary.content_hash == reference.content_hash
+    # the arrays do not depend on where the shards are cut (the hash differs only by the recipe's text)
+    with (
+        open_dataset(out) as a,
+        open_dataset(generate(tiny_forest(shard=1), tmp_path / "s1.h5", progress=False).path) as b,
+    ):
+        fa, fb = a["train"].frames(), b["train"].frames()
+        for key in fa:
+            np.testing.assert_array_equal(fa[key], fb[key])
+        ta, tb = a["train"].arrays(), b["train"].arrays()
+        for key in ta:
+            np.testing.assert_array_equal(ta[key], tb[key], err_msg=key)
+
+
 def test_same_hash_with_one_and_two_workers(tmp_path):
     recipe = small_uniform()
     one = generate(recipe, tmp_path / "one.h5", workers=1, progress=False)

@@ -18,6 +18,7 @@ import signal
 import sys
 import time
 import uuid
+import warnings
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import ExitStack, contextmanager
@@ -63,13 +64,47 @@ class GenerateSummary:
 
 
 def shard_plan(recipe: Recipe) -> list[tuple[str, int, range]]:
-    """Every shard of the dataset: (split, shard index, unit indices)."""
+    """Every shard of the dataset: (split, shard index, unit indices).
+
+    ``splits.shard_size`` units a shard, numbered in unit order; a scene recipe's shards also end
+    where a sequence ends (a shard across two sequences makes its worker build both scenes).
+    The shards' order is the units' order, so the dataset does not depend on where they are cut.
+    """
     plan = []
     size = recipe.splits.shard_size
+    per_sequence = recipe.scene.frames_per_sequence if recipe.dataset.family == "scene" else None
     for split, n_units in recipe.split_sizes.items():
-        for shard, start in enumerate(range(0, n_units, size)):
-            plan.append((split, shard, range(start, min(start + size, n_units))))
+        step = per_sequence or max(n_units, 1)
+        starts = [
+            (start, min(start + size, first + step, n_units))
+            for first in range(0, n_units, step)
+            for start in range(first, min(first + step, n_units), size)
+        ]
+        plan.extend((split, shard, range(lo, hi)) for shard, (lo, hi) in enumerate(starts))
     return plan
+
+
+def _discard_stale_shards(writer, recipe: Recipe, plan: list) -> int:
+    """Forget the staged shards that this plan does not cut the same way (a run of an older voxbench
+    cut scene shards every ``shard_size`` units, across sequences; its shards recorded no range):
+    they are built again. Returns how many were discarded."""
+    size = recipe.splits.shard_size
+    planned = {(s, i): (u.start, u.stop) for s, i, u in plan}
+    stale = 0
+    for split, n_units in recipe.split_sizes.items():
+        old = writer.shard_units(split)
+        legacy = {i: (i * size, min((i + 1) * size, n_units)) for i in old}
+        bad = sorted(i for i, units in old.items() if planned.get((split, i)) != (units or legacy[i]))
+        if bad:
+            warnings.warn(
+                f"{writer.tmp_path}: {len(bad)} staged {split} shards were cut otherwise than this plan cuts "
+                "them (an older voxbench's run); building them again",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            writer.discard_shards(split, bad)
+            stale += len(bad)
+    return stale
 
 
 def build_shard(recipe: Recipe, split: str, units: range) -> Unit:
@@ -563,7 +598,9 @@ def generate(
             compression=None if compression == "none" else compression,
         )
         plan = shard_plan(recipe)
+        _discard_stale_shards(writer, recipe, plan)
         todo = [(s, i, u) for s, i, u in plan if i not in writer.done_shards(s)]
+        units = {(s, i): (u.start, u.stop) for s, i, u in todo}
         sizes = {(s, i): len(u) for s, i, u in todo}
         summary = GenerateSummary(output, recipe.dataset_id, "", shards_resumed=len(plan) - len(todo))
         bar = tqdm(total=sum(sizes.values()), unit="unit", desc=recipe.dataset.name, disable=not progress)
@@ -572,7 +609,9 @@ def generate(
         def record(split: str, shard: int, unit: Unit) -> None:
             state["writing"] = True  # a signal now waits for the shard to be on disk
             try:
-                writer.write_shard(split, shard, unit.tasks, unit.frames, dropped=unit.dropped)
+                writer.write_shard(
+                    split, shard, unit.tasks, unit.frames, dropped=unit.dropped, units=units[(split, shard)]
+                )
             finally:
                 state["writing"] = False
             summary.shards_built += 1

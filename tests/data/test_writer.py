@@ -386,3 +386,28 @@ def test_empty_shards_and_an_empty_split_round_trip(tmp_path):
         val = ds["val"].arrays()
         assert len(ds["val"]) == 0 and val["points_ref"].shape == (0, N_POINTS, 3) and ds["val"].n_frames == 3
         assert len(ds["val"].batch()) == 0 and len(ds["val"].to_dataframe()) == 0
+
+
+def test_shard_units_survive_a_resume_and_discarded_shards_are_written_again(tmp_path):
+    out = tmp_path / "d.h5"
+    shards = make_shards(5, [(3, 2), (4, 2)])
+    w = DatasetWriter(out, make_metadata())
+    w.write_shard("train", 0, *shards[0], units=(0, 3))
+    w.write_shard("train", 1, *shards[1])  # no range given
+    with pytest.raises(ValueError, match=r"train shard 2: units must be a range \(start, stop\)"):
+        w.write_shard("train", 2, *shards[1], units=(5, 2))
+    w.close()
+    w = DatasetWriter(out, make_metadata())
+    assert w.shard_units("train") == {0: (0, 3), 1: None}
+    with pytest.raises(ValueError, match=r"train shards \[7\] are not written"):
+        w.discard_shards("train", [7])
+    w.discard_shards("train", [1])
+    assert w.done_shards("train") == {0}
+    w.close()
+    w = DatasetWriter(out, make_metadata())  # the discard is on disk
+    assert w.done_shards("train") == {0}
+    w.write_shard("train", 1, *shards[1], units=(3, 7))
+    assert w.shard_units("train") == {0: (0, 3), 1: (3, 7)}
+    w.finalize()
+    ref = write_dataset(tmp_path / "ref.h5", {"train": shards})
+    assert content_hash(out) == ref

@@ -66,6 +66,7 @@ class _Shard:
     n_frames: int  # -1: the shard has no frames table
     digest: str
     dropped: dict
+    units: tuple[int, int] | None = None  # the generator's unit range [start, stop), if it gave one
 
 
 def _check_compression(compression, compression_opts):
@@ -309,7 +310,8 @@ class DatasetWriter:
         digest = str(g.attrs["digest"])
         if shard_digest(tasks, frames) != digest:
             raise ValueError("data differ from the digest recorded when the shard was written")
-        return _Shard(n_tasks, n_frames, digest, json.loads(g.attrs["dropped"]))
+        units = tuple(int(u) for u in g.attrs["units"]) if "units" in g.attrs else None
+        return _Shard(n_tasks, n_frames, digest, json.loads(g.attrs["dropped"]), units)
 
     def _salvage(self) -> None:
         """Copy the checked shards into a fresh staging file (a killed run may leave a file unsafe to extend)."""
@@ -335,6 +337,19 @@ class DatasetWriter:
         """Indices of the shards of ``split`` already written (and checked): the ones to skip."""
         return set(self._done.get(split, {}))
 
+    def shard_units(self, split: str) -> dict[int, tuple[int, int] | None]:
+        """{shard index: the ``units`` range it was written with (None if none was given)} of ``split``'s finished shards."""
+        return {i: rec.units for i, rec in self._done.get(split, {}).items()}
+
+    def discard_shards(self, split: str, indices) -> None:
+        """Forget finished shards of ``split`` (a generator whose shard plan changed writes them again)."""
+        self._require_open()
+        missing = [i for i in indices if i not in self._done.get(split, {})]
+        if missing:
+            raise ValueError(f"{self.tmp_path}: {split} shards {missing} are not written")
+        if indices:
+            self._drop_shards([f"{split}/{i}" for i in indices])
+
     @property
     def splits(self) -> tuple[str, ...]:
         """Splits with at least one finished shard, sorted."""
@@ -346,7 +361,14 @@ class DatasetWriter:
         return self._file
 
     def write_shard(
-        self, split: str, shard_index: int, tasks: dict, frames: dict | None = None, *, dropped: dict | None = None
+        self,
+        split: str,
+        shard_index: int,
+        tasks: dict,
+        frames: dict | None = None,
+        *,
+        dropped: dict | None = None,
+        units: tuple[int, int] | None = None,
     ) -> None:
         """Stage one shard: ``tasks`` per TASK_FIELDS, ``frames`` per FRAME_FIELDS (or None for object families).
 
@@ -355,6 +377,8 @@ class DatasetWriter:
             :meth:`finalize` offsets it so that it indexes the split's frames table (or tasks).
         frames: {field: (m, *shape) array} or None; every shard of a split has frames or none has.
         dropped: {reason: count} of candidates this shard dropped; summed into metadata ``dropped``.
+        units: the generator's ``[start, stop)`` of the units in this shard, recorded so that a resumed
+            run can tell whether the shard was cut as its own plan cuts it (:meth:`shard_units`).
         Everything is checked before anything is written: a bad field raises ``ValueError`` naming it
         and leaves the shards already written intact. Rewriting a finished shard raises.
         """
@@ -405,6 +429,10 @@ class DatasetWriter:
                     f"{where}: dropped must map reason names to non-negative counts, got {reason!r}: {count!r}"
                 )
         dropped = {k: int(v) for k, v in dropped.items()}
+        if units is not None:
+            units = tuple(int(u) for u in units)
+            if len(units) != 2 or not 0 <= units[0] <= units[1]:
+                raise ValueError(f"{where}: units must be a range (start, stop) with 0 <= start <= stop, got {units}")
         digest = shard_digest(tasks, frames)
 
         # HDF5 fails badly when a write hits a full disk (the data sit in its chunk cache and fail when flushed,
@@ -438,6 +466,8 @@ class DatasetWriter:
             g.attrs["n_frames"] = n_frames
             g.attrs["digest"] = digest
             g.attrs["dropped"] = json.dumps(dropped, sort_keys=True)
+            if units is not None:
+                g.attrs["units"] = np.asarray(units, dtype=np.int64)
             g.attrs["done"] = True
             hdf5.fsync_file(f)
         except BaseException as exc:
@@ -449,7 +479,7 @@ class DatasetWriter:
             except Exception:  # noqa: BLE001 - the write error is the one to report
                 pass
             raise
-        self._done.setdefault(split, {})[shard_index] = _Shard(n_tasks, n_frames, digest, dropped)
+        self._done.setdefault(split, {})[shard_index] = _Shard(n_tasks, n_frames, digest, dropped, units)
 
     def _check_room(self, path: Path, need: int, doing: str) -> None:
         """Raise DiskFullError (nothing written) unless ``need`` bytes may still be written to ``path``."""
