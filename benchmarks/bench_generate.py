@@ -112,13 +112,18 @@ def object_paths(recipe, n: int, repeats: int = 3) -> tuple[float, float]:
     return best[True], best[False]
 
 
+RUNS: list = []  # (label, GenerateSummary) of every throughput run, for the timeline
+
+
 def throughput(recipe, workers: int, compression: str = "gzip") -> float:
     """Units per second of a full `generate` run from cold (scene builds and writing included)."""
     _cold()
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        generate(recipe, Path(tmp) / "bench.h5", workers=workers, progress=False, compression=compression)
-        return recipe.splits.train / (time.perf_counter() - t)
+        summary = generate(recipe, Path(tmp) / "bench.h5", workers=workers, progress=False, compression=compression)
+        rate = recipe.splits.train / (time.perf_counter() - t)
+    RUNS.append((f"{recipe.dataset.name}, {workers} workers, {compression}", summary))
+    return rate
 
 
 def throughput_plan_order(recipe, workers: int) -> float:
@@ -210,6 +215,12 @@ def main() -> None:
     )
     for c, (_, rate) in others.items():
         print(f"  2 workers from cold, --compression {c}: {rate:.2f} pairs/s ({rate / f_two:.2f}x gzip)")
+    print("\nwhere each 2-worker run's seconds went (from its start)")
+    for label, sm in RUNS:
+        print(
+            f"  {label:38s} first shard staged {sm.first_shard_s:5.1f} s, last {sm.last_shard_s:5.1f} s, "
+            f"finalise {sm.finalize_seconds:5.1f} s, whole run {sm.seconds:5.1f} s"
+        )
     print("\ntargets (issue 13)")
     print(
         f"  object tasks/s, 2 workers, cold >= {TARGETS['lidar_tasks_per_s']:.0f}: {l_two:.1f} -> "

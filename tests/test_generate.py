@@ -110,6 +110,10 @@ def test_interrupted_generation_resumes_to_the_same_hash(tmp_path):
     summary = generate(recipe, out, progress=False)
     assert summary.shards_resumed == 2 and summary.shards_built == 2
     assert summary.content_hash == reference
+    # where the run's time went: the built shards, then the finalise
+    assert 0 < summary.first_shard_s <= summary.last_shard_s < summary.seconds
+    assert 0 < summary.finalize_seconds < summary.seconds - summary.last_shard_s + 1e-3
+    assert f"finalised in {summary.finalize_seconds:.1f} s" in summary.format()
 
 
 def test_uniform_tasks_are_consistent(tmp_path):

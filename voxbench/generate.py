@@ -47,7 +47,10 @@ class GenerateSummary:
     dropped: dict = field(default_factory=dict)  # reason -> count
     shards_built: int = 0
     shards_resumed: int = 0
-    seconds: float = 0.0
+    seconds: float = 0.0  # the whole run
+    first_shard_s: float | None = None  # from the start until the first built shard was staged
+    last_shard_s: float | None = None  # ... until the last one was
+    finalize_seconds: float = 0.0  # consolidating, compressing and hashing the staged shards
 
     def format(self) -> str:
         """A short human-readable report."""
@@ -58,7 +61,10 @@ class GenerateSummary:
             lines.append(
                 "  dropped: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in sorted(self.dropped.items()))
             )
-        lines.append(f"  shards: {self.shards_built} built, {self.shards_resumed} resumed; {self.seconds:.1f} s")
+        timing = f"{self.seconds:.1f} s"
+        if self.last_shard_s is not None:
+            timing += f" (last shard staged at {self.last_shard_s:.1f} s, finalised in {self.finalize_seconds:.1f} s)"
+        lines.append(f"  shards: {self.shards_built} built, {self.shards_resumed} resumed; {timing}")
         lines.append(f"  content hash: {self.content_hash}")
         return "\n".join(lines)
 
@@ -615,6 +621,9 @@ def generate(
             finally:
                 state["writing"] = False
             summary.shards_built += 1
+            summary.last_shard_s = time.perf_counter() - start
+            if summary.first_shard_s is None:
+                summary.first_shard_s = summary.last_shard_s
             bar.update(sizes[(split, shard)])
             if state["pending"] is not None:
                 state["stopping"] = True
@@ -646,9 +655,11 @@ def generate(
                         writer.tmp_path,
                         kept,
                     ) from None
+            finalizing = time.perf_counter()
             summary.content_hash = writer.finalize(
                 require_tasks=True
             )  # an empty split fails, naming why it was dropped
+            summary.finalize_seconds = time.perf_counter() - finalizing
         finally:
             bar.close()
             writer.close()
