@@ -22,6 +22,7 @@ import numpy as np
 import trimesh
 
 from . import geometry as g
+from .mesh_cache import cached_arrays
 
 __all__ = [
     "ModelNetError",
@@ -188,6 +189,11 @@ def _parse_faces(path: Path, lines: list[tuple[int, str]], n_vertices: int) -> n
     return tris_all[np.argsort(origin_all, kind="stable")]
 
 
+def _off_arrays(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    mesh = load_off(path)
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
 def normalize(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """Centre the bounding box at the origin and scale the farthest vertex to radius 1 (the unit sphere); z is kept."""
     return g.normalize_to_unit_sphere(mesh)
@@ -276,7 +282,7 @@ class ModelNet40:
         if not -len(self) <= i < len(self):
             raise IndexError(f"ModelNet40 index {i} out of range for {len(self)} meshes")
         cls, path = self.items[i]
-        mesh = load_off(path)
+        mesh = g.mesh(*cached_arrays(path, _off_arrays))  # parsed once per machine (mesh_cache)
         try:
             return normalize(mesh), cls
         except ValueError as e:
