@@ -235,5 +235,6 @@ def test_a_worker_dying_between_shards_is_reported_when_the_next_shard_is_submit
 
     with pytest.raises(WorkerDied, match="a worker process ended while building a shard"):
         _run_processes(rec, todo, 2, record)
-    assert received == received[:1] and received[0] in range(8)
+    # the shard that triggered the kill, and at most one other that had finished before it
+    assert 1 <= len(received) <= 2 and set(received) <= set(range(8))
     assert not [c for c in mp.active_children() if c.is_alive()]
