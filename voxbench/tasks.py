@@ -50,13 +50,13 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-import trimesh
 from scipy.spatial.transform import Rotation
 
 from voxbench import d2d
 from voxbench.data.schema import TASK_FIELDS, FRAME_FIELDS
 from voxbench.recipes import Recipe
 from voxbench.scenes.base import FOLIAGE_CLASS_IDS, SEMANTIC_ID, make_pose
+from voxbench.scenes.geometry import mesh as make_mesh
 
 SPLIT_KEYS = {"train": 0, "val": 1, "test": 2}
 # Stream ids inside a unit's SeedSequence, so that adding a draw in one place never
@@ -142,11 +142,9 @@ def surface_keys(triangle: np.ndarray, actor: np.ndarray) -> np.ndarray:
 
 def ground_quad(z_m: float, half_size_m: float):
     """A flat square of ground (two triangles) at height ``z_m``, centred under the sensor."""
-    import trimesh
-
     h = half_size_m
     v = np.array([[-h, -h, z_m], [h, -h, z_m], [h, h, z_m], [-h, h, z_m]])
-    return trimesh.Trimesh(v, np.array([[0, 1, 2], [0, 2, 3]]), process=False)
+    return make_mesh(v, np.array([[0, 1, 2], [0, 2, 3]]))
 
 
 def fill_labels(tasks: dict, threshold_m: float) -> None:
@@ -248,7 +246,7 @@ def draw_object(recipe: Recipe, split: str, rng: np.random.Generator):
     R = Rotation.from_euler("zyx", [yaw, tilt[0], tilt[1]]).as_matrix()
     vertices = (np.asarray(mesh.vertices) * scale) @ R.T
     vertices = vertices - vertices.mean(axis=0) * np.array([1.0, 1.0, 0.0])
-    return trimesh.Trimesh(vertices=vertices, faces=mesh.faces, process=False), class_id
+    return make_mesh(vertices, mesh.faces), class_id
 
 
 def sample_surface(mesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

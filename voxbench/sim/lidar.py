@@ -524,27 +524,28 @@ def _standard_normal(rng: np.random.Generator, n: int, at: np.ndarray | None = N
     if at is not None:
         first = at < h  # z[i] = cos(theta[i]) rad[i] for i < h, sin(theta[i - h]) rad[i - h] above
         j = np.where(first, at, at - h)
-        rad = np.subtract(np.float32(1.0), u.take(j))
-        np.log(rad, out=rad)
-        rad *= np.float32(-2.0)
-        np.sqrt(rad, out=rad)
-        theta = u.take(j + h)
-        theta *= np.float32(2.0 * math.pi)
+        rad, theta = _box_muller_polar(u.take(j), u.take(j + h))
         z = np.where(first, np.cos(theta), np.sin(theta))
         z *= rad
         return z
-    rad = np.subtract(np.float32(1.0), u[:h])  # in (0, 1]
-    np.log(rad, out=rad)
-    rad *= np.float32(-2.0)
-    np.sqrt(rad, out=rad)
-    theta = u[h:]
-    theta *= np.float32(2.0 * math.pi)
+    rad, theta = _box_muller_polar(u[:h], u[h:])
     z = np.empty(2 * h, np.float32)
     np.cos(theta, out=z[:h])
     np.sin(theta, out=z[h:])
     z[:h] *= rad
     z[h:] *= rad
     return z[:n]
+
+
+def _box_muller_polar(u_radius: np.ndarray, u_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Box-Muller's radius ``sqrt(-2 log(1 - u_radius))`` (a new array) and angle ``2 pi u_angle`` (``u_angle``
+    itself, scaled in place) of float32 uniforms in [0, 1)."""
+    rad = np.subtract(np.float32(1.0), u_radius)  # in (0, 1]
+    np.log(rad, out=rad)
+    rad *= np.float32(-2.0)
+    np.sqrt(rad, out=rad)
+    u_angle *= np.float32(2.0 * math.pi)
+    return rad, u_angle
 
 
 _WEYL = np.uint64(0x9E3779B97F4A7C15)
@@ -573,12 +574,7 @@ def _beam_uniforms(key: int, beam: np.ndarray, stream: int) -> np.ndarray:
 
 def _beam_normal(key: int, beam: np.ndarray) -> np.ndarray:
     """(n,) float32 standard normal draw of each beam (Box-Muller on its streams 1 and 2)."""
-    rad = np.subtract(np.float32(1.0), _beam_uniforms(key, beam, 1))  # in (0, 1]
-    np.log(rad, out=rad)
-    rad *= np.float32(-2.0)
-    np.sqrt(rad, out=rad)
-    theta = _beam_uniforms(key, beam, 2)
-    theta *= np.float32(2.0 * math.pi)
+    rad, theta = _box_muller_polar(_beam_uniforms(key, beam, 1), _beam_uniforms(key, beam, 2))
     np.cos(theta, out=theta)
     theta *= rad
     return theta
