@@ -112,18 +112,13 @@ def object_paths(recipe, n: int, repeats: int = 3) -> tuple[float, float]:
     return best[True], best[False]
 
 
-RUNS: list = []  # (label, GenerateSummary) of every throughput run, for the timeline
-
-
-def throughput(recipe, workers: int, compression: str = "gzip") -> float:
-    """Units per second of a full `generate` run from cold (scene builds and writing included)."""
+def throughput(recipe, workers: int, compression: str = "gzip"):
+    """(units per second, GenerateSummary) of a full `generate` run from cold (scene builds and writing included)."""
     _cold()
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
         summary = generate(recipe, Path(tmp) / "bench.h5", workers=workers, progress=False, compression=compression)
-        rate = recipe.splits.train / (time.perf_counter() - t)
-    RUNS.append((f"{recipe.dataset.name}, {workers} workers, {compression}", summary))
-    return rate
+        return recipe.splits.train / (time.perf_counter() - t), summary
 
 
 def throughput_plan_order(recipe, workers: int) -> float:
@@ -175,11 +170,15 @@ def main() -> None:
 
     only, full = object_paths(lidar, 40)
     l_sec, l_embree, l_cast = raycast_share(lidar, range(0, 4 * args.steady_units))
-    l_two = throughput(lidar, 2)
+    runs = {("modelnet40-lidar", "gzip"): throughput(lidar, 2)}
     f_sec, f_embree, f_cast = raycast_share(forest, range(0, min(args.steady_units, args.forest_pairs)))
-    f_two = throughput(forest, 2)
+    runs["forest", "gzip"] = throughput(forest, 2)
     f_plan = throughput_plan_order(forest, 2) if args.forest_baseline else None
-    others = {c: (throughput(lidar, 2, c), throughput(forest, 2, c)) for c in args.compressions}
+    for c in args.compressions:
+        runs["modelnet40-lidar", c] = throughput(lidar, 2, c)
+        runs["forest", c] = throughput(forest, 2, c)
+    l_two, f_two = runs["modelnet40-lidar", "gzip"][0], runs["forest", "gzip"][0]
+    others = {c: (runs["modelnet40-lidar", c][0], runs["forest", c][0]) for c in args.compressions}
     ray_bound = 2 / (l_sec * l_embree)
 
     print("\nmodelnet40-lidar object tasks")
@@ -216,7 +215,8 @@ def main() -> None:
     for c, (_, rate) in others.items():
         print(f"  2 workers from cold, --compression {c}: {rate:.2f} pairs/s ({rate / f_two:.2f}x gzip)")
     print("\nwhere each 2-worker run's seconds went (from its start)")
-    for label, sm in RUNS:
+    for (name, compression), (_, sm) in runs.items():
+        label = f"{name}, 2 workers, {compression}"
         print(
             f"  {label:38s} first shard staged {sm.first_shard_s:5.1f} s, last {sm.last_shard_s:5.1f} s, "
             f"finalise {sm.finalize_seconds:5.1f} s, whole run {sm.seconds:5.1f} s"

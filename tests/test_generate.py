@@ -224,8 +224,8 @@ def test_shard_queue_keeps_a_worker_on_its_sequence_and_steals_from_the_end():
     assert q.next_for(a)[1][1] == 1  # A keeps sequence 0
     # sequence 0 done, none untouched: B's last shard is worth stealing only if building sequence
     # 1's scene costs A less than a shard's work
-    assert q.next_for(a, switch_cost=1.0) == (None, None) and len(q) == 1
-    assert q.next_for(a, switch_cost=0.5)[1][1] == 3  # A steals B's last shard
+    assert q.next_for(a, switch_cost=lambda: 1.0) == (None, None) and len(q) == 1
+    assert q.next_for(a, switch_cost=lambda: 0.5)[1][1] == 3  # A steals B's last shard
     assert q.next_for(b) == (None, None) and len(q) == 0
     objects = ShardQueue(small_uniform(), shard_plan(small_uniform()))  # no sequences: plan order
     assert [objects.next_for(None)[1][1] for _ in range(len(objects))] == [0, 1, 2, 0]

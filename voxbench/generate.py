@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import lru_cache
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -90,13 +91,12 @@ def shard_plan(recipe: Recipe) -> list[tuple[str, int, range]]:
     return plan
 
 
-def _discard_stale_shards(writer, recipe: Recipe, plan: list) -> int:
+def _discard_stale_shards(writer, recipe: Recipe, plan: list) -> None:
     """Forget the staged shards that this plan does not cut the same way (a run of an older voxbench
     cut scene shards every ``shard_size`` units, across sequences; its shards recorded no range):
-    they are built again. Returns how many were discarded."""
+    they are built again."""
     size = recipe.splits.shard_size
     planned = {(s, i): (u.start, u.stop) for s, i, u in plan}
-    stale = 0
     for split, n_units in recipe.split_sizes.items():
         old = writer.shard_units(split)
         legacy = {i: (i * size, min((i + 1) * size, n_units)) for i in old}
@@ -109,8 +109,6 @@ def _discard_stale_shards(writer, recipe: Recipe, plan: list) -> int:
                 stacklevel=3,
             )
             writer.discard_shards(split, bad)
-            stale += len(bad)
-    return stale
 
 
 def build_shard(recipe: Recipe, split: str, units: range) -> Unit:
@@ -148,9 +146,10 @@ class ShardQueue:
     def __len__(self) -> int:
         return sum(len(v) for v in self._groups.values())
 
-    def next_for(self, group=None, switch_cost: float = 0.0):
+    def next_for(self, group=None, switch_cost: Callable[[], float] | None = None):
         """(group, shard) for a worker whose last shard was of ``group``; (None, None) when nothing is
-        left for it. switch_cost: what changing group costs, in shards of work (:class:`SwitchCost`)."""
+        left for it. switch_cost: what changing group costs, in shards of work (:meth:`SwitchCost.shards`),
+        asked only when the worker would steal; None: nothing."""
         if self._groups.get(group):
             return group, self._groups[group].pop(0)
         fresh = [g for g, items in self._groups.items() if items and g not in self._started]
@@ -158,7 +157,7 @@ class ShardQueue:
             self._started.add(fresh[0])
             return fresh[0], self._groups[fresh[0]].pop(0)
         busy = max((g for g, items in self._groups.items() if items), key=lambda g: len(self._groups[g]), default=None)
-        if busy is None or len(self._groups[busy]) <= switch_cost:
+        if busy is None or len(self._groups[busy]) <= (switch_cost() if switch_cost is not None else 0.0):
             return None, None
         return busy, self._groups[busy].pop()
 
@@ -370,7 +369,7 @@ def _run_processes(recipe: Recipe, todo: list, workers: int, record) -> None:
     cost = SwitchCost()
 
     def feed(k: int) -> None:
-        g, item = queue.next_for(group[k], cost.shards())
+        g, item = queue.next_for(group[k], cost.shards)
         if item is not None:
             group[k] = g
             pending[pools[k].submit(_worker_build, recipe.text, recipe.path, *item)] = (k, g, time.monotonic())

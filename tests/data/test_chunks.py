@@ -45,7 +45,7 @@ def test_fletcher32_matches_the_checksum_hdf5_appends(tmp_path, nbytes):
     assert fletcher32(stored[:-4]) == int.from_bytes(stored[-4:], "little")
 
 
-@pytest.mark.parametrize("dtype", ["<f4", "<f8", "<i4", "<i8", "|u1"])
+@pytest.mark.parametrize("dtype", ["<f4", "<f8", "<i4", "<i8", "|u1", "?"])
 def test_encoded_chunks_hold_what_hdf5s_pipeline_holds(tmp_path, dtype):
     rng = np.random.default_rng(1)
     data = (rng.standard_normal((50, 7, 3)) * 100).astype(dtype)
@@ -125,3 +125,19 @@ def test_row_writer_refuses_to_close_a_dataset_with_rows_missing(tmp_path):
         w.write(data[:99])
         with pytest.raises(ValueError, match="/x: 99 rows written of 100"):
             w.close()
+
+
+def test_rows_of_another_dtype_are_stored_as_h5py_would_convert_them(tmp_path):
+    # float64 rows into a float32 dataset: the encoded chunks must hold float32 bytes
+    data = np.random.default_rng(4).standard_normal((200, 3))
+    with ThreadPoolExecutor(2) as pool, h5py.File(tmp_path / "a.h5", "w") as f:
+        d = hdf5.create_array(f, "x", data.shape, np.float32, compression="gzip", compression_opts=4, chunk_tasks=64)
+        w = RowWriter(d, pool)
+        w.write(data)
+        w.close()
+        with pytest.raises(ValueError, match=r"/y: rows of shape \(4,\), the dataset's are \(3,\)"):
+            RowWriter(
+                hdf5.create_array(f, "y", (5, 3), np.float32, compression=None, compression_opts=None), pool
+            ).write(np.zeros((5, 4), np.float32))
+    with h5py.File(tmp_path / "a.h5") as f:
+        np.testing.assert_array_equal(f["x"][()], data.astype(np.float32))

@@ -411,3 +411,30 @@ def test_shard_units_survive_a_resume_and_discarded_shards_are_written_again(tmp
     w.finalize()
     ref = write_dataset(tmp_path / "ref.h5", {"train": shards})
     assert content_hash(out) == ref
+
+
+@pytest.mark.parametrize("encode_threads", [0, 1, 3])
+def test_finalize_gives_the_same_file_content_whatever_encodes_the_chunks(tmp_path, encode_threads):
+    shards = standard_shards()
+    ref = write_dataset(tmp_path / "ref.h5", shards, chunk_tasks=4)  # a thread per core, several chunks a field
+    w = DatasetWriter(tmp_path / "d.h5", make_metadata(), chunk_tasks=4)
+    for split in shards:
+        for i, (tasks, frames) in enumerate(shards[split]):
+            w.write_shard(split, i, tasks, frames)
+    assert w.finalize(encode_threads=encode_threads) == ref
+    with open_dataset(tmp_path / "d.h5", verify=True) as a, open_dataset(tmp_path / "ref.h5", verify=True) as b:
+        for split in ("train", "val"):
+            ta, tb = a[split].arrays(), b[split].arrays()
+            for key in ta:
+                np.testing.assert_array_equal(ta[key], tb[key], err_msg=key)
+
+
+def test_finalize_refuses_a_bad_thread_count_and_keeps_the_shards(tmp_path):
+    w = DatasetWriter(tmp_path / "d.h5", make_metadata())
+    tasks, frames = make_shards(1, [(3, 1)])[0]
+    w.write_shard("train", 0, tasks, frames)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="encode_threads must be None or an integer >= 0"):
+            w.finalize(encode_threads=bad)
+    assert w.done_shards("train") == {0}
+    w.finalize(encode_threads=2)

@@ -108,9 +108,15 @@ class RowWriter:
         self._inflight: list[tuple[int, Future]] = []
 
     def write(self, rows: np.ndarray) -> None:
-        """Append the next rows (any number, including none)."""
+        """Append the next rows (any number, including none), converted to the dataset's dtype as h5py
+        converts what it writes (encoded chunks hold the dataset's bytes, not the caller's)."""
         if len(rows) == 0:
             return
+        rows = np.asarray(rows, dtype=self.dset.dtype)
+        if rows.shape[1:] != self.dset.shape[1:]:
+            raise ValueError(
+                f"{self.dset.name}: rows of shape {rows.shape[1:]}, the dataset's are {self.dset.shape[1:]}"
+            )
         self._buf.append(rows)
         self._buf_rows += len(rows)
         if self._buf_rows >= self._block_rows:

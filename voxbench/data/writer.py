@@ -19,6 +19,7 @@ import os
 import shutil
 import warnings
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -544,6 +545,7 @@ class DatasetWriter:
         expected_shards: dict[str, int] | None = None,
         allow_gaps: bool = False,
         require_tasks: bool = False,
+        encode_threads: int | None = None,
     ) -> str:
         """Consolidate the shards in shard order into ``path``, atomically; return the content hash.
 
@@ -558,7 +560,13 @@ class DatasetWriter:
         split of a recipe is a failed generation), the format itself allows empty splits. Running out of space raises
         :class:`~voxbench.data.errors.DiskFullError` naming the path and the free space; the staging
         file is left as it was, so a later ``finalize`` (or a resumed run) completes it.
+        encode_threads: threads that encode gzip chunks (None: one per core, at most 8; 0: HDF5's own
+        filters in this thread). The file's content is the same either way.
         """
+        if encode_threads is not None and (
+            isinstance(encode_threads, bool) or not isinstance(encode_threads, (int, np.integer)) or encode_threads < 0
+        ):
+            raise ValueError(f"encode_threads must be None or an integer >= 0, got {encode_threads!r}")
         src = self._require_open()
         overwrite = self.overwrite if overwrite is None else overwrite
         if self.path.exists() and not overwrite:
@@ -587,7 +595,7 @@ class DatasetWriter:
         self._check_room(self._final_tmp, self.tmp_path.stat().st_size + SPACE_MARGIN_BYTES, "writing the final file")
         try:
             with hdf5.open_h5(self._final_tmp, "w") as out:
-                digests = self._consolidate(src, out, order, hasher)
+                digests = self._consolidate(src, out, order, hasher, encode_threads)
                 bad = [f"{s}/{i}" for (s, i), h in digests.items() if h.hexdigest() != self._done[s][i].digest]
                 if bad:
                     self._drop_shards(bad)
@@ -611,60 +619,66 @@ class DatasetWriter:
         self.metadata = meta
         return meta["content_hash"]
 
-    def _consolidate(self, src: h5py.File, out: h5py.File, order: dict[str, list[int]], hasher: ContentHasher) -> dict:
+    def _consolidate(
+        self, src: h5py.File, out: h5py.File, order: dict[str, list[int]], hasher: ContentHasher, encode_threads
+    ) -> dict:
         """Write each split's fields, shard after shard, into ``out``; feed the hashes; return per-shard digests.
 
-        gzip chunks are encoded on a thread per core while this thread reads and hashes the next rows
-        (:class:`~voxbench.data.chunks.RowWriter`): the generation's workers have finished by now.
+        gzip chunks are encoded on ``encode_threads`` threads (None: one per core) while this thread reads and
+        hashes the next rows (:class:`~voxbench.data.chunks.RowWriter`): the generation's workers have finished
+        by now. 0: HDF5 filters each chunk in this thread, as h5py writes.
         """
-        with ThreadPoolExecutor(_finalize_threads(), thread_name_prefix="voxbench-finalize") as pool:
-            return self._consolidate_with(src, out, order, hasher, pool)
-
-    def _consolidate_with(self, src, out, order, hasher, pool) -> dict:
-        shards_root = src[hdf5.SHARDS_GROUP]
-        digests = {(s, i): ContentHasher() for s in order for i in order[s]}
-        for split in sorted(order):
-            recs = [self._done[split][i] for i in order[split]]
-            has_frames = recs[0].n_frames >= 0
-            task_off = np.concatenate([[0], np.cumsum([r.n_tasks for r in recs])]).astype(np.int64)
-            frame_off = np.concatenate([[0], np.cumsum([max(r.n_frames, 0) for r in recs])]).astype(np.int64)
-            frame_base = frame_off if has_frames else task_off
-            if frame_base[-1] > np.iinfo(np.int32).max:
-                raise ValueError(f"{self.path}: split {split!r} has more rows than an int32 'frame' index can address")
-            g = out.create_group(split)
-            g.attrs["shards"] = np.asarray(order[split], dtype=np.int64)
-            g.attrs["shard_task_offsets"] = task_off
-            g.attrs["shard_frame_offsets"] = frame_off if has_frames else np.full(len(recs) + 1, -1, np.int64)
-            groups = (("tasks", TASK_FIELDS, task_off),) + (
-                (("frames", FRAME_FIELDS, frame_off),) if has_frames else ()
-            )
-            for group, fields, offsets in groups:
-                sub = g.create_group(group)
-                n_points = self.metadata["points_per_voxel"]
-                for fld in fields:
-                    shape = (int(offsets[-1]), *fld.concrete_shape(n_points))
-                    dset = hdf5.create_array(
-                        sub,
-                        fld.name,
-                        shape,
-                        fld.dtype,
-                        compression=self.compression,
-                        compression_opts=self.compression_opts,
-                        chunk_tasks=self.chunk_tasks,
+        n_threads = _finalize_threads() if encode_threads is None else int(encode_threads)
+        pool_or_none = (
+            ThreadPoolExecutor(n_threads, thread_name_prefix="voxbench-finalize") if n_threads > 0 else nullcontext()
+        )
+        with pool_or_none as pool:
+            shards_root = src[hdf5.SHARDS_GROUP]
+            digests = {(s, i): ContentHasher() for s in order for i in order[s]}
+            for split in sorted(order):
+                recs = [self._done[split][i] for i in order[split]]
+                has_frames = recs[0].n_frames >= 0
+                task_off = np.concatenate([[0], np.cumsum([r.n_tasks for r in recs])]).astype(np.int64)
+                frame_off = np.concatenate([[0], np.cumsum([max(r.n_frames, 0) for r in recs])]).astype(np.int64)
+                frame_base = frame_off if has_frames else task_off
+                if frame_base[-1] > np.iinfo(np.int32).max:
+                    raise ValueError(
+                        f"{self.path}: split {split!r} has more rows than an int32 'frame' index can address"
                     )
-                    hasher.begin_array(split, group, fld.name, fld.dtype, shape)
-                    rows = RowWriter(dset, pool, _COPY_BLOCK_BYTES)
-                    for k, idx in enumerate(order[split]):
-                        a = shards_root[split][f"{idx:08d}"][group][fld.name][()]
-                        h = digests[(split, idx)]
-                        h.begin_array("shard", group, fld.name, a.dtype, a.shape)
-                        h.update(a)
-                        if group == "tasks" and fld.name == "frame":
-                            a = (a.astype(np.int64) + frame_base[k]).astype(np.int32)
-                        hasher.update(a)
-                        rows.write(a)
-                    rows.close()
-        return digests
+                g = out.create_group(split)
+                g.attrs["shards"] = np.asarray(order[split], dtype=np.int64)
+                g.attrs["shard_task_offsets"] = task_off
+                g.attrs["shard_frame_offsets"] = frame_off if has_frames else np.full(len(recs) + 1, -1, np.int64)
+                groups = (("tasks", TASK_FIELDS, task_off),) + (
+                    (("frames", FRAME_FIELDS, frame_off),) if has_frames else ()
+                )
+                for group, fields, offsets in groups:
+                    sub = g.create_group(group)
+                    n_points = self.metadata["points_per_voxel"]
+                    for fld in fields:
+                        shape = (int(offsets[-1]), *fld.concrete_shape(n_points))
+                        dset = hdf5.create_array(
+                            sub,
+                            fld.name,
+                            shape,
+                            fld.dtype,
+                            compression=self.compression,
+                            compression_opts=self.compression_opts,
+                            chunk_tasks=self.chunk_tasks,
+                        )
+                        hasher.begin_array(split, group, fld.name, fld.dtype, shape)
+                        rows = RowWriter(dset, pool, _COPY_BLOCK_BYTES)
+                        for k, idx in enumerate(order[split]):
+                            a = shards_root[split][f"{idx:08d}"][group][fld.name][()]
+                            h = digests[(split, idx)]
+                            h.begin_array("shard", group, fld.name, a.dtype, a.shape)
+                            h.update(a)
+                            if group == "tasks" and fld.name == "frame":
+                                a = (a.astype(np.int64) + frame_base[k]).astype(np.int32)
+                            hasher.update(a)
+                            rows.write(a)
+                        rows.close()
+            return digests
 
     def _drop_shards(self, names: list[str]) -> None:
         for item in names:
