@@ -71,6 +71,18 @@ def test_a_damaged_entry_is_parsed_and_written_again(tmp_path, cache):
     assert [p.name for p in cache.iterdir()] == [entry.name]  # no temporary file left
 
 
+def test_an_entry_of_the_wrong_shape_is_parsed_and_written_again(tmp_path, cache):
+    path = write(tmp_path, "m.off", CUBE_QUADS)
+    parse = CountingParser()
+    cached_arrays(path, parse)
+    entry = cache_path(path, cache)
+    np.savez(entry, vertices=np.zeros((8, 2)), faces=np.zeros((12, 3), np.int64))  # a valid file, wrong arrays
+    v, f = cached_arrays(path, parse)
+    assert parse.calls == 2 and v.shape == (8, 3) and len(f) == 12
+    np.savez(entry, vertices=v, faces=f + 100)  # faces out of range
+    assert cached_arrays(path, parse)[1].max() < 8 and parse.calls == 3
+
+
 def test_a_bad_file_raises_and_caches_nothing(tmp_path, cache):
     path = write(tmp_path, "bad.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n")
     with pytest.raises(ModelNetError, match="truncated"):

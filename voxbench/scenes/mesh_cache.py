@@ -41,12 +41,27 @@ def cache_path(path: Path, folder: Path) -> Path:
     return folder / f"{hashlib.sha256(key).hexdigest()[:32]}.npz"
 
 
+def _well_formed(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether a cache entry holds what :func:`cached_arrays` writes: (V, 3) float64, (F, 3) int64 in range."""
+    return (
+        vertices.dtype == np.float64
+        and vertices.ndim == 2
+        and vertices.shape[1] == 3
+        and faces.dtype == np.int64
+        and faces.ndim == 2
+        and faces.shape[1] == 3
+        and len(faces) > 0
+        and int(faces.min()) >= 0
+        and int(faces.max()) < len(vertices)
+    )
+
+
 def cached_arrays(path, parse: Callable[[Path], tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
     """(vertices (V, 3) float64, faces (F, 3) int64) of mesh file ``path``: from the cache, else
     ``parse(path)`` (which raises for a bad file: nothing is cached then), stored for next time.
 
-    A cache entry that cannot be read (a crash while another process wrote it, a full disk) is
-    parsed and written again; a cache folder that cannot be written is warned about once and skipped.
+    A cache entry that cannot be read or does not hold such arrays (a crash while another process
+    wrote it, a full disk, an edit) is parsed and written again; a cache folder that cannot be written is warned about once and skipped.
     """
     path = Path(path)
     folder = cache_dir()
@@ -55,7 +70,9 @@ def cached_arrays(path, parse: Callable[[Path], tuple[np.ndarray, np.ndarray]]) 
     where = cache_path(path, folder)
     try:
         with np.load(where, allow_pickle=False) as z:
-            return z["vertices"], z["faces"]
+            vertices, faces = z["vertices"], z["faces"]
+        if _well_formed(vertices, faces):
+            return vertices, faces
     except (OSError, KeyError, ValueError, zipfile.BadZipFile):
         pass  # not cached yet, or an unreadable entry: parse and (re)write it
     vertices, faces = parse(path)
