@@ -264,6 +264,26 @@ def _cmd_export_kitti(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_publish(args: argparse.Namespace) -> int:
+    from voxbench.data.release import MANIFEST_NAME, publish
+
+    entry = publish(args.dataset, args.out, splits=args.splits)
+    splits = ", ".join(f"{s} {n}" for s, n in entry["splits"].items())
+    print(f"wrote {Path(args.out) / entry['name']} ({entry['size']} bytes; {splits} tasks)")
+    print(f"  content hash {entry['content_hash']}, sha256 {entry['sha256']}")
+    print(f"  listed in {Path(args.out) / MANIFEST_NAME}")
+    return 0
+
+
+def _cmd_fetch(args: argparse.Namespace) -> int:
+    from voxbench.data.release import fetch
+
+    for row in fetch(args.source, args.data_dir, progress=not args.quiet):
+        what = "fetched and verified" if row["action"] == "fetched" else "already present, identical"
+        print(f"{row['dataset_id']}: {what}: {row['path']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``voxbench`` command."""
     p = argparse.ArgumentParser(prog="voxbench", description=__doc__)
@@ -439,6 +459,18 @@ def build_parser() -> argparse.ArgumentParser:
     ek.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     ek.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     ek.set_defaults(func=_cmd_export_kitti)
+
+    pu = sub.add_parser("publish", help="write a canonical release of a dataset's evaluation splits (+ manifest.json)")
+    pu.add_argument("dataset", help="a .h5 file or a dataset id (voxbench/<name>-v<N>)")
+    pu.add_argument("--out", required=True, help="the release folder (manifest.json lists every file in it)")
+    pu.add_argument("--splits", nargs="+", default=["test", "val"], metavar="SPLIT", help="default: test val")
+    pu.set_defaults(func=_cmd_publish)
+
+    fe = sub.add_parser("fetch", help="download a canonical release (URL or folder) into the data folder, verified")
+    fe.add_argument("source", help="an http(s) URL of a release folder (<url>/manifest.json) or a local one")
+    fe.add_argument("--data-dir", default=None, help="where the files go (default: $VOXBENCH_DATA_DIR)")
+    fe.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    fe.set_defaults(func=_cmd_fetch)
     return p
 
 
