@@ -19,9 +19,8 @@ GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 
 
 def test_sample_per_voxel_draws_without_replacement_when_enough_and_keeps_all_when_not():
-    rng = np.random.default_rng(0)
     voxel_of = np.array([0] * 10 + [1] * 3 + [-1] * 4 + [2] * 5)
-    idx = sample_per_voxel(voxel_of, np.array([0, 1, 2]), 5, rng)
+    idx = sample_per_voxel(voxel_of, np.array([0, 1, 2]), 5, key=7)
     assert idx.shape == (3, 5)
     assert np.all(voxel_of[idx[0]] == 0) and len(set(idx[0])) == 5  # 10 points: no repeats
     assert set(idx[1]) == {10, 11, 12}  # 3 points: all kept, the rest drawn again
@@ -30,7 +29,35 @@ def test_sample_per_voxel_draws_without_replacement_when_enough_and_keeps_all_wh
 
 def test_sample_per_voxel_rejects_an_empty_voxel():
     with pytest.raises(ValueError, match="no points"):
-        sample_per_voxel(np.array([0, 0]), np.array([0, 1]), 2, np.random.default_rng(0))
+        sample_per_voxel(np.array([0, 0]), np.array([0, 1]), 2, key=0)
+
+
+def test_a_voxel_sample_depends_on_its_own_points_key_and_id_only():
+    # two voxels of 40 points and one of 3; then a point of voxel 0 moves to voxel 1 and a voxel
+    # appears before them (the indices of every other voxel shift): voxel 2's sample is unchanged
+    voxel_of = np.array([0] * 40 + [1] * 40 + [2] * 3 + [-1] * 5)
+    ids = np.array([100, 200, 300])
+    before = sample_per_voxel(voxel_of, np.array([0, 1, 2]), 10, key=11, ids=ids)
+    moved = voxel_of.copy()
+    moved[0] = 1
+    shifted = np.concatenate([[3] * 20, np.where(moved >= 0, moved, -1)])  # voxel 3 first, 20 points
+    after = sample_per_voxel(shifted, np.array([3, 0, 1, 2]), 10, key=11, ids=np.array([50, 100, 200, 300]))
+    assert np.array_equal(after[3] - 20, before[2])  # the untouched voxel: the same points in the same order
+    assert not np.array_equal(after[1] - 20, before[0])  # the voxel that lost a point: another sample
+    # another key or another id: another sample; the same arguments: the same sample
+    assert not np.array_equal(sample_per_voxel(voxel_of, np.array([0]), 10, key=12, ids=ids[:1]), before[:1])
+    assert not np.array_equal(sample_per_voxel(voxel_of, np.array([0]), 10, key=11, ids=ids[1:2]), before[:1])
+    assert np.array_equal(sample_per_voxel(voxel_of, np.array([0, 1, 2]), 10, key=11, ids=ids), before)
+
+
+def test_keyed_draws_are_uniform_and_independent_of_the_item():
+    from voxbench.kernels import keyed_uniform
+
+    u = np.array([keyed_uniform(5, item, k) for item in range(200) for k in range(100)]).reshape(200, 100)
+    assert 0.0 <= u.min() and u.max() < 1.0
+    assert abs(u.mean() - 0.5) < 0.005 and abs(u.var() - 1 / 12) < 0.002
+    assert abs(np.corrcoef(u[:-1].ravel(), u[1:].ravel())[0, 1]) < 0.02  # neighbouring items
+    assert abs(np.corrcoef(u[:, :-1].ravel(), u[:, 1:].ravel())[0, 1]) < 0.02  # neighbouring counters
 
 
 def test_correction_undoes_the_perturbation_and_t_true_aligns_the_means():

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+
 __all__ = [
     "DEFAULT_BIAS_THRESHOLD_M",
     "d2d_estimate",

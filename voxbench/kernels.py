@@ -28,6 +28,9 @@ __all__ = [
     "spherical_fit",
     "spherical_assign",
     "voxel_moments",
+    "keyed_uniform",
+    "keyed_sample",
+    "hit_distances",
 ]
 
 _RUN = 16  # a spike's points are sorted by insertion in runs of this many, then merged
@@ -327,3 +330,97 @@ def voxel_moments(points, voxel_of, n_voxels):
                 cov[v, b, a] = c
                 j += 1
     return count, mean, cov
+
+
+_WEYL = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _splitmix(x):
+    x ^= x >> np.uint64(30)
+    x *= _MIX1
+    x ^= x >> np.uint64(27)
+    x *= _MIX2
+    x ^= x >> np.uint64(31)
+    return x
+
+
+@njit(cache=True, nogil=True)
+def keyed_uniform(key, item, counter):
+    """A float64 uniform in [0, 1) that depends only on ``(key, item, counter)`` (SplitMix64, 53 bits).
+
+    ``item`` names what the draw belongs to (a voxel's cell), ``counter`` which of its draws it is.
+    """
+    state = _splitmix(np.uint64(key) + (np.uint64(item) + np.uint64(1)) * _WEYL)
+    x = _splitmix(state + (np.uint64(counter) + np.uint64(1)) * _WEYL)
+    return np.float64(x >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, nogil=True)
+def keyed_sample(members, starts, counts, items, n, key):
+    """(V, n) int64: ``n`` of each group's ``members`` in a random order keyed by ``(key, items[v])``.
+
+    members: (M,) int64, the groups' members one group after the other, each in a fixed order;
+    starts, counts: (V,) int64 of each group in ``members``; items: (V,) uint64 identity of each group.
+    A group of at least ``n`` members gives ``n`` of them without replacement (a uniform random
+    permutation's first ``n``: member k's rank is that of its draw ``(key, item, 2k)``); a smaller
+    one gives all its members in that order, then draws with replacement (draws ``2k + 1``). A
+    group's result depends on its own members, ``key`` and ``item`` only.
+    """
+    V = starts.shape[0]
+    out = np.empty((V, n), dtype=np.int64)
+    for v in range(V):
+        c = counts[v]
+        u = np.empty(c)
+        for k in range(c):
+            u[k] = keyed_uniform(key, items[v], 2 * k)
+        order = np.argsort(u, kind="mergesort")
+        s = starts[v]
+        for k in range(min(n, c)):
+            out[v, k] = members[s + order[k]]
+        for k in range(c, n):
+            j = np.int64(keyed_uniform(key, items[v], 2 * k + 1) * c)
+            out[v, k] = members[s + order[min(j, c - 1)]]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def hit_distances(origins, directions, vertices, faces, triangle, out):
+    """``out[i]`` = the distance along ray i to the plane of its hit triangle (where ``triangle[i] >= 0``).
+
+    origins, directions: (M, 3) float32 rays; vertices (V, 3) float64, faces (F, 3) int64 of the
+    mesh; triangle (M,) int32 hit triangles (-1: miss, left alone); out (M,) float32. Moller-Trumbore's
+    ``t`` in float64 in a fixed order of operations; a triangle seen edge-on (zero determinant)
+    keeps the value it had.
+    """
+    for i in range(triangle.shape[0]):
+        f = triangle[i]
+        if f < 0:
+            continue
+        a = faces[f, 0]
+        b = faces[f, 1]
+        c = faces[f, 2]
+        ox = np.float64(origins[i, 0]) - vertices[a, 0]
+        oy = np.float64(origins[i, 1]) - vertices[a, 1]
+        oz = np.float64(origins[i, 2]) - vertices[a, 2]
+        dx = np.float64(directions[i, 0])
+        dy = np.float64(directions[i, 1])
+        dz = np.float64(directions[i, 2])
+        e1x = vertices[b, 0] - vertices[a, 0]
+        e1y = vertices[b, 1] - vertices[a, 1]
+        e1z = vertices[b, 2] - vertices[a, 2]
+        e2x = vertices[c, 0] - vertices[a, 0]
+        e2y = vertices[c, 1] - vertices[a, 1]
+        e2z = vertices[c, 2] - vertices[a, 2]
+        px = dy * e2z - dz * e2y
+        py = dz * e2x - dx * e2z
+        pz = dx * e2y - dy * e2x
+        det = e1x * px + e1y * py + e1z * pz
+        if det == 0.0:
+            continue
+        qx = oy * e1z - oz * e1y
+        qy = oz * e1x - ox * e1z
+        qz = ox * e1y - oy * e1x
+        out[i] = np.float32((e2x * qx + e2y * qy + e2z * qz) / det)

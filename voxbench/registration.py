@@ -520,10 +520,11 @@ def _filter_batch(kf: KeyframeVoxels, idx, mean_new, cov_new, count_new, placed,
     from voxbench.data.batch import TaskBatch
 
     if rng is not None:
-        from voxbench.tasks import sample_per_voxel
+        from voxbench.tasks import draw_key, sample_per_voxel
 
-        i_ref = sample_per_voxel(kf.voxelization.voxel_of, idx, n_points, rng)
-        i_new = sample_per_voxel(voxel_new, idx, n_points, rng)
+        cells = kf.voxelization.cell[idx]
+        i_ref = sample_per_voxel(kf.voxelization.voxel_of, idx, n_points, draw_key(rng), ids=cells)
+        i_new = sample_per_voxel(voxel_new, idx, n_points, draw_key(rng), ids=cells)
     else:
         i_ref = _strided_sample(kf.voxelization.voxel_of, idx, n_points)
         i_new = _strided_sample(voxel_new, idx, n_points)

@@ -52,6 +52,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from voxbench import exact
 from voxbench import d2d
 from voxbench.data.schema import TASK_FIELDS, FRAME_FIELDS
 from voxbench.recipes import Recipe
@@ -93,30 +94,39 @@ def unit_rng(recipe: Recipe, split: str, index: int, stream: int = _UNIT_STREAM)
 # --------------------------------------------------------------------------------------
 
 
-def sample_per_voxel(voxel_of: np.ndarray, voxels: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Indices of ``n`` points drawn from each of ``voxels``.
+def sample_per_voxel(
+    voxel_of: np.ndarray, voxels: np.ndarray, n: int, key: int, ids: np.ndarray | None = None
+) -> np.ndarray:
+    """Indices of ``n`` points drawn from each of ``voxels``, each voxel's draws keyed by its identity.
 
     voxel_of: (P,) int, voxel of each point (-1: none). voxels: (V,) int, voxel ids to sample.
+    key: the draw's key (an int in [0, 2**63), one per unit and point set). ids: (V,) int, what
+    names each voxel whatever else the scan holds (its grid cell; default ``voxels``).
     Returns (V, n) int64 indices into the points. A voxel with at least ``n`` points is
     sampled without replacement; a smaller one keeps all its points and fills the rest
-    by drawing with replacement (its count is stored, so estimators can tell).
+    by drawing with replacement (its count is stored, so estimators can tell). A voxel's
+    sample depends on its own points (in index order), ``key`` and its id only: a point
+    that lands in another voxel changes those two voxels' samples and no other.
     """
+    from voxbench import kernels
+
     voxels = np.asarray(voxels, dtype=np.int64)
+    ids = voxels if ids is None else np.asarray(ids, dtype=np.int64)
     pos = np.full(int(max(voxel_of.max(initial=-1), voxels.max(initial=-1))) + 2, -1, dtype=np.int64)
     pos[voxels] = np.arange(len(voxels))
     slot = np.where(voxel_of >= 0, pos[np.maximum(voxel_of, 0)], -1)
     member = np.flatnonzero(slot >= 0)
-    # random order inside each voxel: sort by slot + U[0, 1) (one float sort; the same order
-    # as a lexsort by (slot, random), at a fraction of its cost)
-    order = member[np.argsort(slot[member] + rng.random(len(member)))]
+    members = member[np.argsort(slot[member], kind="stable")]  # by voxel, each in index order
     counts = np.bincount(slot[member], minlength=len(voxels))
     if np.any(counts == 0):
         raise ValueError("sample_per_voxel: a requested voxel has no points")
-    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-    k = np.arange(n)[None, :]
-    fill = (rng.random((len(voxels), n)) * counts[:, None]).astype(np.int64)
-    within = np.where(k < counts[:, None], k, fill)
-    return order[starts[:, None] + within]
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(np.int64)
+    return kernels.keyed_sample(members, starts, counts.astype(np.int64), ids.astype(np.uint64), int(n), int(key))
+
+
+def draw_key(rng: np.random.Generator) -> int:
+    """A key for :func:`sample_per_voxel` (and other keyed draws): one draw of ``rng``, whatever follows."""
+    return int(rng.integers(0, 2**63, dtype=np.int64))
 
 
 def grouped_mean(values: np.ndarray, voxel_of: np.ndarray, n_voxels: int) -> np.ndarray:
@@ -244,7 +254,7 @@ def draw_object(recipe: Recipe, split: str, rng: np.random.Generator):
     yaw = rng.uniform(-np.pi, np.pi) if o.random_yaw else 0.0
     tilt = np.deg2rad(o.random_tilt_deg) * rng.standard_normal(2)
     R = Rotation.from_euler("zyx", [yaw, tilt[0], tilt[1]]).as_matrix()
-    vertices = (np.asarray(mesh.vertices) * scale) @ R.T
+    vertices = exact.rotate(np.asarray(mesh.vertices) * scale, R)
     vertices = vertices - vertices.mean(axis=0) * np.array([1.0, 1.0, 0.0])
     return make_mesh(vertices, mesh.faces), class_id
 
@@ -290,8 +300,8 @@ def _object_task(
     # The whole object lies inside its voxel, so no axis is cut short by the grid: the ICET
     # rule's test (mean +/- 3 sigma outside the voxel) is about truncation and does not apply.
     L = np.ones((1, 3), dtype=bool)
-    i_ref = sample_per_voxel(zeros_ref, np.array([0]), n, rng)[0]
-    i_new = sample_per_voxel(zeros_new, np.array([0]), n, rng)[0]
+    i_ref = sample_per_voxel(zeros_ref, np.array([0]), n, draw_key(rng))[0]
+    i_new = sample_per_voxel(zeros_new, np.array([0]), n, draw_key(rng))[0]
     origin = s_ref.mean[0]
     p_ref, p_new = ref[i_ref] - origin, new[i_new] - origin
     return {
@@ -316,7 +326,7 @@ def _object_task(
         "moving_share": 1.0,
         "overlap": overlap,
         "foliage_share": 0.0,
-        "range_m": float(np.linalg.norm(origin)),
+        "range_m": exact.norm(origin),
         "class_id": class_id,
         **extra,
     }
@@ -380,7 +390,7 @@ def body_truth(trajectory, points: np.ndarray, times_s: np.ndarray, t_ref_s: flo
     T_hit = trajectory.pose_at(unique)[which.reshape(-1)]
     # T(t_ref) T(tau)^-1 p = R_ref R_tau^T (p - t_tau) + t_ref
     local = np.einsum("pji,pj->pi", T_hit[:, :3, :3], points - T_hit[:, :3, 3])
-    at_ref = local @ T_ref[:3, :3].T + T_ref[:3, 3]
+    at_ref = exact.transform(local, T_ref)
     return (at_ref - points).mean(axis=0)
 
 
@@ -389,7 +399,7 @@ def body_smear(trajectory, times_s: np.ndarray) -> float:
     from the first to the last firing time, m (0 for an instantaneous scan)."""
     t = np.asarray(times_s, dtype=np.float64)
     ends = trajectory.pose_at(np.array([t.min(), t.max()]))
-    return float(np.linalg.norm(ends[1, :3, 3] - ends[0, :3, 3]))
+    return exact.norm(ends[1, :3, 3] - ends[0, :3, 3])
 
 
 @dataclass
@@ -470,7 +480,7 @@ def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8, 
         distance = rng.uniform(m.min_distance_m, m.max_distance_m)
         azimuth = rng.uniform(-np.pi, np.pi)
         vertices = np.asarray(mesh.vertices)
-        base = np.array([distance * np.cos(azimuth), distance * np.sin(azimuth), -sensor.mount_height_m])
+        base = np.array([distance * exact.cos(azimuth), distance * exact.sin(azimuth), -sensor.mount_height_m])
         base[2] -= vertices[:, 2].min()  # rest on the ground
         velocity = rng.standard_normal(3) * np.asarray(m.velocity_sigma_mps)
         sensor_velocity = (
@@ -629,8 +639,8 @@ def perturbed_placement(T_keyframe_new: np.ndarray, T_perturbation: np.ndarray) 
     and ``T_correction`` with ``T_correction @ T_init = T_keyframe_new``: applied to the
     placed points (keyframe frame), it aligns them with the keyframe.
     """
-    T_init = T_keyframe_new @ T_perturbation
-    return T_init, T_keyframe_new @ np.linalg.inv(T_init)
+    T_init = exact.matmul(T_keyframe_new, T_perturbation)
+    return T_init, exact.matmul(T_keyframe_new, exact.rigid_inverse(T_init))
 
 
 def translation_at(T_correction: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -639,7 +649,7 @@ def translation_at(T_correction: np.ndarray, points: np.ndarray) -> np.ndarray:
     At a voxel's new-scan mean this is ``t_true``: adding it to the new points moves
     their mean exactly where the rigid correction moves it.
     """
-    return points @ T_correction[:3, :3].T + T_correction[:3, 3] - points
+    return exact.transform(points, T_correction) - points
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -654,8 +664,8 @@ def _se3_left_jacobian_terms(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     """a = (1 - cos t) / t^2 and b = (t - sin t) / t^3, by their series below 1e-4 rad."""
     small = theta < 1e-4
     t = np.where(small, 1.0, theta)
-    a = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(t)) / t**2)
-    b = np.where(small, 1 / 6 - theta**2 / 120, (t - np.sin(t)) / t**3)
+    a = np.where(small, 0.5 - theta**2 / 24, (1 - exact.cos(t)) / t**2)
+    b = np.where(small, 1 / 6 - theta**2 / 120, (t - exact.sin(t)) / (t * t * t))
     return a, b
 
 
@@ -670,7 +680,7 @@ def se3_exp(twist: np.ndarray) -> np.ndarray:
     theta = np.linalg.norm(phi, axis=1)
     a, b = _se3_left_jacobian_terms(theta)
     k = _skew(phi)
-    V = np.eye(3) + a[:, None, None] * k + b[:, None, None] * (k @ k)
+    V = np.eye(3) + a[:, None, None] * k + b[:, None, None] * exact.matmul(k, k)
     out = np.tile(np.eye(4), (len(twist), 1, 1))
     out[:, :3, :3] = Rotation.from_rotvec(phi).as_matrix()
     out[:, :3, 3] = np.einsum("nij,nj->ni", V, rho)
@@ -681,10 +691,10 @@ def se3_log(T: np.ndarray) -> np.ndarray:
     """Logarithm of a pose (4, 4) -> twist (6,) ``(rho, phi)``, the inverse of :func:`se3_exp`."""
     T = np.asarray(T, dtype=np.float64)
     phi = Rotation.from_matrix(T[:3, :3]).as_rotvec()
-    a, b = _se3_left_jacobian_terms(np.array([np.linalg.norm(phi)]))
+    a, b = _se3_left_jacobian_terms(np.array([exact.norm(phi)]))
     k = _skew(phi[None])[0]
-    V = np.eye(3) + a[0] * k + b[0] * (k @ k)
-    return np.concatenate([np.linalg.solve(V, T[:3, 3]), phi])
+    V = np.eye(3) + a[0] * k + b[0] * exact.matmul(k, k)
+    return np.concatenate([exact.solve3(V, T[:3, 3]), phi])
 
 
 def constant_velocity_twist(trajectory, t0: float, interval_s: float) -> np.ndarray:
@@ -696,7 +706,7 @@ def constant_velocity_twist(trajectory, t0: float, interval_s: float) -> np.ndar
     ``T(t0) exp(s * twist)``.
     """
     T_prev, T_now = trajectory.pose_at(np.array([t0 - interval_s, t0]))
-    return se3_log(np.linalg.inv(T_prev) @ T_now) / interval_s
+    return se3_log(exact.matmul(exact.rigid_inverse(T_prev), T_now)) / interval_s
 
 
 def compensation_poses(scan, trajectory, mode: str, interval_s: float) -> np.ndarray:
@@ -713,7 +723,7 @@ def compensation_poses(scan, trajectory, mode: str, interval_s: float) -> np.nda
     if mode == "none":
         return np.tile(np.eye(4), (len(times), 1, 1))
     if mode == "ego":
-        return np.linalg.inv(scan.pose) @ column_poses(trajectory, times)
+        return exact.matmul(exact.rigid_inverse(scan.pose), column_poses(trajectory, times))
     if mode == "constant-velocity":
         twist = constant_velocity_twist(trajectory, scan.t0, interval_s)
         return se3_exp((times - scan.t0)[:, None] * twist[None, :])
@@ -752,8 +762,8 @@ def compensation_velocity(scan, trajectory, mode: str, interval_s: float) -> np.
     if mode != "constant-velocity":
         raise ValueError(f"scene.compensation must be one of none, ego, constant-velocity, got {mode!r}")
     twist = constant_velocity_twist(trajectory, scan.t0, interval_s)
-    R = scan.pose[:3, :3] @ compensation_poses(scan, trajectory, mode, interval_s)[:, :3, :3]
-    return R @ twist[:3]
+    R = exact.matmul(scan.pose[:3, :3], compensation_poses(scan, trajectory, mode, interval_s)[:, :3, :3])
+    return exact.matmul(R, twist[:3])
 
 
 def scan_smear(
@@ -902,7 +912,7 @@ def scan_pair(recipe: Recipe, split: str, index: int) -> ScanPair:
     points_ref = compensated_points(key, trajectory, sc.compensation, interval)
     points_new = compensated_points(new, trajectory, sc.compensation, interval)
     # the true pose, the scan-level initial estimate and the converged placement
-    placements = pair_placements(recipe, split, index, np.linalg.inv(key.pose) @ new.pose)
+    placements = pair_placements(recipe, split, index, exact.matmul(exact.rigid_inverse(key.pose), new.pose))
     grid = make_grid(recipe)
     return ScanPair(
         points_ref=points_ref,
@@ -918,7 +928,7 @@ def scan_pair(recipe: Recipe, split: str, index: int) -> ScanPair:
         sequence=sequence,
         keyframe_scan=k,
         time_s=float(key.t0),
-        speed_mps=float(np.linalg.norm(trajectory.velocity_at([key.t0])[0])),
+        speed_mps=exact.norm(trajectory.velocity_at([key.t0])[0]),
         compensation=sc.compensation,
     )
 
@@ -931,15 +941,15 @@ def frame_poses(frames: dict, row: int) -> dict:
     (``T_key_new @ inv(T_init)``, :attr:`ScanPair.T_correction`), ``T_residual`` and
     ``T_converged`` (the tasks' placement, whose correction is the table's ``T_correction``).
     """
-    T_key_new = np.linalg.inv(frames["T_world_keyframe"][row]) @ frames["T_world_new"][row]
-    T_init = T_key_new @ frames["T_perturbation"][row]
-    T_converged = np.linalg.inv(frames["T_correction"][row]) @ T_key_new
+    T_key_new = exact.matmul(exact.rigid_inverse(frames["T_world_keyframe"][row]), frames["T_world_new"][row])
+    T_init = exact.matmul(T_key_new, frames["T_perturbation"][row])
+    T_converged = exact.matmul(exact.rigid_inverse(frames["T_correction"][row]), T_key_new)
     return {
         "T_key_new": T_key_new,
         "T_init": T_init,
-        "T_init_correction": T_key_new @ np.linalg.inv(T_init),
+        "T_init_correction": exact.matmul(T_key_new, exact.rigid_inverse(T_init)),
         "T_converged": T_converged,
-        "T_residual": np.linalg.inv(T_key_new) @ T_converged,
+        "T_residual": exact.matmul(exact.rigid_inverse(T_key_new), T_converged),
     }
 
 
@@ -975,7 +985,7 @@ def cut_voxels(recipe: Recipe, pair, rng: np.random.Generator) -> VoxelCut:
     n, vox = recipe.dataset.points_per_voxel, pair.voxelization
     # the tasks' new scan where a converged solver sees it: the truth composed with the residual
     x_ref = pair.points_ref
-    x_new = pair.points_new @ pair.T_converged[:3, :3].T + pair.T_converged[:3, 3]
+    x_new = exact.transform(pair.points_new, pair.T_converged)
     # put the new scan in the keyframe's voxels
     vox_new = vox.assign(x_new)
     n_vox = len(vox.centers)
@@ -1000,8 +1010,8 @@ def cut_voxels(recipe: Recipe, pair, rng: np.random.Generator) -> VoxelCut:
     mean_ref, mean_new = s_ref.mean[keep], s_new.mean[keep]
     L = compact_mask(vox.subset(keep), mean_ref, eigvals, U)
     # sample N points per voxel in each scan, in the voxel-local frame
-    i_ref = sample_per_voxel(vox.voxel_of, keep, n, rng)
-    i_new = sample_per_voxel(vox_new, keep, n, rng)
+    i_ref = sample_per_voxel(vox.voxel_of, keep, n, draw_key(rng), ids=vox.cell[keep])
+    i_new = sample_per_voxel(vox_new, keep, n, draw_key(rng), ids=vox.cell[keep])
     p_ref = x_ref[i_ref] - mean_ref[:, None, :]
     p_new = x_new[i_new] - mean_ref[:, None, :]
     # truth: the residual correction's displacement at the new points' mean
@@ -1133,9 +1143,9 @@ def local_incidence(points: np.ndarray, k: int = NORMAL_NEIGHBOURS) -> np.ndarra
     _, nb = cKDTree(pts).query(pts, k=k)
     local = pts[nb] - pts[nb].mean(axis=1, keepdims=True)  # (P, k, 3)
     cov = np.einsum("pki,pkj->pij", local, local)
-    normal = np.linalg.eigh(cov)[1][:, :, 0]  # eigenvalues ascending: the first axis is the normal
+    normal = exact.eigh3(cov)[1][:, :, 0]  # eigenvalues ascending: the first axis is the normal
     beam = pts / np.maximum(np.linalg.norm(pts, axis=1, keepdims=True), 1e-12)
-    return np.arccos(np.clip(np.abs(np.einsum("pi,pi->p", normal, beam)), 0.0, 1.0))
+    return exact.arccos(np.clip(np.abs(np.einsum("pi,pi->p", normal, beam)), 0.0, 1.0))
 
 
 @dataclass
@@ -1213,11 +1223,11 @@ def kitti_pair(recipe: Recipe, split: str, index: int) -> KittiPair:
             f"or splits.{split}"
         )
     points_ref, points_new = seq.points(k), seq.points(j)
-    placements = pair_placements(recipe, split, index, np.linalg.inv(poses[k]) @ poses[j])
+    placements = pair_placements(recipe, split, index, exact.matmul(exact.rigid_inverse(poses[k]), poses[j]))
     T_key_new = placements["T_key_new"]
     times = seq.times if seq.times is not None else np.arange(len(seq)) / 10.0
     dt = float(times[j] - times[k])
-    speed = float(np.linalg.norm(T_key_new[:3, 3]) / dt) if dt > 0 else float("nan")
+    speed = exact.norm(T_key_new[:3, 3]) / dt if dt > 0 else float("nan")
     grid = make_grid(recipe)
     return KittiPair(
         points_ref=points_ref,

@@ -35,6 +35,7 @@ from typing import Union
 
 import numpy as np
 
+from voxbench import exact
 from voxbench import kernels
 
 __all__ = [
@@ -369,11 +370,11 @@ class SphericalGrid:
         Azimuth ``atan2(y, x)`` in ``[-pi, pi)``; elevation ``atan2(z, hypot(x, y))`` in ``[-pi/2, pi/2]``.
         """
         p = _as_points(points)
-        rxy = np.hypot(p[:, 0], p[:, 1])
-        r = np.hypot(rxy, p[:, 2])
-        az = np.arctan2(p[:, 1], p[:, 0])
+        rxy = exact.hypot(p[:, 0], p[:, 1])
+        r = exact.hypot(rxy, p[:, 2])
+        az = exact.arctan2(p[:, 1], p[:, 0])
         az = np.where(az >= np.pi, az - 2 * np.pi, az)
-        el = np.arctan2(p[:, 2], rxy)
+        el = exact.arctan2(p[:, 2], rxy)
         return np.stack([r, az, el], axis=1)
 
     @staticmethod
@@ -381,8 +382,8 @@ class SphericalGrid:
         """(Q, 3) (range m, azimuth rad, elevation rad) -> (Q, 3) float64 cartesian, m."""
         c = _as_points(coords, "coords")
         r, az, el = c[:, 0], c[:, 1], c[:, 2]
-        ce = np.cos(el)
-        return np.stack([r * ce * np.cos(az), r * ce * np.sin(az), r * np.sin(el)], axis=1)
+        ce = exact.cos(el)
+        return np.stack([r * ce * exact.cos(az), r * ce * exact.sin(az), r * exact.sin(el)], axis=1)
 
     def _spike_args(self) -> tuple:
         """The grid's arguments of :func:`voxbench.kernels.spike_index` (after ``coords``)."""
@@ -548,12 +549,10 @@ def eigen_axes(cov) -> tuple[np.ndarray, np.ndarray]:
     ok = np.isfinite(c).all(axis=(1, 2))
     if ok.any():
         cs = c[ok]
-        w, u = np.linalg.eigh(0.5 * (cs + np.swapaxes(cs, 1, 2)))
-        big = np.argmax(np.abs(u), axis=1)  # (n, 3): row of the largest component of each column
-        s = np.sign(np.take_along_axis(u, big[:, None, :], axis=1))  # (n, 1, 3)
-        s[s == 0] = 1.0
+        # symmetrised, each column's largest-magnitude component positive (voxbench.exact.eigh3: no LAPACK)
+        w, u = exact.eigh3(cs)
         eigvals[ok] = w
-        U[ok] = u * s
+        U[ok] = u
     if single:
         return eigvals[0], U[0]
     return eigvals, U

@@ -64,12 +64,12 @@ def test_bad_rays_raise_clear_errors():
         caster.cast(np.zeros((1, 3)), np.ones((1, 3)), threads=0)
 
 
-def test_cos_incidence_from_embree_normals_matches_the_geometry():
+def test_cos_incidence_from_the_mesh_normals_matches_the_geometry():
     caster = RayCaster(box_at((0.1, 100, 100), (10.05, 0, 0)))
     ang = np.deg2rad([0.0, 30.0, 70.0])
     d = np.stack([np.cos(ang), np.sin(ang), np.zeros(3)], axis=1).astype(np.float32)
     res = caster.run(np.zeros((3, 3), np.float32), d)
-    np.testing.assert_allclose(caster.cos_incidence(res["Ng"], d, res["primID"]), np.cos(ang), atol=1e-6)
+    np.testing.assert_allclose(caster.cos_incidence(d, res["primID"]), np.cos(ang), atol=1e-6)
 
 
 def moving_box_scene():

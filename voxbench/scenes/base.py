@@ -14,6 +14,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation, Slerp
 
+
 # Semantic classes: the id is the index. Every generator uses these and only these.
 SEMANTIC_CLASSES: tuple[str, ...] = (
     "unlabeled",  # 0

@@ -31,6 +31,8 @@ from .landscape import deciduous_tree
 from .objects import make_car, make_person
 from .trajectories import drive_along
 
+from voxbench import exact
+
 __all__ = ["make_city", "building", "place", "street_light", "sign_post", "traffic_light"]
 
 
@@ -414,7 +416,7 @@ def _buildings(st: _Street, lots) -> int:
             if w < 6.0:
                 break
             d = rng.uniform(*p.building_depth_m)
-            h = float(np.clip(rng.lognormal(np.log(15.0), 0.45), *p.building_height_m))
+            h = float(np.clip(rng.lognormal(exact.log(15.0), 0.45), *p.building_height_m))
             setback = rng.uniform(0.0, 0.8) if rng.random() < 0.7 else rng.uniform(1.0, 4.0)
             walls, roof = building(rng, w, d, h)
             yaw = 0.0 if s > 0 else np.pi  # facade at local y = 0 faces -y locally: towards the street

@@ -18,6 +18,8 @@ from . import geometry as g
 from .base import Scene, SceneBuilder, SceneParam
 from .landscape import Terrain, bush, conifer_tree, deciduous_tree, rocks
 
+from voxbench import exact
+
 __all__ = ["make_forest", "deciduous_tree", "conifer_tree", "bush", "rocks", "Terrain"]
 
 
@@ -321,8 +323,8 @@ def _logs(site: _Site) -> None:
     ang = rng.uniform(0, np.pi, n_logs)
     ll = rng.uniform(3.0, 8.0, n_logs)
     lr = rng.uniform(0.12, 0.3, n_logs)
-    a = np.c_[lx - np.cos(ang) * ll / 2, ly - np.sin(ang) * ll / 2]
-    c = np.c_[lx + np.cos(ang) * ll / 2, ly + np.sin(ang) * ll / 2]
+    a = np.c_[lx - exact.cos(ang) * ll / 2, ly - exact.sin(ang) * ll / 2]
+    c = np.c_[lx + exact.cos(ang) * ll / 2, ly + exact.sin(ang) * ll / 2]
     za = terrain.height(a[:, 0], a[:, 1]) + lr * 0.8
     zc = terrain.height(c[:, 0], c[:, 1]) + lr * 0.8
     for k in range(n_logs):

@@ -11,11 +11,15 @@ One concern (over 400 lines): the mesh-building helpers every scene and object u
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from functools import lru_cache
 
+
 import numpy as np
 import trimesh
+
+from voxbench import exact
 
 __all__ = [
     "mesh",
@@ -77,9 +81,9 @@ def concatenate(meshes: Sequence[trimesh.Trimesh]) -> trimesh.Trimesh:
 def transform(m: trimesh.Trimesh, matrix: np.ndarray) -> trimesh.Trimesh:
     """A copy of ``m`` with vertices mapped by the 4x4 ``matrix`` (faces flipped if it mirrors)."""
     matrix = np.asarray(matrix, dtype=np.float64)
-    v = np.asarray(m.vertices) @ matrix[:3, :3].T + matrix[:3, 3]
+    v = exact.transform(np.asarray(m.vertices), matrix)
     f = np.asarray(m.faces)
-    if np.linalg.det(matrix[:3, :3]) < 0:
+    if exact.det3(matrix[:3, :3]) < 0:
         f = f[:, ::-1]
     return mesh(v, f)
 
@@ -106,7 +110,7 @@ def normalize_to_unit_sphere(m: trimesh.Trimesh) -> trimesh.Trimesh:
 def rotation_z(yaw) -> np.ndarray:
     """Rotation matrices about z: ``yaw`` scalar -> (3, 3), or (N,) -> (N, 3, 3)."""
     yaw = np.asarray(yaw, dtype=np.float64)
-    c, s = np.cos(yaw), np.sin(yaw)
+    c, s = exact.cos(yaw), exact.sin(yaw)
     z, o = np.zeros_like(yaw), np.ones_like(yaw)
     r = np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
     return r
@@ -204,9 +208,9 @@ def oriented_boxes(centers: np.ndarray, extents: np.ndarray, rotations: np.ndarr
 def rotation_axis_angle(axis, angle) -> np.ndarray:
     """Rotation (3, 3) by ``angle`` radians about the unit vector ``axis (3,)`` (Rodrigues)."""
     a = np.asarray(axis, dtype=np.float64)
-    a = a / np.linalg.norm(a)
+    a = a / exact.norm(a)
     k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+    return np.eye(3) + exact.sin(angle) * k + (1 - exact.cos(angle)) * exact.matmul(k, k)
 
 
 def revolve(profile_rz: np.ndarray, sections: int = 24) -> trimesh.Trimesh:
@@ -215,8 +219,9 @@ def revolve(profile_rz: np.ndarray, sections: int = 24) -> trimesh.Trimesh:
     The profile should start and end on the axis (radius 0) and run counter-clockwise in the
     (r, z) plane (outward, up, back in); the result is flipped if needed so normals face out.
     """
-    m = trimesh.creation.revolve(np.asarray(profile_rz, dtype=np.float64), sections=int(sections))
-    v, f = np.asarray(m.vertices), np.asarray(m.faces)
+    profile = np.asarray(profile_rz, dtype=np.float64)
+    m = trimesh.creation.revolve(profile, sections=int(sections))
+    v, f = _on_exact_circles(np.asarray(m.vertices), profile, int(sections)), np.asarray(m.faces)
     out = mesh(v, f)
     if out.volume < 0:
         out = mesh(v, f[:, ::-1])
@@ -232,11 +237,11 @@ def box(lo, hi) -> trimesh.Trimesh:
 @lru_cache(maxsize=None)
 def _unit_cylinder(sections: int, caps: bool) -> tuple[np.ndarray, np.ndarray]:
     c = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=sections)
-    v = np.asarray(c.vertices).copy()
+    v = _on_exact_circles(np.asarray(c.vertices), np.array([[0, -0.5], [1, -0.5], [1, 0.5], [0, 0.5]]), sections)
     v[:, 2] += 0.5  # z in [0, 1]
     f = np.asarray(c.faces)
     if not caps:
-        ring = np.hypot(v[:, 0], v[:, 1]) > 0.5
+        ring = exact.hypot(v[:, 0], v[:, 1]) > 0.5
         f = f[ring[f].all(axis=1)]
     return v, f
 
@@ -276,8 +281,42 @@ def frustums(
 
 @lru_cache(maxsize=None)
 def _unit_sphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
-    s = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
-    return np.asarray(s.vertices), np.asarray(s.faces)
+    # trimesh's icosphere normalises with BLAS dot products (other last bits on other CPUs):
+    # the same subdivision of the same icosahedron, its vertices put on the sphere by voxbench.exact
+    ico = trimesh.creation.icosahedron()
+    v, f = _exact_icosahedron_vertices(np.asarray(ico.vertices)), np.asarray(ico.faces)
+    for _ in range(int(subdivisions)):
+        v, f = trimesh.remesh.subdivide(v, f)
+        v = v / exact.norm(v)[:, None]
+    return v, np.asarray(f)
+
+
+def _exact_icosahedron_vertices(v: np.ndarray) -> np.ndarray:
+    """The unit icosahedron's vertices (components 0, +-a, +-b) recomputed exactly from their signs and sizes."""
+    t = (1.0 + math.sqrt(5.0)) / 2.0
+    a, b = 1.0 / math.sqrt(1.0 + t * t), t / math.sqrt(1.0 + t * t)
+    size = np.where(np.abs(v) < 0.25 * a, 0.0, np.where(np.abs(v) < 0.5 * (a + b), a, b))
+    return np.where(v < 0, -size, size)
+
+
+def _on_exact_circles(v: np.ndarray, profile_rz: np.ndarray, sections: int) -> np.ndarray:
+    """Vertices of trimesh's revolution of ``profile_rz`` recomputed with voxbench.exact's cos and sin.
+
+    trimesh places vertex (profile point i, angle k) at ``r_i (cos, sin)(theta_k)`` with numpy's
+    SIMD cos/sin; each vertex is matched to its profile point (nearest (r, z)) and angle step
+    (nearest multiple of ``2 pi / sections``), both far apart compared to any rounding, and put
+    back exactly there. Vertices on the axis are (0, 0, z).
+    """
+    theta = np.linspace(0.0, np.pi * 2.0, sections + 1)
+    r_z = np.stack([exact.hypot(v[:, 0], v[:, 1]), v[:, 2]], axis=1)
+    i = np.argmin(((r_z[:, None, :] - profile_rz[None, :, :]) ** 2).sum(axis=2), axis=1)
+    k = np.rint(exact.arctan2(v[:, 1], v[:, 0]) / (2 * np.pi / sections)).astype(np.int64) % sections
+    r = profile_rz[i, 0]
+    out = np.empty_like(v)
+    out[:, 0] = np.where(r == 0, 0.0, r * exact.cos(theta[k]))
+    out[:, 1] = np.where(r == 0, 0.0, r * exact.sin(theta[k]))
+    out[:, 2] = profile_rz[i, 1]
+    return out
 
 
 def spheres(
@@ -306,7 +345,7 @@ def spheres(
         ph = rng.uniform(0, 2 * np.pi, (n, 4))
         amp = rng.uniform(0.3, 1.0, (n, 4)) / np.arange(1, 5)
         arg = np.einsum("tj,nkj->ntk", tv, k) * 1.5 + ph[:, None, :]
-        bump = (np.sin(arg) * amp[:, None, :]).sum(-1) / amp.sum(-1, keepdims=True)
+        bump = (exact.sin(arg) * amp[:, None, :]).sum(-1) / amp.sum(-1, keepdims=True)
         local = local * (1.0 + roughness * bump)[:, :, None]
     v = local + centers[:, None, :]
     f = tf[None] + (np.arange(n) * len(tv))[:, None, None]
@@ -395,9 +434,9 @@ class SmoothNoise2D:
         lo, hi = float(wavelength_m[0]), float(wavelength_m[1])
         if not 0 < lo <= hi:
             raise ValueError(f"SmoothNoise2D: wavelength_m must be 0 < min <= max, got {wavelength_m}")
-        lam = np.exp(rng.uniform(np.log(lo), np.log(hi), n_waves))
+        lam = exact.exp(rng.uniform(exact.log(lo), exact.log(hi), n_waves))
         theta = rng.uniform(0, 2 * np.pi, n_waves)
-        self.k = (2 * np.pi / lam)[:, None] * np.stack([np.cos(theta), np.sin(theta)], 1)  # (W, 2)
+        self.k = (2 * np.pi / lam)[:, None] * np.stack([exact.cos(theta), exact.sin(theta)], 1)  # (W, 2)
         self.phase = rng.uniform(0, 2 * np.pi, n_waves)
         w = lam / lam.max()  # long waves carry more energy
         self.amp = w * float(amplitude_m) * np.sqrt(2.0 / np.sum(w**2))
@@ -405,7 +444,7 @@ class SmoothNoise2D:
     def __call__(self, x, y) -> np.ndarray:
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
         arg = x[..., None] * self.k[:, 0] + y[..., None] * self.k[:, 1] + self.phase
-        return np.cos(arg) @ self.amp
+        return exact.matmul(exact.cos(arg), self.amp)
 
 
 def jittered_grid(rng: np.random.Generator, lo, hi, spacing_m: float, jitter: float = 0.45) -> np.ndarray:

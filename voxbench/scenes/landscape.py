@@ -18,6 +18,8 @@ import trimesh
 
 from . import geometry as g
 
+from voxbench import exact
+
 __all__ = ["deciduous_tree", "conifer_tree", "bush", "rocks", "Terrain"]
 
 
@@ -35,7 +37,7 @@ def _in_ellipsoid_shell(rng, n: int, centre, radii, inner: float) -> np.ndarray:
     """``n`` points (n, 3) uniform in direction, radius fraction in [inner, 1] of an ellipsoid (biased outward)."""
     d = rng.standard_normal((n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    r = (rng.uniform(inner**3, 1.0, n)) ** (1 / 3)
+    r = exact.power(rng.uniform(inner**3, 1.0, n), 1 / 3)
     return np.asarray(centre) + d * r[:, None] * np.asarray(radii)
 
 
@@ -94,7 +96,7 @@ def deciduous_tree(
     zb = np.sort(rng.uniform(hb * 0.95, top * 0.95, nb))
     az = np.arange(nb) * 2.39996 + rng.uniform(0, 2 * np.pi)
     el = rng.uniform(0.35, 1.0, nb)
-    d = np.c_[np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)]
+    d = np.c_[exact.cos(az) * exact.cos(el), exact.sin(az) * exact.cos(el), exact.sin(el)]
     p0, r0 = trunk_at(zb)
     length = _ellipsoid_exit(p0, d, crown_c, radii) * rng.uniform(0.7, 0.95, nb)
     mid = p0 + d * length[:, None] * 0.5 + [0, 0, 0.0]
@@ -163,14 +165,14 @@ def conifer_tree(
     az = rng.uniform(0, 2 * np.pi, nbr)
     droop = rng.uniform(-0.35, 0.05, nbr)
     length = crown_radius_m * (H - zb) / (H - hb) * rng.uniform(0.75, 1.1, nbr) + 0.25
-    d = np.c_[np.cos(az) * np.cos(droop), np.sin(az) * np.cos(droop), np.sin(droop)]
+    d = np.c_[exact.cos(az) * exact.cos(droop), exact.sin(az) * exact.cos(droop), exact.sin(droop)]
     p0 = base + np.c_[np.outer(zb, lean), zb]
     end = p0 + d * length[:, None]
     parts.append(g.frustums(p0, end, np.interp(zb, zs, r) * 0.3 + 0.01, 0.008, sections=3, caps=False))
     # sprigs: along each branch, proportional to its length, hanging in a flat spray around it
     w = length / length.sum()
     k = rng.choice(nbr, size=int(n_leaves), p=w)
-    tt = rng.uniform(0.15, 1.0, int(n_leaves)) ** 0.7
+    tt = exact.power(rng.uniform(0.15, 1.0, int(n_leaves)), 0.7)
     spread = 0.12 + 0.12 * length[k]
     off = rng.normal(0, 1, (int(n_leaves), 3)) * spread[:, None] * [1, 1, 0.5]
     centres = p0[k] + tt[:, None] * (end[k] - p0[k]) + off
@@ -263,12 +265,12 @@ class Terrain:
     def road_y(self, x) -> np.ndarray:
         w, ph, amp = self._curve
         x = np.asarray(x, dtype=np.float64)
-        return (amp * np.sin(np.multiply.outer(x, w) + ph)).sum(-1)
+        return (amp * exact.sin(np.multiply.outer(x, w) + ph)).sum(-1)
 
     def road_dy(self, x) -> np.ndarray:
         w, ph, amp = self._curve
         x = np.asarray(x, dtype=np.float64)
-        return (amp * w * np.cos(np.multiply.outer(x, w) + ph)).sum(-1)
+        return (amp * w * exact.cos(np.multiply.outer(x, w) + ph)).sum(-1)
 
     def road_z(self, x) -> np.ndarray:
         return np.interp(x, self._road_xs, self._road_zs)
@@ -283,6 +285,6 @@ class Terrain:
         raw = self.hills(x, y) + self.bumps(x, y)
         u = np.clip((d - self.flat_m) / self.ramp_m, 0.0, 1.0)
         blend = u * u * (3 - 2 * u)
-        ditch = self.ditch_m * np.exp(-(((d - self.flat_m - 1.2) / 0.9) ** 2))
+        ditch = self.ditch_m * exact.exp(-(((d - self.flat_m - 1.2) / 0.9) ** 2))
         under_road = 0.25 * (d < self.flat_m - 0.8)  # keep the terrain clearly below the asphalt
         return self.road_z(x) + blend * (raw - self.road_z(x)) - ditch * (d > self.flat_m) - under_road

@@ -25,6 +25,8 @@ import trimesh
 
 from . import _geometry as g
 
+from voxbench import exact
+
 __all__ = ["OBJECT_CLASSES", "make_object", "UnknownObjectError"]
 
 
@@ -126,7 +128,7 @@ def _chair(rng):
         n = _pick(rng, (4, 5, 5))
         ang = np.arange(n) * 2 * np.pi / n + rng.uniform(0, np.pi)
         reach = _u(rng, 0.25, 0.32)
-        ends = np.c_[reach * np.cos(ang), reach * np.sin(ang), np.full(n, 0.04)]
+        ends = np.c_[reach * exact.cos(ang), reach * exact.sin(ang), np.full(n, 0.04)]
         parts.append(_bars(np.tile([0, 0, zc], (n, 1)), ends, 0.02, 6))
         parts.append(g.spheres(ends - [0, 0, 0.015], 0.025, subdivisions=1))
     else:  # sled: a U-shaped runner on each side
@@ -140,15 +142,15 @@ def _chair(rng):
     rot = _ry(-tilt)
     base = np.array([-d / 2 + tb / 2, 0.0, h])
     if rng.random() < 0.5:  # solid panel
-        parts.append(_obox(base + rot @ [0, 0, hb / 2], (tb, w * _u(rng, 0.85, 1.0), hb), rot))
+        parts.append(_obox(base + exact.matmul(rot, [0, 0, hb / 2]), (tb, w * _u(rng, 0.85, 1.0), hb), rot))
     else:  # posts, top rail and slats
         n_slats = int(rng.integers(2, 6))
-        post_top = base + rot @ [0, 0, hb]
+        post_top = base + exact.matmul(rot, [0, 0, hb])
         for s in (-1, 1):
             parts.append(_bar(base + [0, s * sy, 0], post_top + [0, s * sy, 0], 0.015, 6))
-        parts.append(_obox(base + rot @ [0, 0, hb * 0.88], (tb, 2 * sy + 0.03, hb * 0.2), rot))
+        parts.append(_obox(base + exact.matmul(rot, [0, 0, hb * 0.88]), (tb, 2 * sy + 0.03, hb * 0.2), rot))
         ys = np.linspace(-sy, sy, n_slats + 2)[1:-1]
-        c = base + rot @ [0, 0, hb * 0.42]
+        c = base + exact.matmul(rot, [0, 0, hb * 0.42])
         parts.append(
             g.oriented_boxes(
                 np.c_[np.full(n_slats, c[0]), ys, np.full(n_slats, c[2])],
@@ -180,7 +182,7 @@ def _table(rng):
         inset = _u(rng, 0.04, 0.12)
         if round_top:
             ang = np.arange(n) * 2 * np.pi / n + np.pi / 4
-            xy = 0.75 * (L / 2 - inset) * np.c_[np.cos(ang), np.sin(ang)]
+            xy = 0.75 * (L / 2 - inset) * np.c_[exact.cos(ang), exact.sin(ang)]
         else:
             xy = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]]) * [L / 2 - inset, W / 2 - inset]
         r = _u(rng, 0.02, 0.045)
@@ -235,7 +237,7 @@ def _sofa(rng):
     tilt = _u(rng, 0.0, 0.2)
     rot = _ry(-tilt)
     base = np.array([-D / 2 + back_t / 2, 0.0, leg])
-    parts.append(_obox(base + rot @ [0, 0, (zb - leg) / 2], (back_t, W - 2 * aw + 0.02, zb - leg), rot))
+    parts.append(_obox(base + exact.matmul(rot, [0, 0, (zb - leg) / 2]), (back_t, W - 2 * aw + 0.02, zb - leg), rot))
     if arms != "none":
         for s in (-1, 1):
             parts.append(
@@ -287,10 +289,10 @@ def _bench(rng):
         rot = _ry(-tilt)
         n = int(rng.integers(2, 4))
         base = np.array([-D / 2 + 0.02, 0.0, h])
-        c = np.array([base + rot @ [0, 0, 0.05 + (k + 0.5) * hb / n] for k in range(n)])
+        c = np.array([base + exact.matmul(rot, [0, 0, 0.05 + (k + 0.5) * hb / n]) for k in range(n)])
         parts.append(g.oriented_boxes(c, np.tile([0.03, L, hb / n * 0.7], (n, 1)), np.tile(rot, (n, 1, 1))))
         for s in (-1, 1):
-            parts.append(_bar(base + [0, s * ey, -0.05], base + rot @ [0, 0, hb + 0.05] + [0, s * ey, 0], 0.025, 4))
+            parts.append(_bar(base + [0, s * ey, -0.05], base + exact.matmul(rot, [0, 0, hb + 0.05]) + [0, s * ey, 0], 0.025, 4))
     return g.concatenate(parts)
 
 
@@ -512,7 +514,7 @@ def _bottle(rng):
     rn = R * _u(rng, 0.25, 0.45)
     p = _u(rng, 0.4, 2.5)
     u = np.linspace(0, 1, 8)
-    sh = np.c_[rn + (R - rn) * np.cos(u * np.pi / 2) ** p, body + u * shoulder]
+    sh = np.c_[rn + (R - rn) * exact.power(exact.cos(u * np.pi / 2), p), body + u * shoulder]
     lip = rn * _u(rng, 1.05, 1.3)
     taper = _u(rng, 0.85, 1.0)
     prof = np.concatenate(
@@ -538,7 +540,7 @@ def _cup(rng):
         a = np.linspace(-np.pi / 2, np.pi / 2, 7)
         hr = _u(rng, 0.025, 0.04)
         zc = H * 0.55
-        pts = np.c_[R * flare * 0.95 + hr * np.cos(a) * 0.9, np.zeros(7), zc + hr * np.sin(a)]
+        pts = np.c_[R * flare * 0.95 + hr * exact.cos(a) * 0.9, np.zeros(7), zc + hr * exact.sin(a)]
         parts.append(_bars(pts[:-1], pts[1:], 0.006, 6))
     return g.concatenate(parts)
 
@@ -547,7 +549,7 @@ def _bowl(rng):
     R, H = _u(rng, 0.07, 0.16), _u(rng, 0.04, 0.1)
     p = _u(rng, 0.35, 0.8)
     z = np.linspace(0, H, 8)
-    r = R * (0.35 + 0.65 * (z / H) ** p)
+    r = R * (0.35 + 0.65 * exact.power(z / H, p))
     parts = [g.revolve(_shell_profile(r, z, 0.006, 0.01), 24)]
     if rng.random() < 0.5:  # foot ring
         parts.append(_disc((0, 0), -0.01, 0.002, R * 0.3, 20))
@@ -560,7 +562,7 @@ def _vase(rng):
     k = rng.uniform(0.5, 2.0, 3)
     ph = rng.uniform(0, 2 * np.pi, 3)
     a = rng.uniform(0.05, 0.3, 3)
-    bulge = 1 + (a[:, None] * np.sin(np.outer(k, np.pi * z / H) + ph[:, None])).sum(0)
+    bulge = 1 + (a[:, None] * exact.sin(np.outer(k, np.pi * z / H) + ph[:, None])).sum(0)
     neck = 1 - _u(rng, 0.2, 0.6) * np.clip((z / H - 0.6) / 0.4, 0, 1) ** 2
     r = np.clip(R * bulge * neck, 0.02, None)
     return g.revolve(_shell_profile(r, z, 0.006, 0.012), 24)
@@ -575,7 +577,7 @@ def _flower_pot(rng):
     if rng.random() < 0.7:  # a small plant in it
         n = int(rng.integers(3, 8))
         ang = rng.uniform(0, 2 * np.pi, n)
-        tip = np.c_[R * 0.8 * np.cos(ang), R * 0.8 * np.sin(ang), H + rng.uniform(0.05, 0.25, n)]
+        tip = np.c_[R * 0.8 * exact.cos(ang), R * 0.8 * exact.sin(ang), H + rng.uniform(0.05, 0.25, n)]
         parts.append(_bars(np.tile([0, 0, H * 0.8], (n, 1)), tip, 0.004, 4))
         parts.append(_leaves_around(rng, tip, 12, 0.03, 0.04))
     return g.concatenate(parts)
@@ -606,18 +608,18 @@ def _plant(rng):
         height = _u(rng, 0.6, 1.4)
         trunk_top = np.array([0, 0, pot_h + height * 0.6])
         parts.append(_bar(base[0], trunk_top, 0.015, 6))
-        tips = trunk_top + np.c_[np.cos(ang), np.sin(ang), rng.uniform(0.5, 1.5, n)] * height * 0.3
+        tips = trunk_top + np.c_[exact.cos(ang), exact.sin(ang), rng.uniform(0.5, 1.5, n)] * height * 0.3
         parts.append(_bars(np.tile(trunk_top, (n, 1)), tips, 0.006, 4))
         parts.append(_leaves_around(rng, tips, int(rng.integers(15, 35)), height * 0.08, _u(rng, 0.04, 0.09)))
     else:
         reach = _u(rng, 0.2, 0.5)
         lift = _u(rng, 0.2, 0.8)
-        mid = base + np.c_[np.cos(ang) * reach * 0.4, np.sin(ang) * reach * 0.4, rng.uniform(0.5, 1.0, n) * lift]
+        mid = base + np.c_[exact.cos(ang) * reach * 0.4, exact.sin(ang) * reach * 0.4, rng.uniform(0.5, 1.0, n) * lift]
         tips = (
             base
             + np.c_[
-                np.cos(ang) * reach,
-                np.sin(ang) * reach,
+                exact.cos(ang) * reach,
+                exact.sin(ang) * reach,
                 rng.uniform(0.3, 1.0, n) * lift * (0.6 if style == "fronds" else 1.1),
             ]
         )
@@ -660,8 +662,8 @@ def _lamp(rng):
         a1, a2 = _u(rng, 0.1, 0.6), _u(rng, 0.8, 1.6)
         l1, l2 = _u(rng, 0.25, 0.4), _u(rng, 0.2, 0.35)
         p0 = np.array([0, 0, 0.025])
-        p1 = p0 + l1 * np.array([np.sin(a1), 0, np.cos(a1)])
-        p2 = p1 + l2 * np.array([np.sin(a2), 0, np.cos(a2)])
+        p1 = p0 + l1 * np.array([exact.sin(a1), 0, exact.cos(a1)])
+        p2 = p1 + l2 * np.array([exact.sin(a2), 0, exact.cos(a2)])
         parts.append(_bars(np.r_[[p0], [p1]], np.r_[[p1], [p2]], 0.008, 6))
         parts.append(g.spheres(p1[None], 0.015, 1))
         parts.append(_bar(p2 + [0.0, 0, 0.02], p2 - [0.0, 0, 0.1], _u(rng, 0.02, 0.04), 16, _u(rng, 0.06, 0.1)))
@@ -702,7 +704,7 @@ def _laptop(rng):
     rot = _ry(np.pi / 2 - opening)  # rotate the upright lid back by (opening - 90 deg)
     hinge = np.array([-D / 2, 0.0, T])
     lid_t = T * 0.5
-    parts.append(_obox(hinge + rot @ [lid_t / 2, 0, D / 2 * 0.98], (lid_t, W, D * 0.98), rot))
+    parts.append(_obox(hinge + exact.matmul(rot, [lid_t / 2, 0, D / 2 * 0.98]), (lid_t, W, D * 0.98), rot))
     # keyboard in relief
     rows, cols = 5, int(rng.integers(11, 15))
     xk = np.linspace(-D / 2 + 0.03, D / 2 - 0.09, rows)
@@ -751,7 +753,7 @@ def _keyboard(rng):
 def _toilet(rng):
     L, W, h = _u(rng, 0.45, 0.6), _u(rng, 0.34, 0.42), _u(rng, 0.38, 0.44)  # front at +x
     z = np.linspace(0.0, h, 7)
-    r = 0.5 * W * (0.55 + 0.45 * np.sin(np.clip(z / h, 0, 1) * np.pi / 2) ** 0.7)
+    r = 0.5 * W * (0.55 + 0.45 * exact.power(exact.sin(np.clip(z / h, 0, 1) * np.pi / 2), 0.7))
     bowl = g.revolve(_shell_profile(r, z, 0.02, h * 0.55), 24)
     parts = [_scaled(bowl, sx=L / W, offset=(0.06, 0, 0))]
     parts.append(_scaled(_disc((0, 0), h, h + 0.025, W / 2, 24), sx=L / W, offset=(0.06, 0, 0)))  # seat / lid
@@ -781,7 +783,7 @@ def _bathtub(rng):
     # freestanding oval: a revolved shell stretched along x, on four feet
     foot = _u(rng, 0.05, 0.12)
     z = np.linspace(0, H - foot, 8)
-    r = 0.5 * W * (0.7 + 0.3 * np.sin(np.clip(z / (H - foot), 0, 1) * np.pi / 2))
+    r = 0.5 * W * (0.7 + 0.3 * exact.sin(np.clip(z / (H - foot), 0, 1) * np.pi / 2))
     shell = g.revolve(_shell_profile(r, z, t * 0.5, 0.05), 32)
     parts = [_scaled(shell, sx=L / W, offset=(0, 0, foot))]
     xy = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]]) * [L * 0.3, W * 0.25]
@@ -806,7 +808,7 @@ def _tent(rng):
         parts = [g.convex(pts)]
     else:  # dome: a revolved quarter ellipse stretched to L x W
         a = np.linspace(0, np.pi / 2, 9)
-        prof = np.r_[[[0, 0]], np.c_[np.cos(a), np.sin(a) * H][:-1], [[0, H]]]
+        prof = np.r_[[[0, 0]], np.c_[exact.cos(a), exact.sin(a) * H][:-1], [[0, H]]]
         parts = [_scaled(g.revolve(prof, 24), sx=L / 2, sy=W / 2)]
     # guy pegs and a door flap in relief
     parts.append(
@@ -834,7 +836,7 @@ def _guitar(rng):
     parts.append(g.box((0.0, -0.025, z0 - 0.05), (T / 2 * 0.9 if not electric else T / 2, 0.025, z0 + neck_l)))
     head_a = _u(rng, 0.0, 0.25)
     rot = _ry(-head_a)
-    parts.append(_obox(np.array([0.01, 0, z0 + neck_l]) + rot @ [0, 0, 0.09], (0.02, 0.08, 0.18), rot))
+    parts.append(_obox(np.array([0.01, 0, z0 + neck_l]) + exact.matmul(rot, [0, 0, 0.09]), (0.02, 0.08, 0.18), rot))
     if not electric:  # bridge
         parts.append(g.box((T / 2, -0.06, zl - lr * 0.45), (T / 2 + 0.01, 0.06, zl - lr * 0.35)))
     return g.concatenate(parts)
@@ -852,8 +854,8 @@ def _stool(rng):
     n = _pick(rng, (3, 4, 4))
     ang = np.arange(n) * 2 * np.pi / n + rng.uniform(0, np.pi)
     top_r, bot_r = rs * 0.7, rs * _u(rng, 0.8, 1.4)
-    top = np.c_[top_r * np.cos(ang), top_r * np.sin(ang), np.full(n, h - ts)]
-    bot = np.c_[bot_r * np.cos(ang), bot_r * np.sin(ang), np.zeros(n)]
+    top = np.c_[top_r * exact.cos(ang), top_r * exact.sin(ang), np.full(n, h - ts)]
+    bot = np.c_[bot_r * exact.cos(ang), bot_r * exact.sin(ang), np.zeros(n)]
     r = _u(rng, 0.012, 0.025)
     parts.append(_bars(bot, top, r, _pick(rng, (4, 8))))
     if rng.random() < 0.6:  # foot rest ring of rungs
@@ -879,8 +881,8 @@ def _person(rng, height_m: float | None = None, stride_rad: float | None = None)
     legs, ankles = [], []
     for side, a in ((1, phi), (-1, -phi)):
         hip = np.array([0.0, side * hw, hip_z])
-        knee = hip + _ry(a) @ [0, 0, -thigh]
-        ankle = knee + _ry(a - (bend if a < 0 else 0.3 * bend)) @ [0, 0, -shin]
+        knee = hip + exact.matmul(_ry(a), [0, 0, -thigh])
+        ankle = knee + exact.matmul(_ry(a - (bend if a < 0 else 0.3 * bend)), [0, 0, -shin])
         legs.append((hip, knee, limb * 1.6, limb * 1.15))
         legs.append((knee, ankle, limb * 1.15, limb * 0.75))
         ankles.append(ankle)
@@ -893,10 +895,10 @@ def _person(rng, height_m: float | None = None, stride_rad: float | None = None)
     parts.append(g.boxes(ank + [0.06, 0, -0.035], np.tile([0.26, 0.09 * build, 0.07], (2, 1))))
     # torso: convex hull of an ellipse at the hips and one at the chest
     t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
-    hips = np.c_[0.1 * H * build * 0.55 * np.cos(t), (hw + limb) * np.sin(t), np.full(12, hip_z - 0.02)]
+    hips = np.c_[0.1 * H * build * 0.55 * exact.cos(t), (hw + limb) * exact.sin(t), np.full(12, hip_z - 0.02)]
     chest_z = 0.8 * H
-    chest = np.c_[0.07 * H * build * np.cos(t), sw * np.sin(t), np.full(12, chest_z)]
-    waist = np.c_[0.06 * H * build * np.cos(t), hw * 1.05 * np.sin(t), np.full(12, 0.63 * H)]
+    chest = np.c_[0.07 * H * build * exact.cos(t), sw * exact.sin(t), np.full(12, chest_z)]
+    waist = np.c_[0.06 * H * build * exact.cos(t), hw * 1.05 * exact.sin(t), np.full(12, 0.63 * H)]
     parts.append(g.convex(np.r_[hips, waist, chest]))
     parts.append(_bar((0, 0, chest_z), (0, 0, 0.87 * H), 0.025 * H, 8, 0.022 * H))
     parts.append(g.spheres(np.array([[0.01 * H, 0, 0.93 * H]]), np.array([[0.055 * H, 0.047 * H, 0.066 * H]]), 2))
@@ -906,9 +908,9 @@ def _person(rng, height_m: float | None = None, stride_rad: float | None = None)
     for side, a in ((1, -swing), (-1, swing)):
         ab = _u(rng, 0.05, 0.3)
         sh = np.array([0.0, side * sw, 0.805 * H])
-        rot = _rx(side * -ab) @ _ry(a)
-        el = sh + rot @ [0, 0, -upper]
-        wr = el + rot @ _ry(-_u(rng, 0.0, 0.7)) @ [0, 0, -fore]
+        rot = exact.matmul(_rx(side * -ab), _ry(a))
+        el = sh + exact.matmul(rot, [0, 0, -upper])
+        wr = el + exact.matmul(exact.matmul(rot, _ry(-_u(rng, 0.0, 0.7))), [0, 0, -fore])
         arms += [(sh, el, limb * 0.95, limb * 0.8), (el, wr, limb * 0.8, limb * 0.6)]
     parts.append(
         g.frustums(

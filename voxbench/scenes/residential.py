@@ -26,6 +26,8 @@ from .landscape import Terrain, bush, conifer_tree, deciduous_tree
 from .objects import make_car, make_person
 from .trajectories import drive_along
 
+from voxbench import exact
+
 __all__ = ["make_residential", "house", "hedge", "picket_fence", "board_fence"]
 
 
@@ -43,7 +45,7 @@ def _pitched_roof(
         return g.convex(np.c_[v[:, 1] - w / 2, v[:, 0] + d / 2, v[:, 2]])
     o = overhang
     half = d / 2 + o
-    rise = (d / 2) * np.tan(pitch)
+    rise = (d / 2) * exact.tan(pitch)
     end = o if hip else 0.15  # gable ends overhang only a little
     x0, x1 = -w / 2 - end, w / 2 + end
     eave = [[x0, d / 2 - half, z], [x1, d / 2 - half, z], [x0, d / 2 + half, z], [x1, d / 2 + half, z]]
@@ -142,7 +144,7 @@ def house(
     if rng.random() < 0.5:  # chimney through the roof
         cx = rng.uniform(-w / 2 + 1, w / 2 - 1)
         cy = rng.uniform(1.5, d - 1.5)
-        top_z = wall_h + (min(w, d) / 2) * np.tan(pitch) + 1.0
+        top_z = wall_h + (min(w, d) / 2) * exact.tan(pitch) + 1.0
         walls.append(_lohi([cx - 0.35, cy - 0.35, wall_h - 0.5], [cx + 0.35, cy + 0.35, top_z]))
     has_garage = (rng.random() < 0.6) if garage is None else garage
     if has_garage:
@@ -232,7 +234,7 @@ def _lot_pose(
 ) -> tuple[float, float, float]:
     """(x, y, yaw) of a lot frame whose local y points away from the road on ``side`` (+1 left, -1 right)."""
     p = path[i] + side * offset * normal[i]
-    yaw = np.arctan2(tangent[i, 1], tangent[i, 0]) + (0.0 if side > 0 else np.pi)
+    yaw = exact.arctan2(tangent[i, 1], tangent[i, 0]) + (0.0 if side > 0 else np.pi)
     return float(p[0]), float(p[1]), float(yaw)
 
 
@@ -415,7 +417,7 @@ def _road(st: _Street) -> None:
         p0, p1 = path[:-1] + s * half * normal[:-1], path[1:] + s * half * normal[1:]
         mid = (p0 + p1) / 2
         seg = np.linalg.norm(p1 - p0, axis=1)
-        yaw = np.arctan2(p1[:, 1] - p0[:, 1], p1[:, 0] - p0[:, 0])
+        yaw = exact.arctan2(p1[:, 1] - p0[:, 1], p1[:, 0] - p0[:, 0])
         zc = (road_z[:-1] + road_z[1:]) / 2
         b.add(
             g.boxes(np.c_[mid, zc + 0.06], np.c_[seg + 0.02, np.full(len(seg), 0.15), np.full(len(seg), 0.16)], yaw),
@@ -438,7 +440,7 @@ class _Lot:
     def put(self, m, label, iid=None, lx=0.0, ly=0.0, lyaw=0.0, dz=0.0):
         """Add ``m`` given in lot coordinates (x along the street, y into the lot)."""
         st = self.st
-        c, sn = np.cos(self.yaw), np.sin(self.yaw)
+        c, sn = exact.cos(self.yaw), exact.sin(self.yaw)
         wx, wy = self.x + c * lx - sn * ly, self.y + sn * lx + c * ly
         zz = float(st.terrain.height(np.array(wx), np.array(wy))) + dz
         placed = place(m, wx, wy, zz, self.yaw + lyaw)
@@ -630,7 +632,7 @@ def _verges(st: _Street, counts: dict) -> None:
                 continue
             i = int(round(xq))
             q = path[i] + s * (st.half - 1.1) * normal[i]
-            yaw = np.arctan2(st.tangent[i, 1], st.tangent[i, 0]) + (0.0 if s < 0 else np.pi)
+            yaw = exact.arctan2(st.tangent[i, 1], st.tangent[i, 0]) + (0.0 if s < 0 else np.pi)
             b.add(place(make_car(rng), q[0], q[1], road_z[i] + 0.03, yaw), "car")
             counts["n_parked_cars"] += 1
 

@@ -21,6 +21,8 @@ from scipy.ndimage import gaussian_filter1d
 from . import geometry as g
 from .base import Scene, Trajectory
 
+from voxbench import exact
+
 __all__ = ["drive_along", "drive_scene", "scan_times", "speed_profile", "path_height_fn", "PAPER_SPEEDS_MPS"]
 
 # Speeds of the paper's three KITTI sequences (city, forest highway, residential), m/s.
@@ -60,7 +62,7 @@ def speed_profile(
         w = 2 * np.pi / rng.uniform(period_s[0], period_s[1], k)
         phase = rng.uniform(0, 2 * np.pi, k)
         amp = rng.uniform(0.5, 1.0, k)
-        wave = (np.sin(np.outer(t, w) + phase) @ amp) / amp.sum()  # in [-1, 1]
+        wave = exact.matmul(exact.sin(np.outer(t, w) + phase), amp) / amp.sum()  # in [-1, 1]
         v = lo + (hi - lo) * 0.5 * (1.0 + wave)
     if not np.all(np.isfinite(v)) or np.any(v < 0):
         raise ValueError(f"speed profile must give finite speeds >= 0 m/s, got min {np.nanmin(v)}")
@@ -147,7 +149,7 @@ def drive_along(
     xy, tangent = sp.at(s)
     left = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
     xy = xy + lateral_offset_m * left
-    yaw = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
+    yaw = np.unwrap(exact.arctan2(tangent[:, 1], tangent[:, 0]))
     ground = (
         np.zeros(len(t)) if ground_height_fn is None else np.asarray(ground_height_fn(xy), dtype=np.float64).reshape(-1)
     )
@@ -156,8 +158,8 @@ def drive_along(
         h = 0.5
         ahead = np.asarray(ground_height_fn(xy + h * tangent), dtype=np.float64).reshape(-1)
         behind = np.asarray(ground_height_fn(xy - h * tangent), dtype=np.float64).reshape(-1)
-        pitch = -np.arctan((ahead - behind) / (2 * h))  # nose up on an uphill (rotation about y)
-    cy, sy, cp, spt = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+        pitch = -exact.arctan((ahead - behind) / (2 * h))  # nose up on an uphill (rotation about y)
+    cy, sy, cp, spt = exact.cos(yaw), exact.sin(yaw), exact.cos(pitch), exact.sin(pitch)
     poses = np.tile(np.eye(4), (len(t), 1, 1))
     # R = Rz(yaw) @ Ry(pitch)
     poses[:, 0, 0], poses[:, 0, 1], poses[:, 0, 2] = cy * cp, -sy, cy * spt

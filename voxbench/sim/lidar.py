@@ -16,6 +16,7 @@ import numpy as np
 
 from scipy.spatial.transform import Rotation
 
+from voxbench import exact
 from voxbench.scenes.base import Scene, Trajectory
 from voxbench.sim.raycast import ColumnTrace, SceneRaycaster, matmul_small, parallel_map, resolve_threads
 from voxbench.sim.sensors import LidarModel
@@ -304,7 +305,7 @@ def simulate_scan(
         tables["azimuth"].take(beam, out=o["azimuth_rad"], mode="clip")
         times.take(col, out=o["time_s"], mode="clip")
         np.copyto(o["range_true_m"], r_true)
-        incidence = np.arccos(cos, out=o["incidence_rad"])
+        incidence = exact.arccos(cos, out=o["incidence_rad"])
         # reported range: true range + noise growing with range and incidence + laser bias
         r_meas = o["range_m"]
         if noisy:
@@ -312,7 +313,7 @@ def simulate_scan(
             sigma += np.float32(sig0)
             if sig_inc > 0:
                 tan = np.minimum(incidence, np.float32(_MAX_NOISE_INCIDENCE))
-                np.tan(tan, out=tan)
+                exact.tan(tan, out=tan)
                 tan *= np.float32(sig_inc)
                 sigma += tan
             z = (
@@ -402,7 +403,8 @@ def beams_facing_box(sensor: LidarModel, lo, hi) -> tuple[tuple[int, int] | None
     lasers = lasers_facing(sensor, bottom, top)
     corners = np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
     centre = math.atan2((lo[1] + hi[1]) / 2, (lo[0] + hi[0]) / 2)
-    offsets = np.angle(np.exp(1j * (np.arctan2(corners[:, 1], corners[:, 0]) - centre)))
+    turn = exact.arctan2(corners[:, 1], corners[:, 0]) - centre
+    offsets = exact.arctan2(exact.sin(turn), exact.cos(turn))  # wrapped to [-pi, pi]
     # the footprint does not hold the sensor, so its corners span less than pi about the centre's azimuth
     mid = centre + (offsets.max() + offsets.min()) / 2
     columns = columns_facing(sensor, mid, (offsets.max() - offsets.min()) / 2)
@@ -481,8 +483,8 @@ def column_poses(trajectory: Trajectory, times: np.ndarray) -> np.ndarray:
     angle = theta[j] * (tc - tt[ind]) / (tt[ind + 1] - tt[ind])
     out = np.zeros((len(t), 4, 4))
     out[:, 3, 3] = 1.0
-    rot = base_k[j] * np.sin(angle)[:, None, None]
-    rot += base_kk[j] * (1.0 - np.cos(angle))[:, None, None]
+    rot = base_k[j] * exact.sin(angle)[:, None, None]
+    rot += base_kk[j] * (1.0 - exact.cos(angle))[:, None, None]
     rot += base[j]
     out[:, :3, :3] = rot
     for k in range(3):
@@ -525,13 +527,13 @@ def _standard_normal(rng: np.random.Generator, n: int, at: np.ndarray | None = N
         first = at < h  # z[i] = cos(theta[i]) rad[i] for i < h, sin(theta[i - h]) rad[i - h] above
         j = np.where(first, at, at - h)
         rad, theta = _box_muller_polar(u.take(j), u.take(j + h))
-        z = np.where(first, np.cos(theta), np.sin(theta))
+        z = np.where(first, exact.cos(theta), exact.sin(theta))
         z *= rad
         return z
     rad, theta = _box_muller_polar(u[:h], u[h:])
     z = np.empty(2 * h, np.float32)
-    np.cos(theta, out=z[:h])
-    np.sin(theta, out=z[h:])
+    exact.cos(theta, out=z[:h])
+    exact.sin(theta, out=z[h:])
     z[:h] *= rad
     z[h:] *= rad
     return z[:n]
@@ -541,7 +543,7 @@ def _box_muller_polar(u_radius: np.ndarray, u_angle: np.ndarray) -> tuple[np.nda
     """Box-Muller's radius ``sqrt(-2 log(1 - u_radius))`` (a new array) and angle ``2 pi u_angle`` (``u_angle``
     itself, scaled in place) of float32 uniforms in [0, 1)."""
     rad = np.subtract(np.float32(1.0), u_radius)  # in (0, 1]
-    np.log(rad, out=rad)
+    exact.log(rad, out=rad)
     rad *= np.float32(-2.0)
     np.sqrt(rad, out=rad)
     u_angle *= np.float32(2.0 * math.pi)
@@ -575,7 +577,7 @@ def _beam_uniforms(key: int, beam: np.ndarray, stream: int) -> np.ndarray:
 def _beam_normal(key: int, beam: np.ndarray) -> np.ndarray:
     """(n,) float32 standard normal draw of each beam (Box-Muller on its streams 1 and 2)."""
     rad, theta = _box_muller_polar(_beam_uniforms(key, beam, 1), _beam_uniforms(key, beam, 2))
-    np.cos(theta, out=theta)
+    exact.cos(theta, out=theta)
     theta *= rad
     return theta
 

@@ -21,6 +21,7 @@ from embreex import rtcore as rtc
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
+from voxbench import exact, kernels
 from voxbench.scenes.base import Scene
 
 # Rays per Embree call when a cast is split over threads (large enough to amortise the
@@ -171,9 +172,8 @@ class RayCaster:
         length = np.linalg.norm(normals, axis=1, keepdims=True)
         # unit normals per triangle, float32 (degenerate triangles get 0)
         self.face_normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0).astype(np.float32)
-        # 1 / |Embree's unnormalised Ng| per triangle, float32 (0 for degenerate triangles)
-        self._inv_ng = np.divide(1.0, length[:, 0], out=np.zeros(len(faces)), where=length[:, 0] > 0).astype(np.float32)
         self.mesh = mesh
+        self._vertices, self._faces = vertices, faces
         self._scene = rtcs.EmbreeScene(_embree_device())
         # indexed triangles: the same float32 corners as a triangle soup, half the copying
         TriangleMesh(
@@ -199,20 +199,30 @@ class RayCaster:
         """
         return self._scene.run(origins, directions, dists=tfar, output=1)
 
-    def cos_incidence(self, ng: np.ndarray, directions: np.ndarray, triangle: np.ndarray) -> np.ndarray:
+    def cos_incidence(self, directions: np.ndarray, triangle: np.ndarray) -> np.ndarray:
         """|cos| of the angle between rays and the normals of the triangles they hit.
 
-        ng: (M, 3) float32 Embree's unnormalised normals; directions: (M, 3) float32 unit, same
-        frame; triangle: (M,) int32 hit triangles (-1 miss). Returns (M,) float32 in [0, 1]
-        (meaningless on a miss).
+        directions: (M, 3) float32 unit, mesh frame; triangle: (M,) int32 hit triangles (-1 miss).
+        Returns (M,) float32 in [0, 1] (meaningless on a miss). The normals are the mesh's own
+        (float64 cross products, stored float32), not Embree's ``Ng``, whose float32 rounding
+        depends on the instruction set Embree picked for the CPU.
         """
-        cos = ng[:, 0] * directions[:, 0]
-        cos += ng[:, 1] * directions[:, 1]
-        cos += ng[:, 2] * directions[:, 2]
+        n = self.face_normals.take(triangle, axis=0, mode="clip")
+        cos = n[:, 0] * directions[:, 0]
+        cos += n[:, 1] * directions[:, 1]
+        cos += n[:, 2] * directions[:, 2]
         np.abs(cos, out=cos)
-        cos *= self._inv_ng.take(triangle, mode="clip")
         np.minimum(cos, np.float32(1.0), out=cos)
         return cos
+
+    def hit_distances(self, origins: np.ndarray, directions: np.ndarray, triangle: np.ndarray, out: np.ndarray) -> None:
+        """Overwrite ``out`` (M,) float32 where ``triangle >= 0`` with the ray's distance to that triangle's plane.
+
+        Embree's float32 hit distance depends on the instruction set it picked for the CPU (its
+        AVX-512 and AVX2 kernels round differently); the distance is recomputed here in float64
+        from the mesh's own float64 vertices (Moller-Trumbore, fixed operation order), then rounded.
+        """
+        kernels.hit_distances(origins, directions, self._vertices, self._faces, triangle, out)
 
     def cast(self, origins, directions, threads: int | None = None, max_distance: float | None = None) -> Hits:
         """First hits of rays ``origins + s * directions``, ``0 <= s <= max_distance``.
@@ -229,7 +239,9 @@ class RayCaster:
         n = resolve_threads(threads)
 
         def work(s: slice) -> dict:
-            return self.run(o32[s], d32[s], np.full(s.stop - s.start, limit, np.float32))
+            res = self.run(o32[s], d32[s], np.full(s.stop - s.start, limit, np.float32))
+            self.hit_distances(o32[s], d32[s], res["primID"], res["tfar"])
+            return res
 
         parts = parallel_map(work, _chunks(m, n), n)
         tfar = np.concatenate([p["tfar"] for p in parts]) if m else np.zeros(0, np.float32)
@@ -261,7 +273,6 @@ class ColumnTrace:
     triangle: np.ndarray
     actor: np.ndarray | None
     directions: np.ndarray
-    _ng: np.ndarray  # (n*R, 3) float32 Embree's unnormalised static normals, world frame
     _static: "RayCaster"
     _actor_rays: list  # per actor that was hit: (rays (H,) int64, cos (H,) float32)
 
@@ -281,7 +292,6 @@ class ColumnTrace:
             triangle=np.concatenate([p.triangle for p in parts]),
             actor=actor,
             directions=np.concatenate([p.directions for p in parts]),
-            _ng=np.concatenate([p._ng for p in parts]),
             _static=parts[0]._static,
             _actor_rays=[(rays + off, c) for p, off in zip(parts, offsets) for rays, c in p._actor_rays],
         )
@@ -289,7 +299,7 @@ class ColumnTrace:
     def cos_incidence(self) -> np.ndarray:
         """(n*R,) float32 |cos| of the angle between each ray and the normal it hit, in [0, 1]
         (meaningless on a miss)."""
-        cos = self._static.cos_incidence(self._ng, self.directions, self.triangle)
+        cos = self._static.cos_incidence(self.directions, self.triangle)
         for rays, c in self._actor_rays:  # in actor order: a later (nearer) hit overwrites
             cos[rays] = c
         return cos
@@ -441,6 +451,7 @@ class SceneRaycaster:
         origins, dirs = self.column_rays(sensor_dirs, poses) if rays is None else rays
         res = self.static.run(origins, dirs, np.full(n * r, max_range, np.float32))
         distance, triangle = res["tfar"], res["primID"]
+        self.static.hit_distances(origins, dirs, triangle, distance)
         actor = None
         actor_rays = []
         for ai, a in enumerate(self.actors):
@@ -453,14 +464,17 @@ class SceneRaycaster:
             db = matmul_small(sensor_dirs[cols], rot_b).reshape(-1, 3)
             ob = np.repeat(sensor_in_body[:, :3, 3].astype(np.float32), r, axis=0)
             rays = (cols[:, None] * r + np.arange(r)).reshape(-1)
-            sub = self.actor_casters[ai].run(ob, db, distance[rays])  # only nearer hits count
+            caster = self.actor_casters[ai]
+            sub = caster.run(ob, db, distance[rays])  # only nearer hits count
             on = np.flatnonzero(sub["primID"] >= 0)
             if len(on) == 0:
                 continue
             sel = rays[on]
-            distance[sel] = sub["tfar"][on]
+            d_on = sub["tfar"][on]
+            caster.hit_distances(ob[on], db[on], sub["primID"][on], d_on)
+            distance[sel] = d_on
             triangle[sel] = sub["primID"][on]
-            actor_rays.append((sel, self.actor_casters[ai].cos_incidence(sub["Ng"][on], db[on], sub["primID"][on])))
+            actor_rays.append((sel, caster.cos_incidence(db[on], sub["primID"][on])))
             if actor is None:
                 actor = np.full(n * r, -1, np.int32)
             actor[sel] = ai
@@ -469,7 +483,6 @@ class SceneRaycaster:
             triangle=triangle,
             actor=actor,
             directions=dirs,
-            _ng=res["Ng"],
             _static=self.static,
             _actor_rays=actor_rays,
         )
@@ -479,11 +492,11 @@ class SceneRaycaster:
         rad = self.actor_radius[ai]
         centre = _positions_at(self.actors[ai].trajectory, times) - poses[:, :3, 3]
         q = np.einsum("nji,nj->ni", poses[:, :3, :3], centre)  # sensor frame
-        horiz = np.hypot(q[:, 0], q[:, 1])
+        horiz = exact.hypot(q[:, 0], q[:, 1])
         reach = np.linalg.norm(q, axis=1) - rad <= max_range
         with np.errstate(divide="ignore", invalid="ignore"):
-            half = np.arcsin(np.clip(rad / horiz, 0.0, 1.0)) + halfwidth
-        off = np.abs(np.pi - np.mod(np.pi - (np.arctan2(q[:, 1], q[:, 0]) - column_azimuths), 2 * np.pi))
+            half = exact.arcsin(np.clip(rad / horiz, 0.0, 1.0)) + halfwidth
+        off = np.abs(np.pi - np.mod(np.pi - (exact.arctan2(q[:, 1], q[:, 0]) - column_azimuths), 2 * np.pi))
         return np.flatnonzero(reach & ((horiz <= rad) | (off <= half)))
 
 

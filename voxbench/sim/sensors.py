@@ -36,6 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from voxbench import exact
+
 LIDAR_PRESETS: tuple[str, ...] = ("hdl64e", "vlp16", "os1-128", "paper-matlab")
 RETURN_MODES: tuple[str, ...] = ("strongest", "first", "last")
 NOISE_DRAWS: tuple[str, ...] = ("per-return", "per-beam")
@@ -232,7 +234,7 @@ class LidarModel:
         if "directions" not in self._cache:
             az = self.column_azimuths_rad()[:, None] + self.azimuth_offsets_rad[None, :]
             el = np.broadcast_to(self.elevations_rad[None, :], az.shape)
-            d = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1)
+            d = np.stack([exact.cos(el) * exact.cos(az), exact.cos(el) * exact.sin(az), exact.sin(el)], axis=-1)
             self._cache["directions"] = _readonly(d.astype(np.float32))
         return self._cache["directions"]
 
@@ -248,13 +250,13 @@ class LidarModel:
         if "subrays" not in self._cache:
             az = self.column_azimuths_rad()[:, None] + self.azimuth_offsets_rad[None, :]
             el = np.broadcast_to(self.elevations_rad[None, :], az.shape)
-            d = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1)
-            e_az = np.stack([-np.sin(az), np.cos(az), np.zeros_like(az)], axis=-1)
-            e_el = np.stack([-np.sin(el) * np.cos(az), -np.sin(el) * np.sin(az), np.cos(el)], axis=-1)
+            d = np.stack([exact.cos(el) * exact.cos(az), exact.cos(el) * exact.sin(az), exact.sin(el)], axis=-1)
+            e_az = np.stack([-exact.sin(az), exact.cos(az), np.zeros_like(az)], axis=-1)
+            e_el = np.stack([-exact.sin(el) * exact.cos(az), -exact.sin(el) * exact.sin(az), exact.cos(el)], axis=-1)
             j = np.arange(k)
             rho = 0.5 * self.beam_divergence_rad * np.sqrt(j / (k - 1))
             phi = j * _GOLDEN_ANGLE
-            dx, dy = rho * np.cos(phi), rho * np.sin(phi)
+            dx, dy = rho * exact.cos(phi), rho * exact.sin(phi)
             sub = d[:, :, None, :] + dx[:, None] * e_az[:, :, None, :] + dy[:, None] * e_el[:, :, None, :]
             sub /= np.linalg.norm(sub, axis=-1, keepdims=True)
             c, n = self.columns_per_turn, self.n_lasers
