@@ -131,8 +131,8 @@ def test_quick_table_ii_runs_on_the_regenerated_scan_pairs_with_the_peers_and_th
         "small_gicp-gicp",
         "kiss-icp-odometry",
         "mean NEES, sandwich",
-        "**Control** (`voxbench/control-static-mini-v1`",
-        "Table II's DNN filter: the hybrid filter of voxbench/forest-mini-v1's PointNet",
+        "**Control** (`voxbench/control-static-mini-v2`",
+        "Table II's DNN filter: the hybrid filter of voxbench/forest-mini-v2's PointNet",
     ):
         assert phrase in text, phrase
 
@@ -435,10 +435,10 @@ def test_kitti_recipe_reads_the_folder_given_and_refuses_one_without_sequences(t
     (tmp_path / "kitti" / "sequences").mkdir(parents=True)
     recipe = load_recipe(kitti_recipe(tmp_path / "kitti", tmp_path / "out", quick=False, sequences=("4", "07")))
     assert recipe.source.path == str((tmp_path / "kitti").resolve()) and recipe.source.sequences == ("04", "07")
-    assert recipe.splits.test == 2 * recipe.source.frames_per_sequence and recipe.dataset_id == "voxbench/kitti-v1"
+    assert recipe.splits.test == 2 * recipe.source.frames_per_sequence and recipe.dataset_id == "voxbench/kitti-v2"
     assert (
         load_recipe(kitti_recipe(tmp_path / "kitti", tmp_path / "out", quick=True)).dataset_id
-        == "voxbench/kitti-mini-v1"
+        == "voxbench/kitti-mini-v2"
     )
 
 
@@ -480,3 +480,27 @@ def test_run_kitti_adds_a_table_i_dataset_and_a_table_ii_scene_from_a_kitti_fold
     d2d = scans.frames[scans.frames["method"] == "D2D no rejection"]
     assert len(d2d) == 1 and d2d["translation_m"].iloc[0] < 0.05
     assert "was cut from a KITTI odometry folder" in "\n".join(kitti_section([result]))
+
+
+def test_the_datasets_table_says_whether_a_dataset_was_scored_on_a_fetched_canonical_release(tmp_path, monkeypatch):
+    import sys
+
+    from voxbench.data.release import fetch, publish
+    from voxbench.leaderboard import dataset_rows, score_dataset
+
+    for name in ("HOME", "VOXBENCH_DATA_DIR", "VOXBENCH_CACHE_DIR"):
+        (tmp_path / name).mkdir()
+        monkeypatch.setenv(name, str(tmp_path / name))
+    sys.path.insert(0, str(Path(__file__).resolve().parent / "baselines"))
+    from _baseline_data import shadowed_dataset
+
+    generated = tmp_path / "generated.h5"
+    shadowed_dataset(generated, n_train=8, n_val=8, n_test=6, seed=3, shadowed_share=0.5).close()
+    entry = publish(generated, tmp_path / "release", splits=["train", "val", "test"])
+    fetched = Path(fetch(tmp_path / "release", progress=False)[0]["path"])
+    options = dict(quick=True, checkpoints=tmp_path / "ckpt", train_missing=False, allow_untrained=True, progress=False)
+    with pytest.warns(UserWarning, match="untrained"):
+        results = [score_dataset("canonical", fetched, **options), score_dataset("here", generated, **options)]
+    assert results[0].release["entry"] == entry and results[1].release is None
+    table = dataset_rows(results)
+    assert list(table["data"]) == [f"canonical release {entry['sha256'][:12]}", "regenerated"]

@@ -182,6 +182,14 @@ def test_publish_refuses_a_split_the_dataset_lacks_and_writes_nothing(tmp_path):
     assert not (tmp_path / "release").exists()
 
 
+def test_publish_never_replaces_its_own_source(tmp_path):
+    source = make_source(tmp_path / FILE_NAME)
+    before = source.read_bytes()
+    with pytest.raises(ReleaseError, match="publishing into its own folder would replace it"):
+        publish(source, tmp_path)
+    assert source.read_bytes() == before
+
+
 # --------------------------------------------------------------------------------------
 # fetch
 # --------------------------------------------------------------------------------------

@@ -6,8 +6,8 @@ format holding only the published splits; its metadata is the source's, ``counts
 and ``release_of`` the source's content hash and counts) and one ``manifest.json``::
 
     {"format": "voxbench-release-v1", "voxbench_version": "...",
-     "files": [{"name": "forest-mini-v1.h5", "size": 123456, "sha256": "<64 hex>",
-                "dataset_id": "voxbench/forest-mini-v1", "content_hash": "<64 hex>",
+     "files": [{"name": "forest-mini-v2.h5", "size": 123456, "sha256": "<64 hex>",
+                "dataset_id": "voxbench/forest-mini-v2", "content_hash": "<64 hex>",
                 "definition_digest": "<hex>" | null, "splits": {"test": 10, "val": 5},
                 "source_content_hash": "<64 hex>"}]}
 
@@ -69,7 +69,7 @@ class _Interrupted(Exception):
 
 
 def release_file_name(dataset_id: str) -> str:
-    """``voxbench/forest-mini-v1`` -> ``forest-mini-v1.h5``: the file's name in a release folder."""
+    """``voxbench/forest-mini-v2`` -> ``forest-mini-v2.h5``: the file's name in a release folder."""
     if not isinstance(dataset_id, str) or DATASET_ID_RE.match(dataset_id) is None:
         raise ReleaseError(f"invalid dataset id {dataset_id!r} in a release (expected voxbench/<name>-v<N>)")
     return dataset_id.split("/", 1)[1] + SUFFIX
@@ -205,6 +205,8 @@ def publish(dataset, out_dir, splits=("test", "val")) -> dict:
         name = release_file_name(src.dataset_id)
         out_dir.mkdir(parents=True, exist_ok=True)
         final, tmp = out_dir / name, out_dir / (name + ".publishing")
+        if final.resolve() == src.path.resolve():
+            raise ReleaseError(f"{src.path}: publishing into its own folder would replace it; choose another --out")
         tmp.unlink(missing_ok=True)
         try:
             with hdf5.open_h5(tmp, "w") as out:

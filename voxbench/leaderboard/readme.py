@@ -23,6 +23,7 @@ from voxbench.leaderboard.tables import (
     _md,
     cause_rows,
     control_sentences,
+    dataset_rows,
     finding_sentences,
     missing_peer_lines,
     peer_comparison_sentences,
@@ -55,7 +56,7 @@ def kitti_section(results: list[DatasetResults]) -> list[str]:
         "Not in this run: KITTI cannot be downloaded here. With KITTI odometry's velodyne laser data (80 GB) and "
         f"ground-truth poses from {KITTI_URL} unpacked into one folder `DIR` (`DIR/sequences/00/velodyne/000000.bin`, "
         "`DIR/sequences/00/calib.txt`, `DIR/poses/00.txt`; SemanticKITTI's `labels/` from "
-        f"{SEMANTIC_KITTI_URL} optional), `voxbench leaderboard --kitti DIR` generates `voxbench/kitti-v1` from "
+        f"{SEMANTIC_KITTI_URL} optional), `voxbench leaderboard --kitti DIR` generates `voxbench/kitti-v2` from "
         "`generators/kitti.toml` (train 00-07, val 08, test 09-10; `--quick`: `kitti-mini.toml`), trains or loads its "
         "PointNet, and adds a `kitti` column to the Table I tables (the paper's third row) and a `kitti` scene to "
         "Table II (D2D with each voxel filter, the peers, and KISS-ICP's own pipeline on the test sequences); "
@@ -193,19 +194,10 @@ def write_readme(
         "",
         "## Datasets",
         "",
-        _md(
-            pd.DataFrame(
-                [
-                    {
-                        "dataset": r.dataset_id,
-                        "test tasks": r.n_test,
-                        "biased": f"{100 * r.biased_share:.1f}%",
-                        "content hash": r.content_hash[:16],
-                    }
-                    for r in results
-                ]
-            )
-        ),
+        _md(dataset_rows(results)),
+        "",
+        "`data`: `canonical release` (with the file's sha256) when the file scored was fetched from a release "
+        "(`voxbench fetch`) and is unchanged since, `regenerated` when it was generated here from its recipe.",
         "",
         "## Table I analog: per-voxel RMS translation error (cm)",
         "",

@@ -12,6 +12,7 @@ import pandas as pd
 
 from voxbench import evaluation as ev
 from voxbench.data import open_dataset
+from voxbench.data.release import canonical_release_file
 from voxbench.estimators import Prediction, load, predict_split
 from voxbench.leaderboard.suite import (
     BASELINE_ROWS,
@@ -140,6 +141,7 @@ class DatasetResults:
     ratios: dict = field(
         default_factory=dict
     )  # (D2D estimator, axes) -> bootstrap_rms_ratio dict (+ rms_d2d_m, rms_pointnet_m)
+    release: dict | None = None  # the file scored is a fetched canonical release: its record (canonical_release_file)
 
 
 def _truth(split) -> dict:
@@ -285,6 +287,7 @@ def score_dataset(
             len(test),
             float(truth["bias_label"].mean()),
             family=str(ds.metadata.get("family", "")),
+            release=canonical_release_file(path),
         )
         preds, hybrid = _predict_baselines(
             ds,

@@ -113,6 +113,29 @@ def results_frame(
     )
 
 
+def data_source(r: DatasetResults) -> str:
+    """Where a dataset's scored file came from: ``canonical release <sha256, 12 digits>`` when it is a fetched
+    canonical release (``voxbench fetch``; :func:`~voxbench.data.release.canonical_release_file`), else
+    ``regenerated`` (generated here from its recipe)."""
+    return f"canonical release {r.release['entry']['sha256'][:12]}" if r.release else "regenerated"
+
+
+def dataset_rows(results: list[DatasetResults]) -> pd.DataFrame:
+    """The README's Datasets table: id, test tasks, biased share, content hash and :func:`data_source`."""
+    return pd.DataFrame(
+        [
+            {
+                "dataset": r.dataset_id,
+                "test tasks": r.n_test,
+                "biased": f"{100 * r.biased_share:.1f}%",
+                "content hash": r.content_hash[:16],
+                "data": data_source(r),
+            }
+            for r in results
+        ]
+    )
+
+
 def table_i(results: list[DatasetResults], submissions: list[dict], key: str) -> pd.DataFrame:
     """Per-voxel RMS (cm), estimators x datasets; ``key`` is ``rms_full_m`` or ``rms_compact_m``."""
     names = list(TRANSLATION_ROWS) + sorted({s["name"] for s in submissions if s.get("metrics")}) + ["oracle"]
