@@ -157,6 +157,11 @@ def test_publish_writes_only_the_evaluation_splits_and_a_manifest_describing_the
         assert ds.metadata["counts"] == entry["splits"]
         assert ds.metadata["release_of"] == {"content_hash": src.content_hash, "counts": src.metadata["counts"]}
         assert entry["source_content_hash"] == src.content_hash
+        if "fingerprint" in src.metadata:  # per split: only the splits the file holds
+            assert ds.metadata["fingerprint"]["splits"] == {
+                s: v for s, v in src.metadata["fingerprint"]["splits"].items() if s in ("test", "val")
+            }
+            assert set(ds.metadata["fingerprint"]["splits"]) == {"test", "val"}
         for key in ("recipe", "seed", "grid", "class_names", "definition_digest", "dropped"):
             assert ds.metadata[key] == src.metadata[key]
         for split in ("test", "val"):

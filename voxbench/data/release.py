@@ -183,7 +183,8 @@ def publish(dataset, out_dir, splits=("test", "val")) -> dict:
 
     The source is verified first (its content hash recomputed). The new file holds the splits' groups as
     they are (same arrays, chunks and filters) and the source's metadata with ``counts`` of those splits,
-    ``release_of`` {content_hash, counts} of the source and its own ``content_hash``; it is written as
+    ``release_of`` {content_hash, counts} of the source, its own ``content_hash`` (and a per-split
+    ``fingerprint`` cut to those splits); it is written as
     ``<name>.publishing`` and renamed only once it opens and its hash checks out. Returns the manifest entry.
     """
     splits = [splits] if isinstance(splits, str) else list(splits)
@@ -202,6 +203,9 @@ def publish(dataset, out_dir, splits=("test", "val")) -> dict:
         meta = dict(src.metadata)
         meta["counts"] = {s: src.metadata["counts"][s] for s in sorted(splits)}
         meta.setdefault("release_of", {"content_hash": src.content_hash, "counts": src.metadata["counts"]})
+        fingerprint = meta.get("fingerprint")
+        if isinstance(fingerprint, dict) and isinstance(fingerprint.get("splits"), dict):  # per split, not hashed
+            meta["fingerprint"] = {**fingerprint, "splits": {s: v for s, v in fingerprint["splits"].items() if s in splits}}
         name = release_file_name(src.dataset_id)
         out_dir.mkdir(parents=True, exist_ok=True)
         final, tmp = out_dir / name, out_dir / (name + ".publishing")
