@@ -205,7 +205,10 @@ def publish(dataset, out_dir, splits=("test", "val")) -> dict:
         meta.setdefault("release_of", {"content_hash": src.content_hash, "counts": src.metadata["counts"]})
         fingerprint = meta.get("fingerprint")
         if isinstance(fingerprint, dict) and isinstance(fingerprint.get("splits"), dict):  # per split, not hashed
-            meta["fingerprint"] = {**fingerprint, "splits": {s: v for s, v in fingerprint["splits"].items() if s in splits}}
+            meta["fingerprint"] = {
+                **fingerprint,
+                "splits": {s: v for s, v in fingerprint["splits"].items() if s in splits},
+            }
         name = release_file_name(src.dataset_id)
         out_dir.mkdir(parents=True, exist_ok=True)
         final, tmp = out_dir / name, out_dir / (name + ".publishing")
