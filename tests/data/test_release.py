@@ -19,6 +19,7 @@ import pytest
 from ._helpers import TRAIN_SIZES, VAL_SIZES, make_metadata, make_shards, write_dataset
 from voxbench.cli import main
 from voxbench.data import open_dataset
+from voxbench.data import release as release_module
 from voxbench.data.release import (
     MANIFEST_NAME,
     ReleaseError,
@@ -35,7 +36,8 @@ DIGEST = "0123456789abcdef" * 4
 
 @pytest.fixture(autouse=True)
 def isolated(tmp_path, monkeypatch):
-    """HOME, the data folder and the cache inside this test's folder."""
+    """HOME, the data folder and the cache inside this test's folder; no wait between resumes."""
+    monkeypatch.setattr(release_module, "RETRY_WAIT_S", 0.0)
     for name, sub in (("HOME", "home"), ("VOXBENCH_DATA_DIR", "data"), ("VOXBENCH_CACHE_DIR", "cache")):
         (tmp_path / sub).mkdir()
         monkeypatch.setenv(name, str(tmp_path / sub))
@@ -95,6 +97,10 @@ class Server:
                 start, status = 0, 200
                 if asked and server.honour_range:
                     start, status = int(re.fullmatch(r"bytes=(\d+)-", asked).group(1)), 206
+                    if start >= len(data):
+                        server.requests.append((name, asked, 416))
+                        self.send_error(416)
+                        return
                 server.requests.append((name, asked, status))
                 body = bytes(data[start:])
                 self.send_response(status)
@@ -247,6 +253,18 @@ def test_a_server_that_ignores_range_is_downloaded_again_from_the_start(isolated
     # the resume asked for the rest, got the whole file (200), and wrote it from byte 0
     assert server.file_requests() == [(None, 200), (f"bytes={size // 2}-", 200)]
     assert_installed(isolated, release)
+
+
+def test_a_part_longer_than_the_servers_file_is_deleted_when_the_server_refuses_the_range(isolated, release):
+    part = isolated / "voxbench" / (FILE_NAME + ".part")
+    part.parent.mkdir()
+    part.write_bytes(b"x" * 100)  # a part of some other, longer file
+    manifest = json.loads((release / MANIFEST_NAME).read_text())
+    (release / FILE_NAME).write_bytes((release / FILE_NAME).read_bytes()[:50])  # the server's file now ends at 50
+    with Server(release) as server:
+        with pytest.raises(ReleaseError, match=r"HTTP 416, no byte 100 to resume from"):
+            fetch(server.url, progress=False)
+    assert manifest["files"][0]["size"] > 100 and not part.exists()
 
 
 def test_a_corrupted_download_is_deleted_and_refused_naming_the_file_and_both_hashes(isolated, release):

@@ -28,6 +28,7 @@ import json
 import os
 import re
 import stat
+import time
 import urllib.error
 import urllib.parse
 import urllib.request
@@ -52,6 +53,7 @@ CHUNK_BYTES = 1 << 20
 PROGRESS_MIN_BYTES = 16 << 20  # a progress bar only for files at least this large
 TIMEOUT_S = 60.0
 RETRIES = 3  # interrupted downloads resumed per file and call
+RETRY_WAIT_S = 1.0  # before the k-th resume, k times this
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
 _CONTENT_RANGE = re.compile(r"^bytes (\d+)-(\d+)/(\d+|\*)$")
 
@@ -288,6 +290,8 @@ def _open_url(url: str, offset: int = 0):
         return urllib.request.urlopen(urllib.request.Request(url, headers=headers), timeout=TIMEOUT_S)
     except urllib.error.HTTPError as err:
         err.close()
+        if err.code == 416 and offset:  # the server's file ends before the part: not a prefix of it
+            raise _WrongBytes(f"{url}: HTTP 416, no byte {offset} to resume from") from None
         raise ReleaseError(f"{url}: HTTP {err.code} {err.reason}") from None
     except (urllib.error.URLError, http.client.HTTPException, OSError) as err:
         raise _Interrupted(f"{url}: cannot connect ({getattr(err, 'reason', err)})") from None
@@ -415,7 +419,9 @@ def _download(base, is_url: bool, entry: dict, part: Path, *, progress: bool, re
     with tqdm(
         total=size, unit="B", unit_scale=True, desc=entry["name"], disable=not progress or size < PROGRESS_MIN_BYTES
     ) as bar:
-        for _ in range(retries + 1):
+        for attempt in range(retries + 1):
+            if attempt:
+                time.sleep(RETRY_WAIT_S * attempt)
             have = part.stat().st_size if _regular_or_absent(part) else 0
             if have > size:  # not a prefix of this file
                 part.unlink()
