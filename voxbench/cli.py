@@ -80,7 +80,22 @@ def _cmd_info(args: argparse.Namespace) -> int:
             print(f"  dropped {meta['dropped']}")
         status = "verified" if args.verify else "not checked (use --verify)"
         print(f"  content hash {ds.content_hash} [{status}]")
+        _print_identity(ds)
     return 0
+
+
+def _print_identity(ds) -> None:
+    """``voxbench info``'s lines on the dataset's identity (definition digest) and its fingerprint."""
+    from voxbench.data.fingerprint import dataset_fingerprint, format_fingerprint
+
+    meta = ds.metadata
+    if meta.get("definition_digest"):
+        print(f"  definition digest {meta['definition_digest']} (generator version {meta.get('generator_version')})")
+    else:
+        print("  definition digest not recorded (an older dataset: checkpoints match its content hash only)")
+    stored = isinstance(meta.get("fingerprint"), dict)
+    print("  fingerprint" + ("" if stored else " (not stored: computed from the arrays)"))
+    print(format_fingerprint(dataset_fingerprint(ds), indent="    "))
 
 
 def scene_compensation(metadata: dict) -> str:

@@ -32,6 +32,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import voxbench
+from voxbench.definition import definition_metadata
 from voxbench.recipes import Recipe, load_recipe
 from voxbench.tasks import FRAME_FAMILIES, Unit, build_unit, concatenate_units, object_classes
 
@@ -499,6 +500,7 @@ def dataset_metadata(recipe: Recipe) -> dict:
         "class_names": list(object_classes(recipe)) if recipe.dataset.family != "scene" else None,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "description": recipe.dataset.description,
+        **definition_metadata(recipe),  # definition_digest, generator_version: the identity; both hashed
     }
     if recipe.dataset.family == "scene":
         from voxbench.scenes.base import SEMANTIC_CLASSES

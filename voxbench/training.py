@@ -507,17 +507,34 @@ def _training_card(
 
 
 def dataset_info(split) -> dict:
-    """``{"dataset_id", "content_hash"}`` of the dataset a split belongs to, where the split knows it (else {})."""
+    """What a checkpoint card records of the dataset a split belongs to, where the split knows it (else {}):
+    ``dataset_id`` and ``content_hash`` (its integrity), and, for a dataset that records its definition,
+    ``definition_digest`` and ``fingerprint`` (its identity, and the statistics a regenerated copy is compared
+    with: :func:`voxbench.estimators.find_checkpoint`)."""
     for holder in (split, getattr(split, "dataset", None)):
         if holder is None:
             continue
         meta = getattr(holder, "metadata", None)
         if isinstance(meta, dict) and ("dataset_id" in meta or "content_hash" in meta):
-            return {
+            info = {
                 "dataset_id": meta.get("dataset_id"),
                 "content_hash": getattr(holder, "content_hash", None) or meta.get("content_hash"),
             }
+            if meta.get("definition_digest") is not None:
+                info["definition_digest"] = meta["definition_digest"]
+                info["fingerprint"] = _fingerprint_of(holder, meta)
+            return info
     return {}
+
+
+def _fingerprint_of(holder, meta: dict) -> dict | None:
+    """The dataset's stored fingerprint; computed from its file when it has none (a dataset written by hand)."""
+    if isinstance(meta.get("fingerprint"), dict):
+        return meta["fingerprint"]
+    from voxbench.data import VoxelDataset
+    from voxbench.data.fingerprint import compute_fingerprint
+
+    return compute_fingerprint(holder) if isinstance(holder, VoxelDataset) else None
 
 
 def write_card(card: dict, path: Path) -> Path:
@@ -557,8 +574,9 @@ def train(
     own folder). config: settings for the loader (e.g. ``{"variant": "paper"}``, see
     :func:`voxbench.estimators.load`). max_train_tasks: fit on the first that many tasks of the
     ``train`` split only (None: all; recorded in the card). fit_options go to the estimator's ``fit``.
-    Returns the training card (dataset id and content hash, seed, epochs, wall time,
-    validation error, and the paths written under ``"files"``).
+    Returns the training card (dataset id and content hash, the dataset's ``definition_digest`` and
+    ``fingerprint`` when it records them, seed, epochs, wall time, validation error, and the paths written
+    under ``"files"``).
     """
     from voxbench.data import open_dataset
     from voxbench.estimators import load
@@ -582,7 +600,7 @@ def train(
         train_split = Subset(train_split, np.arange(max_train_tasks))
     card = est.fit(train_split, seed=seed, epochs=epochs, val=val, progress=progress, **fit_options) or {}
     card = dict(card, max_train_tasks=max_train_tasks)
-    card.update(dataset_id=ds.metadata.get("dataset_id"), content_hash=ds.content_hash, data=str(data_path))
+    card.update(dataset_info(ds), data=str(data_path))  # id, content hash; definition digest and fingerprint
     save = getattr(est, "save", None)
     if callable(save):
         card["files"] = [str(p) for p in save(out, card=card)]

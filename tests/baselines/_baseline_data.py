@@ -25,8 +25,9 @@ def frames_table(tasks: dict) -> dict:
     return rows
 
 
-def write_dataset(path: Path, splits: dict[str, dict], name: str = "estimator-test") -> Path:
-    """Write ``{split: tasks}`` (synthetic tasks, frame ids 0..F-1 per split) as one shard each; return the path."""
+def write_dataset(path: Path, splits: dict[str, dict], name: str = "estimator-test", **metadata) -> Path:
+    """Write ``{split: tasks}`` (synthetic tasks, frame ids 0..F-1 per split) as one shard each; return the path.
+    ``metadata``: more keys of the metadata record (e.g. ``definition_digest``)."""
     n_points = next(iter(splits.values()))["points_ref"].shape[1]
     meta = {
         "dataset_id": f"voxbench/{name}-v1",
@@ -37,6 +38,7 @@ def write_dataset(path: Path, splits: dict[str, dict], name: str = "estimator-te
         "grid": {"kind": "cartesian", "edge_m": 2.0},
         "points_per_voxel": n_points,
         "bias_threshold_m": 0.05,
+        **metadata,
     }
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

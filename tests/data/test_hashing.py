@@ -18,7 +18,8 @@ from ._helpers import expected_split, make_metadata, standard_shards, write_data
 
 def _hand_hash(meta: dict, splits: dict) -> str:
     """The documented stream: preamble, canonical content metadata, then each array's header and bytes."""
-    content = {k: v for k, v in meta.items() if k not in {"content_hash", "created", "voxbench_version", "provenance"}}
+    excluded = {"content_hash", "created", "voxbench_version", "provenance", "fingerprint"}
+    content = {k: v for k, v in meta.items() if k not in excluded}
     stream = [
         b"voxbench-content-v1\n",
         b"metadata " + json.dumps(content, sort_keys=True, separators=(",", ":"), ensure_ascii=False).encode() + b"\n",

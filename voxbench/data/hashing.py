@@ -5,7 +5,8 @@ The hash is sha256 over this byte stream:
 
 1. ``b"voxbench-content-v1\\n"``;
 2. ``b"metadata " + canonical_metadata_bytes(metadata) + b"\\n"`` (sorted-key JSON of every
-   metadata key but ``content_hash``, ``created``, ``voxbench_version``, ``provenance``);
+   metadata key but ``content_hash``, ``created``, ``voxbench_version``, ``provenance`` and ``fingerprint``,
+   which is derived from the arrays; ``definition_digest`` and ``generator_version`` are hashed);
 3. for each split, sorted by name; for ``tasks`` then, when the split has them, ``frames``;
    for each field in schema order (:data:`TASK_FIELDS`, :data:`FRAME_FIELDS`):
    ``f"array {split}/{group}/{field} {dtype.str} {','.join(shape)}\\n"`` followed by the

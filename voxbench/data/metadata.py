@@ -8,8 +8,13 @@ Keys (see docs/interfaces.md):
   ``sensor`` (None for families without a lidar), ``grid``, ``points_per_voxel``, ``bias_threshold_m`` (m), optionally
   ``dropped`` {reason: n}, ``class_names`` (list indexed by ``class_id``, or {id: name}) and
   ``provenance`` (free-form: host, timings, git commit; not part of the content hash);
+  :func:`voxbench.generate.generate` also writes ``definition_digest`` (64 hex digits, the dataset's identity:
+  :func:`voxbench.definition.definition_digest`) and ``generator_version`` (int,
+  :data:`voxbench.definition.GENERATOR_VERSION`); both define the content and enter the hash;
 - filled by :class:`voxbench.data.DatasetWriter`: ``format_version``, ``voxbench_version``,
-  ``counts`` {split: n_tasks}, ``dropped`` (summed over shards), ``content_hash``, ``created``.
+  ``counts`` {split: n_tasks}, ``dropped`` (summed over shards), ``content_hash``, ``created`` and
+  ``fingerprint`` (per-split counts and per-field means and RMS, :mod:`voxbench.data.fingerprint`;
+  derived from the arrays, so not hashed).
 
 Every key except :data:`HASH_EXCLUDED_KEYS` defines the content and enters the hash.
 """
@@ -39,8 +44,11 @@ REQUIRED_KEYS: tuple[str, ...] = (
     "bias_threshold_m",
 )
 WRITER_KEYS: tuple[str, ...] = ("format_version", "voxbench_version", "counts", "dropped", "content_hash", "created")
-# Provenance, not content: two files that differ only in these hold the same dataset.
-HASH_EXCLUDED_KEYS: frozenset[str] = frozenset({"content_hash", "created", "voxbench_version", "provenance"})
+# Provenance, not content: two files that differ only in these hold the same dataset. The fingerprint is
+# derived from the arrays (computed while they are hashed), so it adds nothing the hash does not already pin.
+HASH_EXCLUDED_KEYS: frozenset[str] = frozenset(
+    {"content_hash", "created", "voxbench_version", "provenance", "fingerprint"}
+)
 
 
 def parse_dataset_id(dataset_id: str) -> tuple[str, int]:
@@ -168,6 +176,9 @@ def validate_metadata(metadata: dict, *, where: str = "metadata", complete: bool
             or (isinstance(v, list) and all(isinstance(s, str) for s in v))
             or (isinstance(v, dict) and all(isinstance(s, str) for s in v.values()))
         ),
+        "definition_digest": lambda v: isinstance(v, str) and re.fullmatch(r"[0-9a-f]{64}", v) is not None,
+        "generator_version": lambda v: _is_int(v) and v >= 0,
+        "fingerprint": lambda v: isinstance(v, dict) and isinstance(v.get("splits"), dict),
     }
     expected = {
         "recipe": "a string (the recipe's TOML text)",
@@ -183,6 +194,9 @@ def validate_metadata(metadata: dict, *, where: str = "metadata", complete: bool
         "created": "a string",
         "voxbench_version": "a string",
         "class_names": "a list of names, a dict {id: name} or None",
+        "definition_digest": "64 hex digits",
+        "generator_version": "a non-negative integer",
+        "fingerprint": "a dict with a 'splits' dict",
     }
     for key, ok in checks.items():
         if key in meta and not ok(meta[key]):

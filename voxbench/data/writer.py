@@ -31,6 +31,7 @@ import voxbench
 from voxbench.data import hdf5
 from voxbench.data.chunks import RowWriter
 from voxbench.data.errors import DatasetCorruptError, DiskFullError
+from voxbench.data.fingerprint import FingerprintAccumulator
 from voxbench.data.hashing import ContentHasher, shard_digest
 from voxbench.data.metadata import (
     content_metadata,
@@ -199,7 +200,7 @@ class DatasetWriter:
         if self.path.exists() and not self.overwrite:
             raise FileExistsError(f"dataset file {self.path} exists; pass overwrite=True to replace it")
         meta.setdefault("dropped", {})
-        for key in ("counts", "content_hash", "created"):
+        for key in ("counts", "content_hash", "created", "fingerprint"):
             meta.pop(key, None)
         meta["format_version"] = FORMAT_VERSION
         meta["voxbench_version"] = voxbench.__version__
@@ -562,6 +563,8 @@ class DatasetWriter:
         file is left as it was, so a later ``finalize`` (or a resumed run) completes it.
         encode_threads: threads that encode gzip chunks (None: one per core, at most 8; 0: HDF5's own
         filters in this thread). The file's content is the same either way.
+        The metadata's ``fingerprint`` (:mod:`voxbench.data.fingerprint`) is computed from the rows read here for
+        the hash; it is not hashed.
         """
         if encode_threads is not None and (
             isinstance(encode_threads, bool) or not isinstance(encode_threads, (int, np.integer)) or encode_threads < 0
@@ -589,13 +592,14 @@ class DatasetWriter:
                 "check the recipe (grid.min_points, the sensor, the meshes)"
             )
         hasher = ContentHasher(meta)
+        fingerprint = FingerprintAccumulator()
         self._final_tmp.unlink(missing_ok=True)
         src.flush()
         # the final file is at most about the staging file's size (the same data, compressed at least as well)
         self._check_room(self._final_tmp, self.tmp_path.stat().st_size + SPACE_MARGIN_BYTES, "writing the final file")
         try:
             with hdf5.open_h5(self._final_tmp, "w") as out:
-                digests = self._consolidate(src, out, order, hasher, encode_threads)
+                digests = self._consolidate(src, out, order, hasher, encode_threads, fingerprint)
                 bad = [f"{s}/{i}" for (s, i), h in digests.items() if h.hexdigest() != self._done[s][i].digest]
                 if bad:
                     self._drop_shards(bad)
@@ -604,6 +608,7 @@ class DatasetWriter:
                         "from the staging file: write them again and finalize"
                     )
                 meta["content_hash"] = hasher.hexdigest()
+                meta["fingerprint"] = fingerprint.result()  # derived from the arrays: not hashed
                 meta["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
                 out.attrs[hdf5.METADATA_ATTR] = to_json(meta)
                 hdf5.fsync_file(out)
@@ -620,9 +625,16 @@ class DatasetWriter:
         return meta["content_hash"]
 
     def _consolidate(
-        self, src: h5py.File, out: h5py.File, order: dict[str, list[int]], hasher: ContentHasher, encode_threads
+        self,
+        src: h5py.File,
+        out: h5py.File,
+        order: dict[str, list[int]],
+        hasher: ContentHasher,
+        encode_threads,
+        fingerprint: FingerprintAccumulator | None = None,
     ) -> dict:
-        """Write each split's fields, shard after shard, into ``out``; feed the hashes; return per-shard digests.
+        """Write each split's fields, shard after shard, into ``out``; feed the hashes (and the fingerprint, from the
+        same rows); return per-shard digests.
 
         gzip chunks are encoded on ``encode_threads`` threads (None: one per core) while this thread reads and
         hashes the next rows (:class:`~voxbench.data.chunks.RowWriter`): the generation's workers have finished
@@ -676,6 +688,8 @@ class DatasetWriter:
                             if group == "tasks" and fld.name == "frame":
                                 a = (a.astype(np.int64) + frame_base[k]).astype(np.int32)
                             hasher.update(a)
+                            if fingerprint is not None:
+                                fingerprint.add(split, group, fld.name, a)
                             rows.write(a)
                         rows.close()
             return digests

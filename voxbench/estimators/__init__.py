@@ -37,6 +37,7 @@ from voxbench.estimators.checks import (
 from voxbench.estimators.loading import (
     CONFIG_FILES,
     ESTIMATOR_FILE,
+    RegeneratedDataWarning,
     baseline_module,
     find_checkpoint,
     folder_config,
@@ -70,6 +71,7 @@ __all__ = [
     "EstimatorLoadError",
     "CheckpointNotFound",
     "CheckpointMismatch",
+    "RegeneratedDataWarning",
     "UntrainedEstimator",
     "CheckFailed",
     "DatasetIdentity",

@@ -13,6 +13,7 @@ import os
 import re
 import sys
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -123,14 +124,24 @@ def find_checkpoint(
 
     dataset: anything :meth:`DatasetIdentity.of` takes. dirs: folders searched in order (absolute,
     or relative to ``baseline``); in each, ``<dir>/<card_name>`` and ``<dir>/*/<card_name>`` are read
-    (e.g. ``weights/modelnet40-lidar/card-small.json``). The first card, in that order (sorted within
-    a folder), whose ``dataset_id`` and ``content_hash`` both equal the dataset's is returned; the
-    checkpoint itself is the file its ``"weights"`` key names, beside it. baseline: the baseline folder
-    (for paths and the train command); variant: named in the train command when not the default.
+    (e.g. ``weights/modelnet40-lidar/card-small.json``); the checkpoint itself is the file a card's
+    ``"weights"`` key names, beside it. baseline: the baseline folder (for paths and the train command);
+    variant: named in the train command when not the default.
 
-    Raises :class:`CheckpointMismatch` when no card matches but some name the dataset's id with
-    another content hash (the message names both hashes), else :class:`CheckpointNotFound`; both
-    name the command that makes the missing checkpoint,
+    A card is matched on the dataset's identity, then its integrity (:mod:`voxbench.definition`):
+
+    1. the first card, in that order (sorted within a folder), whose ``dataset_id`` and ``content_hash``
+       both equal the dataset's is returned silently;
+    2. else the first card with the dataset's ``dataset_id`` and ``definition_digest`` (the same dataset, regenerated
+       elsewhere: another content hash) is compared by fingerprint (the card's ``fingerprint``, of the data it was
+       trained on, against the dataset's; :func:`voxbench.data.fingerprint.compare_fingerprints`, its default
+       tolerance): within tolerance it is returned with a :class:`RegeneratedDataWarning` showing the comparison;
+       outside it, or with a fingerprint missing on either side, :class:`CheckpointMismatch` is raised with it;
+    3. else (another definition, or a card made before cards recorded one: exact content hash only)
+       :class:`CheckpointMismatch` when some card names the dataset's id (the message names both hashes),
+       :class:`CheckpointNotFound` when none does.
+
+    Both errors name the command that makes the missing checkpoint,
     ``voxbench train <baseline> --data <dataset_id> --out <dirs[0]>/<dataset name>`` (``--variant <variant>``
     after it for a non-default variant).
     """
@@ -145,24 +156,22 @@ def find_checkpoint(
             if path.is_file() and path.resolve() not in seen:
                 seen.add(path.resolve())
                 cards.append(path)
-    same_id = []
+    same_id, same_definition = [], []
     for path in cards:
-        try:
-            card = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise EstimatorLoadError(f"checkpoint card {_shown(path)}: cannot read it as JSON: {e}") from e
-        if not isinstance(card, dict):
-            raise EstimatorLoadError(
-                f"checkpoint card {_shown(path)}: expected a JSON object, got {type(card).__name__}"
-            )
+        card = _read_card(path)
         if card.get("dataset_id") == identity.dataset_id:
             if card.get("content_hash") == identity.content_hash:
                 return path
             same_id.append((path, str(card.get("content_hash"))))
+            digest = card.get("definition_digest")
+            if digest is not None and digest == identity.definition_digest:
+                same_definition.append((path, card))
     out = folders[0] / identity.name
     command = f"voxbench train {_shown(base)} --data {identity.dataset_id} --out {_shown(out)}"
     if variant is not None:
         command += f" --variant {variant}"
+    if same_definition:
+        return _regenerated_checkpoint(identity, *same_definition[0], command)
     searched = ", ".join(f"{_shown(f)}/[*/]{card_name}" for f in folders)
     if same_id:
         names = "; ".join(f"{_shown(p)} has content hash {h[:16]}" for p, h in same_id)
@@ -172,12 +181,61 @@ def find_checkpoint(
             train_command=command,
             cards=tuple(p for p, _ in same_id),
         )
-    found = sorted({str(json.loads(p.read_text()).get("dataset_id")) for p in cards})
+    found = sorted({str(_read_card(p).get("dataset_id")) for p in cards})
     raise CheckpointNotFound(
         f"{_shown(base)}: no checkpoint trained on {identity.dataset_id} (searched {searched}; "
         f"cards found for: {', '.join(found) or 'none'}). Train it: {command}",
         train_command=command,
     )
+
+
+class RegeneratedDataWarning(UserWarning):
+    """A checkpoint was loaded for a dataset of its definition but another content hash (regenerated elsewhere),
+    whose fingerprint agrees with the one of the data it was trained on; the message shows the comparison."""
+
+
+def _read_card(path: Path) -> dict:
+    try:
+        card = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise EstimatorLoadError(f"checkpoint card {_shown(path)}: cannot read it as JSON: {e}") from e
+    if not isinstance(card, dict):
+        raise EstimatorLoadError(f"checkpoint card {_shown(path)}: expected a JSON object, got {type(card).__name__}")
+    return card
+
+
+def _regenerated_checkpoint(identity: DatasetIdentity, path: Path, card: dict, command: str) -> Path:
+    """Step 2 of :func:`find_checkpoint`: the card of the dataset's definition, if the fingerprints agree."""
+    from voxbench.data.fingerprint import compare_fingerprints
+
+    what = (
+        f"{_shown(path)} was trained on {identity.dataset_id} with definition {identity.definition_digest[:16]} "
+        f"and content hash {str(card.get('content_hash'))[:16]}; this dataset has the same definition and content "
+        f"hash {identity.content_hash[:16]} (regenerated elsewhere)"
+    )
+    missing = [
+        side
+        for side, fp in (("the card", card.get("fingerprint")), ("the dataset", identity.fingerprint))
+        if not isinstance(fp, dict)
+    ]
+    if missing:
+        raise CheckpointMismatch(
+            f"{what}, but {' and '.join(missing)} record{'s' if len(missing) == 1 else ''} no fingerprint to compare "
+            f"the data with. Retrain it: {command}",
+            train_command=command,
+            cards=(path,),
+        )
+    report = compare_fingerprints(card["fingerprint"], identity.fingerprint, labels=("trained on", "this dataset"))
+    if not report.ok:
+        raise CheckpointMismatch(
+            f"{what}, but its data differ beyond tolerance:\n{report.format()}\nRetrain it: {command}",
+            train_command=command,
+            cards=(path,),
+        )
+    warnings.warn(
+        f"{what}; loaded, the fingerprints agree:\n{report.format(limit=5)}", RegeneratedDataWarning, stacklevel=3
+    )
+    return path
 
 
 def _checkout_root() -> Path:

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -75,20 +75,31 @@ class DatasetIdentity:
 
     dataset_id: ``<namespace>/<name>-v<N>`` (e.g. ``voxbench/forest-v0``); content_hash: the
     dataset's content hash (64 hex digits). :attr:`name` is the id without namespace and version.
+    definition_digest: the digest of its definition (:func:`voxbench.definition.definition_digest`; None for a
+    dataset made before it was recorded); fingerprint: its statistical fingerprint
+    (:mod:`voxbench.data.fingerprint`, or None). Neither takes part in equality: the id and content hash do.
     """
 
     dataset_id: str
     content_hash: str
+    definition_digest: str | None = field(default=None, compare=False)
+    fingerprint: dict | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
         for field_name in ("dataset_id", "content_hash"):
             value = getattr(self, field_name)
             if not isinstance(value, str) or not value:
                 raise ValueError(f"DatasetIdentity.{field_name}: expected a non-empty string, got {value!r}")
+        if self.definition_digest is not None and (
+            not isinstance(self.definition_digest, str) or not self.definition_digest
+        ):
+            raise ValueError(
+                f"DatasetIdentity.definition_digest: expected None or a non-empty string, got {self.definition_digest!r}"
+            )
 
     @property
     def name(self) -> str:
-        """``voxbench/modelnet40-lidar-v2`` -> ``modelnet40-lidar`` (the folder a checkpoint for it goes in)."""
+        """``voxbench/modelnet40-lidar-v3`` -> ``modelnet40-lidar`` (the folder a checkpoint for it goes in)."""
         return re.sub(r"-v\d+$", "", self.dataset_id.rsplit("/", 1)[-1])
 
     @classmethod
@@ -101,11 +112,21 @@ class DatasetIdentity:
         if isinstance(dataset, tuple) and len(dataset) == 2:
             return cls(*dataset)
         if isinstance(dataset, dict):
-            return cls(dataset.get("dataset_id"), dataset.get("content_hash"))
+            return cls(
+                dataset.get("dataset_id"),
+                dataset.get("content_hash"),
+                dataset.get("definition_digest"),
+                dataset.get("fingerprint"),
+            )
         holder = dataset if hasattr(dataset, "metadata") else getattr(dataset, "dataset", None)
         meta = getattr(holder, "metadata", None)
         if isinstance(meta, dict):
-            return cls(meta.get("dataset_id"), getattr(holder, "content_hash", None) or meta.get("content_hash"))
+            return cls(
+                meta.get("dataset_id"),
+                getattr(holder, "content_hash", None) or meta.get("content_hash"),
+                meta.get("definition_digest"),
+                meta.get("fingerprint"),
+            )
         raise ValueError(
             f"dataset {dataset!r}: expected a VoxelDataset, a split, a (dataset_id, content_hash) pair "
             "or a dict with those keys"
