@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import re
 from pathlib import Path
 
 import h5py
@@ -24,6 +25,54 @@ description = "two lines of text"
 
 [splits]
 test = 4
+"""
+
+# A scene recipe (forest-mini as it was at version 1), kept here: the recipes in generators/ change with their versions.
+FOREST = """\
+# Forest highway at 11-22 m/s (mini: for tests and the quick start)
+[dataset]
+name = "forest-mini"
+version = 1
+family = "scene"
+seed = 3
+points_per_voxel = 100
+bias_threshold_m = 0.05
+description = "Forest highway at 11-22 m/s (mini: for tests and the quick start)"
+
+[splits]
+# units are scan pairs; a sequence is scene.frames_per_sequence consecutive pairs in one scene
+train = 6
+val = 2
+test = 4
+shard_size = 2
+
+[scene]
+generator = "forest"
+speed_mps = [11.0, 22.0]
+frames_per_sequence = 6
+frame_stride = 1
+params = { length_m = 80.0 }
+scan_rate_hz = 10.0
+compensation = "ego"  # each return moved by the true sensor motion to its sweep start, as KITTI odometry's scans
+
+[sensor]
+preset = "hdl64e"
+
+[perturbation]
+# the scan-level initial estimate, where a scan solve starts (frames table: T_perturbation)
+translation_sigma_m = [0.2, 0.2, 0.05]
+rotation_sigma_deg = [0.1, 0.1, 0.5]
+# the residual of a converged solve: the per-voxel tasks are binned there (frames table: T_correction)
+residual_translation_sigma_m = [0.02, 0.02, 0.01]
+residual_rotation_sigma_deg = [0.02, 0.02, 0.05]
+
+[grid]
+kind = "spherical"
+fid = 50
+elevation_min_deg = -25.0
+elevation_max_deg = 3.0
+min_range_m = 3.0
+min_points = 50
 """
 
 
@@ -77,7 +126,7 @@ def test_the_digest_of_a_tiny_recipe_by_hand():
 
 
 def test_reformatting_the_toml_keeps_the_digest():
-    original = (GENERATORS / "forest-mini.toml").read_text()
+    original = FOREST
     base = definition_digest(parse_recipe(original))
     # the same recipe: no comments, sections and keys in another order, defaults written out, 11 for 11.0
     lines = [line.split("#", 1)[0].rstrip() for line in original.splitlines()]
@@ -137,7 +186,7 @@ scale_min = [9.0, 9.0, 9.0]  # a section this family does not read
     ],
 )
 def test_one_field_changes_the_digest(old, new):
-    text = (GENERATORS / "forest-mini.toml").read_text()
+    text = FOREST
     assert old in text
     assert definition_digest(text.replace(old, new)) != definition_digest(text)
 
@@ -181,8 +230,8 @@ def test_generate_writes_the_digest_and_it_enters_the_content_hash(tmp_path):
     from voxbench.generate import generate
 
     text = (GENERATORS / "modelnet40-uniform-mini.toml").read_text()
-    for key, value in {"train = 200": "train = 4", "val = 50": "val = 2", "test = 100": "test = 3"}.items():
-        text = text.replace(key, value)
+    for key, value in {"train": 4, "val": 2, "test": 3}.items():
+        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
     (tmp_path / "r.toml").write_text(text)
     path = tmp_path / "d.h5"
     summary = generate(tmp_path / "r.toml", path, progress=False)
