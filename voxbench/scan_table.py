@@ -62,9 +62,11 @@ FILTERED_ROWS = (D2D_SIGMA2, D2D_DNN, D2D_MOVING)
 #: The peer rows: each method of :data:`voxbench.peers.METHODS` on the pair, and KISS-ICP as an odometry.
 ODOMETRY_METHODS = {"kiss-icp-odometry": "kiss-icp"}
 PEERS: tuple[str, ...] = (*peer_methods.METHODS, *ODOMETRY_METHODS)
-#: Tolerances of the regeneration check: pose entries (m, or rotation-matrix entries) and voxel means (m).
+#: Tolerances of the regeneration check (:func:`check_pair`): pose entries (m, or rotation-matrix entries); the
+#: means (m) of a voxel whose point counts agree; the share of voxels that must agree (kept in both, same counts).
 POSE_ATOL = 1e-9
-MEAN_ATOL_M = 1e-9
+MEAN_ATOL_M = 1e-5
+MIN_AGREEING_SHARE = 0.99
 BOOTSTRAP_SEED = 0
 #: One row of :func:`run_scan_table`: (column, meaning).
 COLUMNS = {
@@ -223,11 +225,19 @@ class StoredSplit:
 def check_pair(pair, stored: StoredSplit, *, min_points: int) -> None:
     """Raise :class:`RegenerationError` unless a regenerated pair is the stored dataset's frame ``pair.frame_index``.
 
-    Compares, to float rounding, the frames table's poses (:func:`voxbench.tasks.frame_poses`:
-    ``T_key_new``, ``T_init``, ``T_converged``) with the pair's (``POSE_ATOL``), then the frame's
-    tasks: the keyframe voxels kept (those with ``min_points`` points in both scans, the new scan
-    placed by ``T_converged``), their point counts and their means in both scans (``MEAN_ATOL_M``),
-    which pins both scans' points. The message names the dataset, the split and the frame.
+    The same frame regenerated on another machine may differ from the stored one in the last bits of its points, so
+    a point on a voxel boundary may fall on the other side (a voxel's count differs by one, or a voxel kept in one
+    and dropped in the other); another recipe or code moves the poses and most voxels. The rule:
+
+    1. poses: the frames table's (:func:`voxbench.tasks.frame_poses`: ``T_key_new``, ``T_init``, ``T_converged``)
+       equal the pair's to ``POSE_ATOL`` (1e-9) per entry;
+    2. voxels: of the keyframe voxels kept by either (those with ``min_points`` points in both scans, the new scan
+       placed by ``T_converged``), at least ``MIN_AGREEING_SHARE`` (99 %) agree: kept by both with the same point
+       counts in both scans;
+    3. means: on the voxels that agree (the same points), the means of both scans equal the stored ones to
+       ``MEAN_ATOL_M`` (1e-5 m: float rounding of the points, nothing a recipe changes).
+
+    The message names the dataset, the split and the frame, and what differs.
     """
     from voxbench.tasks import frame_poses
     from voxbench.voxels import voxel_statistics
@@ -253,28 +263,32 @@ def check_pair(pair, stored: StoredSplit, *, min_points: int) -> None:
     keep = np.flatnonzero((s_ref.count >= min_points) & (s_new.count >= min_points))
     rows = stored.rows_of.get(row, np.zeros(0, dtype=np.int64))
     t = {k: v[rows] for k, v in stored.tasks.items()}
-    if not np.array_equal(np.sort(t["voxel"]), keep):
+    voxel = np.asarray(t["voxel"], dtype=np.int64)
+    in_both = np.isin(voxel, keep)
+    at = np.searchsorted(keep, voxel[in_both])
+    same_counts = (s_ref.count[keep][at] == t["count_ref"][in_both]) & (
+        s_new.count[keep][at] == t["count_new"][in_both]
+    )
+    n_union = len(np.union1d(keep, voxel))
+    n_agree = int(same_counts.sum())
+    if n_union and n_agree < MIN_AGREEING_SHARE * n_union:
         raise RegenerationError(
-            f"{where}: the regenerated pair keeps {len(keep)} voxels, the dataset {len(rows)} "
-            f"(or other ones); the scans differ: regenerate the dataset"
+            f"{where}: the regenerated pair and the dataset agree on {n_agree} of {n_union} voxels "
+            f"({100 * n_agree / n_union:.1f}%, at least {100 * MIN_AGREEING_SHARE:g}% must: kept by both with the same "
+            f"point counts): {len(keep) - int(in_both.sum())} kept here only, {len(voxel) - int(in_both.sum())} in the "
+            f"dataset only, {int(in_both.sum()) - n_agree} with other counts; the scans differ: regenerate the dataset"
         )
-    at = np.searchsorted(keep, t["voxel"])
+    agree = np.flatnonzero(in_both)[same_counts]
+    at = at[same_counts]
     for name, ours, theirs in (
-        ("count_ref", s_ref.count[keep][at], t["count_ref"]),
-        ("count_new", s_new.count[keep][at], t["count_new"]),
-    ):
-        if not np.array_equal(ours, theirs):
-            raise RegenerationError(
-                f"{where}: the regenerated pair's {name} differs in {int((ours != theirs).sum())} voxels"
-            )
-    for name, ours, theirs in (
-        ("mean_ref", s_ref.mean[keep][at], t["mean_ref"]),
-        ("mean_new", s_new.mean[keep][at], t["mean_new"]),
+        ("mean_ref", s_ref.mean[keep][at], t["mean_ref"][agree]),
+        ("mean_new", s_new.mean[keep][at], t["mean_new"][agree]),
     ):
         diff = float(np.abs(ours - theirs).max(initial=0.0))
         if not diff <= MEAN_ATOL_M:
             raise RegenerationError(
-                f"{where}: the regenerated pair's {name} differs by {diff:.3g} m (tolerance {MEAN_ATOL_M:g})"
+                f"{where}: the regenerated pair's {name} differs by {diff:.3g} m (tolerance {MEAN_ATOL_M:g}) in a "
+                "voxel of the same points; the scans differ: regenerate the dataset"
             )
 
 
