@@ -128,7 +128,7 @@ def test_uniform_tasks_are_consistent(tmp_path):
         # uniform sampling: the full-cloud D2D error is small next to the object's size
         assert np.sqrt(np.mean(np.sum(a["err_full"] ** 2, axis=1))) < 0.05
         assert a["L"].all()
-        assert ds.metadata["dataset_id"] == "voxbench/modelnet40-uniform-mini-v1"
+        assert ds.metadata["dataset_id"] == "voxbench/modelnet40-uniform-mini-v2"
         assert ds.metadata["recipe"].startswith("# Experiment I")
 
 
@@ -143,7 +143,7 @@ def test_cli_generate_and_info(tmp_path):
     assert run.returncode == 0, run.stderr
     assert "train" in run.stdout and "content hash" in run.stdout
     info = subprocess.run(
-        [sys.executable, "-m", "voxbench.cli", "info", "voxbench/modelnet40-uniform-mini-v1", "--verify"],
+        [sys.executable, "-m", "voxbench.cli", "info", "voxbench/modelnet40-uniform-mini-v2", "--verify"],
         capture_output=True,
         text=True,
         env=env,

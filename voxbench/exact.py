@@ -287,3 +287,79 @@ def eigh3(cov) -> tuple[np.ndarray, np.ndarray]:
     if len(c):
         _eigh3_batch(c, w, v)
     return w, v
+
+
+# --------------------------------------------------------------------------------------
+# Curves: the natural cubic spline and the Gaussian filter of the trajectories
+# --------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _natural_second_derivatives(x, y):
+    """Second derivatives (n, d) of the natural cubic spline through (x (n,), y (n, d)): Thomas algorithm."""
+    n, d = y.shape
+    m = np.zeros((n, d))
+    if n < 3:
+        return m
+    diag = np.empty(n)
+    rhs = np.empty((n, d))
+    for i in range(1, n - 1):
+        h0 = x[i] - x[i - 1]
+        h1 = x[i + 1] - x[i]
+        diag[i] = 2.0 * (h0 + h1)
+        for k in range(d):
+            rhs[i, k] = 6.0 * ((y[i + 1, k] - y[i, k]) / h1 - (y[i, k] - y[i - 1, k]) / h0)
+    # forward sweep (sub- and super-diagonals h_{i-1}, h_i)
+    for i in range(2, n - 1):
+        w = (x[i] - x[i - 1]) / diag[i - 1]
+        diag[i] = diag[i] - w * (x[i] - x[i - 1])
+        for k in range(d):
+            rhs[i, k] = rhs[i, k] - w * rhs[i - 1, k]
+    for k in range(d):
+        m[n - 2, k] = rhs[n - 2, k] / diag[n - 2]
+    for i in range(n - 3, 0, -1):
+        h1 = x[i + 1] - x[i]
+        for k in range(d):
+            m[i, k] = (rhs[i, k] - h1 * m[i + 1, k]) / diag[i]
+    return m
+
+
+def natural_cubic_spline(x, y):
+    """``scipy.interpolate.CubicSpline(x, y, axis=0, bc_type="natural")`` without LAPACK.
+
+    scipy solves the spline's tridiagonal system with LAPACK's banded solver (BLAS kernels chosen
+    by the CPU); here the Thomas algorithm runs in a fixed order. Returns a
+    :class:`scipy.interpolate.PPoly` (evaluate it, or take ``.derivative()``), x (n,) increasing,
+    y (n, d).
+    """
+    from scipy.interpolate import PPoly
+
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    if y.ndim != 2 or len(x) != len(y) or len(x) < 2 or not np.all(np.diff(x) > 0):
+        raise ValueError(f"natural_cubic_spline: x (n,) increasing and y (n, d), n >= 2; got {x.shape}, {y.shape}")
+    m = _natural_second_derivatives(x, y)
+    h = np.diff(x)[:, None]
+    dy = np.diff(y, axis=0)
+    c = np.empty((4,) + dy.shape)
+    c[0] = (m[1:] - m[:-1]) / (6.0 * h)
+    c[1] = m[:-1] / 2.0
+    c[2] = dy / h - h * (2.0 * m[:-1] + m[1:]) / 6.0
+    c[3] = y[:-1]
+    return PPoly(c, x)
+
+
+def gaussian_filter1d(values, sigma: float, axis: int = -1, mode: str = "reflect"):
+    """``scipy.ndimage.gaussian_filter1d`` (order 0, truncate 4) with its kernel's exponentials from :func:`exp`.
+
+    scipy builds the kernel with numpy's ``exp`` (SIMD loops chosen by the CPU); the correlation
+    itself (``scipy.ndimage.correlate1d``) is plain C.
+    """
+    from scipy.ndimage import correlate1d
+
+    sigma = float(sigma)
+    radius = int(4.0 * sigma + 0.5)
+    t = np.arange(-radius, radius + 1, dtype=np.float64)
+    phi = exp(-0.5 / (sigma * sigma) * (t * t))
+    phi = phi / phi.sum()
+    return correlate1d(np.asarray(values, dtype=np.float64), phi[::-1], axis=axis, mode=mode, origin=0)

@@ -19,7 +19,7 @@ README_LOOP = """\
 import gymnasium as gym, numpy as np
 import voxbench.envs  # registers voxbench/VoxelRegistration-v0 and voxbench/ScanRegistration-v0
 
-env = gym.make("voxbench/VoxelRegistration-v0", dataset="voxbench/modelnet40-uniform-mini-v1", split="test")
+env = gym.make("voxbench/VoxelRegistration-v0", dataset="voxbench/modelnet40-uniform-mini-v2", split="test")
 obs, info = env.reset(seed=0)           # the seed fixes the order; one pass visits every task once
 errors = []
 for _ in range(env.unwrapped.n_tasks):  # one episode = one voxel task = one step
@@ -35,7 +35,7 @@ def test_readme_loop_scores_the_sampled_d2d_error(tmp_path, monkeypatch):
     from voxbench.data import dataset_path, open_dataset
 
     monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path))
-    path = dataset_path("voxbench/modelnet40-uniform-mini-v1")
+    path = dataset_path("voxbench/modelnet40-uniform-mini-v2")
     path.parent.mkdir(parents=True, exist_ok=True)
     write_object_dataset(path, name="modelnet40-uniform-mini", n_tasks=12)
     out, scope = io.StringIO(), {}

@@ -157,3 +157,21 @@ def test_thread_count_comes_from_the_environment_when_not_given(monkeypatch):
     monkeypatch.setenv("VOXBENCH_RAY_THREADS", "two")
     with _pytest.raises(ValueError, match="VOXBENCH_RAY_THREADS"):
         resolve_threads(None)
+
+
+def test_hit_distances_are_recomputed_from_the_triangle_in_float64():
+    # a square at z = 2.5 seen from below
+    quad = trimesh.Trimesh(
+        vertices=[[-5, -5, 2.5], [5, -5, 2.5], [5, 5, 2.5], [-5, 5, 2.5]], faces=[[0, 1, 2], [0, 2, 3]], process=False
+    )
+    caster = RayCaster(quad)
+    # by hand: t along the direction as given (unit or not), a miss left alone
+    o = np.array([[0, 0, 0], [1, 1, 0.5], [0, 0, 0]], np.float32)
+    d = np.array([[0, 0, 1], [0, 0, 2], [0, 0, 1]], np.float32)
+    out = np.full(3, 7.0, np.float32)
+    caster.hit_distances(o, d, np.array([0, 1, -1], np.int32), out)
+    assert out.tolist() == [2.5, 1.0, 7.0]
+    # cast: Euclidean distances 2.5 / cos(angle), to float32 rounding
+    ang = np.linspace(0.0, 1.0, 50)
+    hits = caster.cast(np.zeros((50, 3)), np.stack([np.sin(ang), np.zeros_like(ang), np.cos(ang)], axis=1))
+    np.testing.assert_allclose(hits.distance, 2.5 / np.cos(ang), rtol=2e-7)

@@ -257,10 +257,8 @@ class Terrain:
         self.flat_m, self.ramp_m, self.ditch_m = flat_m, ramp_m, ditch_m  # flat_m: road half width + shoulder
         xs = np.arange(-50.0, length_m + 51.0, 1.0)
         raw_c = self.hills(xs, self.road_y(xs))
-        from scipy.ndimage import gaussian_filter1d
-
         self._road_xs = xs
-        self._road_zs = gaussian_filter1d(raw_c, 15.0, mode="nearest")
+        self._road_zs = exact.gaussian_filter1d(raw_c, 15.0, mode="nearest")
 
     def road_y(self, x) -> np.ndarray:
         w, ph, amp = self._curve

@@ -15,8 +15,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.ndimage import gaussian_filter1d
 
 from . import geometry as g
 from .base import Scene, Trajectory
@@ -91,11 +89,11 @@ class _SmoothPath:
             head = pts[0] + np.arange(pad, 0, -1)[:, None] * d0
             tail = pts[-1] + np.arange(1, pad + 1)[:, None] * d1
             ext = np.r_[head, pts, tail]
-            ext = gaussian_filter1d(ext, smoothing_m / step_m, axis=0, mode="nearest")
+            ext = exact.gaussian_filter1d(ext, smoothing_m / step_m, axis=0, mode="nearest")
             pts = ext[pad:-pad]
         s = g.polyline_arclength(pts)
         self.length_m = float(s[-1])
-        self.spline = CubicSpline(s, pts, axis=0, bc_type="natural")
+        self.spline = exact.natural_cubic_spline(s, pts)
         self.tangent_spline = self.spline.derivative()
 
     def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

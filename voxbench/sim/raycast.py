@@ -76,23 +76,20 @@ def parallel_map(fn: Callable, items: Sequence, threads: int | None) -> list:
 def matmul_small(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """``np.matmul(a, b)`` for stacks of tiny matrices (3x3 rotations), without BLAS.
 
-    numpy hands contiguous operands to BLAS, and OpenBLAS then wakes worker threads that
-    spin on the cores this module's own threads use, for no gain on 3x3 products. A
-    non-contiguous ``b`` makes numpy use its own loop, which is as fast for these sizes.
+    numpy hands its operands to BLAS (OpenBLAS then rounds as its kernel for the CPU does, and
+    wakes threads that spin on the cores this module's own threads use); :func:`voxbench.exact.matmul`
+    sums the three products in index order, the same on every CPU.
     """
-    strided = np.empty(b.shape[:-1] + (2 * b.shape[-1],), dtype=b.dtype)[..., ::2]
-    strided[...] = b
-    return np.matmul(a, strided, out=out)
+    res = exact.matmul(a, b)
+    if out is None:
+        return res
+    out[...] = res
+    return out
 
 
 def rigid_inverse(poses: np.ndarray) -> np.ndarray:
-    """Inverses (K, 4, 4) of rigid transforms (K, 4, 4): ``[R^T, -R^T t]``."""
-    inv = np.zeros_like(poses)
-    rt = np.transpose(poses[:, :3, :3], (0, 2, 1))
-    inv[:, :3, :3] = rt
-    inv[:, :3, 3] = -np.einsum("kij,kj->ki", rt, poses[:, :3, 3])
-    inv[:, 3, 3] = 1.0
-    return inv
+    """Inverses (K, 4, 4) of rigid transforms (K, 4, 4): ``[R^T, -R^T t]`` (:func:`voxbench.exact.rigid_inverse`)."""
+    return exact.rigid_inverse(poses)
 
 
 def _chunks(m: int, threads: int) -> list[slice]:
