@@ -292,7 +292,9 @@ def _bench(rng):
         c = np.array([base + exact.matmul(rot, [0, 0, 0.05 + (k + 0.5) * hb / n]) for k in range(n)])
         parts.append(g.oriented_boxes(c, np.tile([0.03, L, hb / n * 0.7], (n, 1)), np.tile(rot, (n, 1, 1))))
         for s in (-1, 1):
-            parts.append(_bar(base + [0, s * ey, -0.05], base + exact.matmul(rot, [0, 0, hb + 0.05]) + [0, s * ey, 0], 0.025, 4))
+            parts.append(
+                _bar(base + [0, s * ey, -0.05], base + exact.matmul(rot, [0, 0, hb + 0.05]) + [0, s * ey, 0], 0.025, 4)
+            )
     return g.concatenate(parts)
 
 
