@@ -3,7 +3,7 @@
 Before any test module is imported, ``HOME``, ``VOXBENCH_DATA_DIR`` and ``VOXBENCH_CACHE_DIR`` point
 at empty folders of this run (worker processes the tests start inherit them), so a dataset the
 user generated in ``~/.voxbench/datasets`` is never seen. Each test then gets its own ``HOME``
-and, unless a module fixture chose a data folder for its tests, its own empty data folder.
+and, unless a module fixture chose them for its tests, its own empty data and cache folders.
 """
 
 import os
@@ -38,7 +38,8 @@ def _own_home_and_data_folder(tmp_path_factory, monkeypatch):
     own = tmp_path_factory.mktemp("own")
     (own / "home").mkdir()
     monkeypatch.setenv("HOME", str(own / "home"))
-    if os.environ.get("VOXBENCH_DATA_DIR") == _session_dirs["VOXBENCH_DATA_DIR"]:
-        # a module fixture that set its own folder keeps it; every other test starts empty
-        monkeypatch.setenv("VOXBENCH_DATA_DIR", str(own / "data"))
+    for name, sub in (("VOXBENCH_DATA_DIR", "data"), ("VOXBENCH_CACHE_DIR", "cache")):
+        if os.environ.get(name) == _session_dirs[name]:
+            # a module fixture that set its own folder keeps it; every other test starts empty
+            monkeypatch.setenv(name, str(own / sub))
     yield

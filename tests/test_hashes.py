@@ -1,10 +1,13 @@
 """Every ``generators/*-mini.toml`` recipe generates the dataset whose content hash is recorded here.
 
-The values were computed on main before the restructuring of issue 14 and must stay the same through any change
-that is not meant to change the data (a change that is meant to must update them and say so). One recipe per test:
-the slowest takes about 20 s on one shared core. ``kitti-mini`` reads a KITTI odometry folder, which is not in the
-repository: its dataset depends on the folder given, so it has no recorded hash (its format is tested in
-tests/test_kitti.py on a folder made by hand).
+The values were computed after the platform-independent arithmetic of ``voxbench.exact`` (dataset
+versions 2; ``modelnet40-lidar`` 3) and hold on any x86-64 CPU: ``tests/test_platform.py`` checks
+them under other numeric code paths of the machine it runs on. They must stay the same through any
+change that is not meant to change the data (a change that is meant to must update them, bump the
+recipes' versions or ``voxbench.definition.GENERATOR_VERSION``, and say so). One recipe per test:
+the slowest takes about 20 s on one shared core. ``kitti-mini`` reads a KITTI odometry folder,
+which is not in the repository: its dataset depends on the folder given, so it has no recorded
+hash (its format is tested in tests/test_kitti.py on a folder made by hand).
 """
 
 from pathlib import Path
@@ -18,22 +21,22 @@ GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 NOT_RECORDED = {"kitti-mini": "reads a KITTI odometry folder that is not in the repository"}
 
 CONTENT_HASHES = {
-    "city-mini": "d19593594b9111228e8cb08fbcc51ea186fc8534c872de570bf2db4ab185e3aa",
-    "control-static-mini": "d7f90d14f7046d6ba110f5c2e504bd6ac7b2cd134d4364847a2f8e7f49cbdb95",
-    "forest-cv-mini": "7339973052cc74454f65112dad39ab94e442111f95f8f32cc8cd590a8e983129",
-    "forest-foliage-15cm-mini": "3e46b2d226874a2ef5fd2b889b0bda5c87846d301b0d51afdf87d187bf6feab2",
-    "forest-foliage-30cm-mini": "b32f1662dde6a9648055f59df54147b7be804a48d6a951af6cf394ae4b2dc825",
-    "forest-foliage-45cm-mini": "1c1b7f9fe4b72ec0ae140c2f9586190ebdf81e8432cca2a5461b521511ffd206",
-    "forest-foliage-60cm-mini": "e7550e31e34159e8ce55d1a34b25b7976d46391fe1e8dcd21bc2f0cd8be2ac53",
-    "forest-mini": "b39fde26d82c565a56147e73d954946d9f314df511c85423bf9a04ec64957e99",
-    "forest-raw-mini": "d2d2cfd4920ac362914a4f7160accd27f42aea7ee6a76df5590be3635757608f",
-    "forest-speed-05-mini": "c576d735ea38548a971471a838e8a5341f85f17329bea5391f14d47cb9a76511",
-    "forest-speed-10-mini": "5e18642a6351de5dc6a19f130e0d20ff5e9841764d6cb3f13cf44318b14fc76e",
-    "forest-speed-20-mini": "b4c2717b5a8e73b1fe961d3ffb3c8c57ec9ad5e668ed43894ac8725ef9f8c289",
-    "forest-speed-30-mini": "28459937908becb4b193956cb5d5e221a111a8aea9aed8790feda12c3a04e8ae",
-    "modelnet40-lidar-mini": "5f9bd996e560847a86b4ea10b75085459a73f8fccf8bebd5193325b916e303e3",
-    "modelnet40-uniform-mini": "14f75ad4aebaa59ca05d68985bef2d69836e1d6d4d7f35623b3bb312a7767844",
-    "residential-mini": "de8fc0cbb57a0ee58a1d603c25c8625098c3a8fe749f2a0e61b2c619d859bf11",
+    "city-mini": "8647903f8c3e10a1b2efa69d760772b37da47a64baf4bfd952e59b453486b1b3",
+    "control-static-mini": "a9216be6963377ca030605bd5d3b6da25e93457c2de35b63ba7e3e36ba5f4386",
+    "forest-cv-mini": "ab9db53a4328144d05a5db689ed4b32e4bb74866c43125ff205d2e4f6118208a",
+    "forest-foliage-15cm-mini": "c13533b5f2300b2111ec65329b426a5e965ca488c9887982bb18f711a0012504",
+    "forest-foliage-30cm-mini": "23e0c272b70cfae19e7b6d9bf22eb319a22d3618e2ca81355fc7d89edf9557bd",
+    "forest-foliage-45cm-mini": "add9d7aeeb8ee4bcfe08fb51f54e7f1ebaea62bd739e2025bee9f257ae210d19",
+    "forest-foliage-60cm-mini": "f3c82383fb7340432f2d35307779556d5ea91d70e62bb0bf27420828eda1252e",
+    "forest-mini": "1c5cf8eacc47866c69f2a9c7a4c21b01acdb3255a736679382e4bc52c065835a",
+    "forest-raw-mini": "8c51b77e51d1fdab436846d4f0211f1bf5a593832a8548cc954b47680ddce492",
+    "forest-speed-05-mini": "3f6784e9b531676abab414fa48f9e910cbb836a0f3b0bfe2b6d77887df89f83a",
+    "forest-speed-10-mini": "a672843832e7e42c37bd803591bb589ead1fb63bebbf4a5a5309f7cad8f4c44a",
+    "forest-speed-20-mini": "111e3c1a188b0c2770d63d9ac10e1a3e3269c2e9c8b44ad88074d55fcd5d4d55",
+    "forest-speed-30-mini": "9d7353a4f8083ee732e956a92039687f33e4d63702ccf72cd4bf0ece61097432",
+    "modelnet40-lidar-mini": "ecaa3603b1f57aa768807e9f254292c7e665ab4b75298025ac9ab1edb7a4f2d3",
+    "modelnet40-uniform-mini": "1d2ad351d46276c65f64dd091fe61760d86a76a518691c6ca58d9a961939418b",
+    "residential-mini": "4747dabd276bf6d8923fdf283ff7b98119425bc4a19dc9ad4a8d331c8f54d0a7",
 }
 
 
