@@ -481,9 +481,15 @@ def build_parser() -> argparse.ArgumentParser:
     pu.add_argument("--splits", nargs="+", default=["test", "val"], metavar="SPLIT", help="default: test val")
     pu.set_defaults(func=_cmd_publish)
 
-    fe = sub.add_parser("fetch", help="download a canonical release (URL or folder) into the data folder, verified")
+    fe = sub.add_parser(
+        "fetch", help="download a canonical release (URL or folder) into <data folder>/releases/, verified"
+    )
     fe.add_argument("source", help="an http(s) URL of a release folder (<url>/manifest.json) or a local one")
-    fe.add_argument("--data-dir", default=None, help="where the files go (default: $VOXBENCH_DATA_DIR)")
+    fe.add_argument(
+        "--data-dir",
+        default=None,
+        help="the data folder; the files go to <DIR>/releases/, beside the datasets generated here (default: $VOXBENCH_DATA_DIR)",
+    )
     fe.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     fe.set_defaults(func=_cmd_fetch)
     return p

@@ -27,6 +27,7 @@ from voxbench.data.release import (
     canonical_release_file,
     fetch,
     publish,
+    release_path,
 )
 
 DATASET_ID = "voxbench/unit-test-v0"
@@ -137,9 +138,9 @@ serve = Server
 
 
 def assert_installed(data_dir: Path, release: Path) -> None:
-    final = data_dir / "voxbench" / FILE_NAME
+    final = data_dir / "releases" / FILE_NAME
     assert final.read_bytes() == (release / FILE_NAME).read_bytes()
-    assert not (data_dir / "voxbench" / (FILE_NAME + ".part")).exists()
+    assert not (data_dir / "releases" / (FILE_NAME + ".part")).exists()
     with open_dataset(final, verify=True) as ds:
         assert ds.splits == ("test", "val")
 
@@ -210,16 +211,30 @@ def test_fetch_over_http_installs_the_release_in_the_data_folder_with_its_record
     with serve(release) as server:
         rows = fetch(server.url, progress=False)
         again = fetch(server.url + "/", progress=False)
-    final = isolated / "voxbench" / FILE_NAME
+    final = isolated / "releases" / FILE_NAME
     assert rows == [{"dataset_id": DATASET_ID, "path": str(final), "action": "fetched"}]
     assert_installed(isolated, release)
     assert server.file_requests() == [(None, 200)]  # the second fetch found it identical: nothing downloaded
     assert again[0]["action"] == "present"
-    with open_dataset(DATASET_ID, verify=True) as ds:  # by id, from $VOXBENCH_DATA_DIR
-        assert ds.content_hash == entry_of(release)["content_hash"]
+    assert release_path(DATASET_ID) == final  # from $VOXBENCH_DATA_DIR
     record = canonical_release(DATASET_ID, verify=True)
     assert record["entry"] == entry_of(release) and record["source"] == server.url
-    assert record["file"] == f"{server.url}/{FILE_NAME}"
+    assert record["file"] == f"{server.url}/{FILE_NAME}" and record["path"] == str(final)
+    with pytest.raises(FileNotFoundError, match=r"voxbench/unit-test-v0\.h5"):  # the id names the generated dataset
+        open_dataset(DATASET_ID)
+
+
+def test_a_fetched_release_lies_beside_the_dataset_generated_here_and_leaves_it_alone(isolated, release):
+    generated = make_source(isolated / "voxbench" / FILE_NAME, seed=1, definition_digest=DIGEST)  # all three splits
+    before = generated.read_bytes()
+    (row,) = fetch(release, progress=False)
+    assert row["path"] == str(isolated / "releases" / FILE_NAME) and row["action"] == "fetched"
+    assert generated.read_bytes() == before and not (isolated / "voxbench" / (FILE_NAME + ".release.json")).exists()
+    with open_dataset(DATASET_ID) as ds:  # by id: the generated dataset, train split included
+        assert ds.path == generated and ds.splits == ("test", "train", "val")
+    assert canonical_release_file(generated) is None and canonical_release(DATASET_ID)["path"] == row["path"]
+    with open_dataset(row["path"]) as rel:
+        assert rel.splits == ("test", "val") and rel.metadata["release_of"]["content_hash"] == ds.content_hash
 
 
 def test_an_interrupted_download_is_resumed_with_a_range_request(isolated, release):
@@ -233,11 +248,11 @@ def test_an_interrupted_download_is_resumed_with_a_range_request(isolated, relea
 
 def test_a_download_interrupted_too_often_keeps_its_part_and_the_next_call_resumes_it(isolated, release):
     size = entry_of(release)["size"]
-    part = isolated / "voxbench" / (FILE_NAME + ".part")
+    part = isolated / "releases" / (FILE_NAME + ".part")
     with serve(release, cut_after=1000, cuts=2) as server:
         with pytest.raises(ReleaseError, match=r"1000 of \d+ bytes kept in .*\.part .*run the same command again"):
             fetch(server.url, progress=False, retries=0)
-        assert part.stat().st_size == 1000 and not (isolated / "voxbench" / FILE_NAME).exists()
+        assert part.stat().st_size == 1000 and not (isolated / "releases" / FILE_NAME).exists()
         with pytest.raises(ReleaseError, match="2000 of"):  # resumed at 1000, cut again after 1000 more
             fetch(server.url, progress=False, retries=0)
         fetch(server.url, progress=False, retries=0)
@@ -256,7 +271,7 @@ def test_a_server_that_ignores_range_is_downloaded_again_from_the_start(isolated
 
 
 def test_a_part_longer_than_the_servers_file_is_deleted_when_the_server_refuses_the_range(isolated, release):
-    part = isolated / "voxbench" / (FILE_NAME + ".part")
+    part = isolated / "releases" / (FILE_NAME + ".part")
     part.parent.mkdir()
     part.write_bytes(b"x" * 100)  # a part of some other, longer file
     manifest = json.loads((release / MANIFEST_NAME).read_text())
@@ -277,7 +292,7 @@ def test_a_corrupted_download_is_deleted_and_refused_naming_the_file_and_both_ha
             fetch(server.url, progress=False)
     text = str(info.value)
     assert FILE_NAME in text and got in text and entry["sha256"] in text
-    assert sorted(p.name for p in isolated.rglob("*")) == ["voxbench"]  # no file, no part, no record
+    assert sorted(p.name for p in isolated.rglob("*")) == ["releases"]  # no file, no part, no record
     assert canonical_release(DATASET_ID) is None
 
 
@@ -313,7 +328,7 @@ def test_a_local_release_folder_or_its_manifest_is_fetched_the_same_way(tmp_path
 
 
 def test_a_different_file_under_the_final_name_is_refused_and_left_untouched(tmp_path, isolated, release):
-    final = make_source(isolated / "voxbench" / FILE_NAME, seed=9)  # generated here: another dataset
+    final = make_source(isolated / "releases" / FILE_NAME, seed=9)  # another file under the release's name
     before = final.read_bytes()
     with pytest.raises(ReleaseError, match=rf"{re.escape(str(final))} exists and differs from the release"):
         fetch(release, progress=False)
@@ -358,7 +373,7 @@ def test_a_manifest_entry_is_checked_before_anything_is_downloaded(tmp_path, rel
 
 def test_a_file_generated_over_a_fetched_one_is_no_longer_canonical(isolated, release):
     fetch(release, progress=False)
-    final = isolated / "voxbench" / FILE_NAME
+    final = isolated / "releases" / FILE_NAME
     assert canonical_release_file(final) is not None
     final.unlink()
     make_source(final, seed=3)  # regenerated under the same name: the record stays, but describes another file
@@ -377,7 +392,7 @@ def test_voxbench_publish_and_fetch(tmp_path, isolated, capsys):
     assert f"rel/{FILE_NAME}" in capsys.readouterr().out
     assert entry_of(tmp_path / "rel")["splits"] == {"test": 15}
     assert main(["fetch", str(tmp_path / "rel"), "--data-dir", str(tmp_path / "d"), "-q"]) == 0
-    assert f"{DATASET_ID}: fetched and verified: {tmp_path / 'd' / 'voxbench' / FILE_NAME}" in capsys.readouterr().out
+    assert f"{DATASET_ID}: fetched and verified: {tmp_path / 'd' / 'releases' / FILE_NAME}" in capsys.readouterr().out
     assert canonical_release(DATASET_ID, tmp_path / "d") is not None
 
 

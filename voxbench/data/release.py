@@ -12,10 +12,14 @@ and ``release_of`` the source's content hash and counts) and one ``manifest.json
                 "source_content_hash": "<64 hex>"}]}
 
 :func:`fetch` downloads each file (http(s), resumed with a ``Range`` request, or copied from a local
-folder) into ``<data dir>/<dataset id>.h5.part``, checks its size, sha256, that it opens and its content
-hash, renames it to ``<data dir>/<dataset id>.h5`` and writes ``<that file>.release.json`` (the manifest
-entry and where it came from), by which :func:`canonical_release` tells a fetched canonical file from one
-generated here. Nothing appears under a final name unchecked or half written.
+folder) into ``<data dir>/releases/<name>-v<N>.h5.part``, checks its size, sha256, that it opens and its content
+hash, renames it to ``<data dir>/releases/<name>-v<N>.h5`` (:func:`release_path`) and writes ``<that
+file>.release.json`` (the manifest entry and where it came from), by which :func:`canonical_release` tells a
+fetched canonical file from any other. Nothing appears under a final name unchecked or half written.
+
+A release lives beside the dataset regenerated here, never in its place: ``voxbench generate`` and
+``open_dataset("voxbench/<name>-v<N>")`` use ``<data dir>/voxbench/<name>-v<N>.h5`` (the full dataset, with the
+``train`` split a release usually lacks), the release its own ``releases/`` folder, and neither writes the other's.
 
 One concern: releases (publishing, fetching, telling a fetched file from a regenerated one).
 """
@@ -47,6 +51,8 @@ MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "voxbench-release-v1"
 RECORD_FORMAT = "voxbench-release-record-v1"
 SIDECAR_SUFFIX = ".release.json"
+#: The folder of the data folder that fetched releases are installed in (beside ``voxbench/``, the generated datasets).
+RELEASES_DIR = "releases"
 PART_SUFFIX = ".part"
 MAX_MANIFEST_BYTES = 4 << 20  # a manifest (or a sidecar) larger than this is refused unread
 CHUNK_BYTES = 1 << 20
@@ -75,6 +81,19 @@ def release_file_name(dataset_id: str) -> str:
     if not isinstance(dataset_id, str) or DATASET_ID_RE.match(dataset_id) is None:
         raise ReleaseError(f"invalid dataset id {dataset_id!r} in a release (expected voxbench/<name>-v<N>)")
     return dataset_id.split("/", 1)[1] + SUFFIX
+
+
+def releases_dir(data_dir=None) -> Path:
+    """``<data_dir>/releases`` (default data folder :func:`~voxbench.data.registry.dataset_dir`): where
+    :func:`fetch` installs releases."""
+    root = Path(data_dir).expanduser() if data_dir is not None else dataset_dir()
+    return root / RELEASES_DIR
+
+
+def release_path(dataset_id: str, data_dir=None) -> Path:
+    """``voxbench/forest-v2`` -> ``<data_dir>/releases/forest-v2.h5``: where the fetched release of a dataset
+    lies (it need not exist), beside the dataset generated here (``<data_dir>/voxbench/forest-v2.h5``)."""
+    return releases_dir(data_dir) / release_file_name(dataset_id)
 
 
 def _sha256(path: Path) -> str:
@@ -502,8 +521,10 @@ def _record(final: Path, entry: dict, base, is_url: bool) -> dict:
 
 def fetch(source, data_dir=None, *, progress: bool = True, retries: int = RETRIES) -> list[dict]:
     """Install the files of a release (``source``: an http(s) URL of a release folder, whose manifest is at
-    ``<url>/manifest.json``, or a local release folder) into ``data_dir`` (default
-    :func:`~voxbench.data.registry.dataset_dir`) as ``<dataset id>.h5`` with their ``.release.json`` records.
+    ``<url>/manifest.json``, or a local release folder) into ``<data_dir>/releases/`` (``data_dir`` default
+    :func:`~voxbench.data.registry.dataset_dir`) as ``<name>-v<N>.h5`` (:func:`release_path`) with their
+    ``.release.json`` records. The datasets generated here (``<data_dir>/voxbench/<name>-v<N>.h5``) are not
+    touched: a release of only the evaluation splits lies beside the full dataset, whose ``train`` split it lacks.
 
     Before anything is downloaded, every file already under a final name is compared: identical to the
     release's, it is kept (and recorded); different, the fetch is refused naming both. Each file is
@@ -514,10 +535,9 @@ def fetch(source, data_dir=None, *, progress: bool = True, retries: int = RETRIE
     or ``"present"``). Errors are :class:`ReleaseError` naming the file or URL.
     """
     manifest, base, is_url = read_manifest(source)
-    root = Path(data_dir).expanduser() if data_dir is not None else dataset_dir()
     plan = []
     for entry in manifest["files"]:
-        final = root / (entry["dataset_id"] + SUFFIX)
+        final = release_path(entry["dataset_id"], data_dir)
         part = final.with_name(final.name + PART_SUFFIX)
         _regular_or_absent(part)
         present = _regular_or_absent(final)
@@ -525,7 +545,8 @@ def fetch(source, data_dir=None, *, progress: bool = True, retries: int = RETRIE
             why = _differs(final, entry)
             if why is not None:
                 raise ReleaseError(
-                    f"{final} exists and differs from the release ({why}): move it away or fetch into another --data-dir"
+                    f"{final} exists and differs from the release ({why}): another release of {entry['dataset_id']} "
+                    "was fetched there before; move it away or fetch into another --data-dir"
                 )
         plan.append((entry, final, part, present))
     done = []
@@ -556,7 +577,7 @@ def canonical_release_file(path, *, verify: bool = False) -> dict | None:
 
     It is one when ``<path>.release.json`` (written by :func:`fetch`) exists and the file is still the one
     fetched: a regular file of the recorded size whose metadata's content hash is the recorded one (a file
-    generated over it since is not); ``verify`` also compares its sha256. The record: ``source``, ``file``,
+    written over it since is not); ``verify`` also compares its sha256. The record: ``source``, ``file``,
     ``fetched``, ``entry`` (the manifest entry), ``path``.
     """
     path = Path(path)
@@ -576,7 +597,7 @@ def canonical_release_file(path, *, verify: bool = False) -> dict | None:
 
 
 def canonical_release(dataset_id: str, data_dir=None, *, verify: bool = False) -> dict | None:
-    """:func:`canonical_release_file` of the dataset id's file in ``data_dir`` (default the data folder)."""
-    release_file_name(dataset_id)
-    root = Path(data_dir).expanduser() if data_dir is not None else dataset_dir()
-    return canonical_release_file(root / (dataset_id + SUFFIX), verify=verify)
+    """:func:`canonical_release_file` of the dataset's fetched release, :func:`release_path` (``<data_dir>/releases/
+    <name>-v<N>.h5``, ``data_dir`` default the data folder); None when none was fetched there. The dataset generated
+    here (``<data_dir>/voxbench/<name>-v<N>.h5``, what ``open_dataset(dataset_id)`` opens) is never a release."""
+    return canonical_release_file(release_path(dataset_id, data_dir), verify=verify)
