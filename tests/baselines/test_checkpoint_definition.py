@@ -12,6 +12,7 @@ import torch
 
 from _baseline_data import write_dataset
 from voxbench.data import open_dataset
+from voxbench.data.fingerprint import compare_fingerprints
 from voxbench.estimators import (
     CheckpointMismatch,
     CheckpointNotFound,
@@ -77,11 +78,16 @@ def test_the_card_records_the_definition_and_the_fingerprint(trained):
     assert saved["fingerprint"] == ds.metadata["fingerprint"] and saved["fingerprint"]["splits"]["train"]["tasks"] == 96
 
 
-def test_the_same_content_hash_loads_silently(trained):
-    folder, _, ds, _ = trained
+def _load_silently(dataset, folder):
+    """The PointNet loaded for ``dataset`` from ``folder``'s checkpoints, a RegeneratedDataWarning an error."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", RegeneratedDataWarning)
-        est = load("baselines/pointnet", dataset=ds, checkpoint_dirs=[str(folder / "ckpt")])
+        return load("baselines/pointnet", dataset=dataset, checkpoint_dirs=[str(folder / "ckpt")])
+
+
+def test_the_same_content_hash_loads_silently(trained):
+    folder, _, ds, _ = trained
+    est = _load_silently(ds, folder)
     assert est.trained and est.checkpoint == folder / "ckpt" / "defined" / "card-small.json"
 
 
@@ -134,6 +140,54 @@ def test_another_definition_is_refused_as_another_version(trained, tmp_path):
 
 
 # --------------------------------------------------------------------------------------
+# canonical releases: a file of the test and val splits, cut from a dataset (release_of)
+# --------------------------------------------------------------------------------------
+
+
+def _release(source, out) -> object:
+    from voxbench.data.release import publish
+
+    entry = publish(source, out)  # test and val
+    return open_dataset(out / entry["name"])
+
+
+def test_a_release_cut_from_the_data_trained_on_loads_silently(trained, tmp_path):
+    folder, _, ds, _ = trained
+    release = _release(folder / "d.h5", tmp_path / "rel")
+    identity = DatasetIdentity.of(release)
+    assert release.content_hash != ds.content_hash and identity.source_content_hash == ds.content_hash
+    assert release.splits == ("test", "val")
+    est = _load_silently(release, folder)
+    assert est.trained and est.checkpoint == folder / "ckpt" / "defined" / "card-small.json"
+
+
+def test_a_release_of_the_same_definition_regenerated_elsewhere_compares_only_the_splits_it_holds(trained, tmp_path):
+    folder, splits, ds, _ = trained
+    _write(tmp_path / "regenerated.h5", _regenerated(splits)).close()  # another content hash: train's last bit
+    release = _release(tmp_path / "regenerated.h5", tmp_path / "rel")
+    assert DatasetIdentity.of(release).source_content_hash not in (None, ds.content_hash)
+    with pytest.warns(RegeneratedDataWarning) as record:
+        est = load("baselines/pointnet", dataset=release, checkpoint_dirs=[str(folder / "ckpt")])
+    message = str(record[0].message)
+    assert "a release cut from content hash" in message and est.trained
+    # the card's train split, which the release lacks, is not a difference: test and val only
+    report = compare_fingerprints(ds.metadata["fingerprint"], release.metadata["fingerprint"], splits=["test", "val"])
+    assert f"{len(report.rows)} of {len(report.rows)} quantities within tolerance" in message
+    assert not compare_fingerprints(ds.metadata["fingerprint"], release.metadata["fingerprint"]).ok  # train: absent
+
+
+def test_a_release_whose_data_differ_from_the_data_trained_on_is_refused(trained, tmp_path):
+    folder, splits, _, _ = trained
+    other = {s: {k: v.copy() for k, v in t.items()} for s, t in splits.items()}
+    for key in ("t_true", "err_full", "err_sampled"):
+        other["test"][key] = other["test"][key] * 1.1
+    _write(tmp_path / "changed.h5", other).close()
+    release = _release(tmp_path / "changed.h5", tmp_path / "rel")
+    with pytest.raises(CheckpointMismatch, match=r"its data differ beyond tolerance(.|\n)*test err_full\.rms"):
+        load("baselines/pointnet", dataset=release, checkpoint_dirs=[str(folder / "ckpt")])
+
+
+# --------------------------------------------------------------------------------------
 # find_checkpoint on hand-made cards
 # --------------------------------------------------------------------------------------
 
@@ -181,3 +235,22 @@ def test_a_missing_fingerprint_cannot_vouch_for_regenerated_data(tmp_path):
     _card(tmp_path / "b" / "card-small.json", h1, definition_digest=DIGEST, fingerprint=FP)
     with pytest.raises(CheckpointMismatch, match=r"train tasks: trained on 50, this dataset 51"):
         _find(DatasetIdentity("ns/d-v0", h2, DIGEST, other), tmp_path, dirs=("b",))
+
+
+def test_a_release_matches_the_card_of_its_source_by_id_definition_and_the_sources_content_hash(tmp_path):
+    h1, h2, h3 = "1" * 64, "2" * 64, "3" * 64
+    test_only = {"version": 1, "splits": {"test": {"tasks": 20, "frames": -1, "bias_share": 0.5, "fields": {}}}}
+    _card(tmp_path / "a" / "card-small.json", h3, definition_digest=DIGEST, fingerprint=FP)
+    source = _card(tmp_path / "b" / "card-small.json", h1, definition_digest=DIGEST, fingerprint=FP)
+    release = DatasetIdentity("ns/d-v0", h2, DIGEST, test_only, release_of={"content_hash": h1, "counts": {}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RegeneratedDataWarning)
+        assert _find(release, tmp_path) == source  # before the earlier card of the same definition
+    # another definition: the source's hash alone does not match it
+    other = DatasetIdentity("ns/d-v0", h2, OTHER_DIGEST, test_only, release_of={"content_hash": h1})
+    with pytest.raises(CheckpointMismatch, match="trained on another version of the data"):
+        _find(other, tmp_path)
+    # a release of another source: the definition's card, compared on the splits both fingerprints hold (none here)
+    stranger = DatasetIdentity("ns/d-v0", h2, DIGEST, test_only, release_of={"content_hash": "4" * 64})
+    with pytest.raises(CheckpointMismatch, match=r"\(train\) and the release's \(test\) have no split in common"):
+        _find(stranger, tmp_path)

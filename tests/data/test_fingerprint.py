@@ -161,3 +161,17 @@ def test_counts_are_exact_below_a_thousand_and_a_missing_split_disagrees():
     assert DEFAULT_TOLERANCE == FingerprintTolerance(0.01, 1e-4, 0.001)
     with pytest.raises(ValueError, match="relative must be a number >= 0"):
         FingerprintTolerance(relative=-1)
+
+
+def test_splits_limits_the_comparison_to_the_splits_named_and_one_named_but_absent_disagrees():
+    full, release = _fp(), _fp()
+    full["splits"]["train"] = {**copy.deepcopy(full["splits"]["test"]), "tasks": 8000}  # the card: every split
+    assert {r.split for r in compare_fingerprints(full, release).outside} == {"train"}  # all splits: train absent
+    only_test = compare_fingerprints(full, release, splits=["test"])
+    assert only_test.ok and {r.split for r in only_test.rows} == {"test"} and len(only_test.rows) == 13
+    assert compare_fingerprints(full, release, splits="test").ok
+    release["splits"]["test"]["bias_share"] = 0.3  # what is compared is still compared
+    assert {r.quantity for r in compare_fingerprints(full, release, splits=["test"]).outside} == {"bias_share"}
+    full["splits"]["val"] = copy.deepcopy(full["splits"]["test"])
+    missing = compare_fingerprints(full, release, splits=["test", "val"])  # val named, on one side only
+    assert {r.split for r in missing.outside} == {"test", "val"} and "val tasks: a 2000, b absent" in missing.format()

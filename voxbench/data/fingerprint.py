@@ -281,16 +281,26 @@ def _flatten(split_fp: dict) -> dict[str, tuple[float | None, bool]]:
 
 
 def compare_fingerprints(
-    a: dict, b: dict, *, tolerance: FingerprintTolerance = DEFAULT_TOLERANCE, labels: tuple[str, str] = ("a", "b")
+    a: dict,
+    b: dict,
+    *,
+    tolerance: FingerprintTolerance = DEFAULT_TOLERANCE,
+    labels: tuple[str, str] = ("a", "b"),
+    splits=None,
 ) -> FingerprintComparison:
     """Every quantity of two fingerprints side by side, each within ``tolerance`` or not (the rule: module docstring:
     means, RMS and the bias share ``max(1e-4, 1 % of the larger)``; counts 0.1 % of the larger; a quantity on one
-    side only disagrees). labels: how :meth:`FingerprintComparison.format` names the two."""
+    side only disagrees). labels: how :meth:`FingerprintComparison.format` names the two.
+
+    splits: None, every split of either side (one on one side only disagrees: a whole dataset against a whole
+    dataset); else only these splits (a split named here and absent on one side still disagrees), e.g. the splits
+    a release holds against the fingerprint of the full dataset it was cut from."""
     if not isinstance(a, dict) or not isinstance(b, dict):
         raise TypeError("compare_fingerprints: expected two fingerprint dicts")
     sa, sb = a.get("splits") or {}, b.get("splits") or {}
+    names = set(sa) | set(sb) if splits is None else {splits} if isinstance(splits, str) else set(splits)
     rows = []
-    for split in sorted(set(sa) | set(sb)):
+    for split in sorted(names):
         fa, fb = _flatten(sa.get(split, {})), _flatten(sb.get(split, {}))
         for quantity in list(dict.fromkeys([*fa, *fb])):
             va, count = fa.get(quantity, (None, False))

@@ -132,12 +132,19 @@ def find_checkpoint(
 
     1. the first card, in that order (sorted within a folder), whose ``dataset_id`` and ``content_hash``
        both equal the dataset's is returned silently;
-    2. else the first card with the dataset's ``dataset_id`` and ``definition_digest`` (the same dataset, regenerated
+    2. else, when the dataset is a canonical release (:mod:`voxbench.data.release`: a file of some of a dataset's
+       splits, whose metadata's ``release_of`` names the content hash of the full dataset it was cut from), the first
+       card with its ``dataset_id`` and ``definition_digest`` (both None counts as equal: the source's content hash
+       pins the data) whose ``content_hash`` is that source's is returned silently: trained on exactly the data the
+       release was cut from;
+    3. else the first card with the dataset's ``dataset_id`` and ``definition_digest`` (the same dataset, regenerated
        elsewhere: another content hash) is compared by fingerprint (the card's ``fingerprint``, of the data it was
        trained on, against the dataset's; :func:`voxbench.data.fingerprint.compare_fingerprints`, its default
-       tolerance): within tolerance it is returned with a :class:`RegeneratedDataWarning` showing the comparison;
-       outside it, or with a fingerprint missing on either side, :class:`CheckpointMismatch` is raised with it;
-    3. else (another definition, or a card made before cards recorded one: exact content hash only)
+       tolerance; for a release only the splits both fingerprints hold, the card's ``train`` split being one the
+       release lacks): within tolerance it is returned with a :class:`RegeneratedDataWarning` showing the
+       comparison; outside it, with a fingerprint missing on either side, or with no split in common,
+       :class:`CheckpointMismatch` is raised with it;
+    4. else (another definition, or a card made before cards recorded one: exact content hash only)
        :class:`CheckpointMismatch` when some card names the dataset's id (the message names both hashes),
        :class:`CheckpointNotFound` when none does.
 
@@ -156,7 +163,8 @@ def find_checkpoint(
             if path.is_file() and path.resolve() not in seen:
                 seen.add(path.resolve())
                 cards.append(path)
-    same_id, same_definition = [], []
+    same_id, same_source, same_definition = [], [], []
+    source = identity.source_content_hash  # a release: the full dataset it was cut from
     for path in cards:
         card = _read_card(path)
         if card.get("dataset_id") == identity.dataset_id:
@@ -164,8 +172,12 @@ def find_checkpoint(
                 return path
             same_id.append((path, str(card.get("content_hash"))))
             digest = card.get("definition_digest")
+            if source is not None and card.get("content_hash") == source and digest == identity.definition_digest:
+                same_source.append(path)
             if digest is not None and digest == identity.definition_digest:
                 same_definition.append((path, card))
+    if same_source:
+        return same_source[0]
     out = folders[0] / identity.name
     command = f"voxbench train {_shown(base)} --data {identity.dataset_id} --out {_shown(out)}"
     if variant is not None:
@@ -205,13 +217,19 @@ def _read_card(path: Path) -> dict:
 
 
 def _regenerated_checkpoint(identity: DatasetIdentity, path: Path, card: dict, command: str) -> Path:
-    """Step 2 of :func:`find_checkpoint`: the card of the dataset's definition, if the fingerprints agree."""
+    """Step 3 of :func:`find_checkpoint`: the card of the dataset's definition, if the fingerprints agree (for a
+    release, on the splits both fingerprints hold)."""
     from voxbench.data.fingerprint import compare_fingerprints
 
+    release = identity.source_content_hash is not None
     what = (
         f"{_shown(path)} was trained on {identity.dataset_id} with definition {identity.definition_digest[:16]} "
         f"and content hash {str(card.get('content_hash'))[:16]}; this dataset has the same definition and content "
-        f"hash {identity.content_hash[:16]} (regenerated elsewhere)"
+        + (
+            f"hash {identity.content_hash[:16]} (a release cut from content hash {identity.source_content_hash[:16]})"
+            if release
+            else f"hash {identity.content_hash[:16]} (regenerated elsewhere)"
+        )
     )
     missing = [
         side
@@ -225,7 +243,20 @@ def _regenerated_checkpoint(identity: DatasetIdentity, path: Path, card: dict, c
             train_command=command,
             cards=(path,),
         )
-    report = compare_fingerprints(card["fingerprint"], identity.fingerprint, labels=("trained on", "this dataset"))
+    splits = None
+    if release:  # a release holds some of the splits (test, val): the card's others (train) are not a difference
+        splits = sorted(set(_fingerprint_splits(card["fingerprint"])) & set(_fingerprint_splits(identity.fingerprint)))
+        if not splits:
+            raise CheckpointMismatch(
+                f"{what}, but the card's fingerprint ({', '.join(_fingerprint_splits(card['fingerprint'])) or 'no split'}) "
+                f"and the release's ({', '.join(_fingerprint_splits(identity.fingerprint)) or 'no split'}) have no split "
+                f"in common to compare the data with. Retrain it: {command}",
+                train_command=command,
+                cards=(path,),
+            )
+    report = compare_fingerprints(
+        card["fingerprint"], identity.fingerprint, labels=("trained on", "this dataset"), splits=splits
+    )
     if not report.ok:
         raise CheckpointMismatch(
             f"{what}, but its data differ beyond tolerance:\n{report.format()}\nRetrain it: {command}",
@@ -236,6 +267,11 @@ def _regenerated_checkpoint(identity: DatasetIdentity, path: Path, card: dict, c
         f"{what}; loaded, the fingerprints agree:\n{report.format(limit=5)}", RegeneratedDataWarning, stacklevel=3
     )
     return path
+
+
+def _fingerprint_splits(fingerprint: dict) -> list[str]:
+    splits = fingerprint.get("splits")
+    return sorted(splits) if isinstance(splits, dict) else []
 
 
 def _checkout_root() -> Path:

@@ -77,13 +77,16 @@ class DatasetIdentity:
     dataset's content hash (64 hex digits). :attr:`name` is the id without namespace and version.
     definition_digest: the digest of its definition (:func:`voxbench.definition.definition_digest`; None for a
     dataset made before it was recorded); fingerprint: its statistical fingerprint
-    (:mod:`voxbench.data.fingerprint`, or None). Neither takes part in equality: the id and content hash do.
+    (:mod:`voxbench.data.fingerprint`, or None); release_of: for a canonical release (a file of some of a dataset's
+    splits, :mod:`voxbench.data.release`), its metadata's ``release_of`` ``{"content_hash", "counts"}`` of the full
+    dataset it was cut from, else None. None of the three takes part in equality: the id and content hash do.
     """
 
     dataset_id: str
     content_hash: str
     definition_digest: str | None = field(default=None, compare=False)
     fingerprint: dict | None = field(default=None, compare=False, repr=False)
+    release_of: dict | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
         for field_name in ("dataset_id", "content_hash"):
@@ -96,6 +99,14 @@ class DatasetIdentity:
             raise ValueError(
                 f"DatasetIdentity.definition_digest: expected None or a non-empty string, got {self.definition_digest!r}"
             )
+        if self.release_of is not None and not isinstance(self.release_of, dict):
+            raise ValueError(f"DatasetIdentity.release_of: expected None or a dict, got {self.release_of!r}")
+
+    @property
+    def source_content_hash(self) -> str | None:
+        """The content hash of the full dataset a release was cut from (``release_of``), None for any other file."""
+        value = (self.release_of or {}).get("content_hash")
+        return value if isinstance(value, str) and value else None
 
     @property
     def name(self) -> str:
@@ -126,6 +137,7 @@ class DatasetIdentity:
                 getattr(holder, "content_hash", None) or meta.get("content_hash"),
                 meta.get("definition_digest"),
                 meta.get("fingerprint"),
+                meta.get("release_of") if isinstance(meta.get("release_of"), dict) else None,
             )
         raise ValueError(
             f"dataset {dataset!r}: expected a VoxelDataset, a split, a (dataset_id, content_hash) pair "
