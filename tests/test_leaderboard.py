@@ -482,25 +482,149 @@ def test_run_kitti_adds_a_table_i_dataset_and_a_table_ii_scene_from_a_kitti_fold
     assert "was cut from a KITTI odometry folder" in "\n".join(kitti_section([result]))
 
 
-def test_the_datasets_table_says_whether_a_dataset_was_scored_on_a_fetched_canonical_release(tmp_path, monkeypatch):
-    import sys
+# --------------------------------------------------------------------------------------
+# canonical releases: the test split scored from a fetched release of the same definition
+# --------------------------------------------------------------------------------------
 
-    from voxbench.data.release import fetch, publish
-    from voxbench.leaderboard import dataset_rows, score_dataset
+DIGEST, OTHER_DIGEST = "d" * 64, "e" * 64
 
+
+@pytest.fixture
+def data_dir(tmp_path, monkeypatch):
+    """HOME, the data folder and the cache inside this test's folder."""
     for name in ("HOME", "VOXBENCH_DATA_DIR", "VOXBENCH_CACHE_DIR"):
         (tmp_path / name).mkdir()
         monkeypatch.setenv(name, str(tmp_path / name))
-    sys.path.insert(0, str(Path(__file__).resolve().parent / "baselines"))
-    from _baseline_data import shadowed_dataset
+    return tmp_path / "VOXBENCH_DATA_DIR"
 
-    generated = tmp_path / "generated.h5"
-    shadowed_dataset(generated, n_train=8, n_val=8, n_test=6, seed=3, shadowed_share=0.5).close()
-    entry = publish(generated, tmp_path / "release", splits=["train", "val", "test"])
-    fetched = Path(fetch(tmp_path / "release", progress=False)[0]["path"])
+
+def _defined_dataset(path: Path, name: str, digest: str, seed: int, n_test: int) -> Path:
+    """A small object dataset (train, val, test) of id ``voxbench/<name>-v1`` whose metadata names ``digest``."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent / "baselines"))
+    from _baseline_data import write_dataset
+
+    from voxbench.estimators import synthetic_tasks
+
+    rng = np.random.default_rng(seed)
+    splits = {}
+    for split, n in (("train", 16), ("val", 8), ("test", n_test)):
+        half = [
+            synthetic_tasks(m, 1, rng, n_points=16, shadowed=sh, t_sigma_m=0.25)
+            for m, sh in ((n // 2, False), (n - n // 2, True))
+        ]
+        tasks = {f: np.concatenate([h[f] for h in half]) for f in half[0]}  # fully seen, then shadowed objects
+        tasks["frame"] = np.arange(n, dtype=np.int32)
+        splits[split] = tasks
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_dataset(path, splits, name=name, definition_digest=digest, generator_version=2)
+
+
+def _fetched_release(tmp_path: Path, source: Path) -> dict:
+    """``source``'s test and val published into a release folder and fetched into the data folder: the entry."""
+    from voxbench.data.release import fetch, publish
+
+    entry = publish(source, tmp_path / f"release-{source.stem}")
+    fetch(tmp_path / f"release-{source.stem}", progress=False)
+    return entry
+
+
+def _rms_d2d(split) -> float:
+    a = split.arrays(["d2d_full", "t_true"])
+    return float(np.sqrt(np.mean(np.sum((a["d2d_full"] - a["t_true"]) ** 2, axis=1))))
+
+
+def test_table_i_scores_the_test_split_of_a_fetched_release_of_the_same_definition(tmp_path, data_dir):
+    from voxbench.data.release import release_path
+    from voxbench.leaderboard import dataset_rows, score_dataset
+
+    generated = _defined_dataset(data_dir / "voxbench" / "ranked-v1.h5", "ranked", DIGEST, seed=3, n_test=6)
+    # the canonical release: the same definition, made on another machine (here: other draws), test and val only
+    entry = _fetched_release(tmp_path, _defined_dataset(tmp_path / "lab.h5", "ranked", DIGEST, seed=7, n_test=10))
+    fetched = release_path("voxbench/ranked-v1")
+    before = fetched.read_bytes()
     options = dict(quick=True, checkpoints=tmp_path / "ckpt", train_missing=False, allow_untrained=True, progress=False)
     with pytest.warns(UserWarning, match="untrained"):
-        results = [score_dataset("canonical", fetched, **options), score_dataset("here", generated, **options)]
-    assert results[0].release["entry"] == entry and results[1].release is None
-    table = dataset_rows(results)
-    assert list(table["data"]) == [f"canonical release {entry['sha256'][:12]}", "regenerated"]
+        res = score_dataset("ranked", generated, **options)
+    assert res.release["entry"] == entry and res.test_file == str(fetched) and res.release_note == ""
+    assert (res.n_test, res.content_hash) == (10, entry["content_hash"])
+    with open_dataset(fetched) as rel, open_dataset(generated) as ds:
+        assert rel.splits == ("test", "val")
+        assert res.translation["mean_d2d"]["rms_full_m"] == pytest.approx(_rms_d2d(rel["test"]))
+        assert _rms_d2d(rel["test"]) != pytest.approx(_rms_d2d(ds["test"]))
+        oracle = res.arrays["preds"]["oracle"].translation
+        assert np.array_equal(oracle, rel["test"].arrays(["t_true"])["t_true"])  # the release's truth
+        # the train-dependent baselines fitted on the generated dataset's train split, which the release lacks
+        prior = res.arrays["preds"]["prior"].translation
+        assert prior.shape == (10, 3) and np.allclose(prior, ds["train"].arrays(["t_true"])["t_true"].mean(axis=0))
+    assert "pointnet" in res.translation and "hybrid_filter" in res.detection
+    assert list(dataset_rows([res])["data"]) == [f"canonical release {entry['sha256'][:12]}"]
+    assert fetched.read_bytes() == before
+
+
+def test_a_release_of_another_definition_is_not_used_and_the_datasets_table_says_so(tmp_path, data_dir):
+    from voxbench.data.release import release_path
+    from voxbench.leaderboard import dataset_rows, evaluation_file, score_dataset
+
+    generated = _defined_dataset(data_dir / "voxbench" / "ranked-v1.h5", "ranked", DIGEST, seed=3, n_test=6)
+    entry = _fetched_release(tmp_path, _defined_dataset(tmp_path / "lab.h5", "ranked", OTHER_DIGEST, seed=7, n_test=10))
+    with open_dataset(generated) as ds:
+        chosen = evaluation_file(ds)
+    assert chosen.path == generated and chosen.release is None
+    assert (
+        chosen.note
+        == f"release {entry['sha256'][:12]} not used: its definition {'e' * 12} is not the regenerated dataset's {'d' * 12}"
+    )
+    options = dict(quick=True, checkpoints=tmp_path / "ckpt", train_missing=False, allow_untrained=True, progress=False)
+    with pytest.warns(UserWarning, match="untrained"):
+        res = score_dataset("ranked", generated, **options)
+    with open_dataset(generated) as ds:
+        assert (res.n_test, res.content_hash, res.test_file) == (6, ds.content_hash, str(generated))
+        assert res.translation["mean_d2d"]["rms_full_m"] == pytest.approx(_rms_d2d(ds["test"]))
+    assert res.release is None and list(dataset_rows([res])["data"]) == [f"regenerated ({chosen.note})"]
+    # a release scored in place of the full dataset: refused, naming what to score instead
+    with pytest.raises(ValueError, match=r"no train split \(test, val\).*it is a release of voxbench/ranked-v1"):
+        score_dataset("ranked", release_path("voxbench/ranked-v1"), **options)
+
+
+def test_ensure_dataset_never_writes_over_a_fetched_release(tmp_path, data_dir):
+    from voxbench.data.release import ReleaseError, canonical_release, release_path
+    from voxbench.leaderboard import ensure_dataset, evaluation_file
+
+    recipe = tmp_path / "tiny.toml"
+    recipe.write_text(
+        _shrink((GENERATORS / "modelnet40-uniform-mini.toml").read_text(), train=8, val=4, test=4, shard_size=4)
+    )
+    generated = ensure_dataset(recipe, progress=False)
+    assert generated == data_dir / "voxbench" / "modelnet40-uniform-mini-v2.h5"
+    entry = _fetched_release(tmp_path, generated)
+    fetched = release_path("voxbench/modelnet40-uniform-mini-v2")
+    before = fetched.read_bytes()
+
+    def scored_from() -> Path:
+        with open_dataset(generated) as ds:
+            return evaluation_file(ds).path
+
+    assert scored_from() == fetched
+    # an edited recipe text (a comment: the same definition) regenerates the full dataset, beside the release
+    recipe.write_text(recipe.read_text() + "# edited\n")
+    with open_dataset(generated) as ds:
+        old_created = ds.metadata["created"], ds.metadata["recipe"]
+    assert ensure_dataset(recipe, progress=False) == generated
+    with open_dataset(generated) as ds:
+        assert (
+            ds.metadata["recipe"].endswith("# edited\n")
+            and (ds.metadata["created"], ds.metadata["recipe"]) != old_created
+        )
+    assert fetched.read_bytes() == before and canonical_release("voxbench/modelnet40-uniform-mini-v2")["entry"] == entry
+    assert scored_from() == fetched
+    # another definition (another seed): regenerated, the release kept but no longer scored
+    recipe.write_text(re.sub(r"(?m)^seed = .*$", "seed = 2", recipe.read_text()))
+    ensure_dataset(recipe, progress=False)
+    assert fetched.read_bytes() == before and scored_from() == generated
+    # a release where the full dataset goes (as fetched before releases/ existed): refused, not generated over
+    generated.write_bytes(before)
+    with pytest.raises(ReleaseError, match=rf"is a release of .*splits test, val.*{re.escape(str(fetched))}"):
+        ensure_dataset(recipe, progress=False)
+    assert generated.read_bytes() == before == fetched.read_bytes()

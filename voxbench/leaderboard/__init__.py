@@ -28,8 +28,10 @@ from voxbench.leaderboard.readme import kitti_section, roc_curves_path, sweeps_s
 from voxbench.leaderboard.run import default_out, run_leaderboard
 from voxbench.leaderboard.scoring import (
     DatasetResults,
+    EvaluationFile,
     check_checkpoints,
     class_ratios,
+    evaluation_file,
     hybrid_from,
     score_dataset,
     trained_pointnet,
@@ -108,6 +110,7 @@ __all__ = [
     "CONTROL_NETWORK",
     "DETECTOR_ROWS",
     "DatasetResults",
+    "EvaluationFile",
     "FINDINGS",
     "FINDING_RULES",
     "HONEST_NEES",
@@ -140,6 +143,7 @@ __all__ = [
     "default_generators",
     "default_out",
     "ensure_dataset",
+    "evaluation_file",
     "evaluate_submission",
     "finding_sentences",
     "hybrid_from",

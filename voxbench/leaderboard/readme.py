@@ -196,8 +196,12 @@ def write_readme(
         "",
         _md(dataset_rows(results)),
         "",
-        "`data`: `canonical release` (with the file's sha256) when the file scored was fetched from a release "
-        "(`voxbench fetch`) and is unchanged since, `regenerated` when it was generated here from its recipe.",
+        "`data`: which file the test split was scored from: `canonical release` (with the file's sha256) when from "
+        "the dataset's release fetched into the data folder's `releases/` (`voxbench fetch`, unchanged since), "
+        "`regenerated` when from the dataset generated here from its recipe; training, fitting and tuning (train "
+        "and val) always use the generated dataset. `content hash` is that of the file scored.",
+        "A fetched release whose definition digest differs from the generated dataset's (another recipe or "
+        "generator version) is not used: its test split would be another dataset's.",
         "",
         "## Table I analog: per-voxel RMS translation error (cm)",
         "",

@@ -4,6 +4,7 @@ and the Table I metrics, ROC, the class-bootstrap ratios and the by-cause groups
 from __future__ import annotations
 
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import pandas as pd
 
 from voxbench import evaluation as ev
 from voxbench.data import open_dataset
-from voxbench.data.release import canonical_release_file
+from voxbench.data.release import canonical_release, release_path
 from voxbench.estimators import Prediction, load, predict_split
 from voxbench.leaderboard.suite import (
     BASELINE_ROWS,
@@ -141,7 +142,49 @@ class DatasetResults:
     ratios: dict = field(
         default_factory=dict
     )  # (D2D estimator, axes) -> bootstrap_rms_ratio dict (+ rms_d2d_m, rms_pointnet_m)
-    release: dict | None = None  # the file scored is a fetched canonical release: its record (canonical_release_file)
+    # the test split scored is a fetched canonical release's: its record (canonical_release)
+    release: dict | None = None
+    test_file: str = ""  # the file whose test split was scored (the release, else the regenerated dataset)
+    release_note: str = ""  # a fetched release that was not used, and why (another definition, no test split)
+
+
+@dataclass(frozen=True)
+class EvaluationFile:
+    """Which file a dataset's test split is scored from (:func:`evaluation_file`): ``path``, its ``release`` record
+    when it is a fetched canonical release (else None) and ``note``, why a fetched release was not used ("" when
+    none was fetched, or it is used)."""
+
+    path: Path
+    release: dict | None = None
+    note: str = ""
+
+
+def evaluation_file(ds, data_dir=None) -> EvaluationFile:
+    """The file the leaderboard scores the test split of ``ds`` (the dataset regenerated here, open) from.
+
+    The canonical release of the dataset's id fetched into ``data_dir`` (``<data_dir>/releases/<name>-v<N>.h5``,
+    :func:`~voxbench.data.release.canonical_release` with its sha256 verified; default the data folder) when its
+    ``definition_digest`` is the regenerated dataset's (both recorded) and it holds a ``test`` split; else ``ds``'s
+    own file, with a note naming the release that was not used and why. Train and val (fitting, tuning, training)
+    always come from ``ds``: a release usually holds test and val only."""
+    record = canonical_release(ds.metadata["dataset_id"], data_dir, verify=True)
+    if record is None:
+        return EvaluationFile(Path(ds.path))
+    sha = record["entry"]["sha256"][:12]
+    with open_dataset(record["path"]) as rel:
+        theirs, splits = rel.metadata.get("definition_digest"), list(rel.splits)
+    mine = ds.metadata.get("definition_digest")
+    if mine is None:
+        why = "the regenerated dataset records no definition digest to compare it with"
+        return EvaluationFile(Path(ds.path), note=f"release {sha} not used: {why}")
+    if theirs != mine:
+        why = f"its definition {str(theirs or 'none')[:12]} is not the regenerated dataset's {mine[:12]}"
+        return EvaluationFile(Path(ds.path), note=f"release {sha} not used: {why}")
+    if "test" not in splits:
+        return EvaluationFile(
+            Path(ds.path), note=f"release {sha} not used: it holds no test split ({', '.join(splits)})"
+        )
+    return EvaluationFile(Path(record["path"]), record)
 
 
 def _truth(split) -> dict:
@@ -194,11 +237,13 @@ def _predict_baselines(
     train_missing: bool,
     allow_untrained: bool,
     progress: bool,
+    test=None,
 ) -> tuple[dict[str, Prediction], object]:
-    """Every row of :data:`~voxbench.leaderboard.suite.BASELINE_ROWS` built as its ``how`` says and run on the test
-    split, in that order; the PointNet's and the hybrid filter's provenance go into ``res``.
-    Returns ({row name: Prediction}, the hybrid filter)."""
-    test = ds["test"]
+    """Every row of :data:`~voxbench.leaderboard.suite.BASELINE_ROWS` built as its ``how`` says (fitted, tuned and
+    trained on ``ds``'s train and val splits) and run on the ``test`` split (default ``ds["test"]``), in that order;
+    the PointNet's and the hybrid filter's provenance go into ``res``. Returns ({row name: Prediction}, the hybrid
+    filter)."""
+    test = ds["test"] if test is None else test
     preds: dict[str, Prediction] = {}
     pointnet = hybrid = None
     for row in BASELINE_ROWS:
@@ -269,25 +314,45 @@ def score_dataset(
     allow_untrained: bool = False,
     progress: bool = True,
     baselines: str | Path | None = None,
+    data_dir: str | Path | None = None,
 ) -> DatasetResults:
     """Predict the test split with every baseline and compute the tables' metrics.
 
+    path: the dataset generated here (all its splits). The baselines are fitted, tuned and trained on its train
+    and val splits; the test split scored is that of its fetched canonical release in ``data_dir`` (default the
+    data folder) when one of the same definition exists, else its own (:func:`evaluation_file`; ``res.release``,
+    ``res.test_file``, ``res.release_note``; ``res.content_hash`` is that of the file scored).
     checkpoints, train_missing (default: ``quick``), allow_untrained: how the PointNet is found
     (see :func:`trained_pointnet`). baselines: the baseline folders (default
     :func:`~voxbench.leaderboard.suite.default_baselines`)."""
     train_missing = quick if train_missing is None else train_missing
     baselines = Path(baselines) if baselines is not None else default_baselines()
-    with open_dataset(path) as ds:
-        test = ds["test"]
+    with open_dataset(path) as ds, ExitStack() as stack:
+        if "train" not in ds.splits:
+            release = ds.metadata.get("release_of")
+            raise ValueError(
+                f"{ds.path}: no train split ({', '.join(ds.splits)}) to fit and train the baselines on"
+                + (
+                    f": it is a release of {ds.metadata['dataset_id']}; score the full dataset generated here "
+                    f"(its fetched release, {release_path(ds.metadata['dataset_id'], data_dir)}, gives the test split)"
+                    if release is not None
+                    else ""
+                )
+            )
+        chosen = evaluation_file(ds, data_dir)
+        scored = ds if chosen.release is None else stack.enter_context(open_dataset(chosen.path))
+        test = scored["test"]
         truth = _truth(test)
         res = DatasetResults(
             name,
             ds.metadata["dataset_id"],
-            ds.content_hash,
+            scored.content_hash,
             len(test),
             float(truth["bias_label"].mean()),
             family=str(ds.metadata.get("family", "")),
-            release=canonical_release_file(path),
+            release=chosen.release,
+            test_file=str(chosen.path),
+            release_note=chosen.note,
         )
         preds, hybrid = _predict_baselines(
             ds,
@@ -298,6 +363,7 @@ def score_dataset(
             train_missing=train_missing,
             allow_untrained=allow_untrained,
             progress=progress,
+            test=test,
         )
         _score_rows(res, preds, truth)
         res.by_cause = ev.group_metrics(

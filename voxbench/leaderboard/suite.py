@@ -142,10 +142,15 @@ SWEEPS = ("speed", "foliage")
 
 
 def ensure_dataset(recipe_path: Path, *, workers: int = 1, progress: bool = True) -> Path:
-    """The dataset of a recipe, generated unless an up-to-date file exists.
+    """The full dataset of a recipe (``<data folder>/voxbench/<name>-v<N>.h5``, every split), generated unless an
+    up-to-date file exists.
 
-    A file made from a different recipe text (an edited recipe) is regenerated.
+    A file made from a different recipe text (an edited recipe) is regenerated. A fetched canonical release lies
+    apart (``<data folder>/releases/``, :func:`voxbench.data.release.release_path`) and is never written here; a
+    release found where the full dataset goes (installed there by a voxbench before ``releases/`` existed) is
+    refused, naming where to move it, rather than generated over.
     """
+    from voxbench.data.release import ReleaseError, release_path
     from voxbench.generate import default_output, generate
     from voxbench.recipes import load_recipe
 
@@ -153,8 +158,15 @@ def ensure_dataset(recipe_path: Path, *, workers: int = 1, progress: bool = True
     path = default_output(recipe)
     if path.exists():
         with open_dataset(path) as ds:
-            if ds.metadata.get("recipe") == recipe.text:
+            release_of, splits = ds.metadata.get("release_of"), list(ds.splits)
+            if release_of is None and ds.metadata.get("recipe") == recipe.text:
                 return path
+        if release_of is not None:
+            raise ReleaseError(
+                f"{path} is a release of {recipe.dataset_id} (splits {', '.join(splits)}), not the full dataset the "
+                f"leaderboard trains on, and is not generated over: move it and its .release.json to "
+                f"{release_path(recipe.dataset_id)} (its test split is then scored) or away, and run again"
+            )
     summary = generate(recipe, path, workers=workers, overwrite=True, progress=progress)
     print(summary.format())
     return path

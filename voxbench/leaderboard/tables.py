@@ -114,10 +114,13 @@ def results_frame(
 
 
 def data_source(r: DatasetResults) -> str:
-    """Where a dataset's scored file came from: ``canonical release <sha256, 12 digits>`` when it is a fetched
-    canonical release (``voxbench fetch``; :func:`~voxbench.data.release.canonical_release_file`), else
-    ``regenerated`` (generated here from its recipe)."""
-    return f"canonical release {r.release['entry']['sha256'][:12]}" if r.release else "regenerated"
+    """Which file a dataset's test split was scored from: ``canonical release <sha256, 12 digits>`` when from its
+    fetched canonical release (``voxbench fetch``, ``<data folder>/releases/``:
+    :func:`~voxbench.leaderboard.scoring.evaluation_file`), else ``regenerated`` (the dataset generated here from its
+    recipe), followed by why a fetched release was not used when one was (another definition)."""
+    if r.release:
+        return f"canonical release {r.release['entry']['sha256'][:12]}"
+    return f"regenerated ({r.release_note})" if r.release_note else "regenerated"
 
 
 def dataset_rows(results: list[DatasetResults]) -> pd.DataFrame:
