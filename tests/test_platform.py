@@ -9,6 +9,8 @@ configurations of this machine, which select other code paths the way another CP
 - numpy without its X86_V3 (AVX2, FMA) and X86_V4 (AVX-512) dispatch: its baseline SSE loops;
 - OpenBLAS's Prescott (SSE3) kernels instead of the CPU's, and two BLAS threads.
 
+The last two also cast rays on 1 and 3 threads instead of one per core.
+
 Each must give the content hash recorded in ``tests/test_hashes.py``. Embree picks its kernels by
 the CPU too and offers no switch to test another: its hit distances are recomputed from the
 triangle in float64 (``RayCaster.hit_distances``), which the scene recipes exercise.
@@ -28,8 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RECIPES = ("modelnet40-uniform-mini", "modelnet40-lidar-mini", "forest-mini", "residential-mini")
 CONFIGURATIONS = {
     "default": {},
-    "numpy-baseline-simd": {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4"},
-    "openblas-prescott": {"OPENBLAS_CORETYPE": "Prescott", "OPENBLAS_NUM_THREADS": "2"},
+    "numpy-baseline-simd": {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4", "VOXBENCH_RAY_THREADS": "1"},
+    "openblas-prescott": {"OPENBLAS_CORETYPE": "Prescott", "OPENBLAS_NUM_THREADS": "2", "VOXBENCH_RAY_THREADS": "3"},
 }
 _SCRIPT = """
 import json, sys
@@ -47,7 +49,7 @@ print(json.dumps(out))
 @pytest.mark.parametrize("configuration", sorted(CONFIGURATIONS))
 def test_mini_recipes_give_the_recorded_hashes_under_other_numeric_code_paths(configuration, tmp_path):
     env = {**os.environ, **CONFIGURATIONS[configuration], "PYTHONPATH": str(ROOT)}
-    for name in ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE"):
+    for name in ("NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE", "VOXBENCH_RAY_THREADS"):
         if name not in CONFIGURATIONS[configuration]:
             env.pop(name, None)  # the default configuration is this machine's own
     done = subprocess.run(
