@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from voxbench.cli import main
-from voxbench.recipes import MAX_SPLIT_UNITS, RecipeError, SCENE_GENERATORS, parse_recipe, scene_params
+from voxbench.recipes import MAX_SPLIT_UNITS, RecipeError, SCENE_GENERATORS, load_recipe, parse_recipe, scene_params
 
 GENERATORS = Path(__file__).resolve().parents[2] / "generators"
 
@@ -35,7 +35,7 @@ def _forest(tmp_path, name: str, **replace) -> Path:
         ("min-points", {"min_points = 50": "min_points = 100000"}, "1 keyframe without a voxel of 100000 points"),
         (
             "one-column",
-            {'preset = "hdl64e"': 'preset = "hdl64e"\noverrides = { columns_per_turn = 1 }'},
+            {'overrides = { noise_draws = "per-beam" }': 'overrides = { noise_draws = "per-beam", columns_per_turn = 1 }'},
             "1 keyframe without a voxel of 50 points",
         ),
     ],
@@ -46,7 +46,8 @@ def test_a_recipe_whose_split_comes_out_empty_fails_and_says_why(tmp_path, capsy
     out = tmp_path / f"{name}.h5"
     assert main(["generate", str(recipe), "-o", str(out), "-q"]) == 2
     err = capsys.readouterr().err
-    assert f"split 'test' of dataset voxbench/{name}-v1 has no tasks (it is empty; dropped: {why})" in err
+    version = load_recipe(recipe).dataset.version
+    assert f"split 'test' of dataset voxbench/{name}-v{version} has no tasks (it is empty; dropped: {why})" in err
     assert "Traceback (most recent call last)" not in err and not out.exists()
 
 
