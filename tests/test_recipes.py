@@ -19,8 +19,9 @@ def test_every_dataset_has_a_full_and_a_mini_recipe():
 @pytest.mark.parametrize("path", RECIPES, ids=lambda p: p.stem)
 def test_shipped_recipe_loads_and_its_id_matches_the_file_name(path):
     recipe = load_recipe(path)
-    # version 2: the object families' per-beam draws and windowed casting; the others are at 1
-    version = 2 if recipe.dataset.family == "modelnet-lidar" else 1
+    # every recipe bumped once for the platform-independent arithmetic and the keyed per-voxel sampling;
+    # the object-LIDAR family had already been bumped for its per-beam draws and windowed casting
+    version = 3 if recipe.dataset.family == "modelnet-lidar" else 2
     assert recipe.dataset_id == f"voxbench/{path.stem}-v{version}"
     assert sum(recipe.split_sizes.values()) > 0
 
