@@ -35,7 +35,9 @@ def _forest(tmp_path, name: str, **replace) -> Path:
         ("min-points", {"min_points = 50": "min_points = 100000"}, "1 keyframe without a voxel of 100000 points"),
         (
             "one-column",
-            {'overrides = { noise_draws = "per-beam" }': 'overrides = { noise_draws = "per-beam", columns_per_turn = 1 }'},
+            {
+                'overrides = { noise_draws = "per-beam" }': 'overrides = { noise_draws = "per-beam", columns_per_turn = 1 }'
+            },
             "1 keyframe without a voxel of 50 points",
         ),
     ],
