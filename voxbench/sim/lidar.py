@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from voxbench import exact
 from voxbench.scenes.base import Scene, Trajectory
+from voxbench.sim import returns
 from voxbench.sim.raycast import ColumnTrace, SceneRaycaster, matmul_small, parallel_map, resolve_threads
 from voxbench.sim.sensors import LidarModel
 
@@ -110,6 +111,11 @@ _DTYPES = {
 BLOCK_BEAMS = 65536
 # With several threads each block is cast in this many chunks, to balance the Embree work.
 CAST_SPLIT = 4
+# Single-ray beams are selected and filled by the compiled kernels of voxbench.sim.returns (the same
+# bits as the numpy code kept here for sub-rays; tests switch this off to compare the two).
+COMPILED_RETURNS = True
+_NO_ACTOR = np.zeros(0, np.int32)
+_NO_COS = np.zeros(0, np.float32)
 
 
 def simulate_scan(
@@ -209,6 +215,34 @@ def simulate_scan(
         seeds = rng.integers(0, np.iinfo(np.int64).max, size=len(starts))
     no_return = np.ones((n_cols, n_lasers), dtype=bool)
     dropout = drop0 > 0 or drop_r > 0 or drop_inc > 0
+    compiled = COMPILED_RETURNS and k == 1
+    if compiled:  # the kernels' arguments that are the same for every block
+        key = np.uint64(beam_key if per_beam else 0)
+        rule = (
+            sensor.min_range_m > 0,
+            np.float32(sensor.min_range_m),
+            dropout,
+            np.float32(drop_r),
+            np.float32(drop0 + drop_inc),
+            np.float32(drop_inc),
+        )
+        beam_tables = (tables["ring"], tables["column"], tables["azimuth"], times, tables["axis_soa"])
+        labels = (
+            tri_inst,
+            tri_sem,
+            np.array([a.instance_id for a in caster.actors], np.int32),
+            np.array([a.semantic_id for a in caster.actors], np.int16),
+        )
+        noise = (
+            noisy,
+            np.float32(sig_r),
+            np.float32(sig0),
+            np.float32(sig_inc),
+            sig_inc > 0,
+            np.float32(_MAX_NOISE_INCIDENCE),
+            per_beam,
+            key,
+        )
 
     def dropout_keep(brng, c0, local, r_true, cos):
         """(n,) bool: the beams that survive dropout (probability grows with range and incidence).
@@ -240,8 +274,54 @@ def simulate_scan(
             sensor.max_range_m,
         )
 
+    def select_compiled(b: int, traces: list) -> dict:
+        """:func:`select` by the kernel ``returns.select_chunk``, chunk by chunk, for single-ray beams."""
+        c0, c1 = bounds[b]
+        parts = [(a, t) for (a, _), t in zip(chunks, traces) if c0 <= a < c1]
+        n = (c1 - c0) * n_fired
+        brng = None if per_beam else np.random.Generator(np.random.PCG64(int(seeds[b])))
+        u_drop = brng.random(n, dtype=np.float32) if dropout and not per_beam else _NO_COS
+        kept = (
+            np.empty(n, np.int64),
+            np.empty(n, np.float32),
+            np.empty(n, np.float32),
+            np.empty(n, np.int32),
+            np.empty(n, np.int32),
+            np.empty((n, 3), np.float32),
+            np.empty(n, np.int64),
+        )
+        m = n_valid = ray0 = 0
+        for a, tr in parts:
+            n_tr = len(tr.distance)
+            trace = (
+                tr.distance,
+                tr.triangle,
+                _NO_ACTOR if tr.actor is None else tr.actor,
+                _NO_COS if tr.actor is None else tr.actor_cos_incidence(),
+                tr.directions,
+            )
+            m, n_valid = returns.select_chunk(
+                trace,
+                caster.static.face_normals,
+                (a, n_fired, n_lasers, laser_idx),
+                rule,
+                (per_beam, key, u_drop[ray0 : ray0 + n_tr] if len(u_drop) else u_drop),
+                no_return.reshape(-1),
+                only_actors,
+                kept,
+                m,
+                n_valid,
+            )
+            ray0 += n_tr
+        # per-return noise: the block generator's next draws, as _standard_normal(brng, n_valid) takes them
+        u_noise = brng.random(2 * ((n_valid + 1) // 2), dtype=np.float32) if noisy and not per_beam else _NO_COS
+        kept = tuple(x[:m] for x in kept)
+        return {"beam": kept[0], "returns": kept, "u_noise": u_noise}
+
     def select(b: int, traces: list) -> dict:
         """Keep block b's beams that return (``traces``: the chunks' ColumnTraces): true range, incidence, triangle, actor."""
+        if compiled:
+            return select_compiled(b, traces)
         c0, c1 = bounds[b]
         tr = ColumnTrace.concatenate([t for (a, _), t in zip(chunks, traces) if c0 <= a < c1])
         brng = None if per_beam else np.random.Generator(np.random.PCG64(int(seeds[b])))
@@ -296,6 +376,17 @@ def simulate_scan(
         """Write block b's returns into the scan arrays: measured range, points, labels."""
         blk = blocks[b]
         s = slice(int(ends[b]) - counts[b], int(ends[b]))
+        if compiled:
+            returns.fill_block(
+                blk["returns"],
+                beam_tables,
+                (rot0_32, offset0),
+                labels,
+                noise + (blk["u_noise"],),
+                (has_bias, bias),
+                tuple(out[f][s] for f in _FIELDS),
+            )
+            return
         beam, r_true, cos, tri = blk["beam"], blk["r_true"], blk["cos"], blk["tri"]
         o = {f: a[s] for f, a in out.items()}
         # takes use mode="clip": in the default mode numpy buffers take(out=...); every index
