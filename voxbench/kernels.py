@@ -1,4 +1,4 @@
-"""Compiled kernels (numba) for the per-voxel work of :mod:`voxbench.voxels`.
+"""Compiled kernels (numba): the per-voxel work of :mod:`voxbench.voxels` and the ray set-up of the ray caster.
 
 Each kernel is one or two plain loops over the points that replace a chain of numpy calls, with the same
 arithmetic in the same order, so that the results are bit-identical to the numpy code they replaced:
@@ -31,6 +31,7 @@ __all__ = [
     "keyed_uniform",
     "keyed_sample",
     "hit_distances",
+    "column_rays",
 ]
 
 _RUN = 16  # a spike's points are sorted by insertion in runs of this many, then merged
@@ -424,3 +425,24 @@ def hit_distances(origins, directions, vertices, faces, triangle, out):
         qy = oz * e1x - ox * e1z
         qz = ox * e1y - oy * e1x
         out[i] = np.float32((e2x * qx + e2y * qy + e2z * qz) / det)
+
+
+@njit(cache=True, nogil=True)
+def column_rays(sensor_dirs, rot_t, positions, origins, directions):
+    """World rays of n firing columns of R rays each, written into ``origins`` and ``directions`` (n * R, 3).
+
+    sensor_dirs: (n, R, 3) float32 ray directions, sensor frame; rot_t: (n, 3, 3) float32 ``R_c^T`` of each
+    column's pose; positions: (n, 3) float32 sensor origins. Ray ``c * R + r`` starts at ``positions[c]`` along
+    ``sensor_dirs[c, r] @ rot_t[c]``, the three float32 products summed in index order (as ``exact.matmul``).
+    """
+    n, r = sensor_dirs.shape[0], sensor_dirs.shape[1]
+    for c in range(n):
+        for k in range(r):
+            i = c * r + k
+            d0, d1, d2 = sensor_dirs[c, k, 0], sensor_dirs[c, k, 1], sensor_dirs[c, k, 2]
+            for j in range(3):
+                v = d0 * rot_t[c, 0, j]
+                v = v + d1 * rot_t[c, 1, j]
+                v = v + d2 * rot_t[c, 2, j]
+                directions[i, j] = v
+                origins[i, j] = positions[c, j]

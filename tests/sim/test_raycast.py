@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial.transform import Rotation
 
+from voxbench import exact
 from voxbench.scenes.base import SEMANTIC_ID, SceneBuilder, Trajectory, make_pose
 from voxbench.sim.raycast import RayCaster, SceneRaycaster
 
@@ -121,6 +123,24 @@ def test_trace_columns_culls_actors_without_losing_hits():
         np.where(hit, tr.actor if tr.actor is not None else -1, -1), np.where(hit, brute.actor, -1)
     )
     assert (brute.actor == 0).sum() > 0
+
+
+def test_column_rays_equal_the_numpy_products_bit_for_bit():
+    rng = np.random.default_rng(4)
+    n, r = 50, 7
+    d = rng.normal(size=(n, r, 3)).astype(np.float32)
+    poses = np.stack(
+        [make_pose(Rotation.random(random_state=i).as_matrix(), rng.normal(size=3) * 50) for i in range(n)]
+    )
+    for sensor_dirs in (d, d[:, ::2]):  # and a strided window of the rays
+        origins, dirs = SceneRaycaster.column_rays(sensor_dirs, poses)
+        rot_t = np.transpose(poses[:, :3, :3], (0, 2, 1)).astype(np.float32)
+        want = exact.matmul(sensor_dirs, rot_t).reshape(-1, 3)
+        assert dirs.dtype == origins.dtype == np.float32 and dirs.flags.c_contiguous and origins.flags.c_contiguous
+        np.testing.assert_array_equal(dirs, want)
+        np.testing.assert_array_equal(
+            origins, np.repeat(poses[:, :3, 3].astype(np.float32), sensor_dirs.shape[1], axis=0)
+        )
 
 
 def test_for_scene_builds_once_and_caches_on_the_scene():

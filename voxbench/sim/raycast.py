@@ -420,8 +420,8 @@ class SceneRaycaster:
         ``T_world_sensor`` -> origins (n*R, 3) float32, directions (n*R, 3) float32 (C-contiguous)."""
         n, r = sensor_dirs.shape[:2]
         rot_t = np.transpose(poses[:, :3, :3], (0, 2, 1)).astype(np.float32)
-        dirs = matmul_small(sensor_dirs, rot_t).reshape(n * r, 3)
-        origins = np.repeat(poses[:, :3, 3].astype(np.float32), r, axis=0)
+        origins, dirs = np.empty((n * r, 3), np.float32), np.empty((n * r, 3), np.float32)
+        kernels.column_rays(sensor_dirs, rot_t, poses[:, :3, 3].astype(np.float32), origins, dirs)
         return origins, dirs
 
     def trace_columns(
