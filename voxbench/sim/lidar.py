@@ -114,8 +114,8 @@ CAST_SPLIT = 4
 # Single-ray beams are selected and filled by the compiled kernels of voxbench.sim.returns (the same
 # bits as the numpy code kept here for sub-rays; tests switch this off to compare the two).
 COMPILED_RETURNS = True
-_NO_ACTOR = np.zeros(0, np.int32)
-_NO_COS = np.zeros(0, np.float32)
+_EMPTY_I32 = np.zeros(0, np.int32)  # the kernels' "none": no actor hit, no draws
+_EMPTY_F32 = np.zeros(0, np.float32)
 
 
 def simulate_scan(
@@ -280,7 +280,7 @@ def simulate_scan(
         parts = [(a, t) for (a, _), t in zip(chunks, traces) if c0 <= a < c1]
         n = (c1 - c0) * n_fired
         brng = None if per_beam else np.random.Generator(np.random.PCG64(int(seeds[b])))
-        u_drop = brng.random(n, dtype=np.float32) if dropout and not per_beam else _NO_COS
+        u_drop = brng.random(n, dtype=np.float32) if dropout and not per_beam else _EMPTY_F32
         kept = (
             np.empty(n, np.int64),
             np.empty(n, np.float32),
@@ -296,8 +296,8 @@ def simulate_scan(
             trace = (
                 tr.distance,
                 tr.triangle,
-                _NO_ACTOR if tr.actor is None else tr.actor,
-                _NO_COS if tr.actor is None else tr.actor_cos_incidence(),
+                _EMPTY_I32 if tr.actor is None else tr.actor,
+                _EMPTY_F32 if tr.actor is None else tr.actor_cos_incidence(),
                 tr.directions,
             )
             m, n_valid = returns.select_chunk(
@@ -305,7 +305,7 @@ def simulate_scan(
                 caster.static.face_normals,
                 (a, n_fired, n_lasers, laser_idx),
                 rule,
-                (per_beam, key, u_drop[ray0 : ray0 + n_tr] if len(u_drop) else u_drop),
+                (per_beam, key, u_drop[ray0 : ray0 + n_tr]),
                 no_return.reshape(-1),
                 only_actors,
                 kept,
@@ -314,7 +314,7 @@ def simulate_scan(
             )
             ray0 += n_tr
         # per-return noise: the block generator's next draws, as _standard_normal(brng, n_valid) takes them
-        u_noise = brng.random(2 * ((n_valid + 1) // 2), dtype=np.float32) if noisy and not per_beam else _NO_COS
+        u_noise = brng.random(2 * ((n_valid + 1) // 2), dtype=np.float32) if noisy and not per_beam else _EMPTY_F32
         kept = tuple(x[:m] for x in kept)
         return {"beam": kept[0], "returns": kept, "u_noise": u_noise}
 
