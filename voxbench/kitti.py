@@ -45,6 +45,9 @@ POINT_BYTES = 16
 RIGID_ATOL = 1e-4
 VOXBENCH_JSON = "voxbench.json"
 IMPORT_RECIPE = "voxbench-import.toml"
+#: What an export writes at the top of its folder; ``--overwrite`` replaces a folder holding nothing else.
+EXPORT_ENTRIES = frozenset({"sequences", "poses", VOXBENCH_JSON, IMPORT_RECIPE})
+EXPORT_FORMAT = "KITTI odometry (voxbench export)"
 #: SemanticKITTI's raw label ids and names (semantic-kitti.yaml); moving classes are 252 and above.
 SEMANTIC_KITTI_LABELS: dict[int, str] = {
     0: "unlabeled",
@@ -556,7 +559,8 @@ def export_kitti(
     are in (``voxbench-import.toml`` cuts just those).
     The same call gives byte-identical files. Written into a temporary folder beside ``out`` and
     renamed: nothing half-written is ever under ``out``. Raises FileExistsError when ``out`` exists
-    (unless ``overwrite``), ValueError for a recipe of another family or an unknown split.
+    (unless ``overwrite``; even then, before any work, unless it is an earlier export's folder holding
+    only what an export writes: nothing else is ever deleted), ValueError for a recipe of another family or an unknown split.
     """
     import voxbench
     from voxbench.recipes import COMPENSATIONS
@@ -575,8 +579,10 @@ def export_kitti(
     if mode not in COMPENSATIONS:
         raise ValueError(f"compensation must be one of {', '.join(COMPENSATIONS)}, got {mode!r}")
     out = Path(out)
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
+    if out.exists() or out.is_symlink():
+        if not overwrite:
+            raise FileExistsError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
+        _check_replaceable_export(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     n_units = getattr(recipe.splits, split)
     if max_frames is not None:
@@ -630,7 +636,7 @@ def export_kitti(
             }
         sensor = recipe_sensor_record(recipe)
         summary.record = {
-            "format": "KITTI odometry (voxbench export)",
+            "format": EXPORT_FORMAT,
             "voxbench_version": voxbench.__version__,
             "dataset_id": recipe.dataset_id,
             "content_hash": content_hash,
@@ -664,7 +670,8 @@ def export_kitti(
         (tmp / IMPORT_RECIPE).write_text(
             import_recipe_text(recipe, {sequence_id(s): n for s, n in pairs.items()}, f"{recipe.dataset.name}-kitti")
         )
-        if out.exists():
+        if out.exists() or out.is_symlink():
+            _check_replaceable_export(out)  # again: the folder may have changed while the scans were written
             shutil.rmtree(out)
         os.replace(tmp, out)
     except BaseException:
@@ -677,6 +684,30 @@ def _semantic_classes() -> tuple:
     from voxbench.scenes.base import SEMANTIC_CLASSES
 
     return SEMANTIC_CLASSES
+
+
+def _check_replaceable_export(out: Path) -> None:
+    """Raise FileExistsError naming what is at ``out`` unless it is an earlier :func:`export_kitti` folder: a real
+    folder (not a link) whose ``voxbench.json`` says it is an export and that holds nothing the export does not write."""
+    if out.is_symlink() or not out.is_dir():
+        what = "a symbolic link" if out.is_symlink() else "a file"
+        raise FileExistsError(f"{out} is {what}, not an earlier export-kitti folder: refusing to replace it")
+    try:
+        record = json.loads((out / VOXBENCH_JSON).read_text())
+    except (OSError, ValueError):
+        record = None
+    if not isinstance(record, dict) or record.get("format") != EXPORT_FORMAT:
+        raise FileExistsError(
+            f"{out} is not an earlier export-kitti folder (no {VOXBENCH_JSON} of an export in it): refusing to "
+            "replace it; name a new folder or remove it yourself"
+        )
+    others = sorted(p.name for p in out.iterdir() if p.name not in EXPORT_ENTRIES)
+    if others:
+        raise FileExistsError(
+            f"{out} is an earlier export but also holds {', '.join(others[:5])}"
+            + (f" and {len(others) - 5} more" if len(others) > 5 else "")
+            + ": refusing to replace it and lose them"
+        )
 
 
 def recipe_sensor_record(recipe) -> dict:
