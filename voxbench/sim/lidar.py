@@ -18,7 +18,9 @@ from scipy.spatial.transform import Rotation
 
 from voxbench import exact
 from voxbench.scenes.base import Scene, Trajectory
+from voxbench.kernels import _MIX1, _MIX2, _WEYL
 from voxbench.sim import returns
+from voxbench.sim.returns import _DRAW_STREAMS
 from voxbench.sim.raycast import ColumnTrace, SceneRaycaster, matmul_small, parallel_map, resolve_threads
 from voxbench.sim.sensors import LidarModel
 
@@ -639,11 +641,6 @@ def _box_muller_polar(u_radius: np.ndarray, u_angle: np.ndarray) -> tuple[np.nda
     np.sqrt(rad, out=rad)
     u_angle *= np.float32(2.0 * math.pi)
     return rad, u_angle
-
-
-_WEYL = np.uint64(0x9E3779B97F4A7C15)
-_MIX1, _MIX2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
-_DRAW_STREAMS = 4  # counters per beam: 0 dropout, 1 and 2 the noise's Box-Muller pair
 
 
 def _beam_uniforms(key: int, beam: np.ndarray, stream: int) -> np.ndarray:

@@ -29,7 +29,7 @@ from voxbench.kernels import _WEYL, _splitmix
 
 __all__ = ["select_chunk", "fill_block"]
 
-_DRAW_STREAMS = np.uint64(4)  # lidar._DRAW_STREAMS
+_DRAW_STREAMS = np.uint64(4)  # counters per beam: 0 dropout, 1 and 2 the noise's Box-Muller pair (lidar uses it too)
 _U24 = np.float32(2.0**-24)
 _ONE = np.float32(1.0)
 _ZERO = np.float32(0.0)
