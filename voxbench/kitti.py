@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import tempfile
 from dataclasses import dataclass, field
@@ -48,6 +49,11 @@ IMPORT_RECIPE = "voxbench-import.toml"
 #: What an export writes at the top of its folder; ``--overwrite`` replaces a folder holding nothing else.
 EXPORT_ENTRIES = frozenset({"sequences", "poses", VOXBENCH_JSON, IMPORT_RECIPE})
 EXPORT_FORMAT = "KITTI odometry (voxbench export)"
+# Every file an export writes below its top level (the scans, their times and labels, calib, poses).
+_EXPORT_FILE = re.compile(
+    r"sequences/\d{2}/(velodyne/\d{6}\.bin|timestamps/\d{6}\.npy|labels/\d{6}\.label|calib\.txt|times\.txt)"
+    r"|poses/\d{2}\.txt"
+)
 #: SemanticKITTI's raw label ids and names (semantic-kitti.yaml); moving classes are 252 and above.
 SEMANTIC_KITTI_LABELS: dict[int, str] = {
     0: "unlabeled",
@@ -702,6 +708,13 @@ def _check_replaceable_export(out: Path) -> None:
             "replace it; name a new folder or remove it yourself"
         )
     others = sorted(p.name for p in out.iterdir() if p.name not in EXPORT_ENTRIES)
+    others += sorted(
+        str(p.relative_to(out))
+        for p in out.rglob("*")
+        if p.parent != out
+        and not (p.is_dir() and not p.is_symlink())
+        and not _EXPORT_FILE.fullmatch(p.relative_to(out).as_posix())
+    )
     if others:
         raise FileExistsError(
             f"{out} is an earlier export but also holds {', '.join(others[:5])}"

@@ -81,6 +81,13 @@ def test_an_earlier_export_is_replaced_but_not_when_it_also_holds_other_files(tm
     err = capsys.readouterr().err
     assert "my-results.csv" in err and "refusing to replace it" in err
     assert (out / "my-results.csv").read_text() == "frame,err\n" and (out / kitti.VOXBENCH_JSON).is_file()
+    (out / "my-results.csv").unlink()
+    (out / "sequences" / "00" / "my-notes.txt").write_text("kept\n")  # a user's file deeper in the export
+    assert _export(out, "--overwrite") == 2
+    assert "sequences/00/my-notes.txt" in capsys.readouterr().err
+    assert (out / "sequences" / "00" / "my-notes.txt").read_text() == "kept\n"
+    (out / "sequences" / "00" / "my-notes.txt").unlink()
+    assert _export(out, "--overwrite") == 0 and _tree(out) == first  # only what an export writes: replaced
 
 
 def test_the_library_call_refuses_before_any_scan_is_simulated(tmp_path, monkeypatch):
