@@ -95,6 +95,24 @@ def test_register_pair_starts_from_T_init(method, pair):
     assert errors(from_identity.T, T_TRUE)[0] > 0.05
 
 
+def test_register_pairs_shares_small_gicps_preprocessing_and_equals_separate_calls(pair):
+    """GICP and VGICP preprocess both scans once between them: the poses are those of separate calls, bit for bit."""
+    methods = [m for m in peers.METHODS if peers.available(m)]
+    if not methods:
+        pytest.skip("no peer installed")
+    points_ref, points_new = pair
+    T_init = T_TRUE @ T_PERTURBATION
+    together = peers.register_pairs(methods, points_ref, points_new, T_init)
+    assert list(together) == methods
+    for method in methods:
+        alone = peers.register_pair(method, points_ref, points_new, T_init)
+        assert np.array_equal(together[method].T, alone.T), method
+        assert (together[method].converged, together[method].iterations) == (alone.converged, alone.iterations)
+        assert together[method].ms > 0
+    with pytest.raises(ValueError, match="gicp"):
+        peers.register_pairs(["gicp"], points_ref, points_new, T_init)
+
+
 def sequence_poses(n_scans: int, step_m: float = 0.6, yaw_deg: float = 1.0) -> list[np.ndarray]:
     """Sensor poses (4, 4) of a constant-velocity drive: step_m forward (and a tenth sideways), yaw_deg per scan."""
     return [pose((0.0, 0.0, yaw_deg * k), (step_m * k, 0.1 * step_m * k, 0.0)) for k in range(n_scans)]

@@ -290,3 +290,30 @@ def test_kiss_icps_own_pipeline_rows_run_on_the_split_exported_in_the_kitti_layo
     assert list(df.columns) == list(COLUMNS) and list(df["frame"]) == [0, 1]
     assert set(df["method"]) == {KISS_PIPELINE_ROW} and set(df["kind"]) == {"odometry"}
     assert (df["translation_m"] < 0.10).all() and set(df["compensation"]) == {"ego"}
+
+
+def test_workers_give_the_rows_of_one_process_in_its_order(tiny, monkeypatch):
+    """Two worker processes, one pair per call (the sequence's odometry waiting on both), a plug-in's estimator
+    as the DNN filter: every row and column equals the serial run's, the times apart."""
+    pytest.importorskip("small_gicp", reason='small_gicp is the peers extra: pip install -e ".[peers]"')
+    pytest.importorskip("kiss_icp", reason='KISS-ICP is the peers extra: pip install -e ".[peers]"')
+    from voxbench import estimators, scan_table
+
+    recipe, path = tiny
+    monkeypatch.setattr(scan_table, "FRAMES_PER_CALL", 1)
+    dnn = estimators.load("baselines/mean_d2d")  # an estimator from a folder: its module must reach the workers
+    filters = standard_filters(dnn, bias_threshold_m=recipe.dataset.bias_threshold_m)
+    kwargs = dict(filters=filters, dataset=path, kiss_pipeline=True, progress=False)
+    serial = run_scan_table(recipe, workers=1, **kwargs)
+    spread = run_scan_table(recipe, workers=2, **kwargs)
+    assert len(serial) == 2 * (len(filters) + len(scan_table.PEERS) + 1)
+    assert serial["frame"].is_monotonic_increasing is False  # the odometry and pipeline rows follow the pairs'
+    timeless = [c for c in COLUMNS if c != "ms"]
+    pd.testing.assert_frame_equal(spread[timeless], serial[timeless], check_exact=True)
+    assert np.isfinite(spread["ms"]).all() and spread.attrs["missing_peers"] == serial.attrs["missing_peers"] == {}
+
+
+def test_workers_refuse_a_filter_that_cannot_reach_them_by_name(tiny):
+    recipe, path = tiny
+    with pytest.raises(ValueError, match="the filter 'mine' cannot be sent to a worker"):
+        run_scan_table(recipe, filters={"mine": lambda pair: None}, peers=(), dataset=path, workers=2, progress=False)

@@ -240,12 +240,50 @@ def register_pair(method: str, points_ref, points_new, T_init, settings=None) ->
     return _small_gicp_pair(module, points_ref, points_new, T_init, cfg, vgicp=method == "small_gicp-vgicp")
 
 
+def register_pairs(methods: Sequence[str], points_ref, points_new, T_init, settings=None) -> dict[str, PeerResult]:
+    """:func:`register_pair` for several methods on one pair: ``{method: PeerResult}``, in the order of ``methods``.
+
+    small_gicp's GICP and VGICP preprocess both scans the same way (the ``[small_gicp]`` settings), so the two
+    share one :func:`small_gicp.preprocess_points` of each scan: the results are those of separate calls, and
+    each method's ``ms`` is the time it would take alone (the shared preprocessing counted in both).
+    """
+    for method in methods:
+        _check_method(method)
+    cfg = _resolve_settings(settings)
+    points_ref = _points(points_ref, "points_ref")
+    points_new = _points(points_new, "points_new")
+    T_init = _pose(T_init, "T_init")
+    shared = None  # ((ref cloud, tree), new cloud, ms) of the small_gicp preprocessing
+    out = {}
+    for method in methods:
+        module = _import(method)
+        if method == "kiss-icp":
+            out[method] = _kiss_pair(module, points_ref, points_new, T_init, cfg)
+            continue
+        if shared is None:
+            start = time.perf_counter()
+            ref, (new, _) = (
+                _small_gicp_preprocess(module, points_ref, cfg),
+                _small_gicp_preprocess(module, points_new, cfg),
+            )
+            shared = ref, new, 1e3 * (time.perf_counter() - start)
+        out[method] = _small_gicp_aligned(module, *shared, T_init, cfg, vgicp=method == "small_gicp-vgicp")
+    return out
+
+
 def _small_gicp_pair(sg, points_ref, points_new, T_init, cfg, vgicp: bool) -> PeerResult:
     start = time.perf_counter()
-    target = _small_gicp_target(sg, points_ref, cfg, vgicp)
+    ref = _small_gicp_preprocess(sg, points_ref, cfg)
     source, _ = _small_gicp_preprocess(sg, points_new, cfg)
+    return _small_gicp_aligned(sg, ref, source, 1e3 * (time.perf_counter() - start), T_init, cfg, vgicp)
+
+
+def _small_gicp_aligned(sg, ref, source, preprocess_ms: float, T_init, cfg, vgicp: bool) -> PeerResult:
+    """GICP (or VGICP) of the preprocessed ``source`` onto ``ref`` = (cloud, kd-tree), timed from the preprocessing."""
+    start = time.perf_counter()
+    target = _small_gicp_target(sg, ref, cfg, vgicp)
     result = _small_gicp_align(sg, target, source, T_init, cfg, vgicp)
-    ms = 1e3 * (time.perf_counter() - start)
+    ms = preprocess_ms + 1e3 * (time.perf_counter() - start)
     return PeerResult(
         np.array(result.T_target_source, dtype=np.float64), ms, bool(result.converged), int(result.iterations)
     )
@@ -261,9 +299,10 @@ def _small_gicp_preprocess(sg, points: np.ndarray, cfg: dict):
     )
 
 
-def _small_gicp_target(sg, points: np.ndarray, cfg: dict, vgicp: bool):
-    """What a scan is registered against: (cloud, kd-tree) for GICP, a Gaussian voxel map for VGICP."""
-    cloud, tree = _small_gicp_preprocess(sg, points, cfg)
+def _small_gicp_target(sg, ref, cfg: dict, vgicp: bool):
+    """What a scan is registered against, from its preprocessed (cloud, kd-tree): those for GICP, a Gaussian voxel
+    map of the cloud for VGICP."""
+    cloud, tree = ref
     if not vgicp:
         return cloud, tree
     voxelmap = sg.GaussianVoxelMap(cfg["small_gicp"]["vgicp"]["voxel_resolution_m"])
@@ -381,12 +420,12 @@ def _kiss_odometry(kiss_module, scans, times, motion, cfg) -> list[np.ndarray]:
 
 def _small_gicp_odometry(sg, scans, motion, cfg, vgicp: bool) -> list[np.ndarray]:
     poses = [np.eye(4)]
-    target = _small_gicp_target(sg, scans[0], cfg, vgicp)
+    target = _small_gicp_target(sg, _small_gicp_preprocess(sg, scans[0], cfg), cfg, vgicp)
     for points in scans[1:]:
-        source, _ = _small_gicp_preprocess(sg, points, cfg)
-        motion = np.array(_small_gicp_align(sg, target, source, motion, cfg, vgicp).T_target_source, dtype=np.float64)
+        scan = _small_gicp_preprocess(sg, points, cfg)  # the source now, the target of the next scan
+        motion = np.array(_small_gicp_align(sg, target, scan[0], motion, cfg, vgicp).T_target_source, dtype=np.float64)
         poses.append(poses[-1] @ motion)
-        target = _small_gicp_target(sg, points, cfg, vgicp)
+        target = _small_gicp_target(sg, scan, cfg, vgicp)
     return poses
 
 

@@ -26,9 +26,10 @@ bootstrap interval over frames:
 from __future__ import annotations
 
 import contextlib
+import pickle
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Mapping
 
@@ -37,6 +38,7 @@ import pandas as pd
 
 from voxbench import evaluation as ev
 from voxbench import peers as peer_methods
+from voxbench import pool
 from voxbench.d2d import DEFAULT_BIAS_THRESHOLD_M, bias_label
 from voxbench.registration import (
     ScanSolution,
@@ -154,6 +156,43 @@ def _dnn_filter(dnn, monitor_threshold_m: float | None) -> VoxelFilter:
 FilterFactory = Callable[[object], "VoxelFilter | None"]
 
 
+class _Fixed:
+    """A factory giving the same voxel filter for every pair (picklable, for the table's workers)."""
+
+    def __init__(self, voxel_filter: VoxelFilter):
+        self.voxel_filter = voxel_filter
+
+    def __call__(self, pair) -> VoxelFilter:
+        return self.voxel_filter
+
+
+class _Sigma2AndDNN:
+    """2-sigma AND the DNN filter of ``dnn`` (:func:`_dnn_filter`), built once per process (the filter itself is a
+    closure; ``dnn``, a hybrid filter or an estimator, is what crosses to a worker)."""
+
+    def __init__(self, dnn, monitor_threshold_m: float | None):
+        self.dnn, self.monitor_threshold_m, self._both = dnn, monitor_threshold_m, None
+        _dnn_filter(dnn, monitor_threshold_m)  # a dnn that is neither is refused here, before any pair
+
+    def __call__(self, pair) -> VoxelFilter:
+        if self._both is None:
+            self._both = combine_filters(sigma2_filter, _dnn_filter(self.dnn, self.monitor_threshold_m))
+        return self._both
+
+    def __getstate__(self):
+        return {**self.__dict__, "_both": None}
+
+
+class _OracleOf:
+    """The :func:`oracle_filter` of each pair's truth, at ``threshold_m``."""
+
+    def __init__(self, threshold_m: float):
+        self.threshold_m = threshold_m
+
+    def __call__(self, pair) -> VoxelFilter:
+        return oracle_filter(pair.T_key_new, self.threshold_m)
+
+
 def standard_filters(
     dnn=None, *, bias_threshold_m: float = DEFAULT_BIAS_THRESHOLD_M, monitor_threshold_m: float | None = None
 ) -> dict[str, FilterFactory | None]:
@@ -170,16 +209,15 @@ def standard_filters(
     compact residuals, :data:`KERNEL_OPTIONS`; a diagnostic whose scale was tuned on the test frames);
     ``D2D oracle`` (:func:`oracle_filter` with the pair's truth and ``bias_threshold_m``, the
     recipe's ``dataset.bias_threshold_m``). A value may also be ``(factory, solver options)``:
-    options of :func:`~voxbench.registration.solve_scan_points` for that row only.
+    options of :func:`~voxbench.registration.solve_scan_points` for that row only. The factories
+    pickle (with ``dnn``), so :func:`run_scan_table` can send them to its workers.
     """
-    filters: dict = {D2D_NONE: None, D2D_SIGMA2: lambda pair: sigma2_filter}
+    filters: dict = {D2D_NONE: None, D2D_SIGMA2: _Fixed(sigma2_filter)}
     if dnn is not None:
-        dnn_filter = _dnn_filter(dnn, monitor_threshold_m)
-        both = combine_filters(sigma2_filter, dnn_filter)
-        filters[D2D_DNN] = lambda pair: both
-    filters[D2D_MOVING] = (lambda pair: sigma2_filter, {"remove_moving": True})
+        filters[D2D_DNN] = _Sigma2AndDNN(dnn, monitor_threshold_m)
+    filters[D2D_MOVING] = (_Fixed(sigma2_filter), {"remove_moving": True})
     filters[D2D_KERNEL] = (None, dict(KERNEL_OPTIONS))
-    filters[D2D_ORACLE] = lambda pair: oracle_filter(pair.T_key_new, bias_threshold_m)
+    filters[D2D_ORACLE] = _OracleOf(bias_threshold_m)
     return filters
 
 
@@ -378,8 +416,9 @@ def _d2d_rows(pair, filters: Mapping, fit_ms: float, seed: int, solver_options: 
 
 def _peer_rows(pair, methods: Iterable[str], settings) -> list[dict]:
     rows = []
-    for method in methods:
-        res = peer_methods.register_pair(method, pair.points_ref, pair.points_new, pair.T_init, settings)
+    methods = list(methods)
+    results = peer_methods.register_pairs(methods, pair.points_ref, pair.points_new, pair.T_init, settings)
+    for method, res in results.items():
         rows.append(
             {
                 "method": method,
@@ -460,6 +499,299 @@ def _resolve_recipe(recipe):
     return recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
 
 
+#: Frames of one call of a table's work (a worker's unit): small enough that the workers finish together.
+FRAMES_PER_CALL = 8
+
+
+@dataclass(frozen=True)
+class _Table:
+    """One scene table's settings, as each call of its work needs them (picklable: sent to the workers)."""
+
+    recipe_text: str
+    recipe_path: str
+    split: str
+    filters: Mapping
+    pair_peers: tuple
+    odometry_peers: tuple
+    settings: object
+    seed: int
+    solver_options: dict
+    dataset: str | None  # the stored dataset the pairs are checked against; None: not checked
+    pipeline_frames: int | None  # KISS-ICP's own pipeline on the first that many pairs (None: all); see below
+    pipeline: bool = False
+
+
+_RECIPES: dict = {}
+_STORED: dict = {}
+
+
+def _recipe_of(table: _Table):
+    """The table's recipe, parsed once per process."""
+    from voxbench.recipes import parse_recipe
+
+    key = (table.recipe_text, table.recipe_path)
+    if key not in _RECIPES:
+        _RECIPES.clear()
+        _RECIPES[key] = parse_recipe(table.recipe_text, path=table.recipe_path)
+    return _RECIPES[key]
+
+
+def _stored_of(table: _Table) -> StoredSplit | None:
+    """The stored split the table's pairs are checked against, loaded once per process (the latest one kept)."""
+    if table.dataset is None:
+        return None
+    key = (table.dataset, table.split)
+    if key not in _STORED:
+        _STORED.clear()
+        _STORED[key] = StoredSplit.load(table.dataset, table.split)
+    return _STORED[key]
+
+
+def _pairs_call(table: _Table, frames: list[int], scans: dict | None = None) -> tuple[list[dict], list[dict]]:
+    """The D2D and pair-peer rows of ``frames`` (one sequence's, ascending) -> (rows, what the odometry needs of each
+    pair). ``scans``: where to keep the pairs' scans for the odometry, when it runs in this process."""
+    from voxbench.tasks import scan_pair
+
+    recipe, stored = _recipe_of(table), _stored_of(table)
+    rows, done = [], []
+    with one_thread():
+        for frame in frames:
+            pair = scan_pair(recipe, table.split, frame)
+            if stored is not None:
+                check_pair(pair, stored, min_points=recipe.grid.min_points)
+            info = {
+                "dataset": recipe.dataset.name,
+                "compensation": recipe.scene.compensation,
+                "split": table.split,
+                "frame": frame,
+                "sequence": pair.sequence,
+                "speed_mps": pair.speed_mps,
+                "regeneration_checked": stored is not None,
+            }
+            start = time.perf_counter()
+            pair.grid.fit(pair.points_ref)  # the keyframe's voxelisation, counted in every D2D row's time
+            fit_ms = 1e3 * (time.perf_counter() - start)
+            frame_rows = _d2d_rows(pair, table.filters, fit_ms, table.seed, table.solver_options)
+            frame_rows += _peer_rows(pair, table.pair_peers, table.settings)
+            rows += [{**info, **r} for r in frame_rows]
+            if table.odometry_peers:
+                done.append(
+                    {
+                        "sequence": pair.sequence,
+                        "keyframe_scan": pair.keyframe_scan,
+                        "info": info,
+                        "T_key_new": pair.T_key_new,
+                        "T_perturbation": pair.T_perturbation,
+                    }
+                )
+                if scans is not None:  # keep the scans for the odometry (with their times when KISS-ICP deskews)
+                    raw = recipe.scene.compensation == "none"
+                    for k, points, scan in (
+                        (pair.keyframe_scan, pair.points_ref, pair.key_scan),
+                        (pair.keyframe_scan + recipe.scene.frame_stride, pair.points_new, pair.new_scan),
+                    ):
+                        scans[(pair.sequence, k)] = (points, scan.time_s if raw else None, scan.pose)
+            del pair
+    return rows, done
+
+
+def _odometry_call(table: _Table, method: str, done: list[dict], scans: dict | None = None) -> list[dict]:
+    """The odometry rows of ``method`` over one sequence's pairs ``done`` (:func:`_odometry_rows`; the scans not in
+    ``scans`` regenerated)."""
+    with one_thread():
+        return _odometry_rows(
+            _recipe_of(table), table.split, method, done, {} if scans is None else scans, table.settings
+        )
+
+
+def _pipeline_call(table: _Table) -> list[dict]:
+    """KISS-ICP's own pipeline rows of the table (:func:`scene_kiss_pipeline_rows`)."""
+    with one_thread():
+        df = scene_kiss_pipeline_rows(
+            _recipe_of(table),
+            table.split,
+            max_frames=table.pipeline_frames,
+            dataset=table.dataset,
+            settings=table.settings,
+        )
+    return df.to_dict("records")
+
+
+@dataclass
+class _Plan:
+    """One table's work: its calls, and what comes back, in the order the rows go."""
+
+    table: _Table
+    sequences: dict  # sequence -> its frames (ascending), in sequence order
+    missing: dict
+    pair_rows: dict = field(default_factory=dict)  # first frame of a call -> rows
+    done: dict = field(default_factory=dict)  # sequence -> [(first frame, pair infos)]
+    odometry: dict = field(default_factory=dict)  # (sequence, method) -> rows
+    pipeline_rows: list = field(default_factory=list)
+
+    def frame(self) -> pd.DataFrame:
+        rows = []
+        for sequence in self.sequences:
+            for first in sorted(f for f in self.pair_rows if f in self.sequences[sequence]):
+                rows += self.pair_rows[first]
+            for method in self.table.odometry_peers:
+                rows += self.odometry.get((sequence, method), [])
+        rows += self.pipeline_rows
+        df = pd.DataFrame(rows).reindex(columns=list(COLUMNS))
+        df.attrs["missing_peers"] = self.missing
+        return df
+
+
+def _plan_table(
+    recipe,
+    split: str,
+    *,
+    filters,
+    peers,
+    frames,
+    max_frames,
+    dataset,
+    check_regeneration: bool,
+    settings,
+    seed: int,
+    solver_options,
+    kiss_pipeline: bool,
+) -> _Plan:
+    """Check a table's arguments (before any work) and cut it into calls."""
+    recipe = _resolve_recipe(recipe)
+    if recipe.dataset.family != "scene":
+        raise ValueError(
+            f"{recipe.path}: run_scan_table needs a scene-family recipe, got family {recipe.dataset.family!r}"
+        )
+    peers = tuple(peers)
+    unknown = [m for m in peers if m not in PEERS]
+    if unknown:
+        raise ValueError(f"run_scan_table: unknown peer method {unknown[0]!r}; known: {', '.join(PEERS)}")
+    missing = {m: peer_methods.missing_message(ODOMETRY_METHODS.get(m, m)) for m in peers}
+    if kiss_pipeline:
+        missing[peer_methods.KISS_PIPELINE_ROW] = peer_methods.missing_message("kiss-icp")
+    missing = {m: msg for m, msg in missing.items() if msg is not None}
+    n_split = getattr(recipe.splits, split, None) if split in ("train", "val", "test") else None
+    if n_split is None:
+        raise ValueError(f"{recipe.path}: unknown split {split!r}; expected train, val or test")
+    chosen = list(range(n_split)) if frames is None else sorted({int(f) for f in frames})
+    if max_frames is not None:
+        if max_frames < 1:
+            raise ValueError(f"run_scan_table: max_frames must be >= 1, got {max_frames}")
+        chosen = chosen[:max_frames]
+    if check_regeneration:
+        if dataset is None:
+            from voxbench.generate import default_output
+
+            dataset = default_output(recipe)
+            if not Path(dataset).exists():
+                raise FileNotFoundError(
+                    f"{dataset}: no dataset of {recipe.path} to check the regenerated pairs against; "
+                    f"voxbench generate {recipe.path} (or check_regeneration=False)"
+                )
+        from voxbench.data import open_dataset
+
+        with open_dataset(dataset) as ds:  # the file and split named now, not in a worker
+            dataset = str(ds.path)
+            if split not in ds.splits:
+                raise ValueError(
+                    f"{ds.metadata.get('dataset_id', '?')} ({ds.path}): no split {split!r}; splits: {ds.splits}"
+                )
+    sequences: dict = {}
+    for f in chosen:
+        sequences.setdefault(f // recipe.scene.frames_per_sequence, []).append(f)
+    table = _Table(
+        recipe.text,
+        str(recipe.path),
+        split,
+        dict(filters),
+        tuple(m for m in peers if m not in missing and m not in ODOMETRY_METHODS),
+        tuple(m for m in peers if m not in missing and m in ODOMETRY_METHODS),
+        settings,
+        seed,
+        dict(solver_options or {}),
+        dataset if check_regeneration else None,
+        max_frames,
+        kiss_pipeline and peer_methods.KISS_PIPELINE_ROW not in missing,
+    )
+    return _Plan(table, sequences, missing)
+
+
+def _execute(plans: list[_Plan], workers: int, progress: bool) -> None:
+    """Run every plan's calls over ``workers`` processes (one: here, in order), filling in what comes back."""
+    from voxbench.estimators.loading import plugin_folders
+
+    serial = workers <= 1
+    scans: dict = {}  # run here: the pairs' scans, kept for the sequence's odometry
+    left = {}  # (plan, sequence) -> pair calls still out
+    calls = []
+    for i, plan in enumerate(plans):
+        if plan.table.pipeline:  # the longest call of a table: first
+            calls.append(((i, "pipeline", None), _pipeline_call, (plan.table,)))
+    for i, plan in enumerate(plans):
+        for sequence, frames in plan.sequences.items():
+            chunks = [frames[j : j + FRAMES_PER_CALL] for j in range(0, len(frames), FRAMES_PER_CALL)]
+            left[(i, sequence)] = len(chunks)
+            for chunk in chunks:
+                args = (plan.table, chunk, scans) if serial else (plan.table, chunk)
+                calls.append(((i, "pairs", (sequence, chunk[0])), _pairs_call, args))
+    if not serial:
+        for plan in plans:  # refused here, naming the row, rather than as a worker's pickling error
+            for name, spec in plan.table.filters.items():
+                try:
+                    pickle.dumps(spec)
+                except Exception as err:
+                    raise ValueError(
+                        f"run_scan_table: the filter {name!r} cannot be sent to a worker process ({err}); "
+                        "give picklable factories (module-level functions or classes) or workers=1"
+                    ) from None
+
+    def on_result(key, result):
+        i, kind, sequence = key
+        plan = plans[i]
+        if kind == "pipeline":
+            plan.pipeline_rows = result
+            return None
+        if kind == "odometry":
+            plan.odometry[sequence] = result
+            if serial and all((sequence[0], m) in plan.odometry for m in plan.table.odometry_peers):
+                for k in [k for k in scans if k[0] == sequence[0]]:  # the sequence is done: its scans go
+                    del scans[k]
+            return None
+        rows, done = result
+        sequence, first = sequence
+        plan.pair_rows[first] = rows
+        plan.done.setdefault(sequence, []).extend(done)
+        if progress:
+            _print_frames(plan.table, rows)
+        left[(i, sequence)] -= 1
+        if left[(i, sequence)] or not plan.table.odometry_peers:
+            return None
+        done = sorted(plan.done.pop(sequence), key=lambda d: d["keyframe_scan"])
+        return [
+            (
+                (i, "odometry", (sequence, m)),
+                _odometry_call,
+                (plan.table, m, done, scans) if serial else (plan.table, m, done),
+            )
+            for m in plan.table.odometry_peers
+        ]
+
+    pool.run_calls(calls, workers, on_result, folders=[] if serial else plugin_folders())
+
+
+def _print_frames(table: _Table, rows: list[dict]) -> None:
+    by_frame: dict = {}
+    for r in rows:
+        by_frame.setdefault(r["frame"], []).append(r)
+    for frame, frame_rows in by_frame.items():
+        print(
+            f"{frame_rows[0]['dataset']} {table.split} frame {frame}: forward error (cm) "
+            + ", ".join(f"{r['method']} {100 * r['forward_m']:+.2f}" for r in frame_rows),
+            flush=True,
+        )
+
+
 def run_scan_table(
     recipe,
     split: str = "test",
@@ -474,6 +806,8 @@ def run_scan_table(
     settings=None,
     seed: int = BOOTSTRAP_SEED,
     solver_options: Mapping | None = None,
+    kiss_pipeline: bool = False,
+    workers: int = 1,
 ) -> pd.DataFrame:
     """Table II on the scan pairs of one scene recipe's split: one row per (frame, method).
 
@@ -483,8 +817,10 @@ def run_scan_table(
     oracle). peers: methods of :data:`PEERS` (``small_gicp-gicp``, ``small_gicp-vgicp``, ``kiss-icp``
     on the pair, ``kiss-icp-odometry`` over the sequence); one whose package is not installed is left
     out and its :func:`voxbench.peers.missing_message` is kept in ``df.attrs["missing_peers"]``
-    (:func:`summarize` reports it), not raised. frames: the frame indices to run (default all of
-    the split), in ascending order; max_frames: at most that many of them (the first ones).
+    (:func:`summarize` reports it), not raised. kiss_pipeline: also KISS-ICP's own pipeline on the
+    pairs exported in the KITTI layout (:func:`scene_kiss_pipeline_rows`, the last rows). frames: the
+    frame indices to run (default all of the split), in ascending order; max_frames: at most that
+    many of them (the first ones).
     dataset: the stored dataset the pairs are checked against (a path or id; default the recipe's
     default output, ``$VOXBENCH_DATA_DIR/<id>.h5``): each regenerated pair must equal its frame
     (:func:`check_pair`, else :class:`RegenerationError` naming the dataset and frame);
@@ -492,97 +828,59 @@ def run_scan_table(
     settings: the peers' settings (default ``voxbench/peers.toml``); seed: the filter batches'
     sampling (per frame, :func:`_frame_rng`); solver_options: extra arguments of
     :func:`~voxbench.registration.solve_scan_points` (e.g. ``remove_moving=True``).
+    workers: processes the pairs are spread over, :data:`FRAMES_PER_CALL` at a time (a sequence's
+    odometry once its pairs are done); the rows are those of ``workers=1`` in the same order, but
+    for the times; the filters must then pickle (:func:`standard_filters`' do).
 
-    Everything starts from the pair's ``T_init`` and runs on one thread (:func:`one_thread`).
-    Returns a DataFrame with the columns of :data:`COLUMNS` (m, rad, ms).
+    Everything starts from the pair's ``T_init`` and each method runs on one thread
+    (:func:`one_thread`; with workers, one per process). Returns a DataFrame with the columns of
+    :data:`COLUMNS` (m, rad, ms).
     """
-    from voxbench.tasks import scan_pair
+    return run_scan_tables(
+        [
+            dict(
+                recipe=recipe,
+                split=split,
+                filters=filters,
+                peers=peers,
+                frames=frames,
+                max_frames=max_frames,
+                dataset=dataset,
+                check_regeneration=check_regeneration,
+                settings=settings,
+                seed=seed,
+                solver_options=solver_options,
+                kiss_pipeline=kiss_pipeline,
+            )
+        ],
+        workers=workers,
+        progress=progress,
+    )[0]
 
-    recipe = _resolve_recipe(recipe)
-    if recipe.dataset.family != "scene":
-        raise ValueError(
-            f"{recipe.path}: run_scan_table needs a scene-family recipe, got family {recipe.dataset.family!r}"
-        )
-    peers = tuple(peers)
-    unknown = [m for m in peers if m not in PEERS]
-    if unknown:
-        raise ValueError(f"run_scan_table: unknown peer method {unknown[0]!r}; known: {', '.join(PEERS)}")
-    missing = {m: peer_methods.missing_message(ODOMETRY_METHODS.get(m, m)) for m in peers}
-    missing = {m: msg for m, msg in missing.items() if msg is not None}
-    pair_peers = [m for m in peers if m not in missing and m not in ODOMETRY_METHODS]
-    odometry_peers = [m for m in peers if m not in missing and m in ODOMETRY_METHODS]
-    n_split = getattr(recipe.splits, split, None) if split in ("train", "val", "test") else None
-    if n_split is None:
-        raise ValueError(f"{recipe.path}: unknown split {split!r}; expected train, val or test")
-    chosen = list(range(n_split)) if frames is None else sorted({int(f) for f in frames})
-    if max_frames is not None:
-        if max_frames < 1:
-            raise ValueError(f"run_scan_table: max_frames must be >= 1, got {max_frames}")
-        chosen = chosen[:max_frames]
-    stored = None
-    if check_regeneration:
-        if dataset is None:
-            from voxbench.generate import default_output
 
-            dataset = default_output(recipe)
-            if not Path(dataset).exists():
-                raise FileNotFoundError(
-                    f"{dataset}: no dataset of {recipe.path} to check the regenerated pairs against; "
-                    f"voxbench generate {recipe.path} (or check_regeneration=False)"
-                )
-        stored = StoredSplit.load(dataset, split)
-    solver_options = dict(solver_options or {})
-    rows, done, scans = [], [], {}
-    sequence_of = {f: f // recipe.scene.frames_per_sequence for f in chosen}
-    with one_thread():
-        for i, frame in enumerate(chosen):
-            pair = scan_pair(recipe, split, frame)
-            if stored is not None:
-                check_pair(pair, stored, min_points=recipe.grid.min_points)
-            info = {
-                "dataset": recipe.dataset.name,
-                "compensation": recipe.scene.compensation,
-                "split": split,
-                "frame": frame,
-                "sequence": pair.sequence,
-                "speed_mps": pair.speed_mps,
-                "regeneration_checked": stored is not None,
-            }
-            start = time.perf_counter()
-            pair.grid.fit(pair.points_ref)  # the keyframe's voxelisation, counted in every D2D row's time
-            fit_ms = 1e3 * (time.perf_counter() - start)
-            frame_rows = _d2d_rows(pair, filters, fit_ms, seed, solver_options) + _peer_rows(pair, pair_peers, settings)
-            rows += [{**info, **r} for r in frame_rows]
-            if odometry_peers:  # keep the scans for the odometry (with their times when KISS-ICP deskews)
-                raw = recipe.scene.compensation == "none"
-                for k, points, scan in (
-                    (pair.keyframe_scan, pair.points_ref, pair.key_scan),
-                    (pair.keyframe_scan + recipe.scene.frame_stride, pair.points_new, pair.new_scan),
-                ):
-                    scans[(pair.sequence, k)] = (points, scan.time_s if raw else None, scan.pose)
-                done.append(
-                    {
-                        "sequence": pair.sequence,
-                        "keyframe_scan": pair.keyframe_scan,
-                        "info": info,
-                        "T_key_new": pair.T_key_new,
-                        "T_perturbation": pair.T_perturbation,
-                    }
-                )
-            if progress:
-                print(
-                    f"{recipe.dataset.name} {split} frame {frame}: forward error (cm) "
-                    + ", ".join(f"{r['method']} {100 * r['forward_m']:+.2f}" for r in frame_rows),
-                    flush=True,
-                )
-            del pair
-            if done and (i + 1 == len(chosen) or sequence_of[chosen[i + 1]] != sequence_of[frame]):
-                for method in odometry_peers:  # the sequence's last frame: its odometry, then its scans go
-                    rows += _odometry_rows(recipe, split, method, done, scans, settings)
-                done, scans = [], {}
-    df = pd.DataFrame(rows).reindex(columns=list(COLUMNS))
-    df.attrs["missing_peers"] = missing
-    return df
+def run_scan_tables(tables: Iterable[Mapping], *, workers: int = 1, progress: bool = True) -> list[pd.DataFrame]:
+    """:func:`run_scan_table` of each of ``tables`` (mappings of its keyword arguments, ``recipe`` included, but
+    ``workers`` and ``progress``), their calls spread together over ``workers`` processes: one table's rows each.
+    Every table's arguments are checked before any work."""
+    defaults = dict(
+        split="test",
+        peers=PEERS,
+        frames=None,
+        max_frames=None,
+        dataset=None,
+        check_regeneration=True,
+        settings=None,
+        seed=BOOTSTRAP_SEED,
+        solver_options=None,
+        kiss_pipeline=False,
+    )
+    plans = []
+    for t in tables:
+        args = {**defaults, **t}
+        recipe, split = args.pop("recipe"), args.pop("split")
+        plans.append(_plan_table(recipe, split, **args))
+    _execute(plans, workers, progress)
+    return [plan.frame() for plan in plans]
 
 
 def scene_kiss_pipeline_rows(

@@ -310,6 +310,21 @@ def _module_name(folder: Path) -> str:
     return f"voxbench_baseline_{slug}_{digest}"
 
 
+_IMPORTED_FOLDERS: dict[str, Path] = {}  # module name -> the folder it was imported from
+
+
+def plugin_folders() -> list[Path]:
+    """The folders whose ``estimator.py`` this process has imported (:func:`load`, :func:`baseline_module`), in order."""
+    return [f for name, f in _IMPORTED_FOLDERS.items() if name in sys.modules]
+
+
+def import_plugin_folders(folders) -> None:
+    """Import each folder's ``estimator.py`` under the name :func:`load` gives it, so that objects of its classes
+    unpickle in this process (a worker of :mod:`voxbench.pool`)."""
+    for folder in folders:
+        _import_folder(Path(folder), str(folder))
+
+
 def _import_folder(folder: Path, spec: str):
     """The module of ``folder/estimator.py``, imported once under a unique name."""
     name = _module_name(folder)
@@ -321,6 +336,7 @@ def _import_folder(folder: Path, spec: str):
     module_spec = importlib.util.spec_from_file_location(name, file)
     module = importlib.util.module_from_spec(module_spec)
     sys.modules[name] = module
+    _IMPORTED_FOLDERS[name] = folder
     try:
         module_spec.loader.exec_module(module)
     except (Exception, SystemExit) as e:  # a plug-in's sys.exit() is a load error
