@@ -13,6 +13,10 @@ after a preliminary convergence, as in the paper's Experiment II:
     solution = solve_scan_points(points_ref, points_new, voxelization, T_init, voxel_filter=sigma2_filter)
     solution, errors = register_scan_pair(pair, voxel_filter=combine_filters(sigma2_filter, dnn_filter))
     solution = solve_scan(voxels, voxel_filter=sigma2_filter)                                  # fixed correspondences
+    rows = solve_scan_variants(points_ref, points_new, voxelization, T_init, {"2-sigma": dict(voxel_filter=sigma2_filter)})
+
+:func:`solve_scan_variants` gives several :func:`solve_scan_points` of one pair (one per filter, as
+Table II's rows), each equal to its solve alone, their common steps taken once.
 
 Both report ICET's predicted covariance ``(H^T W H)^-1`` and a robust (sandwich) covariance
 from the residuals at convergence; :func:`solution_nees` scores an error against either.
@@ -53,7 +57,10 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import inspect
 import numbers
+import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Any, Callable
@@ -639,6 +646,13 @@ class _Rebinner:
         self.voxel = None
         self.full_rebins = 0
 
+    def copy(self) -> "_Rebinner":
+        """A re-binner that goes on apart from this one (the last full re-bin's record copied: its margin is
+        filled in place when first needed; the arrays are replaced, never changed, and stay shared)."""
+        c = copy.copy(self)
+        c.ref = None if self.ref is None else dict(self.ref)
+        return c
+
     def _place(self, R, t, rows=None):
         from voxbench.sim.raycast import matmul_small  # (Q, 3) x (3, 3) without BLAS threads
 
@@ -817,7 +831,8 @@ def solve_scan_points(
     tol: convergence on the step, m (rotation counted at the voxels' RMS range), or on a pose that
     comes back within ``tol`` of one of the last :data:`CYCLE_STEPS` (a limit cycle: points swapping
     voxels back and forth); max_iterations: steps in all. keyframe: a :func:`keyframe_voxels` of
-    the same points and voxelisation, to reuse across solves of one pair (e.g. one per filter).
+    the same points and voxelisation, to reuse across solves of one pair (e.g. one per filter;
+    :func:`solve_scan_variants` also shares their steps up to the filter).
 
     Returns a :class:`ScanSolution`: ``T`` the pose of the new sensor in the keyframe frame (compare
     with ``T_key_new``), ``covariance`` ICET's ``(H^T W H)^-1`` and ``covariance_sandwich`` the robust
@@ -828,7 +843,109 @@ def solve_scan_points(
     is left (e.g. the filter rejected all), ``failure`` says so, ``converged`` is False and the
     covariances are NaN.
     """
-    kf = keyframe if keyframe is not None else keyframe_voxels(points_ref, voxelization, min_points=min_points)
+    options = dict(
+        voxel_filter=voxel_filter,
+        filter_iteration=filter_iteration,
+        max_iterations=max_iterations,
+        min_points=min_points,
+        tol=tol,
+        condition_threshold=condition_threshold,
+        remove_moving=remove_moving,
+        moving_threshold_m=moving_threshold_m,
+        moving_start_iteration=moving_start_iteration,
+        robust_kernel=robust_kernel,
+        kernel_scale_m=kernel_scale_m,
+        rng=rng,
+        points_per_voxel=points_per_voxel,
+    )
+    runs = _solve_runs(points_ref, points_new, voxelization, T_init, {None: options}, frame=frame, keyframe=keyframe)
+    return runs[None].solution
+
+
+#: The keyword options of :func:`solve_scan_points` a variant of :func:`solve_scan_variants` may set, with their defaults.
+SOLVE_OPTIONS = {
+    name: p.default
+    for name, p in inspect.signature(solve_scan_points).parameters.items()
+    if p.kind is inspect.Parameter.KEYWORD_ONLY and name not in ("frame", "keyframe")
+}
+
+
+@dataclass(frozen=True)
+class VariantResult:
+    """One variant of :func:`solve_scan_variants`.
+
+    solution: its :class:`ScanSolution` (equal to :func:`solve_scan_points`'s alone); seconds: the wall
+    time that solve would have taken alone, s: the keyframe's statistics, the steps it shares with other
+    variants and its own steps (not the other variants' own steps).
+    """
+
+    solution: ScanSolution
+    seconds: float
+
+
+def solve_scan_variants(
+    points_ref,
+    points_new,
+    voxelization,
+    T_init,
+    variants: Mapping[str, Mapping],
+    *,
+    rng_factory: Callable[[], np.random.Generator] | None = None,
+    frame: int = 0,
+    keyframe: KeyframeVoxels | None = None,
+    **common,
+) -> dict[str, VariantResult]:
+    """Several :func:`solve_scan_points` of one scan pair (e.g. one per filter), their common steps taken once.
+
+    points_ref (P, 3) keyframe frame, points_new (Q, 3) new sensor frame, m; voxelization
+    ``grid.fit(points_ref)``; T_init (4, 4) the initial pose of the new sensor in the keyframe frame;
+    frame, keyframe: as in :func:`solve_scan_points`. variants: ``{name: options}``, each a dict of
+    :data:`SOLVE_OPTIONS` (``voxel_filter``, ``remove_moving``, ``robust_kernel``, ...); common: options of
+    every variant (a variant's own win). rng_factory: called once per variant for its ``rng`` (the draws
+    of its filter's batch; e.g. ``lambda: np.random.default_rng(seed)``); without it each variant's
+    ``rng`` option is used (one generator may not serve two variants: their draws would interleave).
+
+    The keyframe's statistics are computed once per ``min_points`` (or taken from ``keyframe``).
+    Variants alike in ``tol``, ``condition_threshold``, ``robust_kernel`` / ``kernel_scale_m`` and the
+    keyframe take their steps as one solve until they part: a variant whose filter runs goes on alone
+    from there (its filter sees voxels of its own; when several filters run at the same step and their
+    ``rng`` are in the same state, the batch is drawn once and each filter gets a copy), one that ends
+    (convergence, ``max_iterations``) leaves, and the moving-object test parts those that run it
+    differently. Others run apart from step 0 on the same keyframe.
+
+    Returns ``{name: VariantResult}`` in the order of ``variants``: ``solution`` equal, field by field, to
+    ``solve_scan_points(points_ref, points_new, voxelization, T_init, **common, **variants[name],
+    rng=rng_factory(), frame=frame, keyframe=keyframe)``, and ``seconds`` the wall time that solve
+    would have taken (s: keyframe, shared steps and its own). Raises as that call would (TypeError for
+    an unknown option), before any step.
+    """
+    runs = {}
+    for name, variant in variants.items():
+        options = {**common, **variant}
+        unknown = sorted(set(options) - set(SOLVE_OPTIONS))
+        if unknown:
+            raise TypeError(f"solve_scan_variants: variant {name!r}: unknown option {unknown[0]!r}")
+        if rng_factory is not None:
+            if "rng" in options:
+                raise ValueError(f"solve_scan_variants: variant {name!r} has an rng and rng_factory is given")
+            options["rng"] = rng_factory()
+        runs[name] = {**SOLVE_OPTIONS, **options}
+    rngs = [id(o["rng"]) for o in runs.values() if o["rng"] is not None]
+    if len(set(rngs)) < len(rngs):
+        raise ValueError("solve_scan_variants: one rng serves two variants; give each its own (rng_factory)")
+    return _solve_runs(points_ref, points_new, voxelization, T_init, runs, frame=frame, keyframe=keyframe)
+
+
+def _solve_runs(points_ref, points_new, voxelization, T_init, runs: dict, *, frame: int, keyframe) -> dict:
+    """The solves of :func:`solve_scan_variants` (``runs``: key -> every option of :data:`SOLVE_OPTIONS`), checked
+    in :func:`solve_scan_points`'s order; the runs that share a keyframe and a trajectory step as one until they
+    part (:func:`_advance`). Returns key -> :class:`VariantResult`."""
+    kfs = {}  # min_points -> (KeyframeVoxels, seconds to build it)
+    for opts in runs.values():
+        if keyframe is None and opts["min_points"] not in kfs:
+            start = time.perf_counter()
+            kf = keyframe_voxels(points_ref, voxelization, min_points=opts["min_points"])
+            kfs[opts["min_points"]] = (kf, time.perf_counter() - start)
     if keyframe is not None and (keyframe.voxelization is not voxelization or len(keyframe.points) != len(points_ref)):
         raise ValueError("solve_scan_points: keyframe was built from another voxelization or point set")
     pts = np.asarray(points_new, dtype=np.float64)
@@ -837,106 +954,342 @@ def solve_scan_points(
     T0 = np.asarray(T_init, dtype=np.float64)
     if T0.shape != (4, 4) or not np.isfinite(T0).all():
         raise ValueError(f"solve_scan_points: T_init must be a finite (4, 4) pose, got shape {T0.shape}")
-    if max_iterations < 1:
-        raise ValueError(f"solve_scan_points: max_iterations must be >= 1, got {max_iterations}")
-    if robust_kernel is not None and robust_kernel not in ROBUST_KERNELS:
-        raise ValueError(
-            f"solve_scan_points: robust_kernel must be None or one of {ROBUST_KERNELS}, got {robust_kernel!r}"
+    checked = {key: _RunOptions.checked(frame=frame, **opts) for key, opts in runs.items()}
+    groups = {}  # (keyframe, trajectory) -> (keyframe, seconds to build it, [(key, options)])
+    for key, o in checked.items():
+        kf, seconds = (keyframe, 0.0) if keyframe is not None else kfs[runs[key]["min_points"]]
+        groups.setdefault((id(kf), o.trajectory), (kf, seconds, []))[2].append((key, o))
+    done = {}
+    for kf, seconds, members in groups.values():
+        work = [(_SolveState(kf, pts, T0, seconds), members)]
+        while work:
+            work += _advance(*work.pop(), done)
+    return {key: done[key] for key in runs}
+
+
+@dataclass(frozen=True, eq=False)
+class _RunOptions:
+    """The checked options of one :func:`solve_scan_points` run (kernel: its scale, m, or None; n_points: per voxel
+    of the filter's batch)."""
+
+    voxel_filter: VoxelFilter | None
+    filter_iteration: int
+    max_iterations: int
+    tol: float
+    condition_threshold: float
+    remove_moving: bool
+    moving_threshold_m: float
+    moving_start_iteration: int
+    kernel: float | None
+    rng: Any
+    n_points: int
+    frame: int
+
+    @classmethod
+    def checked(
+        cls,
+        *,
+        voxel_filter,
+        filter_iteration,
+        max_iterations,
+        min_points,
+        tol,
+        condition_threshold,
+        remove_moving,
+        moving_threshold_m,
+        moving_start_iteration,
+        robust_kernel,
+        kernel_scale_m,
+        rng,
+        points_per_voxel,
+        frame,
+    ) -> "_RunOptions":
+        """Check the options as :func:`solve_scan_points` does (``min_points`` went to the keyframe)."""
+        if max_iterations < 1:
+            raise ValueError(f"solve_scan_points: max_iterations must be >= 1, got {max_iterations}")
+        if robust_kernel is not None and robust_kernel not in ROBUST_KERNELS:
+            raise ValueError(
+                f"solve_scan_points: robust_kernel must be None or one of {ROBUST_KERNELS}, got {robust_kernel!r}"
+            )
+        if robust_kernel is not None and not (
+            isinstance(kernel_scale_m, numbers.Real)
+            and not isinstance(kernel_scale_m, (bool, np.bool_))
+            and np.isfinite(kernel_scale_m)
+            and kernel_scale_m > 0
+        ):
+            raise ValueError(
+                f"solve_scan_points: kernel_scale_m must be a positive length in m (no default: it must exceed "
+                f"the initial error and stay below the outliers' residuals), got {kernel_scale_m!r}"
+            )
+        if voxel_filter is not None and not 0 <= filter_iteration < max_iterations:
+            raise ValueError(
+                f"solve_scan_points: filter_iteration must be in [0, max_iterations={max_iterations}), "
+                f"got {filter_iteration}"
+            )
+        return cls(
+            voxel_filter,
+            filter_iteration,
+            max_iterations,
+            tol,
+            condition_threshold,
+            remove_moving,
+            moving_threshold_m,
+            moving_start_iteration,
+            kernel_scale_m if robust_kernel is not None else None,
+            rng,
+            _default_points_per_voxel() if points_per_voxel is None else int(points_per_voxel),
+            frame,
         )
-    if robust_kernel is not None and not (
-        isinstance(kernel_scale_m, numbers.Real)
-        and not isinstance(kernel_scale_m, (bool, np.bool_))
-        and np.isfinite(kernel_scale_m)
-        and kernel_scale_m > 0
-    ):
-        raise ValueError(
-            f"solve_scan_points: kernel_scale_m must be a positive length in m (no default: it must exceed "
-            f"the initial error and stay below the outliers' residuals), got {kernel_scale_m!r}"
+
+    @property
+    def trajectory(self) -> tuple:
+        """What changes the steps from the first on: runs alike in it step as one until a filter, the moving test
+        or the end parts them."""
+        return (self.tol, self.condition_threshold, self.kernel)
+
+    def fires(self, state: "_SolveState") -> bool:
+        """Whether the filter runs in this pass (ICET's iteration reached, or converged before it)."""
+        return (
+            self.voxel_filter is not None
+            and state.filter_at is None
+            and (state.steps >= self.filter_iteration or state.converged)
         )
-    kernel = kernel_scale_m if robust_kernel is not None else None
-    if voxel_filter is not None and not 0 <= filter_iteration < max_iterations:
-        raise ValueError(
-            f"solve_scan_points: filter_iteration must be in [0, max_iterations={max_iterations}), "
-            f"got {filter_iteration}"
+
+    def moving_threshold(self, state: "_SolveState") -> float | None:
+        """The moving-object test's threshold (m) in this pass, or None (no test)."""
+        return self.moving_threshold_m if self.remove_moving and state.steps >= self.moving_start_iteration else None
+
+    def ends(self, state: "_SolveState") -> bool:
+        """Whether the solve ends after this pass's step (converged, the filter done or none)."""
+        return state.converged and (self.voxel_filter is None or state.filter_at is not None)
+
+
+class _SolveState:
+    """Where a :func:`solve_scan_points` run stands between its passes, to be resumed, or copied and resumed apart.
+
+    R (3, 3), t (3,): the current pose of the new sensor, keyframe frame, m; steps: Gauss-Newton steps
+    taken; step: the last one (:class:`_Step`, or None); history: the last :data:`CYCLE_STEPS` poses;
+    converged; rejected (V,) bool the filter's, filter_at its step (None: not run), report the
+    solution's filter fields; moving (V,) bool the last moving test's; kept (V,) bool, weights (V,) or
+    None: the last step's voxels and kernel weights; failure: why the run failed, or None; rebin: the
+    new scan's :class:`_Rebinner`; s_new, active: its statistics and the voxels shared by both scans at
+    (R, t) in this pass (None between passes); seconds: wall time of everything the run has done, s.
+    """
+
+    def __init__(self, kf: KeyframeVoxels, points_new: np.ndarray, T0: np.ndarray, seconds: float = 0.0):
+        V = kf.n_voxels
+        self.kf, self.seconds = kf, seconds
+        self.R, self.t = T0[:3, :3].copy(), T0[:3, 3].copy()
+        self.rejected, self.moving = np.zeros(V, dtype=bool), np.zeros(V, dtype=bool)
+        self.filter_at, self.step, self.steps, self.converged, self.failure = None, None, 0, False, None
+        self.report, self.history, self.kept, self.weights = {}, [], None, None
+        self.rebin = _Rebinner(kf, points_new, T0)
+        self.s_new, self.active = None, None
+
+    def copy(self) -> "_SolveState":
+        """A state that goes on apart: what later passes change in place (masks, report, re-binner) is copied."""
+        c = copy.copy(self)
+        c.rejected, c.moving = self.rejected.copy(), self.moving.copy()
+        c.history, c.rebin = list(self.history), self.rebin.copy()
+        c.report = {**self.report, "rejected": c.rejected} if self.report else {}
+        return c
+
+    def place(self) -> None:
+        """The pass's start: the new scan placed by (R, t) and re-assigned to the keyframe voxels."""
+        start = time.perf_counter()
+        self.s_new = self.rebin.at(self.R, self.t)
+        self.active = self.kf.shared(self.s_new.count)
+        self.seconds += time.perf_counter() - start
+
+    def filter_voxels(self, o: _RunOptions) -> ScanVoxels:
+        """The voxels a filter sees in this pass: placed by (R, t), keyframe frame, with their batch (``o.rng``'s draws)."""
+        idx = np.flatnonzero(self.active)
+        placed, voxel_new = self.rebin.placement(self.R, self.t)
+        return _placed_voxels(
+            self.kf,
+            idx,
+            self.s_new,
+            self.R,
+            self.t,
+            placed,
+            voxel_new,
+            rng=o.rng,
+            points_per_voxel=o.n_points,
+            frame=o.frame,
         )
-    n_points = _default_points_per_voxel() if points_per_voxel is None else int(points_per_voxel)
-    V = kf.n_voxels
-    R, t = T0[:3, :3].copy(), T0[:3, 3].copy()
-    rejected, moving = np.zeros(V, dtype=bool), np.zeros(V, dtype=bool)
-    filter_at, preliminary_T, step, steps, converged = None, None, None, 0, False
-    report, history = {}, []
-    rebin = _Rebinner(kf, pts, T0)
-    while steps < max_iterations:
-        s_new = rebin.at(R, t)  # the new scan placed by the current pose, re-assigned to the keyframe voxels
-        active = kf.shared(s_new.count)
-        if voxel_filter is not None and filter_at is None and (steps >= filter_iteration or converged):
-            history = []
+
+    def run_filter(self, o: _RunOptions, voxels: ScanVoxels | None = None, voxels_seconds: float = 0.0) -> None:
+        """Run ``o.voxel_filter`` once, on ``voxels`` (built in ``voxels_seconds`` s; default :meth:`filter_voxels`)."""
+        start = time.perf_counter()
+        self.history = []
+        idx = np.flatnonzero(self.active)
+        fv = self.filter_voxels(o) if voxels is None else voxels
+        pose, step = _pose(self.R, self.t), self.step
+        prelim = ScanSolution(
+            np.eye(4),
+            np.full((6, 6), np.nan) if step is None else step.A_pinv.copy(),
+            ~self.moving[idx],
+            self.steps,
+            np.eye(6) if step is None else step.dropped.copy(),
+            np.eye(4),
+            self.converged,
+            T_placement=pose,
+        )
+        where = f"solve_scan_points: voxel_filter {o.voxel_filter!r}"
+        keep = _check_mask(o.voxel_filter(fv, prelim), len(idx), where)
+        self.rejected[idx[~keep]] = True
+        self.filter_at, self.converged = self.steps, False
+        self.report = {"rejected": self.rejected, "filter_iteration": self.filter_at, "preliminary_T": pose}
+        self.seconds += time.perf_counter() - start + voxels_seconds
+
+    def take_step(self, o: _RunOptions) -> bool:
+        """The pass's moving test (``o``'s) and Gauss-Newton step; False (``failure`` set) when no voxel is left."""
+        start = time.perf_counter()
+        kf, V = self.kf, self.kf.n_voxels
+        active = self.active & ~self.rejected
+        threshold = o.moving_threshold(self)
+        if threshold is not None:
+            self.moving[:] = False
             idx = np.flatnonzero(active)
-            placed, voxel_new = rebin.placement(R, t)
-            fv = _placed_voxels(
-                kf, idx, s_new, R, t, placed, voxel_new, rng=rng, points_per_voxel=n_points, frame=frame
-            )
-            pose = _pose(R, t)
-            cov_now = step.A_pinv if step is not None else np.full((6, 6), np.nan)
-            prelim = ScanSolution(
-                np.eye(4),
-                cov_now,
-                ~moving[idx],
-                steps,
-                np.eye(6) if step is None else step.dropped,
-                np.eye(4),
-                converged,
-                T_placement=pose,
-            )
-            keep = _check_mask(voxel_filter(fv, prelim), len(idx), f"solve_scan_points: voxel_filter {voxel_filter!r}")
-            rejected[idx[~keep]] = True
-            filter_at, preliminary_T, converged = steps, pose, False
-            report = {"rejected": rejected, "filter_iteration": filter_at, "preliminary_T": preliminary_T}
-        elif converged:
-            break
-        active &= ~rejected
-        if remove_moving:
-            moving[:] = False
-            if steps >= moving_start_iteration:
-                idx = np.flatnonzero(active)
-                moving[idx] = moving_voxels(_placed_voxels(kf, idx, s_new, R, t), np.eye(4), moving_threshold_m)
-                active &= ~moving
+            self.moving[idx] = moving_voxels(_placed_voxels(kf, idx, self.s_new, self.R, self.t), np.eye(4), threshold)
+            active &= ~self.moving
         idx = np.flatnonzero(active & kf.L.any(axis=1))
         if len(idx) == 0:
-            why = (
-                f"after {steps} steps no voxel with a compact axis has {kf.min_points} points in both scans"
-                + (f"; the voxel filter rejected {int(rejected.sum())}" if rejected.any() else "")
-                + (f"; {int(moving.sum())} moving" if moving.any() else "")
+            self.failure = (
+                f"after {self.steps} steps no voxel with a compact axis has {kf.min_points} points in both scans"
+                + (f"; the voxel filter rejected {int(self.rejected.sum())}" if self.rejected.any() else "")
+                + (f"; {int(self.moving.sum())} moving" if self.moving.any() else "")
             )
-            return _failed(kf, R, t, steps, why, moving=moving if remove_moving else None, **report)
-        voxels = _placed_voxels(kf, idx, s_new, np.eye(3), np.zeros(3))  # new-sensor-frame statistics
-        step = _gauss_newton_step(voxels, np.ones(len(idx), dtype=bool), R, t, kf.scale_m, condition_threshold, kernel)
-        R, t, steps = step.R, step.t, steps + 1
-        kept = np.zeros(V, dtype=bool)
-        kept[idx] = True
-        weights = None
-        if kernel is not None:
-            weights = np.zeros(V)
-            weights[idx] = step.weights
+            self.seconds += time.perf_counter() - start
+            return False
+        voxels = _placed_voxels(kf, idx, self.s_new, np.eye(3), np.zeros(3))  # new-sensor-frame statistics
+        ones = np.ones(len(idx), dtype=bool)
+        step = _gauss_newton_step(voxels, ones, self.R, self.t, kf.scale_m, o.condition_threshold, o.kernel)
+        self.R, self.t, self.steps, self.step = step.R, step.t, self.steps + 1, step
+        self.kept = np.zeros(V, dtype=bool)
+        self.kept[idx] = True
+        self.weights = None
+        if o.kernel is not None:
+            self.weights = np.zeros(V)
+            self.weights[idx] = step.weights
         # converged: the step fell below tol, or the steps cycle (a point or two swapping voxels
         # back and forth brings the pose back exactly to where it was 2..CYCLE_STEPS steps ago)
-        converged = step.length_m < tol or any(_distance(R, t, *old, kf.scale_m) < tol for old in history)
-        history = (history + [(R, t)])[-CYCLE_STEPS:]
-        if converged and (voxel_filter is None or filter_at is not None):
-            break
-    report.setdefault("preliminary_T", _pose(R, t))
-    return ScanSolution(
-        _pose(R, t),
-        step.A_pinv,
-        kept,
-        steps,
-        step.dropped,
-        converged=converged,
-        covariance_sandwich=_sandwich(step),
-        moving=moving if remove_moving else None,
-        weights=weights,
-        **report,
-    )
+        self.converged = step.length_m < o.tol or any(
+            _distance(self.R, self.t, *old, kf.scale_m) < o.tol for old in self.history
+        )
+        self.history = (self.history + [(self.R, self.t)])[-CYCLE_STEPS:]
+        self.s_new, self.active = None, None
+        self.seconds += time.perf_counter() - start
+        return True
+
+    def solution(self, o: _RunOptions) -> ScanSolution:
+        """The :class:`ScanSolution` of a run with options ``o`` ended here."""
+        moving = self.moving if o.remove_moving else None
+        if self.failure is not None:
+            return _failed(self.kf, self.R, self.t, self.steps, self.failure, moving=moving, **self.report)
+        step, T = self.step, _pose(self.R, self.t)
+        return ScanSolution(
+            T,
+            step.A_pinv,
+            self.kept,
+            self.steps,
+            step.dropped,
+            converged=self.converged,
+            covariance_sandwich=_sandwich(step),
+            moving=moving,
+            weights=self.weights,
+            **{"preliminary_T": _pose(self.R, self.t), **self.report},
+        )
+
+
+def _advance(state: _SolveState, members: list, done: dict) -> list:
+    """One pass of :func:`solve_scan_points`'s loop for the runs ``members`` ((key, :class:`_RunOptions`)) at ``state``.
+
+    The runs that end are put in ``done`` (key -> :class:`VariantResult`). The others come back as
+    ``(state, members)`` pairs, one per way they went: each run whose filter ran on a copy of its own,
+    the rest grouped by their moving test (the last group on ``state`` itself). [] when none goes on.
+    """
+    going = [m for m in members if state.steps < m[1].max_iterations]
+    if len(going) < len(members):
+        _finish(state, [m for m in members if state.steps >= m[1].max_iterations], done, shared=bool(going))
+    if not going:
+        return []
+    state.place()
+    firing = [m for m in going if m[1].fires(state)]
+    branches, by_moving, stopping = [[m] for m in firing], {}, []
+    for m in going:
+        if not m[1].fires(state):
+            (stopping if state.converged else by_moving.setdefault(m[1].moving_threshold(state), [])).append(m)
+    branches += by_moving.values()
+    _finish(state, stopping, done, shared=bool(branches))
+    batches = _shared_filter_voxels(state, firing)
+    states = [state.copy() for _ in branches[1:]] + [state][: len(branches)]  # copies before any branch moves on
+    out = []
+    for s, branch in zip(states, branches):
+        o = branch[0][1]
+        if o.fires(s):
+            s.run_filter(o, *batches.get(branch[0][0], ()))
+        ended = branch if not s.take_step(o) else [m for m in branch if m[1].ends(s)]
+        rest = [m for m in branch if m not in ended]
+        _finish(s, ended, done, shared=bool(rest))
+        if rest:
+            out.append((s, rest))
+    return out
+
+
+def _finish(state: _SolveState, members: list, done: dict, *, shared: bool) -> None:
+    """Put the solutions of the runs ``members`` ended at ``state`` in ``done``; each a copy of its own when
+    another run ends there too or ``shared`` (the state goes on)."""
+    for i, (key, o) in enumerate(members):
+        start = time.perf_counter()
+        sol = state.solution(o)
+        seconds = state.seconds + time.perf_counter() - start
+        done[key] = VariantResult(copy.deepcopy(sol) if shared or i < len(members) - 1 else sol, seconds)
+
+
+def _shared_filter_voxels(state: _SolveState, firing: list) -> dict:
+    """The filter voxels of the runs ``firing`` (their filters run in this pass) that draw alike: key ->
+    (voxels, seconds to build them), one build for each set of runs with the same ``n_points``, ``frame`` and
+    ``rng`` state (each run its own copy); a run that draws as no other is left out (it builds its own)."""
+    out, pending = {}, list(firing)
+    while pending:
+        (key, o), pending = pending[0], pending[1:]
+        same = [
+            m for m in pending if (m[1].n_points, m[1].frame) == (o.n_points, o.frame) and _same_draws(m[1].rng, o.rng)
+        ]
+        if not same:
+            continue
+        pending = [m for m in pending if m not in same]
+        start = time.perf_counter()
+        fv = state.filter_voxels(o)
+        seconds = time.perf_counter() - start
+        users = [key] + [k for k, _ in same]
+        for i, k in enumerate(users):
+            out[k] = (fv if i == len(users) - 1 else copy.deepcopy(fv), seconds)
+    return out
+
+
+def _same_draws(a, b) -> bool:
+    """Whether two ``rng`` (None or numpy Generators) draw the same numbers: both None, or the same kind of bit
+    generator in the same state."""
+    if a is None or b is None:
+        return a is None and b is None
+    if not (isinstance(a, np.random.Generator) and isinstance(b, np.random.Generator)):
+        return False
+    return type(a.bit_generator) is type(b.bit_generator) and _same_state(a.bit_generator.state, b.bit_generator.state)
+
+
+def _same_state(a, b) -> bool:
+    if isinstance(a, dict) or isinstance(b, dict):
+        return (
+            isinstance(a, dict)
+            and isinstance(b, dict)
+            and a.keys() == b.keys()
+            and all(_same_state(a[k], b[k]) for k in a)
+        )
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.array_equal(a, b)
+    return type(a) is type(b) and a == b
 
 
 def _distance(R: np.ndarray, t: np.ndarray, R_b: np.ndarray, t_b: np.ndarray, scale_m: float) -> float:
