@@ -372,3 +372,113 @@ def test_first_nonfinite_row_matches_numpy():
     assert kernels.first_nonfinite_row(pts, voxel_of, False) == ref_first_nonfinite(pts, voxel_of >= 0)
     assert kernels.first_nonfinite_row(np.zeros((0, 3)), none, True) == (-1, 0)
     assert kernels.first_nonfinite_row(pts[:1] * 0, none, True) == (-1, 0)
+
+
+def ref_keyed_sample(members, starts, counts, items, n, key):
+    """keyed_sample as first written: every group's draws fully sorted (np.argsort, stable)."""
+    out = np.empty((len(starts), n), np.int64)
+    for v, (s, c, item) in enumerate(zip(starts, counts, items)):
+        u = np.array([kernels.keyed_uniform(key, item, 2 * k) for k in range(c)])
+        order = np.argsort(u, kind="mergesort")
+        out[v, : min(n, c)] = members[s + order[: min(n, c)]]
+        for k in range(c, n):
+            j = int(kernels.keyed_uniform(key, item, 2 * k + 1) * c)
+            out[v, k] = members[s + order[min(j, c - 1)]]
+    return out
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_keyed_sample_selects_as_the_full_sort(seed):
+    rng = np.random.default_rng(seed)
+    counts = np.array([1, 7, 99, 100, 101, 399, 400, 401, 5000], np.int64)
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(np.int64)
+    members = rng.permutation(int(counts.sum())).astype(np.int64)
+    items = rng.integers(0, 2**40, len(counts)).astype(np.uint64)
+    key = int(rng.integers(0, 2**63))
+    got = kernels.keyed_sample(members, starts, counts, items, 100, key)
+    np.testing.assert_array_equal(got, ref_keyed_sample(members, starts, counts, items, 100, key))
+
+
+def test_keyed_order_keeps_ties_in_index_order():
+    u = np.repeat(np.linspace(0.0, 1.0, 50), 20)[np.random.default_rng(0).permutation(1000)]
+    for n in (1, 20, 21, 100):
+        np.testing.assert_array_equal(kernels._keyed_order(u, n), np.argsort(u, kind="mergesort")[:n])
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 17, 5000, 20000])
+def test_column_means_and_bounds_are_numpys(n):
+    rng = np.random.default_rng(n)
+    points = rng.standard_normal((n, 3)) * 10.0 ** rng.uniform(-3, 3, (n, 1))
+    assert_same(kernels.column_means(points), points.mean(axis=0))
+    lo, hi = kernels.column_bounds(points)
+    assert_same(lo, points.min(axis=0))
+    assert_same(hi, points.max(axis=0))
+    points[n // 2, 1] = np.nan
+    lo, hi = kernels.column_bounds(points)
+    assert_same(lo, points.min(axis=0))
+    assert_same(hi, points.max(axis=0))
+
+
+def test_face_normals_are_numpys():
+    rng = np.random.default_rng(3)
+    vertices = rng.standard_normal((3000, 3)) * 10.0 ** rng.uniform(-2, 2, (3000, 1))
+    faces = rng.integers(0, 3000, (5000, 3))
+    faces[:10, 1] = faces[:10, 0]  # degenerate: zero normal
+    vertices[5] = np.nan
+    tri = vertices[faces]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    ref = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0).astype(np.float32)
+    assert_same(kernels.face_normals(vertices, faces), ref)
+
+
+def ref_actor_columns(sample_times, sample_positions, times, poses, column_azimuths, rad, halfwidth, max_range):
+    """SceneRaycaster._actor_columns as numpy code (before kernels.actor_columns)."""
+    from voxbench import exact
+
+    if len(sample_times) == 1:
+        pos = np.broadcast_to(sample_positions[0], (len(times), 3))
+    else:
+        pos = np.stack([np.interp(times, sample_times, sample_positions[:, k]) for k in range(3)], axis=1)
+    q = np.einsum("nji,nj->ni", poses[:, :3, :3], pos - poses[:, :3, 3])
+    horiz = exact.hypot(q[:, 0], q[:, 1])
+    reach = np.linalg.norm(q, axis=1) - rad <= max_range
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half = exact.arcsin(np.clip(rad / horiz, 0.0, 1.0)) + halfwidth
+    off = np.abs(np.pi - np.mod(np.pi - (exact.arctan2(q[:, 1], q[:, 0]) - column_azimuths), 2 * np.pi))
+    return reach & ((horiz <= rad) | (off <= half))
+
+
+@pytest.mark.parametrize("samples", [1, 2, 7])
+def test_actor_columns_is_the_numpy_culling(samples):
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(samples)
+    n = 4000
+    sample_times = np.sort(rng.uniform(-1, 1, samples))
+    sample_positions = rng.normal(0, 8, (samples, 3))
+    times = np.concatenate([rng.uniform(-1.5, 1.5, n - samples - 1), sample_times, [np.nan]])
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = Rotation.random(n, random_state=samples).as_matrix()
+    poses[:, :3, 3] = rng.normal(0, 2, (n, 3))
+    poses[:50, :3, 3] = sample_positions[0]  # the sensor at the centre: horiz 0
+    az = rng.uniform(-np.pi, np.pi, n)
+    for rad in (0.0, 0.7, 3.0):
+        got = kernels.actor_columns(sample_times, sample_positions, times, poses, az, rad, 0.01, 12.0)
+        ref = ref_actor_columns(sample_times, sample_positions, times, poses, az, rad, 0.01, 12.0)
+        np.testing.assert_array_equal(got, ref)
+        assert 0 < ref.sum() < n
+
+
+def test_sensor_in_body_is_exact_matmul_of_the_rigid_inverse():
+    from scipy.spatial.transform import Rotation
+
+    from voxbench import exact
+
+    rng = np.random.default_rng(0)
+    k = 500
+    body, sensor = np.tile(np.eye(4), (k, 1, 1)), np.tile(np.eye(4), (k, 1, 1))
+    for T in (body, sensor):
+        T[:, :3, :3] = Rotation.random(k, random_state=int(rng.integers(100))).as_matrix()
+        T[:, :3, 3] = rng.normal(0, 10, (k, 3))
+    assert_same(kernels.sensor_in_body(body, sensor), exact.matmul(exact.rigid_inverse(body), sensor))

@@ -52,8 +52,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from voxbench import exact
-from voxbench import d2d
+from voxbench import d2d, exact, kernels
 from voxbench.data.schema import TASK_FIELDS, FRAME_FIELDS
 from voxbench.recipes import Recipe
 from voxbench.scenes.base import FOLIAGE_CLASS_IDS, SEMANTIC_ID, make_pose
@@ -108,8 +107,6 @@ def sample_per_voxel(
     sample depends on its own points (in index order), ``key`` and its id only: a point
     that lands in another voxel changes those two voxels' samples and no other.
     """
-    from voxbench import kernels
-
     voxels = np.asarray(voxels, dtype=np.int64)
     ids = voxels if ids is None else np.asarray(ids, dtype=np.int64)
     pos = np.full(int(max(voxel_of.max(initial=-1), voxels.max(initial=-1))) + 2, -1, dtype=np.int64)
@@ -255,7 +252,7 @@ def draw_object(recipe: Recipe, split: str, rng: np.random.Generator):
     tilt = np.deg2rad(o.random_tilt_deg) * rng.standard_normal(2)
     R = Rotation.from_euler("zyx", [yaw, tilt[0], tilt[1]]).as_matrix()
     vertices = exact.rotate(np.asarray(mesh.vertices) * scale, R)
-    vertices = vertices - vertices.mean(axis=0) * np.array([1.0, 1.0, 0.0])
+    vertices = vertices - kernels.column_means(vertices) * np.array([1.0, 1.0, 0.0])
     return make_mesh(vertices, mesh.faces), class_id
 
 
@@ -276,6 +273,14 @@ def sample_surface(mesh, n: int, rng: np.random.Generator) -> tuple[np.ndarray, 
     return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0]), face
 
 
+def _sample_all(count: int, n: int, key: int) -> np.ndarray:
+    """(n,) int64 :func:`sample_per_voxel` of ``count`` points that all lie in one voxel (id 0), without its grouping."""
+    one = np.array([0], np.int64)
+    return kernels.keyed_sample(
+        np.arange(count, dtype=np.int64), one, np.array([count], np.int64), one.astype(np.uint64), n, key
+    )[0]
+
+
 def _object_task(
     recipe: Recipe,
     ref: np.ndarray,
@@ -290,8 +295,8 @@ def _object_task(
     from voxbench.voxels import eigen_axes, voxel_statistics
 
     n = recipe.dataset.points_per_voxel
-    both = np.concatenate([ref, new])
-    lo, hi = both.min(axis=0) - 0.05, both.max(axis=0) + 0.05  # the "voxel": a box around the object
+    lo, hi = kernels.column_bounds(np.concatenate([ref, new]))
+    lo, hi = lo - 0.05, hi + 0.05  # the "voxel": a box around the object
     zeros_ref = np.zeros(len(ref), dtype=np.int64)
     zeros_new = np.zeros(len(new), dtype=np.int64)
     s_ref = voxel_statistics(ref, zeros_ref, 1)
@@ -300,8 +305,8 @@ def _object_task(
     # The whole object lies inside its voxel, so no axis is cut short by the grid: the ICET
     # rule's test (mean +/- 3 sigma outside the voxel) is about truncation and does not apply.
     L = np.ones((1, 3), dtype=bool)
-    i_ref = sample_per_voxel(zeros_ref, np.array([0]), n, draw_key(rng))[0]
-    i_new = sample_per_voxel(zeros_new, np.array([0]), n, draw_key(rng))[0]
+    i_ref = _sample_all(len(ref), n, draw_key(rng))
+    i_new = _sample_all(len(new), n, draw_key(rng))
     origin = s_ref.mean[0]
     p_ref, p_new = ref[i_ref] - origin, new[i_new] - origin
     return {
@@ -318,7 +323,7 @@ def _object_task(
         "bounds_hi": hi,
         "center": (lo + hi) / 2,
         "d2d_full": s_ref.mean[0] - s_new.mean[0],
-        "d2d_sampled": p_ref.mean(axis=0) - p_new.mean(axis=0),
+        "d2d_sampled": kernels.column_means(p_ref) - kernels.column_means(p_new),
         "count_ref": len(ref),
         "count_new": len(new),
         "voxel": 0,
@@ -391,7 +396,7 @@ def body_truth(trajectory, points: np.ndarray, times_s: np.ndarray, t_ref_s: flo
     # T(t_ref) T(tau)^-1 p = R_ref R_tau^T (p - t_tau) + t_ref
     local = np.einsum("pji,pj->pi", T_hit[:, :3, :3], points - T_hit[:, :3, 3])
     at_ref = exact.transform(local, T_ref)
-    return (at_ref - points).mean(axis=0)
+    return kernels.column_means(at_ref - points)
 
 
 def body_smear(trajectory, times_s: np.ndarray) -> float:
@@ -479,9 +484,9 @@ def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8, 
         mesh, class_id = draw_object(recipe, split, rng)
         distance = rng.uniform(m.min_distance_m, m.max_distance_m)
         azimuth = rng.uniform(-np.pi, np.pi)
-        vertices = np.asarray(mesh.vertices)
+        v_lo, v_hi = kernels.column_bounds(np.asarray(mesh.vertices))
         base = np.array([distance * exact.cos(azimuth), distance * exact.sin(azimuth), -sensor.mount_height_m])
-        base[2] -= vertices[:, 2].min()  # rest on the ground
+        base[2] -= v_lo[2]  # rest on the ground
         velocity = rng.standard_normal(3) * np.asarray(m.velocity_sigma_mps)
         sensor_velocity = (
             rng.standard_normal(3) * np.asarray(m.sensor_velocity_sigma_mps) if m.sensor_moves else np.zeros(3)
@@ -494,7 +499,7 @@ def scan_object_pair(recipe: Recipe, split: str, index: int, attempts: int = 8, 
         sen_traj = LinearMotion(np.zeros(3), sensor_velocity, -1.0, t_end)
         scene = object_scene(ground_quad(-sensor.mount_height_m, 2 * m.max_distance_m + 10), mesh, obj_traj)
         # the object's bounding box relative to the sensor, over each sweep (+ 1 mm for float32 rays)
-        lo, hi = vertices.min(axis=0) + base - 1e-3, vertices.max(axis=0) + base + 1e-3
+        lo, hi = v_lo + base - 1e-3, v_hi + base + 1e-3
         relative = velocity - sensor_velocity
         firing = sensor.firing_window_s
         scans = []
