@@ -443,7 +443,8 @@ def simulate_scan(
             o["instance"][:], o["semantic"][:], o["actor"][:] = instance, semantic, actor
 
     parallel_map(fill, range(len(blocks)), n_threads)
-    return Scan(**out, no_return=np.ascontiguousarray(no_return.T), pose=pose0, t0=float(t0), sensor=sensor)
+    # (L, C) as a view of the (C, L) image the beams were written in (a copy costs more than a small scan)
+    return Scan(**out, no_return=no_return.T, pose=pose0, t0=float(t0), sensor=sensor)
 
 
 def columns_facing(sensor: LidarModel, azimuth_rad: float, half_width_rad: float) -> tuple[int, int] | None:
@@ -451,16 +452,17 @@ def columns_facing(sensor: LidarModel, azimuth_rad: float, half_width_rad: float
     frame), for :func:`simulate_scan`'s ``columns``: ``(start, stop)``, with ``stop < start`` when
     the window crosses the sweep's seam (columns ``start..C-1`` and ``0..stop-1``); None when it
     covers every column."""
-    col_az = sensor.column_azimuths_rad()
+    tables = _beam_tables(sensor)
+    col_az = tables["col_az"]
     n = len(col_az)
-    margin = half_width_rad + float(np.abs(sensor.azimuth_offsets_rad).max()) + 2 * np.pi / sensor.columns_per_turn
+    margin = half_width_rad + tables["max_offset"] + 2 * np.pi / sensor.columns_per_turn
     near = np.abs(np.mod(col_az - (azimuth_rad - np.pi), 2 * np.pi) - np.pi) <= margin  # wrapped difference
     if near.all():
         return None
     # one circular run of columns (the margin holds at least one): from the near column after a far
-    # one to the far column after a near one
-    start = int(np.flatnonzero(near & ~np.roll(near, 1))[0])
-    stop = int(np.flatnonzero(~near & np.roll(near, 1))[0])
+    # one to the far column after a near one (column 0 follows column n - 1)
+    start = 0 if near[0] and not near[-1] else int(np.flatnonzero(near[1:] & ~near[:-1])[0]) + 1
+    stop = 0 if near[-1] and not near[0] else int(np.flatnonzero(near[:-1] & ~near[1:])[0]) + 1
     return start, stop if stop != 0 else n
 
 
@@ -528,7 +530,9 @@ def _laser_window(sensor: LidarModel, lasers) -> tuple[np.ndarray, np.ndarray | 
     idx = np.asarray(lasers)
     if idx.ndim != 1 or not (np.issubdtype(idx.dtype, np.integer) or idx.size == 0):
         raise ValueError(f"simulate_scan: lasers must be a 1-d array of laser indices, got {lasers!r}")
-    idx = np.unique(idx.astype(np.int64))
+    idx = idx.astype(np.int64)
+    if np.any(idx[1:] <= idx[:-1]):  # lasers_facing's are sorted and distinct already
+        idx = np.unique(idx)
     if len(idx) == 0 or idx[0] < 0 or idx[-1] >= n_lasers:
         raise ValueError(f"simulate_scan: lasers must be a non-empty set of indices in [0, {n_lasers}), got {lasers!r}")
     if sensor.noise_draws != "per-beam":
@@ -602,6 +606,7 @@ def _beam_tables(sensor: LidarModel) -> dict:
             "ring": np.tile(np.arange(n_lasers, dtype=np.int16), n_cols),
             "column": np.repeat(np.arange(n_cols, dtype=np.int32), n_lasers),
             "col_az": sensor.column_azimuths_rad(),
+            "max_offset": float(np.abs(sensor.azimuth_offsets_rad).max()),
             "halfwidth": halfwidth,
         }
     return cache["sim_tables"]

@@ -163,12 +163,13 @@ class RayCaster:
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
         if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
             raise ValueError(f"RayCaster: the mesh needs at least one triangle, got faces of shape {faces.shape}")
+        if faces.min() < 0 or faces.max() >= len(vertices):
+            raise ValueError(
+                f"RayCaster: face indices must lie in [0, {len(vertices)}), got {faces.min()}..{faces.max()}"
+            )
         self.n_triangles = len(faces)
-        tri = vertices[faces]  # (F, 3, 3) float64
-        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        length = np.linalg.norm(normals, axis=1, keepdims=True)
-        # unit normals per triangle, float32 (degenerate triangles get 0)
-        self.face_normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0).astype(np.float32)
+        vertices, faces = np.ascontiguousarray(vertices), np.ascontiguousarray(faces)
+        self.face_normals = kernels.face_normals(vertices, faces)  # (F, 3) float32 unit (degenerate: 0)
         self.mesh = mesh
         self._vertices, self._faces = vertices, faces
         self._scene = rtcs.EmbreeScene(_embree_device())
@@ -456,10 +457,8 @@ class SceneRaycaster:
             if len(cols) == 0:
                 continue
             body = a.trajectory.pose_at(times[cols])  # (K, 4, 4) T_world_body
-            sensor_in_body = matmul_small(rigid_inverse(body), poses[cols])  # T_body_sensor
-            rot_b = np.transpose(sensor_in_body[:, :3, :3], (0, 2, 1)).astype(np.float32)
-            db = matmul_small(sensor_dirs[cols], rot_b).reshape(-1, 3)
-            ob = np.repeat(sensor_in_body[:, :3, 3].astype(np.float32), r, axis=0)
+            sensor_in_body = kernels.sensor_in_body(body, np.ascontiguousarray(poses[cols]))  # T_body_sensor
+            ob, db = self.column_rays(sensor_dirs[cols], sensor_in_body)  # the columns' rays, body frame
             rays = (cols[:, None] * r + np.arange(r)).reshape(-1)
             caster = self.actor_casters[ai]
             sub = caster.run(ob, db, distance[rays])  # only nearer hits count
@@ -467,9 +466,8 @@ class SceneRaycaster:
             if len(on) == 0:
                 continue
             sel = rays[on]
-            d_on = sub["tfar"][on]
-            caster.hit_distances(ob[on], db[on], sub["primID"][on], d_on)
-            distance[sel] = d_on
+            caster.hit_distances(ob, db, sub["primID"], sub["tfar"])  # the hits' only: misses are left alone
+            distance[sel] = sub["tfar"][on]
             triangle[sel] = sub["primID"][on]
             actor_rays.append((sel, caster.cos_incidence(db[on], sub["primID"][on])))
             if actor is None:
@@ -485,16 +483,19 @@ class SceneRaycaster:
         )
 
     def _actor_columns(self, ai: int, poses, times, column_azimuths, halfwidth: float, max_range: float) -> np.ndarray:
-        """Columns whose rays can reach actor ``ai``'s bounding sphere: (K,) int64."""
-        rad = self.actor_radius[ai]
-        centre = _positions_at(self.actors[ai].trajectory, times) - poses[:, :3, 3]
-        q = np.einsum("nji,nj->ni", poses[:, :3, :3], centre)  # sensor frame
-        horiz = exact.hypot(q[:, 0], q[:, 1])
-        reach = np.linalg.norm(q, axis=1) - rad <= max_range
-        with np.errstate(divide="ignore", invalid="ignore"):
-            half = exact.arcsin(np.clip(rad / horiz, 0.0, 1.0)) + halfwidth
-        off = np.abs(np.pi - np.mod(np.pi - (exact.arctan2(q[:, 1], q[:, 0]) - column_azimuths), 2 * np.pi))
-        return np.flatnonzero(reach & ((horiz <= rad) | (off <= half)))
+        """Columns whose rays can reach actor ``ai``'s bounding sphere: (K,) int64 (``kernels.actor_columns``)."""
+        trajectory = self.actors[ai].trajectory
+        keep = kernels.actor_columns(
+            np.ascontiguousarray(trajectory.times, dtype=np.float64),
+            np.ascontiguousarray(trajectory.poses[:, :3, 3], dtype=np.float64),
+            np.ascontiguousarray(times, dtype=np.float64),
+            np.ascontiguousarray(poses, dtype=np.float64),
+            np.ascontiguousarray(column_azimuths, dtype=np.float64),
+            float(self.actor_radius[ai]),
+            float(halfwidth),
+            float(max_range),
+        )
+        return np.flatnonzero(keep)
 
 
 def _no_caster() -> None:
