@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -232,6 +233,12 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cores() -> int:
+    """The cores this process may run on (its CPU affinity), the default of ``--workers`` where results do not
+    depend on it."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def _positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
     value = int(text)
@@ -254,7 +261,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     print(f"voxbench sweep {spec.name}: {note}")
     methods = DEFAULT_METHODS if dnn is not None else tuple(m for m in DEFAULT_METHODS if m != "2sigma+dnn")
     df = run_sweep(
-        paths, estimator=dnn, methods=methods, datasets=datasets, max_frames=args.max_frames, progress=not args.quiet
+        paths,
+        estimator=dnn,
+        methods=methods,
+        datasets=datasets,
+        max_frames=args.max_frames,
+        progress=not args.quiet,
+        workers=args.workers,
     )
     df.attrs["notes"] = [note, *df.attrs.get("notes", [])]
     out = Path(args.out) if args.out else default_out(args.quick) / "sweeps"
@@ -396,7 +409,13 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument(
         "--out", default=None, help="output folder (default: leaderboard/, or leaderboard/quick/ with --quick)"
     )
-    lb.add_argument("--workers", type=int, default=1)
+    lb.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=_cores(),
+        help="worker processes for every stage: generation, Table II's scan pairs (default: this machine's cores; "
+        "the same results for any number, each method timed on one thread)",
+    )
     lb.add_argument(
         "--train-missing",
         action="store_true",
@@ -450,7 +469,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="another folder to search for the forest PointNet's checkpoint (default: leaderboard/checkpoints, "
         "or leaderboard/quick/checkpoints with --quick); none found: no 2sigma+dnn row",
     )
-    sw.add_argument("--workers", type=int, default=1, help="worker processes for generating the sweep datasets")
+    sw.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=_cores(),
+        help="worker processes for the sweep datasets and their scan pairs (default: this machine's cores; "
+        "the same results for any number)",
+    )
     sw.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     sw.set_defaults(func=_cmd_sweep)
 

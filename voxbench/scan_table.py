@@ -6,10 +6,11 @@ recipe's ``[scene] compensation`` says) and checked against the stored dataset
 (:func:`check_pair`: the frames table's poses, and the per-voxel means and counts of that
 frame's tasks), then registered from the pair's ``T_init`` by
 
-- ICET's D2D solver that re-bins the new scan at every step
-  (:func:`voxbench.registration.register_scan_pair`), once per voxel filter of ``filters``
+- ICET's D2D solver that re-bins the new scan at every step, once per voxel filter of ``filters``
   (:func:`standard_filters`: no rejection, 2-sigma, 2-sigma + DNN, the oracle), the filter run
-  once at ICET's iteration 7 on the voxels as re-binned there;
+  once at ICET's iteration 7 on the voxels as re-binned there; the rows are solved together
+  (:func:`voxbench.registration.solve_scan_variants`: the steps they share are taken once, and
+  each row is the solve, and the time, it would be alone);
 - the peers of :mod:`voxbench.peers` on the pair: small_gicp GICP and VGICP, KISS-ICP;
 - KISS-ICP as an odometry over the sequence's scans (its own prediction, adaptive threshold and
   local map), scored on its relative pose over each pair;
@@ -47,9 +48,9 @@ from voxbench.registration import (
     combine_filters,
     monitor_filter,
     pair_errors,
-    register_scan_pair,
     sigma2_filter,
     solution_nees,
+    solve_scan_variants,
 )
 
 # the D2D rows of :func:`standard_filters`
@@ -383,25 +384,31 @@ def _frame_rng(seed: int, frame: int) -> np.random.Generator:
 
 
 def _d2d_rows(pair, filters: Mapping, fit_ms: float, seed: int, solver_options: dict) -> list[dict]:
-    rows = []
+    """One row per entry of ``filters``: the re-binning solve of the pair with that filter (and row options), all
+    solved together (:func:`~voxbench.registration.solve_scan_variants`: the steps they share taken once, each row
+    the solve it would be alone and timed as if alone, ``fit_ms`` included)."""
+    variants = {}
     for name, spec in filters.items():
         factory, row_options = spec if isinstance(spec, tuple) else (spec, {})
-        voxel_filter = None if factory is None else factory(pair)
-        start = time.perf_counter()
-        sol, _ = register_scan_pair(
-            pair,
-            voxel_filter=voxel_filter,
-            rng=_frame_rng(seed, pair.frame_index),
-            frame=int(pair.frame_index),
-            **{**solver_options, **row_options},
-        )
-        ms = fit_ms + 1e3 * (time.perf_counter() - start)
+        variants[name] = {**solver_options, **row_options, "voxel_filter": None if factory is None else factory(pair)}
+    results = solve_scan_variants(
+        pair.points_ref,
+        pair.points_new,
+        pair.voxelization,
+        np.asarray(pair.T_init, dtype=np.float64),
+        variants,
+        rng_factory=lambda: _frame_rng(seed, pair.frame_index),
+        frame=int(pair.frame_index),
+    )
+    rows = []
+    for name, res in results.items():
+        sol = res.solution
         rows.append(
             {
                 "method": name,
                 "kind": "d2d",
                 **_error_fields(sol.T, pair.T_key_new),
-                "ms": ms,
+                "ms": fit_ms + 1e3 * res.seconds,
                 "n_voxels": int(sol.kept.sum()),
                 "n_rejected": int(sol.rejected.sum()) if sol.rejected is not None else 0,
                 "iterations": sol.iterations,

@@ -144,6 +144,7 @@ def run_sweep(
     split: str = "test",
     progress: bool = False,
     seed: int = BOOTSTRAP_SEED,
+    workers: int = 1,
 ) -> pd.DataFrame:
     """Table II's D2D rows on each recipe of a sweep: one row per (recipe, method).
 
@@ -156,7 +157,8 @@ def run_sweep(
     max_frames: the first that many frames of each split. datasets: the stored dataset of each
     recipe (paths or ids, default each recipe's default output) the regenerated scan pairs are
     checked against (``check_regeneration=False``: no check, no dataset needed). seed: the filter
-    batches' sampling and the bootstrap resamples.
+    batches' sampling and the bootstrap resamples. workers: processes the pairs of all the recipes are
+    spread over (:func:`voxbench.scan_table.run_scan_tables`; the same rows for any number).
 
     Columns: ``parameter`` (the swept field), ``value`` (its value), ``dataset``, ``method``,
     ``frames``, ``failures``; ``rms_forward_m`` with ``rms_forward_m_low`` / ``_high`` (95 %
@@ -167,7 +169,7 @@ def run_sweep(
     table (:func:`voxbench.scan_table.run_scan_table`'s rows with ``parameter`` and ``value``) is
     ``pd.DataFrame(df.attrs["frames"])``; ``df.attrs["notes"]`` says what was left out.
     """
-    from voxbench.scan_table import run_scan_table, standard_filters, summarize
+    from voxbench.scan_table import run_scan_tables, standard_filters, summarize
 
     rs = [_load(r) for r in recipes]
     parameter, values = swept_parameter(rs)
@@ -185,25 +187,27 @@ def run_sweep(
     if "2sigma+dnn" in methods and estimator is None:
         methods = tuple(m for m in methods if m != "2sigma+dnn")
         notes.append("no DNN estimator given: the 2sigma+dnn row is left out")
-    summaries, frames = [], []
-    for i, (recipe, value) in enumerate(zip(rs, values)):
+    tables = []
+    for i, recipe in enumerate(rs):
         everything = standard_filters(
             estimator if "2sigma+dnn" in methods else None,
             bias_threshold_m=recipe.dataset.bias_threshold_m,
             monitor_threshold_m=monitor_threshold_m,
         )
-        filters = {METHOD_ROWS[m]: everything[METHOD_ROWS[m]] for m in methods}
-        df = run_scan_table(
-            recipe,
-            split,
-            filters=filters,
-            peers=(),
-            max_frames=max_frames,
-            progress=progress,
-            dataset=None if datasets is None else datasets[i],
-            check_regeneration=check_regeneration,
-            seed=seed,
+        tables.append(
+            dict(
+                recipe=recipe,
+                split=split,
+                filters={METHOD_ROWS[m]: everything[METHOD_ROWS[m]] for m in methods},
+                peers=(),
+                max_frames=max_frames,
+                dataset=None if datasets is None else datasets[i],
+                check_regeneration=check_regeneration,
+                seed=seed,
+            )
         )
+    summaries, frames = [], []
+    for recipe, value, df in zip(rs, values, run_scan_tables(tables, workers=workers, progress=progress)):
         short = {v: k for k, v in METHOD_ROWS.items()}
         df["method"] = df["method"].map(short)
         df.insert(0, "value", value)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -71,8 +72,14 @@ class HybridFilter:
         return getattr(self.pointnet, "checkpoint_error", None)
 
     def predict(self, batch: TaskBatch) -> Prediction:
-        x = self.pointnet.predict(batch).translation
-        return Prediction(translation=x, bias_score=d2d.monitor_statistic(x, batch.d2d_full, batch.U, batch.L))
+        return self.predict_from(self.pointnet.predict(batch).translation, batch)
+
+    @staticmethod
+    def predict_from(translation, tasks) -> Prediction:
+        """The prediction of tasks whose network translation (B, 3) is known already (e.g. the PointNet row's):
+        ``tasks`` has ``d2d_full``, ``U`` and ``L`` (a TaskBatch, or any object with them)."""
+        bias_score = d2d.monitor_statistic(translation, tasks.d2d_full, tasks.U, tasks.L)
+        return Prediction(translation=translation, bias_score=bias_score)
 
     def reject(self, prediction: Prediction) -> np.ndarray:
         """(B,) bool: voxels the filter drops (monitor statistic above the threshold)."""
@@ -88,14 +95,28 @@ class HybridFilter:
         )
 
     def fit(
-        self, train, *, seed: int = 0, val=None, train_network: bool | None = None, progress: bool = True, **fit_options
+        self,
+        train,
+        *,
+        seed: int = 0,
+        val=None,
+        train_network: bool | None = None,
+        progress: bool = True,
+        val_translation=None,
+        **fit_options,
     ) -> dict:
         """Train the network when it has no weights (or ``train_network=True``), then pick the threshold.
 
         The threshold is picked on ``val`` (default: a held-out share of ``train`` the network
         did not see, ``val_fraction`` of the network's training settings) for ``target_fpr``
-        false alarms (:func:`pick_threshold` with the split's ``bias_label``). Returns the card.
+        false alarms (:func:`pick_threshold` with the split's ``bias_label``). val_translation: the
+        network's (B, 3) translations of ``val`` when computed already (the network is then not run
+        on it; not with ``train_network``). Returns the card.
         """
+        if val_translation is not None and (val is None or train_network):
+            raise ValueError(
+                "HybridFilter.fit: val_translation needs the val split it was computed on, and no training"
+            )
         if val is None:
             frac = fit_options.pop("val_fraction", None) or self.pointnet.training_settings.val_fraction or 0.1
             tr, va = vtrain.split_validation(len(train), frac, np.random.default_rng(seed))
@@ -103,7 +124,11 @@ class HybridFilter:
         network_card = None
         if train_network or (train_network is None and not self.trained):
             network_card = self.pointnet.fit(train, seed=seed, val=val, progress=progress, **fit_options)
-        scores = predict_split(self, val).bias_score
+        if val_translation is None:
+            scores = predict_split(self, val).bias_score
+        else:
+            tasks = SimpleNamespace(**val.arrays(["d2d_full", "U", "L"]))
+            scores = self.predict_from(np.asarray(val_translation, dtype=np.float64), tasks).bias_score
         labels = np.asarray(val.arrays(["bias_label"])["bias_label"], dtype=bool)
         self.threshold_m = pick_threshold(scores, labels, self.target_fpr)
         reject = scores > self.threshold_m

@@ -120,16 +120,28 @@ def run_leaderboard(
     train_missing = quick if train_missing is None else train_missing
     checkpoints = out / "checkpoints" / "pointnet"
     found = {"checkpoints": checkpoints, "train_missing": train_missing, "allow_untrained": allow_untrained}
+    stages, lap = {}, time.perf_counter()
+
+    def stage(name: str) -> None:  # the minutes of each stage, said in the README
+        nonlocal lap
+        now = time.perf_counter()
+        stages[name] = stages.get(name, 0.0) + now - lap
+        lap = now
+        if progress:
+            print(f"voxbench leaderboard: {name} took {stages[name] / 60:.1f} min", flush=True)
+
     # datasets, then every missing checkpoint at once (before any scoring)
     paths = _datasets(datasets, suffix, recipe_dir, workers, progress)
     if not train_missing and not allow_untrained:
         check_checkpoints(paths, checkpoints, baselines=baselines)
+    stage("datasets")
     # Table I: every baseline on every dataset
     results = []
     for name, path in paths.items():
         if progress:
             print(f"scoring {name} ...", flush=True)
         results.append(score_dataset(name, path, quick=quick, progress=progress, baselines=baselines, **found))
+    stage("Table I")
     # Table II: the scene recipes' and the control's test scan pairs
     scan_results = run_scan_tables(
         results,
@@ -142,6 +154,7 @@ def run_leaderboard(
         progress=progress,
         max_frames=max_frames,
     )
+    stage("Table II")
     if kitti is not None:  # KITTI: a column of Table I and a scene of Table II
         kitti_result, kitti_scans = run_kitti(
             kitti,
@@ -158,10 +171,12 @@ def run_leaderboard(
         results.append(kitti_result)
         scan_results.append(kitti_scans)
         paths[kitti_result.name] = kitti_scans.dataset_path
+        stage("KITTI")
     # submissions re-scored, then the tables, plots and README
     submissions, rejected = rescore_submissions(out / "submissions", paths)
     _write_csvs(out, results, submissions, rejected, scan_results)
     plots = _write_plots(out, results, scan_results)
+    stage("submissions, tables and plots")
     return write_readme(
         out,
         results,
@@ -172,4 +187,6 @@ def run_leaderboard(
         seconds=time.perf_counter() - start,
         scan_results=scan_results,
         scan_frames=scan_frames,
+        stages=stages,
+        workers=workers,
     )

@@ -7,6 +7,7 @@ import time
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -15,6 +16,7 @@ from voxbench import evaluation as ev
 from voxbench.data import open_dataset
 from voxbench.data.release import canonical_release, release_path
 from voxbench.estimators import Prediction, load, predict_split
+from voxbench.leaderboard.cache import cached_translations
 from voxbench.leaderboard.suite import (
     BASELINE_ROWS,
     BOOTSTRAP_SEED,
@@ -107,13 +109,14 @@ def trained_pointnet(
     )
 
 
-def hybrid_from(pointnet, ds, *, seed: int = 0, baselines: str | Path | None = None):
+def hybrid_from(pointnet, ds, *, seed: int = 0, baselines: str | Path | None = None, val_translation=None):
     """The hybrid DNN filter around a trained PointNet, its threshold picked on the val split
     for the filter's target false-alarm rate (the network is not retrained). baselines: the folder
-    holding ``hybrid_filter/`` (default :func:`~voxbench.leaderboard.suite.default_baselines`)."""
+    holding ``hybrid_filter/`` (default :func:`~voxbench.leaderboard.suite.default_baselines`);
+    val_translation: the network's translations of the val split, when computed already."""
     est = _baseline_module("hybrid_filter", baselines).HybridFilter(pointnet)
     val = ds["val"] if "val" in ds.splits else None
-    est.fit(ds["train"], seed=seed, val=val, train_network=False, progress=False)
+    est.fit(ds["train"], seed=seed, val=val, train_network=False, progress=False, val_translation=val_translation)
     return est
 
 
@@ -245,7 +248,7 @@ def _predict_baselines(
     filter)."""
     test = ds["test"] if test is None else test
     preds: dict[str, Prediction] = {}
-    pointnet = hybrid = None
+    pointnet = hybrid = pointnet_x = None
     for row in BASELINE_ROWS:
         if row.scenes_only and not _is_scene(res.name, res.family):
             continue
@@ -266,13 +269,19 @@ def _predict_baselines(
                 progress=progress,
                 baselines=baselines,
             )
-            preds[row.name] = predict_split(pointnet, test)
-        elif row.how == "hybrid":
-            hybrid = hybrid_from(pointnet, ds, baselines=baselines)
+            pointnet_x = cached_translations(pointnet, test, split_name="test", content_hash=res.content_hash)
+            preds[row.name] = Prediction(translation=pointnet_x)
+        elif row.how == "hybrid":  # on the PointNet row's translations: the network is not run again
+            val_x = None
+            if "val" in ds.splits:
+                val_x = cached_translations(pointnet, ds["val"], split_name="val", content_hash=ds.content_hash)
+            hybrid = hybrid_from(pointnet, ds, baselines=baselines, val_translation=val_x)
             res.provenance[row.name] = (
                 f"threshold {hybrid.threshold_m:.3f} m picked for {hybrid.target_fpr:.0%} false alarms on val"
             )
-            preds[row.name] = Prediction(translation=None, bias_score=predict_split(hybrid, test).bias_score)
+            tasks = SimpleNamespace(**test.arrays(["d2d_full", "U", "L"]))
+            bias_score = hybrid.predict_from(pointnet_x, tasks).bias_score
+            preds[row.name] = Prediction(translation=None, bias_score=bias_score)
         elif row.how == "oracle":
             preds[row.name] = predict_split(_baseline_module(row.folder, baselines).Oracle.from_split(test), test)
         else:

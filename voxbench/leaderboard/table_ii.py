@@ -66,6 +66,22 @@ def _results(
     )
 
 
+def _table(recipe, dataset_path: Path, hybrid, max_frames: int | None) -> dict:
+    """The :func:`voxbench.scan_table.run_scan_tables` arguments of one recipe's Table II: the standard filters (with
+    the DNN filter of ``hybrid``), every peer and KISS-ICP's own pipeline, checked against ``dataset_path``."""
+    from voxbench import scan_table
+
+    return dict(
+        recipe=recipe,
+        split="test",
+        filters=scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m),
+        peers=scan_table.PEERS,
+        max_frames=max_frames,
+        dataset=dataset_path,
+        kiss_pipeline=True,
+    )
+
+
 def score_scan_table(
     recipe_path: Path,
     dataset_path: Path,
@@ -75,33 +91,20 @@ def score_scan_table(
     max_frames: int | None = None,
     control: bool = False,
     progress: bool = True,
+    workers: int = 1,
 ) -> ScanTableResults:
     """Table II on one scene recipe's test pairs: D2D with no rejection, 2-sigma, 2-sigma + DNN (given the
     ``hybrid`` filter of the dataset's PointNet) and the oracle, beside the peers of
-    :data:`voxbench.scan_table.PEERS` (a peer not installed is listed, not run), the pairs regenerated
-    from the recipe and checked against ``dataset_path``; ``max_frames`` caps the frames (the first ones)."""
+    :data:`voxbench.scan_table.PEERS` and KISS-ICP's own pipeline (a peer not installed is listed, not run), the
+    pairs regenerated from the recipe and checked against ``dataset_path``; ``max_frames`` caps the frames (the
+    first ones); ``workers``: processes the pairs are spread over."""
     from voxbench import scan_table
-    from voxbench.peers import available
     from voxbench.recipes import load_recipe
 
     recipe = load_recipe(recipe_path)
-    filters = scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
-    df = scan_table.run_scan_table(
-        recipe,
-        "test",
-        filters=filters,
-        peers=scan_table.PEERS,
-        max_frames=max_frames,
-        dataset=dataset_path,
-        progress=progress,
+    (df,) = scan_table.run_scan_tables(
+        [_table(recipe, dataset_path, hybrid, max_frames)], workers=workers, progress=progress
     )
-    if available("kiss-icp"):  # KISS-ICP's own pipeline on the pairs exported in the KITTI layout
-        attrs = df.attrs
-        df = pd.concat(
-            [df, scan_table.scene_kiss_pipeline_rows(recipe, "test", max_frames=max_frames, dataset=dataset_path)],
-            ignore_index=True,
-        )
-        df.attrs = attrs
     return _results(recipe, dataset_path, recipe.scene.compensation, df, dnn if hybrid is not None else "", control)
 
 
@@ -120,11 +123,15 @@ def run_scan_tables(
     """Table II of each scene recipe: ``scan_recipes`` by base name, or (when None) the scenes of ``datasets``
     and the :data:`CONTROL`. A recipe's dataset is the one scored above (``paths``) or generated here;
     its DNN filter is the hybrid filter scored on its dataset (the control's: that of :data:`CONTROL_NETWORK`),
-    none when that dataset was not scored."""
+    none when that dataset was not scored. The pairs of all the recipes are spread together over ``workers``
+    processes (:func:`voxbench.scan_table.run_scan_tables`)."""
+    from voxbench import scan_table
+    from voxbench.recipes import load_recipe
+
     if scan_recipes is None:
         scan_recipes = (*[d for d in datasets if d in SCENES], CONTROL)
     scored = {base_name(r.name): r for r in results}
-    out = []
+    specs = []
     for base in scan_recipes:
         recipe_path = recipe_dir / f"{base}{suffix}.toml"
         path = paths.get(base + suffix) or ensure_dataset(recipe_path, workers=workers, progress=progress)
@@ -136,20 +143,18 @@ def run_scan_tables(
                 f"the hybrid filter of {source.dataset_id}'s PointNet ({source.provenance.get('pointnet', '')}; "
                 f"{source.provenance.get('hybrid_filter', '')})"
             )
-        if progress:
-            print(f"Table II on {base}{suffix} ...", flush=True)
-        out.append(
-            score_scan_table(
-                recipe_path,
-                path,
-                hybrid=hybrid,
-                dnn=dnn,
-                max_frames=max_frames,
-                control=base == CONTROL,
-                progress=progress,
-            )
-        )
-    return out
+        specs.append((load_recipe(recipe_path), path, hybrid, dnn, base == CONTROL))
+    if progress:
+        print(f"Table II on {', '.join(f'{base}{suffix}' for base in scan_recipes)} ...", flush=True)
+    frames = scan_table.run_scan_tables(
+        [_table(recipe, path, hybrid, max_frames) for recipe, path, hybrid, _, _ in specs],
+        workers=workers,
+        progress=progress,
+    )
+    return [
+        _results(recipe, path, recipe.scene.compensation, df, dnn if hybrid is not None else "", control)
+        for (recipe, path, hybrid, dnn, control), df in zip(specs, frames)
+    ]
 
 
 def kitti_recipe(

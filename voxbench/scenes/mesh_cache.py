@@ -25,13 +25,19 @@ _FORMAT = b"voxbench mesh cache 1\0"
 _warned: set = set()
 
 
-def cache_dir() -> Path | None:
-    """The mesh cache folder, or None when ``$VOXBENCH_CACHE_DIR`` is set to an empty string."""
+def cache_root() -> Path | None:
+    """voxbench's cache folder, ``$VOXBENCH_CACHE_DIR`` (default ``~/.voxbench/cache``), or None when that
+    variable is set to an empty string (no cache)."""
     env = os.environ.get(CACHE_DIR_ENV)
     if env is not None and not env.strip():
         return None
-    root = Path(env).expanduser() if env else Path.home() / ".voxbench" / "cache"
-    return root / "meshes"
+    return Path(env).expanduser() if env else Path.home() / ".voxbench" / "cache"
+
+
+def cache_dir() -> Path | None:
+    """The mesh cache folder, or None when ``$VOXBENCH_CACHE_DIR`` is set to an empty string."""
+    root = cache_root()
+    return None if root is None else root / "meshes"
 
 
 def cache_path(path: Path, folder: Path) -> Path:
@@ -78,11 +84,21 @@ def cached_arrays(path, parse: Callable[[Path], tuple[np.ndarray, np.ndarray]]) 
     vertices, faces = parse(path)
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
-    tmp = where.with_name(f"{where.stem}.{uuid.uuid4().hex}.tmp.npz")
+    store_atomically(where, lambda tmp: np.savez(tmp, vertices=vertices, faces=faces), what="mesh cache")
+    return vertices, faces
+
+
+def store_atomically(where: Path, save: Callable[[Path], None], *, what: str) -> bool:
+    """Write a cache entry at ``where`` through ``save(tmp)`` and an atomic rename (a reader sees the whole entry or
+    none); a folder that cannot be written is warned about once (naming ``what`` and how to set the cache folder)
+    and skipped. Returns whether the entry was written."""
+    folder = where.parent
+    tmp = where.with_name(f"{where.stem}.{uuid.uuid4().hex}.tmp{where.suffix}")
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        np.savez(tmp, vertices=vertices, faces=faces)
-        os.replace(tmp, where)  # atomic: a reader sees the whole entry or none
+        save(tmp)
+        os.replace(tmp, where)
+        return True
     except OSError as err:
         try:
             tmp.unlink(missing_ok=True)
@@ -91,9 +107,9 @@ def cached_arrays(path, parse: Callable[[Path], tuple[np.ndarray, np.ndarray]]) 
         if str(folder) not in _warned:
             _warned.add(str(folder))
             warnings.warn(
-                f"mesh cache {folder} cannot be written ({err.strerror or err}); parsing mesh files every "
-                f"time (set {CACHE_DIR_ENV} to a writable folder, or to '' to turn the cache off)",
+                f"{what} {folder} cannot be written ({err.strerror or err}); computing it every time "
+                f"(set {CACHE_DIR_ENV} to a writable folder, or to '' to turn the cache off)",
                 RuntimeWarning,
-                stacklevel=2,
+                stacklevel=3,
             )
-    return vertices, faces
+        return False

@@ -1,0 +1,189 @@
+"""Benchmark of ``voxbench leaderboard``: Table II's scan pairs against their one-row-at-a-time baseline, Table I's
+PointNet predictions cold and cached, and (``--run``) the whole command against its target.
+
+Table II (``--pairs`` test pairs of each scene recipe; the full recipes when their datasets are in the data
+folder, else the ``-mini`` ones), all in this run, on the same pairs:
+
+- ``baseline``: the pair regenerated and checked, every D2D row solved alone (``register_scan_pair``) and every
+  pair peer registered alone (``peers.register_pair``), in this process: what the leaderboard did before;
+- ``now, 1 process``: ``run_scan_table(workers=1)`` (the D2D rows solved together, sharing their first steps,
+  GICP and VGICP sharing their preprocessing);
+- ``now, W processes``: the same over ``--workers`` processes.
+
+The KISS-ICP odometry and pipeline rows are left out of all three (they run once per sequence). The ratios
+``baseline / now`` are the figures; with the full table's frame count they give an estimate of Table II's minutes.
+
+Table I: ``score_dataset`` of one scene dataset (``--table-i``, default forest) with an empty predictions cache,
+then again with the cache it filled (the PointNet not run).
+
+``--run quick``: ``voxbench leaderboard --quick`` in a fresh data folder and cache (as a clean clone), target
+1 min; ``--run full``: ``voxbench leaderboard`` on the data folder's datasets into a temporary folder, target
+20 min. Each target gets a ``met`` / ``not met`` line. The machine may be shared: compare the ratios.
+
+    python benchmarks/bench_leaderboard.py                       # Table II and Table I figures, 2 workers
+    python benchmarks/bench_leaderboard.py --run quick           # and the quick leaderboard from nothing
+    python benchmarks/bench_leaderboard.py --pairs 0 --run full  # the full leaderboard only (20-40 min)
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENES = ("forest", "city", "residential", "control-static")
+TARGETS_S = {"quick": 60.0, "full": 20 * 60.0}
+
+
+def recipe_path(base: str) -> tuple[Path, bool]:
+    """(recipe, full): the full recipe when its dataset is in the data folder, else the ``-mini`` one."""
+    from voxbench.generate import default_output
+    from voxbench.recipes import load_recipe
+
+    full = ROOT / "generators" / f"{base}.toml"
+    if default_output(load_recipe(full)).exists():
+        return full, True
+    return ROOT / "generators" / f"{base}-mini.toml", False
+
+
+def baseline_table(recipe, frames, filters, peers, dataset) -> float:
+    """Seconds of the one-row-at-a-time Table II on ``frames`` (regeneration and check included)."""
+    from voxbench import peers as peer_methods
+    from voxbench.registration import register_scan_pair
+    from voxbench.scan_table import StoredSplit, _frame_rng, check_pair, one_thread
+    from voxbench.tasks import scan_pair
+
+    start = time.perf_counter()
+    stored = StoredSplit.load(dataset, "test")
+    with one_thread():
+        for frame in frames:
+            pair = scan_pair(recipe, "test", frame)
+            check_pair(pair, stored, min_points=recipe.grid.min_points)
+            pair.grid.fit(pair.points_ref)
+            for spec in filters.values():
+                factory, options = spec if isinstance(spec, tuple) else (spec, {})
+                register_scan_pair(
+                    pair,
+                    voxel_filter=None if factory is None else factory(pair),
+                    rng=_frame_rng(0, frame),
+                    frame=frame,
+                    **options,
+                )
+            for method in peers:
+                peer_methods.register_pair(method, pair.points_ref, pair.points_new, pair.T_init)
+    return time.perf_counter() - start
+
+
+def table_ii(n_pairs: int, workers: int) -> None:
+    from voxbench.generate import default_output
+    from voxbench.peers import available
+    from voxbench.recipes import load_recipe
+    from voxbench.scan_table import PEERS, run_scan_table, standard_filters
+
+    peers = tuple(m for m in PEERS if m != "kiss-icp-odometry" and available(m))
+    print(f"Table II: {n_pairs} test pairs a recipe, D2D rows (no DNN) and the pair peers {', '.join(peers)}")
+    print(
+        f"{'recipe':<22} {'frames':>6} {'baseline s':>10} {'1 proc s':>9} {f'{workers} proc s':>9} {'x1':>6} {'xW':>6}"
+    )
+    est_base = est_now = 0.0
+    for base in SCENES:
+        path, full = recipe_path(base)
+        recipe = load_recipe(path)
+        dataset = default_output(recipe)
+        if not dataset.exists():
+            print(f"{path.name:<22} no dataset at {dataset}: voxbench generate {path}")
+            continue
+        frames = list(range(min(n_pairs, recipe.splits.test)))
+        filters = standard_filters(bias_threshold_m=recipe.dataset.bias_threshold_m)
+        t_base = baseline_table(recipe, frames, filters, peers, dataset)
+        kwargs = dict(filters=filters, peers=peers, frames=frames, dataset=dataset, progress=False)
+        start = time.perf_counter()
+        run_scan_table(recipe, workers=1, **kwargs)
+        t_one = time.perf_counter() - start
+        start = time.perf_counter()
+        run_scan_table(recipe, workers=workers, **kwargs)
+        t_many = time.perf_counter() - start
+        print(
+            f"{path.name:<22} {len(frames):>6} {t_base:>10.1f} {t_one:>9.1f} {t_many:>9.1f} "
+            f"{t_base / t_one:>6.2f} {t_base / t_many:>6.2f}"
+        )
+        scale = recipe.splits.test / len(frames)
+        est_base, est_now = est_base + t_base * scale, est_now + t_many * scale
+    if est_now:
+        print(
+            f"the whole Table II (these rows, every test pair): about {est_base / 60:.1f} min one row at a time, "
+            f"{est_now / 60:.1f} min now on {workers} processes ({est_base / est_now:.2f}x; worker start-up counted "
+            "once per recipe here, once per run in the leaderboard)"
+        )
+
+
+def table_i(base: str) -> None:
+    from voxbench.leaderboard import ensure_dataset, score_dataset
+
+    path, full = recipe_path(base)
+    dataset = ensure_dataset(path, progress=False)
+    with tempfile.TemporaryDirectory(prefix="voxbench-bench-cache-") as cache:
+        os.environ["VOXBENCH_CACHE_DIR"] = cache
+        times = []
+        for _ in range(2):
+            start = time.perf_counter()
+            score_dataset(
+                path.stem,
+                dataset,
+                quick=not full,
+                progress=False,
+                checkpoints=Path(cache) / "ck",
+                train_missing=not full,
+            )
+            times.append(time.perf_counter() - start)
+    print(
+        f"Table I on {path.stem}: {times[0]:.1f} s with an empty predictions cache, {times[1]:.1f} s from the "
+        f"cache ({times[0] / times[1]:.1f}x)"
+    )
+
+
+def run_command(kind: str, workers: int) -> None:
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory(prefix="voxbench-bench-lb-") as tmp:
+        cmd = ["voxbench", "leaderboard", "--out", str(Path(tmp) / "out"), "--workers", str(workers)]
+        if kind == "quick":  # a clean clone: no datasets, no cache
+            cmd.insert(2, "--quick")
+            env["VOXBENCH_DATA_DIR"], env["VOXBENCH_CACHE_DIR"] = str(Path(tmp) / "data"), str(Path(tmp) / "cache")
+        start = time.perf_counter()
+        done = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
+        seconds = time.perf_counter() - start
+        if done.returncode:
+            sys.exit(f"{' '.join(cmd)} failed:\n{done.stderr[-3000:]}")
+        stages = [line for line in done.stdout.splitlines() if " took " in line]
+    target = TARGETS_S[kind]
+    print(f"{' '.join(cmd[:2] + cmd[2:3] * (kind == 'quick'))}: {seconds / 60:.1f} min")
+    for line in stages:
+        print("  " + line.split(": ", 1)[1])
+    print(f"  target <= {target / 60:.0f} min: {'met' if seconds <= target else 'not met'}")
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=int, default=3, help="Table II: test pairs per recipe (0: skip)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--table-i", default="forest", help="the scene dataset of the Table I figure ('' to skip)")
+    ap.add_argument("--run", choices=["quick", "full"], nargs="*", default=[], help="also time the command itself")
+    args = ap.parse_args(argv)
+    print(f"{os.cpu_count()} cores, numpy {np.__version__}, Python {sys.version.split()[0]}")
+    if args.pairs:
+        table_ii(args.pairs, args.workers)
+    if args.table_i:
+        table_i(args.table_i)
+    for kind in args.run:
+        run_command(kind, args.workers)
+
+
+if __name__ == "__main__":
+    main()
