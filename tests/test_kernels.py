@@ -482,3 +482,22 @@ def test_sensor_in_body_is_exact_matmul_of_the_rigid_inverse():
         T[:, :3, :3] = Rotation.random(k, random_state=int(rng.integers(100))).as_matrix()
         T[:, :3, 3] = rng.normal(0, 10, (k, 3))
     assert_same(kernels.sensor_in_body(body, sensor), exact.matmul(exact.rigid_inverse(body), sensor))
+
+
+def test_mean_displacement_is_the_numpy_truth():
+    from scipy.spatial.transform import Rotation
+
+    from voxbench import exact
+
+    rng = np.random.default_rng(5)
+    poses = np.tile(np.eye(4), (7, 1, 1))
+    poses[:, :3, :3] = Rotation.random(7, random_state=1).as_matrix()
+    poses[:, :3, 3] = rng.normal(0, 5, (7, 3))
+    target = poses[3].copy()
+    for n in (1, 3000):
+        points = rng.normal(0, 8, (n, 3))
+        which = rng.integers(0, 7, n)
+        T_hit = poses[which]
+        local = np.einsum("pji,pj->pi", T_hit[:, :3, :3], points - T_hit[:, :3, 3])
+        ref = (exact.transform(local, target) - points).mean(axis=0)
+        assert_same(kernels.mean_displacement(points, poses, which, target), ref)

@@ -39,6 +39,7 @@ __all__ = [
     "sensor_in_body",
     "column_bounds",
     "column_means",
+    "mean_displacement",
 ]
 
 _RUN = 16  # a spike's points are sorted by insertion in runs of this many, then merged
@@ -628,3 +629,30 @@ def sensor_in_body(body, sensor):
                 s = s + inv[i, 3] * sensor[k, 3, j]
                 out[k, i, j] = s
     return out
+
+
+@njit(cache=True, nogil=True)
+def mean_displacement(points, poses, which, target):
+    """(3,) float64 mean over p of ``target @ inv(poses[which[p]]) @ points[p] - points[p]`` for rigid poses.
+
+    points: (P, 3) float64, P >= 1; poses: (U, 4, 4) float64; which: (P,) int64 into poses; target: (4, 4).
+    As the numpy code of ``tasks.body_truth``: ``np.einsum("pji,pj->pi", R, p - t)`` (summed from 0 in index
+    order), then :func:`voxbench.exact.transform` by ``target`` (left to right, translation last), the
+    differences added row after row (``mean(axis=0)``) and divided by P.
+    """
+    s = np.zeros(3)
+    d = np.empty(3)
+    local = np.empty(3)
+    for p in range(points.shape[0]):
+        u = which[p]
+        for j in range(3):
+            d[j] = points[p, j] - poses[u, j, 3]
+        for i in range(3):
+            acc = 0.0
+            for j in range(3):
+                acc = acc + poses[u, j, i] * d[j]
+            local[i] = acc
+        for i in range(3):
+            at = local[0] * target[i, 0] + local[1] * target[i, 1] + local[2] * target[i, 2]
+            s[i] += (at + target[i, 3]) - points[p, i]
+    return s / points.shape[0]

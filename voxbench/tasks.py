@@ -392,11 +392,10 @@ def body_truth(trajectory, points: np.ndarray, times_s: np.ndarray, t_ref_s: flo
     """
     T_ref = trajectory.pose_at(np.array([float(t_ref_s)]))[0]
     unique, which = np.unique(np.asarray(times_s, dtype=np.float64), return_inverse=True)  # a time per column
-    T_hit = trajectory.pose_at(unique)[which.reshape(-1)]
     # T(t_ref) T(tau)^-1 p = R_ref R_tau^T (p - t_tau) + t_ref
-    local = np.einsum("pji,pj->pi", T_hit[:, :3, :3], points - T_hit[:, :3, 3])
-    at_ref = exact.transform(local, T_ref)
-    return kernels.column_means(at_ref - points)
+    T_hit = np.ascontiguousarray(trajectory.pose_at(unique), dtype=np.float64)
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    return kernels.mean_displacement(points, T_hit, which.reshape(-1).astype(np.int64), np.ascontiguousarray(T_ref))
 
 
 def body_smear(trajectory, times_s: np.ndarray) -> float:
