@@ -1,0 +1,40 @@
+"""voxbench.data.files: a FIFO, a device, a folder or a link to one is refused by name before it is opened."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from voxbench.data.files import NotARegularFile, read_bytes, regular_file
+
+
+def test_a_regular_file_and_a_link_to_one_pass(tmp_path):
+    f = tmp_path / "a.txt"
+    f.write_bytes(b"abc")
+    (tmp_path / "link").symlink_to(f)
+    assert regular_file(f) == f and regular_file(tmp_path / "link") == tmp_path / "link"
+    assert read_bytes(tmp_path / "link", max_bytes=3) == b"abc"
+    with pytest.raises(ValueError, match="3 bytes, more than the 2 allowed"):
+        read_bytes(f, "scan", max_bytes=2)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "device link", "folder"])
+def test_what_could_hang_or_exhaust_a_reader_is_refused_by_name(tmp_path, kind):
+    path = tmp_path / "predictions.npz"
+    if kind == "fifo":
+        os.mkfifo(path)
+        expected = "a FIFO"
+    elif kind == "device":
+        path = "/dev/zero"
+        expected = "a character device"
+    elif kind == "device link":
+        path.symlink_to("/dev/zero")
+        expected = r"a character device \(a link to /dev/zero\)"
+    else:
+        path.mkdir()
+        expected = "a folder"
+    with pytest.raises(NotARegularFile, match=f"predictions file is {expected}"):
+        read_bytes(path, "predictions file", max_bytes=1 << 20)
+    with pytest.raises(FileNotFoundError, match="no such mesh"):
+        regular_file(tmp_path / "missing.off", "mesh")
