@@ -15,9 +15,16 @@ Figures (issue 13's table):
 - the time a 100k-training-task ``modelnet40-lidar`` generation (109k tasks with val and test) takes
   at the measured 2-worker rate.
 
+Issue 20's table (``--objects-only`` runs just this part): the same ``modelnet40-lidar`` figures for
+this tree and for the tree of ``--baseline`` (a git revision, by default the release before the
+object-task work), each in fresh processes of the same run, beside each other: object tasks/s on 2
+workers from cold over 10,000 tasks and over 1,000, the one-thread steady-state time a task and its
+Embree time, and the ray-bound limit (2 / Embree seconds a task) with the 10,000-task rate's share of it.
+
 Each target gets a ``met`` / ``not met`` line. The machine may be shared: compare the ratios.
 
     python benchmarks/bench_generate.py [--lidar-tasks 10000] [--forest-pairs 388] [--forest-baseline] [--compressions lzf none]
+    python benchmarks/bench_generate.py --objects-only [--baseline fa079d1] [--rounds 1]
 """
 
 from __future__ import annotations
@@ -25,7 +32,10 @@ from __future__ import annotations
 import argparse
 import cProfile
 import os
+import json
 import pstats
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -35,6 +45,9 @@ from voxbench.recipes import parse_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"lidar_tasks_per_s": 400.0, "forest_pairs_per_s": 12.0, "ray_share": 0.60}
+# issue 20, item 2: object tasks without per-task overhead
+OBJECT_TARGETS = {"tasks_per_s_10k": 600.0, "ray_bound_share": 0.45, "tasks_per_s_1k": 270.0}
+BASELINE = "fa079d1"  # the release before issue 20's object-task work
 
 
 def _recipe(name: str, train: int, shard: int, frames_per_sequence: int | None = None):
@@ -144,6 +157,87 @@ def throughput_plan_order(recipe, workers: int) -> float:
         return recipe.splits.train / (time.perf_counter() - t)
 
 
+def object_figures(large: int, small: int, steady_units: int) -> dict:
+    """The ``modelnet40-lidar`` figures of issue 20 for the ``voxbench`` this process imported."""
+    sec, embree, _ = raycast_share(
+        _recipe("modelnet40-lidar", 4 * steady_units, 4 * steady_units), range(4 * steady_units)
+    )
+    out = {"sec_per_task": sec, "embree_per_task": sec * embree}
+    for key, n in (("rate_large", large), ("rate_small", small)):
+        out[key] = throughput(_recipe("modelnet40-lidar", n, min(500, max(1, n // 4))), 2)[0]
+    return out
+
+
+def object_figures_of(tree: Path, large: int, small: int, steady_units: int) -> dict:
+    """:func:`object_figures` in a fresh process that imports ``voxbench`` from ``tree`` (its compiled
+    kernels cached by small runs first, so that the timed processes load them instead of compiling)."""
+    code = (
+        f"import json, sys; sys.path[:0] = [{str(tree)!r}, {str(Path(__file__).parent)!r}]; import bench_generate as b; "
+        f"b.build_shard(b._recipe('modelnet40-lidar', 40, 40), 'train', range(40)); "
+        f"b.throughput(b._recipe('modelnet40-lidar', 40, 10), 2); "
+        f"print(json.dumps(b.object_figures({large}, {small}, {steady_units})))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    done = subprocess.run([sys.executable, "-c", code], cwd=tree, env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"measuring {tree} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def compare_objects(baseline: str, large: int, small: int, steady_units: int, rounds: int) -> None:
+    """Issue 20's figures of this tree beside those of ``baseline`` (a git revision), best of ``rounds``
+    interleaved rounds, and a met / not met line per target."""
+    best: dict = {"baseline": {}, "now": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        old = Path(tmp) / "baseline"
+        old.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", baseline], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(old)], input=archive.stdout, check=True)
+        for _ in range(rounds):
+            for name, tree in (("baseline", old), ("now", ROOT)):
+                got = object_figures_of(tree, large, small, steady_units)
+                for k, v in got.items():
+                    keep = max if k.startswith("rate") else min
+                    best[name][k] = keep(best[name].get(k, v), v)
+    b, n = best["baseline"], best["now"]
+    limit = {k: 2 / v["embree_per_task"] for k, v in best.items()}
+    share = {k: v["rate_large"] / limit[k] for k, v in best.items()}
+    print(f"\nmodelnet40-lidar object tasks (issue 20): baseline {baseline} -> this tree, same run, best of {rounds}")
+    for label, key in (
+        (f"2 workers from cold, {large} tasks", "rate_large"),
+        (f"2 workers from cold, {small} tasks", "rate_small"),
+    ):
+        print(f"  {label}: {b[key]:.1f} -> {n[key]:.1f} tasks/s ({n[key] / b[key]:.2f}x)")
+    print(
+        f"  steady state, 1 thread: {1e3 * b['sec_per_task']:.2f} -> {1e3 * n['sec_per_task']:.2f} ms a task "
+        f"({b['sec_per_task'] / n['sec_per_task']:.2f}x), Embree {1e3 * b['embree_per_task']:.2f} -> "
+        f"{1e3 * n['embree_per_task']:.2f} ms of it"
+    )
+    print(
+        f"  ray-bound limit (2 / Embree time a task): {limit['baseline']:.0f} -> {limit['now']:.0f} tasks/s; "
+        f"the {large}-task rate at {share['baseline']:.0%} -> {share['now']:.0%} of it"
+    )
+    print("\ntargets (issue 20)")
+    rows = (
+        (
+            f"object tasks/s, 2 workers, {large} tasks >= {OBJECT_TARGETS['tasks_per_s_10k']:.0f}",
+            "rate_large",
+            "tasks_per_s_10k",
+        ),
+        (
+            f"object tasks/s, 2 workers, {small} tasks >= {OBJECT_TARGETS['tasks_per_s_1k']:.0f}",
+            "rate_small",
+            "tasks_per_s_1k",
+        ),
+    )
+    for label, key, target in rows:
+        print(f"  {label}: {b[key]:.1f} -> {n[key]:.1f} -> {verdict(n[key], OBJECT_TARGETS[target])}")
+    print(
+        f"  {large}-task rate >= {OBJECT_TARGETS['ray_bound_share']:.0%} of the ray-bound limit: "
+        f"{share['baseline']:.0%} -> {share['now']:.0%} -> {verdict(share['now'], OBJECT_TARGETS['ray_bound_share'])}"
+    )
+
+
 def verdict(value: float, target: float) -> str:
     return "met" if value >= target else "not met"
 
@@ -163,8 +257,15 @@ def main() -> None:
         help="also time the 2-worker runs with these final-file compressions (the default is gzip)",
     )
     p.add_argument("--steady-units", type=int, default=41, help="units of the one-thread steady-state profile")
+    p.add_argument("--objects-only", action="store_true", help="only issue 20's object-task comparison")
+    p.add_argument("--baseline", default=BASELINE, help="git revision the object-task figures are compared with")
+    p.add_argument("--small-tasks", type=int, default=1000, help="object tasks of the smaller 2-worker run")
+    p.add_argument("--rounds", type=int, default=1, help="interleaved rounds of the object-task comparison")
     args = p.parse_args()
     print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
+    compare_objects(args.baseline, args.lidar_tasks, args.small_tasks, args.steady_units, args.rounds)
+    if args.objects_only:
+        return
     lidar = _recipe("modelnet40-lidar", args.lidar_tasks, min(500, max(1, args.lidar_tasks // 4)))
     forest = _recipe("forest", args.forest_pairs, 10)
 
