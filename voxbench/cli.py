@@ -25,7 +25,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
             compression=args.compression,
         )
     except GenerationInterrupted as exc:
-        print(f"voxbench generate: {exc}; to resume, run: {resume_command(args, exc.output)}", file=sys.stderr)
+        resume = f"; to resume, run: {resume_command(args, exc.output)}" if exc.staging.exists() else ""
+        print(f"voxbench generate: {exc}{resume}", file=sys.stderr)
         return 128 + exc.signal_number
     except (MissingExtra, WorkerDied) as exc:
         print(f"voxbench generate: error: {exc}", file=sys.stderr)
@@ -394,8 +395,13 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="score an estimator on a dataset and write a submission record")
     e.add_argument("--estimator", required=True, help="baseline folder, module:attr, or entry-point name")
     e.add_argument("--data", required=True, help="dataset (.h5 or id)")
-    e.add_argument("--split", default="test")
-    e.add_argument("--out", default=None, help="submission folder (default: leaderboard/submissions/<name>)")
+    e.add_argument("--split", default="test", help="the split predicted (default test; another needs --out)")
+    e.add_argument(
+        "--out",
+        default=None,
+        help="submission folder (default: leaderboard/submissions/<name>-<dataset name>, read by voxbench "
+        "leaderboard; for a -mini dataset leaderboard/quick/submissions/..., read by voxbench leaderboard --quick)",
+    )
     e.add_argument(
         "--allow-untrained",
         action="store_true",

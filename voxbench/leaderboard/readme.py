@@ -16,11 +16,13 @@ from voxbench.leaderboard.suite import (
     PAPER_TABLE_II,
     SEMANTIC_KITTI_URL,
     SWEEPS,
+    _shown,
 )
 from voxbench.leaderboard.table_ii import ScanTableResults
 from voxbench.leaderboard.tables import (
     _cm,
     _md,
+    _md_text,
     cause_rows,
     control_sentences,
     dataset_rows,
@@ -262,6 +264,13 @@ def write_readme(
         if sr.dnn:
             lines.append(f"- {sr.name} / Table II's DNN filter: {sr.dnn}")
     lines += ["", "## Submissions", ""]
+    lines += [
+        f"Read from `{_shown(out / 'submissions')}/`: `voxbench evaluate` writes a `-mini` dataset's submission to "
+        "`leaderboard/quick/submissions/` (read by `voxbench leaderboard --quick`), any other's to "
+        "`leaderboard/submissions/` (read by `voxbench leaderboard`). Each is re-scored on the test split from its "
+        "predictions and is a row `submission: <name>` of the Table I tables, never a baseline's.",
+        "",
+    ]
     if submissions:
         lines.append(
             _md(
@@ -282,11 +291,9 @@ def write_readme(
             )
         )
     else:
-        lines.append(
-            "None yet: `voxbench evaluate --estimator SPEC --data FILE` writes one to `leaderboard/submissions/`."
-        )
-    for reason in rejected:
-        lines.append(f"- rejected: {reason}")
+        lines.append("None yet: `voxbench evaluate --estimator SPEC --data FILE` writes one.")
+    for r in rejected:
+        lines.append(f"- rejected: {_md_text(r.folder)}: {_md_text(r.reason)}")
     lines += ["", "## Plots", ""]
     for title, path in plots.items():
         lines += [f"### {title}", "", f"![{title}](plots/{path.name})", ""]

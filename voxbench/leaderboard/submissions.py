@@ -4,6 +4,7 @@ trusting reported figures, and lists every submission it cannot score with its r
 from __future__ import annotations
 
 import json
+import re
 import shlex
 import sys
 from pathlib import Path
@@ -13,13 +14,66 @@ import pandas as pd
 
 import voxbench
 from voxbench.data import open_dataset, parse_dataset_id
+from voxbench.data.files import NotARegularFile, read_bytes, regular_file
 from voxbench.estimators import Prediction, load, predict_split_checked, value_problem
 from voxbench.leaderboard.scoring import _score_predictions
-from voxbench.leaderboard.suite import LEADERBOARD_DIR, _shown, checkout_root
+from voxbench.leaderboard.suite import _shown
 
 
 class SubmissionError(ValueError):
     """A submission that cannot be scored; the message says why."""
+
+
+class _Rejection(str):
+    """A rejected submission: the text ``<folder>: <reason>``, with ``folder`` (its real name) and ``reason`` apart."""
+
+    folder: str
+    reason: str
+
+    def __new__(cls, folder: str, reason: str):
+        self = super().__new__(cls, f"{folder}: {reason}")
+        self.folder, self.reason = folder, reason
+        return self
+
+
+#: A submission's name: letters, digits, ``.``, ``_``, ``+``, ``-``, starting with a letter or digit.
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]*")
+_MAX_NAME_CHARS = 64
+
+#: The largest ``record.json`` read (a record is a few kB).
+_MAX_RECORD_BYTES = 1 << 20
+
+#: The only split a submission is ranked on.
+_RANKED_SPLIT = "test"
+
+
+def _name_problem(name: str) -> str | None:
+    """Why ``name`` cannot name a submission (outside :data:`_NAME_RE` or over :data:`_MAX_NAME_CHARS`), or None."""
+    if len(name) > _MAX_NAME_CHARS:
+        return f"{name!r:.80} has {len(name)} characters, at most {_MAX_NAME_CHARS} are allowed"
+    if not _NAME_RE.fullmatch(name):
+        return f"{name!r:.80} is not letters, digits, '.', '_', '+' and '-' starting with a letter or digit"
+    return None
+
+
+def _submission_slug(name: str) -> str:
+    """``name`` as a safe submission name (:func:`_name_problem`): other characters as ``-``, at most
+    :data:`_MAX_NAME_CHARS`; ``submission`` when nothing is left."""
+    slug = re.sub(r"[^A-Za-z0-9._+-]+", "-", name).lstrip("._+-")[:_MAX_NAME_CHARS].rstrip("._+-")
+    return slug or "submission"
+
+
+def _quick(dataset_name: str) -> bool:
+    """Whether a dataset is one of ``voxbench leaderboard --quick``'s (a ``-mini`` recipe's)."""
+    return dataset_name.endswith("-mini")
+
+
+def _submissions_folder(dataset_name: str, root: str | Path | None = None) -> Path:
+    """Where the leaderboard of a dataset reads its submissions: ``<checkout>/leaderboard/quick/submissions/`` for a
+    ``-mini`` dataset (``voxbench leaderboard --quick``), else ``<checkout>/leaderboard/submissions/``."""
+    from voxbench.leaderboard.run import default_out
+
+    return default_out(_quick(dataset_name), root) / "submissions"
 
 
 def _parameter_count(est) -> int | None:
@@ -49,24 +103,30 @@ def evaluate_submission(
     Writes ``predictions.npz`` (translation (B, 3) and/or bias_score (B,)) and ``record.json``
     (voxbench version, dataset id and content hash, estimator spec, the checkpoint card used,
     whether the weights were untrained, parameter count, the command, and the metrics as computed
-    now) into ``out`` (default ``<checkout>/leaderboard/submissions/<name>-<dataset name>``). Returns the record.
+    now) into ``out``. The default is ``<name>-<dataset name>`` in :func:`_submissions_folder` (where the
+    leaderboard of that dataset reads it), ``name`` the estimator's as :func:`_submission_slug` makes it safe,
+    for the test split only; a default folder that resolves outside that folder (a link) is refused.
+    Returns the record.
     """
+    if out is None and split != _RANKED_SPLIT:
+        raise ValueError(
+            f"split {split!r}: the leaderboard ranks {_RANKED_SPLIT}-split submissions only; "
+            "give --out to write this one elsewhere"
+        )
     with open_dataset(data) as ds:
         if split not in ds.splits:
             raise ValueError(f"{ds.path}: no split {split!r}; splits: {ds.splits}")
         if len(ds[split]) == 0:
             raise ValueError(f"split {split} of dataset {ds.metadata['dataset_id']} has no tasks ({ds.path})")
         est = load(spec, dataset=ds, allow_untrained=allow_untrained)
-        name = getattr(est, "name", None) or Path(str(spec)).name
+        name = _submission_slug(str(getattr(est, "name", None) or Path(str(spec)).name))
         pred = predict_split_checked(
             est, ds[split], progress=True, where=f"split {split} of dataset {ds.metadata['dataset_id']}"
         )
         metrics = _score_predictions(pred, ds[split])
         dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
         dataset_name = parse_dataset_id(dataset_id)[0]
-    folder = (
-        Path(out) if out is not None else checkout_root() / LEADERBOARD_DIR / "submissions" / f"{name}-{dataset_name}"
-    )
+    folder = Path(out) if out is not None else _default_folder(f"{name}-{dataset_name}", dataset_name)
     folder.mkdir(parents=True, exist_ok=True)
     arrays = {k: v for k, v in (("translation", pred.translation), ("bias_score", pred.bias_score)) if v is not None}
     np.savez_compressed(folder / "predictions.npz", **arrays)
@@ -88,8 +148,18 @@ def evaluate_submission(
         "metrics": metrics,
     }
     (folder / "record.json").write_text(json.dumps(record, indent=2, default=float) + "\n")
-    print(f"wrote {folder}")
+    reader = f", read by voxbench leaderboard{' --quick' if _quick(dataset_name) else ''}" if out is None else ""
+    print(f"wrote {folder}{reader}")
     return record
+
+
+def _default_folder(folder_name: str, dataset_name: str) -> Path:
+    """``folder_name`` in :func:`_submissions_folder`; ``ValueError`` when it resolves outside that folder (a link)."""
+    root = _submissions_folder(dataset_name)
+    folder = root / folder_name
+    if not folder.resolve().is_relative_to(root.resolve()):
+        raise ValueError(f"{folder}: resolves to {folder.resolve()}, outside {root}; give --out or remove the link")
+    return folder
 
 
 def _checkpoint_of(est) -> str | None:
@@ -110,12 +180,13 @@ RECORD_KEYS = ("name", "dataset_id", "content_hash", "split")
 def parse_submission_record(text: str, where: str) -> dict:
     """A submission's ``record.json`` text -> its record (a dict); :class:`SubmissionError` naming ``where`` if not.
 
-    The record must be a JSON object whose ``name``, ``dataset_id`` (``voxbench/<name>-v<N>``),
-    ``content_hash`` and ``split`` are strings (the split is checked against the dataset when rescored).
+    The record must be a JSON object whose ``name`` (a safe name: :func:`_name_problem`), ``dataset_id``
+    (``voxbench/<name>-v<N>``), ``content_hash`` and ``split`` are strings (the split is checked against
+    the dataset when rescored), and whose ``parameters``, if there, is a non-negative integer or null.
     """
     try:
         record = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # ValueError: also an integer of more than 4300 digits
         raise SubmissionError(f"{where}: record.json is not valid JSON ({exc})") from None
     if not isinstance(record, dict):
         raise SubmissionError(f"{where}: record.json holds a JSON {type(record).__name__}, expected an object")
@@ -124,12 +195,20 @@ def parse_submission_record(text: str, where: str) -> dict:
             raise SubmissionError(f"{where}: record.json has no {key!r}")
         if not isinstance(record[key], str):
             raise SubmissionError(f"{where}: record.json {key!r} must be a string, got {record[key]!r:.80}")
+    problem = _name_problem(record["name"])
+    if problem:
+        raise SubmissionError(f"{where}: record.json 'name' {problem}")
     try:
         parse_dataset_id(record["dataset_id"])
     except ValueError:
         raise SubmissionError(
             f"{where}: record.json dataset_id {record['dataset_id']!r:.80} is not voxbench/<name>-v<N>"
         ) from None
+    count = record.get("parameters")
+    if count is not None and (type(count) is not int or count < 0):
+        raise SubmissionError(
+            f"{where}: record.json 'parameters' must be a non-negative integer or null, got {count!r:.80}"
+        )
     return record
 
 
@@ -188,22 +267,33 @@ def read_submission_arrays(path: Path, n_rows: int, where: str) -> dict[str, np.
     return arrays
 
 
-def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
-    """Re-score one submission from its predictions; raises :class:`SubmissionError` saying why not."""
-    record_path = folder / "record.json"
-    if not record_path.is_file():
-        raise SubmissionError(f"{folder.name}: no record.json")
+def _record_text(folder: Path) -> str:
+    """The text of ``folder``'s record.json: a regular file of at most :data:`_MAX_RECORD_BYTES`, UTF-8."""
     try:
-        text = record_path.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
+        return read_bytes(folder / "record.json", "record.json", max_bytes=_MAX_RECORD_BYTES).decode()
+    except FileNotFoundError:
+        raise SubmissionError(f"{folder.name}: no record.json") from None
+    except (OSError, ValueError) as exc:  # NotARegularFile, over the size, not UTF-8
         raise SubmissionError(f"{folder.name}: record.json unreadable ({exc})") from None
-    record = parse_submission_record(text, folder.name)
+
+
+def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
+    """Re-score one submission from its predictions; raises :class:`SubmissionError` saying why not.
+
+    Only regular files are read (a FIFO, a device or a link to one is refused by name); the record's
+    dataset id and content hash must be those of the dataset here, its split :data:`_RANKED_SPLIT`.
+    """
+    record = parse_submission_record(_record_text(folder), folder.name)
     name = parse_dataset_id(record["dataset_id"])[0]
     if name not in datasets:
         raise SubmissionError(
             f"{folder.name}: dataset {record['dataset_id']} is not in this leaderboard run ({sorted(datasets)})"
         )
     with open_dataset(datasets[name]) as ds:
+        if ds.metadata["dataset_id"] != record["dataset_id"]:
+            raise SubmissionError(
+                f"{folder.name}: made on {record['dataset_id']}, but this leaderboard scores {ds.metadata['dataset_id']}"
+            )
         if ds.content_hash != record["content_hash"]:
             raise SubmissionError(
                 f"{folder.name}: made on content hash {record['content_hash'][:12]}, "
@@ -211,10 +301,19 @@ def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
             )
         if record["split"] not in ds.splits:
             raise SubmissionError(
-                f"{folder.name}: {record['dataset_id']} has no split {record['split']!r} ({list(ds.splits)})"
+                f"{folder.name}: {record['dataset_id']} has no split {record['split']!r:.80} ({list(ds.splits)})"
+            )
+        if record["split"] != _RANKED_SPLIT:
+            raise SubmissionError(
+                f"{folder.name}: evaluated on split {record['split']!r}; the leaderboard ranks submissions on "
+                f"the {_RANKED_SPLIT} split only (voxbench evaluate --split {_RANKED_SPLIT})"
             )
         split = ds[record["split"]]
-        arrays = read_submission_arrays(folder / "predictions.npz", len(split), folder.name)
+        try:
+            npz = regular_file(folder / "predictions.npz", "predictions.npz")
+        except (FileNotFoundError, NotARegularFile) as exc:
+            raise SubmissionError(f"{folder.name}: {exc}") from None
+        arrays = read_submission_arrays(npz, len(split), folder.name)
         try:
             pred = Prediction(translation=arrays.get("translation"), bias_score=arrays.get("bias_score"))
         except (ValueError, TypeError) as exc:
@@ -223,26 +322,36 @@ def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
     return {**record, "dataset": name, "metrics": metrics, "reported": record.get("metrics")}
 
 
-def rescore_submissions(root: Path, datasets: dict[str, Path]) -> tuple[list[dict], list[str]]:
-    """Every submission folder under ``root``: (accepted records with recomputed metrics, rejection reasons).
+def rescore_submissions(root: Path, datasets: dict[str, Path]) -> tuple[list[dict], list[_Rejection]]:
+    """Every submission folder under ``root``, in name order: (accepted records with recomputed metrics,
+    rejections (:class:`_Rejection`)).
 
-    A submission that cannot be scored, for whatever reason, is rejected with its reason (the
-    folder's name first); the others are scored: one bad submission never stops the run.
+    A submission that cannot be scored, for whatever reason, is rejected with its reason under its
+    folder's real name, and so is one whose name a folder before it already took on the same dataset;
+    the others are scored: one bad submission never stops the run.
     """
-    accepted, rejected = [], []
+    accepted, rejected, taken = [], [], {}
     if not root.is_dir():
         return accepted, rejected
     for folder in sorted(p for p in root.iterdir() if p.is_dir()):
         try:
-            accepted.append(rescore_submission(folder, datasets))
+            record = rescore_submission(folder, datasets)
         except SubmissionError as exc:
-            rejected.append(str(exc))
+            rejected.append(_Rejection(folder.name, str(exc).removeprefix(f"{folder.name}: ")))
+            continue
         except Exception as exc:  # noqa: BLE001 - e.g. a dataset that fails to open: reject, keep going
-            rejected.append(f"{folder.name}: {type(exc).__name__}: {exc}")
+            rejected.append(_Rejection(folder.name, f"{type(exc).__name__}: {exc}"))
+            continue
+        key = (record["name"], record["dataset_id"])
+        if key in taken:
+            rejected.append(_Rejection(folder.name, f"{key[0]} on {key[1]} is already submission {taken[key]!r}"))
+            continue
+        taken[key] = folder.name
+        accepted.append(record)
     return accepted, rejected
 
 
-def rejected_frame(rejected: list[str]) -> pd.DataFrame:
-    """The rejected submissions as rows (``submission``: the folder, ``reason``): ``rejected_submissions.csv``."""
-    rows = [dict(zip(("submission", "reason"), (r.split(": ", 1) + [""])[:2])) for r in rejected]
+def rejected_frame(rejected: list[_Rejection]) -> pd.DataFrame:
+    """The rejected submissions as rows (``submission``: the folder's real name, ``reason``): ``rejected_submissions.csv``."""
+    rows = [{"submission": r.folder, "reason": r.reason} for r in rejected]
     return pd.DataFrame(rows, columns=["submission", "reason"])

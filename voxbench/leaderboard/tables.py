@@ -26,6 +26,16 @@ def _cm(v) -> float:
     return round(100 * float(v), 2)
 
 
+def _submission_row(s: dict) -> str:
+    """A submission's row in the tables: ``submission: <name>``, never a baseline's."""
+    return f"submission: {s['name']}"
+
+
+def _md_text(text) -> str:
+    """``text`` safe on one Markdown line or table cell: unprintable characters (newlines) as escapes, ``|`` as ``\\|``."""
+    return "".join(c if c.isprintable() else ascii(c)[1:-1] for c in str(text)).replace("|", "\\|")
+
+
 def results_frame(
     results: list[DatasetResults], submissions: list[dict], scan_results: list[ScanTableResults] = ()
 ) -> pd.DataFrame:
@@ -37,7 +47,8 @@ def results_frame(
     ``ci_low`` and ``ci_high`` columns hold the 95 % class-bootstrap interval (empty elsewhere).
     Table II rows are of kind ``scan_table`` (estimator: the method, e.g. ``D2D 2-sigma`` or
     ``small_gicp-gicp``; metrics of :data:`voxbench.scan_table.SUMMARY_STATISTICS` with their
-    95 % frame-bootstrap interval, and ``frames``)."""
+    95 % frame-bootstrap interval, and ``frames``). Submissions are rows of kind ``submission`` (estimator
+    ``submission: <name>``)."""
     from voxbench.scan_table import SUMMARY_STATISTICS
 
     rows = []
@@ -102,7 +113,7 @@ def results_frame(
                             "dataset_id": s["dataset_id"],
                             "content_hash": s["content_hash"],
                             "kind": "submission",
-                            "estimator": s["name"],
+                            "estimator": _submission_row(s),
                             "metric": metric,
                             "value": float(value),
                         }
@@ -140,8 +151,9 @@ def dataset_rows(results: list[DatasetResults]) -> pd.DataFrame:
 
 
 def table_i(results: list[DatasetResults], submissions: list[dict], key: str) -> pd.DataFrame:
-    """Per-voxel RMS (cm), estimators x datasets; ``key`` is ``rms_full_m`` or ``rms_compact_m``."""
-    names = list(TRANSLATION_ROWS) + sorted({s["name"] for s in submissions if s.get("metrics")}) + ["oracle"]
+    """Per-voxel RMS (cm), estimators x datasets; ``key`` is ``rms_full_m`` or ``rms_compact_m``; each submission
+    a row of its own (:func:`_submission_row`)."""
+    names = list(TRANSLATION_ROWS) + sorted({_submission_row(s) for s in submissions if s.get("metrics")}) + ["oracle"]
     table = pd.DataFrame(index=names, columns=[r.name for r in results], dtype=float)
     for r in results:
         for est in names:
@@ -149,7 +161,7 @@ def table_i(results: list[DatasetResults], submissions: list[dict], key: str) ->
                 table.loc[est, r.name] = _cm(r.translation[est][key])
         for s in submissions:
             if s.get("metrics") and s["dataset"] == r.name and key in s["metrics"]:
-                table.loc[s["name"], r.name] = _cm(s["metrics"][key])
+                table.loc[_submission_row(s), r.name] = _cm(s["metrics"][key])
     table.index = [f"{n} (not ranked)" if n == "oracle" else n for n in table.index]
     return table.dropna(how="all")
 
@@ -166,12 +178,13 @@ TABLE_I_COLUMNS = (
 
 
 def table_i_axes(results: list[DatasetResults], submissions: list[dict]) -> pd.DataFrame:
-    """Table I per dataset and estimator (cm): RMS of the error norm, horizontal (x, y), per axis, compact."""
+    """Table I per dataset and estimator (cm): RMS of the error norm, horizontal (x, y), per axis, compact; each
+    submission a row of its own (:func:`_submission_row`)."""
     rows = []
     for r in results:
         entries = [(est, r.translation[est]) for est in TRANSLATION_ROWS if est in r.translation]
         entries += [
-            (s["name"], s["metrics"])
+            (_submission_row(s), s["metrics"])
             for s in submissions
             if s.get("metrics") and s["dataset"] == r.name and "rms_full_m" in s["metrics"]
         ]
