@@ -62,17 +62,52 @@ def alive(pids: set[int]) -> set[int]:
     return out
 
 
-def start(recipe: Path, out: Path, *extra: str) -> tuple[subprocess.Popen, Path]:
+EXIT_S = 30.0  # from a signal to the run's exit
+STARTED: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def end_the_runs():
+    """Whatever a test asserts, its runs end with it: each (in a session of its own) is killed with its
+    process group, workers included, and reaped within a bound (a hung run once outlived its test)."""
+    yield
+    while STARTED:
+        proc = STARTED.pop()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=10)
+
+
+def start(recipe: Path, out: Path, *extra: str, code: str | None = None) -> tuple[subprocess.Popen, Path]:
+    """Run ``voxbench generate`` (after ``code``, if given) in a session of its own -> (process, its stderr log)."""
     log = out.with_suffix(".log")
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "voxbench.cli", "generate", str(recipe), "-o", str(out), *extra],
-        stdout=subprocess.DEVNULL,
-        stderr=log.open("w"),
-        env=env,
-        cwd=ROOT,
+    argv = ["generate", str(recipe), "-o", str(out), *extra]
+    run = (
+        ["-m", "voxbench.cli"]
+        if code is None
+        else ["-c", f"{code}\nfrom voxbench.cli import main; raise SystemExit(main())"]
     )
+    with log.open("w") as err:
+        proc = subprocess.Popen(
+            [sys.executable, *run, *argv],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            env=env,
+            cwd=ROOT,
+            start_new_session=True,
+        )
+    STARTED.append(proc)
     return proc, log
+
+
+def exit_code(proc: subprocess.Popen, log: Path, timeout_s: float = EXIT_S) -> int:
+    try:
+        return proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"the run did not exit within {timeout_s} s: {log.read_text()}") from None
 
 
 def wait_for_progress(proc: subprocess.Popen, log: Path, units: int, timeout_s: float = 60.0) -> set[int]:
@@ -108,7 +143,7 @@ def test_a_signal_keeps_the_finished_shards_ends_the_workers_and_says_how_to_res
     assert len(workers) >= 2
     os.kill(proc.pid, sig)
     t0 = time.monotonic()
-    rc = proc.wait(timeout=30)
+    rc = exit_code(proc, log)
     stopped_s = time.monotonic() - t0
     assert rc == 128 + sig, log.read_text()
     assert not wait_gone(workers), "workers outlived their parent"
@@ -156,7 +191,7 @@ def test_a_second_run_into_the_same_output_is_refused_and_its_no_resume_deletes_
         staging.write_bytes(b"the first run's staging file")
         for extra in ((), ("--no-resume",)):
             proc, log = start(recipe, out, "-q", *extra)
-            assert proc.wait(timeout=60) == 2
+            assert exit_code(proc, log, 60) == 2
             text = log.read_text()
             assert "Traceback" not in text
             assert re.search(
@@ -202,7 +237,7 @@ def test_a_worker_killed_mid_run_ends_the_run_with_one_message_and_keeps_the_fin
     workers = wait_for_progress(proc, log, 20)  # two shards
     victim = max(p for p in workers if "spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes().decode(errors="replace"))
     os.kill(victim, signal.SIGKILL)
-    assert proc.wait(timeout=30) == 2
+    assert exit_code(proc, log) == 2
     assert not wait_gone(workers), "workers outlived the run"
     text = log.read_text()
     assert "Traceback" not in text

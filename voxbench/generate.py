@@ -12,15 +12,13 @@ with their parent when it is killed. One run at a time writes an output (``<outp
 from __future__ import annotations
 
 import logging
-import multiprocessing as mp
 import os
 import signal
 import sys
 import time
 import uuid
 import warnings
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from collections import deque
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -33,6 +31,8 @@ from tqdm.auto import tqdm
 
 import voxbench
 from voxbench.definition import definition_metadata
+from voxbench.pool import WorkerDied as PoolWorkerDied
+from voxbench.pool import Workers
 from voxbench.recipes import Recipe, load_recipe
 from voxbench.tasks import FRAME_FAMILIES, Unit, build_unit, concatenate_units, object_classes
 
@@ -358,47 +358,36 @@ def _run_serial(recipe: Recipe, todo: list, record) -> None:
 
 
 def _run_processes(recipe: Recipe, todo: list, workers: int, record) -> None:
-    """One single-process pool per worker, two shards in flight each, fed by a :class:`ShardQueue`."""
-    ctx = mp.get_context("spawn")
+    """One worker process per ``workers``, two shards in flight each, fed by a :class:`ShardQueue`."""
     queue = ShardQueue(recipe, todo)
-    pools = [
-        ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
-        for _ in range(min(workers, len(todo)))
-    ]
-    group = {k: None for k in range(len(pools))}
-    pending: dict = {}  # future -> (worker, group, submitted at)
+    n = min(workers, len(todo))
+    group = [None] * n
+    pending = [deque() for _ in range(n)]  # per worker: (group, submitted at) of its shards in flight, in order
     cost = SwitchCost()
-
-    def feed(k: int) -> None:
-        g, item = queue.next_for(group[k], cost.shards)
-        if item is not None:
-            group[k] = g
-            pending[pools[k].submit(_worker_build, recipe.text, recipe.path, *item)] = (k, g, time.monotonic())
-
     try:
-        for _ in range(2):
-            for k in range(len(pools)):
-                feed(k)
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            now = time.monotonic()
-            for fut in sorted(done, key=lambda f: pending[f][2]):  # in submission order: a worker's own order
-                k, g, submitted = pending.pop(fut)
-                record(*fut.result())
-                cost.done(k, g, submitted, now)
-                feed(k)
-    except BrokenProcessPool:
-        # raised by a result, or by submitting to a pool whose worker has just died
+        with Workers(n, _worker_init, (os.getpid(),)) as team:
+
+            def feed(k: int) -> None:
+                g, item = queue.next_for(group[k], cost.shards)
+                if item is not None:
+                    group[k] = g
+                    team.send(k, _worker_build, (recipe.text, recipe.path, *item))
+                    pending[k].append((g, time.monotonic()))
+
+            for _ in range(2):
+                for k in range(n):
+                    feed(k)
+            while any(pending):
+                results = team.wait()
+                now = time.monotonic()
+                for k, result in sorted(results, key=lambda r: pending[r[0]][0][1]):  # in submission order
+                    g, submitted = pending[k].popleft()
+                    record(*result)
+                    cost.done(k, g, submitted, now)
+                    feed(k)
+    except PoolWorkerDied:
+        # seen in a result, or in sending a shard to a worker that has just died
         raise WorkerDied("a worker process ended while building a shard (killed, or out of memory?)") from None
-    finally:
-        # interrupted or failed: the running shards are abandoned and their workers ended now
-        procs = [p for pool in pools for p in (getattr(pool, "_processes", None) or {}).values()] if pending else []
-        for pool in pools:
-            pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
-            proc.kill()
-        for pool in pools:
-            pool.shutdown(wait=True)
 
 
 def _require_dask() -> None:

@@ -7,6 +7,10 @@ once its pairs are done). Results are handed to the caller as they come, in comp
 the caller keys them. Interrupted or failed, the pool's processes are killed before the error
 propagates, so no worker outlives the run.
 
+:class:`Workers` is the pool (``voxbench generate``'s too): plain processes and pipes, with no
+thread or exit handler of this process waiting on them, so that ending it cannot block
+(``concurrent.futures``' manager thread could: issue 21).
+
 Plug-in estimators are modules imported from a folder under a generated name
 (:func:`voxbench.estimators.loading.plugin_folders`); a worker imports the same folders
 before it unpickles a call, so a filter holding a plug-in's object (Table II's DNN filter)
@@ -17,18 +21,143 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import threading
+import traceback
 from collections import deque
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.connection import wait
+from multiprocessing.reduction import ForkingPickler
 from pathlib import Path
+from queue import SimpleQueue
 from typing import Callable, Iterable, Sequence
 
 #: A call: (key, function, arguments). The function and arguments are pickled for a worker.
 Call = tuple[object, Callable, tuple]
 
+#: Seconds :meth:`Workers.close` waits for each worker to end, before and after killing it.
+JOIN_S = 10.0
+
 
 class WorkerDied(RuntimeError):
     """A worker process ended while running a call (killed, or out of memory)."""
+
+
+class _RemoteTraceback(Exception):
+    """The traceback of a call's error in its worker (the error's ``__cause__``)."""
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+def _serve(calls, results, initializer: Callable, initargs: tuple) -> None:
+    """A worker: run the calls received in order, send back ``(True, result)`` or ``(False, error, traceback)``."""
+    initializer(*initargs)
+    received: SimpleQueue = SimpleQueue()
+
+    def read() -> None:  # drained at once: the parent never blocks sending while this worker sends a result
+        try:
+            while True:
+                received.put(calls.recv_bytes())
+        except (EOFError, OSError):  # the parent closed the pipe (or died): end after the calls received
+            received.put(None)
+
+    threading.Thread(target=read, name="voxbench-calls", daemon=True).start()
+    while (data := received.get()) is not None:
+        fn, args = ForkingPickler.loads(data)
+        try:
+            reply = (True, fn(*args))
+        except BaseException as exc:
+            reply = (False, exc, traceback.format_exc())
+        try:
+            results.send(reply)
+        except Exception as exc:  # the result or the error does not pickle
+            what = "result" if reply[0] else f"error ({reply[1]!r})"
+            results.send((False, RuntimeError(f"{fn.__qualname__}: its {what} could not be sent back: {exc!r}"), ""))
+
+
+class Workers:
+    """``n`` spawned worker processes; each runs the calls sent to it one after another, in order.
+
+    :meth:`close` (the end of a ``with`` block) kills the workers with calls in flight (an
+    interrupted or failed run abandons them), lets the idle ones end, and joins each within
+    :data:`JOIN_S`. A worker's ends of its pipes are closed here once it is started, so a
+    worker that dies reads as a closed pipe: :class:`WorkerDied`, never a wait.
+    """
+
+    def __init__(self, n: int, initializer: Callable, initargs: tuple = ()):
+        ctx = mp.get_context("spawn")
+        self.busy = [0] * n  # calls in flight, per worker
+        self._procs: list = []
+        self._calls: list = []
+        self._results: list = []
+        try:
+            for _ in range(n):
+                call_r, call_w = ctx.Pipe(duplex=False)
+                result_r, result_w = ctx.Pipe(duplex=False)
+                self._calls.append(call_w)
+                self._results.append(result_r)
+                self._procs.append(
+                    ctx.Process(target=_serve, args=(call_r, result_w, initializer, initargs), name="voxbench-worker")
+                )
+                try:
+                    self._procs[-1].start()
+                finally:
+                    call_r.close()
+                    result_w.close()
+        except BaseException:
+            self.close()
+            raise
+
+    def __enter__(self) -> Workers:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def send(self, k: int, fn: Callable, args: tuple) -> None:
+        """Queue ``fn(*args)`` on worker ``k``."""
+        try:
+            self._calls[k].send((fn, args))
+        except OSError:  # its pipe's reader is gone: the worker died
+            raise WorkerDied("a worker process ended while running a call (killed, or out of memory?)") from None
+        self.busy[k] += 1
+
+    def wait(self) -> list[tuple[int, object]]:
+        """Wait for results -> ``[(worker, result)]``, one for each worker that has one; a call's error is raised here."""
+        busy = [k for k, n in enumerate(self.busy) if n]
+        if not busy:
+            return []
+        ready = set(wait([self._results[k] for k in busy] + [self._procs[k].sentinel for k in busy]))
+        out = []
+        for k in busy:
+            if self._results[k] not in ready and self._procs[k].sentinel not in ready:
+                continue
+            try:
+                reply = self._results[k].recv()
+            except (EOFError, OSError):  # died, perhaps while sending: its pipe reads as closed
+                raise WorkerDied("a worker process ended while running a call (killed, or out of memory?)") from None
+            self.busy[k] -= 1
+            if not reply[0]:
+                if reply[2]:
+                    reply[1].__cause__ = _RemoteTraceback(reply[2])
+                raise reply[1]
+            out.append((k, reply[1]))
+        return out
+
+    def close(self) -> None:
+        """Kill the workers with calls in flight, end the others, join each within :data:`JOIN_S`."""
+        started = [(k, p) for k, p in enumerate(self._procs) if p.pid is not None]
+        for k, proc in started:
+            if self.busy[k]:
+                proc.kill()
+        for conn in self._calls:  # an idle worker ends when its pipe closes
+            conn.close()
+        for _, proc in started:
+            proc.join(JOIN_S)
+            if proc.exitcode is None:
+                proc.kill()
+                proc.join(JOIN_S)
+        for conn in self._results:
+            conn.close()
 
 
 def _worker_init(folders: Sequence[str]) -> None:
@@ -68,32 +197,20 @@ def run_calls(
             key, fn, args = queue.popleft()
             queue.extendleft(reversed(list(on_result(key, fn(*args)) or ())))
         return
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=mp.get_context("spawn"),
-        initializer=_worker_init,
-        initargs=([str(f) for f in folders],),
-    )
-    pending: dict = {}
-    try:
+    keys = [deque() for _ in range(workers)]  # per worker: the keys of its calls in flight, in order
+    with Workers(workers, _worker_init, ([str(f) for f in folders],)) as team:
 
         def feed() -> None:  # keep every worker busy and one call queued beside it, no more (the rest stay ordered)
-            while queue and len(pending) < 2 * workers:
+            while queue:
+                k = min(range(workers), key=lambda j: len(keys[j]))
+                if len(keys[k]) >= 2:
+                    return
                 key, fn, args = queue.popleft()
-                pending[pool.submit(fn, *args)] = key
+                team.send(k, fn, args)
+                keys[k].append(key)
 
         feed()
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                key = pending.pop(fut)
-                queue.extendleft(reversed(list(on_result(key, fut.result()) or ())))
+        while any(keys):
+            for k, result in team.wait():
+                queue.extendleft(reversed(list(on_result(keys[k].popleft(), result) or ())))
             feed()
-    except BrokenProcessPool:
-        raise WorkerDied("a worker process ended while running a call (killed, or out of memory?)") from None
-    finally:
-        procs = list((getattr(pool, "_processes", None) or {}).values()) if pending else []
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:  # interrupted or failed: the running calls are abandoned and their workers ended now
-            proc.kill()
-        pool.shutdown(wait=True)
