@@ -273,3 +273,55 @@ def test_a_worker_dying_between_shards_is_reported_when_the_next_shard_is_submit
     # the shard that triggered the kill, and at most one other that had finished before it
     assert 1 <= len(received) <= 2 and set(received) <= set(range(8))
     assert not [c for c in mp.active_children() if c.is_alive()]
+
+
+def test_an_interrupted_pool_leaves_no_worker_and_no_thread_for_an_exit_handler_to_join(tmp_path):
+    # concurrent.futures joined its manager threads at exit, without a bound: one waiting on a
+    # worker killed while sending its shard hung the exit for good (issue 21)
+    import multiprocessing as mp
+    import threading
+
+    from voxbench.generate import _run_processes
+
+    rec = parse_recipe(lidar_recipe(tmp_path, train=80).read_text(), path="lidar.toml")
+    todo = [("train", k, range(10 * k, 10 * k + 10)) for k in range(8)]
+    threads = set(threading.enumerate())
+
+    def record(split, shard, unit):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _run_processes(rec, todo, 2, record)
+    assert not [c for c in mp.active_children() if c.is_alive()]
+    assert set(threading.enumerate()) <= threads
+
+
+INTERRUPT = "import os, signal, time\ndef interrupt(*args, **kwargs):\n    os.kill(os.getpid(), signal.SIGINT)\n    time.sleep(30)\n"
+
+
+@pytest.mark.parametrize(
+    "hook, said",
+    [
+        (
+            "from voxbench.data.writer import DatasetWriter\nDatasetWriter._consolidate = interrupt",
+            r"interrupted by SIGINT while finalising: 4 of 4 shards kept in .*out\.h5\.tmp; to resume, run: .+",
+        ),
+        (
+            "import voxbench.data\nvoxbench.data.open_dataset = interrupt",
+            r"interrupted by SIGINT after writing .*out\.h5: the dataset is complete",
+        ),
+    ],
+    ids=["finalising", "summarising"],
+)
+def test_a_sigint_once_every_shard_is_built_says_what_was_kept(tmp_path, hook, said):
+    recipe, out = lidar_recipe(tmp_path, train=40), tmp_path / "out.h5"  # 4 shards
+    proc, log = start(recipe, out, "-q", code=INTERRUPT + hook)
+    assert exit_code(proc, log, 120) == 130, log.read_text()
+    lines = messages(log)
+    assert len(lines) == 1 and re.fullmatch(f"voxbench generate: {said}", lines[0]), lines
+    assert not out.with_name("out.h5.finalizing").exists()
+    if "finalising" in said:  # the next run only finalises
+        summary = generate(parse_recipe(recipe.read_text(), path=str(recipe)), out, progress=False)
+        assert (summary.shards_resumed, summary.shards_built) == (4, 0)
+    else:
+        assert out.exists() and not out.with_name("out.h5.tmp").exists()

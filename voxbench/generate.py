@@ -196,7 +196,8 @@ _NO_GROUP = object()
 
 class GenerationInterrupted(Exception):
     """A run stopped by SIGINT or SIGTERM. Its finished shards are kept in the staging file
-    ``staging`` and a run of the same recipe into the same output resumes from them."""
+    ``staging`` and a run of the same recipe into the same output resumes from them (no staging
+    file: the run was interrupted after the dataset was written)."""
 
     def __init__(self, message: str, signal_number: int, output: Path, staging: Path, shards_kept: int):
         super().__init__(message)
@@ -619,6 +620,27 @@ def generate(
                 state["stopping"] = True
                 raise _Stop(state["pending"])
 
+        def interrupted(stop: BaseException, when: str = "") -> GenerationInterrupted:
+            signum = getattr(stop, "signal_number", int(signal.SIGINT))
+            kept = sum(len(writer.done_shards(s)) for s in recipe.split_sizes)
+            return GenerationInterrupted(
+                f"interrupted by {signal.Signals(signum).name}{when}: {kept} of {len(plan)} shards kept in "
+                f"{writer.tmp_path}",
+                signum,
+                output,
+                writer.tmp_path,
+                kept,
+            )
+
+        def complete() -> GenerationInterrupted:  # interrupted once the dataset is in place: nothing to resume
+            return GenerationInterrupted(
+                f"interrupted by SIGINT after writing {output}: the dataset is complete",
+                int(signal.SIGINT),
+                output,
+                writer.tmp_path,
+                len(plan),
+            )
+
         try:
             with _stop_on_signals(state):
                 try:
@@ -635,20 +657,12 @@ def generate(
                         "command again to resume"
                     ) from None
                 except (_Stop, KeyboardInterrupt) as stop:
-                    signum = getattr(stop, "signal_number", int(signal.SIGINT))
-                    kept = sum(len(writer.done_shards(s)) for s in recipe.split_sizes)
-                    raise GenerationInterrupted(
-                        f"interrupted by {signal.Signals(signum).name}: {kept} of {len(plan)} shards kept in "
-                        f"{writer.tmp_path}",
-                        signum,
-                        output,
-                        writer.tmp_path,
-                        kept,
-                    ) from None
+                    raise interrupted(stop) from None
             finalizing = time.perf_counter()
-            summary.content_hash = writer.finalize(
-                require_tasks=True
-            )  # an empty split fails, naming why it was dropped
+            try:
+                summary.content_hash = writer.finalize(require_tasks=True)  # an empty split fails, naming why
+            except KeyboardInterrupt as stop:  # the staging file stays whole: the next run only finalises
+                raise (interrupted(stop, " while finalising") if writer.tmp_path.exists() else complete()) from None
             summary.finalize_seconds = time.perf_counter() - finalizing
         finally:
             bar.close()
@@ -656,10 +670,13 @@ def generate(
     summary.seconds = time.perf_counter() - start
     from voxbench.data import open_dataset
 
-    with open_dataset(output) as ds:
-        summary.dropped = dict(ds.metadata.get("dropped", {}))
-        for split in ds.splits:
-            labels = ds[split].arrays(["bias_label"])["bias_label"]
-            summary.tasks[split] = int(len(labels))
-            summary.biased[split] = float(np.mean(labels)) if len(labels) else 0.0
+    try:
+        with open_dataset(output) as ds:
+            summary.dropped = dict(ds.metadata.get("dropped", {}))
+            for split in ds.splits:
+                labels = ds[split].arrays(["bias_label"])["bias_label"]
+                summary.tasks[split] = int(len(labels))
+                summary.biased[split] = float(np.mean(labels)) if len(labels) else 0.0
+    except KeyboardInterrupt:
+        raise complete() from None
     return summary
