@@ -30,6 +30,34 @@ class RecipeError(ValueError):
 
 
 @dataclass(frozen=True)
+class Range:
+    """The unit and the valid range of a numeric recipe field (each element of a list field):
+    ``[low, high]``, either end open (``(low, ...``, ``..., high)``) when ``open_low`` / ``open_high``."""
+
+    unit: str
+    low: float
+    high: float
+    open_low: bool = False
+    open_high: bool = False
+
+    def holds(self, v: float) -> bool:
+        """Whether ``v`` lies in the range (NaN never does)."""
+        above = v > self.low if self.open_low else v >= self.low
+        below = v < self.high if self.open_high else v <= self.high
+        return above and below
+
+    def __str__(self) -> str:
+        show = lambda v: f"{v:,}" if isinstance(v, int) else f"{v:g}"  # noqa: E731
+        unit = f" {self.unit}" if self.unit else ""
+        return (
+            f"{'(' if self.open_low else '['}{show(self.low)}, {show(self.high)}{')' if self.open_high else ']'}{unit}"
+        )
+
+
+M, MPS, S, DEG = "m", "m/s", "s", "degrees"
+
+
+@dataclass(frozen=True)
 class DatasetSection:
     """[dataset]: identity and global settings."""
 
@@ -41,6 +69,13 @@ class DatasetSection:
     bias_threshold_m: float = 0.05
     description: str = ""
 
+    ranges: ClassVar[dict] = {
+        "version": Range("", 0, 1_000_000),
+        "seed": Range("", 0, 2**63 - 1),
+        "points_per_voxel": Range("", 4, 4096),
+        "bias_threshold_m": Range(M, 0.0, 10.0, open_low=True, open_high=True),
+    }
+
 
 @dataclass(frozen=True)
 class SplitsSection:
@@ -50,6 +85,13 @@ class SplitsSection:
     val: int = 0
     test: int = 0
     shard_size: int = 64
+
+    ranges: ClassVar[dict] = {
+        "train": Range("units", 0, MAX_SPLIT_UNITS),
+        "val": Range("units", 0, MAX_SPLIT_UNITS),
+        "test": Range("units", 0, MAX_SPLIT_UNITS),
+        "shard_size": Range("", 1, MAX_SHARD_UNITS),
+    }
 
 
 @dataclass(frozen=True)
@@ -68,7 +110,14 @@ class ObjectsSection:
     scale_min: tuple = (0.3, 0.3, 1.0)
     scale_range: tuple = (2.0, 2.0, 5.0)
     random_yaw: bool = True
-    random_tilt_deg: float = 0.0
+    random_tilt_deg: float = 0.0  # standard deviation of the roll and pitch
+
+    ranges: ClassVar[dict] = {
+        "modelnet_val_fraction": Range("", 0.0, 0.5, open_low=True),
+        "scale_min": Range(M, 0.0, 100.0, open_low=True),
+        "scale_range": Range(M, 0.0, 100.0),
+        "random_tilt_deg": Range(DEG, 0.0, 90.0),
+    }
 
     # Fields that were removed: a recipe that still sets one is told what replaced it.
     replaced_fields: ClassVar[dict] = {
@@ -96,6 +145,16 @@ class MotionSection:
     max_distance_m: float = 12.0
     surface_noise_m: float = 0.0
 
+    ranges: ClassVar[dict] = {
+        "translation_sigma_m": Range(M, 0.0, 10.0),
+        "velocity_sigma_mps": Range(MPS, 0.0, 100.0),
+        "dt_s": Range(S, 0.0, 10.0, open_low=True),
+        "sensor_velocity_sigma_mps": Range(MPS, 0.0, 100.0),
+        "min_distance_m": Range(M, 0.0, 1000.0, open_low=True),
+        "max_distance_m": Range(M, 0.0, 1000.0, open_low=True),
+        "surface_noise_m": Range(M, 0.0, 1.0),
+    }
+
 
 @dataclass(frozen=True)
 class SceneSection:
@@ -118,6 +177,14 @@ class SceneSection:
     start_s: float = 1.0  # time of the first scan, s; constant-velocity needs one scan interval before it
     compensation: str = "ego"  # one of COMPENSATIONS
 
+    ranges: ClassVar[dict] = {
+        "speed_mps": Range(MPS, 0.0, 60.0),
+        "frames_per_sequence": Range("", 1, MAX_SPLIT_UNITS),
+        "frame_stride": Range("", 1, 1000),
+        "scan_rate_hz": Range("Hz", 0.0, 100.0, open_low=True),
+        "start_s": Range(S, 0.0, 3600.0),
+    }
+
 
 @dataclass(frozen=True)
 class SourceSection:
@@ -136,6 +203,11 @@ class SourceSection:
     val_sequences: tuple = ()
     frames_per_sequence: int = 20  # scan pairs per sequence
     frame_stride: int = 1  # scans between keyframe and new scan
+
+    ranges: ClassVar[dict] = {
+        "frames_per_sequence": Range("", 1, MAX_SPLIT_UNITS),
+        "frame_stride": Range("", 1, 1000),
+    }
 
 
 @dataclass(frozen=True)
@@ -165,6 +237,13 @@ class PerturbationSection:
     residual_translation_sigma_m: tuple = (0.02, 0.02, 0.01)
     residual_rotation_sigma_deg: tuple = (0.02, 0.02, 0.05)  # roll, pitch, yaw
 
+    ranges: ClassVar[dict] = {
+        "translation_sigma_m": Range(M, 0.0, 10.0),
+        "rotation_sigma_deg": Range(DEG, 0.0, 10.0),
+        "residual_translation_sigma_m": Range(M, 0.0, 10.0),
+        "residual_rotation_sigma_deg": Range(DEG, 0.0, 10.0),
+    }
+
 
 @dataclass(frozen=True)
 class GridSection:
@@ -179,6 +258,17 @@ class GridSection:
     gap_m: float = 0.5
     pad_m: float = 0.5
     min_points: int = 50  # a voxel needs this many points in each scan
+
+    ranges: ClassVar[dict] = {
+        "edge_m": Range(M, 0.0, 100.0, open_low=True),
+        "fid": Range("", 3, 3600),
+        "elevation_min_deg": Range(DEG, -90.0, 90.0),
+        "elevation_max_deg": Range(DEG, -90.0, 90.0),
+        "min_range_m": Range(M, 0.0, 1000.0),
+        "gap_m": Range(M, 0.0, 100.0),
+        "pad_m": Range(M, 0.0, 100.0),
+        "min_points": Range("", 3, 1_000_000),
+    }
 
 
 @dataclass(frozen=True)
@@ -303,51 +393,51 @@ def _build_section(where: str, cls, table: dict) -> Any:
     return cls(**kwargs)
 
 
+def _is_numeric(default: Any) -> bool:
+    """Whether a field with this default holds a number or a list of numbers (one with a declared :class:`Range`)."""
+    is_num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)  # noqa: E731
+    return bool(default) and all(is_num(v) for v in default) if isinstance(default, tuple) else is_num(default)
+
+
+def _check_declared_ranges(r: Recipe, where: str) -> None:
+    """Every numeric field of every section (each element of a list) against its section's declared ``ranges``."""
+    for name in _SECTIONS:
+        section = getattr(r, name)
+        for f in dataclasses.fields(section):
+            if not _is_numeric(f.default):
+                continue
+            value, valid = getattr(section, f.name), type(section).ranges[f.name]
+            if not all(valid.holds(v) for v in (value if isinstance(value, tuple) else (value,))):
+                shown = list(value) if isinstance(value, tuple) else value
+                _fail(f"{where}: {name}.{f.name}", f"must be in {valid}, got {shown}")
+
+
 def _check_ranges(r: Recipe, where: str) -> None:
+    """The declared ranges, then what no single range says: names, choices and the order of pairs of fields."""
+
     def need(cond: bool, fld: str, msg: str) -> None:
         if not cond:
             _fail(f"{where}: {fld}", msg)
 
-    d = r.dataset
-    need(
-        bool(_NAME_RE.match(d.name)), "dataset.name", f"must be lower-case letters, digits, '-' or '_', got {d.name!r}"
-    )
-    need(d.version >= 0, "dataset.version", f"must be >= 0, got {d.version}")
-    need(d.family in FAMILIES, "dataset.family", f"must be one of {FAMILIES}, got {d.family!r}")
-    need(d.seed >= 0, "dataset.seed", f"must be >= 0, got {d.seed}")
-    need(4 <= d.points_per_voxel <= 4096, "dataset.points_per_voxel", f"must be in [4, 4096], got {d.points_per_voxel}")
-    need(0 < d.bias_threshold_m < 10, "dataset.bias_threshold_m", f"must be in (0, 10) m, got {d.bias_threshold_m}")
     s = r.splits
-    for name in ("train", "val", "test"):
-        need(getattr(s, name) >= 0, f"splits.{name}", f"must be >= 0, got {getattr(s, name)}")
     for name in ("train", "val", "test"):
         need(
             getattr(s, name) <= MAX_SPLIT_UNITS,
             f"splits.{name}",
             f"must be at most {MAX_SPLIT_UNITS:,} units (an object task or a scan pair each), got {getattr(s, name):,}",
         )
+    _check_declared_ranges(r, where)
+    d = r.dataset
+    need(
+        bool(_NAME_RE.match(d.name)), "dataset.name", f"must be lower-case letters, digits, '-' or '_', got {d.name!r}"
+    )
+    need(d.family in FAMILIES, "dataset.family", f"must be one of {FAMILIES}, got {d.family!r}")
     need(s.train + s.val + s.test > 0, "splits", "all splits are empty")
-    need(
-        1 <= s.shard_size <= MAX_SHARD_UNITS,
-        "splits.shard_size",
-        f"must be in [1, {MAX_SHARD_UNITS:,}], got {s.shard_size}",
-    )
-    o = r.objects
-    need(all(v > 0 for v in o.scale_min), "objects.scale_min", f"must be positive, got {o.scale_min}")
-    need(all(v >= 0 for v in o.scale_range), "objects.scale_range", f"must be >= 0, got {o.scale_range}")
-    need(
-        0 < o.modelnet_val_fraction <= 0.5,
-        "objects.modelnet_val_fraction",
-        f"must be in (0, 0.5], got {o.modelnet_val_fraction}",
-    )
     m = r.motion
-    need(all(v >= 0 for v in m.translation_sigma_m), "motion.translation_sigma_m", "must be >= 0")
-    need(all(v >= 0 for v in m.velocity_sigma_mps), "motion.velocity_sigma_mps", "must be >= 0")
-    need(0 < m.dt_s <= 10, "motion.dt_s", f"must be in (0, 10] s, got {m.dt_s}")
     need(
-        0 < m.min_distance_m < m.max_distance_m,
+        m.min_distance_m < m.max_distance_m,
         "motion.min_distance_m",
-        "must be positive and below motion.max_distance_m",
+        f"must be below motion.max_distance_m ({m.max_distance_m:g} m), got {m.min_distance_m:g}",
     )
     sc = r.scene
     from voxbench.scenes.registry import SCENE_FAMILIES
@@ -358,49 +448,28 @@ def _check_ranges(r: Recipe, where: str) -> None:
         f"must be one of {tuple(SCENE_FAMILIES)}, got {sc.generator!r}",
     )
     need(
-        len(sc.speed_mps) == 2 and 0 <= sc.speed_mps[0] <= sc.speed_mps[1] <= 60,
+        sc.speed_mps[0] <= sc.speed_mps[1],
         "scene.speed_mps",
-        f"must be [min, max] with 0 <= min <= max <= 60 m/s, got {sc.speed_mps}",
+        f"must be [min, max] with min <= max, got {list(sc.speed_mps)}",
     )
-    need(sc.frames_per_sequence >= 1, "scene.frames_per_sequence", f"must be >= 1, got {sc.frames_per_sequence}")
-    need(sc.frame_stride >= 1, "scene.frame_stride", f"must be >= 1, got {sc.frame_stride}")
-    need(0 < sc.scan_rate_hz <= 100, "scene.scan_rate_hz", f"must be in (0, 100] Hz, got {sc.scan_rate_hz}")
     need(
         sc.compensation in COMPENSATIONS,
         "scene.compensation",
         f"must be one of {COMPENSATIONS}, got {sc.compensation!r}",
     )
-    need(sc.start_s >= 0, "scene.start_s", f"must be >= 0 s, got {sc.start_s}")
     need(
         sc.compensation != "constant-velocity" or sc.start_s >= 1.0 / sc.scan_rate_hz,
         "scene.start_s",
         f"must be >= one scan interval (1 / scene.scan_rate_hz = {1.0 / sc.scan_rate_hz:g} s) with constant-velocity "
         f"compensation, which takes the motion from the scan before, got {sc.start_s}",
     )
-    p = r.perturbation
-    for name in ("translation_sigma_m", "residual_translation_sigma_m"):
-        need(
-            all(0 <= v <= 10 for v in getattr(p, name)),
-            f"perturbation.{name}",
-            f"must be in [0, 10] m, got {getattr(p, name)}",
-        )
-    for name in ("rotation_sigma_deg", "residual_rotation_sigma_deg"):
-        need(
-            all(0 <= v <= 10 for v in getattr(p, name)),
-            f"perturbation.{name}",
-            f"must be in [0, 10] degrees, got {getattr(p, name)}",
-        )
     g = r.grid
     need(g.kind in ("spherical", "cartesian"), "grid.kind", f"must be 'spherical' or 'cartesian', got {g.kind!r}")
-    need(g.edge_m > 0, "grid.edge_m", f"must be > 0, got {g.edge_m}")
-    need(3 <= g.fid <= 3600, "grid.fid", f"must be in [3, 3600], got {g.fid}")
     need(
-        -90 <= g.elevation_min_deg < g.elevation_max_deg <= 90,
+        g.elevation_min_deg < g.elevation_max_deg,
         "grid.elevation_min_deg",
-        "must satisfy -90 <= min < max <= 90",
+        f"must be below grid.elevation_max_deg ({g.elevation_max_deg:g} degrees), got {g.elevation_min_deg:g}",
     )
-    need(g.min_range_m >= 0, "grid.min_range_m", f"must be >= 0, got {g.min_range_m}")
-    need(g.min_points >= 3, "grid.min_points", f"must be >= 3, got {g.min_points}")
     if d.family == "kitti":
         _check_source(r, where)
 
@@ -412,10 +481,6 @@ def _check_source(r: Recipe, where: str) -> None:
         _fail(
             f"{where}: source.path", "a kitti-family recipe needs the folder holding sequences/ (KITTI odometry layout)"
         )
-    if src.frames_per_sequence < 1:
-        _fail(f"{where}: source.frames_per_sequence", f"must be >= 1, got {src.frames_per_sequence}")
-    if src.frame_stride < 1:
-        _fail(f"{where}: source.frame_stride", f"must be >= 1, got {src.frame_stride}")
     for split, key in (("test", "sequences"), ("train", "train_sequences"), ("val", "val_sequences")):
         seqs = getattr(src, key)
         for s in seqs:
