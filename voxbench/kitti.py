@@ -40,10 +40,14 @@ from pathlib import Path
 
 import numpy as np
 
+from voxbench.data.files import NotARegularFile, regular_file
+
 #: Bytes of one point in a velodyne .bin: float32 x, y, z, intensity.
 POINT_BYTES = 16
 #: Largest |R R^T - I| entry of a pose read as rigid (KITTI's poses carry 7 significant digits).
 RIGID_ATOL = 1e-4
+#: Largest |translation| entry of a pose or of ``Tr``, m (KITTI's drives span a few km).
+MAX_TRANSLATION_M = 1e6
 VOXBENCH_JSON = "voxbench.json"
 IMPORT_RECIPE = "voxbench-import.toml"
 #: What an export writes at the top of its folder; ``--overwrite`` replaces a folder holding nothing else.
@@ -112,28 +116,49 @@ def sequence_id(sequence) -> str:
 # --------------------------------------------------------------------------------------
 
 
-def read_scan(path) -> np.ndarray:
-    """One velodyne scan -> (P, 4) float32 ``x y z intensity`` (sensor frame, m).
+def _regular(path: Path, what: str) -> Path:
+    """``path`` when it is a regular file (:func:`~voxbench.data.files.regular_file`), else
+    :class:`KittiFormatError` naming it: missing, a folder, a FIFO or a device."""
+    try:
+        return regular_file(path, what)
+    except (FileNotFoundError, NotARegularFile) as e:
+        raise KittiFormatError(str(e)) from None
 
-    Raises :class:`KittiFormatError` when the file's size is not a multiple of 16 bytes.
-    """
-    path = Path(path)
-    size = path.stat().st_size
+
+def _check_scan_file(path: Path) -> None:
+    """A velodyne ``.bin``: a regular file of a whole, non-zero number of 16-byte points."""
+    size = _regular(path, "velodyne scan").stat().st_size
+    if size == 0:
+        raise KittiFormatError(f"{path}: 0 bytes: an empty velodyne scan (no points)")
     if size % POINT_BYTES:
         raise KittiFormatError(
             f"{path}: {size} bytes is not a multiple of {POINT_BYTES} (float32 x y z intensity "
             f"per point): the file is truncated or not a velodyne scan"
         )
-    return np.fromfile(path, dtype="<f4").reshape(-1, 4)
 
 
-def _number_lines(path: Path, width: int, what: str) -> np.ndarray:
-    """The lines of a text file of numbers -> (K, width) float64; errors name the file and line (1-based)."""
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise KittiFormatError(f"{path}: missing") from None
-    lines = text.splitlines()
+def read_scan(path) -> np.ndarray:
+    """One velodyne scan -> (P, 4) float32 ``x y z intensity`` (sensor frame, m).
+
+    Raises :class:`KittiFormatError` for a file that is not regular, empty, or not a multiple of 16
+    bytes, and for a point whose x, y or z is not finite (naming the first and how many).
+    """
+    path = Path(path)
+    _check_scan_file(path)
+    scan = np.fromfile(path, dtype="<f4").reshape(-1, 4)
+    bad = np.flatnonzero(~np.isfinite(scan[:, :3]).all(axis=1))
+    if len(bad):
+        raise KittiFormatError(
+            f"{path}: point {bad[0]} is {scan[bad[0], :3].tolist()}: {len(bad)} of its {len(scan)} points "
+            "have a non-finite x, y or z"
+        )
+    return scan
+
+
+def _number_lines(path: Path, width: int, what: str, kind: str) -> np.ndarray:
+    """The lines of a text file of numbers -> (K, width) float64, each finite; errors name the file (a ``kind``
+    file) and line (1-based)."""
+    lines = _regular(path, kind).read_text().splitlines()
     while lines and not lines[-1].strip():  # a trailing newline or blank last line
         lines.pop()
     rows = []
@@ -146,6 +171,9 @@ def _number_lines(path: Path, width: int, what: str) -> np.ndarray:
         except ValueError:
             bad = next(t for t in tokens if not _is_float(t))
             raise KittiFormatError(f"{path}, line {i}: {bad!r} is not a number ({what})") from None
+        if not np.isfinite(rows[-1]).all():
+            bad = next(t for t in tokens if not np.isfinite(float(t)))
+            raise KittiFormatError(f"{path}, line {i}: {bad!r} is not a finite number ({what})")
     return np.array(rows, dtype=np.float64).reshape(len(rows), width)
 
 
@@ -178,13 +206,19 @@ def read_poses(path, n_scans: int | None = None) -> np.ndarray:
     not a number, or a pose that is not rigid (rotation block not orthonormal to ``RIGID_ATOL``).
     """
     path = Path(path)
-    poses = _as_poses(_number_lines(path, 12, "a pose is 12 numbers, row-major 3x4"))
+    poses = _as_poses(_number_lines(path, 12, "a pose is 12 numbers, row-major 3x4", "poses file"))
     err = _rigid_error(poses[:, :3, :3])
     bad = np.flatnonzero(~(err <= RIGID_ATOL))
     if len(bad):
         raise KittiFormatError(
             f"{path}, line {bad[0] + 1}: not a rigid pose: its rotation block is not orthonormal "
             f"with determinant +1 (|R R^T - I| up to {err[bad[0]]:.3g}, tolerance {RIGID_ATOL:g})"
+        )
+    far = np.flatnonzero(np.abs(poses[:, :3, 3]).max(axis=1) > MAX_TRANSLATION_M)
+    if len(far):
+        raise KittiFormatError(
+            f"{path}, line {far[0] + 1}: translation {poses[far[0], :3, 3].tolist()} m is beyond "
+            f"±{MAX_TRANSLATION_M:g} m"
         )
     if n_scans is not None and len(poses) != n_scans:
         raise KittiFormatError(
@@ -194,9 +228,15 @@ def read_poses(path, n_scans: int | None = None) -> np.ndarray:
 
 
 def read_times(path, n_scans: int | None = None) -> np.ndarray:
-    """A ``times.txt`` -> (K,) float64 scan reference times, s; with ``n_scans``, one a scan."""
+    """A ``times.txt`` -> (K,) float64 scan reference times, s, strictly increasing; with ``n_scans``, one a scan."""
     path = Path(path)
-    times = _number_lines(path, 1, "one time a line, s")[:, 0]
+    times = _number_lines(path, 1, "one time a line, s", "times file")[:, 0]
+    back = np.flatnonzero(np.diff(times) <= 0)
+    if len(back):
+        raise KittiFormatError(
+            f"{path}, line {back[0] + 2}: time {float(times[back[0] + 1])!r} s is not after the previous line's "
+            f"{float(times[back[0]])!r} s (scan times increase)"
+        )
     if n_scans is not None and len(times) != n_scans:
         raise KittiFormatError(f"{path}: {len(times)} times (lines), but the sequence has {n_scans} scans")
     return times
@@ -205,16 +245,15 @@ def read_times(path, n_scans: int | None = None) -> np.ndarray:
 def read_calib(path) -> dict[str, np.ndarray]:
     """A ``calib.txt`` -> ``{"P0": (3, 4), ..., "Tr": (4, 4) T_cam0_velo}`` float64.
 
-    Lines are ``KEY: 12 numbers``; ``Tr`` (velodyne to camera 0) is required and must be rigid.
-    Raises :class:`KittiFormatError` naming the file and line.
+    Lines are ``KEY: 12 numbers``, all finite; ``Tr`` (velodyne to camera 0) is required and must be rigid,
+    its translation within ``MAX_TRANSLATION_M``. Raises :class:`KittiFormatError` naming the file and line.
     """
     path = Path(path)
-    try:
-        lines = path.read_text().splitlines()
-    except FileNotFoundError:
+    if not path.exists():
         raise KittiFormatError(
             f"{path}: missing (KITTI's calib.txt, with the line 'Tr: <12 numbers>', the velodyne-to-camera-0 transform)"
-        ) from None
+        )
+    lines = _regular(path, "calib file").read_text().splitlines()
     out = {}
     for i, line in enumerate(lines, start=1):
         if not line.strip():
@@ -227,9 +266,15 @@ def read_calib(path) -> dict[str, np.ndarray]:
             values = np.array([float(t) for t in tokens]).reshape(3, 4)
         except ValueError:
             raise KittiFormatError(f"{path}, line {i}: a value of {key.strip()} is not a number") from None
+        if not np.isfinite(values).all():
+            raise KittiFormatError(
+                f"{path}, line {i}: a value of {key.strip()} is not finite: {values.ravel().tolist()}"
+            )
         out[key.strip()] = _as_poses(values.reshape(1, 12))[0] if key.strip() == "Tr" else values
         if key.strip() == "Tr" and not _rigid_error(out["Tr"][None, :3, :3])[0] <= RIGID_ATOL:
             raise KittiFormatError(f"{path}, line {i}: Tr is not a rigid transform")
+        if key.strip() == "Tr" and np.abs(values[:, 3]).max() > MAX_TRANSLATION_M:
+            raise KittiFormatError(f"{path}, line {i}: Tr's translation is beyond ±{MAX_TRANSLATION_M:g} m")
     if "Tr" not in out:
         raise KittiFormatError(f"{path}: no 'Tr:' line (the velodyne-to-camera-0 transform the poses need)")
     return out
@@ -238,7 +283,7 @@ def read_calib(path) -> dict[str, np.ndarray]:
 def read_labels(path, n_points: int) -> np.ndarray:
     """A SemanticKITTI ``.label`` -> (P,) uint32 (semantic id in the low 16 bits, instance in the high)."""
     path = Path(path)
-    size = path.stat().st_size
+    size = _regular(path, "label file").stat().st_size
     if size != 4 * n_points:
         raise KittiFormatError(
             f"{path}: {size} bytes, expected {4 * n_points} (one uint32 per point of its {n_points}-point scan)"
@@ -364,8 +409,9 @@ def open_sequence(root, sequence) -> KittiSequence:
     """Open sequence ``sequence`` of the KITTI-layout folder ``root`` (poses read as velodyne poses).
 
     Raises :class:`KittiFormatError` naming what is wrong: no ``sequences/`` folder, no such
-    sequence (the present ones listed), no velodyne scans, a missing ``calib.txt``, or a bad line
-    of ``calib.txt``, ``times.txt`` or the poses file. A missing poses file is not raised here
+    sequence (the present ones listed), no velodyne scans, a scan file that is empty, truncated or not
+    a regular file (a FIFO, a device), a missing ``calib.txt``, or a bad line of ``calib.txt``,
+    ``times.txt`` or the poses file (any of them not a regular file). A missing poses file is not raised here
     (``poses`` is None and :meth:`KittiSequence.need_poses` raises): KITTI's sequences 11-21 have none.
     """
     root = Path(root)
@@ -383,11 +429,13 @@ def open_sequence(root, sequence) -> KittiSequence:
     scans = _numbered(folder / "velodyne", ".bin")
     if not scans:
         raise KittiFormatError(f"{folder / 'velodyne'}: no .bin scans")
+    for path in scans:
+        _check_scan_file(path)
     Tr = read_calib(folder / "calib.txt")["Tr"]
-    times = read_times(folder / "times.txt", len(scans)) if (folder / "times.txt").is_file() else None
+    times = read_times(folder / "times.txt", len(scans)) if (folder / "times.txt").exists() else None
     pose_path = root / "poses" / f"{seq}.txt"
     poses, missing = None, ""
-    if pose_path.is_file():
+    if pose_path.exists():
         cam = read_poses(pose_path, len(scans))
         poses = np.linalg.inv(Tr) @ cam @ Tr  # camera-0 poses -> velodyne poses
     else:
