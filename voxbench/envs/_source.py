@@ -12,8 +12,10 @@ estimate, is at most the voxel's *extent* (:func:`voxel_extent_m`) in magnitude.
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections import OrderedDict
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +74,24 @@ def check_action(env: str, space, action) -> np.ndarray:
             f"it must have {int(np.prod(space.shape))} entries"
         )
     return a
+
+
+def reset_options(env: str, options, known: tuple[str, ...]) -> dict:
+    """``reset``'s ``options`` as a dict ({} for None); ValueError naming a value that is not a mapping, or a key
+    not in ``known`` (with the close match and the known keys)."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"{env}: reset options must be a dict, got {options!r} ({type(options).__name__})")
+    for key in options:
+        if key not in known:
+            hint = difflib.get_close_matches(str(key), known, n=1)
+            raise ValueError(
+                f"{env}: unknown reset option {key!r}"
+                + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                + f"; known: {', '.join(known)}"
+            )
+    return dict(options)
 
 
 def index_option(env: str, options: dict, key: str) -> int:

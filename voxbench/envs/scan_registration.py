@@ -56,7 +56,7 @@ import numpy as np
 import gymnasium as gym
 from gymnasium import spaces
 
-from voxbench.envs._source import DatasetTasks, check_action, index_option, round_up
+from voxbench.envs._source import DatasetTasks, check_action, index_option, reset_options, round_up
 
 _VOXEL_FIELDS = (
     "mean_ref",
@@ -260,7 +260,7 @@ class ScanRegistrationEnv(gym.Env):
         super().reset(seed=seed)
         if seed is not None:
             self._order = None
-        options = options or {}
+        options = reset_options("ScanRegistration-v0", options, ("sequence",))
         if "sequence" in options:
             hit = np.flatnonzero(self.sequences == index_option("ScanRegistration-v0", options, "sequence"))
             if hit.size == 0:

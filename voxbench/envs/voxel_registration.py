@@ -42,7 +42,7 @@ import gymnasium as gym
 from gymnasium import spaces
 
 from voxbench.data.schema import CAUSE_FIELDS
-from voxbench.envs._source import DatasetTasks, RecipeTasks, check_action, index_option, round_up
+from voxbench.envs._source import DatasetTasks, RecipeTasks, check_action, index_option, reset_options, round_up
 
 #: Tasks of the order read from a dataset in one call.
 READ_AHEAD = 256
@@ -165,7 +165,7 @@ class VoxelRegistrationEnv(gym.Env):
         super().reset(seed=seed)
         if seed is not None:
             self._order, self._unit_tasks = None, []
-        options = options or {}
+        options = reset_options("VoxelRegistration-v0", options, ("task_index",))
         if "task_index" in options:
             if not isinstance(self.source, DatasetTasks):
                 raise ValueError("VoxelRegistration-v0: options['task_index'] needs a dataset-backed env")
