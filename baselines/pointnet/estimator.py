@@ -27,10 +27,20 @@ import numpy as np
 import torch
 from torch import nn
 
-from voxbench.estimators import CheckpointNotFound, DatasetIdentity, Prediction, TaskBatch, find_checkpoint
+from voxbench.estimators import (
+    CheckpointNotFound,
+    DatasetIdentity,
+    EstimatorLoadError,
+    Prediction,
+    TaskBatch,
+    find_checkpoint,
+)
+from voxbench.data.files import NotARegularFile, regular_file
 import voxbench.training as vtrain
 
 FOLDER = Path(__file__).resolve().parent
+#: config.toml's ``weights``: this folder's own checkpoint, loaded when present (any other value must exist).
+DEFAULT_WEIGHTS = "weights-{variant}.pt"
 
 
 @dataclass(frozen=True)
@@ -55,8 +65,10 @@ class NetworkConfig:
             if not v or min(v) < 1:
                 raise ValueError(f"NetworkConfig.{name}: need at least one positive width, got {getattr(self, name)!r}")
             object.__setattr__(self, name, v)
-        if not self.output_scale_m > 0:
-            raise ValueError(f"NetworkConfig.output_scale_m: must be > 0 m, got {self.output_scale_m!r}")
+        if not 0 < self.output_scale_m < float("inf"):
+            raise ValueError(
+                f"NetworkConfig.output_scale_m: must be a finite length > 0 m, got {self.output_scale_m!r}"
+            )
         if self.iterations < 1:
             raise ValueError(f"NetworkConfig.iterations: must be >= 1, got {self.iterations!r}")
         if self.input_frame not in vtrain.INPUT_FRAMES:
@@ -86,6 +98,10 @@ class InferenceConfig:
             raise ValueError(
                 f"InferenceConfig: batch_size and chunk_voxels must be >= 1, got {self.batch_size}, {self.chunk_voxels}"
             )
+        if self.threads < 0:
+            raise ValueError(f"InferenceConfig.threads: must be >= 0 (0: torch's default), got {self.threads!r}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"InferenceConfig.device: must be 'auto', 'cpu' or 'cuda', got {self.device!r}")
 
 
 PRECISIONS = {"float32": torch.float32, "bfloat16": torch.bfloat16}
@@ -392,7 +408,7 @@ def make_estimator(
     training: dict | None = None,
     inference: dict | None = None,
     seed: int = 0,
-    weights: str | None = "weights-{variant}.pt",
+    weights: str | None = DEFAULT_WEIGHTS,
     checkpoint_dirs=("weights", "."),
     dataset: DatasetIdentity | None = None,
     **network_overrides,
@@ -406,8 +422,11 @@ def make_estimator(
     the dataset's id and content hash, searched in ``checkpoint_dirs`` and their subfolders (relative to
     this folder; :func:`voxbench.estimators.find_checkpoint`); when none does, the network stays untrained
     and ``checkpoint_error`` holds the error (naming the ``voxbench train`` command) that ``load``
-    raises unless it allows untrained weights. Without ``dataset``: the ``weights`` file (relative to
-    this folder, ``{variant}`` substituted) when it exists.
+    raises unless it allows untrained weights. Without ``dataset``: ``weights`` (``{variant}`` substituted):
+    the default ``weights-{variant}.pt`` is this folder's checkpoint, loaded when it exists; any other file
+    named (a relative path is relative to the working folder) must be a regular file, else
+    :class:`~voxbench.estimators.EstimatorLoadError` names it; None: untrained. ``weights`` other than
+    the default together with ``dataset`` is refused (the dataset's card picks the checkpoint).
     """
     variants = variants or {}
     if variant not in variants and variants:
@@ -417,6 +436,12 @@ def make_estimator(
     est = PointNetEstimator(
         net_cfg, variant=variant, training_settings=train_cfg, inference=InferenceConfig(**(inference or {})), seed=seed
     )
+    named = weights is not None and weights != DEFAULT_WEIGHTS
+    if dataset is not None and named:
+        raise EstimatorLoadError(
+            f"pointnet: weights={weights!r} and a dataset ({dataset.dataset_id}) given: the dataset's checkpoint "
+            "card picks the weights; pass one of them"
+        )
     if dataset is not None:
         dirs = [checkpoint_dirs] if isinstance(checkpoint_dirs, (str, Path)) else list(checkpoint_dirs)
         try:
@@ -433,9 +458,13 @@ def make_estimator(
         card = json.loads(card_path.read_text())
         est.load_weights(card_path.parent / card.get("weights", f"weights-{variant}.pt"))
         est.card, est.checkpoint = card, card_path
-    elif weights:
-        path = Path(weights.format(variant=variant))
-        path = path if path.is_absolute() else FOLDER / path
-        if path.is_file():
-            est.load_weights(path)
+    elif named:
+        path = Path(str(weights).format(variant=variant)).absolute()
+        try:
+            regular_file(path, "weights file")
+        except (FileNotFoundError, NotARegularFile) as e:
+            raise EstimatorLoadError(f"pointnet: weights={str(weights)!r}: {e}") from None
+        est.load_weights(path)
+    elif weights is not None and (FOLDER / weights.format(variant=variant)).is_file():
+        est.load_weights(FOLDER / weights.format(variant=variant))
     return est

@@ -56,7 +56,9 @@ def load(spec: str | os.PathLike, *, dataset: Any = None, allow_untrained: bool 
         (instantiated with ``config``) or a factory (called with ``config``).
       - a name registered in the entry-point group ``voxbench.estimators`` (same resolution
         as ``module:attr``).
-    config: keyword settings for the factory (override the folder's config file).
+    config: keyword settings for the factory (override the folder's config file). A file a setting names is
+      the factory's to check before any work: ``baselines/pointnet``'s ``weights=`` (a relative path is
+      relative to the working folder) must be a regular file, else :class:`EstimatorLoadError` names it.
 
     Raises :class:`EstimatorLoadError` naming the spec and what failed.
     """
