@@ -3,6 +3,8 @@ Table II, KITTI, submissions, tables, plots, README."""
 
 from __future__ import annotations
 
+import os
+import functools
 import time
 from pathlib import Path
 
@@ -12,6 +14,7 @@ from voxbench.leaderboard.readme import _plot, roc_curves_path, write_readme
 from voxbench.leaderboard.scoring import check_checkpoints, score_dataset
 from voxbench.leaderboard.submissions import rejected_frame, rescore_submissions
 from voxbench.leaderboard.suite import (
+    CONTROL,
     LEADERBOARD_DIR,
     QUICK_SCAN_FRAMES,
     SUITE,
@@ -20,8 +23,9 @@ from voxbench.leaderboard.suite import (
     default_generators,
     ensure_dataset,
 )
-from voxbench.leaderboard.table_ii import run_kitti, run_scan_tables
+from voxbench.leaderboard.table_ii import kitti_recipe, run_kitti, run_scan_tables
 from voxbench.leaderboard.tables import results_frame
+from voxbench.pool import run_calls
 
 
 def default_out(quick: bool, root: str | Path | None = None) -> Path:
@@ -32,13 +36,40 @@ def default_out(quick: bool, root: str | Path | None = None) -> Path:
 
 
 def _datasets(
-    datasets: tuple[str, ...], suffix: str, recipe_dir: Path, workers: int, progress: bool
+    datasets: tuple[str, ...], suffix: str, recipe_dir: Path, workers: int, progress: bool, also: tuple[str, ...] = ()
 ) -> dict[str, Path]:
-    """{dataset name: file} of the suite's recipes ``<recipe_dir>/<base><suffix>.toml``, generated or reused."""
+    """{dataset name: file} of the suite's recipes ``<recipe_dir>/<base><suffix>.toml``, generated or reused.
+
+    With several workers, the datasets to generate (those of ``also`` too: Table II's control) are made side by
+    side, one process each (a ``-mini`` dataset takes seconds: one process each beats spawning workers for each);
+    a single one gets all the workers. The files are the same either way."""
+    recipes = [recipe_dir / f"{base}{suffix}.toml" for base in (*datasets, *also)]
+    todo = [r for r in dict.fromkeys(recipes) if r.exists() and not _up_to_date(r)]
+    if workers > 1 and len(todo) > 1:
+        quiet = functools.partial(ensure_dataset, workers=1, progress=False)  # each prints its summary
+        calls = [(r, quiet, (r,)) for r in todo]
+        run_calls(calls, min(workers, len(todo)), lambda key, path: None)
     return {
         base + suffix: ensure_dataset(recipe_dir / f"{base}{suffix}.toml", workers=workers, progress=progress)
         for base in datasets
     }
+
+
+def _up_to_date(recipe_path: Path) -> bool:
+    """Whether :func:`ensure_dataset` would reuse the recipe's file (one of its recipe text exists)."""
+    from voxbench.data import open_dataset
+    from voxbench.generate import default_output
+    from voxbench.recipes import load_recipe
+
+    recipe = load_recipe(recipe_path)
+    path = default_output(recipe)
+    if not path.exists():
+        return False
+    try:
+        with open_dataset(path) as ds:
+            return ds.metadata.get("recipe") == recipe.text
+    except (OSError, ValueError):
+        return False  # ensure_dataset says what is wrong with it
 
 
 def _write_csvs(out: Path, results, submissions, rejected, scan_results) -> None:
@@ -113,8 +144,20 @@ def run_leaderboard(
     start = time.perf_counter()
     out = Path(out)
     (out / "plots").mkdir(parents=True, exist_ok=True)
+    for folder in (out, out / "plots"):  # checked before any work: the tables are written at the end
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise ValueError(f"out={str(out)!r} (--out): cannot write in {folder}, where the leaderboard's files go")
     recipe_dir = Path(recipe_dir) if recipe_dir is not None else default_generators()
     baselines = Path(baselines) if baselines is not None else default_baselines()
+    if kitti is not None:  # the folder, and each sequence of its recipe with its poses, read before any work
+        from voxbench import tasks
+        from voxbench.kitti import open_sequence
+        from voxbench.recipes import load_recipe
+
+        recipe = load_recipe(kitti_recipe(kitti, out, quick=quick, sequences=kitti_sequences, recipe_dir=recipe_dir))
+        for split in recipe.split_sizes:
+            for seq in tasks.kitti_sequences(recipe, split):
+                open_sequence(tasks.kitti_root(recipe), seq).need_poses()
     suffix = "-mini" if quick else ""
     max_frames = (QUICK_SCAN_FRAMES if quick else None) if scan_frames is None else scan_frames
     train_missing = quick if train_missing is None else train_missing
@@ -131,7 +174,8 @@ def run_leaderboard(
             print(f"voxbench leaderboard: {name} took {stages[name] / 60:.1f} min", flush=True)
 
     # datasets, then every missing checkpoint at once (before any scoring)
-    paths = _datasets(datasets, suffix, recipe_dir, workers, progress)
+    control = (CONTROL,) if scan_recipes is None or CONTROL in scan_recipes else ()
+    paths = _datasets(datasets, suffix, recipe_dir, workers, progress, also=control)
     if not train_missing and not allow_untrained:
         check_checkpoints(paths, checkpoints, baselines=baselines)
     stage("datasets")
