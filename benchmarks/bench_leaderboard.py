@@ -1,17 +1,18 @@
 """Benchmark of ``voxbench leaderboard``: Table II's scan pairs against their one-row-at-a-time baseline, Table I's
 PointNet predictions cold and cached, and (``--run``) the whole command against its target.
 
-Table II (``--pairs`` test pairs of each scene recipe; the full recipes when their datasets are in the data
-folder, else the ``-mini`` ones), all in this run, on the same pairs:
+Table II (``--pairs`` test pairs of each scene recipe, all four tables together; the full recipes when their
+datasets are in the data folder, else the ``-mini`` ones), all in this run, on the same pairs, the scenes built
+before any timing:
 
-- ``baseline``: the pair regenerated and checked, every D2D row solved alone (``register_scan_pair``) and every
-  pair peer registered alone (``peers.register_pair``), in this process: what the leaderboard did before;
-- ``now, 1 process``: ``run_scan_table(workers=1)`` (the D2D rows solved together, sharing their first steps,
+- ``one row at a time``: the pair regenerated and checked, every D2D row solved alone (``register_scan_pair``) and
+  every pair peer registered alone (``peers.register_pair``), in this process: what the leaderboard did before;
+- ``run_scan_tables, 1 process``: the leaderboard's call (the D2D rows solved together, sharing their first steps;
   GICP and VGICP sharing their preprocessing);
-- ``now, W processes``: the same over ``--workers`` processes.
+- ``run_scan_tables, W processes``: the same over ``--workers`` processes (their start-up counted).
 
-The KISS-ICP odometry and pipeline rows are left out of all three (they run once per sequence). The ratios
-``baseline / now`` are the figures; with the full table's frame count they give an estimate of Table II's minutes.
+The KISS-ICP odometry and pipeline rows are left out (they run once per sequence). The ratios are the figures; with
+the full table's pair count they give an estimate of Table II's minutes.
 
 Table I: ``score_dataset`` of one scene dataset (``--table-i``, default forest) with an empty predictions cache,
 then again with the cache it filled (the PointNet not run).
@@ -82,46 +83,47 @@ def baseline_table(recipe, frames, filters, peers, dataset) -> float:
 
 
 def table_ii(n_pairs: int, workers: int) -> None:
+    """The four scene tables on their first ``n_pairs`` test pairs each: one row at a time, then
+    ``run_scan_tables`` (the leaderboard's call) on one process and on ``workers``."""
     from voxbench.generate import default_output
     from voxbench.peers import available
     from voxbench.recipes import load_recipe
-    from voxbench.scan_table import PEERS, run_scan_table, standard_filters
+    from voxbench.scan_table import PEERS, run_scan_tables, standard_filters
+    from voxbench.tasks import scene_and_trajectory
 
     peers = tuple(m for m in PEERS if m != "kiss-icp-odometry" and available(m))
-    print(f"Table II: {n_pairs} test pairs a recipe, D2D rows (no DNN) and the pair peers {', '.join(peers)}")
-    print(
-        f"{'recipe':<22} {'frames':>6} {'baseline s':>10} {'1 proc s':>9} {f'{workers} proc s':>9} {'x1':>6} {'xW':>6}"
-    )
-    est_base = est_now = 0.0
+    tables, total_frames, names = [], 0, []
     for base in SCENES:
         path, full = recipe_path(base)
         recipe = load_recipe(path)
         dataset = default_output(recipe)
         if not dataset.exists():
-            print(f"{path.name:<22} no dataset at {dataset}: voxbench generate {path}")
+            print(f"{path.name}: no dataset at {dataset} (voxbench generate {path}); left out")
             continue
         frames = list(range(min(n_pairs, recipe.splits.test)))
         filters = standard_filters(bias_threshold_m=recipe.dataset.bias_threshold_m)
-        t_base = baseline_table(recipe, frames, filters, peers, dataset)
-        kwargs = dict(filters=filters, peers=peers, frames=frames, dataset=dataset, progress=False)
+        tables.append(dict(recipe=recipe, filters=filters, peers=peers, frames=frames, dataset=dataset))
+        total_frames += recipe.splits.test
+        names.append(path.stem)
+    n = sum(len(t["frames"]) for t in tables)
+    print(f"Table II on {n} test pairs ({', '.join(names)}): D2D rows (no DNN), pair peers {', '.join(peers)}")
+    t_base = 0.0
+    for t in tables:
+        scene_and_trajectory(t["recipe"], "test", 0)  # the scenes built before any timing (once per process)
+        t_base += baseline_table(t["recipe"], t["frames"], t["filters"], peers, t["dataset"])
+    times = {}
+    for w in sorted({1, workers}):
         start = time.perf_counter()
-        run_scan_table(recipe, workers=1, **kwargs)
-        t_one = time.perf_counter() - start
-        start = time.perf_counter()
-        run_scan_table(recipe, workers=workers, **kwargs)
-        t_many = time.perf_counter() - start
-        print(
-            f"{path.name:<22} {len(frames):>6} {t_base:>10.1f} {t_one:>9.1f} {t_many:>9.1f} "
-            f"{t_base / t_one:>6.2f} {t_base / t_many:>6.2f}"
-        )
-        scale = recipe.splits.test / len(frames)
-        est_base, est_now = est_base + t_base * scale, est_now + t_many * scale
-    if est_now:
-        print(
-            f"the whole Table II (these rows, every test pair): about {est_base / 60:.1f} min one row at a time, "
-            f"{est_now / 60:.1f} min now on {workers} processes ({est_base / est_now:.2f}x; worker start-up counted "
-            "once per recipe here, once per run in the leaderboard)"
-        )
+        run_scan_tables(tables, workers=w, progress=False)
+        times[w] = time.perf_counter() - start
+    print(f"  one row at a time, 1 process: {t_base:7.1f} s  ({t_base / n:.2f} s a pair)")
+    for w, t in times.items():
+        print(f"  run_scan_tables, {w} process{'es' * (w > 1)}: {t:7.1f} s  ({t / n:.2f} s a pair, {t_base / t:.2f}x)")
+    print(
+        f"  the whole Table II ({total_frames} pairs, these rows) at these rates: {total_frames * t_base / n / 60:.1f} min "
+        f"one row at a time, {total_frames * times[workers] / n / 60:.1f} min on {workers} processes "
+        "(the odometry and KISS-ICP pipeline rows not counted)"
+    )
 
 
 def table_i(base: str) -> None:
@@ -171,7 +173,7 @@ def run_command(kind: str, workers: int) -> None:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", type=int, default=3, help="Table II: test pairs per recipe (0: skip)")
+    ap.add_argument("--pairs", type=int, default=16, help="Table II: test pairs per recipe (0: skip)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--table-i", default="forest", help="the scene dataset of the Table I figure ('' to skip)")
     ap.add_argument("--run", choices=["quick", "full"], nargs="*", default=[], help="also time the command itself")
