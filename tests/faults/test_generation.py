@@ -79,6 +79,32 @@ def test_a_mesh_of_collinear_triangles_is_named_by_its_file(tmp_path, capsys, mo
     assert f"{bad}: every one of its 2 faces is degenerate" in err and "Probabilities contain NaN" not in err
 
 
+def test_an_off_mesh_that_is_a_fifo_is_refused_by_name_not_waited_on(tmp_path, capsys, monkeypatch):
+    """A FIFO where a mesh should be blocked the read (the generation hung): it is refused before it is opened."""
+    import os
+
+    from voxbench.scenes.modelnet import ModelNetError, load_off
+
+    monkeypatch.delenv("VOXBENCH_DEBUG", raising=False)
+    fifo = tmp_path / "ModelNet40" / "chair" / "test" / "chair_0001.off"
+    fifo.parent.mkdir(parents=True)
+    os.mkfifo(fifo)
+    for k in (2, 3):
+        _collinear_off(tmp_path / "ModelNet40" / "chair" / "train" / f"chair_000{k}.off")
+    with pytest.raises(ModelNetError, match=re.escape(f"{fifo}: OFF mesh is a FIFO (named pipe), not a regular file")):
+        load_off(fifo)
+    with pytest.raises(ModelNetError, match="OFF mesh is a character device"):
+        load_off("/dev/zero")
+    text = (GENERATORS / "modelnet40-uniform-mini.toml").read_text()
+    text = text.replace('source = "procedural"', f'source = "{tmp_path / "ModelNet40"}"')
+    text = re.sub(r"(?m)^(train|val) = .*$", r"\1 = 0", text)
+    text = re.sub(r"(?m)^test = .*$", "test = 1", text)
+    recipe = tmp_path / "fifo.toml"
+    recipe.write_text(text)
+    assert main(["generate", str(recipe), "-o", str(tmp_path / "f.h5"), "-q"]) == 2
+    assert f"{fifo}: OFF mesh is a FIFO" in capsys.readouterr().err
+
+
 def test_sample_surface_of_a_mesh_without_area_says_so():
     import numpy as np
     import trimesh

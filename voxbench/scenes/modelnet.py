@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from voxbench.data.files import read_bytes
+
 from . import geometry as g
 from .mesh_cache import cached_arrays
 
@@ -38,6 +40,7 @@ __all__ = [
 
 SPLITS: tuple[str, ...] = ("train", "test")  # ModelNet40's own folders
 BENCHMARK_SPLITS: dict[str, str] = {"train": "train", "val": "train", "test": "test"}  # voxbench split -> folder
+MAX_OFF_BYTES = 1 << 31  # 2 GiB: far above any ModelNet40 mesh; a larger "mesh" is refused before it is read
 AREA_EPS = 1e-12  # a face smaller than this share of the mesh's extent squared has no area (collinear vertices)
 DEFAULT_VAL_FRACTION = 0.1  # share of each class's train/ meshes held out for voxbench's val split
 
@@ -84,7 +87,9 @@ def load_off(path) -> trimesh.Trimesh:
     """
     path = Path(path)
     try:
-        text = path.read_bytes().decode("utf-8", errors="replace")
+        text = read_bytes(path, "OFF mesh", max_bytes=MAX_OFF_BYTES).decode("utf-8", errors="replace")
+    except (FileNotFoundError, ValueError) as e:  # ValueError: a FIFO (it would block the read), a device, too big
+        raise ModelNetError(str(e)) from None
     except OSError as e:
         raise ModelNetError(f"{path}: cannot read: {e.strerror or e}") from None
     lines = _data_lines(text)
