@@ -292,3 +292,24 @@ def test_a_read_only_out_fails_the_leaderboard_before_any_work(tmp_path, no_work
             run_leaderboard(quick=True, out=out, progress=False)
     finally:
         out.chmod(0o755)
+
+
+def test_a_module_estimator_of_the_working_folder_is_found_without_pythonpath(tmp_path, monkeypatch):
+    """``voxbench evaluate --estimator mymodule:Half`` from the folder holding ``mymodule.py`` (console scripts do
+    not put the working folder on sys.path); a module found nowhere is still named."""
+    import sys
+
+    from voxbench.estimators import EstimatorLoadError, load
+
+    (tmp_path / "voxbench_cwd_plugin.py").write_text(
+        "from voxbench.estimators import Prediction\n"
+        "class Half:\n"
+        "    name = 'half'\n"
+        "    def predict(self, batch):\n"
+        "        return Prediction(translation=0.5 * batch.d2d_full)\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    assert load("voxbench_cwd_plugin:Half").name == "half"
+    with pytest.raises(EstimatorLoadError, match="cannot import module 'voxbench_nowhere_plugin'"):
+        load("voxbench_nowhere_plugin:Half")

@@ -412,12 +412,25 @@ def _resolve_object(obj: Any, spec: str, config: dict, identity: DatasetIdentity
     )
 
 
+def _import_module(module_name: str):
+    """``importlib.import_module``, and a module of the working folder found as ``python -m`` finds it: the console
+    scripts (``voxbench evaluate --estimator mymodule:MyEstimator``) do not have the working folder on ``sys.path``."""
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as e:
+        top, here = module_name.partition(".")[0], Path.cwd()
+        if e.name != top or not ((here / f"{top}.py").is_file() or (here / top).is_dir()) or str(here) in sys.path:
+            raise
+    sys.path.insert(0, str(here))  # kept: the module's own imports (and unpickling in workers) need it too
+    return importlib.import_module(module_name)
+
+
 def _load_attr(spec: str, config: dict, identity: DatasetIdentity | None = None) -> Estimator:
     module_name, _, attr = spec.partition(":")
     if not module_name or not attr:
         raise EstimatorLoadError(f"estimator spec {spec!r}: expected 'module:attr'")
     try:
-        module = importlib.import_module(module_name)
+        module = _import_module(module_name)
     except (Exception, SystemExit) as e:  # a plug-in's sys.exit() is a load error
         raise EstimatorLoadError(
             f"estimator spec {spec!r}: cannot import module {module_name!r}: {type(e).__name__}: {e}"
