@@ -17,7 +17,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from voxbench import d2d, registration
-from voxbench.estimators import DatasetIdentity, Prediction, TaskBatch, load, predict_split
+from voxbench.data.files import regular_file
+from voxbench.estimators import DatasetIdentity, EstimatorLoadError, Prediction, TaskBatch, load, predict_split
 import voxbench.training as vtrain
 
 FOLDER = Path(__file__).resolve().parent
@@ -171,7 +172,8 @@ def make_estimator(
     dataset: DatasetIdentity | None = None,
 ) -> HybridFilter:
     """The filter of ``config.toml``: the PointNet baseline folder ``pointnet`` with ``variant``. Relative
-    paths are relative to this folder.
+    paths are relative to this folder; a ``weights`` or ``state`` other than the default must be a file
+    (else :class:`~voxbench.estimators.EstimatorLoadError` naming it), the defaults may be absent.
 
     Without ``dataset``: network weights from the ``weights`` file when present (trained with the
     filter), else the PointNet folder's own; the threshold from ``state`` when present, else ``threshold_m``.
@@ -191,6 +193,12 @@ def make_estimator(
             dataset.content_hash,
         )
 
+    for name, value, default in (("weights", weights, "weights-{variant}.pt"), ("state", state, STATE_FILE)):
+        if value != default:  # named by the caller: it must be there (the defaults are optional)
+            try:
+                regular_file(here(value.format(variant=variant) if name == "weights" else value), f"{name} file")
+            except (FileNotFoundError, ValueError) as e:
+                raise EstimatorLoadError(f"hybrid_filter: {name}={value!r}: {e}") from None
     settings = {"variant": variant, **({} if checkpoint_dirs is None else {"checkpoint_dirs": checkpoint_dirs})}
     net = load(here(pointnet), dataset=dataset, allow_untrained=True, **settings)
     own = here(weights.format(variant=variant))

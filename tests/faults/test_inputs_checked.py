@@ -313,3 +313,14 @@ def test_a_module_estimator_of_the_working_folder_is_found_without_pythonpath(tm
     assert load("voxbench_cwd_plugin:Half").name == "half"
     with pytest.raises(EstimatorLoadError, match="cannot import module 'voxbench_nowhere_plugin'"):
         load("voxbench_nowhere_plugin:Half")
+
+
+@pytest.mark.parametrize("option", ["weights", "state"])
+def test_hybrid_filter_files_that_are_named_must_be_there(tmp_path, option):
+    """An explicitly named weights or state file of the hybrid filter that is missing (or a folder) is an error naming
+    it; it used to fall back silently to the PointNet folder's weights and the default threshold."""
+    from voxbench.estimators import EstimatorLoadError, load
+
+    for value, what in ((str(tmp_path / "missing.pt"), "no such"), (str(tmp_path), "is a folder")):
+        with pytest.raises(EstimatorLoadError, match=f"hybrid_filter: {option}=.*{what}"):
+            load("baselines/hybrid_filter", **{option: value})
