@@ -18,11 +18,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+from voxbench.data.files import read_bytes
+
 FAMILIES = ("modelnet-uniform", "modelnet-lidar", "scene", "kitti")
 COMPENSATIONS = ("none", "ego", "constant-velocity")  # scene.compensation, see SceneSection
 _NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]*$")
 MAX_SPLIT_UNITS = 10_000_000  # units per split (object tasks or scan pairs): 100x the largest recipe here
 MAX_SHARD_UNITS = 100_000  # units per shard (a shard is built in memory)
+MAX_RECIPE_BYTES = 1 << 20  # a recipe is a few kB; a larger file is refused before it is read
 
 
 class RecipeError(ValueError):
@@ -584,6 +587,13 @@ def load_recipe(path_or_text: str | Path) -> Recipe:
     if isinstance(path_or_text, str) and "\n" in path_or_text:
         return parse_recipe(path_or_text)
     path = Path(path_or_text)
-    if not path.is_file():
-        raise RecipeError(f"{path}: recipe file not found")
-    return parse_recipe(path.read_text(), path=str(path))
+    try:
+        data = read_bytes(path, "recipe file", max_bytes=MAX_RECIPE_BYTES).decode("utf-8")
+        text = data.replace("\r\n", "\n").replace("\r", "\n")  # as Path.read_text's universal newlines
+    except FileNotFoundError:
+        raise RecipeError(f"{path}: recipe file not found") from None
+    except UnicodeDecodeError as err:
+        raise RecipeError(f"{path}: recipe file is not UTF-8 text ({err.reason} at byte {err.start})") from None
+    except ValueError as err:  # a FIFO (reading it would block), a device, a folder, a file too big
+        raise RecipeError(str(err)) from None
+    return parse_recipe(text, path=str(path))

@@ -38,3 +38,31 @@ def test_what_could_hang_or_exhaust_a_reader_is_refused_by_name(tmp_path, kind):
         read_bytes(path, "predictions file", max_bytes=1 << 20)
     with pytest.raises(FileNotFoundError, match="no such mesh"):
         regular_file(tmp_path / "missing.off", "mesh")
+
+
+def test_a_recipe_or_a_dataset_that_is_a_fifo_is_refused_not_waited_on(tmp_path):
+    from voxbench.data import open_dataset
+    from voxbench.recipes import RecipeError, load_recipe
+
+    fifo = tmp_path / "forest.toml"
+    os.mkfifo(fifo)
+    with pytest.raises(RecipeError, match="recipe file is a FIFO"):
+        load_recipe(fifo)
+    with pytest.raises(RecipeError, match="recipe file not found"):
+        load_recipe(tmp_path / "missing.toml")
+    h5 = tmp_path / "forest.h5"
+    os.mkfifo(h5)
+    with pytest.raises(NotARegularFile, match="dataset file is a FIFO"):
+        open_dataset(h5)
+
+
+def test_a_recipe_with_crlf_lines_reads_as_before(tmp_path):
+    """The recipe text (stored in the dataset and in its definition) is read as Path.read_text read it."""
+    from pathlib import Path
+
+    from voxbench.recipes import load_recipe
+
+    text = (Path(__file__).parents[2] / "generators" / "forest-mini.toml").read_text()
+    crlf = tmp_path / "crlf.toml"
+    crlf.write_bytes(text.replace("\n", "\r\n").encode())
+    assert load_recipe(crlf).text == crlf.read_text() == text

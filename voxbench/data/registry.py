@@ -9,6 +9,7 @@ import json
 import os
 from pathlib import Path
 
+from voxbench.data.files import regular_file
 from voxbench.data.metadata import DATASET_ID_RE, validate_dataset_id
 
 DATA_DIR_ENV = "VOXBENCH_DATA_DIR"
@@ -51,6 +52,8 @@ def resolve(path_or_id, *, must_exist: bool = True) -> Path:
             )
         return p
     if must_exist:
+        if p.exists():  # a FIFO, a device or a folder: named as what it is (none is opened)
+            regular_file(p, "dataset file")
         raise FileNotFoundError(f"dataset file {p} not found (and {str(path_or_id)!r} is not a dataset id)")
     return p
 
