@@ -85,11 +85,10 @@ def start(recipe: Path, out: Path, *extra: str, code: str | None = None) -> tupl
     log = out.with_suffix(".log")
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
     argv = ["generate", str(recipe), "-o", str(out), *extra]
-    run = (
-        ["-m", "voxbench.cli"]
-        if code is None
-        else ["-c", f"{code}\nfrom voxbench.cli import main; raise SystemExit(main())"]
-    )
+    # Ctrl-C as in a terminal: a parent run as a background job (`cmd &` in a script) hands its children SIGINT
+    # ignored, and Python then installs no KeyboardInterrupt handler of its own
+    terminal = "import signal; signal.signal(signal.SIGINT, signal.default_int_handler)"
+    run = ["-c", f"{terminal}\n{code or ''}\nfrom voxbench.cli import main; raise SystemExit(main())"]
     with log.open("w") as err:
         proc = subprocess.Popen(
             [sys.executable, *run, *argv],
