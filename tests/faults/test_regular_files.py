@@ -66,3 +66,22 @@ def test_a_recipe_with_crlf_lines_reads_as_before(tmp_path):
     crlf = tmp_path / "crlf.toml"
     crlf.write_bytes(text.replace("\n", "\r\n").encode())
     assert load_recipe(crlf).text == crlf.read_text() == text
+
+
+def test_a_dataset_open_for_writing_elsewhere_is_called_busy_not_damaged(tmp_path):
+    """HDF5's file lock (another process writing the file) was reported as a truncated or damaged file."""
+    import subprocess
+    import sys
+
+    from voxbench.data import DatasetLockedError, open_dataset
+
+    path = tmp_path / "busy.h5"
+    code = f"import h5py, time; f = h5py.File({str(path)!r}, 'w'); print('open', flush=True); time.sleep(60)"
+    writer = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert writer.stdout.readline().strip() == "open"
+        with pytest.raises(DatasetLockedError, match="open for writing in another process"):
+            open_dataset(path)
+    finally:
+        writer.kill()
+        writer.wait(timeout=30)

@@ -6,7 +6,13 @@ is what ``VoxelSplit.torch_dataset()`` returns.
 """
 
 from voxbench.data.batch import Prediction, TaskBatch
-from voxbench.data.errors import DatasetCorruptError, DatasetError, DatasetFormatError, DiskFullError
+from voxbench.data.errors import (
+    DatasetCorruptError,
+    DatasetError,
+    DatasetFormatError,
+    DatasetLockedError,
+    DiskFullError,
+)
 from voxbench.data.metadata import DATASET_ID_RE, parse_dataset_id, validate_dataset_id, validate_metadata
 from voxbench.data.reader import VoxelDataset, VoxelSplit, content_hash, open_dataset, verify_dataset
 from voxbench.data.registry import dataset_dir, dataset_path, list_datasets, resolve
@@ -31,6 +37,7 @@ __all__ = [
     "DatasetError",
     "DiskFullError",
     "DatasetFormatError",
+    "DatasetLockedError",
     "DatasetWriter",
     "FORMAT_VERSION",
     "FRAME_FIELDS",

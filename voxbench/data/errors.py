@@ -21,3 +21,7 @@ class DiskFullError(DatasetError, OSError):
 
     def __str__(self) -> str:
         return str(self.args[0]) if self.args else ""
+
+
+class DatasetLockedError(DatasetError):
+    """The file is open for writing in another process (HDF5's file lock): not damaged, busy."""

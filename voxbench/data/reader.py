@@ -15,7 +15,7 @@ import numpy as np
 
 from voxbench.data import hdf5
 from voxbench.data.batch import TaskBatch
-from voxbench.data.errors import DatasetCorruptError, DatasetError, DatasetFormatError
+from voxbench.data.errors import DatasetCorruptError, DatasetError, DatasetFormatError, DatasetLockedError
 from voxbench.data.hashing import compute_file_hash
 from voxbench.data.metadata import class_name_table, validate_metadata
 from voxbench.data.registry import resolve
@@ -37,6 +37,11 @@ FRAME_COLUMNS: tuple[str, ...] = ("sequence", "time_s", "speed_mps")
 def _open_file(path: Path) -> h5py.File:
     try:
         return hdf5.open_h5(path, "r")
+    except BlockingIOError as err:  # HDF5's file lock: a live writer, not a damaged file
+        raise DatasetLockedError(
+            f"{path}: cannot open: the file is open for writing in another process (HDF5's file lock: a generate "
+            f"still running?); wait for it to finish or stop it ({err.strerror})"
+        ) from None
     except OSError as err:
         kind = "truncated or damaged HDF5 file" if h5py.is_hdf5(path) else "not an HDF5 file"
         raise DatasetCorruptError(f"{path}: cannot open: {kind} ({err})") from None
