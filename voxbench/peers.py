@@ -46,6 +46,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from voxbench.data.files import read_bytes
+
 SETTINGS_PATH = Path(__file__).with_name("peers.toml")
 METHODS = ("small_gicp-gicp", "small_gicp-vgicp", "kiss-icp")
 INSTALL_HINT = 'pip install -e ".[peers]"'
@@ -108,7 +110,7 @@ def load_settings(path: str | Path | None = None) -> dict:
     """
     path = Path(SETTINGS_PATH if path is None else path)
     try:
-        text = path.read_text()
+        text = read_bytes(path, "peer settings file", max_bytes=1 << 20).decode("utf-8", errors="replace")
     except FileNotFoundError:
         raise FileNotFoundError(f"peer settings file {path} does not exist") from None
     try:

@@ -85,3 +85,17 @@ def test_a_dataset_open_for_writing_elsewhere_is_called_busy_not_damaged(tmp_pat
     finally:
         writer.kill()
         writer.wait(timeout=30)
+
+
+def test_peer_settings_and_checkpoint_cards_that_are_fifos_are_refused_not_waited_on(tmp_path):
+    from voxbench import peers
+    from voxbench.estimators import EstimatorLoadError
+    from voxbench.estimators.loading import _read_card
+
+    settings, card = tmp_path / "peers.toml", tmp_path / "card-small.json"
+    os.mkfifo(settings)
+    os.mkfifo(card)
+    with pytest.raises(NotARegularFile, match="peer settings file is a FIFO"):
+        peers.load_settings(settings)
+    with pytest.raises(EstimatorLoadError, match="checkpoint card is a FIFO"):
+        _read_card(card)

@@ -17,6 +17,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from voxbench.data.files import read_bytes
 from voxbench.estimators.protocol import (
     ENTRY_POINT_GROUP,
     CheckpointMismatch,
@@ -208,10 +209,13 @@ class RegeneratedDataWarning(UserWarning):
     whose fingerprint agrees with the one of the data it was trained on; the message shows the comparison."""
 
 
+MAX_CARD_BYTES = 16 << 20  # a card is a few kB
+
+
 def _read_card(path: Path) -> dict:
     try:
-        card = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        card = json.loads(read_bytes(path, "checkpoint card", max_bytes=MAX_CARD_BYTES))
+    except (OSError, ValueError) as e:  # ValueError: bad JSON, a FIFO (reading it would block), a file too big
         raise EstimatorLoadError(f"checkpoint card {_shown(path)}: cannot read it as JSON: {e}") from e
     if not isinstance(card, dict):
         raise EstimatorLoadError(f"checkpoint card {_shown(path)}: expected a JSON object, got {type(card).__name__}")
