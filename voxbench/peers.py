@@ -232,14 +232,7 @@ def register_pair(method: str, points_ref, points_new, T_init, settings=None) ->
     Returns a :class:`PeerResult` whose ``T`` maps new-scan points onto the keyframe.
     Raises :class:`PeerNotInstalled` when the method's package is missing.
     """
-    module = _import(method)
-    cfg = _resolve_settings(settings)
-    points_ref = _points(points_ref, "points_ref")
-    points_new = _points(points_new, "points_new")
-    T_init = _pose(T_init, "T_init")
-    if method == "kiss-icp":
-        return _kiss_pair(module, points_ref, points_new, T_init, cfg)
-    return _small_gicp_pair(module, points_ref, points_new, T_init, cfg, vgicp=method == "small_gicp-vgicp")
+    return register_pairs([method], points_ref, points_new, T_init, settings)[method]
 
 
 def register_pairs(methods: Sequence[str], points_ref, points_new, T_init, settings=None) -> dict[str, PeerResult]:
@@ -271,13 +264,6 @@ def register_pairs(methods: Sequence[str], points_ref, points_new, T_init, setti
             shared = ref, new, 1e3 * (time.perf_counter() - start)
         out[method] = _small_gicp_aligned(module, *shared, T_init, cfg, vgicp=method == "small_gicp-vgicp")
     return out
-
-
-def _small_gicp_pair(sg, points_ref, points_new, T_init, cfg, vgicp: bool) -> PeerResult:
-    start = time.perf_counter()
-    ref = _small_gicp_preprocess(sg, points_ref, cfg)
-    source, _ = _small_gicp_preprocess(sg, points_new, cfg)
-    return _small_gicp_aligned(sg, ref, source, 1e3 * (time.perf_counter() - start), T_init, cfg, vgicp)
 
 
 def _small_gicp_aligned(sg, ref, source, preprocess_ms: float, T_init, cfg, vgicp: bool) -> PeerResult:

@@ -58,6 +58,15 @@ def _collinear_off(path: Path) -> None:
     path.write_text("OFF\n4 2 0\n0 0 0\n1 1 1\n2 2 2\n3 3 3\n3 0 1 2\n3 1 2 3\n")
 
 
+def _one_test_mesh_recipe(modelnet: Path, recipe: Path) -> Path:
+    """modelnet40-uniform-mini on the ModelNet40 folder ``modelnet``, one test task and no train or val, at ``recipe``."""
+    text = (GENERATORS / "modelnet40-uniform-mini.toml").read_text()
+    text = text.replace('source = "procedural"', f'source = "{modelnet}"')
+    text = re.sub(r"(?m)^(train|val) = .*$", r"\1 = 0", text)
+    recipe.write_text(re.sub(r"(?m)^test = .*$", "test = 1", text))
+    return recipe
+
+
 def test_a_mesh_of_collinear_triangles_is_named_by_its_file(tmp_path, capsys, monkeypatch):
     from voxbench.scenes.modelnet import ModelNetError, load_off
 
@@ -68,12 +77,7 @@ def test_a_mesh_of_collinear_triangles_is_named_by_its_file(tmp_path, capsys, mo
         _collinear_off(tmp_path / "ModelNet40" / "line" / "train" / f"line_000{k}.off")
     with pytest.raises(ModelNetError, match=re.escape(f"{bad}: every one of its 2 faces is degenerate (zero area")):
         load_off(bad)
-    text = (GENERATORS / "modelnet40-uniform-mini.toml").read_text()
-    text = text.replace('source = "procedural"', f'source = "{tmp_path / "ModelNet40"}"')
-    text = re.sub(r"(?m)^(train|val) = .*$", r"\1 = 0", text)
-    text = re.sub(r"(?m)^test = .*$", "test = 1", text)
-    recipe = tmp_path / "collinear.toml"
-    recipe.write_text(text)
+    recipe = _one_test_mesh_recipe(tmp_path / "ModelNet40", tmp_path / "collinear.toml")
     assert main(["generate", str(recipe), "-o", str(tmp_path / "c.h5"), "-q"]) == 2
     err = capsys.readouterr().err
     assert f"{bad}: every one of its 2 faces is degenerate" in err and "Probabilities contain NaN" not in err
@@ -95,12 +99,7 @@ def test_an_off_mesh_that_is_a_fifo_is_refused_by_name_not_waited_on(tmp_path, c
         load_off(fifo)
     with pytest.raises(ModelNetError, match="OFF mesh is a character device"):
         load_off("/dev/zero")
-    text = (GENERATORS / "modelnet40-uniform-mini.toml").read_text()
-    text = text.replace('source = "procedural"', f'source = "{tmp_path / "ModelNet40"}"')
-    text = re.sub(r"(?m)^(train|val) = .*$", r"\1 = 0", text)
-    text = re.sub(r"(?m)^test = .*$", "test = 1", text)
-    recipe = tmp_path / "fifo.toml"
-    recipe.write_text(text)
+    recipe = _one_test_mesh_recipe(tmp_path / "ModelNet40", tmp_path / "fifo.toml")
     assert main(["generate", str(recipe), "-o", str(tmp_path / "f.h5"), "-q"]) == 2
     assert f"{fifo}: OFF mesh is a FIFO" in capsys.readouterr().err
 

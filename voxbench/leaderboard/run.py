@@ -19,6 +19,7 @@ from voxbench.leaderboard.suite import (
     QUICK_SCAN_FRAMES,
     SUITE,
     checkout_root,
+    current_dataset,
     default_baselines,
     default_generators,
     ensure_dataset,
@@ -44,7 +45,7 @@ def _datasets(
     side, one process each (a ``-mini`` dataset takes seconds: one process each beats spawning workers for each);
     a single one gets all the workers. The files are the same either way."""
     recipes = [recipe_dir / f"{base}{suffix}.toml" for base in (*datasets, *also)]
-    todo = [r for r in dict.fromkeys(recipes) if r.exists() and not _up_to_date(r)]
+    todo = [r for r in dict.fromkeys(recipes) if r.exists() and current_dataset(r) is None]
     if workers > 1 and len(todo) > 1:
         quiet = functools.partial(ensure_dataset, workers=1, progress=False)  # each prints its summary
         calls = [(r, quiet, (r,)) for r in todo]
@@ -53,23 +54,6 @@ def _datasets(
         base + suffix: ensure_dataset(recipe_dir / f"{base}{suffix}.toml", workers=workers, progress=progress)
         for base in datasets
     }
-
-
-def _up_to_date(recipe_path: Path) -> bool:
-    """Whether :func:`ensure_dataset` would reuse the recipe's file (one of its recipe text exists)."""
-    from voxbench.data import open_dataset
-    from voxbench.generate import default_output
-    from voxbench.recipes import load_recipe
-
-    recipe = load_recipe(recipe_path)
-    path = default_output(recipe)
-    if not path.exists():
-        return False
-    try:
-        with open_dataset(path) as ds:
-            return ds.metadata.get("recipe") == recipe.text
-    except (OSError, ValueError):
-        return False  # ensure_dataset says what is wrong with it
 
 
 def _write_csvs(out: Path, results, submissions, rejected, scan_results) -> None:

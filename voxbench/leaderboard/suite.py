@@ -150,26 +150,42 @@ def ensure_dataset(recipe_path: Path, *, workers: int = 1, progress: bool = True
     release found where the full dataset goes (installed there by a voxbench before ``releases/`` existed) is
     refused, naming where to move it, rather than generated over.
     """
-    from voxbench.data.release import ReleaseError, release_path
     from voxbench.generate import default_output, generate
+    from voxbench.recipes import load_recipe
+
+    current = current_dataset(recipe_path)
+    if current is not None:
+        return current
+    recipe = load_recipe(recipe_path)
+    path = default_output(recipe)
+    summary = generate(recipe, path, workers=workers, overwrite=True, progress=progress)
+    print(summary.format())
+    return path
+
+
+def current_dataset(recipe_path: Path) -> Path | None:
+    """The recipe's full dataset when an up-to-date file of it exists (made from this recipe text), else None (to be
+    generated); a release found where the full dataset goes raises :class:`~voxbench.data.release.ReleaseError`
+    (see :func:`ensure_dataset`)."""
+    from voxbench.data.release import ReleaseError, release_path
+    from voxbench.generate import default_output
     from voxbench.recipes import load_recipe
 
     recipe = load_recipe(recipe_path)
     path = default_output(recipe)
-    if path.exists():
-        with open_dataset(path) as ds:
-            release_of, splits = ds.metadata.get("release_of"), list(ds.splits)
-            if release_of is None and ds.metadata.get("recipe") == recipe.text:
-                return path
-        if release_of is not None:
-            raise ReleaseError(
-                f"{path} is a release of {recipe.dataset_id} (splits {', '.join(splits)}), not the full dataset the "
-                f"leaderboard trains on, and is not generated over: move it and its .release.json to "
-                f"{release_path(recipe.dataset_id)} (its test split is then scored) or away, and run again"
-            )
-    summary = generate(recipe, path, workers=workers, overwrite=True, progress=progress)
-    print(summary.format())
-    return path
+    if not path.exists():
+        return None
+    with open_dataset(path) as ds:
+        release_of, splits = ds.metadata.get("release_of"), list(ds.splits)
+        if release_of is None and ds.metadata.get("recipe") == recipe.text:
+            return path
+    if release_of is not None:
+        raise ReleaseError(
+            f"{path} is a release of {recipe.dataset_id} (splits {', '.join(splits)}), not the full dataset the "
+            f"leaderboard trains on, and is not generated over: move it and its .release.json to "
+            f"{release_path(recipe.dataset_id)} (its test split is then scored) or away, and run again"
+        )
+    return None
 
 
 def base_name(dataset_name: str) -> str:
