@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
+from voxbench import evaluation as ev
 from voxbench.evaluation import (
     Evaluator,
     GroupBins,
@@ -307,3 +308,82 @@ def test_evaluate_prediction_scores_what_the_estimator_predicts():
     assert only_score["auc"] == 0.0 and "rms_full_m" not in only_score
     with pytest.raises(ValueError, match="neither translation nor bias_score"):
         evaluate_prediction(SimpleNamespace(translation=None, bias_score=None), truth)
+
+
+# --------------------------------------------------------------------------------------
+# gains over the floor: paired AUC differences, per band
+# --------------------------------------------------------------------------------------
+
+
+def test_auc_difference_is_sklearns_and_its_interval_resamples_groups_for_both_detectors_alike():
+    from sklearn.metrics import roc_auc_score
+
+    rng = np.random.default_rng(1)
+    n = 3000
+    y = rng.random(n) < 0.2
+    a, b = y + rng.normal(0, 1, n), y + rng.normal(0, 2, n)
+    b[:200] = 0.25  # ties count one half
+    g = rng.integers(0, 40, n)
+    r = ev.bootstrap_auc_difference(a, b, y, g, np.random.default_rng(0), n_resamples=500)
+    assert r["auc_a"] == pytest.approx(roc_auc_score(y, a), abs=1e-12)
+    assert r["auc_b"] == pytest.approx(roc_auc_score(y, b), abs=1e-12)
+    assert r["low"] < r["difference"] < r["high"] and r["n_groups"] == 40
+    # the same detector twice: every resample's difference is exactly 0
+    same = ev.bootstrap_auc_difference(a, a, y, g, np.random.default_rng(0), n_resamples=50)
+    assert same["difference"] == same["low"] == same["high"] == 0.0
+    # a resample is the groups drawn with replacement: a group drawn twice counts its tasks twice
+    draws = np.random.default_rng(0).multinomial(40, np.full(40, 1 / 40), size=1)[0]
+    w = draws[np.unique(g, return_inverse=True)[1]]
+    first = ev.bootstrap_auc_difference(a, b, y, g, np.random.default_rng(0), n_resamples=1)
+    expect = roc_auc_score(y, a, sample_weight=w) - roc_auc_score(y, b, sample_weight=w)
+    assert first["low"] == pytest.approx(expect, abs=1e-12)
+
+
+def test_auc_difference_refuses_one_class_or_one_group():
+    y = np.array([True, False, True, False])
+    with pytest.raises(ValueError, match="one class"):
+        ev.bootstrap_auc_difference(np.ones(4), np.ones(4), np.ones(4, bool), [0, 0, 1, 1], np.random.default_rng(0))
+    with pytest.raises(ValueError, match="at least 2 groups"):
+        ev.bootstrap_auc_difference(np.arange(4.0), np.ones(4), y, [0, 0, 0, 0], np.random.default_rng(0))
+
+
+def test_band_scores_put_each_row_against_the_floor_in_each_placement_band():
+    from voxbench.estimators import Prediction
+    from voxbench.leaderboard.scoring import band_scores
+
+    rng = np.random.default_rng(0)
+    frames = np.repeat(np.arange(12), 50)
+    sigma = np.repeat(np.r_[np.full(4, 0.01), np.full(4, 0.05), np.full(4, 0.15)], 50)
+    n = len(frames)
+    t_true = rng.normal(size=(n, 3)) * sigma[:, None]
+    d2d = t_true + rng.normal(size=(n, 3)) * 0.01
+    d2d[::7] += 0.2  # biased voxels
+    U, L = np.broadcast_to(np.eye(3), (n, 3, 3)).copy(), np.ones((n, 3), bool)
+    label = np.linalg.norm(d2d - t_true, axis=1) > 0.05
+    truth = {
+        "t_true": t_true,
+        "U": U,
+        "L": L,
+        "bias_label": label,
+        "frame": frames,
+        "class_id": np.zeros(n, int),
+        "placement_sigma_m": sigma,
+        "d2d_full": d2d,
+    }
+    exact = t_true + rng.normal(size=(n, 3)) * 0.001
+    preds = {
+        "zero": Prediction(translation=np.zeros((n, 3)), bias_score=np.linalg.norm(d2d, axis=1)),
+        "pointnet": Prediction(translation=exact),
+        "hybrid_filter": Prediction(bias_score=np.linalg.norm(d2d - exact, axis=1)),
+    }
+    out = band_scores(preds, truth, np.random.default_rng(0), n_resamples=200)
+    assert list(out) == ["all", "converged", "middle", "far"]
+    far = out["far"]
+    assert far["n"] == 200 and far["groups"] == 4
+    # the floor's RMS is the truth's; the near-exact estimator clears it by a wide margin, most in the far band
+    rms_truth = np.sqrt(np.mean(np.sum(t_true[sigma == 0.15] ** 2, axis=1)))
+    assert far["translation"]["zero"]["rms_compact_m"] == pytest.approx(rms_truth, rel=1e-12)
+    assert far["gain"]["pointnet"]["low"] > out["converged"]["gain"]["pointnet"]["high"] > 1
+    # the detector with an estimator beats the one without, where the truth is far from zero
+    assert far["auc_gain"]["hybrid_filter"]["low"] > 0
+    assert far["detection"]["zero"]["auc"] < far["detection"]["hybrid_filter"]["auc"] == 1.0

@@ -44,6 +44,15 @@ DEFAULT_SIGMA_BOUND = 2.0
 DEFAULT_RANGE_BINS_M: tuple[float, ...] = (0.0, 10.0, 20.0, 40.0, np.inf)
 DEFAULT_BOOTSTRAP_RESAMPLES = 2000
 
+#: Bands of a scene task's placement (the frames table's ``placement_sigma_m``, the horizontal sigma of the
+#: error its new scan was placed with): name -> (low, high] in metres. ``converged`` is where the paper's
+#: filter runs (a re-binned D2D solve's residual), ``far`` where a solve starts (the scan-level error, 20 cm).
+PLACEMENT_BANDS_M: dict[str, tuple[float, float]] = {
+    "converged": (0.0, 0.02),
+    "middle": (0.02, 0.07),
+    "far": (0.07, np.inf),
+}
+
 
 # --------------------------------------------------------------------------------------
 # input checks
@@ -161,6 +170,15 @@ class GroupBins:
     foliage_share_gt: float = 0.5
 
 
+def placement_band(placement_sigma_m) -> np.ndarray:
+    """(B,) object array: the :data:`PLACEMENT_BANDS_M` name of each placement sigma (m); ``""`` for NaN."""
+    sigma = np.asarray(placement_sigma_m, dtype=np.float64).reshape(-1)
+    out = np.full(sigma.shape, "", dtype=object)
+    for name, (low, high) in PLACEMENT_BANDS_M.items():
+        out[(sigma > low) & (sigma <= high)] = name
+    return out
+
+
 def _group_keys(meta: pd.DataFrame, bins: GroupBins) -> dict[str, pd.Series]:
     """grouping name -> per-task level (strings), for the columns ``meta`` has."""
     keys: dict[str, pd.Series] = {"all": pd.Series("all", index=meta.index)}
@@ -177,6 +195,8 @@ def _group_keys(meta: pd.DataFrame, bins: GroupBins) -> dict[str, pd.Series]:
         keys[f"overlap<{bins.overlap_lt:g}"] = (meta["overlap"] < bins.overlap_lt).astype(str)
     if "foliage_share" in meta:
         keys[f"foliage_share>{bins.foliage_share_gt:g}"] = (meta["foliage_share"] > bins.foliage_share_gt).astype(str)
+    if "placement_sigma_m" in meta:
+        keys["placement_band"] = pd.Series(placement_band(meta["placement_sigma_m"]), index=meta.index)
     return keys
 
 
@@ -291,6 +311,85 @@ def bootstrap_rms_ratio(
     low, high = np.percentile(ratios, [tail, 100 - tail])
     return {
         "ratio": float(np.sqrt(sum_a.sum() / sum_b.sum())),
+        "low": float(low),
+        "high": float(high),
+        "n_groups": k,
+        "n_resamples": int(n_resamples),
+        "confidence": float(confidence),
+    }
+
+
+def _group_pair_counts(score: np.ndarray, label: np.ndarray, group_of: np.ndarray, k: int) -> np.ndarray:
+    """(K, K) ``C[g, h]``: pairs (positive of group g, negative of group h) the score orders correctly, ties
+    counting one half: the AUC of any reweighting of the groups is ``w C w / ((w P)(w N))``."""
+    pos, neg = label, ~label
+    counts = np.zeros((k, k))
+    s_pos, g_pos = score[pos], group_of[pos]
+    for h in range(k):
+        negatives = np.sort(score[neg & (group_of == h)])
+        if not len(negatives):
+            continue
+        below = np.searchsorted(negatives, s_pos, side="left")
+        ties = np.searchsorted(negatives, s_pos, side="right") - below
+        counts[:, h] = np.bincount(g_pos, weights=below + 0.5 * ties, minlength=k)
+    return counts
+
+
+def bootstrap_auc_difference(
+    scores_a,
+    scores_b,
+    labels,
+    groups,
+    rng: np.random.Generator,
+    *,
+    n_resamples: int = DEFAULT_BOOTSTRAP_RESAMPLES,
+    confidence: float = 0.95,
+) -> dict[str, float]:
+    """AUC(a) - AUC(b) of two detectors on the same tasks, with a percentile bootstrap interval that resamples groups.
+
+    scores_a, scores_b: (B,) bias scores (higher: more likely biased); labels: (B,) bool; groups: (B,) int
+    (``frame`` for scene tasks: a scan pair's voxels move together). Each resample draws the K groups K times
+    with replacement, the same draw for both detectors (a paired comparison), and recomputes both AUCs
+    exactly over the drawn tasks (Mann-Whitney, ties one half) from per-group pair counts, so a resample
+    costs O(K^2), not a sort. Randomness only from ``rng``.
+
+    Returns ``difference``, ``auc_a``, ``auc_b``, ``low``, ``high``, ``n_groups``, ``n_resamples``,
+    ``confidence``. Raises ValueError when the lengths disagree, K < 2, or the labels hold one class.
+    """
+    a = _array(scores_a, "scores_a", (None,))
+    b = _array(scores_b, "scores_b", (None,))
+    y = _array(labels, "labels", (None,), bool)
+    g = np.asarray(groups)
+    if g.ndim != 1:
+        raise ValueError(f"evaluation: input 'groups' has shape {g.shape}, expected (n,)")
+    _same_length(scores_a=a, scores_b=b, labels=y, groups=g)
+    if n_resamples < 1 or not 0 < confidence < 1:
+        raise ValueError(
+            f"bootstrap_auc_difference: need n_resamples >= 1 and 0 < confidence < 1, got {n_resamples}, {confidence}"
+        )
+    if y.all() or not y.any():
+        raise ValueError("bootstrap_auc_difference: the labels hold one class only; the AUC is undefined")
+    _, group_of = np.unique(g, return_inverse=True)
+    group_of = group_of.reshape(-1)
+    k = int(group_of.max()) + 1
+    if k < 2:
+        raise ValueError(f"bootstrap_auc_difference: need at least 2 groups to resample, got {k}")
+    n_pos = np.bincount(group_of, weights=y, minlength=k)
+    n_neg = np.bincount(group_of, weights=~y, minlength=k)
+    c_a, c_b = (_group_pair_counts(s, y, group_of, k) for s in (a, b))
+    draws = rng.multinomial(k, np.full(k, 1.0 / k), size=n_resamples).astype(np.float64)  # (R, K)
+    pairs = (draws @ n_pos) * (draws @ n_neg)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        auc_a = ((draws @ c_a) * draws).sum(axis=1) / pairs
+        auc_b = ((draws @ c_b) * draws).sum(axis=1) / pairs
+    diff = (auc_a - auc_b)[pairs > 0]
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(diff, [tail, 100 - tail])
+    full_a, full_b = c_a.sum() / (y.sum() * (~y).sum()), c_b.sum() / (y.sum() * (~y).sum())
+    return {
+        "difference": float(full_a - full_b),
+        "auc_a": float(full_a),
+        "auc_b": float(full_b),
         "low": float(low),
         "high": float(high),
         "n_groups": k,

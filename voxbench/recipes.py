@@ -233,18 +233,26 @@ class PerturbationSection:
     from ICET's iteration 7): ~2 cm across and along, 1 cm up, 0.02 degrees of roll and pitch and
     0.05 of yaw (2.6 cm at 30 m), the size of a D2D solve's converged error on these scenes
     (0.2-1 cm re-binned, 1-8 cm with biased voxels), well under the 5 cm bias threshold.
+    placement_scale: [min, max] of a factor drawn per scan pair, log-uniform over the range, that
+    multiplies both residual sigmas: the tasks' placements then span a solver's iterates, from its
+    start to convergence (the scene recipes: residual = the scan-level sigmas, scale 0.05-1, so
+    1-20 cm across). Equal values: that factor for every pair, nothing drawn. The pair's
+    horizontal placement sigma (the factor times ``residual_translation_sigma_m[0]``) is the
+    frames table's ``placement_sigma_m``.
     """
 
     translation_sigma_m: tuple = (0.2, 0.2, 0.05)
     rotation_sigma_deg: tuple = (0.2, 0.2, 1.0)  # roll, pitch, yaw
     residual_translation_sigma_m: tuple = (0.02, 0.02, 0.01)
     residual_rotation_sigma_deg: tuple = (0.02, 0.02, 0.05)  # roll, pitch, yaw
+    placement_scale: tuple = (1.0, 1.0)  # (min, max), log-uniform per pair; equal values: constant
 
     ranges: ClassVar[dict] = {
         "translation_sigma_m": Range(M, 0.0, 10.0),
         "rotation_sigma_deg": Range(DEG, 0.0, 10.0),
         "residual_translation_sigma_m": Range(M, 0.0, 10.0),
         "residual_rotation_sigma_deg": Range(DEG, 0.0, 10.0),
+        "placement_scale": Range("", 0.0, 100.0, open_low=True),
     }
 
 
@@ -454,6 +462,12 @@ def _check_ranges(r: Recipe, where: str) -> None:
         sc.speed_mps[0] <= sc.speed_mps[1],
         "scene.speed_mps",
         f"must be [min, max] with min <= max, got {list(sc.speed_mps)}",
+    )
+    p = r.perturbation
+    need(
+        p.placement_scale[0] <= p.placement_scale[1],
+        "perturbation.placement_scale",
+        f"must be [min, max] with min <= max, got {list(p.placement_scale)}",
     )
     need(
         sc.compensation in COMPENSATIONS,

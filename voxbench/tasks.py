@@ -813,9 +813,13 @@ class PairPlacements:
     T_perturbation: (4, 4) scan-level initial-estimate error (new sensor frame).
     T_init: (4, 4) ``T_key_new @ T_perturbation``, where a scan-level solve starts.
     T_correction: (4, 4) ``T_key_new @ inv(T_init)``: applied to the scan placed by ``T_init``, aligns it.
-    T_residual: (4, 4) the residual error of a converged solve (``perturbation.residual_*``).
+    T_residual: (4, 4) the placement error of the per-voxel tasks (``perturbation.residual_*`` times
+        the pair's ``placement_scale``).
     T_converged: (4, 4) ``T_key_new @ T_residual``, the placement the per-voxel tasks are binned at.
     T_converged_correction: (4, 4) ``T_key_new @ inv(T_converged)``; the frames table's ``T_correction``.
+    placement_scale: the factor drawn for this pair (``perturbation.placement_scale``, log-uniform).
+    placement_sigma_m: ``placement_scale * residual_translation_sigma_m[0]``, the pair's horizontal
+        placement sigma, m (the frames table's ``placement_sigma_m``; its band: :func:`voxbench.evaluation.placement_band`).
     """
 
     T_key_new: np.ndarray
@@ -825,15 +829,31 @@ class PairPlacements:
     T_residual: np.ndarray
     T_converged: np.ndarray
     T_converged_correction: np.ndarray
+    placement_scale: float
+    placement_sigma_m: float
+
+
+def placement_scale(scale_range, rng: np.random.Generator) -> float:
+    """A factor log-uniform over ``scale_range`` = (min, max), one uniform drawn from ``rng``; ``min`` itself,
+    nothing drawn, when the two are equal (so a recipe with a constant scale draws what it drew before the
+    range existed)."""
+    lo, hi = float(scale_range[0]), float(scale_range[1])
+    if lo == hi:
+        return lo
+    log_lo, log_hi = exact.log(np.float64(lo)), exact.log(np.float64(hi))
+    return float(exact.exp(log_lo + rng.random() * (log_hi - log_lo)))
 
 
 def pair_placements(recipe: Recipe, split: str, index: int, T_key_new: np.ndarray) -> dict:
-    """The :class:`PairPlacements` fields of unit ``index``: ``T_perturbation`` then ``T_residual`` drawn
-    from the unit's own stream (``perturbation.*``), composed with the true ``T_key_new`` (4, 4)."""
+    """The :class:`PairPlacements` fields of unit ``index``: ``T_perturbation``, the placement scale, then
+    ``T_residual`` drawn from the unit's own stream (``perturbation.*``), composed with the true ``T_key_new`` (4, 4)."""
     pert = recipe.perturbation
     rng = unit_rng(recipe, split, index, _PERTURBATION_STREAM)
     T_pert = random_perturbation(pert.translation_sigma_m, pert.rotation_sigma_deg, rng)
-    T_res = random_perturbation(pert.residual_translation_sigma_m, pert.residual_rotation_sigma_deg, rng)
+    scale = placement_scale(pert.placement_scale, rng)
+    T_res = random_perturbation(
+        scale * np.asarray(pert.residual_translation_sigma_m), scale * np.asarray(pert.residual_rotation_sigma_deg), rng
+    )
     T_init, T_corr = perturbed_placement(T_key_new, T_pert)
     T_conv, T_conv_corr = perturbed_placement(T_key_new, T_res)
     return {
@@ -844,6 +864,8 @@ def pair_placements(recipe: Recipe, split: str, index: int, T_key_new: np.ndarra
         "T_residual": T_res,
         "T_converged": T_conv,
         "T_converged_correction": T_conv_corr,
+        "placement_scale": scale,
+        "placement_sigma_m": scale * float(pert.residual_translation_sigma_m[0]),
     }
 
 
@@ -1066,6 +1088,7 @@ def pair_frame_table(pair, T_world_keyframe: np.ndarray, T_world_new: np.ndarray
             "n_voxels": len(cut.keep),
             "n_dropped": cut.dropped["too_few_points"],
             "sequence": pair.sequence,
+            "placement_sigma_m": pair.placement_sigma_m,
         },
         n,
     )

@@ -28,7 +28,10 @@ from pathlib import PurePath
 
 import numpy as np
 
-from voxbench.data.schema import FORMAT_VERSION
+from voxbench.data.schema import FORMAT_VERSION, FRAMELESS_FORMAT_VERSION
+
+#: Formats read: the current one, and the frameless format (the object families' files, the same in both).
+READABLE_FORMAT_VERSIONS = (FRAMELESS_FORMAT_VERSION, FORMAT_VERSION)
 
 # ``voxbench/<name>-v<N>``: name in lowercase words joined by '-' or '_', N without leading zeros.
 DATASET_ID_RE = re.compile(r"^voxbench/(?P<name>[a-z0-9]+(?:[-_][a-z0-9]+)*)-v(?P<version>0|[1-9][0-9]*)$")
@@ -142,8 +145,10 @@ def validate_metadata(metadata: dict, *, where: str = "metadata", complete: bool
     checks the keys the writer fills (a finished dataset's record).
     """
     meta = normalize_metadata(metadata)
-    if "format_version" in meta and meta["format_version"] != FORMAT_VERSION:
-        raise ValueError(f"{where}: format_version is {meta['format_version']!r}, this voxbench reads {FORMAT_VERSION}")
+    if "format_version" in meta and meta["format_version"] not in READABLE_FORMAT_VERSIONS:
+        raise ValueError(
+            f"{where}: format_version is {meta['format_version']!r}, this voxbench reads {list(READABLE_FORMAT_VERSIONS)}"
+        )
     required = REQUIRED_KEYS + (WRITER_KEYS if complete else ())
     missing = [k for k in required if k not in meta]
     if missing:

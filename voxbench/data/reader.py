@@ -17,9 +17,10 @@ from voxbench.data import hdf5
 from voxbench.data.batch import TaskBatch
 from voxbench.data.errors import DatasetCorruptError, DatasetError, DatasetFormatError, DatasetLockedError
 from voxbench.data.hashing import compute_file_hash
-from voxbench.data.metadata import class_name_table, validate_metadata
+from voxbench.data.metadata import READABLE_FORMAT_VERSIONS, class_name_table, validate_metadata
 from voxbench.data.registry import resolve
 from voxbench.data.schema import (
+    FRAMELESS_FORMAT_VERSION,
     CAUSE_FIELDS,
     FORMAT_VERSION,
     FRAME_FIELD_BY_NAME,
@@ -31,7 +32,7 @@ from voxbench.data.schema import (
 )
 
 ERROR_VECTOR_FIELDS: tuple[str, ...] = ("err_full", "err_sampled", "err_full_compact", "err_sampled_compact")
-FRAME_COLUMNS: tuple[str, ...] = ("sequence", "time_s", "speed_mps")
+FRAME_COLUMNS: tuple[str, ...] = ("sequence", "time_s", "speed_mps", "placement_sigma_m")
 
 
 def _open_file(path: Path) -> h5py.File:
@@ -86,10 +87,15 @@ def _check_layout(f: h5py.File, path: Path) -> tuple[dict, dict[str, int]]:
         raise DatasetFormatError(f"{path}: the 'metadata' attribute is not valid JSON ({err})") from None
     if not isinstance(meta, dict):
         raise DatasetFormatError(f"{path}: the 'metadata' attribute is not a JSON object")
-    if meta.get("format_version") != FORMAT_VERSION:
+    if meta.get("format_version") not in READABLE_FORMAT_VERSIONS:
         raise DatasetFormatError(
             f"{path}: format_version is {meta.get('format_version')!r}, "
-            f"this voxbench reads format_version {FORMAT_VERSION}"
+            f"this voxbench reads format_version {FORMAT_VERSION} (and {FRAMELESS_FORMAT_VERSION} without frames tables)"
+        )
+    if meta["format_version"] != FORMAT_VERSION and any("frames" in f[s] for s in f if isinstance(f[s], h5py.Group)):
+        raise DatasetFormatError(
+            f"{path}: format_version {meta['format_version']} with a frames table: made before format {FORMAT_VERSION} "
+            "(the frames table's placement_sigma_m); generate it again from its recipe (voxbench generate)"
         )
     try:
         meta = validate_metadata(meta, where=f"{path}: metadata", complete=True)
@@ -290,7 +296,7 @@ class VoxelSplit:
         ``n_compact`` (compact axes, 0..3); ``err_full_norm``, ``err_sampled_norm``,
         ``err_full_compact_norm``, ``err_sampled_compact_norm`` (m, Euclidean norms);
         ``class_name`` (categorical) when the metadata has ``class_names``; and, when the split
-        has frames, ``sequence``, ``time_s``, ``speed_mps`` of each task's frame.
+        has frames, ``sequence``, ``time_s``, ``speed_mps`` and ``placement_sigma_m`` of each task's frame.
         """
         import pandas as pd
 

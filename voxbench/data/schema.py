@@ -16,7 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-FORMAT_VERSION = 2  # 2: the sweep_smear_m cause
+FORMAT_VERSION = 3  # 2: the sweep_smear_m cause; 3: the frames table's placement_sigma_m
+# A file without a frames table (the object families) is the same in formats 2 and 3: it is written as format 2,
+# so that its bytes and content hash stay those of the voxbench that made it before format 3.
+FRAMELESS_FORMAT_VERSION = 2
 DEFAULT_POINTS_PER_VOXEL = 100
 
 
@@ -166,6 +169,14 @@ FRAME_FIELDS: tuple[Field, ...] = (
     Field("n_voxels", (), "int32", "voxel tasks kept in this frame"),
     Field("n_dropped", (), "int32", "keyframe voxels dropped for too few points in either scan"),
     Field("sequence", (), "int32", "index of the sequence (scene instance) the frame belongs to"),
+    Field(
+        "placement_sigma_m",
+        (),
+        "float64",
+        "horizontal sigma of the error the tasks' placement was drawn with (T_correction undoes it), m: "
+        "perturbation.residual_translation_sigma_m[0] times the pair's placement_scale factor; bands: "
+        "voxbench.evaluation.placement_band",
+    ),
 )
 
 TASK_FIELD_BY_NAME: dict[str, Field] = {f.name: f for f in TASK_FIELDS}

@@ -40,7 +40,7 @@ from voxbench.data.metadata import (
     validate_metadata,
 )
 from voxbench.data.registry import is_dataset_id, resolve
-from voxbench.data.schema import FORMAT_VERSION, FRAME_FIELDS, TASK_FIELDS, validate_arrays
+from voxbench.data.schema import FORMAT_VERSION, FRAME_FIELDS, FRAMELESS_FORMAT_VERSION, TASK_FIELDS, validate_arrays
 
 log = logging.getLogger(__name__)
 
@@ -583,6 +583,8 @@ class DatasetWriter:
                     dropped[reason] = dropped.get(reason, 0) + count
         meta["dropped"] = dict(sorted(dropped.items()))
         meta["counts"] = {split: sum(self._done[split][i].n_tasks for i in order[split]) for split in sorted(order)}
+        has_frames = any(self._done[split][i].n_frames >= 0 for split in order for i in order[split])
+        meta["format_version"] = FORMAT_VERSION if has_frames else FRAMELESS_FORMAT_VERSION
         empty = [split for split, n in meta["counts"].items() if n == 0]
         if empty and require_tasks:
             why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in meta["dropped"].items() if v) or "none recorded"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 import voxbench
@@ -27,10 +28,14 @@ from voxbench.leaderboard.tables import (
     control_sentences,
     dataset_rows,
     finding_sentences,
+    floor_detection_rows,
+    floor_translation_rows,
     missing_peer_lines,
     peer_comparison_sentences,
     ratio_rows,
     roc_rows,
+    seed_rows,
+    separation_sentences,
     table_i,
     table_i_axes,
     table_ii,
@@ -230,6 +235,30 @@ def write_readme(
         f"Paper (Table I, cm, DNN / D2D): uniform {PAPER_TABLE_I['modelnet40-uniform']}, "
         f"shadowed {PAPER_TABLE_I['modelnet40-lidar']}, KITTI {PAPER_TABLE_I['kitti']}.",
         "",
+        "### Floors and placement bands",
+        "",
+        "`zero` is the floor (`baselines/zero`: translation 0, so its error is the truth itself). A scene's tasks are cut "
+        "at placements drawn per scan pair across a solve (the frames table's `placement_sigma_m`: the scan-level "
+        "error's distribution times a factor log-uniform over 0.05-1, so 1-20 cm across): "
+        + ", ".join(
+            f"`{k}` " + (f"{lo * 100:g}-{hi * 100:g} cm" if np.isfinite(hi) else f"above {lo * 100:g} cm")
+            for k, (lo, hi) in ev.PLACEMENT_BANDS_M.items()
+        )
+        + f". `floor / row` is RMS(floor) / RMS(row) of the compact error, above 1 when the row beats the floor; its "
+        f"interval is a percentile bootstrap over scan pairs (scenes) or object classes, {ev.DEFAULT_BOOTSTRAP_RESAMPLES} "
+        f"resamples, seed {BOOTSTRAP_SEED} (`voxbench.leaderboard.scoring.band_scores`). A row helps only where the "
+        "interval clears 1.",
+        "",
+        _md(floor_translation_rows(results)),
+        "",
+        "### Learned rows over training seeds",
+        "",
+        "The PointNet row above is seed 0 (`baselines/pointnet/weights/`); the others are `baselines/pointnet/seeds/"
+        "seed-K/` (`voxbench train baselines/pointnet --seed K`). Mean ± standard deviation over the seeds, on the same "
+        "test split; the budget each seed had is in the last columns (the same for every seed of a dataset).",
+        "",
+        _md(seed_rows(results)),
+        "",
         "### D2D / PointNet on the object datasets, with intervals over object classes",
         "",
         f"RMS(D2D) / RMS(PointNet) over the test tasks (above 1: the PointNet is more accurate); the interval is a "
@@ -246,6 +275,13 @@ def write_readme(
         "",
         _md(roc_rows(results)),
         "",
+        "`zero` is the floor here too: it scores `|L U^T d2d_full|`, how far D2D moves the voxel, the detector that "
+        "uses no estimator (the hybrid filter's statistic with the estimate 0). By band, with `AUC - floor` and its "
+        "paired 95% bootstrap interval over scan pairs or classes (`voxbench.evaluation.bootstrap_auc_difference`):",
+        "",
+        _md(floor_detection_rows(results)),
+        "",
+        *[line for sentence in separation_sentences(results) for line in (sentence, "")],
         "`threshold@5%FA` is in the detector's own unit (m for the monitor statistic, a z-score for 2-sigma); "
         "`missed@5%FA` is the share of biased voxels kept at that threshold (the paper's Fig. 2 trade-off).",
         "",

@@ -21,7 +21,10 @@ from voxbench.leaderboard.suite import (
     BASELINE_ROWS,
     BOOTSTRAP_SEED,
     DETECTOR_ROWS,
+    BANDS,
     FINDINGS,
+    SEED_DIRS,
+    FLOOR,
     RATIO_AXES,
     RATIO_D2D,
     SCENES,
@@ -120,6 +123,52 @@ def hybrid_from(pointnet, ds, *, seed: int = 0, baselines: str | Path | None = N
     return est
 
 
+def seed_checkpoints(ds, *, baselines: str | Path | None = None) -> list:
+    """The PointNets of ``ds`` trained from other seeds (:data:`~voxbench.leaderboard.suite.SEED_DIRS`), one per
+    ``seeds/seed-K`` folder whose checkpoint names the dataset, in seed order: [(K, estimator)]."""
+    from voxbench.estimators import CheckpointNotFound, DatasetIdentity
+
+    spec = (Path(baselines) if baselines is not None else default_baselines()) / "pointnet"
+    identity, found = DatasetIdentity.of(ds), []
+    for folder in sorted(spec.glob(SEED_DIRS), key=lambda f: int(f.name.rsplit("-", 1)[-1])):
+        try:
+            net = load(spec, dataset=identity, checkpoint_dirs=[str(folder)])
+        except CheckpointNotFound:
+            continue
+        found.append((int(folder.name.rsplit("-", 1)[-1]), net))
+    return found
+
+
+def seed_scores(nets: list, test, truth: dict, content_hash: str) -> list:
+    """Each PointNet of ``nets`` ([(seed, estimator)]) on ``test``: its compact and full RMS and the AUC of the hybrid
+    filter's statistic ``|L U^T (x - d2d_full)|`` around it (an AUC needs no threshold)."""
+    from voxbench.d2d import compact_norm
+
+    out = []
+    for seed, net in nets:
+        x = cached_translations(net, test, split_name="test", content_hash=content_hash)
+        m = ev.Evaluator("translation").eval({"translation": x, **truth})
+        score = compact_norm(x - truth["d2d_full"], truth["U"], truth["L"])
+        try:
+            auc = ev.Evaluator("detection").eval({"bias_score": score, "bias_label": truth["bias_label"]})["auc"]
+        except ValueError:
+            auc = float("nan")
+        card = net.card or {}
+        out.append(
+            {
+                "seed": seed,
+                "rms_compact_m": m["rms_compact_m"],
+                "rms_full_m": m["rms_full_m"],
+                "auc": float(auc),
+                "train_tasks": card.get("train_tasks"),
+                "epochs_run": card.get("epochs_run"),
+                "best_epoch": card.get("best_epoch"),
+                "wall_time_s": card.get("wall_time_s"),
+            }
+        )
+    return out
+
+
 def _baseline_module(name: str, baselines: str | Path | None = None):
     from voxbench.estimators import baseline_module
 
@@ -149,6 +198,10 @@ class DatasetResults:
     release: dict | None = None
     test_file: str = ""  # the file whose test split was scored (the release, else the regenerated dataset)
     release_note: str = ""  # a fetched release that was not used, and why (another definition, no test split)
+    # band ("all", and a scene's placement bands) -> band_scores' record: the rows and their gains over the floor
+    bands: dict = field(default_factory=dict)
+    # the learned rows over their training seeds: [{"seed", "card", "rms_compact_m", "rms_full_m", "auc"}], seed 0 first
+    seeds: list = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -191,7 +244,84 @@ def evaluation_file(ds, data_dir=None) -> EvaluationFile:
 
 
 def _truth(split) -> dict:
-    return split.arrays(["t_true", "U", "L", "bias_label", "err_full_compact", "d2d_full", "frame", "class_id"])
+    """The test split's truth and what the tables group it by; scenes add each task's ``placement_sigma_m``."""
+    truth = split.arrays(["t_true", "U", "L", "bias_label", "err_full_compact", "d2d_full", "frame", "class_id"])
+    if split.has_frames:
+        truth["placement_sigma_m"] = split.frames(["placement_sigma_m"])["placement_sigma_m"][truth["frame"]]
+    return truth
+
+
+def band_scores(
+    preds: dict[str, Prediction],
+    truth: dict,
+    rng: np.random.Generator,
+    n_resamples: int = ev.DEFAULT_BOOTSTRAP_RESAMPLES,
+) -> dict:
+    """Every row's metrics and its gain over the floor (:data:`~voxbench.leaderboard.suite.FLOOR`), per band.
+
+    Bands: ``all``, and for scene tasks (``placement_sigma_m`` in ``truth``) each placement band of
+    :data:`voxbench.evaluation.PLACEMENT_BANDS_M`. The resampled groups are the scan pairs (``frame``) of a scene,
+    the object classes (``class_id``) of an object dataset: tasks of one group move together. Per band:
+    ``n``, ``biased_share``, ``groups``; ``translation``: {row: Table I metrics}; ``gain``: {row:
+    :func:`~voxbench.evaluation.bootstrap_rms_ratio` of the floor's compact error over the row's, above 1: the row
+    is better}; ``detection``: {row: detection metrics}; ``auc_gain``: {row:
+    :func:`~voxbench.evaluation.bootstrap_auc_difference`, the row's AUC minus the floor's}. A ratio or difference
+    that cannot be computed (one group, one class) is ``{"note": why}``.
+    """
+    scene = "placement_sigma_m" in truth
+    groups = truth["frame"] if scene else truth["class_id"]
+    band_of = ev.placement_band(truth["placement_sigma_m"]) if scene else None
+    floor = preds[FLOOR]
+    compact_error = {
+        name: ev.compact(p.translation - truth["t_true"], truth["U"], truth["L"])
+        for name, p in preds.items()
+        if p.translation is not None
+    }
+    out = {}
+    for band in BANDS if scene else ("all",):
+        rows = np.arange(len(groups)) if band == "all" else np.flatnonzero(band_of == band)
+        if not len(rows):
+            continue
+        sub = {k: v[rows] for k, v in truth.items()}
+        label, g = sub["bias_label"], groups[rows]
+        rec = {
+            "n": len(rows),
+            "biased_share": float(label.mean()),
+            "groups": len(np.unique(g)),
+            "translation": {},
+            "gain": {},
+            "detection": {},
+            "auc_gain": {},
+        }
+        for name, err in compact_error.items():
+            rec["translation"][name] = ev.Evaluator("translation").eval(
+                {"translation": preds[name].translation[rows], **sub}
+            )
+            if name != FLOOR:
+                try:
+                    rec["gain"][name] = ev.bootstrap_rms_ratio(
+                        compact_error[FLOOR][rows], err[rows], g, rng, n_resamples=n_resamples
+                    )
+                except ValueError as exc:
+                    rec["gain"][name] = {"note": str(exc)}
+        for name in DETECTOR_ROWS:
+            if name not in preds or preds[name].bias_score is None:
+                continue
+            score = preds[name].bias_score[rows]
+            try:
+                rec["detection"][name] = ev.Evaluator("detection").eval({"bias_score": score, "bias_label": label})
+            except ValueError as exc:
+                rec["detection"][name] = {"note": str(exc)}
+                continue
+            if name != FLOOR:
+                try:
+                    rec["auc_gain"][name] = ev.bootstrap_auc_difference(
+                        score, floor.bias_score[rows], label, g, rng, n_resamples=n_resamples
+                    )
+                except ValueError as exc:
+                    rec["auc_gain"][name] = {"note": str(exc)}
+        out[band] = rec
+    return out
 
 
 def class_ratios(
@@ -241,11 +371,11 @@ def _predict_baselines(
     allow_untrained: bool,
     progress: bool,
     test=None,
-) -> tuple[dict[str, Prediction], object]:
+) -> tuple[dict[str, Prediction], object, object]:
     """Every row of :data:`~voxbench.leaderboard.suite.BASELINE_ROWS` built as its ``how`` says (fitted, tuned and
     trained on ``ds``'s train and val splits) and run on the ``test`` split (default ``ds["test"]``), in that order;
     the PointNet's and the hybrid filter's provenance go into ``res``. Returns ({row name: Prediction}, the hybrid
-    filter)."""
+    filter, the PointNet)."""
     test = ds["test"] if test is None else test
     preds: dict[str, Prediction] = {}
     pointnet = hybrid = pointnet_x = None
@@ -288,7 +418,7 @@ def _predict_baselines(
             raise ValueError(
                 f"baseline row {row.name!r}: unknown how {row.how!r} (load, fit, pointnet, hybrid, oracle)"
             )
-    return preds, hybrid
+    return preds, hybrid, pointnet
 
 
 def _score_rows(res: DatasetResults, preds: dict[str, Prediction], truth: dict) -> None:
@@ -306,6 +436,8 @@ def _score_rows(res: DatasetResults, preds: dict[str, Prediction], truth: dict) 
                 res.curves[est_name] = (roc["fpr"].to_numpy(), roc["tpr"].to_numpy())
             except ValueError as exc:  # one class only (e.g. a tiny unbiased split)
                 res.detection[est_name] = {"note": str(exc)}
+    if FLOOR in preds:
+        res.bands = band_scores(preds, truth, np.random.default_rng(BOOTSTRAP_SEED))
     if res.family in FINDINGS:  # the object datasets: the paper's D2D / DNN ratio, with an interval over classes
         try:
             res.ratios = class_ratios(preds, truth, np.random.default_rng(BOOTSTRAP_SEED))
@@ -363,7 +495,7 @@ def score_dataset(
             test_file=str(chosen.path),
             release_note=chosen.note,
         )
-        preds, hybrid = _predict_baselines(
+        preds, hybrid, pointnet = _predict_baselines(
             ds,
             res,
             baselines=baselines,
@@ -384,6 +516,9 @@ def score_dataset(
             bias_score=preds["hybrid_filter"].bias_score,
             bias_label=truth["bias_label"],
         )
+        if pointnet is not None and pointnet.card:
+            nets = [(int(pointnet.card.get("seed", 0)), pointnet), *seed_checkpoints(ds, baselines=baselines)]
+            res.seeds = seed_scores(nets, test, truth, res.content_hash)
         res.arrays = {"truth": truth, "preds": preds, "hybrid": hybrid}
         if "sigma2" in preds:  # a scene: its tasks for the plot of flagged voxels (Table II runs on scans)
             res.arrays["test_batch"] = test.batch(np.arange(len(test)))

@@ -78,6 +78,7 @@ class BaselineRow:
 
 #: The baselines, in the order they are scored (and listed in results.csv).
 BASELINE_ROWS: tuple[BaselineRow, ...] = (
+    BaselineRow("zero", "zero"),
     BaselineRow("mean_d2d", "mean_d2d"),
     BaselineRow("mean_d2d_sampled", "mean_d2d", options={"source": "d2d_sampled"}),
     BaselineRow("prior", "prior", how="fit"),
@@ -88,9 +89,25 @@ BASELINE_ROWS: tuple[BaselineRow, ...] = (
 )
 
 # Table I rows (translation estimators); the oracle is shown apart from the ranking.
-TRANSLATION_ROWS: tuple[str, ...] = ("mean_d2d", "mean_d2d_sampled", "prior", "pointnet")
+TRANSLATION_ROWS: tuple[str, ...] = ("zero", "mean_d2d", "mean_d2d_sampled", "prior", "pointnet")
 
-DETECTOR_ROWS: tuple[str, ...] = ("hybrid_filter", "sigma2")
+DETECTOR_ROWS: tuple[str, ...] = ("zero", "hybrid_filter", "sigma2")
+
+# The floor of Table I and of the ROC table (baselines/zero): translation 0, and the detector that uses no
+# estimator, |L U^T d2d_full|. Every other row's gain over it gets a bootstrap interval; a row helps only where
+# the interval clears it.
+FLOOR = "zero"
+
+# The learned rows' other training seeds: baselines/pointnet/<SEED_DIRS>/<dataset name>/card-small.json, trained with
+# `voxbench train baselines/pointnet --seed K --out baselines/pointnet/seeds/seed-K/<name>`; weights/ holds seed 0.
+SEED_DIRS = "seeds/seed-*"
+
+# The placement bands a scene's tables are cut into (voxbench.evaluation.PLACEMENT_BANDS_M), and "all".
+BANDS: tuple[str, ...] = ("all", "converged", "middle", "far")
+
+# What the far band must show for the scene tasks to tell estimators apart: the floor's compact RMS at least
+# FAR_RMS_FACTOR times the best estimator's, and the floor detector's AUC at most FAR_FLOOR_AUC.
+FAR_RMS_FACTOR, FAR_FLOOR_AUC = 3.0, 0.85
 
 # The paper's Table I (cm): per-voxel RMS of the DNN and of D2D.
 PAPER_TABLE_I = {"modelnet40-uniform": (5.48, 3.61), "modelnet40-lidar": (5.82, 15.29), "kitti": (9.79, 14.04)}

@@ -9,7 +9,10 @@ import pandas as pd
 
 from voxbench.leaderboard.scoring import DatasetResults, _ratio_items
 from voxbench.leaderboard.suite import (
+    FAR_FLOOR_AUC,
+    FAR_RMS_FACTOR,
     FINDING_RULES,
+    FLOOR,
     FINDINGS,
     HONEST_NEES,
     PAPER_TABLE_I,
@@ -89,6 +92,55 @@ def results_frame(
                                 "value": float(value),
                             }
                         )
+        common = {"dataset": r.name, "dataset_id": r.dataset_id, "content_hash": r.content_hash}
+        for band, rec in r.bands.items():
+            for est, m in rec["translation"].items():
+                for metric in ("rms_compact_m", "rms_full_m"):
+                    rows.append(
+                        {**common, "kind": f"band:{band}", "estimator": est, "metric": metric, "value": m[metric]}
+                    )
+            for est, g in rec["gain"].items():
+                if "note" not in g:
+                    rows.append(
+                        {
+                            **common,
+                            "kind": f"band:{band}",
+                            "estimator": f"{FLOOR} / {est}",
+                            "metric": "rms_ratio_compact",
+                            "value": g["ratio"],
+                            "ci_low": g["low"],
+                            "ci_high": g["high"],
+                        }
+                    )
+            for det, m in rec["detection"].items():
+                if "auc" in m:
+                    rows.append(
+                        {**common, "kind": f"band:{band}", "estimator": det, "metric": "auc", "value": m["auc"]}
+                    )
+            for det, g in rec["auc_gain"].items():
+                if "note" not in g:
+                    rows.append(
+                        {
+                            **common,
+                            "kind": f"band:{band}",
+                            "estimator": f"{det} - {FLOOR}",
+                            "metric": "auc_difference",
+                            "value": g["difference"],
+                            "ci_low": g["low"],
+                            "ci_high": g["high"],
+                        }
+                    )
+        for seed in r.seeds:
+            for metric in ("rms_compact_m", "rms_full_m", "auc"):
+                rows.append(
+                    {
+                        **common,
+                        "kind": "seed",
+                        "estimator": f"pointnet seed {seed['seed']}",
+                        "metric": metric,
+                        "value": seed[metric],
+                    }
+                )
         for (d2d_name, axes), m in _ratio_items(r):
             rows.append(
                 {
@@ -308,6 +360,127 @@ def cause_rows(results: list[DatasetResults], groupings=CAUSE_GROUPINGS) -> pd.D
         df["rms_compact_m"] = (100 * df["rms_compact_m"]).round(2)
         df = df.rename(columns={"rms_compact_m": "PointNet RMS compact (cm)"})
     return df.round(3)
+
+
+def _clears(m: dict, above: float) -> str:
+    """Whether a gain's interval lies wholly above ``above`` (1 for a ratio, 0 for a difference)."""
+    if "note" in m:
+        return m["note"]
+    if m["low"] > above:
+        return "**above the floor**"
+    return "below the floor" if m["high"] < above else "within the floor's interval"
+
+
+def floor_translation_rows(results: list[DatasetResults]) -> pd.DataFrame:
+    """Table I by band with its floor: per dataset, band (scenes: ``all`` and each placement band) and translation row,
+    the compact and full RMS (cm) and RMS(floor) / RMS(row) of the compact error with its 95 % bootstrap interval
+    over scan pairs (scenes) or object classes."""
+    rows = []
+    for r in results:
+        for band, rec in r.bands.items():
+            for est in [*TRANSLATION_ROWS, "oracle"]:
+                if est not in rec["translation"]:
+                    continue
+                m, gain = rec["translation"][est], rec["gain"].get(est)
+                row = {
+                    "dataset": r.name,
+                    "band": band,
+                    "tasks": rec["n"],
+                    "estimator": f"{est} (not ranked)" if est == "oracle" else est,
+                    "RMS compact (cm)": _cm(m["rms_compact_m"]),
+                    "RMS norm (cm)": _cm(m["rms_full_m"]),
+                    "floor / row": "-",
+                    "95% interval": "-",
+                    "verdict": "the floor" if est == FLOOR else "-",
+                }
+                if gain is not None and "note" not in gain and np.isfinite(gain["ratio"]):
+                    row["floor / row"] = f"{gain['ratio']:.2f}"
+                    row["95% interval"] = f"{gain['low']:.2f} - {gain['high']:.2f}"
+                if gain is not None and est != "oracle":
+                    row["verdict"] = _clears(gain, 1.0)
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def floor_detection_rows(results: list[DatasetResults]) -> pd.DataFrame:
+    """The ROC table by band with its floor (the detector that uses no estimator): per dataset, band and detector,
+    AUC, TPR at 5 % FPR and AUC(row) - AUC(floor) with its 95 % bootstrap interval (paired, over scan pairs or
+    classes)."""
+    rows = []
+    for r in results:
+        for band, rec in r.bands.items():
+            for det, m in rec["detection"].items():
+                if "note" in m:
+                    rows.append({"dataset": r.name, "band": band, "detector": det, "verdict": m["note"]})
+                    continue
+                gain = rec["auc_gain"].get(det)
+                row = {
+                    "dataset": r.name,
+                    "band": band,
+                    "tasks": rec["n"],
+                    "biased": f"{100 * rec['biased_share']:.1f}%",
+                    "detector": det,
+                    "AUC": round(m["auc"], 3),
+                    "TPR@5%FPR": round(m["tpr_at_fpr_0.05"], 3),
+                    "AUC - floor": "-",
+                    "95% interval": "-",
+                    "verdict": "the floor" if det == FLOOR else "-",
+                }
+                if gain is not None and "note" not in gain:
+                    row["AUC - floor"] = f"{gain['difference']:+.3f}"
+                    row["95% interval"] = f"{gain['low']:+.3f} - {gain['high']:+.3f}"
+                if gain is not None:
+                    row["verdict"] = _clears(gain, 0.0)
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def separation_sentences(results: list[DatasetResults]) -> list[str]:
+    """Per scene, whether its far band tells estimators apart: the floor's compact RMS at least
+    :data:`~voxbench.leaderboard.suite.FAR_RMS_FACTOR` times the best translation row's, and the floor detector's AUC
+    at most :data:`~voxbench.leaderboard.suite.FAR_FLOOR_AUC`."""
+    out = []
+    for r in results:
+        far = r.bands.get("far")
+        if far is None:
+            continue
+        rms = {k: v["rms_compact_m"] for k, v in far["translation"].items() if k in TRANSLATION_ROWS and k != FLOOR}
+        if not rms or FLOOR not in far["translation"]:
+            continue
+        best = min(rms, key=rms.get)
+        factor = far["translation"][FLOOR]["rms_compact_m"] / rms[best]
+        auc = far["detection"].get(FLOOR, {}).get("auc", np.nan)
+        out.append(
+            f"`{r.name}`, far band ({far['n']:,} tasks, {far['groups']} scan pairs): the floor's compact RMS is "
+            f"{factor:.2f}x the best row's ({best}, {_cm(rms[best])} cm; at least {FAR_RMS_FACTOR:g}x: "
+            f"{_verdict(factor >= FAR_RMS_FACTOR)}), and the detector without an estimator has AUC {auc:.3f} "
+            f"(at most {FAR_FLOOR_AUC:g}: {_verdict(bool(auc <= FAR_FLOOR_AUC))})."
+        )
+    return out
+
+
+def seed_rows(results: list[DatasetResults]) -> pd.DataFrame:
+    """The learned rows over their training seeds: per dataset, the seeds, the PointNet's compact and full RMS (cm) and
+    the hybrid filter's AUC as mean ± standard deviation (ddof 1), and each seed's training budget."""
+    rows = []
+    for r in results:
+        if not r.seeds:
+            continue
+        df = pd.DataFrame(r.seeds)
+        sd = (lambda c: df[c].std(ddof=1)) if len(df) > 1 else (lambda c: np.nan)
+        budget = sorted({f"{t:,} tasks" for t in df["train_tasks"].dropna().astype(int)})
+        rows.append(
+            {
+                "dataset": r.name,
+                "seeds": ", ".join(str(s) for s in df["seed"]),
+                "PointNet RMS compact (cm)": f"{_cm(df['rms_compact_m'].mean())} ± {_cm(sd('rms_compact_m'))}",
+                "PointNet RMS norm (cm)": f"{_cm(df['rms_full_m'].mean())} ± {_cm(sd('rms_full_m'))}",
+                "hybrid filter AUC": f"{df['auc'].mean():.3f} ± {sd('auc'):.3f}",
+                "training budget": "; ".join(budget),
+                "epochs (best)": ", ".join(f"{e} ({b})" for e, b in zip(df["epochs_run"], df["best_epoch"])),
+            }
+        )
+    return pd.DataFrame(rows)
 
 
 def _interval(m, key: str, scale: float = 1.0, digits: int = 2) -> str:
