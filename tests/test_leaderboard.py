@@ -628,3 +628,76 @@ def test_ensure_dataset_never_writes_over_a_fetched_release(tmp_path, data_dir):
     with pytest.raises(ReleaseError, match=rf"is a release of .*splits test, val.*{re.escape(str(fetched))}"):
         ensure_dataset(recipe, progress=False)
     assert generated.read_bytes() == before == fetched.read_bytes()
+
+
+def _scene_bands(floor_rms: float, best_rms: float, floor_auc: float, gain=(1.5, 2.5), auc_gain=(0.01, 0.05)):
+    from voxbench.leaderboard import DatasetResults
+
+    r = DatasetResults("forest", "voxbench/forest-v3", "h", 100, 0.1, family="scene")
+    rec = {
+        "n": 100,
+        "biased_share": 0.1,
+        "groups": 8,
+        "translation": {
+            "zero": {"rms_compact_m": floor_rms, "rms_full_m": floor_rms},
+            "pointnet": {"rms_compact_m": best_rms, "rms_full_m": best_rms},
+        },
+        "gain": {"pointnet": {"ratio": floor_rms / best_rms, "low": gain[0], "high": gain[1]}},
+        "detection": {
+            "zero": {"auc": floor_auc, "tpr_at_fpr_0.05": 0.5},
+            "hybrid_filter": {"auc": floor_auc + 0.03, "tpr_at_fpr_0.05": 0.6},
+        },
+        "auc_gain": {"hybrid_filter": {"difference": 0.03, "low": auc_gain[0], "high": auc_gain[1]}},
+    }
+    r.bands = {"all": rec, "far": rec}
+    return r
+
+
+def test_floor_tables_judge_each_row_by_its_interval_against_the_floor():
+    from voxbench.leaderboard.tables import floor_detection_rows, floor_translation_rows
+
+    t = floor_translation_rows([_scene_bands(0.09, 0.03, 0.8)]).set_index(["band", "estimator"])
+    assert t.loc[("far", "zero"), "verdict"] == "the floor" and t.loc[("far", "zero"), "RMS compact (cm)"] == 9.0
+    assert (
+        t.loc[("far", "pointnet"), "floor / row"] == "3.00"
+        and t.loc[("far", "pointnet"), "95% interval"] == "1.50 - 2.50"
+    )
+    assert t.loc[("far", "pointnet"), "verdict"] == "**above the floor**"
+    within = floor_translation_rows([_scene_bands(0.09, 0.08, 0.8, gain=(0.9, 1.3))]).set_index(["band", "estimator"])
+    assert within.loc[("far", "pointnet"), "verdict"] == "within the floor's interval"
+    d = floor_detection_rows([_scene_bands(0.09, 0.03, 0.8, auc_gain=(-0.02, 0.04))]).set_index(["band", "detector"])
+    assert d.loc[("far", "hybrid_filter"), "AUC - floor"] == "+0.030"
+    assert d.loc[("far", "hybrid_filter"), "verdict"] == "within the floor's interval"
+    assert d.loc[("far", "zero"), "verdict"] == "the floor"
+
+
+def test_separation_sentences_hold_only_when_the_far_band_clears_both_bars():
+    from voxbench.leaderboard.tables import separation_sentences
+
+    (good,) = separation_sentences([_scene_bands(0.09, 0.03, 0.80)])
+    assert "3.00x the best row's (pointnet, 3.0 cm; at least 3x: **holds**)" in good
+    assert "AUC 0.800 (at most 0.85: **holds**)" in good
+    (bad,) = separation_sentences([_scene_bands(0.09, 0.04, 0.90)])
+    assert bad.count("**does not hold**") == 2
+
+
+def test_seed_rows_give_mean_and_standard_deviation_over_the_training_seeds():
+    from voxbench.leaderboard import DatasetResults
+    from voxbench.leaderboard.tables import seed_rows
+
+    r = DatasetResults("forest", "voxbench/forest-v3", "h", 100, 0.1, family="scene")
+    r.seeds = [
+        {
+            "seed": s,
+            "rms_compact_m": v,
+            "rms_full_m": 2 * v,
+            "auc": a,
+            "train_tasks": 40000,
+            "epochs_run": 10,
+            "best_epoch": 9,
+        }
+        for s, v, a in ((0, 0.01, 0.90), (1, 0.02, 0.92), (2, 0.03, 0.94))
+    ]
+    (row,) = seed_rows([r]).to_dict("records")
+    assert row["seeds"] == "0, 1, 2" and row["PointNet RMS compact (cm)"] == "2.0 ± 1.0"
+    assert row["hybrid filter AUC"] == "0.920 ± 0.020" and row["training budget"] == "40,000 tasks"

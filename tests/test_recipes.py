@@ -20,8 +20,9 @@ def test_every_dataset_has_a_full_and_a_mini_recipe():
 def test_shipped_recipe_loads_and_its_id_matches_the_file_name(path):
     recipe = load_recipe(path)
     # every recipe bumped once for the platform-independent arithmetic and the keyed per-voxel sampling;
-    # the object-LIDAR family had already been bumped for its per-beam draws and windowed casting
-    version = 3 if recipe.dataset.family == "modelnet-lidar" else 2
+    # the object-LIDAR family had already been bumped for its per-beam draws and windowed casting, and the
+    # families with a frames table for its placement_sigma_m (format 3) and the placements across the solve
+    version = 3 if recipe.dataset.family in ("modelnet-lidar", "scene", "kitti") else 2
     assert recipe.dataset_id == f"voxbench/{path.stem}-v{version}"
     assert sum(recipe.split_sizes.values()) > 0
 
@@ -117,17 +118,17 @@ def test_modelnet_val_fraction_defaults_to_a_tenth_and_accepts_a_half():
             r"scene\.start_s: must be >= one scan interval \(1 / scene\.scan_rate_hz = 0\.1 s\)",
         ),
         (
-            "residual_translation_sigma_m = [0.02, 0.02, 0.01]",
+            "residual_translation_sigma_m = [0.2, 0.2, 0.05]",
             "residual_translation_sigma_m = [0.02, -0.02, 0.01]",
             r"perturbation\.residual_translation_sigma_m: must be in \[0, 10\] m",
         ),
         (
-            "residual_translation_sigma_m = [0.02, 0.02, 0.01]",
+            "residual_translation_sigma_m = [0.2, 0.2, 0.05]",
             "residual_translation_sigma_m = [0.02, 0.01]",
             r"perturbation\.residual_translation_sigma_m: expected 3 values",
         ),
         (
-            "residual_rotation_sigma_deg = [0.02, 0.02, 0.05]",
+            "residual_rotation_sigma_deg = [0.1, 0.1, 0.5]",
             "residual_rotation_sigma_deg = [0.02, 0.02, 45.0]",
             r"perturbation\.residual_rotation_sigma_deg: must be in \[0, 10\] degrees",
         ),
@@ -143,14 +144,16 @@ def test_compensation_and_residual_defaults_and_constant_velocity_from_one_inter
         _text(
             **{
                 'compensation = "ego"': "",
-                "residual_translation_sigma_m = [0.02, 0.02, 0.01]": "",
-                "residual_rotation_sigma_deg = [0.02, 0.02, 0.05]": "",
+                "residual_translation_sigma_m = [0.2, 0.2, 0.05]": "",
+                "residual_rotation_sigma_deg = [0.1, 0.1, 0.5]": "",
+                "placement_scale = [0.05, 1.0]": "",
             }
         )
     )
     assert bare.scene.compensation == "ego"
     assert bare.perturbation.residual_translation_sigma_m == (0.02, 0.02, 0.01)
     assert bare.perturbation.residual_rotation_sigma_deg == (0.02, 0.02, 0.05)
+    assert bare.perturbation.placement_scale == (1.0, 1.0)  # nothing drawn: the converged placement
     cv = parse_recipe(_text(**{'compensation = "ego"': 'compensation = "constant-velocity"\nstart_s = 0.1'}))
     assert cv.scene.compensation == "constant-velocity" and cv.scene.start_s == 0.1
     assert parse_recipe(_text(**{'compensation = "ego"': 'compensation = "none"\nstart_s = 0.0'})).scene.start_s == 0.0

@@ -147,10 +147,14 @@ def test_oracle_row_is_no_worse_than_no_rejection_and_reports_rejections(tiny):
     assert set(df["method"]) == {
         D2D_NONE,
         "D2D 2-sigma",
+        "D2D 2-sigma @ iteration 2",
+        "D2D 2-sigma @ iteration 4",
         "D2D ICET moving + 2-sigma",
         D2D_KERNEL,
         D2D_ORACLE,
     }  # no DNN given: no DNN row
+    early = df[df["method"] == "D2D 2-sigma @ iteration 2"]
+    assert (early["n_rejected"] >= 0).all() and np.isfinite(early["forward_m"]).all()
     kernel = df[df["method"] == D2D_KERNEL]
     assert (kernel["n_rejected"] == 0).all() and np.isfinite(kernel["forward_m"]).all()
     oracle = df[df["method"] == D2D_ORACLE]
@@ -317,3 +321,25 @@ def test_workers_refuse_a_filter_that_cannot_reach_them_by_name(tiny):
     recipe, path = tiny
     with pytest.raises(ValueError, match="the filter 'mine' cannot be sent to a worker"):
         run_scan_table(recipe, filters={"mine": lambda pair: None}, peers=(), dataset=path, workers=2, progress=False)
+
+
+def test_the_filters_also_run_at_the_early_iterations_with_the_same_test():
+    from voxbench import estimators
+    from voxbench.scan_table import D2D_DNN, D2D_SIGMA2, EARLY_FILTER_ITERATIONS, at_iteration
+
+    dnn = estimators.load("baselines/mean_d2d")
+    filters = standard_filters(dnn)
+    assert EARLY_FILTER_ITERATIONS == (2, 4)
+    for k in EARLY_FILTER_ITERATIONS:
+        factory, options = filters[at_iteration(D2D_SIGMA2, k)]
+        assert options == {"filter_iteration": k} and factory.voxel_filter is filters[D2D_SIGMA2].voxel_filter
+        factory, options = filters[at_iteration(D2D_DNN, k)]
+        assert options == {"filter_iteration": k} and factory.dnn is dnn
+    assert at_iteration(D2D_DNN, 2) == "D2D 2-sigma + DNN @ iteration 2"
+    assert set(standard_filters(early_iterations=())) == {
+        D2D_NONE,
+        D2D_SIGMA2,
+        "D2D ICET moving + 2-sigma",
+        D2D_KERNEL,
+        D2D_ORACLE,
+    }

@@ -161,8 +161,10 @@ def test_scan_pair_poses_match_the_frames_table_of_its_unit(forest_pair):
     np.testing.assert_allclose(unit.frames["T_correction"][0], pair.T_converged_correction, atol=1e-12)
     np.testing.assert_allclose(pair.T_init, pair.T_key_new @ pair.T_perturbation, atol=1e-12)
     np.testing.assert_allclose(pair.T_correction @ pair.T_init, pair.T_key_new, atol=1e-12)
-    # the converged placement is a few cm off (sigma 2 cm), the scan-level start tens of cm (sigma 20 cm)
-    assert np.linalg.norm(pair.T_residual[:3, 3]) < 0.1
+    # the tasks' placement is off by the pair's drawn sigma (1-20 cm across), stored in its frames row
+    assert unit.frames["placement_sigma_m"][0] == pair.placement_sigma_m
+    assert 0.01 <= pair.placement_sigma_m <= 0.2
+    assert np.linalg.norm(pair.T_residual[:3, 3]) < 5 * pair.placement_sigma_m
     np.testing.assert_allclose(pair.T_converged, pair.T_key_new @ pair.T_residual, atol=1e-12)
     # ego compensation: the scans' deskewed points, in float64; the voxels are the keyframe's
     np.testing.assert_array_equal(pair.points_ref, pair.key_scan.points_deskewed.astype(np.float64))
@@ -183,7 +185,7 @@ def test_scene_tasks_are_binned_at_the_converged_placement_and_t_true_is_the_res
     T = pair.T_key_new @ np.linalg.inv(pair.T_converged)
     m = t["mean_new"]
     np.testing.assert_allclose(t["t_true"], m @ T[:3, :3].T + T[:3, 3] - m, atol=1e-9)
-    assert 0 < np.abs(t["t_true"]).max() < 0.15  # a converged-size residual, not the 20 cm start
+    assert 0 < np.abs(t["t_true"]).max() < 0.2 + 60 * np.deg2rad(0.5) * 5 * pair.placement_scale  # its size
 
 
 def test_a_translation_only_residual_gives_every_voxel_the_same_known_t_true():

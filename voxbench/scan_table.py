@@ -60,8 +60,23 @@ D2D_KERNEL = "D2D Geman-McClure 5 cm (scale tuned on this table)"
 #: The solver options of the robust-kernel row (:func:`~voxbench.registration.solve_scan_points`): its scale was
 #: picked on these test frames (docs/registration.md), so the row is a diagnostic, like the oracle, and not ranked.
 KERNEL_OPTIONS = {"robust_kernel": "geman-mcclure", "kernel_scale_m": 0.05}
+#: The earlier iterations the 2-sigma and DNN filters also run at (where the residual is still large), beside
+#: ICET's 7 (the rows :data:`D2D_SIGMA2` and :data:`D2D_DNN`, the ones reported as the paper's).
+EARLY_FILTER_ITERATIONS = (2, 4)
+
+
+def at_iteration(row: str, iteration: int) -> str:
+    """The name of a filtered row run at another filter iteration: ``"D2D 2-sigma @ iteration 2"``."""
+    return f"{row} @ iteration {iteration}"
+
+
 #: The rows that reject voxels without the truth and without a setting tuned on the test frames.
-FILTERED_ROWS = (D2D_SIGMA2, D2D_DNN, D2D_MOVING)
+FILTERED_ROWS = (
+    D2D_SIGMA2,
+    D2D_DNN,
+    D2D_MOVING,
+    *(at_iteration(row, k) for k in EARLY_FILTER_ITERATIONS for row in (D2D_SIGMA2, D2D_DNN)),
+)
 #: The peer rows: each method of :data:`voxbench.peers.METHODS` on the pair, and KISS-ICP as an odometry.
 ODOMETRY_METHODS = {"kiss-icp-odometry": "kiss-icp"}
 PEERS: tuple[str, ...] = (*peer_methods.METHODS, *ODOMETRY_METHODS)
@@ -195,7 +210,11 @@ class _OracleOf:
 
 
 def standard_filters(
-    dnn=None, *, bias_threshold_m: float = DEFAULT_BIAS_THRESHOLD_M, monitor_threshold_m: float | None = None
+    dnn=None,
+    *,
+    bias_threshold_m: float = DEFAULT_BIAS_THRESHOLD_M,
+    monitor_threshold_m: float | None = None,
+    early_iterations: Iterable[int] = EARLY_FILTER_ITERATIONS,
 ) -> dict[str, FilterFactory | None]:
     """The D2D rows of Table II: ``{name: factory(pair) -> voxel filter, or None for no rejection}``.
 
@@ -209,13 +228,19 @@ def standard_filters(
     :data:`D2D_KERNEL` (no filter; every step re-weighted by a Geman-McClure kernel on the voxels'
     compact residuals, :data:`KERNEL_OPTIONS`; a diagnostic whose scale was tuned on the test frames);
     ``D2D oracle`` (:func:`oracle_filter` with the pair's truth and ``bias_threshold_m``, the
-    recipe's ``dataset.bias_threshold_m``). A value may also be ``(factory, solver options)``:
+    recipe's ``dataset.bias_threshold_m``). The 2-sigma and 2-sigma + DNN rows run at ICET's iteration 7; for each
+    of ``early_iterations`` (default :data:`EARLY_FILTER_ITERATIONS`) they run there too, as rows
+    :func:`at_iteration` names (the DNN sees the voxels where the residual is still large). A value may also be ``(factory, solver options)``:
     options of :func:`~voxbench.registration.solve_scan_points` for that row only. The factories
     pickle (with ``dnn``), so :func:`run_scan_table` can send them to its workers.
     """
     filters: dict = {D2D_NONE: None, D2D_SIGMA2: _Fixed(sigma2_filter)}
     if dnn is not None:
         filters[D2D_DNN] = _Sigma2AndDNN(dnn, monitor_threshold_m)
+    for k in early_iterations:
+        filters[at_iteration(D2D_SIGMA2, k)] = (_Fixed(sigma2_filter), {"filter_iteration": k})
+        if dnn is not None:
+            filters[at_iteration(D2D_DNN, k)] = (_Sigma2AndDNN(dnn, monitor_threshold_m), {"filter_iteration": k})
     filters[D2D_MOVING] = (_Fixed(sigma2_filter), {"remove_moving": True})
     filters[D2D_KERNEL] = (None, dict(KERNEL_OPTIONS))
     filters[D2D_ORACLE] = _OracleOf(bias_threshold_m)

@@ -71,7 +71,12 @@ class TrainSettings:
     probability 1/2) or ``"mirror"`` (the mirror alone, for a ``"sensor-aligned"`` input frame).
     A task turned about the vertical is the same object seen from another azimuth, so for a
     sensor that fires all azimuths alike it is as real as the drawn one. max_grad_norm: clip
-    the gradient's global norm to this before each step (None: no clipping).
+    the gradient's global norm to this before each step (None: no clipping). adam_eps: Adam's
+    epsilon, the floor under the root of each weight's second-moment estimate: a weight whose
+    gradients were near zero for long gets a step of up to ``lr * g / adam_eps`` when one comes
+    (torch's default 1e-8 lets that be 10^4 times the usual step). amsgrad: Adam's AMSGrad
+    variant (the second-moment estimate never decreases, so no step is larger than the largest
+    seen so far).
     """
 
     epochs: int = 100
@@ -87,6 +92,8 @@ class TrainSettings:
     precision: str = "float32"
     augment: str = "none"
     max_grad_norm: float | None = None
+    adam_eps: float = 1e-8
+    amsgrad: bool = False
 
     def __post_init__(self):
         if self.epochs < 1:
@@ -105,6 +112,8 @@ class TrainSettings:
             raise ValueError(f"TrainSettings.precision: must be 'float32' or 'bfloat16', got {self.precision!r}")
         if self.max_grad_norm is not None and not self.max_grad_norm > 0:
             raise ValueError(f"TrainSettings.max_grad_norm: must be > 0 or None, got {self.max_grad_norm!r}")
+        if not 0 < self.adam_eps < 1:
+            raise ValueError(f"TrainSettings.adam_eps: must be in (0, 1), got {self.adam_eps!r}")
         if self.augment not in AUGMENTATIONS:
             raise ValueError(f"TrainSettings.augment: must be one of {AUGMENTATIONS}, got {self.augment!r}")
         object.__setattr__(self, "learning_rates", tuple(float(x) for x in self.learning_rates))
@@ -347,7 +356,13 @@ def fit_translation_network(
         model.to(device)
         train_t = _to_tensors(train_arrays, device)
         val_t = _to_tensors(val_arrays, device)
-        opt = torch.optim.Adam(model.parameters(), lr=settings.learning_rates[0], weight_decay=settings.weight_decay)
+        opt = torch.optim.Adam(
+            model.parameters(),
+            lr=settings.learning_rates[0],
+            weight_decay=settings.weight_decay,
+            eps=settings.adam_eps,
+            amsgrad=settings.amsgrad,
+        )
         bar = tqdm(range(settings.epochs), desc=desc, disable=not progress, unit="epoch")
         for epoch in bar:
             t_epoch = time.perf_counter()
