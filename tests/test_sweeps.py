@@ -25,14 +25,15 @@ def test_shipped_sweep_recipes_differ_only_in_the_swept_field(name, quick):
     for p in paths:
         r = load_recipe(p)
         assert r.dataset.name == p.stem and r.scene.generator == "forest" and r.scene.compensation == "ego"
-        assert r.split_sizes == {"test": r.scene.frames_per_sequence}  # one sequence, no train or val
+        assert set(r.split_sizes) == {"test"}  # no train or val
+        assert r.split_sizes["test"] == (100 if not quick else r.scene.frames_per_sequence)  # 4 sequences of 25
         assert r.scene.speed_mps[0] == r.scene.speed_mps[1]  # constant speed
 
 
-def test_a_sweep_is_short_enough_to_run_in_minutes():
+def test_a_sweep_has_100_frames_a_setting_and_its_quick_run_two():
     for spec in SWEEPS.values():
         for p in spec.recipe_paths(GENERATORS):
-            assert load_recipe(p).splits.test <= 40
+            assert load_recipe(p).splits.test == 100  # the interval of a ratio to 2-sigma needs them (issue 22)
         for p in spec.recipe_paths(GENERATORS, quick=True):
             assert load_recipe(p).splits.test == 2
 

@@ -176,13 +176,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from voxbench.training import train
 
     options = {k: v for k, v in (("max_seconds", args.max_seconds), ("patience", args.patience)) if v is not None}
+    config = {k: v for k, v in (("variant", args.variant), ("iterations", args.iterations)) if v is not None}
     card = train(
         args.baseline,
         args.data,
         seed=args.seed,
         epochs=args.epochs,
         out=args.out,
-        config=None if args.variant is None else {"variant": args.variant},
+        config=config or None,
         max_train_tasks=args.max_train_tasks,
         **options,
     )
@@ -389,6 +390,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="the network variant, a [variants.<name>] table of the baseline's config.toml (pointnet: small, "
         "the default, or paper); the checkpoint is written as weights-<variant>.pt and card-<variant>.json",
+    )
+    t.add_argument(
+        "--iterations",
+        type=int,
+        default=None,
+        help="passes of an iterative network, overriding its variant's (pointnet: 2; 1 trains a single pass, which "
+        "stays stable on the 100k-task modelnet40-lidar split where two shared-weight passes diverge)",
     )
     t.set_defaults(func=_cmd_train)
 

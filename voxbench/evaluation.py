@@ -216,8 +216,8 @@ def group_metrics(
     meta: per-task metadata, B rows in task order (e.g. ``VoxelSplit.to_dataframe()``); used
     columns, where present: ``class_id``, ``range_m`` (cut into ``bins.range_bins_m``),
     ``moving_share`` (> ``bins.moving_share_gt``), ``overlap`` (< ``bins.overlap_lt``),
-    ``foliage_share`` (> ``bins.foliage_share_gt``). A grouping ``"all"`` (level ``"all"``)
-    is always there.
+    ``foliage_share`` (> ``bins.foliage_share_gt``), ``placement_sigma_m`` (its
+    :func:`placement_band`). A grouping ``"all"`` (level ``"all"``) is always there.
     translation, t_true: (B, 3) m, U: (B, 3, 3), L: (B, 3) bool: give all four for the
     translation metrics of :func:`translation_metrics` per group.
     bias_score: (B,) float, bias_label: (B,) bool: give both for ``n_biased``, ``auc`` and

@@ -337,7 +337,7 @@ def roc_rows(results: list[DatasetResults]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-CAUSE_GROUPINGS = ("all", "range_band_m", "moving_share>0", "overlap<0.8", "foliage_share>0.5")
+CAUSE_GROUPINGS = ("all", "placement_band", "range_band_m", "moving_share>0", "overlap<0.8", "foliage_share>0.5")
 
 
 def cause_rows(results: list[DatasetResults], groupings=CAUSE_GROUPINGS) -> pd.DataFrame:
