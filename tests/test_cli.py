@@ -202,3 +202,16 @@ def test_export_kitti_names_a_bad_source(tmp_path, capsys):
         == 2
     )
     assert "needs a scene-family recipe" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_train_iterations_overrides_the_variants_passes_and_the_card_keeps_them(dataset, tmp_path):
+    from voxbench.data import open_dataset
+    from voxbench.estimators import load
+
+    folder = pointnet_copy(tmp_path)
+    out = tmp_path / "one-pass"
+    argv = ["train", str(folder), "--data", str(dataset), "--epochs", "1", "--iterations", "1", "--out", str(out)]
+    assert main(argv) == 0
+    with open_dataset(dataset) as ds:
+        net = load(folder, dataset=ds, checkpoint_dirs=[str(out)])
+    assert net.card["network"]["iterations"] == 1 and net.network_config.iterations == 1  # run as it was trained
