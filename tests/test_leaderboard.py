@@ -701,3 +701,36 @@ def test_seed_rows_give_mean_and_standard_deviation_over_the_training_seeds():
     (row,) = seed_rows([r]).to_dict("records")
     assert row["seeds"] == "0, 1, 2" and row["PointNet RMS compact (cm)"] == "2.0 ± 1.0"
     assert row["hybrid filter AUC"] == "0.920 ± 0.020" and row["training budget"] == "40,000 tasks"
+
+
+def test_table_ii_findings_judge_the_dnn_against_2_sigma_on_the_same_frames():
+    from voxbench.leaderboard.table_ii import ScanTableResults
+    from voxbench.leaderboard.tables import table_ii_findings
+
+    rng = np.random.default_rng(0)
+    base = rng.normal(0, 0.01, 40)
+
+    def scene(name, dnn_scale):
+        rows = [{"frame": f, "method": "D2D 2-sigma", "forward_m": base[f]} for f in range(40)]
+        rows += [{"frame": f, "method": "D2D 2-sigma + DNN", "forward_m": dnn_scale * base[f]} for f in range(40)]
+        return ScanTableResults(name, f"voxbench/{name}-v3", "h", "ego", pd.DataFrame(rows), pd.DataFrame())
+
+    c, d = table_ii_findings([scene("forest", 0.8), scene("city", 1.0)])
+    assert (
+        c.startswith("Finding (c)") and "forest (filter at iteration 7): 0.80 (0.80 - 0.80, 40 frames) **holds**" in c
+    )
+    assert d.startswith("Finding (d)") and "1.00 (1.00 - 1.00, 40 frames) **holds**" in d
+    (c_fails,) = table_ii_findings([scene("forest", 1.2)])
+    assert "**does not hold**" in c_fails
+    sweep = pd.DataFrame(
+        {
+            "method": ["2sigma+dnn"] * 2,
+            "value": [5.0, 30.0],
+            "frames": [100, 100],
+            "ratio_to_2sigma": [0.99, 0.74],
+            "ratio_to_2sigma_low": [0.95, 0.62],
+            "ratio_to_2sigma_high": [1.01, 0.91],
+        }
+    )
+    (e,) = table_ii_findings([], {"speed": sweep})
+    assert "0.74 (0.62 - 0.91) at 30: **holds**" in e

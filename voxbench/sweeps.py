@@ -60,7 +60,7 @@ SWEEPS = {
         "speed",
         ("forest-speed-05", "forest-speed-10", "forest-speed-20", "forest-speed-30"),
         "sensor speed (m/s)",
-        what="the forest driven at a constant 5, 10, 20 and 30 m/s (`ego` compensation, one terrain)",
+        what="the forest driven at a constant 5, 10, 20 and 30 m/s (`ego` compensation, the same four terrains, 25 frames each)",
     ),
     "foliage": SweepSpec(
         "foliage",

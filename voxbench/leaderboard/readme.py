@@ -36,6 +36,7 @@ from voxbench.leaderboard.tables import (
     roc_rows,
     seed_rows,
     separation_sentences,
+    table_ii_findings,
     table_i,
     table_i_axes,
     table_ii,
@@ -85,7 +86,7 @@ def _plot(out: Path, filename: str, function: str, arg) -> Path:
     return path
 
 
-def table_ii_section(scan_results: list[ScanTableResults]) -> list[str]:
+def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None = None) -> list[str]:
     """The README's Table II section: how the pairs are made and solved, each recipe's compensation,
     the table (D2D rows beside the peers'), the peers not installed, the control's NEES and the paper's figures."""
     from voxbench.peers import KISS_PIPELINE_ROW
@@ -148,6 +149,8 @@ def table_ii_section(scan_results: list[ScanTableResults]) -> list[str]:
     lines += missing + ([""] if missing else [])
     for sentence in peer_comparison_sentences(scan_results) + control_sentences(scan_results):
         lines += [sentence, ""]
+    for sentence in table_ii_findings(scan_results, sweeps):
+        lines += [sentence, ""]
     lines += [
         "Per-frame rows: `scan_table.csv`.",
         "",
@@ -157,6 +160,12 @@ def table_ii_section(scan_results: list[ScanTableResults]) -> list[str]:
         "",
     ]
     return lines
+
+
+def _sweep_tables(out: Path) -> dict:
+    """{sweep name: its CSV} for the sweeps ``voxbench sweep`` wrote under ``out/sweeps/``."""
+    found = {name: Path(out) / "sweeps" / f"{name}.csv" for name in SWEEPS}
+    return {name: pd.read_csv(path) for name, path in found.items() if path.is_file()}
 
 
 def sweeps_section(out: Path) -> list[str]:
@@ -291,7 +300,7 @@ def write_readme(
         "",
         _md(cause_rows(results)),
         "",
-        *table_ii_section(scan_results),
+        *table_ii_section(scan_results, _sweep_tables(out)),
         *kitti_section(results),
         *sweeps_section(out),
         "## Provenance of the learned baselines",

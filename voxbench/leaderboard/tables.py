@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from voxbench import evaluation as ev
 from voxbench.leaderboard.scoring import DatasetResults, _ratio_items
 from voxbench.leaderboard.suite import (
     FAR_FLOOR_AUC,
@@ -597,6 +598,77 @@ def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]
         if paper is not None:
             text += f" (paper, KITTI: {paper[0]} cm with no rejection, {paper[1]} with 2-sigma, {paper[2]} with 2-sigma + DNN)"
         out.append(text + ".")
+    return out
+
+
+#: The paper's Table II findings, judged by the paired RMS-forward ratio (2-sigma + DNN) / (2-sigma) over frames:
+#: (c) in the forest and residential scenes the DNN filter beats 2-sigma (the interval lies below 1); (d) in the
+#: city it changes little (the interval holds 1); (e) its gain grows with speed and with foliage (a sweep's last
+#: setting's interval lies wholly below its first's).
+TABLE_II_FINDINGS = {
+    "c": ("in the forest and residential scenes the DNN filter beats 2-sigma", ("forest", "residential")),
+    "d": ("in the city the DNN filter changes little", ("city",)),
+}
+
+
+def paired_ratio(frames: pd.DataFrame, method: str, baseline: str, seed: int = 0) -> dict | None:
+    """RMS forward of ``method`` over that of ``baseline`` on the frames both have, with a 95 % percentile bootstrap
+    interval that draws the same frames for both (:func:`voxbench.evaluation.bootstrap_rms_ratio`, one group per
+    frame); None when either row is missing or fewer than 2 frames are shared."""
+    a = frames[frames["method"] == method].set_index("frame")["forward_m"]
+    b = frames[frames["method"] == baseline].set_index("frame")["forward_m"]
+    shared = a.index.intersection(b.index)
+    if len(shared) < 2 or not (b.loc[shared] ** 2).sum() > 0:
+        return None
+    rng = np.random.default_rng(seed)
+    return ev.bootstrap_rms_ratio(a.loc[shared].to_numpy(), b.loc[shared].to_numpy(), np.asarray(shared), rng)
+
+
+def table_ii_findings(scan_results: list[ScanTableResults], sweeps: dict[str, pd.DataFrame] | None = None) -> list[str]:
+    """Findings (c), (d) and (e), each **holds** or **does not hold** with its interval (:data:`TABLE_II_FINDINGS`;
+    sweeps: {name: the sweep's CSV as ``voxbench sweep`` wrote it})."""
+    from voxbench.scan_table import D2D_DNN, D2D_SIGMA2, EARLY_FILTER_ITERATIONS, at_iteration
+
+    by_scene = {base_name(sr.name): sr for sr in scan_results if not sr.control}
+    out = []
+    for letter, (claim, scenes) in TABLE_II_FINDINGS.items():
+        parts = []
+        for scene in scenes:
+            sr = by_scene.get(scene)
+            if sr is None:
+                continue
+            for k in (None, *EARLY_FILTER_ITERATIONS):
+                dnn, sigma2 = (
+                    (D2D_DNN, D2D_SIGMA2) if k is None else (at_iteration(D2D_DNN, k), at_iteration(D2D_SIGMA2, k))
+                )
+                m = paired_ratio(sr.frames, dnn, sigma2)
+                if m is None:
+                    continue
+                holds = m["high"] < 1.0 if letter == "c" else m["low"] <= 1.0 <= m["high"]
+                parts.append(
+                    f"{sr.name} (filter at iteration {7 if k is None else k}): {m['ratio']:.2f} "
+                    f"({m['low']:.2f} - {m['high']:.2f}, {m['n_groups']} frames) {_verdict(holds)}"
+                )
+        if parts:
+            out.append(
+                f"Finding ({letter}), {claim}: RMS forward of 2-sigma + DNN over 2-sigma, paired 95% interval over "
+                "frames; "
+                + "; ".join(parts)
+                + ". Iteration 7 is the paper's; 2 and 4 are where the residual is still large."
+            )
+    for name, df in (sweeps or {}).items():
+        dnn = df[df["method"] == "2sigma+dnn"].sort_values("value")
+        if len(dnn) < 2 or dnn["ratio_to_2sigma"].isna().any():
+            continue
+        first, last = dnn.iloc[0], dnn.iloc[-1]
+        holds = last["ratio_to_2sigma_high"] < first["ratio_to_2sigma_low"]
+        out.append(
+            f"Finding (e), the DNN filter's gain grows with {'speed' if name == 'speed' else 'foliage'} ({name} sweep, "
+            f"{int(last['frames'])} frames a setting): 2-sigma + DNN over 2-sigma is {first['ratio_to_2sigma']:.2f} "
+            f"({first['ratio_to_2sigma_low']:.2f} - {first['ratio_to_2sigma_high']:.2f}) at {first['value']:g} and "
+            f"{last['ratio_to_2sigma']:.2f} ({last['ratio_to_2sigma_low']:.2f} - {last['ratio_to_2sigma_high']:.2f}) at "
+            f"{last['value']:g}: {_verdict(bool(holds))} (it holds when the last setting's interval lies below the first's)."
+        )
     return out
 
 
