@@ -1,7 +1,8 @@
 """Every ``generators/*-mini.toml`` recipe generates the dataset whose content hash is recorded here.
 
 The values were computed after the platform-independent arithmetic of ``voxbench.exact`` (dataset
-versions 2; ``modelnet40-lidar`` 3) and hold on any x86-64 CPU: ``tests/test_platform.py`` checks
+versions 2; ``modelnet40-lidar`` 3; the families with a frames table 3, for the frames table's
+``placement_sigma_m`` and the placements across the solve) and hold on any x86-64 CPU: ``tests/test_platform.py`` checks
 them under other numeric code paths of the machine it runs on. They must stay the same through any
 change that is not meant to change the data (a change that is meant to must update them, bump the
 recipes' versions or ``voxbench.definition.GENERATOR_VERSION``, and say so). One recipe per test:
@@ -21,22 +22,22 @@ GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 NOT_RECORDED = {"kitti-mini": "reads a KITTI odometry folder that is not in the repository"}
 
 CONTENT_HASHES = {
-    "city-mini": "8647903f8c3e10a1b2efa69d760772b37da47a64baf4bfd952e59b453486b1b3",
-    "control-static-mini": "a9216be6963377ca030605bd5d3b6da25e93457c2de35b63ba7e3e36ba5f4386",
-    "forest-cv-mini": "ab9db53a4328144d05a5db689ed4b32e4bb74866c43125ff205d2e4f6118208a",
-    "forest-foliage-15cm-mini": "c13533b5f2300b2111ec65329b426a5e965ca488c9887982bb18f711a0012504",
-    "forest-foliage-30cm-mini": "23e0c272b70cfae19e7b6d9bf22eb319a22d3618e2ca81355fc7d89edf9557bd",
-    "forest-foliage-45cm-mini": "add9d7aeeb8ee4bcfe08fb51f54e7f1ebaea62bd739e2025bee9f257ae210d19",
-    "forest-foliage-60cm-mini": "f3c82383fb7340432f2d35307779556d5ea91d70e62bb0bf27420828eda1252e",
-    "forest-mini": "1c5cf8eacc47866c69f2a9c7a4c21b01acdb3255a736679382e4bc52c065835a",
-    "forest-raw-mini": "8c51b77e51d1fdab436846d4f0211f1bf5a593832a8548cc954b47680ddce492",
-    "forest-speed-05-mini": "3f6784e9b531676abab414fa48f9e910cbb836a0f3b0bfe2b6d77887df89f83a",
-    "forest-speed-10-mini": "a672843832e7e42c37bd803591bb589ead1fb63bebbf4a5a5309f7cad8f4c44a",
-    "forest-speed-20-mini": "111e3c1a188b0c2770d63d9ac10e1a3e3269c2e9c8b44ad88074d55fcd5d4d55",
-    "forest-speed-30-mini": "9d7353a4f8083ee732e956a92039687f33e4d63702ccf72cd4bf0ece61097432",
+    "city-mini": "1b7d8187cc6c1e2cc2c62a06371e9f2072be70956213f647282261b07f0ffd2d",
+    "control-static-mini": "0eed1fadba306c3ace2c0966b9135bdcc8f1fb5b7a415375f8c359c1336bb46f",
+    "forest-cv-mini": "94b915fa947a46717b1e2abdbb7a9be48f41ed5466f1789a7c0a3e7978c4126e",
+    "forest-foliage-15cm-mini": "1449c02e9e22f336622ca3b0f19ad1e18638d7cd807cced6a2ff3cdd6f2a2918",
+    "forest-foliage-30cm-mini": "3688338ce51411c84a3637ba0a495521d38f713ceb50490775be2a39118d01c9",
+    "forest-foliage-45cm-mini": "f57179238860fb75524adac7c0c219d9ad0bd09ebfd4231ae866acea5f620c76",
+    "forest-foliage-60cm-mini": "2dbbfe9805b0d4915e8b85a7214932dde9e7cf329f38b8a4c9e45fe32fd0205b",
+    "forest-mini": "fef093acef73aa1093893a335b69856fe636db043c73cfd359e383239c3cdf71",
+    "forest-raw-mini": "9bbbcc1b0b64cf29f6cb84c2e72e98a1980c9116a319a2be9e5c11453cbcb8b4",
+    "forest-speed-05-mini": "1c560a001e0646ea972dd845177a45dedb53ad4255579e4f8f658f4e0d6ef922",
+    "forest-speed-10-mini": "c144c2d4f554967a9fdb946198b3ad25293795c1ef9f55f23308f6ce516d9ed8",
+    "forest-speed-20-mini": "95bcd6909bffb0d64025b61b4ee6f5b7c73d0e5fa3457bb893f072c14eff40a1",
+    "forest-speed-30-mini": "bb2f2c85e8e9442add9c51d1f9f83ee99f8c67e13397536ccd14869bf4718146",
     "modelnet40-lidar-mini": "ecaa3603b1f57aa768807e9f254292c7e665ab4b75298025ac9ab1edb7a4f2d3",
     "modelnet40-uniform-mini": "1d2ad351d46276c65f64dd091fe61760d86a76a518691c6ca58d9a961939418b",
-    "residential-mini": "4747dabd276bf6d8923fdf283ff7b98119425bc4a19dc9ad4a8d331c8f54d0a7",
+    "residential-mini": "760c03611e0950feeb781909633c23e2700ab9837dd16f37f3b299207eb2c5a6",
 }
 
 

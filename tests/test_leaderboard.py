@@ -699,7 +699,7 @@ def test_seed_rows_give_mean_and_standard_deviation_over_the_training_seeds():
         for s, v, a in ((0, 0.01, 0.90), (1, 0.02, 0.92), (2, 0.03, 0.94))
     ]
     (row,) = seed_rows([r]).to_dict("records")
-    assert row["seeds"] == "0, 1, 2" and row["PointNet RMS compact (cm)"] == "2.0 ± 1.0"
+    assert row["seeds"] == "0, 1, 2" and row["PointNet RMS compact (cm)"] == "2.00 ± 1.00"
     assert row["hybrid filter AUC"] == "0.920 ± 0.020" and row["training budget"] == "40,000 tasks"
 
 

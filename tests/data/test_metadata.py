@@ -62,7 +62,7 @@ def test_metadata_checks_name_the_key():
     ]:
         with pytest.raises(ValueError, match=f"key '{key}'"):
             validate_metadata(make_metadata(**{key: value}))
-    with pytest.raises(ValueError, match=r"format_version is 1, this voxbench reads 2"):
+    with pytest.raises(ValueError, match=r"format_version is 1, this voxbench reads \[2, 3\]"):
         validate_metadata(make_metadata(format_version=1))
     with pytest.raises(ValueError, match=r"missing keys \['format_version', 'voxbench_version', 'counts'"):
         validate_metadata(make_metadata(), complete=True)

@@ -221,7 +221,8 @@ def test_wrong_format_version_gives_an_error_naming_the_file(dataset):
         meta["format_version"] = 99
         f.attrs["metadata"] = json.dumps(meta)
     with pytest.raises(
-        DatasetFormatError, match=rf"{path}: format_version is 99, this voxbench reads format_version 2"
+        DatasetFormatError,
+        match=rf"{path}: format_version is 99, this voxbench reads format_version 3 \(and 2 without frames tables\)",
     ):
         open_dataset(path)
 

@@ -386,7 +386,7 @@ def floor_translation_rows(results: list[DatasetResults]) -> pd.DataFrame:
                 row = {
                     "dataset": r.name,
                     "band": band,
-                    "tasks": rec["n"],
+                    "tasks": f"{rec['n']:,}",
                     "estimator": f"{est} (not ranked)" if est == "oracle" else est,
                     "RMS compact (cm)": _cm(m["rms_compact_m"]),
                     "RMS norm (cm)": _cm(m["rms_full_m"]),
@@ -412,13 +412,21 @@ def floor_detection_rows(results: list[DatasetResults]) -> pd.DataFrame:
         for band, rec in r.bands.items():
             for det, m in rec["detection"].items():
                 if "note" in m:
-                    rows.append({"dataset": r.name, "band": band, "detector": det, "verdict": m["note"]})
+                    rows.append(
+                        {
+                            "dataset": r.name,
+                            "band": band,
+                            "tasks": f"{rec['n']:,}",
+                            "detector": det,
+                            "verdict": m["note"],
+                        }
+                    )
                     continue
                 gain = rec["auc_gain"].get(det)
                 row = {
                     "dataset": r.name,
                     "band": band,
-                    "tasks": rec["n"],
+                    "tasks": f"{rec['n']:,}",
                     "biased": f"{100 * rec['biased_share']:.1f}%",
                     "detector": det,
                     "AUC": round(m["auc"], 3),
@@ -433,7 +441,8 @@ def floor_detection_rows(results: list[DatasetResults]) -> pd.DataFrame:
                 if gain is not None:
                     row["verdict"] = _clears(gain, 0.0)
                 rows.append(row)
-    return pd.DataFrame(rows)
+    columns = ["dataset", "band", "tasks", "biased", "detector", "AUC", "TPR@5%FPR", "AUC - floor", "95% interval"]
+    return pd.DataFrame(rows, columns=[*columns, "verdict"])
 
 
 def separation_sentences(results: list[DatasetResults]) -> list[str]:
@@ -474,8 +483,8 @@ def seed_rows(results: list[DatasetResults]) -> pd.DataFrame:
             {
                 "dataset": r.name,
                 "seeds": ", ".join(str(s) for s in df["seed"]),
-                "PointNet RMS compact (cm)": f"{_cm(df['rms_compact_m'].mean())} ± {_cm(sd('rms_compact_m'))}",
-                "PointNet RMS norm (cm)": f"{_cm(df['rms_full_m'].mean())} ± {_cm(sd('rms_full_m'))}",
+                "PointNet RMS compact (cm)": f"{100 * df['rms_compact_m'].mean():.2f} ± {100 * sd('rms_compact_m'):.2f}",
+                "PointNet RMS norm (cm)": f"{100 * df['rms_full_m'].mean():.2f} ± {100 * sd('rms_full_m'):.2f}",
                 "hybrid filter AUC": f"{df['auc'].mean():.3f} ± {sd('auc'):.3f}",
                 "training budget": "; ".join(budget),
                 "epochs (best)": ", ".join(f"{e} ({b})" for e, b in zip(df["epochs_run"], df["best_epoch"])),
