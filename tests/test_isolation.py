@@ -19,7 +19,7 @@ def test_a_test_starts_with_an_empty_data_folder_of_its_own(tmp_path):
     _seen.update(folders)
     # what a test writes stays its own
     (Path.home() / ".voxbench" / "datasets").mkdir(parents=True)
-    (Path.home() / ".voxbench" / "datasets" / "forest-mini-v2.h5").write_bytes(b"not a dataset")
+    (Path.home() / ".voxbench" / "datasets" / "forest-mini-v3.h5").write_bytes(b"not a dataset")
 
 
 def test_the_next_test_gets_other_folders():

@@ -81,7 +81,7 @@ def test_export_writes_each_scan_compensated_in_its_start_frame_with_its_pose_ti
         got = np.linalg.inv(seq.poses[index]) @ seq.poses[index + 1]
         np.testing.assert_allclose(got, pair.T_key_new, atol=1e-12)
     record = json.loads((exported / "voxbench.json").read_text())
-    assert record["dataset_id"] == "voxbench/forest-mini-v2" and record["compensation"] == "ego"
+    assert record["dataset_id"] == "voxbench/forest-mini-v3" and record["compensation"] == "ego"
     assert record["recipe"] == FOREST_MINI.read_text() and record["sensor"]["preset"] == "hdl64e"
     assert record["content_hash"] is None and record["regeneration_checked"] is False
     assert record["sequences"]["00"] == {"voxbench_sequence": 0, "scans": 5, "pairs": 4, "first_unit": 0, "t0_s": 1.0}
@@ -147,10 +147,10 @@ def test_export_of_a_dataset_checks_the_regenerated_scans_and_records_its_conten
     generate(other, tmp_path / "other.h5", progress=False)
     monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path / "data"))
     (tmp_path / "data" / "voxbench").mkdir(parents=True)
-    os.replace(tmp_path / "other.h5", tmp_path / "data" / "voxbench" / "forest-mini-v2.h5")
+    os.replace(tmp_path / "other.h5", tmp_path / "data" / "voxbench" / "forest-mini-v3.h5")
     from voxbench.scan_table import RegenerationError
 
-    with pytest.raises(RegenerationError, match="forest-mini-v2"):
+    with pytest.raises(RegenerationError, match="forest-mini-v3"):
         kitti.export_kitti(recipe_path, tmp_path / "out2")
     assert not (tmp_path / "out2").exists()
 

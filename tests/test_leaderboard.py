@@ -93,6 +93,10 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
         "D2D no rejection",
         "D2D 2-sigma",
         "D2D 2-sigma + DNN",
+        "D2D 2-sigma @ iteration 2",
+        "D2D 2-sigma + DNN @ iteration 2",
+        "D2D 2-sigma @ iteration 4",
+        "D2D 2-sigma + DNN @ iteration 4",
         "D2D ICET moving + 2-sigma",
         "D2D Geman-McClure 5 cm (scale tuned on this table)",
         "D2D oracle",
@@ -131,8 +135,8 @@ def test_quick_table_ii_runs_on_the_regenerated_scan_pairs_with_the_peers_and_th
         "small_gicp-gicp",
         "kiss-icp-odometry",
         "mean NEES, sandwich",
-        "**Control** (`voxbench/control-static-mini-v2`",
-        "Table II's DNN filter: the hybrid filter of voxbench/forest-mini-v2's PointNet",
+        "**Control** (`voxbench/control-static-mini-v3`",
+        "Table II's DNN filter: the hybrid filter of voxbench/forest-mini-v3's PointNet",
     ):
         assert phrase in text, phrase
 
@@ -149,8 +153,15 @@ def test_results_match_a_direct_computation(quick_run):
     with open_dataset(_dataset_file(data, "modelnet40-lidar-mini")) as ds:
         a = ds["test"].arrays(["d2d_full", "t_true"])
     rms = np.sqrt(np.mean(np.sum((a["d2d_full"] - a["t_true"]) ** 2, axis=1)))
-    row = df[(df.dataset == "modelnet40-lidar-mini") & (df.estimator == "mean_d2d") & (df.metric == "rms_full_m")]
+    row = df[
+        (df.dataset == "modelnet40-lidar-mini")
+        & (df.kind == "translation")
+        & (df.estimator == "mean_d2d")
+        & (df.metric == "rms_full_m")
+    ]
     assert row["value"].item() == pytest.approx(rms)
+    band = df[(df.dataset == "modelnet40-lidar-mini") & (df.kind == "band:all") & (df.estimator == "mean_d2d")]
+    assert band[band.metric == "rms_full_m"]["value"].item() == pytest.approx(rms)  # the band "all" is Table I
 
 
 def test_submission_is_rescored_and_bad_ones_are_rejected_with_a_reason(quick_run, tmp_path):
@@ -236,7 +247,9 @@ def test_quick_run_reports_axes_class_intervals_and_the_findings(quick_run):
     assert (ratios["ci_low"] <= ratios["value"] + 1e-12).all() and (ratios["value"] <= ratios["ci_high"] + 1e-12).all()
     for dataset, d2d in (("modelnet40-lidar-mini", "mean_d2d_sampled"), ("modelnet40-uniform-mini", "mean_d2d")):
         rms = {
-            e: df[(df.dataset == dataset) & (df.estimator == e) & (df.metric == "rms_full_m")]["value"].item()
+            e: df[
+                (df.dataset == dataset) & (df.kind == "translation") & (df.estimator == e) & (df.metric == "rms_full_m")
+            ]["value"].item()
             for e in (d2d, "pointnet")
         }
         row = ratios[
@@ -435,10 +448,10 @@ def test_kitti_recipe_reads_the_folder_given_and_refuses_one_without_sequences(t
     (tmp_path / "kitti" / "sequences").mkdir(parents=True)
     recipe = load_recipe(kitti_recipe(tmp_path / "kitti", tmp_path / "out", quick=False, sequences=("4", "07")))
     assert recipe.source.path == str((tmp_path / "kitti").resolve()) and recipe.source.sequences == ("04", "07")
-    assert recipe.splits.test == 2 * recipe.source.frames_per_sequence and recipe.dataset_id == "voxbench/kitti-v2"
+    assert recipe.splits.test == 2 * recipe.source.frames_per_sequence and recipe.dataset_id == "voxbench/kitti-v3"
     assert (
         load_recipe(kitti_recipe(tmp_path / "kitti", tmp_path / "out", quick=True)).dataset_id
-        == "voxbench/kitti-mini-v2"
+        == "voxbench/kitti-mini-v3"
     )
 
 

@@ -93,7 +93,7 @@ def test_the_regeneration_check_catches_a_tampered_frames_table(tiny, tmp_path):
     stored.frames["T_world_new"] = stored.frames["T_world_new"].copy()
     stored.frames["T_world_new"][0, 0, 3] += 1e-6  # a micrometre along x
     with pytest.raises(
-        RegenerationError, match=r"forest-mini-v2 \(.*tiny-forest\.h5\), split 'test', frame 0: .*T_key_new"
+        RegenerationError, match=r"forest-mini-v3 \(.*tiny-forest\.h5\), split 'test', frame 0: .*T_key_new"
     ):
         check_pair(pair, stored, min_points=recipe.grid.min_points)
     # a file whose frame 1 was edited is refused by the table, naming the dataset and the frame

@@ -156,7 +156,7 @@ def test_sweep_dnn_takes_the_checkpoint_that_names_the_base_dataset(tmp_path, mo
     dnn, note = sweep_dnn(base, checkpoints=checkpoints)  # no dataset: nothing made, said
     assert dnn is None and "is not generated" in note and not default_output(load_recipe(base)).exists()
     dnn, note = sweep_dnn(base, checkpoints=checkpoints, generate=True)  # a dataset, no checkpoint names it
-    assert dnn is None and "no checkpoint trained on voxbench/forest-mini-v2" in note and "trains nothing" in note
+    assert dnn is None and "no checkpoint trained on voxbench/forest-mini-v3" in note and "trains nothing" in note
     with open_dataset(default_output(load_recipe(base))) as ds:
         identity = DatasetIdentity.of(ds)
     net = load("baselines/pointnet", weights=None)

@@ -111,6 +111,7 @@ def test_dataframe_has_scalars_norms_class_names_and_frame_columns(tmp_path):
         "sequence",
         "time_s",
         "speed_mps",
+        "placement_sigma_m",
     ]
     assert df.index.name == "task" and list(df.index) == [0, 1, 2]
     np.testing.assert_allclose(df["err_full_norm"], [5, 0, 3])

@@ -157,6 +157,7 @@ def write_scene_dataset(
                     "n_voxels": len(tasks["frame"]),
                     "n_dropped": 0,
                     "sequence": s,
+                    "placement_sigma_m": 0.02,
                 }
                 frames = {
                     f.name: np.asarray(row[f.name], dtype=f.dtype).reshape(1, *f.concrete_shape(n_points))
