@@ -52,7 +52,10 @@ def results_frame(
     Table II rows are of kind ``scan_table`` (estimator: the method, e.g. ``D2D 2-sigma`` or
     ``small_gicp-gicp``; metrics of :data:`voxbench.scan_table.SUMMARY_STATISTICS` with their
     95 % frame-bootstrap interval, and ``frames``). Submissions are rows of kind ``submission`` (estimator
-    ``submission: <name>``)."""
+    ``submission: <name>``). Per band (:func:`~voxbench.leaderboard.scoring.band_scores`) rows of kind
+    ``band:<band>``: each row's ``rms_compact_m``, ``rms_full_m`` and ``auc``, and its gain over the floor
+    (estimator ``"zero / <row>"``, metric ``rms_ratio_compact``; ``"<row> - zero"``, ``auc_difference``) with its
+    interval; the learned rows' training seeds are rows of kind ``seed`` (estimator ``pointnet seed <K>``)."""
     from voxbench.scan_table import SUMMARY_STATISTICS
 
     rows = []
