@@ -185,7 +185,10 @@ def test_scene_tasks_are_binned_at_the_converged_placement_and_t_true_is_the_res
     T = pair.T_key_new @ np.linalg.inv(pair.T_converged)
     m = t["mean_new"]
     np.testing.assert_allclose(t["t_true"], m @ T[:3, :3].T + T[:3, 3] - m, atol=1e-9)
-    assert 0 < np.abs(t["t_true"]).max() < 0.2 + 60 * np.deg2rad(0.5) * 5 * pair.placement_scale  # its size
+    # its size, by hand: a rigid correction moves a point m by at most |t| + angle * |m|
+    angle = np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1, 1))
+    bound = np.linalg.norm(T[:3, 3]) + angle * np.linalg.norm(m, axis=1)
+    assert (np.linalg.norm(t["t_true"], axis=1) <= bound + 1e-12).all() and np.abs(t["t_true"]).max() > 0
 
 
 def test_a_translation_only_residual_gives_every_voxel_the_same_known_t_true():

@@ -261,6 +261,31 @@ def group_metrics(
     return pd.DataFrame(rows)
 
 
+def _resampled_groups(caller: str, groups, n_resamples: int, confidence: float, **arrays) -> tuple[np.ndarray, int]:
+    """The checks a group bootstrap shares: ``groups`` (n,) as long as each of ``arrays``, ``n_resamples`` and
+    ``confidence``; returns each task's group index (0..K-1) and K, raising ValueError naming ``caller`` when fewer
+    than 2 groups."""
+    g = np.asarray(groups)
+    if g.ndim != 1:
+        raise ValueError(f"evaluation: input 'groups' has shape {g.shape}, expected (n,)")
+    _same_length(**arrays, groups=g)
+    if n_resamples < 1 or not 0 < confidence < 1:
+        raise ValueError(f"{caller}: need n_resamples >= 1 and 0 < confidence < 1, got {n_resamples}, {confidence}")
+    _, group_of = np.unique(g, return_inverse=True)
+    group_of = group_of.reshape(-1)
+    k = int(group_of.max()) + 1
+    if k < 2:
+        raise ValueError(f"{caller}: need at least 2 groups to resample, got {k}")
+    return group_of, k
+
+
+def _percentile_interval(values: np.ndarray, confidence: float) -> tuple[float, float]:
+    """The ``(1 - confidence) / 2`` and ``(1 + confidence) / 2`` percentiles (numpy's linear interpolation)."""
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(values, [tail, 100 - tail])
+    return float(low), float(high)
+
+
 def bootstrap_rms_ratio(
     errors_a,
     errors_b,
@@ -286,20 +311,9 @@ def bootstrap_rms_ratio(
     """
     a = _array(errors_a, "errors_a", (None,) if np.ndim(errors_a) == 1 else (None, None))
     b = _array(errors_b, "errors_b", (None,) if np.ndim(errors_b) == 1 else (None, None))
-    g = np.asarray(groups)
-    if g.ndim != 1:
-        raise ValueError(f"evaluation: input 'groups' has shape {g.shape}, expected (n,)")
-    _same_length(errors_a=a, errors_b=b, groups=g)
-    if n_resamples < 1 or not 0 < confidence < 1:
-        raise ValueError(
-            f"bootstrap_rms_ratio: need n_resamples >= 1 and 0 < confidence < 1, got {n_resamples}, {confidence}"
-        )
+    group_of, k = _resampled_groups("bootstrap_rms_ratio", groups, n_resamples, confidence, errors_a=a, errors_b=b)
     sq_a = (a.reshape(len(a), -1) ** 2).sum(axis=1)
     sq_b = (b.reshape(len(b), -1) ** 2).sum(axis=1)
-    _, group_of = np.unique(g, return_inverse=True)
-    k = int(group_of.max()) + 1
-    if k < 2:
-        raise ValueError(f"bootstrap_rms_ratio: need at least 2 groups to resample, got {k}")
     sum_a = np.bincount(group_of, weights=sq_a, minlength=k)  # (K,) per-group sums of squared errors
     sum_b = np.bincount(group_of, weights=sq_b, minlength=k)
     if sum_b.sum() == 0:
@@ -307,8 +321,7 @@ def bootstrap_rms_ratio(
     draws = rng.multinomial(k, np.full(k, 1.0 / k), size=n_resamples)  # (R, K) times each group is drawn
     with np.errstate(divide="ignore", invalid="ignore"):
         ratios = np.sqrt((draws @ sum_a) / (draws @ sum_b))  # the task counts cancel in RMS_a / RMS_b
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(ratios, [tail, 100 - tail])
+    low, high = _percentile_interval(ratios, confidence)
     return {
         "ratio": float(np.sqrt(sum_a.sum() / sum_b.sum())),
         "low": float(low),
@@ -322,11 +335,14 @@ def bootstrap_rms_ratio(
 def _group_pair_counts(score: np.ndarray, label: np.ndarray, group_of: np.ndarray, k: int) -> np.ndarray:
     """(K, K) ``C[g, h]``: pairs (positive of group g, negative of group h) the score orders correctly, ties
     counting one half: the AUC of any reweighting of the groups is ``w C w / ((w P)(w N))``."""
-    pos, neg = label, ~label
     counts = np.zeros((k, k))
-    s_pos, g_pos = score[pos], group_of[pos]
+    s_pos, g_pos = score[label], group_of[label]
+    # the negatives sorted once by group, then by score: group h's are one contiguous, sorted run
+    s_neg, g_neg = score[~label], group_of[~label]
+    order = np.lexsort((s_neg, g_neg))
+    s_neg, bounds = s_neg[order], np.searchsorted(g_neg[order], np.arange(k + 1))
     for h in range(k):
-        negatives = np.sort(score[neg & (group_of == h)])
+        negatives = s_neg[bounds[h] : bounds[h + 1]]
         if not len(negatives):
             continue
         below = np.searchsorted(negatives, s_pos, side="left")
@@ -359,21 +375,11 @@ def bootstrap_auc_difference(
     a = _array(scores_a, "scores_a", (None,))
     b = _array(scores_b, "scores_b", (None,))
     y = _array(labels, "labels", (None,), bool)
-    g = np.asarray(groups)
-    if g.ndim != 1:
-        raise ValueError(f"evaluation: input 'groups' has shape {g.shape}, expected (n,)")
-    _same_length(scores_a=a, scores_b=b, labels=y, groups=g)
-    if n_resamples < 1 or not 0 < confidence < 1:
-        raise ValueError(
-            f"bootstrap_auc_difference: need n_resamples >= 1 and 0 < confidence < 1, got {n_resamples}, {confidence}"
-        )
+    group_of, k = _resampled_groups(
+        "bootstrap_auc_difference", groups, n_resamples, confidence, scores_a=a, scores_b=b, labels=y
+    )
     if y.all() or not y.any():
         raise ValueError("bootstrap_auc_difference: the labels hold one class only; the AUC is undefined")
-    _, group_of = np.unique(g, return_inverse=True)
-    group_of = group_of.reshape(-1)
-    k = int(group_of.max()) + 1
-    if k < 2:
-        raise ValueError(f"bootstrap_auc_difference: need at least 2 groups to resample, got {k}")
     n_pos = np.bincount(group_of, weights=y, minlength=k)
     n_neg = np.bincount(group_of, weights=~y, minlength=k)
     c_a, c_b = (_group_pair_counts(s, y, group_of, k) for s in (a, b))
@@ -382,9 +388,7 @@ def bootstrap_auc_difference(
     with np.errstate(divide="ignore", invalid="ignore"):
         auc_a = ((draws @ c_a) * draws).sum(axis=1) / pairs
         auc_b = ((draws @ c_b) * draws).sum(axis=1) / pairs
-    diff = (auc_a - auc_b)[pairs > 0]
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(diff, [tail, 100 - tail])
+    low, high = _percentile_interval((auc_a - auc_b)[pairs > 0], confidence)
     full_a, full_b = c_a.sum() / (y.sum() * (~y).sum()), c_b.sum() / (y.sum() * (~y).sum())
     return {
         "difference": float(full_a - full_b),
@@ -442,8 +446,7 @@ def bootstrap_frames(
     f = FRAME_STATISTICS[statistic]
     draws = rng.integers(0, len(v), size=(n_resamples, len(v)))  # (R, F) frames drawn
     stats = f(v[draws])
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(stats, [tail, 100 - tail])
+    low, high = _percentile_interval(stats, confidence)
     return {
         "value": float(f(v[None])[0]),
         "low": float(low),

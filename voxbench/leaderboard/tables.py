@@ -40,6 +40,19 @@ def _md_text(text) -> str:
     return "".join(c if c.isprintable() else ascii(c)[1:-1] for c in str(text)).replace("|", "\\|")
 
 
+def _gain_row(common: dict, band: str, estimator: str, metric: str, value: float, interval: dict) -> dict:
+    """A ``band:<band>`` row of results.csv holding a gain over the floor and its interval (``low``, ``high``)."""
+    return {
+        **common,
+        "kind": f"band:{band}",
+        "estimator": estimator,
+        "metric": metric,
+        "value": value,
+        "ci_low": interval["low"],
+        "ci_high": interval["high"],
+    }
+
+
 def results_frame(
     results: list[DatasetResults], submissions: list[dict], scan_results: list[ScanTableResults] = ()
 ) -> pd.DataFrame:
@@ -105,17 +118,7 @@ def results_frame(
                     )
             for est, g in rec["gain"].items():
                 if "note" not in g:
-                    rows.append(
-                        {
-                            **common,
-                            "kind": f"band:{band}",
-                            "estimator": f"{FLOOR} / {est}",
-                            "metric": "rms_ratio_compact",
-                            "value": g["ratio"],
-                            "ci_low": g["low"],
-                            "ci_high": g["high"],
-                        }
-                    )
+                    rows.append(_gain_row(common, band, f"{FLOOR} / {est}", "rms_ratio_compact", g["ratio"], g))
             for det, m in rec["detection"].items():
                 if "auc" in m:
                     rows.append(
@@ -123,17 +126,7 @@ def results_frame(
                     )
             for det, g in rec["auc_gain"].items():
                 if "note" not in g:
-                    rows.append(
-                        {
-                            **common,
-                            "kind": f"band:{band}",
-                            "estimator": f"{det} - {FLOOR}",
-                            "metric": "auc_difference",
-                            "value": g["difference"],
-                            "ci_low": g["low"],
-                            "ci_high": g["high"],
-                        }
-                    )
+                    rows.append(_gain_row(common, band, f"{det} - {FLOOR}", "auc_difference", g["difference"], g))
         for seed in r.seeds:
             for metric in ("rms_compact_m", "rms_full_m", "auc"):
                 rows.append(
