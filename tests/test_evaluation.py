@@ -387,3 +387,73 @@ def test_band_scores_put_each_row_against_the_floor_in_each_placement_band():
     # the detector with an estimator beats the one without, where the truth is far from zero
     assert far["auc_gain"]["hybrid_filter"]["low"] > 0
     assert far["detection"]["zero"]["auc"] < far["detection"]["hybrid_filter"]["auc"] == 1.0
+
+
+def _straight(n: int, step_m: float = 1.0, scale: float = 1.0) -> np.ndarray:
+    """n poses along x, ``step_m`` apart, translations times ``scale``."""
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 0, 3] = scale * step_m * np.arange(n)
+    return T
+
+
+def test_odometry_errors_of_a_perfect_run_are_zero_and_a_short_path_has_no_kitti_segment():
+    from voxbench.evaluation import odometry_errors
+
+    e = odometry_errors(_straight(151), _straight(151))
+    assert e["ape_rms_m"] == 0 and e["rpe_rms_m"] == 0 and e["rte_percent"] == 0
+    # segments of 100 m start at scans 0, 10, ..., 40: from scan 50 on no scan lies more than 100 m further
+    assert e["rte_segments"] == 5 and e["path_m"] == pytest.approx(150.0)
+    short = odometry_errors(_straight(50), _straight(50))
+    assert np.isnan(short["rte_percent"]) and short["rte_segments"] == 0
+
+
+def test_odometry_errors_of_a_one_percent_scale_error_by_hand():
+    from voxbench.evaluation import odometry_errors
+
+    e = odometry_errors(_straight(151, scale=1.01), _straight(151))
+    k = np.arange(151)
+    assert e["ape_rms_m"] == pytest.approx(0.01 * np.sqrt(np.mean(k**2)))  # |0.01 k| at scan k
+    assert e["rpe_rms_m"] == pytest.approx(0.01)  # every one-metre step 1 cm long
+    # each segment ends at the first scan beyond 100 m, 101 m on: 1.01 m of error over 100 m
+    assert e["rte_percent"] == pytest.approx(1.01)
+    # re-expressed from their first poses: a trajectory that starts elsewhere has the same errors
+    offset = np.eye(4)
+    offset[:3, 3] = (5.0, -2.0, 1.0)
+    assert odometry_errors(offset @ _straight(151, scale=1.01), _straight(151))["rte_percent"] == pytest.approx(1.01)
+
+
+def test_odometry_summary_pools_sequences_as_the_definitions_do():
+    from voxbench.scan_table import odometry_summary
+
+    rows = [
+        {
+            "dataset": "d",
+            "method": "m",
+            "sequence": 0,
+            "scans": 3,
+            "path_m": 2.0,
+            "ape_rms_m": 0.3,
+            "rpe_rms_m": 0.1,
+            "rte_percent": np.nan,
+            "rte_segments": 0,
+            "rte_error_sum": 0.0,
+        },
+        {
+            "dataset": "d",
+            "method": "m",
+            "sequence": 1,
+            "scans": 5,
+            "path_m": 120.0,
+            "ape_rms_m": 0.5,
+            "rpe_rms_m": 0.2,
+            "rte_percent": 2.0,
+            "rte_segments": 2,
+            "rte_error_sum": 0.04,
+        },
+    ]
+    (s,) = odometry_summary(rows).to_dict("records")
+    assert s["sequences"] == 2 and s["scans"] == 8 and s["path_m"] == pytest.approx(122.0)
+    assert s["ape_rms_m"] == pytest.approx(np.sqrt((3 * 0.09 + 5 * 0.25) / 8))
+    assert s["rpe_rms_m"] == pytest.approx(np.sqrt((2 * 0.01 + 4 * 0.04) / 6))
+    assert s["rte_percent"] == pytest.approx(2.0) and s["rte_segments"] == 2
+    assert odometry_summary([]).empty

@@ -89,23 +89,25 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
     oracle = df[(df.estimator == "oracle") & (df.metric == "rms_full_m")]
     assert np.allclose(oracle["value"], 0.0)  # the ground truth has no error
     methods = set(df[(df.kind == "scan_table") & (df.dataset == "forest-mini")]["estimator"])
-    assert methods == {
+    # the rows follow the tuning chosen on forest-mini's val split (the quick run's two frames of each sequence)
+    chosen = json.loads((out / "tuning" / "forest-mini.json").read_text())["chosen"]
+    at = {row: chosen.get(row, {}).get("filter_iteration", 7) for row in ("D2D 2-sigma", "D2D 2-sigma + DNN")}
+    expected = {
         "D2D no rejection",
         "D2D 2-sigma",
         "D2D 2-sigma + DNN",
-        "D2D 2-sigma @ iteration 2",
-        "D2D 2-sigma + DNN @ iteration 2",
-        "D2D 2-sigma @ iteration 4",
-        "D2D 2-sigma + DNN @ iteration 4",
         "D2D ICET moving + 2-sigma",
-        "D2D Geman-McClure 5 cm (scale tuned on this table)",
+        "D2D Geman-McClure",
         "D2D oracle",
         "small_gicp-gicp",
         "small_gicp-vgicp",
-        "kiss-icp",
-        "kiss-icp-odometry",
+        "kiss-icp-odometry (first 10 frames)",  # two frames a sequence: all of them warm-up
         "KISS-ICP pipeline (exported sequence)",
     }
+    expected |= {f"{row} @ iteration {k}" for row, own in at.items() for k in (2, 4, 7) if k != own}
+    expected |= {f"{peer} (defaults)" for peer in ("small_gicp-gicp", "small_gicp-vgicp") if peer in chosen}
+    assert "kiss-icp" not in methods  # KISS-ICP on one pair is not a Table II row
+    assert methods == expected
     control = set(df[(df.kind == "scan_table") & (df.dataset == "control-static-mini")]["estimator"])
     assert {"D2D no rejection", "D2D oracle", "small_gicp-gicp"} <= control
     assert (out / "plots" / "scan-table.png").stat().st_size > 10_000
@@ -417,7 +419,14 @@ def test_table_ii_section_names_missing_peers_and_judges_the_controls_covariance
         "ICET's covariance 60.0 (50.0 - 70.0): **not honest**; the sandwich covariance 6.0 (5.0 - 7.0): **honest**"
         in text
     )
-    assert "`s`: D2D with no rejection 3.16 cm RMS forward, 1.58x small_gicp GICP's 2.00 cm." in text
+    # the best D2D row against the best peer, paired over the 2 frames: RMS 3.16 / 2.00 cm, and the resamples
+    # (frame 0 twice: ratio 1, frame 1 twice: 2, one of each: 1.58) bound the interval by hand
+    assert (
+        "`s`: the best D2D row, D2D no rejection (none), 3.16 cm RMS forward; the best peer (peers.toml, not tuned), "
+        "small_gicp-gicp, 2.00 cm: D2D / peer 1.58 [1.00, 2.00] over 2 frames; within 2x: **holds**"
+    ) in text
+    assert table.loc["small_gicp-gicp", "setting"] == "peers.toml, not tuned"
+    assert table.loc["D2D oracle", "setting"] == "the truth (a bound)"
 
 
 def test_the_sweeps_section_embeds_what_voxbench_sweep_wrote(tmp_path):

@@ -32,19 +32,11 @@ GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     """forest-mini on a small stretch of forest, a test split of 2 pairs, generated into a temporary folder."""
-    from voxbench.generate import generate
-    from voxbench.recipes import load_recipe
+    from conftest import generate_tiny_forest
 
-    folder = tmp_path_factory.mktemp("scan-table")
-    text = (GENERATORS / "forest-mini.toml").read_text()
-    text = text.replace("params = { length_m = 80.0 }", "params = { length_m = 60.0, width_m = 30.0 }")
-    for key, value in dict(train=0, val=0, test=2, shard_size=1, frames_per_sequence=2).items():
-        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
-    (folder / "tiny-forest.toml").write_text(text)
-    recipe = load_recipe(folder / "tiny-forest.toml")
-    path = folder / "tiny-forest.h5"
-    generate(recipe, path, progress=False)
-    return recipe, path
+    return generate_tiny_forest(
+        tmp_path_factory.mktemp("scan-table"), train=0, val=0, test=2, shard_size=1, frames_per_sequence=2
+    )
 
 
 def test_two_frames_give_finite_errors_in_the_stated_columns_equal_to_a_direct_solve(tiny):

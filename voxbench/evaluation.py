@@ -692,6 +692,55 @@ def sequence_metrics(
     return pd.DataFrame(rows)
 
 
+#: The KITTI odometry devkit's segment lengths (m) and the frames between the segments' first frames.
+KITTI_SEGMENT_LENGTHS_M: tuple[float, ...] = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
+KITTI_SEGMENT_STEP = 10
+
+
+def odometry_errors(poses_est, poses_true) -> dict:
+    """Whole-trajectory errors of an odometry, by the definitions of the published tables.
+
+    poses_est, poses_true: (K, 4, 4) float, each scan's pose in the first scan's frame (the first is the identity
+    or is made so: both are re-expressed from their own first pose). Returns:
+
+    - ``ape_rms_m``: evo's APE, translation part, without alignment: RMS over scans of ``|t_est - t_true|``;
+    - ``rpe_rms_m``: evo's RPE, translation part, over one-scan steps: RMS of the translation of
+      ``inv(inv(T_true_k) T_true_k+1) inv(T_est_k) T_est_k+1``;
+    - ``rte_percent``, ``rte_segments``: the KITTI devkit's translation error, the mean over every segment (a first
+      frame every :data:`KITTI_SEGMENT_STEP` scans, each length of :data:`KITTI_SEGMENT_LENGTHS_M` of true path) of
+      ``|t(inv(inv(E_a) E_b) inv(T_a) T_b)| / length``, in percent; NaN and 0 when the path is shorter than 100 m;
+      ``rte_error_sum`` (the sum of the segments' errors / length, so sequences pool as the devkit does);
+    - ``path_m``: the true path length, ``scans``.
+    """
+    E = _array(poses_est, "poses_est", (None, 4, 4))
+    T = _array(poses_true, "poses_true", (len(E), 4, 4))
+    E = np.linalg.inv(E[0]) @ E
+    T = np.linalg.inv(T[0]) @ T
+    ape = np.linalg.norm(E[:, :3, 3] - T[:, :3, 3], axis=1)
+    step_true = np.linalg.inv(T[:-1]) @ T[1:]
+    step_est = np.linalg.inv(E[:-1]) @ E[1:]
+    rpe = np.linalg.norm((np.linalg.inv(step_true) @ step_est)[:, :3, 3], axis=1)
+    dist = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1))])
+    errors = []
+    for a in range(0, len(T), KITTI_SEGMENT_STEP):
+        for length in KITTI_SEGMENT_LENGTHS_M:
+            beyond = np.flatnonzero(dist > dist[a] + length)
+            if len(beyond) == 0:
+                continue
+            b = beyond[0]
+            error = np.linalg.inv(np.linalg.inv(E[a]) @ E[b]) @ (np.linalg.inv(T[a]) @ T[b])
+            errors.append(np.linalg.norm(error[:3, 3]) / length)
+    return {
+        "scans": len(T),
+        "path_m": float(dist[-1]),
+        "ape_rms_m": float(np.sqrt(np.mean(ape**2))),
+        "rpe_rms_m": float(np.sqrt(np.mean(rpe**2))) if len(rpe) else np.nan,
+        "rte_percent": float(100 * np.mean(errors)) if errors else np.nan,
+        "rte_segments": len(errors),
+        "rte_error_sum": float(np.sum(errors)),
+    }
+
+
 # --------------------------------------------------------------------------------------
 # the Evaluator
 # --------------------------------------------------------------------------------------

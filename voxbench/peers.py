@@ -39,14 +39,13 @@ from __future__ import annotations
 
 import importlib
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 
-from voxbench.data.files import read_bytes
+from voxbench.data.files import read_toml
 
 SETTINGS_PATH = Path(__file__).with_name("peers.toml")
 METHODS = ("small_gicp-gicp", "small_gicp-vgicp", "kiss-icp")
@@ -109,15 +108,7 @@ def load_settings(path: str | Path | None = None) -> dict:
     of the wrong type or out of range, and ``FileNotFoundError`` naming a missing file.
     """
     path = Path(SETTINGS_PATH if path is None else path)
-    try:
-        text = read_bytes(path, "peer settings file", max_bytes=1 << 20).decode("utf-8", errors="replace")
-    except FileNotFoundError:
-        raise FileNotFoundError(f"peer settings file {path} does not exist") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{path}: not valid TOML: {err}") from None
-    return validate_settings(data, source=str(path))
+    return validate_settings(read_toml(path, "peer settings file"), source=str(path))
 
 
 def validate_settings(settings: Mapping, source: str = "<settings>") -> dict:

@@ -42,6 +42,7 @@ from voxbench import peers as peer_methods
 from voxbench import pool
 from voxbench.d2d import DEFAULT_BIAS_THRESHOLD_M, bias_label
 from voxbench.registration import (
+    DEFAULT_FILTER_ITERATION,
     ScanSolution,
     ScanVoxels,
     VoxelFilter,
@@ -56,9 +57,9 @@ from voxbench.registration import (
 # the D2D rows of :func:`standard_filters`
 D2D_NONE, D2D_SIGMA2, D2D_DNN, D2D_ORACLE = "D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D oracle"
 D2D_MOVING = "D2D ICET moving + 2-sigma"
-D2D_KERNEL = "D2D Geman-McClure 5 cm (scale tuned on this table)"
-#: The solver options of the robust-kernel row (:func:`~voxbench.registration.solve_scan_points`): its scale was
-#: picked on these test frames (docs/registration.md), so the row is a diagnostic, like the oracle, and not ranked.
+D2D_KERNEL = "D2D Geman-McClure"
+#: The solver options of the robust-kernel row (:func:`~voxbench.registration.solve_scan_points`); its scale is
+#: chosen on the validation split (:mod:`voxbench.tuning`) where the table is tuned, else this 5 cm.
 KERNEL_OPTIONS = {"robust_kernel": "geman-mcclure", "kernel_scale_m": 0.05}
 #: The earlier iterations the 2-sigma and DNN filters also run at (where the residual is still large), beside
 #: ICET's 7 (the rows :data:`D2D_SIGMA2` and :data:`D2D_DNN`, the ones reported as the paper's).
@@ -215,6 +216,7 @@ def standard_filters(
     bias_threshold_m: float = DEFAULT_BIAS_THRESHOLD_M,
     monitor_threshold_m: float | None = None,
     early_iterations: Iterable[int] = EARLY_FILTER_ITERATIONS,
+    options: Mapping[str, Mapping] | None = None,
 ) -> dict[str, FilterFactory | None]:
     """The D2D rows of Table II: ``{name: factory(pair) -> voxel filter, or None for no rejection}``.
 
@@ -226,23 +228,39 @@ def standard_filters(
     ``monitor_threshold_m`` (default 0.05 m); ``D2D ICET moving + 2-sigma`` (ICET's own
     moving-object rejection, ``remove_moving=True`` from its start iteration, then 2-sigma);
     :data:`D2D_KERNEL` (no filter; every step re-weighted by a Geman-McClure kernel on the voxels'
-    compact residuals, :data:`KERNEL_OPTIONS`; a diagnostic whose scale was tuned on the test frames);
+    compact residuals, :data:`KERNEL_OPTIONS`);
     ``D2D oracle`` (:func:`oracle_filter` with the pair's truth and ``bias_threshold_m``, the
     recipe's ``dataset.bias_threshold_m``). The 2-sigma and 2-sigma + DNN rows run at ICET's iteration 7; for each
     of ``early_iterations`` (default :data:`EARLY_FILTER_ITERATIONS`) they run there too, as rows
     :func:`at_iteration` names (the DNN sees the voxels where the residual is still large). A value may also be ``(factory, solver options)``:
     options of :func:`~voxbench.registration.solve_scan_points` for that row only. The factories
     pickle (with ``dnn``), so :func:`run_scan_table` can send them to its workers.
+
+    options: {row: solver options} for :data:`D2D_SIGMA2`, :data:`D2D_DNN` and :data:`D2D_KERNEL`, the settings
+    chosen on the validation split (:meth:`voxbench.tuning.Tuning.d2d_options`): a row whose ``filter_iteration``
+    is chosen runs there, and its :func:`at_iteration` rows then cover the others of ``early_iterations`` and 7.
     """
-    filters: dict = {D2D_NONE: None, D2D_SIGMA2: _Fixed(sigma2_filter)}
+    options = {row: dict(o) for row, o in (options or {}).items()}
+    unknown = sorted(set(options) - {D2D_SIGMA2, D2D_DNN, D2D_KERNEL})
+    if unknown:
+        raise ValueError(
+            f"standard_filters: options for {unknown[0]!r}; tunable rows: {D2D_SIGMA2}, {D2D_DNN}, {D2D_KERNEL}"
+        )
+    early_iterations = tuple(early_iterations)
+
+    def row(name: str, factory):
+        own = options.get(name, {})
+        spec = (factory, own) if own else factory
+        at = own.get("filter_iteration", DEFAULT_FILTER_ITERATION)
+        others = dict.fromkeys((*early_iterations, DEFAULT_FILTER_ITERATION)) if early_iterations else {}
+        extra = {at_iteration(name, k): (factory, {**own, "filter_iteration": k}) for k in others if k != at}
+        return {name: spec, **extra}
+
+    filters: dict = {D2D_NONE: None, **row(D2D_SIGMA2, _Fixed(sigma2_filter))}
     if dnn is not None:
-        filters[D2D_DNN] = _Sigma2AndDNN(dnn, monitor_threshold_m)
-    for k in early_iterations:
-        filters[at_iteration(D2D_SIGMA2, k)] = (_Fixed(sigma2_filter), {"filter_iteration": k})
-        if dnn is not None:
-            filters[at_iteration(D2D_DNN, k)] = (_Sigma2AndDNN(dnn, monitor_threshold_m), {"filter_iteration": k})
+        filters.update(row(D2D_DNN, _Sigma2AndDNN(dnn, monitor_threshold_m)))
     filters[D2D_MOVING] = (_Fixed(sigma2_filter), {"remove_moving": True})
-    filters[D2D_KERNEL] = (None, dict(KERNEL_OPTIONS))
+    filters[D2D_KERNEL] = (None, {**KERNEL_OPTIONS, **options.get(D2D_KERNEL, {})})
     filters[D2D_ORACLE] = _OracleOf(bias_threshold_m)
     return filters
 
@@ -446,14 +464,47 @@ def _d2d_rows(pair, filters: Mapping, fit_ms: float, seed: int, solver_options: 
     return rows
 
 
-def _peer_rows(pair, methods: Iterable[str], settings) -> list[dict]:
+@dataclass(frozen=True)
+class PeerRow:
+    """A peer row of Table II under a name of its own: ``method`` (one of :data:`PEERS`) run with ``settings`` (a
+    mapping of ``voxbench/peers.toml``'s fields, or None: the table's ``settings``). A plain method name in a
+    table's ``peers`` is ``PeerRow(method, method)``."""
+
+    name: str
+    method: str
+    settings: Mapping | None = None
+
+
+def peer_row(peer) -> PeerRow:
+    """``peer`` (a method of :data:`PEERS` or a :class:`PeerRow`) as a :class:`PeerRow`; an unknown method is refused."""
+    row = peer if isinstance(peer, PeerRow) else PeerRow(str(peer), str(peer))
+    if row.method not in PEERS:
+        raise ValueError(f"run_scan_table: unknown peer method {row.method!r}; known: {', '.join(PEERS)}")
+    return row
+
+
+def _peer_rows(pair, peers: Iterable, settings) -> list[dict]:
+    """One row per pair peer of ``peers`` (methods or :class:`PeerRow`); the rows with the table's ``settings`` share
+    small_gicp's preprocessing (:func:`voxbench.peers.register_pairs`), a row with settings of its own runs alone."""
+    peers = [peer_row(p) for p in peers]
+    shared = [p for p in peers if p.settings is None]
+    results = {}
+    if shared:
+        out = peer_methods.register_pairs(
+            [p.method for p in shared], pair.points_ref, pair.points_new, pair.T_init, settings
+        )
+        results.update({p.name: out[p.method] for p in shared})
+    for p in peers:
+        if p.settings is not None:
+            results[p.name] = peer_methods.register_pair(
+                p.method, pair.points_ref, pair.points_new, pair.T_init, p.settings
+            )
     rows = []
-    methods = list(methods)
-    results = peer_methods.register_pairs(methods, pair.points_ref, pair.points_new, pair.T_init, settings)
-    for method, res in results.items():
+    for name in (p.name for p in peers):
+        res = results[name]
         rows.append(
             {
-                "method": method,
+                "method": name,
                 "kind": "peer",
                 **_error_fields(res.T, pair.T_key_new),
                 "ms": res.ms,
@@ -466,19 +517,31 @@ def _peer_rows(pair, methods: Iterable[str], settings) -> list[dict]:
     return rows
 
 
-def _odometry_rows(recipe, split: str, method: str, pairs: list[dict], scans: dict, settings) -> list[dict]:
+#: The first pairs of an odometry run, reported as a row of their own (``<row> (first 10 frames)``): KISS-ICP's
+#: local map and adaptive threshold are still warming up there, which is not its steady state.
+ODOMETRY_WARMUP_FRAMES = 10
+
+
+def warmup_row(name: str) -> str:
+    """The name of an odometry row's first :data:`ODOMETRY_WARMUP_FRAMES` pairs."""
+    return f"{name} (first {ODOMETRY_WARMUP_FRAMES} frames)"
+
+
+def _odometry_rows(recipe, split: str, peer: PeerRow, pairs: list[dict], scans: dict, settings) -> tuple[list, list]:
     """KISS-ICP over each sequence's scans from the first keyframe to the last new scan of ``pairs``.
 
     The scans are the pairs' (motion compensated by the recipe; with ``none`` the per-return times
     go in too and KISS-ICP deskews them itself); a scan between the frames used is simulated.
     The first motion it predicts is the first pair's ``T_init`` (for a stride of 1; else the true
-    one-scan motion composed with that pair's perturbation), the start every other row has.
+    one-scan motion composed with that pair's perturbation), the start every other row has. The pairs within
+    :data:`ODOMETRY_WARMUP_FRAMES` scans of the run's start are rows of :func:`warmup_row`'s name.
+    Returns (rows, one :func:`voxbench.evaluation.odometry_errors` record per sequence: its APE, RPE and KITTI RTE).
     """
     from voxbench.tasks import compensated_points, scene_and_trajectory, sequence_scan
 
     sc = recipe.scene
     interval, stride = 1.0 / sc.scan_rate_hz, sc.frame_stride
-    rows = []
+    rows, trajectories = [], []
     for sequence in sorted({p["sequence"] for p in pairs}):
         mine = sorted((p for p in pairs if p["sequence"] == sequence), key=lambda p: p["keyframe_scan"])
         k0, k1 = mine[0]["keyframe_scan"], mine[-1]["keyframe_scan"] + stride
@@ -499,20 +562,28 @@ def _odometry_rows(recipe, split: str, method: str, pairs: list[dict], scans: di
         first_motion = np.linalg.inv(poses[0]) @ poses[1] @ mine[0]["T_perturbation"]
         start = time.perf_counter()
         odo = peer_methods.odometry(
-            ODOMETRY_METHODS[method],
+            ODOMETRY_METHODS[peer.method],
             points,
-            settings,
+            settings if peer.settings is None else peer.settings,
             times=times if sc.compensation == "none" else None,
             initial_motion=first_motion,
         )
         ms = 1e3 * (time.perf_counter() - start) / max(len(points) - 1, 1)
+        trajectories.append(
+            {
+                "dataset": recipe.dataset.name,
+                "method": peer.name,
+                "sequence": int(sequence),
+                **ev.odometry_errors(np.asarray(odo), np.asarray(poses)),
+            }
+        )
         for p in mine:
             a, b = p["keyframe_scan"] - k0, p["keyframe_scan"] + stride - k0
             T = np.linalg.inv(odo[a]) @ odo[b]
             rows.append(
                 {
                     **p["info"],
-                    "method": method,
+                    "method": peer.name if a >= ODOMETRY_WARMUP_FRAMES else warmup_row(peer.name),
                     "kind": "odometry",
                     **_error_fields(T, p["T_key_new"]),
                     "ms": ms,
@@ -522,7 +593,7 @@ def _odometry_rows(recipe, split: str, method: str, pairs: list[dict], scans: di
                     "failure_reason": "",
                 }
             )
-    return rows
+    return rows, trajectories
 
 
 def _resolve_recipe(recipe):
@@ -627,12 +698,12 @@ def _pairs_call(table: _Table, frames: list[int], scans: dict | None = None) -> 
     return rows, done
 
 
-def _odometry_call(table: _Table, method: str, done: list[dict], scans: dict | None = None) -> list[dict]:
-    """The odometry rows of ``method`` over one sequence's pairs ``done`` (:func:`_odometry_rows`; the scans not in
-    ``scans`` regenerated)."""
+def _odometry_call(table: _Table, peer: PeerRow, done: list[dict], scans: dict | None = None) -> tuple[list, list]:
+    """The odometry rows of ``peer`` over one sequence's pairs ``done`` and its trajectory errors
+    (:func:`_odometry_rows`; the scans not in ``scans`` regenerated)."""
     with one_thread():
         return _odometry_rows(
-            _recipe_of(table), table.split, method, done, {} if scans is None else scans, table.settings
+            _recipe_of(table), table.split, peer, done, {} if scans is None else scans, table.settings
         )
 
 
@@ -659,6 +730,7 @@ class _Plan:
     pair_rows: dict = field(default_factory=dict)  # first frame of a call -> rows
     done: dict = field(default_factory=dict)  # sequence -> [(first frame, pair infos)]
     odometry: dict = field(default_factory=dict)  # (sequence, method) -> rows
+    trajectories: dict = field(default_factory=dict)  # (sequence, method) -> odometry_errors records
     pipeline_rows: list = field(default_factory=list)
 
     def frame(self) -> pd.DataFrame:
@@ -666,11 +738,12 @@ class _Plan:
         for sequence in self.sequences:
             for first in sorted(f for f in self.pair_rows if f in self.sequences[sequence]):
                 rows += self.pair_rows[first]
-            for method in self.table.odometry_peers:
-                rows += self.odometry.get((sequence, method), [])
+            for peer in self.table.odometry_peers:
+                rows += self.odometry.get((sequence, peer.name), [])
         rows += self.pipeline_rows
         df = pd.DataFrame(rows).reindex(columns=list(COLUMNS))
         df.attrs["missing_peers"] = self.missing
+        df.attrs["trajectories"] = [t for key in sorted(self.trajectories) for t in self.trajectories[key]]
         return df
 
 
@@ -695,11 +768,11 @@ def _plan_table(
         raise ValueError(
             f"{recipe.path}: run_scan_table needs a scene-family recipe, got family {recipe.dataset.family!r}"
         )
-    peers = tuple(peers)
-    unknown = [m for m in peers if m not in PEERS]
-    if unknown:
-        raise ValueError(f"run_scan_table: unknown peer method {unknown[0]!r}; known: {', '.join(PEERS)}")
-    missing = {m: peer_methods.missing_message(ODOMETRY_METHODS.get(m, m)) for m in peers}
+    peers = tuple(peer_row(p) for p in peers)
+    names = [p.name for p in peers]
+    if len(set(names)) < len(names):
+        raise ValueError(f"run_scan_table: two peer rows share a name: {names}")
+    missing = {p.name: peer_methods.missing_message(ODOMETRY_METHODS.get(p.method, p.method)) for p in peers}
     if kiss_pipeline:
         missing[peer_methods.KISS_PIPELINE_ROW] = peer_methods.missing_message("kiss-icp")
     missing = {m: msg for m, msg in missing.items() if msg is not None}
@@ -737,8 +810,8 @@ def _plan_table(
         str(recipe.path),
         split,
         dict(filters),
-        tuple(m for m in peers if m not in missing and m not in ODOMETRY_METHODS),
-        tuple(m for m in peers if m not in missing and m in ODOMETRY_METHODS),
+        tuple(p for p in peers if p.name not in missing and p.method not in ODOMETRY_METHODS),
+        tuple(p for p in peers if p.name not in missing and p.method in ODOMETRY_METHODS),
         settings,
         seed,
         dict(solver_options or {}),
@@ -785,8 +858,8 @@ def _execute(plans: list[_Plan], workers: int, progress: bool) -> None:
             plan.pipeline_rows = result
             return None
         if kind == "odometry":
-            plan.odometry[sequence] = result
-            if serial and all((sequence[0], m) in plan.odometry for m in plan.table.odometry_peers):
+            plan.odometry[sequence], plan.trajectories[sequence] = result
+            if serial and all((sequence[0], p.name) in plan.odometry for p in plan.table.odometry_peers):
                 for k in [k for k in scans if k[0] == sequence[0]]:  # the sequence is done: its scans go
                     del scans[k]
             return None
@@ -802,11 +875,11 @@ def _execute(plans: list[_Plan], workers: int, progress: bool) -> None:
         done = sorted(plan.done.pop(sequence), key=lambda d: d["keyframe_scan"])
         return [
             (
-                (i, "odometry", (sequence, m)),
+                (i, "odometry", (sequence, p.name)),
                 _odometry_call,
-                (plan.table, m, done, scans) if serial else (plan.table, m, done),
+                (plan.table, p, done, scans) if serial else (plan.table, p, done),
             )
-            for m in plan.table.odometry_peers
+            for p in plan.table.odometry_peers
         ]
 
     pool.run_calls(calls, workers, on_result, folders=[] if serial else plugin_folders())
@@ -1059,6 +1132,46 @@ SUMMARY_STATISTICS = (
     ("mean_nees_icet", "mean", ["nees_icet"]),
     ("mean_nees_sandwich", "mean", ["nees_sandwich"]),
 )
+
+
+def odometry_summary(trajectories: list[dict]) -> pd.DataFrame:
+    """Per (dataset, method) of a table's odometry runs (``df.attrs["trajectories"]``, one
+    :func:`voxbench.evaluation.odometry_errors` record per sequence): ``sequences``, ``scans``, ``path_m``, and the
+    errors pooled over the sequences as their definitions pool them: ``ape_rms_m`` and ``rpe_rms_m`` (RMS over all
+    scans / steps), ``rte_percent`` (the mean over all KITTI segments; NaN when no sequence is 100 m long),
+    ``rte_segments``."""
+    columns = [
+        "dataset",
+        "method",
+        "sequences",
+        "scans",
+        "path_m",
+        "ape_rms_m",
+        "rpe_rms_m",
+        "rte_percent",
+        "rte_segments",
+    ]
+    if not trajectories:
+        return pd.DataFrame(columns=columns)
+    t = pd.DataFrame(trajectories)
+    out = []
+    for (dataset, method), g in t.groupby(["dataset", "method"], sort=False):
+        steps = (g["scans"] - 1).clip(lower=0)
+        segments = int(g["rte_segments"].sum())
+        out.append(
+            {
+                "dataset": dataset,
+                "method": method,
+                "sequences": len(g),
+                "scans": int(g["scans"].sum()),
+                "path_m": float(g["path_m"].sum()),
+                "ape_rms_m": float(np.sqrt((g["ape_rms_m"] ** 2 * g["scans"]).sum() / g["scans"].sum())),
+                "rpe_rms_m": float(np.sqrt((g["rpe_rms_m"].fillna(0) ** 2 * steps).sum() / max(steps.sum(), 1))),
+                "rte_percent": float(100 * g["rte_error_sum"].sum() / segments) if segments else np.nan,
+                "rte_segments": segments,
+            }
+        )
+    return pd.DataFrame(out).reindex(columns=columns)
 
 
 def missing_peers(df: pd.DataFrame) -> dict[str, str]:

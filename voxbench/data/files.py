@@ -52,3 +52,19 @@ def read_bytes(path, what: str = "file", *, max_bytes: int) -> bytes:
         )
     with open(path, "rb") as f:
         return f.read(max_bytes + 1)[:max_bytes]
+
+
+def read_toml(path, what: str = "TOML file", *, max_bytes: int = 1 << 20) -> dict:
+    """The table of a regular TOML file of at most ``max_bytes`` (:func:`read_bytes`): ``FileNotFoundError`` names
+    ``what`` and the path when nothing is there, ``ValueError`` the path and the parser's message when it is not
+    valid TOML."""
+    import tomllib
+
+    try:
+        text = read_bytes(path, what, max_bytes=max_bytes).decode("utf-8", errors="replace")
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{what} {path} does not exist") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{path}: not valid TOML: {err}") from None

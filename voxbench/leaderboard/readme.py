@@ -40,6 +40,8 @@ from voxbench.leaderboard.tables import (
     table_i,
     table_i_axes,
     table_ii,
+    tuning_tables,
+    odometry_table,
 )
 
 
@@ -90,7 +92,7 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
     """The README's Table II section: how the pairs are made and solved, each recipe's compensation,
     the table (D2D rows beside the peers'), the peers not installed, the control's NEES and the paper's figures."""
     from voxbench.peers import KISS_PIPELINE_ROW
-    from voxbench.scan_table import PEERS
+    from voxbench.scan_table import ODOMETRY_WARMUP_FRAMES
 
     lines = [
         "## Table II analog: scan registration with voxel rejection, beside the peers",
@@ -101,18 +103,25 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         "(`voxbench.tasks.scan_pair`) and each is checked against the stored dataset (the frames table's poses, the "
         "voxels kept, their counts and means) before it is solved (`voxbench.scan_table`). D2D rows are ICET's solver "
         "re-binning the new scan into the keyframe's voxels at every step (`voxbench.registration.solve_scan_points`), "
-        "the voxel filter run once at iteration 7 on the voxels as re-binned there: no rejection, 2-sigma, 2-sigma + DNN "
+        "the voxel filter run once on the voxels as re-binned there: no rejection, 2-sigma, 2-sigma + DNN "
         "(the hybrid filter around the dataset's PointNet), ICET's moving-object test (from its iteration 4) + 2-sigma, "
-        "and the oracle, which rejects the voxels whose D2D estimate is biased there by more than the dataset's 5 cm "
-        "threshold, from the truth (an upper bound, not ranked). The 2-sigma and 2-sigma + DNN rows also run at iterations "
-        "2 and 4 (`@ iteration k`: the filter sees the voxels while the residual is still large, where a DNN can tell "
-        "a biased voxel from a displaced one); the rows without `@` (iteration 7) are the ones compared with the paper. The Geman-McClure row re-weights every step by a kernel "
-        "on the voxels' compact residuals whose 5 cm scale was picked on these test frames: a diagnostic, not ranked "
-        "([docs/registration.md](../docs/registration.md): the measured window, and why passing cars defeat the filters). "
-        f"Peers ({', '.join(f'`{p}`' for p in PEERS)}) run with the settings of `voxbench/peers.toml`: small_gicp GICP "
-        "and VGICP and KISS-ICP on each pair, and KISS-ICP as an odometry over the sequence (its own prediction, "
-        "adaptive threshold and local map, started with the first pair's `T_init` as its motion), scored on its relative "
-        "pose over each pair. Times are per pair on one thread (D2D: the keyframe's voxelisation and the solve; peers: "
+        "a Geman-McClure kernel that re-weights every step on the voxels' compact residuals, and the oracle, which "
+        "rejects the voxels whose D2D estimate is biased there by more than the dataset's 5 cm threshold, from the "
+        "truth (an upper bound, not ranked). Peers: small_gicp GICP and VGICP on each pair, and KISS-ICP as an "
+        "odometry over the sequence (its own prediction, adaptive threshold and local map, started with the first "
+        "pair's `T_init` as its motion), scored on its relative pose over each pair; its first "
+        f"{ODOMETRY_WARMUP_FRAMES} frames, where its map and threshold warm up, are a row of their own. KISS-ICP on a "
+        "single pair is not a row: it registers against a map of one scan, most of it ground rings that move with the "
+        "sensor, which is not what KISS-ICP is for.",
+        "",
+        "**Every setting is chosen on the validation split, then fixed** (`voxbench/tuning.toml`, `voxbench.tuning`): "
+        "each row's grid below is run on the scene's val pairs and the lowest RMS translation error wins, unless "
+        "the default (listed first) lies inside the winner's 95% interval over the frames, when the default stays; "
+        "the static control takes the choice of the scene it controls. The `setting` column says where each row's settings come from. Each tuned peer also runs with "
+        "`voxbench/peers.toml`'s defaults (`(defaults)`, made for a 100 m KITTI sensor) so the two can be compared; "
+        "the filter rows run at the iteration chosen on val, and at the other iterations as unranked "
+        "`@ iteration k` rows. A comparison (below) ranks only the rows whose settings were fixed before the test "
+        "frames. Times are per pair on one thread (D2D: the keyframe's voxelisation and the solve; peers: "
         "their preprocessing of both scans and the registration). Intervals are 95% percentile bootstraps over frames "
         f"({ev.DEFAULT_BOOTSTRAP_RESAMPLES} resamples, seed {BOOTSTRAP_SEED}, the same frames drawn for every method). "
         "NEES is the 6-dof pose error against ICET's covariance `(H^T W H)^-1` and against the sandwich covariance from "
@@ -145,6 +154,28 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         _md(table_ii(scan_results)),
         "",
     ]
+    odometry = odometry_table(scan_results)
+    if len(odometry):
+        lines += [
+            "### Odometry over the whole test sequences",
+            "",
+            "The odometry rows above score each pair's relative pose; here the same runs are scored as published "
+            "odometry is: evo's APE (absolute translation, no alignment, both trajectories from the first scan) and "
+            "RPE (translation over one-scan steps), and the KITTI devkit's relative translation error (the mean, over "
+            "segments of 100-800 m of true path starting every 10 scans, of the segment's end-point error over its "
+            "length). Warm-up included: this is the whole run.",
+            "",
+            _md(odometry),
+            "",
+        ]
+    grids, choices = tuning_tables(scan_results)
+    if len(choices):
+        lines += ["### Tuning on the validation split", "", _md(grids), "", _md(choices), ""]
+        lines += [
+            "Every candidate's validation score: `tuning/<dataset>.json` (reused by the next run when the protocol and "
+            "the dataset are the same).",
+            "",
+        ]
     missing = missing_peer_lines(scan_results)
     lines += missing + ([""] if missing else [])
     for sentence in peer_comparison_sentences(scan_results) + control_sentences(scan_results):

@@ -181,6 +181,7 @@ def run_leaderboard(
         workers=workers,
         progress=progress,
         max_frames=max_frames,
+        tuning_dir=out / "tuning",
     )
     stage("Table II")
     if kitti is not None:  # KITTI: a column of Table I and a scene of Table II

@@ -42,10 +42,12 @@ class ScanTableResults:
     dnn: str = ""
     control: bool = False
     dataset_path: Path | None = None
+    tuning: object = None  # the voxbench.tuning.Tuning the rows ran with (None: peers.toml and ICET's defaults)
+    odometry: pd.DataFrame | None = None  # voxbench.scan_table.odometry_summary of the odometry rows' whole runs
 
 
 def _results(
-    recipe, dataset_path: Path, compensation: str, df: pd.DataFrame, dnn: str, control: bool = False
+    recipe, dataset_path: Path, compensation: str, df: pd.DataFrame, dnn: str, control: bool = False, tuning=None
 ) -> ScanTableResults:
     """The :class:`ScanTableResults` of one recipe's per-frame rows ``df``: named by the dataset's id and content
     hash, summarised with the leaderboard's bootstrap seed."""
@@ -63,23 +65,101 @@ def _results(
         dnn=dnn,
         control=control,
         dataset_path=Path(dataset_path),
+        tuning=tuning,
+        odometry=scan_table.odometry_summary(df.attrs.get("trajectories", [])),
     )
 
 
-def _table(recipe, dataset_path: Path, hybrid, max_frames: int | None) -> dict:
+#: Table II's peer rows. KISS-ICP on a single pair is not among them: it registers the new scan against a map of
+#: one scan, about 60% of which is ground in rings that move with the sensor, so point-to-point matching snaps the
+#: rings together (a use KISS-ICP is not made for); KISS-ICP runs as an odometry and as its own pipeline instead.
+TABLE_PEERS = ("small_gicp-gicp", "small_gicp-vgicp", "kiss-icp-odometry")
+
+
+def _table(recipe, dataset_path: Path, hybrid, max_frames: int | None, tuning=None) -> dict:
     """The :func:`voxbench.scan_table.run_scan_tables` arguments of one recipe's Table II: the standard filters (with
-    the DNN filter of ``hybrid``), every peer and KISS-ICP's own pipeline, checked against ``dataset_path``."""
+    the DNN filter of ``hybrid``), the :data:`TABLE_PEERS` and KISS-ICP's own pipeline, checked against
+    ``dataset_path``; with ``tuning`` (a :class:`voxbench.tuning.Tuning`), every tuned row runs with its choice and
+    each tuned peer also with its defaults."""
     from voxbench import scan_table
 
+    options = tuning.d2d_options() if tuning is not None else None
     return dict(
         recipe=recipe,
         split="test",
-        filters=scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m),
-        peers=scan_table.PEERS,
+        filters=scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m, options=options),
+        peers=tuning.peer_rows(TABLE_PEERS) if tuning is not None else TABLE_PEERS,
         max_frames=max_frames,
         dataset=dataset_path,
         kiss_pipeline=True,
     )
+
+
+def _stored_tuning(path: Path, protocol, content_hash: str):
+    """The tuning stored at ``path`` when the same protocol made it on the same dataset, else None."""
+    from voxbench.tuning import Tuning
+
+    if not path.is_file():
+        return None
+    try:
+        tuning = Tuning.from_json(path.read_text(), source=str(path))
+    except ValueError:
+        return None
+    return tuning if tuning.protocol == protocol.fingerprint() and tuning.content_hash == content_hash else None
+
+
+def tune_scenes(
+    specs: list, tuning_dir: Path | None, *, workers: int = 1, progress: bool = True, protocol=None
+) -> dict:
+    """{recipe name: :class:`voxbench.tuning.Tuning`} of every scene of ``specs`` ((recipe, dataset path, hybrid, dnn,
+    control) tuples) that has a validation split: its grids (``voxbench/tuning.toml``) scored on that split's first
+    pairs, all the scenes' candidates spread together over ``workers``; a tuning already in ``tuning_dir``
+    (``<name>.json``) from the same protocol and dataset is reused, a new one is written there. A control takes the
+    choice of the scene it is the control for (:data:`CONTROL_NETWORK`)."""
+    from voxbench import scan_table
+    from voxbench.tuning import choose, load_protocol, tuning_table
+
+    protocol = load_protocol() if protocol is None else protocol
+    out, todo = {}, []
+    for recipe, path, hybrid, _, control in specs:
+        if control or getattr(recipe.splits, protocol.split) == 0:
+            continue
+        with open_dataset(path) as ds:
+            dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
+        stored = (
+            None
+            if tuning_dir is None
+            else _stored_tuning(tuning_dir / f"{recipe.dataset.name}.json", protocol, content_hash)
+        )
+        if stored is not None:
+            out[recipe.dataset.name] = stored
+        else:
+            todo.append((recipe, path, hybrid, dataset_id, content_hash))
+    if todo:
+        if progress:
+            print(
+                f"tuning Table II on the {protocol.split} splits of {', '.join(r.dataset.name for r, *_ in todo)} "
+                f"({protocol.frames} pairs each) ...",
+                flush=True,
+            )
+        frames = scan_table.run_scan_tables(
+            [tuning_table(recipe, path, protocol, dnn=hybrid) for recipe, path, hybrid, _, _ in todo],
+            workers=workers,
+            progress=False,
+        )
+        for (recipe, _, _, dataset_id, content_hash), df in zip(todo, frames):
+            tuning = choose(df, protocol, scene=recipe.dataset.name, dataset_id=dataset_id, content_hash=content_hash)
+            out[recipe.dataset.name] = tuning
+            if tuning_dir is not None:
+                tuning_dir.mkdir(parents=True, exist_ok=True)
+                (tuning_dir / f"{recipe.dataset.name}.json").write_text(tuning.to_json() + "\n")
+    for recipe, _, _, _, control in specs:
+        if control:
+            scene = CONTROL_NETWORK.get(base_name(recipe.dataset.name))
+            source = next((t for name, t in out.items() if base_name(name) == scene), None)
+            if source is not None:
+                out[recipe.dataset.name] = source.for_control(recipe.dataset.name)
+    return out
 
 
 def score_scan_table(
@@ -119,12 +199,14 @@ def run_scan_tables(
     workers: int = 1,
     progress: bool = True,
     max_frames: int | None = None,
+    tuning_dir: Path | None = None,
 ) -> list[ScanTableResults]:
     """Table II of each scene recipe: ``scan_recipes`` by base name, or (when None) the scenes of ``datasets``
     and the :data:`CONTROL`. A recipe's dataset is the one scored above (``paths``) or generated here;
     its DNN filter is the hybrid filter scored on its dataset (the control's: that of :data:`CONTROL_NETWORK`),
     none when that dataset was not scored. The pairs of all the recipes are spread together over ``workers``
-    processes (:func:`voxbench.scan_table.run_scan_tables`)."""
+    processes (:func:`voxbench.scan_table.run_scan_tables`). Before that, each recipe's rows are tuned on its
+    validation split (:func:`tune_scenes`, kept in ``tuning_dir``)."""
     from voxbench import scan_table
     from voxbench.recipes import load_recipe
 
@@ -144,15 +226,27 @@ def run_scan_tables(
                 f"{source.provenance.get('hybrid_filter', '')})"
             )
         specs.append((load_recipe(recipe_path), path, hybrid, dnn, base == CONTROL))
+    tunings = tune_scenes(specs, tuning_dir, workers=workers, progress=progress)
     if progress:
         print(f"Table II on {', '.join(f'{base}{suffix}' for base in scan_recipes)} ...", flush=True)
     frames = scan_table.run_scan_tables(
-        [_table(recipe, path, hybrid, max_frames) for recipe, path, hybrid, _, _ in specs],
+        [
+            _table(recipe, path, hybrid, max_frames, tunings.get(recipe.dataset.name))
+            for recipe, path, hybrid, _, _ in specs
+        ],
         workers=workers,
         progress=progress,
     )
     return [
-        _results(recipe, path, recipe.scene.compensation, df, dnn if hybrid is not None else "", control)
+        _results(
+            recipe,
+            path,
+            recipe.scene.compensation,
+            df,
+            dnn if hybrid is not None else "",
+            control,
+            tunings.get(recipe.dataset.name),
+        )
         for (recipe, path, hybrid, dnn, control), df in zip(specs, frames)
     ]
 

@@ -10,6 +10,7 @@ import pandas as pd
 from voxbench import evaluation as ev
 from voxbench.leaderboard.scoring import DatasetResults, _ratio_items
 from voxbench.leaderboard.suite import (
+    BOOTSTRAP_SEED,
     FAR_FLOOR_AUC,
     FAR_RMS_FACTOR,
     FINDING_RULES,
@@ -500,10 +501,51 @@ def _whole(v) -> str:
     return f"{v:.0f}" if np.isfinite(v) else "-"
 
 
+def row_setting(sr: ScanTableResults, method: str) -> str:
+    """Where a Table II row's settings come from: ``val: <the chosen values>`` for a row tuned on the validation split,
+    ``peers.toml`` for a peer's defaults row, what a fixed row is (ICET's iteration, the oracle's truth, the warm-up
+    frames of an odometry), ``not tuned`` where the table ran without a tuning."""
+    from voxbench.peers import KISS_PIPELINE_ROW
+    from voxbench.scan_table import (
+        D2D_DNN,
+        D2D_KERNEL,
+        D2D_MOVING,
+        D2D_NONE,
+        D2D_ORACLE,
+        D2D_SIGMA2,
+        KERNEL_OPTIONS,
+        ODOMETRY_WARMUP_FRAMES,
+        warmup_row,
+    )
+    from voxbench.tuning import DEFAULTS_SUFFIX
+
+    tuning = sr.tuning
+    own = tuning.setting_text(method) if tuning is not None else ""
+    if own:
+        return f"val: {own}" + (f" (of {tuning.borrowed_from})" if tuning.borrowed_from else "")
+    if method.endswith(DEFAULTS_SUFFIX):
+        return "peers.toml"
+    if method.endswith(warmup_row("")):
+        return f"first {ODOMETRY_WARMUP_FRAMES} frames of the run"
+    if " @ iteration " in method:
+        return "another iteration (not chosen)"
+    fixed = {
+        D2D_NONE: "none",
+        D2D_MOVING: "ICET's",
+        D2D_ORACLE: "the truth (a bound)",
+        KISS_PIPELINE_ROW: "peers.toml, its own start",
+        D2D_SIGMA2: "iteration 7 (ICET's), not tuned",
+        D2D_DNN: "iteration 7 (ICET's), not tuned",
+        D2D_KERNEL: f"scale {100 * KERNEL_OPTIONS['kernel_scale_m']:g} cm, not tuned",
+    }
+    return fixed.get(method, "peers.toml, not tuned")
+
+
 def table_ii(scan_results: list[ScanTableResults]) -> pd.DataFrame:
-    """Table II per scene and method: RMS forward (cm) with its 95 % frame-bootstrap interval, RMS translation
-    (cm) and rotation (mrad), median ms per pair (one thread), voxels kept and rejected, failures, and the
-    mean NEES of ICET's and of the sandwich covariance with their intervals (D2D rows only)."""
+    """Table II per scene and method: where its settings come from (:func:`row_setting`), RMS forward (cm) with its
+    95 % frame-bootstrap interval, RMS translation (cm) and rotation (mrad), median ms per pair (one thread), voxels
+    kept and rejected, failures, and the mean NEES of ICET's and of the sandwich covariance with their intervals
+    (D2D rows only)."""
     rows = []
     for sr in scan_results:
         for _, m in sr.summary[sr.summary["frames"] > 0].iterrows():
@@ -511,6 +553,7 @@ def table_ii(scan_results: list[ScanTableResults]) -> pd.DataFrame:
                 {
                     "scene": sr.name,
                     "method": m["method"],
+                    "setting": row_setting(sr, m["method"]),
                     "frames": int(m["frames"]),
                     "RMS forward (cm)": _interval(m, "rms_forward_m", 100),
                     "RMS translation (cm)": round(100 * m["rms_translation_m"], 2),
@@ -576,34 +619,118 @@ def control_sentences(scan_results: list[ScanTableResults]) -> list[str]:
     return out
 
 
-def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]:
-    """Per scene: D2D with no rejection and its best filtered row against small_gicp GICP (RMS forward, cm),
-    and the paper's Table II figures for the scene it stands for."""
-    from voxbench.scan_table import D2D_NONE, FILTERED_ROWS
+#: Issue 23's bar: the best ranked D2D row's RMS forward error within this factor of the best tuned peer's.
+PEER_FACTOR = 2.0
 
+
+def ranked_rows(sr: ScanTableResults) -> tuple[list[str], list[str]]:
+    """(D2D rows, peer rows) of a Table II that may be compared: rows whose every setting is fixed before the test
+    frames (the val choice, or none to choose), not the oracle, not the iterations that were not chosen, not a peer's
+    defaults twin, not an odometry's warm-up frames. The kernel row counts only when its scale came from val."""
+    from voxbench.scan_table import D2D_DNN, D2D_KERNEL, D2D_MOVING, D2D_NONE, D2D_SIGMA2, PEERS
+
+    d2d = [D2D_NONE, D2D_SIGMA2, D2D_DNN, D2D_MOVING]
+    if sr.tuning is not None and D2D_KERNEL in sr.tuning.chosen:
+        d2d.append(D2D_KERNEL)
+    peers = [m for m in PEERS if sr.tuning is None or m in sr.tuning.chosen]
+    have = set(sr.summary.loc[sr.summary["frames"] > 0, "method"])
+    return [m for m in d2d if m in have], [m for m in peers if m in have]
+
+
+def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]:
+    """Per scene: the best ranked D2D row (:func:`ranked_rows`) against the best ranked peer, RMS forward (cm), their
+    paired ratio over frames with its interval, judged against :data:`PEER_FACTOR`; the paper's figures."""
     out = []
     for sr in scan_results:
         by = sr.summary[sr.summary["frames"] > 0].set_index("method")["rms_forward_m"]
-        if D2D_NONE not in by or "small_gicp-gicp" not in by:
+        d2d, peers = ranked_rows(sr)
+        if not d2d or not peers:
             continue
-        gicp = by["small_gicp-gicp"]
-        filtered = {k: by[k] for k in FILTERED_ROWS if k in by}
-        best = min(filtered, key=filtered.get) if filtered else None
+        best = min(d2d, key=lambda m: by[m])
+        peer = min(peers, key=lambda m: by[m])
+        kind = "tuned peer" if sr.tuning is not None else "peer (peers.toml, not tuned)"
         text = (
-            f"`{sr.name}`: D2D with no rejection {100 * by[D2D_NONE]:.2f} cm RMS forward, "
-            f"{by[D2D_NONE] / gicp:.2f}x small_gicp GICP's {100 * gicp:.2f} cm"
+            f"`{sr.name}`: the best D2D row, {best} ({row_setting(sr, best)}), {100 * by[best]:.2f} cm RMS forward; "
+            f"the best {kind}, {peer}, {100 * by[peer]:.2f} cm"
         )
-        if best is not None:
+        ratio = paired_ratio(sr.frames, best, peer, seed=BOOTSTRAP_SEED)
+        if ratio is not None and np.isfinite(ratio["ratio"]):
+            if ratio["high"] <= PEER_FACTOR:
+                verdict = "holds"
+            else:
+                verdict = "does not hold" if ratio["low"] > PEER_FACTOR else "undecided (the interval holds it)"
             text += (
-                f"; the best filtered row ({best}) {100 * filtered[best]:.2f} cm, {filtered[best] / gicp:.2f}x GICP's"
+                f": D2D / peer {ratio['ratio']:.2f} [{ratio['low']:.2f}, {ratio['high']:.2f}] over "
+                f"{ratio['n_groups']} frames; within {PEER_FACTOR:g}x: **{verdict}**"
             )
-            if filtered[best] > gicp:
-                text += " (above GICP: why, measured, in [docs/registration.md](../docs/registration.md))"
         paper = PAPER_TABLE_II.get(base_name(sr.name))
         if paper is not None:
             text += f" (paper, KITTI: {paper[0]} cm with no rejection, {paper[1]} with 2-sigma, {paper[2]} with 2-sigma + DNN)"
         out.append(text + ".")
     return out
+
+
+def odometry_table(scan_results: list[ScanTableResults]) -> pd.DataFrame:
+    """The odometry rows over their whole runs (:func:`voxbench.scan_table.odometry_summary`): per scene and method,
+    the sequences, scans and true path, evo's APE and RPE (translation, RMS, cm) and the KITTI devkit's relative
+    translation error (%, over its 100-800 m segments; empty where no run is 100 m long)."""
+    rows = []
+    for sr in scan_results:
+        if sr.odometry is None:
+            continue
+        for _, m in sr.odometry.iterrows():
+            rows.append(
+                {
+                    "scene": sr.name,
+                    "method": m["method"],
+                    "setting": row_setting(sr, m["method"]),
+                    "sequences": int(m["sequences"]),
+                    "scans": int(m["scans"]),
+                    "path (m)": round(float(m["path_m"]), 1),
+                    "APE RMS (cm)": _cm(m["ape_rms_m"]),
+                    "RPE RMS (cm)": _cm(m["rpe_rms_m"]),
+                    "KITTI RTE (%)": "" if not np.isfinite(m["rte_percent"]) else round(float(m["rte_percent"]), 3),
+                    "RTE segments": int(m["rte_segments"]),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def tuning_tables(scan_results: list[ScanTableResults]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(grids, choices) of the tuned Table II: every grid of the protocol (row, field, candidates), and per scene and
+    tuned row the chosen values with their validation score and interval beside the defaults' (the first candidate)."""
+    from voxbench.tuning import load_protocol, short_name
+
+    protocol = load_protocol()
+    grids = pd.DataFrame(
+        [
+            {"row": row, "field": short_name(f), "candidates (first: the default)": ", ".join(map(str, values))}
+            for row, grid in protocol.grids().items()
+            for f, values in grid.items()
+        ]
+    )
+    choices = []
+    for sr in scan_results:
+        t = sr.tuning
+        if t is None or t.borrowed_from or not len(t.scores):
+            continue
+        crit = t.criterion
+        for row in t.chosen:
+            g = t.scores[t.scores["row"] == row]
+            chosen, default = g[g["chosen"]].iloc[0], g.iloc[0]
+            choices.append(
+                {
+                    "scene": sr.name,
+                    "row": row,
+                    "chosen": t.setting_text(row),
+                    f"val {crit.removesuffix('_m')} (cm)": f"{100 * chosen[crit]:.2f} [{100 * chosen[crit + '_low']:.2f}, "
+                    f"{100 * chosen[crit + '_high']:.2f}]",
+                    "default's (cm)": f"{100 * default[crit]:.2f}",
+                    "candidates": len(g),
+                    "frames": int(chosen["frames"]),
+                }
+            )
+    return grids, pd.DataFrame(choices)
 
 
 #: The paper's Table II findings, judged by the paired RMS-forward ratio (2-sigma + DNN) / (2-sigma) over frames:
