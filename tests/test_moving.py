@@ -1,0 +1,98 @@
+"""The consensus moving-voxel detector (voxbench.moving) on frames whose answer is known by hand."""
+
+import numpy as np
+import pytest
+
+from voxbench.moving import (
+    consensus_filter,
+    consensus_fit,
+    frame_consensus_scores,
+    moving_detection_metrics,
+    moving_point_iou,
+)
+
+
+def _frame(n=400, seed=0, rotvec=(0.0, 0.0, 0.0), translation=(0.0, 0.0, 0.0), noise_m=0.0):
+    """n voxels with random eigen frames and every axis compact; the votes are the motion ``w x m + t`` exactly (plus
+    ``noise_m`` of Gaussian noise)."""
+    rng = np.random.default_rng(seed)
+    mean_new = rng.uniform(-30, 30, (n, 3))
+    U = np.linalg.qr(rng.normal(size=(n, 3, 3)))[0]
+    L = np.ones((n, 3), dtype=bool)
+    motion = np.cross(np.asarray(rotvec), mean_new) + np.asarray(translation)
+    mean_ref = mean_new + motion + noise_m * rng.normal(size=(n, 3))
+    return mean_ref, mean_new, U, L
+
+
+def test_the_fit_recovers_a_small_rigid_motion_that_every_voxel_votes_for():
+    mean_ref, mean_new, U, L = _frame(rotvec=(0.0, 0.0, np.radians(0.5)), translation=(0.2, -0.1, 0.05))
+    fit = consensus_fit(mean_ref, mean_new, U, L)
+    assert fit.translation == pytest.approx([0.2, -0.1, 0.05], abs=1e-9)
+    assert fit.rotvec == pytest.approx([0.0, 0.0, np.radians(0.5)], abs=1e-12)
+    assert fit.residual_m.max() < 1e-9 and fit.scale_m == 0.02  # the floor: every vote agrees
+
+
+def test_one_vote_per_voxel_a_tenth_that_moved_a_metre_does_not_move_the_fit():
+    mean_ref, mean_new, U, L = _frame(translation=(0.2, 0.0, 0.0), noise_m=0.005)
+    mover = np.arange(0, 400, 10)  # 40 voxels on a car that moved 1 m forward between the scans
+    mean_ref[mover, 0] += 1.0
+    fit = consensus_fit(mean_ref, mean_new, U, L)
+    assert fit.translation == pytest.approx([0.2, 0.0, 0.0], abs=3e-3)  # least squares would be pulled 10 cm
+    assert np.all(fit.residual_m[mover] > 0.9) and np.median(np.delete(fit.residual_m, mover)) < 0.02
+    assert fit.weight[mover].max() < 0.01
+    plain = np.linalg.lstsq(np.tile(np.eye(3), (400, 1)), (mean_ref - mean_new).reshape(-1), rcond=None)[0]
+    assert plain[0] == pytest.approx(0.3, abs=3e-3)  # the same votes averaged: pulled by the car
+
+
+def test_a_voxel_votes_only_on_its_compact_axes():
+    mean_ref, mean_new, U, L = _frame(n=200, translation=(0.1, 0.0, 0.0))
+    U[:] = np.eye(3)
+    L[:] = [False, False, True]  # every voxel compact in z only: the forward motion is not in the votes
+    mean_ref[:5, 0] += 2.0  # nor is a forward mover: nothing to see
+    fit = consensus_fit(mean_ref, mean_new, U, L)
+    assert fit.residual_m.max() < 1e-9 and abs(fit.translation[2]) < 1e-12
+    L[7] = False  # a voxel without a compact axis votes nothing
+    fit = consensus_fit(mean_ref, mean_new, U, L)
+    assert fit.residual_m[7] == 0 and fit.weight[7] == 0
+    with pytest.raises(ValueError, match="U has shape"):
+        consensus_fit(mean_ref, mean_new, U[:3], L)
+
+
+def test_frames_are_fitted_apart():
+    a = _frame(n=100, seed=1, translation=(0.3, 0.0, 0.0))
+    b = _frame(n=100, seed=2, translation=(-0.3, 0.0, 0.0))
+
+    class Batch:
+        mean_ref, mean_new, U, L = (np.concatenate([x, y]) for x, y in zip(a, b))
+
+    scores = frame_consensus_scores(Batch, np.repeat([4, 9], 100))
+    assert scores.max() < 1e-9  # each frame's own motion, not their average
+
+
+def test_moving_point_iou_by_hand():
+    # flagged: voxel 0 (10 returns, all moving: TP 10) and voxel 2 (10 returns, none moving: FP 10);
+    # voxel 1 (half of its 10 returns moving) is missed: FN 5. IoU = 10 / 25.
+    assert moving_point_iou([True, False, True], [1.0, 0.5, 0.0], [10, 10, 10]) == pytest.approx(0.4)
+    assert np.isnan(moving_point_iou([False], [0.0], [10]))
+
+
+def test_moving_detection_metrics_of_a_perfect_and_of_a_blind_score():
+    share = np.r_[np.ones(10), np.zeros(90)]
+    n = np.full(100, 20)
+    perfect = moving_detection_metrics(share + 0.01, share, n, threshold_m=0.5)
+    assert perfect["auc"] == 1 and perfect["tpr_at_fpr_0.01"] == 1 and perfect["iou_at_threshold"] == 1
+    assert perfect["false_alarm_rate_at_threshold"] == 0 and perfect["detection_rate_at_threshold"] == 1
+    blind = moving_detection_metrics(np.zeros(100), share, n)
+    assert blind["auc"] == 0.5
+
+
+def test_the_consensus_filter_keeps_the_voxels_that_agree():
+    from voxbench.registration import ScanVoxels
+
+    mean_ref, mean_new, U, L = _frame(n=100, translation=(0.2, 0.0, 0.0))
+    mean_ref[:3] += 0.5
+    cov = np.tile(np.eye(3) * 0.01, (100, 1, 1))
+    keep = consensus_filter(0.1)(ScanVoxels(mean_ref, cov, mean_new, cov, U, L), None)
+    assert not keep[:3].any() and keep[3:].all()
+    with pytest.raises(ValueError, match="threshold_m must be > 0"):
+        consensus_filter(0.0)
