@@ -739,11 +739,27 @@ def test_table_ii_findings_judge_the_dnn_against_2_sigma_on_the_same_frames():
 
     c, d = table_ii_findings([scene("forest", 0.8), scene("city", 1.0)])
     assert (
-        c.startswith("Finding (c)") and "forest (filter at iteration 7): 0.80 (0.80 - 0.80, 40 frames) **holds**" in c
+        c.startswith("Finding (c)")
+        and "forest (both filters at iteration 7): 0.80 (0.80 - 0.80, 40 frames) **holds**" in c
     )
     assert d.startswith("Finding (d)") and "1.00 (1.00 - 1.00, 40 frames) **holds**" in d
     (c_fails,) = table_ii_findings([scene("forest", 1.2)])
     assert "**does not hold**" in c_fails
+    # tuned on val: 2-sigma runs at iteration 2 and the DNN row at 7; each pair compares one iteration
+    from types import SimpleNamespace
+
+    rows = [{"frame": f, "method": "D2D 2-sigma", "forward_m": base[f]} for f in range(40)]  # at 2
+    rows += [{"frame": f, "method": "D2D 2-sigma @ iteration 7", "forward_m": 2 * base[f]} for f in range(40)]
+    rows += [{"frame": f, "method": "D2D 2-sigma + DNN", "forward_m": base[f]} for f in range(40)]  # at 7
+    rows += [{"frame": f, "method": "D2D 2-sigma + DNN @ iteration 2", "forward_m": 0.5 * base[f]} for f in range(40)]
+    tuned = ScanTableResults("forest", "voxbench/forest-v3", "h", "ego", pd.DataFrame(rows), pd.DataFrame())
+    tuned.tuning = SimpleNamespace(
+        chosen={"D2D 2-sigma": {"filter_iteration": 2}, "D2D 2-sigma + DNN": {"filter_iteration": 7}}
+    )
+    (c,) = table_ii_findings([tuned])
+    assert "forest (both filters at iteration 7): 0.50 (0.50 - 0.50, 40 frames) **holds**" in c
+    assert "forest (both filters at iteration 2): 0.50 (0.50 - 0.50, 40 frames) **holds**" in c
+    assert "forest (each at its val iteration, 2-sigma at 2, 2-sigma + DNN at 7): 1.00 (1.00 - 1.00" in c
     sweep = pd.DataFrame(
         {
             "method": ["2sigma+dnn"] * 2,

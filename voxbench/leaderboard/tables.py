@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 
 from voxbench import evaluation as ev
+from voxbench.registration import DEFAULT_FILTER_ITERATION
 from voxbench.leaderboard.scoring import DatasetResults, _ratio_items
 from voxbench.leaderboard.suite import (
     BOOTSTRAP_SEED,
@@ -756,10 +757,36 @@ def paired_ratio(frames: pd.DataFrame, method: str, baseline: str, seed: int = 0
     return ev.bootstrap_rms_ratio(a.loc[shared].to_numpy(), b.loc[shared].to_numpy(), np.asarray(shared), rng)
 
 
+def _row_at_iteration(sr: ScanTableResults, row: str, k: int) -> str:
+    """The name of ``row``'s run at filter iteration ``k`` in this table: ``row`` itself where it runs there (its val
+    choice, else ICET's 7), else its ``@ iteration k`` row."""
+    from voxbench.scan_table import at_iteration
+
+    own = DEFAULT_FILTER_ITERATION
+    if sr.tuning is not None:
+        own = sr.tuning.chosen.get(row, {}).get("filter_iteration", DEFAULT_FILTER_ITERATION)
+    return row if k == own else at_iteration(row, k)
+
+
+def _chosen_pair(sr: ScanTableResults) -> str | None:
+    """``"2-sigma at 2, 2-sigma + DNN at 7"`` when the two filter rows run at different val-chosen iterations (their
+    own comparison is then not one of the same-iteration pairs), else None."""
+    from voxbench.scan_table import D2D_DNN, D2D_SIGMA2
+
+    if sr.tuning is None:
+        return None
+    at = {
+        r: sr.tuning.chosen.get(r, {}).get("filter_iteration", DEFAULT_FILTER_ITERATION) for r in (D2D_SIGMA2, D2D_DNN)
+    }
+    if at[D2D_SIGMA2] == at[D2D_DNN]:
+        return None
+    return f"2-sigma at {at[D2D_SIGMA2]}, 2-sigma + DNN at {at[D2D_DNN]}"
+
+
 def table_ii_findings(scan_results: list[ScanTableResults], sweeps: dict[str, pd.DataFrame] | None = None) -> list[str]:
     """Findings (c), (d) and (e), each **holds** or **does not hold** with its interval (:data:`TABLE_II_FINDINGS`;
     sweeps: {name: the sweep's CSV as ``voxbench sweep`` wrote it})."""
-    from voxbench.scan_table import D2D_DNN, D2D_SIGMA2, EARLY_FILTER_ITERATIONS, at_iteration
+    from voxbench.scan_table import D2D_DNN, D2D_SIGMA2, EARLY_FILTER_ITERATIONS
 
     by_scene = {base_name(sr.name): sr for sr in scan_results if not sr.control}
     out = []
@@ -769,18 +796,25 @@ def table_ii_findings(scan_results: list[ScanTableResults], sweeps: dict[str, pd
             sr = by_scene.get(scene)
             if sr is None:
                 continue
-            for k in (None, *EARLY_FILTER_ITERATIONS):
-                dnn, sigma2 = (
-                    (D2D_DNN, D2D_SIGMA2) if k is None else (at_iteration(D2D_DNN, k), at_iteration(D2D_SIGMA2, k))
-                )
+            for k in dict.fromkeys((DEFAULT_FILTER_ITERATION, *EARLY_FILTER_ITERATIONS)):
+                dnn, sigma2 = _row_at_iteration(sr, D2D_DNN, k), _row_at_iteration(sr, D2D_SIGMA2, k)
                 m = paired_ratio(sr.frames, dnn, sigma2)
                 if m is None:
                     continue
                 holds = m["high"] < 1.0 if letter == "c" else m["low"] <= 1.0 <= m["high"]
                 parts.append(
-                    f"{sr.name} (filter at iteration {7 if k is None else k}): {m['ratio']:.2f} "
+                    f"{sr.name} (both filters at iteration {k}): {m['ratio']:.2f} "
                     f"({m['low']:.2f} - {m['high']:.2f}, {m['n_groups']} frames) {_verdict(holds)}"
                 )
+            tuned = _chosen_pair(sr)
+            if tuned is not None:
+                m = paired_ratio(sr.frames, D2D_DNN, D2D_SIGMA2)
+                if m is not None:
+                    holds = m["high"] < 1.0 if letter == "c" else m["low"] <= 1.0 <= m["high"]
+                    parts.append(
+                        f"{sr.name} (each at its val iteration, {tuned}): {m['ratio']:.2f} "
+                        f"({m['low']:.2f} - {m['high']:.2f}, {m['n_groups']} frames) {_verdict(holds)}"
+                    )
         if parts:
             out.append(
                 f"Finding ({letter}), {claim}: RMS forward of 2-sigma + DNN over 2-sigma, paired 95% interval over "
