@@ -32,7 +32,7 @@ GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     """forest-mini on a small stretch of forest, a test split of 2 pairs, generated into a temporary folder."""
-    from conftest import generate_tiny_forest
+    from tiny_forest import generate_tiny_forest
 
     return generate_tiny_forest(
         tmp_path_factory.mktemp("scan-table"), train=0, val=0, test=2, shard_size=1, frames_per_sequence=2

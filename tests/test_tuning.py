@@ -204,7 +204,7 @@ def test_standard_filters_run_a_tuned_row_at_its_iteration_and_the_others_beside
 @pytest.fixture(scope="module")
 def tiny_val(tmp_path_factory):
     """forest-mini on a small stretch of forest with a val split of 2 pairs and a test split of 2."""
-    from conftest import generate_tiny_forest
+    from tiny_forest import generate_tiny_forest
 
     return generate_tiny_forest(
         tmp_path_factory.mktemp("tuning"), train=0, val=2, test=2, shard_size=1, frames_per_sequence=2
