@@ -8,12 +8,15 @@ frame's tasks), then registered from the pair's ``T_init`` by
 
 - ICET's D2D solver that re-bins the new scan at every step, once per voxel filter of ``filters``
   (:func:`standard_filters`: no rejection, 2-sigma, 2-sigma + DNN, the oracle), the filter run
-  once at ICET's iteration 7 on the voxels as re-binned there; the rows are solved together
+  once at ICET's iteration 7 (or the row's ``filter_iteration``, e.g. one chosen on validation by
+  :mod:`voxbench.tuning`) on the voxels as re-binned there; the rows are solved together
   (:func:`voxbench.registration.solve_scan_variants`: the steps they share are taken once, and
   each row is the solve, and the time, it would be alone);
 - the peers of :mod:`voxbench.peers` on the pair: small_gicp GICP and VGICP, KISS-ICP;
 - KISS-ICP as an odometry over the sequence's scans (its own prediction, adaptive threshold and
-  local map), scored on its relative pose over each pair;
+  local map), scored on its relative pose over each pair (the first :data:`ODOMETRY_WARMUP_FRAMES`
+  pairs of a run as a row of their own) and, over the whole run, by :func:`odometry_summary`;
+- a peer may also be a :class:`PeerRow`: a row of its own name run with settings of its own;
 
 and scored against the pair's true ``T_key_new``. :func:`summarize` gives per method the RMS
 forward / translation / rotation error, the median time and the mean NEES, each with a 95 %

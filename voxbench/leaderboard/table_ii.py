@@ -175,7 +175,7 @@ def score_scan_table(
 ) -> ScanTableResults:
     """Table II on one scene recipe's test pairs: D2D with no rejection, 2-sigma, 2-sigma + DNN (given the
     ``hybrid`` filter of the dataset's PointNet) and the oracle, beside the peers of
-    :data:`voxbench.scan_table.PEERS` and KISS-ICP's own pipeline (a peer not installed is listed, not run), the
+    :data:`TABLE_PEERS` and KISS-ICP's own pipeline (a peer not installed is listed, not run), the
     pairs regenerated from the recipe and checked against ``dataset_path``; ``max_frames`` caps the frames (the
     first ones); ``workers``: processes the pairs are spread over."""
     from voxbench import scan_table
