@@ -62,11 +62,16 @@ def test_frames_are_fitted_apart():
     a = _frame(n=100, seed=1, translation=(0.3, 0.0, 0.0))
     b = _frame(n=100, seed=2, translation=(-0.3, 0.0, 0.0))
 
-    class Batch:
-        mean_ref, mean_new, U, L = (np.concatenate([x, y]) for x, y in zip(a, b))
+    order = np.random.default_rng(3).permutation(200)  # the two frames' tasks interleaved
 
-    scores = frame_consensus_scores(Batch, np.repeat([4, 9], 100))
+    class Batch:
+        mean_ref, mean_new, U, L = (np.concatenate([x, y])[order] for x, y in zip(a, b))
+
+    scores = frame_consensus_scores(Batch, np.repeat([9, 4], 100)[order])
     assert scores.max() < 1e-9  # each frame's own motion, not their average
+    mixed = frame_consensus_scores(Batch, np.zeros(200, dtype=int))
+    assert np.median(mixed) > 0.05  # one fit of both frames: half the voxels disagree by 60 cm
+    assert frame_consensus_scores(Batch, np.zeros(0, dtype=int)).shape == (0,)
 
 
 def test_moving_point_iou_by_hand():

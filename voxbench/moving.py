@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from voxbench import evaluation as ev
+from voxbench.registration import skew
 
 #: Cauchy's tuning constant (95 % efficiency under Gaussian noise), in units of the votes' robust scale.
 CAUCHY_C = 2.3849
@@ -34,15 +35,6 @@ CONSENSUS_ITERATIONS = 10
 #: A voxel is moving in the detection task when at least this share of its returns (both scans) are on a moving
 #: actor.
 MOVING_SHARE_LABEL = 0.5
-
-
-def _skew(p: np.ndarray) -> np.ndarray:
-    """(V, 3, 3) cross-product matrices ``[p]x`` of (V, 3) vectors."""
-    z = np.zeros(len(p))
-    return np.stack(
-        [np.stack([z, -p[:, 2], p[:, 1]], 1), np.stack([p[:, 2], z, -p[:, 0]], 1), np.stack([-p[:, 1], p[:, 0], z], 1)],
-        1,
-    )
 
 
 @dataclass(frozen=True)
@@ -90,7 +82,7 @@ def consensus_fit(
     P = np.swapaxes(U, 1, 2) * L[:, :, None]  # (V, 3, 3): rows = compact axes, zero rows elsewhere
     y = np.einsum("vij,vj->vi", P, mean_ref - mean_new)  # the votes
     # model: P (t + w x m) = P (t - [m]x w); parameters x = (w, t)
-    A = np.concatenate([-np.einsum("vij,vjk->vik", P, _skew(mean_new)), P], axis=2)  # (V, 3, 6)
+    A = np.concatenate([-np.einsum("vij,vjk->vik", P, skew(mean_new)), P], axis=2)  # (V, 3, 6)
     voting = L.any(axis=1)
     weight = voting.astype(np.float64)
     x = np.zeros(6)
@@ -115,16 +107,14 @@ def frame_consensus_scores(batch, frame, **options) -> np.ndarray:
     """:func:`consensus_scores` of the tasks of each frame of ``batch`` (a TaskBatch-like object with ``mean_ref``,
     ``mean_new``, ``U``, ``L``), fitted frame by frame (``frame``: (B,) int, the tasks' frame) -> (B,) float."""
     frame = np.asarray(frame)
+    arrays = [np.asarray(getattr(batch, name)) for name in ("mean_ref", "mean_new", "U", "L")]
     out = np.zeros(len(frame))
-    for f in np.unique(frame):
-        rows = np.flatnonzero(frame == f)
-        out[rows] = consensus_scores(
-            np.asarray(batch.mean_ref)[rows],
-            np.asarray(batch.mean_new)[rows],
-            np.asarray(batch.U)[rows],
-            np.asarray(batch.L)[rows],
-            **options,
-        )
+    if len(frame) == 0:
+        return out
+    order = np.argsort(frame, kind="stable")  # the tasks grouped by frame once, not a mask per frame
+    starts = np.flatnonzero(np.r_[True, np.diff(frame[order]) != 0])
+    for rows in np.split(order, starts[1:]):
+        out[rows] = consensus_scores(*(a[rows] for a in arrays), **options)
     return out
 
 

@@ -160,7 +160,9 @@ def _plain(table):
     return {k: _plain(v) for k, v in table.items()} if isinstance(table, Mapping) else table
 
 
-def _resolve_settings(settings) -> dict:
+def resolve_settings(settings) -> dict:
+    """The peers' settings from ``settings``: None (``voxbench/peers.toml``), a path to a settings TOML, or a mapping
+    of its fields; validated (:func:`load_settings`, :func:`validate_settings`)."""
     if settings is None or isinstance(settings, (str, Path)):
         return load_settings(settings)
     return validate_settings(settings)
@@ -235,7 +237,7 @@ def register_pairs(methods: Sequence[str], points_ref, points_new, T_init, setti
     """
     for method in methods:
         _check_method(method)
-    cfg = _resolve_settings(settings)
+    cfg = resolve_settings(settings)
     points_ref = _points(points_ref, "points_ref")
     points_new = _points(points_new, "points_new")
     T_init = _pose(T_init, "T_init")
@@ -362,7 +364,7 @@ def odometry(
     relative motion, as small_gicp's scan-to-scan odometry example does.
     """
     module = _import(method)
-    cfg = _resolve_settings(settings)
+    cfg = resolve_settings(settings)
     if len(scans) == 0:
         raise ValueError("odometry needs at least one scan; got none")
     scans = [_points(p, f"scans[{k}]") for k, p in enumerate(scans)]
@@ -500,7 +502,7 @@ def kiss_pipeline(
 
     from voxbench.kitti import open_sequence, sequence_id
 
-    cfg = _resolve_settings(settings)
+    cfg = resolve_settings(settings)
     seq = open_sequence(folder, sequence)  # the layout checked first, with voxbench's messages
     with tempfile.TemporaryDirectory(prefix="voxbench-kiss-") as tmp:
         config = Path(tmp) / "kiss_icp.yaml"

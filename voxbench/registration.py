@@ -224,8 +224,8 @@ class ScanSolution:
 # --------------------------------------------------------------------------------------
 
 
-def _skew(p: np.ndarray) -> np.ndarray:
-    """(V, 3) -> (V, 3, 3) cross-product matrices [p]x."""
+def skew(p: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices ``[p]x`` (``[p]x w = p x w``)."""
     S = np.zeros(p.shape[:-1] + (3, 3))
     S[..., 0, 1], S[..., 0, 2] = -p[..., 2], p[..., 1]
     S[..., 1, 0], S[..., 1, 2] = p[..., 2], -p[..., 0]
@@ -278,7 +278,7 @@ def _linear_system(
     if kernel_scale_m is not None:
         weights = geman_mcclure_weights(y, kernel_scale_m)
         W = W * weights[:, None, None]
-    J = np.concatenate([np.broadcast_to(-np.eye(3), (len(p), 3, 3)), _skew(p)], axis=2)  # dr/d(dt, dr)
+    J = np.concatenate([np.broadcast_to(-np.eye(3), (len(p), 3, 3)), skew(p)], axis=2)  # dr/d(dt, dr)
     H = Ut @ J * L[:, :, None]
     HtW = np.transpose(H, (0, 2, 1)) @ W
     return np.einsum("vij,vjk->ik", HtW, H), np.einsum("vij,vj->vi", HtW, y), weights
@@ -1343,7 +1343,7 @@ def _correction_jacobian(T_correction: np.ndarray, T_init: np.ndarray) -> np.nda
     so ``d t_pose = dt - [R_c t_init]x dr``; the rotation parameters are the same.
     """
     J = np.eye(6)
-    J[:3, 3:] = -_skew(T_correction[:3, :3] @ T_init[:3, 3])
+    J[:3, 3:] = -skew(T_correction[:3, :3] @ T_init[:3, 3])
     return J
 
 

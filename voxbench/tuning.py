@@ -181,7 +181,7 @@ def tuning_table(recipe, dataset, protocol: Protocol, *, dnn=None, settings=None
     from voxbench import peers as peer_methods
     from voxbench import scan_table
 
-    base = peer_methods.load_settings() if settings is None else peer_methods._resolve_settings(settings)
+    base = peer_methods.resolve_settings(settings)
     peers = [
         scan_table.PeerRow(label, row, apply_settings(base, values))
         for row in protocol.peers
@@ -232,7 +232,7 @@ class Tuning:
         from voxbench import peers as peer_methods
         from voxbench import scan_table
 
-        base = peer_methods.load_settings() if settings is None else peer_methods._resolve_settings(settings)
+        base = peer_methods.resolve_settings(settings)
         rows = []
         for method in peers:
             if method in self.chosen:
