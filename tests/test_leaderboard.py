@@ -98,7 +98,12 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
         "D2D 2-sigma + DNN",
         "D2D ICET moving + 2-sigma",
         "D2D Geman-McClure",
+        "D2D consensus",
+        "D2D consensus + 2-sigma",
+        "D2D consensus + 2-sigma + DNN",
+        "D2D consensus + Geman-McClure",
         "D2D oracle",
+        "T_init (no registration)",  # the floor
         "small_gicp-gicp",
         "small_gicp-vgicp",
         "kiss-icp-odometry (first 10 frames)",  # two frames a sequence: all of them warm-up
@@ -772,3 +777,60 @@ def test_table_ii_findings_judge_the_dnn_against_2_sigma_on_the_same_frames():
     )
     (e,) = table_ii_findings([], {"speed": sweep})
     assert "0.74 (0.62 - 0.91) at 30: **holds**" in e
+
+
+def test_consensus_rows_rank_with_their_parts_settings_and_the_floor_does_not():
+    from types import SimpleNamespace
+
+    from voxbench.leaderboard.tables import ranked_rows, row_setting
+
+    rows = []
+    for method, scale in (
+        ("D2D no rejection", 3.0),
+        ("D2D consensus", 2.0),
+        ("D2D consensus + Geman-McClure", 1.0),
+        ("T_init (no registration)", 10.0),
+        ("small_gicp-gicp", 1.0),
+    ):
+        rows += _rows(method, [0.01 * scale, 0.02 * scale], kind="peer" if method.startswith("small") else "d2d")
+    sr = _scan_results("residential", rows)
+    chosen = {"D2D consensus": {"consensus_threshold_m": 0.2}, "small_gicp-gicp": {}}
+    sr.tuning = SimpleNamespace(
+        chosen=chosen,
+        borrowed_from="",
+        setting_text=lambda row: ", ".join(f"{k} {v}" for k, v in chosen.get(row, {}).items()),
+    )
+    d2d, peers = ranked_rows(sr)
+    assert d2d == ["D2D no rejection", "D2D consensus"] and peers == ["small_gicp-gicp"]  # the kernel was not tuned
+    assert row_setting(sr, "D2D consensus") == "val: consensus_threshold_m 0.2"
+    assert row_setting(sr, "D2D consensus + Geman-McClure") == "val: consensus_threshold_m 0.2 + scale 5 cm, not tuned"
+    assert row_setting(sr, "T_init (no registration)") == "none (the floor)"
+    chosen["D2D Geman-McClure"] = {"kernel_scale_m": 0.07}
+    assert "D2D consensus + Geman-McClure" in ranked_rows(sr)[0]
+
+
+def test_the_moving_detection_table_shows_each_score_with_its_intervals_and_the_gain_over_the_floor():
+    from voxbench.leaderboard.tables import moving_detection_table
+
+    sr = _scan_results("residential", _rows("D2D no rejection", [0.01, 0.02]))
+    metric = {"auc": 0.8, "tpr_at_fpr_0.01": 0.3, "tpr_at_fpr_0.05": 0.5, "iou_at_fa_0.05": 0.1}
+    record = {"voxels": 1000, "moving": 10, "frames": 4}
+    for k, v in metric.items():
+        record.update({k: v, f"{k}_low": v - 0.05, f"{k}_high": v + 0.05})
+    sr.moving_detection = pd.DataFrame(
+        [
+            {
+                **record,
+                "score": "consensus",
+                "auc_minus_floor": 0.02,
+                "auc_minus_floor_low": -0.01,
+                "auc_minus_floor_high": 0.04,
+            },
+            {**record, "score": "floor", "auc": 0.78},
+        ]
+    )
+    table = moving_detection_table([sr, _scan_results("control", _rows("D2D no rejection", [0.0, 0.0]), control=True)])
+    assert list(table["score"]) == ["consensus", "floor"]  # the control has no moving voxel: no rows
+    first, floor = table.to_dict("records")
+    assert first["AUC"] == "0.800 (0.750 - 0.850)" and first["moving voxels"] == "10 of 1,000"
+    assert first["AUC - floor"] == "+0.020 [-0.010, +0.040]" and floor["AUC - floor"] == ""

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from voxbench.moving import (
-    consensus_filter,
+    ConsensusFilter,
     consensus_fit,
     frame_consensus_scores,
     moving_detection_metrics,
@@ -97,7 +97,59 @@ def test_the_consensus_filter_keeps_the_voxels_that_agree():
     mean_ref, mean_new, U, L = _frame(n=100, translation=(0.2, 0.0, 0.0))
     mean_ref[:3] += 0.5
     cov = np.tile(np.eye(3) * 0.01, (100, 1, 1))
-    keep = consensus_filter(0.1)(ScanVoxels(mean_ref, cov, mean_new, cov, U, L), None)
+    keep = ConsensusFilter(0.1)(ScanVoxels(mean_ref, cov, mean_new, cov, U, L), None)
     assert not keep[:3].any() and keep[3:].all()
-    with pytest.raises(ValueError, match="threshold_m must be > 0"):
-        consensus_filter(0.0)
+    for bad in (0.0, -0.1, float("nan"), True, "0.1"):
+        with pytest.raises(ValueError, match="threshold_m must be a positive length"):
+            ConsensusFilter(bad)
+    assert ConsensusFilter(0.1) == ConsensusFilter(0.1) and hash(ConsensusFilter(0.1)) == hash(ConsensusFilter(0.1))
+
+
+def test_placement_scores_are_the_largest_compact_residual_by_hand():
+    from voxbench.moving import placement_scores
+
+    U = np.tile(np.eye(3), (2, 1, 1))
+    L = np.array([[True, False, True], [False, False, False]])
+    d = np.array([[0.1, -0.5, -0.3], [1.0, 1.0, 1.0]])
+    assert np.allclose(placement_scores(d, np.zeros((2, 3)), U, L), [0.3, 0.0])  # y ignored; no compact axis: 0
+
+
+def test_the_weighted_roc_equals_the_metrics_of_the_repeated_voxels():
+    from voxbench.moving import _WeightedROC
+
+    rng = np.random.default_rng(3)
+    score = np.round(rng.normal(size=300), 1)  # ties
+    share = np.clip(rng.uniform(-0.5, 1.2, size=300), 0, 1)
+    label, n = share >= 0.5, rng.integers(1, 50, size=300).astype(float)
+    w = rng.integers(0, 3, size=300)
+    rep = np.repeat(np.arange(300), w)
+    direct = moving_detection_metrics(score[rep], share[rep], n[rep])
+    weighted = _WeightedROC(score, label, share, n).metrics(w)
+    for key, value in weighted.items():
+        assert value == pytest.approx(direct[key], abs=1e-12), key
+
+
+def test_detection_rows_of_a_perfect_consensus_and_its_blind_floor():
+    from voxbench.moving import CONSENSUS_SCORE, PLACEMENT_SCORE, detection_rows
+
+    # 10 frames of 100 voxels, all placed 0.3 m off along x; in each, 10 moving voxels 0.5 m further off along their
+    # first axis. The consensus removes the common 0.3 m and sees only the movers; the floor (no fit) sees both.
+    frames = []
+    for f in range(10):
+        mean_ref, mean_new, U, L = _frame(n=100, translation=(0.3, 0.0, 0.0), seed=f)
+        mean_ref[:10] += 0.5 * U[:10, :, 0]  # the moving ones: 0.5 m more along their first axis
+        frames.append((mean_ref, mean_new, U, L, np.full(100, f), np.r_[np.ones(10), np.zeros(90)]))
+    tasks = {
+        k: np.concatenate([fr[i] for fr in frames])
+        for i, k in enumerate(("mean_ref", "mean_new", "U", "L", "frame", "moving_share"))
+    }
+    tasks["count_ref"] = tasks["count_new"] = np.full(1000, 20)
+    rows = {r["score"]: r for r in detection_rows(tasks, n_resamples=50)}
+    consensus, floor = rows[CONSENSUS_SCORE], rows[PLACEMENT_SCORE]
+    assert consensus["auc"] == 1.0 and consensus["auc_low"] == 1.0 and consensus["tpr_at_fpr_0.01"] == 1.0
+    assert consensus["frames"] == 10 and consensus["moving"] == 100
+    # at the 5 % false-alarm threshold it flags the 100 movers and 45 of the 900 static voxels (same returns each)
+    assert consensus["iou_at_fa_0.05"] == pytest.approx(100 / 145)
+    assert floor["auc"] < consensus["auc"] and consensus["auc_minus_floor"] > 0
+    with pytest.raises(ValueError, match="0 of 1000 voxels are moving"):
+        detection_rows({**tasks, "moving_share": np.zeros(1000)})

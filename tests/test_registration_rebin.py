@@ -250,14 +250,15 @@ def test_a_filter_asked_for_after_convergence_runs_at_convergence():
     assert calls == [plain.iterations] == [sol.filter_iteration] and sol.converged
 
 
-def test_a_filter_rejecting_every_voxel_is_a_failure_not_a_success():
+@pytest.mark.parametrize("which", ["voxel_filter", "pre_filter"])
+def test_a_filter_rejecting_every_voxel_is_a_failure_not_a_success(which):
     pair = scan_pair(6)
     sol = solve_scan_points(
         pair.points_ref,
         pair.points_new,
         pair.voxelization,
         T_INIT,
-        voxel_filter=lambda v, p: np.zeros(len(v), dtype=bool),
+        **{which: lambda v, p: np.zeros(len(v), dtype=bool)},
     )
     assert not sol.converged and "rejected" in sol.failure
     assert sol.rejected.sum() > 100 and not sol.kept.any()
@@ -551,3 +552,91 @@ def test_a_city_scan_pair_end_to_end():
     for which in ("icet", "sandwich"):
         n, dof = solution_nees(sol, pair.T_key_new, covariance=which)
         assert dof == 6 and n < 100  # (the fixed solver's NEES on such pairs is in the thousands)
+
+
+# --------------------------------------------------------------------------------------
+# the pre-filter: once, at T_init, before the first step
+# --------------------------------------------------------------------------------------
+
+
+def test_pre_filter_runs_once_before_the_first_step_at_the_initial_placement():
+    pair = scan_pair(1, grid="cartesian")
+    seen = []
+
+    def pre(voxels, preliminary):
+        seen.append((len(voxels), voxels.batch, preliminary.T_placement.copy(), preliminary.iterations))
+        return np.ones(len(voxels), dtype=bool)
+
+    sol = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, pre_filter=pre)
+    plain = solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    assert len(seen) == 1
+    n, batch, placement, steps = seen[0]
+    assert batch is None and steps == 0 and np.array_equal(placement, T_INIT) and n > 50
+    # a pre-filter that keeps every voxel changes nothing
+    assert np.array_equal(sol.T, plain.T) and sol.iterations == plain.iterations
+    assert not sol.pre_rejected.any() and plain.pre_rejected is None
+
+
+def test_pre_filter_rejections_stay_out_and_the_voxel_filter_still_runs_at_its_iteration():
+    pair = scan_pair(1, grid="cartesian")
+    kf = keyframe_voxels(pair.points_ref, pair.voxelization)
+    drop = np.flatnonzero(kf.L.any(axis=1))[::5]  # every fifth informative keyframe voxel, by id
+
+    def pre(voxels, preliminary):
+        # the voxels come in keyframe-id order of the shared ones; find them by their keyframe means
+        ids = [int(np.flatnonzero((kf.mean == m).all(axis=1))[0]) for m in voxels.mean_ref]
+        return ~np.isin(ids, drop)
+
+    calls = []
+
+    def late(voxels, preliminary):
+        calls.append(preliminary.iterations)
+        return np.ones(len(voxels), dtype=bool)
+
+    sol = solve_scan_points(
+        pair.points_ref, pair.points_new, pair.voxelization, T_INIT, pre_filter=pre, voxel_filter=late
+    )
+    assert calls == [7] and sol.filter_iteration == 7
+    assert np.array_equal(np.flatnonzero(sol.pre_rejected), np.intersect1d(drop, np.flatnonzero(sol.pre_rejected)))
+    assert sol.pre_rejected.sum() >= 0.8 * len(drop)  # the dropped voxels shared by both scans at T_init
+    assert np.array_equal(sol.rejected, sol.pre_rejected) and not sol.kept[sol.pre_rejected].any()
+
+
+def test_consensus_pre_filter_removes_the_moving_car_before_it_pulls_the_solution():
+    from voxbench.moving import ConsensusFilter
+
+    pair, car = moving_car_pair()  # plain least squares: 29 mm off (above)
+    sol, err = register_scan_pair(pair, pre_filter=ConsensusFilter(0.1))
+    assert err.translation_m < 0.002
+    rejected = np.flatnonzero(sol.pre_rejected)
+    # half the car's voxels, and a few per cent of the static ones (clipped by the voxel bounds 25 cm off)
+    assert np.isin(car, rejected).mean() >= 0.4
+    assert np.setdiff1d(rejected, car).size < 0.05 * sol.kept.sum()
+
+
+def test_runs_with_equal_pre_filters_share_their_steps_and_equal_their_solves_alone():
+    from voxbench.moving import ConsensusFilter
+    from voxbench.registration import solve_scan_variants
+
+    pair, _ = moving_car_pair()
+    args = (pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    variants = {
+        "consensus": {"pre_filter": ConsensusFilter(0.1)},
+        "consensus + 2-sigma": {"pre_filter": ConsensusFilter(0.1), "voxel_filter": sigma2_filter},
+        "none": {},
+    }
+    together = solve_scan_variants(*args, variants)
+    for name, options in variants.items():
+        alone = solve_scan_points(*args, **options)
+        assert np.array_equal(together[name].solution.T, alone.T), name
+        assert together[name].solution.iterations == alone.iterations
+    assert together["none"].solution.pre_rejected is None
+    assert np.array_equal(
+        together["consensus"].solution.pre_rejected, together["consensus + 2-sigma"].solution.pre_rejected
+    )
+
+
+def test_a_pre_filter_must_be_a_filter():
+    pair = scan_pair(1, grid="cartesian")
+    with pytest.raises(ValueError, match="pre_filter must be a voxel filter"):
+        solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, pre_filter=0.1)

@@ -143,12 +143,22 @@ def test_oracle_row_is_no_worse_than_no_rejection_and_reports_rejections(tiny):
         "D2D 2-sigma @ iteration 4",
         "D2D ICET moving + 2-sigma",
         D2D_KERNEL,
+        "D2D consensus",
+        "D2D consensus + 2-sigma",
+        "D2D consensus + Geman-McClure",
         D2D_ORACLE,
-    }  # no DNN given: no DNN row
+    }  # no DNN given: no DNN row (nor its consensus twin)
     early = df[df["method"] == "D2D 2-sigma @ iteration 2"]
     assert (early["n_rejected"] >= 0).all() and np.isfinite(early["forward_m"]).all()
     kernel = df[df["method"] == D2D_KERNEL]
     assert (kernel["n_rejected"] == 0).all() and np.isfinite(kernel["forward_m"]).all()
+    # the consensus rows: only the pre-filter's rejections (alone), those and 2-sigma's after
+    alone, both = (df[df["method"] == m].set_index("frame") for m in ("D2D consensus", "D2D consensus + 2-sigma"))
+    assert (alone["n_rejected"] == alone["n_pre_rejected"]).all() and (alone["n_pre_rejected"] > 0).all()
+    assert (both["n_pre_rejected"] == alone["n_pre_rejected"]).all() and (
+        both["n_rejected"] >= both["n_pre_rejected"]
+    ).all()
+    assert (df.loc[df["method"] == D2D_NONE, "n_pre_rejected"] == 0).all()
     oracle = df[df["method"] == D2D_ORACLE]
     assert (oracle["n_rejected"] > 0).all()
     summary = summarize(df, n_resamples=100).set_index("method")
@@ -333,5 +343,61 @@ def test_the_filters_also_run_at_the_early_iterations_with_the_same_test():
         D2D_SIGMA2,
         "D2D ICET moving + 2-sigma",
         D2D_KERNEL,
+        "D2D consensus",
+        "D2D consensus + 2-sigma",
+        "D2D consensus + Geman-McClure",
         D2D_ORACLE,
     }
+
+
+def test_the_consensus_rows_take_their_parts_settings():
+    from voxbench import estimators
+    from voxbench.scan_table import (
+        CONSENSUS_OPTION,
+        D2D_CONSENSUS,
+        D2D_CONSENSUS_DNN,
+        D2D_CONSENSUS_KERNEL,
+        D2D_CONSENSUS_SIGMA2,
+        D2D_DNN,
+        D2D_SIGMA2,
+    )
+
+    dnn = estimators.load("baselines/mean_d2d")
+    options = {
+        D2D_CONSENSUS: {CONSENSUS_OPTION: 0.2},
+        D2D_SIGMA2: {"filter_iteration": 2},
+        D2D_DNN: {"filter_iteration": 4},
+        D2D_KERNEL: {"kernel_scale_m": 0.1},
+    }
+    filters = standard_filters(dnn, options=options)
+    assert filters[D2D_CONSENSUS] == (None, {CONSENSUS_OPTION: 0.2})
+    factory, o = filters[D2D_CONSENSUS_SIGMA2]
+    assert (
+        o == {CONSENSUS_OPTION: 0.2, "filter_iteration": 2}
+        and factory.voxel_filter is filters[D2D_SIGMA2][0].voxel_filter
+    )
+    factory, o = filters[D2D_CONSENSUS_DNN]
+    assert o == {CONSENSUS_OPTION: 0.2, "filter_iteration": 4} and factory.dnn is dnn
+    assert filters[D2D_CONSENSUS_KERNEL] == (
+        None,
+        {CONSENSUS_OPTION: 0.2, "robust_kernel": "geman-mcclure", "kernel_scale_m": 0.1},
+    )
+    assert standard_filters()[D2D_CONSENSUS] == (None, {CONSENSUS_OPTION: 0.1})  # the default threshold
+    with pytest.raises(ValueError, match="tunable rows"):
+        standard_filters(options={"D2D consensus + 2-sigma": {CONSENSUS_OPTION: 0.2}})
+
+
+def test_the_floor_row_is_the_initial_estimate(tiny):
+    from voxbench.registration import pair_errors
+    from voxbench.scan_table import INIT_ROW
+    from voxbench.tasks import scan_pair
+
+    recipe, path = tiny
+    df = run_scan_table(recipe, filters={D2D_NONE: None}, peers=(), dataset=path, floor=True, progress=False)
+    floor = df[df["method"] == INIT_ROW]
+    assert list(floor["kind"].unique()) == ["floor"] and len(floor) == df["frame"].nunique()
+    pair = scan_pair(recipe, "test", int(floor["frame"].iloc[0]))
+    assert floor["forward_m"].iloc[0] == pytest.approx(pair_errors(pair.T_init, pair.T_key_new).forward_m, abs=1e-12)
+    assert INIT_ROW not in set(
+        run_scan_table(recipe, filters={D2D_NONE: None}, peers=(), dataset=path, progress=False)["method"]
+    )

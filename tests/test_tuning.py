@@ -265,9 +265,43 @@ def test_tune_scenes_chooses_on_val_writes_the_choice_and_reuses_it(tiny_val, tm
     assert stored["chosen"] == t.chosen and stored["split"] == "val"
     again = module.tune_scenes(specs, tmp_path, progress=False, protocol=protocol)
     assert len(calls) == 1 and again[recipe.dataset.name].chosen == t.chosen  # reused, not re-run
+    wider = _protocol(
+        frames=1, d2d={"D2D 2-sigma": {"filter_iteration": [7, 2]}, "D2D consensus": {"consensus_threshold_m": [0.1]}}
+    )
+    grown = module.tune_scenes(specs, tmp_path, progress=False, protocol=wider)
+    (table,) = calls[1]  # a grid grown by one candidate: only that one is scored, the others' scores reused
+    assert table["peers"] == [] and list(table["filters"]) == ["D2D consensus [consensus_threshold_m=0.1]"]
+    assert grown[recipe.dataset.name].chosen == {**t.chosen, "D2D consensus": {"consensus_threshold_m": 0.1}}
     module.tune_scenes(specs, tmp_path, progress=False, protocol=_protocol(frames=2))
-    assert len(calls) == 2  # another protocol: tuned again
+    assert len(calls) == 3  # other frames: every candidate scored again
     spec = module._table(recipe, path, None, None, t)
     names = [p.name for p in spec["peers"]]
     assert names == ["small_gicp-gicp", "small_gicp-gicp (defaults)", "small_gicp-vgicp", "kiss-icp-odometry"]
     assert spec["split"] == "test"
+
+
+def test_the_consensus_threshold_is_a_tunable_of_the_consensus_row_and_the_filters_are_not():
+    p = _protocol(d2d={"D2D consensus": {"consensus_threshold_m": [0.1, 0.2]}})
+    assert [v for _, v in p.candidates("D2D consensus")] == [
+        {"consensus_threshold_m": 0.1},
+        {"consensus_threshold_m": 0.2},
+    ]
+    for bad in ("pre_filter", "voxel_filter", "threshold"):
+        with pytest.raises(ValueError, match=f"grid.toml: .*{bad!r} is not an option"):
+            _protocol(d2d={"D2D consensus": {bad: [0.1]}})
+
+
+def test_stored_scores_are_reused_only_when_scored_alike_on_the_same_data():
+    p = _protocol(frames=1)
+    df = _frames({"small_gicp-gicp [max_correspondence_distance_m=1.0]": [0.01, 0.02]})
+    t = tuning.choose(df, p, scene="s", dataset_id="d", content_hash="h")
+    scores = tuning.stored_scores(tuning.Tuning.from_json(t.to_json()), p, "h")
+    assert set(scores) == {"small_gicp-gicp [max_correspondence_distance_m=1.0]"}
+    assert tuning.missing_candidates(p, scores) == {
+        "small_gicp-gicp [max_correspondence_distance_m=0.25]",
+        "D2D 2-sigma [filter_iteration=7]",
+        "D2D 2-sigma [filter_iteration=2]",
+    }
+    assert tuning.stored_scores(t, p, "another hash") == {}
+    assert tuning.stored_scores(t, _protocol(frames=2), "h") == {}
+    assert tuning.stored_scores(None, p, "h") == {}

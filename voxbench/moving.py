@@ -19,6 +19,7 @@ its returns moving; IoU = TP / (TP + FP + FN) over the returns of both scans).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -154,14 +155,144 @@ def moving_detection_metrics(score, moving_share, n_returns, *, threshold_m: flo
     return out
 
 
-def consensus_filter(threshold_m: float):
+#: The consensus filter's threshold where none is chosen on validation (m): a car between two scans moves tens of
+#: centimetres, the static votes agree to a few.
+DEFAULT_CONSENSUS_THRESHOLD_M = 0.1
+
+
+@dataclass(frozen=True)
+class ConsensusFilter:
     """A voxel filter (``f(voxels, preliminary) -> keep``, :func:`voxbench.registration.solve_scan_points`) that
-    rejects the voxels whose :func:`consensus_scores` exceed ``threshold_m``. Run it at ``filter_iteration=0``: the
-    voxels are then placed by ``T_init`` and the consensus does not depend on any step of the solve."""
-    if not threshold_m > 0:
-        raise ValueError(f"consensus_filter: threshold_m must be > 0, got {threshold_m!r}")
+    rejects the voxels whose :func:`consensus_scores` exceed ``threshold_m`` (m). Run it as the solver's
+    ``pre_filter`` (or at ``filter_iteration=0``): the voxels are then placed by ``T_init``, and the consensus does
+    not depend on any step of the solve. Equal thresholds make equal filters, so runs that share one share their
+    steps (:func:`voxbench.registration.solve_scan_variants`)."""
 
-    def consensus(voxels, preliminary) -> np.ndarray:
-        return consensus_scores(voxels.mean_ref, voxels.mean_new, voxels.U, voxels.L) <= threshold_m
+    threshold_m: float = DEFAULT_CONSENSUS_THRESHOLD_M
 
-    return consensus
+    def __post_init__(self):
+        t = self.threshold_m
+        if isinstance(t, bool) or not isinstance(t, (int, float, np.floating)) or not np.isfinite(t) or t <= 0:
+            raise ValueError(f"ConsensusFilter: threshold_m must be a positive length in m, got {t!r}")
+
+    def __call__(self, voxels, preliminary) -> np.ndarray:
+        return consensus_scores(voxels.mean_ref, voxels.mean_new, voxels.U, voxels.L) <= self.threshold_m
+
+
+# --------------------------------------------------------------------------------------
+# the detection task, with intervals over scan pairs
+# --------------------------------------------------------------------------------------
+
+#: The detection table's scores: the consensus, and its floor, ICET's test as a score (the largest compact residual
+#: at the placement, no fit: what :func:`voxbench.registration.moving_voxels` thresholds at ``T_init``).
+CONSENSUS_SCORE = "consensus at T_init"
+PLACEMENT_SCORE = "compact residual at T_init (ICET's test, the floor)"
+#: Resamples of the frame bootstrap of :func:`detection_rows` (each recomputes the ROC of every score).
+DETECTION_RESAMPLES = 500
+
+
+def placement_scores(mean_ref, mean_new, U, L) -> np.ndarray:
+    """(V,) the largest compact residual ``max |L U^T (mean_ref - mean_new)|`` (m) of each voxel at its placement: ICET's
+    moving-object test as a score, the floor of the detection task (it uses no fit)."""
+    P = np.swapaxes(np.asarray(U, dtype=np.float64), 1, 2) * np.asarray(L, dtype=bool)[:, :, None]
+    d = np.asarray(mean_ref, dtype=np.float64) - np.asarray(mean_new, dtype=np.float64)
+    return np.abs(np.einsum("vij,vj->vi", P, d)).max(axis=1)
+
+
+class _WeightedROC:
+    """The ROC of one score over the voxels of some scan pairs, each pair counted ``w`` times (a frame-bootstrap
+    resample): the voxels sorted once, each resample a few cumulative sums (exact, as if the drawn voxels were
+    repeated; ties kept together as :func:`sklearn.metrics.roc_curve` keeps them)."""
+
+    def __init__(self, score, label, share, n_returns):
+        order = np.argsort(-np.asarray(score, dtype=np.float64), kind="stable")
+        s = np.asarray(score, dtype=np.float64)[order]
+        self.ends = np.r_[np.flatnonzero(np.diff(s) != 0), len(s) - 1]  # last voxel of each tie group
+        self.order, self.label = order, np.asarray(label, dtype=bool)[order]
+        share, n = np.asarray(share, dtype=np.float64)[order], np.asarray(n_returns, dtype=np.float64)[order]
+        self.moving_returns, self.static_returns = share * n, (1 - share) * n
+
+    def metrics(self, w) -> dict:
+        """AUC, TPR at 1 % and 5 % false alarms, and the point IoU at the 5 % false-alarm threshold, with the voxels
+        weighted by ``w`` (in the caller's order)."""
+        w = np.asarray(w, dtype=np.float64)[self.order]
+        pos = np.r_[0.0, np.cumsum(w * self.label)[self.ends]]
+        neg = np.r_[0.0, np.cumsum(w * ~self.label)[self.ends]]
+        tpr, fpr = pos / pos[-1], neg / neg[-1]
+        i = int(np.searchsorted(fpr, ev.DEFAULT_FALSE_ALARM_RATE, side="right") - 1)  # as false_alarm_tradeoff
+        tp = np.r_[0.0, np.cumsum(w * self.moving_returns)[self.ends]]
+        fp = np.r_[0.0, np.cumsum(w * self.static_returns)[self.ends]]
+        denominator = fp[i] + tp[-1]  # TP + FP + FN, FN = all moving returns - TP
+        return {
+            "auc": float(np.trapezoid(tpr, fpr)),
+            "tpr_at_fpr_0.01": ev.tpr_at_fpr(fpr, tpr, 0.01),
+            "tpr_at_fpr_0.05": ev.tpr_at_fpr(fpr, tpr, 0.05),
+            "iou_at_fa_0.05": float(tp[i] / denominator) if denominator > 0 else float("nan"),
+        }
+
+
+def detection_rows(tasks, *, seed: int = 0, n_resamples: int = DETECTION_RESAMPLES, confidence: float = 0.95) -> list:
+    """The moving-voxel detection table of one split: one row per score (:data:`CONSENSUS_SCORE`, its floor
+    :data:`PLACEMENT_SCORE`), each metric of :func:`moving_detection_metrics` (``auc``, ``tpr_at_fpr_0.01``,
+    ``tpr_at_fpr_0.05``, ``iou_at_fa_0.05``) with a percentile bootstrap interval that resamples the scan pairs
+    (``frame``: a pair's voxels move together; the same draws for both scores), and the consensus row's paired AUC
+    difference from the floor with its interval (:func:`voxbench.evaluation.bootstrap_auc_difference`).
+
+    tasks: a mapping (or TaskBatch-like object) with ``mean_ref``, ``mean_new``, ``U``, ``L``, ``frame``,
+    ``moving_share``, ``count_ref``, ``count_new`` per voxel (a returns' count is ``count_ref + count_new``).
+    Raises ValueError when no voxel, or every voxel, is moving (the task is then undefined).
+    """
+    get = tasks.get if hasattr(tasks, "get") else lambda k: getattr(tasks, k)
+    arrays = [np.asarray(get(k)) for k in ("mean_ref", "mean_new", "U", "L")]
+    batch = dict(zip(("mean_ref", "mean_new", "U", "L"), arrays))
+    frame = np.asarray(get("frame"))
+    share = np.asarray(get("moving_share"), dtype=np.float64)
+    n = np.asarray(get("count_ref"), dtype=np.float64) + np.asarray(get("count_new"), dtype=np.float64)
+    label = share >= MOVING_SHARE_LABEL
+    if label.all() or not label.any():
+        raise ValueError(f"detection_rows: {int(label.sum())} of {len(label)} voxels are moving; need both classes")
+    scores = {
+        CONSENSUS_SCORE: frame_consensus_scores(SimpleNamespace(**batch), frame),
+        PLACEMENT_SCORE: placement_scores(*arrays),
+    }
+    metrics = ("auc", "tpr_at_fpr_0.01", "tpr_at_fpr_0.05", "iou_at_fa_0.05")
+    frames, rows_of = np.unique(frame, return_inverse=True)
+    rows_of = rows_of.reshape(-1)
+    rocs = {name: _WeightedROC(score, label, share, n) for name, score in scores.items()}
+    rng = np.random.default_rng(seed)
+    draws = rng.multinomial(len(frames), np.full(len(frames), 1.0 / len(frames)), size=n_resamples)  # (R, K)
+    resampled = {name: {m: [] for m in metrics} for name in scores}
+    for times in draws:
+        w = times[rows_of]
+        if not (w * label).any() or not (w * ~label).any():
+            continue
+        for name, roc in rocs.items():
+            r = roc.metrics(w)
+            for m in metrics:
+                resampled[name][m].append(r[m])
+    tail = 100 * (1 - confidence) / 2
+    out = []
+    for name, score in scores.items():
+        full = rocs[name].metrics(np.ones(len(label)))
+        row = {"score": name, "voxels": len(label), "moving": int(label.sum()), "frames": len(frames)}
+        for m in metrics:
+            low, high = np.percentile(resampled[name][m], [tail, 100 - tail])
+            row.update({m: float(full[m]), f"{m}_low": float(low), f"{m}_high": float(high)})
+        out.append(row)
+    diff = ev.bootstrap_auc_difference(
+        scores[CONSENSUS_SCORE],
+        scores[PLACEMENT_SCORE],
+        label,
+        frame,
+        np.random.default_rng(seed),
+        n_resamples=ev.DEFAULT_BOOTSTRAP_RESAMPLES,
+        confidence=confidence,
+    )
+    out[0].update(
+        {
+            "auc_minus_floor": diff["difference"],
+            "auc_minus_floor_low": diff["low"],
+            "auc_minus_floor_high": diff["high"],
+        }
+    )
+    return out

@@ -191,6 +191,8 @@ class ScanSolution:
     receives: the pose the filter's voxels were placed by (its ``T`` is then the identity correction).
     weights: (V,) float64 robust-kernel weights of the last step (0 for voxels it did not use), or None
     (no kernel): see :func:`geman_mcclure_weights`.
+    pre_rejected: (V,) bool voxels the pre-filter rejected before the first step (:func:`solve_scan_points`'s
+    ``pre_filter``; also counted in ``rejected``), or None (no pre-filter).
     """
 
     T: np.ndarray
@@ -207,6 +209,7 @@ class ScanSolution:
     failure: str | None = None
     T_placement: np.ndarray | None = None
     weights: np.ndarray | None = None
+    pre_rejected: np.ndarray | None = None
 
     @property
     def translation(self) -> np.ndarray:
@@ -787,6 +790,7 @@ def solve_scan_points(
     T_init,
     *,
     voxel_filter: VoxelFilter | None = None,
+    pre_filter: VoxelFilter | None = None,
     filter_iteration: int = DEFAULT_FILTER_ITERATION,
     max_iterations: int = DEFAULT_REBIN_MAX_ITERATIONS,
     min_points: int | None = None,
@@ -820,6 +824,12 @@ def solve_scan_points(
     without one; ``frame`` its frame id; ``voxel`` the keyframe voxel ids), and ``preliminary`` has
     ``T`` = identity (the correction from that placement), ``T_placement`` = the pose, ``kept`` = the
     voxels the step used. The voxels it rejects (by keyframe voxel) stay out until the end.
+    pre_filter: a second voxel filter, run once before the first step on the voxels placed by ``T_init`` (without
+    a batch: ``voxels.batch`` is None; ``preliminary.T_placement`` is ``T_init``), so that what it decides does not
+    depend on any step of the solve (e.g. :class:`voxbench.moving.ConsensusFilter`, which finds moving actors
+    from the voxels' own translations); its rejections also stay out until the end, and ``voxel_filter`` still
+    runs at ``filter_iteration``. Runs with equal pre-filters (``==``) share their steps in
+    :func:`solve_scan_variants`.
     remove_moving: ICET's moving-object rejection (:func:`moving_voxels` with ``moving_threshold_m``),
     re-evaluated at every step from ``moving_start_iteration`` (ICET: 4) on, before the step.
     robust_kernel: None (ICET: least squares) or ``"geman-mcclure"``: every step is iteratively
@@ -845,6 +855,7 @@ def solve_scan_points(
     """
     options = dict(
         voxel_filter=voxel_filter,
+        pre_filter=pre_filter,
         filter_iteration=filter_iteration,
         max_iterations=max_iterations,
         min_points=min_points,
@@ -973,6 +984,7 @@ class _RunOptions:
     of the filter's batch)."""
 
     voxel_filter: VoxelFilter | None
+    pre_filter: VoxelFilter | None
     filter_iteration: int
     max_iterations: int
     tol: float
@@ -990,6 +1002,7 @@ class _RunOptions:
         cls,
         *,
         voxel_filter,
+        pre_filter,
         filter_iteration,
         max_iterations,
         min_points,
@@ -1026,8 +1039,13 @@ class _RunOptions:
                 f"solve_scan_points: filter_iteration must be in [0, max_iterations={max_iterations}), "
                 f"got {filter_iteration}"
             )
+        if pre_filter is not None and not callable(pre_filter):
+            raise ValueError(
+                f"solve_scan_points: pre_filter must be a voxel filter f(voxels, preliminary), got {pre_filter!r}"
+            )
         return cls(
             voxel_filter,
+            pre_filter,
             filter_iteration,
             max_iterations,
             tol,
@@ -1045,7 +1063,7 @@ class _RunOptions:
     def trajectory(self) -> tuple:
         """What changes the steps from the first on: runs alike in it step as one until a filter, the moving test
         or the end parts them."""
-        return (self.tol, self.condition_threshold, self.kernel)
+        return (self.tol, self.condition_threshold, self.kernel, _filter_key(self.pre_filter))
 
     def fires(self, state: "_SolveState") -> bool:
         """Whether the filter runs in this pass (ICET's iteration reached, or converged before it)."""
@@ -1062,6 +1080,16 @@ class _RunOptions:
     def ends(self, state: "_SolveState") -> bool:
         """Whether the solve ends after this pass's step (converged, the filter done or none)."""
         return state.converged and (self.voxel_filter is None or state.filter_at is not None)
+
+
+def _filter_key(voxel_filter) -> object:
+    """What tells two pre-filters apart in :attr:`_RunOptions.trajectory`: the filter itself when it hashes (equal
+    filters then share their steps), else its identity."""
+    try:
+        hash(voxel_filter)
+    except TypeError:
+        return ("id", id(voxel_filter))
+    return voxel_filter
 
 
 class _SolveState:
@@ -1083,6 +1111,7 @@ class _SolveState:
         self.rejected, self.moving = np.zeros(V, dtype=bool), np.zeros(V, dtype=bool)
         self.filter_at, self.step, self.steps, self.converged, self.failure = None, None, 0, False, None
         self.report, self.history, self.kept, self.weights = {}, [], None, None
+        self.pre_done = False
         self.rebin = _Rebinner(kf, points_new, T0)
         self.s_new, self.active = None, None
 
@@ -1139,8 +1168,36 @@ class _SolveState:
         keep = _check_mask(o.voxel_filter(fv, prelim), len(idx), where)
         self.rejected[idx[~keep]] = True
         self.filter_at, self.converged = self.steps, False
-        self.report = {"rejected": self.rejected, "filter_iteration": self.filter_at, "preliminary_T": pose}
+        self.report = {
+            **self.report,
+            "rejected": self.rejected,
+            "filter_iteration": self.filter_at,
+            "preliminary_T": pose,
+        }
         self.seconds += time.perf_counter() - start + voxels_seconds
+
+    def run_pre_filter(self, o: _RunOptions) -> None:
+        """Run ``o.pre_filter`` once, before the first step, on the voxels placed by the initial pose (no batch)."""
+        start = time.perf_counter()
+        idx = np.flatnonzero(self.active)
+        voxels = _placed_voxels(self.kf, idx, self.s_new, self.R, self.t)
+        pose = _pose(self.R, self.t)
+        prelim = ScanSolution(
+            np.eye(4),
+            np.full((6, 6), np.nan),
+            np.ones(len(idx), dtype=bool),
+            0,
+            np.eye(6),
+            np.eye(4),
+            False,
+            T_placement=pose,
+        )
+        keep = _check_mask(o.pre_filter(voxels, prelim), len(idx), f"solve_scan_points: pre_filter {o.pre_filter!r}")
+        self.rejected[idx[~keep]] = True
+        pre = np.zeros(self.kf.n_voxels, dtype=bool)
+        pre[idx[~keep]] = True
+        self.report = {**self.report, "rejected": self.rejected, "pre_rejected": pre}
+        self.seconds += time.perf_counter() - start
 
     def take_step(self, o: _RunOptions) -> bool:
         """The pass's moving test (``o``'s) and Gauss-Newton step; False (``failure`` set) when no voxel is left."""
@@ -1215,6 +1272,10 @@ def _advance(state: _SolveState, members: list, done: dict) -> list:
     if not going:
         return []
     state.place()
+    if not state.pre_done:  # the members share a trajectory, so one pre-filter (or none) for all of them
+        state.pre_done = True
+        if going[0][1].pre_filter is not None:
+            state.run_pre_filter(going[0][1])
     firing = [m for m in going if m[1].fires(state)]
     branches, by_moving, stopping = [[m] for m in firing], {}, []
     for m in going:

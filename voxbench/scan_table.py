@@ -44,6 +44,7 @@ from voxbench import evaluation as ev
 from voxbench import peers as peer_methods
 from voxbench import pool
 from voxbench.d2d import DEFAULT_BIAS_THRESHOLD_M, bias_label
+from voxbench.moving import DEFAULT_CONSENSUS_THRESHOLD_M, ConsensusFilter
 from voxbench.registration import (
     DEFAULT_FILTER_ITERATION,
     ScanSolution,
@@ -61,6 +62,18 @@ from voxbench.registration import (
 D2D_NONE, D2D_SIGMA2, D2D_DNN, D2D_ORACLE = "D2D no rejection", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D oracle"
 D2D_MOVING = "D2D ICET moving + 2-sigma"
 D2D_KERNEL = "D2D Geman-McClure"
+#: The rows whose voxels first pass the consensus test at T_init (:class:`voxbench.moving.ConsensusFilter`, the
+#: solver's ``pre_filter``): alone, before 2-sigma, before 2-sigma + DNN, and with the Geman-McClure kernel.
+D2D_CONSENSUS = "D2D consensus"
+D2D_CONSENSUS_SIGMA2 = "D2D consensus + 2-sigma"
+D2D_CONSENSUS_DNN = "D2D consensus + 2-sigma + DNN"
+D2D_CONSENSUS_KERNEL = "D2D consensus + Geman-McClure"
+CONSENSUS_ROWS = (D2D_CONSENSUS, D2D_CONSENSUS_SIGMA2, D2D_CONSENSUS_DNN, D2D_CONSENSUS_KERNEL)
+#: A row option (not the solver's): the consensus pre-filter's threshold, m; :func:`_d2d_rows` turns it into
+#: ``pre_filter=ConsensusFilter(threshold)``.
+CONSENSUS_OPTION = "consensus_threshold_m"
+#: The floor of every Table II: the initial estimate itself, as if no method ran.
+INIT_ROW = "T_init (no registration)"
 #: The solver options of the robust-kernel row (:func:`~voxbench.registration.solve_scan_points`); its scale is
 #: chosen on the validation split (:mod:`voxbench.tuning`) where the table is tuned, else this 5 cm.
 KERNEL_OPTIONS = {"robust_kernel": "geman-mcclure", "kernel_scale_m": 0.05}
@@ -79,6 +92,9 @@ FILTERED_ROWS = (
     D2D_SIGMA2,
     D2D_DNN,
     D2D_MOVING,
+    D2D_CONSENSUS,
+    D2D_CONSENSUS_SIGMA2,
+    D2D_CONSENSUS_DNN,
     *(at_iteration(row, k) for k in EARLY_FILTER_ITERATIONS for row in (D2D_SIGMA2, D2D_DNN)),
 )
 #: The peer rows: each method of :data:`voxbench.peers.METHODS` on the pair, and KISS-ICP as an odometry.
@@ -99,7 +115,7 @@ COLUMNS = {
     "sequence": "sequence of the frame",
     "speed_mps": "sensor speed at the keyframe, m/s",
     "method": "D2D filter name (a key of filters) or peer method",
-    "kind": "d2d, peer (one pair) or odometry (over the sequence)",
+    "kind": "d2d, peer (one pair), odometry (over the sequence) or floor (the initial estimate, no method)",
     "forward_m": "t_est - t_true along the keyframe's x (forward), m",
     "lateral_m": "the same along y (left), m",
     "vertical_m": "the same along z (up), m",
@@ -108,7 +124,8 @@ COLUMNS = {
     "ms": "wall time of the pair on one thread, ms (D2D: the keyframe's grid.fit + the solve, filter included; "
     "peers: preprocessing of both scans + the registration; odometry: the whole run / scans registered)",
     "n_voxels": "D2D: keyframe voxels used by the final step (NaN for peers)",
-    "n_rejected": "D2D: voxels the filter rejected (NaN for peers)",
+    "n_rejected": "D2D: voxels the filters rejected, the pre-filter's included (NaN for peers)",
+    "n_pre_rejected": "D2D: voxels the pre-filter (the consensus test at T_init) rejected (NaN for peers)",
     "iterations": "Gauss-Newton steps (D2D) or the peer's iterations (NaN where it reports none)",
     "converged": "the method's convergence flag (NaN where it reports none)",
     "failure": "True when the D2D solve failed (no voxel with a compact axis left; its covariances are NaN)",
@@ -239,16 +256,20 @@ def standard_filters(
     options of :func:`~voxbench.registration.solve_scan_points` for that row only. The factories
     pickle (with ``dnn``), so :func:`run_scan_table` can send them to its workers.
 
-    options: {row: solver options} for :data:`D2D_SIGMA2`, :data:`D2D_DNN` and :data:`D2D_KERNEL`, the settings
-    chosen on the validation split (:meth:`voxbench.tuning.Tuning.d2d_options`): a row whose ``filter_iteration``
-    is chosen runs there, and its :func:`at_iteration` rows then cover the others of ``early_iterations`` and 7.
+    The :data:`CONSENSUS_ROWS` run the consensus test at ``T_init`` first (:class:`voxbench.moving.ConsensusFilter`
+    as the solver's ``pre_filter``, threshold :data:`CONSENSUS_OPTION`): :data:`D2D_CONSENSUS` alone, then before
+    2-sigma, before 2-sigma + DNN (with ``dnn``) and with the kernel; each combination takes its parts' settings
+    (the consensus row's threshold, the 2-sigma / DNN row's iteration, the kernel row's scale).
+
+    options: {row: solver options} for :data:`D2D_SIGMA2`, :data:`D2D_DNN`, :data:`D2D_KERNEL` and
+    :data:`D2D_CONSENSUS`, the settings chosen on the validation split (:meth:`voxbench.tuning.Tuning.d2d_options`):
+    a row whose ``filter_iteration`` is chosen runs there, and its :func:`at_iteration` rows then cover the others of
+    ``early_iterations`` and 7.
     """
     options = {row: dict(o) for row, o in (options or {}).items()}
-    unknown = sorted(set(options) - {D2D_SIGMA2, D2D_DNN, D2D_KERNEL})
+    unknown = sorted(set(options) - set(TUNABLE_ROWS))
     if unknown:
-        raise ValueError(
-            f"standard_filters: options for {unknown[0]!r}; tunable rows: {D2D_SIGMA2}, {D2D_DNN}, {D2D_KERNEL}"
-        )
+        raise ValueError(f"standard_filters: options for {unknown[0]!r}; tunable rows: {', '.join(TUNABLE_ROWS)}")
     early_iterations = tuple(early_iterations)
 
     def row(name: str, factory):
@@ -263,9 +284,27 @@ def standard_filters(
     if dnn is not None:
         filters.update(row(D2D_DNN, _Sigma2AndDNN(dnn, monitor_threshold_m)))
     filters[D2D_MOVING] = (_Fixed(sigma2_filter), {"remove_moving": True})
-    filters[D2D_KERNEL] = (None, {**KERNEL_OPTIONS, **options.get(D2D_KERNEL, {})})
+    kernel = {**KERNEL_OPTIONS, **options.get(D2D_KERNEL, {})}
+    filters[D2D_KERNEL] = (None, kernel)
+    consensus = {CONSENSUS_OPTION: DEFAULT_CONSENSUS_THRESHOLD_M, **options.get(D2D_CONSENSUS, {})}
+    iteration = {
+        row: {"filter_iteration": options.get(row, {}).get("filter_iteration", DEFAULT_FILTER_ITERATION)}
+        for row in (D2D_SIGMA2, D2D_DNN)
+    }
+    filters[D2D_CONSENSUS] = (None, consensus)
+    filters[D2D_CONSENSUS_SIGMA2] = (_Fixed(sigma2_filter), {**consensus, **iteration[D2D_SIGMA2]})
+    if dnn is not None:
+        filters[D2D_CONSENSUS_DNN] = (
+            filters[D2D_DNN][0] if isinstance(filters[D2D_DNN], tuple) else filters[D2D_DNN],
+            {**consensus, **iteration[D2D_DNN]},
+        )
+    filters[D2D_CONSENSUS_KERNEL] = (None, {**consensus, **kernel})
     filters[D2D_ORACLE] = _OracleOf(bias_threshold_m)
     return filters
+
+
+#: The D2D rows :func:`standard_filters` takes validation-chosen options for (:mod:`voxbench.tuning`'s grids).
+TUNABLE_ROWS = (D2D_SIGMA2, D2D_DNN, D2D_KERNEL, D2D_CONSENSUS)
 
 
 # --------------------------------------------------------------------------------------
@@ -429,6 +468,11 @@ def _frame_rng(seed: int, frame: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(frame),)))
 
 
+def _init_row(pair) -> dict:
+    """The :data:`INIT_ROW` floor of one pair: the error of its ``T_init``, no method run."""
+    return {"method": INIT_ROW, "kind": "floor", **_error_fields(pair.T_init, pair.T_key_new), "ms": 0.0}
+
+
 def _d2d_rows(pair, filters: Mapping, fit_ms: float, seed: int, solver_options: dict) -> list[dict]:
     """One row per entry of ``filters``: the re-binning solve of the pair with that filter (and row options), all
     solved together (:func:`~voxbench.registration.solve_scan_variants`: the steps they share taken once, each row
@@ -436,6 +480,9 @@ def _d2d_rows(pair, filters: Mapping, fit_ms: float, seed: int, solver_options: 
     variants = {}
     for name, spec in filters.items():
         factory, row_options = spec if isinstance(spec, tuple) else (spec, {})
+        row_options = dict(row_options)
+        if CONSENSUS_OPTION in row_options:  # equal thresholds give equal filters: those rows share their steps
+            row_options["pre_filter"] = ConsensusFilter(row_options.pop(CONSENSUS_OPTION))
         variants[name] = {**solver_options, **row_options, "voxel_filter": None if factory is None else factory(pair)}
     results = solve_scan_variants(
         pair.points_ref,
@@ -457,6 +504,7 @@ def _d2d_rows(pair, filters: Mapping, fit_ms: float, seed: int, solver_options: 
                 "ms": fit_ms + 1e3 * res.seconds,
                 "n_voxels": int(sol.kept.sum()),
                 "n_rejected": int(sol.rejected.sum()) if sol.rejected is not None else 0,
+                "n_pre_rejected": int(sol.pre_rejected.sum()) if sol.pre_rejected is not None else 0,
                 "iterations": sol.iterations,
                 "converged": bool(sol.converged),
                 "failure": sol.failure is not None,
@@ -625,6 +673,7 @@ class _Table:
     dataset: str | None  # the stored dataset the pairs are checked against; None: not checked
     pipeline_frames: int | None  # KISS-ICP's own pipeline on the first that many pairs (None: all); see below
     pipeline: bool = False
+    floor: bool = False  # the INIT_ROW floor of every pair
 
 
 _RECIPES: dict = {}
@@ -677,7 +726,8 @@ def _pairs_call(table: _Table, frames: list[int], scans: dict | None = None) -> 
             start = time.perf_counter()
             pair.grid.fit(pair.points_ref)  # the keyframe's voxelisation, counted in every D2D row's time
             fit_ms = 1e3 * (time.perf_counter() - start)
-            frame_rows = _d2d_rows(pair, table.filters, fit_ms, table.seed, table.solver_options)
+            frame_rows = [_init_row(pair)] if table.floor else []
+            frame_rows += _d2d_rows(pair, table.filters, fit_ms, table.seed, table.solver_options)
             frame_rows += _peer_rows(pair, table.pair_peers, table.settings)
             rows += [{**info, **r} for r in frame_rows]
             if table.odometry_peers:
@@ -764,6 +814,7 @@ def _plan_table(
     seed: int,
     solver_options,
     kiss_pipeline: bool,
+    floor: bool = False,
 ) -> _Plan:
     """Check a table's arguments (before any work) and cut it into calls."""
     recipe = _resolve_recipe(recipe)
@@ -821,6 +872,7 @@ def _plan_table(
         dataset if check_regeneration else None,
         max_frames,
         kiss_pipeline and peer_methods.KISS_PIPELINE_ROW not in missing,
+        bool(floor),
     )
     return _Plan(table, sequences, missing)
 
@@ -915,6 +967,7 @@ def run_scan_table(
     seed: int = BOOTSTRAP_SEED,
     solver_options: Mapping | None = None,
     kiss_pipeline: bool = False,
+    floor: bool = False,
     workers: int = 1,
 ) -> pd.DataFrame:
     """Table II on the scan pairs of one scene recipe's split: one row per (frame, method).
@@ -926,7 +979,8 @@ def run_scan_table(
     on the pair, ``kiss-icp-odometry`` over the sequence); one whose package is not installed is left
     out and its :func:`voxbench.peers.missing_message` is kept in ``df.attrs["missing_peers"]``
     (:func:`summarize` reports it), not raised. kiss_pipeline: also KISS-ICP's own pipeline on the
-    pairs exported in the KITTI layout (:func:`scene_kiss_pipeline_rows`, the last rows). frames: the
+    pairs exported in the KITTI layout (:func:`scene_kiss_pipeline_rows`, the last rows). floor: also the
+    :data:`INIT_ROW` row of every pair (``T_init`` itself, kind ``floor``: what a method must beat). frames: the
     frame indices to run (default all of the split), in ascending order; max_frames: at most that
     many of them (the first ones).
     dataset: the stored dataset the pairs are checked against (a path or id; default the recipe's
@@ -959,6 +1013,7 @@ def run_scan_table(
                 seed=seed,
                 solver_options=solver_options,
                 kiss_pipeline=kiss_pipeline,
+                floor=floor,
             )
         ],
         workers=workers,
@@ -981,6 +1036,7 @@ def run_scan_tables(tables: Iterable[Mapping], *, workers: int = 1, progress: bo
         seed=BOOTSTRAP_SEED,
         solver_options=None,
         kiss_pipeline=False,
+        floor=False,
     )
     plans = []
     for t in tables:

@@ -31,8 +31,8 @@ from voxbench.data.files import read_toml
 PROTOCOL_PATH = Path(__file__).with_name("tuning.toml")
 #: The suffix of a peer row run with ``voxbench/peers.toml``'s settings, beside its tuned row.
 DEFAULTS_SUFFIX = " (defaults)"
-#: The D2D rows a protocol may tune, and the peer rows (the methods of voxbench.scan_table.PEERS).
-TUNABLE_D2D_ROWS = ("D2D Geman-McClure", "D2D 2-sigma", "D2D 2-sigma + DNN")
+#: The D2D rows a protocol may tune (the peer rows: the methods of voxbench.scan_table.PEERS).
+TUNABLE_D2D_ROWS = ("D2D Geman-McClure", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D consensus")
 
 
 def defaults_row(row: str) -> str:
@@ -68,9 +68,14 @@ class Protocol:
             out.append((candidate_label(row, chosen), chosen))
         return out
 
+    def scoring(self) -> str:
+        """What decides a candidate's score (split, frames, criterion), as canonical JSON: a stored candidate's score
+        is reused by any protocol alike in these (:func:`missing_candidates`)."""
+        return json.dumps({"split": self.split, "frames": self.frames, "criterion": self.criterion}, sort_keys=True)
+
     def fingerprint(self) -> str:
         """What decides a tuning's outcome (split, frames, criterion, grids), as canonical JSON: a stored tuning is
-        reused only by the protocol that made it."""
+        reused as it is only by the protocol that made it."""
         return json.dumps(
             {
                 "split": self.split,
@@ -104,7 +109,7 @@ def parse_protocol(data: Mapping, source: str = "<protocol>") -> Protocol:
     """:func:`load_protocol` of a mapping of the file's fields."""
     from voxbench import peers as peer_methods
     from voxbench.registration import SOLVE_OPTIONS
-    from voxbench.scan_table import PEERS, SUMMARY_STATISTICS
+    from voxbench.scan_table import CONSENSUS_OPTION, PEERS, SUMMARY_STATISTICS
 
     known = ("split", "frames", "criterion", "keep_default_within_interval", "peers", "d2d")
     unknown = sorted(set(data) - set(known))
@@ -138,7 +143,11 @@ def parse_protocol(data: Mapping, source: str = "<protocol>") -> Protocol:
         if row not in TUNABLE_D2D_ROWS:
             raise ValueError(f"{source}: [d2d.{row!r}]: not a tunable D2D row; known: {', '.join(TUNABLE_D2D_ROWS)}")
         d2d[row] = _grid(grid, f"{source}: [d2d.{row!r}]")
-        bad = [k for k in d2d[row] if k not in SOLVE_OPTIONS or k in ("voxel_filter",)]
+        bad = [
+            k
+            for k in d2d[row]
+            if (k not in SOLVE_OPTIONS and k != CONSENSUS_OPTION) or k in ("voxel_filter", "pre_filter")
+        ]
         if bad:
             raise ValueError(f"{source}: [d2d.{row!r}]: {bad[0]!r} is not an option of solve_scan_points")
     return Protocol(split, frames, data["criterion"], peers, d2d, source, keep)
@@ -174,10 +183,11 @@ def apply_settings(settings: Mapping, values: Mapping) -> dict:
     return out
 
 
-def tuning_table(recipe, dataset, protocol: Protocol, *, dnn=None, settings=None) -> dict:
+def tuning_table(recipe, dataset, protocol: Protocol, *, dnn=None, settings=None, only=None) -> dict:
     """The :func:`voxbench.scan_table.run_scan_tables` spec that scores every candidate of ``protocol`` on its split:
     one peer row (:class:`~voxbench.scan_table.PeerRow`) or D2D row per grid point, the first ``frames`` pairs,
-    checked against ``dataset``. The ``D2D 2-sigma + DNN`` grid runs only with ``dnn`` (the hybrid filter)."""
+    checked against ``dataset``. The ``D2D 2-sigma + DNN`` grid runs only with ``dnn`` (the hybrid filter).
+    only: the candidate labels to score (default: all), e.g. :func:`missing_candidates`."""
     from voxbench import peers as peer_methods
     from voxbench import scan_table
 
@@ -186,6 +196,7 @@ def tuning_table(recipe, dataset, protocol: Protocol, *, dnn=None, settings=None
         scan_table.PeerRow(label, row, apply_settings(base, values))
         for row in protocol.peers
         for label, values in protocol.candidates(row)
+        if only is None or label in only
     ]
     standard = scan_table.standard_filters(dnn, early_iterations=())
     filters = {}
@@ -195,7 +206,8 @@ def tuning_table(recipe, dataset, protocol: Protocol, *, dnn=None, settings=None
         spec = standard[row]
         factory, options = spec if isinstance(spec, tuple) else (spec, {})
         for label, values in protocol.candidates(row):
-            filters[label] = (factory, {**options, **values})
+            if only is None or label in only:
+                filters[label] = (factory, {**options, **values})
     return dict(
         recipe=recipe,
         split=protocol.split,
@@ -301,21 +313,68 @@ class Tuning:
             raise ValueError(f"{source}: not a tuning record ({err})") from None
 
 
-def choose(df: pd.DataFrame, protocol: Protocol, *, scene: str, dataset_id: str, content_hash: str) -> Tuning:
-    """The choice of every grid of ``protocol`` from the tuning table ``df`` (:func:`tuning_table`'s rows): per row, the
-    candidate with the lowest ``criterion`` (a candidate without a finite value never wins; ties: the first), unless
-    ``protocol.keep_default_within_interval`` and the default's (the first candidate's) value lies inside the
-    winner's 95 % interval over frames: then the default stays (a difference the frames cannot resolve is not a
-    reason to move off the default; the one-standard-error rule's idea)."""
+def candidate_scores(df: pd.DataFrame, protocol: Protocol) -> dict:
+    """{candidate label: its score} of the tuning table ``df`` (:func:`tuning_table`'s rows): ``protocol.criterion``
+    with its 95 % frame-bootstrap interval, ``median_ms`` and ``frames`` (the stored form, :meth:`Tuning.to_json`)."""
     from voxbench.scan_table import summarize
 
-    summary = summarize(df)
-    by_label = {m: r for m, r in zip(summary["method"], summary.to_dict("records"))}
+    c = protocol.criterion
+    return {
+        r["method"]: {
+            c: float(r[c]),
+            f"{c}_low": float(r[f"{c}_low"]),
+            f"{c}_high": float(r[f"{c}_high"]),
+            "median_ms": float(r["median_ms"]),
+            "frames": int(r["frames"]),
+        }
+        for r in summarize(df).to_dict("records")
+    }
+
+
+def stored_scores(tuning: "Tuning | None", protocol: Protocol, content_hash: str) -> dict:
+    """{candidate label: score} of a stored ``tuning`` that ``protocol`` can reuse: made on the same dataset (its
+    content hash) and scored alike (:meth:`Protocol.scoring`); {} otherwise."""
+    if tuning is None or tuning.content_hash != content_hash or not len(tuning.scores):
+        return {}
+    scoring = json.loads(protocol.scoring())
+    if (tuning.split, tuning.frames, tuning.criterion) != (scoring["split"], scoring["frames"], scoring["criterion"]):
+        return {}
+    keys = (tuning.criterion, f"{tuning.criterion}_low", f"{tuning.criterion}_high", "median_ms", "frames")
+    return {r["candidate"]: {k: r[k] for k in keys} for r in tuning.scores.to_dict("records")}
+
+
+def missing_candidates(protocol: Protocol, scores: Mapping, *, dnn: bool = True) -> set:
+    """The candidate labels of ``protocol`` that ``scores`` lacks (the ``D2D 2-sigma + DNN`` grid only with ``dnn``)."""
+    return {
+        label
+        for row in protocol.grids()
+        if dnn or row != "D2D 2-sigma + DNN"
+        for label, _ in protocol.candidates(row)
+        if label not in scores
+    }
+
+
+def choose(df: pd.DataFrame, protocol: Protocol, *, scene: str, dataset_id: str, content_hash: str) -> Tuning:
+    """The choice of every grid of ``protocol`` from the tuning table ``df`` (:func:`tuning_table`'s rows):
+    :func:`choose_from_scores` of its :func:`candidate_scores`."""
+    return choose_from_scores(
+        candidate_scores(df, protocol), protocol, scene=scene, dataset_id=dataset_id, content_hash=content_hash
+    )
+
+
+def choose_from_scores(
+    scores: Mapping, protocol: Protocol, *, scene: str, dataset_id: str, content_hash: str
+) -> Tuning:
+    """The choice of every grid of ``protocol`` from its candidates' ``scores`` ({label: :func:`candidate_scores`'
+    record}): per row, the candidate with the lowest ``criterion`` (a candidate without a finite value never wins;
+    ties: the first), unless ``protocol.keep_default_within_interval`` and the default's (the first candidate's)
+    value lies inside the winner's 95 % interval over frames: then the default stays (a difference the frames cannot
+    resolve is not a reason to move off the default; the one-standard-error rule's idea)."""
     records, chosen = [], {}
     for row in protocol.grids():
         best, best_value, best_record = None, math.inf, None
         for label, values in protocol.candidates(row):
-            r = by_label.get(label)
+            r = scores.get(label)
             if r is None:  # a grid whose row did not run (the DNN row without a DNN)
                 continue
             value = float(r[protocol.criterion])

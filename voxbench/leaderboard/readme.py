@@ -41,6 +41,7 @@ from voxbench.leaderboard.tables import (
     table_i_axes,
     table_ii,
     tuning_tables,
+    moving_detection_table,
     odometry_table,
 )
 
@@ -105,9 +106,11 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         "re-binning the new scan into the keyframe's voxels at every step (`voxbench.registration.solve_scan_points`), "
         "the voxel filter run once on the voxels as re-binned there: no rejection, 2-sigma, 2-sigma + DNN "
         "(the hybrid filter around the dataset's PointNet), ICET's moving-object test (from its iteration 4) + 2-sigma, "
-        "a Geman-McClure kernel that re-weights every step on the voxels' compact residuals, and the oracle, which "
+        "a Geman-McClure kernel that re-weights every step on the voxels' compact residuals, the consensus test for "
+        "moving actors at `T_init` as a pre-filter before the first step (`D2D consensus`: alone, before 2-sigma, "
+        "before 2-sigma + DNN, and with the kernel; see the detection task below), and the oracle, which "
         "rejects the voxels whose D2D estimate is biased there by more than the dataset's 5 cm threshold, from the "
-        "truth (an upper bound, not ranked). Peers: small_gicp GICP and VGICP on each pair, and KISS-ICP as an "
+        "truth (an upper bound, not ranked). `T_init (no registration)` is the floor: the initial estimate itself. Peers: small_gicp GICP and VGICP on each pair, and KISS-ICP as an "
         "odometry over the sequence (its own prediction, adaptive threshold and local map, started with the first "
         "pair's `T_init` as its motion), scored on its relative pose over each pair; its first "
         f"{ODOMETRY_WARMUP_FRAMES} frames, where its map and threshold warm up, are a row of their own. KISS-ICP on a "
@@ -166,6 +169,26 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
             "length). Warm-up included: this is the whole run.",
             "",
             _md(odometry),
+            "",
+        ]
+    detection = moving_detection_table(scan_results)
+    if len(detection):
+        from voxbench.moving import DETECTION_RESAMPLES, MOVING_SHARE_LABEL
+
+        lines += [
+            "### Moving voxels as a detection task",
+            "",
+            "Which voxels hold a moving actor, decided before any step of the solve (`voxbench.moving`), scored "
+            "against the stored moving share on the voxels of the test pairs above: a voxel is moving when at least "
+            f"{MOVING_SHARE_LABEL:g} of its returns (both scans) hit a moving actor. The consensus fits, per pair, the "
+            "rigid motion the voxels agree on at `T_init` (one vote per voxel, Cauchy-weighted) and scores each voxel "
+            "by its compact residual from it; its floor is ICET's moving-object test as a score (the largest compact "
+            "residual at `T_init`, no fit). Point IoU follows SemanticKITTI's moving-object convention (a flagged "
+            "voxel marks all its returns moving). Intervals: 95% percentile bootstraps over the scan pairs "
+            f"({DETECTION_RESAMPLES} resamples; the AUC difference paired, {ev.DEFAULT_BOOTSTRAP_RESAMPLES}). The "
+            "`D2D consensus` rows of Table II use the consensus as a pre-filter at the val-chosen threshold.",
+            "",
+            _md(detection),
             "",
         ]
     grids, choices = tuning_tables(scan_results)

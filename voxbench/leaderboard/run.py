@@ -57,9 +57,15 @@ def _datasets(
 
 
 def _write_csvs(out: Path, results, submissions, rejected, scan_results) -> None:
-    """results.csv, rejected_submissions.csv, by_group.csv and (with Table II) scan_table.csv under ``out``."""
+    """results.csv, rejected_submissions.csv, by_group.csv and (with Table II) scan_table.csv and
+    moving_detection.csv under ``out``."""
     if scan_results:
         pd.concat([sr.frames for sr in scan_results], ignore_index=True).to_csv(out / "scan_table.csv", index=False)
+        detection = [
+            sr.moving_detection.assign(scene=sr.name) for sr in scan_results if sr.moving_detection is not None
+        ]
+        if detection:
+            pd.concat(detection, ignore_index=True).to_csv(out / "moving_detection.csv", index=False)
     results_frame(results, submissions, scan_results).to_csv(out / "results.csv", index=False)
     rejected_frame(rejected).to_csv(out / "rejected_submissions.csv", index=False)
     groups = [r.by_cause.assign(dataset=r.name) for r in results if r.by_cause is not None]

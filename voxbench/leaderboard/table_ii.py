@@ -44,6 +44,28 @@ class ScanTableResults:
     dataset_path: Path | None = None
     tuning: object = None  # the voxbench.tuning.Tuning the rows ran with (None: peers.toml and ICET's defaults)
     odometry: pd.DataFrame | None = None  # voxbench.scan_table.odometry_summary of the odometry rows' whole runs
+    moving_detection: pd.DataFrame | None = None  # moving_detection's rows (None: no moving voxel on these frames)
+
+
+def moving_detection(dataset_path: Path, split: str, frames) -> pd.DataFrame | None:
+    """The moving-voxel detection task on the stored voxels of ``frames`` of ``split`` (the pairs Table II ran):
+    :func:`voxbench.moving.detection_rows` (the consensus at ``T_init`` and its floor, intervals over the pairs);
+    None when those voxels hold no moving one (or only moving ones)."""
+    import numpy as np
+
+    from voxbench.moving import MOVING_SHARE_LABEL, detection_rows
+
+    fields = ["mean_ref", "mean_new", "U", "L", "frame", "moving_share", "count_ref", "count_new"]
+    with open_dataset(dataset_path) as ds:
+        if split not in ds:
+            return None
+        tasks = ds[split].arrays(fields)
+    rows = np.isin(tasks["frame"], np.asarray(list(frames)))
+    tasks = {k: v[rows] for k, v in tasks.items()}
+    moving = tasks["moving_share"] >= MOVING_SHARE_LABEL
+    if not moving.any() or moving.all():
+        return None
+    return pd.DataFrame(detection_rows(tasks, seed=BOOTSTRAP_SEED))
 
 
 def _results(
@@ -67,6 +89,7 @@ def _results(
         dataset_path=Path(dataset_path),
         tuning=tuning,
         odometry=scan_table.odometry_summary(df.attrs.get("trajectories", [])),
+        moving_detection=None if control else moving_detection(dataset_path, "test", df["frame"].unique()),
     )
 
 
@@ -92,20 +115,20 @@ def _table(recipe, dataset_path: Path, hybrid, max_frames: int | None, tuning=No
         max_frames=max_frames,
         dataset=dataset_path,
         kiss_pipeline=True,
+        floor=True,
     )
 
 
-def _stored_tuning(path: Path, protocol, content_hash: str):
-    """The tuning stored at ``path`` when the same protocol made it on the same dataset, else None."""
+def _stored_tuning(path: Path | None):
+    """The tuning stored at ``path``, or None (no file, or not a tuning record)."""
     from voxbench.tuning import Tuning
 
-    if not path.is_file():
+    if path is None or not path.is_file():
         return None
     try:
-        tuning = Tuning.from_json(path.read_text(), source=str(path))
+        return Tuning.from_json(path.read_text(), source=str(path))
     except ValueError:
         return None
-    return tuning if tuning.protocol == protocol.fingerprint() and tuning.content_hash == content_hash else None
 
 
 def tune_scenes(
@@ -113,11 +136,14 @@ def tune_scenes(
 ) -> dict:
     """{recipe name: :class:`voxbench.tuning.Tuning`} of every scene of ``specs`` ((recipe, dataset path, hybrid, dnn,
     control) tuples) that has a validation split: its grids (``voxbench/tuning.toml``) scored on that split's first
-    pairs, all the scenes' candidates spread together over ``workers``; a tuning already in ``tuning_dir``
-    (``<name>.json``) from the same protocol and dataset is reused, a new one is written there. A control takes the
-    choice of the scene it is the control for (:data:`CONTROL_NETWORK`)."""
+    pairs, all the scenes' candidates spread together over ``workers``. A tuning already in ``tuning_dir``
+    (``<name>.json``) from the same protocol and dataset is reused as it is; from another protocol that scores alike
+    (same split, frames, criterion; :func:`voxbench.tuning.stored_scores`), its candidates' scores are reused and
+    only the new candidates run; the tuning is written there. A control takes the choice of the scene it is the
+    control for (:data:`CONTROL_NETWORK`)."""
     from voxbench import scan_table
-    from voxbench.tuning import choose, load_protocol, tuning_table
+    from voxbench.tuning import candidate_scores, choose_from_scores, load_protocol, missing_candidates, stored_scores
+    from voxbench.tuning import tuning_table
 
     protocol = load_protocol() if protocol is None else protocol
     out, todo = {}, []
@@ -126,33 +152,42 @@ def tune_scenes(
             continue
         with open_dataset(path) as ds:
             dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
-        stored = (
-            None
-            if tuning_dir is None
-            else _stored_tuning(tuning_dir / f"{recipe.dataset.name}.json", protocol, content_hash)
-        )
-        if stored is not None:
+        stored = _stored_tuning(None if tuning_dir is None else tuning_dir / f"{recipe.dataset.name}.json")
+        if stored is not None and stored.protocol == protocol.fingerprint() and stored.content_hash == content_hash:
             out[recipe.dataset.name] = stored
-        else:
-            todo.append((recipe, path, hybrid, dataset_id, content_hash))
-    if todo:
-        if progress:
-            print(
-                f"tuning Table II on the {protocol.split} splits of {', '.join(r.dataset.name for r, *_ in todo)} "
-                f"({protocol.frames} pairs each) ...",
-                flush=True,
-            )
+            continue
+        reused = stored_scores(stored, protocol, content_hash)
+        missing = missing_candidates(protocol, reused, dnn=hybrid is not None)
+        todo.append((recipe, path, hybrid, dataset_id, content_hash, reused, missing))
+    runs = [t for t in todo if t[6]]
+    if runs and progress:
+        print(
+            f"tuning Table II on the {protocol.split} splits of {', '.join(t[0].dataset.name for t in runs)} "
+            f"({protocol.frames} pairs each; {', '.join(str(len(t[6])) for t in runs)} candidates to score, "
+            f"{', '.join(str(len(t[5])) for t in runs)} reused) ...",
+            flush=True,
+        )
+    frames = []
+    if runs:
         frames = scan_table.run_scan_tables(
-            [tuning_table(recipe, path, protocol, dnn=hybrid) for recipe, path, hybrid, _, _ in todo],
+            [
+                tuning_table(recipe, path, protocol, dnn=hybrid, only=missing)
+                for recipe, path, hybrid, *_, missing in runs
+            ],
             workers=workers,
             progress=False,
         )
-        for (recipe, _, _, dataset_id, content_hash), df in zip(todo, frames):
-            tuning = choose(df, protocol, scene=recipe.dataset.name, dataset_id=dataset_id, content_hash=content_hash)
-            out[recipe.dataset.name] = tuning
-            if tuning_dir is not None:
-                tuning_dir.mkdir(parents=True, exist_ok=True)
-                (tuning_dir / f"{recipe.dataset.name}.json").write_text(tuning.to_json() + "\n")
+    new_scores = {id(t): candidate_scores(df, protocol) for t, df in zip(runs, frames)}
+    for t in todo:
+        recipe, _, _, dataset_id, content_hash, reused, _ = t
+        scores = {**reused, **new_scores.get(id(t), {})}
+        tuning = choose_from_scores(
+            scores, protocol, scene=recipe.dataset.name, dataset_id=dataset_id, content_hash=content_hash
+        )
+        out[recipe.dataset.name] = tuning
+        if tuning_dir is not None:
+            tuning_dir.mkdir(parents=True, exist_ok=True)
+            (tuning_dir / f"{recipe.dataset.name}.json").write_text(tuning.to_json() + "\n")
     for recipe, _, _, _, control in specs:
         if control:
             scene = CONTROL_NETWORK.get(base_name(recipe.dataset.name))

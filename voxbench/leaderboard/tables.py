@@ -506,14 +506,17 @@ def row_setting(sr: ScanTableResults, method: str) -> str:
     """Where a Table II row's settings come from: ``val: <the chosen values>`` for a row tuned on the validation split,
     ``peers.toml`` for a peer's defaults row, what a fixed row is (ICET's iteration, the oracle's truth, the warm-up
     frames of an odometry), ``not tuned`` where the table ran without a tuning."""
+    from voxbench.moving import DEFAULT_CONSENSUS_THRESHOLD_M
     from voxbench.peers import KISS_PIPELINE_ROW
     from voxbench.scan_table import (
+        D2D_CONSENSUS,
         D2D_DNN,
         D2D_KERNEL,
         D2D_MOVING,
         D2D_NONE,
         D2D_ORACLE,
         D2D_SIGMA2,
+        INIT_ROW,
         KERNEL_OPTIONS,
         ODOMETRY_WARMUP_FRAMES,
         warmup_row,
@@ -521,6 +524,9 @@ def row_setting(sr: ScanTableResults, method: str) -> str:
     from voxbench.tuning import DEFAULTS_SUFFIX
 
     tuning = sr.tuning
+    parts = CONSENSUS_PARTS.get(method)
+    if parts is not None:  # a combination: its parts' settings, each where it comes from
+        return " + ".join(row_setting(sr, part) for part in parts)
     own = tuning.setting_text(method) if tuning is not None else ""
     if own:
         return f"val: {own}" + (f" (of {tuning.borrowed_from})" if tuning.borrowed_from else "")
@@ -538,8 +544,18 @@ def row_setting(sr: ScanTableResults, method: str) -> str:
         D2D_SIGMA2: "iteration 7 (ICET's), not tuned",
         D2D_DNN: "iteration 7 (ICET's), not tuned",
         D2D_KERNEL: f"scale {100 * KERNEL_OPTIONS['kernel_scale_m']:g} cm, not tuned",
+        D2D_CONSENSUS: f"threshold {100 * DEFAULT_CONSENSUS_THRESHOLD_M:g} cm, not tuned",
+        INIT_ROW: "none (the floor)",
     }
     return fixed.get(method, "peers.toml, not tuned")
+
+
+#: The combined rows of Table II and the rows whose settings they take (voxbench.scan_table.standard_filters).
+CONSENSUS_PARTS = {
+    "D2D consensus + 2-sigma": ("D2D consensus", "D2D 2-sigma"),
+    "D2D consensus + 2-sigma + DNN": ("D2D consensus", "D2D 2-sigma + DNN"),
+    "D2D consensus + Geman-McClure": ("D2D consensus", "D2D Geman-McClure"),
+}
 
 
 def table_ii(scan_results: list[ScanTableResults]) -> pd.DataFrame:
@@ -627,12 +643,29 @@ PEER_FACTOR = 2.0
 def ranked_rows(sr: ScanTableResults) -> tuple[list[str], list[str]]:
     """(D2D rows, peer rows) of a Table II that may be compared: rows whose every setting is fixed before the test
     frames (the val choice, or none to choose), not the oracle, not the iterations that were not chosen, not a peer's
-    defaults twin, not an odometry's warm-up frames. The kernel row counts only when its scale came from val."""
-    from voxbench.scan_table import D2D_DNN, D2D_KERNEL, D2D_MOVING, D2D_NONE, D2D_SIGMA2, PEERS
+    defaults twin, not an odometry's warm-up frames, not the T_init floor. The kernel and consensus rows count only
+    when their settings came from val."""
+    from voxbench.scan_table import (
+        D2D_CONSENSUS,
+        D2D_CONSENSUS_DNN,
+        D2D_CONSENSUS_KERNEL,
+        D2D_CONSENSUS_SIGMA2,
+        D2D_DNN,
+        D2D_KERNEL,
+        D2D_MOVING,
+        D2D_NONE,
+        D2D_SIGMA2,
+        PEERS,
+    )
 
     d2d = [D2D_NONE, D2D_SIGMA2, D2D_DNN, D2D_MOVING]
-    if sr.tuning is not None and D2D_KERNEL in sr.tuning.chosen:
+    tuned = set(sr.tuning.chosen) if sr.tuning is not None else set()
+    if D2D_KERNEL in tuned:
         d2d.append(D2D_KERNEL)
+    if D2D_CONSENSUS in tuned:
+        d2d += [D2D_CONSENSUS, D2D_CONSENSUS_SIGMA2, D2D_CONSENSUS_DNN]
+        if D2D_KERNEL in tuned:
+            d2d.append(D2D_CONSENSUS_KERNEL)
     peers = [m for m in PEERS if sr.tuning is None or m in sr.tuning.chosen]
     have = set(sr.summary.loc[sr.summary["frames"] > 0, "method"])
     return [m for m in d2d if m in have], [m for m in peers if m in have]
@@ -692,6 +725,34 @@ def odometry_table(scan_results: list[ScanTableResults]) -> pd.DataFrame:
                     "RPE RMS (cm)": _cm(m["rpe_rms_m"]),
                     "KITTI RTE (%)": "" if not np.isfinite(m["rte_percent"]) else round(float(m["rte_percent"]), 3),
                     "RTE segments": int(m["rte_segments"]),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def moving_detection_table(scan_results: list[ScanTableResults]) -> pd.DataFrame:
+    """The moving-voxel detection task per scene (:func:`voxbench.leaderboard.table_ii.moving_detection`): per score, the
+    voxels and moving ones, AUC, TPR at 1 % and 5 % false alarms and the point IoU of the moving class at 5 %, each
+    with its 95 % interval over the scan pairs, and the consensus's paired AUC gain over its floor."""
+    rows = []
+    for sr in scan_results:
+        if sr.moving_detection is None:
+            continue
+        for m in sr.moving_detection.to_dict("records"):
+            gain = m.get("auc_minus_floor", np.nan)
+            rows.append(
+                {
+                    "scene": sr.name,
+                    "score": m["score"],
+                    "pairs": int(m["frames"]),
+                    "moving voxels": f"{int(m['moving']):,} of {int(m['voxels']):,}",
+                    "AUC": _interval(m, "auc", digits=3),
+                    "TPR at 1% FPR": _interval(m, "tpr_at_fpr_0.01", digits=3),
+                    "TPR at 5% FPR": _interval(m, "tpr_at_fpr_0.05", digits=3),
+                    "point IoU at 5% FPR": _interval(m, "iou_at_fa_0.05", digits=3),
+                    "AUC - floor": ""
+                    if not np.isfinite(gain)
+                    else f"{gain:+.3f} [{m['auc_minus_floor_low']:+.3f}, {m['auc_minus_floor_high']:+.3f}]",
                 }
             )
     return pd.DataFrame(rows)
