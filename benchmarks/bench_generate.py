@@ -1,6 +1,6 @@
-"""Dataset generation throughput against the issue's targets, each beside its baseline in the same run.
+"""Dataset generation throughput against its targets (the TARGETS below), each beside its baseline in the same run.
 
-Figures (issue 13's table):
+Figures:
 - ``modelnet40-lidar`` object tasks/s on 2 workers from cold (a full ``generate`` run, writing and
   the content hash included), beside the ray-bound limit measured in the same run (2 / the seconds
   one thread spends in Embree per task) and the per-task path this release replaced, in the same
@@ -45,9 +45,9 @@ from voxbench.recipes import parse_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"lidar_tasks_per_s": 400.0, "forest_pairs_per_s": 12.0, "ray_share": 0.60}
-# issue 20, item 2: object tasks without per-task overhead
+# object tasks without per-task overhead
 OBJECT_TARGETS = {"tasks_per_s_10k": 600.0, "ray_bound_share": 0.45, "tasks_per_s_1k": 270.0}
-BASELINE = "fa079d1"  # the release before issue 20's object-task work
+BASELINE = "fa079d1"  # the release before the object tasks lost their per-task overhead
 
 
 def _recipe(name: str, train: int, shard: int, frames_per_sequence: int | None = None):
@@ -158,7 +158,7 @@ def throughput_plan_order(recipe, workers: int) -> float:
 
 
 def object_figures(large: int, small: int, steady_units: int) -> dict:
-    """The ``modelnet40-lidar`` figures of issue 20 for the ``voxbench`` this process imported."""
+    """The ``modelnet40-lidar`` object-task figures for the ``voxbench`` this process imported."""
     sec, embree, _ = raycast_share(
         _recipe("modelnet40-lidar", 4 * steady_units, 4 * steady_units), range(4 * steady_units)
     )
@@ -202,7 +202,7 @@ def compare_objects(baseline: str, large: int, small: int, steady_units: int, ro
     b, n = best["baseline"], best["now"]
     limit = {k: 2 / v["embree_per_task"] for k, v in best.items()}
     share = {k: v["rate_large"] / limit[k] for k, v in best.items()}
-    print(f"\nmodelnet40-lidar object tasks (issue 20): baseline {baseline} -> this tree, same run, best of {rounds}")
+    print(f"\nmodelnet40-lidar object tasks: baseline {baseline} -> this tree, same run, best of {rounds}")
     for label, key in (
         (f"2 workers from cold, {large} tasks", "rate_large"),
         (f"2 workers from cold, {small} tasks", "rate_small"),
@@ -217,7 +217,7 @@ def compare_objects(baseline: str, large: int, small: int, steady_units: int, ro
         f"  ray-bound limit (2 / Embree time a task): {limit['baseline']:.0f} -> {limit['now']:.0f} tasks/s; "
         f"the {large}-task rate at {share['baseline']:.0%} -> {share['now']:.0%} of it"
     )
-    print("\ntargets (issue 20)")
+    print("\nobject-task targets")
     rows = (
         (
             f"object tasks/s, 2 workers, {large} tasks >= {OBJECT_TARGETS['tasks_per_s_10k']:.0f}",
@@ -257,7 +257,9 @@ def main() -> None:
         help="also time the 2-worker runs with these final-file compressions (the default is gzip)",
     )
     p.add_argument("--steady-units", type=int, default=41, help="units of the one-thread steady-state profile")
-    p.add_argument("--objects-only", action="store_true", help="only issue 20's object-task comparison")
+    p.add_argument(
+        "--objects-only", action="store_true", help="only the object-task comparison with the baseline revision"
+    )
     p.add_argument("--baseline", default=BASELINE, help="git revision the object-task figures are compared with")
     p.add_argument("--small-tasks", type=int, default=1000, help="object tasks of the smaller 2-worker run")
     p.add_argument("--rounds", type=int, default=1, help="interleaved rounds of the object-task comparison")
@@ -322,7 +324,7 @@ def main() -> None:
             f"  {label:38s} first shard staged {sm.first_shard_s:5.1f} s, last {sm.last_shard_s:5.1f} s, "
             f"finalise {sm.finalize_seconds:5.1f} s, whole run {sm.seconds:5.1f} s"
         )
-    print("\ntargets (issue 13)")
+    print("\ntargets")
     print(
         f"  object tasks/s, 2 workers, cold >= {TARGETS['lidar_tasks_per_s']:.0f}: {l_two:.1f} -> "
         f"{verdict(l_two, TARGETS['lidar_tasks_per_s'])}"

@@ -8,7 +8,7 @@ over a ground plane). Sensor: a full ``hdl64e`` sweep (64 x 2048 = 131k rays) wh
 (``trajectories.drive_scene``; a straight line at 10 m/s in the synthetic scene). Every variant is timed in the same
 run, interleaved, best of ``--repeats``, so the ratios
 hold on a shared machine even when the absolute rates do not. Prints the scene build time per
-100k triangles and the ratios the targets are stated in (issue 13): simulate_scan (1 thread) / raw
+100k triangles and the ratios the targets are stated in: simulate_scan (1 thread) / raw
 embreex (1 thread) >= 0.9, and with 2 threads >= 1.6 (raw embreex's own 2-thread scaling is the limit),
 each with a met / not met line.
 """
@@ -151,7 +151,7 @@ def main() -> None:
     r1 = best["raw embreex, 1 thread"] / best["simulate_scan, 1 thread"]
     r2 = best["raw embreex, 1 thread"] / best["simulate_scan, 2 threads"]
     raw2 = best["raw embreex, 1 thread"] / best["raw embreex, 2 threads"]
-    print("targets (issue 13), each against raw single-thread embreex in this run:")
+    print("targets, each against raw single-thread embreex in this run:")
     for what, ratio, target, limit in (
         ("simulate_scan, 1 thread", r1, 0.9, 1.0),
         ("simulate_scan, 2 threads", r2, 1.6, raw2),

@@ -276,7 +276,7 @@ def test_a_worker_dying_between_shards_is_reported_when_the_next_shard_is_submit
 
 def test_an_interrupted_pool_leaves_no_worker_and_no_thread_for_an_exit_handler_to_join(tmp_path):
     # concurrent.futures joined its manager threads at exit, without a bound: one waiting on a
-    # worker killed while sending its shard hung the exit for good (issue 21)
+    # worker killed while sending its shard hung the exit for good
     import multiprocessing as mp
     import threading
 

@@ -1,7 +1,7 @@
 """voxbench.kernels against the numpy code they replaced (kept here as the reference), bit for bit.
 
 The references below are the numpy implementations of ``SphericalGrid._spikes`` / ``fit`` / ``_assign``, of
-``voxel_statistics`` and of the finite check as they were before the kernels (voxbench issue 13): every kernel
+``voxel_statistics`` and of the finite check as they were before the kernels: every kernel
 must give the same arrays, dtype, shape and bytes (NaN bit patterns included), on random inputs and on the edge
 cases (empty, one point, all points in one voxel, points in no voxel, non-finite points).
 """

@@ -97,7 +97,7 @@ def test_a_keyboard_interrupt_from_on_result_ends_the_busy_workers_within_a_boun
 
 
 def test_a_worker_killed_while_sending_its_result_raises_worker_died_not_a_wait(no_leftovers):
-    # concurrent.futures' manager thread waited forever on such a result (issue 21): here this
+    # concurrent.futures' manager thread waited forever on such a result: here this
     # process holds no copy of the worker's end of the pipe, so the cut message reads as closed
     with Workers(1, _square, (0,)) as team:
         team.send(0, _big, (64 << 20,))  # far more than a pipe holds: the worker blocks sending it

@@ -640,3 +640,36 @@ def test_a_pre_filter_must_be_a_filter():
     pair = scan_pair(1, grid="cartesian")
     with pytest.raises(ValueError, match="pre_filter must be a voxel filter"):
         solve_scan_points(pair.points_ref, pair.points_new, pair.voxelization, T_INIT, pre_filter=0.1)
+
+
+# --------------------------------------------------------------------------------------
+# the information cap
+# --------------------------------------------------------------------------------------
+
+
+def test_information_cap_weights_by_hand():
+    from voxbench.registration import information_cap_weights
+
+    # traces 1, 2, 4, 40 and 0: median of the positive ones 3; cap 2 -> limit 6: only the 40 is cut, to 6
+    W = np.zeros((5, 3, 3))
+    for j, diag in enumerate(([1, 0, 0], [1, 1, 0], [2, 1, 1], [20, 10, 10], [0, 0, 0])):
+        W[j] = np.diag(diag)
+    assert np.allclose(information_cap_weights(W, 2.0), [1, 1, 1, 6 / 40, 1])
+    assert np.allclose(information_cap_weights(W, 100.0), 1.0)
+    assert np.allclose(information_cap_weights(np.zeros((2, 3, 3)), 1.0), 1.0)
+
+
+def test_a_wide_information_cap_changes_nothing_and_a_tight_one_weights_the_dense_voxels_down():
+    pair, _ = moving_car_pair()
+    args = (pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    plain = solve_scan_points(*args)
+    wide = solve_scan_points(*args, information_cap=1e9)
+    assert np.allclose(wide.T, plain.T, atol=1e-12) and wide.iterations == plain.iterations
+    assert np.all(wide.weights[wide.kept] == 1.0) and plain.weights is None
+    tight = solve_scan_points(*args, information_cap=1.0)
+    used = tight.weights[tight.kept]
+    assert used.max() == 1.0 and (used < 1.0).mean() == pytest.approx(0.5, abs=0.05)  # those above the median
+    assert np.isfinite(tight.covariance).all() and translation_error_m(tight.T) < 0.05
+    for bad in (0.5, 0.0, float("inf"), True, "3"):
+        with pytest.raises(ValueError, match="information_cap must be a multiple >= 1"):
+            solve_scan_points(*args, information_cap=bad)

@@ -116,6 +116,13 @@ def test_a_missing_peer_is_reported_not_raised(tiny, monkeypatch):
     assert note["frames"] == 0 and note["note"] == message and np.isnan(note["rms_forward_m"])
 
 
+def test_a_missing_named_odometry_row_is_summarised_as_an_odometry():
+    df = pd.DataFrame(columns=list(COLUMNS))
+    df.attrs["missing_peers"] = {"kiss-icp-odometry (defaults)": "needs kiss-icp", "small_gicp-gicp (defaults)": "x"}
+    kinds = summarize(df).set_index("method")["kind"]
+    assert kinds["kiss-icp-odometry (defaults)"] == "odometry" and kinds["small_gicp-gicp (defaults)"] == "peer"
+
+
 def test_oracle_filter_rejects_the_voxels_biased_at_the_placement_by_hand():
     # truth: the new sensor 0.1 m ahead of where the filter's voxels are placed (identity placement)
     T_key_new = np.eye(4)

@@ -33,7 +33,7 @@ def test_shipped_sweep_recipes_differ_only_in_the_swept_field(name, quick):
 def test_a_sweep_has_100_frames_a_setting_and_its_quick_run_two():
     for spec in SWEEPS.values():
         for p in spec.recipe_paths(GENERATORS):
-            assert load_recipe(p).splits.test == 100  # the interval of a ratio to 2-sigma needs them (issue 22)
+            assert load_recipe(p).splits.test == 100  # the interval of a ratio to 2-sigma needs them
         for p in spec.recipe_paths(GENERATORS, quick=True):
             assert load_recipe(p).splits.test == 2
 

@@ -8,4 +8,5 @@ __version__ = "0.1.0"
 # reads this when it is first imported, which voxbench does after this line.
 _os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")
 
-from voxbench import envs as _envs  # noqa: E402,F401 - registers the gymnasium environments
+# The package root imports nothing else, so that `import voxbench.data` needs neither gymnasium nor torch;
+# `import voxbench.envs` registers the Gymnasium environments (or gym.make("voxbench.envs:voxbench/...")).

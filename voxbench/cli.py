@@ -316,6 +316,8 @@ def _cmd_fetch(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``voxbench`` command."""
+    from voxbench.recipes import COMPENSATIONS  # the modes a recipe's [scene] compensation takes
+
     p = argparse.ArgumentParser(prog="voxbench", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -500,7 +502,7 @@ def build_parser() -> argparse.ArgumentParser:
     ek.add_argument(
         "--compensation",
         default=None,
-        choices=["none", "ego", "constant-velocity"],
+        choices=list(COMPENSATIONS),
         help="motion compensation of the written scans (default: the recipe's [scene] compensation)",
     )
     ek.add_argument(

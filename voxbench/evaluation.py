@@ -21,8 +21,6 @@ correction ``T_est`` with the true ``T_true`` (both 4x4, keyframe frame):
 ``e_t = t_est - t_true`` (x forward) and ``e_r = Log(R_est R_true^T)`` (rotation vector,
 rad), the same parameters ``(tx, ty, tz, rx, ry, rz)`` in which
 :func:`voxbench.registration.solve_scan` predicts its covariance.
-
-One concern (over 400 lines): the metrics every table is built from.
 """
 
 from __future__ import annotations
@@ -43,6 +41,8 @@ DEFAULT_FALSE_ALARM_RATE = 0.05
 DEFAULT_SIGMA_BOUND = 2.0
 DEFAULT_RANGE_BINS_M: tuple[float, ...] = (0.0, 10.0, 20.0, 40.0, np.inf)
 DEFAULT_BOOTSTRAP_RESAMPLES = 2000
+#: The seed of every bootstrap the leaderboard, Table II and the sweeps report (one owner: this module).
+BOOTSTRAP_SEED = 0
 
 #: Bands of a scene task's placement (the frames table's ``placement_sigma_m``, the horizontal sigma of the
 #: error its new scan was placed with): name -> (low, high] in metres. ``converged`` is where the paper's

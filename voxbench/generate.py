@@ -506,7 +506,7 @@ def kitti_metadata(recipe: Recipe) -> dict:
     the causes it cannot compute, and the source folder's own record (an export's voxbench.json) when it has one."""
     import json
 
-    from voxbench.kitti import VOXBENCH_JSON, label_space
+    from voxbench.data.kitti import VOXBENCH_JSON, label_space
     from voxbench.tasks import kitti_root
 
     root = kitti_root(recipe)

@@ -31,8 +31,6 @@ config) is in ``voxbench/peers.toml`` (:data:`SETTINGS_PATH`), read by
 :func:`load_settings`. The packages are an optional extra (``pip install -e ".[peers]"``):
 :func:`available` says whether a method can run, and calling a method whose package is
 missing raises :class:`PeerNotInstalled` with that install line.
-
-One concern (over 400 lines): the peer methods behind one interface, and their settings.
 """
 
 from __future__ import annotations
@@ -500,7 +498,7 @@ def kiss_pipeline(
     from kiss_icp.datasets import dataset_factory
     from kiss_icp.pipeline import OdometryPipeline
 
-    from voxbench.kitti import open_sequence, sequence_id
+    from voxbench.data.kitti import open_sequence, sequence_id
 
     cfg = resolve_settings(settings)
     seq = open_sequence(folder, sequence)  # the layout checked first, with voxbench's messages
@@ -536,7 +534,7 @@ def kiss_pipeline_rows(
     """
     import json
 
-    from voxbench.kitti import VOXBENCH_JSON, open_sequence
+    from voxbench.data.kitti import VOXBENCH_JSON, open_sequence
     from voxbench.registration import pair_errors
 
     seq = open_sequence(folder, sequence)

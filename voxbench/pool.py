@@ -9,7 +9,7 @@ propagates, so no worker outlives the run.
 
 :class:`Workers` is the pool (``voxbench generate``'s too): plain processes and pipes, with no
 thread or exit handler of this process waiting on them, so that ending it cannot block
-(``concurrent.futures``' manager thread could: issue 21).
+(``concurrent.futures``' manager thread could).
 
 Plug-in estimators are modules imported from a folder under a generated name
 (:func:`voxbench.estimators.loading.plugin_folders`); a worker imports the same folders

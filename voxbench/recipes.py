@@ -4,8 +4,6 @@ A recipe is data, not code: it names a task family, the scene or object source, 
 sensor, the motion and perturbation distributions, the voxel grid and the split sizes.
 Every field has a default, a unit in its name and a valid range; a misspelt or
 out-of-range field fails at load time with a message that names it.
-
-One concern (over 400 lines): the recipe format, its sections and their checks.
 """
 
 from __future__ import annotations
@@ -512,19 +510,6 @@ def _check_source(r: Recipe, where: str) -> None:
                 f"{n} pairs, but source.{key} has {len(seqs)} sequences of "
                 f"source.frames_per_sequence = {src.frames_per_sequence} pairs",
             )
-
-
-#: Names this module re-exports from the scene registry (:mod:`voxbench.scenes.registry`), imported when first used.
-_FROM_SCENE_REGISTRY = ("SCENE_GENERATORS", "scene_generator", "scene_params")
-
-
-def __getattr__(name: str):
-    """``recipes.SCENE_GENERATORS``, ``recipes.scene_generator`` and ``recipes.scene_params``: the scene registry's."""
-    if name in _FROM_SCENE_REGISTRY:
-        from voxbench.scenes import registry
-
-        return getattr(registry, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _check_scene_value(name: str, default: Any, spec, value: Any) -> None:

@@ -69,6 +69,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from voxbench.d2d import monitor_statistic  # |L U^T (x_dnn - d2d_full)|, the one definition
+from voxbench.sampling import draw_key, sample_per_voxel
 
 DEFAULT_MAX_ITERATIONS = 30
 DEFAULT_TOL_M = 1e-7
@@ -189,8 +190,8 @@ class ScanSolution:
     the last estimate, the covariances are NaN and ``converged`` is False.
     T_placement: (4, 4) or None; set on the preliminary solution a filter of :func:`solve_scan_points`
     receives: the pose the filter's voxels were placed by (its ``T`` is then the identity correction).
-    weights: (V,) float64 robust-kernel weights of the last step (0 for voxels it did not use), or None
-    (no kernel): see :func:`geman_mcclure_weights`.
+    weights: (V,) float64 weights of the last step, the robust kernel's times the information cap's (0 for voxels
+    it did not use), or None (neither): see :func:`geman_mcclure_weights`, :func:`information_cap_weights`.
     pre_rejected: (V,) bool voxels the pre-filter rejected before the first step (:func:`solve_scan_points`'s
     ``pre_filter``; also counted in ``rejected``), or None (no pre-filter).
     """
@@ -258,11 +259,29 @@ def geman_mcclure_weights(residuals: np.ndarray, scale_m: float) -> np.ndarray:
     return (k2 / (k2 + d2)) ** 2
 
 
+def information_cap_weights(W: np.ndarray, cap: float) -> np.ndarray:
+    """(n,) weights that cap each voxel's information at ``cap`` times the median voxel's: ``min(1, cap m / i_j)``
+    with ``i_j = trace(W_j)`` (the precision of the voxel's mean along its compact axes, 1/m^2: its translation
+    information) and ``m`` the median of the positive ``i_j``; 1 for a voxel with no information."""
+    info = np.trace(np.asarray(W, dtype=np.float64), axis1=1, axis2=2)
+    positive = info > 0
+    if not positive.any():
+        return np.ones(len(info))
+    limit = float(cap) * float(np.median(info[positive]))
+    return np.where(info > limit, limit / np.where(positive, info, 1.0), 1.0)
+
+
 def _linear_system(
-    voxels: ScanVoxels, active: np.ndarray, R: np.ndarray, t: np.ndarray, kernel_scale_m: float | None = None
+    voxels: ScanVoxels,
+    active: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    kernel_scale_m: float | None = None,
+    information_cap: float | None = None,
 ):
     """``A = sum H_j^T W_j H_j`` (6, 6) and the per-voxel gradients ``g_j = H_j^T W_j y_j`` (n, 6) over the active
-    voxels at (R, t), and the robust weights (n,) folded into ``W_j`` (ones without ``kernel_scale_m``)."""
+    voxels at (R, t), and the weights (n,) folded into ``W_j``: the information cap's
+    (:func:`information_cap_weights`) times the robust kernel's (ones without either)."""
     v = voxels
     p = v.mean_new[active] @ R.T  # new means rotated, keyframe frame
     r = v.mean_ref[active] - p - t
@@ -278,8 +297,11 @@ def _linear_system(
     W = np.linalg.inv(np.where(LL, S, np.eye(3))) * LL  # inverse of the compact block, 0 elsewhere
     y = np.einsum("vij,vj->vi", Ut, r) * L
     weights = np.ones(len(p))
+    if information_cap is not None:
+        weights = information_cap_weights(W, information_cap)
     if kernel_scale_m is not None:
-        weights = geman_mcclure_weights(y, kernel_scale_m)
+        weights = weights * geman_mcclure_weights(y, kernel_scale_m)
+    if information_cap is not None or kernel_scale_m is not None:
         W = W * weights[:, None, None]
     J = np.concatenate([np.broadcast_to(-np.eye(3), (len(p), 3, 3)), skew(p)], axis=2)  # dr/d(dt, dr)
     H = Ut @ J * L[:, :, None]
@@ -322,8 +344,10 @@ class _Step:
     weights: np.ndarray
 
 
-def _gauss_newton_step(voxels, informative, R, t, scale, condition_threshold, kernel_scale_m=None) -> _Step:
-    A, g, weights = _linear_system(voxels, informative, R, t, kernel_scale_m)
+def _gauss_newton_step(
+    voxels, informative, R, t, scale, condition_threshold, kernel_scale_m=None, information_cap=None
+) -> _Step:
+    A, g, weights = _linear_system(voxels, informative, R, t, kernel_scale_m, information_cap)
     A_pinv, dropped = _conditioned_inverse(A, scale, condition_threshold)
     delta = -A_pinv @ g.sum(axis=0)
     R = (Rotation.from_rotvec(delta[3:]) * Rotation.from_matrix(R)).as_matrix()
@@ -530,8 +554,6 @@ def _filter_batch(kf: KeyframeVoxels, idx, mean_new, cov_new, count_new, placed,
     from voxbench.data.batch import TaskBatch
 
     if rng is not None:
-        from voxbench.tasks import draw_key, sample_per_voxel
-
         cells = kf.voxelization.cell[idx]
         i_ref = sample_per_voxel(kf.voxelization.voxel_of, idx, n_points, draw_key(rng), ids=cells)
         i_new = sample_per_voxel(voxel_new, idx, n_points, draw_key(rng), ids=cells)
@@ -801,6 +823,7 @@ def solve_scan_points(
     moving_start_iteration: int = DEFAULT_MOVING_START_ITERATION,
     robust_kernel: str | None = None,
     kernel_scale_m: float | None = None,
+    information_cap: float | None = None,
     rng: np.random.Generator | None = None,
     points_per_voxel: int | None = None,
     frame: int = 0,
@@ -838,6 +861,10 @@ def solve_scan_points(
     solve stays near ``T_init``; narrower than the outliers' residuals), from the first step on (not ICET's; what
     point-based registration does against moving objects: KISS-ICP's kernel, GICP's correspondence
     distance). The covariances are then those of the weighted system.
+    information_cap: None (ICET) or a multiple ``c >= 1``: at every step no voxel's information (``trace W_j``, the
+    precision of its mean along its compact axes) may exceed ``c`` times the median voxel's; those above are
+    down-weighted to it (:func:`information_cap_weights`), so a few dense, precise voxels (a car's flat panels)
+    cannot carry the solve. With a kernel too, the two weights multiply.
     tol: convergence on the step, m (rotation counted at the voxels' RMS range), or on a pose that
     comes back within ``tol`` of one of the last :data:`CYCLE_STEPS` (a limit cycle: points swapping
     voxels back and forth); max_iterations: steps in all. keyframe: a :func:`keyframe_voxels` of
@@ -866,6 +893,7 @@ def solve_scan_points(
         moving_start_iteration=moving_start_iteration,
         robust_kernel=robust_kernel,
         kernel_scale_m=kernel_scale_m,
+        information_cap=information_cap,
         rng=rng,
         points_per_voxel=points_per_voxel,
     )
@@ -917,8 +945,8 @@ def solve_scan_variants(
     ``rng`` option is used (one generator may not serve two variants: their draws would interleave).
 
     The keyframe's statistics are computed once per ``min_points`` (or taken from ``keyframe``).
-    Variants alike in ``tol``, ``condition_threshold``, ``robust_kernel`` / ``kernel_scale_m`` and the
-    keyframe take their steps as one solve until they part: a variant whose filter runs goes on alone
+    Variants alike in ``tol``, ``condition_threshold``, ``robust_kernel`` / ``kernel_scale_m``, ``information_cap``,
+    ``pre_filter`` (equal ones) and the keyframe take their steps as one solve until they part: a variant whose filter runs goes on alone
     from there (its filter sees voxels of its own; when several filters run at the same step and their
     ``rng`` are in the same state, the batch is drawn once and each filter gets a copy), one that ends
     (convergence, ``max_iterations``) leaves, and the moving-object test parts those that run it
@@ -993,6 +1021,7 @@ class _RunOptions:
     moving_threshold_m: float
     moving_start_iteration: int
     kernel: float | None
+    cap: float | None
     rng: Any
     n_points: int
     frame: int
@@ -1013,6 +1042,7 @@ class _RunOptions:
         moving_start_iteration,
         robust_kernel,
         kernel_scale_m,
+        information_cap,
         rng,
         points_per_voxel,
         frame,
@@ -1034,6 +1064,16 @@ class _RunOptions:
                 f"solve_scan_points: kernel_scale_m must be a positive length in m (no default: it must exceed "
                 f"the initial error and stay below the outliers' residuals), got {kernel_scale_m!r}"
             )
+        if information_cap is not None and not (
+            isinstance(information_cap, numbers.Real)
+            and not isinstance(information_cap, (bool, np.bool_))
+            and np.isfinite(information_cap)
+            and information_cap >= 1
+        ):
+            raise ValueError(
+                f"solve_scan_points: information_cap must be a multiple >= 1 of the median voxel's information, "
+                f"got {information_cap!r}"
+            )
         if voxel_filter is not None and not 0 <= filter_iteration < max_iterations:
             raise ValueError(
                 f"solve_scan_points: filter_iteration must be in [0, max_iterations={max_iterations}), "
@@ -1054,6 +1094,7 @@ class _RunOptions:
             moving_threshold_m,
             moving_start_iteration,
             kernel_scale_m if robust_kernel is not None else None,
+            None if information_cap is None else float(information_cap),
             rng,
             _default_points_per_voxel() if points_per_voxel is None else int(points_per_voxel),
             frame,
@@ -1063,7 +1104,7 @@ class _RunOptions:
     def trajectory(self) -> tuple:
         """What changes the steps from the first on: runs alike in it step as one until a filter, the moving test
         or the end parts them."""
-        return (self.tol, self.condition_threshold, self.kernel, _filter_key(self.pre_filter))
+        return (self.tol, self.condition_threshold, self.kernel, self.cap, _filter_key(self.pre_filter))
 
     def fires(self, state: "_SolveState") -> bool:
         """Whether the filter runs in this pass (ICET's iteration reached, or converged before it)."""
@@ -1221,12 +1262,12 @@ class _SolveState:
             return False
         voxels = _placed_voxels(kf, idx, self.s_new, np.eye(3), np.zeros(3))  # new-sensor-frame statistics
         ones = np.ones(len(idx), dtype=bool)
-        step = _gauss_newton_step(voxels, ones, self.R, self.t, kf.scale_m, o.condition_threshold, o.kernel)
+        step = _gauss_newton_step(voxels, ones, self.R, self.t, kf.scale_m, o.condition_threshold, o.kernel, o.cap)
         self.R, self.t, self.steps, self.step = step.R, step.t, self.steps + 1, step
         self.kept = np.zeros(V, dtype=bool)
         self.kept[idx] = True
         self.weights = None
-        if o.kernel is not None:
+        if o.kernel is not None or o.cap is not None:
             self.weights = np.zeros(V)
             self.weights[idx] = step.weights
         # converged: the step fell below tol, or the steps cycle (a point or two swapping voxels
@@ -1568,8 +1609,6 @@ def combine_filters(*filters: VoxelFilter) -> VoxelFilter:
 # --------------------------------------------------------------------------------------
 # the DNN monitor statistic around any translation estimator
 # --------------------------------------------------------------------------------------
-
-_REPLACED_FIELDS = ("points_new", "mean_new", "cov_new", "d2d_full", "d2d_sampled")
 
 
 def _take_batch(batch, idx):

@@ -11,7 +11,7 @@ forward against the swept value, one line per method. ``voxbench sweep speed|fol
 the shipped sweeps (:data:`SWEEPS`) and writes a CSV, a PNG and a Markdown table:
 
     df = run_sweep(["generators/forest-speed-05.toml", "generators/forest-speed-30.toml"], max_frames=5)
-    plot_sweep(df, "/tmp/speed.png", x_label="sensor speed (m/s)")
+    plot_sweep(df, "speed.png", x_label="sensor speed (m/s)")
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ import numpy as np
 import pandas as pd
 
 from voxbench import evaluation as ev
+from voxbench.checkout import checkout_root
+from voxbench.evaluation import BOOTSTRAP_SEED
 
 #: The methods of a sweep (short names) and the scan table's D2D rows they are.
 METHOD_ROWS = {
@@ -33,8 +35,6 @@ METHOD_ROWS = {
     "oracle": "D2D oracle",
 }
 DEFAULT_METHODS = tuple(METHOD_ROWS)
-BOOTSTRAP_SEED = 0
-ROOT = Path(__file__).resolve().parents[1]  # the checkout (generators/, baselines/, leaderboard/)
 #: Recipe fields that name a dataset and are never the swept parameter.
 _IDENTITY_FIELDS = ("dataset.name", "dataset.description")
 
@@ -353,7 +353,8 @@ def sweep_dnn(base_recipe, *, checkpoints, generate: bool = False, progress: boo
     recipe = load_recipe(base_recipe)
     path = default_output(recipe)
     shown = Path(base_recipe).resolve()
-    shown = shown.relative_to(ROOT) if shown.is_relative_to(ROOT) else shown  # no machine's paths in the outputs
+    root = checkout_root()
+    shown = shown.relative_to(root) if shown.is_relative_to(root) else shown  # no machine's paths in the outputs
     if generate:
         path = ensure_dataset(Path(base_recipe), progress=progress)
     elif not path.exists():

@@ -55,6 +55,7 @@ from scipy.spatial.transform import Rotation
 from voxbench import d2d, exact, kernels
 from voxbench.data.schema import TASK_FIELDS, FRAME_FIELDS
 from voxbench.recipes import Recipe
+from voxbench.sampling import draw_key, sample_per_voxel  # noqa: F401 - tasks.sample_per_voxel is public
 from voxbench.scenes.base import FOLIAGE_CLASS_IDS, SEMANTIC_ID, make_pose
 from voxbench.scenes.geometry import mesh as make_mesh
 
@@ -91,39 +92,6 @@ def unit_rng(recipe: Recipe, split: str, index: int, stream: int = _UNIT_STREAM)
 # --------------------------------------------------------------------------------------
 # Sampling and statistics shared by all families
 # --------------------------------------------------------------------------------------
-
-
-def sample_per_voxel(
-    voxel_of: np.ndarray, voxels: np.ndarray, n: int, key: int, ids: np.ndarray | None = None
-) -> np.ndarray:
-    """Indices of ``n`` points drawn from each of ``voxels``, each voxel's draws keyed by its identity.
-
-    voxel_of: (P,) int, voxel of each point (-1: none). voxels: (V,) int, voxel ids to sample.
-    key: the draw's key (an int in [0, 2**63), one per unit and point set). ids: (V,) int, what
-    names each voxel whatever else the scan holds (its grid cell; default ``voxels``).
-    Returns (V, n) int64 indices into the points. A voxel with at least ``n`` points is
-    sampled without replacement; a smaller one keeps all its points and fills the rest
-    by drawing with replacement (its count is stored, so estimators can tell). A voxel's
-    sample depends on its own points (in index order), ``key`` and its id only: a point
-    that lands in another voxel changes those two voxels' samples and no other.
-    """
-    voxels = np.asarray(voxels, dtype=np.int64)
-    ids = voxels if ids is None else np.asarray(ids, dtype=np.int64)
-    pos = np.full(int(max(voxel_of.max(initial=-1), voxels.max(initial=-1))) + 2, -1, dtype=np.int64)
-    pos[voxels] = np.arange(len(voxels))
-    slot = np.where(voxel_of >= 0, pos[np.maximum(voxel_of, 0)], -1)
-    member = np.flatnonzero(slot >= 0)
-    members = member[np.argsort(slot[member], kind="stable")]  # by voxel, each in index order
-    counts = np.bincount(slot[member], minlength=len(voxels))
-    if np.any(counts == 0):
-        raise ValueError("sample_per_voxel: a requested voxel has no points")
-    starts = np.concatenate(([0], np.cumsum(counts)[:-1])).astype(np.int64)
-    return kernels.keyed_sample(members, starts, counts.astype(np.int64), ids.astype(np.uint64), int(n), int(key))
-
-
-def draw_key(rng: np.random.Generator) -> int:
-    """A key for :func:`sample_per_voxel` (and other keyed draws): one draw of ``rng``, whatever follows."""
-    return int(rng.integers(0, 2**63, dtype=np.int64))
 
 
 def grouped_mean(values: np.ndarray, voxel_of: np.ndarray, n_voxels: int) -> np.ndarray:
@@ -561,7 +529,7 @@ _SCENE_CACHE: dict = {}
 
 
 def _build_scene_and_trajectory(recipe: Recipe, split: str, sequence: int):
-    from voxbench.recipes import scene_generator
+    from voxbench.scenes.registry import scene_generator
     from voxbench.scenes.trajectories import drive_scene
 
     sc = recipe.scene
@@ -1218,7 +1186,7 @@ def kitti_root(recipe: Recipe):
 
 def kitti_sequences(recipe: Recipe, split: str) -> tuple:
     """The sequence ids (``"07"``) of a kitti-family recipe's split."""
-    from voxbench.kitti import sequence_id
+    from voxbench.data.kitti import sequence_id
 
     key = {"test": "sequences", "train": "train_sequences", "val": "val_sequences"}[split]
     return tuple(sequence_id(s) for s in getattr(recipe.source, key))
@@ -1234,7 +1202,7 @@ def kitti_pair(recipe: Recipe, split: str, index: int) -> KittiPair:
     give the same perturbations). Raises :class:`voxbench.kitti.KittiFormatError` naming the file
     for a bad folder, a sequence without poses, or a pair past the sequence's last scan.
     """
-    from voxbench.kitti import KittiFormatError, cached_sequence, label_space
+    from voxbench.data.kitti import KittiFormatError, cached_sequence, label_space
 
     _check_pair_index(recipe, "kitti", "kitti_pair", split, index)
     src = recipe.source

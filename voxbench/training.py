@@ -9,8 +9,6 @@ out), so that a network is never trained on the axes the voxel cannot constrain.
 :func:`fit_translation_network` is the loop shared by translation networks: any
 ``torch.nn.Module`` mapping ``(points_ref (B, N, 3), points_new (B, N, 3))`` float32
 tensors (voxel-local frame, m) to ``(B, 3)`` translations (keyframe frame, m).
-
-One concern (over 400 lines): training the learned baselines.
 """
 
 from __future__ import annotations

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from voxbench.cli import main
-from voxbench.recipes import MAX_SPLIT_UNITS, RecipeError, SCENE_GENERATORS, load_recipe, parse_recipe, scene_params
+from voxbench.recipes import MAX_SPLIT_UNITS, RecipeError, load_recipe, parse_recipe
+from voxbench.scenes.registry import SCENE_GENERATORS, scene_params
 
 GENERATORS = Path(__file__).resolve().parents[2] / "generators"
 

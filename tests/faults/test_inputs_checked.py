@@ -1,5 +1,5 @@
-"""Inputs once accepted silently, or checked late: each is refused before any work, in one message naming it
-(issue 21): PointNet weights files, recipe values out of their declared range, KITTI files, environment
+"""Inputs once accepted silently, or checked late: each is refused before any work, in one message naming it:
+PointNet weights files, recipe values out of their declared range, KITTI files, environment
 reset options and the leaderboard's --kitti and --out."""
 
 from __future__ import annotations

@@ -17,7 +17,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from voxbench.leaderboard import SubmissionError, parse_submission_record, read_submission_arrays
-from voxbench.recipes import RecipeError, parse_recipe, scene_params
+from voxbench.recipes import RecipeError, parse_recipe
+from voxbench.scenes.registry import scene_params
 from voxbench.scenes.modelnet import ModelNetError, load_off
 
 BOUNDED = settings(

@@ -12,8 +12,8 @@ from voxbench.scenes import geometry, registry
 
 def test_every_reader_sees_the_one_registry():
     assert list(registry.SCENE_FAMILIES) == ["forest", "city", "residential"]
-    assert scenes.SCENE_GENERATORS is registry.SCENE_GENERATORS is recipes.SCENE_GENERATORS
-    assert recipes.scene_generator is registry.scene_generator and recipes.scene_params is registry.scene_params
+    assert scenes.SCENE_GENERATORS is registry.SCENE_GENERATORS
+    assert not hasattr(recipes, "SCENE_GENERATORS")  # one owner: the registry
     assert registry.scene_generator("city") is scenes.make_city
     for name, family in registry.SCENE_FAMILIES.items():
         assert family.params is inspect.getmodule(family.make).PARAMS
@@ -30,12 +30,6 @@ def test_an_unknown_family_is_named_with_the_known_ones():
     with pytest.raises(SystemExit):
         build_parser().parse_args(["render-scan", "--scene", "moon"])
     assert build_parser().parse_args(["render-scan", "--scene", "city"]).scene == ["city"]
-
-
-def test_the_old_geometry_name_is_the_same_module():
-    from voxbench.scenes import _geometry
-
-    assert _geometry is geometry
 
 
 def test_place_turns_about_z_then_moves():

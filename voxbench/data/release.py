@@ -46,6 +46,7 @@ from voxbench.data.hashing import compute_file_hash
 from voxbench.data.metadata import DATASET_ID_RE, to_json
 from voxbench.data.reader import open_dataset
 from voxbench.data.registry import SUFFIX, dataset_dir
+from voxbench.data.writer import stamp_created
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "voxbench-release-v1"
@@ -241,7 +242,7 @@ def publish(dataset, out_dir, splits=("test", "val")) -> dict:
                 for s in sorted(splits):
                     src.h5.copy(src.h5[s], out, name=s)
                 meta["content_hash"] = compute_file_hash(out, meta, splits, tmp)
-                meta["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+                stamp_created(meta)
                 out.attrs[hdf5.METADATA_ATTR] = to_json(meta)
                 hdf5.fsync_file(out)
             with open_dataset(tmp) as written:

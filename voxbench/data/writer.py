@@ -6,8 +6,6 @@ group and marked done only after its data is flushed to disk. An interrupted run
 staging file and asks :meth:`DatasetWriter.done_shards` what to skip. :meth:`finalize`
 consolidates the shards in shard order into ``<path>.finalizing``, computes the content hash,
 writes the metadata and renames the file to ``<path>`` atomically.
-
-One concern (over 400 lines): writing a dataset file, resumable and atomic.
 """
 
 from __future__ import annotations
@@ -154,6 +152,12 @@ def _prevalidate(arrays, fields, where: str) -> dict[str, np.ndarray]:
     return out
 
 
+def stamp_created(meta: dict) -> None:
+    """Set ``meta["created"]`` to now (UTC, seconds): the moment a dataset file is finalised. The writers of dataset
+    files (:class:`DatasetWriter`, :func:`voxbench.data.release.publish`) call it; nothing else sets the key."""
+    meta["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
 class DatasetWriter:
     """Writes one dataset file from shards that may arrive in any order, resuming after a crash.
 
@@ -203,7 +207,7 @@ class DatasetWriter:
         for key in ("counts", "content_hash", "created", "fingerprint"):
             meta.pop(key, None)
         meta["format_version"] = FORMAT_VERSION
-        meta["voxbench_version"] = voxbench.__version__
+        meta["voxbench_version"] = voxbench.__version__  # the version that wrote the file: only a writer sets it
         self.metadata = meta
         self._done: dict[str, dict[int, _Shard]] = {}
         self._file: h5py.File | None = None
@@ -611,7 +615,7 @@ class DatasetWriter:
                     )
                 meta["content_hash"] = hasher.hexdigest()
                 meta["fingerprint"] = fingerprint.result()  # derived from the arrays: not hashed
-                meta["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+                stamp_created(meta)
                 out.attrs[hdf5.METADATA_ATTR] = to_json(meta)
                 hdf5.fsync_file(out)
             os.replace(self._final_tmp, self.path)

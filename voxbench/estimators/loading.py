@@ -17,6 +17,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from voxbench.checkout import package_checkout
 from voxbench.data.files import read_bytes
 from voxbench.estimators.protocol import (
     ENTRY_POINT_GROUP,
@@ -106,7 +107,7 @@ def folder_config(folder: str | os.PathLike) -> dict:
     path = _find_folder(Path(folder))
     if path is None:
         raise EstimatorLoadError(
-            f"estimator spec {str(folder)!r}: no such folder (tried {folder} and {_checkout_root() / folder})"
+            f"estimator spec {str(folder)!r}: no such folder (tried {folder} and {package_checkout() / folder})"
         )
     return _read_config(path, str(folder))
 
@@ -115,7 +116,7 @@ def _shown(path: Path) -> str:
     """``path`` relative to the checkout root when it lies inside it (as a command would name it), else absolute."""
     path = Path(path).resolve()
     try:
-        return path.relative_to(_checkout_root()).as_posix()
+        return path.relative_to(package_checkout()).as_posix()
     except ValueError:
         return str(path)
 
@@ -280,15 +281,10 @@ def _fingerprint_splits(fingerprint: dict) -> list[str]:
     return sorted(splits) if isinstance(splits, dict) else []
 
 
-def _checkout_root() -> Path:
-    """The folder above the voxbench package (the repository, for an editable install)."""
-    return Path(__file__).resolve().parents[2]
-
-
 def _find_folder(path: Path) -> Path | None:
     candidates = [path]
     if not path.is_absolute():
-        candidates.append(_checkout_root() / path)
+        candidates.append(package_checkout() / path)
     for c in candidates:
         if c.is_dir():
             return c.resolve()
@@ -358,7 +354,7 @@ def baseline_module(folder: str | os.PathLike):
     path = _find_folder(Path(folder))
     if path is None:
         raise EstimatorLoadError(
-            f"estimator spec {spec!r}: no such folder (tried {folder} and {_checkout_root() / folder})"
+            f"estimator spec {spec!r}: no such folder (tried {folder} and {package_checkout() / folder})"
         )
     return _import_folder(path, spec)
 
@@ -367,7 +363,7 @@ def _load_folder(path: Path, spec: str, config: dict, identity: DatasetIdentity 
     folder = _find_folder(path)
     if folder is None:
         raise EstimatorLoadError(
-            f"estimator spec {spec!r}: no such folder (tried {path} and {_checkout_root() / path})"
+            f"estimator spec {spec!r}: no such folder (tried {path} and {package_checkout() / path})"
         )
     module = _import_folder(folder, spec)
     settings = {**_read_config(folder, spec), **config}

@@ -25,7 +25,7 @@ Every public name of these modules is importable from ``voxbench.leaderboard``.
 """
 
 from voxbench.leaderboard.readme import kitti_section, roc_curves_path, sweeps_section, table_ii_section, write_readme
-from voxbench.leaderboard.run import default_out, run_leaderboard
+from voxbench.leaderboard.run import run_leaderboard
 from voxbench.leaderboard.scoring import (
     DatasetResults,
     EvaluationFile,
@@ -74,6 +74,7 @@ from voxbench.leaderboard.suite import (
     current_dataset,
     default_baselines,
     default_generators,
+    default_out,
     ensure_dataset,
 )
 from voxbench.leaderboard.table_ii import (

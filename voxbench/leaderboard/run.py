@@ -15,10 +15,8 @@ from voxbench.leaderboard.scoring import check_checkpoints, score_dataset
 from voxbench.leaderboard.submissions import rejected_frame, rescore_submissions
 from voxbench.leaderboard.suite import (
     CONTROL,
-    LEADERBOARD_DIR,
     QUICK_SCAN_FRAMES,
     SUITE,
-    checkout_root,
     current_dataset,
     default_baselines,
     default_generators,
@@ -27,13 +25,6 @@ from voxbench.leaderboard.suite import (
 from voxbench.leaderboard.table_ii import kitti_recipe, run_kitti, run_scan_tables
 from voxbench.leaderboard.tables import results_frame
 from voxbench.pool import run_calls
-
-
-def default_out(quick: bool, root: str | Path | None = None) -> Path:
-    """Where results go: ``<checkout>/leaderboard/`` (committed) or, for ``--quick``, ``<checkout>/leaderboard/quick/``
-    (not committed); the checkout is :func:`~voxbench.leaderboard.suite.checkout_root` of ``root``."""
-    folder = checkout_root(root) / LEADERBOARD_DIR
-    return folder / "quick" if quick else folder
 
 
 def _datasets(

@@ -71,7 +71,7 @@ def _quick(dataset_name: str) -> bool:
 def _submissions_folder(dataset_name: str, root: str | Path | None = None) -> Path:
     """Where the leaderboard of a dataset reads its submissions: ``<checkout>/leaderboard/quick/submissions/`` for a
     ``-mini`` dataset (``voxbench leaderboard --quick``), else ``<checkout>/leaderboard/submissions/``."""
-    from voxbench.leaderboard.run import default_out
+    from voxbench.leaderboard.suite import default_out
 
     return default_out(_quick(dataset_name), root) / "submissions"
 

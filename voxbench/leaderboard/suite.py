@@ -8,34 +8,22 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from voxbench.checkout import BASELINES_DIR, GENERATORS_DIR, LEADERBOARD_DIR, checkout_root  # noqa: F401
 from voxbench.data import open_dataset
+from voxbench.evaluation import BOOTSTRAP_SEED  # noqa: F401 - the leaderboard's modules import it from here
 
 # --------------------------------------------------------------------------------------
 # the checkout's folders: arguments with these defaults
 # --------------------------------------------------------------------------------------
 
-#: The folders a checkout holds, relative to its root.
-GENERATORS_DIR, BASELINES_DIR, LEADERBOARD_DIR = "generators", "baselines", "leaderboard"
+# the checkout's folders (voxbench.checkout) are the defaults of these arguments
 
 
-def _is_checkout(folder: Path) -> bool:
-    return (folder / GENERATORS_DIR).is_dir() and (folder / BASELINES_DIR).is_dir()
-
-
-def checkout_root(start: str | Path | None = None) -> Path:
-    """The voxbench checkout the leaderboard reads and writes: the nearest folder at or above ``start``
-    (default: the current directory) holding ``generators/`` and ``baselines/``.
-
-    When none does, the folder above the imported package if it holds them (an editable install run
-    from elsewhere); else ``start`` itself, resolved, so that an installed voxbench run from a
-    checkout reads that checkout. Returns an absolute path.
-    """
-    here = Path(start if start is not None else Path.cwd()).resolve()
-    for folder in (here, *here.parents):
-        if _is_checkout(folder):
-            return folder
-    source = Path(__file__).resolve().parents[2]
-    return source if _is_checkout(source) else here
+def default_out(quick: bool, root: str | Path | None = None) -> Path:
+    """Where results go: ``<checkout>/leaderboard/`` (committed) or, for ``--quick``, ``<checkout>/leaderboard/quick/``
+    (not committed); the checkout is :func:`~voxbench.checkout.checkout_root` of ``root``."""
+    folder = checkout_root(root) / LEADERBOARD_DIR
+    return folder / "quick" if quick else folder
 
 
 def default_generators(root: str | Path | None = None) -> Path:
@@ -132,7 +120,6 @@ RATIO_D2D = {"mean_d2d_sampled": "D2D from the same N points", "mean_d2d": "D2D 
 
 RATIO_AXES = {"norm": [0, 1, 2], "horizontal": [0, 1]}
 
-BOOTSTRAP_SEED = 0
 
 # The paper's Table II (cm): RMS forward error, no rejection / 2-sigma / 2-sigma + DNN.
 PAPER_TABLE_II = {"city": (1.47, 1.32, 1.34), "forest": (5.09, 4.63, 4.45), "residential": (3.70, 2.75, 2.60)}

@@ -5,8 +5,6 @@ one template (a trimesh primitive) instanced N times by one ``einsum``, never on
 trimesh per instance concatenated in a Python loop. All lengths are metres, all
 angles radians, all frames z up. Meshes are made with ``process=False`` so vertex
 order (and hence reproducibility from a seed) is exactly what the arrays say.
-
-One concern (over 400 lines): the mesh-building helpers every scene and object uses.
 """
 
 from __future__ import annotations

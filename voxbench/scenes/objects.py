@@ -23,7 +23,7 @@ from collections.abc import Callable
 import numpy as np
 import trimesh
 
-from . import _geometry as g
+from . import geometry as g
 
 from voxbench import exact
 

@@ -43,7 +43,6 @@ RETURN_MODES: tuple[str, ...] = ("strongest", "first", "last")
 NOISE_DRAWS: tuple[str, ...] = ("per-return", "per-beam")
 
 _GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
-_ARRAY_FIELDS = ("elevations_rad", "azimuth_offsets_rad", "range_bias_m")
 
 
 @dataclass(frozen=True, eq=False)
