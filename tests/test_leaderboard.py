@@ -834,3 +834,7 @@ def test_the_moving_detection_table_shows_each_score_with_its_intervals_and_the_
     first, floor = table.to_dict("records")
     assert first["AUC"] == "0.800 (0.750 - 0.850)" and first["moving voxels"] == "10 of 1,000"
     assert first["AUC - floor"] == "+0.020 [-0.010, +0.040]" and floor["AUC - floor"] == ""
+    # one scan pair: the figures without intervals (nothing to resample), as the quick run's one-pair scenes have
+    sr.moving_detection = sr.moving_detection.assign(frames=1, auc_low=np.nan, auc_minus_floor_low=np.nan)
+    single = moving_detection_table([sr]).to_dict("records")[0]
+    assert single["AUC"] == "0.800" and single["AUC - floor"] == "+0.020"

@@ -153,3 +153,16 @@ def test_detection_rows_of_a_perfect_consensus_and_its_blind_floor():
     assert floor["auc"] < consensus["auc"] and consensus["auc_minus_floor"] > 0
     with pytest.raises(ValueError, match="0 of 1000 voxels are moving"):
         detection_rows({**tasks, "moving_share": np.zeros(1000)})
+
+
+def test_detection_rows_of_one_scan_pair_have_no_intervals():
+    from voxbench.moving import CONSENSUS_SCORE, detection_rows
+
+    mean_ref, mean_new, U, L = _frame(n=100, translation=(0.3, 0.0, 0.0))
+    mean_ref[:10] += 0.5 * U[:10, :, 0]
+    tasks = dict(mean_ref=mean_ref, mean_new=mean_new, U=U, L=L, frame=np.zeros(100, dtype=int))
+    tasks.update(moving_share=np.r_[np.ones(10), np.zeros(90)], count_ref=np.full(100, 20), count_new=np.full(100, 20))
+    rows = {r["score"]: r for r in detection_rows(tasks)}
+    consensus = rows[CONSENSUS_SCORE]
+    assert consensus["auc"] == 1.0 and np.isnan(consensus["auc_low"]) and np.isnan(consensus["auc_minus_floor_low"])
+    assert consensus["auc_minus_floor"] > 0

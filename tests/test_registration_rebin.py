@@ -673,3 +673,20 @@ def test_a_wide_information_cap_changes_nothing_and_a_tight_one_weights_the_dens
     for bad in (0.5, 0.0, float("inf"), True, "3"):
         with pytest.raises(ValueError, match="information_cap must be a multiple >= 1"):
             solve_scan_points(*args, information_cap=bad)
+
+
+def test_a_kernel_that_starts_wide_and_narrows_escapes_the_trap_of_a_narrow_one():
+    from voxbench.registration import _RunOptions, SOLVE_OPTIONS
+
+    pair, car = moving_car_pair()  # T_INIT 25 cm off: a 5 cm kernel alone is trapped (above)
+    gm = {"robust_kernel": "geman-mcclure", "kernel_scale_m": 0.05}
+    narrow, narrow_err = register_scan_pair(pair, **gm)
+    graduated, graduated_err = register_scan_pair(pair, **gm, kernel_start_m=0.2)
+    assert narrow_err.translation_m > 0.05 and graduated_err.translation_m < 0.002
+    options = {**SOLVE_OPTIONS, **gm, "kernel_start_m": 0.4}
+    o = _RunOptions.checked(frame=0, **options)
+    assert [o.kernel_at(k) for k in range(5)] == [0.4, 0.2, 0.1, 0.05, 0.05]  # halved each step down to the scale
+    args = (pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    for bad in ({**gm, "kernel_start_m": 0.01}, {"kernel_start_m": 0.2}, {**gm, "kernel_start_m": float("nan")}):
+        with pytest.raises(ValueError, match="kernel_start_m must be a length >= kernel_scale_m"):
+            solve_scan_points(*args, **bad)

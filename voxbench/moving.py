@@ -240,7 +240,8 @@ def detection_rows(tasks, *, seed: int = 0, n_resamples: int = DETECTION_RESAMPL
 
     tasks: a mapping (or TaskBatch-like object) with ``mean_ref``, ``mean_new``, ``U``, ``L``, ``frame``,
     ``moving_share``, ``count_ref``, ``count_new`` per voxel (a returns' count is ``count_ref + count_new``).
-    Raises ValueError when no voxel, or every voxel, is moving (the task is then undefined).
+    With one scan pair the intervals are NaN (nothing to resample). Raises ValueError when no voxel, or every voxel,
+    is moving (the task is then undefined).
     """
     get = tasks.get if hasattr(tasks, "get") else lambda k: getattr(tasks, k)
     arrays = [np.asarray(get(k)) for k in ("mean_ref", "mean_new", "U", "L")]
@@ -260,7 +261,10 @@ def detection_rows(tasks, *, seed: int = 0, n_resamples: int = DETECTION_RESAMPL
     rows_of = rows_of.reshape(-1)
     rocs = {name: _WeightedROC(score, label, share, n) for name, score in scores.items()}
     rng = np.random.default_rng(seed)
-    draws = rng.multinomial(len(frames), np.full(len(frames), 1.0 / len(frames)), size=n_resamples)  # (R, K)
+    # one pair has no spread to resample: its figures come without intervals
+    draws = rng.multinomial(
+        len(frames), np.full(len(frames), 1.0 / len(frames)), size=n_resamples if len(frames) > 1 else 0
+    )
     resampled = {name: {m: [] for m in metrics} for name in scores}
     for times in draws:
         w = times[rows_of]
@@ -276,18 +280,23 @@ def detection_rows(tasks, *, seed: int = 0, n_resamples: int = DETECTION_RESAMPL
         full = rocs[name].metrics(np.ones(len(label)))
         row = {"score": name, "voxels": len(label), "moving": int(label.sum()), "frames": len(frames)}
         for m in metrics:
-            low, high = np.percentile(resampled[name][m], [tail, 100 - tail])
+            low, high = (
+                np.percentile(resampled[name][m], [tail, 100 - tail]) if resampled[name][m] else (np.nan, np.nan)
+            )
             row.update({m: float(full[m]), f"{m}_low": float(low), f"{m}_high": float(high)})
         out.append(row)
-    diff = ev.bootstrap_auc_difference(
-        scores[CONSENSUS_SCORE],
-        scores[PLACEMENT_SCORE],
-        label,
-        frame,
-        np.random.default_rng(seed),
-        n_resamples=ev.DEFAULT_BOOTSTRAP_RESAMPLES,
-        confidence=confidence,
-    )
+    if len(frames) > 1:
+        diff = ev.bootstrap_auc_difference(
+            scores[CONSENSUS_SCORE],
+            scores[PLACEMENT_SCORE],
+            label,
+            frame,
+            np.random.default_rng(seed),
+            n_resamples=ev.DEFAULT_BOOTSTRAP_RESAMPLES,
+            confidence=confidence,
+        )
+    else:
+        diff = {"difference": out[0]["auc"] - out[1]["auc"], "low": np.nan, "high": np.nan}
     out[0].update(
         {
             "auc_minus_floor": diff["difference"],

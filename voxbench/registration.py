@@ -823,6 +823,7 @@ def solve_scan_points(
     moving_start_iteration: int = DEFAULT_MOVING_START_ITERATION,
     robust_kernel: str | None = None,
     kernel_scale_m: float | None = None,
+    kernel_start_m: float | None = None,
     information_cap: float | None = None,
     rng: np.random.Generator | None = None,
     points_per_voxel: int | None = None,
@@ -861,6 +862,9 @@ def solve_scan_points(
     solve stays near ``T_init``; narrower than the outliers' residuals), from the first step on (not ICET's; what
     point-based registration does against moving objects: KISS-ICP's kernel, GICP's correspondence
     distance). The covariances are then those of the weighted system.
+    kernel_start_m: None, or the kernel's scale at the first step (m, >= ``kernel_scale_m``), halved at every step
+    down to ``kernel_scale_m`` (graduated non-convexity): a start wider than the initial error keeps the solve
+    out of the narrow kernel's traps, the narrow end rejects the outliers near convergence.
     information_cap: None (ICET) or a multiple ``c >= 1``: at every step no voxel's information (``trace W_j``, the
     precision of its mean along its compact axes) may exceed ``c`` times the median voxel's; those above are
     down-weighted to it (:func:`information_cap_weights`), so a few dense, precise voxels (a car's flat panels)
@@ -893,6 +897,7 @@ def solve_scan_points(
         moving_start_iteration=moving_start_iteration,
         robust_kernel=robust_kernel,
         kernel_scale_m=kernel_scale_m,
+        kernel_start_m=kernel_start_m,
         information_cap=information_cap,
         rng=rng,
         points_per_voxel=points_per_voxel,
@@ -1021,6 +1026,7 @@ class _RunOptions:
     moving_threshold_m: float
     moving_start_iteration: int
     kernel: float | None
+    kernel_start: float | None
     cap: float | None
     rng: Any
     n_points: int
@@ -1042,6 +1048,7 @@ class _RunOptions:
         moving_start_iteration,
         robust_kernel,
         kernel_scale_m,
+        kernel_start_m,
         information_cap,
         rng,
         points_per_voxel,
@@ -1063,6 +1070,17 @@ class _RunOptions:
             raise ValueError(
                 f"solve_scan_points: kernel_scale_m must be a positive length in m (no default: it must exceed "
                 f"the initial error and stay below the outliers' residuals), got {kernel_scale_m!r}"
+            )
+        if kernel_start_m is not None and (
+            robust_kernel is None
+            or not isinstance(kernel_start_m, numbers.Real)
+            or isinstance(kernel_start_m, (bool, np.bool_))
+            or not np.isfinite(kernel_start_m)
+            or kernel_start_m < kernel_scale_m
+        ):
+            raise ValueError(
+                f"solve_scan_points: kernel_start_m must be a length >= kernel_scale_m ({kernel_scale_m!r}), with a "
+                f"robust_kernel, got {kernel_start_m!r}"
             )
         if information_cap is not None and not (
             isinstance(information_cap, numbers.Real)
@@ -1094,6 +1112,7 @@ class _RunOptions:
             moving_threshold_m,
             moving_start_iteration,
             kernel_scale_m if robust_kernel is not None else None,
+            None if kernel_start_m is None else float(kernel_start_m),
             None if information_cap is None else float(information_cap),
             rng,
             _default_points_per_voxel() if points_per_voxel is None else int(points_per_voxel),
@@ -1104,7 +1123,21 @@ class _RunOptions:
     def trajectory(self) -> tuple:
         """What changes the steps from the first on: runs alike in it step as one until a filter, the moving test
         or the end parts them."""
-        return (self.tol, self.condition_threshold, self.kernel, self.cap, _filter_key(self.pre_filter))
+        return (
+            self.tol,
+            self.condition_threshold,
+            self.kernel,
+            self.kernel_start,
+            self.cap,
+            _filter_key(self.pre_filter),
+        )
+
+    def kernel_at(self, steps: int) -> float | None:
+        """The kernel's scale (m) at step ``steps``: ``kernel_scale_m``, or from ``kernel_start_m`` halved at every
+        step down to it (graduated: wide while the error is large, narrow once near)."""
+        if self.kernel is None or self.kernel_start is None:
+            return self.kernel
+        return max(self.kernel, self.kernel_start * 0.5**steps)
 
     def fires(self, state: "_SolveState") -> bool:
         """Whether the filter runs in this pass (ICET's iteration reached, or converged before it)."""
@@ -1262,7 +1295,8 @@ class _SolveState:
             return False
         voxels = _placed_voxels(kf, idx, self.s_new, np.eye(3), np.zeros(3))  # new-sensor-frame statistics
         ones = np.ones(len(idx), dtype=bool)
-        step = _gauss_newton_step(voxels, ones, self.R, self.t, kf.scale_m, o.condition_threshold, o.kernel, o.cap)
+        kernel = o.kernel_at(self.steps)
+        step = _gauss_newton_step(voxels, ones, self.R, self.t, kf.scale_m, o.condition_threshold, kernel, o.cap)
         self.R, self.t, self.steps, self.step = step.R, step.t, self.steps + 1, step
         self.kept = np.zeros(V, dtype=bool)
         self.kept[idx] = True

@@ -495,6 +495,8 @@ def _interval(m, key: str, scale: float = 1.0, digits: int = 2) -> str:
     """``value (low - high)`` of a summary row's statistic, times ``scale``; ``-`` when not measured."""
     if not np.isfinite(m.get(key, np.nan)):
         return "-"
+    if not (np.isfinite(m.get(key + "_low", np.nan)) and np.isfinite(m.get(key + "_high", np.nan))):
+        return f"{scale * m[key]:.{digits}f}"  # no interval (e.g. one frame: nothing to resample)
     return f"{scale * m[key]:.{digits}f} ({scale * m[key + '_low']:.{digits}f} - {scale * m[key + '_high']:.{digits}f})"
 
 
@@ -752,7 +754,12 @@ def moving_detection_table(scan_results: list[ScanTableResults]) -> pd.DataFrame
                     "point IoU at 5% FPR": _interval(m, "iou_at_fa_0.05", digits=3),
                     "AUC - floor": ""
                     if not np.isfinite(gain)
-                    else f"{gain:+.3f} [{m['auc_minus_floor_low']:+.3f}, {m['auc_minus_floor_high']:+.3f}]",
+                    else f"{gain:+.3f}"
+                    + (
+                        f" [{m['auc_minus_floor_low']:+.3f}, {m['auc_minus_floor_high']:+.3f}]"
+                        if np.isfinite(m.get("auc_minus_floor_low", np.nan))
+                        else ""
+                    ),
                 }
             )
     return pd.DataFrame(rows)
