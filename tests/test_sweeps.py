@@ -7,7 +7,8 @@ import pandas as pd
 import pytest
 
 from voxbench.recipes import load_recipe, parse_recipe
-from voxbench.sweeps import SWEEPS, plot_sweep, run_sweep, sweep_markdown, swept_parameter, write_sweep
+from voxbench.plots.tables import plot_sweep
+from voxbench.sweeps import SWEEPS, run_sweep, sweep_markdown, swept_parameter, write_sweep
 
 GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 EXPECTED = {

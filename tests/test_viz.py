@@ -8,7 +8,14 @@ from voxbench.scenes import SEMANTIC_ID, SceneBuilder, Trajectory, make_pose
 from voxbench.scenes import geometry as g
 from voxbench.sim.lidar import simulate_scan
 from voxbench.sim.sensors import LidarModel
-from voxbench.viz import SEMANTIC_COLORS, range_image, render_camera, render_scan, render_scene_topdown, semantic_colors
+from voxbench.plots.scenes import (
+    SEMANTIC_COLORS,
+    range_image,
+    render_camera,
+    render_scan,
+    render_scene_topdown,
+    semantic_colors,
+)
 
 
 @pytest.fixture(scope="module")

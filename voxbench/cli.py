@@ -146,7 +146,7 @@ def _cmd_render_scan(args: argparse.Namespace) -> int:
     from voxbench.scenes.trajectories import drive_scene
     from voxbench.sim.lidar import simulate_scan
     from voxbench.sim.sensors import LidarModel
-    from voxbench.viz import render_scan
+    from voxbench.plots.scenes import render_scan
 
     sensor = LidarModel.preset(args.sensor)
     out = Path(args.output)

@@ -6,7 +6,7 @@ finds it and refuses recipes that differ in more). :func:`run_sweep` runs the sc
 2-sigma + DNN, the oracle) on each recipe's test split and gives per recipe and method the RMS
 forward error with a 95 % bootstrap interval over frames, the share of voxels the filter
 rejected, and the RMS ratios to the no-rejection and 2-sigma rows with paired intervals (the
-gain the paper's finding (e) says grows with speed and fuzziness). :func:`plot_sweep` draws RMS
+gain the paper's finding (e) says grows with speed and fuzziness). :func:`~voxbench.plots.tables.plot_sweep` draws RMS
 forward against the swept value, one line per method. ``voxbench sweep speed|foliage`` runs
 the shipped sweeps (:data:`SWEEPS`) and writes a CSV, a PNG and a Markdown table:
 
@@ -26,6 +26,7 @@ import pandas as pd
 from voxbench import evaluation as ev
 from voxbench.checkout import checkout_root
 from voxbench.evaluation import BOOTSTRAP_SEED
+from voxbench.plots.tables import plot_sweep
 
 #: The methods of a sweep (short names) and the scan table's D2D rows they are.
 METHOD_ROWS = {
@@ -245,48 +246,6 @@ def run_sweep(
     return out
 
 
-def plot_sweep(df: pd.DataFrame, path, x_label: str) -> Path:
-    """One PNG at ``path``: RMS forward error (cm, log scale) of a :func:`run_sweep` frame against the swept
-    value, one line per method, the 95 % bootstrap interval as error bars; ``x_label`` labels the x axis."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    if len(df) == 0:
-        raise ValueError("plot_sweep: the sweep frame is empty")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    methods = list(dict.fromkeys(df["method"]))
-    span = float(df["value"].max() - df["value"].min()) or 1.0
-    for i, method in enumerate(methods):
-        g = df[df["method"] == method].sort_values("value")
-        y = 100 * g["rms_forward_m"].to_numpy(dtype=float)
-        err = np.abs(
-            np.vstack(
-                [
-                    y - 100 * g["rms_forward_m_low"].to_numpy(dtype=float),
-                    100 * g["rms_forward_m_high"].to_numpy(dtype=float) - y,
-                ]
-            )
-        )
-        x = g["value"].to_numpy(dtype=float) + (i - (len(methods) - 1) / 2) * 0.012 * span  # side by side
-        ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=method)
-    ax.set_yscale("log")
-    ax.set(
-        xlabel=x_label,
-        ylabel="RMS forward error (cm)",
-        title=f"{df['parameter'].iloc[0]} sweep: 95% interval over frames",
-    )
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 def _interval_cm(v, lo, hi) -> str:
     return "-" if not np.isfinite(v) else f"{100 * v:.2f} [{100 * lo:.2f}, {100 * hi:.2f}]"
 
@@ -381,7 +340,7 @@ def sweep_dnn(base_recipe, *, checkpoints, generate: bool = False, progress: boo
 
 def write_sweep(df: pd.DataFrame, out, spec: SweepSpec, *, quick: bool = False) -> dict[str, Path]:
     """Write a :func:`run_sweep` frame as ``<out>/<name>.csv`` (one row per value and method),
-    ``<name>-frames.csv`` (one row per frame and method), ``<name>.png`` (:func:`plot_sweep`) and
+    ``<name>-frames.csv`` (one row per frame and method), ``<name>.png`` (:func:`~voxbench.plots.tables.plot_sweep`) and
     ``<name>.md`` (:func:`sweep_markdown`); returns the paths by kind."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,9 +1,9 @@
-"""Tests of voxbench/envs/_render.py and the envs' rgb_array render."""
+"""Tests of voxbench/plots/envs.py and the envs' rgb_array render."""
 
 import gymnasium as gym
 import numpy as np
 
-from voxbench.envs._render import figure_to_rgb, render_scan, render_voxel
+from voxbench.plots.envs import figure_to_rgb, render_scan, render_voxel
 
 
 def test_figure_to_rgb_gives_the_canvas_pixels():

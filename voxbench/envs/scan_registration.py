@@ -334,7 +334,7 @@ class ScanRegistrationEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("ScanRegistration-v0: render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        from voxbench.envs._render import render_scan
+        from voxbench.plots.envs import render_scan
 
         if self._last is not None:
             last = self._last

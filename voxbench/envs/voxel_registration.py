@@ -208,7 +208,7 @@ class VoxelRegistrationEnv(gym.Env):
             return None
         if self._task is None:
             raise RuntimeError("VoxelRegistration-v0: call reset() before render()")
-        from voxbench.envs._render import render_voxel
+        from voxbench.plots.envs import render_voxel
 
         t = self._task
         truth = t["t_true"] if self._done else None

@@ -78,14 +78,15 @@ def kitti_section(results: list[DatasetResults]) -> list[str]:
 
 
 def roc_curves_path(results, out: Path) -> Path:
-    return _plot(out, "roc.png", "roc_curves", results)
+    from voxbench.plots.leaderboard import roc_curves
+
+    return _plot(out, "roc.png", roc_curves, results)
 
 
-def _plot(out: Path, filename: str, function: str, arg) -> Path:
-    from voxbench import plots
-
+def _plot(out: Path, filename: str, draw, arg) -> Path:
+    """``draw(arg, out/plots/filename)`` (a function of :mod:`voxbench.plots`); the path."""
     path = out / "plots" / filename
-    getattr(plots, function)(arg, path)
+    draw(arg, path)
     return path
 
 

@@ -66,21 +66,22 @@ def _write_csvs(out: Path, results, submissions, rejected, scan_results) -> None
 
 def _write_plots(out: Path, results, scan_results) -> dict[str, Path]:
     """The README's plots under ``out/plots/``: {title: PNG path}."""
+    from voxbench.plots.leaderboard import error_histograms, flagged_voxels, monitor_vs_error
+    from voxbench.plots.tables import plot_summary
+
     plots = {
         "ROC curves of the bias detectors": roc_curves_path(results, out),
         "Monitor statistic against the true D2D error (paper Fig. 5)": _plot(
-            out, "monitor-vs-error.png", "monitor_vs_error", results
+            out, "monitor-vs-error.png", monitor_vs_error, results
         ),
-        "Per-voxel compact error histograms": _plot(out, "error-histograms.png", "error_histograms", results),
+        "Per-voxel compact error histograms": _plot(out, "error-histograms.png", error_histograms, results),
     }
     for r in results:
         if "test_batch" in r.arrays:
             plots[f"{r.name}: voxels flagged by 2-sigma and by the DNN (paper Fig. 7)"] = _plot(
-                out, f"flagged-{r.name}.png", "flagged_voxels", r
+                out, f"flagged-{r.name}.png", flagged_voxels, r
             )
     if scan_results:
-        from voxbench.scan_table import plot_summary
-
         plots["Table II analog: RMS forward error per method, with 95% intervals over frames"] = plot_summary(
             pd.concat([sr.summary for sr in scan_results], ignore_index=True), out / "plots" / "scan-table.png"
         )
