@@ -314,13 +314,8 @@ def _cmd_fetch(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``voxbench`` command."""
-    from voxbench.recipes import COMPENSATIONS  # the modes a recipe's [scene] compensation takes
-
-    p = argparse.ArgumentParser(prog="voxbench", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-
+def _add_generate(sub) -> None:
+    """The ``voxbench generate`` subcommand."""
     g = sub.add_parser("generate", help="generate a dataset from a recipe (generators/*.toml)")
     g.add_argument("recipe", help="recipe file, e.g. generators/forest-mini.toml")
     g.add_argument("-o", "--output", help="output .h5 (default: $VOXBENCH_DATA_DIR/<dataset id>.h5)")
@@ -351,15 +346,24 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_cmd_generate)
 
+
+def _add_info(sub) -> None:
+    """The ``voxbench info`` subcommand."""
     i = sub.add_parser("info", help="show a dataset's metadata, counts, class balance and hash status")
     i.add_argument("dataset", help="a .h5 file or a dataset id (voxbench/<name>-v<N>)")
     i.add_argument("--verify", action="store_true", help="recompute the content hash")
     i.set_defaults(func=_cmd_info)
 
+
+def _add_ls(sub) -> None:
+    """The ``voxbench ls`` subcommand."""
     ls = sub.add_parser("ls", help="list the datasets in $VOXBENCH_DATA_DIR")
     ls.add_argument("--json", action="store_true")
     ls.set_defaults(func=_cmd_ls)
 
+
+def _add_render_scan(sub) -> None:
+    """The ``voxbench render-scan`` subcommand."""
     r = sub.add_parser("render-scan", help="simulate a scan of a scene and write a PNG (top-down and range image)")
     r.add_argument(
         "--scene",
@@ -374,6 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", default="out", help="output folder")
     r.set_defaults(func=_cmd_render_scan)
 
+
+def _add_train(sub) -> None:
+    """The ``voxbench train`` subcommand."""
     t = sub.add_parser("train", help="train a learned baseline, e.g. baselines/pointnet")
     t.add_argument("baseline", help="baseline folder")
     t.add_argument("--data", required=True, help="training dataset (.h5 or id)")
@@ -402,6 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.set_defaults(func=_cmd_train)
 
+
+def _add_evaluate(sub) -> None:
+    """The ``voxbench evaluate`` subcommand."""
     e = sub.add_parser("evaluate", help="score an estimator on a dataset and write a submission record")
     e.add_argument("--estimator", required=True, help="baseline folder, module:attr, or entry-point name")
     e.add_argument("--data", required=True, help="dataset (.h5 or id)")
@@ -420,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.set_defaults(func=_cmd_evaluate)
 
+
+def _add_leaderboard(sub) -> None:
+    """The ``voxbench leaderboard`` subcommand."""
     lb = sub.add_parser("leaderboard", help="generate datasets, train/load baselines, evaluate all, write leaderboard/")
     lb.add_argument("--quick", action="store_true", help="the -mini recipes (minutes on 2 cores)")
     lb.add_argument(
@@ -466,6 +479,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     lb.set_defaults(func=_cmd_leaderboard)
 
+
+def _add_sweep(sub) -> None:
+    """The ``voxbench sweep`` subcommand."""
     sw = sub.add_parser("sweep", help="findings (d)-(e): Table II's D2D rows along the forest's speed or foliage")
     sw.add_argument(
         "sweep",
@@ -495,6 +511,11 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     sw.set_defaults(func=_cmd_sweep)
 
+
+def _add_export_kitti(sub) -> None:
+    """The ``voxbench export-kitti`` subcommand."""
+    from voxbench.recipes import COMPENSATIONS  # the modes a recipe's [scene] compensation takes
+
     ek = sub.add_parser("export-kitti", help="write a scene recipe's (or dataset's) split in the KITTI odometry layout")
     ek.add_argument("source", help="a scene recipe (generators/forest-mini.toml) or a dataset (.h5 or id)")
     ek.add_argument("--out", required=True, help="output folder (sequences/NN/..., poses/NN.txt, voxbench.json)")
@@ -516,12 +537,18 @@ def build_parser() -> argparse.ArgumentParser:
     ek.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     ek.set_defaults(func=_cmd_export_kitti)
 
+
+def _add_publish(sub) -> None:
+    """The ``voxbench publish`` subcommand."""
     pu = sub.add_parser("publish", help="write a canonical release of a dataset's evaluation splits (+ manifest.json)")
     pu.add_argument("dataset", help="a .h5 file or a dataset id (voxbench/<name>-v<N>)")
     pu.add_argument("--out", required=True, help="the release folder (manifest.json lists every file in it)")
     pu.add_argument("--splits", nargs="+", default=["test", "val"], metavar="SPLIT", help="default: test val")
     pu.set_defaults(func=_cmd_publish)
 
+
+def _add_fetch(sub) -> None:
+    """The ``voxbench fetch`` subcommand."""
     fe = sub.add_parser(
         "fetch", help="download a canonical release (URL or folder) into <data folder>/releases/, verified"
     )
@@ -533,6 +560,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fe.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     fe.set_defaults(func=_cmd_fetch)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``voxbench`` command."""
+    p = argparse.ArgumentParser(prog="voxbench", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    for add in (
+        _add_generate,
+        _add_info,
+        _add_ls,
+        _add_render_scan,
+        _add_train,
+        _add_evaluate,
+        _add_leaderboard,
+        _add_sweep,
+        _add_export_kitti,
+        _add_publish,
+        _add_fetch,
+    ):
+        add(sub)
     return p
 
 
