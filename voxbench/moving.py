@@ -24,6 +24,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from voxbench import evaluation as ev
+from voxbench.d2d import compact
 from voxbench.registration import skew
 
 #: Cauchy's tuning constant (95 % efficiency under Gaussian noise), in units of the votes' robust scale.
@@ -194,9 +195,8 @@ DETECTION_RESAMPLES = 500
 def placement_scores(mean_ref, mean_new, U, L) -> np.ndarray:
     """(V,) the largest compact residual ``max |L U^T (mean_ref - mean_new)|`` (m) of each voxel at its placement: ICET's
     moving-object test as a score, the floor of the detection task (it uses no fit)."""
-    P = np.swapaxes(np.asarray(U, dtype=np.float64), 1, 2) * np.asarray(L, dtype=bool)[:, :, None]
     d = np.asarray(mean_ref, dtype=np.float64) - np.asarray(mean_new, dtype=np.float64)
-    return np.abs(np.einsum("vij,vj->vi", P, d)).max(axis=1)
+    return np.abs(compact(d, U, L)).max(axis=1)
 
 
 class _WeightedROC:

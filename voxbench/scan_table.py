@@ -279,10 +279,12 @@ def standard_filters(
         extra = {at_iteration(name, k): (factory, {**own, "filter_iteration": k}) for k in others if k != at}
         return {name: spec, **extra}
 
-    filters: dict = {D2D_NONE: None, **row(D2D_SIGMA2, _Fixed(sigma2_filter))}
-    if dnn is not None:
-        filters.update(row(D2D_DNN, _Sigma2AndDNN(dnn, monitor_threshold_m)))
-    filters[D2D_MOVING] = (_Fixed(sigma2_filter), {"remove_moving": True})
+    sigma2 = _Fixed(sigma2_filter)
+    both = _Sigma2AndDNN(dnn, monitor_threshold_m) if dnn is not None else None
+    filters: dict = {D2D_NONE: None, **row(D2D_SIGMA2, sigma2)}
+    if both is not None:
+        filters.update(row(D2D_DNN, both))
+    filters[D2D_MOVING] = (sigma2, {"remove_moving": True})
     kernel = {**KERNEL_OPTIONS, **options.get(D2D_KERNEL, {})}
     filters[D2D_KERNEL] = (None, kernel)
     consensus = {CONSENSUS_OPTION: DEFAULT_CONSENSUS_THRESHOLD_M, **options.get(D2D_CONSENSUS, {})}
@@ -291,12 +293,9 @@ def standard_filters(
         for row in (D2D_SIGMA2, D2D_DNN)
     }
     filters[D2D_CONSENSUS] = (None, consensus)
-    filters[D2D_CONSENSUS_SIGMA2] = (_Fixed(sigma2_filter), {**consensus, **iteration[D2D_SIGMA2]})
-    if dnn is not None:
-        filters[D2D_CONSENSUS_DNN] = (
-            filters[D2D_DNN][0] if isinstance(filters[D2D_DNN], tuple) else filters[D2D_DNN],
-            {**consensus, **iteration[D2D_DNN]},
-        )
+    filters[D2D_CONSENSUS_SIGMA2] = (sigma2, {**consensus, **iteration[D2D_SIGMA2]})
+    if both is not None:
+        filters[D2D_CONSENSUS_DNN] = (both, {**consensus, **iteration[D2D_DNN]})
     filters[D2D_CONSENSUS_KERNEL] = (None, {**consensus, **kernel})
     filters[D2D_ORACLE] = _OracleOf(bias_threshold_m)
     return filters

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import pandas as pd
 
@@ -131,6 +132,19 @@ def _stored_tuning(path: Path | None):
         return None
 
 
+class _Pending(NamedTuple):
+    """A scene :func:`tune_scenes` must choose for: its stored candidates' scores (``reused``) and the labels of
+    those still to score (``missing``)."""
+
+    recipe: object
+    path: Path
+    hybrid: object
+    dataset_id: str
+    content_hash: str
+    reused: dict
+    missing: set
+
+
 def tune_scenes(
     specs: list, tuning_dir: Path | None, *, workers: int = 1, progress: bool = True, protocol=None
 ) -> dict:
@@ -158,36 +172,36 @@ def tune_scenes(
             continue
         reused = stored_scores(stored, protocol, content_hash)
         missing = missing_candidates(protocol, reused, dnn=hybrid is not None)
-        todo.append((recipe, path, hybrid, dataset_id, content_hash, reused, missing))
-    runs = [t for t in todo if t[6]]
+        todo.append(_Pending(recipe, path, hybrid, dataset_id, content_hash, reused, missing))
+    runs = [t for t in todo if t.missing]
     if runs and progress:
         print(
-            f"tuning Table II on the {protocol.split} splits of {', '.join(t[0].dataset.name for t in runs)} "
-            f"({protocol.frames} pairs each; {', '.join(str(len(t[6])) for t in runs)} candidates to score, "
-            f"{', '.join(str(len(t[5])) for t in runs)} reused) ...",
+            f"tuning Table II on the {protocol.split} splits of {', '.join(t.recipe.dataset.name for t in runs)} "
+            f"({protocol.frames} pairs each; {', '.join(str(len(t.missing)) for t in runs)} candidates to score, "
+            f"{', '.join(str(len(t.reused)) for t in runs)} reused) ...",
             flush=True,
         )
     frames = []
     if runs:
         frames = scan_table.run_scan_tables(
-            [
-                tuning_table(recipe, path, protocol, dnn=hybrid, only=missing)
-                for recipe, path, hybrid, *_, missing in runs
-            ],
+            [tuning_table(t.recipe, t.path, protocol, dnn=t.hybrid, only=t.missing) for t in runs],
             workers=workers,
             progress=False,
         )
-    new_scores = {id(t): candidate_scores(df, protocol) for t, df in zip(runs, frames)}
+    new_scores = {t.recipe.dataset.name: candidate_scores(df, protocol) for t, df in zip(runs, frames)}
     for t in todo:
-        recipe, _, _, dataset_id, content_hash, reused, _ = t
-        scores = {**reused, **new_scores.get(id(t), {})}
+        name = t.recipe.dataset.name
         tuning = choose_from_scores(
-            scores, protocol, scene=recipe.dataset.name, dataset_id=dataset_id, content_hash=content_hash
+            {**t.reused, **new_scores.get(name, {})},
+            protocol,
+            scene=name,
+            dataset_id=t.dataset_id,
+            content_hash=t.content_hash,
         )
-        out[recipe.dataset.name] = tuning
+        out[name] = tuning
         if tuning_dir is not None:
             tuning_dir.mkdir(parents=True, exist_ok=True)
-            (tuning_dir / f"{recipe.dataset.name}.json").write_text(tuning.to_json() + "\n")
+            (tuning_dir / f"{name}.json").write_text(tuning.to_json() + "\n")
     for recipe, _, _, _, control in specs:
         if control:
             scene = CONTROL_NETWORK.get(base_name(recipe.dataset.name))
