@@ -21,7 +21,8 @@ import time
 import numpy as np
 import trimesh
 
-from voxbench.scenes.base import SceneBuilder, Trajectory, make_pose
+from voxbench.pose import make_pose
+from voxbench.scenes.base import SceneBuilder, Trajectory
 from voxbench.sim import LidarModel, RayCaster, SceneRaycaster, simulate_scan
 from voxbench.sim.raycast import parallel_map
 

@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from voxbench.scenes.base import SceneBuilder, Trajectory, make_pose
+from voxbench.scenes.base import SceneBuilder, Trajectory
+from voxbench.pose import make_pose
+from voxbench.pose import se3_exp, se3_log
 from voxbench.sim.lidar import simulate_scan
 from voxbench.sim.sensors import LidarModel
 from voxbench.tasks import (
@@ -14,8 +16,6 @@ from voxbench.tasks import (
     compensation_velocity,
     constant_velocity_twist,
     scan_smear,
-    se3_exp,
-    se3_log,
 )
 
 INTERVAL = 0.1  # scan interval, s (10 Hz, one sweep)

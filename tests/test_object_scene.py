@@ -4,7 +4,8 @@ built from scratch."""
 import numpy as np
 import trimesh
 
-from voxbench.scenes.base import SceneBuilder, Trajectory, make_pose
+from voxbench.scenes.base import SceneBuilder, Trajectory
+from voxbench.pose import make_pose
 from voxbench.sim.raycast import SceneRaycaster
 from voxbench.tasks import ground_quad, object_scene
 

@@ -98,7 +98,8 @@ def test_truth_matches_body_points_at_firing_times(preset):
 
 
 def test_body_truth_by_hand():
-    from voxbench.scenes.base import Trajectory, make_pose
+    from voxbench.pose import make_pose
+    from voxbench.scenes.base import Trajectory
 
     v = np.array([2.0, -1.0, 0.5])
     traj = Trajectory(np.array([-1.0, 2.0]), [make_pose(translation=v * t) for t in (-1.0, 2.0)])
@@ -113,7 +114,8 @@ def test_body_truth_by_hand():
 def test_rotating_body_truth_by_hand():
     from scipy.spatial.transform import Rotation
 
-    from voxbench.scenes.base import Trajectory, make_pose
+    from voxbench.pose import make_pose
+    from voxbench.scenes.base import Trajectory
 
     # a body spinning about z at 1 rad/s around the origin; a point at (1, 0, 0) hit at t = 0
     # was, at t_ref = pi/2, at (0, 1, 0)

@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from voxbench.recipes import parse_recipe
-from voxbench.scenes.base import make_pose
+from voxbench.pose import make_pose
 from voxbench.tasks import (
     _object_task,
     fill_labels,

@@ -4,7 +4,8 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from voxbench.scenes import SEMANTIC_ID, SceneBuilder, Trajectory, make_pose
+from voxbench.pose import make_pose
+from voxbench.scenes import SEMANTIC_ID, SceneBuilder, Trajectory
 from voxbench.scenes import geometry as g
 from voxbench.sim.lidar import simulate_scan
 from voxbench.sim.sensors import LidarModel

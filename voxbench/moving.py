@@ -25,7 +25,7 @@ import numpy as np
 
 from voxbench import evaluation as ev
 from voxbench.d2d import compact
-from voxbench.registration import skew
+from voxbench.pose import skew
 
 #: Cauchy's tuning constant (95 % efficiency under Gaussian noise), in units of the votes' robust scale.
 CAUCHY_C = 2.3849

@@ -68,6 +68,7 @@ from typing import Any, Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from voxbench.pose import matmul_small, skew
 from voxbench.d2d import monitor_statistic  # |L U^T (x_dnn - d2d_full)|, the one definition
 from voxbench.sampling import draw_key, sample_per_voxel
 
@@ -226,15 +227,6 @@ class ScanSolution:
 # --------------------------------------------------------------------------------------
 # residuals and the linear system
 # --------------------------------------------------------------------------------------
-
-
-def skew(p: np.ndarray) -> np.ndarray:
-    """(..., 3) -> (..., 3, 3) cross-product matrices ``[p]x`` (``[p]x w = p x w``)."""
-    S = np.zeros(p.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -p[..., 2], p[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = p[..., 2], -p[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -p[..., 1], p[..., 0]
-    return S
 
 
 def voxel_residuals(voxels: ScanVoxels, T: np.ndarray) -> np.ndarray:
@@ -679,7 +671,6 @@ class _Rebinner:
         return c
 
     def _place(self, R, t, rows=None):
-        from voxbench.sim.raycast import matmul_small  # (Q, 3) x (3, 3) without BLAS threads
 
         pts = self.points if rows is None else self.points[rows]
         placed = matmul_small(pts, R.T)

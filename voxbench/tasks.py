@@ -56,7 +56,8 @@ from voxbench import d2d, exact, kernels
 from voxbench.data.schema import TASK_FIELDS, FRAME_FIELDS
 from voxbench.recipes import Recipe
 from voxbench.sampling import draw_key, sample_per_voxel  # noqa: F401 - tasks.sample_per_voxel is public
-from voxbench.scenes.base import FOLIAGE_CLASS_IDS, SEMANTIC_ID, make_pose
+from voxbench.pose import make_pose, se3_exp, se3_log
+from voxbench.scenes.base import FOLIAGE_CLASS_IDS, SEMANTIC_ID
 from voxbench.scenes.geometry import mesh as make_mesh
 
 SPLIT_KEYS = {"train": 0, "val": 1, "test": 2}
@@ -622,51 +623,6 @@ def translation_at(T_correction: np.ndarray, points: np.ndarray) -> np.ndarray:
     their mean exactly where the rigid correction moves it.
     """
     return exact.transform(points, T_correction) - points
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(N, 3) vectors -> (N, 3, 3) skew matrices ``[v]x`` (``[v]x w = v x w``)."""
-    k = np.zeros((len(v), 3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-    return k
-
-
-def _se3_left_jacobian_terms(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """a = (1 - cos t) / t^2 and b = (t - sin t) / t^3, by their series below 1e-4 rad."""
-    small = theta < 1e-4
-    t = np.where(small, 1.0, theta)
-    a = np.where(small, 0.5 - theta**2 / 24, (1 - exact.cos(t)) / t**2)
-    b = np.where(small, 1 / 6 - theta**2 / 120, (t - exact.sin(t)) / (t * t * t))
-    return a, b
-
-
-def se3_exp(twist: np.ndarray) -> np.ndarray:
-    """Exponential of twists (N, 6) ``(rho, phi)`` (translation part, rotation vector) -> (N, 4, 4) poses.
-
-    ``R = exp([phi]x)``, ``t = V(phi) rho`` with ``V = I + a [phi]x + b [phi]x^2`` (the SE(3)
-    left Jacobian): ``exp(s * twist)`` is the screw motion a constant twist makes in time s.
-    """
-    twist = np.atleast_2d(np.asarray(twist, dtype=np.float64))
-    rho, phi = twist[:, :3], twist[:, 3:]
-    theta = np.linalg.norm(phi, axis=1)
-    a, b = _se3_left_jacobian_terms(theta)
-    k = _skew(phi)
-    V = np.eye(3) + a[:, None, None] * k + b[:, None, None] * exact.matmul(k, k)
-    out = np.tile(np.eye(4), (len(twist), 1, 1))
-    out[:, :3, :3] = Rotation.from_rotvec(phi).as_matrix()
-    out[:, :3, 3] = np.einsum("nij,nj->ni", V, rho)
-    return out
-
-
-def se3_log(T: np.ndarray) -> np.ndarray:
-    """Logarithm of a pose (4, 4) -> twist (6,) ``(rho, phi)``, the inverse of :func:`se3_exp`."""
-    T = np.asarray(T, dtype=np.float64)
-    phi = Rotation.from_matrix(T[:3, :3]).as_rotvec()
-    a, b = _se3_left_jacobian_terms(np.array([exact.norm(phi)]))
-    k = _skew(phi[None])[0]
-    V = np.eye(3) + a[0] * k + b[0] * exact.matmul(k, k)
-    return np.concatenate([exact.solve3(V, T[:3, 3]), phi])
 
 
 def constant_velocity_twist(trajectory, t0: float, interval_s: float) -> np.ndarray:

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from voxbench.scenes.base import SceneBuilder, Trajectory, make_pose
+from voxbench.scenes.base import SceneBuilder, Trajectory
+from voxbench.pose import make_pose
 from voxbench.sim.lidar import simulate_scan
 from voxbench.sim.sensors import LidarModel
 from voxbench.voxels import CartesianGrid, SphericalGrid, voxel_statistics

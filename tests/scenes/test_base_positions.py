@@ -3,7 +3,8 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from voxbench.scenes.base import Trajectory, make_pose
+from voxbench.scenes.base import Trajectory
+from voxbench.pose import make_pose
 
 
 def test_positions_at_are_pose_at_translations_and_velocity_is_known_by_hand():

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from voxbench.scenes.base import SEMANTIC_ID, SceneBuilder, Trajectory, make_pose
+from voxbench.scenes.base import SEMANTIC_ID, SceneBuilder, Trajectory
+from voxbench.pose import make_pose
 from voxbench.sim.lidar import Scan, column_poses, simulate_scan
 from voxbench.sim.sensors import LidarModel
 

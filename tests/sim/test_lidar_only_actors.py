@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from voxbench.scenes.base import SceneBuilder, Trajectory, make_pose
+from voxbench.scenes.base import SceneBuilder, Trajectory
+from voxbench.pose import make_pose
 from voxbench.sim.lidar import _FIELDS, _standard_normal, simulate_scan
 from voxbench.sim.sensors import LidarModel
 from voxbench.tasks import ground_quad

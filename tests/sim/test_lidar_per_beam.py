@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from voxbench.scenes.base import SceneBuilder, Trajectory, make_pose
+from voxbench.scenes.base import SceneBuilder, Trajectory
+from voxbench.pose import make_pose
 from voxbench.sim.lidar import _FIELDS, _beam_normal, _beam_uniforms, lasers_facing, simulate_scan
 from voxbench.sim.sensors import LidarModel
 from voxbench.tasks import ground_quad

@@ -6,7 +6,8 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from voxbench import exact
-from voxbench.scenes.base import SEMANTIC_ID, SceneBuilder, Trajectory, make_pose
+from voxbench.scenes.base import SEMANTIC_ID, SceneBuilder, Trajectory
+from voxbench.pose import make_pose
 from voxbench.sim.raycast import RayCaster, SceneRaycaster
 
 

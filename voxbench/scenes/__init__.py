@@ -21,7 +21,6 @@ from .base import (
     Scene,
     SceneBuilder,
     Trajectory,
-    make_pose,
     semantic_id,
 )
 from .city import make_city
@@ -37,7 +36,6 @@ __all__ = [
     "SEMANTIC_ID",
     "FOLIAGE_CLASS_IDS",
     "semantic_id",
-    "make_pose",
     "Actor",
     "Scene",
     "SceneBuilder",

@@ -18,15 +18,6 @@ from scipy.spatial.transform import Rotation, Slerp
 from voxbench.data.classes import FOLIAGE_CLASS_IDS, SEMANTIC_CLASSES, SEMANTIC_ID, semantic_id  # noqa: F401
 
 
-def make_pose(rotation: np.ndarray | None = None, translation=(0.0, 0.0, 0.0)) -> np.ndarray:
-    """A 4x4 float64 homogeneous transform from a (3, 3) rotation and a (3,) translation."""
-    pose = np.eye(4)
-    if rotation is not None:
-        pose[:3, :3] = rotation
-    pose[:3, 3] = translation
-    return pose
-
-
 RIGID_TOL = 1e-6  # |R^T R - I| and |det R - 1| a rigid pose may have (float64 poses composed many times)
 
 

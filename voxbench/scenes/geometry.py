@@ -548,6 +548,6 @@ Field = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 def place(m: trimesh.Trimesh, x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> trimesh.Trimesh:
     """``m`` rotated by ``yaw`` (rad) about z and moved to (x, y, z) (m): a copy, in the frame the numbers are in."""
-    from .base import make_pose
+    from voxbench.pose import make_pose
 
     return transform(m, make_pose(rotation_z(yaw), (x, y, z)))

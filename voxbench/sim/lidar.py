@@ -21,7 +21,8 @@ from voxbench.scenes.base import Scene, Trajectory
 from voxbench.kernels import _MIX1, _MIX2, _WEYL
 from voxbench.sim import returns
 from voxbench.sim.returns import _DRAW_STREAMS
-from voxbench.sim.raycast import ColumnTrace, SceneRaycaster, matmul_small, parallel_map, resolve_threads
+from voxbench.pose import matmul_small, skew
+from voxbench.sim.raycast import ColumnTrace, SceneRaycaster, parallel_map, resolve_threads
 from voxbench.sim.sensors import LidarModel
 
 _MAX_NOISE_INCIDENCE = math.radians(85.0)  # tan(incidence) in the noise model is capped here
@@ -570,12 +571,10 @@ def column_poses(trajectory: Trajectory, times: np.ndarray) -> np.ndarray:
     # unit axis w / theta: R = B + sin(.) B K + (1 - cos(.)) B K^2 with B, B K, B K^2 per interval
     theta = np.linalg.norm(rotvec, axis=1)
     axis = rotvec / np.where(theta > 0, theta, 1.0)[:, None]
-    skew = np.zeros((len(axis), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
-    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = axis[:, 2], -axis[:, 1], axis[:, 0]
+    k = skew(axis)
     base = start.as_matrix()
-    base_k = matmul_small(base, skew)
-    base_kk = matmul_small(base_k, skew)
+    base_k = matmul_small(base, k)
+    base_kk = matmul_small(base_k, k)
     j = ind - lo
     angle = theta[j] * (tc - tt[ind]) / (tt[ind + 1] - tt[ind])
     out = np.zeros((len(t), 4, 4))

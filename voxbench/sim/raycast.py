@@ -21,7 +21,7 @@ from embreex import rtcore as rtc
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
-from voxbench import exact, kernels
+from voxbench import kernels
 from voxbench.scenes.base import Scene
 
 # Rays per Embree call when a cast is split over threads (large enough to amortise the
@@ -71,25 +71,6 @@ def parallel_map(fn: Callable, items: Sequence, threads: int | None) -> list:
         if pool is None:
             pool = _pools[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="voxbench-ray")
     return list(pool.map(fn, items))
-
-
-def matmul_small(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """``np.matmul(a, b)`` for stacks of tiny matrices (3x3 rotations), without BLAS.
-
-    numpy hands its operands to BLAS (OpenBLAS then rounds as its kernel for the CPU does, and
-    wakes threads that spin on the cores this module's own threads use); :func:`voxbench.exact.matmul`
-    sums the three products in index order, the same on every CPU.
-    """
-    res = exact.matmul(a, b)
-    if out is None:
-        return res
-    out[...] = res
-    return out
-
-
-def rigid_inverse(poses: np.ndarray) -> np.ndarray:
-    """Inverses (K, 4, 4) of rigid transforms (K, 4, 4): ``[R^T, -R^T t]`` (:func:`voxbench.exact.rigid_inverse`)."""
-    return exact.rigid_inverse(poses)
 
 
 def _chunks(m: int, threads: int) -> list[slice]:
