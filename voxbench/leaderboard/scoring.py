@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 from voxbench import evaluation as ev
+from voxbench.d2d import compact
 from voxbench.data import open_dataset
 from voxbench.data.release import canonical_release, release_path
 from voxbench.estimators import Prediction, load, predict_split
@@ -273,7 +274,7 @@ def band_scores(
     band_of = ev.placement_band(truth["placement_sigma_m"]) if scene else None
     floor = preds[FLOOR]
     compact_error = {
-        name: ev.compact(p.translation - truth["t_true"], truth["U"], truth["L"])
+        name: compact(p.translation - truth["t_true"], truth["U"], truth["L"])
         for name, p in preds.items()
         if p.translation is not None
     }
