@@ -302,7 +302,7 @@ INTERRUPT = "import os, signal, time\ndef interrupt(*args, **kwargs):\n    os.ki
     "hook, said",
     [
         (
-            "from voxbench.data.writer import DatasetWriter\nDatasetWriter._consolidate = interrupt",
+            "import voxbench.data.writer\nvoxbench.data.writer.consolidate_shards = interrupt",
             r"interrupted by SIGINT while finalising: 4 of 4 shards kept in .*out\.h5\.tmp; to resume, run: .+",
         ),
         (

@@ -14,10 +14,7 @@ import errno
 import json
 import logging
 import os
-import shutil
 import warnings
-from concurrent.futures import ThreadPoolExecutor
-from contextlib import nullcontext
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -27,7 +24,8 @@ import numpy as np
 
 import voxbench
 from voxbench.data import hdf5
-from voxbench.data.chunks import RowWriter
+from voxbench.data.consolidate import consolidate_shards, shard_layout
+from voxbench.data.disk_space import SPACE_MARGIN_BYTES, free_space_text, is_disk_full, room_bytes
 from voxbench.data.errors import DatasetCorruptError, DiskFullError
 from voxbench.data.fingerprint import FingerprintAccumulator
 from voxbench.data.hashing import ContentHasher, shard_digest
@@ -39,6 +37,13 @@ from voxbench.data.metadata import (
 )
 from voxbench.data.registry import is_dataset_id, resolve
 from voxbench.data.schema import FORMAT_VERSION, FRAME_FIELDS, FRAMELESS_FORMAT_VERSION, TASK_FIELDS, validate_arrays
+from voxbench.data.shard_checks import (
+    check_compression,
+    check_frame_index,
+    checked_dropped,
+    checked_units,
+    prevalidate,
+)
 
 log = logging.getLogger(__name__)
 
@@ -46,16 +51,6 @@ log = logging.getLogger(__name__)
 # competed with the workers (forest, 2 workers: 10.2 -> 11.9 pairs/s with the final file unfiltered too).
 # The final file is compressed as asked; a staging file of an older run (lzf) is read back all the same.
 _STAGING_COMPRESSION = (None, None)
-_COPY_BLOCK_BYTES = 16 << 20
-
-
-def _finalize_threads() -> int:
-    """Threads that encode the final file's chunks: the cores this process may run on (at most 8)."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(8, cores))
 
 
 @dataclass(frozen=True)
@@ -67,89 +62,6 @@ class _Shard:
     digest: str
     dropped: dict
     units: tuple[int, int] | None = None  # the generator's unit range [start, stop), if it gave one
-
-
-def _check_compression(compression, compression_opts):
-    if compression == "gzip":
-        level = 4 if compression_opts is None else compression_opts
-        if not isinstance(level, int) or not 0 <= level <= 9:
-            raise ValueError(f"gzip compression_opts must be a level 0..9, got {compression_opts!r}")
-        return "gzip", level
-    if compression in ("lzf", None):
-        if compression_opts is not None:
-            raise ValueError(f"compression {compression!r} takes no compression_opts, got {compression_opts!r}")
-        return compression, None
-    raise ValueError(f"compression must be 'gzip', 'lzf' or None, got {compression!r}")
-
-
-_NO_SPACE = (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
-
-
-def _is_disk_full(exc: BaseException) -> bool:
-    """Whether ``exc`` is a write that ran out of space, quota or the file size limit (HDF5 reports it as
-    an OSError whose text carries the errno of the failed write)."""
-    if not isinstance(exc, OSError):
-        return False
-    if exc.errno in _NO_SPACE:
-        return True
-    text = str(exc)
-    return (
-        any(f"errno = {code}," in text for code in _NO_SPACE)
-        or "No space left on device" in text
-        or "File too large" in text
-    )
-
-
-def free_space_text(path: Path) -> str:
-    """The free space of the file system holding ``path`` (or its nearest existing parent), e.g. ``"12.3 MB free"``."""
-    probe = Path(path)
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    try:
-        return f"{shutil.disk_usage(probe).free / 1e6:.1f} MB free on {probe}"
-    except OSError:
-        return "free space unknown"
-
-
-def room_bytes(path: Path) -> int:
-    """Bytes that may still be written to ``path``: the free space of its file system, and under a file
-    size limit (``RLIMIT_FSIZE``) what the limit leaves above the file's current size."""
-    probe = Path(path)
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    room = shutil.disk_usage(probe).free
-    try:
-        import resource
-
-        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
-    except (ImportError, OSError, ValueError):
-        return room
-    if soft != resource.RLIM_INFINITY:
-        room = min(room, soft - (Path(path).stat().st_size if Path(path).exists() else 0))
-    return max(0, room)
-
-
-SPACE_MARGIN_BYTES = 64 << 10  # HDF5's metadata for one shard's groups and datasets, with room to spare
-
-
-def _prevalidate(arrays, fields, where: str) -> dict[str, np.ndarray]:
-    """numpy arrays with at least the field's rank, so schema.validate_arrays can index their shapes."""
-    if not isinstance(arrays, dict):
-        raise TypeError(f"{where}: expected a dict of arrays, got {type(arrays).__name__}")
-    out = {}
-    for f in fields:
-        if f.name not in arrays:
-            continue
-        a = np.asarray(arrays[f.name])
-        if a.ndim != 1 + len(f.shape):
-            raise ValueError(
-                f"{where}: field {f.name!r} has shape {a.shape}, expected {1 + len(f.shape)} dimensions "
-                f"(items, {', '.join(map(str, f.shape))})"
-            )
-        out[f.name] = a
-    out.update({k: v for k, v in arrays.items() if k not in out})
-    validate_arrays(out, fields, where=where)
-    return out
 
 
 def stamp_created(meta: dict) -> None:
@@ -197,7 +109,7 @@ class DatasetWriter:
         self.tmp_path = self.path.with_name(self.path.name + ".tmp")
         self._final_tmp = self.path.with_name(self.path.name + ".finalizing")
         self.overwrite = bool(overwrite)
-        self.compression, self.compression_opts = _check_compression(compression, compression_opts)
+        self.compression, self.compression_opts = check_compression(compression, compression_opts)
         if not isinstance(chunk_tasks, int) or chunk_tasks < 1:
             raise ValueError(f"chunk_tasks must be a positive int, got {chunk_tasks!r}")
         self.chunk_tasks = chunk_tasks
@@ -396,7 +308,7 @@ class DatasetWriter:
         where = f"{split} shard {shard_index}"
         if shard_index in self._done.get(split, {}):
             raise ValueError(f"{where} is already written in {self.tmp_path}; skip the indices in done_shards()")
-        tasks = _prevalidate(tasks, TASK_FIELDS, f"{where} tasks")
+        tasks = prevalidate(tasks, TASK_FIELDS, f"{where} tasks")
         n_tasks = len(tasks["points_ref"])
         n_points = tasks["points_ref"].shape[1]
         if n_points != self.metadata["points_per_voxel"]:
@@ -406,7 +318,7 @@ class DatasetWriter:
             )
         n_frames = -1
         if frames is not None:
-            frames = _prevalidate(frames, FRAME_FIELDS, f"{where} frames")
+            frames = prevalidate(frames, FRAME_FIELDS, f"{where} frames")
             n_frames = len(frames["T_correction"])
         others = self._done.get(split, {})
         if others:
@@ -416,35 +328,24 @@ class DatasetWriter:
                     f"{where}: frames is {'None' if frames is None else 'given'} but the split's other "
                     f"shards {'have' if had_frames else 'have no'} frames"
                 )
-        limit = n_frames if frames is not None else n_tasks
-        fr = tasks["frame"]
-        if n_tasks and (fr.min() < 0 or fr.max() >= limit):
-            what = f"its {n_frames} frames" if frames is not None else f"its {n_tasks} tasks (no frames given)"
-            raise ValueError(
-                f"{where} tasks: field 'frame' holds values {fr.min()}..{fr.max()}, it must index {what} (shard-local)"
-            )
-        dropped = dict(dropped or {})
-        for reason, count in dropped.items():
-            if (
-                not isinstance(reason, str)
-                or isinstance(count, bool)
-                or not isinstance(count, (int, np.integer))
-                or count < 0
-            ):
-                raise ValueError(
-                    f"{where}: dropped must map reason names to non-negative counts, got {reason!r}: {count!r}"
-                )
-        dropped = {k: int(v) for k, v in dropped.items()}
-        if units is not None:
-            units = tuple(int(u) for u in units)
-            if len(units) != 2 or not 0 <= units[0] <= units[1]:
-                raise ValueError(f"{where}: units must be a range (start, stop) with 0 <= start <= stop, got {units}")
+        check_frame_index(tasks, frames, n_tasks, n_frames, where)
+        dropped = checked_dropped(dropped, where)
+        units = checked_units(units, where)
         digest = shard_digest(tasks, frames)
 
         # HDF5 fails badly when a write hits a full disk (the data sit in its chunk cache and fail when flushed,
         # as objects are freed): refuse a shard that cannot fit before writing any of it
         need = sum(a.nbytes for a in tasks.values()) + sum(a.nbytes for a in (frames or {}).values())
         self._check_room(self.tmp_path, int(need * 1.05) + SPACE_MARGIN_BYTES, f"staging {where}")
+        record = _Shard(n_tasks, n_frames, digest, dropped, units)
+        self._stage(f, split, shard_index, where, tasks, frames, record)
+        self._done.setdefault(split, {})[shard_index] = record
+
+    def _stage(
+        self, f: h5py.File, split: str, shard_index: int, where: str, tasks: dict, frames, record: _Shard
+    ) -> None:
+        """Write one checked shard into its group of the staging file, fsynced, then mark it done (a failed write
+        removes the group; a full disk leaves the file for a resume and raises DiskFullError)."""
         root = f[hdf5.SHARDS_GROUP].require_group(split)
         name = f"{shard_index:08d}"
         if name in root:  # an unfinished leftover of a failed write in this session
@@ -468,16 +369,16 @@ class DatasetWriter:
                         data=a,
                     )
             hdf5.fsync_file(f)  # the data is on disk before the shard is marked done
-            g.attrs["n_tasks"] = n_tasks
-            g.attrs["n_frames"] = n_frames
-            g.attrs["digest"] = digest
-            g.attrs["dropped"] = json.dumps(dropped, sort_keys=True)
-            if units is not None:
-                g.attrs["units"] = np.asarray(units, dtype=np.int64)
+            g.attrs["n_tasks"] = record.n_tasks
+            g.attrs["n_frames"] = record.n_frames
+            g.attrs["digest"] = record.digest
+            g.attrs["dropped"] = json.dumps(record.dropped, sort_keys=True)
+            if record.units is not None:
+                g.attrs["units"] = np.asarray(record.units, dtype=np.int64)
             g.attrs["done"] = True
             hdf5.fsync_file(f)
         except BaseException as exc:
-            if _is_disk_full(exc):  # HDF5 cannot be trusted to write more into this file: leave it for a resume
+            if is_disk_full(exc):  # HDF5 cannot be trusted to write more into this file: leave it for a resume
                 self._abandon()
                 raise self._disk_full(exc, self.tmp_path, f"staging {where}") from None
             try:
@@ -485,7 +386,6 @@ class DatasetWriter:
             except Exception:  # noqa: BLE001 - the write error is the one to report
                 pass
             raise
-        self._done.setdefault(split, {})[shard_index] = _Shard(n_tasks, n_frames, digest, dropped, units)
 
     def _check_room(self, path: Path, need: int, doing: str) -> None:
         """Raise DiskFullError (nothing written) unless ``need`` bytes may still be written to ``path``."""
@@ -514,35 +414,6 @@ class DatasetWriter:
         return err
 
     # --- finishing ---------------------------------------------------------------------------
-    def _layout(self, expected_shards, allow_gaps: bool) -> dict[str, list[int]]:
-        if not self._done:
-            raise ValueError(f"{self.path}: no shards written, nothing to finalize")
-        if expected_shards is not None:
-            missing_splits = sorted(set(expected_shards) - set(self._done))
-            extra_splits = sorted(set(self._done) - set(expected_shards))
-            if missing_splits or extra_splits:
-                raise ValueError(
-                    f"{self.path}: splits {missing_splits} have no shards, splits {extra_splits} were not expected"
-                )
-        order = {}
-        for split, shards in self._done.items():
-            idx = sorted(shards)
-            want = (
-                range(expected_shards[split])
-                if expected_shards is not None
-                else (None if allow_gaps else range(idx[-1] + 1))
-            )
-            if want is not None and idx != list(want):
-                missing = sorted(set(want) - set(idx))
-                extra = sorted(set(idx) - set(want))
-                raise ValueError(
-                    f"{self.path}: split {split!r} is incomplete: shards {missing[:20]} missing"
-                    + (f", shards {extra[:20]} unexpected" if extra else "")
-                    + "; write them (or pass allow_gaps=True)"
-                )
-            order[split] = idx
-        return order
-
     def finalize(
         self,
         *,
@@ -578,7 +449,7 @@ class DatasetWriter:
         overwrite = self.overwrite if overwrite is None else overwrite
         if self.path.exists() and not overwrite:
             raise FileExistsError(f"dataset file {self.path} exists; pass overwrite=True to replace it")
-        order = self._layout(expected_shards, allow_gaps)
+        order = shard_layout(self._done, expected_shards, allow_gaps, self.path)
         meta = dict(self.metadata)
         dropped = dict(self.metadata.get("dropped", {}))
         for split in order:
@@ -605,7 +476,20 @@ class DatasetWriter:
         self._check_room(self._final_tmp, self.tmp_path.stat().st_size + SPACE_MARGIN_BYTES, "writing the final file")
         try:
             with hdf5.open_h5(self._final_tmp, "w") as out:
-                digests = self._consolidate(src, out, order, hasher, encode_threads, fingerprint)
+                digests = consolidate_shards(
+                    src,
+                    out,
+                    order,
+                    hasher,
+                    encode_threads,
+                    fingerprint,
+                    done=self._done,
+                    path=self.path,
+                    points_per_voxel=self.metadata["points_per_voxel"],
+                    compression=self.compression,
+                    compression_opts=self.compression_opts,
+                    chunk_tasks=self.chunk_tasks,
+                )
                 bad = [f"{s}/{i}" for (s, i), h in digests.items() if h.hexdigest() != self._done[s][i].digest]
                 if bad:
                     self._drop_shards(bad)
@@ -622,83 +506,13 @@ class DatasetWriter:
             hdf5.fsync_path(self.path.parent)
         except BaseException as exc:
             self._final_tmp.unlink(missing_ok=True)
-            if _is_disk_full(exc):
+            if is_disk_full(exc):
                 raise self._disk_full(exc, self._final_tmp, "writing the final file") from None
             raise
         self.close()
         self.tmp_path.unlink(missing_ok=True)
         self.metadata = meta
         return meta["content_hash"]
-
-    def _consolidate(
-        self,
-        src: h5py.File,
-        out: h5py.File,
-        order: dict[str, list[int]],
-        hasher: ContentHasher,
-        encode_threads,
-        fingerprint: FingerprintAccumulator | None = None,
-    ) -> dict:
-        """Write each split's fields, shard after shard, into ``out``; feed the hashes (and the fingerprint, from the
-        same rows); return per-shard digests.
-
-        gzip chunks are encoded on ``encode_threads`` threads (None: one per core) while this thread reads and
-        hashes the next rows (:class:`~voxbench.data.chunks.RowWriter`): the generation's workers have finished
-        by now. 0: HDF5 filters each chunk in this thread, as h5py writes.
-        """
-        n_threads = _finalize_threads() if encode_threads is None else int(encode_threads)
-        pool_or_none = (
-            ThreadPoolExecutor(n_threads, thread_name_prefix="voxbench-finalize") if n_threads > 0 else nullcontext()
-        )
-        with pool_or_none as pool:
-            shards_root = src[hdf5.SHARDS_GROUP]
-            digests = {(s, i): ContentHasher() for s in order for i in order[s]}
-            for split in sorted(order):
-                recs = [self._done[split][i] for i in order[split]]
-                has_frames = recs[0].n_frames >= 0
-                task_off = np.concatenate([[0], np.cumsum([r.n_tasks for r in recs])]).astype(np.int64)
-                frame_off = np.concatenate([[0], np.cumsum([max(r.n_frames, 0) for r in recs])]).astype(np.int64)
-                frame_base = frame_off if has_frames else task_off
-                if frame_base[-1] > np.iinfo(np.int32).max:
-                    raise ValueError(
-                        f"{self.path}: split {split!r} has more rows than an int32 'frame' index can address"
-                    )
-                g = out.create_group(split)
-                g.attrs["shards"] = np.asarray(order[split], dtype=np.int64)
-                g.attrs["shard_task_offsets"] = task_off
-                g.attrs["shard_frame_offsets"] = frame_off if has_frames else np.full(len(recs) + 1, -1, np.int64)
-                groups = (("tasks", TASK_FIELDS, task_off),) + (
-                    (("frames", FRAME_FIELDS, frame_off),) if has_frames else ()
-                )
-                for group, fields, offsets in groups:
-                    sub = g.create_group(group)
-                    n_points = self.metadata["points_per_voxel"]
-                    for fld in fields:
-                        shape = (int(offsets[-1]), *fld.concrete_shape(n_points))
-                        dset = hdf5.create_array(
-                            sub,
-                            fld.name,
-                            shape,
-                            fld.dtype,
-                            compression=self.compression,
-                            compression_opts=self.compression_opts,
-                            chunk_tasks=self.chunk_tasks,
-                        )
-                        hasher.begin_array(split, group, fld.name, fld.dtype, shape)
-                        rows = RowWriter(dset, pool, _COPY_BLOCK_BYTES)
-                        for k, idx in enumerate(order[split]):
-                            a = shards_root[split][f"{idx:08d}"][group][fld.name][()]
-                            h = digests[(split, idx)]
-                            h.begin_array("shard", group, fld.name, a.dtype, a.shape)
-                            h.update(a)
-                            if group == "tasks" and fld.name == "frame":
-                                a = (a.astype(np.int64) + frame_base[k]).astype(np.int32)
-                            hasher.update(a)
-                            if fingerprint is not None:
-                                fingerprint.add(split, group, fld.name, a)
-                            rows.write(a)
-                        rows.close()
-            return digests
 
     def _drop_shards(self, names: list[str]) -> None:
         for item in names:
