@@ -19,7 +19,7 @@ import pytest
 from ._helpers import TRAIN_SIZES, VAL_SIZES, make_metadata, make_shards, write_dataset
 from voxbench.cli import main
 from voxbench.data import open_dataset
-from voxbench.data import release as release_module
+from voxbench.data import release_download
 from voxbench.data.release import (
     MANIFEST_NAME,
     ReleaseError,
@@ -38,7 +38,7 @@ DIGEST = "0123456789abcdef" * 4
 @pytest.fixture(autouse=True)
 def isolated(tmp_path, monkeypatch):
     """HOME, the data folder and the cache inside this test's folder; no wait between resumes."""
-    monkeypatch.setattr(release_module, "RETRY_WAIT_S", 0.0)
+    monkeypatch.setattr(release_download, "RETRY_WAIT_S", 0.0)
     for name, sub in (("HOME", "home"), ("VOXBENCH_DATA_DIR", "data"), ("VOXBENCH_CACHE_DIR", "cache")):
         (tmp_path / sub).mkdir()
         monkeypatch.setenv(name, str(tmp_path / sub))

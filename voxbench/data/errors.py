@@ -25,3 +25,7 @@ class DiskFullError(DatasetError, OSError):
 
 class DatasetLockedError(DatasetError):
     """The file is open for writing in another process (HDF5's file lock): not damaged, busy."""
+
+
+class ReleaseError(DatasetError):
+    """A release cannot be published or fetched; the message names the file, URL or manifest entry."""
