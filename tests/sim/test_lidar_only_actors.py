@@ -7,7 +7,8 @@ import trimesh
 
 from voxbench.scenes.base import SceneBuilder, Trajectory
 from voxbench.pose import make_pose
-from voxbench.sim.lidar import _FIELDS, _standard_normal, simulate_scan
+from voxbench.sim.draws import _standard_normal
+from voxbench.sim.lidar import _FIELDS, simulate_scan
 from voxbench.sim.sensors import LidarModel
 from voxbench.tasks import ground_quad
 

@@ -7,7 +7,8 @@ import trimesh
 
 from voxbench.scenes.base import SceneBuilder, Trajectory
 from voxbench.pose import make_pose
-from voxbench.sim.lidar import _FIELDS, _beam_normal, _beam_uniforms, lasers_facing, simulate_scan
+from voxbench.sim.draws import _beam_normal, _beam_uniforms
+from voxbench.sim.lidar import _FIELDS, lasers_facing, simulate_scan
 from voxbench.sim.sensors import LidarModel
 from voxbench.tasks import ground_quad
 from tests.sim.test_lidar_only_actors import box_scene, sensor

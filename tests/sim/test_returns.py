@@ -5,7 +5,8 @@ import pytest
 
 from voxbench import exact
 from voxbench.sim import lidar, returns
-from voxbench.sim.lidar import _FIELDS, _beam_normal, _beam_uniforms, _box_muller_polar, simulate_scan
+from voxbench.sim.draws import _beam_normal, _beam_uniforms, _box_muller_polar
+from voxbench.sim.lidar import _FIELDS, simulate_scan
 from tests.sim.test_lidar_only_actors import box_scene, sensor
 from tests.sim.test_lidar_per_beam import PATH
 

@@ -8,6 +8,7 @@ same returns deskewed into the sensor frame at the sweep's start.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -18,14 +19,10 @@ from scipy.spatial.transform import Rotation
 
 from voxbench import exact
 from voxbench.scenes.base import Scene, Trajectory
-from voxbench.kernels import _MIX1, _MIX2, _WEYL
-from voxbench.sim import returns
-from voxbench.sim.returns import _DRAW_STREAMS
 from voxbench.pose import matmul_small, skew
-from voxbench.sim.raycast import ColumnTrace, SceneRaycaster, parallel_map, resolve_threads
+from voxbench.sim.raycast import SceneRaycaster, parallel_map, resolve_threads
 from voxbench.sim.sensors import LidarModel
-
-_MAX_NOISE_INCIDENCE = math.radians(85.0)  # tan(incidence) in the noise model is capped here
+from voxbench.sim.sweep import _MAX_NOISE_INCIDENCE, SweepPlan, cast_chunk, fill_block, select_block
 
 
 @dataclass
@@ -117,8 +114,6 @@ CAST_SPLIT = 4
 # Single-ray beams are selected and filled by the compiled kernels of voxbench.sim.returns (the same
 # bits as the numpy code kept here for sub-rays; tests switch this off to compare the two).
 COMPILED_RETURNS = True
-_EMPTY_I32 = np.zeros(0, np.int32)  # the kernels' "none": no actor hit, no draws
-_EMPTY_F32 = np.zeros(0, np.float32)
 
 
 def simulate_scan(
@@ -156,6 +151,29 @@ def simulate_scan(
         when the static scene takes most returns (an object on the ground).
     Returns a :class:`Scan`.
     """
+    _check_arguments(sensor, rng, t0)
+    n_threads = resolve_threads(threads)
+    plan = _plan_sweep(scene, sensor, trajectory, t0, rng, n_threads, columns, lasers, only_actors)
+    traces = parallel_map(functools.partial(cast_chunk, plan), plan.chunks, n_threads)
+    blocks = parallel_map(functools.partial(select_block, plan, traces=traces), range(len(plan.bounds)), n_threads)
+    del traces
+    counts = [len(blk["beam"]) for blk in blocks]
+    ends = np.cumsum(counts)
+    total = int(ends[-1]) if len(ends) else 0
+    out = {f: np.empty((total, 3) if f.startswith("points") else total, dtype=_DTYPES[f]) for f in _FIELDS}
+
+    def fill(b: int) -> None:
+        """Write block b's returns into its rows of the scan arrays."""
+        s = slice(int(ends[b]) - counts[b], int(ends[b]))
+        fill_block(plan, blocks[b], {f: a[s] for f, a in out.items()})
+
+    parallel_map(fill, range(len(blocks)), n_threads)
+    # (L, C) as a view of the (C, L) image the beams were written in (a copy costs more than a small scan)
+    return Scan(**out, no_return=plan.no_return.T, pose=plan.pose0, t0=float(t0), sensor=sensor)
+
+
+def _check_arguments(sensor, rng, t0) -> None:
+    """TypeError or ValueError naming the argument unless the sensor, the generator and ``t0`` are usable."""
     if not isinstance(sensor, LidarModel):
         raise TypeError(f"simulate_scan: sensor must be a LidarModel, got {type(sensor).__name__}")
     if not isinstance(rng, np.random.Generator):
@@ -166,15 +184,12 @@ def simulate_scan(
         or not np.isfinite(t0)
     ):
         raise ValueError(f"simulate_scan: t0 must be a finite sweep start time in seconds, got {t0!r}")
-    n_threads = resolve_threads(threads)
-    caster = SceneRaycaster.for_scene(scene)
-    n_lasers, n_cols, k = sensor.n_lasers, sensor.columns_per_turn, sensor.subrays
-    per_beam = sensor.noise_draws == "per-beam"
-    tables = _beam_tables(sensor)
-    ranges = _column_ranges(columns, n_cols)  # the fired columns: ascending (start, stop) ranges
-    laser_idx, laser_rays = _laser_window(sensor, lasers)
-    n_fired = len(laser_idx)  # lasers fired per column
-    times = sensor.column_times_s(float(t0))
+
+
+def _sweep_poses(trajectory: Trajectory, times: np.ndarray, columns, ranges: list) -> tuple:
+    """The fired columns' poses (C, 4, 4) T_world_sensor (zero for the others), the pose at t0 (the scan's frame),
+    R0 in float32 and each column's offset b_c (C, 3) float32 (``p_t0 = R0^T R_c p + b_c``)."""
+    n_cols = len(times)
     if columns is None:
         poses = column_poses(trajectory, times)  # (C, 4, 4) T_world_sensor of each column
         pose0 = poses[0].copy()
@@ -188,23 +203,15 @@ def simulate_scan(
     offset0 = np.zeros((n_cols, 3), np.float32)  # (C, 3) b_c (zero for columns not fired)
     for lo, hi in ranges:
         offset0[lo:hi] = matmul_small(poses[lo:hi, :3, 3] - pose0[:3, 3], pose0[:3, :3])
-    bias = sensor.range_bias_m.astype(np.float32)
-    has_bias = bool(np.any(bias != 0))
-    noisy = sensor.range_noise_m > 0 or sensor.range_noise_per_m > 0 or sensor.range_noise_incidence_m > 0
-    sig0, sig_r, sig_inc = sensor.range_noise_m, sensor.range_noise_per_m, sensor.range_noise_incidence_m
-    drop0, drop_r, drop_inc = (
-        sensor.dropout_prob,
-        sensor.dropout_range_coef / sensor.max_range_m,
-        sensor.dropout_incidence_coef,
-    )
-    tri_sem, tri_inst = caster.triangle_semantic, caster.triangle_instance
+    return poses, pose0, rot0_32, offset0
 
-    # blocks of columns: the unit of post-processing and, with per-return draws, of random draws
-    # (fixed, so that a scan does not depend on the threads); each is cast in `split` chunks so
-    # threads share Embree evenly
+
+def _blocks(ranges: list, n_fired: int, k: int, n_threads: int) -> tuple[list, list]:
+    """Blocks of columns: the unit of post-processing and, with per-return draws, of random draws
+    (fixed, so that a scan does not depend on the threads); each is cast in `split` chunks so
+    threads share Embree evenly. Returns the blocks' and the chunks' (start, stop) columns."""
     block_cols = max(1, BLOCK_BEAMS // (n_fired * k))
     bounds = [(c0, min(c0 + block_cols, hi)) for lo, hi in ranges for c0 in range(lo, hi, block_cols)]
-    starts = [c0 for c0, _ in bounds]
     split = 1 if n_threads == 1 else CAST_SPLIT
     chunks = [
         (c0 + i * block_cols // split, min(c0 + (i + 1) * block_cols // split, c1))
@@ -212,240 +219,104 @@ def simulate_scan(
         for i in range(split)
     ]
     chunks = [(a, b) for a, b in chunks if a < b]
+    return bounds, chunks
+
+
+def _plan_sweep(scene, sensor, trajectory, t0, rng, n_threads, columns, lasers, only_actors) -> SweepPlan:
+    """Everything fixed before the first ray: the tables, the fired columns and lasers, their times and poses,
+    the noise, bias and dropout model, the blocks, the draws' key (per-beam) or the blocks' seeds (per-return)."""
+    caster = SceneRaycaster.for_scene(scene)
+    n_lasers, n_cols, k = sensor.n_lasers, sensor.columns_per_turn, sensor.subrays
+    per_beam = sensor.noise_draws == "per-beam"
+    tables = _beam_tables(sensor)
+    ranges = _column_ranges(columns, n_cols)  # the fired columns: ascending (start, stop) ranges
+    laser_idx, laser_rays = _laser_window(sensor, lasers)
+    n_fired = len(laser_idx)  # lasers fired per column
+    times = sensor.column_times_s(float(t0))
+    poses, pose0, rot0_32, offset0 = _sweep_poses(trajectory, times, columns, ranges)
+    bias = sensor.range_bias_m.astype(np.float32)
+    noisy = sensor.range_noise_m > 0 or sensor.range_noise_per_m > 0 or sensor.range_noise_incidence_m > 0
+    sig0, sig_r, sig_inc = sensor.range_noise_m, sensor.range_noise_per_m, sensor.range_noise_incidence_m
+    drop0, drop_r, drop_inc = (
+        sensor.dropout_prob,
+        sensor.dropout_range_coef / sensor.max_range_m,
+        sensor.dropout_incidence_coef,
+    )
+    bounds, chunks = _blocks(ranges, n_fired, k, n_threads)
     if per_beam:  # one key for the sweep; every draw is a function of (key, beam, stream)
         beam_key, seeds = int(rng.integers(0, np.iinfo(np.int64).max)), None
     else:
-        seeds = rng.integers(0, np.iinfo(np.int64).max, size=len(starts))
-    no_return = np.ones((n_cols, n_lasers), dtype=bool)
+        beam_key, seeds = None, rng.integers(0, np.iinfo(np.int64).max, size=len(bounds))
     dropout = drop0 > 0 or drop_r > 0 or drop_inc > 0
     compiled = COMPILED_RETURNS and k == 1
-    if compiled:  # the kernels' arguments that are the same for every block
-        key = np.uint64(beam_key if per_beam else 0)
-        rule = (
-            sensor.min_range_m > 0,
-            np.float32(sensor.min_range_m),
-            dropout,
-            np.float32(drop_r),
-            np.float32(drop0 + drop_inc),
-            np.float32(drop_inc),
-        )
-        beam_tables = (tables["ring"], tables["column"], tables["azimuth"], times, tables["axis_soa"])
-        labels = (
-            tri_inst,
-            tri_sem,
-            np.array([a.instance_id for a in caster.actors], np.int32),
-            np.array([a.semantic_id for a in caster.actors], np.int16),
-        )
-        noise = (
-            noisy,
-            np.float32(sig_r),
-            np.float32(sig0),
-            np.float32(sig_inc),
-            sig_inc > 0,
-            np.float32(_MAX_NOISE_INCIDENCE),
-            per_beam,
-            key,
-        )
+    plan = SweepPlan(
+        sensor=sensor,
+        caster=caster,
+        tables=tables,
+        times=times,
+        poses=poses,
+        rot0_32=rot0_32,
+        offset0=offset0,
+        n_lasers=n_lasers,
+        n_fired=n_fired,
+        k=k,
+        laser_idx=laser_idx,
+        laser_rays=laser_rays,
+        per_beam=per_beam,
+        beam_key=beam_key,
+        seeds=seeds,
+        bias=bias,
+        has_bias=bool(np.any(bias != 0)),
+        noisy=noisy,
+        sig0=sig0,
+        sig_r=sig_r,
+        sig_inc=sig_inc,
+        drop0=drop0,
+        drop_r=drop_r,
+        drop_inc=drop_inc,
+        dropout=dropout,
+        bounds=bounds,
+        chunks=chunks,
+        no_return=np.ones((n_cols, n_lasers), dtype=bool),
+        only_actors=only_actors,
+        compiled=compiled,
+        pose0=pose0,
+    )
+    if compiled:
+        plan = dataclasses.replace(plan, kernel_args=_kernel_arguments(plan))
+    return plan
 
-    def dropout_keep(brng, c0, local, r_true, cos):
-        """(n,) bool: the beams that survive dropout (probability grows with range and incidence).
-        Their uniforms: the block generator's next n (per-return draws) or each beam's own (per-beam:
-        ``local``, the block's beams from column c0; None for every beam of the block)."""
-        p = r_true * np.float32(drop_r)
-        p += np.float32(drop0 + drop_inc)
-        p -= np.float32(drop_inc) * cos
-        if not per_beam:
-            return brng.random(len(p), dtype=np.float32) >= p
-        local = np.arange(len(p)) if local is None else local
-        return _beam_uniforms(beam_key, global_beam(local, c0), 0) >= p
 
-    def global_beam(local: np.ndarray, c0: int) -> np.ndarray:
-        """Global beam indices (column-major, c * L + l) of a block's beams numbered from column c0."""
-        if laser_rays is None:
-            return local + c0 * n_lasers
-        return (local // n_fired + c0) * n_lasers + laser_idx.take(local % n_fired)
-
-    def cast(chunk: tuple[int, int]):
-        """Cast the rays of columns c0..c1 (the Embree work, kept apart so that the BVH stays in cache)."""
-        c0, c1 = chunk
-        return caster.trace_columns(
-            tables["rays"][c0:c1] if laser_rays is None else tables["rays"][c0:c1, laser_rays],
-            poses[c0:c1],
-            times[c0:c1],
-            tables["col_az"][c0:c1],
-            tables["halfwidth"],
-            sensor.max_range_m,
-        )
-
-    def select_compiled(b: int, traces: list) -> dict:
-        """:func:`select` by the kernel ``returns.select_chunk``, chunk by chunk, for single-ray beams."""
-        c0, c1 = bounds[b]
-        parts = [(a, t) for (a, _), t in zip(chunks, traces) if c0 <= a < c1]
-        n = (c1 - c0) * n_fired
-        brng = None if per_beam else np.random.Generator(np.random.PCG64(int(seeds[b])))
-        u_drop = brng.random(n, dtype=np.float32) if dropout and not per_beam else _EMPTY_F32
-        kept = (
-            np.empty(n, np.int64),
-            np.empty(n, np.float32),
-            np.empty(n, np.float32),
-            np.empty(n, np.int32),
-            np.empty(n, np.int32),
-            np.empty((n, 3), np.float32),
-            np.empty(n, np.int64),
-        )
-        m = n_valid = ray0 = 0
-        for a, tr in parts:
-            n_tr = len(tr.distance)
-            trace = (
-                tr.distance,
-                tr.triangle,
-                _EMPTY_I32 if tr.actor is None else tr.actor,
-                _EMPTY_F32 if tr.actor is None else tr.actor_cos_incidence(),
-                tr.directions,
-            )
-            m, n_valid = returns.select_chunk(
-                trace,
-                caster.static.face_normals,
-                (a, n_fired, n_lasers, laser_idx),
-                rule,
-                (per_beam, key, u_drop[ray0 : ray0 + n_tr]),
-                no_return.reshape(-1),
-                only_actors,
-                kept,
-                m,
-                n_valid,
-            )
-            ray0 += n_tr
-        # per-return noise: the block generator's next draws, as _standard_normal(brng, n_valid) takes them
-        u_noise = brng.random(2 * ((n_valid + 1) // 2), dtype=np.float32) if noisy and not per_beam else _EMPTY_F32
-        kept = tuple(x[:m] for x in kept)
-        return {"beam": kept[0], "returns": kept, "u_noise": u_noise}
-
-    def select(b: int, traces: list) -> dict:
-        """Keep block b's beams that return (``traces``: the chunks' ColumnTraces): true range, incidence, triangle, actor."""
-        if compiled:
-            return select_compiled(b, traces)
-        c0, c1 = bounds[b]
-        tr = ColumnTrace.concatenate([t for (a, _), t in zip(chunks, traces) if c0 <= a < c1])
-        brng = None if per_beam else np.random.Generator(np.random.PCG64(int(seeds[b])))
-        # only_actors without dropout: the static surfaces' incidence is never used
-        cos_ray = tr.actor_cos_incidence() if only_actors and not dropout else tr.cos_incidence()
-        if k == 1:
-            valid = tr.triangle >= 0
-            if sensor.min_range_m > 0:
-                valid &= tr.distance >= np.float32(sensor.min_range_m)
-            if dropout:
-                valid &= dropout_keep(brng, c0, None, tr.distance, cos_ray)
-            if laser_rays is None:
-                np.logical_not(valid, out=no_return[c0:c1].reshape(-1))
-            else:
-                no_return[c0:c1, laser_idx] = ~valid.reshape(c1 - c0, n_fired)
-            beam = ray = np.flatnonzero(valid)
-            r_true = tr.distance.take(beam, mode="clip")
-        else:
-            beam, ray, r_true = _combine_subrays(tr, (c1 - c0) * n_fired, k, sensor)
-            if dropout:
-                keep = np.flatnonzero(dropout_keep(brng, c0, beam, r_true, cos_ray.take(ray, mode="clip")))
-                beam, ray, r_true = beam.take(keep), ray.take(keep), r_true.take(keep)
-            no_return.reshape(-1)[global_beam(beam, c0)] = False
-        n_valid, noise_at = len(beam), None
-        if only_actors:  # the returns on actors, and where each one's noise is among the block's draws
-            noise_at = (
-                np.zeros(0, np.int64) if tr.actor is None else np.flatnonzero(tr.actor.take(ray, mode="clip") >= 0)
-            )
-            beam, ray, r_true = beam.take(noise_at), ray.take(noise_at), r_true.take(noise_at)
-        beam = global_beam(beam, c0)  # column-major c * L + l (a new array: `ray` still indexes the block)
-        return {
-            "beam": beam,
-            "r_true": r_true,
-            "tri": tr.triangle.take(ray, mode="clip"),
-            "cos": cos_ray.take(ray, mode="clip"),
-            "actor": None if tr.actor is None else tr.actor.take(ray, mode="clip"),
-            "dirs": tr.directions.take(ray, axis=0, mode="clip") if k == 1 else None,
-            "rng": brng,
-            "n_valid": n_valid,
-            "noise_at": noise_at,
-        }
-
-    traces = parallel_map(cast, chunks, n_threads)
-    blocks = parallel_map(functools.partial(select, traces=traces), range(len(starts)), n_threads)
-    del traces
-    counts = [len(blk["beam"]) for blk in blocks]
-    ends = np.cumsum(counts)
-    total = int(ends[-1]) if len(ends) else 0
-    out = {f: np.empty((total, 3) if f.startswith("points") else total, dtype=_DTYPES[f]) for f in _FIELDS}
-
-    def fill(b: int) -> None:
-        """Write block b's returns into the scan arrays: measured range, points, labels."""
-        blk = blocks[b]
-        s = slice(int(ends[b]) - counts[b], int(ends[b]))
-        if compiled:
-            returns.fill_block(
-                blk["returns"],
-                beam_tables,
-                (rot0_32, offset0),
-                labels,
-                noise + (blk["u_noise"],),
-                (has_bias, bias),
-                tuple(out[f][s] for f in _FIELDS),
-            )
-            return
-        beam, r_true, cos, tri = blk["beam"], blk["r_true"], blk["cos"], blk["tri"]
-        o = {f: a[s] for f, a in out.items()}
-        # takes use mode="clip": in the default mode numpy buffers take(out=...); every index
-        # here is in range by construction (tests cut scans in many blocks to pin that)
-        ring = tables["ring"].take(beam, out=o["ring"], mode="clip")
-        col = tables["column"].take(beam, out=o["column"], mode="clip")
-        tables["azimuth"].take(beam, out=o["azimuth_rad"], mode="clip")
-        times.take(col, out=o["time_s"], mode="clip")
-        np.copyto(o["range_true_m"], r_true)
-        incidence = exact.arccos(cos, out=o["incidence_rad"])
-        # reported range: true range + noise growing with range and incidence + laser bias
-        r_meas = o["range_m"]
-        if noisy:
-            sigma = r_true * np.float32(sig_r)
-            sigma += np.float32(sig0)
-            if sig_inc > 0:
-                tan = np.minimum(incidence, np.float32(_MAX_NOISE_INCIDENCE))
-                exact.tan(tan, out=tan)
-                tan *= np.float32(sig_inc)
-                sigma += tan
-            z = (
-                _beam_normal(beam_key, beam)
-                if per_beam
-                else _standard_normal(blk["rng"], blk["n_valid"], blk["noise_at"])
-            )
-            np.multiply(sigma, z, out=r_meas)
-            r_meas += r_true
-        else:
-            np.copyto(r_meas, r_true)
-        if has_bias:
-            r_meas += bias.take(ring, mode="clip")
-        if noisy or has_bias:
-            np.maximum(r_meas, np.float32(0.0), out=r_meas)
-        # points along the beam axis: sensor frame at firing time (distorted) and at t0 (deskewed)
-        pts, des = o["points"], o["points_deskewed"]
-        for i in range(3):
-            np.multiply(tables["axis_soa"][i].take(beam, mode="clip"), r_meas, out=pts[:, i])
-        if k == 1:
-            matmul_small(blk["dirs"], rot0_32, out=des)
-            des *= r_meas[:, None]
-        else:
-            np.copyto(des, matmul_small(pts[:, None, :], _rotations_to_t0(poses, rot0_32, col)).reshape(-1, 3))
-        des += offset0.take(col, axis=0, mode="clip")
-        np.copyto(o["triangle"], tri)
-        actor = blk["actor"]
-        if actor is None:
-            tri_inst.take(tri, out=o["instance"], mode="clip")
-            tri_sem.take(tri, out=o["semantic"], mode="clip")
-            o["actor"].fill(-1)
-        else:
-            instance, semantic = _labels(tri, actor, tri_inst, tri_sem, caster.actors)
-            o["instance"][:], o["semantic"][:], o["actor"][:] = instance, semantic, actor
-
-    parallel_map(fill, range(len(blocks)), n_threads)
-    # (L, C) as a view of the (C, L) image the beams were written in (a copy costs more than a small scan)
-    return Scan(**out, no_return=no_return.T, pose=pose0, t0=float(t0), sensor=sensor)
+def _kernel_arguments(p: SweepPlan) -> tuple:
+    """The compiled kernels' arguments that are the same for every block: (key, rule, beam tables, labels, noise)."""
+    sensor, caster = p.sensor, p.caster
+    key = np.uint64(p.beam_key if p.per_beam else 0)
+    rule = (
+        sensor.min_range_m > 0,
+        np.float32(sensor.min_range_m),
+        p.dropout,
+        np.float32(p.drop_r),
+        np.float32(p.drop0 + p.drop_inc),
+        np.float32(p.drop_inc),
+    )
+    beam_tables = (p.tables["ring"], p.tables["column"], p.tables["azimuth"], p.times, p.tables["axis_soa"])
+    labels = (
+        caster.triangle_instance,
+        caster.triangle_semantic,
+        np.array([a.instance_id for a in caster.actors], np.int32),
+        np.array([a.semantic_id for a in caster.actors], np.int16),
+    )
+    noise = (
+        p.noisy,
+        np.float32(p.sig_r),
+        np.float32(p.sig0),
+        np.float32(p.sig_inc),
+        p.sig_inc > 0,
+        np.float32(_MAX_NOISE_INCIDENCE),
+        p.per_beam,
+        key,
+    )
+    return key, rule, beam_tables, labels, noise
 
 
 def columns_facing(sensor: LidarModel, azimuth_rad: float, half_width_rad: float) -> tuple[int, int] | None:
@@ -609,113 +480,3 @@ def _beam_tables(sensor: LidarModel) -> dict:
             "halfwidth": halfwidth,
         }
     return cache["sim_tables"]
-
-
-def _standard_normal(rng: np.random.Generator, n: int, at: np.ndarray | None = None) -> np.ndarray:
-    """(n,) float32 standard normal samples by the Box-Muller transform (3x faster than
-    Generator.standard_normal in float32; |z| < 5.8 from float32 uniforms).
-
-    at: (A,) int64 indices in [0, n): return only those samples, (A,) float32, equal bit for bit
-    to ``_standard_normal(rng, n)[at]`` and drawing the same uniforms from ``rng``.
-    """
-    h = (n + 1) // 2
-    u = rng.random(2 * h, dtype=np.float32)
-    if at is not None:
-        first = at < h  # z[i] = cos(theta[i]) rad[i] for i < h, sin(theta[i - h]) rad[i - h] above
-        j = np.where(first, at, at - h)
-        rad, theta = _box_muller_polar(u.take(j), u.take(j + h))
-        z = np.where(first, exact.cos(theta), exact.sin(theta))
-        z *= rad
-        return z
-    rad, theta = _box_muller_polar(u[:h], u[h:])
-    z = np.empty(2 * h, np.float32)
-    exact.cos(theta, out=z[:h])
-    exact.sin(theta, out=z[h:])
-    z[:h] *= rad
-    z[h:] *= rad
-    return z[:n]
-
-
-def _box_muller_polar(u_radius: np.ndarray, u_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Box-Muller's radius ``sqrt(-2 log(1 - u_radius))`` (a new array) and angle ``2 pi u_angle`` (``u_angle``
-    itself, scaled in place) of float32 uniforms in [0, 1)."""
-    rad = np.subtract(np.float32(1.0), u_radius)  # in (0, 1]
-    exact.log(rad, out=rad)
-    rad *= np.float32(-2.0)
-    np.sqrt(rad, out=rad)
-    u_angle *= np.float32(2.0 * math.pi)
-    return rad, u_angle
-
-
-def _beam_uniforms(key: int, beam: np.ndarray, stream: int) -> np.ndarray:
-    """(n,) float32 uniforms in [0, 1) of draw ``stream`` of each beam: SplitMix64's output for the
-    counter ``beam * 4 + stream`` from state ``key`` (a counter-based generator: a beam's draws
-    depend on nothing else), with the 24 high bits as numpy's float32 ``random`` uses."""
-    x = np.asarray(beam, dtype=np.uint64) * np.uint64(_DRAW_STREAMS)
-    x += np.uint64(stream + 1)
-    x *= _WEYL
-    x += np.uint64(key)
-    x ^= x >> np.uint64(30)
-    x *= _MIX1
-    x ^= x >> np.uint64(27)
-    x *= _MIX2
-    x ^= x >> np.uint64(31)
-    x >>= np.uint64(40)
-    u = x.astype(np.float32)
-    u *= np.float32(2.0**-24)
-    return u
-
-
-def _beam_normal(key: int, beam: np.ndarray) -> np.ndarray:
-    """(n,) float32 standard normal draw of each beam (Box-Muller on its streams 1 and 2)."""
-    rad, theta = _box_muller_polar(_beam_uniforms(key, beam, 1), _beam_uniforms(key, beam, 2))
-    exact.cos(theta, out=theta)
-    theta *= rad
-    return theta
-
-
-def _combine_subrays(tr, n_beams: int, k: int, sensor: LidarModel):
-    """Merge each beam's k sub-ray hits into one echo (see sensors.py for the rule).
-
-    Returns beam (B,) int64 beams with a return, ray (B,) int64 the representative sub-ray
-    (first of the echo's sub-rays, the axis when it is among them), r_true (B,) float32 the
-    echo's range (mean of its sub-ray ranges: a mixed point when they hit different surfaces).
-    """
-    ok = (tr.triangle >= 0) & (tr.distance >= sensor.min_range_m)
-    d = np.where(ok, tr.distance, np.float32(np.inf)).reshape(n_beams, k)
-    w = np.float32(sensor.mixed_return_window_m)
-    finite = np.isfinite(d)
-    if sensor.return_mode == "first":
-        ref = d.min(axis=1)
-    elif sensor.return_mode == "last":
-        ref = np.where(finite, d, -np.inf).max(axis=1)
-    else:  # strongest: the echo with most sub-rays, the nearer one on a tie
-        with np.errstate(invalid="ignore"):
-            support = (np.abs(d[:, :, None] - d[:, None, :]) <= w).sum(axis=2)
-        score = np.where(finite, support - d / (2.0 * sensor.max_range_m + 1.0), -np.inf)
-        ref = np.take_along_axis(d, score.argmax(axis=1)[:, None], axis=1)[:, 0]
-    with np.errstate(invalid="ignore"):
-        group = np.abs(d - ref[:, None]) <= w
-    count = group.sum(axis=1)
-    beam = np.flatnonzero(count > 0)
-    total = np.where(group, d, 0.0).sum(axis=1, dtype=np.float64)
-    r_true = (total[beam] / count[beam]).astype(np.float32)
-    ray = beam * k + group[beam].argmax(axis=1)
-    return beam, ray, r_true
-
-
-def _rotations_to_t0(poses: np.ndarray, rot0_32: np.ndarray, col: np.ndarray) -> np.ndarray:
-    """(P, 3, 3) float32 M with ``v_t0 = v_c @ M`` for row vectors in column ``col``'s frame: ``R_c^T R0``."""
-    rot = matmul_small(np.transpose(poses[:, :3, :3], (0, 2, 1)).astype(np.float32), rot0_32)
-    return rot.take(col, axis=0)
-
-
-def _labels(tri, actor, tri_inst, tri_sem, actors):
-    """Instance (int32) and semantic (int16) labels of returns from the static mesh or actors."""
-    instance = tri_inst.take(tri, mode="clip")
-    semantic = tri_sem.take(tri, mode="clip")
-    for ai, a in enumerate(actors):
-        on = actor == ai
-        instance[on] = a.instance_id
-        semantic[on] = a.semantic_id
-    return instance, semantic

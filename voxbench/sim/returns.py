@@ -9,12 +9,12 @@ passes over a block of beams instead of some seventy numpy passes:
 - :func:`fill_block`: ring, column, azimuth and time lookups, the incidence, the range noise and bias,
   both point sets and the labels, written into the scan's arrays at the block's offset.
 
-The results are bit-identical to the numpy code of ``lidar.py`` (tests/sim/test_returns.py compares
+The results are bit-identical to the numpy code of ``sweep.py`` (tests/sim/test_returns.py compares
 them field by field): the same float32 operations in the same order; the elementary functions are
 the C library's float64 ones rounded once to float32, as in :mod:`voxbench.exact`; no ``fastmath``
 (no reassociation, no FMA contraction). Every float32 constant comes in as a float32 (a Python
-float would promote the arithmetic to float64). The per-beam draws are those of ``lidar._beam_uniforms``
-and ``lidar._beam_normal``; per-return draws come in as the block generator's uniforms, drawn by the
+float would promote the arithmetic to float64). The per-beam draws are those of ``draws._beam_uniforms``
+and ``draws._beam_normal``; per-return draws come in as the block generator's uniforms, drawn by the
 caller in the numpy code's order.
 """
 
@@ -39,7 +39,7 @@ _TWO_PI = np.float32(2.0 * math.pi)
 
 @njit(cache=True, nogil=True, inline="always")
 def _beam_uniform(key, beam, stream):
-    """lidar._beam_uniforms for one beam: SplitMix64 of the counter ``beam * 4 + stream``, 24 bits."""
+    """draws._beam_uniforms for one beam: SplitMix64 of the counter ``beam * 4 + stream``, 24 bits."""
     x = np.uint64(beam) * _DRAW_STREAMS + np.uint64(stream + 1)
     x = _splitmix(x * _WEYL + key) >> np.uint64(40)
     return np.float32(x) * _U24
@@ -47,7 +47,7 @@ def _beam_uniform(key, beam, stream):
 
 @njit(cache=True, nogil=True, inline="always")
 def _box_muller(u_radius, u_angle, use_sin):
-    """lidar._box_muller_polar's radius and angle, then ``cos(angle) * radius`` (``sin`` with ``use_sin``)."""
+    """draws._box_muller_polar's radius and angle, then ``cos(angle) * radius`` (``sin`` with ``use_sin``)."""
     rad = _ONE - u_radius
     rad = np.float32(math.log(np.float64(rad)))
     rad *= _MINUS_TWO
@@ -150,7 +150,7 @@ def fill_block(returns, tables, frame, labels, noise, bias, out):
     noise: (noisy, sig_r, sig0, sig_inc float32, incidence_term, max_incidence float32, per_beam, key
         uint64, u_noise float32): sigma ``r * sig_r + sig0 (+ sig_inc * tan(min(incidence, max)))``;
         the standard normal is the beam's Box-Muller pair (per_beam) or draw ``noise_at`` of
-        ``lidar._standard_normal`` on the block generator's uniforms ``u_noise``.
+        ``draws._standard_normal`` on the block generator's uniforms ``u_noise``.
     bias: (has_bias, range_bias float32 (L,)); the range is clamped at 0 when noisy or biased.
     out: the scan's 13 arrays sliced to the block, in ``lidar._FIELDS`` order.
     """
