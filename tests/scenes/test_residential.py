@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from voxbench.scenes import SEMANTIC_ID
-from voxbench.scenes.residential import _pitched_roof, board_fence, hedge, house, make_residential, picket_fence
+from voxbench.scenes.residential import make_residential
+from voxbench.scenes.residential_parts import _pitched_roof, board_fence, hedge, house, picket_fence
 
 SMALL = dict(length_m=70.0, lot_depth_m=24.0, n_moving_cars=1, n_pedestrians=2, actor_duration_s=10.0)
 CLASSES = {
