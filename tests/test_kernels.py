@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from voxbench import kernels
+from voxbench.kernels import keyed
 from voxbench.voxels import SphericalGrid, voxel_statistics
 
 # --------------------------------------------------------------------------------------
@@ -402,7 +403,7 @@ def test_keyed_sample_selects_as_the_full_sort(seed):
 def test_keyed_order_keeps_ties_in_index_order():
     u = np.repeat(np.linspace(0.0, 1.0, 50), 20)[np.random.default_rng(0).permutation(1000)]
     for n in (1, 20, 21, 100):
-        np.testing.assert_array_equal(kernels._keyed_order(u, n), np.argsort(u, kind="mergesort")[:n])
+        np.testing.assert_array_equal(keyed._keyed_order(u, n), np.argsort(u, kind="mergesort")[:n])
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 17, 5000, 20000])

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from voxbench import exact
-from voxbench.kernels import _MIX1, _MIX2, _WEYL
+from voxbench.kernels.keyed import _MIX1, _MIX2, _WEYL
 from voxbench.sim.returns import _DRAW_STREAMS
 
 

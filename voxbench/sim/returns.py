@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-from voxbench.kernels import _WEYL, _splitmix
+from voxbench.kernels.keyed import _WEYL, _splitmix
 
 __all__ = ["select_chunk", "fill_block"]
 
