@@ -17,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "baselines"))  # the ba
 
 from _baseline_data import shadowed_dataset  # noqa: E402
 from voxbench import training  # noqa: E402
+from voxbench.training import loop  # noqa: E402
 from voxbench.estimators import baseline_module  # noqa: E402
 
 
@@ -94,8 +95,8 @@ def test_fit_keeps_the_best_validation_state_and_stops_on_its_time_budget(tmp_pa
     best = int(np.argmin([h["val_mae_compact_m"] for h in card["history"]]))
     assert card["best_epoch"] == best
     # the model holds the best state: re-evaluating it gives the best validation error
-    val = training._to_tensors(training.training_arrays(ds["val"]), "cpu")
-    assert training._evaluate(net, val, 1024)["mae_compact_m"] == pytest.approx(card["val_mae_compact_m"], rel=1e-6)
+    val = loop._to_tensors(training.training_arrays(ds["val"]), "cpu")
+    assert loop._evaluate(net, val, 1024)["mae_compact_m"] == pytest.approx(card["val_mae_compact_m"], rel=1e-6)
     assert [h["lr"] for h in card["history"]] == [3e-3] * 4
     quick = training.fit_translation_network(
         pn.build_network(pn.NetworkConfig(), seed=0),
@@ -125,8 +126,8 @@ def test_bfloat16_mixed_precision_training_learns(tmp_path):
     pn = baseline_module("baselines/pointnet")
     ds = shadowed_dataset(tmp_path / "d.h5", n_train=300, n_val=100, n_test=5, seed=8)
     net = pn.build_network(pn.NetworkConfig(), seed=0)
-    val = training._to_tensors(training.training_arrays(ds["val"]), "cpu")
-    before = training._evaluate(net, val, 1024)["mae_compact_m"]
+    val = loop._to_tensors(training.training_arrays(ds["val"]), "cpu")
+    before = loop._evaluate(net, val, 1024)["mae_compact_m"]
     settings = training.TrainSettings(epochs=3, batch_size=50, learning_rates=(3e-3,), patience=0, precision="bfloat16")
     card = training.fit_translation_network(
         net, ds["train"], seed=0, settings=settings, val_split=ds["val"], progress=False
