@@ -1,4 +1,4 @@
-"""Tests of the ``voxbench`` command (voxbench/cli.py): ``evaluate`` refuses untrained weights and uses the
+"""Tests of the ``voxbench`` command (voxbench/cli/): ``evaluate`` refuses untrained weights and uses the
 checkpoint a baseline folder picks for the dataset; ``info`` shows a scene dataset's motion compensation;
 ``leaderboard --scan-frames`` reaches ``run_leaderboard``; ``train --variant`` makes the checkpoint a
 "no checkpoint" error asks for."""

@@ -61,7 +61,7 @@ def test_an_unexpected_error_names_its_type_and_where_it_was_raised(capsys, monk
     def boom(args):
         raise TypeError("unsupported operand")
 
-    monkeypatch.setattr("voxbench.cli._cmd_ls", boom)
+    monkeypatch.setattr("voxbench.cli.parser._cmd_ls", boom)
     assert main(["ls"]) == 2
     err = capsys.readouterr().err
     assert (
