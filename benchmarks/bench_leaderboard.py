@@ -56,9 +56,10 @@ def recipe_path(base: str) -> tuple[Path, bool]:
 
 def baseline_table(recipe, frames, filters, peers, dataset) -> float:
     """Seconds of the one-row-at-a-time Table II on ``frames`` (regeneration and check included)."""
-    from voxbench import peers as peer_methods
-    from voxbench.registration import register_scan_pair
-    from voxbench.scan_table import StoredSplit, _frame_rng, check_pair, one_thread
+    from voxbench.scan import peers as peer_methods
+    from voxbench.scan.frames import register_scan_pair
+    from voxbench.regeneration import StoredSplit, check_pair
+    from voxbench.scan.rows import _frame_rng, one_thread
     from voxbench.tasks import scan_pair
 
     start = time.perf_counter()
@@ -86,9 +87,11 @@ def table_ii(n_pairs: int, workers: int) -> None:
     """The four scene tables on their first ``n_pairs`` test pairs each: one row at a time, then
     ``run_scan_tables`` (the leaderboard's call) on one process and on ``workers``."""
     from voxbench.generate import default_output
-    from voxbench.peers import available
+    from voxbench.scan.peers import available
     from voxbench.recipes import load_recipe
-    from voxbench.scan_table import PEERS, run_scan_tables, standard_filters
+    from voxbench.scan.names import PEERS
+    from voxbench.scan.table import run_scan_tables
+    from voxbench.scan.filters import standard_filters
     from voxbench.tasks import scene_and_trajectory
 
     peers = tuple(m for m in PEERS if m != "kiss-icp-odometry" and available(m))

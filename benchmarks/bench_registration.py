@@ -6,8 +6,8 @@ compensated as the recipe says, from the pair's ``T_init``) it measures
 - time per pair, one thread, best of ``--repeats`` interleaved runs:
   ``solve_scan_points`` (keyframe statistics + every re-binning step, no filter; the keyframe's
   ``grid.fit`` is timed apart, as ``fit``), the fixed-correspondence solver (``scan_voxels_at`` at
-  ``T_init`` + ``solve_scan``), and small_gicp VGICP and GICP through ``voxbench.peers.register_pair``
-  (their preprocessing of both scans included, settings from ``voxbench/peers.toml``);
+  ``T_init`` + ``solve_scan``), and small_gicp VGICP and GICP through ``voxbench.scan.peers.register_pair``
+  (their preprocessing of both scans included, settings from ``voxbench/scan/peers.toml``);
 - the forward error (keyframe x) of each: fixed and re-binned, with no rejection and with the
   2-sigma filter (after 7 steps when re-binning, after the preliminary convergence when fixed),
   re-binned with ICET's moving-object rejection (``remove_moving``, from step 4), and of GICP
@@ -36,17 +36,14 @@ os.environ.setdefault("VOXBENCH_RAY_THREADS", "1")
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from voxbench import peers  # noqa: E402
+from voxbench.scan import peers  # noqa: E402
 from voxbench.recipes import load_recipe  # noqa: E402
-from voxbench.registration import (  # noqa: E402
-    keyframe_voxels,
-    pair_errors,
-    register_scan_pair,
-    scan_voxels_at,
-    sigma2_filter,
-    solve_scan,
-    solve_scan_points,
-)
+from voxbench.scan.rebin import keyframe_voxels, scan_voxels_at  # noqa: E402
+from voxbench.scan.covariance import pair_errors  # noqa: E402
+from voxbench.scan.frames import register_scan_pair  # noqa: E402
+from voxbench.scan.filters import sigma2_filter  # noqa: E402
+from voxbench.scan.solver import solve_scan  # noqa: E402
+from voxbench.scan.icet import solve_scan_points  # noqa: E402
 from voxbench.tasks import scan_pair  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""Table II's regeneration check (voxbench.scan_table.check_pair): a platform difference passes, another recipe fails."""
+"""Table II's regeneration check (voxbench.regeneration.check_pair): a platform difference passes, another recipe fails."""
 
 import re
 
@@ -7,7 +7,7 @@ import pytest
 
 from test_scan_table import tiny  # noqa: F401 (the module's tiny forest dataset, a fixture)
 from voxbench.recipes import parse_recipe
-from voxbench.scan_table import MEAN_ATOL_M, MIN_AGREEING_SHARE, RegenerationError, StoredSplit, check_pair
+from voxbench.regeneration import MEAN_ATOL_M, MIN_AGREEING_SHARE, RegenerationError, StoredSplit, check_pair
 from voxbench.tasks import scan_pair
 
 

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from voxbench import d2d, evaluation, registration, voxels
+from voxbench import d2d, evaluation, voxels
+from voxbench.scan.settings import DEFAULT_FILTER_ITERATION
 from voxbench.data.schema import DEFAULT_POINTS_PER_VOXEL
 from voxbench.leaderboard import BOOTSTRAP_SEED, HONEST_NEES
 from voxbench.recipes import SceneSection
@@ -25,7 +26,7 @@ def _says(pattern: str) -> re.Match:
 def test_the_numbers_it_states_are_the_codes():
     assert float(_says(r"\(strict\), default ([0-9.]+) m")[1]) == d2d.DEFAULT_BIAS_THRESHOLD_M
     assert float(_says(r"`mean ± ([0-9.]+) sqrt\(eigenvalue_k\)")[1]) == voxels.COMPACT_SIGMAS
-    assert int(_says(r"after iteration (\d+)")[1]) == registration.DEFAULT_FILTER_ITERATION
+    assert int(_says(r"after iteration (\d+)")[1]) == DEFAULT_FILTER_ITERATION
     assert int(_says(r"(\d+) points per voxel by default")[1]) == DEFAULT_POINTS_PER_VOXEL
     assert int(_says(r"(\d+) resamples")[1]) == evaluation.DEFAULT_BOOTSTRAP_RESAMPLES
     assert int(_says(r"bootstrap uses seed (\d+)")[1]) == BOOTSTRAP_SEED

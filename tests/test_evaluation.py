@@ -423,7 +423,7 @@ def test_odometry_errors_of_a_one_percent_scale_error_by_hand():
 
 
 def test_odometry_summary_pools_sequences_as_the_definitions_do():
-    from voxbench.scan_table import odometry_summary
+    from voxbench.scan.summary import odometry_summary
 
     rows = [
         {

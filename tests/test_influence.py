@@ -1,4 +1,4 @@
-"""Tests of voxbench.influence: the pull of the voxels holding actor points on a D2D step."""
+"""Tests of voxbench.scan.influence: the pull of the voxels holding actor points on a D2D step."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from test_registration_rebin import box, moving_car_pair, scan_pair
-from voxbench.influence import actor_influence
-from voxbench.registration import register_scan_pair
+from voxbench.scan.influence import actor_influence
+from voxbench.scan.frames import register_scan_pair
 
 CAR_POINTS = len(box([7.0, 3.5, -1.7 + 0.75], [4.5, 1.8, 1.5], 0.0))  # moving_car_pair's car: its last points
 

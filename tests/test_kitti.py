@@ -148,7 +148,7 @@ def test_export_of_a_dataset_checks_the_regenerated_scans_and_records_its_conten
     monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path / "data"))
     (tmp_path / "data" / "voxbench").mkdir(parents=True)
     os.replace(tmp_path / "other.h5", tmp_path / "data" / "voxbench" / "forest-mini-v3.h5")
-    from voxbench.scan_table import RegenerationError
+    from voxbench.regeneration import RegenerationError
 
     with pytest.raises(RegenerationError, match="forest-mini-v3"):
         kitti.export_kitti(recipe_path, tmp_path / "out2")
@@ -196,7 +196,7 @@ def test_round_trip_gives_the_scene_familys_voxels_labels_and_causes(exported):
 
 
 def test_kitti_pair_feeds_voxbenchs_scan_solver_as_the_scene_pair_does(exported):
-    from voxbench.registration import register_scan_pair
+    from voxbench.scan.frames import register_scan_pair
 
     scene = scan_pair(load_recipe(FOREST_MINI), "test", 1)
     pair = kitti_pair(load_recipe(exported / kitti.IMPORT_RECIPE), "test", 1)
@@ -209,7 +209,7 @@ def test_kitti_pair_feeds_voxbenchs_scan_solver_as_the_scene_pair_does(exported)
 
 def test_kiss_icp_pipeline_on_the_export_tracks_the_ground_truth(exported):
     pytest.importorskip("kiss_icp", reason='KISS-ICP is the peers extra: pip install -e ".[peers]"')
-    from voxbench import peers
+    from voxbench.scan import peers
 
     rows = peers.kiss_pipeline_rows(exported, "00")
     assert [r["frame"] for r in rows] == [0, 1, 2, 3]

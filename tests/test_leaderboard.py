@@ -119,7 +119,7 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
 
 
 def test_quick_table_ii_runs_on_the_regenerated_scan_pairs_with_the_peers_and_the_control(quick_run, tiny_recipes):
-    from voxbench.registration import register_scan_pair
+    from voxbench.scan.frames import register_scan_pair
     from voxbench.recipes import load_recipe
     from voxbench.tasks import scan_pair
 
@@ -366,14 +366,14 @@ def test_table_i_puts_the_oracle_apart():
 
 def _scan_results(name: str, rows: list[dict], control: bool = False):
     from voxbench.leaderboard import ScanTableResults
-    from voxbench.scan_table import summarize
+    from voxbench.scan.summary import summarize
 
     summary = summarize(pd.DataFrame(rows))
     return ScanTableResults(name, f"voxbench/{name}-v1", "h", "ego", pd.DataFrame(rows), summary, control=control)
 
 
 def _rows(method: str, forward, nees=(np.nan, np.nan), kind: str = "d2d") -> list[dict]:
-    from voxbench.scan_table import COLUMNS
+    from voxbench.scan.names import COLUMNS
 
     return [
         {

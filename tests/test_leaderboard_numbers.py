@@ -13,14 +13,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from voxbench import scan_table
+from voxbench.scan.filters import standard_filters
+from voxbench.scan.names import ODOMETRY_METHODS
+from voxbench.scan.table import run_scan_table
 from voxbench.leaderboard.table_ii import TABLE_PEERS
 from voxbench.recipes import load_recipe
-from voxbench.tuning import Tuning
+from voxbench.scan.tuning import Tuning
 
 ROOT = Path(__file__).resolve().parents[1]
 # the pair methods only: an odometry row needs its whole sequence
-PAIR_PEERS = tuple(p for p in TABLE_PEERS if p not in scan_table.ODOMETRY_METHODS)
+PAIR_PEERS = tuple(p for p in TABLE_PEERS if p not in ODOMETRY_METHODS)
 ERRORS = ["forward_m", "lateral_m", "vertical_m", "rotation_rad"]
 # float rounding of another CPU's code path (the committed figures are shown to 0.01 cm)
 ATOL = 1e-6
@@ -43,10 +45,8 @@ def _tuning(scene: str) -> Tuning:
 def test_the_committed_table_ii_rows_of_a_pair_are_what_the_code_computes(committed, scene, frame):
     recipe = load_recipe(ROOT / "generators" / f"{scene}.toml")
     tuning = _tuning(scene)
-    filters = scan_table.standard_filters(
-        None, bias_threshold_m=recipe.dataset.bias_threshold_m, options=tuning.d2d_options()
-    )
-    df = scan_table.run_scan_table(
+    filters = standard_filters(None, bias_threshold_m=recipe.dataset.bias_threshold_m, options=tuning.d2d_options())
+    df = run_scan_table(
         recipe,
         "test",
         filters=filters,

@@ -1,9 +1,9 @@
-"""The consensus moving-voxel detector (voxbench.moving) on frames whose answer is known by hand."""
+"""The consensus moving-voxel detector (voxbench.scan.moving) on frames whose answer is known by hand."""
 
 import numpy as np
 import pytest
 
-from voxbench.moving import (
+from voxbench.scan.moving import (
     ConsensusFilter,
     consensus_fit,
     frame_consensus_scores,
@@ -92,7 +92,7 @@ def test_moving_detection_metrics_of_a_perfect_and_of_a_blind_score():
 
 
 def test_the_consensus_filter_keeps_the_voxels_that_agree():
-    from voxbench.registration import ScanVoxels
+    from voxbench.scan.voxels import ScanVoxels
 
     mean_ref, mean_new, U, L = _frame(n=100, translation=(0.2, 0.0, 0.0))
     mean_ref[:3] += 0.5
@@ -106,7 +106,7 @@ def test_the_consensus_filter_keeps_the_voxels_that_agree():
 
 
 def test_placement_scores_are_the_largest_compact_residual_by_hand():
-    from voxbench.moving import placement_scores
+    from voxbench.scan.moving import placement_scores
 
     U = np.tile(np.eye(3), (2, 1, 1))
     L = np.array([[True, False, True], [False, False, False]])
@@ -115,7 +115,7 @@ def test_placement_scores_are_the_largest_compact_residual_by_hand():
 
 
 def test_the_weighted_roc_equals_the_metrics_of_the_repeated_voxels():
-    from voxbench.moving import _WeightedROC
+    from voxbench.scan.moving import _WeightedROC
 
     rng = np.random.default_rng(3)
     score = np.round(rng.normal(size=300), 1)  # ties
@@ -130,7 +130,7 @@ def test_the_weighted_roc_equals_the_metrics_of_the_repeated_voxels():
 
 
 def test_detection_rows_of_a_perfect_consensus_and_its_blind_floor():
-    from voxbench.moving import CONSENSUS_SCORE, PLACEMENT_SCORE, detection_rows
+    from voxbench.scan.moving import CONSENSUS_SCORE, PLACEMENT_SCORE, detection_rows
 
     # 10 frames of 100 voxels, all placed 0.3 m off along x; in each, 10 moving voxels 0.5 m further off along their
     # first axis. The consensus removes the common 0.3 m and sees only the movers; the floor (no fit) sees both.
@@ -156,7 +156,7 @@ def test_detection_rows_of_a_perfect_consensus_and_its_blind_floor():
 
 
 def test_detection_rows_of_one_scan_pair_have_no_intervals():
-    from voxbench.moving import CONSENSUS_SCORE, detection_rows
+    from voxbench.scan.moving import CONSENSUS_SCORE, detection_rows
 
     mean_ref, mean_new, U, L = _frame(n=100, translation=(0.3, 0.0, 0.0))
     mean_ref[:10] += 0.5 * U[:10, :, 0]

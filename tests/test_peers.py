@@ -1,4 +1,4 @@
-"""Tests of voxbench.peers: small_gicp GICP / VGICP and KISS-ICP on synthetic clouds whose poses are known."""
+"""Tests of voxbench.scan.peers: small_gicp GICP / VGICP and KISS-ICP on synthetic clouds whose poses are known."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from voxbench import peers
+from voxbench.scan import peers
 
 _PACKAGE = {"small_gicp-gicp": "small_gicp", "small_gicp-vgicp": "small_gicp", "kiss-icp": "kiss_icp"}
 

@@ -1,4 +1,4 @@
-"""Tests of voxbench.registration: the ICET-style scan solver, its covariance, condition check and voxel filters."""
+"""Tests of voxbench.scan: the ICET-style scan solver, its covariance, condition check and voxel filters."""
 
 from __future__ import annotations
 
@@ -10,19 +10,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from voxbench.evaluation import nees, pose_errors
-from voxbench.registration import (
-    ScanSolution,
-    ScanVoxels,
-    combine_filters,
-    monitor_filter,
-    monitor_statistic,
-    place_new_scan,
-    register_frames,
-    sigma2_filter,
-    sigma2_scores,
-    solve_scan,
-    voxel_residuals,
-)
+from voxbench.scan.voxels import ScanSolution, ScanVoxels
+from voxbench.scan.filters import combine_filters, monitor_filter, place_new_scan, sigma2_filter, sigma2_scores
+from voxbench.d2d import monitor_statistic
+from voxbench.scan.frames import register_frames
+from voxbench.scan.solver import solve_scan, voxel_residuals
 
 COUNT = 100  # points per voxel in the synthetic scans
 T_TRUE_ROTVEC = np.array([0.01, -0.005, 0.02])  # rad, about 1.3 deg

@@ -1,4 +1,4 @@
-"""Tests of voxbench.registration's ICET solver that re-bins the new scan at every step (solve_scan_points).
+"""Tests of voxbench.scan's ICET solver that re-bins the new scan at every step (solve_scan_points).
 
 The scene: boxes on a ground plane, every face sampled on a regular lattice (the same surface
 points in both scans, each with its own noise), seen from a keyframe sensor and from a new sensor
@@ -16,22 +16,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from voxbench.registration import (
-    ScanSolution,
-    _correction_to_pose,
-    _Rebinner,
-    assignment_margin,
-    geman_mcclure_weights,
-    keyframe_voxels,
-    monitor_filter,
-    pair_errors,
-    register_scan_pair,
-    scan_voxels_at,
-    sigma2_filter,
-    solution_nees,
-    solve_scan,
-    solve_scan_points,
-)
+from voxbench.scan.voxels import ScanSolution
+from voxbench.scan.covariance import _correction_to_pose, pair_errors, solution_nees
+from voxbench.scan.rebin import _Rebinner, assignment_margin, keyframe_voxels, scan_voxels_at
+from voxbench.scan.solver import geman_mcclure_weights, solve_scan
+from voxbench.scan.filters import monitor_filter, sigma2_filter
+from voxbench.scan.frames import register_scan_pair
+from voxbench.scan.icet import solve_scan_points
 from voxbench.voxels import CartesianGrid, SphericalGrid, voxel_statistics
 
 NOISE_M = 0.001  # per-point noise of each scan, m
@@ -603,7 +594,7 @@ def test_pre_filter_rejections_stay_out_and_the_voxel_filter_still_runs_at_its_i
 
 
 def test_consensus_pre_filter_removes_the_moving_car_before_it_pulls_the_solution():
-    from voxbench.moving import ConsensusFilter
+    from voxbench.scan.moving import ConsensusFilter
 
     pair, car = moving_car_pair()  # plain least squares: 29 mm off (above)
     sol, err = register_scan_pair(pair, pre_filter=ConsensusFilter(0.1))
@@ -615,8 +606,8 @@ def test_consensus_pre_filter_removes_the_moving_car_before_it_pulls_the_solutio
 
 
 def test_runs_with_equal_pre_filters_share_their_steps_and_equal_their_solves_alone():
-    from voxbench.moving import ConsensusFilter
-    from voxbench.registration import solve_scan_variants
+    from voxbench.scan.moving import ConsensusFilter
+    from voxbench.scan.icet import solve_scan_variants
 
     pair, _ = moving_car_pair()
     args = (pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
@@ -648,7 +639,7 @@ def test_a_pre_filter_must_be_a_filter():
 
 
 def test_information_cap_weights_by_hand():
-    from voxbench.registration import information_cap_weights
+    from voxbench.scan.solver import information_cap_weights
 
     # traces 1, 2, 4, 40 and 0: median of the positive ones 3; cap 2 -> limit 6: only the 40 is cut, to 6
     W = np.zeros((5, 3, 3))
@@ -676,7 +667,8 @@ def test_a_wide_information_cap_changes_nothing_and_a_tight_one_weights_the_dens
 
 
 def test_a_kernel_that_starts_wide_and_narrows_escapes_the_trap_of_a_narrow_one():
-    from voxbench.registration import _RunOptions, SOLVE_OPTIONS
+    from voxbench.scan.steps import _RunOptions
+    from voxbench.scan.settings import SOLVE_OPTIONS
 
     pair, car = moving_car_pair()  # T_INIT 25 cm off: a 5 cm kernel alone is trapped (above)
     gm = {"robust_kernel": "geman-mcclure", "kernel_scale_m": 0.05}

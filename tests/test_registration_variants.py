@@ -16,16 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from voxbench.registration import (
-    ScanSolution,
-    _Rebinner,
-    combine_filters,
-    keyframe_voxels,
-    monitor_filter,
-    sigma2_filter,
-    solve_scan_points,
-    solve_scan_variants,
-)
+from voxbench.scan.voxels import ScanSolution
+from voxbench.scan.rebin import _Rebinner, keyframe_voxels
+from voxbench.scan.filters import combine_filters, monitor_filter, sigma2_filter
+from voxbench.scan.icet import solve_scan_points, solve_scan_variants
 
 GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 SEED = 2024
@@ -78,7 +72,7 @@ def check(pair, variants, *, frame=0, **common):
 def table_rows(pair) -> dict:
     """Table II's D2D rows: no rejection, 2-sigma, 2-sigma + a monitor filter (the DNN's place, around the
     sampled D2D), ICET's moving test + 2-sigma, Geman-McClure, the oracle."""
-    from voxbench.scan_table import oracle_filter
+    from voxbench.scan.filters import oracle_filter
 
     dnn = combine_filters(sigma2_filter, monitor_filter(lambda batch: batch.d2d_sampled, 0.05))
     return {

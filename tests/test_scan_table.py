@@ -1,4 +1,4 @@
-"""The scan-level benchmark (voxbench.scan_table) on a tiny forest recipe, and its summary on hand-made frames."""
+"""The scan-level benchmark (voxbench.scan.table) on a tiny forest recipe, and its summary on hand-made frames."""
 
 import re
 import shutil
@@ -10,21 +10,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from voxbench.registration import ScanVoxels, pair_errors, register_scan_pair, solution_nees
-from voxbench.scan_table import (
-    COLUMNS,
-    D2D_KERNEL,
-    D2D_NONE,
-    D2D_ORACLE,
-    RegenerationError,
-    StoredSplit,
-    check_pair,
-    missing_peers,
-    oracle_filter,
-    run_scan_table,
-    standard_filters,
-    summarize,
-)
+from voxbench.scan.voxels import ScanVoxels
+from voxbench.scan.covariance import pair_errors, solution_nees
+from voxbench.scan.frames import register_scan_pair
+from voxbench.scan.names import COLUMNS, D2D_KERNEL, D2D_NONE, D2D_ORACLE
+from voxbench.regeneration import RegenerationError, StoredSplit, check_pair
+from voxbench.scan.summary import missing_peers, summarize
+from voxbench.scan.filters import oracle_filter, standard_filters
+from voxbench.scan.table import run_scan_table
 
 GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 
@@ -226,7 +219,7 @@ def test_bootstrap_frames_refuses_what_it_cannot_resample():
 
 
 def test_pair_errors_of_the_peer_rows_are_the_peers_pose_against_the_truth(tiny):
-    from voxbench import peers
+    from voxbench.scan import peers
     from voxbench.tasks import scan_pair
 
     recipe, path = tiny
@@ -237,7 +230,7 @@ def test_pair_errors_of_the_peer_rows_are_the_peers_pose_against_the_truth(tiny)
 
 
 def test_kiss_icp_odometry_rows_are_its_relative_pose_over_each_pair(tiny):
-    from voxbench import peers
+    from voxbench.scan import peers
     from voxbench.tasks import scan_pair
 
     recipe, path = tiny
@@ -252,7 +245,7 @@ def test_kiss_icp_odometry_rows_are_its_relative_pose_over_each_pair(tiny):
 
 
 def test_odometry_runs_per_sequence_and_the_check_can_be_skipped(tiny, tmp_path, monkeypatch):
-    from voxbench import peers
+    from voxbench.scan import peers
     from voxbench.recipes import parse_recipe
     from voxbench.tasks import scan_pair
 
@@ -271,8 +264,8 @@ def test_odometry_runs_per_sequence_and_the_check_can_be_skipped(tiny, tmp_path,
 
 def test_a_row_with_its_own_solver_options_is_that_solve(tiny):
     """``(factory, options)`` rows: ICET's moving-object rejection + 2-sigma equals the direct solve with them."""
-    from voxbench.registration import sigma2_filter
-    from voxbench.scan_table import D2D_MOVING
+    from voxbench.scan.filters import sigma2_filter
+    from voxbench.scan.names import D2D_MOVING
     from voxbench.tasks import scan_pair
 
     recipe, path = tiny
@@ -296,8 +289,9 @@ def test_a_row_with_its_own_solver_options_is_that_solve(tiny):
 def test_kiss_icps_own_pipeline_rows_run_on_the_split_exported_in_the_kitti_layout(tmp_path, monkeypatch):
     monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path))  # no stored dataset: nothing to check against
     pytest.importorskip("kiss_icp", reason='KISS-ICP is the peers extra: pip install -e ".[peers]"')
-    from voxbench.peers import KISS_PIPELINE_ROW
-    from voxbench.scan_table import COLUMNS, scene_kiss_pipeline_rows
+    from voxbench.scan.peers import KISS_PIPELINE_ROW
+    from voxbench.scan.names import COLUMNS
+    from voxbench.scan.table import scene_kiss_pipeline_rows
 
     df = scene_kiss_pipeline_rows(Path(__file__).parents[1] / "generators" / "forest-mini.toml", max_frames=2)
     assert list(df.columns) == list(COLUMNS) and list(df["frame"]) == [0, 1]
@@ -310,16 +304,17 @@ def test_workers_give_the_rows_of_one_process_in_its_order(tiny, monkeypatch):
     as the DNN filter: every row and column equals the serial run's, the times apart."""
     pytest.importorskip("small_gicp", reason='small_gicp is the peers extra: pip install -e ".[peers]"')
     pytest.importorskip("kiss_icp", reason='KISS-ICP is the peers extra: pip install -e ".[peers]"')
-    from voxbench import estimators, scan_table
+    from voxbench import estimators
+    from voxbench.scan.names import PEERS
 
     recipe, path = tiny
-    monkeypatch.setattr(scan_table, "FRAMES_PER_CALL", 1)
+    monkeypatch.setattr("voxbench.scan.table.FRAMES_PER_CALL", 1)
     dnn = estimators.load("baselines/mean_d2d")  # an estimator from a folder: its module must reach the workers
     filters = standard_filters(dnn, bias_threshold_m=recipe.dataset.bias_threshold_m)
     kwargs = dict(filters=filters, dataset=path, kiss_pipeline=True, progress=False)
     serial = run_scan_table(recipe, workers=1, **kwargs)
     spread = run_scan_table(recipe, workers=2, **kwargs)
-    assert len(serial) == 2 * (len(filters) + len(scan_table.PEERS) + 1)
+    assert len(serial) == 2 * (len(filters) + len(PEERS) + 1)
     assert serial["frame"].is_monotonic_increasing is False  # the odometry and pipeline rows follow the pairs'
     timeless = [c for c in COLUMNS if c != "ms"]
     pd.testing.assert_frame_equal(spread[timeless], serial[timeless], check_exact=True)
@@ -334,7 +329,7 @@ def test_workers_refuse_a_filter_that_cannot_reach_them_by_name(tiny):
 
 def test_the_filters_also_run_at_the_early_iterations_with_the_same_test():
     from voxbench import estimators
-    from voxbench.scan_table import D2D_DNN, D2D_SIGMA2, EARLY_FILTER_ITERATIONS, at_iteration
+    from voxbench.scan.names import D2D_DNN, D2D_SIGMA2, EARLY_FILTER_ITERATIONS, at_iteration
 
     dnn = estimators.load("baselines/mean_d2d")
     filters = standard_filters(dnn)
@@ -359,7 +354,7 @@ def test_the_filters_also_run_at_the_early_iterations_with_the_same_test():
 
 def test_the_consensus_rows_take_their_parts_settings():
     from voxbench import estimators
-    from voxbench.scan_table import (
+    from voxbench.scan.names import (
         CONSENSUS_OPTION,
         D2D_CONSENSUS,
         D2D_CONSENSUS_DNN,
@@ -395,8 +390,8 @@ def test_the_consensus_rows_take_their_parts_settings():
 
 
 def test_the_floor_row_is_the_initial_estimate(tiny):
-    from voxbench.registration import pair_errors
-    from voxbench.scan_table import INIT_ROW
+    from voxbench.scan.covariance import pair_errors
+    from voxbench.scan.names import INIT_ROW
     from voxbench.tasks import scan_pair
 
     recipe, path = tiny

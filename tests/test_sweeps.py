@@ -8,7 +8,7 @@ import pytest
 
 from voxbench.recipes import load_recipe, parse_recipe
 from voxbench.plots.tables import plot_sweep
-from voxbench.sweeps import SWEEPS, run_sweep, sweep_markdown, swept_parameter, write_sweep
+from voxbench.scan.sweeps import SWEEPS, run_sweep, sweep_markdown, swept_parameter, write_sweep
 
 GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 EXPECTED = {
@@ -144,7 +144,7 @@ def test_sweep_dnn_takes_the_checkpoint_that_names_the_base_dataset(tmp_path, mo
     from voxbench.data import open_dataset
     from voxbench.estimators import DatasetIdentity, load
     from voxbench.generate import default_output
-    from voxbench.sweeps import sweep_dnn
+    from voxbench.leaderboard.sweeps import sweep_dnn
 
     monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path / "data"))
     text = (GENERATORS / "forest-mini.toml").read_text()

@@ -1,4 +1,4 @@
-"""Table II's validation protocol (voxbench.tuning): the grids, the choice, the per-row peer settings, the stored
+"""Table II's validation protocol (voxbench.scan.tuning): the grids, the choice, the per-row peer settings, the stored
 tuning, and the test table it fixes."""
 
 import json
@@ -8,8 +8,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from voxbench import peers, scan_table, tuning
-from voxbench.scan_table import D2D_DNN, D2D_KERNEL, D2D_SIGMA2, PeerRow, at_iteration, standard_filters
+from voxbench.scan import peers, tuning
+from voxbench.scan.table import run_scan_table, run_scan_tables
+from voxbench.scan.names import COLUMNS, KERNEL_OPTIONS
+from voxbench.scan.rows import warmup_row
+from voxbench.scan.covariance import pair_errors
+from voxbench.scan.names import D2D_DNN, D2D_KERNEL, D2D_SIGMA2, at_iteration
+from voxbench.scan.rows import PeerRow
+from voxbench.scan.filters import standard_filters
 
 GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 
@@ -37,7 +43,7 @@ def test_the_shipped_protocol_loads_and_starts_every_grid_at_the_default():
                 node = node[part]
             assert values[0] == node, (row, path)  # a tie keeps peers.toml's value
     assert protocol.d2d["D2D 2-sigma"]["filter_iteration"][0] == 7  # ICET's
-    assert protocol.d2d["D2D Geman-McClure"]["kernel_scale_m"][0] == scan_table.KERNEL_OPTIONS["kernel_scale_m"]
+    assert protocol.d2d["D2D Geman-McClure"]["kernel_scale_m"][0] == KERNEL_OPTIONS["kernel_scale_m"]
 
 
 @pytest.mark.parametrize(
@@ -117,7 +123,7 @@ def _frames(errors: dict) -> pd.DataFrame:
                     "failure": False,
                 }
             )
-    return pd.DataFrame(rows).reindex(columns=list(scan_table.COLUMNS))
+    return pd.DataFrame(rows).reindex(columns=list(COLUMNS))
 
 
 def test_choose_takes_the_lowest_criterion_and_a_tie_keeps_the_first():
@@ -217,15 +223,15 @@ def test_peer_rows_with_settings_of_their_own_run_as_those_settings_alone(tiny_v
     recipe, path = tiny_val
     tight = tuning.apply_settings(peers.load_settings(), {"small_gicp.max_correspondence_distance_m": 0.25})
     rows = ("small_gicp-gicp", PeerRow("gicp tight", "small_gicp-gicp", tight))
-    df = scan_table.run_scan_table(recipe, filters={}, peers=rows, dataset=path, max_frames=1, progress=False)
+    df = run_scan_table(recipe, filters={}, peers=rows, dataset=path, max_frames=1, progress=False)
     assert list(df["method"]) == ["small_gicp-gicp", "gicp tight"]
     pair = scan_pair(recipe, "test", 0)
     for name, settings in (("small_gicp-gicp", None), ("gicp tight", tight)):
         res = peers.register_pair("small_gicp-gicp", pair.points_ref, pair.points_new, pair.T_init, settings)
-        expected = scan_table.pair_errors(res.T, pair.T_key_new).forward_m
+        expected = pair_errors(res.T, pair.T_key_new).forward_m
         assert df.loc[df["method"] == name, "forward_m"].item() == pytest.approx(expected, abs=1e-9)
     with pytest.raises(ValueError, match="two peer rows share a name"):
-        scan_table.run_scan_table(
+        run_scan_table(
             recipe,
             filters={},
             peers=("small_gicp-gicp", PeerRow("small_gicp-gicp", "small_gicp-vgicp")),
@@ -233,15 +239,15 @@ def test_peer_rows_with_settings_of_their_own_run_as_those_settings_alone(tiny_v
             progress=False,
         )
     with pytest.raises(ValueError, match="unknown peer method 'icp'"):
-        scan_table.run_scan_table(recipe, filters={}, peers=(PeerRow("x", "icp"),), dataset=path, progress=False)
+        run_scan_table(recipe, filters={}, peers=(PeerRow("x", "icp"),), dataset=path, progress=False)
 
 
 def test_an_odometry_reports_its_warmup_frames_as_a_row_of_their_own(tiny_val, monkeypatch):
     recipe, path = tiny_val
-    monkeypatch.setattr(scan_table, "ODOMETRY_WARMUP_FRAMES", 1)
-    df = scan_table.run_scan_table(recipe, filters={}, peers=("kiss-icp-odometry",), dataset=path, progress=False)
+    monkeypatch.setattr("voxbench.scan.rows.ODOMETRY_WARMUP_FRAMES", 1)
+    df = run_scan_table(recipe, filters={}, peers=("kiss-icp-odometry",), dataset=path, progress=False)
     assert list(df["method"]) == ["kiss-icp-odometry (first 1 frames)", "kiss-icp-odometry"]
-    assert scan_table.warmup_row("kiss-icp-odometry") == "kiss-icp-odometry (first 1 frames)"
+    assert warmup_row("kiss-icp-odometry") == "kiss-icp-odometry (first 1 frames)"
 
 
 def test_tune_scenes_chooses_on_val_writes_the_choice_and_reuses_it(tiny_val, tmp_path, monkeypatch):
@@ -254,8 +260,10 @@ def test_tune_scenes_chooses_on_val_writes_the_choice_and_reuses_it(tiny_val, tm
     protocol = _protocol(frames=1)
     specs = [(recipe, path, None, "", False)]
     calls = []
-    real = scan_table.run_scan_tables
-    monkeypatch.setattr(scan_table, "run_scan_tables", lambda tables, **kw: calls.append(tables) or real(tables, **kw))
+    real = run_scan_tables
+    monkeypatch.setattr(
+        "voxbench.scan.table.run_scan_tables", lambda tables, **kw: calls.append(tables) or real(tables, **kw)
+    )
     first = module.tune_scenes(specs, tmp_path, progress=False, protocol=protocol)
     (table,) = calls[0]
     assert table["split"] == "val" and table["max_frames"] == 1  # scored on val, never on test

@@ -251,7 +251,8 @@ def _positive_int(text: str) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from voxbench.leaderboard import default_generators, default_out, ensure_dataset
-    from voxbench.sweeps import DEFAULT_METHODS, SWEEPS, run_sweep, sweep_dnn, write_sweep
+    from voxbench.scan.sweeps import DEFAULT_METHODS, SWEEPS, run_sweep, write_sweep
+    from voxbench.leaderboard.sweeps import sweep_dnn
 
     spec = SWEEPS[args.sweep]
     generators = default_generators()

@@ -20,7 +20,7 @@ a higher bias score means "more likely biased". A pose error compares an estimat
 correction ``T_est`` with the true ``T_true`` (both 4x4, keyframe frame):
 ``e_t = t_est - t_true`` (x forward) and ``e_r = Log(R_est R_true^T)`` (rotation vector,
 rad), the same parameters ``(tx, ty, tz, rx, ry, rz)`` in which
-:func:`voxbench.registration.solve_scan` predicts its covariance.
+:func:`voxbench.scan.solver.solve_scan` predicts its covariance.
 """
 
 from __future__ import annotations

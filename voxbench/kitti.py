@@ -136,7 +136,7 @@ def export_kitti(
     source: a scene-family recipe (path or :class:`~voxbench.recipes.Recipe`) or a dataset (path or id,
     its recipe read from its metadata). The scans are regenerated (:func:`voxbench.tasks.sequence_scan`,
     deterministic from the recipe); when the dataset exists (a recipe's default output, or the one
-    named) every pair is first checked against it (:func:`voxbench.scan_table.check_pair`) and its
+    named) every pair is first checked against it (:func:`voxbench.regeneration.check_pair`) and its
     content hash recorded. Each voxbench sequence ``s`` of the split becomes ``sequences/{s:02d}``:
     scans 0 .. (last pair + stride), so the pair of unit ``s * frames_per_sequence + k`` is scans
     ``k`` and ``k + frame_stride``.

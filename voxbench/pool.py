@@ -1,4 +1,4 @@
-"""Calls spread over worker processes: the units of Table II (:mod:`voxbench.scan_table`) on ``--workers`` cores.
+"""Calls spread over worker processes: the units of Table II (:mod:`voxbench.scan.table`) on ``--workers`` cores.
 
 :func:`run_calls` runs ``fn(*args)`` calls, in this process for one worker, else on a pool of
 ``workers`` spawned processes (one BLAS / torch / ray thread each: the processes fill the cores).

@@ -1,6 +1,6 @@
 """The regeneration check: a scan pair regenerated from its recipe must be the stored dataset's frame.
 
-Table II (:mod:`voxbench.scan_table`) and the KITTI export (:mod:`voxbench.kitti`) regenerate each pair from its
+Table II (:mod:`voxbench.scan.table`) and the KITTI export (:mod:`voxbench.kitti`) regenerate each pair from its
 recipe (:func:`voxbench.tasks.scan_pair`) and compare it with the dataset it claims to be (:func:`check_pair`: the
 frames table's poses, and the per-voxel means and counts of that frame's tasks), so a dataset made by another
 recipe or code is refused rather than scored.

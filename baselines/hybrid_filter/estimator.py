@@ -5,7 +5,7 @@ where the network sees the N sampled points of both scans and the D2D side is th
 full-distribution estimate; a voxel is rejected when it exceeds the alert limit T
 (default 0.05 m; :func:`pick_threshold` sets it for a target false-alarm rate on a
 validation split). translation: the PointNet estimate. :meth:`HybridFilter.as_voxel_filter`
-gives the same test as a :func:`voxbench.registration.solve_scan` voxel filter.
+gives the same test as a :func:`voxbench.scan.solver.solve_scan` voxel filter.
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from voxbench import d2d, registration
+from voxbench import d2d
+from voxbench.scan.filters import monitor_filter
 from voxbench.data.files import regular_file
 from voxbench.estimators import DatasetIdentity, EstimatorLoadError, Prediction, TaskBatch, load, predict_split
 import voxbench.training as vtrain
@@ -87,13 +88,11 @@ class HybridFilter:
         return prediction.bias_score > self.threshold_m
 
     def as_voxel_filter(self, threshold_m: float | None = None):
-        """A :func:`voxbench.registration.solve_scan` voxel filter: ``(voxels, preliminary) -> keep (V,) bool``.
+        """A :func:`voxbench.scan.solver.solve_scan` voxel filter: ``(voxels, preliminary) -> keep (V,) bool``.
 
         Moves the new scan to the preliminary solution, runs the network, and keeps voxels whose
         monitor statistic is at most ``threshold_m`` (default: this filter's threshold)."""
-        return registration.monitor_filter(
-            self.pointnet, self.threshold_m if threshold_m is None else float(threshold_m)
-        )
+        return monitor_filter(self.pointnet, self.threshold_m if threshold_m is None else float(threshold_m))
 
     def fit(
         self,

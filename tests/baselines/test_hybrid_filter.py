@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from _baseline_data import shadowed_dataset
-from voxbench import registration
+from voxbench.scan.solver import solve_scan
+from voxbench.scan.filters import place_new_scan
+from voxbench.scan.voxels import ScanVoxels
 from voxbench.estimators import TaskBatch, baseline_module, check_estimator, check_tasks, load, predict_split
 
 hf = baseline_module("baselines/hybrid_filter")
@@ -71,11 +73,9 @@ def test_as_voxel_filter_keeps_the_voxels_the_estimator_does_not_reject():
     est = load("baselines/hybrid_filter")
     tasks = check_tasks(2)
     one_frame = TaskBatch.from_arrays(tasks).take(tasks["frame"] == 4)
-    voxels = registration.ScanVoxels.from_batch(one_frame)
-    preliminary = registration.solve_scan(voxels)
-    placed = registration.place_new_scan(
-        one_frame, preliminary.T
-    )  # the network sees the scan at the preliminary solution
+    voxels = ScanVoxels.from_batch(one_frame)
+    preliminary = solve_scan(voxels)
+    placed = place_new_scan(one_frame, preliminary.T)  # the network sees the scan at the preliminary solution
     score = est.predict(placed).bias_score
     T = float(np.median(score))
     keep = est.as_voxel_filter(T)(voxels, preliminary)

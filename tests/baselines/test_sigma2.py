@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from _baseline_data import write_dataset
-from voxbench import registration
+from voxbench.scan.solver import solve_scan
+from voxbench.scan.voxels import ScanVoxels
 from voxbench.data import open_dataset
 from voxbench.estimators import TaskBatch, check_estimator, load, predict_split, synthetic_tasks
 from voxbench.voxels import eigen_axes
@@ -53,8 +54,8 @@ def test_sigma2_scores_a_lone_outlier_sqrt_n_minus_1_sigmas_above_the_mean():
     np.testing.assert_allclose(score, want, atol=1e-3)
     np.testing.assert_array_equal(est.reject(est.predict(batch)), want > 2)
     # the same test as a solve_scan voxel filter: only the outlier is dropped
-    frame0 = registration.ScanVoxels.from_batch(batch.take(np.arange(n)))
-    sol = registration.solve_scan(frame0, voxel_filter=est.as_voxel_filter())
+    frame0 = ScanVoxels.from_batch(batch.take(np.arange(n)))
+    sol = solve_scan(frame0, voxel_filter=est.as_voxel_filter())
     assert np.flatnonzero(~sol.kept).tolist() == [4]
     np.testing.assert_allclose(sol.translation, [0.2, -0.1, 0.03], atol=1e-9)
 

@@ -8,7 +8,8 @@ import pytest
 from voxbench.data import open_dataset
 from voxbench.envs.scan_registration import FAILED_SOLVE_PENALTY_M, ScanRegistrationEnv
 from voxbench.envs.voxel_registration import VoxelRegistrationEnv
-from voxbench.registration import ScanVoxels, solve_scan
+from voxbench.scan.voxels import ScanVoxels
+from voxbench.scan.solver import solve_scan
 
 
 def _frame_voxels(path, frame=0) -> ScanVoxels:

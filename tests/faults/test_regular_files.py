@@ -88,7 +88,7 @@ def test_a_dataset_open_for_writing_elsewhere_is_called_busy_not_damaged(tmp_pat
 
 
 def test_peer_settings_and_checkpoint_cards_that_are_fifos_are_refused_not_waited_on(tmp_path):
-    from voxbench import peers
+    from voxbench.scan import peers
     from voxbench.estimators import EstimatorLoadError
     from voxbench.estimators.loading import _read_card
 

@@ -26,7 +26,7 @@ integers or floats for a mask, floats or integers for a score; complex is refuse
 entries must be 0 or 1 (or NaN, below), a score's finite: anything else raises ``ValueError``.
 
 The env solves the scan-level registration with the kept voxels (:func:`solve_frame`:
-``voxbench.registration.solve_scan`` with the action as its voxel filter) and rewards ``-|t_estimate - t_correction|`` (m), the translation error of the solved
+``voxbench.scan.solver.solve_scan`` with the action as its voxel filter) and rewards ``-|t_estimate - t_correction|`` (m), the translation error of the solved
 correction against the frame's ground truth ``T_correction``.
 
 Failed solves are penalised: when the action keeps no voxel with a compact axis (reject-all,
@@ -82,7 +82,7 @@ def solve_frame(voxels: dict, keep: np.ndarray) -> np.ndarray:
 
     voxels: field -> (V, ...) arrays (``mean_ref, cov_ref, mean_new, cov_new, U, L,
     count_ref, count_new``), keyframe frame. keep: (V,) bool. Solved by
-    :func:`voxbench.registration.solve_scan` with ``keep`` as its voxel filter: a
+    :func:`voxbench.scan.solver.solve_scan` with ``keep`` as its voxel filter: a
     preliminary solve on all voxels, then the kept voxels re-solved from it (the paper's
     Experiment II). A frame without voxels gives the identity.
     """
@@ -93,7 +93,8 @@ def frame_solution(voxels: dict, keep: np.ndarray) -> tuple[np.ndarray, str]:
     """:func:`solve_frame` and why it failed -> (T (4, 4) float64, failure: ``""`` or the solver's reason).
 
     On failure (``keep`` leaves no voxel with a compact axis) T is the keep-all solve."""
-    from voxbench.registration import ScanVoxels, solve_scan
+    from voxbench.scan.voxels import ScanVoxels
+    from voxbench.scan.solver import solve_scan
 
     keep = np.asarray(keep, dtype=bool)
     if len(keep) == 0:

@@ -5,7 +5,7 @@ baselines, predicts every test split, and writes ``leaderboard/README.md`` (a Ta
 analog of per-voxel RMS, an ROC table overall and per cause, a Table II analog of
 scan-level registration on the scene recipes' test scan pairs, regenerated and checked:
 D2D with voxel rejection beside the peer methods, and the static control's NEES;
-:mod:`voxbench.scan_table`), ``results.csv``, ``scan_table.csv`` and PNG plots. Submitted
+:mod:`voxbench.scan.table`), ``results.csv``, ``scan_table.csv`` and PNG plots. Submitted
 predictions in ``leaderboard/submissions/<name>/`` are re-scored, never trusted; a submission
 that cannot be scored is listed with its reason in the README and ``rejected_submissions.csv``.
 

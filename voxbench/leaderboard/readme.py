@@ -48,7 +48,7 @@ from voxbench.leaderboard.tables import (
 
 def kitti_section(results: list[DatasetResults]) -> list[str]:
     """The README's KITTI section: what the KITTI rows are when a run had them, else how to get KITTI and add them."""
-    from voxbench.peers import KISS_PIPELINE_ROW
+    from voxbench.scan.peers import KISS_PIPELINE_ROW
 
     lines = ["## KITTI (Table I row 3, Table II on real scans)", ""]
     rows = [r for r in results if r.family == "kitti"]
@@ -93,8 +93,8 @@ def _plot(out: Path, filename: str, draw, arg) -> Path:
 def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None = None) -> list[str]:
     """The README's Table II section: how the pairs are made and solved, each recipe's compensation,
     the table (D2D rows beside the peers'), the peers not installed, the control's NEES and the paper's figures."""
-    from voxbench.peers import KISS_PIPELINE_ROW
-    from voxbench.scan_table import ODOMETRY_WARMUP_FRAMES
+    from voxbench.scan.peers import KISS_PIPELINE_ROW
+    from voxbench.scan.rows import ODOMETRY_WARMUP_FRAMES
 
     lines = [
         "## Table II analog: scan registration with voxel rejection, beside the peers",
@@ -103,8 +103,8 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         "with the recipe's scan-level perturbation, σ 20 cm across and along, 0.5° of yaw) and is scored against the true "
         "pose: forward (x), translation and rotation error, RMS over frames. The pairs are regenerated from the recipe "
         "(`voxbench.tasks.scan_pair`) and each is checked against the stored dataset (the frames table's poses, the "
-        "voxels kept, their counts and means) before it is solved (`voxbench.scan_table`). D2D rows are ICET's solver "
-        "re-binning the new scan into the keyframe's voxels at every step (`voxbench.registration.solve_scan_points`), "
+        "voxels kept, their counts and means) before it is solved (`voxbench.scan.table`). D2D rows are ICET's solver "
+        "re-binning the new scan into the keyframe's voxels at every step (`voxbench.scan.icet.solve_scan_points`), "
         "the voxel filter run once on the voxels as re-binned there: no rejection, 2-sigma, 2-sigma + DNN "
         "(the hybrid filter around the dataset's PointNet), ICET's moving-object test (from its iteration 4) + 2-sigma, "
         "a Geman-McClure kernel that re-weights every step on the voxels' compact residuals, the consensus test for "
@@ -118,11 +118,11 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         "single pair is not a row: it registers against a map of one scan, most of it ground rings that move with the "
         "sensor, which is not what KISS-ICP is for.",
         "",
-        "**Every setting is chosen on the validation split, then fixed** (`voxbench/tuning.toml`, `voxbench.tuning`): "
+        "**Every setting is chosen on the validation split, then fixed** (`voxbench/scan/tuning.toml`, `voxbench.scan.tuning`): "
         "each row's grid below is run on the scene's val pairs and the lowest RMS translation error wins, unless "
         "the default (listed first) lies inside the winner's 95% interval over the frames, when the default stays; "
         "the static control takes the choice of the scene it controls. The `setting` column says where each row's settings come from. Each tuned peer also runs with "
-        "`voxbench/peers.toml`'s defaults (`(defaults)`, made for a 100 m KITTI sensor) so the two can be compared; "
+        "`voxbench/scan/peers.toml`'s defaults (`(defaults)`, made for a 100 m KITTI sensor) so the two can be compared; "
         "the filter rows run at the iteration chosen on val, and at the other iterations as unranked "
         "`@ iteration k` rows. A comparison (below) ranks only the rows whose settings were fixed before the test "
         "frames. Times are per pair on one thread (D2D: the keyframe's voxelisation and the solve; peers: "
@@ -174,12 +174,12 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         ]
     detection = moving_detection_table(scan_results)
     if len(detection):
-        from voxbench.moving import DETECTION_RESAMPLES, MOVING_SHARE_LABEL
+        from voxbench.scan.moving import DETECTION_RESAMPLES, MOVING_SHARE_LABEL
 
         lines += [
             "### Moving voxels as a detection task",
             "",
-            "Which voxels hold a moving actor, decided before any step of the solve (`voxbench.moving`), scored "
+            "Which voxels hold a moving actor, decided before any step of the solve (`voxbench.scan.moving`), scored "
             "against the stored moving share on the voxels of the test pairs above: a voxel is moving when at least "
             f"{MOVING_SHARE_LABEL:g} of its returns (both scans) hit a moving actor. The consensus fits, per pair, the "
             "rigid motion the voxels agree on at `T_init` (one vote per voxel, Cauchy-weighted) and scores each voxel "

@@ -8,6 +8,7 @@ import functools
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from voxbench.leaderboard.readme import _plot, roc_curves_path, write_readme
@@ -64,6 +65,27 @@ def _write_csvs(out: Path, results, submissions, rejected, scan_results) -> None
         pd.concat(groups, ignore_index=True).to_csv(out / "by_group.csv", index=False)
 
 
+def _flagged_frame(result):
+    """The test frame of ``result`` with the most voxels, solved (fixed correspondences) and filtered by 2-sigma and by
+    the hybrid DNN filter at the preliminary solution: what :func:`voxbench.plots.leaderboard.flagged_voxels` draws."""
+    from voxbench.plots.leaderboard import FlaggedFrame
+    from voxbench.scan.filters import sigma2_filter
+    from voxbench.scan.solver import solve_scan
+    from voxbench.scan.voxels import ScanVoxels
+
+    truth = result.arrays["truth"]
+    frame = truth["frame"]
+    ids, counts = np.unique(frame, return_counts=True)
+    f = ids[np.argmax(counts)]
+    idx = np.flatnonzero(frame == f)
+    batch = result.arrays["test_batch"].take(idx)
+    voxels = ScanVoxels.from_batch(batch)
+    preliminary = solve_scan(voxels)
+    keep_sigma = sigma2_filter(voxels, preliminary)
+    keep_dnn = result.arrays["hybrid"].as_voxel_filter()(voxels, preliminary)
+    return FlaggedFrame(result.name, f, batch, keep_sigma, keep_dnn, truth["bias_label"][idx])
+
+
 def _write_plots(out: Path, results, scan_results) -> dict[str, Path]:
     """The README's plots under ``out/plots/``: {title: PNG path}."""
     from voxbench.plots.leaderboard import error_histograms, flagged_voxels, monitor_vs_error
@@ -79,7 +101,7 @@ def _write_plots(out: Path, results, scan_results) -> dict[str, Path]:
     for r in results:
         if "test_batch" in r.arrays:
             plots[f"{r.name}: voxels flagged by 2-sigma and by the DNN (paper Fig. 7)"] = _plot(
-                out, f"flagged-{r.name}.png", flagged_voxels, r
+                out, f"flagged-{r.name}.png", flagged_voxels, _flagged_frame(r)
             )
     if scan_results:
         plots["Table II analog: RMS forward error per method, with 95% intervals over frames"] = plot_summary(

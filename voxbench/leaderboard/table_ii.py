@@ -1,5 +1,5 @@
 """Table II: the scan-level benchmark on regenerated scan pairs of the scene recipes, the control and KITTI
-(:mod:`voxbench.scan_table` does the work; this module picks the recipes and their DNN filters)."""
+(:mod:`voxbench.scan.table` does the work; this module picks the recipes and their DNN filters)."""
 
 from __future__ import annotations
 
@@ -26,11 +26,11 @@ from voxbench.leaderboard.suite import (
 
 @dataclass
 class ScanTableResults:
-    """Table II of one scene recipe (:mod:`voxbench.scan_table`).
+    """Table II of one scene recipe (:mod:`voxbench.scan.table`).
 
     name: dataset name (``forest-mini``); dataset_id, content_hash: the stored dataset the pairs were
-    checked against; compensation: the recipe's mode; frames: :func:`~voxbench.scan_table.run_scan_table`'s
-    rows; summary: :func:`~voxbench.scan_table.summarize` of them; dnn: where the DNN filter's network
+    checked against; compensation: the recipe's mode; frames: :func:`~voxbench.scan.table.run_scan_table`'s
+    rows; summary: :func:`~voxbench.scan.summary.summarize` of them; dnn: where the DNN filter's network
     came from (empty when no DNN row); control: the static control recipe.
     """
 
@@ -43,18 +43,18 @@ class ScanTableResults:
     dnn: str = ""
     control: bool = False
     dataset_path: Path | None = None
-    tuning: object = None  # the voxbench.tuning.Tuning the rows ran with (None: peers.toml and ICET's defaults)
-    odometry: pd.DataFrame | None = None  # voxbench.scan_table.odometry_summary of the odometry rows' whole runs
+    tuning: object = None  # the voxbench.scan.tuning.Tuning the rows ran with (None: peers.toml and ICET's defaults)
+    odometry: pd.DataFrame | None = None  # voxbench.scan.summary.odometry_summary of the odometry rows' whole runs
     moving_detection: pd.DataFrame | None = None  # moving_detection's rows (None: no moving voxel on these frames)
 
 
 def moving_detection(dataset_path: Path, split: str, frames) -> pd.DataFrame | None:
     """The moving-voxel detection task on the stored voxels of ``frames`` of ``split`` (the pairs Table II ran):
-    :func:`voxbench.moving.detection_rows` (the consensus at ``T_init`` and its floor, intervals over the pairs);
+    :func:`voxbench.scan.moving.detection_rows` (the consensus at ``T_init`` and its floor, intervals over the pairs);
     None when those voxels hold no moving one (or only moving ones)."""
     import numpy as np
 
-    from voxbench.moving import MOVING_SHARE_LABEL, detection_rows
+    from voxbench.scan.moving import MOVING_SHARE_LABEL, detection_rows
 
     fields = ["mean_ref", "mean_new", "U", "L", "frame", "moving_share", "count_ref", "count_new"]
     with open_dataset(dataset_path) as ds:
@@ -74,7 +74,7 @@ def _results(
 ) -> ScanTableResults:
     """The :class:`ScanTableResults` of one recipe's per-frame rows ``df``: named by the dataset's id and content
     hash, summarised with the leaderboard's bootstrap seed."""
-    from voxbench import scan_table
+    from voxbench.scan.summary import odometry_summary, summarize
 
     with open_dataset(dataset_path) as ds:
         dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
@@ -84,12 +84,12 @@ def _results(
         content_hash,
         compensation,
         df,
-        scan_table.summarize(df, seed=BOOTSTRAP_SEED),
+        summarize(df, seed=BOOTSTRAP_SEED),
         dnn=dnn,
         control=control,
         dataset_path=Path(dataset_path),
         tuning=tuning,
-        odometry=scan_table.odometry_summary(df.attrs.get("trajectories", [])),
+        odometry=odometry_summary(df.attrs.get("trajectories", [])),
         moving_detection=None if control else moving_detection(dataset_path, "test", df["frame"].unique()),
     )
 
@@ -101,17 +101,17 @@ TABLE_PEERS = ("small_gicp-gicp", "small_gicp-vgicp", "kiss-icp-odometry")
 
 
 def _table(recipe, dataset_path: Path, hybrid, max_frames: int | None, tuning=None) -> dict:
-    """The :func:`voxbench.scan_table.run_scan_tables` arguments of one recipe's Table II: the standard filters (with
+    """The :func:`voxbench.scan.table.run_scan_tables` arguments of one recipe's Table II: the standard filters (with
     the DNN filter of ``hybrid``), the :data:`TABLE_PEERS` and KISS-ICP's own pipeline, checked against
-    ``dataset_path``; with ``tuning`` (a :class:`voxbench.tuning.Tuning`), every tuned row runs with its choice and
+    ``dataset_path``; with ``tuning`` (a :class:`voxbench.scan.tuning.Tuning`), every tuned row runs with its choice and
     each tuned peer also with its defaults."""
-    from voxbench import scan_table
+    from voxbench.scan.filters import standard_filters
 
     options = tuning.d2d_options() if tuning is not None else None
     return dict(
         recipe=recipe,
         split="test",
-        filters=scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m, options=options),
+        filters=standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m, options=options),
         peers=tuning.peer_rows(TABLE_PEERS) if tuning is not None else TABLE_PEERS,
         max_frames=max_frames,
         dataset=dataset_path,
@@ -122,7 +122,7 @@ def _table(recipe, dataset_path: Path, hybrid, max_frames: int | None, tuning=No
 
 def _stored_tuning(path: Path | None):
     """The tuning stored at ``path``, or None (no file, or not a tuning record)."""
-    from voxbench.tuning import Tuning
+    from voxbench.scan.tuning import Tuning
 
     if path is None or not path.is_file():
         return None
@@ -148,16 +148,22 @@ class _Pending(NamedTuple):
 def tune_scenes(
     specs: list, tuning_dir: Path | None, *, workers: int = 1, progress: bool = True, protocol=None
 ) -> dict:
-    """{recipe name: :class:`voxbench.tuning.Tuning`} of every scene of ``specs`` ((recipe, dataset path, hybrid, dnn,
-    control) tuples) that has a validation split: its grids (``voxbench/tuning.toml``) scored on that split's first
+    """{recipe name: :class:`voxbench.scan.tuning.Tuning`} of every scene of ``specs`` ((recipe, dataset path, hybrid, dnn,
+    control) tuples) that has a validation split: its grids (``voxbench/scan/tuning.toml``) scored on that split's first
     pairs, all the scenes' candidates spread together over ``workers``. A tuning already in ``tuning_dir``
     (``<name>.json``) from the same protocol and dataset is reused as it is; from another protocol that scores alike
-    (same split, frames, criterion; :func:`voxbench.tuning.stored_scores`), its candidates' scores are reused and
+    (same split, frames, criterion; :func:`voxbench.scan.tuning.stored_scores`), its candidates' scores are reused and
     only the new candidates run; the tuning is written there. A control takes the choice of the scene it is the
     control for (:data:`CONTROL_NETWORK`)."""
-    from voxbench import scan_table
-    from voxbench.tuning import candidate_scores, choose_from_scores, load_protocol, missing_candidates, stored_scores
-    from voxbench.tuning import tuning_table
+    from voxbench.scan.table import run_scan_tables
+    from voxbench.scan.tuning import (
+        candidate_scores,
+        choose_from_scores,
+        load_protocol,
+        missing_candidates,
+        stored_scores,
+    )
+    from voxbench.scan.tuning import tuning_table
 
     protocol = load_protocol() if protocol is None else protocol
     out, todo = {}, []
@@ -183,7 +189,7 @@ def tune_scenes(
         )
     frames = []
     if runs:
-        frames = scan_table.run_scan_tables(
+        frames = run_scan_tables(
             [tuning_table(t.recipe, t.path, protocol, dnn=t.hybrid, only=t.missing) for t in runs],
             workers=workers,
             progress=False,
@@ -227,13 +233,11 @@ def score_scan_table(
     :data:`TABLE_PEERS` and KISS-ICP's own pipeline (a peer not installed is listed, not run), the
     pairs regenerated from the recipe and checked against ``dataset_path``; ``max_frames`` caps the frames (the
     first ones); ``workers``: processes the pairs are spread over."""
-    from voxbench import scan_table
+    from voxbench.scan.table import run_scan_tables
     from voxbench.recipes import load_recipe
 
     recipe = load_recipe(recipe_path)
-    (df,) = scan_table.run_scan_tables(
-        [_table(recipe, dataset_path, hybrid, max_frames)], workers=workers, progress=progress
-    )
+    (df,) = run_scan_tables([_table(recipe, dataset_path, hybrid, max_frames)], workers=workers, progress=progress)
     return _results(recipe, dataset_path, recipe.scene.compensation, df, dnn if hybrid is not None else "", control)
 
 
@@ -254,9 +258,9 @@ def run_scan_tables(
     and the :data:`CONTROL`. A recipe's dataset is the one scored above (``paths``) or generated here;
     its DNN filter is the hybrid filter scored on its dataset (the control's: that of :data:`CONTROL_NETWORK`),
     none when that dataset was not scored. The pairs of all the recipes are spread together over ``workers``
-    processes (:func:`voxbench.scan_table.run_scan_tables`). Before that, each recipe's rows are tuned on its
+    processes (:func:`voxbench.scan.table.run_scan_tables`). Before that, each recipe's rows are tuned on its
     validation split (:func:`tune_scenes`, kept in ``tuning_dir``)."""
-    from voxbench import scan_table
+    from voxbench.scan.table import run_scan_tables
     from voxbench.recipes import load_recipe
 
     if scan_recipes is None:
@@ -278,7 +282,7 @@ def run_scan_tables(
     tunings = tune_scenes(specs, tuning_dir, workers=workers, progress=progress)
     if progress:
         print(f"Table II on {', '.join(f'{base}{suffix}' for base in scan_recipes)} ...", flush=True)
-    frames = scan_table.run_scan_tables(
+    frames = run_scan_tables(
         [
             _table(recipe, path, hybrid, max_frames, tunings.get(recipe.dataset.name))
             for recipe, path, hybrid, _, _ in specs
@@ -350,14 +354,15 @@ def score_kitti_scan_table(
     max_frames: int | None = None,
     progress: bool = True,
 ) -> ScanTableResults:
-    """Table II on a kitti-family recipe's test pairs (:func:`voxbench.scan_table.run_kitti_scan_table`): the D2D rows,
+    """Table II on a kitti-family recipe's test pairs (:func:`voxbench.scan.table.run_kitti_scan_table`): the D2D rows,
     the pair peers and KISS-ICP's own pipeline over each test sequence."""
-    from voxbench import scan_table
+    from voxbench.scan.filters import standard_filters
+    from voxbench.scan.table import run_kitti_scan_table
     from voxbench.recipes import load_recipe
 
     recipe = load_recipe(recipe_path)
-    filters = scan_table.standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
-    df = scan_table.run_kitti_scan_table(recipe, "test", filters=filters, max_frames=max_frames, progress=progress)
+    filters = standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m)
+    df = run_kitti_scan_table(recipe, "test", filters=filters, max_frames=max_frames, progress=progress)
     return _results(recipe, dataset_path, "as recorded", df, dnn if hybrid is not None else "")
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from voxbench import evaluation as ev
-from voxbench.registration import DEFAULT_FILTER_ITERATION
+from voxbench.scan.settings import DEFAULT_FILTER_ITERATION
 from voxbench.leaderboard.scoring import DatasetResults, _ratio_items
 from voxbench.leaderboard.suite import (
     BOOTSTRAP_SEED,
@@ -65,13 +65,13 @@ def results_frame(
     ``"<D2D estimator> / pointnet"``, metric ``rms_ratio_norm`` / ``rms_ratio_horizontal``) whose
     ``ci_low`` and ``ci_high`` columns hold the 95 % class-bootstrap interval (empty elsewhere).
     Table II rows are of kind ``scan_table`` (estimator: the method, e.g. ``D2D 2-sigma`` or
-    ``small_gicp-gicp``; metrics of :data:`voxbench.scan_table.SUMMARY_STATISTICS` with their
+    ``small_gicp-gicp``; metrics of :data:`voxbench.scan.summary.SUMMARY_STATISTICS` with their
     95 % frame-bootstrap interval, and ``frames``). Submissions are rows of kind ``submission`` (estimator
     ``submission: <name>``). Per band (:func:`~voxbench.leaderboard.scoring.band_scores`) rows of kind
     ``band:<band>``: each row's ``rms_compact_m``, ``rms_full_m`` and ``auc``, and its gain over the floor
     (estimator ``"zero / <row>"``, metric ``rms_ratio_compact``; ``"<row> - zero"``, ``auc_difference``) with its
     interval; the learned rows' training seeds are rows of kind ``seed`` (estimator ``pointnet seed <K>``)."""
-    from voxbench.scan_table import SUMMARY_STATISTICS
+    from voxbench.scan.summary import SUMMARY_STATISTICS
 
     rows = []
     for sr in scan_results:
@@ -508,9 +508,9 @@ def row_setting(sr: ScanTableResults, method: str) -> str:
     """Where a Table II row's settings come from: ``val: <the chosen values>`` for a row tuned on the validation split,
     ``peers.toml`` for a peer's defaults row, what a fixed row is (ICET's iteration, the oracle's truth, the warm-up
     frames of an odometry), ``not tuned`` where the table ran without a tuning."""
-    from voxbench.moving import DEFAULT_CONSENSUS_THRESHOLD_M
-    from voxbench.peers import KISS_PIPELINE_ROW
-    from voxbench.scan_table import (
+    from voxbench.scan.moving import DEFAULT_CONSENSUS_THRESHOLD_M
+    from voxbench.scan.peers import KISS_PIPELINE_ROW
+    from voxbench.scan.names import (
         D2D_CONSENSUS,
         D2D_DNN,
         D2D_KERNEL,
@@ -520,10 +520,9 @@ def row_setting(sr: ScanTableResults, method: str) -> str:
         D2D_SIGMA2,
         INIT_ROW,
         KERNEL_OPTIONS,
-        ODOMETRY_WARMUP_FRAMES,
-        warmup_row,
     )
-    from voxbench.tuning import DEFAULTS_SUFFIX
+    from voxbench.scan.rows import ODOMETRY_WARMUP_FRAMES, warmup_row
+    from voxbench.scan.tuning import DEFAULTS_SUFFIX
 
     tuning = sr.tuning
     parts = CONSENSUS_PARTS.get(method)
@@ -552,7 +551,7 @@ def row_setting(sr: ScanTableResults, method: str) -> str:
     return fixed.get(method, "peers.toml, not tuned")
 
 
-#: The combined rows of Table II and the rows whose settings they take (voxbench.scan_table.standard_filters).
+#: The combined rows of Table II and the rows whose settings they take (voxbench.scan.filters.standard_filters).
 CONSENSUS_PARTS = {
     "D2D consensus + 2-sigma": ("D2D consensus", "D2D 2-sigma"),
     "D2D consensus + 2-sigma + DNN": ("D2D consensus", "D2D 2-sigma + DNN"),
@@ -603,7 +602,7 @@ def _honest(value: float) -> bool:
 
 def control_sentences(scan_results: list[ScanTableResults]) -> list[str]:
     """What the control says about the covariances: the oracle row's mean NEES of each, against :data:`HONEST_NEES`."""
-    from voxbench.scan_table import D2D_NONE, D2D_ORACLE
+    from voxbench.scan.names import D2D_NONE, D2D_ORACLE
 
     out = []
     for sr in scan_results:
@@ -647,7 +646,7 @@ def ranked_rows(sr: ScanTableResults) -> tuple[list[str], list[str]]:
     frames (the val choice, or none to choose), not the oracle, not the iterations that were not chosen, not a peer's
     defaults twin, not an odometry's warm-up frames, not the T_init floor. The kernel and consensus rows count only
     when their settings came from val."""
-    from voxbench.scan_table import (
+    from voxbench.scan.names import (
         D2D_CONSENSUS,
         D2D_CONSENSUS_DNN,
         D2D_CONSENSUS_KERNEL,
@@ -707,7 +706,7 @@ def peer_comparison_sentences(scan_results: list[ScanTableResults]) -> list[str]
 
 
 def odometry_table(scan_results: list[ScanTableResults]) -> pd.DataFrame:
-    """The odometry rows over their whole runs (:func:`voxbench.scan_table.odometry_summary`): per scene and method,
+    """The odometry rows over their whole runs (:func:`voxbench.scan.summary.odometry_summary`): per scene and method,
     the sequences, scans and true path, evo's APE and RPE (translation, RMS, cm) and the KITTI devkit's relative
     translation error (%, over its 100-800 m segments; empty where no run is 100 m long)."""
     rows = []
@@ -768,7 +767,7 @@ def moving_detection_table(scan_results: list[ScanTableResults]) -> pd.DataFrame
 def tuning_tables(scan_results: list[ScanTableResults]) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(grids, choices) of the tuned Table II: every grid of the protocol (row, field, candidates), and per scene and
     tuned row the chosen values with their validation score and interval beside the defaults' (the first candidate)."""
-    from voxbench.tuning import load_protocol, short_name
+    from voxbench.scan.tuning import load_protocol, short_name
 
     protocol = load_protocol()
     grids = pd.DataFrame(
@@ -828,7 +827,7 @@ def paired_ratio(frames: pd.DataFrame, method: str, baseline: str, seed: int = 0
 def _row_at_iteration(sr: ScanTableResults, row: str, k: int) -> str:
     """The name of ``row``'s run at filter iteration ``k`` in this table: ``row`` itself where it runs there (its val
     choice, else ICET's 7), else its ``@ iteration k`` row."""
-    from voxbench.scan_table import at_iteration
+    from voxbench.scan.names import at_iteration
 
     own = DEFAULT_FILTER_ITERATION
     if sr.tuning is not None:
@@ -839,7 +838,7 @@ def _row_at_iteration(sr: ScanTableResults, row: str, k: int) -> str:
 def _chosen_pair(sr: ScanTableResults) -> str | None:
     """``"2-sigma at 2, 2-sigma + DNN at 7"`` when the two filter rows run at different val-chosen iterations (their
     own comparison is then not one of the same-iteration pairs), else None."""
-    from voxbench.scan_table import D2D_DNN, D2D_SIGMA2
+    from voxbench.scan.names import D2D_DNN, D2D_SIGMA2
 
     if sr.tuning is None:
         return None
@@ -854,7 +853,7 @@ def _chosen_pair(sr: ScanTableResults) -> str | None:
 def table_ii_findings(scan_results: list[ScanTableResults], sweeps: dict[str, pd.DataFrame] | None = None) -> list[str]:
     """Findings (c), (d) and (e), each **holds** or **does not hold** with its interval (:data:`TABLE_II_FINDINGS`;
     sweeps: {name: the sweep's CSV as ``voxbench sweep`` wrote it})."""
-    from voxbench.scan_table import D2D_DNN, D2D_SIGMA2, EARLY_FILTER_ITERATIONS
+    from voxbench.scan.names import D2D_DNN, D2D_SIGMA2, EARLY_FILTER_ITERATIONS
 
     by_scene = {base_name(sr.name): sr for sr in scan_results if not sr.control}
     out = []

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import matplotlib
 
@@ -112,20 +113,22 @@ def error_histograms(results, path: Path, estimators=("mean_d2d", "pointnet", "p
     return path
 
 
-def flagged_voxels(result, path: Path) -> Path:
-    """A keyframe seen from above with the voxels flagged by 2-sigma (yellow) and by the DNN (purple)."""
-    from voxbench.registration import ScanVoxels, sigma2_filter, solve_scan
+class FlaggedFrame(NamedTuple):
+    """What :func:`flagged_voxels` draws, computed by its caller (the leaderboard solves the frame and runs the filters):
+    name: the dataset's; frame: the test frame's id; batch: its voxels' TaskBatch (V voxels); keep_sigma, keep_dnn:
+    (V,) bool the voxels 2-sigma and the DNN kept at the preliminary solution; biased: (V,) bool the bias label."""
 
-    truth = result.arrays["truth"]
-    frame = truth["frame"]
-    ids, counts = np.unique(frame, return_counts=True)
-    f = ids[np.argmax(counts)]
-    idx = np.flatnonzero(frame == f)
-    batch = result.arrays["test_batch"].take(idx)
-    voxels = ScanVoxels.from_batch(batch)
-    preliminary = solve_scan(voxels)
-    keep_sigma = sigma2_filter(voxels, preliminary)
-    keep_dnn = result.arrays["hybrid"].as_voxel_filter()(voxels, preliminary)
+    name: str
+    frame: int
+    batch: object
+    keep_sigma: np.ndarray
+    keep_dnn: np.ndarray
+    biased: np.ndarray
+
+
+def flagged_voxels(flagged: FlaggedFrame, path: Path) -> Path:
+    """A keyframe seen from above with the voxels flagged by 2-sigma (yellow) and by the DNN (purple)."""
+    batch, keep_sigma, keep_dnn, f = flagged.batch, flagged.keep_sigma, flagged.keep_dnn, flagged.frame
     fig, ax = plt.subplots(figsize=(9, 9))
     pts = (batch.points_ref + batch.mean_ref[:, None, :]).reshape(-1, 3)
     ax.scatter(pts[:, 0], pts[:, 1], s=0.3, color="0.55", label="keyframe (sampled points)")
@@ -154,13 +157,13 @@ def flagged_voxels(result, path: Path) -> Path:
     ax.scatter(
         m[both, 0], m[both, 1], s=40, facecolor="none", edgecolor="black", lw=1.5, label=f"both ({int(both.sum())})"
     )
-    biased = truth["bias_label"][idx]
+    biased = flagged.biased
     ax.scatter(
         m[biased, 0], m[biased, 1], s=6, marker="x", color="tab:red", label=f"truly biased ({int(biased.sum())})"
     )
     ax.scatter([0], [0], marker="^", s=80, color="black")
     ax.set_aspect("equal")
-    ax.set(title=f"{result.name}: test frame {f}, {len(idx)} voxels", xlabel="x forward (m)", ylabel="y left (m)")
+    ax.set(title=f"{flagged.name}: test frame {f}, {len(m)} voxels", xlabel="x forward (m)", ylabel="y left (m)")
     lim = np.percentile(np.abs(m[:, :2]), 98) + 5
     ax.set(xlim=(-lim, lim), ylim=(-lim, lim))
     ax.legend(loc="upper right", fontsize=8, markerscale=2)

@@ -1,8 +1,8 @@
 """Table II's validation protocol: every row's tunables chosen on the validation split, then fixed for test.
 
-The grids are declared in ``voxbench/tuning.toml`` (:data:`PROTOCOL_PATH`): for each peer row, dotted
-paths into ``voxbench/peers.toml`` and their candidate values; for each D2D row, options of
-:func:`~voxbench.registration.solve_scan_points`. Every candidate is a row of one Table II run on the
+The grids are declared in ``voxbench/scan/tuning.toml`` (:data:`PROTOCOL_PATH`): for each peer row, dotted
+paths into ``voxbench/scan/peers.toml`` and their candidate values; for each D2D row, options of
+:func:`~voxbench.scan.icet.solve_scan_points`. Every candidate is a row of one Table II run on the
 first ``frames`` pairs of the validation split (:func:`tuning_table`); the lowest ``criterion`` wins
 (ties: the value listed first), and the choice is what the test table runs (:meth:`Tuning.peer_rows`,
 :meth:`Tuning.d2d_options`)::
@@ -29,9 +29,9 @@ import pandas as pd
 from voxbench.data.files import read_toml
 
 PROTOCOL_PATH = Path(__file__).with_name("tuning.toml")
-#: The suffix of a peer row run with ``voxbench/peers.toml``'s settings, beside its tuned row.
+#: The suffix of a peer row run with ``voxbench/scan/peers.toml``'s settings, beside its tuned row.
 DEFAULTS_SUFFIX = " (defaults)"
-#: The D2D rows a protocol may tune (the peer rows: the methods of voxbench.scan_table.PEERS).
+#: The D2D rows a protocol may tune (the peer rows: the methods of voxbench.scan.names.PEERS).
 TUNABLE_D2D_ROWS = ("D2D Geman-McClure", "D2D 2-sigma", "D2D 2-sigma + DNN", "D2D consensus")
 
 
@@ -43,7 +43,7 @@ def defaults_row(row: str) -> str:
 @dataclass(frozen=True)
 class Protocol:
     """A parsed ``tuning.toml``: ``split`` and the first ``frames`` pairs of it that every candidate runs on;
-    ``criterion`` (a :data:`voxbench.scan_table.SUMMARY_STATISTICS` name, lower is better); ``peers``: {row: {dotted
+    ``criterion`` (a :data:`voxbench.scan.summary.SUMMARY_STATISTICS` name, lower is better); ``peers``: {row: {dotted
     path into peers.toml: candidate values}}; ``d2d``: {row: {solver option: candidate values}};
     ``keep_default_within_interval``: see :func:`choose`."""
 
@@ -107,9 +107,10 @@ def load_protocol(path: str | Path | None = None) -> Protocol:
 
 def parse_protocol(data: Mapping, source: str = "<protocol>") -> Protocol:
     """:func:`load_protocol` of a mapping of the file's fields."""
-    from voxbench import peers as peer_methods
-    from voxbench.registration import SOLVE_OPTIONS
-    from voxbench.scan_table import CONSENSUS_OPTION, PEERS, SUMMARY_STATISTICS
+    from voxbench.scan import peers as peer_methods
+    from voxbench.scan.settings import SOLVE_OPTIONS
+    from voxbench.scan.names import CONSENSUS_OPTION, PEERS
+    from voxbench.scan.summary import SUMMARY_STATISTICS
 
     known = ("split", "frames", "criterion", "keep_default_within_interval", "peers", "d2d")
     unknown = sorted(set(data) - set(known))
@@ -184,21 +185,22 @@ def apply_settings(settings: Mapping, values: Mapping) -> dict:
 
 
 def tuning_table(recipe, dataset, protocol: Protocol, *, dnn=None, settings=None, only=None) -> dict:
-    """The :func:`voxbench.scan_table.run_scan_tables` spec that scores every candidate of ``protocol`` on its split:
-    one peer row (:class:`~voxbench.scan_table.PeerRow`) or D2D row per grid point, the first ``frames`` pairs,
+    """The :func:`voxbench.scan.table.run_scan_tables` spec that scores every candidate of ``protocol`` on its split:
+    one peer row (:class:`~voxbench.scan.rows.PeerRow`) or D2D row per grid point, the first ``frames`` pairs,
     checked against ``dataset``. The ``D2D 2-sigma + DNN`` grid runs only with ``dnn`` (the hybrid filter).
     only: the candidate labels to score (default: all), e.g. :func:`missing_candidates`."""
-    from voxbench import peers as peer_methods
-    from voxbench import scan_table
+    from voxbench.scan import peers as peer_methods
+    from voxbench.scan.filters import standard_filters
+    from voxbench.scan.rows import PeerRow
 
     base = peer_methods.resolve_settings(settings)
     peers = [
-        scan_table.PeerRow(label, row, apply_settings(base, values))
+        PeerRow(label, row, apply_settings(base, values))
         for row in protocol.peers
         for label, values in protocol.candidates(row)
         if only is None or label in only
     ]
-    standard = scan_table.standard_filters(dnn, early_iterations=())
+    standard = standard_filters(dnn, early_iterations=())
     filters = {}
     for row in protocol.d2d:
         if row not in standard:  # the DNN row without a DNN
@@ -239,23 +241,23 @@ class Tuning:
 
     def peer_rows(self, peers, settings=None) -> list:
         """The test table's rows of the methods ``peers``: a tuned one with its chosen settings and, beside it, its
-        :func:`defaults_row` with ``settings`` (default ``voxbench/peers.toml``); one without a choice (no grid, or
+        :func:`defaults_row` with ``settings`` (default ``voxbench/scan/peers.toml``); one without a choice (no grid, or
         no validation frame scored it) under its own name with ``settings``."""
-        from voxbench import peers as peer_methods
-        from voxbench import scan_table
+        from voxbench.scan import peers as peer_methods
+        from voxbench.scan.rows import PeerRow
 
         base = peer_methods.resolve_settings(settings)
         rows = []
         for method in peers:
             if method in self.chosen:
-                rows.append(scan_table.PeerRow(method, method, apply_settings(base, self.chosen[method])))
-                rows.append(scan_table.PeerRow(defaults_row(method), method, None))
+                rows.append(PeerRow(method, method, apply_settings(base, self.chosen[method])))
+                rows.append(PeerRow(defaults_row(method), method, None))
             else:
-                rows.append(scan_table.PeerRow(method, method, None))
+                rows.append(PeerRow(method, method, None))
         return rows
 
     def d2d_options(self) -> dict:
-        """{D2D row: solver options chosen for it} (:func:`voxbench.scan_table.standard_filters`' ``options``)."""
+        """{D2D row: solver options chosen for it} (:func:`voxbench.scan.filters.standard_filters`' ``options``)."""
         return {row: dict(values) for row, values in self.chosen.items() if row in TUNABLE_D2D_ROWS}
 
     def setting_text(self, row: str) -> str:
@@ -316,7 +318,7 @@ class Tuning:
 def candidate_scores(df: pd.DataFrame, protocol: Protocol) -> dict:
     """{candidate label: its score} of the tuning table ``df`` (:func:`tuning_table`'s rows): ``protocol.criterion``
     with its 95 % frame-bootstrap interval, ``median_ms`` and ``frames`` (the stored form, :meth:`Tuning.to_json`)."""
-    from voxbench.scan_table import summarize
+    from voxbench.scan.summary import summarize
 
     c = protocol.criterion
     return {

@@ -1,6 +1,6 @@
 """Moving-actor voxels found without trusting the current solution: a consensus of the voxels' own translations.
 
-ICET's moving-object test (:func:`voxbench.registration.moving_voxels`) judges a voxel by its residual at the
+ICET's moving-object test (:func:`voxbench.scan.filters.moving_voxels`) judges a voxel by its residual at the
 *current* pose. When a car's dense planar voxels carry much of the solve's information, the pose has already
 followed the car by the time the test runs, and the test then flags the static scene. The consensus here asks
 the voxels instead, at the initial placement ``T_init``, before any step: each voxel's D2D translation
@@ -163,11 +163,11 @@ DEFAULT_CONSENSUS_THRESHOLD_M = 0.1
 
 @dataclass(frozen=True)
 class ConsensusFilter:
-    """A voxel filter (``f(voxels, preliminary) -> keep``, :func:`voxbench.registration.solve_scan_points`) that
+    """A voxel filter (``f(voxels, preliminary) -> keep``, :func:`voxbench.scan.icet.solve_scan_points`) that
     rejects the voxels whose :func:`consensus_scores` exceed ``threshold_m`` (m). Run it as the solver's
     ``pre_filter`` (or at ``filter_iteration=0``): the voxels are then placed by ``T_init``, and the consensus does
     not depend on any step of the solve. Equal thresholds make equal filters, so runs that share one share their
-    steps (:func:`voxbench.registration.solve_scan_variants`)."""
+    steps (:func:`voxbench.scan.icet.solve_scan_variants`)."""
 
     threshold_m: float = DEFAULT_CONSENSUS_THRESHOLD_M
 
@@ -185,7 +185,7 @@ class ConsensusFilter:
 # --------------------------------------------------------------------------------------
 
 #: The detection table's scores: the consensus, and its floor, ICET's test as a score (the largest compact residual
-#: at the placement, no fit: what :func:`voxbench.registration.moving_voxels` thresholds at ``T_init``).
+#: at the placement, no fit: what :func:`voxbench.scan.filters.moving_voxels` thresholds at ``T_init``).
 CONSENSUS_SCORE = "consensus at T_init"
 PLACEMENT_SCORE = "compact residual at T_init (ICET's test, the floor)"
 #: Resamples of the frame bootstrap of :func:`detection_rows` (each recomputes the ROC of every score).

@@ -2,7 +2,7 @@
 
 A sweep is a list of scene recipes that differ in one parameter only (:func:`swept_parameter`
 finds it and refuses recipes that differ in more). :func:`run_sweep` runs the scan table
-(:func:`voxbench.scan_table.run_scan_table`, the D2D rows only: no rejection, 2-sigma,
+(:func:`voxbench.scan.table.run_scan_table`, the D2D rows only: no rejection, 2-sigma,
 2-sigma + DNN, the oracle) on each recipe's test split and gives per recipe and method the RMS
 forward error with a 95 % bootstrap interval over frames, the share of voxels the filter
 rejected, and the RMS ratios to the no-rejection and 2-sigma rows with paired intervals (the
@@ -24,7 +24,6 @@ import numpy as np
 import pandas as pd
 
 from voxbench import evaluation as ev
-from voxbench.checkout import checkout_root
 from voxbench.evaluation import BOOTSTRAP_SEED
 from voxbench.plots.tables import plot_sweep
 
@@ -153,13 +152,13 @@ def run_sweep(
     (:func:`swept_parameter`). estimator: the DNN of the ``2sigma+dnn`` row: a hybrid filter
     (``baselines/hybrid_filter``, its threshold) or a translation estimator such as the PointNet
     of ``load("baselines/pointnet", dataset=<the forest dataset>)``, thresholded at
-    ``monitor_threshold_m`` (default 0.05 m, :func:`voxbench.scan_table.standard_filters`); None
+    ``monitor_threshold_m`` (default 0.05 m, :func:`voxbench.scan.filters.standard_filters`); None
     leaves that row out and says so in ``df.attrs["notes"]``. methods: of :data:`METHOD_ROWS`.
     max_frames: the first that many frames of each split. datasets: the stored dataset of each
     recipe (paths or ids, default each recipe's default output) the regenerated scan pairs are
     checked against (``check_regeneration=False``: no check, no dataset needed). seed: the filter
     batches' sampling and the bootstrap resamples. workers: processes the pairs of all the recipes are
-    spread over (:func:`voxbench.scan_table.run_scan_tables`; the same rows for any number).
+    spread over (:func:`voxbench.scan.table.run_scan_tables`; the same rows for any number).
 
     Columns: ``parameter`` (the swept field), ``value`` (its value), ``dataset``, ``method``,
     ``frames``, ``failures``; ``rms_forward_m`` with ``rms_forward_m_low`` / ``_high`` (95 %
@@ -167,10 +166,12 @@ def run_sweep(
     rejected / voxels it saw, summed over frames; 0 for ``none``); ``ratio_to_none`` and
     ``ratio_to_2sigma`` (RMS forward of the row over that row's on the same frames, with
     ``_low`` / ``_high``: the paired 95 % interval; NaN where that row is absent). The per-frame
-    table (:func:`voxbench.scan_table.run_scan_table`'s rows with ``parameter`` and ``value``) is
+    table (:func:`voxbench.scan.table.run_scan_table`'s rows with ``parameter`` and ``value``) is
     ``pd.DataFrame(df.attrs["frames"])``; ``df.attrs["notes"]`` says what was left out.
     """
-    from voxbench.scan_table import run_scan_tables, standard_filters, summarize
+    from voxbench.scan.table import run_scan_tables
+    from voxbench.scan.filters import standard_filters
+    from voxbench.scan.summary import summarize
 
     rs = [_load(r) for r in recipes]
     parameter, values = swept_parameter(rs)
@@ -287,55 +288,8 @@ def sweep_markdown(df: pd.DataFrame, *, title: str, what: str = "", plot: str | 
 
 
 # --------------------------------------------------------------------------------------
-# the shipped sweeps: the DNN of the base dataset, the files
+# the shipped sweeps: the files
 # --------------------------------------------------------------------------------------
-
-
-def sweep_dnn(base_recipe, *, checkpoints, generate: bool = False, progress: bool = False):
-    """The DNN filter of a sweep: the hybrid filter around the base dataset's PointNet, or None and why.
-
-    base_recipe: the recipe (path) of the dataset the PointNet was trained on (the forest's);
-    its dataset is used when it exists and was made from this recipe text (``generate``: made
-    here when absent, for the small ``-mini`` recipes). The network is the checkpoint whose card
-    names that dataset's id and content hash (:func:`voxbench.leaderboard.trained_pointnet`,
-    searching ``baselines/pointnet``'s folders and then ``checkpoints``; nothing is trained), and
-    the monitor threshold is picked on the dataset's val split for the hybrid filter's false-alarm
-    rate (:func:`voxbench.leaderboard.hybrid_from`), as Table II's ``2-sigma + DNN`` row.
-    Returns (filter or None, a sentence saying which network and threshold, or why there is none).
-    """
-    from voxbench.data import open_dataset
-    from voxbench.estimators import CheckpointNotFound
-    from voxbench.generate import default_output
-    from voxbench.leaderboard import ensure_dataset, hybrid_from, trained_pointnet
-    from voxbench.recipes import load_recipe
-
-    recipe = load_recipe(base_recipe)
-    path = default_output(recipe)
-    shown = Path(base_recipe).resolve()
-    root = checkout_root()
-    shown = shown.relative_to(root) if shown.is_relative_to(root) else shown  # no machine's paths in the outputs
-    if generate:
-        path = ensure_dataset(Path(base_recipe), progress=progress)
-    elif not path.exists():
-        return None, (
-            f"no DNN filter: the PointNet's dataset {recipe.dataset_id} is not generated "
-            f"(voxbench generate {shown}), so the 2sigma+dnn row is left out"
-        )
-    with open_dataset(path) as ds:
-        if ds.metadata.get("recipe") != recipe.text:
-            return None, (
-                f"no DNN filter: the stored {recipe.dataset_id} was made from another recipe text than "
-                f"{shown}; the 2sigma+dnn row is left out"
-            )
-        try:
-            net, provenance = trained_pointnet(ds, checkpoints=Path(checkpoints), train_missing=False)
-        except CheckpointNotFound as exc:
-            return None, f"no DNN filter: {exc}; the 2sigma+dnn row is left out (the sweep trains nothing)"
-        hybrid = hybrid_from(net, ds)
-    return hybrid, (
-        f"DNN filter: PointNet {provenance}; monitor threshold {hybrid.threshold_m:.3f} m picked for "
-        f"{hybrid.target_fpr:.0%} false alarms on {recipe.dataset_id}'s val split"
-    )
 
 
 def write_sweep(df: pd.DataFrame, out, spec: SweepSpec, *, quick: bool = False) -> dict[str, Path]:

@@ -1,6 +1,6 @@
 """How much each voxel, and the voxels of moving actors together, steer a D2D scan solve.
 
-A Gauss-Newton step of :func:`voxbench.registration.solve_scan_points` is
+A Gauss-Newton step of :func:`voxbench.scan.icet.solve_scan_points` is
 ``delta = -A^+ sum_j g_j`` (``A = sum_j H_j^T W_j H_j``, ``g_j = H_j^T W_j y_j``), so voxel ``j``
 contributes ``-A^+ g_j`` to the step: its *influence*. At the true pose a voxel of a static,
 unbiased surface has ``y_j`` near 0 and no influence; a voxel whose contents moved (a passing
@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from voxbench import registration as reg
+from voxbench.scan.rebin import _Rebinner, _placed_voxels, keyframe_voxels
+from voxbench.scan.solver import DEFAULT_CONDITION_THRESHOLD, _conditioned_inverse, _linear_system
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ def actor_influence(pair, T: np.ndarray | None = None, *, min_points: int | None
     ``T_key_new`` and ``key_scan.actor`` / ``new_scan.actor``: (P,) / (Q,) int, -1 for static
     geometry, row for row with the points); T: (4, 4) pose of the new sensor in the keyframe frame,
     default the truth ``pair.T_key_new``. The voxels are those a step of
-    :func:`~voxbench.registration.solve_scan_points` would use at ``T`` (no filter, no kernel).
+    :func:`~voxbench.scan.icet.solve_scan_points` would use at ``T`` (no filter, no kernel).
     """
     T = np.asarray(pair.T_key_new if T is None else T, dtype=np.float64)
     if T.shape != (4, 4) or not np.isfinite(T).all():
@@ -65,9 +66,9 @@ def actor_influence(pair, T: np.ndarray | None = None, *, min_points: int | None
             f"actor_influence: key_scan.actor has {actor_ref.size} rows and new_scan.actor "
             f"{actor_new.size}; the points have {len(pair.points_ref)} and {len(pair.points_new)}"
         )
-    kf = reg.keyframe_voxels(pair.points_ref, pair.voxelization, min_points=min_points)
+    kf = keyframe_voxels(pair.points_ref, pair.voxelization, min_points=min_points)
     R, t = T[:3, :3], T[:3, 3]
-    rebin = reg._Rebinner(kf, np.asarray(pair.points_new, dtype=np.float64), T)
+    rebin = _Rebinner(kf, np.asarray(pair.points_new, dtype=np.float64), T)
     s_new = rebin.at(R, t)
     V = kf.n_voxels
     voxel_ref, voxel_new = np.asarray(pair.voxelization.voxel_of), rebin.voxel
@@ -77,13 +78,13 @@ def actor_influence(pair, T: np.ndarray | None = None, *, min_points: int | None
     idx = np.flatnonzero(kf.shared(s_new.count) & kf.L.any(axis=1))  # the voxels a solver step uses
     if len(idx) == 0:
         raise ValueError("actor_influence: no voxel with a compact axis has enough points in both scans at T")
-    voxels = reg._placed_voxels(kf, idx, s_new, np.eye(3), np.zeros(3))
+    voxels = _placed_voxels(kf, idx, s_new, np.eye(3), np.zeros(3))
     everyone = np.ones(len(idx), dtype=bool)
-    A, g, _ = reg._linear_system(voxels, everyone, R, t)
-    A_pinv, _ = reg._conditioned_inverse(A, kf.scale_m, reg.DEFAULT_CONDITION_THRESHOLD)
+    A, g, _ = _linear_system(voxels, everyone, R, t)
+    A_pinv, _ = _conditioned_inverse(A, kf.scale_m, DEFAULT_CONDITION_THRESHOLD)
     influence = -(g @ A_pinv.T)
     actor = has_actor[idx]
-    A_actor = reg._linear_system(voxels, actor, R, t)[0] if actor.any() else np.zeros((6, 6))
+    A_actor = _linear_system(voxels, actor, R, t)[0] if actor.any() else np.zeros((6, 6))
     diag = np.diag(A)
     share = np.divide(np.diag(A_actor), diag, out=np.zeros(6), where=diag > 0)
     return ActorInfluence(idx, actor, influence, influence[actor].sum(axis=0), influence.sum(axis=0), share)

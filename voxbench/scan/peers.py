@@ -6,7 +6,7 @@ estimate as voxbench's solver:
     result = register_pair("small_gicp-vgicp", points_ref, points_new, T_init)   # PeerResult
     poses = odometry("kiss-icp", scans)                                         # [(4, 4), ...]
 
-``T`` has the meaning of :class:`voxbench.registration.ScanSolution`'s: the pose of the new
+``T`` has the meaning of :class:`voxbench.scan.voxels.ScanSolution`'s: the pose of the new
 sensor in the keyframe frame, so ``points_new @ T[:3, :3].T + T[:3, 3]`` lands on
 ``points_ref`` (compare it with the pair's ``T_key_new``).
 
@@ -27,7 +27,7 @@ sensor in the keyframe frame, so ``points_new @ T[:3, :3].T + T[:3, 3]`` lands o
   prediction, adaptive threshold, local map and (given per-return times) deskewing.
 
 Every setting (voxel sizes, correspondence distances, iterations, threads, the KISS-ICP
-config) is in ``voxbench/peers.toml`` (:data:`SETTINGS_PATH`), read by
+config) is in ``voxbench/scan/peers.toml`` (:data:`SETTINGS_PATH`), read by
 :func:`load_settings`. The packages are an optional extra (``pip install -e ".[peers]"``):
 :func:`available` says whether a method can run, and calling a method whose package is
 missing raises :class:`PeerNotInstalled` with that install line.
@@ -101,7 +101,7 @@ class PeerResult:
 def load_settings(path: str | Path | None = None) -> dict:
     """The peers' settings from a TOML file (default :data:`SETTINGS_PATH`), validated.
 
-    Returns the nested dict of the file (see ``voxbench/peers.toml`` for the fields and
+    Returns the nested dict of the file (see ``voxbench/scan/peers.toml`` for the fields and
     units). Raises ``ValueError`` naming the file and the field that is missing, unknown,
     of the wrong type or out of range, and ``FileNotFoundError`` naming a missing file.
     """
@@ -159,7 +159,7 @@ def _plain(table):
 
 
 def resolve_settings(settings) -> dict:
-    """The peers' settings from ``settings``: None (``voxbench/peers.toml``), a path to a settings TOML, or a mapping
+    """The peers' settings from ``settings``: None (``voxbench/scan/peers.toml``), a path to a settings TOML, or a mapping
     of its fields; validated (:func:`load_settings`, :func:`validate_settings`)."""
     if settings is None or isinstance(settings, (str, Path)):
         return load_settings(settings)
@@ -219,7 +219,7 @@ def register_pair(method: str, points_ref, points_new, T_init, settings=None) ->
     points_new: (Q, 3) float, new-scan returns in the new sensor frame, m.
     T_init: (4, 4) float, initial estimate of the new sensor's pose in the keyframe frame.
     settings: a path to a settings TOML, a mapping of its fields, or ``None`` for
-    ``voxbench/peers.toml``.
+    ``voxbench/scan/peers.toml``.
     Returns a :class:`PeerResult` whose ``T`` maps new-scan points onto the keyframe.
     Raises :class:`PeerNotInstalled` when the method's package is missing.
     """
@@ -483,7 +483,7 @@ def kiss_pipeline(
     ``generic`` reads the scans as they are (no per-point times: no deskewing; an ego-compensated
     export needs none); ``kitti`` also applies KITTI's vertical-angle scan correction
     (``_correct_kitti_scan``, for KITTI's HDL-64E calibration), which a simulated sensor does not need.
-    settings: the ``kiss_icp`` tables of ``voxbench/peers.toml`` (as :func:`register_pair`); out_dir:
+    settings: the ``kiss_icp`` tables of ``voxbench/scan/peers.toml`` (as :func:`register_pair`); out_dir:
     where KISS-ICP writes its results (default: a temporary folder, removed); n_scans: run on the first
     ``n_scans`` scans only (KISS-ICP's ``--n-scans``; -1: all).
     Returns (K, 4, 4) float64: each scan's velodyne pose in the first scan's frame, as KISS-ICP estimates it.
@@ -524,8 +524,8 @@ def kiss_pipeline_rows(
 
     One row per pair (scan ``k``, scan ``k + stride``): the error of KISS-ICP's relative pose
     ``T_k^-1 T_{k+stride}`` against the ground truth of ``poses/NN.txt`` (velodyne poses,
-    :func:`voxbench.kitti.open_sequence`), :func:`voxbench.registration.pair_errors` in the keyframe's
-    axes, with the columns of :data:`voxbench.scan_table.COLUMNS` that apply: ``method`` is
+    :func:`voxbench.kitti.open_sequence`), :func:`voxbench.scan.covariance.pair_errors` in the keyframe's
+    axes, with the columns of :data:`voxbench.scan.names.COLUMNS` that apply: ``method`` is
     :data:`KISS_PIPELINE_ROW`, ``kind`` ``odometry``, ``frame`` the pair's keyframe scan plus the
     export's first unit (``voxbench.json``; 0 for another folder), ``ms`` the pipeline's wall time per scan;
     n_scans: the first scans only (:func:`kiss_pipeline`).
@@ -535,7 +535,7 @@ def kiss_pipeline_rows(
     import json
 
     from voxbench.data.kitti import VOXBENCH_JSON, open_sequence
-    from voxbench.registration import pair_errors
+    from voxbench.scan.covariance import pair_errors
 
     seq = open_sequence(folder, sequence)
     truth = seq.need_poses()
