@@ -732,7 +732,7 @@ def test_seed_rows_give_mean_and_standard_deviation_over_the_training_seeds():
 
 def test_table_ii_findings_judge_the_dnn_against_2_sigma_on_the_same_frames():
     from voxbench.leaderboard.table_ii import ScanTableResults
-    from voxbench.leaderboard.tables import table_ii_findings
+    from voxbench.leaderboard.scan_tables import table_ii_findings
 
     rng = np.random.default_rng(0)
     base = rng.normal(0, 0.01, 40)
@@ -782,7 +782,7 @@ def test_table_ii_findings_judge_the_dnn_against_2_sigma_on_the_same_frames():
 def test_consensus_rows_rank_with_their_parts_settings_and_the_floor_does_not():
     from types import SimpleNamespace
 
-    from voxbench.leaderboard.tables import ranked_rows, row_setting
+    from voxbench.leaderboard.scan_tables import ranked_rows, row_setting
 
     rows = []
     for method, scale in (
@@ -810,7 +810,7 @@ def test_consensus_rows_rank_with_their_parts_settings_and_the_floor_does_not():
 
 
 def test_the_moving_detection_table_shows_each_score_with_its_intervals_and_the_gain_over_the_floor():
-    from voxbench.leaderboard.tables import moving_detection_table
+    from voxbench.leaderboard.scan_tables import moving_detection_table
 
     sr = _scan_results("residential", _rows("D2D no rejection", [0.01, 0.02]))
     metric = {"auc": 0.8, "tpr_at_fpr_0.01": 0.3, "tpr_at_fpr_0.05": 0.5, "iou_at_fa_0.05": 0.1}

@@ -180,7 +180,7 @@ def test_unknown_method_is_named():
 
 
 def test_shipped_settings_run_every_method_on_one_thread():
-    assert peers.SETTINGS_PATH.parent.name == "voxbench" and peers.SETTINGS_PATH.is_file()
+    assert peers.SETTINGS_PATH.parent.name == "scan" and peers.SETTINGS_PATH.is_file()
     settings = peers.load_settings()
     assert settings["threads"] == 1
     assert settings["small_gicp"]["vgicp"]["voxel_resolution_m"] > 0

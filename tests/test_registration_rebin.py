@@ -682,3 +682,20 @@ def test_a_kernel_that_starts_wide_and_narrows_escapes_the_trap_of_a_narrow_one(
     for bad in ({**gm, "kernel_start_m": 0.01}, {"kernel_start_m": 0.2}, {**gm, "kernel_start_m": float("nan")}):
         with pytest.raises(ValueError, match="kernel_start_m must be a length >= kernel_scale_m"):
             solve_scan_points(*args, **bad)
+
+
+def test_a_settings_object_is_the_same_solve_as_its_fields_given_as_keywords():
+    from voxbench.scan.settings import SOLVE_OPTIONS, SolverSettings
+
+    pair, car = moving_car_pair()
+    args = (pair.points_ref, pair.points_new, pair.voxelization, T_INIT)
+    settings = SolverSettings(remove_moving=True, moving_start_iteration=2, max_iterations=20)
+    by_object = solve_scan_points(*args, settings)
+    by_keywords = solve_scan_points(*args, remove_moving=True, moving_start_iteration=2, max_iterations=20)
+    assert np.array_equal(by_object.T, by_keywords.T) and by_object.iterations == by_keywords.iterations
+    assert np.array_equal(by_object.moving, by_keywords.moving)
+    mixed = solve_scan_points(*args, SolverSettings(remove_moving=True), moving_start_iteration=2, max_iterations=20)
+    assert np.array_equal(mixed.T, by_object.T)  # keywords replace the object's fields
+    assert set(SolverSettings().options()) | {"voxel_filter", "pre_filter", "rng"} == set(SOLVE_OPTIONS)
+    with pytest.raises(TypeError, match="unknown option 'moving'"):
+        solve_scan_points(*args, settings, moving=True)

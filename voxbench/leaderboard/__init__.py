@@ -89,19 +89,16 @@ from voxbench.leaderboard.tables import (
     CAUSE_GROUPINGS,
     TABLE_I_COLUMNS,
     cause_rows,
-    control_sentences,
     data_source,
     dataset_rows,
     finding_sentences,
-    missing_peer_lines,
-    peer_comparison_sentences,
     ratio_rows,
     results_frame,
     roc_rows,
     table_i,
     table_i_axes,
-    table_ii,
 )
+from voxbench.leaderboard.scan_tables import control_sentences, missing_peer_lines, peer_comparison_sentences, table_ii
 
 __all__ = [
     "BASELINE_ROWS",

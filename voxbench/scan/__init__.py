@@ -51,4 +51,14 @@ A voxel filter is any callable ``voxel_filter(voxels: ScanVoxels, preliminary: S
 -> keep (V,) bool``; :func:`sigma2_filter` (Magnusson's residual test), :func:`monitor_filter`
 (the paper's DNN monitor statistic around any translation estimator) and
 :func:`combine_filters` (logical AND) build them.
+
+Where things are (this ``__init__`` imports nothing, so that importing one module loads only what it needs):
+:mod:`~voxbench.scan.voxels` (:class:`ScanVoxels`, :class:`ScanSolution`), :mod:`~voxbench.scan.solver` (the model and
+:func:`solve_scan`), :mod:`~voxbench.scan.settings` (:class:`SolverSettings`), :mod:`~voxbench.scan.icet`
+(:func:`solve_scan_points`, :func:`solve_scan_variants`), :mod:`~voxbench.scan.rebin` and :mod:`~voxbench.scan.steps`
+(the re-binning and the step loop), :mod:`~voxbench.scan.filters` (every voxel filter),
+:mod:`~voxbench.scan.covariance` (pair errors, NEES), :mod:`~voxbench.scan.frames` (:func:`register_scan_pair`,
+:func:`register_frames`), :mod:`~voxbench.scan.moving`, :mod:`~voxbench.scan.influence`, :mod:`~voxbench.scan.peers`,
+and Table II: :mod:`~voxbench.scan.names`, :mod:`~voxbench.scan.rows`, :mod:`~voxbench.scan.table`,
+:mod:`~voxbench.scan.summary`, :mod:`~voxbench.scan.tuning`, :mod:`~voxbench.scan.sweeps`.
 """

@@ -170,44 +170,21 @@ def run_sweep(
     ``pd.DataFrame(df.attrs["frames"])``; ``df.attrs["notes"]`` says what was left out.
     """
     from voxbench.scan.table import run_scan_tables
-    from voxbench.scan.filters import standard_filters
-    from voxbench.scan.summary import summarize
 
     rs = [_load(r) for r in recipes]
     parameter, values = swept_parameter(rs)
-    methods = tuple(methods)
-    unknown = [m for m in methods if m not in METHOD_ROWS]
-    if unknown or not methods:
-        raise ValueError(
-            f"run_sweep: unknown method {unknown[0]!r}; known: {', '.join(METHOD_ROWS)}"
-            if unknown
-            else "run_sweep: give at least one method"
+    methods, notes = _checked_methods(tuple(methods), estimator, datasets, len(rs))
+    tables = [
+        _sweep_table(
+            recipe,
+            None if datasets is None else datasets[i],
+            methods,
+            estimator,
+            monitor_threshold_m,
+            dict(split=split, max_frames=max_frames, check_regeneration=check_regeneration, seed=seed),
         )
-    if datasets is not None and len(datasets) != len(rs):
-        raise ValueError(f"run_sweep: {len(datasets)} datasets for {len(rs)} recipes")
-    notes = []
-    if "2sigma+dnn" in methods and estimator is None:
-        methods = tuple(m for m in methods if m != "2sigma+dnn")
-        notes.append("no DNN estimator given: the 2sigma+dnn row is left out")
-    tables = []
-    for i, recipe in enumerate(rs):
-        everything = standard_filters(
-            estimator if "2sigma+dnn" in methods else None,
-            bias_threshold_m=recipe.dataset.bias_threshold_m,
-            monitor_threshold_m=monitor_threshold_m,
-        )
-        tables.append(
-            dict(
-                recipe=recipe,
-                split=split,
-                filters={METHOD_ROWS[m]: everything[METHOD_ROWS[m]] for m in methods},
-                peers=(),
-                max_frames=max_frames,
-                dataset=None if datasets is None else datasets[i],
-                check_regeneration=check_regeneration,
-                seed=seed,
-            )
-        )
+        for i, recipe in enumerate(rs)
+    ]
     summaries, frames = [], []
     for recipe, value, df in zip(rs, values, run_scan_tables(tables, workers=workers, progress=progress)):
         short = {v: k for k, v in METHOD_ROWS.items()}
@@ -215,36 +192,87 @@ def run_sweep(
         df.insert(0, "value", value)
         df.insert(0, "parameter", parameter)
         frames.append(df)
-        s = summarize(df, seed=seed).set_index("method")
-        for m in methods:
-            g = df[df["method"] == m]
-            seen = (g["n_voxels"] + g["n_rejected"]).sum()
-            row = {
-                "parameter": parameter,
-                "value": value,
-                "dataset": recipe.dataset.name,
-                "method": m,
-                "frames": int(s.loc[m, "frames"]),
-                "failures": int(s.loc[m, "failures"]),
-                "rms_forward_m": s.loc[m, "rms_forward_m"],
-                "rms_forward_m_low": s.loc[m, "rms_forward_m_low"],
-                "rms_forward_m_high": s.loc[m, "rms_forward_m_high"],
-                "rms_translation_m": s.loc[m, "rms_translation_m"],
-                "rejected_share": float(g["n_rejected"].sum() / seen) if seen > 0 else np.nan,
-            }
-            for ref in ("none", "2sigma"):
-                if ref in methods and ref != m:
-                    r = _ratio(g[["frame", "forward_m"]], df[df["method"] == ref][["frame", "forward_m"]], seed)
-                else:
-                    r = (np.nan, np.nan, np.nan)
-                row.update({f"ratio_to_{ref}": r[0], f"ratio_to_{ref}_low": r[1], f"ratio_to_{ref}_high": r[2]})
-            summaries.append(row)
+        summaries += _summary_rows(df, recipe, parameter, value, methods, seed)
     out = pd.DataFrame(summaries)
     out.attrs["frames"] = pd.concat(frames, ignore_index=True).to_dict(
         "records"
     )  # records: attrs are copied and compared
     out.attrs["notes"] = notes
     return out
+
+
+def _checked_methods(methods: tuple, estimator, datasets, n_recipes: int) -> tuple[tuple, list[str]]:
+    """The sweep's methods, checked (and the datasets' count), without ``2sigma+dnn`` when there is no estimator;
+    (methods, notes saying what was left out)."""
+    unknown = [m for m in methods if m not in METHOD_ROWS]
+    if unknown or not methods:
+        raise ValueError(
+            f"run_sweep: unknown method {unknown[0]!r}; known: {', '.join(METHOD_ROWS)}"
+            if unknown
+            else "run_sweep: give at least one method"
+        )
+    if datasets is not None and len(datasets) != n_recipes:
+        raise ValueError(f"run_sweep: {len(datasets)} datasets for {n_recipes} recipes")
+    notes = []
+    if "2sigma+dnn" in methods and estimator is None:
+        methods = tuple(m for m in methods if m != "2sigma+dnn")
+        notes.append("no DNN estimator given: the 2sigma+dnn row is left out")
+    return methods, notes
+
+
+def _sweep_table(recipe, dataset, methods: tuple, estimator, monitor_threshold_m, common: dict) -> dict:
+    """The :func:`voxbench.scan.table.run_scan_tables` spec of one recipe of a sweep: its D2D rows of ``methods``, no
+    peers (``common``: split, max_frames, check_regeneration, seed)."""
+    from voxbench.scan.filters import standard_filters
+
+    everything = standard_filters(
+        estimator if "2sigma+dnn" in methods else None,
+        bias_threshold_m=recipe.dataset.bias_threshold_m,
+        monitor_threshold_m=monitor_threshold_m,
+    )
+    return dict(
+        recipe=recipe,
+        split=common["split"],
+        filters={METHOD_ROWS[m]: everything[METHOD_ROWS[m]] for m in methods},
+        peers=(),
+        max_frames=common["max_frames"],
+        dataset=dataset,
+        check_regeneration=common["check_regeneration"],
+        seed=common["seed"],
+    )
+
+
+def _summary_rows(df: pd.DataFrame, recipe, parameter: str, value, methods: tuple, seed: int) -> list[dict]:
+    """One sweep row per method of one recipe's table ``df`` (short method names): the summary, the rejected share and
+    the paired ratios to the ``none`` and ``2sigma`` rows."""
+    from voxbench.scan.summary import summarize
+
+    s = summarize(df, seed=seed).set_index("method")
+    rows = []
+    for m in methods:
+        g = df[df["method"] == m]
+        seen = (g["n_voxels"] + g["n_rejected"]).sum()
+        row = {
+            "parameter": parameter,
+            "value": value,
+            "dataset": recipe.dataset.name,
+            "method": m,
+            "frames": int(s.loc[m, "frames"]),
+            "failures": int(s.loc[m, "failures"]),
+            "rms_forward_m": s.loc[m, "rms_forward_m"],
+            "rms_forward_m_low": s.loc[m, "rms_forward_m_low"],
+            "rms_forward_m_high": s.loc[m, "rms_forward_m_high"],
+            "rms_translation_m": s.loc[m, "rms_translation_m"],
+            "rejected_share": float(g["n_rejected"].sum() / seen) if seen > 0 else np.nan,
+        }
+        for ref in ("none", "2sigma"):
+            if ref in methods and ref != m:
+                r = _ratio(g[["frame", "forward_m"]], df[df["method"] == ref][["frame", "forward_m"]], seed)
+            else:
+                r = (np.nan, np.nan, np.nan)
+            row.update({f"ratio_to_{ref}": r[0], f"ratio_to_{ref}_low": r[1], f"ratio_to_{ref}_high": r[2]})
+        rows.append(row)
+    return rows
 
 
 def _interval_cm(v, lo, hi) -> str:

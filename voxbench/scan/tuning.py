@@ -8,10 +8,10 @@ first ``frames`` pairs of the validation split (:func:`tuning_table`); the lowes
 :meth:`Tuning.d2d_options`)::
 
     protocol = load_protocol()
-    (df,) = scan_table.run_scan_tables([tuning_table(recipe, dataset, protocol, dnn=hybrid)])
+    (df,) = run_scan_tables([tuning_table(recipe, dataset, protocol, dnn=hybrid)])
     tuning = choose(df, protocol, dataset_id=..., content_hash=...)
-    peers = tuning.peer_rows(scan_table.PEERS)      # the tuned rows and, beside each, its "(defaults)" row
-    filters = scan_table.standard_filters(hybrid, options=tuning.d2d_options())
+    peers = tuning.peer_rows(PEERS)      # the tuned rows and, beside each, its "(defaults)" row
+    filters = standard_filters(hybrid, options=tuning.d2d_options())
 """
 
 from __future__ import annotations
