@@ -95,6 +95,16 @@ def _plot(out: Path, filename: str, draw, arg) -> Path:
 def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None = None) -> list[str]:
     """The README's Table II section: how the pairs are made and solved, each recipe's compensation,
     the table (D2D rows beside the peers'), the peers not installed, the control's NEES and the paper's figures."""
+    lines = _table_ii_intro()
+    if not scan_results:
+        return lines + ["(no scene recipe in this run)", ""]
+    lines += _table_ii_tables(scan_results)
+    lines += _odometry_lines(scan_results) + _moving_detection_lines(scan_results) + _tuning_lines(scan_results)
+    return lines + _table_ii_closing(scan_results, sweeps)
+
+
+def _table_ii_intro() -> list[str]:
+    """Table II's opening paragraphs: how the pairs are made and solved, the tuning, the times, the NEES."""
     from voxbench.scan.peers import KISS_PIPELINE_ROW
     from voxbench.scan.rows import ODOMETRY_WARMUP_FRAMES
 
@@ -139,9 +149,12 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         "`T_init`; a different number from a single-pair registration.",
         "",
     ]
-    if not scan_results:
-        return lines + ["(no scene recipe in this run)", ""]
-    lines += [
+    return lines
+
+
+def _table_ii_tables(scan_results: list[ScanTableResults]) -> list[str]:
+    """The recipes of the run (compensation, frames, control) and Table II itself."""
+    lines = [
         _md(
             pd.DataFrame(
                 [
@@ -160,6 +173,12 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         _md(table_ii(scan_results)),
         "",
     ]
+    return lines
+
+
+def _odometry_lines(scan_results: list[ScanTableResults]) -> list[str]:
+    """The odometry runs scored over the whole test sequences, or nothing."""
+    lines = []
     odometry = odometry_table(scan_results)
     if len(odometry):
         lines += [
@@ -174,6 +193,12 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
             _md(odometry),
             "",
         ]
+    return lines
+
+
+def _moving_detection_lines(scan_results: list[ScanTableResults]) -> list[str]:
+    """The moving-voxel detection task, or nothing."""
+    lines = []
     detection = moving_detection_table(scan_results)
     if len(detection):
         from voxbench.scan.moving import DETECTION_RESAMPLES, MOVING_SHARE_LABEL
@@ -194,6 +219,12 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
             _md(detection),
             "",
         ]
+    return lines
+
+
+def _tuning_lines(scan_results: list[ScanTableResults]) -> list[str]:
+    """The validation grids and choices, or nothing."""
+    lines = []
     grids, choices = tuning_tables(scan_results)
     if len(choices):
         lines += ["### Tuning on the validation split", "", _md(grids), "", _md(choices), ""]
@@ -202,6 +233,12 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
             "the dataset are the same).",
             "",
         ]
+    return lines
+
+
+def _table_ii_closing(scan_results: list[ScanTableResults], sweeps: dict | None) -> list[str]:
+    """The peers not installed, the comparisons and the controls' NEES, the findings and the paper's numbers."""
+    lines = []
     missing = missing_peer_lines(scan_results)
     lines += missing + ([""] if missing else [])
     for sentence in peer_comparison_sentences(scan_results) + control_sentences(scan_results):
@@ -259,6 +296,27 @@ def write_readme(
 ) -> Path:
     """Write the leaderboard's README.md from the results (nothing typed by hand). stages: {stage: seconds} of the
     run, said beside its time; workers: the processes it ran on."""
+    lines = [
+        *_header_lines(quick=quick, seconds=seconds, scan_frames=scan_frames, stages=stages, workers=workers),
+        *_dataset_lines(results),
+        *_table_i_lines(results, submissions),
+        *_detection_lines(results),
+        *table_ii_section(scan_results, _sweep_tables(out)),
+        *kitti_section(results),
+        *sweeps_section(out),
+        *_provenance_lines(results, scan_results),
+        *_submission_lines(out, submissions, rejected),
+        *_plot_lines(plots),
+    ]
+    readme = out / "README.md"
+    readme.write_text("\n".join(lines) + "\n")
+    return readme
+
+
+def _header_lines(
+    *, quick: bool, seconds: float, scan_frames: int | None, stages: dict[str, float] | None, workers: int
+) -> list[str]:
+    """The README's title and how it was made: the command, the version, the time by stage."""
     command = (
         "voxbench leaderboard"
         + (" --quick" if quick else "")
@@ -266,7 +324,7 @@ def write_readme(
         + f" --workers {workers}"
     )
     where = f" ({', '.join(f'{k} {v / 60:.1f}' for k, v in stages.items())})" if stages else ""
-    lines = [
+    return [
         "# voxbench leaderboard",
         "",
         f"Generated by `{command}` (voxbench {voxbench.__version__}) in {seconds / 60:.1f} min{where}. "
@@ -275,6 +333,12 @@ def write_readme(
         + (f", in one of {workers} processes side by side" if workers > 1 else "")
         + ").",
         "",
+    ]
+
+
+def _dataset_lines(results) -> list[str]:
+    """The datasets scored and where their test splits came from."""
+    return [
         "## Datasets",
         "",
         _md(dataset_rows(results)),
@@ -286,6 +350,12 @@ def write_readme(
         "A fetched release whose definition digest differs from the generated dataset's (another recipe or "
         "generator version) is not used: its test split would be another dataset's.",
         "",
+    ]
+
+
+def _table_i_lines(results, submissions) -> list[str]:
+    """Table I: per-voxel RMS translation error, the floors and bands, the seeds, the object ratios and the findings."""
+    return [
         "## Table I analog: per-voxel RMS translation error (cm)",
         "",
         "Error `e = x - t_true` (keyframe frame, z up): RMS of its norm, of its horizontal part `(e_x, e_y)`, per axis, "
@@ -336,6 +406,12 @@ def write_readme(
         _md(ratio_rows(results)),
         "",
         *[line for sentence in finding_sentences(results) for line in (sentence, "")],
+    ]
+
+
+def _detection_lines(results) -> list[str]:
+    """The bias detection tables: ROC, the floor by band, the separation sentences, by cause."""
+    return [
         "## Bias detection",
         "",
         "A voxel is biased when `|L U^T (d2d_full - t_true)| > 5 cm`. `hybrid_filter` scores the monitor statistic "
@@ -357,19 +433,24 @@ def write_readme(
         "",
         _md(cause_rows(results)),
         "",
-        *table_ii_section(scan_results, _sweep_tables(out)),
-        *kitti_section(results),
-        *sweeps_section(out),
-        "## Provenance of the learned baselines",
-        "",
     ]
+
+
+def _provenance_lines(results, scan_results: list[ScanTableResults]) -> list[str]:
+    """Where each learned baseline and Table II's DNN filter came from."""
+    lines = ["## Provenance of the learned baselines", ""]
     for r in results:
         for est, text in r.provenance.items():
             lines.append(f"- {r.name} / {est}: {text}")
     for sr in scan_results:
         if sr.dnn:
             lines.append(f"- {sr.name} / Table II's DNN filter: {sr.dnn}")
-    lines += ["", "## Submissions", ""]
+    return lines
+
+
+def _submission_lines(out: Path, submissions, rejected) -> list[str]:
+    """The submissions re-scored (or how to make one) and the rejected ones."""
+    lines = ["", "## Submissions", ""]
     lines += [
         f"Read from `{_shown(out / 'submissions')}/`: `voxbench evaluate` writes a `-mini` dataset's submission to "
         "`leaderboard/quick/submissions/` (read by `voxbench leaderboard --quick`), any other's to "
@@ -400,9 +481,12 @@ def write_readme(
         lines.append("None yet: `voxbench evaluate --estimator SPEC --data FILE` writes one.")
     for r in rejected:
         lines.append(f"- rejected: {_md_text(r.folder)}: {_md_text(r.reason)}")
-    lines += ["", "## Plots", ""]
+    return lines
+
+
+def _plot_lines(plots: dict) -> list[str]:
+    """The plots, each under its title."""
+    lines = ["", "## Plots", ""]
     for title, path in plots.items():
         lines += [f"### {title}", "", f"![{title}](plots/{path.name})", ""]
-    readme = out / "README.md"
-    readme.write_text("\n".join(lines) + "\n")
-    return readme
+    return lines

@@ -146,37 +146,17 @@ def run_leaderboard(
     test pairs to Table II. Returns the README's path.
     """
     start = time.perf_counter()
-    out = Path(out)
-    (out / "plots").mkdir(parents=True, exist_ok=True)
-    for folder in (out, out / "plots"):  # checked before any work: the tables are written at the end
-        if not os.access(folder, os.W_OK | os.X_OK):
-            raise ValueError(f"out={str(out)!r} (--out): cannot write in {folder}, where the leaderboard's files go")
+    out = _writable(Path(out))
     recipe_dir = Path(recipe_dir) if recipe_dir is not None else default_generators()
     baselines = Path(baselines) if baselines is not None else default_baselines()
     if kitti is not None:  # the folder, and each sequence of its recipe with its poses, read before any work
-        from voxbench import tasks
-        from voxbench.kitti import open_sequence
-        from voxbench.recipes import load_recipe
-
-        recipe = load_recipe(kitti_recipe(kitti, out, quick=quick, sequences=kitti_sequences, recipe_dir=recipe_dir))
-        for split in recipe.split_sizes:
-            for seq in tasks.kitti_sequences(recipe, split):
-                open_sequence(tasks.kitti_root(recipe), seq).need_poses()
+        _check_kitti(kitti, out, quick=quick, sequences=kitti_sequences, recipe_dir=recipe_dir)
     suffix = "-mini" if quick else ""
     max_frames = (QUICK_SCAN_FRAMES if quick else None) if scan_frames is None else scan_frames
     train_missing = quick if train_missing is None else train_missing
     checkpoints = out / "checkpoints" / "pointnet"
     found = {"checkpoints": checkpoints, "train_missing": train_missing, "allow_untrained": allow_untrained}
-    stages, lap = {}, time.perf_counter()
-
-    def stage(name: str) -> None:  # the minutes of each stage, said in the README
-        nonlocal lap
-        now = time.perf_counter()
-        stages[name] = stages.get(name, 0.0) + now - lap
-        lap = now
-        if progress:
-            print(f"voxbench leaderboard: {name} took {stages[name] / 60:.1f} min", flush=True)
-
+    stage = _Stages(progress)
     # datasets, then every missing checkpoint at once (before any scoring)
     control = (CONTROL,) if scan_recipes is None or CONTROL in scan_recipes else ()
     paths = _datasets(datasets, suffix, recipe_dir, workers, progress, also=control)
@@ -184,11 +164,7 @@ def run_leaderboard(
         check_checkpoints(paths, checkpoints, baselines=baselines)
     stage("datasets")
     # Table I: every baseline on every dataset
-    results = []
-    for name, path in paths.items():
-        if progress:
-            print(f"scoring {name} ...", flush=True)
-        results.append(score_dataset(name, path, quick=quick, progress=progress, baselines=baselines, **found))
+    results = _score_datasets(paths, quick=quick, progress=progress, baselines=baselines, found=found)
     stage("Table I")
     # Table II: the scene recipes' and the control's test scan pairs
     scan_results = run_scan_tables(
@@ -236,6 +212,53 @@ def run_leaderboard(
         seconds=time.perf_counter() - start,
         scan_results=scan_results,
         scan_frames=scan_frames,
-        stages=stages,
+        stages=stage.seconds,
         workers=workers,
     )
+
+
+def _writable(out: Path) -> Path:
+    """``out`` and its ``plots/`` made, and checked writable before any work (the tables are written at the end)."""
+    (out / "plots").mkdir(parents=True, exist_ok=True)
+    for folder in (out, out / "plots"):  # checked before any work: the tables are written at the end
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise ValueError(f"out={str(out)!r} (--out): cannot write in {folder}, where the leaderboard's files go")
+    return out
+
+
+def _check_kitti(kitti, out: Path, *, quick: bool, sequences, recipe_dir: Path) -> None:
+    """The KITTI folder, and each sequence of its recipe with its poses, read before any work."""
+    from voxbench import tasks
+    from voxbench.kitti import open_sequence
+    from voxbench.recipes import load_recipe
+
+    recipe = load_recipe(kitti_recipe(kitti, out, quick=quick, sequences=sequences, recipe_dir=recipe_dir))
+    for split in recipe.split_sizes:
+        for seq in tasks.kitti_sequences(recipe, split):
+            open_sequence(tasks.kitti_root(recipe), seq).need_poses()
+
+
+def _score_datasets(paths: dict, *, quick: bool, progress: bool, baselines: Path, found: dict) -> list:
+    """Table I: every baseline scored on every dataset of ``paths`` (``found``: where the checkpoints are and what to do
+    when one is missing)."""
+    results = []
+    for name, path in paths.items():
+        if progress:
+            print(f"scoring {name} ...", flush=True)
+        results.append(score_dataset(name, path, quick=quick, progress=progress, baselines=baselines, **found))
+    return results
+
+
+class _Stages:
+    """The minutes of each stage of a run, said in the README: ``stage(name)`` adds the time since the last call to
+    ``seconds[name]`` (and prints it with ``progress``)."""
+
+    def __init__(self, progress: bool):
+        self.progress, self.seconds, self.lap = progress, {}, time.perf_counter()
+
+    def __call__(self, name: str) -> None:
+        now = time.perf_counter()
+        self.seconds[name] = self.seconds.get(name, 0.0) + now - self.lap
+        self.lap = now
+        if self.progress:
+            print(f"voxbench leaderboard: {name} took {self.seconds[name] / 60:.1f} min", flush=True)
