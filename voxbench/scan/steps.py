@@ -78,50 +78,9 @@ class _RunOptions:
         """Check the options as :func:`solve_scan_points` does (``min_points`` went to the keyframe)."""
         if max_iterations < 1:
             raise ValueError(f"solve_scan_points: max_iterations must be >= 1, got {max_iterations}")
-        if robust_kernel is not None and robust_kernel not in ROBUST_KERNELS:
-            raise ValueError(
-                f"solve_scan_points: robust_kernel must be None or one of {ROBUST_KERNELS}, got {robust_kernel!r}"
-            )
-        if robust_kernel is not None and not (
-            isinstance(kernel_scale_m, numbers.Real)
-            and not isinstance(kernel_scale_m, (bool, np.bool_))
-            and np.isfinite(kernel_scale_m)
-            and kernel_scale_m > 0
-        ):
-            raise ValueError(
-                f"solve_scan_points: kernel_scale_m must be a positive length in m (no default: it must exceed "
-                f"the initial error and stay below the outliers' residuals), got {kernel_scale_m!r}"
-            )
-        if kernel_start_m is not None and (
-            robust_kernel is None
-            or not isinstance(kernel_start_m, numbers.Real)
-            or isinstance(kernel_start_m, (bool, np.bool_))
-            or not np.isfinite(kernel_start_m)
-            or kernel_start_m < kernel_scale_m
-        ):
-            raise ValueError(
-                f"solve_scan_points: kernel_start_m must be a length >= kernel_scale_m ({kernel_scale_m!r}), with a "
-                f"robust_kernel, got {kernel_start_m!r}"
-            )
-        if information_cap is not None and not (
-            isinstance(information_cap, numbers.Real)
-            and not isinstance(information_cap, (bool, np.bool_))
-            and np.isfinite(information_cap)
-            and information_cap >= 1
-        ):
-            raise ValueError(
-                f"solve_scan_points: information_cap must be a multiple >= 1 of the median voxel's information, "
-                f"got {information_cap!r}"
-            )
-        if voxel_filter is not None and not 0 <= filter_iteration < max_iterations:
-            raise ValueError(
-                f"solve_scan_points: filter_iteration must be in [0, max_iterations={max_iterations}), "
-                f"got {filter_iteration}"
-            )
-        if pre_filter is not None and not callable(pre_filter):
-            raise ValueError(
-                f"solve_scan_points: pre_filter must be a voxel filter f(voxels, preliminary), got {pre_filter!r}"
-            )
+        _check_kernel(robust_kernel, kernel_scale_m, kernel_start_m)
+        _check_cap(information_cap)
+        _check_filters(voxel_filter, pre_filter, filter_iteration, max_iterations)
         return cls(
             voxel_filter,
             pre_filter,
@@ -175,6 +134,62 @@ class _RunOptions:
     def ends(self, state: "_SolveState") -> bool:
         """Whether the solve ends after this pass's step (converged, the filter done or none)."""
         return state.converged and (self.voxel_filter is None or state.filter_at is not None)
+
+
+def _check_kernel(robust_kernel, kernel_scale_m, kernel_start_m) -> None:
+    """The robust kernel's options, as :func:`~voxbench.scan.icet.solve_scan_points` checks them."""
+    if robust_kernel is not None and robust_kernel not in ROBUST_KERNELS:
+        raise ValueError(
+            f"solve_scan_points: robust_kernel must be None or one of {ROBUST_KERNELS}, got {robust_kernel!r}"
+        )
+    if robust_kernel is not None and not (
+        isinstance(kernel_scale_m, numbers.Real)
+        and not isinstance(kernel_scale_m, (bool, np.bool_))
+        and np.isfinite(kernel_scale_m)
+        and kernel_scale_m > 0
+    ):
+        raise ValueError(
+            f"solve_scan_points: kernel_scale_m must be a positive length in m (no default: it must exceed "
+            f"the initial error and stay below the outliers' residuals), got {kernel_scale_m!r}"
+        )
+    if kernel_start_m is not None and (
+        robust_kernel is None
+        or not isinstance(kernel_start_m, numbers.Real)
+        or isinstance(kernel_start_m, (bool, np.bool_))
+        or not np.isfinite(kernel_start_m)
+        or kernel_start_m < kernel_scale_m
+    ):
+        raise ValueError(
+            f"solve_scan_points: kernel_start_m must be a length >= kernel_scale_m ({kernel_scale_m!r}), with a "
+            f"robust_kernel, got {kernel_start_m!r}"
+        )
+
+
+def _check_cap(information_cap) -> None:
+    """The information cap, as :func:`~voxbench.scan.icet.solve_scan_points` checks it."""
+    if information_cap is not None and not (
+        isinstance(information_cap, numbers.Real)
+        and not isinstance(information_cap, (bool, np.bool_))
+        and np.isfinite(information_cap)
+        and information_cap >= 1
+    ):
+        raise ValueError(
+            f"solve_scan_points: information_cap must be a multiple >= 1 of the median voxel's information, "
+            f"got {information_cap!r}"
+        )
+
+
+def _check_filters(voxel_filter, pre_filter, filter_iteration: int, max_iterations: int) -> None:
+    """The filter's iteration and the pre-filter, as :func:`~voxbench.scan.icet.solve_scan_points` checks them."""
+    if voxel_filter is not None and not 0 <= filter_iteration < max_iterations:
+        raise ValueError(
+            f"solve_scan_points: filter_iteration must be in [0, max_iterations={max_iterations}), "
+            f"got {filter_iteration}"
+        )
+    if pre_filter is not None and not callable(pre_filter):
+        raise ValueError(
+            f"solve_scan_points: pre_filter must be a voxel filter f(voxels, preliminary), got {pre_filter!r}"
+        )
 
 
 def _filter_key(voxel_filter) -> object:
