@@ -1,4 +1,4 @@
-"""Tests of voxbench.peers: small_gicp GICP / VGICP and KISS-ICP on synthetic clouds whose poses are known."""
+"""Tests of voxbench.scan.peers: small_gicp GICP / VGICP and KISS-ICP on synthetic clouds whose poses are known."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from voxbench import peers
+from voxbench.scan import peers
 
 _PACKAGE = {"small_gicp-gicp": "small_gicp", "small_gicp-vgicp": "small_gicp", "kiss-icp": "kiss_icp"}
 
@@ -180,7 +180,7 @@ def test_unknown_method_is_named():
 
 
 def test_shipped_settings_run_every_method_on_one_thread():
-    assert peers.SETTINGS_PATH.parent.name == "voxbench" and peers.SETTINGS_PATH.is_file()
+    assert peers.SETTINGS_PATH.parent.name == "scan" and peers.SETTINGS_PATH.is_file()
     settings = peers.load_settings()
     assert settings["threads"] == 1
     assert settings["small_gicp"]["vgicp"]["voxel_resolution_m"] > 0

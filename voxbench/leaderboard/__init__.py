@@ -5,7 +5,7 @@ baselines, predicts every test split, and writes ``leaderboard/README.md`` (a Ta
 analog of per-voxel RMS, an ROC table overall and per cause, a Table II analog of
 scan-level registration on the scene recipes' test scan pairs, regenerated and checked:
 D2D with voxel rejection beside the peer methods, and the static control's NEES;
-:mod:`voxbench.scan_table`), ``results.csv``, ``scan_table.csv`` and PNG plots. Submitted
+:mod:`voxbench.scan.table`), ``results.csv``, ``scan_table.csv`` and PNG plots. Submitted
 predictions in ``leaderboard/submissions/<name>/`` are re-scored, never trusted; a submission
 that cannot be scored is listed with its reason in the README and ``rejected_submissions.csv``.
 
@@ -89,19 +89,16 @@ from voxbench.leaderboard.tables import (
     CAUSE_GROUPINGS,
     TABLE_I_COLUMNS,
     cause_rows,
-    control_sentences,
     data_source,
     dataset_rows,
     finding_sentences,
-    missing_peer_lines,
-    peer_comparison_sentences,
     ratio_rows,
     results_frame,
     roc_rows,
     table_i,
     table_i_axes,
-    table_ii,
 )
+from voxbench.leaderboard.scan_tables import control_sentences, missing_peer_lines, peer_comparison_sentences, table_ii
 
 __all__ = [
     "BASELINE_ROWS",

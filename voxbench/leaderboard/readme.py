@@ -25,20 +25,22 @@ from voxbench.leaderboard.tables import (
     _md,
     _md_text,
     cause_rows,
-    control_sentences,
     dataset_rows,
     finding_sentences,
     floor_detection_rows,
     floor_translation_rows,
-    missing_peer_lines,
-    peer_comparison_sentences,
     ratio_rows,
     roc_rows,
     seed_rows,
     separation_sentences,
-    table_ii_findings,
     table_i,
     table_i_axes,
+)
+from voxbench.leaderboard.scan_tables import (
+    control_sentences,
+    missing_peer_lines,
+    peer_comparison_sentences,
+    table_ii_findings,
     table_ii,
     tuning_tables,
     moving_detection_table,
@@ -48,7 +50,7 @@ from voxbench.leaderboard.tables import (
 
 def kitti_section(results: list[DatasetResults]) -> list[str]:
     """The README's KITTI section: what the KITTI rows are when a run had them, else how to get KITTI and add them."""
-    from voxbench.peers import KISS_PIPELINE_ROW
+    from voxbench.scan.peers import KISS_PIPELINE_ROW
 
     lines = ["## KITTI (Table I row 3, Table II on real scans)", ""]
     rows = [r for r in results if r.family == "kitti"]
@@ -93,8 +95,18 @@ def _plot(out: Path, filename: str, draw, arg) -> Path:
 def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None = None) -> list[str]:
     """The README's Table II section: how the pairs are made and solved, each recipe's compensation,
     the table (D2D rows beside the peers'), the peers not installed, the control's NEES and the paper's figures."""
-    from voxbench.peers import KISS_PIPELINE_ROW
-    from voxbench.scan_table import ODOMETRY_WARMUP_FRAMES
+    lines = _table_ii_intro()
+    if not scan_results:
+        return lines + ["(no scene recipe in this run)", ""]
+    lines += _table_ii_tables(scan_results)
+    lines += _odometry_lines(scan_results) + _moving_detection_lines(scan_results) + _tuning_lines(scan_results)
+    return lines + _table_ii_closing(scan_results, sweeps)
+
+
+def _table_ii_intro() -> list[str]:
+    """Table II's opening paragraphs: how the pairs are made and solved, the tuning, the times, the NEES."""
+    from voxbench.scan.peers import KISS_PIPELINE_ROW
+    from voxbench.scan.rows import ODOMETRY_WARMUP_FRAMES
 
     lines = [
         "## Table II analog: scan registration with voxel rejection, beside the peers",
@@ -103,8 +115,8 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         "with the recipe's scan-level perturbation, σ 20 cm across and along, 0.5° of yaw) and is scored against the true "
         "pose: forward (x), translation and rotation error, RMS over frames. The pairs are regenerated from the recipe "
         "(`voxbench.tasks.scan_pair`) and each is checked against the stored dataset (the frames table's poses, the "
-        "voxels kept, their counts and means) before it is solved (`voxbench.scan_table`). D2D rows are ICET's solver "
-        "re-binning the new scan into the keyframe's voxels at every step (`voxbench.registration.solve_scan_points`), "
+        "voxels kept, their counts and means) before it is solved (`voxbench.scan.table`). D2D rows are ICET's solver "
+        "re-binning the new scan into the keyframe's voxels at every step (`voxbench.scan.icet.solve_scan_points`), "
         "the voxel filter run once on the voxels as re-binned there: no rejection, 2-sigma, 2-sigma + DNN "
         "(the hybrid filter around the dataset's PointNet), ICET's moving-object test (from its iteration 4) + 2-sigma, "
         "a Geman-McClure kernel that re-weights every step on the voxels' compact residuals, the consensus test for "
@@ -118,11 +130,11 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         "single pair is not a row: it registers against a map of one scan, most of it ground rings that move with the "
         "sensor, which is not what KISS-ICP is for.",
         "",
-        "**Every setting is chosen on the validation split, then fixed** (`voxbench/tuning.toml`, `voxbench.tuning`): "
+        "**Every setting is chosen on the validation split, then fixed** (`voxbench/scan/tuning.toml`, `voxbench.scan.tuning`): "
         "each row's grid below is run on the scene's val pairs and the lowest RMS translation error wins, unless "
         "the default (listed first) lies inside the winner's 95% interval over the frames, when the default stays; "
         "the static control takes the choice of the scene it controls. The `setting` column says where each row's settings come from. Each tuned peer also runs with "
-        "`voxbench/peers.toml`'s defaults (`(defaults)`, made for a 100 m KITTI sensor) so the two can be compared; "
+        "`voxbench/scan/peers.toml`'s defaults (`(defaults)`, made for a 100 m KITTI sensor) so the two can be compared; "
         "the filter rows run at the iteration chosen on val, and at the other iterations as unranked "
         "`@ iteration k` rows. A comparison (below) ranks only the rows whose settings were fixed before the test "
         "frames. Times are per pair on one thread (D2D: the keyframe's voxelisation and the solve; peers: "
@@ -137,9 +149,12 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         "`T_init`; a different number from a single-pair registration.",
         "",
     ]
-    if not scan_results:
-        return lines + ["(no scene recipe in this run)", ""]
-    lines += [
+    return lines
+
+
+def _table_ii_tables(scan_results: list[ScanTableResults]) -> list[str]:
+    """The recipes of the run (compensation, frames, control) and Table II itself."""
+    lines = [
         _md(
             pd.DataFrame(
                 [
@@ -158,6 +173,12 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
         _md(table_ii(scan_results)),
         "",
     ]
+    return lines
+
+
+def _odometry_lines(scan_results: list[ScanTableResults]) -> list[str]:
+    """The odometry runs scored over the whole test sequences, or nothing."""
+    lines = []
     odometry = odometry_table(scan_results)
     if len(odometry):
         lines += [
@@ -172,14 +193,20 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
             _md(odometry),
             "",
         ]
+    return lines
+
+
+def _moving_detection_lines(scan_results: list[ScanTableResults]) -> list[str]:
+    """The moving-voxel detection task, or nothing."""
+    lines = []
     detection = moving_detection_table(scan_results)
     if len(detection):
-        from voxbench.moving import DETECTION_RESAMPLES, MOVING_SHARE_LABEL
+        from voxbench.scan.moving import DETECTION_RESAMPLES, MOVING_SHARE_LABEL
 
         lines += [
             "### Moving voxels as a detection task",
             "",
-            "Which voxels hold a moving actor, decided before any step of the solve (`voxbench.moving`), scored "
+            "Which voxels hold a moving actor, decided before any step of the solve (`voxbench.scan.moving`), scored "
             "against the stored moving share on the voxels of the test pairs above: a voxel is moving when at least "
             f"{MOVING_SHARE_LABEL:g} of its returns (both scans) hit a moving actor. The consensus fits, per pair, the "
             "rigid motion the voxels agree on at `T_init` (one vote per voxel, Cauchy-weighted) and scores each voxel "
@@ -192,6 +219,12 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
             _md(detection),
             "",
         ]
+    return lines
+
+
+def _tuning_lines(scan_results: list[ScanTableResults]) -> list[str]:
+    """The validation grids and choices, or nothing."""
+    lines = []
     grids, choices = tuning_tables(scan_results)
     if len(choices):
         lines += ["### Tuning on the validation split", "", _md(grids), "", _md(choices), ""]
@@ -200,6 +233,12 @@ def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None =
             "the dataset are the same).",
             "",
         ]
+    return lines
+
+
+def _table_ii_closing(scan_results: list[ScanTableResults], sweeps: dict | None) -> list[str]:
+    """The peers not installed, the comparisons and the controls' NEES, the findings and the paper's numbers."""
+    lines = []
     missing = missing_peer_lines(scan_results)
     lines += missing + ([""] if missing else [])
     for sentence in peer_comparison_sentences(scan_results) + control_sentences(scan_results):
@@ -257,6 +296,27 @@ def write_readme(
 ) -> Path:
     """Write the leaderboard's README.md from the results (nothing typed by hand). stages: {stage: seconds} of the
     run, said beside its time; workers: the processes it ran on."""
+    lines = [
+        *_header_lines(quick=quick, seconds=seconds, scan_frames=scan_frames, stages=stages, workers=workers),
+        *_dataset_lines(results),
+        *_table_i_lines(results, submissions),
+        *_detection_lines(results),
+        *table_ii_section(scan_results, _sweep_tables(out)),
+        *kitti_section(results),
+        *sweeps_section(out),
+        *_provenance_lines(results, scan_results),
+        *_submission_lines(out, submissions, rejected),
+        *_plot_lines(plots),
+    ]
+    readme = out / "README.md"
+    readme.write_text("\n".join(lines) + "\n")
+    return readme
+
+
+def _header_lines(
+    *, quick: bool, seconds: float, scan_frames: int | None, stages: dict[str, float] | None, workers: int
+) -> list[str]:
+    """The README's title and how it was made: the command, the version, the time by stage."""
     command = (
         "voxbench leaderboard"
         + (" --quick" if quick else "")
@@ -264,7 +324,7 @@ def write_readme(
         + f" --workers {workers}"
     )
     where = f" ({', '.join(f'{k} {v / 60:.1f}' for k, v in stages.items())})" if stages else ""
-    lines = [
+    return [
         "# voxbench leaderboard",
         "",
         f"Generated by `{command}` (voxbench {voxbench.__version__}) in {seconds / 60:.1f} min{where}. "
@@ -273,6 +333,12 @@ def write_readme(
         + (f", in one of {workers} processes side by side" if workers > 1 else "")
         + ").",
         "",
+    ]
+
+
+def _dataset_lines(results) -> list[str]:
+    """The datasets scored and where their test splits came from."""
+    return [
         "## Datasets",
         "",
         _md(dataset_rows(results)),
@@ -284,6 +350,12 @@ def write_readme(
         "A fetched release whose definition digest differs from the generated dataset's (another recipe or "
         "generator version) is not used: its test split would be another dataset's.",
         "",
+    ]
+
+
+def _table_i_lines(results, submissions) -> list[str]:
+    """Table I: per-voxel RMS translation error, the floors and bands, the seeds, the object ratios and the findings."""
+    return [
         "## Table I analog: per-voxel RMS translation error (cm)",
         "",
         "Error `e = x - t_true` (keyframe frame, z up): RMS of its norm, of its horizontal part `(e_x, e_y)`, per axis, "
@@ -334,6 +406,12 @@ def write_readme(
         _md(ratio_rows(results)),
         "",
         *[line for sentence in finding_sentences(results) for line in (sentence, "")],
+    ]
+
+
+def _detection_lines(results) -> list[str]:
+    """The bias detection tables: ROC, the floor by band, the separation sentences, by cause."""
+    return [
         "## Bias detection",
         "",
         "A voxel is biased when `|L U^T (d2d_full - t_true)| > 5 cm`. `hybrid_filter` scores the monitor statistic "
@@ -355,19 +433,24 @@ def write_readme(
         "",
         _md(cause_rows(results)),
         "",
-        *table_ii_section(scan_results, _sweep_tables(out)),
-        *kitti_section(results),
-        *sweeps_section(out),
-        "## Provenance of the learned baselines",
-        "",
     ]
+
+
+def _provenance_lines(results, scan_results: list[ScanTableResults]) -> list[str]:
+    """Where each learned baseline and Table II's DNN filter came from."""
+    lines = ["## Provenance of the learned baselines", ""]
     for r in results:
         for est, text in r.provenance.items():
             lines.append(f"- {r.name} / {est}: {text}")
     for sr in scan_results:
         if sr.dnn:
             lines.append(f"- {sr.name} / Table II's DNN filter: {sr.dnn}")
-    lines += ["", "## Submissions", ""]
+    return lines
+
+
+def _submission_lines(out: Path, submissions, rejected) -> list[str]:
+    """The submissions re-scored (or how to make one) and the rejected ones."""
+    lines = ["", "## Submissions", ""]
     lines += [
         f"Read from `{_shown(out / 'submissions')}/`: `voxbench evaluate` writes a `-mini` dataset's submission to "
         "`leaderboard/quick/submissions/` (read by `voxbench leaderboard --quick`), any other's to "
@@ -398,9 +481,12 @@ def write_readme(
         lines.append("None yet: `voxbench evaluate --estimator SPEC --data FILE` writes one.")
     for r in rejected:
         lines.append(f"- rejected: {_md_text(r.folder)}: {_md_text(r.reason)}")
-    lines += ["", "## Plots", ""]
+    return lines
+
+
+def _plot_lines(plots: dict) -> list[str]:
+    """The plots, each under its title."""
+    lines = ["", "## Plots", ""]
     for title, path in plots.items():
         lines += [f"### {title}", "", f"![{title}](plots/{path.name})", ""]
-    readme = out / "README.md"
-    readme.write_text("\n".join(lines) + "\n")
-    return readme
+    return lines

@@ -2,7 +2,7 @@
 
 A sweep is a list of scene recipes that differ in one parameter only (:func:`swept_parameter`
 finds it and refuses recipes that differ in more). :func:`run_sweep` runs the scan table
-(:func:`voxbench.scan_table.run_scan_table`, the D2D rows only: no rejection, 2-sigma,
+(:func:`voxbench.scan.table.run_scan_table`, the D2D rows only: no rejection, 2-sigma,
 2-sigma + DNN, the oracle) on each recipe's test split and gives per recipe and method the RMS
 forward error with a 95 % bootstrap interval over frames, the share of voxels the filter
 rejected, and the RMS ratios to the no-rejection and 2-sigma rows with paired intervals (the
@@ -24,7 +24,6 @@ import numpy as np
 import pandas as pd
 
 from voxbench import evaluation as ev
-from voxbench.checkout import checkout_root
 from voxbench.evaluation import BOOTSTRAP_SEED
 from voxbench.plots.tables import plot_sweep
 
@@ -153,13 +152,13 @@ def run_sweep(
     (:func:`swept_parameter`). estimator: the DNN of the ``2sigma+dnn`` row: a hybrid filter
     (``baselines/hybrid_filter``, its threshold) or a translation estimator such as the PointNet
     of ``load("baselines/pointnet", dataset=<the forest dataset>)``, thresholded at
-    ``monitor_threshold_m`` (default 0.05 m, :func:`voxbench.scan_table.standard_filters`); None
+    ``monitor_threshold_m`` (default 0.05 m, :func:`voxbench.scan.filters.standard_filters`); None
     leaves that row out and says so in ``df.attrs["notes"]``. methods: of :data:`METHOD_ROWS`.
     max_frames: the first that many frames of each split. datasets: the stored dataset of each
     recipe (paths or ids, default each recipe's default output) the regenerated scan pairs are
     checked against (``check_regeneration=False``: no check, no dataset needed). seed: the filter
     batches' sampling and the bootstrap resamples. workers: processes the pairs of all the recipes are
-    spread over (:func:`voxbench.scan_table.run_scan_tables`; the same rows for any number).
+    spread over (:func:`voxbench.scan.table.run_scan_tables`; the same rows for any number).
 
     Columns: ``parameter`` (the swept field), ``value`` (its value), ``dataset``, ``method``,
     ``frames``, ``failures``; ``rms_forward_m`` with ``rms_forward_m_low`` / ``_high`` (95 %
@@ -167,46 +166,25 @@ def run_sweep(
     rejected / voxels it saw, summed over frames; 0 for ``none``); ``ratio_to_none`` and
     ``ratio_to_2sigma`` (RMS forward of the row over that row's on the same frames, with
     ``_low`` / ``_high``: the paired 95 % interval; NaN where that row is absent). The per-frame
-    table (:func:`voxbench.scan_table.run_scan_table`'s rows with ``parameter`` and ``value``) is
+    table (:func:`voxbench.scan.table.run_scan_table`'s rows with ``parameter`` and ``value``) is
     ``pd.DataFrame(df.attrs["frames"])``; ``df.attrs["notes"]`` says what was left out.
     """
-    from voxbench.scan_table import run_scan_tables, standard_filters, summarize
+    from voxbench.scan.table import run_scan_tables
 
     rs = [_load(r) for r in recipes]
     parameter, values = swept_parameter(rs)
-    methods = tuple(methods)
-    unknown = [m for m in methods if m not in METHOD_ROWS]
-    if unknown or not methods:
-        raise ValueError(
-            f"run_sweep: unknown method {unknown[0]!r}; known: {', '.join(METHOD_ROWS)}"
-            if unknown
-            else "run_sweep: give at least one method"
+    methods, notes = _checked_methods(tuple(methods), estimator, datasets, len(rs))
+    tables = [
+        _sweep_table(
+            recipe,
+            None if datasets is None else datasets[i],
+            methods,
+            estimator,
+            monitor_threshold_m,
+            dict(split=split, max_frames=max_frames, check_regeneration=check_regeneration, seed=seed),
         )
-    if datasets is not None and len(datasets) != len(rs):
-        raise ValueError(f"run_sweep: {len(datasets)} datasets for {len(rs)} recipes")
-    notes = []
-    if "2sigma+dnn" in methods and estimator is None:
-        methods = tuple(m for m in methods if m != "2sigma+dnn")
-        notes.append("no DNN estimator given: the 2sigma+dnn row is left out")
-    tables = []
-    for i, recipe in enumerate(rs):
-        everything = standard_filters(
-            estimator if "2sigma+dnn" in methods else None,
-            bias_threshold_m=recipe.dataset.bias_threshold_m,
-            monitor_threshold_m=monitor_threshold_m,
-        )
-        tables.append(
-            dict(
-                recipe=recipe,
-                split=split,
-                filters={METHOD_ROWS[m]: everything[METHOD_ROWS[m]] for m in methods},
-                peers=(),
-                max_frames=max_frames,
-                dataset=None if datasets is None else datasets[i],
-                check_regeneration=check_regeneration,
-                seed=seed,
-            )
-        )
+        for i, recipe in enumerate(rs)
+    ]
     summaries, frames = [], []
     for recipe, value, df in zip(rs, values, run_scan_tables(tables, workers=workers, progress=progress)):
         short = {v: k for k, v in METHOD_ROWS.items()}
@@ -214,36 +192,87 @@ def run_sweep(
         df.insert(0, "value", value)
         df.insert(0, "parameter", parameter)
         frames.append(df)
-        s = summarize(df, seed=seed).set_index("method")
-        for m in methods:
-            g = df[df["method"] == m]
-            seen = (g["n_voxels"] + g["n_rejected"]).sum()
-            row = {
-                "parameter": parameter,
-                "value": value,
-                "dataset": recipe.dataset.name,
-                "method": m,
-                "frames": int(s.loc[m, "frames"]),
-                "failures": int(s.loc[m, "failures"]),
-                "rms_forward_m": s.loc[m, "rms_forward_m"],
-                "rms_forward_m_low": s.loc[m, "rms_forward_m_low"],
-                "rms_forward_m_high": s.loc[m, "rms_forward_m_high"],
-                "rms_translation_m": s.loc[m, "rms_translation_m"],
-                "rejected_share": float(g["n_rejected"].sum() / seen) if seen > 0 else np.nan,
-            }
-            for ref in ("none", "2sigma"):
-                if ref in methods and ref != m:
-                    r = _ratio(g[["frame", "forward_m"]], df[df["method"] == ref][["frame", "forward_m"]], seed)
-                else:
-                    r = (np.nan, np.nan, np.nan)
-                row.update({f"ratio_to_{ref}": r[0], f"ratio_to_{ref}_low": r[1], f"ratio_to_{ref}_high": r[2]})
-            summaries.append(row)
+        summaries += _summary_rows(df, recipe, parameter, value, methods, seed)
     out = pd.DataFrame(summaries)
     out.attrs["frames"] = pd.concat(frames, ignore_index=True).to_dict(
         "records"
     )  # records: attrs are copied and compared
     out.attrs["notes"] = notes
     return out
+
+
+def _checked_methods(methods: tuple, estimator, datasets, n_recipes: int) -> tuple[tuple, list[str]]:
+    """The sweep's methods, checked (and the datasets' count), without ``2sigma+dnn`` when there is no estimator;
+    (methods, notes saying what was left out)."""
+    unknown = [m for m in methods if m not in METHOD_ROWS]
+    if unknown or not methods:
+        raise ValueError(
+            f"run_sweep: unknown method {unknown[0]!r}; known: {', '.join(METHOD_ROWS)}"
+            if unknown
+            else "run_sweep: give at least one method"
+        )
+    if datasets is not None and len(datasets) != n_recipes:
+        raise ValueError(f"run_sweep: {len(datasets)} datasets for {n_recipes} recipes")
+    notes = []
+    if "2sigma+dnn" in methods and estimator is None:
+        methods = tuple(m for m in methods if m != "2sigma+dnn")
+        notes.append("no DNN estimator given: the 2sigma+dnn row is left out")
+    return methods, notes
+
+
+def _sweep_table(recipe, dataset, methods: tuple, estimator, monitor_threshold_m, common: dict) -> dict:
+    """The :func:`voxbench.scan.table.run_scan_tables` spec of one recipe of a sweep: its D2D rows of ``methods``, no
+    peers (``common``: split, max_frames, check_regeneration, seed)."""
+    from voxbench.scan.filters import standard_filters
+
+    everything = standard_filters(
+        estimator if "2sigma+dnn" in methods else None,
+        bias_threshold_m=recipe.dataset.bias_threshold_m,
+        monitor_threshold_m=monitor_threshold_m,
+    )
+    return dict(
+        recipe=recipe,
+        split=common["split"],
+        filters={METHOD_ROWS[m]: everything[METHOD_ROWS[m]] for m in methods},
+        peers=(),
+        max_frames=common["max_frames"],
+        dataset=dataset,
+        check_regeneration=common["check_regeneration"],
+        seed=common["seed"],
+    )
+
+
+def _summary_rows(df: pd.DataFrame, recipe, parameter: str, value, methods: tuple, seed: int) -> list[dict]:
+    """One sweep row per method of one recipe's table ``df`` (short method names): the summary, the rejected share and
+    the paired ratios to the ``none`` and ``2sigma`` rows."""
+    from voxbench.scan.summary import summarize
+
+    s = summarize(df, seed=seed).set_index("method")
+    rows = []
+    for m in methods:
+        g = df[df["method"] == m]
+        seen = (g["n_voxels"] + g["n_rejected"]).sum()
+        row = {
+            "parameter": parameter,
+            "value": value,
+            "dataset": recipe.dataset.name,
+            "method": m,
+            "frames": int(s.loc[m, "frames"]),
+            "failures": int(s.loc[m, "failures"]),
+            "rms_forward_m": s.loc[m, "rms_forward_m"],
+            "rms_forward_m_low": s.loc[m, "rms_forward_m_low"],
+            "rms_forward_m_high": s.loc[m, "rms_forward_m_high"],
+            "rms_translation_m": s.loc[m, "rms_translation_m"],
+            "rejected_share": float(g["n_rejected"].sum() / seen) if seen > 0 else np.nan,
+        }
+        for ref in ("none", "2sigma"):
+            if ref in methods and ref != m:
+                r = _ratio(g[["frame", "forward_m"]], df[df["method"] == ref][["frame", "forward_m"]], seed)
+            else:
+                r = (np.nan, np.nan, np.nan)
+            row.update({f"ratio_to_{ref}": r[0], f"ratio_to_{ref}_low": r[1], f"ratio_to_{ref}_high": r[2]})
+        rows.append(row)
+    return rows
 
 
 def _interval_cm(v, lo, hi) -> str:
@@ -287,55 +316,8 @@ def sweep_markdown(df: pd.DataFrame, *, title: str, what: str = "", plot: str | 
 
 
 # --------------------------------------------------------------------------------------
-# the shipped sweeps: the DNN of the base dataset, the files
+# the shipped sweeps: the files
 # --------------------------------------------------------------------------------------
-
-
-def sweep_dnn(base_recipe, *, checkpoints, generate: bool = False, progress: bool = False):
-    """The DNN filter of a sweep: the hybrid filter around the base dataset's PointNet, or None and why.
-
-    base_recipe: the recipe (path) of the dataset the PointNet was trained on (the forest's);
-    its dataset is used when it exists and was made from this recipe text (``generate``: made
-    here when absent, for the small ``-mini`` recipes). The network is the checkpoint whose card
-    names that dataset's id and content hash (:func:`voxbench.leaderboard.trained_pointnet`,
-    searching ``baselines/pointnet``'s folders and then ``checkpoints``; nothing is trained), and
-    the monitor threshold is picked on the dataset's val split for the hybrid filter's false-alarm
-    rate (:func:`voxbench.leaderboard.hybrid_from`), as Table II's ``2-sigma + DNN`` row.
-    Returns (filter or None, a sentence saying which network and threshold, or why there is none).
-    """
-    from voxbench.data import open_dataset
-    from voxbench.estimators import CheckpointNotFound
-    from voxbench.generate import default_output
-    from voxbench.leaderboard import ensure_dataset, hybrid_from, trained_pointnet
-    from voxbench.recipes import load_recipe
-
-    recipe = load_recipe(base_recipe)
-    path = default_output(recipe)
-    shown = Path(base_recipe).resolve()
-    root = checkout_root()
-    shown = shown.relative_to(root) if shown.is_relative_to(root) else shown  # no machine's paths in the outputs
-    if generate:
-        path = ensure_dataset(Path(base_recipe), progress=progress)
-    elif not path.exists():
-        return None, (
-            f"no DNN filter: the PointNet's dataset {recipe.dataset_id} is not generated "
-            f"(voxbench generate {shown}), so the 2sigma+dnn row is left out"
-        )
-    with open_dataset(path) as ds:
-        if ds.metadata.get("recipe") != recipe.text:
-            return None, (
-                f"no DNN filter: the stored {recipe.dataset_id} was made from another recipe text than "
-                f"{shown}; the 2sigma+dnn row is left out"
-            )
-        try:
-            net, provenance = trained_pointnet(ds, checkpoints=Path(checkpoints), train_missing=False)
-        except CheckpointNotFound as exc:
-            return None, f"no DNN filter: {exc}; the 2sigma+dnn row is left out (the sweep trains nothing)"
-        hybrid = hybrid_from(net, ds)
-    return hybrid, (
-        f"DNN filter: PointNet {provenance}; monitor threshold {hybrid.threshold_m:.3f} m picked for "
-        f"{hybrid.target_fpr:.0%} false alarms on {recipe.dataset_id}'s val split"
-    )
 
 
 def write_sweep(df: pd.DataFrame, out, spec: SweepSpec, *, quick: bool = False) -> dict[str, Path]:
