@@ -140,7 +140,8 @@ def throughput_plan_order(recipe, workers: int) -> float:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from voxbench.data import DatasetWriter
-    from voxbench.generate import _worker_build, _worker_init, dataset_metadata, shard_plan
+    from voxbench.generate import dataset_metadata, shard_plan
+    from voxbench.generate.executors import _worker_build, _worker_init
 
     _cold()
     with tempfile.TemporaryDirectory() as tmp:

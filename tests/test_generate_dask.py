@@ -98,7 +98,7 @@ def test_a_scheduler_that_does_not_answer_is_a_named_error(tmp_path, monkeypatch
     pytest.importorskip("distributed")
     import socket
 
-    from voxbench import generate as gen
+    from voxbench.generate import executors as gen
 
     monkeypatch.setattr(gen, "DASK_CONNECT_TIMEOUT_S", 2)
     with socket.socket() as s:  # a port nothing listens on

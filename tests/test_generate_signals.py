@@ -254,7 +254,7 @@ def test_a_worker_dying_between_shards_is_reported_when_the_next_shard_is_submit
     # handing a shard back: both paths must end in WorkerDied (CI once saw a raw BrokenProcessPool).
     import multiprocessing as mp
 
-    from voxbench.generate import WorkerDied, _run_processes
+    from voxbench.generate.executors import WorkerDied, _run_processes
 
     rec = parse_recipe(lidar_recipe(tmp_path, train=80).read_text(), path="lidar.toml")
     todo = [("train", k, range(10 * k, 10 * k + 10)) for k in range(8)]  # more than the 4 first submitted
@@ -280,7 +280,7 @@ def test_an_interrupted_pool_leaves_no_worker_and_no_thread_for_an_exit_handler_
     import multiprocessing as mp
     import threading
 
-    from voxbench.generate import _run_processes
+    from voxbench.generate.executors import _run_processes
 
     rec = parse_recipe(lidar_recipe(tmp_path, train=80).read_text(), path="lidar.toml")
     todo = [("train", k, range(10 * k, 10 * k + 10)) for k in range(8)]

@@ -188,9 +188,10 @@ def test_control_recipe_is_a_static_ego_compensated_scene():
 
 
 def test_resolved_metadata_holds_only_the_sections_the_family_reads():
-    from voxbench.recipes import FAMILIES, FAMILY_SECTIONS
+    from voxbench.families import FAMILIES
+    from voxbench.recipes import _SECTIONS
 
-    assert set(FAMILY_SECTIONS) == set(FAMILIES)
+    assert all(set(f.sections) <= set(_SECTIONS) for f in FAMILIES.values())
     generators = Path(__file__).resolve().parents[1] / "generators"
     objects = load_recipe(generators / "modelnet40-lidar-mini.toml").as_dict(used_only=True)
     assert "scene" not in objects and "perturbation" not in objects and objects["sensor"]["preset"] == "paper-matlab"

@@ -24,7 +24,7 @@ What the canonical form leaves out or rewrites (see :func:`canonical_definition`
   in a ``[scene] params`` table are the same definition.
 
 :data:`GENERATOR_VERSION` is the version of the code that turns a recipe into arrays. **Bump it whenever that code
-changes what a dataset's arrays hold** (voxbench/tasks.py, voxels.py, d2d.py, sim/, scenes/, the schema): a checkpoint
+changes what a dataset's arrays hold** (voxbench/tasks/, voxels.py, d2d.py, sim/, scenes/, the schema): a checkpoint
 trained on the old arrays is then no longer accepted for the new ones on the strength of the definition alone. A
 change that only makes generation faster, or changes the last bits of a few values, keeps it.
 """

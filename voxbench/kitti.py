@@ -157,110 +157,21 @@ def export_kitti(
     (unless ``overwrite``; even then, before any work, unless it is an earlier export's folder holding
     only what an export writes: nothing else is ever deleted), ValueError for a recipe of another family or an unknown split.
     """
-    import voxbench
-    from voxbench.recipes import COMPENSATIONS
-    from voxbench.regeneration import check_pair
-    from voxbench.tasks import SPLIT_KEYS, compensated_points, scan_pair, scene_and_trajectory, sequence_scan
-
-    recipe, stored, content_hash, dataset = _resolve_source(source, split)
-    if recipe.dataset.family != "scene":
-        raise ValueError(
-            f"{recipe.path}: export-kitti needs a scene-family recipe, got family {recipe.dataset.family!r}"
-        )
-    if split not in SPLIT_KEYS or getattr(recipe.splits, split) == 0:
-        raise ValueError(f"{recipe.path}: split {split!r} is empty or unknown; splits: {recipe.split_sizes}")
-    sc = recipe.scene
-    mode = sc.compensation if compensation is None else compensation
-    if mode not in COMPENSATIONS:
-        raise ValueError(f"compensation must be one of {', '.join(COMPENSATIONS)}, got {mode!r}")
+    recipe, stored, content_hash, _ = _resolve_source(source, split)
+    mode, n_units, pairs = _export_plan(recipe, split, compensation, max_frames)
     out = Path(out)
     if out.exists() or out.is_symlink():
         if not overwrite:
             raise FileExistsError(f"{out} exists; pass overwrite=True (--overwrite) to replace it")
         _check_replaceable_export(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    n_units = getattr(recipe.splits, split)
-    if max_frames is not None:
-        if max_frames < 1:
-            raise ValueError(f"export_kitti: max_frames must be >= 1, got {max_frames}")
-        n_units = min(n_units, int(max_frames))
-    pairs: dict[int, int] = {}
-    for index in range(n_units):
-        pairs[index // sc.frames_per_sequence] = pairs.get(index // sc.frames_per_sequence, 0) + 1
-    interval = 1.0 / sc.scan_rate_hz
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     os.chmod(tmp, 0o755)
     summary = ExportSummary(out)
     try:
         for s, n_pairs in pairs.items():
-            seq = sequence_id(s)
-            folder = tmp / "sequences" / seq
-            for sub in ("velodyne", "timestamps", "labels"):
-                (folder / sub).mkdir(parents=True)
-            _, trajectory = scene_and_trajectory(recipe, split, s)
-            n_scans = n_pairs + sc.frame_stride
-            poses, times = np.zeros((n_scans, 4, 4)), np.zeros(n_scans)
-            for k in range(n_scans):
-                if stored is not None and k < n_pairs:  # the pair regenerated = the stored frame
-                    check_pair(
-                        scan_pair(recipe, split, s * sc.frames_per_sequence + k),
-                        stored,
-                        min_points=recipe.grid.min_points,
-                    )
-                scan = sequence_scan(recipe, split, s, k)
-                points = compensated_points(scan, trajectory, mode, interval)
-                write_scan(folder / "velodyne" / f"{k:06d}.bin", points, np.cos(scan.incidence_rad))
-                np.save(folder / "timestamps" / f"{k:06d}.npy", (scan.time_s - scan.t0).astype(np.float64))
-                label = scan.semantic.astype(np.uint32) | ((scan.actor.astype(np.int64) + 1).astype(np.uint32) << 16)
-                label.astype("<u4").tofile(folder / "labels" / f"{k:06d}.label")
-                poses[k], times[k] = scan.pose, scan.t0
-                if progress:
-                    print(f"sequence {seq} scan {k}: {len(points)} points", flush=True)
-            (folder / "calib.txt").write_text(calib_text())
-            (folder / "times.txt").write_text("".join(f"{t:.9e}\n" for t in times))
-            (tmp / "poses").mkdir(exist_ok=True)
-            relative = np.linalg.inv(poses[0]) @ poses
-            relative[0] = np.eye(4)  # exactly, as KITTI's first pose
-            (tmp / "poses" / f"{seq}.txt").write_text(pose_text(relative))
-            summary.sequences[seq] = {
-                "voxbench_sequence": s,
-                "scans": n_scans,
-                "pairs": n_pairs,
-                "first_unit": s * sc.frames_per_sequence,
-                "t0_s": float(times[0]),
-            }
-        sensor = recipe_sensor_record(recipe)
-        summary.record = {
-            "format": EXPORT_FORMAT,
-            "voxbench_version": voxbench.__version__,
-            "dataset_id": recipe.dataset_id,
-            "content_hash": content_hash,
-            "regeneration_checked": stored is not None,
-            "recipe": recipe.text,
-            "split": split,
-            "pairs": n_units,
-            "compensation": mode,
-            "sensor": sensor,
-            "scan_rate_hz": sc.scan_rate_hz,
-            "frames_per_sequence": sc.frames_per_sequence,
-            "frame_stride": sc.frame_stride,
-            "sequences": summary.sequences,
-            "frames": {
-                "points": "sensor frame at the scan's reference time, the start of its sweep (times.txt, s); "
-                f"motion compensation {mode!r}",
-                "poses": "poses/NN.txt: T_world_sensor at each scan's reference time, row-major 3x4; world = "
-                "scan 0's sensor frame; with the identity Tr of calib.txt KITTI's camera-0 poses and "
-                "the velodyne poses coincide",
-                "calib": "Tr = identity, P0..P3 = [I | 0] placeholders (no camera)",
-                "intensity": "cos(incidence angle), a stand-in: the simulator has no reflectivity",
-                "timestamps": "timestamps/%06d.npy: float64 firing time of each point, s since the sweep start",
-            },
-            "labels": {
-                "space": "voxbench",
-                "class_names": list(_semantic_classes()),
-                "encoding": "uint32: voxbench semantic class (low 16 bits) | (moving actor + 1) << 16, 0 static",
-            },
-        }
+            summary.sequences[sequence_id(s)] = _write_sequence(tmp, recipe, split, s, n_pairs, mode, stored, progress)
+        summary.record = _export_record(recipe, split, mode, n_units, content_hash, stored, summary.sequences)
         (tmp / VOXBENCH_JSON).write_text(json.dumps(summary.record, indent=2, sort_keys=True) + "\n")
         (tmp / IMPORT_RECIPE).write_text(
             import_recipe_text(recipe, {sequence_id(s): n for s, n in pairs.items()}, f"{recipe.dataset.name}-kitti")
@@ -273,6 +184,123 @@ def export_kitti(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return summary
+
+
+def _export_plan(recipe, split: str, compensation: str | None, max_frames: int | None) -> tuple[str, int, dict]:
+    """What an export writes, checked before any work: (the compensation mode, the pairs (units) exported,
+    voxbench sequence -> its pairs exported); ValueError for another family, an unknown or empty split, an
+    unknown mode or ``max_frames`` below 1."""
+    from voxbench.recipes import COMPENSATIONS
+    from voxbench.tasks import SPLIT_KEYS
+
+    if recipe.dataset.family != "scene":
+        raise ValueError(
+            f"{recipe.path}: export-kitti needs a scene-family recipe, got family {recipe.dataset.family!r}"
+        )
+    if split not in SPLIT_KEYS or getattr(recipe.splits, split) == 0:
+        raise ValueError(f"{recipe.path}: split {split!r} is empty or unknown; splits: {recipe.split_sizes}")
+    sc = recipe.scene
+    mode = sc.compensation if compensation is None else compensation
+    if mode not in COMPENSATIONS:
+        raise ValueError(f"compensation must be one of {', '.join(COMPENSATIONS)}, got {mode!r}")
+    n_units = getattr(recipe.splits, split)
+    if max_frames is not None:
+        if max_frames < 1:
+            raise ValueError(f"export_kitti: max_frames must be >= 1, got {max_frames}")
+        n_units = min(n_units, int(max_frames))
+    pairs: dict[int, int] = {}
+    for index in range(n_units):
+        pairs[index // sc.frames_per_sequence] = pairs.get(index // sc.frames_per_sequence, 0) + 1
+    return mode, n_units, pairs
+
+
+def _write_sequence(tmp: Path, recipe, split: str, s: int, n_pairs: int, mode: str, stored, progress: bool) -> dict:
+    """Write voxbench sequence ``s`` (its first ``n_pairs`` pairs' scans) as ``sequences/{s:02d}`` and its
+    poses under ``tmp``, each pair first checked against the stored split when there is one -> its summary entry."""
+    from voxbench.regeneration import check_pair
+    from voxbench.tasks import compensated_points, scan_pair, scene_and_trajectory, sequence_scan
+
+    sc = recipe.scene
+    interval = 1.0 / sc.scan_rate_hz
+    seq = sequence_id(s)
+    folder = tmp / "sequences" / seq
+    for sub in ("velodyne", "timestamps", "labels"):
+        (folder / sub).mkdir(parents=True)
+    _, trajectory = scene_and_trajectory(recipe, split, s)
+    n_scans = n_pairs + sc.frame_stride
+    poses, times = np.zeros((n_scans, 4, 4)), np.zeros(n_scans)
+    for k in range(n_scans):
+        if stored is not None and k < n_pairs:  # the pair regenerated = the stored frame
+            check_pair(
+                scan_pair(recipe, split, s * sc.frames_per_sequence + k),
+                stored,
+                min_points=recipe.grid.min_points,
+            )
+        scan = sequence_scan(recipe, split, s, k)
+        points = compensated_points(scan, trajectory, mode, interval)
+        _write_scan_files(folder, k, scan, points)
+        poses[k], times[k] = scan.pose, scan.t0
+        if progress:
+            print(f"sequence {seq} scan {k}: {len(points)} points", flush=True)
+    (folder / "calib.txt").write_text(calib_text())
+    (folder / "times.txt").write_text("".join(f"{t:.9e}\n" for t in times))
+    (tmp / "poses").mkdir(exist_ok=True)
+    relative = np.linalg.inv(poses[0]) @ poses
+    relative[0] = np.eye(4)  # exactly, as KITTI's first pose
+    (tmp / "poses" / f"{seq}.txt").write_text(pose_text(relative))
+    return {
+        "voxbench_sequence": s,
+        "scans": n_scans,
+        "pairs": n_pairs,
+        "first_unit": s * sc.frames_per_sequence,
+        "t0_s": float(times[0]),
+    }
+
+
+def _write_scan_files(folder: Path, k: int, scan, points: np.ndarray) -> None:
+    """Scan ``k``'s files in a sequence folder: the points (intensity = cos(incidence)), the firing times and the labels."""
+    write_scan(folder / "velodyne" / f"{k:06d}.bin", points, np.cos(scan.incidence_rad))
+    np.save(folder / "timestamps" / f"{k:06d}.npy", (scan.time_s - scan.t0).astype(np.float64))
+    label = scan.semantic.astype(np.uint32) | ((scan.actor.astype(np.int64) + 1).astype(np.uint32) << 16)
+    label.astype("<u4").tofile(folder / "labels" / f"{k:06d}.label")
+
+
+def _export_record(recipe, split: str, mode: str, n_units: int, content_hash, stored, sequences: dict) -> dict:
+    """The export's ``voxbench.json`` record: what was exported from where, and what its files hold."""
+    import voxbench
+
+    sc = recipe.scene
+    return {
+        "format": EXPORT_FORMAT,
+        "voxbench_version": voxbench.__version__,
+        "dataset_id": recipe.dataset_id,
+        "content_hash": content_hash,
+        "regeneration_checked": stored is not None,
+        "recipe": recipe.text,
+        "split": split,
+        "pairs": n_units,
+        "compensation": mode,
+        "sensor": recipe_sensor_record(recipe),
+        "scan_rate_hz": sc.scan_rate_hz,
+        "frames_per_sequence": sc.frames_per_sequence,
+        "frame_stride": sc.frame_stride,
+        "sequences": sequences,
+        "frames": {
+            "points": "sensor frame at the scan's reference time, the start of its sweep (times.txt, s); "
+            f"motion compensation {mode!r}",
+            "poses": "poses/NN.txt: T_world_sensor at each scan's reference time, row-major 3x4; world = "
+            "scan 0's sensor frame; with the identity Tr of calib.txt KITTI's camera-0 poses and "
+            "the velodyne poses coincide",
+            "calib": "Tr = identity, P0..P3 = [I | 0] placeholders (no camera)",
+            "intensity": "cos(incidence angle), a stand-in: the simulator has no reflectivity",
+            "timestamps": "timestamps/%06d.npy: float64 firing time of each point, s since the sweep start",
+        },
+        "labels": {
+            "space": "voxbench",
+            "class_names": list(_semantic_classes()),
+            "encoding": "uint32: voxbench semantic class (low 16 bits) | (moving actor + 1) << 16, 0 static",
+        },
+    }
 
 
 def _semantic_classes() -> tuple:

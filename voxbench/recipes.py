@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from voxbench.data.files import read_bytes
+from voxbench.families import FAMILIES, family
 
-FAMILIES = ("modelnet-uniform", "modelnet-lidar", "scene", "kitti")
 COMPENSATIONS = ("none", "ego", "constant-velocity")  # scene.compensation, see SceneSection
 _NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_\-]*$")
 MAX_SPLIT_UNITS = 10_000_000  # units per split (object tasks or scan pairs): 100x the largest recipe here
@@ -310,26 +310,19 @@ class Recipe:
     def as_dict(self, used_only: bool = False) -> dict[str, Any]:
         """Every field with its resolved value (defaults included), JSON-serialisable.
 
-        used_only: only the sections the recipe's family reads (:data:`FAMILY_SECTIONS`), as the
+        used_only: only the sections the recipe's family reads (its record's ``sections``,
+        :mod:`voxbench.families`), as the
         dataset metadata records them: a default added to another family's section does not
         change what this dataset is, so it must not change its content hash.
         """
-        used = FAMILY_SECTIONS.get(self.dataset.family) if used_only else None
+        known = FAMILIES.get(self.dataset.family)
+        used = known.sections if used_only and known is not None else None
         out = {}
         for f in dataclasses.fields(self):
             if f.name in ("text", "path") or (used is not None and f.name not in used):
                 continue
             out[f.name] = dataclasses.asdict(getattr(self, f.name))
         return out
-
-
-# The sections each family's builder reads (voxbench/tasks.py).
-FAMILY_SECTIONS: dict[str, tuple[str, ...]] = {
-    "modelnet-uniform": ("dataset", "splits", "objects", "motion"),
-    "modelnet-lidar": ("dataset", "splits", "objects", "motion", "sensor", "grid"),
-    "scene": ("dataset", "splits", "scene", "sensor", "perturbation", "grid"),
-    "kitti": ("dataset", "splits", "source", "perturbation", "grid"),
-}
 
 
 _SECTIONS = {
@@ -440,7 +433,7 @@ def _check_ranges(r: Recipe, where: str) -> None:
     need(
         bool(_NAME_RE.match(d.name)), "dataset.name", f"must be lower-case letters, digits, '-' or '_', got {d.name!r}"
     )
-    need(d.family in FAMILIES, "dataset.family", f"must be one of {FAMILIES}, got {d.family!r}")
+    need(d.family in FAMILIES, "dataset.family", f"must be one of {tuple(FAMILIES)}, got {d.family!r}")
     need(s.train + s.val + s.test > 0, "splits", "all splits are empty")
     m = r.motion
     need(
@@ -485,7 +478,7 @@ def _check_ranges(r: Recipe, where: str) -> None:
         "grid.elevation_min_deg",
         f"must be below grid.elevation_max_deg ({g.elevation_max_deg:g} degrees), got {g.elevation_min_deg:g}",
     )
-    if d.family == "kitti":
+    if "source" in family(d.family).sections:
         _check_source(r, where)
 
 
@@ -569,9 +562,10 @@ def parse_recipe(text: str, *, path: str = "<recipe>") -> Recipe:
         sections[key] = _build_section(f"{path}: {key}", cls, table)
     recipe = Recipe(**sections, text=text, path=str(path))
     _check_ranges(recipe, path)
-    if recipe.dataset.family == "scene":
+    used = family(recipe.dataset.family).sections
+    if "scene" in used:
         _check_scene_params(recipe, path)
-    if recipe.dataset.family != "modelnet-uniform":
+    if "sensor" in used:
         from voxbench.sim.sensors import LidarModel
 
         try:

@@ -96,6 +96,7 @@ def test_the_library_call_refuses_before_any_scan_is_simulated(tmp_path, monkeyp
     def no_simulation(*args, **kwargs):
         raise AssertionError("a scan was simulated before the folder was checked")
 
-    monkeypatch.setattr("voxbench.tasks.sequence_scan", no_simulation)
+    monkeypatch.setattr("voxbench.tasks.sequence_scan", no_simulation)  # what voxbench.kitti imports
+    monkeypatch.setattr("voxbench.tasks.scenes.sequence_scan", no_simulation)  # what scan_pair calls
     with pytest.raises(FileExistsError, match="not an earlier export-kitti folder"):
         kitti.export_kitti(FOREST_MINI, folder, overwrite=True, max_frames=1)
