@@ -69,11 +69,11 @@ def _recipe(name: str, train: int, shard: int, frames_per_sequence: int | None =
 
 def _cold() -> None:
     """Forget the scenes and scans this process has cached, so a run builds its own."""
-    from voxbench import tasks
+    from voxbench.tasks import objects, scenes
 
-    tasks._SCENE_CACHE.clear()
-    tasks._SCAN_CACHE.clear()
-    tasks._GROUND_CASTERS.clear()
+    scenes._SCENE_CACHE.clear()
+    scenes._SCAN_CACHE.clear()
+    objects._GROUND_CASTERS.clear()
 
 
 def raycast_share(recipe, units: range) -> tuple[float, float, float]:

@@ -7,12 +7,12 @@ from scipy.spatial.transform import Rotation
 from voxbench.recipes import parse_recipe
 from voxbench.pose import make_pose
 from voxbench.tasks import (
-    _object_task,
     fill_labels,
     perturbed_placement,
     sample_per_voxel,
     translation_at,
 )
+from voxbench.tasks.objects import _object_task
 from pathlib import Path
 
 GENERATORS = Path(__file__).resolve().parents[1] / "generators"
