@@ -69,11 +69,11 @@ def _recipe(name: str, train: int, shard: int, frames_per_sequence: int | None =
 
 def _cold() -> None:
     """Forget the scenes and scans this process has cached, so a run builds its own."""
-    from voxbench import tasks
+    from voxbench.tasks import objects, scenes
 
-    tasks._SCENE_CACHE.clear()
-    tasks._SCAN_CACHE.clear()
-    tasks._GROUND_CASTERS.clear()
+    scenes._SCENE_CACHE.clear()
+    scenes._SCAN_CACHE.clear()
+    objects._GROUND_CASTERS.clear()
 
 
 def raycast_share(recipe, units: range) -> tuple[float, float, float]:
@@ -140,7 +140,8 @@ def throughput_plan_order(recipe, workers: int) -> float:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from voxbench.data import DatasetWriter
-    from voxbench.generate import _worker_build, _worker_init, dataset_metadata, shard_plan
+    from voxbench.generate import dataset_metadata, shard_plan
+    from voxbench.generate.executors import _worker_build, _worker_init
 
     _cold()
     with tempfile.TemporaryDirectory() as tmp:
