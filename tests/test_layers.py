@@ -127,3 +127,13 @@ def test_the_checker_sees_a_cycle_and_a_climb(tmp_path):
     assert _imports("voxbench.sub.b", modules["voxbench.sub.b"], modules) == {"voxbench.sub.a"}
     layers = _layers()
     assert _layer_of("voxbench.cli", layers) == len(layers) - 1 and _layer_of("voxbench.data.kitti", layers) == 1
+
+
+MAX_MODULE_LINES = 600  # docs/design.md, "Layers": a module longer than this holds more than one concern
+
+
+def test_no_module_is_longer_than_the_design_allows():
+    long = {
+        name: n for name, path in _modules().items() if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES
+    }
+    assert not long, f"modules over {MAX_MODULE_LINES} lines (split them by concern): {long}"
