@@ -15,7 +15,7 @@ Figures:
 - the time a 100k-training-task ``modelnet40-lidar`` generation (109k tasks with val and test) takes
   at the measured 2-worker rate.
 
-Issue 20's table (``--objects-only`` runs just this part): the same ``modelnet40-lidar`` figures for
+The before-and-after table (``--objects-only`` runs just this part): the same ``modelnet40-lidar`` figures for
 this tree and for the tree of ``--baseline`` (a git revision, by default the release before the
 object-task work), each in fresh processes of the same run, beside each other: object tasks/s on 2
 workers from cold over 10,000 tasks and over 1,000, the one-thread steady-state time a task and its
@@ -186,7 +186,7 @@ def object_figures_of(tree: Path, large: int, small: int, steady_units: int) -> 
 
 
 def compare_objects(baseline: str, large: int, small: int, steady_units: int, rounds: int) -> None:
-    """Issue 20's figures of this tree beside those of ``baseline`` (a git revision), best of ``rounds``
+    """The object-task figures of this tree beside those of ``baseline`` (a git revision), best of ``rounds``
     interleaved rounds, and a met / not met line per target."""
     best: dict = {"baseline": {}, "now": {}}
     with tempfile.TemporaryDirectory() as tmp:

@@ -166,7 +166,7 @@ def control_sentences(scan_results: list[ScanTableResults]) -> list[str]:
     return out
 
 
-#: Issue 23's bar: the best ranked D2D row's RMS forward error within this factor of the best tuned peer's.
+#: The bar Table II is held to: the best ranked D2D row's RMS forward error within this factor of the best tuned peer's.
 PEER_FACTOR = 2.0
 
 
