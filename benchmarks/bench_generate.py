@@ -68,12 +68,18 @@ def _recipe(name: str, train: int, shard: int, frames_per_sequence: int | None =
 
 
 def _cold() -> None:
-    """Forget the scenes and scans this process has cached, so a run builds its own."""
-    from voxbench.tasks import objects, scenes
+    """Forget the scenes and scans this process has cached, so a run builds its own (in this tree's layout, or in
+    that of a ``--baseline`` from before the tasks package, where the caches were module globals of tasks.py)."""
+    import voxbench.tasks as tasks
 
-    scenes._SCENE_CACHE.clear()
-    scenes._SCAN_CACHE.clear()
-    objects._GROUND_CASTERS.clear()
+    if hasattr(tasks, "_SCENE_CACHE"):
+        owners = (tasks, tasks, tasks)
+    else:
+        from voxbench.tasks import objects, scenes
+
+        owners = (scenes, scenes, objects)
+    for owner, cache in zip(owners, ("_SCENE_CACHE", "_SCAN_CACHE", "_GROUND_CASTERS")):
+        getattr(owner, cache).clear()
 
 
 def raycast_share(recipe, units: range) -> tuple[float, float, float]:
