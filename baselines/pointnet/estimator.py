@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import numbers
 import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -43,6 +44,11 @@ FOLDER = Path(__file__).resolve().parent
 DEFAULT_WEIGHTS = "weights-{variant}.pt"
 
 
+def _is_whole(x) -> bool:
+    """Whether ``x`` is an integer (Python's or numpy's), not a bool or a float."""
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
+
+
 @dataclass(frozen=True)
 class NetworkConfig:
     """Architecture. point_layers: widths of the shared per-point MLP; head_layers: widths of
@@ -61,7 +67,10 @@ class NetworkConfig:
 
     def __post_init__(self):
         for name in ("point_layers", "head_layers"):
-            v = tuple(int(x) for x in getattr(self, name))
+            given = getattr(self, name)
+            if not all(_is_whole(x) for x in given):  # int() would make a width of 2.5 into 2 without a word
+                raise ValueError(f"NetworkConfig.{name}: widths must be whole numbers, got {given!r}")
+            v = tuple(int(x) for x in given)
             if not v or min(v) < 1:
                 raise ValueError(f"NetworkConfig.{name}: need at least one positive width, got {getattr(self, name)!r}")
             object.__setattr__(self, name, v)
@@ -69,8 +78,8 @@ class NetworkConfig:
             raise ValueError(
                 f"NetworkConfig.output_scale_m: must be a finite length > 0 m, got {self.output_scale_m!r}"
             )
-        if self.iterations < 1:
-            raise ValueError(f"NetworkConfig.iterations: must be >= 1, got {self.iterations!r}")
+        if not _is_whole(self.iterations) or self.iterations < 1:
+            raise ValueError(f"NetworkConfig.iterations: must be a whole number >= 1, got {self.iterations!r}")
         if self.input_frame not in vtrain.INPUT_FRAMES:
             raise ValueError(
                 f"NetworkConfig.input_frame: must be one of {vtrain.INPUT_FRAMES}, got {self.input_frame!r}"

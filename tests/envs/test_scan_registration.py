@@ -132,6 +132,12 @@ def test_max_voxels_truncates_and_reports_it(scene_dataset):
     assert info["n_voxels"] == 3 and info["n_truncated"] == n - 3
 
 
+@pytest.mark.parametrize("bad", [2.5, True, 0])
+def test_max_voxels_must_be_a_positive_whole_number(scene_dataset, bad):
+    with pytest.raises(ValueError, match=rf"max_voxels must be (a whole number|>= 1), got {bad!r}"):
+        ScanRegistrationEnv(dataset=scene_dataset, max_voxels=bad)
+
+
 def test_reset_options_pick_a_sequence(scene_dataset):
     env = ScanRegistrationEnv(dataset=scene_dataset)
     assert env.reset(options={"sequence": 1})[1]["sequence"] == 1

@@ -53,6 +53,9 @@ def test_pointnet_weights_with_a_dataset_are_refused(tmp_path):
         ({"inference": {"device": "gpu"}}, r"InferenceConfig\.device: must be 'auto', 'cpu' or 'cuda', got 'gpu'"),
         ({"inference": {"threads": -2}}, r"InferenceConfig\.threads: must be >= 0"),
         ({"output_scale_m": float("inf")}, r"NetworkConfig\.output_scale_m: must be a finite length"),
+        ({"point_layers": [64, 2.5]}, r"NetworkConfig\.point_layers: widths must be whole numbers, got \[64, 2\.5\]"),
+        ({"head_layers": [True]}, r"NetworkConfig\.head_layers: widths must be whole numbers"),
+        ({"iterations": 1.5}, r"NetworkConfig\.iterations: must be a whole number >= 1, got 1\.5"),
     ],
 )
 def test_pointnet_settings_out_of_range_are_named(settings, message):
