@@ -68,3 +68,28 @@ def test_render_scene_topdown_and_camera(box_scene, tmp_path):
     img = mpimg.imread(cam)[..., :3]
     centre = img[img.shape[0] // 2, img.shape[1] // 2]
     assert not np.allclose(centre, [0.80, 0.88, 0.97], atol=0.03)  # the building, not sky
+
+
+def test_flagged_voxels_counts_each_filters_voxels_in_its_legend(tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+    from types import SimpleNamespace
+
+    from voxbench.plots.leaderboard import FlaggedFrame, flagged_voxels
+
+    V, N = 5, 4
+    rng = np.random.default_rng(0)
+    batch = SimpleNamespace(
+        points_ref=rng.normal(size=(V, N, 3)), points_new=rng.normal(size=(V, N, 3)), mean_ref=rng.normal(size=(V, 3))
+    )
+    # voxel 0: rejected by 2-sigma only; 1 and 2: by the DNN only; 3: by both; 4: kept by both
+    keep_sigma = np.array([False, True, True, False, True])
+    keep_dnn = np.array([True, False, False, False, True])
+    biased = np.array([True, False, True, False, False])
+    figures = []
+    monkeypatch.setattr(plt, "close", figures.append)
+    path = flagged_voxels(FlaggedFrame("city", 7, batch, keep_sigma, keep_dnn, biased), tmp_path / "flagged.png")
+    assert mpimg.imread(path).shape[2] in (3, 4)
+    labels = [t.get_text() for t in figures[0].axes[0].get_legend().get_texts()]
+    monkeypatch.undo()
+    plt.close(figures[0])
+    assert labels[2:] == ["2-sigma only (1)", "DNN only (2)", "both (1)", "truly biased (2)"]

@@ -134,7 +134,7 @@ def test_max_voxels_truncates_and_reports_it(scene_dataset):
 
 @pytest.mark.parametrize("bad", [2.5, True, 0])
 def test_max_voxels_must_be_a_positive_whole_number(scene_dataset, bad):
-    with pytest.raises(ValueError, match=rf"max_voxels must be (a whole number|>= 1), got {bad!r}"):
+    with pytest.raises(ValueError, match=rf"max_voxels must be (an integer|>= 1), got {bad!r}"):
         ScanRegistrationEnv(dataset=scene_dataset, max_voxels=bad)
 
 

@@ -94,12 +94,17 @@ def reset_options(env: str, options, known: tuple[str, ...]) -> dict:
     return dict(options)
 
 
-def index_option(env: str, options: dict, key: str) -> int:
-    """``options[key]`` as an int; ValueError unless it is an integer (``1.5``, ``"3"``, ``True`` are refused)."""
-    value = options[key]
+def integer_argument(env: str, name: str, value) -> int:
+    """``value`` as an int; ValueError naming ``name`` unless it is an integer (``1.5``, ``"3"``, ``True`` are refused,
+    where ``int()`` would truncate or convert them without a word)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{env}: options[{key!r}] must be an integer, got {value!r} ({type(value).__name__})")
+        raise ValueError(f"{env}: {name} must be an integer, got {value!r} ({type(value).__name__})")
     return int(value)
+
+
+def index_option(env: str, options: dict, key: str) -> int:
+    """``options[key]`` as an int (:func:`integer_argument`)."""
+    return integer_argument(env, f"options[{key!r}]", options[key])
 
 
 def round_up(value_m: float, step_m: float = 0.1, margin: float = 1.01) -> float:

@@ -52,13 +52,18 @@ is drawn when one is used up. ``reset(options={"sequence": k})`` serves sequence
 
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
 import gymnasium as gym
 from gymnasium import spaces
 
-from voxbench.envs._source import DatasetTasks, check_action, index_option, reset_options, round_up
+from voxbench.envs._source import (
+    DatasetTasks,
+    check_action,
+    index_option,
+    integer_argument,
+    reset_options,
+    round_up,
+)
 
 _VOXEL_FIELDS = (
     "mean_ref",
@@ -168,9 +173,8 @@ class ScanRegistrationEnv(gym.Env):
         self.sequences = np.unique(seq)
         cut = np.searchsorted(seq[rows], self.sequences)
         self._sequence_frames = np.split(rows, cut[1:])
-        whole = isinstance(max_voxels, numbers.Integral) and not isinstance(max_voxels, bool)
-        if max_voxels is not None and not whole:  # int() would make 2.5 slots into 2 without a word
-            raise ValueError(f"ScanRegistration-v0: max_voxels must be a whole number, got {max_voxels!r}")
+        if max_voxels is not None:
+            max_voxels = integer_argument("ScanRegistration-v0", "max_voxels", max_voxels)
         self.max_voxels = int(max(1, counts.max(initial=0)) if max_voxels is None else max_voxels)
         if self.max_voxels < 1:
             raise ValueError(f"ScanRegistration-v0: max_voxels must be >= 1, got {max_voxels!r}")

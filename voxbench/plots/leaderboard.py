@@ -135,28 +135,21 @@ def flagged_voxels(flagged: FlaggedFrame, path: Path) -> Path:
     new = (batch.points_new + batch.mean_ref[:, None, :]).reshape(-1, 3)
     ax.scatter(new[:, 0], new[:, 1], s=0.3, color="tab:cyan", alpha=0.5, label="new scan")
     m = batch.mean_ref
-    both = ~keep_sigma & ~keep_dnn
-    ax.scatter(
-        m[~keep_sigma & keep_dnn, 0],
-        m[~keep_sigma & keep_dnn, 1],
-        s=40,
-        facecolor="none",
-        edgecolor=SIGMA2_COLOUR,
-        lw=1.5,
-        label=f"2-sigma only ({int((~keep_sigma & keep_dnn).sum())})",
+    flagged_by = (
+        ("2-sigma only", ~keep_sigma & keep_dnn, SIGMA2_COLOUR),
+        ("DNN only", keep_sigma & ~keep_dnn, DNN_COLOUR),
+        ("both", ~keep_sigma & ~keep_dnn, "black"),
     )
-    ax.scatter(
-        m[keep_sigma & ~keep_dnn, 0],
-        m[keep_sigma & ~keep_dnn, 1],
-        s=40,
-        facecolor="none",
-        edgecolor=DNN_COLOUR,
-        lw=1.5,
-        label=f"DNN only ({int((keep_sigma & ~keep_dnn).sum())})",
-    )
-    ax.scatter(
-        m[both, 0], m[both, 1], s=40, facecolor="none", edgecolor="black", lw=1.5, label=f"both ({int(both.sum())})"
-    )
+    for label, which, colour in flagged_by:
+        ax.scatter(
+            m[which, 0],
+            m[which, 1],
+            s=40,
+            facecolor="none",
+            edgecolor=colour,
+            lw=1.5,
+            label=f"{label} ({int(which.sum())})",
+        )
     biased = flagged.biased
     ax.scatter(
         m[biased, 0], m[biased, 1], s=6, marker="x", color="tab:red", label=f"truly biased ({int(biased.sum())})"
