@@ -1,52 +1,82 @@
-"""Every ``generators/*-mini.toml`` recipe generates the dataset whose content hash is recorded here.
+"""Every ``generators/*-mini.toml`` recipe generates the dataset recorded in ``tests/recorded/<name>.json``.
 
-The values were computed after the platform-independent arithmetic of ``voxbench.exact`` (dataset
-versions 2; ``modelnet40-lidar`` 3; the families with a frames table 3, for the frames table's
-``placement_sigma_m`` and the placements across the solve) and hold on any x86-64 CPU: ``tests/test_platform.py`` checks
-them under other numeric code paths of the machine it runs on. They must stay the same through any
-change that is not meant to change the data (a change that is meant to must update them, bump the
-recipes' versions or ``voxbench.definition.GENERATOR_VERSION``, and say so). One recipe per test:
-the slowest takes about 20 s on one shared core. ``kitti-mini`` reads a KITTI odometry folder,
-which is not in the repository: its dataset depends on the folder given, so it has no recorded
-hash (its format is tested in tests/test_kitti.py on a folder made by hand).
+What is promised, and so asserted, on any CPU (see docs/reproducibility.md):
+
+- at least :data:`MIN_SHARE_EQUAL` of the tasks and frame rows, matched by (split, frame, voxel), are the same bit for
+  bit as recorded (per-task digests, :mod:`voxbench.data.task_digests`); a change to the data changes nearly all of
+  them and fails here, while a ray that another CPU's kernels decide differently changes only the voxels it falls in;
+- the statistical fingerprint agrees with the recorded one within the default tolerance;
+- on a CPU of the kind the record was made on (``cpu_kind()``'s first part, e.g. ``x86_64 AVX2``), the content hash
+  is the recorded one, bit for bit.
+
+The records hold under the other numeric code paths of one machine too: tests/test_platform.py generates under
+numpy's baseline loops, OpenBLAS's Prescott kernels and Embree's SSE2 and AVX kernels. A change that is not meant
+to change the data must keep them; one that is must re-record them (``python -m tests.record_minis NAME``), bump
+the recipes' versions or ``voxbench.definition.GENERATOR_VERSION`` where it changes what the arrays mean, and say so.
+``kitti-mini`` reads a KITTI odometry folder, which is not in the repository: it has no record (its format is tested
+in tests/test_kitti.py on a folder made by hand).
 """
 
+import json
 from pathlib import Path
 
+import h5py
 import pytest
 
+from tests.record_minis import NOT_RECORDED, RECORDED, ungrouped
+from voxbench.data.fingerprint import compare_fingerprints
+from voxbench.data.task_digests import compare_task_digests, cpu_kind, task_digests
 from voxbench.generate import generate
 from voxbench.recipes import load_recipe
 
 GENERATORS = Path(__file__).resolve().parents[1] / "generators"
-NOT_RECORDED = {"kitti-mini": "reads a KITTI odometry folder that is not in the repository"}
-
-CONTENT_HASHES = {
-    "city-mini": "1b7d8187cc6c1e2cc2c62a06371e9f2072be70956213f647282261b07f0ffd2d",
-    "control-static-mini": "0eed1fadba306c3ace2c0966b9135bdcc8f1fb5b7a415375f8c359c1336bb46f",
-    "forest-cv-mini": "94b915fa947a46717b1e2abdbb7a9be48f41ed5466f1789a7c0a3e7978c4126e",
-    "forest-foliage-15cm-mini": "1449c02e9e22f336622ca3b0f19ad1e18638d7cd807cced6a2ff3cdd6f2a2918",
-    "forest-foliage-30cm-mini": "3688338ce51411c84a3637ba0a495521d38f713ceb50490775be2a39118d01c9",
-    "forest-foliage-45cm-mini": "f57179238860fb75524adac7c0c219d9ad0bd09ebfd4231ae866acea5f620c76",
-    "forest-foliage-60cm-mini": "2dbbfe9805b0d4915e8b85a7214932dde9e7cf329f38b8a4c9e45fe32fd0205b",
-    "forest-mini": "fef093acef73aa1093893a335b69856fe636db043c73cfd359e383239c3cdf71",
-    "forest-raw-mini": "9bbbcc1b0b64cf29f6cb84c2e72e98a1980c9116a319a2be9e5c11453cbcb8b4",
-    "forest-speed-05-mini": "1c560a001e0646ea972dd845177a45dedb53ad4255579e4f8f658f4e0d6ef922",
-    "forest-speed-10-mini": "c144c2d4f554967a9fdb946198b3ad25293795c1ef9f55f23308f6ce516d9ed8",
-    "forest-speed-20-mini": "95bcd6909bffb0d64025b61b4ee6f5b7c73d0e5fa3457bb893f072c14eff40a1",
-    "forest-speed-30-mini": "bb2f2c85e8e9442add9c51d1f9f83ee99f8c67e13397536ccd14869bf4718146",
-    "modelnet40-lidar-mini": "ecaa3603b1f57aa768807e9f254292c7e665ab4b75298025ac9ab1edb7a4f2d3",
-    "modelnet40-uniform-mini": "1d2ad351d46276c65f64dd091fe61760d86a76a518691c6ca58d9a961939418b",
-    "residential-mini": "760c03611e0950feeb781909633c23e2700ab9837dd16f37f3b299207eb2c5a6",
-}
+MIN_SHARE_EQUAL = 0.995
+RECORDS = {p.stem: json.loads(p.read_text()) for p in sorted(RECORDED.glob("*.json"))}
 
 
-def test_every_mini_recipe_has_a_recorded_hash():
+def same_cpu_kind(recorded: str) -> bool:
+    """Whether this CPU is of the kind a record was made on (architecture and vector width; not the model)."""
+    return cpu_kind().split(" (")[0] == recorded.split(" (")[0]
+
+
+def check_against_record(name: str, path: Path, content_hash: str, exact: bool = True) -> None:
+    """Assert what is promised of ``path``, generated from ``name`` here, against its record; ``exact=False``: what is
+    promised for a CPU of another kind whatever this one is (the code paths of tests/test_platform.py that stand for
+    another CPU's Embree)."""
+    record = RECORDS[name]
+    comparison = compare_task_digests(ungrouped(record["digests"]), task_digests(path))
+    assert comparison.share_equal >= MIN_SHARE_EQUAL, f"{name}: the dataset changed\n{comparison.format()}"
+    with h5py.File(path, "r") as f:
+        fingerprint = json.loads(f.attrs["metadata"])["fingerprint"]
+    report = compare_fingerprints(record["fingerprint"], fingerprint, labels=("recorded", "generated"))
+    assert report.ok, f"{name}: the fingerprint moved\n{report.format(limit=10)}"
+    if exact and same_cpu_kind(record["cpu"]):
+        assert content_hash == record["content_hash"], (
+            f"{name}: on a CPU of the recorded kind ({record['cpu']}) the content hash changed\n{comparison.format()}"
+        )
+
+
+def test_every_mini_recipe_has_a_record():
     minis = {p.stem for p in GENERATORS.glob("*-mini.toml")}
-    assert minis == set(CONTENT_HASHES) | set(NOT_RECORDED)
+    assert minis == set(RECORDS) | set(NOT_RECORDED)
+    for name, record in RECORDS.items():
+        assert record["recipe"] == name and len(record["content_hash"]) == 64 and record["digests"]
 
 
-@pytest.mark.parametrize("name", sorted(CONTENT_HASHES))
-def test_mini_recipe_content_hash_is_the_recorded_one(name, tmp_path):
+@pytest.mark.parametrize("name", sorted(RECORDS))
+def test_mini_recipe_gives_the_recorded_dataset(name, tmp_path):
     summary = generate(load_recipe(GENERATORS / f"{name}.toml"), tmp_path / f"{name}.h5", progress=False)
-    assert summary.content_hash == CONTENT_HASHES[name], f"{name}: the dataset changed"
+    check_against_record(name, tmp_path / f"{name}.h5", summary.content_hash)
+
+
+def test_a_change_to_the_data_fails_the_comparison():
+    # what the tests above would see if one field of every task moved: nothing is equal
+    record = ungrouped(RECORDS["modelnet40-lidar-mini"]["digests"])
+    changed = {k: ("0" * 8 if v != "0" * 8 else "1" * 8) for k, v in record.items()}
+    assert compare_task_digests(record, changed).share_equal == 0.0
+    # and one task out of 350 differing is within the promise
+    one = dict(record)
+    key = sorted(one)[0]
+    one[key] = "f" * 8 if one[key] != "f" * 8 else "e" * 8
+    comparison = compare_task_digests(record, one)
+    assert comparison.different == [key] and comparison.share_equal >= MIN_SHARE_EQUAL

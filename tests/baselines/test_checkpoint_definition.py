@@ -100,9 +100,20 @@ def test_the_same_definition_regenerated_elsewhere_loads_with_the_fingerprint_co
     message = str(record[0].message)
     assert f"definition {DIGEST[:16]}" in message and copy.content_hash[:16] in message
     assert "fingerprints trained on vs this dataset:" in message and "quantities within tolerance" in message
+    assert "\n" not in message and "VOXBENCH_DEBUG=1" in message  # one line in a run's output
     assert est.trained and est.checkpoint == folder / "ckpt" / "defined" / "card-small.json"
     same = load("baselines/pointnet", dataset=ds, checkpoint_dirs=[str(folder / "ckpt")])
     assert all(torch.equal(a, b) for a, b in zip(est.net.state_dict().values(), same.net.state_dict().values()))
+
+
+def test_the_regenerated_warning_shows_the_closest_quantities_with_debug(trained, tmp_path, monkeypatch):
+    folder, splits, _, _ = trained
+    copy = _write(tmp_path / "regenerated.h5", _regenerated(splits))
+    monkeypatch.setenv("VOXBENCH_DEBUG", "1")
+    with pytest.warns(RegeneratedDataWarning) as record:
+        load("baselines/pointnet", dataset=copy, checkpoint_dirs=[str(folder / "ckpt")])
+    lines = str(record[0].message).splitlines()
+    assert len(lines) > 2 and "closest to their tolerance" in lines[1]
 
 
 def test_the_same_definition_with_other_statistics_is_refused_with_the_comparison(trained, tmp_path):

@@ -9,6 +9,8 @@ import h5py
 import numpy as np
 import pytest
 
+from voxbench.data.task_digests import cpu_kind
+
 from voxbench.data import content_hash, open_dataset
 from voxbench.data.hashing import ContentHasher, shard_digest
 from voxbench.data.schema import FRAME_FIELDS, TASK_FIELDS
@@ -72,7 +74,8 @@ def test_provenance_and_creation_time_do_not_enter_the_hash(tmp_path):
     h2 = write_dataset(tmp_path / "b.h5", shards, metadata=make_metadata(provenance={"host": "b"}))
     assert h1 == h2
     with open_dataset(tmp_path / "a.h5") as ds:
-        assert ds.metadata["provenance"] == {"host": "a", "wall_s": 1.0}
+        # the writer adds the CPU kind the arrays were made on
+        assert ds.metadata["provenance"] == {"host": "a", "wall_s": 1.0, "cpu": cpu_kind()}
 
 
 @pytest.mark.parametrize("field", ["points_new", "L", "frame", "bias_label", "class_id"])

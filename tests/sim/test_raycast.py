@@ -190,8 +190,10 @@ def test_hit_distances_are_recomputed_from_the_triangle_in_float64():
     o = np.array([[0, 0, 0], [1, 1, 0.5], [0, 0, 0]], np.float32)
     d = np.array([[0, 0, 1], [0, 0, 2], [0, 0, 1]], np.float32)
     out = np.full(3, 7.0, np.float32)
-    caster.hit_distances(o, d, np.array([0, 1, -1], np.int32), out)
+    triangle = np.array([0, 1, -1], np.int32)
+    caster.decide_hits(o, d, triangle, out, np.float32(100))
     assert out.tolist() == [2.5, 1.0, 7.0]
+    assert triangle.tolist() == [0, 0, -1]  # both rays cross the shared diagonal: the lower face (test_hit_choice)
     # cast: Euclidean distances 2.5 / cos(angle), to float32 rounding
     ang = np.linspace(0.0, 1.0, 50)
     hits = caster.cast(np.zeros((50, 3)), np.stack([np.sin(ang), np.zeros_like(ang), np.cos(ang)], axis=1))

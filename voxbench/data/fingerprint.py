@@ -227,16 +227,21 @@ class FingerprintComparison:
     def ok(self) -> bool:
         return not self.outside
 
-    def format(self, *, limit: int = 12) -> str:
-        """A few lines: how many quantities agree under which tolerance, then the rows outside it (at most ``limit``)
-        or, when all agree, the ``limit`` closest to their tolerance."""
+    def summary(self) -> str:
+        """One line: how many quantities agree under which tolerance (the first line of :meth:`format`)."""
         t = self.tolerance
         a, b = self.labels
-        head = (
+        return (
             f"fingerprints {a} vs {b}: {len(self.rows) - len(self.outside)} of {len(self.rows)} quantities within "
             f"tolerance (means and RMS {100 * t.relative:g}% relative or {t.absolute:g} absolute, counts "
             f"{100 * t.count_relative:g}%)"
         )
+
+    def format(self, *, limit: int = 12) -> str:
+        """A few lines: how many quantities agree under which tolerance, then the rows outside it (at most ``limit``)
+        or, when all agree, the ``limit`` closest to their tolerance."""
+        a, b = self.labels
+        head = self.summary()
         if self.outside:
             shown, title = self.outside, "outside tolerance"
         else:

@@ -70,6 +70,16 @@ def stamp_created(meta: dict) -> None:
     meta["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
+def stamp_cpu(meta: dict) -> None:
+    """Record in ``meta["provenance"]["cpu"]`` the kind of CPU the arrays were made on
+    (:func:`voxbench.data.task_digests.cpu_kind`; provenance is not part of the content hash)."""
+    from voxbench.data.task_digests import cpu_kind
+
+    provenance = meta.get("provenance")
+    if provenance is None or isinstance(provenance, dict):
+        meta["provenance"] = {**(provenance or {}), "cpu": cpu_kind()}
+
+
 class DatasetWriter:
     """Writes one dataset file from shards that may arrive in any order, resuming after a crash.
 
@@ -500,6 +510,7 @@ class DatasetWriter:
                 meta["content_hash"] = hasher.hexdigest()
                 meta["fingerprint"] = fingerprint.result()  # derived from the arrays: not hashed
                 stamp_created(meta)
+                stamp_cpu(meta)
                 out.attrs[hdf5.METADATA_ATTR] = to_json(meta)
                 hdf5.fsync_file(out)
             os.replace(self._final_tmp, self.path)

@@ -270,9 +270,13 @@ def _regenerated_checkpoint(identity: DatasetIdentity, path: Path, card: dict, c
             train_command=command,
             cards=(path,),
         )
-    warnings.warn(
-        f"{what}; loaded, the fingerprints agree:\n{report.format(limit=5)}", RegeneratedDataWarning, stacklevel=3
+    # one line in a run's output; the quantities closest to their tolerance with VOXBENCH_DEBUG=1
+    details = (
+        "\n" + "\n".join(report.format(limit=5).splitlines()[1:])
+        if os.environ.get("VOXBENCH_DEBUG", "") not in ("", "0")
+        else " (VOXBENCH_DEBUG=1 shows the closest quantities)"
     )
+    warnings.warn(f"{what}; loaded, {report.summary()}{details}", RegeneratedDataWarning, stacklevel=3)
     return path
 
 

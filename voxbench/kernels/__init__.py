@@ -36,7 +36,6 @@ from voxbench.kernels.rays import (
     column_means,
     column_rays,
     face_normals,
-    hit_distances,
     mean_displacement,
     sensor_in_body,
 )
@@ -51,7 +50,6 @@ __all__ = [
     "voxel_moments",
     "keyed_uniform",
     "keyed_sample",
-    "hit_distances",
     "column_rays",
     "face_normals",
     "actor_columns",

@@ -1,4 +1,4 @@
-"""The ray caster's set-up and checks: hit distances along rays, the rays of a column of beams, the columns'
+"""The ray caster's set-up and checks: the rays of a column of beams, the columns'
 bounds and means, face normals, the columns an actor can be seen in, a sensor's pose in a body's frame, and the
 mean displacement of points between poses.
 """
@@ -22,41 +22,6 @@ def _edges(vertices, a, b, c):
         vertices[c, 1] - vertices[a, 1],
         vertices[c, 2] - vertices[a, 2],
     )
-
-
-@njit(cache=True, nogil=True)
-def hit_distances(origins, directions, vertices, faces, triangle, out):
-    """``out[i]`` = the distance along ray i to the plane of its hit triangle (where ``triangle[i] >= 0``).
-
-    origins, directions: (M, 3) float32 rays; vertices (V, 3) float64, faces (F, 3) int64 of the
-    mesh; triangle (M,) int32 hit triangles (-1: miss, left alone); out (M,) float32. Moller-Trumbore's
-    ``t`` in float64 in a fixed order of operations; a triangle seen edge-on (zero determinant)
-    keeps the value it had.
-    """
-    for i in range(triangle.shape[0]):
-        f = triangle[i]
-        if f < 0:
-            continue
-        a = faces[f, 0]
-        b = faces[f, 1]
-        c = faces[f, 2]
-        ox = np.float64(origins[i, 0]) - vertices[a, 0]
-        oy = np.float64(origins[i, 1]) - vertices[a, 1]
-        oz = np.float64(origins[i, 2]) - vertices[a, 2]
-        dx = np.float64(directions[i, 0])
-        dy = np.float64(directions[i, 1])
-        dz = np.float64(directions[i, 2])
-        e1x, e1y, e1z, e2x, e2y, e2z = _edges(vertices, a, b, c)
-        px = dy * e2z - dz * e2y
-        py = dz * e2x - dx * e2z
-        pz = dx * e2y - dy * e2x
-        det = e1x * px + e1y * py + e1z * pz
-        if det == 0.0:
-            continue
-        qx = oy * e1z - oz * e1y
-        qy = oz * e1x - ox * e1z
-        qz = ox * e1y - oy * e1x
-        out[i] = np.float32((e2x * qx + e2y * qy + e2z * qz) / det)
 
 
 @njit(cache=True, nogil=True)

@@ -345,7 +345,8 @@ def _dataset_lines(results) -> list[str]:
         "",
         "`data`: which file the test split was scored from: `canonical release` (with the file's sha256) when from "
         "the dataset's release fetched into the data folder's `releases/` (`voxbench fetch`, unchanged since), "
-        "`regenerated` when from the dataset generated here from its recipe; training, fitting and tuning (train "
+        "`regenerated on <CPU kind>` when from the dataset generated here from its recipe (the architecture and vector "
+        "width its kernels ran with: see docs/reproducibility.md for what is the same across kinds); training, fitting and tuning (train "
         "and val) always use the generated dataset. `content hash` is that of the file scored.",
         "A fetched release whose definition digest differs from the generated dataset's (another recipe or "
         "generator version) is not used: its test split would be another dataset's.",

@@ -199,6 +199,7 @@ class DatasetResults:
     release: dict | None = None
     test_file: str = ""  # the file whose test split was scored (the release, else the regenerated dataset)
     release_note: str = ""  # a fetched release that was not used, and why (another definition, no test split)
+    cpu: str = ""  # the CPU kind the scored file was generated on (its metadata's provenance), "" if not recorded
     # band ("all", and a scene's placement bands) -> band_scores' record: the rows and their gains over the floor
     bands: dict = field(default_factory=dict)
     # the learned rows over their training seeds: [{"seed", "card", "rms_compact_m", "rms_full_m", "auc"}], seed 0 first
@@ -495,6 +496,7 @@ def score_dataset(
             release=chosen.release,
             test_file=str(chosen.path),
             release_note=chosen.note,
+            cpu=str((scored.metadata.get("provenance") or {}).get("cpu", "")),
         )
         preds, hybrid, pointnet = _predict_baselines(
             ds,

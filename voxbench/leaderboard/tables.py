@@ -207,10 +207,12 @@ def data_source(r: DatasetResults) -> str:
     """Which file a dataset's test split was scored from: ``canonical release <sha256, 12 digits>`` when from its
     fetched canonical release (``voxbench fetch``, ``<data folder>/releases/``:
     :func:`~voxbench.leaderboard.scoring.evaluation_file`), else ``regenerated`` (the dataset generated here from its
-    recipe), followed by why a fetched release was not used when one was (another definition)."""
+    recipe, with the CPU kind it was generated on: ``regenerated on x86_64 AVX2``), followed by why a fetched release
+    was not used when one was (another definition)."""
     if r.release:
         return f"canonical release {r.release['entry']['sha256'][:12]}"
-    return f"regenerated ({r.release_note})" if r.release_note else "regenerated"
+    where = f"regenerated on {r.cpu.split(' (')[0]}" if r.cpu else "regenerated"
+    return f"{where} ({r.release_note})" if r.release_note else where
 
 
 def dataset_rows(results: list[DatasetResults]) -> pd.DataFrame:

@@ -22,12 +22,17 @@ from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
 from voxbench import kernels
+from voxbench.kernels.hit_choice import REJECTED, canonical_hits, face_candidates
 from voxbench.scenes.base import Scene
 
 # Rays per Embree call when a cast is split over threads (large enough to amortise the
 # Python overhead, small enough for the working set to stay in cache).
 CHUNK_RAYS = 16384
 _EMBREE_MISS_T = 1e37
+# A hit that float64 rejects (a graze) is cast on from this far past it, per metre of 1 + t + max|origin|; and at
+# most this many times for one ray.
+RECAST_STEP = 1e-5
+RECAST_ROUNDS = 3
 
 _pools: dict[int, ThreadPoolExecutor] = {}
 _pools_lock = threading.Lock()
@@ -151,6 +156,8 @@ class RayCaster:
         self.n_triangles = len(faces)
         vertices, faces = np.ascontiguousarray(vertices), np.ascontiguousarray(faces)
         self.face_normals = kernels.face_normals(vertices, faces)  # (F, 3) float32 unit (degenerate: 0)
+        # each face's alternatives (1-ring, coincident faces) for deciding hits the same way on every CPU
+        self._alternatives = face_candidates(vertices, faces)
         self.mesh = mesh
         self._vertices, self._faces = vertices, faces
         self._scene = rtcs.EmbreeScene(_embree_device())
@@ -194,14 +201,41 @@ class RayCaster:
         np.minimum(cos, np.float32(1.0), out=cos)
         return cos
 
-    def hit_distances(self, origins: np.ndarray, directions: np.ndarray, triangle: np.ndarray, out: np.ndarray) -> None:
-        """Overwrite ``out`` (M,) float32 where ``triangle >= 0`` with the ray's distance to that triangle's plane.
+    def decide_hits(
+        self, origins: np.ndarray, directions: np.ndarray, triangle: np.ndarray, out: np.ndarray, limit
+    ) -> None:
+        """Re-decide Embree's hits in float64: overwrite ``triangle`` (M,) int32 and ``out`` (M,) float32 where
+        ``triangle >= 0`` with the hit face and the ray's distance to its plane.
 
-        Embree's float32 hit distance depends on the instruction set it picked for the CPU (its
-        AVX-512 and AVX2 kernels round differently); the distance is recomputed here in float64
-        from the mesh's own float64 vertices (Moller-Trumbore, fixed operation order), then rounded.
+        Embree's kernels (SSE, AVX2, AVX-512, picked by the CPU) round their float32 distance differently and,
+        where two faces are hit at one point (coincident faces, shared edges) or a ray grazes a silhouette, may
+        report another face or none: the face is chosen by one rule and the distance recomputed from the mesh's
+        float64 vertices (:func:`voxbench.kernels.hit_choice.canonical_hits`). A hit that float64 places outside
+        every face near it is cast on from just past it (at most :data:`RECAST_ROUNDS` times), a miss there
+        gets ``limit`` (the ray's maximum distance: a scalar or (M,) float32), as Embree gives a miss.
+        origins, directions: the (M, 3) float32 rays that were cast.
         """
-        kernels.hit_distances(origins, directions, self._vertices, self._faces, triangle, out)
+        ptr, idx, _, height, normal, across, table = self._alternatives
+        alternatives = (ptr, idx, table, height, normal, across)
+        canonical_hits(origins, directions, self._vertices, self._faces, *alternatives, triangle, out)
+        rejected = np.flatnonzero(triangle == REJECTED)
+        for _ in range(RECAST_ROUNDS):
+            if len(rejected) == 0:
+                return
+            o, d = origins[rejected], directions[rejected]
+            lim = np.broadcast_to(np.asarray(limit, np.float32), triangle.shape)[rejected]
+            past = out[rejected].astype(np.float64)
+            past += RECAST_STEP * (1.0 + np.abs(past) + np.abs(o.astype(np.float64)).max(axis=1))
+            start = np.ascontiguousarray(o + past[:, None] * d, dtype=np.float32)
+            res = self.run(start, d, np.maximum(lim - past, 0.0).astype(np.float32))
+            sub_triangle, sub_out = res["primID"], res["tfar"]
+            canonical_hits(o, d, self._vertices, self._faces, *alternatives, sub_triangle, sub_out)
+            missed = sub_triangle == -1
+            sub_out[missed] = lim[missed]
+            triangle[rejected], out[rejected] = sub_triangle, sub_out
+            rejected = rejected[sub_triangle == REJECTED]
+        triangle[rejected] = -1  # a graze behind a graze behind a graze: taken as a miss
+        out[rejected] = np.broadcast_to(np.asarray(limit, np.float32), triangle.shape)[rejected]
 
     def cast(self, origins, directions, threads: int | None = None, max_distance: float | None = None) -> Hits:
         """First hits of rays ``origins + s * directions``, ``0 <= s <= max_distance``.
@@ -219,7 +253,7 @@ class RayCaster:
 
         def work(s: slice) -> dict:
             res = self.run(o32[s], d32[s], np.full(s.stop - s.start, limit, np.float32))
-            self.hit_distances(o32[s], d32[s], res["primID"], res["tfar"])
+            self.decide_hits(o32[s], d32[s], res["primID"], res["tfar"], limit)
             return res
 
         parts = parallel_map(work, _chunks(m, n), n)
@@ -430,7 +464,7 @@ class SceneRaycaster:
         origins, dirs = self.column_rays(sensor_dirs, poses) if rays is None else rays
         res = self.static.run(origins, dirs, np.full(n * r, max_range, np.float32))
         distance, triangle = res["tfar"], res["primID"]
-        self.static.hit_distances(origins, dirs, triangle, distance)
+        self.static.decide_hits(origins, dirs, triangle, distance, np.float32(max_range))
         actor = None
         actor_rays = []
         for ai, a in enumerate(self.actors):
@@ -442,12 +476,13 @@ class SceneRaycaster:
             ob, db = self.column_rays(sensor_dirs[cols], sensor_in_body)  # the columns' rays, body frame
             rays = (cols[:, None] * r + np.arange(r)).reshape(-1)
             caster = self.actor_casters[ai]
-            sub = caster.run(ob, db, distance[rays])  # only nearer hits count
+            nearer = distance[rays]
+            sub = caster.run(ob, db, nearer.copy())  # only nearer hits count
+            caster.decide_hits(ob, db, sub["primID"], sub["tfar"], nearer)
             on = np.flatnonzero(sub["primID"] >= 0)
             if len(on) == 0:
                 continue
             sel = rays[on]
-            caster.hit_distances(ob, db, sub["primID"], sub["tfar"])  # the hits' only: misses are left alone
             distance[sel] = sub["tfar"][on]
             triangle[sel] = sub["primID"][on]
             actor_rays.append((sel, caster.cos_incidence(db[on], sub["primID"][on])))
