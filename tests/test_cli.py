@@ -215,3 +215,32 @@ def test_train_iterations_overrides_the_variants_passes_and_the_card_keeps_them(
     with open_dataset(dataset) as ds:
         net = load(folder, dataset=ds, checkpoint_dirs=[str(out)])
     assert net.card["network"]["iterations"] == 1 and net.network_config.iterations == 1  # run as it was trained
+
+
+def test_check_prints_what_passed_for_a_baseline(capsys):
+    assert main(["check", "baselines/zero"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("  ok  ") == 5 and "context 'voxel'" in out
+    assert "zero keeps the estimator contract (5 checks, on synthetic tasks)" in out
+
+
+def test_check_on_a_dataset_uses_its_tasks(dataset, capsys):
+    assert main(["check", "baselines/mean_d2d", "--data", str(dataset), "--split", "test", "--tasks", "6"]) == 0
+    assert "on the first 6 tasks of" in capsys.readouterr().out
+
+
+def test_check_of_an_estimator_that_breaks_the_contract_exits_2_naming_it(tmp_path, monkeypatch, capsys):
+    # a module of the working folder (found without PYTHONPATH) whose predictions depend on the batch size
+    (tmp_path / "batchy.py").write_text(
+        "import numpy as np\n"
+        "from voxbench.estimators import Prediction\n"
+        "class Batchy:\n"
+        "    name = 'batchy'\n"
+        "    context = 'voxel'\n"
+        "    def predict(self, batch):\n"
+        "        return Prediction(translation=np.full((len(batch), 3), 0.001 * len(batch)))\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    assert main(["check", "batchy:Batchy"]) == 2
+    err = capsys.readouterr().err
+    assert "batchy" in err and "depends on the batch" in err

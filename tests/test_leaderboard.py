@@ -838,3 +838,25 @@ def test_the_moving_detection_table_shows_each_score_with_its_intervals_and_the_
     sr.moving_detection = sr.moving_detection.assign(frames=1, auc_low=np.nan, auc_minus_floor_low=np.nan)
     single = moving_detection_table([sr]).to_dict("records")[0]
     assert single["AUC"] == "0.800" and single["AUC - floor"] == "+0.020"
+
+
+def test_a_submission_with_a_bias_score_is_a_detector_in_the_detection_table_and_the_roc(quick_run, tmp_path):
+    from voxbench.leaderboard.scoring import DatasetResults
+    from voxbench.leaderboard.submissions import add_submission_detectors
+    from voxbench.leaderboard.tables import roc_rows
+    from voxbench.plots.leaderboard import roc_curves
+
+    _, _, data = quick_run
+    path = _dataset_file(data, "modelnet40-lidar-mini")
+    # the zero baseline submitted as if it were a plug-in: a translation and a bias score
+    record = evaluate_submission(str(GENERATORS.parent / "baselines" / "zero"), path, out=tmp_path / "subs" / "z")
+    accepted, rejected = rescore_submissions(tmp_path / "subs", {"modelnet40-lidar-mini": path})
+    assert not rejected and accepted[0]["detection"]["auc"] == pytest.approx(record["metrics"]["auc"])
+    with open_dataset(path) as ds:
+        res = DatasetResults("modelnet40-lidar-mini", ds.metadata["dataset_id"], ds.content_hash, len(ds["test"]), 0.5)
+    add_submission_detectors([res], accepted)
+    row = f"submission: {record['name']}"
+    fpr, tpr = res.curves[row]
+    assert fpr[0] == 0 and tpr[-1] == 1 and res.detection[row]["auc"] == pytest.approx(record["metrics"]["auc"])
+    assert row in roc_rows([res])["detector"].tolist()
+    assert roc_curves([res], tmp_path / "roc.png").stat().st_size > 0

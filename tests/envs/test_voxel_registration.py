@@ -87,7 +87,7 @@ def test_info_reveals_truth_only_after_the_step(scene_dataset):
         assert type(before[key]) is type(after[key]), key
     assert before["revealed"] is False and after["revealed"] is True
     assert np.isnan(before["t_true"]).all() and np.isnan(before["d2d_full"]).all() and np.isnan(before["overlap"])
-    assert before["bias_label"] is False and before["class_id"] == -1
+    assert np.isnan(before["bias_label"]) and before["class_id"] == -1
     i = after["task_index"]
     np.testing.assert_array_equal(after["t_true"], tasks["t_true"][i])
     np.testing.assert_array_equal(after["d2d_full"], tasks["d2d_full"][i])

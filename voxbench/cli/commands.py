@@ -203,6 +203,35 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_check(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from voxbench.data import open_dataset
+    from voxbench.estimators import check_estimator, estimator_context, load
+
+    if args.data is None:
+        est = load(args.spec)
+        lines = check_estimator(est)
+        where = "synthetic tasks"
+    else:
+        with open_dataset(args.data) as ds:
+            if args.split not in ds.splits:
+                raise ValueError(f"--split {args.split!r}: {args.data} has the splits {', '.join(ds.splits)}")
+            est = load(args.spec, dataset=ds, allow_untrained=True)
+            split = ds[args.split]
+            rows = np.arange(min(args.tasks, len(split)))
+            if estimator_context(est) == "scan":  # it predicts whole frames: the first two
+                frame = split.arrays(["frame"])["frame"]
+                rows = np.flatnonzero(np.isin(frame, np.unique(frame)[:2]))
+            tasks = split.arrays(index=rows)
+            lines = check_estimator(est, tasks=tasks)
+            where = f"the first {len(rows)} tasks of {ds.metadata['dataset_id']} {args.split}"
+    for line in lines:
+        print(f"  ok  {line}")
+    print(f"voxbench check: {est.name} keeps the estimator contract ({len(lines)} checks, on {where})")
+    return 0
+
+
 def leaderboard_options(args: argparse.Namespace) -> dict:
     """The keyword arguments of :func:`voxbench.leaderboard.run_leaderboard` for ``voxbench leaderboard`` ``args``."""
     from voxbench.leaderboard import default_out

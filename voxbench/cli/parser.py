@@ -8,6 +8,7 @@ import argparse
 import os
 
 from voxbench.cli.commands import (
+    _cmd_check,
     _cmd_evaluate,
     _cmd_export_kitti,
     _cmd_fetch,
@@ -166,6 +167,26 @@ def _add_evaluate(sub) -> None:
     e.set_defaults(func=_cmd_evaluate)
 
 
+def _add_check(sub) -> None:
+    """The ``voxbench check`` subcommand."""
+    c = sub.add_parser(
+        "check",
+        help="check that an estimator keeps the contract (voxbench.estimators.check_estimator) and say what passed",
+    )
+    c.add_argument(
+        "spec", help="baseline folder, module:attr (a module in the current folder is found), or entry point"
+    )
+    c.add_argument(
+        "--data",
+        default=None,
+        help="check it loaded for this dataset (.h5 or id: its checkpoint) on the first tasks of --split, "
+        "instead of synthetic tasks",
+    )
+    c.add_argument("--split", default="val", help="with --data: the split whose first tasks are used (default val)")
+    c.add_argument("--tasks", type=_positive_int, default=24, help="with --data: how many tasks (default 24)")
+    c.set_defaults(func=_cmd_check)
+
+
 def _add_leaderboard(sub) -> None:
     """The ``voxbench leaderboard`` subcommand."""
     lb = sub.add_parser("leaderboard", help="generate datasets, train/load baselines, evaluate all, write leaderboard/")
@@ -308,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_render_scan,
         _add_train,
         _add_evaluate,
+        _add_check,
         _add_leaderboard,
         _add_sweep,
         _add_export_kitti,

@@ -13,10 +13,10 @@ Action: (3,) float32 Box ``[-1, 1]``; the translation estimate is ``action * act
 The episode terminates after the one step.
 
 Info has the same keys at reset and at step. Visible at reset: ``task_index``, ``unit``,
-``frame``, ``voxel``. Revealed only after the step (NaN, False or -1 at reset, and
+``frame``, ``voxel``. Revealed only after the step (NaN or -1 at reset, and
 ``revealed`` tells which): ``estimate``, ``t_true``, ``d2d_full``, ``d2d_sampled``,
 ``error_compact`` (L U^T (estimate - t_true), eigen frame, m), ``error_m`` (= -reward),
-``d2d_error_m`` (|err_full_compact|, the D2D estimate's compact error), ``bias_label`` and
+``d2d_error_m`` (|err_full_compact|, the D2D estimate's compact error), ``bias_label`` (1.0 or 0.0; NaN at reset) and
 the causes ``moving_share``, ``overlap``, ``foliage_share``, ``range_m``, ``incidence_rad``,
 ``class_id``. A cause the task family does not define (NaN in the dataset) reads -1 after
 the step, so that equal episodes give equal infos (gymnasium compares infos without NaN).
@@ -244,7 +244,8 @@ class VoxelRegistrationEnv(gym.Env):
         }
         if not revealed:
             info.update({k: np.full(3, np.nan) for k in _INFO_VECTORS})
-            info.update({"error_m": float("nan"), "d2d_error_m": float("nan"), "bias_label": False})
+            # NaN, not False: an unrevealed label is unknown, not "unbiased"
+            info.update({"error_m": float("nan"), "d2d_error_m": float("nan"), "bias_label": float("nan")})
             info.update({c: float("nan") for c in _INFO_FLOAT_CAUSES})
             info["class_id"] = -1
             return info
@@ -259,7 +260,7 @@ class VoxelRegistrationEnv(gym.Env):
                 "error_compact": err,
                 "error_m": float(np.linalg.norm(err)),
                 "d2d_error_m": float(np.linalg.norm(t["err_full_compact"])),
-                "bias_label": bool(t["bias_label"]),
+                "bias_label": float(bool(t["bias_label"])),  # 1.0 or 0.0: a float, as the NaN at reset
             }
         )
         for c in _INFO_FLOAT_CAUSES:

@@ -259,8 +259,9 @@ def check_estimator(
     seed: int = 0,
     rtol: float = 1e-5,
     atol: float = 1e-6,
-) -> None:
-    """Check that ``est`` keeps the estimator contract; raise :class:`CheckFailed` naming it if not.
+) -> list[str]:
+    """Check that ``est`` keeps the estimator contract; raise :class:`CheckFailed` naming it if not, else return
+    one line per check that passed (what ``voxbench check`` prints).
 
     Checks, on a small batch of synthetic tasks (:func:`check_tasks`, or ``tasks``: a dict of
     schema fields, truth included, for estimators such as the oracle that must be built
@@ -275,12 +276,28 @@ def check_estimator(
     ``check_*`` functions of this module, in that order.
     """
     name = check_name(est)
+    passed = [f"name {name!r} and a predict method"]
     context = check_context(est, name)
+    passed.append(f"context {context!r}")
     arrays = check_tasks(seed) if tasks is None else tasks
     batch = TaskBatch.from_arrays({k: np.array(arrays[k]) for k in VISIBLE_FIELDS})
     check_batch_hides_truth(batch, name)
+    passed.append(f"the batch of {len(batch)} tasks hides the truth and the causes")
     first = check_deterministic(est, name, batch)
+    gives = [
+        f"{what} ({len(batch)}{shape}) finite"
+        for what, shape in (("translation", ", 3"), ("bias_score", ""))
+        if getattr(first, what, None) is not None
+    ]
+    passed.append(f"predict gives {' and '.join(gives)}, leaves the batch unchanged, the same twice")
     check_batch_independent(est, name, batch, first, context, rtol=rtol, atol=atol)
+    unit = "whole frames" if context == "scan" else "tasks"
+    passed.append(
+        f"the same predictions for two halves of {unit}, the reversed order"
+        + ("" if context == "scan" else " and one task alone")
+        + f" (rtol {rtol:g}, atol {atol:g})"
+    )
+    return passed
 
 
 def _rows(pred: Prediction, index) -> Prediction:

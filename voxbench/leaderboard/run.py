@@ -13,7 +13,7 @@ import pandas as pd
 
 from voxbench.leaderboard.readme import _plot, roc_curves_path, write_readme
 from voxbench.leaderboard.scoring import check_checkpoints, score_dataset
-from voxbench.leaderboard.submissions import rejected_frame, rescore_submissions
+from voxbench.leaderboard.submissions import add_submission_detectors, rejected_frame, rescore_submissions
 from voxbench.leaderboard.suite import (
     CONTROL,
     QUICK_SCAN_FRAMES,
@@ -199,6 +199,7 @@ def run_leaderboard(
         stage("KITTI")
     # submissions re-scored, then the tables, plots and README
     submissions, rejected = rescore_submissions(out / "submissions", paths)
+    add_submission_detectors(results, submissions)  # their bias scores in the Detection table and roc.png
     _write_csvs(out, results, submissions, rejected, scan_results)
     plots = _write_plots(out, results, scan_results)
     stage("submissions, tables and plots")

@@ -16,6 +16,7 @@ import voxbench
 from voxbench.data import open_dataset, parse_dataset_id
 from voxbench.data.files import NotARegularFile, read_bytes, regular_file
 from voxbench.estimators import Prediction, load, predict_split_checked, value_problem
+from voxbench import evaluation as ev
 from voxbench.leaderboard.scoring import _score_predictions
 from voxbench.leaderboard.suite import _shown
 
@@ -319,7 +320,33 @@ def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
         except (ValueError, TypeError) as exc:
             raise SubmissionError(f"{folder.name}: {exc}") from None
         metrics = _score_predictions(pred, split)
-    return {**record, "dataset": name, "metrics": metrics, "reported": record.get("metrics")}
+        detection, curve = None, None
+        if pred.bias_score is not None and "auc" in metrics:  # a detector: its row and ROC beside the baselines'
+            labels = split.arrays(["bias_label"])["bias_label"]
+            detection = ev.Evaluator("detection").eval({"bias_score": pred.bias_score, "bias_label": labels})
+            roc = ev.roc_table(pred.bias_score, labels)
+            curve = (roc["fpr"].to_numpy(), roc["tpr"].to_numpy())
+    return {
+        **record,
+        "dataset": name,
+        "metrics": metrics,
+        "reported": record.get("metrics"),
+        "detection": detection,
+        "roc_curve": curve,
+    }
+
+
+def add_submission_detectors(results: list, submissions: list[dict]) -> None:
+    """Each accepted submission with a ``bias_score`` as a detector of its dataset's results: a row
+    ``submission: <name>`` of the Detection table and a curve of ``roc.png``, beside the baselines'."""
+    by_name = {r.name: r for r in results}
+    for record in submissions:
+        res = by_name.get(record["dataset"])
+        if res is None or record.get("detection") is None:
+            continue
+        row = f"submission: {record['name']}"
+        res.detection[row] = record["detection"]
+        res.curves[row] = record["roc_curve"]
 
 
 def rescore_submissions(root: Path, datasets: dict[str, Path]) -> tuple[list[dict], list[_Rejection]]:

@@ -32,7 +32,10 @@ def roc_curves(results, path: Path) -> Path:
     for ax, r in zip(axes, with_curves):
         for det, (fpr, tpr) in r.curves.items():
             auc = r.detection[det].get("auc", np.nan)
-            ax.plot(fpr, tpr, label=f"{det} (AUC {auc:.2f})")
+            submitted = det.startswith("submission: ")  # dashed and thicker: not a baseline
+            ax.plot(
+                fpr, tpr, label=f"{det} (AUC {auc:.2f})", ls="--" if submitted else "-", lw=2.0 if submitted else 1.5
+            )
         ax.plot([0, 1], [0, 1], color="0.7", lw=0.8, ls="--")
         ax.axvline(0.05, color="0.5", lw=0.6, ls=":")
         ax.set(
