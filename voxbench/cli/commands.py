@@ -13,9 +13,11 @@ from pathlib import Path
 def _cmd_generate(args: argparse.Namespace) -> int:
     from voxbench.generate import GenerationInterrupted, MissingExtra, WorkerDied, generate
 
+    from voxbench.checkout import recipe_path
+
     try:
         summary = generate(
-            args.recipe,
+            recipe_path(args.recipe),
             args.output,
             workers=args.workers,
             executor=args.executor,
@@ -189,7 +191,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     try:
         record = evaluate_submission(
-            args.estimator, args.data, split=args.split, out=args.out, allow_untrained=args.allow_untrained
+            args.estimator,
+            args.data,
+            split=args.split,
+            out=args.out,
+            allow_untrained=args.allow_untrained,
+            overwrite=args.overwrite,
         )
     except (CheckpointNotFound, UntrainedEstimator) as exc:
         raise type(exc)(f"{exc} (or --allow-untrained to score untrained weights)") from None

@@ -53,7 +53,7 @@ def _positive_int(text: str) -> int:
 def _add_generate(sub) -> None:
     """The ``voxbench generate`` subcommand."""
     g = sub.add_parser("generate", help="generate a dataset from a recipe (generators/*.toml)")
-    g.add_argument("recipe", help="recipe file, e.g. generators/forest-mini.toml")
+    g.add_argument("recipe", help="recipe file (generators/forest-mini.toml) or a shipped recipe's name (forest-mini)")
     g.add_argument("-o", "--output", help="output .h5 (default: $VOXBENCH_DATA_DIR/<dataset id>.h5)")
     g.add_argument(
         "--workers", type=_positive_int, default=1, help="worker processes (the dataset is the same for any number)"
@@ -155,8 +155,9 @@ def _add_evaluate(sub) -> None:
     e.add_argument(
         "--out",
         default=None,
-        help="submission folder (default: leaderboard/submissions/<name>-<dataset name>, read by voxbench "
-        "leaderboard; for a -mini dataset leaderboard/quick/submissions/..., read by voxbench leaderboard --quick)",
+        help="submission folder (default: leaderboard/submissions/<name>-<dataset name> in the current folder, read "
+        "by voxbench leaderboard; for a -mini dataset leaderboard/quick/submissions/..., read by voxbench "
+        "leaderboard --quick)",
     )
     e.add_argument(
         "--allow-untrained",
@@ -164,6 +165,7 @@ def _add_evaluate(sub) -> None:
         help="score an estimator that has no checkpoint for this dataset with untrained weights "
         "(refused otherwise, naming the voxbench train command)",
     )
+    e.add_argument("--overwrite", action="store_true", help="replace a submission already in the folder")
     e.set_defaults(func=_cmd_evaluate)
 
 

@@ -17,7 +17,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from voxbench.checkout import package_checkout
+from voxbench.checkout import package_checkout, shipped_root
 from voxbench.data.files import read_bytes
 from voxbench.estimators.protocol import (
     ENTRY_POINT_GROUP,
@@ -106,9 +106,7 @@ def folder_config(folder: str | os.PathLike) -> dict:
     """The settings a baseline folder's ``config.toml`` / ``config.json`` gives its factory ({} if none)."""
     path = _find_folder(Path(folder))
     if path is None:
-        raise EstimatorLoadError(
-            f"estimator spec {str(folder)!r}: no such folder (tried {folder} and {package_checkout() / folder})"
-        )
+        raise EstimatorLoadError(f"estimator spec {str(folder)!r}: no such folder (tried {_tried(folder)})")
     return _read_config(path, str(folder))
 
 
@@ -285,11 +283,18 @@ def _fingerprint_splits(fingerprint: dict) -> list[str]:
     return sorted(splits) if isinstance(splits, dict) else []
 
 
+def _folder_candidates(path: Path) -> list[Path]:
+    """Where a relative baseline folder is looked for: the working folder, the checkout the package was imported
+    from, then the baselines an installed wheel carries (``voxbench/_shipped/``)."""
+    return [path] if path.is_absolute() else [path, package_checkout() / path, shipped_root() / path]
+
+
+def _tried(path: Path) -> str:
+    return ", ".join(str(c) for c in _folder_candidates(Path(path)))
+
+
 def _find_folder(path: Path) -> Path | None:
-    candidates = [path]
-    if not path.is_absolute():
-        candidates.append(package_checkout() / path)
-    for c in candidates:
+    for c in _folder_candidates(path):
         if c.is_dir():
             return c.resolve()
     return None
@@ -357,18 +362,14 @@ def baseline_module(folder: str | os.PathLike):
     spec = str(folder)
     path = _find_folder(Path(folder))
     if path is None:
-        raise EstimatorLoadError(
-            f"estimator spec {spec!r}: no such folder (tried {folder} and {package_checkout() / folder})"
-        )
+        raise EstimatorLoadError(f"estimator spec {spec!r}: no such folder (tried {_tried(folder)})")
     return _import_folder(path, spec)
 
 
 def _load_folder(path: Path, spec: str, config: dict, identity: DatasetIdentity | None = None) -> Estimator:
     folder = _find_folder(path)
     if folder is None:
-        raise EstimatorLoadError(
-            f"estimator spec {spec!r}: no such folder (tried {path} and {package_checkout() / path})"
-        )
+        raise EstimatorLoadError(f"estimator spec {spec!r}: no such folder (tried {_tried(path)})")
     module = _import_folder(folder, spec)
     settings = {**_read_config(folder, spec), **config}
     if hasattr(module, "make_estimator"):

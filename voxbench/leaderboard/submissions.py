@@ -93,7 +93,13 @@ def _parameter_count(est) -> int | None:
 
 
 def evaluate_submission(
-    spec: str, data: str | Path, *, split: str = "test", out: str | Path | None = None, allow_untrained: bool = False
+    spec: str,
+    data: str | Path,
+    *,
+    split: str = "test",
+    out: str | Path | None = None,
+    allow_untrained: bool = False,
+    overwrite: bool = False,
 ) -> dict:
     """Predict ``split`` of a dataset with an estimator and write a submission folder.
 
@@ -106,8 +112,9 @@ def evaluate_submission(
     whether the weights were untrained, parameter count, the command, and the metrics as computed
     now) into ``out``. The default is ``<name>-<dataset name>`` in :func:`_submissions_folder` (where the
     leaderboard of that dataset reads it), ``name`` the estimator's as :func:`_submission_slug` makes it safe,
-    for the test split only; a default folder that resolves outside that folder (a link) is refused.
-    Returns the record.
+    for the test split only; a default folder that resolves outside that folder (a link) is refused. A folder that
+    already holds a submission (``record.json`` or ``predictions.npz``) is refused with ``FileExistsError`` before
+    anything is predicted, unless ``overwrite``. Returns the record.
     """
     if out is None and split != _RANKED_SPLIT:
         raise ValueError(
@@ -121,13 +128,16 @@ def evaluate_submission(
             raise ValueError(f"split {split} of dataset {ds.metadata['dataset_id']} has no tasks ({ds.path})")
         est = load(spec, dataset=ds, allow_untrained=allow_untrained)
         name = _submission_slug(str(getattr(est, "name", None) or Path(str(spec)).name))
+        dataset_name = parse_dataset_id(ds.metadata["dataset_id"])[0]
+        folder = Path(out) if out is not None else _default_folder(f"{name}-{dataset_name}", dataset_name)
+        existing = [f for f in ("record.json", "predictions.npz") if (folder / f).exists()]
+        if existing and not overwrite:
+            raise FileExistsError(f"{folder}: a submission is there ({', '.join(existing)}); --overwrite replaces it")
         pred = predict_split_checked(
             est, ds[split], progress=True, where=f"split {split} of dataset {ds.metadata['dataset_id']}"
         )
         metrics = _score_predictions(pred, ds[split])
         dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
-        dataset_name = parse_dataset_id(dataset_id)[0]
-    folder = Path(out) if out is not None else _default_folder(f"{name}-{dataset_name}", dataset_name)
     folder.mkdir(parents=True, exist_ok=True)
     arrays = {k: v for k, v in (("translation", pred.translation), ("bias_score", pred.bias_score)) if v is not None}
     np.savez_compressed(folder / "predictions.npz", **arrays)

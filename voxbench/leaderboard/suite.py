@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from voxbench.checkout import BASELINES_DIR, GENERATORS_DIR, LEADERBOARD_DIR, checkout_root  # noqa: F401
+from voxbench.checkout import BASELINES_DIR, GENERATORS_DIR, LEADERBOARD_DIR, checkout_root, output_root  # noqa: F401
 from voxbench.data import open_dataset
 from voxbench.evaluation import BOOTSTRAP_SEED  # noqa: F401 - the leaderboard's modules import it from here
 
@@ -20,9 +20,10 @@ from voxbench.evaluation import BOOTSTRAP_SEED  # noqa: F401 - the leaderboard's
 
 
 def default_out(quick: bool, root: str | Path | None = None) -> Path:
-    """Where results go: ``<checkout>/leaderboard/`` (committed) or, for ``--quick``, ``<checkout>/leaderboard/quick/``
-    (not committed); the checkout is :func:`~voxbench.checkout.checkout_root` of ``root``."""
-    folder = checkout_root(root) / LEADERBOARD_DIR
+    """Where results go: ``<root>/leaderboard/`` or, for ``--quick``, ``<root>/leaderboard/quick/``, ``root`` the
+    current folder by default (:func:`~voxbench.checkout.output_root`): in a checkout's root the committed
+    ``leaderboard/``; anywhere else a folder of its own, never site-packages or a checkout above it."""
+    folder = output_root(root) / LEADERBOARD_DIR
     return folder / "quick" if quick else folder
 
 
