@@ -73,20 +73,32 @@ def _face_geometry(vertices, faces):
         for k in range(3):
             lo[f, k] = min(vertices[a, k], vertices[b, k], vertices[c, k])
             hi[f, k] = max(vertices[a, k], vertices[b, k], vertices[c, k])
-        e1 = vertices[b] - vertices[a]
-        e2 = vertices[c] - vertices[a]
-        e3 = vertices[c] - vertices[b]
-        nx = e1[1] * e2[2] - e1[2] * e2[1]
-        ny = e1[2] * e2[0] - e1[0] * e2[2]
-        nz = e1[0] * e2[1] - e1[1] * e2[0]
+        e1x, e1y, e1z = (
+            vertices[b, 0] - vertices[a, 0],
+            vertices[b, 1] - vertices[a, 1],
+            vertices[b, 2] - vertices[a, 2],
+        )
+        e2x, e2y, e2z = (
+            vertices[c, 0] - vertices[a, 0],
+            vertices[c, 1] - vertices[a, 1],
+            vertices[c, 2] - vertices[a, 2],
+        )
+        e3x, e3y, e3z = (
+            vertices[c, 0] - vertices[b, 0],
+            vertices[c, 1] - vertices[b, 1],
+            vertices[c, 2] - vertices[b, 2],
+        )
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
         twice_area = np.sqrt(nx * nx + ny * ny + nz * nz)
         if twice_area > 0:
             normal[f, 0] = nx / twice_area
             normal[f, 1] = ny / twice_area
             normal[f, 2] = nz / twice_area
-            height[f, 0] = twice_area / np.sqrt(e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2])  # u: over edge c-a
-            height[f, 1] = twice_area / np.sqrt(e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2])  # v: over edge b-a
-            height[f, 2] = twice_area / np.sqrt(e3[0] * e3[0] + e3[1] * e3[1] + e3[2] * e3[2])  # 1-u-v: over c-b
+            height[f, 0] = twice_area / np.sqrt(e2x * e2x + e2y * e2y + e2z * e2z)  # u: over edge c-a
+            height[f, 1] = twice_area / np.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)  # v: over edge b-a
+            height[f, 2] = twice_area / np.sqrt(e3x * e3x + e3y * e3y + e3z * e3z)  # 1-u-v: over c-b
     return normal, lo, hi, height
 
 
@@ -259,16 +271,14 @@ def _across_edges(faces, vertex_key, ptr, idx):
     across = np.full((n_faces, 3), -1, np.int64)
     for f in range(n_faces):
         ka, kb, kc = vertex_key[faces[f, 0]], vertex_key[faces[f, 1]], vertex_key[faces[f, 2]]
-        for e in range(3):
-            p0, p1 = (kc, ka) if e == 0 else ((ka, kb) if e == 1 else (kb, kc))
-            for s in range(ptr[f], ptr[f + 1]):
-                g = idx[s]
-                has0 = has1 = False
-                for k in range(3):
-                    key = vertex_key[faces[g, k]]
-                    has0 = has0 or key == p0
-                    has1 = has1 or key == p1
-                if has0 and has1:
+        for s in range(ptr[f], ptr[f + 1]):
+            g = idx[s]
+            ga, gb, gc = vertex_key[faces[g, 0]], vertex_key[faces[g, 1]], vertex_key[faces[g, 2]]
+            has_a = ka == ga or ka == gb or ka == gc
+            has_b = kb == ga or kb == gb or kb == gc
+            has_c = kc == ga or kc == gb or kc == gc
+            for e, shared in ((0, has_c and has_a), (1, has_a and has_b), (2, has_b and has_c)):
+                if shared:
                     across[f, e] = g if across[f, e] == -1 else -2
     return across
 
