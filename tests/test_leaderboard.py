@@ -860,3 +860,22 @@ def test_a_submission_with_a_bias_score_is_a_detector_in_the_detection_table_and
     assert fpr[0] == 0 and tpr[-1] == 1 and res.detection[row]["auc"] == pytest.approx(record["metrics"]["auc"])
     assert row in roc_rows([res])["detector"].tolist()
     assert roc_curves([res], tmp_path / "roc.png").stat().st_size > 0
+
+
+def test_the_quick_page_is_a_smoke_check_without_bold_verdicts(quick_run):
+    text = quick_run[0].read_text()
+    assert "A smoke check on the `-mini` datasets, not a result." in text.split("\n## ", 1)[0]
+    assert "**holds**" not in text and "**does not hold**" not in text
+
+
+def test_as_smoke_check_rewrites_the_verdicts_by_hand():
+    from voxbench.leaderboard.readme import SMOKE_CHECK_NOTE, as_smoke_check
+
+    lines = ["# voxbench leaderboard", "", "finding (a): **holds**; finding (b): **does not hold**."]
+    assert as_smoke_check(lines) == [
+        "# voxbench leaderboard",
+        "",
+        SMOKE_CHECK_NOTE,
+        "",
+        "finding (a): seen on these minis; finding (b): not seen on these minis.",
+    ]

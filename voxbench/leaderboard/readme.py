@@ -280,6 +280,25 @@ def sweeps_section(out: Path) -> list[str]:
     return lines
 
 
+#: What the quick page says first: its findings are a check that the pipeline runs, not results.
+SMOKE_CHECK_NOTE = (
+    "**A smoke check on the `-mini` datasets, not a result.** They hold a few hundred tasks each, and their shipped "
+    "checkpoints were trained briefly on them: the tables show that every stage runs and what its numbers look like "
+    "here; where a sentence below says whether one of the paper's findings is seen, it says it of these minis only. "
+    "The verdicts are the full run's (`voxbench leaderboard`, the committed `leaderboard/README.md`)."
+)
+
+
+def as_smoke_check(lines: list[str]) -> list[str]:
+    """The quick page's lines: :data:`SMOKE_CHECK_NOTE` after the title, and no bold verdict ("**holds**",
+    "**does not hold**") but what was seen on the minis."""
+    out = [
+        line.replace("**does not hold**", "not seen on these minis").replace("**holds**", "seen on these minis")
+        for line in lines
+    ]
+    return [*out[:2], SMOKE_CHECK_NOTE, "", *out[2:]]
+
+
 def write_readme(
     out: Path,
     results,
@@ -308,6 +327,8 @@ def write_readme(
         *_submission_lines(out, submissions, rejected),
         *_plot_lines(plots),
     ]
+    if quick:
+        lines = as_smoke_check(lines)
     readme = out / "README.md"
     readme.write_text("\n".join(lines) + "\n")
     return readme
