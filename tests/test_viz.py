@@ -93,3 +93,36 @@ def test_flagged_voxels_counts_each_filters_voxels_in_its_legend(tmp_path, monke
     monkeypatch.undo()
     plt.close(figures[0])
     assert labels[2:] == ["2-sigma only (1)", "DNN only (2)", "both (1)", "truly biased (2)"]
+
+
+def test_table_ii_figure_groups_methods_by_family_with_one_colour_map_each():
+    from voxbench.plots.tables import family_colours, method_family
+
+    methods = [
+        "T_init (no registration)",
+        "D2D 2-sigma",
+        "D2D 2-sigma @ iteration 2",
+        "D2D 2-sigma + DNN",
+        "D2D consensus",
+        "small_gicp-gicp",
+        "kiss-icp-odometry",
+        "D2D oracle",
+        "submission: mine",
+    ]
+    families = [method_family(m) for m in methods]
+    assert families == [
+        "floor",
+        "D2D",
+        "D2D",
+        "D2D + DNN",
+        "D2D consensus",
+        "peers (GICP, VGICP)",
+        "odometry (KISS-ICP)",
+        "oracle",
+        "D2D + DNN",
+    ]
+    colours = family_colours(methods)
+    # the two D2D variants: one hue, two shades; T_init and D2D consensus: not the same colour
+    assert colours["D2D 2-sigma"] != colours["D2D 2-sigma @ iteration 2"]
+    assert colours["T_init (no registration)"] != colours["D2D consensus"]
+    assert len(set(colours.values())) == len(methods)

@@ -9,8 +9,54 @@ import numpy as np
 import pandas as pd
 
 
+#: Table II's method families, in the order the figure groups them, each with its colour map (the variant is the
+#: shade): the floor, the D2D rows without and with the DNN filter, the consensus rows, the peers, odometry, the
+#: oracle.
+METHOD_FAMILIES: tuple[tuple[str, str], ...] = (
+    ("floor", "Greys"),
+    ("D2D", "Blues"),
+    ("D2D + DNN", "Purples"),
+    ("D2D consensus", "Greens"),
+    ("peers (GICP, VGICP)", "Oranges"),
+    ("odometry (KISS-ICP)", "copper"),
+    ("oracle", "Reds"),
+)
+
+
+def method_family(method: str) -> str:
+    """The family of a Table II method name (:data:`METHOD_FAMILIES`); a submission's row joins "D2D + DNN"."""
+    if method.startswith("T_init"):
+        return "floor"
+    if "oracle" in method:
+        return "oracle"
+    if method.lower().startswith("kiss-icp") or method.startswith("KISS-ICP"):
+        return "odometry (KISS-ICP)"
+    if method.startswith("small_gicp"):
+        return "peers (GICP, VGICP)"
+    if "consensus" in method:
+        return "D2D consensus"
+    if "DNN" in method or method.startswith("submission: "):
+        return "D2D + DNN"
+    return "D2D"
+
+
+def family_colours(methods: list[str]) -> dict[str, tuple]:
+    """{method: RGBA}: each family's colour map, its variants spread over the map's darker two thirds."""
+    from matplotlib import colormaps
+
+    out = {}
+    for family, cmap in METHOD_FAMILIES:
+        members = [m for m in methods if method_family(m) == family]
+        for k, m in enumerate(members):
+            out[m] = colormaps[cmap](0.85 - 0.5 * k / max(len(members) - 1, 1))
+    return out
+
+
 def plot_summary(summary: pd.DataFrame, path) -> Path:
-    """RMS forward error (cm, log scale) per method and dataset with its bootstrap interval; PNG at ``path``."""
+    """RMS forward error (cm, log scale) per method and dataset with its bootstrap interval; PNG at ``path``.
+
+    The methods are grouped by family (:data:`METHOD_FAMILIES`), one colour map a family and a shade a variant, with
+    a gap between families; the legend, by family, lies outside the axes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -18,9 +64,20 @@ def plot_summary(summary: pd.DataFrame, path) -> Path:
 
     s = summary[summary["frames"] > 0]
     datasets = list(dict.fromkeys(s["dataset"]))
-    methods = list(dict.fromkeys(s["method"]))
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(datasets) + 2), 4.5))
-    width = 0.8 / max(len(methods), 1)
+    order = {family: k for k, (family, _) in enumerate(METHOD_FAMILIES)}
+    methods = sorted(dict.fromkeys(s["method"]), key=lambda m: order[method_family(m)])  # stable: table order within
+    colours = family_colours(methods)
+    # bar positions within a dataset's group: one slot a method, half a slot between families
+    slots, x = [], 0.0
+    for k, m in enumerate(methods):
+        if k and method_family(m) != method_family(methods[k - 1]):
+            x += 0.5
+        slots.append(x)
+        x += 1.0
+    span = max(x, 1.0)
+    width = 0.85 / span
+    offsets = (np.array(slots) - (span - 1) / 2) * width
+    fig, ax = plt.subplots(figsize=(max(7.0, 2.2 * len(datasets) + 2), 4.8))
     for i, method in enumerate(methods):
         m = s[s["method"] == method].set_index("dataset").reindex(datasets)
         value = 100 * m["rms_forward_m"].to_numpy(dtype=float)
@@ -33,21 +90,26 @@ def plot_summary(summary: pd.DataFrame, path) -> Path:
             )
         )
         ax.bar(
-            np.arange(len(datasets)) + (i - (len(methods) - 1) / 2) * width,
+            np.arange(len(datasets)) + offsets[i],
             value,
             width,
             yerr=err,
-            capsize=2,
+            capsize=1.5,
+            color=colours[method],
+            edgecolor="0.2",
+            linewidth=0.3,
+            error_kw={"elinewidth": 0.6},
             label=method,
         )
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(datasets)), datasets)
     ax.set(ylabel="RMS forward error (cm)", title="Scan registration (Table II analog), 95% interval over frames")
-    ax.legend(fontsize=7, ncol=2)
+    handles, labels = ax.get_legend_handles_labels()
+    ax.legend(handles, labels, fontsize=6.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
 
