@@ -3,8 +3,10 @@
 What is promised, and so asserted, on any CPU (see docs/reproducibility.md):
 
 - at least :data:`MIN_SHARE_EQUAL` of the tasks and frame rows, matched by (split, frame, voxel), are the same bit for
-  bit as recorded (per-task digests, :mod:`voxbench.data.task_digests`); a change to the data changes nearly all of
-  them and fails here, while a ray that another CPU's kernels decide differently changes only the voxels it falls in;
+  bit as recorded (per-task digests, :mod:`voxbench.data.task_digests`), or all but :data:`MIN_DIFFERING_ALLOWED`
+  where that allows more (a 350-task recipe would otherwise fail on two rays); a change to the data changes nearly
+  all of them and fails here, while a ray that another CPU's kernels decide differently changes only the voxels it
+  falls in;
 - the statistical fingerprint agrees with the recorded one within the default tolerance;
 - on a CPU of the kind the record was made on (``cpu_kind()``'s first part, e.g. ``x86_64 AVX2``), the content hash
   is the recorded one, bit for bit.
@@ -31,6 +33,7 @@ from voxbench.recipes import load_recipe
 
 GENERATORS = Path(__file__).resolve().parents[1] / "generators"
 MIN_SHARE_EQUAL = 0.995
+MIN_DIFFERING_ALLOWED = 3
 RECORDS = {p.stem: json.loads(p.read_text()) for p in sorted(RECORDED.glob("*.json"))}
 
 
@@ -39,13 +42,19 @@ def same_cpu_kind(recorded: str) -> bool:
     return cpu_kind().split(" (")[0] == recorded.split(" (")[0]
 
 
+def within_promise(comparison) -> bool:
+    """Whether a comparison with a record is within what another CPU may change (the module docstring)."""
+    differing = comparison.total - comparison.equal
+    return comparison.share_equal >= MIN_SHARE_EQUAL or differing <= MIN_DIFFERING_ALLOWED
+
+
 def check_against_record(name: str, path: Path, content_hash: str, exact: bool = True) -> None:
     """Assert what is promised of ``path``, generated from ``name`` here, against its record; ``exact=False``: what is
     promised for a CPU of another kind whatever this one is (the code paths of tests/test_platform.py that stand for
     another CPU's Embree)."""
     record = RECORDS[name]
     comparison = compare_task_digests(ungrouped(record["digests"]), task_digests(path))
-    assert comparison.share_equal >= MIN_SHARE_EQUAL, f"{name}: the dataset changed\n{comparison.format()}"
+    assert within_promise(comparison), f"{name}: the dataset changed\n{comparison.format()}"
     with h5py.File(path, "r") as f:
         fingerprint = json.loads(f.attrs["metadata"])["fingerprint"]
     report = compare_fingerprints(record["fingerprint"], fingerprint, labels=("recorded", "generated"))
@@ -74,9 +83,10 @@ def test_a_change_to_the_data_fails_the_comparison():
     record = ungrouped(RECORDS["modelnet40-lidar-mini"]["digests"])
     changed = {k: ("0" * 8 if v != "0" * 8 else "1" * 8) for k, v in record.items()}
     assert compare_task_digests(record, changed).share_equal == 0.0
-    # and one task out of 350 differing is within the promise
-    one = dict(record)
-    key = sorted(one)[0]
-    one[key] = "f" * 8 if one[key] != "f" * 8 else "e" * 8
-    comparison = compare_task_digests(record, one)
-    assert comparison.different == [key] and comparison.share_equal >= MIN_SHARE_EQUAL
+    assert not within_promise(compare_task_digests(record, changed))
+    # three tasks out of 350 differing are within the promise, four are not (1.1 % > 0.5 %)
+    few = dict(record)
+    for k, key in enumerate(sorted(few)[:4]):
+        few[key] = "f" * 8 if few[key] != "f" * 8 else "e" * 8
+        comparison = compare_task_digests(record, few)
+        assert len(comparison.different) == k + 1 and within_promise(comparison) == (k < 3)
