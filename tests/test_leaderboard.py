@@ -609,7 +609,10 @@ def test_a_release_of_another_definition_is_not_used_and_the_datasets_table_says
     with open_dataset(generated) as ds:
         assert (res.n_test, res.content_hash, res.test_file) == (6, ds.content_hash, str(generated))
         assert res.translation["mean_d2d"]["rms_full_m"] == pytest.approx(_rms_d2d(ds["test"]))
-    assert res.release is None and list(dataset_rows([res])["data"]) == [f"regenerated ({chosen.note})"]
+    from voxbench.data.task_digests import cpu_kind
+
+    where = f"regenerated on {cpu_kind().split(' (')[0]}"  # the CPU kind the writer recorded
+    assert res.release is None and list(dataset_rows([res])["data"]) == [f"{where} ({chosen.note})"]
     # a release scored in place of the full dataset: refused, naming what to score instead
     with pytest.raises(ValueError, match=r"no train split \(test, val\).*it is a release of voxbench/ranked-v1"):
         score_dataset("ranked", release_path("voxbench/ranked-v1"), **options)
