@@ -69,7 +69,7 @@ def kitti_section(results: list[DatasetResults]) -> list[str]:
         "Not in this run: KITTI cannot be downloaded here. With KITTI odometry's velodyne laser data (80 GB) and "
         f"ground-truth poses from {KITTI_URL} unpacked into one folder `DIR` (`DIR/sequences/00/velodyne/000000.bin`, "
         "`DIR/sequences/00/calib.txt`, `DIR/poses/00.txt`; SemanticKITTI's `labels/` from "
-        f"{SEMANTIC_KITTI_URL} optional), `voxbench leaderboard --kitti DIR` generates `voxbench/kitti-v2` from "
+        f"{SEMANTIC_KITTI_URL} optional), `voxbench leaderboard --kitti DIR` generates `voxbench/kitti-v3` from "
         "`generators/kitti.toml` (train 00-07, val 08, test 09-10; `--quick`: `kitti-mini.toml`), trains or loads its "
         "PointNet, and adds a `kitti` column to the Table I tables (the paper's third row) and a `kitti` scene to "
         "Table II (D2D with each voxel filter, the peers, and KISS-ICP's own pipeline on the test sequences); "
