@@ -369,33 +369,15 @@ def face_candidates(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _moller_trumbore(ox, oy, oz, dx, dy, dz, vertices, faces, f, height):
-    """(t, margin, edge) of ray (o, d) against face f in float64, in a fixed order of operations: ``t`` the distance
-    to its plane, ``margin`` the smallest barycentric coordinate times the triangle's height over that edge (metres:
-    negative outside), ``edge`` which one (0: u, over c-a; 1: v, over a-b; 2: 1-u-v, over b-c); ``(NaN, NaN, 0)``
-    when the triangle is seen edge-on."""
-    a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
-    sx = ox - vertices[a, 0]
-    sy = oy - vertices[a, 1]
-    sz = oz - vertices[a, 2]
-    e1x = vertices[b, 0] - vertices[a, 0]
-    e1y = vertices[b, 1] - vertices[a, 1]
-    e1z = vertices[b, 2] - vertices[a, 2]
-    e2x = vertices[c, 0] - vertices[a, 0]
-    e2y = vertices[c, 1] - vertices[a, 1]
-    e2z = vertices[c, 2] - vertices[a, 2]
-    px = dy * e2z - dz * e2y
-    py = dz * e2x - dx * e2z
-    pz = dx * e2y - dy * e2x
-    det = e1x * px + e1y * py + e1z * pz
-    if det == 0.0:
+def _moller_trumbore(ox, oy, oz, dx, dy, dz, table, f, height):
+    """(t, margin, edge) of ray (o, d) against face f in float64: :func:`_distance_and_numerators`'s ``t``, and
+    ``margin`` the smallest barycentric coordinate times the triangle's height over that edge (metres: negative
+    outside), ``edge`` which one (0: u, over c-a; 1: v, over a-b; 2: 1-u-v, over b-c); ``(NaN, NaN, 0)`` when the
+    triangle is seen edge-on."""
+    t, un, vn, size = _distance_and_numerators(ox, oy, oz, dx, dy, dz, table, f)
+    if t != t:
         return np.nan, np.nan, 0
-    qx = sy * e1z - sz * e1y
-    qy = sz * e1x - sx * e1z
-    qz = sx * e1y - sy * e1x
-    t = (e2x * qx + e2y * qy + e2z * qz) / det
-    u = (sx * px + sy * py + sz * pz) / det
-    v = (dx * qx + dy * qy + dz * qz) / det
+    u, v = un / size, vn / size
     mu, mv, mw = u * height[f, 0], v * height[f, 1], (1.0 - u - v) * height[f, 2]
     if mu <= mv and mu <= mw:
         return t, mu, 0
@@ -505,7 +487,7 @@ def canonical_hits(origins, directions, vertices, faces, ptr, idx, table, height
         # pass 1: the nearest distance among the faces that take the ray
         for s in range(ptr[f] - 1, ptr[f + 1]):
             g = f if s < ptr[f] else idx[s]
-            tg, mg, eg = _moller_trumbore(ox, oy, oz, dx, dy, dz, vertices, faces, g, height)
+            tg, mg, eg = _moller_trumbore(ox, oy, oz, dx, dy, dz, table, g, height)
             if (
                 tg == tg
                 and tg > 0
@@ -525,7 +507,7 @@ def canonical_hits(origins, directions, vertices, faces, ptr, idx, table, height
             g = f if s < ptr[f] else idx[s]
             if best_f >= 0 and g > best_f:
                 continue
-            tg, mg, eg = _moller_trumbore(ox, oy, oz, dx, dy, dz, vertices, faces, g, height)
+            tg, mg, eg = _moller_trumbore(ox, oy, oz, dx, dy, dz, table, g, height)
             if tg == tg and tg > 0 and tg <= best_t + tie:
                 if _accepts(mg, eg, g, dx, dy, dz, normal, across, contain, silhouette):
                     best_f, chosen_t = g, tg

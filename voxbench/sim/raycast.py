@@ -219,11 +219,12 @@ class RayCaster:
         alternatives = (ptr, idx, table, height, normal, across)
         canonical_hits(origins, directions, self._vertices, self._faces, *alternatives, triangle, out)
         rejected = np.flatnonzero(triangle == REJECTED)
+        limits = np.broadcast_to(np.asarray(limit, np.float32), triangle.shape)
         for _ in range(RECAST_ROUNDS):
             if len(rejected) == 0:
                 return
             o, d = origins[rejected], directions[rejected]
-            lim = np.broadcast_to(np.asarray(limit, np.float32), triangle.shape)[rejected]
+            lim = limits[rejected]
             past = out[rejected].astype(np.float64)
             past += RECAST_STEP * (1.0 + np.abs(past) + np.abs(o.astype(np.float64)).max(axis=1))
             start = np.ascontiguousarray(o + past[:, None] * d, dtype=np.float32)
@@ -235,7 +236,7 @@ class RayCaster:
             triangle[rejected], out[rejected] = sub_triangle, sub_out
             rejected = rejected[sub_triangle == REJECTED]
         triangle[rejected] = -1  # a graze behind a graze behind a graze: taken as a miss
-        out[rejected] = np.broadcast_to(np.asarray(limit, np.float32), triangle.shape)[rejected]
+        out[rejected] = limits[rejected]
 
     def cast(self, origins, directions, threads: int | None = None, max_distance: float | None = None) -> Hits:
         """First hits of rays ``origins + s * directions``, ``0 <= s <= max_distance``.
