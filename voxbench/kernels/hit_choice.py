@@ -404,7 +404,8 @@ def _face_table(vertices, faces, inv_inner):
 @njit(cache=True, nogil=True, inline="always")
 def _distance_and_numerators(ox, oy, oz, dx, dy, dz, table, f):
     """(t, u_num, v_num, size) of ray (o, d) against face f (a row of :func:`_face_table`): Moller-Trumbore's ``t`` in
-    float64 in a fixed order of operations (the distance the ray caster computed before the hit rule, bit for bit), and the barycentric coordinates as numerators over ``size = |det|`` (``u = u_num / size``:
+    float64 in a fixed order of operations (the distance the ray caster computed before the hit rule, bit for bit),
+    and the barycentric coordinates as numerators over ``size = |det|`` (``u = u_num / size``:
     compared, never divided); ``t`` NaN when the face is seen edge-on."""
     sx = ox - table[f, 0]
     sy = oy - table[f, 1]
