@@ -22,6 +22,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import threading
+import time
 import traceback
 from collections import deque
 from multiprocessing.connection import wait
@@ -39,6 +40,40 @@ JOIN_S = 10.0
 
 class WorkerDied(RuntimeError):
     """A worker process ended while running a call (killed, or out of memory)."""
+
+
+class CallFailed(RuntimeError):
+    """A call of :func:`run_calls` given ``describe`` failed: the message names it (``describe(key)``) and the error;
+    ``key`` is the call's key, ``__cause__`` the error itself (with the worker's traceback as its cause)."""
+
+    def __init__(self, message: str, key: object):
+        super().__init__(message)
+        self.key = key
+
+
+class CallTimedOut(CallFailed):
+    """A call ran past :func:`run_calls`' per-call time limit; its worker (and every other) was killed."""
+
+
+#: The environment variable giving :func:`run_calls` a per-call time limit in seconds when the caller sets none.
+CALL_TIMEOUT_ENV = "VOXBENCH_CALL_TIMEOUT_S"
+
+
+def call_timeout_from_env() -> float | None:
+    """``$VOXBENCH_CALL_TIMEOUT_S`` as seconds (unset or empty: None, no limit); ValueError naming it unless it is
+    a finite number > 0."""
+    import math
+
+    text = os.environ.get(CALL_TIMEOUT_ENV, "").strip()
+    if not text:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{CALL_TIMEOUT_ENV}={text!r}: expected a finite number of seconds > 0 (or unset: no limit)")
+    return value
 
 
 class _RemoteTraceback(Exception):
@@ -86,6 +121,8 @@ class Workers:
     def __init__(self, n: int, initializer: Callable, initargs: tuple = ()):
         ctx = mp.get_context("spawn")
         self.busy = [0] * n  # calls in flight, per worker
+        self.began = [0.0] * n  # when each worker's current call (the first of those in flight) began
+        self.current: int | None = None
         self._procs: list = []
         self._calls: list = []
         self._results: list = []
@@ -119,23 +156,28 @@ class Workers:
             self._calls[k].send((fn, args))
         except OSError:  # its pipe's reader is gone: the worker died
             raise WorkerDied("a worker process ended while running a call (killed, or out of memory?)") from None
+        if not self.busy[k]:
+            self.began[k] = time.monotonic()
         self.busy[k] += 1
 
-    def wait(self) -> list[tuple[int, object]]:
-        """Wait for results -> ``[(worker, result)]``, one for each worker that has one; a call's error is raised here."""
+    def wait(self, timeout: float | None = None) -> list[tuple[int, object]]:
+        """Wait for results -> ``[(worker, result)]``, one for each worker that has one (none when ``timeout``
+        seconds pass first); a call's error is raised here."""
         busy = [k for k, n in enumerate(self.busy) if n]
         if not busy:
             return []
-        ready = set(wait([self._results[k] for k in busy] + [self._procs[k].sentinel for k in busy]))
+        ready = set(wait([self._results[k] for k in busy] + [self._procs[k].sentinel for k in busy], timeout))
         out = []
         for k in busy:
             if self._results[k] not in ready and self._procs[k].sentinel not in ready:
                 continue
+            self.current = k  # the worker whose reply is read: an error raised here is its call's
             try:
                 reply = self._results[k].recv()
             except (EOFError, OSError):  # died, perhaps while sending: its pipe reads as closed
                 raise WorkerDied("a worker process ended while running a call (killed, or out of memory?)") from None
             self.busy[k] -= 1
+            self.began[k] = time.monotonic()  # its next call, if any, starts now
             if not reply[0]:
                 if reply[2]:
                     reply[1].__cause__ = _RemoteTraceback(reply[2])
@@ -183,6 +225,8 @@ def run_calls(
     on_result: Callable[[object, object], Iterable[Call] | None],
     *,
     folders: Sequence[Path] = (),
+    call_timeout_s: float | None = None,
+    describe: Callable[[object], str] | None = None,
 ) -> None:
     """Run ``calls``; ``on_result(key, result)`` gets each result as it comes and may return more calls, run next.
 
@@ -190,14 +234,24 @@ def run_calls(
     calls on that many spawned processes, the pending ones in the order given (put the longest
     first). folders: plug-in folders every worker imports first (default: none). A worker that dies
     raises :class:`WorkerDied`; an error in a call is raised here, and the other calls are abandoned.
+    call_timeout_s: the most seconds one call may run (default ``$VOXBENCH_CALL_TIMEOUT_S``, else no
+    limit); a call past it raises :class:`CallTimedOut` once every worker is killed. A limit runs even
+    one worker's calls in a spawned process, the only way to end a hung call. describe: ``describe(key)``
+    names a call (``"estimator 'x' on frame 3"``); given, a call's error is raised as :class:`CallFailed`
+    naming it, caused by the error itself.
     """
+    if call_timeout_s is None:
+        call_timeout_s = call_timeout_from_env()
+    elif not (isinstance(call_timeout_s, (int, float)) and 0 < call_timeout_s < float("inf")):
+        raise ValueError(f"call_timeout_s must be a finite number of seconds > 0 or None, got {call_timeout_s!r}")
     queue = deque(calls)
-    if workers <= 1:
+    if workers <= 1 and call_timeout_s is None:
         while queue:
             key, fn, args = queue.popleft()
-            queue.extendleft(reversed(list(on_result(key, fn(*args)) or ())))
+            queue.extendleft(reversed(list(on_result(key, _named(describe, key, fn, args)) or ())))
         return
-    keys = [deque() for _ in range(workers)]  # per worker: the keys of its calls in flight, in order
+    workers = max(workers, 1)
+    keys = [deque() for _ in range(workers)]  # per worker: the (key, function) of its calls in flight, in order
     with Workers(workers, _worker_init, ([str(f) for f in folders],)) as team:
 
         def feed() -> None:  # keep every worker busy and one call queued beside it, no more (the rest stay ordered)
@@ -207,10 +261,54 @@ def run_calls(
                     return
                 key, fn, args = queue.popleft()
                 team.send(k, fn, args)
-                keys[k].append(key)
+                keys[k].append((key, fn))
 
         feed()
         while any(keys):
-            for k, result in team.wait():
-                queue.extendleft(reversed(list(on_result(keys[k].popleft(), result) or ())))
+            timeout = None if call_timeout_s is None else _time_left(team, call_timeout_s)
+            try:
+                results = team.wait(timeout)
+            except Exception as exc:
+                if describe is None or team.current is None:
+                    raise
+                key, fn = keys[team.current][0]
+                raise CallFailed(_failure(describe, key, fn, exc), key) from exc
+            for k, result in results:
+                queue.extendleft(reversed(list(on_result(keys[k].popleft()[0], result) or ())))
+            if call_timeout_s is not None:
+                _check_overdue(team, keys, call_timeout_s, describe)
             feed()
+
+
+def _named(describe, key, fn: Callable, args: tuple):
+    """``fn(*args)`` here; with ``describe``, its error raised as :class:`CallFailed` naming the call."""
+    if describe is None:
+        return fn(*args)
+    try:
+        return fn(*args)
+    except Exception as exc:
+        raise CallFailed(_failure(describe, key, fn, exc), key) from exc
+
+
+def _failure(describe, key, fn: Callable, exc: BaseException) -> str:
+    return f"{describe(key)}: {getattr(fn, '__qualname__', fn)} failed: {type(exc).__name__}: {exc}"
+
+
+def _time_left(team: Workers, limit: float) -> float:
+    """Seconds until the first busy worker's current call reaches ``limit`` (at least 0)."""
+    now = time.monotonic()
+    return max(0.0, min(team.began[k] + limit - now for k, n in enumerate(team.busy) if n))
+
+
+def _check_overdue(team: Workers, keys: list, limit: float, describe) -> None:
+    """:class:`CallTimedOut` for the first worker whose current call has run ``limit`` seconds."""
+    now = time.monotonic()
+    for k, n in enumerate(team.busy):
+        if n and now - team.began[k] >= limit:
+            key, fn = keys[k][0]
+            what = describe(key) if describe is not None else f"call {key!r}"
+            raise CallTimedOut(
+                f"{what}: {getattr(fn, '__qualname__', fn)} ran past the per-call limit of {limit:g} s "
+                f"(call_timeout_s, ${CALL_TIMEOUT_ENV}); its worker and the others were killed",
+                key,
+            )

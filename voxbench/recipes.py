@@ -435,6 +435,10 @@ def _check_ranges(r: Recipe, where: str) -> None:
     )
     need(d.family in FAMILIES, "dataset.family", f"must be one of {tuple(FAMILIES)}, got {d.family!r}")
     need(s.train + s.val + s.test > 0, "splits", "all splits are empty")
+    names = r.objects.classes
+    need(all(isinstance(c, str) and c for c in names), "objects.classes", f"must be class names, got {list(names)}")
+    twice = sorted({c for c in names if names.count(c) > 1})
+    need(not twice, "objects.classes", f"names {', '.join(map(repr, twice))} more than once, got {list(names)}")
     m = r.motion
     need(
         m.min_distance_m < m.max_distance_m,

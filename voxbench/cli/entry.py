@@ -15,9 +15,16 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``voxbench`` console script."""
 
     from voxbench.data.errors import DatasetError
+    from voxbench.data.locks import LockBusy
     from voxbench.estimators import CheckFailed, EstimatorLoadError
+    from voxbench.pool import CallFailed
 
     args = build_parser().parse_args(argv)
+    try:
+        debug = debug_enabled()
+    except ValueError as exc:  # checked before the command runs: a misspelt value writes nothing
+        print(f"voxbench {args.command}: error: {exc}", file=sys.stderr)
+        return 2
     try:
         return int(args.func(args) or 0)
     except (
@@ -28,19 +35,37 @@ def main(argv: list[str] | None = None) -> int:
         DatasetError,
         EstimatorLoadError,
         CheckFailed,
+        LockBusy,
+        CallFailed,
     ) as exc:
-        if os.environ.get("VOXBENCH_DEBUG"):
+        if debug:
             raise
         print(f"voxbench {args.command}: error: {exc} (VOXBENCH_DEBUG=1 for the traceback)", file=sys.stderr)
         return 2
     except Exception as exc:  # noqa: BLE001 - the one top-level handler: bad input never prints a traceback
-        if os.environ.get("VOXBENCH_DEBUG"):
+        if debug:
             raise
         print(
             f"voxbench {args.command}: error: {unexpected_error_line(exc)} (VOXBENCH_DEBUG=1 for the traceback)",
             file=sys.stderr,
         )
         return 2
+
+
+#: The values of ``VOXBENCH_DEBUG`` (case and surrounding blanks ignored) that turn the tracebacks off and on.
+DEBUG_OFF = ("", "0", "false", "no", "off")
+DEBUG_ON = ("1", "true", "yes", "on")
+
+
+def debug_enabled() -> bool:
+    """Whether ``VOXBENCH_DEBUG`` asks for tracebacks: unset or one of :data:`DEBUG_OFF` is off, one of
+    :data:`DEBUG_ON` is on; any other value is a ValueError naming it (was: any non-empty value, ``0`` too, on)."""
+    raw = os.environ.get("VOXBENCH_DEBUG", "")
+    value = raw.strip().lower()
+    if value in DEBUG_OFF or value in DEBUG_ON:
+        return value in DEBUG_ON
+    shown = ", ".join(v for v in DEBUG_OFF if v)
+    raise ValueError(f"VOXBENCH_DEBUG={raw!r}: expected 1, true, yes or on (tracebacks), or {shown} or empty (none)")
 
 
 def unexpected_error_line(exc: BaseException) -> str:

@@ -50,6 +50,24 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {value}")
+    return value
+
+
+def _positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0 (``nan``, ``inf``, 0 and negatives refused)."""
+    import math
+
+    value = float(text)
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0 (omit it for no limit), got {text!r}")
+    return value
+
+
 def _add_generate(sub) -> None:
     """The ``voxbench generate`` subcommand."""
     g = sub.add_parser("generate", help="generate a dataset from a recipe (generators/*.toml)")
@@ -120,15 +138,20 @@ def _add_train(sub) -> None:
     t = sub.add_parser("train", help="train a learned baseline, e.g. baselines/pointnet")
     t.add_argument("baseline", help="baseline folder")
     t.add_argument("--data", required=True, help="training dataset (.h5 or id)")
-    t.add_argument("--epochs", type=int, default=None)
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--epochs", type=_positive_int, default=None)
+    t.add_argument("--seed", type=_non_negative_int, default=0)
     t.add_argument(
-        "--max-seconds", type=float, default=None, help="stop training after this wall time (the best epoch is kept)"
+        "--max-seconds",
+        type=_positive_seconds,
+        default=None,
+        help="stop training after this wall time (the best epoch is kept)",
     )
     t.add_argument(
-        "--patience", type=int, default=None, help="early stopping: epochs without a better validation error"
+        "--patience", type=_positive_int, default=None, help="early stopping: epochs without a better validation error"
     )
-    t.add_argument("--max-train-tasks", type=int, default=None, help="fit on the first N tasks of the train split only")
+    t.add_argument(
+        "--max-train-tasks", type=_positive_int, default=None, help="fit on the first N tasks of the train split only"
+    )
     t.add_argument("--out", default=None, help="where to write the checkpoint and card (default: the baseline folder)")
     t.add_argument(
         "--variant",
@@ -138,7 +161,7 @@ def _add_train(sub) -> None:
     )
     t.add_argument(
         "--iterations",
-        type=int,
+        type=_positive_int,
         default=None,
         help="passes of an iterative network, overriding its variant's (pointnet: 2; 1 trains a single pass, which "
         "stays stable on the 100k-task modelnet40-lidar split where two shared-weight passes diverge)",
@@ -166,6 +189,26 @@ def _add_evaluate(sub) -> None:
         "(refused otherwise, naming the voxbench train command)",
     )
     e.add_argument("--overwrite", action="store_true", help="replace a submission already in the folder")
+    e.add_argument(
+        "--scan-table",
+        action="store_true",
+        help="also run it in Table II on the scene's test scan pairs: as the DNN filter of 2-sigma + DNN (a "
+        "translation) or as a filter alone (a bias_score), with and without the consensus test first; the rows go "
+        "into the submission folder and voxbench leaderboard shows them beside the baselines",
+    )
+    e.add_argument(
+        "--scan-frames",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="with --scan-table: the first N test scan pairs only (default: all)",
+    )
+    e.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=_cores(),
+        help="with --scan-table: processes the scan pairs are spread over (default: this machine's cores)",
+    )
     e.set_defaults(func=_cmd_evaluate)
 
 
@@ -252,7 +295,7 @@ def _add_sweep(sub) -> None:
         default=None,
         help="output folder (default: leaderboard/sweeps/, or leaderboard/quick/sweeps/ with --quick)",
     )
-    sw.add_argument("--max-frames", type=int, default=None, help="at most this many frames per recipe")
+    sw.add_argument("--max-frames", type=_positive_int, default=None, help="at most this many frames per recipe")
     sw.add_argument(
         "--checkpoints",
         default=None,
