@@ -148,7 +148,9 @@ class LinearMotion(Trajectory):
         self.poses = np.tile(np.eye(4), (2, 1, 1))
         self.poses[:, :3, :3] = self.rotation
         self.poses[:, :3, 3] = self.position + self.velocity * self.times[:, None]
-        check_poses(self.poses, "LinearMotion poses")
+        # an identity orientation is rigid as it stands: only a given rotation (or an overflow) needs the check
+        if rotation is not None or not np.isfinite(self.poses[:, :3, 3]).all():
+            check_poses(self.poses, "LinearMotion poses")
         self._slerp = None
 
     def positions_at(self, t) -> np.ndarray:

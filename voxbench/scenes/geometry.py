@@ -18,6 +18,7 @@ import numpy as np
 import trimesh
 
 from voxbench import exact
+from voxbench.scenes.hull import clear_volume, convex_hull_arrays
 
 __all__ = [
     "mesh",
@@ -220,10 +221,10 @@ def revolve(profile_rz: np.ndarray, sections: int = 24) -> trimesh.Trimesh:
     profile = np.asarray(profile_rz, dtype=np.float64)
     m = trimesh.creation.revolve(profile, sections=int(sections))
     v, f = _on_exact_circles(np.asarray(m.vertices), profile, int(sections)), np.asarray(m.faces)
-    out = mesh(v, f)
-    if out.volume < 0:
-        out = mesh(v, f[:, ::-1])
-    return out
+    volume = clear_volume(v, f)
+    if (mesh(v, f).volume if volume is None else volume) < 0:
+        f = f[:, ::-1]
+    return mesh(v, f)
 
 
 def box(lo, hi) -> trimesh.Trimesh:
@@ -403,8 +404,8 @@ def height_field(xs: np.ndarray, ys: np.ndarray, z: np.ndarray) -> trimesh.Trime
 
 
 def convex(points: np.ndarray) -> trimesh.Trimesh:
-    """Convex hull (scipy qhull via trimesh) of ``points (K, 3)``, outward normals."""
-    return trimesh.convex.convex_hull(np.asarray(points, dtype=np.float64))
+    """Convex hull (scipy qhull, as trimesh makes it: ``scenes.hull``) of ``points (K, 3)``, outward normals."""
+    return mesh(*convex_hull_arrays(points))
 
 
 def split_by_normal(m: trimesh.Trimesh, up_min: float = 0.5) -> tuple[trimesh.Trimesh, trimesh.Trimesh]:
