@@ -36,6 +36,7 @@ from voxbench.leaderboard.tables import (
     table_i,
     table_i_axes,
 )
+from voxbench.leaderboard.scan_submissions import scan_submission_lines
 from voxbench.leaderboard.scan_tables import (
     control_sentences,
     missing_peer_lines,
@@ -92,13 +93,16 @@ def _plot(out: Path, filename: str, draw, arg) -> Path:
     return path
 
 
-def table_ii_section(scan_results: list[ScanTableResults], sweeps: dict | None = None) -> list[str]:
+def table_ii_section(
+    scan_results: list[ScanTableResults], sweeps: dict | None = None, submission_lines: list[str] = ()
+) -> list[str]:
     """The README's Table II section: how the pairs are made and solved, each recipe's compensation,
-    the table (D2D rows beside the peers'), the peers not installed, the control's NEES and the paper's figures."""
+    the table (D2D rows beside the peers'), the submissions' rows (``submission_lines``), the peers not installed,
+    the control's NEES and the paper's figures."""
     lines = _table_ii_intro()
     if not scan_results:
         return lines + ["(no scene recipe in this run)", ""]
-    lines += _table_ii_tables(scan_results)
+    lines += _table_ii_tables(scan_results) + list(submission_lines)
     lines += _odometry_lines(scan_results) + _moving_detection_lines(scan_results) + _tuning_lines(scan_results)
     return lines + _table_ii_closing(scan_results, sweeps)
 
@@ -312,15 +316,17 @@ def write_readme(
     scan_frames: int | None = None,
     stages: dict[str, float] | None = None,
     workers: int = 1,
+    scan_submissions: list = (),
 ) -> Path:
     """Write the leaderboard's README.md from the results (nothing typed by hand). stages: {stage: seconds} of the
-    run, said beside its time; workers: the processes it ran on."""
+    run, said beside its time; workers: the processes it ran on; scan_submissions: the submissions' Table II rows
+    (:func:`~voxbench.leaderboard.scan_submissions.rescore_scan_submissions`), after Table II."""
     lines = [
         *_header_lines(quick=quick, seconds=seconds, scan_frames=scan_frames, stages=stages, workers=workers),
         *_dataset_lines(results),
         *_table_i_lines(results, submissions),
         *_detection_lines(results),
-        *table_ii_section(scan_results, _sweep_tables(out)),
+        *table_ii_section(scan_results, _sweep_tables(out), scan_submission_lines(scan_submissions)),
         *kitti_section(results),
         *sweeps_section(out),
         *_provenance_lines(results, scan_results),

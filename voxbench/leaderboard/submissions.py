@@ -100,6 +100,10 @@ def evaluate_submission(
     out: str | Path | None = None,
     allow_untrained: bool = False,
     overwrite: bool = False,
+    scan_table: bool = False,
+    scan_frames: int | None = None,
+    workers: int = 1,
+    tuning_dir: str | Path | None = None,
 ) -> dict:
     """Predict ``split`` of a dataset with an estimator and write a submission folder.
 
@@ -114,8 +118,16 @@ def evaluate_submission(
     leaderboard of that dataset reads it), ``name`` the estimator's as :func:`_submission_slug` makes it safe,
     for the test split only; a default folder that resolves outside that folder (a link) is refused. A folder that
     already holds a submission (``record.json`` or ``predictions.npz``) is refused with ``FileExistsError`` before
-    anything is predicted, unless ``overwrite``. Returns the record.
+    anything is predicted, unless ``overwrite``.
+
+    scan_table: also run the estimator in Table II on the test scan pairs of the (scene) dataset, at most
+    ``scan_frames`` of them, over ``workers`` processes (:func:`voxbench.leaderboard.scan_submissions.evaluate_scan_table`:
+    its rows and poses in the folder, the record's ``scan_table``), with the settings chosen on val in ``tuning_dir``
+    (default: the leaderboard's ``tuning/`` under the current folder). The record is written last: a folder with one
+    is complete. Returns the record.
     """
+    if scan_table and split != _RANKED_SPLIT:
+        raise ValueError(f"split {split!r}: --scan-table runs on the test scan pairs; drop --split or --scan-table")
     if out is None and split != _RANKED_SPLIT:
         raise ValueError(
             f"split {split!r}: the leaderboard ranks {_RANKED_SPLIT}-split submissions only; "
@@ -138,9 +150,21 @@ def evaluate_submission(
         )
         metrics = _score_predictions(pred, ds[split])
         dataset_id, content_hash = ds.metadata["dataset_id"], ds.content_hash
-    folder.mkdir(parents=True, exist_ok=True)
-    arrays = {k: v for k, v in (("translation", pred.translation), ("bias_score", pred.bias_score)) if v is not None}
-    np.savez_compressed(folder / "predictions.npz", **arrays)
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "record.json").unlink(missing_ok=True)  # written last: until then the folder is no submission
+        arrays = {
+            k: v for k, v in (("translation", pred.translation), ("bias_score", pred.bias_score)) if v is not None
+        }
+        np.savez_compressed(folder / "predictions.npz", **arrays)
+        scan_entry = None
+        if scan_table:
+            from voxbench.leaderboard.scan_submissions import evaluate_scan_table
+            from voxbench.leaderboard.suite import default_out
+
+            tuning = Path(tuning_dir) if tuning_dir is not None else default_out(_quick(dataset_name)) / "tuning"
+            scan_entry = evaluate_scan_table(
+                est, str(spec), ds, folder, max_frames=scan_frames, workers=workers, tuning_dir=tuning
+            )
     record = {
         "name": name,
         "estimator": str(spec),
@@ -157,6 +181,7 @@ def evaluate_submission(
         if sys.argv and "voxbench" in sys.argv[0]
         else None,
         "metrics": metrics,
+        **({"scan_table": scan_entry} if scan_entry is not None else {}),
     }
     (folder / "record.json").write_text(json.dumps(record, indent=2, default=float) + "\n")
     reader = f", read by voxbench leaderboard{' --quick' if _quick(dataset_name) else ''}" if out is None else ""
@@ -339,6 +364,7 @@ def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
     return {
         **record,
         "dataset": name,
+        "folder": folder.name,
         "metrics": metrics,
         "reported": record.get("metrics"),
         "detection": detection,

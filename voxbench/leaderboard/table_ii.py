@@ -354,10 +354,10 @@ def score_kitti_scan_table(
     max_frames: int | None = None,
     progress: bool = True,
 ) -> ScanTableResults:
-    """Table II on a kitti-family recipe's test pairs (:func:`voxbench.scan.table.run_kitti_scan_table`): the D2D rows,
+    """Table II on a kitti-family recipe's test pairs (:func:`voxbench.scan.kitti_table.run_kitti_scan_table`): the D2D rows,
     the pair peers and KISS-ICP's own pipeline over each test sequence."""
     from voxbench.scan.filters import standard_filters
-    from voxbench.scan.table import run_kitti_scan_table
+    from voxbench.scan.kitti_table import run_kitti_scan_table
     from voxbench.recipes import load_recipe
 
     recipe = load_recipe(recipe_path)

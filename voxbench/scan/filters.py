@@ -134,6 +134,9 @@ def monitor_filter(estimator, threshold_m: float) -> VoxelFilter:
             raise ValueError(
                 f"monitor_filter: {estimator!r} predicted shape {translation.shape}, expected ({len(voxels)}, 3)"
             )
+        if not np.isfinite(translation).all():
+            bad = int((~np.isfinite(translation)).any(axis=1).sum())
+            raise ValueError(f"monitor_filter: {estimator!r} predicted a non-finite translation for {bad} voxels")
         return monitor_statistic(translation, batch.d2d_full, batch.U, batch.L) <= threshold_m
 
     return dnn_filter
@@ -194,6 +197,11 @@ class _Fixed:
     def __init__(self, voxel_filter: VoxelFilter):
         self.voxel_filter = voxel_filter
 
+    def cache_token(self) -> str:
+        from voxbench.scan.row_cache import token
+
+        return token(self.voxel_filter)
+
     def __call__(self, pair) -> VoxelFilter:
         return self.voxel_filter
 
@@ -205,6 +213,11 @@ class _Sigma2AndDNN:
     def __init__(self, dnn, monitor_threshold_m: float | None):
         self.dnn, self.monitor_threshold_m, self._both = dnn, monitor_threshold_m, None
         _dnn_filter(dnn, monitor_threshold_m)  # a dnn that is neither is refused here, before any pair
+
+    def cache_token(self) -> str:
+        from voxbench.scan.row_cache import estimator_digest
+
+        return f"{estimator_digest(self.dnn)} {self.monitor_threshold_m!r}"
 
     def __call__(self, pair) -> VoxelFilter:
         if self._both is None:
@@ -220,6 +233,9 @@ class _OracleOf:
 
     def __init__(self, threshold_m: float):
         self.threshold_m = threshold_m
+
+    def cache_token(self) -> str:
+        return repr(float(self.threshold_m))
 
     def __call__(self, pair) -> VoxelFilter:
         return oracle_filter(pair.T_key_new, self.threshold_m)

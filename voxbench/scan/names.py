@@ -81,5 +81,9 @@ COLUMNS = {
     "regeneration_checked": "whether the pair was checked against the stored dataset",
 }
 
+#: A D2D row's estimated pose (4, 4), keyframe frame: carried beside the :data:`COLUMNS` (``df.attrs["poses"]`` of
+#: :func:`~voxbench.scan.table.run_scan_table`), so a submission's rows can be re-scored from its poses.
+POSE_KEY = "T_est"
+
 #: The D2D rows :func:`standard_filters` takes validation-chosen options for (:mod:`voxbench.scan.tuning`'s grids).
 TUNABLE_ROWS = (D2D_SIGMA2, D2D_DNN, D2D_KERNEL, D2D_CONSENSUS)

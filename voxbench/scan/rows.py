@@ -17,7 +17,7 @@ from voxbench.scan.moving import ConsensusFilter
 from voxbench.scan.voxels import ScanSolution
 from voxbench.scan.covariance import pair_errors, solution_nees
 from voxbench.scan.icet import solve_scan_variants
-from voxbench.scan.names import CONSENSUS_OPTION, INIT_ROW, ODOMETRY_METHODS, PEERS
+from voxbench.scan.names import CONSENSUS_OPTION, INIT_ROW, ODOMETRY_METHODS, PEERS, POSE_KEY
 
 # --------------------------------------------------------------------------------------
 # the table
@@ -113,6 +113,7 @@ def _d2d_rows(pair, filters: Mapping, fit_ms: float, seed: int, solver_options: 
                 "failure": sol.failure is not None,
                 "failure_reason": sol.failure or "",
                 **_nees_fields(sol, pair.T_key_new),
+                POSE_KEY: np.asarray(sol.T, dtype=np.float64),
             }
         )
     return rows

@@ -46,7 +46,8 @@ from voxbench.regeneration import (
     check_pair,
 )
 from voxbench.scan.filters import FilterFactory
-from voxbench.scan.names import COLUMNS, ODOMETRY_METHODS, PEERS
+from voxbench.scan import row_cache
+from voxbench.scan.names import COLUMNS, INIT_ROW, ODOMETRY_METHODS, PEERS, POSE_KEY
 from voxbench.scan.rows import PeerRow, _d2d_rows, _init_row, _odometry_rows, _peer_rows, one_thread, peer_row
 
 
@@ -77,6 +78,7 @@ class _Table:
     pipeline_frames: int | None  # KISS-ICP's own pipeline on the first that many pairs (None: all); see below
     pipeline: bool = False
     floor: bool = False  # the INIT_ROW floor of every pair
+    dataset_hash: str = ""  # the content hash of ``dataset`` (the rows cache's key)
 
 
 _RECIPES: dict = {}
@@ -105,66 +107,120 @@ def _stored_of(table: _Table) -> StoredSplit | None:
     return _STORED[key]
 
 
+def _table_token(table: _Table) -> tuple:
+    """What every cached row of ``table`` depends on besides the code and the row (:mod:`voxbench.scan.row_cache`)."""
+    return (table.recipe_text, table.split, table.dataset_hash, table.seed, table.solver_options, table.settings)
+
+
+def _row_keys(table: _Table, frame: int) -> dict:
+    """{row name: cache key} of the rows of one pair: the floor, the D2D rows, the pair peers; and ``None``: the
+    pair's odometry information."""
+    base = (_table_token(table), int(frame))
+    keys = {INIT_ROW: row_cache.entry_key(*base, INIT_ROW)} if table.floor else {}
+    keys.update({name: row_cache.entry_key(*base, name, spec) for name, spec in table.filters.items()})
+    keys.update({p.name: row_cache.entry_key(*base, p.name, p.method, p.settings) for p in table.pair_peers})
+    if table.odometry_peers:
+        keys[None] = row_cache.entry_key(*base, "odometry information")
+    return keys
+
+
 def _pairs_call(table: _Table, frames: list[int], scans: dict | None = None) -> tuple[list[dict], list[dict]]:
     """The D2D and pair-peer rows of ``frames`` (one sequence's, ascending) -> (rows, what the odometry needs of each
-    pair). ``scans``: where to keep the pairs' scans for the odometry, when it runs in this process."""
+    pair). ``scans``: where to keep the pairs' scans for the odometry, when it runs in this process. Rows in the
+    cache (:mod:`voxbench.scan.row_cache`) are read back, marked ``_reused``; a pair whose rows are all there is not
+    regenerated."""
     from voxbench.tasks import scan_pair
 
-    recipe, stored = _recipe_of(table), _stored_of(table)
+    recipe = _recipe_of(table)
     rows, done = [], []
     with one_thread():
         for frame in frames:
-            pair = scan_pair(recipe, table.split, frame)
-            if stored is not None:
-                check_pair(pair, stored, min_points=recipe.grid.min_points)
-            info = {
-                "dataset": recipe.dataset.name,
-                "compensation": recipe.scene.compensation,
-                "split": table.split,
-                "frame": frame,
-                "sequence": pair.sequence,
-                "speed_mps": pair.speed_mps,
-                "regeneration_checked": stored is not None,
-            }
-            start = time.perf_counter()
-            pair.grid.fit(pair.points_ref)  # the keyframe's voxelisation, counted in every D2D row's time
-            fit_ms = 1e3 * (time.perf_counter() - start)
-            frame_rows = [_init_row(pair)] if table.floor else []
-            frame_rows += _d2d_rows(pair, table.filters, fit_ms, table.seed, table.solver_options)
-            frame_rows += _peer_rows(pair, table.pair_peers, table.settings)
-            rows += [{**info, **r} for r in frame_rows]
+            keys = _row_keys(table, frame)
+            cached = {name: row_cache.load(key) for name, key in keys.items()}
+            cached = {name: value for name, value in cached.items() if value is not None}
+            if len(cached) < len(keys):
+                pair = scan_pair(recipe, table.split, frame)
+                frame_rows, info = _computed_rows(table, recipe, pair, frame, cached, scans)
+                del pair
+                for name, key in keys.items():
+                    if name not in cached:
+                        row_cache.store(key, info if name is None else frame_rows[name])
+            else:
+                frame_rows, info = {n: {**r, "_reused": True} for n, r in cached.items() if n is not None}, None
+            rows += [frame_rows[name] for name in keys if name is not None]
             if table.odometry_peers:
-                done.append(
-                    {
-                        "sequence": pair.sequence,
-                        "keyframe_scan": pair.keyframe_scan,
-                        "info": info,
-                        "T_key_new": pair.T_key_new,
-                        "T_perturbation": pair.T_perturbation,
-                    }
-                )
-                if scans is not None:  # keep the scans for the odometry (with their times when KISS-ICP deskews)
-                    raw = recipe.scene.compensation == "none"
-                    for k, points, scan in (
-                        (pair.keyframe_scan, pair.points_ref, pair.key_scan),
-                        (pair.keyframe_scan + recipe.scene.frame_stride, pair.points_new, pair.new_scan),
-                    ):
-                        scans[(pair.sequence, k)] = (points, scan.time_s if raw else None, scan.pose)
-            del pair
+                done.append(info if info is not None else cached[None])
     return rows, done
+
+
+def _computed_rows(table: _Table, recipe, pair, frame: int, cached: dict, scans: dict | None) -> tuple[dict, dict]:
+    """The rows of one regenerated ``pair`` that are not in ``cached`` (those are kept, marked ``_reused``) ->
+    ({row name: row}, the pair's odometry information); the pair is checked against the stored dataset first."""
+    stored = _stored_of(table)
+    if stored is not None:
+        check_pair(pair, stored, min_points=recipe.grid.min_points)
+    info = {
+        "dataset": recipe.dataset.name,
+        "compensation": recipe.scene.compensation,
+        "split": table.split,
+        "frame": frame,
+        "sequence": pair.sequence,
+        "speed_mps": pair.speed_mps,
+        "regeneration_checked": stored is not None,
+    }
+    out = {n: {**r, "_reused": True} for n, r in cached.items() if n is not None}
+    if table.floor and INIT_ROW not in cached:
+        out[INIT_ROW] = _init_row(pair)
+    filters = {n: f for n, f in table.filters.items() if n not in cached}
+    if filters:
+        start = time.perf_counter()
+        pair.grid.fit(pair.points_ref)  # the keyframe's voxelisation, counted in every D2D row's time
+        fit_ms = 1e3 * (time.perf_counter() - start)
+        out.update({r["method"]: r for r in _d2d_rows(pair, filters, fit_ms, table.seed, table.solver_options)})
+    peers = [p for p in table.pair_peers if p.name not in cached]
+    out.update({r["method"]: r for r in _peer_rows(pair, peers, table.settings)})
+    out = {n: {**info, **r} if n not in cached else r for n, r in out.items()}
+    odometry = {
+        "sequence": pair.sequence,
+        "keyframe_scan": pair.keyframe_scan,
+        "info": info,
+        "T_key_new": pair.T_key_new,
+        "T_perturbation": pair.T_perturbation,
+    }
+    if table.odometry_peers and scans is not None:  # keep the scans for the odometry (with times when KISS-ICP deskews)
+        raw = recipe.scene.compensation == "none"
+        for k, points, scan in (
+            (pair.keyframe_scan, pair.points_ref, pair.key_scan),
+            (pair.keyframe_scan + recipe.scene.frame_stride, pair.points_new, pair.new_scan),
+        ):
+            scans[(pair.sequence, k)] = (points, scan.time_s if raw else None, scan.pose)
+    return out, odometry
 
 
 def _odometry_call(table: _Table, peer: PeerRow, done: list[dict], scans: dict | None = None) -> tuple[list, list]:
     """The odometry rows of ``peer`` over one sequence's pairs ``done`` and its trajectory errors
-    (:func:`_odometry_rows`; the scans not in ``scans`` regenerated)."""
+    (:func:`_odometry_rows`; the scans not in ``scans`` regenerated), or both read back from the cache."""
+    key = row_cache.entry_key(
+        _table_token(table), "odometry", peer.name, peer.method, peer.settings, [int(d["info"]["frame"]) for d in done]
+    )
+    cached = row_cache.load(key)
+    if cached is not None:
+        rows, trajectories = cached
+        return [{**r, "_reused": True} for r in rows], trajectories
     with one_thread():
-        return _odometry_rows(
+        result = _odometry_rows(
             _recipe_of(table), table.split, peer, done, {} if scans is None else scans, table.settings
         )
+    row_cache.store(key, list(result))
+    return result
 
 
 def _pipeline_call(table: _Table) -> list[dict]:
-    """KISS-ICP's own pipeline rows of the table (:func:`scene_kiss_pipeline_rows`)."""
+    """KISS-ICP's own pipeline rows of the table (:func:`scene_kiss_pipeline_rows`), or read back from the cache."""
+    key = row_cache.entry_key(_table_token(table), "KISS-ICP pipeline", table.pipeline_frames)
+    cached = row_cache.load(key)
+    if cached is not None:
+        return [{**r, "_reused": True} for r in cached]
     with one_thread():
         df = scene_kiss_pipeline_rows(
             _recipe_of(table),
@@ -173,7 +229,9 @@ def _pipeline_call(table: _Table) -> list[dict]:
             dataset=table.dataset,
             settings=table.settings,
         )
-    return df.to_dict("records")
+    rows = df.to_dict("records")
+    row_cache.store(key, rows)
+    return rows
 
 
 @dataclass
@@ -197,7 +255,11 @@ class _Plan:
             for peer in self.table.odometry_peers:
                 rows += self.odometry.get((sequence, peer.name), [])
         rows += self.pipeline_rows
+        poses = {(r["frame"], r["method"]): np.asarray(r[POSE_KEY]) for r in rows if POSE_KEY in r}
+        reused = sum(bool(r.get("_reused")) for r in rows)
         df = pd.DataFrame(rows).reindex(columns=list(COLUMNS))
+        df.attrs["poses"] = poses
+        df.attrs["rows_reused"], df.attrs["rows_computed"] = reused, len(rows) - reused
         df.attrs["missing_peers"] = self.missing
         df.attrs["trajectories"] = [t for key in sorted(self.trajectories) for t in self.trajectories[key]]
         return df
@@ -254,7 +316,7 @@ def _plan_table(
         from voxbench.data import open_dataset
 
         with open_dataset(dataset) as ds:  # the file and split named now, not in a worker
-            dataset = str(ds.path)
+            dataset, dataset_hash = str(ds.path), ds.content_hash
             if split not in ds.splits:
                 raise ValueError(
                     f"{ds.metadata.get('dataset_id', '?')} ({ds.path}): no split {split!r}; splits: {ds.splits}"
@@ -276,6 +338,7 @@ def _plan_table(
         max_frames,
         kiss_pipeline and peer_methods.KISS_PIPELINE_ROW not in missing,
         bool(floor),
+        dataset_hash if check_regeneration else "",
     )
     return _Plan(table, sequences, missing)
 
@@ -485,97 +548,3 @@ def scene_kiss_pipeline_rows(
                     {**r, "dataset": recipe.dataset.name, "sequence": info["voxbench_sequence"], "speed_mps": np.nan}
                 )
     return pd.DataFrame(rows).reindex(columns=list(COLUMNS))
-
-
-def run_kitti_scan_table(
-    recipe,
-    split: str = "test",
-    *,
-    filters: Mapping[str, FilterFactory | None],
-    peers: Iterable[str] = peer_methods.METHODS,
-    kiss_pipeline: bool = True,
-    max_frames: int | None = None,
-    progress: bool = True,
-    settings=None,
-    seed: int = BOOTSTRAP_SEED,
-    dataloader: str = "generic",
-) -> pd.DataFrame:
-    """Table II on the scan pairs of a ``kitti``-family recipe's split (real scans, or an export): one row per (frame, method).
-
-    The pairs are :func:`voxbench.tasks.kitti_pair` (the folder's scans and ground-truth poses, the
-    same placements as the scene family's): the D2D rows of ``filters`` and the pair peers of
-    ``peers`` (:data:`voxbench.scan.peers.METHODS`) from each pair's ``T_init``, as :func:`run_scan_table`;
-    and, with ``kiss_pipeline``, KISS-ICP's own pipeline over each sequence's scans
-    (:func:`voxbench.scan.peers.kiss_pipeline_rows`, row :data:`voxbench.scan.peers.KISS_PIPELINE_ROW`; its
-    ``dataloader``), scored on the same pairs. There is nothing to regenerate: the rows say
-    ``regeneration_checked`` False. frames: the first ``max_frames`` of the split (default all).
-    A peer not installed is left out and named in ``df.attrs["missing_peers"]``.
-    Returns a DataFrame with the columns of :data:`COLUMNS`.
-    """
-    from voxbench.tasks import kitti_pair, kitti_root, kitti_sequences
-
-    recipe = _resolve_recipe(recipe)
-    if recipe.dataset.family != "kitti":
-        raise ValueError(
-            f"{recipe.path}: run_kitti_scan_table needs a kitti-family recipe, got {recipe.dataset.family!r}"
-        )
-    wanted = {m: peer_methods.missing_message(m) for m in (*peers, *(["kiss-icp"] if kiss_pipeline else []))}
-    missing = {
-        (peer_methods.KISS_PIPELINE_ROW if m == "kiss-icp" and m not in peers else m): msg
-        for m, msg in wanted.items()
-        if msg is not None
-    }
-    pair_peers = [m for m in peers if m not in missing]
-    chosen = list(range(getattr(recipe.splits, split)))[:max_frames]
-    src, rows = recipe.source, []
-    with one_thread():
-        for frame in chosen:
-            pair = kitti_pair(recipe, split, frame)
-            info = {
-                "dataset": recipe.dataset.name,
-                "compensation": "as recorded",
-                "split": split,
-                "frame": frame,
-                "sequence": pair.sequence,
-                "speed_mps": pair.speed_mps,
-                "regeneration_checked": False,
-            }
-            start = time.perf_counter()
-            pair.grid.fit(pair.points_ref)  # the keyframe's voxelisation, counted in every D2D row's time
-            fit_ms = 1e3 * (time.perf_counter() - start)
-            frame_rows = _d2d_rows(pair, filters, fit_ms, seed, {}) + _peer_rows(pair, pair_peers, settings)
-            rows += [{**info, **r} for r in frame_rows]
-            if progress:
-                print(
-                    f"{recipe.dataset.name} {split} frame {frame}: forward error (cm) "
-                    + ", ".join(f"{r['method']} {100 * r['forward_m']:+.2f}" for r in frame_rows),
-                    flush=True,
-                )
-        if kiss_pipeline and peer_methods.KISS_PIPELINE_ROW not in missing:
-            sequences = kitti_sequences(recipe, split)
-            for which in sorted({f // src.frames_per_sequence for f in chosen}):
-                mine = [f for f in chosen if f // src.frames_per_sequence == which]
-                last = mine[-1] % src.frames_per_sequence + src.frame_stride
-                odo = peer_methods.kiss_pipeline_rows(
-                    kitti_root(recipe),
-                    sequences[which],
-                    settings,
-                    stride=src.frame_stride,
-                    dataloader=dataloader,
-                    n_scans=last + 1,
-                )
-                for f in mine:
-                    r = odo[f % src.frames_per_sequence]
-                    rows.append(
-                        {
-                            **r,
-                            "dataset": recipe.dataset.name,
-                            "compensation": "as recorded",
-                            "split": split,
-                            "frame": f,
-                            "regeneration_checked": False,
-                        }
-                    )
-    df = pd.DataFrame(rows).reindex(columns=list(COLUMNS))
-    df.attrs["missing_peers"] = missing
-    return df
