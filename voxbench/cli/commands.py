@@ -264,6 +264,18 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from voxbench.data.locks import folder_lock
+    from voxbench.leaderboard import default_out
+
+    out = Path(args.out) if args.out else default_out(args.quick) / "sweeps"
+    with folder_lock(out, "the sweep folder"):  # a second sweep into it stops at once, naming this one
+        return _sweep_locked(args, out)
+
+
+def _sweep_locked(args: argparse.Namespace, out: Path) -> int:
+    """``voxbench sweep`` holding its folder's lock: its files staged and renamed into ``out`` once all are written
+    (a kill leaves each whole, the old or the new)."""
+    from voxbench.data.locks import staged_folder
     from voxbench.leaderboard import default_generators, default_out, ensure_dataset
     from voxbench.leaderboard.sweeps import sweep_dnn
     from voxbench.scan.sweeps import DEFAULT_METHODS, SWEEPS, run_sweep, write_sweep
@@ -287,9 +299,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         workers=args.workers,
     )
     df.attrs["notes"] = [note, *df.attrs.get("notes", [])]
-    out = Path(args.out) if args.out else default_out(args.quick) / "sweeps"
-    for kind, path in write_sweep(df, out, spec, quick=args.quick).items():
-        print(f"wrote {path}")
+    with staged_folder(out) as tmp:
+        written = write_sweep(df, tmp, spec, quick=args.quick)
+    for path in written.values():
+        print(f"wrote {out / path.relative_to(tmp)}")
     return 0
 
 

@@ -37,7 +37,10 @@ class LockBusy(RuntimeError):
 
 
 def _holder_text() -> str:
-    command = shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv and sys.argv[0] else "python"
+    argv = list(sys.argv)
+    if not argv or Path(argv[0]).name in ("__main__.py", "-c", ""):  # python -m / -c: the interpreter's command line
+        argv = list(getattr(sys, "orig_argv", argv)) or ["python"]
+    command = shlex.join([Path(argv[0]).name, *argv[1:]])
     return f"pid {os.getpid()}: {command[:300]} (since {time.strftime('%Y-%m-%d %H:%M:%S')})\n"
 
 

@@ -42,6 +42,7 @@ import voxbench
 from voxbench.data import hdf5
 from voxbench.data.errors import DatasetError, ReleaseError
 from voxbench.data.hashing import compute_file_hash
+from voxbench.data.locks import folder_lock, hold_lock
 from voxbench.data.metadata import DATASET_ID_RE, to_json
 from voxbench.data.reader import open_dataset
 from voxbench.data.registry import SUFFIX, dataset_dir
@@ -196,6 +197,13 @@ def publish(dataset, out_dir, splits=("test", "val")) -> dict:
     if not splits or not all(isinstance(s, str) for s in splits) or len(set(splits)) != len(splits):
         raise ReleaseError(f"publish: splits must be distinct split names, got {splits!r}")
     out_dir = Path(out_dir).expanduser()
+    # beside the folder, not in it: the release folder holds only what its manifest lists
+    with hold_lock(out_dir.with_name(out_dir.name + ".lock"), f"the release folder {out_dir}"):
+        return _publish(dataset, out_dir, splits)
+
+
+def _publish(dataset, out_dir: Path, splits: list) -> dict:
+    """:func:`publish`, holding the release folder's lock."""
     manifest_path = out_dir / MANIFEST_NAME
     entries = {}
     if manifest_path.exists():  # an earlier publish into this folder: its other entries stay
@@ -378,6 +386,13 @@ def fetch(source, data_dir=None, *, progress: bool = True, retries: int = RETRIE
     or ``"present"``). Errors are :class:`ReleaseError` naming the file or URL.
     """
     manifest, base, is_url = read_manifest(source)
+    # one fetch at a time into a data folder: a second stops at once, before comparing or downloading anything
+    with folder_lock(releases_dir(data_dir), "the releases folder"):
+        return _fetch(manifest, base, is_url, data_dir, progress, retries)
+
+
+def _fetch(manifest: dict, base, is_url: bool, data_dir, progress: bool, retries: int) -> list[dict]:
+    """:func:`fetch` of a read manifest, holding the releases folder's lock."""
     plan = []
     for entry in manifest["files"]:
         final = release_path(entry["dataset_id"], data_dir)

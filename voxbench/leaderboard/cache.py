@@ -76,7 +76,7 @@ def cached_translations(est, split, *, split_name: str, content_hash: str, progr
             x = np.load(where, allow_pickle=False)
             if x.dtype == np.float64 and x.shape == (len(split), 3):
                 return x
-        except (OSError, ValueError):
+        except (OSError, EOFError, ValueError):  # EOFError: an empty (truncated) entry
             pass  # not cached yet, or an unreadable entry
     x = np.ascontiguousarray(predict_split(est, split, progress=progress).translation, dtype=np.float64)
     if where is not None:

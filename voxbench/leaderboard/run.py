@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from voxbench.data.locks import folder_lock, staged_folder
 from voxbench.leaderboard.readme import _plot, roc_curves_path, write_readme
 from voxbench.leaderboard.scoring import check_checkpoints, score_dataset
 from voxbench.leaderboard.submissions import add_submission_detectors, rejected_frame, rescore_submissions
@@ -48,6 +49,34 @@ def _datasets(
     }
 
 
+def _staged(write):
+    """``write(out, ...)`` into a staging folder of ``out``, each file renamed into place once all are written
+    (:func:`voxbench.data.locks.staged_folder`): a kill leaves each file whole, the old one or the new."""
+
+    @functools.wraps(write)
+    def staged(out: Path, *args, **kwargs):
+        with staged_folder(out) as tmp:
+            (tmp / "plots").mkdir()
+            made = write(tmp, *args, **kwargs)
+        return made and {title: out / path.relative_to(tmp) for title, path in made.items()}
+
+    return staged
+
+
+def _one_run_per_out(run):
+    """``run`` holding ``<out>/.voxbench.lock``: a second run into the same ``out`` stops at once (LockBusy naming
+    the first's pid and command), before any work."""
+
+    @functools.wraps(run)
+    def locked(**kwargs):
+        out = _writable(Path(kwargs.get("out", "leaderboard")))
+        with folder_lock(out, "the leaderboard folder"):
+            return run(**kwargs)
+
+    return locked
+
+
+@_staged
 def _write_csvs(out: Path, results, submissions, rejected, scan_results) -> None:
     """results.csv, rejected_submissions.csv, by_group.csv and (with Table II) scan_table.csv and
     moving_detection.csv under ``out``."""
@@ -86,6 +115,7 @@ def _flagged_frame(result):
     return FlaggedFrame(result.name, f, batch, keep_sigma, keep_dnn, truth["bias_label"][idx])
 
 
+@_staged
 def _write_plots(out: Path, results, scan_results) -> dict[str, Path]:
     """The README's plots under ``out/plots/``: {title: PNG path}."""
     from voxbench.plots.leaderboard import error_histograms, flagged_voxels, monitor_vs_error
@@ -110,6 +140,7 @@ def _write_plots(out: Path, results, scan_results) -> dict[str, Path]:
     return plots
 
 
+@_one_run_per_out
 def run_leaderboard(
     *,
     quick: bool = False,

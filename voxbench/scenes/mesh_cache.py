@@ -79,7 +79,7 @@ def cached_arrays(path, parse: Callable[[Path], tuple[np.ndarray, np.ndarray]]) 
             vertices, faces = z["vertices"], z["faces"]
         if _well_formed(vertices, faces):
             return vertices, faces
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+    except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile):  # EOFError: an empty (truncated) entry
         pass  # not cached yet, or an unreadable entry: parse and (re)write it
     vertices, faces = parse(path)
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)

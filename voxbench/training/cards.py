@@ -4,12 +4,16 @@
 
 from __future__ import annotations
 
+import inspect
 import json
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from voxbench.data.locks import STAGING_PREFIX, folder_lock, write_text_atomically
 from voxbench.training.inputs import Subset
 
 
@@ -56,8 +60,7 @@ def write_card(card: dict, path: Path) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(card, indent=2, default=default) + "\n")
-    return path
+    return write_text_atomically(path, json.dumps(card, indent=2, default=default) + "\n")
 
 
 def train(
@@ -105,10 +108,34 @@ def train(
                 f"{str(data_path)!r}), got {max_train_tasks}"
             )
         train_split = Subset(train_split, np.arange(max_train_tasks))
-    card = est.fit(train_split, seed=seed, epochs=epochs, val=val, progress=progress, **fit_options) or {}
-    card = dict(card, max_train_tasks=max_train_tasks)
-    card.update(dataset_info(ds), data=str(data_path))  # id, content hash; definition digest and fingerprint
-    save = getattr(est, "save", None)
-    if callable(save):
-        card["files"] = [str(p) for p in save(out, card=card)]
+    folder = Path(out) if out is not None else Path(inspect.getfile(type(est))).resolve().parent
+    with folder_lock(folder, "the checkpoint folder"):  # a second train into it stops at once, naming this one
+        card = est.fit(train_split, seed=seed, epochs=epochs, val=val, progress=progress, **fit_options) or {}
+        card = dict(card, max_train_tasks=max_train_tasks)
+        card.update(dataset_info(ds), data=str(data_path))  # id, content hash; definition digest and fingerprint
+        save = getattr(est, "save", None)
+        if callable(save):
+            card["files"] = [str(p) for p in save_whole(save, folder, card)]
     return card
+
+
+def save_whole(save, folder: Path, card: dict) -> list[Path]:
+    """``save(staging, card=card)`` into a staging folder two levels inside ``folder`` (where no checkpoint search
+    looks), then each file renamed into ``folder``: the old cards (``*.json``) removed first, the new ones
+    renamed last. A kill at any point leaves the old checkpoint, none, or the new one; never a card beside
+    weights it does not describe. Returns the final paths."""
+    for old in folder.glob(STAGING_PREFIX + "*"):  # a killed run's (the folder's lock is held)
+        shutil.rmtree(old, ignore_errors=True)
+    staging = folder / f"{STAGING_PREFIX}{os.getpid()}" / "files"
+    staging.mkdir(parents=True)
+    try:
+        written = [Path(p).resolve().relative_to(staging.resolve()) for p in save(staging, card=card)]
+        cards = [p for p in written if p.suffix == ".json"]
+        for rel in cards:
+            (folder / rel).unlink(missing_ok=True)
+        for rel in [p for p in written if p not in cards] + cards:
+            (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(staging / rel, folder / rel)
+        return [folder / rel for rel in written]
+    finally:
+        shutil.rmtree(staging.parent, ignore_errors=True)
