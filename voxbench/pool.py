@@ -83,9 +83,14 @@ class _RemoteTraceback(Exception):
         return self.args[0]
 
 
+#: What a worker sends once it is initialised, before any result.
+_READY = ("ready",)
+
+
 def _serve(calls, results, initializer: Callable, initargs: tuple) -> None:
     """A worker: run the calls received in order, send back ``(True, result)`` or ``(False, error, traceback)``."""
     initializer(*initargs)
+    results.send(_READY)  # the per-call clock starts here, not while the worker spawns and imports
     received: SimpleQueue = SimpleQueue()
 
     def read() -> None:  # drained at once: the parent never blocks sending while this worker sends a result
@@ -123,6 +128,7 @@ class Workers:
         self.busy = [0] * n  # calls in flight, per worker
         self.began = [0.0] * n  # when each worker's current call (the first of those in flight) began
         self.current: int | None = None
+        self.ready = [False] * n  # initialised (sent _READY): only then does a call's time count
         self._procs: list = []
         self._calls: list = []
         self._results: list = []
@@ -156,7 +162,7 @@ class Workers:
             self._calls[k].send((fn, args))
         except OSError:  # its pipe's reader is gone: the worker died
             raise WorkerDied("a worker process ended while running a call (killed, or out of memory?)") from None
-        if not self.busy[k]:
+        if not self.busy[k] and self.ready[k]:
             self.began[k] = time.monotonic()
         self.busy[k] += 1
 
@@ -172,18 +178,28 @@ class Workers:
             if self._results[k] not in ready and self._procs[k].sentinel not in ready:
                 continue
             self.current = k  # the worker whose reply is read: an error raised here is its call's
-            try:
-                reply = self._results[k].recv()
-            except (EOFError, OSError):  # died, perhaps while sending: its pipe reads as closed
-                raise WorkerDied("a worker process ended while running a call (killed, or out of memory?)") from None
-            self.busy[k] -= 1
+            reply = self._reply(k)
+            if reply == _READY:
+                self.ready[k] = True
+                self.began[k] = time.monotonic()
+                if self._results[k].poll(0) or not self._procs[k].is_alive():  # a result already, or died
+                    reply = self._reply(k)
+                else:
+                    continue
             self.began[k] = time.monotonic()  # its next call, if any, starts now
+            self.busy[k] -= 1
             if not reply[0]:
                 if reply[2]:
                     reply[1].__cause__ = _RemoteTraceback(reply[2])
                 raise reply[1]
             out.append((k, reply[1]))
         return out
+
+    def _reply(self, k: int):
+        try:
+            return self._results[k].recv()
+        except (EOFError, OSError):  # died, perhaps while sending: its pipe reads as closed
+            raise WorkerDied("a worker process ended while running a call (killed, or out of memory?)") from None
 
     def close(self) -> None:
         """Kill the workers with calls in flight, end the others, join each within :data:`JOIN_S`."""
@@ -294,17 +310,18 @@ def _failure(describe, key, fn: Callable, exc: BaseException) -> str:
     return f"{describe(key)}: {getattr(fn, '__qualname__', fn)} failed: {type(exc).__name__}: {exc}"
 
 
-def _time_left(team: Workers, limit: float) -> float:
-    """Seconds until the first busy worker's current call reaches ``limit`` (at least 0)."""
+def _time_left(team: Workers, limit: float) -> float | None:
+    """Seconds until the first busy worker's current call reaches ``limit`` (at least 0; None: none is ready)."""
     now = time.monotonic()
-    return max(0.0, min(team.began[k] + limit - now for k, n in enumerate(team.busy) if n))
+    left = [team.began[k] + limit - now for k, n in enumerate(team.busy) if n and team.ready[k]]
+    return max(0.0, min(left)) if left else None
 
 
 def _check_overdue(team: Workers, keys: list, limit: float, describe) -> None:
     """:class:`CallTimedOut` for the first worker whose current call has run ``limit`` seconds."""
     now = time.monotonic()
     for k, n in enumerate(team.busy):
-        if n and now - team.began[k] >= limit:
+        if n and team.ready[k] and now - team.began[k] >= limit:
             key, fn = keys[k][0]
             what = describe(key) if describe is not None else f"call {key!r}"
             raise CallTimedOut(
