@@ -120,16 +120,14 @@ def test_beam_draws_equal_the_numpy_draws_including_the_extreme_uniforms():
     for stream in (0, 1, 2):
         u = _beam_uniforms(key, beams, stream)
         np.testing.assert_array_equal([returns._beam_uniform(np.uint64(key), b, stream) for b in beams], u)
+    none_i, none_f = np.zeros(0, np.int64), np.zeros(0, np.float32)
     z = _beam_normal(key, beams)
-    got = [
-        returns._box_muller(_beam_uniforms(key, b, 1)[0], _beam_uniforms(key, b, 2)[0], False) for b in beams[:, None]
-    ]
-    np.testing.assert_array_equal(got, z)
-    # u = 0 (radius -0.0: sqrt(-2 log 1)), the largest uniform below 1, and the sine branch
+    np.testing.assert_array_equal(returns._standard_normals(beams, none_i, True, np.uint64(key), none_f), z)
+    # u = 0 (radius -0.0: sqrt(-2 log 1)), the largest uniform below 1, and the sine branch (per-return draws)
     edge = np.array([0.0, 2.0**-24, 0.5, 1.0 - 2.0**-24], np.float32)
     rad, theta = _box_muller_polar(edge.copy(), edge[::-1].copy())
-    for use_sin, fn in ((False, exact.cos), (True, exact.sin)):
-        want = fn(theta) * rad
-        got = np.array([returns._box_muller(a, b, use_sin) for a, b in zip(edge, edge[::-1])], np.float32)
-        np.testing.assert_array_equal(got, want)
-        np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+    want = np.r_[exact.cos(theta) * rad, exact.sin(theta) * rad]
+    at = np.arange(8, dtype=np.int64)
+    got = returns._standard_normals(at, at, False, np.uint64(0), np.r_[edge, edge[::-1]])
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(np.signbit(got), np.signbit(want))

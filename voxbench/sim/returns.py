@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from voxbench.kernels.keyed import _WEYL, _splitmix
+from voxbench.kernels.libm32 import acos_f32, log_f32, tan_f32, trig_f32
 
 __all__ = ["select_chunk", "fill_block"]
 
@@ -45,17 +46,35 @@ def _beam_uniform(key, beam, stream):
     return np.float32(x) * _U24
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _box_muller(u_radius, u_angle, use_sin):
-    """draws._box_muller_polar's radius and angle, then ``cos(angle) * radius`` (``sin`` with ``use_sin``)."""
-    rad = _ONE - u_radius
-    rad = np.float32(math.log(np.float64(rad)))
-    rad *= _MINUS_TWO
-    rad = np.float32(math.sqrt(rad))
-    theta = u_angle * _TWO_PI
-    if use_sin:
-        return np.float32(math.sin(np.float64(theta))) * rad
-    return np.float32(math.cos(np.float64(theta))) * rad
+@njit(cache=True, nogil=True)
+def _standard_normals(beam, noise_at, per_beam, key, u_noise):
+    """Each return's standard normal by Box-Muller (``draws._box_muller_polar``, then ``cos(angle) * radius``) on
+    its beam's streams 1 and 2 (per_beam), or draw ``noise_at`` of ``draws._standard_normal`` on the block
+    generator's uniforms ``u_noise`` (radii from the first half, angles from the second; sin above half)."""
+    m = beam.shape[0]
+    half = u_noise.shape[0] // 2
+    u_radius = np.empty(m, np.float32)
+    theta = np.empty(m, np.float32)
+    use_sin = np.zeros(0 if per_beam else m, np.bool_)
+    for n in range(m):
+        if per_beam:
+            u_radius[n] = _beam_uniform(key, beam[n], 1)
+            theta[n] = _beam_uniform(key, beam[n], 2)
+        else:
+            k = noise_at[n]
+            first = k < half
+            u_radius[n] = u_noise[k] if first else u_noise[k - half]
+            theta[n] = u_noise[k + half] if first else u_noise[k]
+            use_sin[n] = not first
+        u_radius[n] = _ONE - u_radius[n]
+        theta[n] *= _TWO_PI
+    log_radius, z = np.empty(m, np.float32), np.empty(m, np.float32)
+    log_f32(u_radius, log_radius)
+    trig_f32(theta, use_sin, z)
+    for n in range(m):
+        rad = log_radius[n] * _MINUS_TWO
+        z[n] *= np.float32(math.sqrt(np.float64(rad)))
+    return z
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -175,8 +194,16 @@ def fill_block(returns, tables, frame, labels, noise, bias, out):
         actor_o,
         incidence_o,
     ) = out
-    half = u_noise.shape[0] // 2
-    for n in range(beam.shape[0]):
+    m = beam.shape[0]
+    # the elementary functions first, each in one vectorised pass (voxbench.kernels.libm32: the C library's bits)
+    acos_f32(cos[:m], incidence_o)
+    n_tan = m if noisy and incidence_term else 0
+    capped, tan_term = np.empty(n_tan, np.float32), np.empty(n_tan, np.float32)
+    for n in range(n_tan):
+        capped[n] = max_incidence if incidence_o[n] > max_incidence else incidence_o[n]  # np.minimum: NaN kept
+    tan_f32(capped, tan_term)
+    z_noise = _standard_normals(beam, noise_at, per_beam, key, u_noise) if noisy else np.empty(0, np.float32)
+    for n in range(m):
         g = beam[n]
         ring = ring_tab[g]
         col = col_tab[g]
@@ -186,26 +213,15 @@ def fill_block(returns, tables, frame, labels, noise, bias, out):
         time_o[n] = times[col]
         r = r_true[n]
         range_true[n] = r
-        incidence = np.float32(math.acos(np.float64(cos[n])))
-        incidence_o[n] = incidence
         rm = r
         if noisy:
             sigma = r * sig_r
             sigma += sig0
             if incidence_term:
-                t = max_incidence if incidence > max_incidence else incidence  # np.minimum: NaN kept
-                t = np.float32(math.tan(np.float64(t)))
+                t = tan_term[n]
                 t *= sig_inc
                 sigma += t
-            if per_beam:
-                z = _box_muller(_beam_uniform(key, g, 1), _beam_uniform(key, g, 2), False)
-            else:
-                k = noise_at[n]
-                if k < half:
-                    z = _box_muller(u_noise[k], u_noise[k + half], False)
-                else:
-                    z = _box_muller(u_noise[k - half], u_noise[k], True)
-            rm = sigma * z
+            rm = sigma * z_noise[n]
             rm += r
         if has_bias:
             rm += range_bias[ring]
