@@ -18,12 +18,14 @@ Table I: ``score_dataset`` of one scene dataset (``--table-i``, default forest) 
 then again with the cache it filled (the PointNet not run).
 
 ``--run quick``: ``voxbench leaderboard --quick`` in a fresh data folder and cache (as a clean clone), target
-1 min; ``--run full``: ``voxbench leaderboard`` on the data folder's datasets into a temporary folder, target
-20 min. Each target gets a ``met`` / ``not met`` line. The machine may be shared: compare the ratios.
+1 min; ``--run full``: ``voxbench leaderboard`` on the data folder's datasets into a temporary folder from an empty
+rows and predictions cache, target 20 min; ``--run submission``: one submission's Table II rows (forest and
+residential) added to that built leaderboard, target 5 min. Each target gets a ``met`` / ``not met`` line. The
+machine may be shared: compare the ratios.
 
     python benchmarks/bench_leaderboard.py                       # Table II and Table I figures, 2 workers
     python benchmarks/bench_leaderboard.py --run quick           # and the quick leaderboard from nothing
-    python benchmarks/bench_leaderboard.py --pairs 0 --run full  # the full leaderboard only (20-40 min)
+    python benchmarks/bench_leaderboard.py --pairs 0 --table-i '' --run quick full submission --tuning leaderboard/tuning
 """
 
 from __future__ import annotations
@@ -154,24 +156,55 @@ def table_i(base: str) -> None:
     )
 
 
-def run_command(kind: str, workers: int) -> None:
-    env = dict(os.environ)
-    with tempfile.TemporaryDirectory(prefix="voxbench-bench-lb-") as tmp:
-        cmd = ["voxbench", "leaderboard", "--out", str(Path(tmp) / "out"), "--workers", str(workers)]
-        if kind == "quick":  # a clean clone: no datasets, no cache
-            cmd.insert(2, "--quick")
-            env["VOXBENCH_DATA_DIR"], env["VOXBENCH_CACHE_DIR"] = str(Path(tmp) / "data"), str(Path(tmp) / "cache")
-        start = time.perf_counter()
-        done = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
-        seconds = time.perf_counter() - start
-        if done.returncode:
-            sys.exit(f"{' '.join(cmd)} failed:\n{done.stderr[-3000:]}")
-        stages = [line for line in done.stdout.splitlines() if " took " in line]
-    target = TARGETS_S[kind]
-    print(f"{' '.join(cmd[:2] + cmd[2:3] * (kind == 'quick'))}: {seconds / 60:.1f} min")
+def _timed(cmd: list[str], env: dict) -> tuple[float, list[str]]:
+    """(seconds, the ``took`` lines) of one command, run from the repository; exits naming it when it fails."""
+    start = time.perf_counter()
+    done = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True)
+    seconds = time.perf_counter() - start
+    if done.returncode:
+        sys.exit(f"{' '.join(cmd)} failed:\n{done.stderr[-3000:]}")
+    return seconds, [line for line in done.stdout.splitlines() if " took " in line]
+
+
+def _report(what: str, seconds: float, target: float, stages=()) -> None:
+    print(f"{what}: {seconds / 60:.1f} min")
     for line in stages:
         print("  " + line.split(": ", 1)[1])
     print(f"  target <= {target / 60:.0f} min: {'met' if seconds <= target else 'not met'}")
+
+
+def run_commands(kinds: list[str], workers: int, tuning: Path | None) -> None:
+    """Time ``voxbench leaderboard --quick`` from nothing (a clean clone: no datasets, no cache), the full
+    ``voxbench leaderboard`` from an empty rows and predictions cache (the data folder's datasets, the committed
+    checkpoints, and the validation choices of ``tuning`` when given: a folder of ``<scene>.json``), and one added
+    submission's Table II rows on a built leaderboard (``voxbench evaluate --scan-table`` of the PointNet on forest
+    and residential, then ``voxbench leaderboard`` again, everything else read back from the caches)."""
+    import shutil
+
+    with tempfile.TemporaryDirectory(prefix="voxbench-bench-lb-") as tmp:
+        tmp = Path(tmp)
+        w = ["--workers", str(workers)]
+        if "quick" in kinds:
+            env = dict(os.environ, VOXBENCH_DATA_DIR=str(tmp / "data"), VOXBENCH_CACHE_DIR=str(tmp / "cache-quick"))
+            seconds, stages = _timed(["voxbench", "leaderboard", "--quick", "--out", str(tmp / "quick"), *w], env)
+            _report("voxbench leaderboard --quick (no datasets, no cache)", seconds, TARGETS_S["quick"], stages)
+        out, env = tmp / "full", dict(os.environ, VOXBENCH_CACHE_DIR=str(tmp / "cache-full"))
+        if "full" in kinds or "submission" in kinds:
+            if tuning is not None:
+                shutil.copytree(tuning, out / "tuning")
+            seconds, stages = _timed(["voxbench", "leaderboard", "--out", str(out), *w], env)
+            if "full" in kinds:
+                note = "committed validation choices" if tuning is not None else "tuned here"
+                _report(f"voxbench leaderboard (empty rows and predictions cache; {note})", seconds, 20 * 60.0, stages)
+        if "submission" in kinds:
+            start = time.perf_counter()
+            for scene in ("forest", "residential"):
+                cmd = ["voxbench", "evaluate", "--estimator", "baselines/pointnet", "--data", f"voxbench/{scene}-v3"]
+                cmd += ["--scan-table", "--out", str(out / "submissions" / f"pointnet-plugin-{scene}"), *w]
+                _timed(cmd, env)
+            _, stages = _timed(["voxbench", "leaderboard", "--out", str(out), *w], env)
+            seconds = time.perf_counter() - start
+            _report("one submission's Table II rows (forest, residential) added to a built leaderboard", seconds, 300.0)
 
 
 def main(argv=None) -> None:
@@ -179,15 +212,27 @@ def main(argv=None) -> None:
     ap.add_argument("--pairs", type=int, default=16, help="Table II: test pairs per recipe (0: skip)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--table-i", default="forest", help="the scene dataset of the Table I figure ('' to skip)")
-    ap.add_argument("--run", choices=["quick", "full"], nargs="*", default=[], help="also time the command itself")
+    ap.add_argument(
+        "--run",
+        choices=["quick", "full", "submission"],
+        nargs="*",
+        default=[],
+        help="also time the commands: the quick run from nothing, the full run from empty caches, one submission added",
+    )
+    ap.add_argument(
+        "--tuning",
+        type=Path,
+        default=None,
+        help="with --run full: the validation choices to start from (e.g. leaderboard/tuning; default: tuned in the run)",
+    )
     args = ap.parse_args(argv)
     print(f"{os.cpu_count()} cores, numpy {np.__version__}, Python {sys.version.split()[0]}")
     if args.pairs:
         table_ii(args.pairs, args.workers)
     if args.table_i:
         table_i(args.table_i)
-    for kind in args.run:
-        run_command(kind, args.workers)
+    if args.run:
+        run_commands(args.run, args.workers, args.tuning)
 
 
 if __name__ == "__main__":

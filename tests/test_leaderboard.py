@@ -2,6 +2,7 @@
 
 import json
 import re
+from types import SimpleNamespace
 from pathlib import Path
 
 import numpy as np
@@ -71,7 +72,7 @@ def quick_run(tiny_recipes, tmp_path_factory):
             os.environ["VOXBENCH_DATA_DIR"] = old
 
 
-def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
+def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run, tiny_recipes):
     readme, out, _ = quick_run
     text = readme.read_text()
     for heading in ("Table I analog", "Bias detection", "Table II analog", "Plots"):
@@ -109,10 +110,13 @@ def test_quick_leaderboard_writes_tables_csv_and_plots(quick_run):
         "kiss-icp-odometry (first 10 frames)",  # two frames a sequence: all of them warm-up
         "KISS-ICP pipeline (exported sequence)",
     }
-    expected |= {f"{row} @ iteration {k}" for row, own in at.items() for k in (2, 4, 7) if k != own}
-    expected |= {f"{peer} (defaults)" for peer in ("small_gicp-gicp", "small_gicp-vgicp") if peer in chosen}
     assert "kiss-icp" not in methods  # KISS-ICP on one pair is not a Table II row
-    assert methods == expected
+    assert methods == expected  # the ablation rows (@ iteration k, (defaults)) only with --ablations
+    ablation = _table_rows(tiny_recipes, chosen, ablations=True)
+    assert ablation - _table_rows(tiny_recipes, chosen, ablations=False) == {
+        *(f"{row} @ iteration {k}" for row, own in at.items() for k in (2, 4, 7) if k != own),
+        *(f"{peer} (defaults)" for peer in ("small_gicp-gicp", "small_gicp-vgicp") if peer in chosen),
+    }
     control = set(df[(df.kind == "scan_table") & (df.dataset == "control-static-mini")]["estimator"])
     assert {"D2D no rejection", "D2D oracle", "small_gicp-gicp"} <= control
     assert (out / "plots" / "scan-table.png").stat().st_size > 10_000
@@ -146,6 +150,18 @@ def test_quick_table_ii_runs_on_the_regenerated_scan_pairs_with_the_peers_and_th
         "Table II's DNN filter: the hybrid filter of voxbench/forest-mini-v3's PointNet",
     ):
         assert phrase in text, phrase
+
+
+def _table_rows(recipe_dir: Path, chosen: dict, *, ablations: bool) -> set:
+    """The D2D and pair-peer row names Table II runs on forest-mini with the choices ``chosen``."""
+    from voxbench.leaderboard.table_ii import _table
+    from voxbench.recipes import load_recipe
+    from voxbench.scan.tuning import Tuning
+
+    tuning = Tuning("forest-mini", "", "", "val", 2, "rms_translation_m", chosen, pd.DataFrame())
+    hybrid = SimpleNamespace(as_voxel_filter=lambda threshold_m=None: None)  # a DNN filter, never run here
+    table = _table(load_recipe(recipe_dir / "forest-mini.toml"), Path("unused.h5"), hybrid, 2, tuning, ablations)
+    return set(table["filters"]) | {p.name for p in table["peers"]}
 
 
 def _dataset_file(data: Path, name: str) -> Path:

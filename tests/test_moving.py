@@ -1,5 +1,7 @@
 """The consensus moving-voxel detector (voxbench.scan.moving) on frames whose answer is known by hand."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -166,3 +168,50 @@ def test_detection_rows_of_one_scan_pair_have_no_intervals():
     consensus = rows[CONSENSUS_SCORE]
     assert consensus["auc"] == 1.0 and np.isnan(consensus["auc_low"]) and np.isnan(consensus["auc_minus_floor_low"])
     assert consensus["auc_minus_floor"] > 0
+
+
+def test_extra_scores_are_rows_of_their_own_with_their_gain_over_the_floor():
+    from voxbench.scan.moving import CONSENSUS_SCORE, PLACEMENT_SCORE, detection_rows
+
+    frames = []
+    for f in range(6):
+        mean_ref, mean_new, U, L = _frame(n=50, translation=(0.3, 0.0, 0.0), seed=f)
+        mean_ref[:5] += 0.5 * U[:5, :, 0]
+        frames.append((mean_ref, mean_new, U, L, np.full(50, f), np.r_[np.ones(5), np.zeros(45)]))
+    tasks = {
+        k: np.concatenate([fr[i] for fr in frames])
+        for i, k in enumerate(("mean_ref", "mean_new", "U", "L", "frame", "moving_share"))
+    }
+    tasks["count_ref"] = tasks["count_new"] = np.full(300, 20)
+    blind = np.zeros(300)  # scores nothing: AUC 0.5, below the floor
+    rows = {r["score"]: r for r in detection_rows(tasks, n_resamples=20, extra_scores={"blind": blind})}
+    assert list(rows) == [CONSENSUS_SCORE, PLACEMENT_SCORE, "blind"]
+    assert rows["blind"]["auc"] == 0.5 and rows["blind"]["auc_minus_floor"] < 0
+    assert "auc_minus_floor" not in rows[PLACEMENT_SCORE]
+    with pytest.raises(ValueError, match="score 'short'"):
+        detection_rows(tasks, extra_scores={"short": np.zeros(3)})
+
+
+def test_the_moving_task_of_a_city_scores_the_scan_track_beside_the_consensus(tmp_path):
+    import re
+
+    from voxbench.generate import generate
+    from voxbench.leaderboard.table_ii import moving_detection
+    from voxbench.recipes import load_recipe
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "generators" / "city-mini.toml").read_text()
+    for key, value in dict(train=0, val=0, test=2, shard_size=1, frames_per_sequence=2).items():
+        text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+    (tmp_path / "city.toml").write_text(text)
+    generate(load_recipe(tmp_path / "city.toml"), tmp_path / "city.h5", progress=False)
+    df = moving_detection(tmp_path / "city.h5", "test", [0, 1])
+    assert df is not None, "the tiny city has moving voxels"
+    scores = df["score"].tolist()
+    assert [s for s in scores if "scan track" in s] == [
+        "sigma2 (scan track's bias score)",
+        "frame_solve (scan track's bias score)",
+    ]
+    assert np.isfinite(df["auc"]).all() and df.set_index("score").loc[scores[-1], "auc_minus_floor"] == pytest.approx(
+        df.set_index("score").loc[scores[-1], "auc"] - df.set_index("score").loc[scores[1], "auc"], abs=1e-9
+    )

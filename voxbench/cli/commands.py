@@ -5,6 +5,7 @@ helpers they share (the resume command line, a scene's motion compensation, the 
 from __future__ import annotations
 
 import argparse
+import os
 import json
 import sys
 from pathlib import Path
@@ -189,6 +190,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from voxbench.estimators import CheckpointNotFound, UntrainedEstimator
     from voxbench.leaderboard import evaluate_submission
 
+    if args.scan_frames is not None and not args.scan_table:
+        raise ValueError("--scan-frames: give --scan-table too (it caps Table II's scan pairs)")
+    _call_timeout(args)
     try:
         record = evaluate_submission(
             args.estimator,
@@ -197,6 +201,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             out=args.out,
             allow_untrained=args.allow_untrained,
             overwrite=args.overwrite,
+            scan_table=args.scan_table,
+            scan_frames=args.scan_frames,
+            workers=args.workers,
         )
     except (CheckpointNotFound, UntrainedEstimator) as exc:
         raise type(exc)(f"{exc} (or --allow-untrained to score untrained weights)") from None
@@ -252,12 +259,22 @@ def leaderboard_options(args: argparse.Namespace) -> dict:
         "scan_frames": args.scan_frames,
         "kitti": args.kitti,
         "kitti_sequences": tuple(args.kitti_sequences) if args.kitti_sequences else None,
+        "ablations": args.ablations,
+        "executor": args.executor,
+        "scheduler": args.scheduler,
     }
+
+
+def _call_timeout(args: argparse.Namespace) -> None:
+    """``--call-timeout``: the limit every worker pool of this run reads (:func:`voxbench.pool.run_calls`)."""
+    if args.call_timeout is not None:
+        os.environ["VOXBENCH_CALL_TIMEOUT_S"] = repr(args.call_timeout)
 
 
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from voxbench.leaderboard import run_leaderboard
 
+    _call_timeout(args)
     path = run_leaderboard(**leaderboard_options(args))
     print(f"wrote {path}")
     return 0

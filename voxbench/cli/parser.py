@@ -58,6 +58,23 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _add_call_timeout(p) -> None:
+    """``--call-timeout``, of the commands that run Table II in worker processes."""
+    p.add_argument(
+        "--call-timeout",
+        type=_positive_seconds,
+        default=None,
+        metavar="SECONDS",
+        help="Table II: the most seconds one unit of work (a few scan pairs, an odometry run) may take before the run "
+        "stops with an error naming it and ends its workers (default: $VOXBENCH_CALL_TIMEOUT_S, else no limit)",
+    )
+
+
+def _frames_or_all(text: str) -> int:
+    """``all`` (0: every pair) or a positive number of scan pairs."""
+    return 0 if text.strip().lower() == "all" else _positive_int(text)
+
+
 def _positive_seconds(text: str) -> float:
     """argparse type: a finite number of seconds > 0 (``nan``, ``inf``, 0 and negatives refused)."""
     import math
@@ -209,6 +226,7 @@ def _add_evaluate(sub) -> None:
         default=_cores(),
         help="with --scan-table: processes the scan pairs are spread over (default: this machine's cores)",
     )
+    _add_call_timeout(e)
     e.set_defaults(func=_cmd_evaluate)
 
 
@@ -259,11 +277,32 @@ def _add_leaderboard(sub) -> None:
     )
     lb.add_argument(
         "--scan-frames",
-        type=_positive_int,
+        type=_frames_or_all,
         default=None,
         metavar="N",
-        help="Table II: at most the first N test scan pairs of each scene recipe (default: all; leaderboard.QUICK_SCAN_FRAMES with --quick)",
+        help="Table II: at most the first N test scan pairs of each scene recipe, or 'all' (default: "
+        "leaderboard.FULL_SCAN_FRAMES, 150; leaderboard.QUICK_SCAN_FRAMES, 6, with --quick)",
     )
+    lb.add_argument(
+        "--ablations",
+        action="store_true",
+        help="Table II's ablation rows too: each filter at the other filter iterations (@ iteration k) and each tuned "
+        "peer with its defaults ((defaults)); the other rows are read back from the rows cache",
+    )
+    lb.add_argument(
+        "--executor",
+        choices=["processes", "dask"],
+        default="processes",
+        help="Table II's scan pairs, tuning candidates and odometry runs: on --workers local processes, or as tasks "
+        "of a dask.distributed cluster (extra 'dask'; the same rows)",
+    )
+    lb.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="with --executor dask: the scheduler's address (default: a LocalCluster of --workers processes)",
+    )
+    _add_call_timeout(lb)
     lb.add_argument(
         "--kitti",
         default=None,

@@ -271,7 +271,7 @@ def _regenerated_checkpoint(identity: DatasetIdentity, path: Path, card: dict, c
     # one line in a run's output; the quantities closest to their tolerance with VOXBENCH_DEBUG=1
     details = (
         "\n" + "\n".join(report.format(limit=5).splitlines()[1:])
-        if os.environ.get("VOXBENCH_DEBUG", "") not in ("", "0")
+        if os.environ.get("VOXBENCH_DEBUG", "").strip().lower() in ("1", "true", "yes", "on")
         else " (VOXBENCH_DEBUG=1 shows the closest quantities)"
     )
     warnings.warn(f"{what}; loaded, {report.summary()}{details}", RegeneratedDataWarning, stacklevel=3)

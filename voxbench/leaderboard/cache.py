@@ -12,13 +12,12 @@ unchanged row is read back bit for bit; anything changed is a new key, computed 
 from __future__ import annotations
 
 import hashlib
-import inspect
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
 
+from voxbench.estimators.sources import estimator_source_files as _source_files
 from voxbench.scenes.mesh_cache import cache_root, store_atomically
 
 _FORMAT = b"voxbench predictions 1\0"
@@ -28,20 +27,6 @@ def predictions_dir() -> Path | None:
     """The predictions cache folder, or None when ``$VOXBENCH_CACHE_DIR`` is set to an empty string."""
     root = cache_root()
     return None if root is None else root / "predictions"
-
-
-def _source_files(est) -> list[Path]:
-    """The files an estimator's predictions depend on besides its weights: its folder's ``.py`` and ``.toml``
-    files and the voxbench modules its module uses (by name or through what it imports from them)."""
-    module = sys.modules.get(type(est).__module__)
-    own = Path(inspect.getfile(type(est))).resolve()
-    files = {p.resolve() for p in own.parent.iterdir() if p.suffix in (".py", ".toml") and p.is_file()}
-    for value in vars(module).values() if module is not None else ():
-        used = value if isinstance(value, types.ModuleType) else sys.modules.get(getattr(value, "__module__", ""))
-        name = getattr(used, "__name__", "")
-        if (name == "voxbench" or name.startswith("voxbench.")) and getattr(used, "__file__", None):
-            files.add(Path(used.__file__).resolve())
-    return sorted(files)
 
 
 def prediction_key(est, split_name: str, content_hash: str) -> str | None:

@@ -109,13 +109,16 @@ def table_ii_section(
 
 def _table_ii_intro() -> list[str]:
     """Table II's opening paragraphs: how the pairs are made and solved, the tuning, the times, the NEES."""
+    from voxbench.leaderboard.suite import FULL_SCAN_FRAMES
     from voxbench.scan.peers import KISS_PIPELINE_ROW
     from voxbench.scan.rows import ODOMETRY_WARMUP_FRAMES
 
     lines = [
         "## Table II analog: scan registration with voxel rejection, beside the peers",
         "",
-        "Every row registers the same test scan pairs from the same initial estimate `T_init` (the true pose composed "
+        "Every row registers the same test scan pairs (the first "
+        f"{FULL_SCAN_FRAMES} of each scene in the full run, `--scan-frames all` for every one; the frames column below "
+        "says how many) from the same initial estimate `T_init` (the true pose composed "
         "with the recipe's scan-level perturbation, σ 20 cm across and along, 0.5° of yaw) and is scored against the true "
         "pose: forward (x), translation and rotation error, RMS over frames. The pairs are regenerated from the recipe "
         "(`voxbench.tasks.scan_pair`) and each is checked against the stored dataset (the frames table's poses, the "
@@ -216,7 +219,9 @@ def _moving_detection_lines(scan_results: list[ScanTableResults]) -> list[str]:
             "rigid motion the voxels agree on at `T_init` (one vote per voxel, Cauchy-weighted) and scores each voxel "
             "by its compact residual from it; its floor is ICET's moving-object test as a score (the largest compact "
             "residual at `T_init`, no fit). Point IoU follows SemanticKITTI's moving-object convention (a flagged "
-            "voxel marks all its returns moving). Intervals: 95% percentile bootstraps over the scan pairs "
+            "voxel marks all its returns moving). The scan track's bias detectors (`sigma2`, `frame_solve`) are scored "
+            "on the same voxels: this is the scan track's detection task that is not saturated. Intervals: 95% "
+            "percentile bootstraps over the scan pairs "
             f"({DETECTION_RESAMPLES} resamples; the AUC difference paired, {ev.DEFAULT_BOOTSTRAP_RESAMPLES}). The "
             "`D2D consensus` rows of Table II use the consensus as a pre-filter at the val-chosen threshold.",
             "",
@@ -317,12 +322,17 @@ def write_readme(
     stages: dict[str, float] | None = None,
     workers: int = 1,
     scan_submissions: list = (),
+    options: str = "",
 ) -> Path:
     """Write the leaderboard's README.md from the results (nothing typed by hand). stages: {stage: seconds} of the
     run, said beside its time; workers: the processes it ran on; scan_submissions: the submissions' Table II rows
-    (:func:`~voxbench.leaderboard.scan_submissions.rescore_scan_submissions`), after Table II."""
+    (:func:`~voxbench.leaderboard.scan_submissions.rescore_scan_submissions`), after Table II; options: the other
+    command-line options of the run, as typed (``" --ablations"``)."""
     lines = [
-        *_header_lines(quick=quick, seconds=seconds, scan_frames=scan_frames, stages=stages, workers=workers),
+        *_header_lines(
+            quick=quick, seconds=seconds, scan_frames=scan_frames, stages=stages, workers=workers, options=options
+        ),
+        *_reuse_lines(scan_results),
         *_dataset_lines(results),
         *_table_i_lines(results, submissions),
         *_detection_lines(results),
@@ -335,20 +345,42 @@ def write_readme(
     ]
     if quick:
         lines = as_smoke_check(lines)
-    readme = out / "README.md"
-    readme.write_text("\n".join(lines) + "\n")
-    return readme
+    from voxbench.data.locks import write_text_atomically
+
+    return write_text_atomically(out / "README.md", "\n".join(lines) + "\n")
+
+
+def _reuse_lines(scan_results) -> list[str]:
+    """Which of Table II's rows this run read back from the rows cache (:mod:`voxbench.scan.row_cache`)."""
+    parts = []
+    for sr in scan_results:
+        for what, (reused, computed) in getattr(sr, "reuse", {}).items():
+            parts.append(f"{sr.name} {what} {reused:,} of {reused + computed:,}")
+    if not parts:
+        return []
+    return [
+        "Table II's rows read back from the rows cache (the same method, settings, code, recipe and dataset as when "
+        "they were computed; `voxbench.scan.row_cache`), the rest computed in this run: " + ", ".join(parts) + ".",
+        "",
+    ]
 
 
 def _header_lines(
-    *, quick: bool, seconds: float, scan_frames: int | None, stages: dict[str, float] | None, workers: int
+    *,
+    quick: bool,
+    seconds: float,
+    scan_frames: int | None,
+    stages: dict[str, float] | None,
+    workers: int,
+    options: str = "",
 ) -> list[str]:
     """The README's title and how it was made: the command, the version, the time by stage."""
     command = (
         "voxbench leaderboard"
         + (" --quick" if quick else "")
-        + (f" --scan-frames {scan_frames}" if scan_frames is not None else "")
+        + (f" --scan-frames {scan_frames or 'all'}" if scan_frames is not None else "")
         + f" --workers {workers}"
+        + options
     )
     where = f" ({', '.join(f'{k} {v / 60:.1f}' for k, v in stages.items())})" if stages else ""
     return [
@@ -391,6 +423,11 @@ def _table_i_lines(results, submissions) -> list[str]:
         "(what a D2D solver uses: its error is bias), `mean_d2d_sampled` from the N points the learned estimators see "
         "(the paper's D2D); `prior` predicts the training set's mean translation: an estimator that does not beat it, "
         "axis by axis, has learned the motion prior, not geometry.",
+        "",
+        "Rows are ranked by compact RMS within their **track**, the estimator's `context`: a `voxel` estimator sees "
+        "one voxel's points; a `scan` estimator sees the whole frame and can solve it, which a per-voxel one cannot, "
+        "so the two are never ranked together. Each track has its floor: `zero` for `voxel`, `frame_solve` for `scan` "
+        "(`baselines/frame_solve`: each voxel's translation read off the frame's rigid D2D solve with every voxel).",
         "",
         _md(table_i_axes(results, submissions)),
         "",
@@ -443,7 +480,12 @@ def _detection_lines(results) -> list[str]:
         "## Bias detection",
         "",
         "A voxel is biased when `|L U^T (d2d_full - t_true)| > 5 cm`. `hybrid_filter` scores the monitor statistic "
-        "`|L U^T (x_PointNet - d2d_full)|`; `sigma2` the normalised residual after a preliminary scan solve.",
+        "`|L U^T (x_PointNet - d2d_full)|`; `sigma2` the normalised residual after a preliminary scan solve; "
+        "`frame_solve` the compact residual left by the frame solve. Ranked by AUC within each track. The scan "
+        "track's bias detection is close to saturated by construction: a frame solve recovers `t_true` to a few "
+        "millimetres, and the label is `|L U^T (d2d_full - t_true)|`, so any scan-context detector nearly reads it. "
+        "The scan track's detection task is therefore the moving-voxel task of Table II (below), where the scan "
+        "track's detectors are scored beside the consensus and its floor and nothing is near saturation.",
         "",
         _md(roc_rows(results)),
         "",

@@ -3,8 +3,9 @@ Table II, KITTI, submissions, tables, plots, README."""
 
 from __future__ import annotations
 
-import os
+import contextlib
 import functools
+import os
 import time
 from pathlib import Path
 
@@ -14,9 +15,11 @@ import pandas as pd
 from voxbench.data.locks import folder_lock, staged_folder
 from voxbench.leaderboard.readme import _plot, roc_curves_path, write_readme
 from voxbench.leaderboard.scoring import check_checkpoints, score_dataset
+from voxbench.leaderboard.scan_submissions import rescore_scan_submissions
 from voxbench.leaderboard.submissions import add_submission_detectors, rejected_frame, rescore_submissions
 from voxbench.leaderboard.suite import (
     CONTROL,
+    FULL_SCAN_FRAMES,
     QUICK_SCAN_FRAMES,
     SUITE,
     current_dataset,
@@ -77,11 +80,12 @@ def _one_run_per_out(run):
 
 
 @_staged
-def _write_csvs(out: Path, results, submissions, rejected, scan_results) -> None:
-    """results.csv, rejected_submissions.csv, by_group.csv and (with Table II) scan_table.csv and
-    moving_detection.csv under ``out``."""
+def _write_csvs(out: Path, results, submissions, rejected, scan_results, scan_submissions=()) -> None:
+    """results.csv, rejected_submissions.csv, by_group.csv and (with Table II) scan_table.csv (the submissions' rows
+    last) and moving_detection.csv under ``out``."""
     if scan_results:
-        pd.concat([sr.frames for sr in scan_results], ignore_index=True).to_csv(out / "scan_table.csv", index=False)
+        frames = [sr.frames for sr in scan_results] + [s["frames"] for s in scan_submissions]
+        pd.concat(frames, ignore_index=True).to_csv(out / "scan_table.csv", index=False)
         detection = [
             sr.moving_detection.assign(scene=sr.name) for sr in scan_results if sr.moving_detection is not None
         ]
@@ -156,6 +160,9 @@ def run_leaderboard(
     kitti: str | Path | None = None,
     kitti_sequences: tuple[str, ...] | None = None,
     baselines: str | Path | None = None,
+    ablations: bool = False,
+    executor: str = "processes",
+    scheduler: str | None = None,
 ) -> Path:
     """Generate or reuse the suite's datasets, score every baseline, write ``out/README.md``.
 
@@ -170,11 +177,15 @@ def run_leaderboard(
     it. Table II (:func:`~voxbench.leaderboard.table_ii.score_scan_table`) runs on the test scan pairs of
     ``scan_recipes`` (default: the scenes of ``datasets`` and the :data:`~voxbench.leaderboard.suite.CONTROL`),
     at most ``scan_frames`` each (default :data:`~voxbench.leaderboard.suite.QUICK_SCAN_FRAMES` for ``quick``,
-    else all); the DNN filter of each is the hybrid filter of its dataset's PointNet (the control's:
+    else :data:`~voxbench.leaderboard.suite.FULL_SCAN_FRAMES`; 0: every pair); the DNN filter of each is the hybrid filter of its dataset's PointNet (the control's:
     :data:`~voxbench.leaderboard.suite.CONTROL_NETWORK`'s). kitti: a folder in the KITTI odometry layout;
     when given, :func:`~voxbench.leaderboard.table_ii.run_kitti` adds its dataset (``generators/kitti.toml``, or
     ``kitti-mini.toml`` with ``quick``, test sequences ``kitti_sequences`` if given) to Table I and its
-    test pairs to Table II. Returns the README's path.
+    test pairs to Table II. ablations: Table II's ``@ iteration k`` and ``(defaults)`` rows too (they cost most and
+    add least; the rows of a run without them are read back from the rows cache). executor: ``processes`` (``workers``
+    local processes) or ``dask``: Table II's pairs, tuning candidates and odometry runs on the dask.distributed cluster
+    at ``scheduler`` (an address; default a LocalCluster of ``workers`` processes), the same rows. Returns the README's
+    path.
     """
     start = time.perf_counter()
     out = _writable(Path(out))
@@ -183,7 +194,7 @@ def run_leaderboard(
     if kitti is not None:  # the folder, and each sequence of its recipe with its poses, read before any work
         _check_kitti(kitti, out, quick=quick, sequences=kitti_sequences, recipe_dir=recipe_dir)
     suffix = "-mini" if quick else ""
-    max_frames = (QUICK_SCAN_FRAMES if quick else None) if scan_frames is None else scan_frames
+    max_frames = (QUICK_SCAN_FRAMES if quick else FULL_SCAN_FRAMES) if scan_frames is None else scan_frames or None
     train_missing = quick if train_missing is None else train_missing
     checkpoints = out / "checkpoints" / "pointnet"
     found = {"checkpoints": checkpoints, "train_missing": train_missing, "allow_untrained": allow_untrained}
@@ -198,18 +209,21 @@ def run_leaderboard(
     results = _score_datasets(paths, quick=quick, progress=progress, baselines=baselines, found=found)
     stage("Table I")
     # Table II: the scene recipes' and the control's test scan pairs
-    scan_results = run_scan_tables(
-        results,
-        datasets if scan_recipes is None else None,
-        scan_recipes,
-        suffix=suffix,
-        recipe_dir=recipe_dir,
-        paths=paths,
-        workers=workers,
-        progress=progress,
-        max_frames=max_frames,
-        tuning_dir=out / "tuning",
-    )
+    with _executor(executor, scheduler, workers) as client:
+        scan_results = _table_ii(
+            results,
+            datasets,
+            scan_recipes,
+            suffix,
+            recipe_dir,
+            paths,
+            workers,
+            progress,
+            max_frames,
+            out,
+            ablations,
+            client,
+        )
     stage("Table II")
     if kitti is not None:  # KITTI: a column of Table I and a scene of Table II
         kitti_result, kitti_scans = run_kitti(
@@ -231,7 +245,9 @@ def run_leaderboard(
     # submissions re-scored, then the tables, plots and README
     submissions, rejected = rescore_submissions(out / "submissions", paths)
     add_submission_detectors(results, submissions)  # their bias scores in the Detection table and roc.png
-    _write_csvs(out, results, submissions, rejected, scan_results)
+    scan_submissions, scan_rejected = rescore_scan_submissions(out / "submissions", submissions, scan_results)
+    rejected += scan_rejected
+    _write_csvs(out, results, submissions, rejected, scan_results, scan_submissions)
     plots = _write_plots(out, results, scan_results)
     stage("submissions, tables and plots")
     return write_readme(
@@ -246,7 +262,45 @@ def run_leaderboard(
         scan_frames=scan_frames,
         stages=stage.seconds,
         workers=workers,
+        scan_submissions=scan_submissions,
+        options=(" --ablations" if ablations else "") + (" --executor dask" if executor == "dask" else ""),
     )
+
+
+def _table_ii(
+    results, datasets, scan_recipes, suffix, recipe_dir, paths, workers, progress, max_frames, out, ablations, client
+):
+    """Table II of the run (:func:`~voxbench.leaderboard.table_ii.run_scan_tables`), tuned into ``out/tuning``."""
+    return run_scan_tables(
+        results,
+        datasets if scan_recipes is None else None,
+        scan_recipes,
+        suffix=suffix,
+        recipe_dir=recipe_dir,
+        paths=paths,
+        workers=workers,
+        progress=progress,
+        max_frames=max_frames,
+        tuning_dir=out / "tuning",
+        ablations=ablations,
+        client=client,
+    )
+
+
+@contextlib.contextmanager
+def _executor(executor: str, scheduler: str | None, workers: int):
+    """None for local processes, or a dask Client (:func:`voxbench.generate.executors.dask_client`)."""
+    if executor == "processes":
+        if scheduler is not None:
+            raise ValueError("--scheduler: give --executor dask too")
+        yield None
+    elif executor == "dask":
+        from voxbench.generate.executors import dask_client
+
+        with dask_client(scheduler, workers) as client:
+            yield client
+    else:
+        raise ValueError(f"executor {executor!r}: expected 'processes' or 'dask'")
 
 
 def _writable(out: Path) -> Path:

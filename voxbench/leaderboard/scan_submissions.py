@@ -251,7 +251,7 @@ def rescore_scan_rows(folder: Path, record: dict, sr) -> pd.DataFrame:
     their errors recomputed from its poses against the dataset's true poses (the figures it reported are not used).
     Raises :class:`~voxbench.leaderboard.submissions.SubmissionError` saying why not."""
     from voxbench.data.files import NotARegularFile, regular_file
-    from voxbench.leaderboard.submissions import SubmissionError
+    from voxbench.leaderboard.rejections import SubmissionError
     from voxbench.scan.covariance import pair_errors
 
     entry = record["scan_table"]
@@ -289,7 +289,7 @@ def rescore_scan_rows(folder: Path, record: dict, sr) -> pd.DataFrame:
 def rescore_scan_submissions(root: Path, submissions: list[dict], scan_results: list) -> tuple[list[dict], list]:
     """The Table II rows of every accepted submission that has them: ([{record, scene, frames, summary}], rejections
     (:class:`~voxbench.leaderboard.submissions._Rejection`)); one that cannot be scored is listed, not raised."""
-    from voxbench.leaderboard.submissions import SubmissionError, _Rejection
+    from voxbench.leaderboard.rejections import SubmissionError, _Rejection
     from voxbench.leaderboard.suite import BOOTSTRAP_SEED
     from voxbench.scan.summary import summarize
 

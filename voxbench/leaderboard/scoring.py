@@ -26,6 +26,7 @@ from voxbench.leaderboard.suite import (
     FINDINGS,
     SEED_DIRS,
     FLOOR,
+    floor_of,
     RATIO_AXES,
     RATIO_D2D,
     SCENES,
@@ -187,6 +188,7 @@ class DatasetResults:
     biased_share: float
     translation: dict = field(default_factory=dict)  # estimator -> metrics dict
     detection: dict = field(default_factory=dict)  # detector -> metrics dict
+    contexts: dict = field(default_factory=dict)  # a submitted detector -> its estimator's context (its track)
     by_cause: pd.DataFrame | None = None
     provenance: dict = field(default_factory=dict)  # estimator -> text
     curves: dict = field(default_factory=dict)  # detector -> (fpr, tpr)
@@ -259,7 +261,8 @@ def band_scores(
     rng: np.random.Generator,
     n_resamples: int = ev.DEFAULT_BOOTSTRAP_RESAMPLES,
 ) -> dict:
-    """Every row's metrics and its gain over the floor (:data:`~voxbench.leaderboard.suite.FLOOR`), per band.
+    """Every row's metrics and its gain over its track's floor (:func:`~voxbench.leaderboard.suite.floor_of`: ``zero``
+    for a per-voxel row, ``frame_solve`` for a scan-context one, when scored; else ``zero``), per band.
 
     Bands: ``all``, and for scene tasks (``placement_sigma_m`` in ``truth``) each placement band of
     :data:`voxbench.evaluation.PLACEMENT_BANDS_M`. The resampled groups are the scan pairs (``frame``) of a scene,
@@ -273,7 +276,11 @@ def band_scores(
     scene = "placement_sigma_m" in truth
     groups = truth["frame"] if scene else truth["class_id"]
     band_of = ev.placement_band(truth["placement_sigma_m"]) if scene else None
-    floor = preds[FLOOR]
+
+    def floor(name: str) -> str:
+        own = floor_of(name)
+        return own if own in preds else FLOOR
+
     compact_error = {
         name: compact(p.translation - truth["t_true"], truth["U"], truth["L"])
         for name, p in preds.items()
@@ -299,10 +306,10 @@ def band_scores(
             rec["translation"][name] = ev.Evaluator("translation").eval(
                 {"translation": preds[name].translation[rows], **sub}
             )
-            if name != FLOOR:
+            if name != floor(name):
                 try:
                     rec["gain"][name] = ev.bootstrap_rms_ratio(
-                        compact_error[FLOOR][rows], err[rows], g, rng, n_resamples=n_resamples
+                        compact_error[floor(name)][rows], err[rows], g, rng, n_resamples=n_resamples
                     )
                 except ValueError as exc:
                     rec["gain"][name] = {"note": str(exc)}
@@ -315,10 +322,10 @@ def band_scores(
             except ValueError as exc:
                 rec["detection"][name] = {"note": str(exc)}
                 continue
-            if name != FLOOR:
+            if name != floor(name):
                 try:
                     rec["auc_gain"][name] = ev.bootstrap_auc_difference(
-                        score, floor.bias_score[rows], label, g, rng, n_resamples=n_resamples
+                        score, preds[floor(name)].bias_score[rows], label, g, rng, n_resamples=n_resamples
                     )
                 except ValueError as exc:
                     rec["auc_gain"][name] = {"note": str(exc)}

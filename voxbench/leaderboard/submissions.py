@@ -15,26 +15,11 @@ import pandas as pd
 import voxbench
 from voxbench.data import open_dataset, parse_dataset_id
 from voxbench.data.files import NotARegularFile, read_bytes, regular_file
-from voxbench.estimators import Prediction, load, predict_split_checked, value_problem
+from voxbench.estimators import Prediction, estimator_context, load, predict_split_checked, value_problem
 from voxbench import evaluation as ev
 from voxbench.leaderboard.scoring import _score_predictions
-from voxbench.leaderboard.suite import _shown
-
-
-class SubmissionError(ValueError):
-    """A submission that cannot be scored; the message says why."""
-
-
-class _Rejection(str):
-    """A rejected submission: the text ``<folder>: <reason>``, with ``folder`` (its real name) and ``reason`` apart."""
-
-    folder: str
-    reason: str
-
-    def __new__(cls, folder: str, reason: str):
-        self = super().__new__(cls, f"{folder}: {reason}")
-        self.folder, self.reason = folder, reason
-        return self
+from voxbench.leaderboard.rejections import SubmissionError, _Rejection
+from voxbench.leaderboard.suite import TRACKS, _shown
 
 
 #: A submission's name: letters, digits, ``.``, ``_``, ``+``, ``-``, starting with a letter or digit.
@@ -177,6 +162,7 @@ def evaluate_submission(
         "parameters": _parameter_count(est),
         "checkpoint": _checkpoint_of(est),
         "untrained": getattr(est, "trained", True) is False,
+        "context": estimator_context(est),
         "command": " ".join(shlex.quote(a) for a in ["voxbench", *sys.argv[1:]])
         if sys.argv and "voxbench" in sys.argv[0]
         else None,
@@ -339,6 +325,8 @@ def rescore_submission(folder: Path, datasets: dict[str, Path]) -> dict:
             raise SubmissionError(
                 f"{folder.name}: {record['dataset_id']} has no split {record['split']!r:.80} ({list(ds.splits)})"
             )
+        if record.get("context", "voxel") not in TRACKS:
+            raise SubmissionError(f"{folder.name}: context {record.get('context')!r:.40} is not one of {TRACKS}")
         if record["split"] != _RANKED_SPLIT:
             raise SubmissionError(
                 f"{folder.name}: evaluated on split {record['split']!r}; the leaderboard ranks submissions on "
@@ -382,6 +370,7 @@ def add_submission_detectors(results: list, submissions: list[dict]) -> None:
             continue
         row = f"submission: {record['name']}"
         res.detection[row] = record["detection"]
+        res.contexts[row] = record.get("context", "voxel")
         res.curves[row] = record["roc_curve"]
 
 

@@ -75,12 +75,34 @@ BASELINE_ROWS: tuple[BaselineRow, ...] = (
     BaselineRow("hybrid_filter", "hybrid_filter", how="hybrid"),
     BaselineRow("oracle", "oracle", how="oracle"),
     BaselineRow("sigma2", "sigma2", scenes_only=True),
+    BaselineRow("frame_solve", "frame_solve", scenes_only=True),
 )
 
 # Table I rows (translation estimators); the oracle is shown apart from the ranking.
-TRANSLATION_ROWS: tuple[str, ...] = ("zero", "mean_d2d", "mean_d2d_sampled", "prior", "pointnet")
+TRANSLATION_ROWS: tuple[str, ...] = ("zero", "mean_d2d", "mean_d2d_sampled", "prior", "pointnet", "frame_solve")
 
-DETECTOR_ROWS: tuple[str, ...] = ("zero", "hybrid_filter", "sigma2")
+DETECTOR_ROWS: tuple[str, ...] = ("zero", "hybrid_filter", "sigma2", "frame_solve")
+
+#: Every estimator is ranked within its track, its ``context``: a ``voxel`` estimator sees one voxel's points, a
+#: ``scan`` estimator the whole frame (it can solve the frame, which a per-voxel one cannot). Each track has its floor.
+TRACKS: tuple[str, ...] = ("voxel", "scan")
+TRACK_FLOORS = {"voxel": "zero", "scan": "frame_solve"}
+#: The baselines of the scan track (every other one is ``voxel``).
+SCAN_TRACK_BASELINES = ("sigma2", "frame_solve")
+
+
+def track_of(row: str, context: str | None = None) -> str:
+    """The track of a Table I / detection row: ``context`` when given (a submission's estimator's), else the
+    baseline's (:data:`SCAN_TRACK_BASELINES`)."""
+    if context is not None:
+        return context
+    return "scan" if row in SCAN_TRACK_BASELINES else "voxel"
+
+
+def floor_of(row: str, context: str | None = None) -> str:
+    """The floor a row is compared with: its track's (:data:`TRACK_FLOORS`)."""
+    return TRACK_FLOORS[track_of(row, context)]
+
 
 # The floor of Table I and of the ROC table (baselines/zero): translation 0, and the detector that uses no
 # estimator, |L U^T d2d_full|. Every other row's gain over it gets a bootstrap interval; a row helps only where
@@ -134,6 +156,10 @@ CONTROL_NETWORK = {"control-static": "city"}
 HONEST_NEES = (3.0, 12.0)  # the control's mean NEES (6 dof) of a covariance called honest
 
 QUICK_SCAN_FRAMES = 6  # Table II frames per recipe in the quick run
+#: Table II's test pairs per scene recipe in the full run (the first ones; ``--scan-frames all``: every pair): 150 pairs
+#: give intervals a few tenths of a centimetre wide and keep the run within its 20 minutes on 2 cores
+#: (residential alone has 800).
+FULL_SCAN_FRAMES = 150
 
 SUBMISSION_FILES = ("record.json", "predictions.npz")
 

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
@@ -46,6 +46,8 @@ class ScanTableResults:
     tuning: object = None  # the voxbench.scan.tuning.Tuning the rows ran with (None: peers.toml and ICET's defaults)
     odometry: pd.DataFrame | None = None  # voxbench.scan.summary.odometry_summary of the odometry rows' whole runs
     moving_detection: pd.DataFrame | None = None  # moving_detection's rows (None: no moving voxel on these frames)
+    # rows read back from the rows cache / computed here: {"test": (reused, computed), "tuning": (reused, computed)}
+    reuse: dict = field(default_factory=dict)
 
 
 def moving_detection(dataset_path: Path, split: str, frames) -> pd.DataFrame | None:
@@ -61,12 +63,22 @@ def moving_detection(dataset_path: Path, split: str, frames) -> pd.DataFrame | N
         if split not in ds:
             return None
         tasks = ds[split].arrays(fields)
-    rows = np.isin(tasks["frame"], np.asarray(list(frames)))
-    tasks = {k: v[rows] for k, v in tasks.items()}
-    moving = tasks["moving_share"] >= MOVING_SHARE_LABEL
-    if not moving.any() or moving.all():
-        return None
-    return pd.DataFrame(detection_rows(tasks, seed=BOOTSTRAP_SEED))
+        rows = np.flatnonzero(np.isin(tasks["frame"], np.asarray(list(frames))))
+        tasks = {k: v[rows] for k, v in tasks.items()}
+        moving = tasks["moving_share"] >= MOVING_SHARE_LABEL
+        if not moving.any() or moving.all():
+            return None
+        batch = ds[split].batch(rows)  # the scan track's detectors, on the same voxels
+        extra = {f"{name} (scan track's bias score)": est.predict(batch).bias_score for name, est in _scan_track()}
+    return pd.DataFrame(detection_rows(tasks, seed=BOOTSTRAP_SEED, extra_scores=extra))
+
+
+def _scan_track():
+    """[(name, estimator)] of the scan track's baseline detectors, scored on the moving-voxel task too."""
+    from voxbench.estimators import load
+    from voxbench.leaderboard.suite import SCAN_TRACK_BASELINES, default_baselines
+
+    return [(name, load(default_baselines() / name)) for name in SCAN_TRACK_BASELINES]
 
 
 def _results(
@@ -100,19 +112,24 @@ def _results(
 TABLE_PEERS = ("small_gicp-gicp", "small_gicp-vgicp", "kiss-icp-odometry")
 
 
-def _table(recipe, dataset_path: Path, hybrid, max_frames: int | None, tuning=None) -> dict:
+def _table(recipe, dataset_path: Path, hybrid, max_frames: int | None, tuning=None, ablations: bool = True) -> dict:
     """The :func:`voxbench.scan.table.run_scan_tables` arguments of one recipe's Table II: the standard filters (with
     the DNN filter of ``hybrid``), the :data:`TABLE_PEERS` and KISS-ICP's own pipeline, checked against
-    ``dataset_path``; with ``tuning`` (a :class:`voxbench.scan.tuning.Tuning`), every tuned row runs with its choice and
-    each tuned peer also with its defaults."""
+    ``dataset_path``; with ``tuning`` (a :class:`voxbench.scan.tuning.Tuning`), every tuned row runs with its choice.
+    ``ablations``: also each filter at the other filter iterations (``@ iteration k``) and each tuned peer with its
+    defaults (``(defaults)``): the rows that cost most and add least."""
     from voxbench.scan.filters import standard_filters
+    from voxbench.scan.names import EARLY_FILTER_ITERATIONS
 
     options = tuning.d2d_options() if tuning is not None else None
+    early = EARLY_FILTER_ITERATIONS if ablations else ()
     return dict(
         recipe=recipe,
         split="test",
-        filters=standard_filters(hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m, options=options),
-        peers=tuning.peer_rows(TABLE_PEERS) if tuning is not None else TABLE_PEERS,
+        filters=standard_filters(
+            hybrid, bias_threshold_m=recipe.dataset.bias_threshold_m, options=options, early_iterations=early
+        ),
+        peers=tuning.peer_rows(TABLE_PEERS, with_defaults=ablations) if tuning is not None else TABLE_PEERS,
         max_frames=max_frames,
         dataset=dataset_path,
         kiss_pipeline=True,
@@ -146,7 +163,14 @@ class _Pending(NamedTuple):
 
 
 def tune_scenes(
-    specs: list, tuning_dir: Path | None, *, workers: int = 1, progress: bool = True, protocol=None
+    specs: list,
+    tuning_dir: Path | None,
+    *,
+    workers: int = 1,
+    progress: bool = True,
+    protocol=None,
+    reuse: dict | None = None,
+    client=None,
 ) -> dict:
     """{recipe name: :class:`voxbench.scan.tuning.Tuning`} of every scene of ``specs`` ((recipe, dataset path, hybrid, dnn,
     control) tuples) that has a validation split: its grids (``voxbench/scan/tuning.toml``) scored on that split's first
@@ -154,7 +178,8 @@ def tune_scenes(
     (``<name>.json``) from the same protocol and dataset is reused as it is; from another protocol that scores alike
     (same split, frames, criterion; :func:`voxbench.scan.tuning.stored_scores`), its candidates' scores are reused and
     only the new candidates run; the tuning is written there. A control takes the choice of the scene it is the
-    control for (:data:`CONTROL_NETWORK`)."""
+    control for (:data:`CONTROL_NETWORK`). reuse: filled with {scene: (rows read back from the rows cache, rows
+    computed)} of the candidates run here."""
     from voxbench.scan.table import run_scan_tables
     from voxbench.scan.tuning import (
         candidate_scores,
@@ -193,8 +218,12 @@ def tune_scenes(
             [tuning_table(t.recipe, t.path, protocol, dnn=t.hybrid, only=t.missing) for t in runs],
             workers=workers,
             progress=False,
+            client=client,
         )
     new_scores = {t.recipe.dataset.name: candidate_scores(df, protocol) for t, df in zip(runs, frames)}
+    for t, df in zip(runs, frames):
+        if reuse is not None:
+            reuse[t.recipe.dataset.name] = (df.attrs.get("rows_reused", 0), df.attrs.get("rows_computed", len(df)))
     for t in todo:
         name = t.recipe.dataset.name
         tuning = choose_from_scores(
@@ -206,8 +235,10 @@ def tune_scenes(
         )
         out[name] = tuning
         if tuning_dir is not None:
+            from voxbench.data.locks import write_text_atomically
+
             tuning_dir.mkdir(parents=True, exist_ok=True)
-            (tuning_dir / f"{name}.json").write_text(tuning.to_json() + "\n")
+            write_text_atomically(tuning_dir / f"{name}.json", tuning.to_json() + "\n")
     for recipe, _, _, _, control in specs:
         if control:
             scene = CONTROL_NETWORK.get(base_name(recipe.dataset.name))
@@ -253,13 +284,17 @@ def run_scan_tables(
     progress: bool = True,
     max_frames: int | None = None,
     tuning_dir: Path | None = None,
+    ablations: bool = False,
+    client=None,
 ) -> list[ScanTableResults]:
     """Table II of each scene recipe: ``scan_recipes`` by base name, or (when None) the scenes of ``datasets``
     and the :data:`CONTROL`. A recipe's dataset is the one scored above (``paths``) or generated here;
     its DNN filter is the hybrid filter scored on its dataset (the control's: that of :data:`CONTROL_NETWORK`),
     none when that dataset was not scored. The pairs of all the recipes are spread together over ``workers``
     processes (:func:`voxbench.scan.table.run_scan_tables`). Before that, each recipe's rows are tuned on its
-    validation split (:func:`tune_scenes`, kept in ``tuning_dir``)."""
+    validation split (:func:`tune_scenes`, kept in ``tuning_dir``). ``ablations``: the ``@ iteration k`` and
+    ``(defaults)`` rows too (:func:`_table`); client: a ``dask.distributed.Client`` the pairs, the candidates and the
+    odometry runs go to instead of ``workers`` processes (the same rows)."""
     from voxbench.scan.table import run_scan_tables
     from voxbench.recipes import load_recipe
 
@@ -279,19 +314,22 @@ def run_scan_tables(
                 f"{source.provenance.get('hybrid_filter', '')})"
             )
         specs.append((load_recipe(recipe_path), path, hybrid, dnn, base == CONTROL))
-    tunings = tune_scenes(specs, tuning_dir, workers=workers, progress=progress)
+    tuning_reuse: dict = {}
+    tunings = tune_scenes(specs, tuning_dir, workers=workers, progress=progress, reuse=tuning_reuse, client=client)
     if progress:
         print(f"Table II on {', '.join(f'{base}{suffix}' for base in scan_recipes)} ...", flush=True)
     frames = run_scan_tables(
         [
-            _table(recipe, path, hybrid, max_frames, tunings.get(recipe.dataset.name))
+            _table(recipe, path, hybrid, max_frames, tunings.get(recipe.dataset.name), ablations)
             for recipe, path, hybrid, _, _ in specs
         ],
         workers=workers,
         progress=progress,
+        client=client,
     )
-    return [
-        _results(
+    out = []
+    for (recipe, path, hybrid, dnn, control), df in zip(specs, frames):
+        sr = _results(
             recipe,
             path,
             recipe.scene.compensation,
@@ -300,8 +338,11 @@ def run_scan_tables(
             control,
             tunings.get(recipe.dataset.name),
         )
-        for (recipe, path, hybrid, dnn, control), df in zip(specs, frames)
-    ]
+        sr.reuse = {"test": (df.attrs.get("rows_reused", 0), df.attrs.get("rows_computed", len(df)))}
+        if recipe.dataset.name in tuning_reuse:
+            sr.reuse["tuning"] = tuning_reuse[recipe.dataset.name]
+        out.append(sr)
+    return out
 
 
 def kitti_recipe(

@@ -17,7 +17,10 @@ from voxbench.leaderboard.suite import (
     PAPER_TABLE_I,
     RATIO_AXES,
     RATIO_D2D,
+    TRACKS,
     TRANSLATION_ROWS,
+    floor_of,
+    track_of,
 )
 from voxbench.leaderboard.table_ii import ScanTableResults
 
@@ -29,6 +32,29 @@ def _cm(v) -> float:
 def _submission_row(s: dict) -> str:
     """A submission's row in the tables: ``submission: <name>``, never a baseline's."""
     return f"submission: {s['name']}"
+
+
+def _ranked_by_track(rows: list[dict], key: str, *, higher_is_better: bool) -> list[dict]:
+    """``rows`` (dicts with ``dataset``, ``track`` and ``estimator`` / ``detector``) ordered by dataset, then track
+    (:data:`TRACKS` order), with ``rank`` within each (dataset, track) by ``key``; a row marked ``(not ranked)`` or
+    without a finite ``key`` gets ``-`` and goes last."""
+    order = {t: i for i, t in enumerate(TRACKS)}
+    datasets = list(dict.fromkeys(r["dataset"] for r in rows))
+    out = []
+    for dataset in datasets:
+        mine = [r for r in rows if r["dataset"] == dataset]
+        for track in sorted({r["track"] for r in mine}, key=lambda t: order.get(t, len(order))):
+            group = [r for r in mine if r["track"] == track]
+            name = "estimator" if "estimator" in group[0] else "detector"
+            ranked = [r for r in group if "(not ranked)" not in r[name] and np.isfinite(r.get(key, np.nan))]
+            ranked.sort(key=lambda r: -r[key] if higher_is_better else r[key])
+            for i, r in enumerate(ranked):
+                r["rank"] = str(i + 1)
+            rest = [r for r in group if r not in ranked]
+            for r in rest:
+                r["rank"] = "-"
+            out += ranked + rest
+    return out
 
 
 def _md_text(text) -> str:
@@ -135,13 +161,13 @@ def _band_rows(r: DatasetResults, common: dict) -> list[dict]:
                 rows.append({**common, "kind": f"band:{band}", "estimator": est, "metric": metric, "value": m[metric]})
         for est, g in rec["gain"].items():
             if "note" not in g:
-                rows.append(_gain_row(common, band, f"{FLOOR} / {est}", "rms_ratio_compact", g["ratio"], g))
+                rows.append(_gain_row(common, band, f"{floor_of(est)} / {est}", "rms_ratio_compact", g["ratio"], g))
         for det, m in rec["detection"].items():
             if "auc" in m:
                 rows.append({**common, "kind": f"band:{band}", "estimator": det, "metric": "auc", "value": m["auc"]})
         for det, g in rec["auc_gain"].items():
             if "note" not in g:
-                rows.append(_gain_row(common, band, f"{det} - {FLOOR}", "auc_difference", g["difference"], g))
+                rows.append(_gain_row(common, band, f"{det} - {floor_of(det)}", "auc_difference", g["difference"], g))
     return rows
 
 
@@ -243,7 +269,10 @@ def table_i(results: list[DatasetResults], submissions: list[dict], key: str) ->
         for s in submissions:
             if s.get("metrics") and s["dataset"] == r.name and key in s["metrics"]:
                 table.loc[_submission_row(s), r.name] = _cm(s["metrics"][key])
-    table.index = [f"{n} (not ranked)" if n == "oracle" else n for n in table.index]
+    table.index = [
+        f"{n} (not ranked)" if n == "oracle" else f"{n} (scan track)" if track_of(n) == "scan" else n
+        for n in table.index
+    ]
     return table.dropna(how="all")
 
 
@@ -260,25 +289,29 @@ TABLE_I_COLUMNS = (
 
 def table_i_axes(results: list[DatasetResults], submissions: list[dict]) -> pd.DataFrame:
     """Table I per dataset and estimator (cm): RMS of the error norm, horizontal (x, y), per axis, compact; each
-    submission a row of its own (:func:`_submission_row`)."""
+    submission a row of its own (:func:`_submission_row`); ranked by compact RMS within each track
+    (:func:`~voxbench.leaderboard.suite.track_of`: a per-voxel estimator is never ranked under a frame-solving one)."""
     rows = []
     for r in results:
-        entries = [(est, r.translation[est]) for est in TRANSLATION_ROWS if est in r.translation]
+        entries = [(est, r.translation[est], track_of(est)) for est in TRANSLATION_ROWS if est in r.translation]
         entries += [
-            (_submission_row(s), s["metrics"])
+            (_submission_row(s), s["metrics"], track_of("", s.get("context", "voxel")))
             for s in submissions
             if s.get("metrics") and s["dataset"] == r.name and "rms_full_m" in s["metrics"]
         ]
-        entries += [("oracle", r.translation["oracle"])] if "oracle" in r.translation else []
-        for est, m in entries:
+        entries += [("oracle", r.translation["oracle"], "voxel")] if "oracle" in r.translation else []
+        for est, m, track in entries:
             rows.append(
                 {
                     "dataset": r.name,
+                    "track": track,
                     "estimator": f"{est} (not ranked)" if est == "oracle" else est,
                     **{head: _cm(m[key]) if key in m else np.nan for head, key in TABLE_I_COLUMNS},
                 }
             )
-    return pd.DataFrame(rows)
+    rows = _ranked_by_track(rows, "RMS compact", higher_is_better=False)
+    columns = ["dataset", "track", "rank", "estimator", *(head for head, _ in TABLE_I_COLUMNS)]
+    return pd.DataFrame(rows).reindex(columns=columns)
 
 
 def ratio_rows(results: list[DatasetResults]) -> pd.DataFrame:
@@ -343,16 +376,19 @@ def finding_sentences(results: list[DatasetResults]) -> list[str]:
 
 
 def roc_rows(results: list[DatasetResults]) -> pd.DataFrame:
-    """AUC, AP, TPR at 1%/5% FPR and the 5%-false-alarm trade-off, per dataset and detector."""
+    """AUC, AP, TPR at 1%/5% FPR and the 5%-false-alarm trade-off, per dataset and detector, ranked by AUC within
+    each track (a submission's track is its estimator's context)."""
     rows = []
     for r in results:
         for det, m in r.detection.items():
+            track = track_of(det, r.contexts.get(det))
             if "note" in m:
-                rows.append({"dataset": r.name, "detector": det, "note": m["note"]})
+                rows.append({"dataset": r.name, "track": track, "detector": det, "note": m["note"]})
                 continue
             rows.append(
                 {
                     "dataset": r.name,
+                    "track": track,
                     "detector": det,
                     "biased share": round(r.biased_share, 3),
                     "AUC": round(m["auc"], 3),
@@ -363,7 +399,10 @@ def roc_rows(results: list[DatasetResults]) -> pd.DataFrame:
                     "missed@5%FA": round(m["missed_detection_at_fa_0.05"], 3),
                 }
             )
-    return pd.DataFrame(rows)
+    rows = _ranked_by_track(rows, "AUC", higher_is_better=True)
+    columns = ["dataset", "track", "rank", "detector", "note", "biased share", "AUC", "AP", "TPR@1%FPR", "TPR@5%FPR"]
+    columns += ["threshold@5%FA", "missed@5%FA"]
+    return pd.DataFrame(rows).reindex(columns=[c for c in columns if any(c in r for r in rows)])
 
 
 CAUSE_GROUPINGS = ("all", "placement_band", "range_band_m", "moving_share>0", "overlap<0.8", "foliage_share>0.5")
@@ -415,12 +454,13 @@ def floor_translation_rows(results: list[DatasetResults]) -> pd.DataFrame:
                     "dataset": r.name,
                     "band": band,
                     "tasks": f"{rec['n']:,}",
+                    "track": track_of(est),
                     "estimator": f"{est} (not ranked)" if est == "oracle" else est,
                     "RMS compact (cm)": _cm(m["rms_compact_m"]),
                     "RMS norm (cm)": _cm(m["rms_full_m"]),
                     "floor / row": "-",
                     "95% interval": "-",
-                    "verdict": "the floor" if est == FLOOR else "-",
+                    "verdict": "the floor" if est == floor_of(est) else "-",
                 }
                 if gain is not None and "note" not in gain and np.isfinite(gain["ratio"]):
                     row["floor / row"] = f"{gain['ratio']:.2f}"
@@ -445,6 +485,7 @@ def floor_detection_rows(results: list[DatasetResults]) -> pd.DataFrame:
                             "dataset": r.name,
                             "band": band,
                             "tasks": f"{rec['n']:,}",
+                            "track": track_of(det),
                             "detector": det,
                             "verdict": m["note"],
                         }
@@ -456,12 +497,13 @@ def floor_detection_rows(results: list[DatasetResults]) -> pd.DataFrame:
                     "band": band,
                     "tasks": f"{rec['n']:,}",
                     "biased": f"{100 * rec['biased_share']:.1f}%",
+                    "track": track_of(det),
                     "detector": det,
                     "AUC": round(m["auc"], 3),
                     "TPR@5%FPR": round(m["tpr_at_fpr_0.05"], 3),
                     "AUC - floor": "-",
                     "95% interval": "-",
-                    "verdict": "the floor" if det == FLOOR else "-",
+                    "verdict": "the floor" if det == floor_of(det) else "-",
                 }
                 if gain is not None and "note" not in gain:
                     row["AUC - floor"] = f"{gain['difference']:+.3f}"
@@ -469,20 +511,25 @@ def floor_detection_rows(results: list[DatasetResults]) -> pd.DataFrame:
                 if gain is not None:
                     row["verdict"] = _clears(gain, 0.0)
                 rows.append(row)
-    columns = ["dataset", "band", "tasks", "biased", "detector", "AUC", "TPR@5%FPR", "AUC - floor", "95% interval"]
+    columns = ["dataset", "band", "tasks", "biased", "track", "detector", "AUC", "TPR@5%FPR", "AUC - floor"]
+    columns += ["95% interval"]
     return pd.DataFrame(rows, columns=[*columns, "verdict"])
 
 
 def separation_sentences(results: list[DatasetResults]) -> list[str]:
-    """Per scene, whether its far band tells estimators apart: the floor's compact RMS at least
-    :data:`~voxbench.leaderboard.suite.FAR_RMS_FACTOR` times the best translation row's, and the floor detector's AUC
+    """Per scene, whether its far band tells per-voxel estimators apart: the floor's compact RMS at least
+    :data:`~voxbench.leaderboard.suite.FAR_RMS_FACTOR` times the best per-voxel translation row's, and the floor detector's AUC
     at most :data:`~voxbench.leaderboard.suite.FAR_FLOOR_AUC`."""
     out = []
     for r in results:
         far = r.bands.get("far")
         if far is None:
             continue
-        rms = {k: v["rms_compact_m"] for k, v in far["translation"].items() if k in TRANSLATION_ROWS and k != FLOOR}
+        rms = {
+            k: v["rms_compact_m"]
+            for k, v in far["translation"].items()
+            if k in TRANSLATION_ROWS and k != FLOOR and track_of(k) == "voxel"
+        }
         if not rms or FLOOR not in far["translation"]:
             continue
         best = min(rms, key=rms.get)

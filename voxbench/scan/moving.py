@@ -231,7 +231,14 @@ class _WeightedROC:
         }
 
 
-def detection_rows(tasks, *, seed: int = 0, n_resamples: int = DETECTION_RESAMPLES, confidence: float = 0.95) -> list:
+def detection_rows(
+    tasks,
+    *,
+    seed: int = 0,
+    n_resamples: int = DETECTION_RESAMPLES,
+    confidence: float = 0.95,
+    extra_scores: dict | None = None,
+) -> list:
     """The moving-voxel detection table of one split: one row per score (:data:`CONSENSUS_SCORE`, its floor
     :data:`PLACEMENT_SCORE`), each metric of :func:`moving_detection_metrics` (``auc``, ``tpr_at_fpr_0.01``,
     ``tpr_at_fpr_0.05``, ``iou_at_fa_0.05``) with a percentile bootstrap interval that resamples the scan pairs
@@ -240,6 +247,8 @@ def detection_rows(tasks, *, seed: int = 0, n_resamples: int = DETECTION_RESAMPL
 
     tasks: a mapping (or TaskBatch-like object) with ``mean_ref``, ``mean_new``, ``U``, ``L``, ``frame``,
     ``moving_share``, ``count_ref``, ``count_new`` per voxel (a returns' count is ``count_ref + count_new``).
+    extra_scores: {name: (V,) score} of other detectors of the same voxels (higher = more likely moving; e.g. the
+    scan track's bias scores), each a row of its own after the consensus, with its AUC gain over the floor.
     With one scan pair the intervals are NaN (nothing to resample). Raises ValueError when no voxel, or every voxel,
     is moving (the task is then undefined).
     """
@@ -256,6 +265,11 @@ def detection_rows(tasks, *, seed: int = 0, n_resamples: int = DETECTION_RESAMPL
         CONSENSUS_SCORE: frame_consensus_scores(SimpleNamespace(**batch), frame),
         PLACEMENT_SCORE: placement_scores(*arrays),
     }
+    for name, score in (extra_scores or {}).items():
+        score = np.asarray(score, dtype=np.float64)
+        if score.shape != label.shape or not np.isfinite(score).all():
+            raise ValueError(f"detection_rows: score {name!r} is not {label.shape} finite values")
+        scores[name] = score
     metrics = ("auc", "tpr_at_fpr_0.01", "tpr_at_fpr_0.05", "iou_at_fa_0.05")
     frames, rows_of = np.unique(frame, return_inverse=True)
     rows_of = rows_of.reshape(-1)
@@ -285,23 +299,27 @@ def detection_rows(tasks, *, seed: int = 0, n_resamples: int = DETECTION_RESAMPL
             )
             row.update({m: float(full[m]), f"{m}_low": float(low), f"{m}_high": float(high)})
         out.append(row)
-    if len(frames) > 1:
-        diff = ev.bootstrap_auc_difference(
-            scores[CONSENSUS_SCORE],
-            scores[PLACEMENT_SCORE],
-            label,
-            frame,
-            np.random.default_rng(seed),
-            n_resamples=ev.DEFAULT_BOOTSTRAP_RESAMPLES,
-            confidence=confidence,
+    for row in out:  # every score but the floor: its paired AUC gain over the floor
+        if row["score"] == PLACEMENT_SCORE:
+            continue
+        if len(frames) > 1:
+            diff = ev.bootstrap_auc_difference(
+                scores[row["score"]],
+                scores[PLACEMENT_SCORE],
+                label,
+                frame,
+                np.random.default_rng(seed),
+                n_resamples=ev.DEFAULT_BOOTSTRAP_RESAMPLES,
+                confidence=confidence,
+            )
+        else:
+            floor_auc = next(r["auc"] for r in out if r["score"] == PLACEMENT_SCORE)
+            diff = {"difference": row["auc"] - floor_auc, "low": np.nan, "high": np.nan}
+        row.update(
+            {
+                "auc_minus_floor": diff["difference"],
+                "auc_minus_floor_low": diff["low"],
+                "auc_minus_floor_high": diff["high"],
+            }
         )
-    else:
-        diff = {"difference": out[0]["auc"] - out[1]["auc"], "low": np.nan, "high": np.nan}
-    out[0].update(
-        {
-            "auc_minus_floor": diff["difference"],
-            "auc_minus_floor_low": diff["low"],
-            "auc_minus_floor_high": diff["high"],
-        }
-    )
     return out

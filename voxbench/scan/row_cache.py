@@ -72,7 +72,7 @@ def _plain(value) -> bool:
 def estimator_digest(est) -> str:
     """What an estimator's predictions depend on besides its input: the weights file of it (or of the network it
     wraps), the source of its folder and of the voxbench modules it uses, and its plain settings (numbers, strings)."""
-    from voxbench.leaderboard.cache import _source_files
+    from voxbench.estimators.sources import estimator_source_files as _source_files
 
     h = hashlib.sha256(type(est).__qualname__.encode())
     for obj in (est, getattr(est, "pointnet", None)):

@@ -343,11 +343,12 @@ def _plan_table(
     return _Plan(table, sequences, missing)
 
 
-def _execute(plans: list[_Plan], workers: int, progress: bool) -> None:
-    """Run every plan's calls over ``workers`` processes (one: here, in order), filling in what comes back."""
+def _execute(plans: list[_Plan], workers: int, progress: bool, client=None) -> None:
+    """Run every plan's calls over ``workers`` processes (one: here, in order), or on the dask cluster of ``client``,
+    filling in what comes back."""
     from voxbench.estimators.loading import plugin_folders
 
-    serial = workers <= 1
+    serial = workers <= 1 and client is None
     scans: dict = {}  # run here: the pairs' scans, kept for the sequence's odometry
     left = {}  # (plan, sequence) -> pair calls still out
     calls = []
@@ -403,7 +404,12 @@ def _execute(plans: list[_Plan], workers: int, progress: bool) -> None:
             for p in plan.table.odometry_peers
         ]
 
-    pool.run_calls(calls, workers, on_result, folders=[] if serial else plugin_folders())
+    if client is not None:
+        from voxbench.dask_calls import run_calls_dask
+
+        run_calls_dask(calls, client, on_result, folders=plugin_folders())
+    else:
+        pool.run_calls(calls, workers, on_result, folders=[] if serial else plugin_folders())
 
 
 def _print_frames(table: _Table, rows: list[dict]) -> None:
@@ -487,10 +493,13 @@ def run_scan_table(
     )[0]
 
 
-def run_scan_tables(tables: Iterable[Mapping], *, workers: int = 1, progress: bool = True) -> list[pd.DataFrame]:
+def run_scan_tables(
+    tables: Iterable[Mapping], *, workers: int = 1, progress: bool = True, client=None
+) -> list[pd.DataFrame]:
     """:func:`run_scan_table` of each of ``tables`` (mappings of its keyword arguments, ``recipe`` included, but
-    ``workers`` and ``progress``), their calls spread together over ``workers`` processes: one table's rows each.
-    Every table's arguments are checked before any work."""
+    ``workers`` and ``progress``), their calls spread together over ``workers`` processes, or over the dask cluster of
+    ``client`` (a ``dask.distributed.Client``; the same rows): one table's rows each. Every table's arguments are
+    checked before any work."""
     defaults = dict(
         split="test",
         peers=PEERS,
@@ -509,7 +518,7 @@ def run_scan_tables(tables: Iterable[Mapping], *, workers: int = 1, progress: bo
         args = {**defaults, **t}
         recipe, split = args.pop("recipe"), args.pop("split")
         plans.append(_plan_table(recipe, split, **args))
-    _execute(plans, workers, progress)
+    _execute(plans, workers, progress, client)
     return [plan.frame() for plan in plans]
 
 

@@ -239,10 +239,10 @@ class Tuning:
     protocol: str = ""
     borrowed_from: str = ""  # a control's tuning: the scene whose choice it takes
 
-    def peer_rows(self, peers, settings=None) -> list:
-        """The test table's rows of the methods ``peers``: a tuned one with its chosen settings and, beside it, its
-        :func:`defaults_row` with ``settings`` (default ``voxbench/scan/peers.toml``); one without a choice (no grid, or
-        no validation frame scored it) under its own name with ``settings``."""
+    def peer_rows(self, peers, settings=None, *, with_defaults: bool = True) -> list:
+        """The test table's rows of the methods ``peers``: a tuned one with its chosen settings and, beside it (with
+        ``with_defaults``), its :func:`defaults_row` with ``settings`` (default ``voxbench/scan/peers.toml``); one
+        without a choice (no grid, or no validation frame scored it) under its own name with ``settings``."""
         from voxbench.scan import peers as peer_methods
         from voxbench.scan.rows import PeerRow
 
@@ -251,7 +251,8 @@ class Tuning:
         for method in peers:
             if method in self.chosen:
                 rows.append(PeerRow(method, method, apply_settings(base, self.chosen[method])))
-                rows.append(PeerRow(defaults_row(method), method, None))
+                if with_defaults:
+                    rows.append(PeerRow(defaults_row(method), method, None))
             else:
                 rows.append(PeerRow(method, method, None))
         return rows
