@@ -28,7 +28,7 @@ def runnable_blocks(text: str) -> list[tuple[str, list[str], str]]:
 
 def test_the_readme_marks_its_runnable_blocks():
     blocks = runnable_blocks((ROOT / "README.md").read_text())
-    assert [lang for lang, _, _ in blocks] == ["bash", "python", "python"]
+    assert [lang for lang, _, _ in blocks] == ["bash", "python", "bash", "python"]
 
 
 @pytest.fixture(scope="module")
