@@ -65,11 +65,41 @@ def test_tuning_candidates_on_the_cluster_choose_as_locally(tiny, client, tmp_pa
     pd.testing.assert_frame_equal(local[name].scores[scores], on_dask[name].scores[scores])
 
 
+def boom(x):
+    raise RuntimeError(f"no {x}")
+
+
 def test_a_call_that_fails_on_the_cluster_is_raised_here(tiny, client):
     from voxbench.dask_calls import run_calls_dask
 
-    def boom(x):
-        raise RuntimeError(f"no {x}")
-
     with pytest.raises(RuntimeError, match="no coffee"):
         run_calls_dask([("k", boom, ("coffee",))], client, lambda key, result: None)
+
+
+def test_the_quick_leaderboard_on_a_local_cluster_gives_the_rows_of_two_processes(tmp_path, monkeypatch):
+    import re
+    from pathlib import Path
+
+    from voxbench.leaderboard import run_leaderboard
+
+    generators = Path(__file__).resolve().parents[1] / "generators"
+    for name, sizes in (
+        ("forest-mini", dict(train=2, val=2, test=2, shard_size=1, frames_per_sequence=2)),
+        ("control-static-mini", dict(test=2, shard_size=1, frames_per_sequence=2)),
+    ):
+        text = (generators / f"{name}.toml").read_text()
+        for key, value in sizes.items():
+            text = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+        text = text.replace("params = { length_m = 80.0 }", "params = { length_m = 60.0, width_m = 30.0 }")
+        (tmp_path / f"{name}.toml").write_text(text.replace("length_m = 120.0,", "length_m = 60.0,"))
+    monkeypatch.setenv("VOXBENCH_DATA_DIR", str(tmp_path / "data"))
+    frames = {}
+    for executor in ("processes", "dask"):
+        out = tmp_path / executor
+        run_leaderboard(
+            quick=True, out=out, recipe_dir=tmp_path, progress=False, datasets=("forest",), workers=2, executor=executor
+        )
+        frames[executor] = pd.read_csv(out / "scan_table.csv")
+        assert "--executor dask" in (out / "README.md").read_text() or executor == "processes"
+    assert len(frames["dask"]) > 20
+    pd.testing.assert_frame_equal(frames["processes"][SAME], frames["dask"][SAME])

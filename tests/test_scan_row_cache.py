@@ -45,6 +45,8 @@ def test_a_second_run_reads_every_row_back_equal_and_says_so(tiny, cache):
     pd.testing.assert_frame_equal(first, second)  # times too: a reused row is the row as it ran
     for key in first.attrs["poses"]:
         np.testing.assert_array_equal(first.attrs["poses"][key], second.attrs["poses"][key])
+    both = pd.concat([first, second], ignore_index=True)  # frames with poses concatenate (as the leaderboard's CSV)
+    assert len(both) == 2 * len(first)
 
 
 def test_adding_a_row_computes_it_alone_and_it_equals_an_uncached_run(tiny, cache, monkeypatch):

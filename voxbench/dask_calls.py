@@ -9,7 +9,9 @@ processes (the calls are the same functions of the same arguments); only the tim
 
 from __future__ import annotations
 
+import pickle
 import uuid
+from multiprocessing.reduction import ForkingPickler
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
@@ -18,13 +20,16 @@ from voxbench.pool import Call
 _READY: set = set()  # per worker process: the plug-in folders already imported
 
 
-def _on_worker(fn: Callable, args: tuple, folders: tuple[str, ...]):
-    """Run ``fn(*args)`` on a dask worker, its threads and plug-in folders set up first (once per process)."""
+def _on_worker(call: bytes, folders: tuple[str, ...]):
+    """Run a pickled ``(fn, args)`` on a dask worker, its threads and plug-in folders set up first (once per
+    process): the call is unpickled only then, since its arguments may hold a plug-in's objects (Table II's DNN
+    filter), whose modules exist under their generated names only once the folders are imported."""
     if folders not in _READY:
         from voxbench.pool import _worker_init
 
         _worker_init(list(folders))
         _READY.add(folders)
+    fn, args = pickle.loads(call)
     return fn(*args)
 
 
@@ -47,7 +52,8 @@ def run_calls_dask(
     def submit(batch) -> None:
         for key, fn, args in batch:
             name = getattr(fn, "__name__", "call").strip("_")
-            fut = client.submit(_on_worker, fn, args, shared, pure=False, key=f"voxbench-{name}-{uuid.uuid4().hex}")
+            call = ForkingPickler.dumps((fn, args)).tobytes()
+            fut = client.submit(_on_worker, call, shared, pure=False, key=f"voxbench-{name}-{uuid.uuid4().hex}")
             keys[fut.key] = key
             pending.add(fut)
 

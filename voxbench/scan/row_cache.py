@@ -4,8 +4,8 @@ Each row of a scan pair (the floor, a D2D row, a peer on the pair), each odometr
 KISS-ICP's pipeline is stored under ``$VOXBENCH_CACHE_DIR/scan_rows`` (default ``~/.voxbench/cache/scan_rows``; an
 empty variable turns every cache off) as a small JSON file, keyed by everything it depends on (:func:`entry_key`):
 
-- the code it runs: the source of every voxbench module but the leaderboard's, the plots', the command line's and
-  the environments', and the versions of numpy, scipy, numba, embreex, trimesh, torch, small_gicp and kiss-icp
+- the code it runs: the source of every voxbench module but the leaderboard's, the plots', the command line's, the
+  environments', generation's and the worker pools' (:data:`_NOT_ROW_CODE`), and the versions of numpy, scipy, numba, embreex, trimesh, torch, small_gicp and kiss-icp
   (:func:`code_digest`);
 - the table: the recipe's text (the dataset's definition), the split, the content hash of the stored dataset the
   pair is checked against, the filters' sampling seed, the solver options and the peers' settings;
@@ -31,8 +31,9 @@ import numpy as np
 _FORMAT = "voxbench scan rows 1"
 #: The packages whose versions key every entry (those the rows' numbers come from).
 _PACKAGES = ("numpy", "scipy", "numba", "embreex", "trimesh", "torch", "small_gicp", "kiss-icp")
-#: Subpackages of voxbench whose source does not change a row (reporting, the command line, the environments).
-_NOT_ROW_CODE = ("leaderboard", "plots", "cli", "envs")
+#: Parts of voxbench whose source does not change a row: reporting, the command line, the environments, dataset
+#: generation (a row is keyed by the stored dataset's content hash instead), where the calls run, the checkout.
+_NOT_ROW_CODE = ("leaderboard", "plots", "cli", "envs", "generate", "pool.py", "dask_calls.py", "checkout.py")
 
 
 def rows_dir() -> Path | None:

@@ -234,6 +234,14 @@ def _pipeline_call(table: _Table) -> list[dict]:
     return rows
 
 
+class Poses(dict):
+    """``{(frame, method): T_est (4, 4)}`` of a table's D2D rows (``df.attrs["poses"]``), equal only to itself: pandas
+    compares the frames' attrs when it concatenates them, and arrays do not compare to one truth value."""
+
+    __eq__ = object.__eq__
+    __hash__ = object.__hash__
+
+
 @dataclass
 class _Plan:
     """One table's work: its calls, and what comes back, in the order the rows go."""
@@ -255,7 +263,7 @@ class _Plan:
             for peer in self.table.odometry_peers:
                 rows += self.odometry.get((sequence, peer.name), [])
         rows += self.pipeline_rows
-        poses = {(r["frame"], r["method"]): np.asarray(r[POSE_KEY]) for r in rows if POSE_KEY in r}
+        poses = Poses({(r["frame"], r["method"]): np.asarray(r[POSE_KEY]) for r in rows if POSE_KEY in r})
         reused = sum(bool(r.get("_reused")) for r in rows)
         df = pd.DataFrame(rows).reindex(columns=list(COLUMNS))
         df.attrs["poses"] = poses
