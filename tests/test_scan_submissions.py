@@ -178,9 +178,7 @@ def test_rows_on_another_dataset_are_rejected_with_the_reason(scene, plugin_fold
     assert not scored and "Table II: run on" in rejected[0].reason
 
 
-@pytest.mark.parametrize(
-    "spec, what", [("myplugins:NaNAfterVal", "not finite"), ("myplugins:Raises", "out of coffee")]
-)
+@pytest.mark.parametrize("spec, what", [("myplugins:NaNAfterVal", "not finite"), ("myplugins:Raises", "out of coffee")])
 def test_a_plugin_that_misbehaves_in_the_workers_is_a_named_error(scene, plugin_folder, tmp_path, spec, what):
     with pytest.raises(PluginFailed, match=rf"estimator '[a-z-]+' \({spec}\) .*{what}.*frame"):
         _submit(plugin_folder, spec, scene, tmp_path / "bad", workers=2)
