@@ -45,19 +45,21 @@ def _tuning(scene: str) -> Tuning:
 def test_the_committed_table_ii_rows_of_a_pair_are_what_the_code_computes(committed, scene, frame):
     recipe = load_recipe(ROOT / "generators" / f"{scene}.toml")
     tuning = _tuning(scene)
-    filters = standard_filters(None, bias_threshold_m=recipe.dataset.bias_threshold_m, options=tuning.d2d_options())
+    filters = standard_filters(
+        None, bias_threshold_m=recipe.dataset.bias_threshold_m, options=tuning.d2d_options(), early_iterations=()
+    )  # the rows of the committed run (no --ablations)
     df = run_scan_table(
         recipe,
         "test",
         filters=filters,
-        peers=tuning.peer_rows(PAIR_PEERS),
+        peers=tuning.peer_rows(PAIR_PEERS, with_defaults=False),
         frames=[frame],
         check_regeneration=False,
         floor=True,
         progress=False,
     ).set_index("method")
     mine = committed[(committed["dataset"] == scene) & (committed["frame"] == frame)].set_index("method")
-    assert len(df) >= 15 and set(df.index) <= set(mine.index), sorted(set(df.index) - set(mine.index))
+    assert len(df) >= 11 and set(df.index) <= set(mine.index), sorted(set(df.index) - set(mine.index))
     diff = (df[ERRORS] - mine.loc[df.index, ERRORS]).abs()
     assert (diff.to_numpy() <= ATOL).all(), diff.max(axis=1)[diff.max(axis=1) > ATOL]
     assert np.isfinite(df.loc["D2D no rejection", ERRORS].to_numpy(dtype=float)).all()
