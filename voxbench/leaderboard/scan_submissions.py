@@ -236,8 +236,6 @@ def evaluate_scan_table(
 # the leaderboard: re-scored from the poses, beside the baselines
 # --------------------------------------------------------------------------------------
 
-_ERROR_COLUMNS = ("forward_m", "lateral_m", "vertical_m", "translation_m", "rotation_rad")
-
 
 def _true_poses(dataset_path: Path) -> np.ndarray:
     """(F, 4, 4) the true pose of each test pair's new scan in its keyframe's frame, from the frames table."""
@@ -252,7 +250,7 @@ def rescore_scan_rows(folder: Path, record: dict, sr) -> pd.DataFrame:
     Raises :class:`~voxbench.leaderboard.submissions.SubmissionError` saying why not."""
     from voxbench.data.files import NotARegularFile, regular_file
     from voxbench.leaderboard.rejections import SubmissionError
-    from voxbench.scan.covariance import pair_errors
+    from voxbench.evaluation import pose_errors
 
     entry = record["scan_table"]
     where = f"{folder.name}: Table II"
@@ -279,9 +277,9 @@ def rescore_scan_rows(folder: Path, record: dict, sr) -> pd.DataFrame:
     if not np.isfinite(T).all():
         raise SubmissionError(f"{where}: a pose is not finite")
     df = df.assign(frame=frame, method=method, dataset=sr.name, kind="d2d", split="test")
-    errors = [pair_errors(T[i], truth[f]) for i, f in enumerate(frame)]
-    for col in _ERROR_COLUMNS:
-        df[col] = [getattr(e, col) for e in errors]
+    e = pose_errors(T, truth[frame])  # (n, 6): t_est - t_true (m), the rotation vector of the error (rad)
+    df["forward_m"], df["lateral_m"], df["vertical_m"] = e[:, 0], e[:, 1], e[:, 2]
+    df["translation_m"], df["rotation_rad"] = np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)
     df["failure"] = df["failure"].fillna(False).astype(bool) if "failure" in df else False
     return df
 
@@ -348,6 +346,8 @@ def scan_submission_table(scored: list[dict]) -> pd.DataFrame:
 
 def scan_submission_lines(scored: list[dict]) -> list[str]:
     """The README's lines for the submissions' Table II rows (nothing when there are none)."""
+    from voxbench.leaderboard.tables import _md
+
     if not scored:
         return []
     return [
@@ -357,6 +357,6 @@ def scan_submission_lines(scored: list[dict]) -> list[str]:
         "the dataset's true poses; the ratio is its RMS forward error over the baseline row's on the same frames, "
         "with a 95% paired bootstrap interval over frames (`better` / `worse` when the interval excludes 1).",
         "",
-        scan_submission_table(scored).to_markdown(index=False),
+        _md(scan_submission_table(scored)),
         "",
     ]

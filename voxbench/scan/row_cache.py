@@ -119,6 +119,14 @@ def token(obj) -> str:
     return f"{type(obj).__qualname__}:{hashlib.sha256(data).hexdigest()}"
 
 
+def safe_token(obj) -> str | None:
+    """:func:`token`, or None when ``obj`` cannot be keyed."""
+    try:
+        return token(obj)
+    except TypeError:
+        return None
+
+
 def entry_key(*parts) -> str | None:
     """The key of one entry: the code digest and ``parts`` (each made a :func:`token`); None when a part cannot be
     keyed (the entry is then computed and not stored)."""

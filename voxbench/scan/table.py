@@ -112,16 +112,23 @@ def _table_token(table: _Table) -> tuple:
     return (table.recipe_text, table.split, table.dataset_hash, table.seed, table.solver_options, table.settings)
 
 
-def _row_keys(table: _Table, frame: int) -> dict:
-    """{row name: cache key} of the rows of one pair: the floor, the D2D rows, the pair peers; and ``None``: the
-    pair's odometry information."""
-    base = (_table_token(table), int(frame))
-    keys = {INIT_ROW: row_cache.entry_key(*base, INIT_ROW)} if table.floor else {}
-    keys.update({name: row_cache.entry_key(*base, name, spec) for name, spec in table.filters.items()})
-    keys.update({p.name: row_cache.entry_key(*base, p.name, p.method, p.settings) for p in table.pair_peers})
+def _row_tokens(table: _Table) -> dict:
+    """{row name: the token of what it runs} of one pair's rows: the floor, the D2D rows, the pair peers, and ``None``:
+    the pair's odometry information. Made once per call (a DNN filter's token reads its weights), not per frame."""
+    parts = {INIT_ROW: INIT_ROW} if table.floor else {}
+    parts.update({name: (name, spec) for name, spec in table.filters.items()})
+    parts.update({p.name: (p.name, p.method, p.settings) for p in table.pair_peers})
     if table.odometry_peers:
-        keys[None] = row_cache.entry_key(*base, "odometry information")
-    return keys
+        parts[None] = "odometry information"
+    return {name: row_cache.safe_token(part) for name, part in parts.items()}
+
+
+def _row_keys(table_token: str | None, tokens: dict, frame: int) -> dict:
+    """{row name: cache key, None for a row that cannot be keyed} of the rows of one pair (:func:`_row_tokens`)."""
+    return {
+        name: None if table_token is None or t is None else row_cache.entry_key(table_token, int(frame), t)
+        for name, t in tokens.items()
+    }
 
 
 def _pairs_call(table: _Table, frames: list[int], scans: dict | None = None) -> tuple[list[dict], list[dict]]:
@@ -133,9 +140,10 @@ def _pairs_call(table: _Table, frames: list[int], scans: dict | None = None) -> 
 
     recipe = _recipe_of(table)
     rows, done = [], []
+    table_token, tokens = row_cache.safe_token(_table_token(table)), _row_tokens(table)
     with one_thread():
         for frame in frames:
-            keys = _row_keys(table, frame)
+            keys = _row_keys(table_token, tokens, frame)
             cached = {name: row_cache.load(key) for name, key in keys.items()}
             cached = {name: value for name, value in cached.items() if value is not None}
             if len(cached) < len(keys):
